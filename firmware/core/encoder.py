@@ -1,0 +1,86 @@
+"""Encoder maths: counts to angle and velocity, with wraparound. Pure.
+
+160,000 counts per wheel revolution: 500-pulse encoder, x4 quadrature, 80:1
+harmonic drive. Counts are int32 and wrap; drive sample timestamps are
+unsigned microseconds of ``time_bits`` bits (20 in the DBC) and wrap too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+COUNTS_PER_REV = 160_000
+INT32_MIN = -(2**31)
+INT32_MAX = 2**31 - 1
+TIME_BITS = 20
+
+
+def wrap_int32(x: int) -> int:
+    """Wrap an integer into int32 two's complement range."""
+    return ((x - INT32_MIN) & 0xFFFFFFFF) + INT32_MIN
+
+
+def count_delta(new: int, old: int) -> int:
+    """Signed count difference new - old across an int32 wrap [counts]."""
+    return wrap_int32(new - old)
+
+
+def time_delta_us(new: int, old: int, bits: int = TIME_BITS) -> int:
+    """Elapsed drive time new - old [us] for a ``bits``-bit wrapping timestamp."""
+    return (new - old) & ((1 << bits) - 1)
+
+
+def counts_to_rad(counts: int, counts_per_rev: int = COUNTS_PER_REV) -> float:
+    """Wheel angle [rad] for a count (or count difference)."""
+    return counts * (2.0 * math.pi / counts_per_rev)
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderSample:
+    """Result of one encoder update."""
+
+    theta: float  # [rad] unwrapped wheel angle since the first sample
+    omega: float  # [rad/s] count difference over the drive's sample-time difference
+    dt: float  # [s] drive time since the previous sample (0 on the first)
+
+
+class EncoderTracker:
+    """Turns (count, sample_time_us) pairs into unwrapped angle and velocity.
+
+    Velocity uses the drive's own timestamps, so host receive jitter does not
+    become velocity noise. A zero time difference (duplicate sample) keeps the
+    previous velocity.
+    """
+
+    __slots__ = ("_count", "_omega", "_t_us", "counts_per_rev", "theta", "time_bits")
+
+    def __init__(self, counts_per_rev: int = COUNTS_PER_REV, time_bits: int = TIME_BITS) -> None:
+        if counts_per_rev <= 0:
+            raise ValueError(f"counts_per_rev: must be > 0, got {counts_per_rev}")
+        self.counts_per_rev = counts_per_rev
+        self.time_bits = time_bits
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history; the next sample is a first sample."""
+        self._count: int | None = None
+        self._t_us = 0
+        self._omega = 0.0
+        self.theta = 0.0
+
+    def update(self, count: int, sample_time_us: int) -> EncoderSample:
+        """Feed one drive sample; returns angle [rad] and velocity [rad/s]."""
+        if self._count is None:
+            self._count = count
+            self._t_us = sample_time_us
+            return EncoderSample(0.0, 0.0, 0.0)
+        dc = count_delta(count, self._count)
+        dt_us = time_delta_us(sample_time_us, self._t_us, self.time_bits)
+        self._count = count
+        self._t_us = sample_time_us
+        dtheta = dc * (2.0 * math.pi / self.counts_per_rev)
+        self.theta += dtheta
+        if dt_us > 0:
+            self._omega = dtheta / (dt_us * 1e-6)
+        return EncoderSample(self.theta, self._omega, dt_us * 1e-6)

@@ -1,0 +1,136 @@
+"""Validated, frozen controller parameters (pure: no I/O).
+
+Defaults are Table 2 of Choi et al. (2007). ``alpha_min`` = -0.7 rad/s^2 is
+**reconstructed**: the extraction dropped its minus sign, the text calls it a
+"specific deceleration". ``tau_v`` (velocity adjust torque, Fig. 10) is
+**reconstructed** as an additive constant, default 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import Enum
+from typing import Any
+
+
+class ParameterError(ValueError):
+    """A controller parameter is invalid; the message names the field."""
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"{field}: {reason}")
+        self.field = field
+        self.reason = reason
+
+
+class SwitchTiming(str, Enum):
+    """When a detected acceleration changes the ramp.
+
+    ``LITERAL``: eqs. 14-16 as printed: st_{k+1} from a_k, tau_{k+1} from st_k, so a
+    detection turns the torque two samples after the velocity that caused it.
+    ``IMMEDIATE``: a_{k+1}, then st_{k+1} from a_{k+1}, then tau_{k+1} from st_{k+1}
+    (our measured variant; never the default).
+    """
+
+    LITERAL = "literal"
+    IMMEDIATE = "immediate"
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(name, f"must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(name, f"must be finite, got {value!r}")
+    return v
+
+
+def _positive(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v <= 0.0:
+        raise ParameterError(name, f"must be > 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True, slots=True)
+class TractionParams:
+    """Stick-slip traction controller parameters (eqs. 14-16, Table 2)."""
+
+    k_i: float = 4.0  # [Nm/s] torque increase slope
+    k_d: float = 4.0  # [Nm/s] torque decrease slope
+    alpha_max: float = 1.0  # [rad/s^2] breakaway threshold (st -> 2)
+    alpha_min: float = -0.7  # [rad/s^2] re-stick threshold (st -> 3), reconstructed sign
+    sigma: float = 100.0  # [rad/s] cut-off of the filtered derivative
+    period: float = 0.01  # [s] controller sampling time dt
+    tau_v: float = 0.0  # [Nm] velocity adjust torque, added to tau_k (reconstructed)
+    tau_max: float = 10.0  # [Nm] upper limit of ramp state and applied torque
+    tau_min: float = 0.0  # [Nm] lower limit of the ramp state (in the driving direction)
+    direction: int = 1  # +1 forward, -1 reverse: the algorithm is mirrored
+    switch: SwitchTiming = SwitchTiming.LITERAL
+
+    def __post_init__(self) -> None:
+        for name in ("k_i", "k_d", "sigma", "period"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        for name in ("alpha_max", "alpha_min", "tau_v", "tau_min"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+        object.__setattr__(self, "tau_max", _positive("tau_max", self.tau_max))
+        if self.alpha_max <= self.alpha_min:
+            raise ParameterError(
+                "alpha_max", f"must be > alpha_min ({self.alpha_min}), got {self.alpha_max}"
+            )
+        if self.tau_min >= self.tau_max:
+            raise ParameterError("tau_min", f"must be < tau_max ({self.tau_max}), got {self.tau_min}")
+        if self.direction not in (1, -1) or isinstance(self.direction, bool):
+            raise ParameterError("direction", f"must be +1 or -1, got {self.direction!r}")
+        try:
+            object.__setattr__(self, "switch", SwitchTiming(self.switch))
+        except ValueError:
+            raise ParameterError(
+                "switch", f"must be one of {[s.value for s in SwitchTiming]}, got {self.switch!r}"
+            ) from None
+
+
+@dataclass(frozen=True, slots=True)
+class PIDParams:
+    """PID wheel-velocity controller (the paper's conventional baseline).
+
+    The setpoint is a wheel surface speed ``v_ref`` [m/s] (60 mm/s in the paper),
+    converted with ``radius`` [m]. Derivative acts on the measurement.
+    """
+
+    kp: float = 3.0  # [Nm/(rad/s)]
+    ki: float = 30.0  # [Nm/rad]
+    kd: float = 0.0  # [Nm s]
+    v_ref: float = 0.06  # [m/s] wheel surface speed setpoint
+    radius: float = 0.06  # [m] wheel radius for v_ref -> omega_ref
+    period: float = 0.01  # [s]
+    tau_max: float = 10.0  # [Nm] symmetric torque limit |tau| <= tau_max
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            v = _finite(name, getattr(self, name))
+            if v < 0.0:
+                raise ParameterError(name, f"must be >= 0, got {v}")
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "v_ref", _finite("v_ref", self.v_ref))
+        for name in ("radius", "period", "tau_max"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+
+    @property
+    def omega_ref(self) -> float:
+        """Wheel angular velocity setpoint [rad/s]."""
+        return self.v_ref / self.radius
+
+
+def replace_validated(params: Any, **changes: Any) -> Any:
+    """Return a copy of a parameter dataclass with ``changes``; validation re-runs.
+
+    Raises ParameterError for an unknown field or an invalid value.
+    """
+    names = {f.name for f in fields(params)}
+    for key in changes:
+        if key not in names:
+            raise ParameterError(key, f"unknown parameter for {type(params).__name__}")
+    values = {f.name: getattr(params, f.name) for f in fields(params)}
+    values.update(changes)
+    return type(params)(**values)

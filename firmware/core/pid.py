@@ -1,0 +1,61 @@
+"""PID wheel-velocity controller: the paper's conventional baseline. Pure."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .params import PIDParams
+
+
+@dataclass(frozen=True, slots=True)
+class PIDOutput:
+    """One PID step's command."""
+
+    torque: float  # [Nm]
+    omega: float  # [rad/s] measured velocity used
+    error: float  # [rad/s] omega_ref - omega
+    limited: bool  # output saturated at +-tau_max
+
+
+class PIDVelocityController:
+    """PID on wheel angular velocity with conditional-integration anti-windup.
+
+    tau = kp*e + ki*I + kd*d(-w)/dt, clamped to +-tau_max. The integrator only
+    moves when that does not push further into saturation, and is itself kept
+    within +-tau_max/ki, so it never winds up.
+    """
+
+    __slots__ = ("_first", "_omega_prev", "integral", "params")
+
+    def __init__(self, params: PIDParams | None = None) -> None:
+        self.params = params if params is not None else PIDParams()
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrator and the derivative memory."""
+        self.integral = 0.0  # [rad] integral of the velocity error
+        self._omega_prev = 0.0
+        self._first = True
+
+    def set_params(self, params: PIDParams) -> None:
+        """Swap parameters, keeping the integrator (bumpless for small changes)."""
+        self.params = params
+
+    def step(self, omega_meas: float) -> PIDOutput:
+        """One period with the measured wheel velocity [rad/s]."""
+        p = self.params
+        e = p.omega_ref - omega_meas
+        d_meas = 0.0 if self._first else (omega_meas - self._omega_prev) / p.period
+        self._first = False
+        self._omega_prev = omega_meas
+        integral = self.integral + e * p.period
+        if p.ki > 0.0:
+            lim = p.tau_max / p.ki
+            integral = min(max(integral, -lim), lim)
+        raw = p.kp * e + p.ki * integral - p.kd * d_meas
+        out = min(max(raw, -p.tau_max), p.tau_max)
+        limited = out != raw
+        # conditional integration: keep the integrator if it drives deeper into saturation
+        if not (limited and (raw > 0.0) == (e > 0.0)):
+            self.integral = integral
+        return PIDOutput(out, omega_meas, e, limited)

@@ -1,0 +1,118 @@
+"""Stick-slip traction controller, eqs. 14-16 of Choi et al. (2007). Pure.
+
+State X_k = [w_k, w_{k-1}, a_k, st_k, tau_k], X_0 = [0, 0, 0, 3, 0]. At each
+controller period the newly measured angular velocity w_{k+1} produces X_{k+1};
+the output is Y = tau_{k+1} + tau_v, clamped to the torque limits.
+
+Reverse driving mirrors the algorithm: with ``direction = -1`` the controller
+sees -w and emits -tau, so "torque increasing" always means "more drive in the
+commanded direction". All quantities in the state are in that mirrored frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+from .params import SwitchTiming, TractionParams
+
+
+class RampState(IntEnum):
+    """Torque ramp state st_k, with the paper's values."""
+
+    DECREASING = 2
+    INCREASING = 3
+
+
+@dataclass(frozen=True, slots=True)
+class TractionState:
+    """X_k in the controller (direction-mirrored) frame."""
+
+    omega: float = 0.0  # [rad/s] w_k
+    omega_prev: float = 0.0  # [rad/s] w_{k-1}
+    alpha_hat: float = 0.0  # [rad/s^2] a_k, filtered angular acceleration
+    state: RampState = RampState.INCREASING  # st_k
+    tau: float = 0.0  # [Nm] tau_k, the ramp torque (before tau_v)
+
+
+@dataclass(frozen=True, slots=True)
+class TractionOutput:
+    """What one step commands, in the wheel's (unmirrored) frame."""
+
+    torque: float  # [Nm] applied torque = clamp(dir * (tau_k + tau_v))
+    omega: float  # [rad/s] measured velocity the step used
+    alpha_hat: float  # [rad/s^2] filtered acceleration after the step
+    state: RampState  # ramp state after the step
+    limited: bool  # the ramp or the output hit a torque limit
+
+
+def _switch(p: TractionParams, a: float, st: RampState) -> RampState:
+    if a > p.alpha_max:
+        return RampState.DECREASING
+    if a < p.alpha_min:
+        return RampState.INCREASING
+    return st
+
+
+def traction_step(p: TractionParams, x: TractionState, omega_meas: float) -> TractionState:
+    """Eq. 15: X_{k+1} from X_k and the measured w_{k+1} [rad/s].
+
+    The ramp torque tau_{k+1} is kept inside [tau_min, tau_max] (anti-windup);
+    the literal switch timing uses a_k for st_{k+1} and st_k for tau_{k+1}.
+    """
+    w1 = p.direction * float(omega_meas)
+    dt = p.period
+    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / (1.0 + p.sigma * dt)
+    if p.switch is SwitchTiming.LITERAL:
+        st1 = _switch(p, x.alpha_hat, x.state)
+        ramp_state = x.state
+    else:
+        st1 = _switch(p, a1, x.state)
+        ramp_state = st1
+    if ramp_state is RampState.DECREASING:
+        tau1 = x.tau - p.k_d * dt
+    else:
+        tau1 = x.tau + p.k_i * dt
+    if tau1 > p.tau_max:
+        tau1 = p.tau_max
+    elif tau1 < p.tau_min:
+        tau1 = p.tau_min
+    return TractionState(w1, x.omega, a1, st1, tau1)
+
+
+def traction_output(p: TractionParams, x: TractionState) -> TractionOutput:
+    """Eq. 16 plus tau_v and the limits: the torque to command for state X_k."""
+    raw = x.tau + p.tau_v
+    out = min(max(raw, -p.tau_max), p.tau_max)
+    limited = out != raw or x.tau >= p.tau_max or (x.tau <= p.tau_min and x.state is RampState.DECREASING)
+    d = p.direction
+    return TractionOutput(d * out, d * x.omega, d * x.alpha_hat, x.state, limited)
+
+
+class TractionController:
+    """Stateful wrapper: ``step(omega)`` once per period returns the command."""
+
+    __slots__ = ("params", "x")
+
+    def __init__(self, params: TractionParams | None = None) -> None:
+        self.params = params if params is not None else TractionParams()
+        self.x = TractionState()
+
+    def reset(self) -> None:
+        """Back to X_0 = [0, 0, 0, 3, 0]."""
+        self.x = TractionState()
+
+    def set_params(self, params: TractionParams) -> None:
+        """Swap parameters; a direction change restarts from X_0."""
+        if params.direction != self.params.direction:
+            self.x = TractionState()
+        self.params = params
+
+    def step(self, omega_meas: float) -> TractionOutput:
+        """Advance one period with the measured w_{k+1} [rad/s]; return Y_{k+1}."""
+        self.x = traction_step(self.params, self.x, omega_meas)
+        return traction_output(self.params, self.x)
+
+    def output(self) -> TractionOutput:
+        """The command for the current state without stepping (e.g. on a stale tick)."""
+        return traction_output(self.params, self.x)

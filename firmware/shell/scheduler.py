@@ -1,0 +1,247 @@
+"""Periodic loop scheduler with absolute deadlines (after ros2_control's controller_manager).
+
+The loop sleeps to an absolute deadline, ``next += period``, so compute time and wake-up jitter
+never accumulate into drift. Optionally the last ``spin_ns`` before a deadline are busy-waited,
+because OS sleeps overshoot by tens to hundreds of microseconds.
+
+Overrun policy (design.md "Timing model"): a tick may run late, but at most by less than one
+period. Deadlines whose whole period has already elapsed are *skipped*, counted as overruns, and
+the schedule moves forward to the boundary that is current, so a long stall is followed by one
+tick, never by a burst of catch-up ticks.
+
+The clock and the sleep function are injected, so the scheduler is unit-testable with a fake
+clock and usable on a simulated clock.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LoopStats", "PeriodicScheduler", "TickInfo"]
+
+
+@dataclass(frozen=True, slots=True)
+class TickInfo:
+    """What happened at one tick of a :class:`PeriodicScheduler`.
+
+    Attributes:
+        index: sequence number of this tick's deadline (0 for the first); it advances by
+            ``1 + skipped``, so ``deadline_ns == start_ns + index * period_ns``.
+        deadline_ns: the absolute deadline of this tick, clock nanoseconds.
+        woke_ns: clock reading when ``wait_next`` returned, nanoseconds.
+        lateness_ns: ``woke_ns - deadline_ns`` (>= 0, < one period), nanoseconds.
+        skipped: deadlines dropped immediately before this tick (0 normally).
+        overrun: True if this tick's deadline had already passed when ``wait_next`` was called
+            (the previous iteration ran too long), i.e. the tick started without sleeping.
+    """
+
+    index: int
+    deadline_ns: int
+    woke_ns: int
+    lateness_ns: int
+    skipped: int
+    overrun: bool = False
+
+
+class PeriodicScheduler:
+    """Absolute-deadline periodic scheduler.
+
+    Typical loop::
+
+        sched = PeriodicScheduler(10_000_000)          # 10 ms
+        while running:
+            tick = sched.wait_next()
+            ... read, compute, write ...
+
+    Args:
+        period_ns: loop period, nanoseconds (> 0).
+        clock: monotonic clock returning integer nanoseconds (default ``time.monotonic_ns``).
+        sleep: relative sleep taking seconds (default ``time.sleep``).
+        spin_ns: busy-wait the last ``spin_ns`` nanoseconds before a deadline (0 disables);
+            default 200 us.
+
+    Counters:
+        ticks: ticks returned so far.
+        overruns: deadlines not met = skipped deadlines + ticks that started late because
+            the previous iteration overran (excludes ordinary wake-up jitter).
+        skipped: deadlines dropped entirely by skip-ahead.
+    """
+
+    def __init__(
+        self,
+        period_ns: int,
+        *,
+        clock: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+        spin_ns: int = 200_000,
+    ) -> None:
+        if int(period_ns) <= 0:
+            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+        if int(spin_ns) < 0:
+            raise ValueError(f"spin_ns must be >= 0, got {spin_ns}")
+        self._period = int(period_ns)
+        self._clock = clock
+        self._sleep = sleep
+        self._spin = int(spin_ns)
+        self._start: int | None = None
+        self._next: int | None = None
+        self._index = 0
+        self.ticks = 0
+        self.overruns = 0
+        self.skipped = 0
+
+    @property
+    def period_ns(self) -> int:
+        """Loop period, nanoseconds."""
+        return self._period
+
+    @property
+    def start_ns(self) -> int | None:
+        """Deadline of tick 0, clock nanoseconds (None before the first tick/``start``)."""
+        return self._start
+
+    @property
+    def next_deadline_ns(self) -> int | None:
+        """The deadline the next ``wait_next`` waits for, clock ns (None before start)."""
+        return self._next
+
+    def start(self, t0_ns: int | None = None) -> None:
+        """Anchor the schedule: tick 0 is due at ``t0_ns`` (default: now). Resets counters."""
+        t0 = self._clock() if t0_ns is None else int(t0_ns)
+        self._start = t0
+        self._next = t0
+        self._index = 0
+        self.ticks = 0
+        self.overruns = 0
+        self.skipped = 0
+
+    def wait_next(self) -> TickInfo:
+        """Wait for the next deadline and return what happened.
+
+        The first call without a prior :meth:`start` anchors the schedule at "now" and returns
+        immediately (tick 0).
+        """
+        if self._next is None:
+            self.start()
+        assert self._next is not None
+        period = self._period
+        deadline = self._next
+        now = self._clock()
+        entered_late = now > deadline
+        if not entered_late:
+            now = self._sleep_until(deadline)
+        late = now - deadline
+        skipped = 0
+        if late >= period:
+            # Every deadline whose full period has elapsed is dropped; run the current one.
+            skipped = late // period
+            deadline += skipped * period
+            late -= skipped * period
+        overrun = entered_late and late > 0
+        index = self._index + skipped
+        self._index = index + 1
+        self._next = deadline + period
+        self.ticks += 1
+        self.skipped += skipped
+        self.overruns += skipped + (1 if overrun else 0)
+        return TickInfo(index, deadline, now, late, skipped, overrun)
+
+    def _sleep_until(self, deadline: int) -> int:
+        """Sleep (then spin) until ``clock() >= deadline``; return the clock reading, ns."""
+        clock = self._clock
+        spin = self._spin
+        now = clock()
+        while now < deadline:
+            remaining = deadline - now
+            if remaining > spin:
+                self._sleep((remaining - spin) * 1e-9)
+            # else: busy-wait; the clock is re-read below
+            now = clock()
+        return now
+
+
+_PCTS = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9))
+
+
+class LoopStats:
+    """Lateness and compute-time samples in preallocated ring buffers.
+
+    ``record`` does not allocate: it writes into two fixed numpy int64 buffers (the most recent
+    ``capacity`` samples are kept); the all-time maxima are tracked separately. ``summary`` (not
+    meant for the hot path) computes median / p99 / p99.9 / max in microseconds.
+
+    Args:
+        capacity: samples kept (default 60 000 = 10 min at 100 Hz).
+    """
+
+    def __init__(self, capacity: int = 60_000) -> None:
+        if int(capacity) <= 0:
+            raise ValueError(f"capacity must be > 0, got {capacity}")
+        self._cap = int(capacity)
+        self._lateness = np.zeros(self._cap, dtype=np.int64)
+        self._compute = np.zeros(self._cap, dtype=np.int64)
+        self._pos = 0
+        self.total = 0
+        self.max_lateness_ns = 0
+        self.max_compute_ns = 0
+
+    @property
+    def capacity(self) -> int:
+        """Number of samples kept."""
+        return self._cap
+
+    def __len__(self) -> int:
+        return min(self.total, self._cap)
+
+    def record(self, lateness_ns: int, compute_ns: int) -> None:
+        """Record one tick: wake-up lateness and compute time, nanoseconds."""
+        pos = self._pos
+        self._lateness[pos] = lateness_ns
+        self._compute[pos] = compute_ns
+        pos += 1
+        self._pos = 0 if pos == self._cap else pos
+        self.total += 1
+        if lateness_ns > self.max_lateness_ns:
+            self.max_lateness_ns = lateness_ns
+        if compute_ns > self.max_compute_ns:
+            self.max_compute_ns = compute_ns
+
+    def reset(self) -> None:
+        """Forget all samples (buffers are reused)."""
+        self._pos = 0
+        self.total = 0
+        self.max_lateness_ns = 0
+        self.max_compute_ns = 0
+
+    @staticmethod
+    def _pct_us(buf: np.ndarray, all_time_max_ns: int) -> dict[str, float]:
+        if buf.size == 0:
+            return {name: 0.0 for name, _ in _PCTS} | {"max": 0.0}
+        values = np.percentile(buf, [q for _, q in _PCTS])
+        out = {name: float(v) / 1e3 for (name, _), v in zip(_PCTS, values, strict=True)}
+        out["max"] = float(all_time_max_ns) / 1e3
+        return out
+
+    def lateness_us(self) -> dict[str, float]:
+        """Lateness percentiles (window) and all-time max, microseconds."""
+        return self._pct_us(self._lateness[: len(self)], self.max_lateness_ns)
+
+    def compute_us(self) -> dict[str, float]:
+        """Compute-time percentiles (window) and all-time max, microseconds."""
+        return self._pct_us(self._compute[: len(self)], self.max_compute_ns)
+
+    def summary(self) -> dict[str, object]:
+        """``{"samples": total, "lateness_us": {...}, "compute_us": {...}}``.
+
+        Each inner dict has keys ``median``, ``p99``, ``p99.9`` (over the kept window) and
+        ``max`` (all time), in microseconds.
+        """
+        return {
+            "samples": self.total,
+            "lateness_us": self.lateness_us(),
+            "compute_us": self.compute_us(),
+        }

@@ -1,5 +1,51 @@
+"""The ``stickslip`` command line: a thin click shell over the libraries.
+
+One module per command family; each imports its heavy dependencies inside the
+command so ``stickslip --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
 import click
 
-@click.group()
-def cli() -> None:
-    """stickslip."""
+from .common import Ctx, setup_logging
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--dbc", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="DBC file to use instead of the shipped dbc/stickslip.dbc.")
+@click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
+@click.version_option(package_name="stickslip")
+@click.pass_context
+def cli(ctx: click.Context, dbc: Path | None, verbose: int) -> None:
+    """Stick-slip traction control firmware for a six-wheel robot (Choi et al. 2007).
+
+    Controller, DBC codec, drive emulator, lockstep simulation, and the tools to
+    log, decode, monitor, tune, plot and benchmark it.
+    """
+    setup_logging(verbose)
+    ctx.obj = Ctx(dbc=dbc, verbose=verbose)
+
+
+# Command modules, each exposing COMMANDS (list of click commands/groups).
+_COMMAND_MODULES = ("cmd_sim", "cmd_bench", "cmd_run", "cmd_emulate", "cmd_log", "cmd_tune",
+                    "cmd_demo")
+
+
+def _register() -> None:
+    import importlib
+
+    for name in _COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(f"{__package__}.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.{name}":
+                raise
+            continue  # tests/test_cli.py requires every contract command to be present
+        for cmd in mod.COMMANDS:
+            cli.add_command(cmd)
+
+
+_register()

@@ -111,9 +111,9 @@ class FrameCodec:
             if sg.is_float:
                 r = f"int.from_bytes(_pf(v{i}), 'little')"
             elif sg.integer:
-                r = f"int(v{i})"
+                r = f"round(v{i})"  # as cantools: round, not truncate
             elif sg.offset == 0.0:
-                r = f"round(v{i} * {1.0 / sg.scale!r})"
+                r = f"round(v{i} / {sg.scale!r})"  # as cantools: divide by scale
             else:
                 r = f"round((v{i} - {sg.offset!r}) / {sg.scale!r})"
             parts.append(f"(({r}) & {sg.mask}) << {sg.start}")

@@ -1,0 +1,337 @@
+"""Opening a python-can bus under the project's transport rules (design.md "CAN transports").
+
+- ``socketcan`` (``can0`` on the robot, ``vcan0`` on a developer machine): refused with
+  :class:`BusUnavailable` when the kernel has no AF_CAN.
+- ``udp_multicast`` (cross-process on one machine): refused unless this process is inside a
+  private network namespace whose only interface is ``lo``. This is a safety rule: the frames
+  must never reach a real network. The namespace is made by ``unshare -n`` + ``ip link set lo
+  up`` + ``ip route add 224.0.0.0/4 dev lo`` (see ``stickslip_cli.netns``).
+- ``virtual``: in-process, passed through.
+- Other python-can interfaces (USB adapters etc.) are passed through.
+
+python-can's ``UdpMulticastBus`` hears its own frames (multicast loopback) and marks every
+received frame ``is_rx=True``; it also refuses ``receive_own_messages=True``. :func:`open_bus`
+therefore returns :class:`EchoFilteringUdpMulticastBus`, which tags what it sends and drops its
+own echo (or, with ``receive_own_messages=True``, delivers it with ``is_rx=False`` like
+socketcan does).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+from typing import Any
+
+import can
+from can.interfaces.udp_multicast import UdpMulticastBus
+
+__all__ = [
+    "DEFAULT_UDP_CHANNEL",
+    "DEFAULT_VIRTUAL_CHANNEL",
+    "BusUnavailable",
+    "EchoFilteringUdpMulticastBus",
+    "best_available",
+    "can_create_private_netns",
+    "in_private_netns",
+    "kernel_has_can",
+    "netns_status",
+    "open_bus",
+]
+
+log = logging.getLogger(__name__)
+
+#: IPv4 group inside 224.0.0.0/4 (the route the private namespace adds): "239.74.163.2".
+DEFAULT_UDP_CHANNEL: str = UdpMulticastBus.DEFAULT_GROUP_IPv4
+#: Channel name shared by in-process virtual buses.
+DEFAULT_VIRTUAL_CHANNEL = "stickslip"
+
+
+class BusUnavailable(can.CanInitializationError):
+    """The requested bus cannot (or must not) be opened here; ``str()`` is one line."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Environment probes
+
+
+def kernel_has_can() -> bool:
+    """True if a raw AF_CAN socket can be created (the kernel has SocketCAN)."""
+    af_can = getattr(socket, "AF_CAN", None)
+    if af_can is None:
+        return False
+    try:
+        s = socket.socket(af_can, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError:
+        return False
+    s.close()
+    return True
+
+
+def _interfaces(proc: str = "/proc") -> list[str]:
+    """Network interfaces of *this process's* namespace, from ``/proc/self/net/dev``.
+
+    (Not ``/sys/class/net``: sysfs shows the namespace it was mounted in, so after a plain
+    ``unshare -n`` it still lists the host's interfaces.)
+    """
+    with open(os.path.join(proc, "self", "net", "dev"), encoding="ascii") as f:
+        lines = f.read().splitlines()[2:]
+    return [line.split(":", 1)[0].strip() for line in lines if ":" in line]
+
+
+def _netns_ino(pid: str, proc: str = "/proc") -> int:
+    return os.stat(os.path.join(proc, pid, "ns", "net")).st_ino
+
+
+def _ppid(pid: str, proc: str = "/proc") -> str | None:
+    try:
+        with open(os.path.join(proc, pid, "status"), encoding="ascii") as f:
+            for line in f:
+                if line.startswith("PPid:"):
+                    ppid = line.split()[1]
+                    return None if ppid == "0" else ppid
+    except OSError:
+        return None
+    return None
+
+
+def netns_status(proc: str = "/proc") -> tuple[bool, str]:
+    """``(private, reason)``: is this process in a private, loopback-only network namespace?
+
+    Private means: the only interface is ``lo`` AND the namespace differs from PID 1's (if PID
+    1's is not readable, as in some sandboxes, from that of an ancestor process). Reads /proc
+    only; opens no socket.
+    """
+    try:
+        ifaces = _interfaces(proc)
+        own = _netns_ino("self", proc)
+    except OSError as exc:
+        return False, f"cannot inspect the network namespace: {exc}"
+    others = sorted(i for i in ifaces if i != "lo")
+    if others:
+        return False, f"the network namespace has non-loopback interfaces: {', '.join(others)}"
+    try:
+        if _netns_ino("1", proc) == own:
+            return False, "same network namespace as PID 1 (the machine's)"
+        return True, "private network namespace (differs from PID 1's), only lo"
+    except OSError:
+        pass
+    pid: str | None = _ppid("self", proc)
+    while pid is not None:
+        try:
+            if _netns_ino(pid, proc) != own:
+                return True, f"private network namespace (differs from ancestor PID {pid}), only lo"
+        except OSError:
+            pass
+        pid = _ppid(pid, proc)
+    return False, "cannot prove a private network namespace (PID 1 unreadable, no ancestor differs)"
+
+
+def in_private_netns() -> bool:
+    """True if this process is in a private network namespace whose only interface is ``lo``."""
+    return netns_status()[0]
+
+
+@functools.lru_cache(maxsize=1)
+def can_create_private_netns() -> bool:
+    """True if ``unshare -n`` (root) or ``unshare -rn`` (user namespaces) works and ``ip`` exists.
+
+    Runs ``unshare ... true`` once (cached); that creates and discards an empty namespace and
+    sends nothing.
+    """
+    unshare, ip = shutil.which("unshare"), shutil.which("ip")
+    if not unshare or not ip:
+        return False
+    flags = "-n" if os.geteuid() == 0 else "-rn"
+    try:
+        r = subprocess.run([unshare, flags, "--", "true"], capture_output=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return r.returncode == 0
+
+
+def _has_iface(name: str) -> bool:
+    try:
+        return name in _interfaces()
+    except OSError:
+        return False
+
+
+def best_available(*, consider_netns_creation: bool = True) -> tuple[str, str, str]:
+    """Pick ``(interface, channel, reason)`` for a cross-process bus on this machine.
+
+    ``socketcan``/``vcan0`` if the kernel has CAN and vcan0 exists; else ``udp_multicast`` if
+    inside a private namespace, or if one can be created (then the reason says the caller must
+    re-exec under one first, e.g. ``stickslip_cli.netns.enter_private_netns_cmd``; opening it
+    before that is refused); else ``virtual`` (in-process only).
+    """
+    has_can = kernel_has_can()
+    if has_can and _has_iface("vcan0"):
+        return "socketcan", "vcan0", "kernel has AF_CAN and vcan0 exists"
+    why_not_can = "vcan0 does not exist" if has_can else "the kernel has no AF_CAN"
+    private, why = netns_status()
+    if private:
+        return "udp_multicast", DEFAULT_UDP_CHANNEL, f"{why_not_can}; {why}"
+    if consider_netns_creation and can_create_private_netns():
+        return (
+            "udp_multicast",
+            DEFAULT_UDP_CHANNEL,
+            f"{why_not_can}; a private network namespace can be created: re-exec under "
+            "`unshare -n` (stickslip_cli.netns.enter_private_netns_cmd) before opening",
+        )
+    return "virtual", DEFAULT_VIRTUAL_CHANNEL, f"{why_not_can}; {why}; in-process bus only"
+
+
+# ---------------------------------------------------------------------------------------------
+# udp_multicast with own-echo filtering
+
+
+class EchoFilteringUdpMulticastBus(UdpMulticastBus):
+    """``UdpMulticastBus`` that recognises its own frames coming back.
+
+    On send, the frame's ``channel`` field (which python-can serialises with the frame) is set to
+    a per-bus sender tag for the duration of the call and restored afterwards. A received frame
+    carrying this bus's tag is its own echo: dropped (counted in ``own_echoes``), or delivered
+    with ``is_rx=False`` if ``receive_own_messages`` is True. Every delivered frame's ``channel``
+    is the multicast group. Frames from plain python-can udp_multicast buses are delivered.
+
+    Timestamps of received frames are kernel receive times (SO_TIMESTAMPNS, CLOCK_REALTIME, s);
+    the sender's ``timestamp`` is not carried.
+    """
+
+    def __init__(
+        self,
+        channel: str = DEFAULT_UDP_CHANNEL,
+        port: int = 43113,
+        hop_limit: int = 1,
+        receive_own_messages: bool = False,
+        fd: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(channel, port=port, hop_limit=hop_limit, fd=fd, **kwargs)
+        self._group = channel
+        self._own = bool(receive_own_messages)
+        self.sender_tag = f"stickslip:{os.getpid()}:{secrets.token_hex(4)}"
+        self.own_echoes = 0
+        self.channel_info = f"udp_multicast {channel}:{port}"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        saved = msg.channel
+        msg.channel = self.sender_tag
+        try:
+            super().send(msg, timeout)
+        finally:
+            msg.channel = saved
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg, filtered = super()._recv_internal(timeout)
+        if msg is None:
+            return None, filtered
+        own = msg.channel == self.sender_tag
+        msg.channel = self._group
+        if own:
+            self.own_echoes += 1
+            if not self._own:
+                return None, False
+            msg.is_rx = False
+        return msg, filtered
+
+
+# ---------------------------------------------------------------------------------------------
+# open_bus
+
+
+def open_bus(
+    interface: str | None,
+    channel: str | None,
+    *,
+    receive_own_messages: bool = False,
+    **kwargs: Any,
+) -> can.BusABC:
+    """Open a python-can bus, enforcing the transport rules above.
+
+    Args:
+        interface: python-can interface name; None = interface, channel and options from
+            python-can's configuration (``CAN_INTERFACE``, ``~/.canrc``...), which is then
+            subject to the same rules.
+        channel: channel (``"vcan0"``, a multicast group such as ``"239.74.163.2"``, a virtual
+            channel name); None = the interface's default (:data:`DEFAULT_UDP_CHANNEL` for
+            udp_multicast, :data:`DEFAULT_VIRTUAL_CHANNEL` for virtual).
+        receive_own_messages: deliver frames this bus sent (``is_rx=False``).
+        **kwargs: passed to the interface (e.g. ``port`` for udp_multicast, ``fd``).
+
+    Raises:
+        BusUnavailable: one-line reason (no AF_CAN, not in a private namespace, device missing).
+    """
+    cfg: dict[str, Any] = dict(kwargs)
+    if interface is not None:
+        cfg["interface"] = interface
+    if channel is not None:
+        cfg["channel"] = channel
+    if interface is None:
+        try:
+            cfg = dict(can.util.load_config(config=cfg))
+        except (ValueError, can.CanInterfaceNotImplementedError) as exc:
+            raise BusUnavailable(f"no CAN interface configured: {exc}") from None
+    iface = str(cfg.pop("interface")).lower()
+    chan = cfg.pop("channel", None)
+    cfg.pop("receive_own_messages", None)
+
+    if iface == "socketcan":
+        if not kernel_has_can():
+            raise BusUnavailable(
+                f"socketcan {chan or ''}: this kernel has no CAN support "
+                "(AF_CAN socket creation fails); use udp_multicast in a private netns or virtual"
+            )
+        try:
+            return can.Bus(
+                interface="socketcan",
+                channel=chan,
+                receive_own_messages=receive_own_messages,
+                ignore_config=True,
+                **cfg,
+            )
+        except (OSError, can.CanError) as exc:
+            raise BusUnavailable(f"socketcan {chan}: cannot open: {exc}") from None
+
+    if iface == "udp_multicast":
+        chan = chan or DEFAULT_UDP_CHANNEL
+        private, why = netns_status()
+        if not private:
+            raise BusUnavailable(
+                f"udp_multicast refused: {why}; run inside a private network namespace "
+                "(unshare -n, lo up, route 224.0.0.0/4 dev lo), see stickslip_cli.netns"
+            )
+        try:
+            return EchoFilteringUdpMulticastBus(
+                str(chan), receive_own_messages=receive_own_messages, **cfg
+            )
+        except (OSError, can.CanError) as exc:
+            raise BusUnavailable(
+                f"udp_multicast {chan}: cannot open ({exc}); is lo up and "
+                "`ip route add 224.0.0.0/4 dev lo` done?"
+            ) from None
+
+    if iface == "virtual":
+        return can.Bus(
+            interface="virtual",
+            channel=chan or DEFAULT_VIRTUAL_CHANNEL,
+            receive_own_messages=receive_own_messages,
+            ignore_config=True,
+            **cfg,
+        )
+
+    try:
+        return can.Bus(
+            interface=iface,
+            channel=chan,
+            receive_own_messages=receive_own_messages,
+            ignore_config=True,
+            **cfg,
+        )
+    except (OSError, can.CanError) as exc:
+        raise BusUnavailable(f"{iface} {chan}: cannot open: {exc}") from None

@@ -1,0 +1,64 @@
+"""Per-tick trace CSV (design contract): one row per wheel per tick.
+
+Columns: ``t`` [s], ``wheel`` (1..6), ``omega`` [rad/s, as the controller saw
+it], ``alpha_hat`` [rad/s^2], ``state`` (2/3 for traction wheels, empty for PID
+wheels), ``torque`` [Nm commanded that tick]. Simulated traces add plant truth:
+``slip_velocity`` [m/s], ``traction`` [N], ``normal_force`` [N], ``mu_s_n`` and
+``mu_k_n`` [N]. Floats are written with 9 significant digits, so the same run
+gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+CONTROLLER_COLUMNS = ("t", "wheel", "omega", "alpha_hat", "state", "torque")
+PLANT_COLUMNS = ("slip_velocity", "traction", "normal_force", "mu_s_n", "mu_k_n")
+SIM_COLUMNS = CONTROLLER_COLUMNS + PLANT_COLUMNS
+
+
+def _fmt(v: object) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.9g}"
+    return str(v)
+
+
+def write_trace(path: str | Path, columns: Sequence[str], rows: Iterable[Sequence[object]]) -> int:
+    """Write a trace CSV atomically (temp file then rename); returns the row count.
+
+    A ``state`` of 0 or None is written empty (a PID wheel has no ramp state).
+    """
+    path = Path(path)
+    si = columns.index("state") if "state" in columns else -1
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    n = 0
+    for r in rows:
+        cells = [_fmt(v) for v in r]
+        if si >= 0 and cells[si] in ("0", "None"):
+            cells[si] = ""
+        w.writerow(cells)
+        n += 1
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(buf.getvalue())
+    os.replace(tmp, path)
+    return n
+
+
+def read_trace(path: str | Path) -> dict[str, list[str]]:
+    """Read a trace CSV into columns of strings (convert as needed)."""
+    with open(path, newline="") as f:
+        r = csv.reader(f)
+        header = next(r)
+        cols: dict[str, list[str]] = {h: [] for h in header}
+        for row in r:
+            for h, v in zip(header, row, strict=True):
+                cols[h].append(v)
+    return cols

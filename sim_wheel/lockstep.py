@@ -1,0 +1,192 @@
+"""Lockstep runner: firmware controller + drive emulation + plant on a simulated clock.
+
+Nothing sleeps. Each 10 ms tick does exactly what the real-time system does,
+with frames still encoded and decoded through the DBC on an in-process
+python-can bus (:mod:`stickslip_sim.lockstep_bus`):
+
+1. the controller node sends SYNC (sim time t_k);
+2. the emulator samples every drive at SYNC (applying the command it received
+   during the previous tick: one-tick synchronous delay) and answers feedback;
+3. the controller decodes the feedback, steps its controllers, sends torque
+   commands, telemetry and status;
+4. the emulator takes the commands as pending; the plants advance one period.
+
+The trace row of tick k pairs the controller's view with the plant truth at
+the SYNC sample t_k.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.shell.frames import CanAdapter
+from stickslip_fw.shell.node import ControllerNode, WheelSetup
+from stickslip_fw.shell.trace import SIM_COLUMNS
+
+from .drive import DriveModel
+from .emulator import DriveEmulatorNode
+from .friction import FrictionParams
+from .lockstep_bus import LockstepChannel
+from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
+
+BodyKind = Literal["blocked", "vehicle"]
+
+
+class SimClock:
+    """Simulated time [s], advanced in integer ticks so it never drifts."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.tick = 0
+
+    def __call__(self) -> float:
+        return self.tick * self.period
+
+
+@dataclass(frozen=True)
+class WheelScenario:
+    """The single-wheel plant of Sect. 4.1 and how long to run it."""
+
+    wheel: WheelParams = field(default_factory=WheelParams)
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    normal: NormalForce = field(default_factory=NormalForce)
+    body: BodyKind = "blocked"  # "blocked": eq. 1 alone (slip speed = r w); "vehicle": quarter car
+    vehicle: QuarterVehicle = field(default_factory=lambda: QuarterVehicle(f_load=20.0, c_load=400.0))
+    duration: float = 20.0  # [s]
+    period: float = 0.01  # [s] controller tick
+    plant_dt: float = 0.001  # [s] dynamics step (Table 2)
+
+    def plant(self) -> WheelPlant:
+        body = BlockedWheel() if self.body == "blocked" else self.vehicle
+        return WheelPlant(self.wheel, self.friction, self.normal, body)
+
+
+@dataclass
+class WheelMetrics:
+    """Figures of merit of one wheel over a run (plant truth)."""
+
+    slip_distance: float  # [m] integral |v_slip| dt
+    contact_work: float  # [J] dissipated at the contact, integral T v_slip dt
+    work_in: float  # [J] drive work, integral tau w dt
+    distance: float  # [m] body travel (0 for a blocked wheel)
+    wheel_arc: float  # [m] r * theta
+    time_in_band: float  # [s] ticks with mu_k N <= T <= mu_s N, times the period
+    band_fraction: float  # time_in_band / duration
+    mean_traction: float  # [N]
+    mean_mu_s_n: float  # [N]
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class LockstepResult:
+    rows: list[tuple[object, ...]]
+    columns: tuple[str, ...]
+    metrics: dict[int, WheelMetrics]
+    ticks: int
+    frames: int
+    dropped: int
+
+
+class LockstepRunner:
+    """Run a ControllerNode against DriveModels in lockstep."""
+
+    def __init__(
+        self,
+        setups: Sequence[WheelSetup],
+        drives: dict[int, DriveModel],
+        period: float = 0.01,
+        adapter: CanAdapter | None = None,
+    ) -> None:
+        self.adapter = adapter if adapter is not None else CanAdapter()
+        self.clock = SimClock(period)
+        self.channel = LockstepChannel(self.clock)
+        self.ctrl_bus = self.channel.bus()
+        self.drive_bus = self.channel.bus()
+        self.node = ControllerNode(setups, self.adapter, period)
+        self.emu = DriveEmulatorNode(drives, self.adapter)
+        self.drives = drives
+        self.period = period
+        self.rows: list[tuple[object, ...]] = []
+        self._band = dict.fromkeys(drives, 0)
+        self._sum_t = dict.fromkeys(drives, 0.0)
+        self._sum_mus = dict.fromkeys(drives, 0.0)
+
+    def tick(self) -> None:
+        """One controller period."""
+        t = self.clock()
+        node, emu, cb, db = self.node, self.emu, self.ctrl_bus, self.drive_bus
+        cb.send(node.start_tick(t))
+        for m in db.drain():
+            for r in emu.handle(m, t):
+                db.send(r)
+        for r in emu.heartbeats(t):
+            db.send(r)
+        for m in cb.drain():
+            for r in node.handle(m):
+                cb.send(r)
+        for m in node.finish_tick(t):
+            cb.send(m)
+        for m in db.drain():
+            emu.handle(m, t)
+        rows = self.rows
+        for rec in node.records():
+            s = self.drives[rec.node].plant_state
+            rows.append((t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
+                         s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n))
+            if s.mu_k_n <= s.traction <= s.mu_s_n:
+                self._band[rec.node] += 1
+            self._sum_t[rec.node] += s.traction
+            self._sum_mus[rec.node] += s.mu_s_n
+        emu.advance(self.period)
+        self.clock.tick += 1
+
+    def run(self, duration: float, progress: Callable[[int, int], None] | None = None) -> LockstepResult:
+        """Run ``duration`` [s] of ticks; ``progress(done, total)`` every 100 ticks."""
+        total = round(duration / self.period)
+        for k in range(total):
+            self.tick()
+            if progress is not None and (k % 100 == 99 or k == total - 1):
+                progress(k + 1, total)
+        return self.result()
+
+    def result(self) -> LockstepResult:
+        ticks = self.clock.tick
+        metrics = {}
+        for n, d in self.drives.items():
+            s = d.plant_state
+            band = self._band[n] * self.period
+            dur = max(ticks * self.period, 1e-12)
+            metrics[n] = WheelMetrics(
+                slip_distance=s.slip_distance, contact_work=s.contact_loss, work_in=s.work_in,
+                distance=s.x, wheel_arc=d.plant.params.r * s.theta, time_in_band=band,
+                band_fraction=band / dur, mean_traction=self._sum_t[n] / max(ticks, 1),
+                mean_mu_s_n=self._sum_mus[n] / max(ticks, 1),
+            )
+        self.ctrl_bus.shutdown()
+        self.drive_bus.shutdown()
+        return LockstepResult(self.rows, SIM_COLUMNS, metrics, ticks, self.channel.frames,
+                              self.node.dropped)
+
+
+def run_wheel(
+    controller: Literal["traction", "velocity"] = "traction",
+    scenario: WheelScenario | None = None,
+    traction: TractionParams | None = None,
+    pid: PIDParams | None = None,
+    node: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+) -> LockstepResult:
+    """Lockstep run of one wheel (drive ``node``) on the single-wheel plant."""
+    scn = scenario if scenario is not None else WheelScenario()
+    setup = WheelSetup(
+        node, controller,
+        traction if traction is not None else TractionParams(period=scn.period),
+        pid if pid is not None else PIDParams(period=scn.period, radius=scn.wheel.r),
+    )
+    drive = DriveModel(scn.plant(), plant_dt=scn.plant_dt)
+    return LockstepRunner([setup], {node: drive}, scn.period).run(scn.duration, progress)

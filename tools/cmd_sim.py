@@ -1,0 +1,273 @@
+"""``stickslip sim ...`` and ``stickslip compare ...``: lockstep single-wheel runs."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .common import Progress, domain_errors, echo_json, out_path_option
+
+CONTROLLERS = ("traction", "velocity")
+
+
+def _scenario_options(fn: Any) -> Any:
+    """Options describing the single-wheel plant (Sect. 4.1 defaults)."""
+    opts = [
+        click.option("--duration", type=click.FloatRange(min=0.01), default=20.0, show_default=True,
+                     help="Simulated time [s]."),
+        click.option("--body", type=click.Choice(["blocked", "vehicle"]), default="blocked",
+                     show_default=True,
+                     help="blocked: eq. 1 alone, slip speed = r*omega (the paper's single wheel); "
+                          "vehicle: a quarter-vehicle mass with a resisting load."),
+        click.option("--inertia", "-J", "J", type=float, default=None,
+                     help="Wheel inertia J [kg m^2] (default 0.06, documented in docs/plant.md)."),
+        click.option("--n0", type=float, default=None, help="Mean normal force N0 [N] (default 100)."),
+        click.option("--n-amp", type=float, default=None,
+                     help="Normal force amplitude [N] (default 50; 0 = constant)."),
+        click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
+        click.option("--mu-k", type=float, default=None, help="Kinetic friction coefficient (0.5)."),
+        click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
+                     default=None,
+                     help="TOML file with [traction] and/or [velocity] tables of controller "
+                          "parameters (same keys as the daemon config)."),
+        click.option("--switch", type=click.Choice(["literal", "immediate"]), default=None,
+                     help="Ramp switch timing: literal eqs. 14-16 (default) or the "
+                          "no-delay variant."),
+    ]
+    for o in reversed(opts):
+        fn = o(fn)
+    return fn
+
+
+def _build(duration: float, body: str, J: float | None, n0: float | None, n_amp: float | None,
+           mu_s: float | None, mu_k: float | None, params_file: str | None,
+           switch: str | None) -> tuple[Any, Any, Any]:
+    """(WheelScenario, TractionParams, PIDParams) from the CLI options, validated."""
+    from dataclasses import replace
+
+    from stickslip_fw.core.params import PIDParams, TractionParams, replace_validated
+    from stickslip_sim.friction import FrictionParams
+    from stickslip_sim.lockstep import WheelScenario
+    from stickslip_sim.wheel import NormalForce, WheelParams
+
+    scn = WheelScenario(duration=duration, body=body)  # type: ignore[arg-type]
+    if J is not None:
+        scn = replace(scn, wheel=replace_validated(WheelParams(), J=J))
+    nf = {k: v for k, v in (("N0", n0), ("amplitude", n_amp)) if v is not None}
+    if nf:
+        scn = replace(scn, normal=replace(NormalForce(), **nf))
+    fr = {k: v for k, v in (("mu_s", mu_s), ("mu_k", mu_k)) if v is not None}
+    if fr:
+        scn = replace(scn, friction=replace(FrictionParams(), **fr))
+    tp, pp = TractionParams(period=scn.period), PIDParams(period=scn.period, radius=scn.wheel.r)
+    if params_file is not None:
+        tp, pp = _load_params(Path(params_file), tp, pp)
+    if switch is not None:
+        tp = replace_validated(tp, switch=switch)
+    return scn, tp, pp
+
+
+def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
+    """Read [traction]/[velocity] tables from a TOML file; errors name file and key."""
+    import tomllib
+
+    from stickslip_fw.core.params import ParameterError, replace_validated
+
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise click.ClickException(f"{path}: not valid TOML: {exc}") from exc
+    unknown = set(data) - {"traction", "velocity"}
+    if unknown:
+        raise click.ClickException(f"{path}: unknown table(s) {sorted(unknown)}; "
+                                   "expected [traction] and/or [velocity]")
+    try:
+        if "traction" in data:
+            tp = replace_validated(tp, **data["traction"])
+        if "velocity" in data:
+            pp = replace_validated(pp, **data["velocity"])
+    except ParameterError as exc:
+        raise click.ClickException(f"{path}: {exc}") from exc
+    except TypeError as exc:
+        raise click.ClickException(f"{path}: {exc}") from exc
+    return tp, pp
+
+
+def _metrics_table(results: dict[str, Any]) -> str:
+    rows = [
+        ("slip distance", "m", "slip_distance", "{:.4f}"),
+        ("dissipated work at contact", "J", "contact_work", "{:.3f}"),
+        ("drive work in", "J", "work_in", "{:.3f}"),
+        ("distance travelled (body)", "m", "distance", "{:.4f}"),
+        ("wheel arc r*theta", "m", "wheel_arc", "{:.4f}"),
+        ("time in [mu_k N, mu_s N]", "s", "time_in_band", "{:.2f}"),
+        ("  fraction of run", "", "band_fraction", "{:.1%}"),
+        ("mean traction", "N", "mean_traction", "{:.2f}"),
+        ("mean mu_s N", "N", "mean_mu_s_n", "{:.2f}"),
+    ]
+    names = list(results)
+    w0 = max(len(r[0]) + len(r[1]) + 3 for r in rows)
+    lines = [f"{'':{w0}}" + "".join(f"{n:>14}" for n in names)]
+    for label, unit, key, fmt in rows:
+        head = f"{label} [{unit}]" if unit else label
+        lines.append(f"{head:{w0}}" + "".join(f"{fmt.format(results[n][key]):>14}" for n in names))
+    if len(names) == 2 and results[names[0]]["slip_distance"] > 0:
+        a, b = results[names[0]], results[names[1]]
+        for label, key in (("slip distance", "slip_distance"), ("contact work", "contact_work")):
+            if a[key] > 0:
+                lines.append(f"{names[1]} vs {names[0]}, {label}: {100 * (b[key] / a[key] - 1):+.1f} %")
+    return "\n".join(lines)
+
+
+@click.group()
+def sim() -> None:
+    """Lockstep simulations (simulated clock, frames through the DBC on an in-process bus)."""
+
+
+@sim.command("wheel")
+@click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True,
+              help="traction: the stick-slip controller; velocity: PID at 60 mm/s.")
+@_scenario_options
+@out_path_option("Write the per-tick trace CSV (design contract columns + plant truth).")
+@out_path_option("Write a PNG of traction vs mu_s N / mu_k N, slip speed, torque, state.",
+                 name="--plot")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@domain_errors
+def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: bool,
+              **kw: Any) -> None:
+    """One wheel on the single-wheel plant of section 4.1 (eq. 1, Fig. 6 friction)."""
+    from stickslip_fw.shell.trace import write_trace
+    from stickslip_sim.lockstep import run_wheel
+
+    scn, tp, pp = _build(**kw)
+    t0 = time.perf_counter()
+    res = run_wheel(controller, scn, tp, pp, progress=Progress(f"sim {controller}"))  # type: ignore[arg-type]
+    wall = time.perf_counter() - t0
+    m = next(iter(res.metrics.values())).as_dict()
+    if out is not None:
+        write_trace(out, res.columns, res.rows)
+    if plot is not None:
+        from .figures import plot_wheel_trace
+
+        plot_wheel_trace(res.rows, res.columns, plot, title=f"{controller} control, J={scn.wheel.J}")
+    summary = {"controller": controller, "duration_s": scn.duration, "ticks": res.ticks,
+               "wall_s": round(wall, 3), "x_real_time": round(scn.duration / wall, 1), **m}
+    if as_json:
+        echo_json(summary)
+    else:
+        click.echo(_metrics_table({controller: m}))
+        click.echo(f"{res.ticks} ticks in {wall:.2f} s wall ({scn.duration / wall:.0f}x real time)"
+                   + (f"; trace {out}" if out else "") + (f"; plot {plot}" if plot else ""))
+
+
+def run_compare(**kw: Any) -> dict[str, dict[str, float]]:
+    """Velocity vs traction control on the same plant: metrics by controller."""
+    from stickslip_sim.lockstep import run_wheel
+
+    scn, tp, pp = _build(**kw)
+    return {c: next(iter(run_wheel(c, scn, tp, pp).metrics.values())).as_dict()  # type: ignore[arg-type]
+            for c in ("velocity", "traction")}
+
+
+@click.group()
+def compare() -> None:
+    """Velocity control vs traction control, side by side."""
+
+
+@compare.command("wheel")
+@_scenario_options
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@domain_errors
+def compare_wheel(as_json: bool, **kw: Any) -> None:
+    """Slip distance, contact work, distance and time within [mu_k N, mu_s N]."""
+    res = run_compare(**kw)
+    if as_json:
+        click.echo(json.dumps(res, indent=2))
+    else:
+        click.echo(_metrics_table(res))
+
+
+@sim.command("fig7")
+@_scenario_options
+@out_path_option("PNG to write.", name="--plot")
+@domain_errors
+def sim_fig7(plot: Path | None, **kw: Any) -> None:
+    """Paper Figure 7: traction vs mu_s N(t) and mu_k N(t), and slip speed."""
+    from stickslip_sim.lockstep import run_wheel
+
+    from .figures import plot_fig7
+
+    scn, tp, pp = _build(**kw)
+    res = {c: run_wheel(c, scn, tp, pp) for c in ("traction", "velocity")}  # type: ignore[arg-type]
+    path = plot or Path("fig7.png")
+    plot_fig7(res, path, J=scn.wheel.J)
+    m = {c: r.metrics[next(iter(r.metrics))] for c, r in res.items()}
+    click.echo(f"wrote {path}; traction control keeps T in [mu_k N, mu_s N] "
+               f"{m['traction'].band_fraction:.0%} of the time "
+               f"(velocity control: {m['velocity'].band_fraction:.0%})")
+
+
+@sim.command("fig8")
+@_scenario_options
+@click.option("--grid", type=click.IntRange(2, 30), default=8, show_default=True,
+              help="Grid points per friction axis (mu from 0.2 to 0.9).")
+@out_path_option("PNG to write.", name="--plot")
+@out_path_option("Also write the grid as JSON.", name="--json-out")
+@domain_errors
+def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> None:
+    """Paper Figure 8: slip distance over a (mu_s, mu_k) grid at constant N = 100 N."""
+    from .figures import fig8_grid, plot_fig8
+
+    kw = {**kw, "n_amp": 0.0 if kw.get("n_amp") is None else kw["n_amp"]}
+    if kw.get("duration") == 20.0:
+        kw["duration"] = 10.0
+    scn, tp, pp = _build(**kw)
+    data = fig8_grid(scn, tp, grid, progress=Progress("fig8 grid"))
+    path = plot or Path("fig8.png")
+    plot_fig8(data, path)
+    if json_out is not None:
+        json_out.write_text(json.dumps(data, indent=1))
+    click.echo(f"wrote {path}: slip distance over mu_s x mu_k ({grid}x{grid} runs of "
+               f"{scn.duration:g} s)")
+
+
+@sim.command("jsweep")
+@_scenario_options
+@click.option("--values", default="0.01,0.02,0.06,0.1,0.2", show_default=True,
+              help="Comma-separated J values [kg m^2].")
+@out_path_option("PNG to write.", name="--plot")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@domain_errors
+def sim_jsweep(values: str, plot: Path | None, as_json: bool, **kw: Any) -> None:
+    """How the comparison depends on the wheel inertia J."""
+    from .figures import plot_jsweep
+
+    try:
+        js = [float(v) for v in values.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"not a list of numbers: {values!r}", param_hint="--values") from None
+    out = {}
+    prog = Progress("J sweep")
+    for i, J in enumerate(js):
+        out[J] = run_compare(**{**kw, "J": J})
+        prog(i + 1, len(js))
+    if plot is not None:
+        plot_jsweep(out, plot)
+    if as_json:
+        echo_json({str(k): v for k, v in out.items()})
+        return
+    click.echo(f"{'J [kg m^2]':>11} {'slip vel [m]':>13} {'slip trac [m]':>14} {'change':>8} "
+               f"{'work vel [J]':>13} {'work trac [J]':>14} {'band trac':>10}")
+    for J, r in out.items():
+        v, t = r["velocity"], r["traction"]
+        ch = 100 * (t["slip_distance"] / v["slip_distance"] - 1) if v["slip_distance"] else 0.0
+        click.echo(f"{J:>11g} {v['slip_distance']:>13.4f} {t['slip_distance']:>14.4f} {ch:>+7.1f}% "
+                   f"{v['contact_work']:>13.3f} {t['contact_work']:>14.3f} "
+                   f"{t['band_fraction']:>10.1%}")
+
+
+COMMANDS = [sim, compare]

@@ -15,6 +15,7 @@ import pytest
 from stickslip_sim.friction import FrictionParams, mu
 from stickslip_sim.wheel import (
     BlockedWheel,
+    make_stage_solver,
     NormalForce,
     QuarterVehicle,
     WheelParams,
@@ -107,7 +108,11 @@ BODIES = {
 }
 
 
-@pytest.fixture(scope="module", params=[(b, j) for b in BODIES for j in (0.005, 0.06, 0.2)])
+@pytest.fixture(
+    scope="module",
+    params=[(b, j) for b in BODIES for j in (0.005, 0.06, 0.2)],
+    ids=lambda p: f"{p[0]}-J{p[1]}",
+)
 def sawtooth_run(request: pytest.FixtureRequest) -> Run:
     body, j = request.param
     plant = WheelPlant(WheelParams(J=j), FRICTION, NormalForce(), BODIES[body])
@@ -415,3 +420,75 @@ def test_plant_rejects_wrong_types() -> None:
         WheelPlant(body=WheelParams())  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="normal_force"):
         WheelPlant(normal_force=100.0)  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------ the stage equation
+
+
+def _roots(a: float, c: float, p: FrictionParams) -> list[float]:
+    """All roots of s + c mu(s) = a by a sign scan + bisection (slow, independent).
+
+    Every root lies in [a - c max|mu|, a + c max|mu|] because s = a - c mu(s).
+    """
+
+    def g(s: float) -> float:
+        return s + c * mu(s, p) - a
+
+    span = c * max(p.mu_s, p.mu_k) + 1e-9
+    lo, hi = a - span, a + span
+    xs = [lo + (hi - lo) * i / 8000 for i in range(8001)]
+    gs = [g(x) for x in xs]
+    out = []
+    for i in range(8000):
+        x0, x1, g0 = xs[i], xs[i + 1], gs[i]
+        if g0 == 0.0:
+            out.append(x0)
+        elif g0 * gs[i + 1] < 0.0:
+            for _ in range(60):
+                xm = 0.5 * (x0 + x1)
+                if g(x0) * g(xm) <= 0.0:
+                    x1 = xm
+                else:
+                    x0 = xm
+            out.append(0.5 * (x0 + x1))
+    return out
+
+
+@pytest.mark.parametrize(
+    "p", [FRICTION, FrictionParams(mu_s=0.4, mu_k=0.9)], ids=["default", "rising"]
+)
+def test_stage_solver_unique_root(p: FrictionParams) -> None:
+    solve = make_stage_solver(p)
+    for c in (0.0, 1e-4, 0.01, 0.04):
+        for a in (-0.5, -0.03, -0.02, -0.011, -0.004, -1e-6, 0.0, 2e-7, 0.003, 0.0123, 0.027, 1.0):
+            s, m = solve(a, c, 0.0)
+            assert m == pytest.approx(mu(s, p), abs=1e-15)
+            assert s + c * m == pytest.approx(a, abs=1e-15 + 1e-13 * abs(a))
+            if c <= 0.04 and abs(a) < 0.1:
+                roots = _roots(a, c, p)
+                assert len(roots) == 1
+                assert s == pytest.approx(roots[0], abs=1e-9)
+
+
+def test_stage_solver_fold_keeps_the_previous_branch() -> None:
+    # mu_s = 1, mu_k = 0.2: with c = 0.05 the stage equation has three roots for some a;
+    # a sticking wheel takes the low root, a sliding one the high root.
+    p = FrictionParams(mu_s=1.0, mu_k=0.2)
+    solve = make_stage_solver(p)
+    c = 0.05
+    folded = 0
+    for i in range(1, 100):
+        a = 0.03 + i * 0.0004  # 0.0304 .. 0.0696
+        roots = _roots(a, c, p)
+        low, mu_low = solve(a, c, 0.001)  # previous: stuck
+        high, mu_high = solve(a, c, 0.5)  # previous: sliding
+        for s, m in ((low, mu_low), (high, mu_high)):
+            assert s + c * m == pytest.approx(a, abs=1e-14)
+        assert low == pytest.approx(min(roots), abs=1e-9)
+        assert high == pytest.approx(max(roots), abs=1e-9)
+        if len(roots) == 3:
+            folded += 1
+            assert high > low
+            assert solve(-a, c, -0.001)[0] == pytest.approx(-low, abs=1e-15)
+            assert solve(a, c, -0.5)[0] == pytest.approx(low, abs=1e-15)  # other direction
+    assert folded > 10

@@ -80,7 +80,7 @@ class TractionParams:
             )
         if self.tau_min >= self.tau_max:
             raise ParameterError("tau_min", f"must be < tau_max ({self.tau_max}), got {self.tau_min}")
-        if self.direction not in (1, -1) or isinstance(self.direction, bool):
+        if type(self.direction) is not int or self.direction not in (1, -1):
             raise ParameterError("direction", f"must be +1 or -1, got {self.direction!r}")
         try:
             object.__setattr__(self, "switch", SwitchTiming(self.switch))

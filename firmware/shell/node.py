@@ -100,10 +100,13 @@ class RateLimitedLog:
 
 
 class _Wheel:
-    __slots__ = ("bad_frame", "ctl", "enc", "feedback", "last_torque", "rec", "setup", "stale_ticks")
+    __slots__ = ("bad_frame", "ctl", "enc", "feedback", "last_torque", "rec", "setup",
+                 "stale_limit_ticks", "stale_ticks")
 
-    def __init__(self, setup: WheelSetup, counts_per_rev: int) -> None:
+    def __init__(self, setup: WheelSetup, counts_per_rev: int, period: float) -> None:
         self.setup = setup
+        # stale for longer than stale_limit = more than this many ticks without feedback
+        self.stale_limit_ticks = math.floor(setup.stale_limit / period + 1e-9)
         self.enc = EncoderTracker(counts_per_rev)
         self.ctl: TractionController | PIDVelocityController
         if setup.kind == "traction":
@@ -140,13 +143,14 @@ class ControllerNode:
         for n in nodes:
             if n not in self.adapter.feedback:
                 raise ValueError(f"wheels: node {n} has no frames in the DBC")
-        self.wheels = {w.node: _Wheel(w, counts_per_rev) for w in wheels}
+        self.wheels = {w.node: _Wheel(w, counts_per_rev, period) for w in wheels}
         self._wheel_list = list(self.wheels.values())
         self.counter = 0  # SYNC counter of the current tick
         self.tick = -1
         self.dropped_malformed = 0
         self.dropped_unknown = 0
         self.late_feedback = 0
+        self.error_frames = 0
         self.tune_requests = 0
         self.lateness_us = 0
         self.compute_us = 0
@@ -167,8 +171,8 @@ class ControllerNode:
 
     @property
     def dropped(self) -> int:
-        """Malformed + unknown frames dropped so far."""
-        return self.dropped_malformed + self.dropped_unknown
+        """Malformed + unknown + error frames dropped so far."""
+        return self.dropped_malformed + self.dropped_unknown + self.error_frames
 
     # -- the tick ------------------------------------------------------------
     def start_tick(self, timestamp: float = 0.0) -> can.Message:
@@ -183,6 +187,14 @@ class ControllerNode:
     def handle(self, msg: can.Message) -> list[can.Message]:
         """Take one received message; returns any replies (tuning responses)."""
         fid = msg.arbitration_id
+        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            # none of our frames is extended or remote; error frames are bus events
+            if msg.is_error_frame:
+                self.error_frames += 1
+            else:
+                self.dropped_unknown += 1
+            self._log.warn("odd", self.tick, f"dropped {'error' if msg.is_error_frame else 'extended/remote'} frame 0x{fid:X}")
+            return []
         node = self._fb_ids.get(fid)
         try:
             if node is not None:
@@ -221,7 +233,7 @@ class ControllerNode:
             fb = w.feedback
             mode = MODE_TORQUE
             if fb is not None:
-                if w.stale_ticks * self.period > s.stale_limit:
+                if w.stale_ticks > w.stale_limit_ticks:
                     # recovering from the safe action: restart cleanly
                     w.enc.reset()
                     w.ctl.reset()
@@ -242,7 +254,7 @@ class ControllerNode:
                 w.stale_ticks += 1
                 rec.stale = True
                 torque = w.last_torque  # hold the last command while briefly stale
-                if w.stale_ticks * self.period > s.stale_limit:
+                if w.stale_ticks > w.stale_limit_ticks:
                     rec.safe = True
                     torque = 0.0
                     if s.safe_action == "hold":

@@ -1,0 +1,495 @@
+"""The robot configuration file (TOML): loaded into frozen, validated dataclasses.
+
+Every table and key is documented, with its default, in ``config/robot.toml``. Loading checks
+types, ranges and cross-field rules; an unknown table or key is an error too. Every error is a
+:class:`ConfigError` whose message is one line naming the file and the key::
+
+    robot.toml: [traction] alpha_max: must be > alpha_min (-0.7), got -1.0
+
+Controller tables are validated by the core's own parameter classes
+(:class:`~stickslip_fw.core.params.TractionParams`, :class:`~stickslip_fw.core.params.PIDParams`);
+their ``period`` is the loop period, so it is not a key of its own. The ``[emulator]`` table
+describes the plant the drive emulator plays; it is validated here with plain range checks
+because the firmware does not import the simulator.
+
+:func:`save_tuning` writes accepted tuning values back into the file atomically (temporary file
+in the same folder, then ``os.replace``), keeping comments and layout (tomlkit).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Literal
+
+from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams, replace_validated
+
+from .bus import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
+from .node import ControllerKind, WheelSetup
+from .rt import RtConfig
+
+__all__ = [
+    "DEFAULT_CHANNELS",
+    "INTERFACES",
+    "NODES",
+    "BusConfig",
+    "ConfigError",
+    "EmulatorConfig",
+    "LoopConfig",
+    "RobotConfig",
+    "RtSettings",
+    "default_config",
+    "load_config",
+    "save_tuning",
+    "wheel_setups",
+]
+
+INTERFACES = ("socketcan", "udp_multicast", "virtual")
+DEFAULT_CHANNELS = {
+    "socketcan": "can0",
+    "udp_multicast": DEFAULT_UDP_CHANNEL,
+    "virtual": DEFAULT_VIRTUAL_CHANNEL,
+}
+NODES = (1, 2, 3, 4, 5, 6)  # left front, left middle, left rear, right front, ...
+#: Paper set-up (Sect. 5): front wheels PID velocity control, middle and rear traction control.
+PAPER_WHEELS: Mapping[int, ControllerKind] = MappingProxyType(
+    {1: "velocity", 2: "traction", 3: "traction", 4: "velocity", 5: "traction", 6: "traction"}
+)
+TUNING_SECTIONS = ("traction", "velocity")
+
+
+class ConfigError(ValueError):
+    """A configuration file is unreadable or invalid; ``str()`` is one line."""
+
+    def __init__(self, where: str, message: str, key: str | None = None) -> None:
+        super().__init__(f"{where}: {message}")
+        self.where = where
+        self.key = key
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    """``[bus]``: which python-can bus to open."""
+
+    interface: str = "udp_multicast"  # socketcan | udp_multicast | virtual
+    channel: str = DEFAULT_UDP_CHANNEL  # default depends on the interface
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    """``[loop]``: the controller tick."""
+
+    period: float = 0.01  # [s] tick period (SYNC rate)
+    collect_deadline: float = 0.006  # [s] after SYNC, stop waiting for feedback
+    stale_limit: float = 0.05  # [s] feedback missing longer -> the wheel's safe action
+    safe_action: Literal["hold", "zero"] = "hold"  # HOLD (brake) command, or zero torque
+    spin_us: int = 200  # [us] busy-wait the last part before each deadline
+    trace: str = ""  # per-tick trace CSV path ("" = none); relative to the config file
+
+    @property
+    def period_ns(self) -> int:
+        return round(self.period * 1e9)
+
+
+@dataclass(frozen=True, slots=True)
+class RtSettings:
+    """``[rt]``: real-time process setup, applied when permitted."""
+
+    priority: int = 80  # SCHED_FIFO priority 1..99, 0 = leave the scheduler alone
+    cpus: tuple[int, ...] = (1,)  # CPU affinity of the loop thread, [] = leave alone
+    mlockall: bool = True  # lock current and future memory
+    gc_freeze: bool = True  # gc.freeze() + gc.disable() after warm-up
+
+    def rt_config(self) -> RtConfig:
+        """The :class:`RtConfig` to apply at start-up (gc freezing comes after warm-up)."""
+        return RtConfig(priority=self.priority, cpus=self.cpus, mlockall=self.mlockall,
+                        gc_freeze=False)
+
+    @property
+    def requested(self) -> bool:
+        return bool(self.priority or self.cpus or self.mlockall or self.gc_freeze)
+
+
+@dataclass(frozen=True, slots=True)
+class EmulatorConfig:
+    """``[emulator]``: the plant and drive behaviour ``stickslip emulate`` plays."""
+
+    plant: Literal["wheel"] = "wheel"  # single-wheel plant per drive (Sect. 4.1)
+    body: Literal["blocked", "vehicle"] = "blocked"
+    J: float = 0.06  # [kg m^2] wheel inertia, rotor reflected
+    B: float = 0.01  # [N m s] viscous damping
+    r: float = 0.06  # [m] wheel radius
+    mu_s: float = 0.7  # [-] static friction coefficient
+    mu_k: float = 0.5  # [-] kinetic friction coefficient
+    v_s: float = 0.006  # [m/s] static transition slip speed
+    v_k: float = 0.020  # [m/s] kinetic transition slip speed
+    N0: float = 100.0  # [N] mean normal force
+    N_amplitude: float = 50.0  # [N] normal force sine amplitude
+    N_freq: float = 0.2  # [Hz] normal force sine frequency
+    mass: float = 5.5  # [kg] body mass per wheel (body = "vehicle")
+    f_load: float = 20.0  # [N] constant resisting load (body = "vehicle")
+    c_load: float = 400.0  # [N s/m] viscous resisting load (body = "vehicle")
+    command_timeout: float = 0.05  # [s] no valid torque command this long -> timeout action
+    timeout_action: Literal["hold", "freewheel"] = "hold"
+    heartbeat_period: float = 0.1  # [s]
+    plant_dt: float = 0.001  # [s] plant integration step
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The whole configuration. ``source`` is the file it came from (None for defaults)."""
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    rt: RtSettings = field(default_factory=RtSettings)
+    traction: TractionParams = field(default_factory=TractionParams)
+    velocity: PIDParams = field(default_factory=PIDParams)
+    wheels: Mapping[int, ControllerKind] = field(default_factory=lambda: PAPER_WHEELS)
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    source: Path | None = None
+
+    def trace_path(self) -> Path | None:
+        """``[loop] trace`` as a path (relative to the config file's folder), None if unset."""
+        if not self.loop.trace:
+            return None
+        p = Path(self.loop.trace).expanduser()
+        if not p.is_absolute() and self.source is not None:
+            p = self.source.parent / p
+        return p
+
+
+def default_config() -> RobotConfig:
+    """The configuration with every default (what an empty file gives)."""
+    return RobotConfig()
+
+
+# --------------------------------------------------------------------------- value checks
+
+_Check = Callable[[str, Any], Any]
+
+
+class _Bad(Exception):
+    """Internal: a value is invalid; the message is the reason."""
+
+
+def _number(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise _Bad(f"must be a number, got {v!r}")
+    f = float(v)
+    if not math.isfinite(f):
+        raise _Bad(f"must be finite, got {v!r}")
+    return f
+
+
+def _positive(v: Any) -> float:
+    f = _number(v)
+    if f <= 0.0:
+        raise _Bad(f"must be > 0, got {v!r}")
+    return f
+
+
+def _non_negative(v: Any) -> float:
+    f = _number(v)
+    if f < 0.0:
+        raise _Bad(f"must be >= 0, got {v!r}")
+    return f
+
+
+def _int(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _Bad(f"must be an integer, got {v!r}")
+    return v
+
+
+def _bool(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise _Bad(f"must be true or false, got {v!r}")
+    return v
+
+
+def _string(v: Any) -> str:
+    if not isinstance(v, str):
+        raise _Bad(f"must be a string, got {v!r}")
+    return v
+
+
+def _choice(*options: str) -> Callable[[Any], str]:
+    def check(v: Any) -> str:
+        if v not in options:
+            raise _Bad(f"must be one of {', '.join(repr(o) for o in options)}; got {v!r}")
+        return str(v)
+
+    return check
+
+
+def _priority(v: Any) -> int:
+    p = _int(v)
+    if not (p == 0 or 1 <= p <= 99):
+        raise _Bad(f"must be 0 (none) or a SCHED_FIFO priority 1..99, got {v!r}")
+    return p
+
+
+def _cpus(v: Any) -> tuple[int, ...]:
+    if not isinstance(v, list):
+        raise _Bad(f"must be a list of CPU numbers, e.g. [1], got {v!r}")
+    for c in v:
+        if isinstance(c, bool) or not isinstance(c, int) or c < 0:
+            raise _Bad(f"must be a list of non-negative integers, got {v!r}")
+    if len(set(v)) != len(v):
+        raise _Bad(f"lists a CPU twice: {v!r}")
+    return tuple(v)
+
+
+def _spin(v: Any) -> int:
+    s = _int(v)
+    if s < 0:
+        raise _Bad(f"must be >= 0, got {v!r}")
+    return s
+
+
+_BUS: dict[str, Callable[[Any], Any]] = {"interface": _choice(*INTERFACES), "channel": _string}
+_LOOP: dict[str, Callable[[Any], Any]] = {
+    "period": _positive, "collect_deadline": _positive, "stale_limit": _positive,
+    "safe_action": _choice("hold", "zero"), "spin_us": _spin, "trace": _string,
+}
+_RT: dict[str, Callable[[Any], Any]] = {
+    "priority": _priority, "cpus": _cpus, "mlockall": _bool, "gc_freeze": _bool,
+}
+_EMU: dict[str, Callable[[Any], Any]] = {
+    "plant": _choice("wheel"), "body": _choice("blocked", "vehicle"),
+    "J": _positive, "B": _non_negative, "r": _positive,
+    "mu_s": _non_negative, "mu_k": _non_negative, "v_s": _positive, "v_k": _positive,
+    "N0": _non_negative, "N_amplitude": _non_negative, "N_freq": _non_negative,
+    "mass": _positive, "f_load": _number, "c_load": _non_negative,
+    "command_timeout": _positive, "timeout_action": _choice("hold", "freewheel"),
+    "heartbeat_period": _positive, "plant_dt": _positive,
+}
+#: Keys of the controller tables: the parameter fields, less ``period`` (= [loop] period).
+TRACTION_KEYS = tuple(f.name for f in fields(TractionParams) if f.name != "period")
+VELOCITY_KEYS = tuple(f.name for f in fields(PIDParams) if f.name != "period")
+_SECTIONS = ("bus", "loop", "rt", "traction", "velocity", "wheels", "emulator")
+
+
+# --------------------------------------------------------------------------- loading
+
+
+class _Loader:
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def err(self, section: str | None, key: str | None, reason: str) -> ConfigError:
+        where = self.name
+        msg = reason
+        if section is not None and key is not None:
+            msg = f"[{section}] {key}: {reason}"
+        elif section is not None:
+            msg = f"[{section}]: {reason}"
+        return ConfigError(where, msg, key)
+
+    def table(self, data: Mapping[str, Any], section: str) -> dict[str, Any]:
+        t = data.get(section, {})
+        if not isinstance(t, dict):
+            raise self.err(None, None, f"{section} must be a table [{section}], got {t!r}")
+        return t
+
+    def checked(self, t: Mapping[str, Any], section: str,
+                spec: Mapping[str, Callable[[Any], Any]]) -> dict[str, Any]:
+        self.no_unknown(t, section, spec)
+        out = {}
+        for k, v in t.items():
+            try:
+                out[k] = spec[k](v)
+            except _Bad as exc:
+                raise self.err(section, k, str(exc)) from None
+        return out
+
+    def no_unknown(self, t: Mapping[str, Any], section: str, known: Any) -> None:
+        for k in t:
+            if k not in known:
+                raise self.err(section, k, f"unknown key (known: {', '.join(known)})")
+
+    def params(self, t: Mapping[str, Any], section: str, cls: type, keys: tuple[str, ...],
+               **fixed: Any) -> Any:
+        self.no_unknown(t, section, keys)
+        try:
+            return cls(**fixed, **t)
+        except ParameterError as exc:
+            raise self.err(section, exc.field, exc.reason) from None
+
+    def load(self, data: Mapping[str, Any], source: Path | None) -> RobotConfig:
+        for k in data:
+            if k not in _SECTIONS:
+                raise self.err(None, None,
+                               f"unknown table [{k}] (known: {', '.join(_SECTIONS)})")
+
+        bus_t = self.checked(self.table(data, "bus"), "bus", _BUS)
+        iface = bus_t.get("interface", "udp_multicast")
+        chan = bus_t.get("channel") or DEFAULT_CHANNELS[iface]
+        bus = BusConfig(iface, chan)
+
+        loop = LoopConfig(**self.checked(self.table(data, "loop"), "loop", _LOOP))
+        if loop.period > 1.0:
+            raise self.err("loop", "period", f"must be <= 1 s, got {loop.period!r}")
+        if loop.collect_deadline >= loop.period:
+            raise self.err("loop", "collect_deadline",
+                           f"must be < period ({loop.period!r}), got {loop.collect_deadline!r}")
+        if loop.stale_limit < loop.period:
+            raise self.err("loop", "stale_limit",
+                           f"must be >= period ({loop.period!r}), got {loop.stale_limit!r}")
+        if loop.spin_us * 1e-6 >= loop.period:
+            raise self.err("loop", "spin_us",
+                           f"must be shorter than the period ({loop.period!r} s), got "
+                           f"{loop.spin_us!r}")
+
+        rt = RtSettings(**self.checked(self.table(data, "rt"), "rt", _RT))
+
+        traction = self.params(self.table(data, "traction"), "traction", TractionParams,
+                               TRACTION_KEYS, period=loop.period)
+        velocity = self.params(self.table(data, "velocity"), "velocity", PIDParams,
+                               VELOCITY_KEYS, period=loop.period)
+
+        wheels = dict(PAPER_WHEELS)
+        for k, v in self.table(data, "wheels").items():
+            if not (k.isdigit() and int(k) in NODES):
+                raise self.err("wheels", k, "not a drive node id (1..6)")
+            try:
+                wheels[int(k)] = _choice("traction", "velocity")(v)  # type: ignore[assignment]
+            except _Bad as exc:
+                raise self.err("wheels", k, str(exc)) from None
+
+        emu = EmulatorConfig(**self.checked(self.table(data, "emulator"), "emulator", _EMU))
+        if emu.v_k <= emu.v_s:
+            raise self.err("emulator", "v_k", f"must be > v_s ({emu.v_s!r}), got {emu.v_k!r}")
+        if emu.N_amplitude > emu.N0:
+            raise self.err("emulator", "N_amplitude",
+                           f"must be <= N0 ({emu.N0!r}) so N stays >= 0, got {emu.N_amplitude!r}")
+        if emu.plant_dt > loop.period:
+            raise self.err("emulator", "plant_dt",
+                           f"must be <= the loop period ({loop.period!r}), got {emu.plant_dt!r}")
+        if emu.command_timeout < loop.period:
+            raise self.err("emulator", "command_timeout",
+                           f"must be >= the loop period ({loop.period!r}), got "
+                           f"{emu.command_timeout!r}")
+
+        return RobotConfig(bus, loop, rt, traction, velocity,
+                           MappingProxyType(dict(sorted(wheels.items()))), emu, source)
+
+
+def load_config(path: str | Path) -> RobotConfig:
+    """Read and validate a TOML config file; ConfigError (one line) on any problem."""
+    p = Path(path)
+    name = str(p)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(name, f"cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(name, f"not UTF-8 text: {exc.reason}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(name, f"not valid TOML: {exc}") from None
+    return _Loader(name).load(data, p.resolve())
+
+
+def config_from_dict(data: Mapping[str, Any], name: str = "<config>") -> RobotConfig:
+    """Validate an already-parsed TOML document (tests, embedded configs)."""
+    return _Loader(name).load(data, None)
+
+
+def wheel_setups(cfg: RobotConfig, controller_override: str | None = None) -> list[WheelSetup]:
+    """One :class:`WheelSetup` per drive node, in node order.
+
+    ``controller_override``: None or ``"traction"`` = the ``[wheels]`` assignment (the paper's
+    traction-control set-up: front wheels velocity, the others traction); ``"velocity"`` = every
+    wheel PID velocity control (the conventional baseline).
+    """
+    if controller_override not in (None, "traction", "velocity"):
+        raise ValueError(
+            f"controller: must be 'traction' or 'velocity', got {controller_override!r}"
+        )
+    out = []
+    for node, kind in sorted(cfg.wheels.items()):
+        k: ControllerKind = "velocity" if controller_override == "velocity" else kind
+        out.append(WheelSetup(node, k, cfg.traction, cfg.velocity, cfg.loop.stale_limit,
+                              cfg.loop.safe_action))
+    return out
+
+
+# --------------------------------------------------------------------------- saving
+
+
+def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> RobotConfig:
+    """Write ``values`` into table ``[section]`` (traction|velocity) of the file, atomically.
+
+    The whole configuration with the new values is validated first; nothing is written when
+    anything is invalid (ConfigError naming the key). Comments and layout are kept (tomlkit).
+    The new text goes to a temporary file in the same folder, is fsynced, gets the original's
+    permission bits, and replaces the file with ``os.replace``. Returns the new configuration.
+    """
+    import tomlkit
+
+    p = Path(path)
+    name = str(p)
+    if section not in TUNING_SECTIONS:
+        raise ConfigError(name, f"can only save tuning of [traction] or [velocity], not [{section}]")
+    keys = TRACTION_KEYS if section == "traction" else VELOCITY_KEYS
+    for k in values:
+        if k not in keys:
+            raise ConfigError(name, f"[{section}] {k}: unknown key (known: {', '.join(keys)})", k)
+    if not values:
+        return load_config(p)
+    cfg = load_config(p)
+    current = cfg.traction if section == "traction" else cfg.velocity
+    try:
+        replace_validated(current, **dict(values))
+    except ParameterError as exc:
+        raise ConfigError(name, f"[{section}] {exc.field}: {exc.reason}", exc.field) from None
+
+    text = p.read_text(encoding="utf-8")
+    doc = tomlkit.parse(text)
+    if section not in doc:
+        doc.add(section, tomlkit.table())
+    table = doc[section]
+    for k, v in values.items():
+        table[k] = v
+    new_text = tomlkit.dumps(doc)
+    # Validate exactly what will be written.
+    try:
+        new_cfg = _Loader(name).load(tomllib.loads(new_text), p.resolve())
+    except tomllib.TOMLDecodeError as exc:  # pragma: no cover - tomlkit writes valid TOML
+        raise ConfigError(name, f"rewritten file would not be valid TOML: {exc}") from None
+
+    mode = os.stat(p).st_mode & 0o7777
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(new_text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename durable
+        dfd = os.open(p.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+    return new_cfg

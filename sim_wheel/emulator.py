@@ -101,7 +101,7 @@ class DriveEmulatorNode:
         self._next_hb = t + self.heartbeat_period
         out = []
         for n, d in self.drives.items():
-            state = HB_TIMEOUT_HOLD if d.status & STATUS_TIMEOUT else HB_OPERATIONAL
+            state = HB_TIMEOUT_HOLD if d.status() & STATUS_TIMEOUT else HB_OPERATIONAL
             out.append(self.adapter.to_message(Heartbeat(n, state), t))
         self.frames_sent += len(out)
         return out

@@ -26,7 +26,7 @@ from stickslip_fw.shell.frames import CanAdapter
 from stickslip_fw.shell.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.trace import SIM_COLUMNS
 
-from .drive import DriveModel
+from .drive import DriveModel, DriveParams
 from .emulator import DriveEmulatorNode
 from .friction import FrictionParams
 from .lockstep_bus import LockstepChannel
@@ -188,5 +188,5 @@ def run_wheel(
         traction if traction is not None else TractionParams(period=scn.period),
         pid if pid is not None else PIDParams(period=scn.period, radius=scn.wheel.r),
     )
-    drive = DriveModel(scn.plant(), plant_dt=scn.plant_dt)
+    drive = DriveModel(scn.plant(), DriveParams(dt=scn.plant_dt))
     return LockstepRunner([setup], {node: drive}, scn.period).run(scn.duration, progress)

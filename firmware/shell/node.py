@@ -184,6 +184,10 @@ class ControllerNode:
             w.bad_frame = False
         return self.adapter.to_message(Sync(self.counter), timestamp)
 
+    def missing_feedback(self) -> int:
+        """Drives whose feedback for the current tick has not arrived (yet)."""
+        return sum(1 for w in self._wheel_list if w.feedback is None)
+
     def handle(self, msg: can.Message) -> list[can.Message]:
         """Take one received message; returns any replies (tuning responses)."""
         fid = msg.arbitration_id

@@ -1,0 +1,382 @@
+"""The real-time controller daemon: ControllerNode on a CAN bus, one tick per period.
+
+The loop follows ros2_control's ``read(); update(); write();`` then ``sleep_until(next +=
+period)``, with the CANopen-style timing of design.md:
+
+1. sleep to the absolute deadline (:class:`PeriodicScheduler`: overruns counted, skip-ahead);
+2. send SYNC;
+3. *read*: receive until every configured drive answered or ``collect_deadline`` after the
+   SYNC; tuning requests are answered as they arrive; everything else goes to the node, which
+   counts malformed frames, unknown ids and error frames;
+4. *update + write*: ``finish_tick`` and send the six commands, six telemetry frames and the
+   status frame (which carries this tick's lateness, the previous tick's compute time and the
+   overrun count);
+5. statistics, per-wheel stale/safe counters, the optional trace row.
+
+A send that fails (``can.CanOperationError`` such as ENOBUFS or a full TX queue, bus-off,
+any ``OSError``) is counted and logged rate-limited; the tick goes on. A failing ``recv``
+ends that tick's collect phase (counted, logged). Nothing in the loop raises on bus trouble.
+
+Real-time set-up (``[rt]``) is applied in :meth:`Daemon.run` from the loop's own thread:
+SCHED_FIFO, CPU affinity, ``mlockall``; ``gc.freeze(); gc.disable()`` after ``warmup_ticks``
+ticks. Steps that are not permitted are warnings, unless ``require_rt`` (then
+:class:`~stickslip_fw.shell.rt.RtError` before any frame is sent).
+
+SIGTERM / SIGINT (handlers installed by ``run`` when it runs in the main thread) set a stop
+flag; the loop leaves at the next tick boundary, sends zero torque + disable to every drive
+followed by one SYNC (a drive applies a command at the next SYNC), flushes the trace and
+returns the summary.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+import can
+
+from .config import RobotConfig, wheel_setups
+from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
+from .node import ControllerNode, RateLimitedLog
+from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
+from .scheduler import LoopStats, PeriodicScheduler
+from .trace import CONTROLLER_COLUMNS
+
+__all__ = ["Daemon"]
+
+log = logging.getLogger(__name__)
+
+_DRAIN_MAX = 16  # frames taken without waiting once every drive has answered
+
+
+class Daemon:
+    """The controller loop around a :class:`ControllerNode`.
+
+    Args:
+        cfg: the robot configuration (``[loop]``, ``[rt]``, controllers, ``[wheels]``).
+        bus: an open python-can bus (owned by the caller, not shut down here).
+        clock: monotonic clock, integer nanoseconds.
+        sleep: relative sleep in seconds (the scheduler's).
+        controller: ``None``/``"traction"`` = ``[wheels]`` as configured, ``"velocity"`` = all
+            wheels PID (see :func:`~stickslip_fw.shell.config.wheel_setups`).
+        adapter: CAN adapter (DBC); default: the shipped DBC.
+        trace: per-tick trace CSV path; default ``[loop] trace`` (None/"" = no trace).
+        rt: attempt the ``[rt]`` set-up at all (``--no-rt`` passes False).
+        require_rt: raise RtError if a requested real-time step is not permitted.
+        warmup_ticks: ticks before the gc is frozen (``[rt] gc_freeze``).
+        rate_limit_ticks: a repeated warning is logged at most once per this many ticks.
+    """
+
+    def __init__(
+        self,
+        cfg: RobotConfig,
+        bus: can.BusABC,
+        clock: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+        *,
+        controller: str | None = None,
+        adapter: CanAdapter | None = None,
+        trace: str | Path | None = None,
+        rt: bool = True,
+        require_rt: bool = False,
+        warmup_ticks: int = 50,
+        rate_limit_ticks: int = 100,
+    ) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.clock = clock
+        self.sleep = sleep
+        self.node = ControllerNode(wheel_setups(cfg, controller), adapter, cfg.loop.period,
+                                   rate_limit_ticks=rate_limit_ticks)
+        self.adapter = self.node.adapter
+        self.scheduler = PeriodicScheduler(cfg.loop.period_ns, clock=clock, sleep=sleep,
+                                           spin_ns=cfg.loop.spin_us * 1000)
+        self.stats = LoopStats()
+        # Second ring buffer pair: SYNC -> last frame of the tick sent, and SYNC -> end of collect.
+        self.bus_stats = LoopStats()
+        if trace is None:
+            self.trace_path = cfg.trace_path()
+        else:
+            self.trace_path = Path(trace) if str(trace) else None
+        self.rt = rt
+        self.require_rt = require_rt
+        self.warmup_ticks = warmup_ticks
+        self._rlog = RateLimitedLog(log, rate_limit_ticks)
+        self._collect_ns = round(cfg.loop.collect_deadline * 1e9)
+        self._stop = False
+        self.stop_reason: str | None = None
+        self.frames_sent = 0
+        self.send_errors = 0
+        self.recv_errors = 0
+        self.trace_rows = 0
+        self.gc_frozen = False
+        self.rt_report: RtReport | None = None
+        self.stale_ticks = dict.fromkeys(self.node.wheels, 0)
+        self.safe_ticks = dict.fromkeys(self.node.wheels, 0)
+        self.shutdown_info: dict[str, Any] = {}
+        self._trace: IO[str] | None = None
+        self._t0_ns = 0
+
+    # -- control -------------------------------------------------------------
+    def request_stop(self, reason: str = "request") -> None:
+        """Ask the loop to stop at the next tick boundary (signal-safe)."""
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        self._stop = True
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.request_stop(signal.Signals(signum).name)
+
+    def _install_signals(self) -> dict[int, Any]:
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    # -- I/O helpers ---------------------------------------------------------
+    def _send(self, msg: can.Message) -> bool:
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError) as exc:
+            self.send_errors += 1
+            self._rlog.warn("send", self.node.tick,
+                            f"send 0x{msg.arbitration_id:03X} failed: {exc} "
+                            f"({self.send_errors} send errors so far)")
+            return False
+        self.frames_sent += 1
+        return True
+
+    def _recv(self, timeout: float) -> tuple[can.Message | None, bool]:
+        """(message or None, ok); ok False after a receive error."""
+        try:
+            return self.bus.recv(timeout), True
+        except (can.CanError, OSError) as exc:
+            self.recv_errors += 1
+            self._rlog.warn("recv", self.node.tick,
+                            f"receive failed: {exc} ({self.recv_errors} receive errors so far)")
+            return None, False
+
+    def _collect(self, t_sync: int) -> int:
+        """Read until every drive answered or the collect deadline; returns the clock then."""
+        node = self.node
+        clock = self.clock
+        end = t_sync + self._collect_ns
+        missing = node.missing_feedback()
+        drained = 0
+        now = clock()
+        while True:
+            if missing:
+                if now >= end:
+                    break
+                timeout = (end - now) * 1e-9
+            else:
+                if now >= end or drained >= _DRAIN_MAX:
+                    break
+                timeout = 0.0
+                drained += 1
+            msg, ok = self._recv(timeout)
+            if not ok:
+                break
+            if msg is None:
+                if not missing:
+                    break
+                now = clock()
+                continue
+            for reply in node.handle(msg):
+                self._send(reply)
+            missing = node.missing_feedback()
+            now = clock()
+        return now
+
+    # -- trace ---------------------------------------------------------------
+    def _open_trace(self) -> None:
+        if self.trace_path is None:
+            return
+        self._trace = open(self.trace_path, "w", encoding="ascii", buffering=1 << 20)  # noqa: SIM115
+        self._trace.write(",".join(CONTROLLER_COLUMNS) + "\n")
+
+    def _trace_tick(self, t: float) -> None:
+        f = self._trace
+        assert f is not None
+        for r in self.node.records():
+            # Same formatting as trace.write_trace: 9 significant digits, PID state empty.
+            f.write(f"{t:.9g},{r.node},{r.omega:.9g},{r.alpha_hat:.9g},"
+                    f"{r.state or ''},{r.torque:.9g}\n")
+            self.trace_rows += 1
+
+    def _close_trace(self) -> None:
+        if self._trace is not None:
+            try:
+                self._trace.flush()
+                self._trace.close()
+            except OSError as exc:
+                log.warning("trace %s: %s", self.trace_path, exc)
+            self._trace = None
+
+    # -- the loop ------------------------------------------------------------
+    def run(self, duration: float | None = None,
+            stop_event: threading.Event | None = None) -> dict[str, Any]:
+        """Run until ``duration`` [s] of ticks, ``stop_event``, SIGTERM/SIGINT; the summary.
+
+        Raises RtError (before anything is sent) if ``require_rt`` and RT is not permitted.
+        """
+        if duration is not None and not duration > 0:
+            raise ValueError(f"duration: must be > 0 s, got {duration!r}")
+        rt_cfg = self.cfg.rt
+        if self.rt and rt_cfg.rt_config().requested:
+            self.rt_report = apply_rt(rt_cfg.rt_config(), require=self.require_rt)
+        old_handlers = self._install_signals()
+        gc_was_enabled = True
+        try:
+            self._open_trace()
+            try:
+                gc_was_enabled = self._loop(duration, stop_event)
+            finally:
+                self._shutdown()
+                self._close_trace()
+        finally:
+            if self.gc_frozen:
+                restore_gc(gc_was_enabled)
+            if self.rt_report is not None:
+                undo_rt(self.rt_report)
+            for s, h in old_handlers.items():
+                signal.signal(s, h)
+        return self.summary()
+
+    def _loop(self, duration: float | None, stop_event: threading.Event | None) -> bool:
+        node = self.node
+        sched = self.scheduler
+        clock = self.clock
+        stats = self.stats
+        bus_stats = self.bus_stats
+        send = self._send
+        tracing = self._trace is not None
+        freeze_at = self.warmup_ticks if (self.rt and self.cfg.rt.gc_freeze) else -1
+        gc_was_enabled = True
+        stale, safe = self.stale_ticks, self.safe_ticks
+        sched.start()
+        t0 = sched.start_ns
+        assert t0 is not None
+        self._t0_ns = t0
+        end_ns = None if duration is None else t0 + round(duration * 1e9)
+        prev_compute_ns = 0
+        while True:
+            if self._stop:
+                break
+            if stop_event is not None and stop_event.is_set():
+                self.request_stop("stop_event")
+                break
+            nxt = sched.next_deadline_ns
+            if end_ns is not None and nxt is not None and nxt >= end_ns:
+                self.request_stop("duration")
+                break
+            tick = sched.wait_next()
+            if self._stop:
+                break
+            if end_ns is not None and tick.deadline_ns >= end_ns:  # skipped past the end
+                self.request_stop("duration")
+                break
+            t = (tick.deadline_ns - t0) * 1e-9
+            node.lateness_us = tick.lateness_ns // 1000
+            node.compute_us = prev_compute_ns // 1000
+            node.overruns = sched.overruns
+            send(node.start_tick(t))
+            t_sync = clock()
+            t_read = self._collect(t_sync)
+            for m in node.finish_tick(t):
+                send(m)
+            t_sent = clock()
+            compute_ns = (t_sync - tick.woke_ns) + (t_sent - t_read)
+            stats.record(tick.lateness_ns, compute_ns)
+            bus_stats.record(t_sent - t_sync, t_read - t_sync)
+            prev_compute_ns = compute_ns
+            for r in node.records():
+                if r.stale:
+                    stale[r.node] += 1
+                    if r.safe:
+                        safe[r.node] += 1
+            if tracing:
+                self._trace_tick(t)
+            if sched.ticks == freeze_at:
+                gc_was_enabled = freeze_gc()
+                self.gc_frozen = True
+        return gc_was_enabled
+
+    def _shutdown(self) -> None:
+        """Zero torque + disable to every drive, then one SYNC so the drives apply it."""
+        node = self.node
+        t = (self.clock() - self._t0_ns) * 1e-9 if self._t0_ns else 0.0
+        sent = sum(self._send(m) for m in node.shutdown_messages(t))
+        sync_ok = self._send(node.start_tick(t))
+        counter = node.counter
+        confirmed: set[int] = set()
+        fb_ids = {self.adapter.feedback[n].frame_id for n in node.wheels}
+        end = self.clock() + self._collect_ns
+        while sync_ok and len(confirmed) < len(node.wheels):
+            now = self.clock()
+            if now >= end:
+                break
+            msg, ok = self._recv((end - now) * 1e-9)
+            if not ok:
+                break
+            if msg is None or msg.arbitration_id not in fb_ids:
+                continue
+            try:
+                fb = self.adapter.from_message(msg)
+            except FrameError:
+                continue
+            if isinstance(fb, Feedback) and fb.sync == counter and not fb.status & STATUS_ENABLED:
+                confirmed.add(fb.node)
+        self.shutdown_info = {
+            "commands_sent": sent,
+            "drives": len(self.adapter.nodes),
+            "sync_sent": sync_ok,
+            "disabled_confirmed": sorted(confirmed),
+        }
+        log.info("shutdown: zero torque + disable sent to %d drives, %d confirmed disabled",
+                 sent, len(confirmed))
+
+    # -- results -------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """Loop statistics and counters (JSON-serialisable)."""
+        node = self.node
+        sched = self.scheduler
+        rt: dict[str, Any] = {}
+        if self.rt_report is not None:
+            rt = {s.name: {"applied": s.applied, "detail": s.detail}
+                  for s in self.rt_report.steps if s.requested}
+        rt["gc_freeze"] = {"applied": self.gc_frozen,
+                           "detail": f"after {self.warmup_ticks} ticks" if self.gc_frozen
+                           else "not applied"}
+        return {
+            "ticks": sched.ticks,
+            "period_s": self.cfg.loop.period,
+            "stop_reason": self.stop_reason,
+            "controllers": {str(s.node): s.kind for s in node.setups()},
+            "overruns": sched.overruns,
+            "skipped": sched.skipped,
+            "lateness_us": self.stats.lateness_us(),
+            "compute_us": self.stats.compute_us(),
+            "sync_to_command_us": self.bus_stats.lateness_us(),
+            "collect_us": self.bus_stats.compute_us(),
+            "frames_sent": self.frames_sent,
+            "send_errors": self.send_errors,
+            "recv_errors": self.recv_errors,
+            "dropped_frames": node.dropped,
+            "dropped_malformed": node.dropped_malformed,
+            "dropped_unknown": node.dropped_unknown,
+            "late_feedback": node.late_feedback,
+            "stale_ticks": {str(n): v for n, v in self.stale_ticks.items()},
+            "safe_ticks": {str(n): v for n, v in self.safe_ticks.items()},
+            "tune_requests": node.tune_requests,
+            "rt": rt,
+            "shutdown": self.shutdown_info,
+            "trace": str(self.trace_path) if self.trace_path is not None else None,
+            "trace_rows": self.trace_rows,
+            "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
+        }

@@ -1,0 +1,126 @@
+"""CLI: the contract command names, --help everywhere, one clear error per bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from stickslip_cli.main import cli
+
+CONTRACT = ("demo", "run", "emulate", "sim", "compare", "log", "decode", "monitor", "tune",
+            "plot", "bench")
+
+
+def _all_commands(group: click.Group, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    out = []
+    for name, cmd in group.commands.items():
+        path = (*prefix, name)
+        out.append(path)
+        if isinstance(cmd, click.Group):
+            out += _all_commands(cmd, path)
+    return out
+
+
+def test_every_contract_command_exists() -> None:
+    missing = [c for c in CONTRACT if c not in cli.commands]
+    assert not missing, f"missing commands: {missing}"
+
+
+@pytest.mark.parametrize("path", [(), *_all_commands(cli)], ids=lambda p: " ".join(p) or "root")
+def test_help(path: tuple[str, ...]) -> None:
+    r = CliRunner().invoke(cli, [*path, "--help"])
+    assert r.exit_code == 0, r.output
+    assert "Usage:" in r.output
+    cmd: click.Command = cli
+    for p in path:
+        cmd = cmd.commands[p]  # type: ignore[attr-defined]
+    assert cmd.help, f"{' '.join(path)} has no help text"
+
+
+def _one_line_error(r: object) -> str:
+    out = r.output.strip().splitlines()  # type: ignore[attr-defined]
+    assert r.exit_code != 0  # type: ignore[attr-defined]
+    errs = [line for line in out if line.startswith("Error")]
+    assert len(errs) == 1, r.output  # type: ignore[attr-defined]
+    return errs[0]
+
+
+def test_sim_wheel_writes_trace_and_json(tmp_path: Path) -> None:
+    out = tmp_path / "t.csv"
+    r = CliRunner().invoke(cli, ["sim", "wheel", "--duration", "0.5", "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["ticks"] == 50 and d["controller"] == "traction"
+    assert out.read_text().splitlines()[0].startswith("t,wheel,omega,alpha_hat,state,torque")
+
+
+def test_sim_out_in_missing_folder_is_one_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "nope" / "t.csv"
+    r = CliRunner().invoke(cli, ["sim", "wheel", "--duration", "0.1", "--out", str(bad)])
+    assert "does not exist" in _one_line_error(r)
+    assert not bad.parent.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[traction]\nalpha_max = -1.0\n", "alpha_max"),
+        ("[traction]\nk_i = 0\n", "k_i"),
+        ("[traction]\nsigma = nan\n", "sigma"),
+        ("[traction]\nbogus = 1\n", "bogus"),
+        ("[nonsense]\nx = 1\n", "unknown table"),
+        ("[traction\n", "not valid TOML"),
+    ],
+)
+def test_bad_parameter_file_is_one_clear_error(tmp_path: Path, text: str, needle: str) -> None:
+    p = tmp_path / "p.toml"
+    p.write_text(text)
+    out = tmp_path / "t.csv"
+    r = CliRunner().invoke(cli, ["sim", "wheel", "--duration", "0.1", "--params", str(p),
+                                 "--out", str(out)])
+    assert needle in _one_line_error(r)
+    assert not out.exists()
+
+
+def test_bad_plant_value_is_one_clear_error() -> None:
+    r = CliRunner().invoke(cli, ["sim", "wheel", "--duration", "0.1", "-J", "-1"])
+    assert "J" in _one_line_error(r)
+
+
+def test_compare_json_has_both_controllers() -> None:
+    r = CliRunner().invoke(cli, ["compare", "wheel", "--duration", "1", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert set(d) == {"velocity", "traction"}
+    for m in d.values():
+        assert {"slip_distance", "contact_work", "distance", "time_in_band"} <= set(m)
+
+
+def test_bench_bus_json() -> None:
+    r = CliRunner().invoke(cli, ["bench", "bus"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert 0.1 < d["load_worst_case_stuffing"] < 0.5
+    assert d["load_worst_case_stuffing"] > d["load_no_stuffing"]
+
+
+def test_bench_controller_json() -> None:
+    r = CliRunner().invoke(cli, ["bench", "controller", "--ticks", "300", "--lockstep-runs", "1"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["tick_us"]["median"] > 0
+    assert d["tick_us"]["p99"] >= d["tick_us"]["median"]
+    assert d["lockstep"]["x_real_time_median"] > 1
+
+
+def test_frame_bits_worst_case() -> None:
+    from stickslip_cli.benchmarks import can_frame_bits
+
+    # 8-byte standard frame: 98 stuffable bits, 24 stuff bits, 13 trailer bits
+    assert can_frame_bits(8) == 135
+    assert can_frame_bits(8, worst_case_stuffing=False) == 111
+    assert can_frame_bits(0) == 8 + 34 + 13

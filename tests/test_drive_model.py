@@ -1,0 +1,376 @@
+"""Drive model: encoder maths, clock, one-tick delay, watchdog/hold, torque limit."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from stickslip_sim.drive import (
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    STATUS_TIMEOUT,
+    STATUS_TORQUE_LIMITED,
+    DriveFeedback,
+    DriveMode,
+    DriveModel,
+    DriveParams,
+    wrap_int32,
+)
+from stickslip_sim.friction import FrictionParams
+from stickslip_sim.wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
+
+TICK = 0.01  # [s] controller period
+CPR = 160_000
+TWO31 = 2**31
+
+
+def ref_wrap(x: int) -> int:
+    """Independent int32 wrap (Python modulo)."""
+    return (x + TWO31) % (2 * TWO31) - TWO31
+
+
+def blocked_plant(j: float = 0.06) -> WheelPlant:
+    return WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), BlockedWheel())
+
+
+def slope_plant() -> WheelPlant:
+    """Quarter vehicle with a 30 N load: with zero torque it rolls backwards."""
+    return WheelPlant(
+        WheelParams(), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle(f_load=30.0)
+    )
+
+
+def tick(drive: DriveModel, torque: float | None, mode: int = 0, enable: bool = True) -> DriveFeedback:
+    """One lockstep controller tick: SYNC (sample + apply), command, then 10 ms of plant."""
+    fb = drive.on_sync()
+    if torque is not None:
+        assert drive.set_command(torque, enable, mode)
+    drive.advance(TICK)
+    return fb
+
+
+# ------------------------------------------------------------------ encoder
+
+
+def test_wrap_int32() -> None:
+    for x in (0, 1, -1, TWO31 - 1, TWO31, -TWO31, -TWO31 - 1, 5 * TWO31 + 7, -(7 * TWO31) - 3):
+        assert wrap_int32(x) == ref_wrap(x)
+    assert wrap_int32(TWO31) == -TWO31
+    assert wrap_int32(-TWO31 - 1) == TWO31 - 1
+
+
+def test_count_quantisation() -> None:
+    plant = blocked_plant()
+    drive = DriveModel(plant)
+    for theta in (0.0, 1e-6, 2 * math.pi / CPR * 0.999, 2 * math.pi / CPR * 1.001, 1.0, -1e-6, -1.0, 2 * math.pi):
+        d = DriveModel(plant, state=plant.initial_state(theta=theta))
+        expected = math.floor(theta / (2 * math.pi) * CPR)
+        assert d.on_sync().count == expected
+    assert drive.on_sync().count == 0
+    one_rev = DriveModel(plant, state=plant.initial_state(theta=2 * math.pi))
+    assert one_rev.on_sync().count == CPR
+    assert DriveModel(plant, state=plant.initial_state(theta=-1e-9)).count() == -1
+
+
+def test_counts_follow_the_plant_angle() -> None:
+    drive = DriveModel(blocked_plant())
+    for _ in range(50):
+        fb = drive.on_sync()  # samples the angle the plant has now
+        assert fb.count == math.floor(drive.plant_state.theta / (2 * math.pi) * CPR)
+        drive.set_command(8.0, True, 0)  # slipping: the wheel spins up
+        drive.advance(TICK)
+    assert drive.plant_state.theta > 5.0
+
+
+@pytest.mark.parametrize(("offset", "torque"), [(TWO31 - 1 - 50_000, 8.0), (-TWO31 + 50_000, -8.0)])
+def test_count_wraps_at_both_int32_ends(offset: int, torque: float) -> None:
+    drive = DriveModel(blocked_plant(), DriveParams(count_offset=offset))
+    counts, thetas = [], []
+    for _ in range(100):
+        counts.append(drive.on_sync().count)
+        thetas.append(drive.plant_state.theta)
+        drive.set_command(torque, True, 0)
+        drive.advance(TICK)
+    assert counts[0] == offset
+    assert all(-TWO31 <= c <= TWO31 - 1 for c in counts)
+    jumps = sum(1 for a, b in zip(counts, counts[1:], strict=False) if abs(b - a) > TWO31)
+    assert jumps == 1  # crossed the int32 end exactly once
+    # every sample is offset + floor(angle), wrapped; wrapped differences give the motion
+    for c, th in zip(counts, thetas, strict=True):
+        assert c == ref_wrap(offset + math.floor(th / (2 * math.pi) * CPR))
+    total = sum(ref_wrap(b - a) for a, b in zip(counts, counts[1:], strict=False))
+    assert total == math.floor(thetas[-1] / (2 * math.pi) * CPR)
+    assert abs(total) > 50_000 and math.copysign(1, total) == math.copysign(1, torque)
+
+
+def test_count_offset_wraps_on_construction() -> None:
+    plant = blocked_plant()
+    d = DriveModel(plant, DriveParams(count_offset=TWO31 + 5))
+    assert d.count() == -TWO31 + 5
+
+
+# ------------------------------------------------------------------ clock
+
+
+def test_timestamp_is_plant_time_in_us() -> None:
+    drive = DriveModel(blocked_plant())
+    stamps = [tick(drive, 0.0).sample_time_us for _ in range(5)]
+    assert stamps == [0, 10_000, 20_000, 30_000, 40_000]
+
+
+def test_timestamp_wraps_at_20_bits() -> None:
+    start = (1 << 20) - 25_000
+    drive = DriveModel(blocked_plant(), DriveParams(time_offset_us=start))
+    stamps = [tick(drive, 0.0).sample_time_us for _ in range(6)]
+    assert stamps[0] == start
+    assert all(0 <= s < (1 << 20) for s in stamps)
+    assert stamps[3] == (start + 30_000) - (1 << 20)  # wrapped
+    deltas = [(b - a) & ((1 << 20) - 1) for a, b in zip(stamps, stamps[1:], strict=False)]
+    assert deltas == [10_000] * 5
+
+
+def test_on_sync_advances_to_t_and_refuses_the_past() -> None:
+    drive = DriveModel(blocked_plant())
+    fb = drive.on_sync(0.02)
+    assert drive.t == pytest.approx(0.02)
+    assert fb.sample_time_us == 20_000
+    with pytest.raises(ValueError, match="^t:"):
+        drive.on_sync(0.01)
+
+
+# ------------------------------------------------------------------ one-tick delay
+
+
+def test_command_applies_from_the_next_sync_only() -> None:
+    drive = DriveModel(blocked_plant())
+    drive.on_sync()  # sync 0
+    assert drive.set_command(3.0, True, DriveMode.TORQUE)
+    assert drive.pending is not None and drive.applied.torque == 0.0
+    drive.advance(TICK)
+    # during the tick after the command was set, the plant still saw the old torque
+    assert drive.plant_state.torque == 0.0
+    assert drive.plant_state.work_in == 0.0
+    fb1 = drive.on_sync()  # sync 1: 3 Nm becomes the applied command
+    assert fb1.status & STATUS_ENABLED == 0  # sampled before the switch
+    assert drive.applied.torque == 3.0 and drive.pending is None
+    assert drive.set_command(5.0, True, DriveMode.TORQUE)
+    drive.advance(TICK)
+    assert drive.plant_state.torque == 3.0  # not yet 5
+    fb2 = drive.on_sync()
+    assert fb2.status & STATUS_ENABLED
+    drive.advance(TICK)
+    assert drive.plant_state.torque == 5.0
+
+
+def test_latest_command_before_sync_wins() -> None:
+    drive = DriveModel(blocked_plant())
+    drive.on_sync()
+    drive.set_command(1.0, True, 0)
+    drive.set_command(2.0, True, 0)
+    drive.on_sync()
+    assert drive.applied.torque == 2.0
+
+
+def test_disable_and_freewheel_give_zero_torque() -> None:
+    for enable, mode in ((False, DriveMode.TORQUE), (True, DriveMode.FREEWHEEL), (False, DriveMode.HOLD)):
+        drive = DriveModel(blocked_plant())
+        drive.on_sync()
+        drive.set_command(4.0, enable, mode)
+        drive.on_sync()
+        drive.advance(TICK)
+        assert drive.plant_state.torque == 0.0
+
+
+# ------------------------------------------------------------------ limits
+
+
+@pytest.mark.parametrize(("cmd", "applied"), [(15.0, 10.0), (-15.0, -10.0), (10.0, 10.0), (-9.5, -9.5)])
+def test_torque_limit_clamps_and_flags(cmd: float, applied: float) -> None:
+    drive = DriveModel(blocked_plant())
+    tick(drive, cmd)
+    fb = tick(drive, cmd)  # cmd applied during this tick
+    fb2 = drive.on_sync()
+    assert drive.plant_state.torque == applied
+    assert fb.status & STATUS_TORQUE_LIMITED == 0  # nothing limited before it was applied
+    assert bool(fb2.status & STATUS_TORQUE_LIMITED) == (abs(cmd) > 10.0)
+
+
+def test_limit_flag_clears_after_a_sync_without_limiting() -> None:
+    drive = DriveModel(blocked_plant())
+    tick(drive, 20.0)
+    tick(drive, 1.0)  # 20 applied in this tick
+    fb = tick(drive, 1.0)  # 1 applied in this tick
+    fb2 = tick(drive, 1.0)
+    assert fb.status & STATUS_TORQUE_LIMITED
+    assert fb2.status & STATUS_TORQUE_LIMITED == 0
+
+
+# ------------------------------------------------------------------ watchdog and hold
+
+
+def run_then_stop(action: DriveMode, stop_after: int = 50, total: int = 250) -> tuple[DriveModel, list[DriveFeedback], float]:
+    drive = DriveModel(slope_plant(), DriveParams(timeout_action=action))
+    feedback = []
+    x_stop = 0.0
+    for k in range(total):
+        feedback.append(tick(drive, 2.5 if k < stop_after else None))
+        if k == stop_after:
+            x_stop = drive.plant_state.x
+    return drive, feedback, x_stop
+
+
+def test_timeout_engages_hold_and_the_wheel_does_not_roll_away() -> None:
+    drive, fbs, x_stop = run_then_stop(DriveMode.HOLD)
+    st = drive.plant_state
+    # the last command was set at tick 49 (t = 0.49 s); 50 ms later the hold engages
+    assert all(fb.status & STATUS_TIMEOUT == 0 for fb in fbs[:54])
+    assert all(fb.status & STATUS_TIMEOUT for fb in fbs[55:])
+    assert all(fb.status & STATUS_ENABLED for fb in fbs[55:])  # hold is an active stage
+    assert drive.timed_out
+    # 2 s later the wheel stands still where the hold caught it. The body only creeps at
+    # the velocity-based law's creep speed (mu(s) N = 30 N at s ~ 1.8 mm/s < v_s): the
+    # friction model has no true stiction, the drive is not rolling.
+    assert abs(st.omega) < 1e-6
+    assert abs(st.v) < FrictionParams().v_s
+    assert abs(st.x - x_stop) < 0.02
+    assert abs(st.torque) < 10.0  # holding against 30 N * 0.06 m = 1.8 Nm, not saturated
+    assert st.torque == pytest.approx(30.0 * 0.06 + 0.01 * st.omega, abs=0.05)
+
+
+def test_freewheel_timeout_rolls_away() -> None:
+    # the same scenario with the FREEWHEEL action: the load pulls the robot back, so the
+    # hold test above can fail
+    drive, fbs, x_stop = run_then_stop(DriveMode.FREEWHEEL)
+    assert fbs[-1].status & STATUS_TIMEOUT
+    assert fbs[-1].status & STATUS_ENABLED == 0
+    assert drive.plant_state.x - x_stop < -0.5
+    assert drive.plant_state.torque == 0.0
+
+
+def test_timeout_time_is_measured_from_the_last_valid_command() -> None:
+    drive = DriveModel(blocked_plant(), DriveParams(command_timeout=0.05))
+    drive.on_sync()
+    drive.advance(0.1)
+    assert drive.timed_out  # watchdog runs from construction
+    drive.set_command(1.0, True, 0)  # t = 0.1
+    drive.on_sync()
+    assert not drive.timed_out
+    drive.advance(0.049)
+    assert not drive.timed_out
+    drive.advance(0.002)
+    assert drive.timed_out
+    assert drive.status() & STATUS_TIMEOUT
+
+
+def test_hold_engages_mid_tick_at_the_deadline() -> None:
+    drive = DriveModel(slope_plant(), DriveParams(command_timeout=0.035))
+    drive.on_sync()
+    drive.set_command(1.0, True, 0)  # t = 0
+    drive.advance(0.03)
+    assert not drive.timed_out
+    drive.advance(0.01)  # deadline at 0.035 inside this call
+    assert drive.timed_out
+    assert drive.t == pytest.approx(0.04)
+    assert drive.plant_state.torque > 0.0  # holding against the load, not freewheeling
+
+
+def test_invalid_commands_do_not_feed_the_watchdog() -> None:
+    drive = DriveModel(blocked_plant())
+    for _ in range(3):
+        tick(drive, 1.0)
+    for bad in ((math.nan, True, 0), (math.inf, True, 0), (1.0, True, 7), (1.0, "yes", 0), (1.0, True, True)):
+        assert not drive.set_command(*bad)  # type: ignore[arg-type]
+    assert drive.rejected_commands == 5
+    for _ in range(10):
+        drive.on_sync()
+        drive.set_command(math.nan, True, 0)
+        drive.advance(TICK)
+    assert drive.timed_out
+
+
+def test_new_valid_command_clears_the_timeout_at_the_next_sync() -> None:
+    drive, fbs, _ = run_then_stop(DriveMode.HOLD, stop_after=5, total=20)
+    assert drive.timed_out
+    assert drive.set_command(0.5, True, DriveMode.TORQUE)
+    assert drive.timed_out  # still holding until the command takes effect
+    fb = drive.on_sync()
+    assert fb.status & STATUS_TIMEOUT  # sampled before the switch
+    assert not drive.timed_out
+    drive.advance(TICK)
+    assert drive.plant_state.torque == 0.5
+    assert drive.on_sync().status & STATUS_TIMEOUT == 0
+
+
+def test_stale_pending_command_is_dropped_on_timeout() -> None:
+    # the controller sent a command, then the SYNCs stopped: the drive holds, and the old
+    # command must not take effect when SYNCs come back
+    drive = DriveModel(slope_plant())
+    tick(drive, 2.0)
+    drive.on_sync()
+    drive.set_command(9.0, True, 0)
+    drive.advance(0.2)  # no SYNC for 200 ms
+    assert drive.timed_out and drive.pending is None
+    drive.on_sync()
+    drive.advance(TICK)
+    assert drive.timed_out
+    assert drive.plant_state.torque != 9.0
+
+
+@pytest.mark.parametrize("j", [0.005, 0.06, 0.2])
+def test_commanded_hold_stops_a_spinning_wheel(j: float) -> None:
+    drive = DriveModel(WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle()))
+    for _ in range(30):
+        tick(drive, 9.0)
+    assert drive.plant_state.omega > 5.0
+    for _ in range(300):
+        tick(drive, 0.0, mode=DriveMode.HOLD)
+    st = drive.plant_state
+    assert abs(st.omega) < 1e-3 and abs(st.v) < FrictionParams().v_s  # body creep only
+    assert all(math.isfinite(x) for x in (st.theta, st.omega, st.x, st.v))
+
+
+def test_fault_gives_zero_torque_and_status() -> None:
+    drive = DriveModel(blocked_plant())
+    tick(drive, 3.0)
+    tick(drive, 3.0)
+    drive.inject_fault()
+    fb = tick(drive, 3.0)
+    assert fb.status & STATUS_FAULT and not fb.status & STATUS_ENABLED
+    assert drive.plant_state.torque == 0.0
+    drive.clear_fault()
+    tick(drive, 3.0)
+    assert drive.plant_state.torque == 3.0
+
+
+# ------------------------------------------------------------------ params
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"counts_per_rev": 0}, "counts_per_rev"),
+        ({"counts_per_rev": 1.5}, "counts_per_rev"),
+        ({"time_bits": 0}, "time_bits"),
+        ({"time_offset_us": -1}, "time_offset_us"),
+        ({"count_offset": 0.5}, "count_offset"),
+        ({"torque_limit": 0.0}, "torque_limit"),
+        ({"torque_limit": math.nan}, "torque_limit"),
+        ({"command_timeout": -0.05}, "command_timeout"),
+        ({"hold_kp": 0.0}, "hold_kp"),
+        ({"hold_kd": math.inf}, "hold_kd"),
+        ({"dt": 0.0}, "dt"),
+        ({"timeout_action": DriveMode.TORQUE}, "timeout_action"),
+        ({"timeout_action": 9}, "timeout_action"),
+    ],
+)
+def test_params_validation_names_the_field(kwargs: dict[str, object], field: str) -> None:
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        DriveParams(**kwargs)  # type: ignore[arg-type]
+
+
+def test_advance_validation() -> None:
+    drive = DriveModel(blocked_plant())
+    with pytest.raises(ValueError, match="duration"):
+        drive.advance(-1.0)
+    assert drive.advance(0.0) is drive.plant_state

@@ -1,0 +1,311 @@
+"""``stickslip log | decode | monitor | plot``: record, decode, watch and draw the bus.
+
+A thin shell: options and printing here, the work in :mod:`stickslip_cli.logtools`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .common import Ctx, domain_errors, out_path_option
+
+__all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus", "plot"]
+
+
+# --------------------------------------------------------------------------------------------
+# shared pieces (also used by cmd_tune)
+
+
+def bus_options(fn: Any) -> Any:
+    """``--interface`` / ``--channel`` (default: python-can's own configuration)."""
+    fn = click.option("-c", "--channel", default=None,
+                      help="Bus channel (vcan0, can0, a multicast group, a virtual channel "
+                           "name). Default: the interface's default.")(fn)
+    fn = click.option("-i", "--interface", default=None,
+                      help="python-can interface: socketcan, udp_multicast (only inside a "
+                           "private network namespace), virtual, ... Default: python-can's "
+                           "configuration (CAN_INTERFACE, ~/.canrc).")(fn)
+    return fn
+
+
+def adapter_from(ctx: click.Context) -> Any:
+    """The CanAdapter for the root's ``--dbc`` (or the shipped DBC)."""
+    from stickslip_fw.shell.codec import Codec
+    from stickslip_fw.shell.frames import CanAdapter
+
+    obj = ctx.find_object(Ctx) or Ctx()
+    return CanAdapter(Codec(obj.dbc))
+
+
+def open_cli_bus(interface: str | None, channel: str | None) -> Any:
+    """open_bus with its refusals turned into a one-line click error."""
+    import can
+
+    from stickslip_fw.shell.bus import open_bus
+
+    try:
+        return open_bus(interface, channel)
+    except (can.CanError, OSError, ValueError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise click.ClickException(f"cannot open the bus: {msg}") from None
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An Event set by SIGINT/SIGTERM while inside (handlers restored on exit).
+
+    Signal handlers can only be installed from the main thread; elsewhere the event is only
+    set by the caller.
+    """
+    ev = threading.Event()
+    saved: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGINT, signal.SIGTERM):
+            saved[s] = signal.signal(s, lambda *_: ev.set())
+    try:
+        yield ev
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+
+
+def _err_one_line(exc: BaseException) -> click.ClickException:
+    s = str(exc).strip()
+    return click.ClickException(s.splitlines()[0] if s else type(exc).__name__)
+
+
+# --------------------------------------------------------------------------------------------
+# log
+
+
+@click.command("log")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@bus_options
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
+@click.option("--max-frames", type=click.IntRange(min=1), default=None,
+              help="Stop after this many frames.")
+@domain_errors
+def log(file: Path, interface: str | None, channel: str | None, duration: float | None,
+        max_frames: int | None) -> None:
+    """Record the bus to FILE with python-can's writers, chosen by suffix.
+
+    .log (candump), .asc (Vector), .blf (Vector binary), .csv, .trc, .db (sqlite); text
+    formats may be gzipped (.log.gz). Stops on Ctrl-C or SIGTERM with the file flushed and
+    closed, then prints the number of frames written.
+
+    \b
+    Example:
+      stickslip log run.blf --interface socketcan --channel vcan0 --duration 60
+    """
+    from . import logtools
+
+    logtools.check_log_suffix(file, mode="write")  # before anything is opened or created
+    if not file.parent.exists():
+        raise click.BadParameter(f"folder {file.parent} does not exist", param_hint="FILE")
+    bus = open_cli_bus(interface, channel)
+    tty = sys.stderr.isatty()
+    last = [0.0]
+
+    def progress(n: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 0.5:
+            last[0] = now
+            click.echo(f"\r{n} frames", err=True, nl=False)
+
+    try:
+        logtools.enlarge_rx_buffer(bus)
+        with stop_on_signals() as stop:
+            n = logtools.record(bus, file, stop, duration=duration, max_frames=max_frames,
+                                on_frame=progress if tty else None)
+    finally:
+        bus.shutdown()
+    if tty:
+        click.echo("\r", err=True, nl=False)
+    click.echo(f"{n} frames recorded to {file}")
+
+
+# --------------------------------------------------------------------------------------------
+# decode
+
+
+@click.command("decode")
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@out_path_option("Output file (.csv or .json); default: standard output.")
+@click.option("--format", "fmt", type=click.Choice(["csv", "json"]), default=None,
+              help="Output format (default: from --out's suffix, else csv).")
+@click.option("--trace", is_flag=True,
+              help="Write the trace columns (t, wheel, omega, alpha_hat, state, torque, ...) "
+                   "from CTRL_TELEMETRY instead of one row per frame.")
+@click.pass_context
+@domain_errors
+def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, trace: bool) -> None:
+    """Decode a CAN log (any format python-can reads) through the DBC.
+
+    One row per frame (t relative to the first frame, id, message name, then every DBC signal
+    as a column), or with --trace the design's trace columns, t relative to the first SYNC.
+    Unknown ids and malformed frames are counted and reported on stderr, not fatal. The output
+    file is written atomically.
+
+    \b
+    Examples:
+      stickslip decode run.blf --out run.csv
+      stickslip decode run.log --trace --out trace.csv
+      stickslip decode run.asc --format json | jq '.stats'
+    """
+    from . import logtools
+
+    if fmt is None:
+        if out is None:
+            fmt = "csv"
+        else:
+            sfx = out.suffix.lower()
+            if sfx not in (".csv", ".json"):
+                raise click.BadParameter(
+                    f"cannot tell the format of {out.name}; name it .csv or .json, or pass "
+                    "--format", param_hint="--out")
+            fmt = sfx[1:]
+    logtools.check_log_suffix(file, mode="read")
+    adapter = adapter_from(ctx)
+    target: Any = out if out is not None else click.get_text_stream("stdout")
+    stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter)
+    dest = f" -> {out}" if out is not None else ""
+    click.echo(f"{file.name}: {stats.summary()}{dest}", err=True)
+
+
+# --------------------------------------------------------------------------------------------
+# monitor
+
+
+@click.command("monitor")
+@bus_options
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Stop after this many seconds (default: until Ctrl-C; with --once: 1 s).")
+@click.option("--once", is_flag=True,
+              help="Listen for --duration seconds, print the table once (no ANSI), exit.")
+@click.option("--refresh", type=click.FloatRange(min=0.02), default=0.1, show_default=True,
+              help="Refresh period [s].")
+@click.option("--stale-after", type=click.FloatRange(min=0, min_open=True), default=0.1,
+              show_default=True, help="Mark a wheel OLD when its telemetry is older [s].")
+@click.pass_context
+@domain_errors
+def monitor(ctx: click.Context, interface: str | None, channel: str | None,
+            duration: float | None, once: bool, refresh: float, stale_after: float) -> None:
+    """Live per-wheel table from CTRL_TELEMETRY and CTRL_STATUS, refreshed in place.
+
+    Columns: wheel, controller kind, omega [rad/s], alpha_hat [rad/s^2], ramp state, torque
+    [Nm], slip / stale / safe / limit flags, drive heartbeat state, telemetry rate and the age
+    of the wheel's last frame (staleness). The last line: loop lateness, compute time,
+    overruns, dropped frames.
+
+    \b
+    Examples:
+      stickslip monitor -i socketcan -c vcan0
+      stickslip monitor -i socketcan -c can0 --once --duration 2
+    """
+    from . import logtools
+
+    adapter = adapter_from(ctx)
+    model = logtools.MonitorModel(adapter, stale_after=stale_after)
+    if once and duration is None:
+        duration = 1.0
+    tty = sys.stdout.isatty() and not once
+    last = [-1e9]
+    first = [True]
+
+    def draw(text: str) -> None:
+        if tty:
+            lines = text.split("\n")
+            head = "\x1b[2J" if first[0] else ""
+            first[0] = False
+            click.echo(head + "\x1b[H" + "\x1b[K\n".join(lines) + "\x1b[K\x1b[J")
+        else:
+            now = time.monotonic()
+            if once or now - last[0] >= 1.0:
+                last[0] = now
+                click.echo(text + ("" if once else "\n"))
+
+    final: Callable[[str], None] = draw
+    bus = open_cli_bus(interface, channel)
+    try:
+        with stop_on_signals() as stop:
+            logtools.run_monitor(bus, model, final, refresh=refresh, duration=duration,
+                                 stop_event=stop, once=once)
+    finally:
+        bus.shutdown()
+
+
+# --------------------------------------------------------------------------------------------
+# plot
+
+
+def _parse_wheels(ctx: click.Context, param: click.Parameter, value: str | None) -> list[int] | None:
+    if value is None:
+        return None
+    try:
+        out = [int(v) for v in value.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: a comma-separated list of wheel numbers, "
+                                 "e.g. 2,3") from None
+    if not out:
+        raise click.BadParameter("empty wheel list")
+    return out
+
+
+@click.command("plot")
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@out_path_option("PNG to write (default: FILE with the suffix .png).")
+@click.option("--wheels", callback=_parse_wheels, default=None,
+              help="Comma-separated wheels to draw, e.g. 2,3 (default: all present).")
+@click.option("--t0", type=float, default=None, help="Start of the time window [s].")
+@click.option("--t1", type=float, default=None, help="End of the time window [s].")
+@click.option("--title", default=None, help="Figure title (default: the file name).")
+@click.pass_context
+@domain_errors
+def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | None,
+         t0: float | None, t1: float | None, title: str | None) -> None:
+    """Draw torque, omega, alpha_hat and ramp state over time from a bus log or a trace CSV.
+
+    FILE is any log python-can reads (telemetry is reconstructed as by `decode --trace`) or a
+    trace CSV (from `sim`, `decode --trace` or the daemon). One subplot per quantity, one line
+    per wheel; ticks with the slip flag are marked on alpha_hat.
+
+    \b
+    Examples:
+      stickslip plot run.blf --out run.png
+      stickslip plot trace.csv --wheels 2,3 --t0 2 --t1 6
+    """
+    from . import logtools
+
+    adapter = adapter_from(ctx)
+    if wheels is not None:
+        bad = [w for w in wheels if w not in adapter.nodes]
+        if bad:
+            raise click.BadParameter(
+                f"wheel {bad[0]}: must be one of {', '.join(map(str, adapter.nodes))}",
+                param_hint="--wheels")
+    if t0 is not None and t1 is not None and t1 <= t0:
+        raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
+    target = out if out is not None else file.with_suffix(".png")
+    if target.suffix.lower() != ".png":
+        raise click.BadParameter(f"{target.name}: the plot is a PNG; name it .png",
+                                 param_hint="--out")
+    try:
+        data = logtools.load_plot_data(file, adapter)
+        drawn = logtools.plot_trace(data, target, wheels=wheels, t0=t0, t1=t1,
+                                    title=title if title is not None else file.name)
+    except logtools.PlotError as exc:
+        raise _err_one_line(exc) from None
+    click.echo(f"wrote {target} (wheels {', '.join(map(str, drawn))})")
+
+
+COMMANDS: list[click.Command] = [log, decode, monitor, plot]

@@ -1,0 +1,155 @@
+"""``stickslip tune get|set``: controller parameters of the running daemon, over CAN.
+
+A thin shell over :func:`stickslip_cli.logtools.tune_request` (TUNE_REQUEST / TUNE_RESPONSE of
+the DBC; parameter ids, op codes and result codes from its value tables).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .cmd_log import adapter_from, bus_options, open_cli_bus
+from .common import domain_errors
+
+__all__ = ["COMMANDS", "tune"]
+
+
+def _fmt(v: float) -> str:
+    from .logtools import float32_short
+
+    return f"{float32_short(v):.9g}"
+
+
+def _wheel_label(w: int) -> str:
+    return "all wheels" if w == 0 else f"wheel {w}"
+
+
+def _common(fn: Any) -> Any:
+    fn = click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=1.0,
+                      show_default=True, help="Seconds to wait for the acknowledgement.")(fn)
+    fn = bus_options(fn)
+    fn = click.option("-w", "--wheel", type=int, default=0, show_default=True,
+                      help="Drive node 1..6, or 0 = every wheel the parameter applies to "
+                           "(traction or velocity wheels).")(fn)
+    return fn
+
+
+def _check_local(adapter: Any, name: str, wheel: int) -> None:
+    """Refuse an unknown name or wheel before anything is sent."""
+    from .logtools import tunable_names
+
+    names = tunable_names(adapter)
+    if name not in names:
+        raise click.BadParameter(f"unknown parameter {name!r}; valid: {', '.join(names)}",
+                                 param_hint="NAME")
+    if wheel != 0 and wheel not in adapter.nodes:
+        raise click.BadParameter(
+            f"{wheel}: must be 0 (all) or one of {', '.join(map(str, adapter.nodes))}",
+            param_hint="--wheel")
+
+
+def _exchange(adapter: Any, interface: str | None, channel: str | None, op: str, name: str,
+              value: float, wheel: int, timeout: float) -> Any:
+    from . import logtools
+
+    bus = open_cli_bus(interface, channel)
+    try:
+        return logtools.tune_request(bus, adapter, op, name, value, wheel, timeout)
+    except logtools.TuneError as exc:
+        raise click.ClickException(str(exc)) from None
+    finally:
+        bus.shutdown()
+
+
+def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
+    from .logtools import result_name
+
+    code = result_name(adapter, resp.result)
+    if code == "INVALID_VALUE":
+        return click.ClickException(
+            f"refused: {code}; {name} still {_fmt(resp.value)} ({_wheel_label(resp.wheel)})")
+    return click.ClickException(f"refused: {code} ({name}, {_wheel_label(resp.wheel)})")
+
+
+@click.group("tune", context_settings={"help_option_names": ["-h", "--help"]})
+def tune() -> None:
+    """Read or change controller parameters of the running daemon over CAN.
+
+    Names (from the DBC): traction k_i k_d alpha_max alpha_min sigma tau_v tau_max tau_min;
+    velocity kp ki kd v_ref. A refused value changes nothing and exits non-zero.
+
+    \b
+    Examples:
+      stickslip tune get alpha_max -i socketcan -c vcan0
+      stickslip tune set k_i 5.0 -i socketcan -c vcan0 --save robot.toml
+      stickslip tune set v_ref 0.08 --wheel 1 -i socketcan -c vcan0
+    """
+
+
+@tune.command("get")
+@click.argument("name")
+@_common
+@click.pass_context
+@domain_errors
+def get(ctx: click.Context, name: str, wheel: int, interface: str | None, channel: str | None,
+        timeout: float) -> None:
+    """Print the value of parameter NAME in effect on the daemon."""
+    from .logtools import result_name
+
+    adapter = adapter_from(ctx)
+    _check_local(adapter, name, wheel)
+    resp = _exchange(adapter, interface, channel, "get", name, 0.0, wheel, timeout)
+    if result_name(adapter, resp.result) != "OK":
+        raise _refused(adapter, name, resp)
+    click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)})")
+
+
+@tune.command("set")
+@click.argument("name")
+@click.argument("value", type=float)
+@_common
+@click.option("--save", "save", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              default=None,
+              help="Also write the accepted value into this config file ([traction] or "
+                   "[velocity]), atomically, keeping its comments. Needs --wheel 0.")
+@click.pass_context
+@domain_errors
+def set_(ctx: click.Context, name: str, value: float, wheel: int, interface: str | None,
+         channel: str | None, timeout: float, save: Path | None) -> None:
+    """Set parameter NAME to VALUE on the daemon (validated there; refused = unchanged)."""
+    from . import logtools
+
+    adapter = adapter_from(ctx)
+    _check_local(adapter, name, wheel)
+    if not math.isfinite(value):
+        raise click.BadParameter(f"{value!r}: must be a finite number", param_hint="VALUE")
+    section = logtools.config_section(name)
+    if save is not None:
+        from stickslip_fw.shell.config import load_config
+
+        if wheel != 0:
+            raise click.BadParameter(
+                f"the config's [{section}] applies to every {section} wheel; set it on all "
+                "of them (--wheel 0) to --save it", param_hint="--save")
+        load_config(save)  # a broken config is reported before the daemon is changed
+    resp = _exchange(adapter, interface, channel, "set", name, value, wheel, timeout)
+    if logtools.result_name(adapter, resp.result) != "OK":
+        raise _refused(adapter, name, resp)
+    click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)}, accepted)")
+    if save is not None:
+        from stickslip_fw.shell.config import save_tuning
+
+        v = logtools.float32_short(resp.value)
+        try:
+            save_tuning(save, section, {name: v})
+        except (ValueError, OSError) as exc:
+            s = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise click.ClickException(f"accepted by the daemon but not saved: {s}") from None
+        click.echo(f"saved {name} = {v:.9g} to {save} [{section}]")
+
+
+COMMANDS: list[click.Command] = [tune]

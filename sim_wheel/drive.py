@@ -18,9 +18,10 @@ What the controller sees of a drive, without any bus:
   that never hears from a controller holds too;
 * a torque limit: commanded torque is clamped to +-``torque_limit`` (status bit 3).
 
-Modes (the DBC's ``mode`` values): 0 TORQUE, 1 HOLD (the drive holds the wheel where it
-was when the hold began: PD position hold, saturated at the torque limit), 2 FREEWHEEL
-(zero torque). ``enable = False`` gives zero torque too.
+Modes (the DBC's ``mode`` values): 0 TORQUE, 1 HOLD (PD position hold updated every
+plant step, saturated at the torque limit; engaged at speed it first brakes the wheel to a
+stop, see :meth:`DriveModel._run_hold`), 2 FREEWHEEL (zero torque). ``enable = False``
+gives zero torque too.
 
 Status bits (sampled at SYNC, i.e. they describe the period that just ended):
 bit0 power stage enabled, bit1 fault, bit2 command-timeout action engaged, bit3 torque
@@ -326,7 +327,14 @@ class DriveModel:
         self._state = self.plant.advance(self._state, tau, duration, p.dt)
 
     def _run_hold(self, duration: float) -> None:
-        """PD position hold, torque updated every plant step, saturated at the limit."""
+        """PD position hold, torque updated every plant step, saturated at the limit.
+
+        The anchor is dragged along so the position term never asks for more than half
+        the torque limit: a hold engaged at speed brakes (at the limit) to a stop and then
+        holds there, instead of driving the wheel back to where the hold began. The
+        wheel settles back at most ``torque_limit / (2 hold_kp)`` [rad] from its furthest
+        point.
+        """
         p = self.params
         plant = self.plant
         anchor = self._hold_anchor
@@ -334,11 +342,19 @@ class DriveModel:
         lim = p.torque_limit
         kp = p.hold_kp
         kd = p.hold_kd
+        max_err = 0.5 * lim / kp
         n = max(1, math.ceil(duration / p.dt - 1e-9))
         h = duration / n
         st = self._state
         for _ in range(n):
-            tau = -kp * (st.theta - anchor) - kd * st.omega
+            err = st.theta - anchor
+            if err > max_err:
+                anchor = st.theta - max_err
+                err = max_err
+            elif err < -max_err:
+                anchor = st.theta + max_err
+                err = -max_err
+            tau = -kp * err - kd * st.omega
             if tau > lim:
                 tau = lim
                 self._limited = True
@@ -347,3 +363,4 @@ class DriveModel:
                 self._limited = True
             st = plant.step(st, tau, h)
         self._state = st
+        self._hold_anchor = anchor

@@ -74,8 +74,13 @@ class LockstepBus(can.BusABC):
 
     def drain(self) -> list[can.Message]:
         """Receive everything queued (filters applied as ``recv`` would)."""
+        q = self._queue
+        if not self.filters:  # fast path: no filters, take the whole queue at once
+            out = list(q)
+            q.clear()
+            return out
         out = []
-        while self._queue:
+        while q:
             m = self.recv(0.0)
             if m is not None:
                 out.append(m)

@@ -242,13 +242,13 @@ def make_stage_solver(p: FrictionParams) -> _SolveFn:
                 else:
                     s, m = transition(x, c, s_b, vk)
             elif x <= vs + c * mus:
-                s, m = _stick(x, c, mus, vs)
+                s, m = _stick(x, c, mus, vs, -prev if neg else prev)
             else:
                 s, m = transition(x, c, vs, s_a)
         elif x >= g_vk:
             s, m = x - c * muk, muk
         elif x <= vs + c * mus:
-            s, m = _stick(x, c, mus, vs)
+            s, m = _stick(x, c, mus, vs, -prev if neg else prev)
         else:
             s, m = transition(x, c, vs, vk)
         if neg:
@@ -262,20 +262,26 @@ def _cub(d: float) -> float:
     return d * d * (3.0 - 2.0 * d)
 
 
-def _stick(x: float, c: float, mus: float, vs: float) -> tuple[float, float]:
+def _stick(x: float, c: float, mus: float, vs: float, prev: float) -> tuple[float, float]:
     """Solve ``s + c mu_s u (3 - u^2) / 2 = x`` for ``u = s / v_s`` in [0, 1], ``x >= 0``.
 
     ``f(u) = (v_s + 3A) u - A u^3 - x`` (``A = c mu_s / 2``) is increasing and concave on
-    [0, 1]; Newton from the linearised root (left of the true root) rises monotonically.
+    [0, 1], so Newton converges from either side (from the right the first step lands
+    left of the root, from the left it rises monotonically). Start: the previous stage's
+    slip ``prev`` [m/s, same direction as x] when it is on this branch, else the
+    linearised root. Stop at ``|du| < 1e-9``: the quadratic step leaves an error below
+    ``max|f''/2f'| du^2 < 1e-16``.
     """
     a3 = 0.5 * c * mus
     lin = vs + 3.0 * a3
-    u = x / lin
+    u = prev / vs if 0.0 < prev < vs else x / lin
     for _ in range(40):
         uu = u * u
         du = (lin * u - a3 * uu * u - x) / (lin - 3.0 * a3 * uu)
         u -= du
-        if du > -1e-15:
+        if u < 0.0:
+            u = 0.0
+        if -1e-9 < du < 1e-9:
             break
     if u > 1.0:
         u = 1.0

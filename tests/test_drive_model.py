@@ -319,15 +319,21 @@ def test_stale_pending_command_is_dropped_on_timeout() -> None:
 
 @pytest.mark.parametrize("j", [0.005, 0.06, 0.2])
 def test_commanded_hold_stops_a_spinning_wheel(j: float) -> None:
-    drive = DriveModel(WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle()))
+    plant = WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle())
+    drive = DriveModel(plant)
     for _ in range(30):
         tick(drive, 9.0)
     assert drive.plant_state.omega > 5.0
+    thetas = []
     for _ in range(300):
         tick(drive, 0.0, mode=DriveMode.HOLD)
+        thetas.append(drive.plant_state.theta)
     st = drive.plant_state
     assert abs(st.omega) < 1e-3 and abs(st.v) < FrictionParams().v_s  # body creep only
     assert all(math.isfinite(x) for x in (st.theta, st.omega, st.x, st.v))
+    # it braked to a stop and held there: no driving back to where the hold began
+    p = drive.params
+    assert max(thetas) - thetas[-1] <= p.torque_limit / (2 * p.hold_kp) + 1e-6
 
 
 def test_fault_gives_zero_torque_and_status() -> None:

@@ -108,7 +108,7 @@ def get(ctx: click.Context, name: str, wheel: int, interface: str | None, channe
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)})")
 
 
-@tune.command("set")
+@tune.command("set", context_settings={"ignore_unknown_options": True})
 @click.argument("name")
 @click.argument("value", type=float)
 @_common

@@ -120,7 +120,7 @@ def plot_fig8(data: dict[str, Any], path: Path) -> None:
     ax2.plot([mu[0], mu[-1]], [mu[0], mu[-1]], "w--", lw=1)
     ax2.set_xlabel(r"$\mu_k$")
     ax2.set_ylabel(r"$\mu_s$")
-    ax2.set_title(r"below the dashed line $\mu_s > \mu_k$")
+    ax2.set_title(r"above the dashed line $\mu_s > \mu_k$")
     fig.colorbar(im, ax=ax2, label="slip distance [mm]")
     fig.suptitle(f"Traction control slip distance, N = {data['N']:g} N, {data['duration']:g} s runs")
     fig.tight_layout()

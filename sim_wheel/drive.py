@@ -18,10 +18,10 @@ What the controller sees of a drive, without any bus:
   that never hears from a controller holds too;
 * a torque limit: commanded torque is clamped to +-``torque_limit`` (status bit 3).
 
-Modes (the DBC's ``mode`` values): 0 TORQUE, 1 HOLD (PD position hold updated every
-plant step, saturated at the torque limit; engaged at speed it first brakes the wheel to a
-stop, see :meth:`DriveModel._run_hold`), 2 FREEWHEEL (zero torque). ``enable = False``
-gives zero torque too.
+Modes (the DBC's ``mode`` values): 0 TORQUE, 1 HOLD (viscous brake down to
+``hold_latch_speed``, then a PD position hold of the angle reached there; torque updated
+every plant step and saturated at the limit), 2 FREEWHEEL (zero torque).
+``enable = False`` gives zero torque too.
 
 Status bits (sampled at SYNC, i.e. they describe the period that just ended):
 bit0 power stage enabled, bit1 fault, bit2 command-timeout action engaged, bit3 torque
@@ -31,11 +31,25 @@ limited at some time since the previous SYNC.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
 from .wheel import WheelPlant, WheelState
+
+__all__ = [
+    "STATUS_ENABLED",
+    "STATUS_FAULT",
+    "STATUS_TIMEOUT",
+    "STATUS_TORQUE_LIMITED",
+    "DriveCommand",
+    "DriveFeedback",
+    "DriveMode",
+    "DriveModel",
+    "DriveParams",
+    "wrap_int32",
+]
 
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
@@ -90,7 +104,8 @@ class DriveParams:
     command_timeout: float = 0.05  # [s] watchdog on valid commands
     timeout_action: DriveMode = DriveMode.HOLD  # HOLD or FREEWHEEL
     hold_kp: float = 40.0  # [Nm/rad] position gain of the hold
-    hold_kd: float = 2.0  # [Nm s/rad] velocity gain of the hold (< 2 J / dt for stability)
+    hold_kd: float = 2.0  # [Nm s/rad] velocity gain of brake and hold (< 2 J / dt: stable)
+    hold_latch_speed: float = 0.5  # [rad/s] the hold latches the angle below this speed
     dt: float = 1e-3  # [s] plant integration step
 
     def __post_init__(self) -> None:
@@ -104,7 +119,14 @@ class DriveParams:
             raise ValueError(f"time_bits: must be in 1..64, got {self.time_bits!r}")
         if self.time_offset_us < 0:
             raise ValueError(f"time_offset_us: must be >= 0, got {self.time_offset_us!r}")
-        for name in ("torque_limit", "command_timeout", "hold_kp", "hold_kd", "dt"):
+        for name in (
+            "torque_limit",
+            "command_timeout",
+            "hold_kp",
+            "hold_kd",
+            "hold_latch_speed",
+            "dt",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"{name}: must be a finite number, got {v!r}")
@@ -147,7 +169,7 @@ class DriveModel:
         self._timed_out = False
         self._fault = False
         self._limited = False  # torque limited since the previous SYNC
-        self._hold_anchor: float | None = None  # [rad] where the current hold holds
+        self._hold_anchor: float | None = None  # [rad] latched angle of the current hold
         self.rejected_commands = 0  # invalid commands seen (they do not feed the watchdog)
         self.syncs = 0
 
@@ -222,7 +244,7 @@ class DriveModel:
         """
         if (
             isinstance(torque, bool)
-            or not isinstance(torque, int | float)
+            or not isinstance(torque, numbers.Real)
             or not math.isfinite(torque)
             or enable not in (True, False)
             or isinstance(mode, bool)
@@ -308,11 +330,9 @@ class DriveModel:
         p = self.params
         mode = self._behaviour()
         if mode is DriveMode.HOLD:
-            if self._hold_anchor is None:
-                self._hold_anchor = self._state.theta
             self._run_hold(duration)
             return
-        self._hold_anchor = None
+        self._hold_anchor = None  # the next hold latches afresh
         if mode is DriveMode.TORQUE:
             tau = self._applied.torque
             lim = p.torque_limit
@@ -327,34 +347,28 @@ class DriveModel:
         self._state = self.plant.advance(self._state, tau, duration, p.dt)
 
     def _run_hold(self, duration: float) -> None:
-        """PD position hold, torque updated every plant step, saturated at the limit.
+        """Brake, then hold: torque updated every plant step, saturated at the limit.
 
-        The anchor is dragged along so the position term never asks for more than half
-        the torque limit: a hold engaged at speed brakes (at the limit) to a stop and then
-        holds there, instead of driving the wheel back to where the hold began. The
-        wheel settles back at most ``torque_limit / (2 hold_kp)`` [rad] from its furthest
-        point.
+        Until the wheel is slower than ``hold_latch_speed`` the drive is a viscous brake
+        (``-hold_kd * omega``); then it latches the angle and holds it with a PD
+        (``-hold_kp * (theta - latched) - hold_kd * omega``). So a hold engaged at speed
+        stops the wheel instead of driving it back to where the hold began.
         """
         p = self.params
         plant = self.plant
         anchor = self._hold_anchor
-        assert anchor is not None
         lim = p.torque_limit
         kp = p.hold_kp
         kd = p.hold_kd
-        max_err = 0.5 * lim / kp
+        latch = p.hold_latch_speed
         n = max(1, math.ceil(duration / p.dt - 1e-9))
         h = duration / n
         st = self._state
         for _ in range(n):
-            err = st.theta - anchor
-            if err > max_err:
-                anchor = st.theta - max_err
-                err = max_err
-            elif err < -max_err:
-                anchor = st.theta + max_err
-                err = -max_err
-            tau = -kp * err - kd * st.omega
+            w = st.omega
+            if anchor is None and -latch <= w <= latch:
+                anchor = st.theta
+            tau = -kd * w if anchor is None else -kp * (st.theta - anchor) - kd * w
             if tau > lim:
                 tau = lim
                 self._limited = True

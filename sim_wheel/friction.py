@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+__all__ = ["FrictionParams", "dmu_dv", "max_slope", "mu", "step"]
+
 
 def _check_finite(name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):

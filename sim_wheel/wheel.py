@@ -25,6 +25,18 @@ from dataclasses import dataclass
 
 from .friction import FrictionParams, mu
 
+__all__ = [
+    "GAMMA",
+    "BlockedWheel",
+    "Body",
+    "NormalForce",
+    "QuarterVehicle",
+    "WheelParams",
+    "WheelPlant",
+    "WheelState",
+    "make_stage_solver",
+]
+
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)  # SDIRK2 diagonal coefficient (and stage-1 time fraction)
 
 
@@ -234,8 +246,10 @@ def make_stage_solver(p: FrictionParams) -> _SolveFn:
             elif x < g_b:
                 upper = False
             else:
+                # three roots: keep the branch the previous stage was on (nearest side of
+                # the fold, which moves a little with c from stage to stage)
                 pr = -prev if neg else prev
-                upper = pr >= s_b
+                upper = pr > 0.5 * (s_a + s_b)
             if upper:
                 if x >= g_vk:
                     s, m = x - c * muk, muk
@@ -477,6 +491,8 @@ class WheelPlant:
             else:
                 n1 = nf(t1)
                 n2 = nf(t2)
+                if not (n1 >= 0.0 and n2 >= 0.0):  # also catches NaN
+                    raise ValueError(f"normal_force: N(t) must be >= 0, got {n1!r}, {n2!r}")
             # stage 1: Y1 = y0 + hs f(Y1)
             aw = w * iw + ctw
             av = v * iv - cfv

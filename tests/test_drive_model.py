@@ -18,7 +18,7 @@ from stickslip_sim.drive import (
     wrap_int32,
 )
 from stickslip_sim.friction import FrictionParams
-from stickslip_sim.wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_sim.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
 
 TICK = 0.01  # [s] controller period
 CPR = 160_000
@@ -31,7 +31,7 @@ def ref_wrap(x: int) -> int:
 
 
 def blocked_plant(j: float = 0.06) -> WheelPlant:
-    return WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), BlockedWheel())
+    return WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0))
 
 
 def slope_plant() -> WheelPlant:
@@ -41,7 +41,9 @@ def slope_plant() -> WheelPlant:
     )
 
 
-def tick(drive: DriveModel, torque: float | None, mode: int = 0, enable: bool = True) -> DriveFeedback:
+def tick(
+    drive: DriveModel, torque: float | None, mode: int = 0, enable: bool = True
+) -> DriveFeedback:
     """One lockstep controller tick: SYNC (sample + apply), command, then 10 ms of plant."""
     fb = drive.on_sync()
     if torque is not None:
@@ -63,7 +65,8 @@ def test_wrap_int32() -> None:
 def test_count_quantisation() -> None:
     plant = blocked_plant()
     drive = DriveModel(plant)
-    for theta in (0.0, 1e-6, 2 * math.pi / CPR * 0.999, 2 * math.pi / CPR * 1.001, 1.0, -1e-6, -1.0, 2 * math.pi):
+    one = 2 * math.pi / CPR  # [rad] one count
+    for theta in (0.0, 1e-6, 0.999 * one, 1.001 * one, 1.0, -1e-6, -1.0, 2 * math.pi):
         d = DriveModel(plant, state=plant.initial_state(theta=theta))
         expected = math.floor(theta / (2 * math.pi) * CPR)
         assert d.on_sync().count == expected
@@ -173,7 +176,8 @@ def test_latest_command_before_sync_wins() -> None:
 
 
 def test_disable_and_freewheel_give_zero_torque() -> None:
-    for enable, mode in ((False, DriveMode.TORQUE), (True, DriveMode.FREEWHEEL), (False, DriveMode.HOLD)):
+    cases = ((False, DriveMode.TORQUE), (True, DriveMode.FREEWHEEL), (False, DriveMode.HOLD))
+    for enable, mode in cases:
         drive = DriveModel(blocked_plant())
         drive.on_sync()
         drive.set_command(4.0, enable, mode)
@@ -185,7 +189,9 @@ def test_disable_and_freewheel_give_zero_torque() -> None:
 # ------------------------------------------------------------------ limits
 
 
-@pytest.mark.parametrize(("cmd", "applied"), [(15.0, 10.0), (-15.0, -10.0), (10.0, 10.0), (-9.5, -9.5)])
+@pytest.mark.parametrize(
+    ("cmd", "applied"), [(15.0, 10.0), (-15.0, -10.0), (10.0, 10.0), (-9.5, -9.5)]
+)
 def test_torque_limit_clamps_and_flags(cmd: float, applied: float) -> None:
     drive = DriveModel(blocked_plant())
     tick(drive, cmd)
@@ -209,7 +215,10 @@ def test_limit_flag_clears_after_a_sync_without_limiting() -> None:
 # ------------------------------------------------------------------ watchdog and hold
 
 
-def run_then_stop(action: DriveMode, stop_after: int = 50, total: int = 250) -> tuple[DriveModel, list[DriveFeedback], float]:
+def run_then_stop(
+    action: DriveMode, stop_after: int = 50, total: int = 250
+) -> tuple[DriveModel, list[DriveFeedback], float]:
+    """Command 2.5 Nm for ``stop_after`` ticks, then only SYNCs; x [m] when it stopped."""
     drive = DriveModel(slope_plant(), DriveParams(timeout_action=action))
     feedback = []
     x_stop = 0.0
@@ -279,7 +288,8 @@ def test_invalid_commands_do_not_feed_the_watchdog() -> None:
     drive = DriveModel(blocked_plant())
     for _ in range(3):
         tick(drive, 1.0)
-    for bad in ((math.nan, True, 0), (math.inf, True, 0), (1.0, True, 7), (1.0, "yes", 0), (1.0, True, True)):
+    bads = ((math.nan, True, 0), (math.inf, True, 0), (1.0, True, 7), (1.0, "yes", 0), (1.0, True, True))
+    for bad in bads:
         assert not drive.set_command(*bad)  # type: ignore[arg-type]
     assert drive.rejected_commands == 5
     for _ in range(10):
@@ -319,7 +329,9 @@ def test_stale_pending_command_is_dropped_on_timeout() -> None:
 
 @pytest.mark.parametrize("j", [0.005, 0.06, 0.2])
 def test_commanded_hold_stops_a_spinning_wheel(j: float) -> None:
-    plant = WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle())
+    plant = WheelPlant(
+        WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle()
+    )
     drive = DriveModel(plant)
     for _ in range(30):
         tick(drive, 9.0)
@@ -332,8 +344,9 @@ def test_commanded_hold_stops_a_spinning_wheel(j: float) -> None:
     assert abs(st.omega) < 1e-3 and abs(st.v) < FrictionParams().v_s  # body creep only
     assert all(math.isfinite(x) for x in (st.theta, st.omega, st.x, st.v))
     # it braked to a stop and held there: no driving back to where the hold began
-    p = drive.params
-    assert max(thetas) - thetas[-1] <= p.torque_limit / (2 * p.hold_kp) + 1e-6
+    # (only the static give of the PD against the 1.8 Nm load: 1.8 / 40 = 0.045 rad)
+    assert max(thetas) - thetas[-1] < 0.1
+    assert thetas[-1] - thetas[0] > 0.5  # it did have to brake over a distance
 
 
 def test_fault_gives_zero_torque_and_status() -> None:
@@ -365,6 +378,7 @@ def test_fault_gives_zero_torque_and_status() -> None:
         ({"command_timeout": -0.05}, "command_timeout"),
         ({"hold_kp": 0.0}, "hold_kp"),
         ({"hold_kd": math.inf}, "hold_kd"),
+        ({"hold_latch_speed": 0.0}, "hold_latch_speed"),
         ({"dt": 0.0}, "dt"),
         ({"timeout_action": DriveMode.TORQUE}, "timeout_action"),
         ({"timeout_action": 9}, "timeout_action"),

@@ -8,6 +8,7 @@ recomputed from the law at the recorded slip, N(t) recomputed from its formula).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pytest
@@ -15,6 +16,7 @@ import pytest
 from stickslip_sim.friction import FrictionParams, mu
 from stickslip_sim.wheel import (
     BlockedWheel,
+    Body,
     make_stage_solver,
     NormalForce,
     QuarterVehicle,
@@ -45,7 +47,9 @@ class Run:
     taus: list[float]  # torque held during step k (between states k and k+1)
 
 
-def record(plant: WheelPlant, profile, duration: float, dt: float = DT) -> Run:  # type: ignore[no-untyped-def]
+def record(
+    plant: WheelPlant, profile: Callable[[float], float], duration: float, dt: float = DT
+) -> Run:
     st = plant.initial_state()
     states = [st]
     taus = []
@@ -102,7 +106,7 @@ def independent_energy(run: Run) -> dict[str, float]:
     }
 
 
-BODIES = {
+BODIES: dict[str, Body] = {
     "blocked": BlockedWheel(),
     "quarter": QuarterVehicle(mass=5.5, f_load=30.0, c_load=20.0),
 }
@@ -174,7 +178,7 @@ def test_dissipation_never_negative(sawtooth_run: Run) -> None:
 # ------------------------------------------------------------------ (b) steady states
 
 
-def constant_n_plant(body=None, j: float = 0.06, n0: float = 100.0) -> WheelPlant:  # type: ignore[no-untyped-def]
+def constant_n_plant(body: Body | None = None, j: float = 0.06, n0: float = 100.0) -> WheelPlant:
     return WheelPlant(WheelParams(J=j), FRICTION, NormalForce(N0=n0, amplitude=0.0), body)
 
 
@@ -282,7 +286,7 @@ def bang_bang(t: float) -> float:
     ids=["default", "fold", "rising"],
 )
 def test_stable_at_1ms(j: float, body: str, friction: FrictionParams) -> None:
-    plant = WheelPlant(WheelParams(J=j), friction, NormalForce(N0=100.0, amplitude=50.0), BODIES[body])
+    plant = WheelPlant(WheelParams(J=j), friction, NormalForce(), BODIES[body])
     st0 = plant.initial_state()
     st = st0
     for k in range(300):  # 3 s in 10 ms ticks
@@ -408,7 +412,7 @@ def test_initial_state() -> None:
         (lambda: QuarterVehicle(c_load=-1.0), "c_load"),
     ],
 )
-def test_validation_names_the_field(factory, field: str) -> None:  # type: ignore[no-untyped-def]
+def test_validation_names_the_field(factory: Callable[[], object], field: str) -> None:
     with pytest.raises(ValueError, match=f"^{field}:"):
         factory()
 
@@ -420,6 +424,9 @@ def test_plant_rejects_wrong_types() -> None:
         WheelPlant(body=WheelParams())  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="normal_force"):
         WheelPlant(normal_force=100.0)  # type: ignore[arg-type]
+    lifting = WheelPlant(normal_force=lambda t: 100.0 - 1000.0 * t)  # N < 0 after 0.1 s
+    with pytest.raises(ValueError, match="^normal_force:"):
+        lifting.advance(lifting.initial_state(), 1.0, 0.2)
 
 
 # ------------------------------------------------------------------ the stage equation

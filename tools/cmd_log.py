@@ -54,7 +54,7 @@ def open_cli_bus(interface: str | None, channel: str | None) -> Any:
 
     try:
         return open_bus(interface, channel)
-    except (can.CanError, OSError, ValueError) as exc:
+    except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise click.ClickException(f"cannot open the bus: {msg}") from None
 
@@ -122,6 +122,8 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
             last[0] = now
             click.echo(f"\r{n} frames", err=True, nl=False)
 
+    if tty:
+        click.echo(f"recording {bus.channel_info} to {file} (Ctrl-C to stop)", err=True)
     try:
         logtools.enlarge_rx_buffer(bus)
         with stop_on_signals() as stop:
@@ -176,7 +178,7 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
             fmt = sfx[1:]
     logtools.check_log_suffix(file, mode="read")
     adapter = adapter_from(ctx)
-    target: Any = out if out is not None else click.get_text_stream("stdout")
+    target: Any = out if out is not None else sys.stdout
     stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter)
     dest = f" -> {out}" if out is not None else ""
     click.echo(f"{file.name}: {stats.summary()}{dest}", err=True)
@@ -248,7 +250,9 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
 # plot
 
 
-def _parse_wheels(ctx: click.Context, param: click.Parameter, value: str | None) -> list[int] | None:
+def _parse_wheels(
+    ctx: click.Context, param: click.Parameter, value: str | None
+) -> list[int] | None:
     if value is None:
         return None
     try:

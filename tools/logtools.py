@@ -274,9 +274,10 @@ def record(
     """Record ``bus`` to ``path`` until ``stop_event`` is set, ``duration`` [s] has passed or
     ``max_frames`` frames were written; returns the number of frames written.
 
-    When stopped by the event, frames already queued on the bus (and those arriving within
-    ``drain_timeout`` [s] of each other, for at most ``drain_timeout`` after the last) are still
-    written, so a logger stopped after its senders has every frame they sent. The file is flushed
+    When stopped by the event, frames already queued on the bus or still in flight are written
+    too (until the bus has been quiet for ``drain_timeout`` [s], at most ``20 * drain_timeout``
+    on a bus that never goes quiet), so a logger stopped after its senders has every frame
+    they sent. The file is flushed
     and closed on return, also on an exception. ``on_frame(count)`` is called after each frame
     (keep it cheap). Does not install signal handlers: the caller sets ``stop_event``.
     """
@@ -412,7 +413,9 @@ def signal_columns(codec: Codec) -> list[str]:
     return list(seen)
 
 
-def _classify(msg: can.Message, codec: Codec, stats: DecodeStats) -> tuple[str, dict[str, Any]] | None:
+def _classify(
+    msg: can.Message, codec: Codec, stats: DecodeStats
+) -> tuple[str, dict[str, Any]] | None:
     """Decode one message or count why not."""
     if msg.is_error_frame:
         stats.error_frames += 1
@@ -823,7 +826,8 @@ def load_plot_data(path: str | Path, adapter: CanAdapter | None = None) -> dict[
     for r in trace_rows(iter_log(p), ad):
         for i, c in enumerate(cols):
             v = r[i]
-            data[c].append(math.nan if c == "state" and v == 0 else float(v))  # type: ignore[arg-type]
+            fv = float(v)  # type: ignore[arg-type]
+            data[c].append(math.nan if c == "state" and fv == 0 else fv)
         data["slip"].append(float(r[si]))  # type: ignore[arg-type]
     return data
 

@@ -30,6 +30,7 @@ returns the summary.
 
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import threading
@@ -242,6 +243,8 @@ class Daemon:
         finally:
             if self.gc_frozen:
                 restore_gc(gc_was_enabled)
+            else:
+                gc.unfreeze()  # undo the start-up freeze (no-op if there was none)
             if self.rt_report is not None:
                 undo_rt(self.rt_report)
             for s, h in old_handlers.items():
@@ -259,7 +262,15 @@ class Daemon:
         freeze_at = self.warmup_ticks if (self.rt and self.cfg.rt.gc_freeze) else -1
         gc_was_enabled = True
         stale, safe = self.stale_ticks, self.safe_ticks
-        sched.start()
+        if freeze_at >= 0:
+            # Move everything alive at start-up to the permanent generation now, so the
+            # collection inside freeze_gc() after warm-up scans only the warm-up's objects
+            # (a full collection there takes ~10 ms: an overrun).
+            gc.collect()
+            gc.freeze()
+        # Tick 0 is due one millisecond from now: anchored at "now", it would already be
+        # past when wait_next() looks, and the scheduler would count an overrun.
+        sched.start(clock() + 1_000_000)
         t0 = sched.start_ns
         assert t0 is not None
         self._t0_ns = t0
@@ -308,16 +319,40 @@ class Daemon:
         return gc_was_enabled
 
     def _shutdown(self) -> None:
-        """Zero torque + disable to every drive, then one SYNC so the drives apply it."""
+        """Zero torque + disable to every drive, each followed by a SYNC.
+
+        A drive applies a command at the next SYNC and reports the status of the period
+        before it, so: disable, SYNC (the drives apply it), disable again, SYNC (their
+        answers confirm it: status bit 0 clear).
+        """
         node = self.node
         t = (self.clock() - self._t0_ns) * 1e-9 if self._t0_ns else 0.0
-        sent = sum(self._send(m) for m in node.shutdown_messages(t))
-        sync_ok = self._send(node.start_tick(t))
-        counter = node.counter
-        confirmed: set[int] = set()
+        sent = 0
+        statuses: dict[int, int] = {}
+        syncs = 0
+        for _ in range(2):
+            sent += sum(self._send(m) for m in node.shutdown_messages(t))
+            if not self._send(node.start_tick(t)):
+                continue
+            syncs += 1
+            statuses = self._await_feedback(node.counter)
+        confirmed = sorted(n for n, st in statuses.items() if not st & STATUS_ENABLED)
+        self.shutdown_info = {
+            "commands_sent": sent,
+            "drives": len(self.adapter.nodes),
+            "syncs_sent": syncs,
+            "disabled_confirmed": confirmed,
+        }
+        log.info("shutdown: zero torque + disable sent (%d frames), drives %s confirmed disabled",
+                 sent, confirmed)
+
+    def _await_feedback(self, counter: int) -> dict[int, int]:
+        """Status bits of the drives answering SYNC ``counter``, until all or the deadline."""
+        node = self.node
         fb_ids = {self.adapter.feedback[n].frame_id for n in node.wheels}
+        out: dict[int, int] = {}
         end = self.clock() + self._collect_ns
-        while sync_ok and len(confirmed) < len(node.wheels):
+        while len(out) < len(node.wheels):
             now = self.clock()
             if now >= end:
                 break
@@ -330,16 +365,9 @@ class Daemon:
                 fb = self.adapter.from_message(msg)
             except FrameError:
                 continue
-            if isinstance(fb, Feedback) and fb.sync == counter and not fb.status & STATUS_ENABLED:
-                confirmed.add(fb.node)
-        self.shutdown_info = {
-            "commands_sent": sent,
-            "drives": len(self.adapter.nodes),
-            "sync_sent": sync_ok,
-            "disabled_confirmed": sorted(confirmed),
-        }
-        log.info("shutdown: zero torque + disable sent to %d drives, %d confirmed disabled",
-                 sent, len(confirmed))
+            if isinstance(fb, Feedback) and fb.sync == counter:
+                out[fb.node] = fb.status
+        return out
 
     # -- results -------------------------------------------------------------
     def summary(self) -> dict[str, Any]:

@@ -1,0 +1,232 @@
+"""The drive emulator as a real-time process: six DriveModels on a CAN bus, wall clock.
+
+What ``stickslip emulate`` runs. One :class:`~stickslip_sim.drive.DriveModel` per drive node,
+each around its own single-wheel plant built from ``[emulator]``, behind a
+:class:`~stickslip_sim.emulator.DriveEmulatorNode` (the same node the lockstep runner uses).
+
+Timing: the plants step in ``plant_dt`` (1 ms) steps of simulated time locked to the wall
+clock. The process wakes at every step boundary (or when a frame arrives), advances every
+plant by the whole steps that have elapsed, and then
+
+* answers a SYNC at once: the drives sample at the plant time of that moment (so the sample
+  is at SYNC time, to within one plant step) and apply their pending command (one-tick
+  synchronous delay, done by the DriveModel);
+* takes a DRIVE_COMMAND as the drive's pending command; only decodable, finite torque
+  commands reach ``set_command`` and feed that drive's watchdog, which engages the
+  configured timeout action (default HOLD) ``command_timeout`` after the last one;
+* sends heartbeats every ``heartbeat_period``.
+
+If the process falls behind by more than one step it catches up in one go (counted in
+``catch_ups``). SIGTERM / SIGINT end the run cleanly with a summary.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable
+from types import FrameType
+from typing import Any
+
+import can
+
+from stickslip_fw.shell.config import NODES, EmulatorConfig, RobotConfig
+from stickslip_fw.shell.frames import CanAdapter
+from stickslip_fw.shell.node import RateLimitedLog
+from stickslip_fw.shell.scheduler import LoopStats
+
+from .drive import DriveMode, DriveModel, DriveParams
+from .emulator import DriveEmulatorNode
+from .friction import FrictionParams
+from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
+
+__all__ = ["RealtimeEmulator", "build_drives", "build_plant"]
+
+log = logging.getLogger(__name__)
+
+
+def build_plant(e: EmulatorConfig) -> WheelPlant:
+    """The single-wheel plant of ``[emulator]`` (Sect. 4.1 defaults)."""
+    body = (BlockedWheel() if e.body == "blocked"
+            else QuarterVehicle(mass=e.mass, f_load=e.f_load, c_load=e.c_load))
+    return WheelPlant(WheelParams(J=e.J, B=e.B, r=e.r),
+                      FrictionParams(mu_s=e.mu_s, mu_k=e.mu_k, v_s=e.v_s, v_k=e.v_k),
+                      NormalForce(N0=e.N0, amplitude=e.N_amplitude, f=e.N_freq), body)
+
+
+def build_drives(e: EmulatorConfig, nodes: Iterable[int] = NODES) -> dict[int, DriveModel]:
+    """One DriveModel, with its own plant, per node id."""
+    params = DriveParams(
+        command_timeout=e.command_timeout,
+        timeout_action=DriveMode.HOLD if e.timeout_action == "hold" else DriveMode.FREEWHEEL,
+        dt=e.plant_dt,
+    )
+    return {n: DriveModel(build_plant(e), params) for n in nodes}
+
+
+class RealtimeEmulator:
+    """Play the drives on ``bus`` against the wall clock.
+
+    Args:
+        cfg: the robot configuration (``[emulator]`` is used).
+        bus: an open python-can bus (owned by the caller).
+        clock: monotonic clock, integer nanoseconds.
+        nodes: drive node ids to play (default 1..6).
+        adapter: CAN adapter (DBC).
+    """
+
+    def __init__(
+        self,
+        cfg: RobotConfig,
+        bus: can.BusABC,
+        clock: Callable[[], int] = time.monotonic_ns,
+        *,
+        nodes: Iterable[int] | None = None,
+        adapter: CanAdapter | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.clock = clock
+        e = cfg.emulator
+        self.drives = build_drives(e, NODES if nodes is None else nodes)
+        self.node = DriveEmulatorNode(self.drives, adapter, e.heartbeat_period)
+        self.adapter = self.node.adapter
+        self._sync_id = self.adapter.sync.frame_id
+        self.dt = e.plant_dt
+        self._dt_ns = round(e.plant_dt * 1e9)
+        self.steps = 0  # plant steps done; plant time = steps * dt
+        self.catch_ups = 0  # wake-ups that had to advance more than one step
+        self.max_steps_behind = 0
+        self.frames_sent = 0
+        self.send_errors = 0
+        self.recv_errors = 0
+        self.answer_stats = LoopStats()  # SYNC received -> last feedback sent, and plant lag
+        self._stop = False
+        self.stop_reason: str | None = None
+        self._rlog = RateLimitedLog(log, 1000)
+        self._t0 = 0
+
+    def request_stop(self, reason: str = "request") -> None:
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        self._stop = True
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.request_stop(signal.Signals(signum).name)
+
+    @property
+    def plant_time(self) -> float:
+        """Simulated time of the plants [s]."""
+        return self.steps * self.dt
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError) as exc:
+            self.send_errors += 1
+            self._rlog.warn("send", self.steps, f"send 0x{msg.arbitration_id:03X} failed: {exc}")
+        else:
+            self.frames_sent += 1
+
+    def _advance_to(self, now_ns: int) -> None:
+        """Step every plant by the whole ``dt`` steps elapsed up to ``now_ns`` (since start)."""
+        k = now_ns // self._dt_ns - self.steps
+        if k <= 0:
+            return
+        if k > 1:
+            self.catch_ups += 1
+            if k > self.max_steps_behind:
+                self.max_steps_behind = k
+        self.node.advance(k * self.dt)
+        self.steps += k
+
+    def run(self, duration: float | None = None,
+            stop_event: threading.Event | None = None) -> dict[str, Any]:
+        """Serve until ``duration`` [s], ``stop_event`` or SIGTERM/SIGINT; the summary."""
+        if duration is not None and not duration > 0:
+            raise ValueError(f"duration: must be > 0 s, got {duration!r}")
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            self._loop(duration, stop_event)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+        return self.summary()
+
+    def _loop(self, duration: float | None, stop_event: threading.Event | None) -> None:
+        clock = self.clock
+        node = self.node
+        bus = self.bus
+        send = self._send
+        dt_ns = self._dt_ns
+        sync_id = self._sync_id
+        stats = self.answer_stats
+        t0 = self._t0 = clock()
+        end = None if duration is None else round(duration * 1e9)
+        while True:
+            if self._stop:
+                break
+            if stop_event is not None and stop_event.is_set():
+                self.request_stop("stop_event")
+                break
+            now = clock() - t0
+            if end is not None and now >= end:
+                self.request_stop("duration")
+                break
+            self._advance_to(now)
+            for m in node.heartbeats(self.plant_time):
+                send(m)
+            timeout = ((self.steps + 1) * dt_ns - now) * 1e-9
+            try:
+                msg = bus.recv(max(timeout, 0.0))
+            except (can.CanError, OSError) as exc:
+                self.recv_errors += 1
+                self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
+                time.sleep(self.dt)
+                continue
+            if msg is None:
+                continue
+            if msg.arbitration_id == sync_id:
+                t_rx = clock()
+                self._advance_to(t_rx - t0)  # sample at SYNC time
+                for r in node.handle(msg, self.plant_time):
+                    send(r)
+                t_done = clock()
+                stats.record(t_done - t_rx, (t_rx - t0) - self.steps * dt_ns)
+            else:
+                node.handle(msg, self.plant_time)
+
+    def summary(self) -> dict[str, Any]:
+        """Counters and the final drive states (JSON-serialisable)."""
+        n = self.node
+        wall = (self.clock() - self._t0) * 1e-9 if self._t0 else 0.0
+        drives = {}
+        for k, d in self.drives.items():
+            s = d.plant_state
+            drives[str(k)] = {
+                "omega": s.omega, "theta": s.theta, "slip_distance": s.slip_distance,
+                "timed_out": d.timed_out, "status": d.status(),
+                "rejected_commands": d.rejected_commands,
+            }
+        return {
+            "stop_reason": self.stop_reason,
+            "wall_s": round(wall, 6),
+            "plant_time_s": round(self.plant_time, 6),
+            "plant_steps": self.steps,
+            "catch_ups": self.catch_ups,
+            "max_steps_behind": self.max_steps_behind,
+            "syncs_answered": n.syncs,
+            "commands_taken": n.commands,
+            "dropped": n.dropped,
+            "frames_sent": self.frames_sent,
+            "send_errors": self.send_errors,
+            "recv_errors": self.recv_errors,
+            "answer_us": self.answer_stats.lateness_us(),
+            "sample_lag_us": self.answer_stats.compute_us(),
+            "drives": drives,
+            "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
+        }

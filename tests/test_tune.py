@@ -1,0 +1,270 @@
+"""``stickslip tune`` and logtools.tune_request against a ControllerNode on a virtual bus."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import click
+import pytest
+from click.testing import CliRunner
+
+from stickslip_cli import cmd_tune, logtools
+from stickslip_cli.common import Ctx
+from stickslip_fw.shell.config import load_config
+from stickslip_fw.shell.frames import CanAdapter, TuneRequest, TuneResponse
+from stickslip_fw.shell.node import ControllerNode, WheelSetup
+
+ADAPTER = CanAdapter()
+RESULT = ADAPTER.choices("TUNE_RESPONSE", "tune_result")
+
+
+@click.group()
+@click.pass_context
+def root(ctx: click.Context) -> None:
+    ctx.obj = Ctx()
+
+
+for _c in cmd_tune.COMMANDS:
+    root.add_command(_c)
+
+
+@dataclass
+class Daemon:
+    """A ControllerNode answering on a virtual channel from a thread."""
+
+    channel: str
+    node: ControllerNode
+    seen: list[can.Message]
+
+
+@pytest.fixture
+def daemon() -> Iterator[Daemon]:
+    ch = f"test-tune-{uuid.uuid4().hex[:8]}"
+    node = ControllerNode([WheelSetup(1, "velocity"), WheelSetup(2, "traction"),
+                           WheelSetup(3, "traction")], ADAPTER)
+    bus = can.Bus(interface="virtual", channel=ch)
+    stop = threading.Event()
+    seen: list[can.Message] = []
+
+    def loop() -> None:
+        while not stop.is_set():
+            m = bus.recv(0.01)
+            if m is None:
+                continue
+            seen.append(m)
+            for r in node.handle(m):
+                bus.send(r)
+
+    th = threading.Thread(target=loop, daemon=True)
+    th.start()
+    try:
+        yield Daemon(ch, node, seen)
+    finally:
+        stop.set()
+        th.join(2)
+        bus.shutdown()
+
+
+def _bus(ch: str) -> can.BusABC:
+    return can.Bus(interface="virtual", channel=ch)
+
+
+def _traction(node: ControllerNode, wheel: int):  # noqa: ANN202
+    return next(s for s in node.setups() if s.node == wheel).traction
+
+
+# ------------------------------------------------------------------------------ library
+
+
+def test_get_and_set(daemon: Daemon) -> None:
+    bus = _bus(daemon.channel)
+    try:
+        r = logtools.tune_request(bus, ADAPTER, "get", "k_i", wheel=0, timeout=2.0)
+        assert r.result == RESULT["OK"] and r.value == 4.0
+        r = logtools.tune_request(bus, ADAPTER, "set", "k_i", 5.5, wheel=0, timeout=2.0)
+        assert r.result == RESULT["OK"] and r.value == 5.5
+        assert _traction(daemon.node, 2).k_i == 5.5 and _traction(daemon.node, 3).k_i == 5.5
+        r = logtools.tune_request(bus, ADAPTER, "set", "k_d", 2.0, wheel=3, timeout=2.0)
+        assert r.result == RESULT["OK"]
+        assert _traction(daemon.node, 2).k_d == 4.0 and _traction(daemon.node, 3).k_d == 2.0
+        r = logtools.tune_request(bus, ADAPTER, "get", "v_ref", wheel=1, timeout=2.0)
+        assert r.value == pytest.approx(0.06)
+    finally:
+        bus.shutdown()
+
+
+def test_refused_value_changes_nothing(daemon: Daemon) -> None:
+    bus = _bus(daemon.channel)
+    try:
+        before = daemon.node.setups()
+        r = logtools.tune_request(bus, ADAPTER, "set", "alpha_max", -5.0, timeout=2.0)
+        assert logtools.result_name(ADAPTER, r.result) == "INVALID_VALUE"
+        assert r.value == 1.0  # the value still in effect
+        r = logtools.tune_request(bus, ADAPTER, "set", "kp", 1.0, wheel=2, timeout=2.0)
+        assert logtools.result_name(ADAPTER, r.result) == "NOT_APPLICABLE"
+        assert daemon.node.setups() == before
+    finally:
+        bus.shutdown()
+
+
+def test_local_refusals_send_nothing(daemon: Daemon) -> None:
+    bus = _bus(daemon.channel)
+    try:
+        with pytest.raises(logtools.TuneError, match=r"unknown parameter 'bogus'; valid: k_i, k_d"):
+            logtools.tune_request(bus, ADAPTER, "get", "bogus")
+        with pytest.raises(logtools.TuneError, match="wheel 7"):
+            logtools.tune_request(bus, ADAPTER, "get", "k_i", wheel=7)
+        with pytest.raises(logtools.TuneError, match="finite"):
+            logtools.tune_request(bus, ADAPTER, "set", "k_i", float("nan"))
+        with pytest.raises(logtools.TuneError, match="float32"):
+            logtools.tune_request(bus, ADAPTER, "set", "k_i", 1e300)
+        with pytest.raises(logtools.TuneError, match="op"):
+            logtools.tune_request(bus, ADAPTER, "reset", "k_i")
+    finally:
+        bus.shutdown()
+    assert daemon.seen == [] and daemon.node.tune_requests == 0
+
+
+def test_timeout() -> None:
+    bus = _bus(f"test-tune-nobody-{uuid.uuid4().hex[:8]}")
+    try:
+        with pytest.raises(logtools.TuneTimeout, match=r"no answer to get k_i within 0.2 s"):
+            logtools.tune_request(bus, ADAPTER, "get", "k_i", timeout=0.2)
+    finally:
+        bus.shutdown()
+
+
+def test_sequence_numbers_are_matched() -> None:
+    """Answers to other requests (other seq, param or wheel) are ignored."""
+    ch = f"test-tune-seq-{uuid.uuid4().hex[:8]}"
+    peer = _bus(ch)
+    stop = threading.Event()
+    param = ADAPTER.choices("TUNE_REQUEST", "tune_param")["sigma"]
+
+    def fake() -> None:
+        while not stop.is_set():
+            m = peer.recv(0.01)
+            if m is None or m.arbitration_id != ADAPTER.tune_req.frame_id:
+                continue
+            req = ADAPTER.from_message(m)
+            assert isinstance(req, TuneRequest)
+            ok = RESULT["OK"]
+            for r in (TuneResponse(ok, req.wheel, req.param, (req.seq + 1) & 0xFF, 1.0),
+                      TuneResponse(ok, req.wheel, req.param + 1, req.seq, 2.0),
+                      TuneResponse(ok, 5, req.param, req.seq, 3.0),
+                      TuneResponse(ok, req.wheel, req.param, req.seq, 42.0)):
+                peer.send(ADAPTER.to_message(r))
+
+    th = threading.Thread(target=fake, daemon=True)
+    th.start()
+    bus = _bus(ch)
+    try:
+        r = logtools.tune_request(bus, ADAPTER, "get", "sigma", wheel=2, timeout=2.0, seq=200)
+        assert (r.seq, r.param, r.wheel, r.value) == (200, param, 2, 42.0)
+    finally:
+        stop.set()
+        th.join(2)
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_float32_short_and_sections() -> None:
+    import struct
+
+    f32 = struct.unpack("<f", struct.pack("<f", 0.1))[0]
+    assert f32 != 0.1 and logtools.float32_short(f32) == 0.1
+    assert logtools.float32_short(4.0) == 4.0 and logtools.float32_short(-0.7) == -0.7
+    assert logtools.config_section("alpha_max") == "traction"
+    assert logtools.config_section("v_ref") == "velocity"
+    assert logtools.tunable_names(ADAPTER)[:2] == ["k_i", "k_d"]
+
+
+# ------------------------------------------------------------------------------ CLI
+
+
+def _run(*args: str) -> object:
+    return CliRunner().invoke(root, list(args))
+
+
+def test_cli_get_set_and_refusal(daemon: Daemon) -> None:
+    bus = ["-i", "virtual", "-c", daemon.channel, "--timeout", "2"]
+    r = _run("tune", "get", "alpha_max", *bus)
+    assert r.exit_code == 0, r.output
+    assert r.stdout.strip() == "alpha_max = 1 (all wheels)"
+    r = _run("tune", "set", "alpha_min", "-0.8", *bus)  # a negative VALUE is not an option
+    assert r.exit_code == 0, r.output
+    assert "alpha_min = -0.8 (all wheels, accepted)" in r.stdout
+    assert _traction(daemon.node, 2).alpha_min == pytest.approx(-0.8)
+    r = _run("tune", "set", "alpha_max", "-2", "--wheel", "2", *bus)
+    assert r.exit_code == 1
+    assert "refused: INVALID_VALUE; alpha_max still 1 (wheel 2)" in r.output
+    assert _traction(daemon.node, 2).alpha_max == 1.0
+    r = _run("tune", "get", "kp", "--wheel", "3", *bus)
+    assert r.exit_code == 1 and "refused: NOT_APPLICABLE" in r.output
+
+
+def test_cli_timeout_unknown_name_bad_value_bad_wheel() -> None:
+    ch = ["-i", "virtual", "-c", f"test-tune-cli-{uuid.uuid4().hex[:8]}"]
+    r = _run("tune", "get", "k_i", *ch, "--timeout", "0.2")
+    assert r.exit_code == 1 and "no answer to get k_i within 0.2 s" in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    r = _run("tune", "set", "k_x", "1", *ch)
+    assert r.exit_code == 2 and "unknown parameter 'k_x'; valid: k_i, k_d, alpha_max" in r.output
+    r = _run("tune", "set", "k_i", "fast", *ch)
+    assert r.exit_code == 2 and "'fast' is not a valid float" in r.output
+    r = _run("tune", "set", "k_i", "nan", *ch)
+    assert r.exit_code == 2 and "finite" in r.output
+    r = _run("tune", "get", "k_i", "--wheel", "9", *ch)
+    assert r.exit_code == 2 and "must be 0 (all) or one of 1, 2, 3, 4, 5, 6" in r.output
+
+
+CONFIG = """\
+# robot config used by the tune --save test
+[traction]
+k_i = 4.0  # torque increase slope [Nm/s]
+alpha_max = 1.0
+
+[velocity]
+kp = 3.0
+"""
+
+
+def test_cli_set_save_writes_config(daemon: Daemon, tmp_path: Path) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text(CONFIG)
+    bus = ["-i", "virtual", "-c", daemon.channel, "--timeout", "2"]
+    r = _run("tune", "set", "k_i", "0.1", "--save", str(cfg), *bus)
+    assert r.exit_code == 0, r.output
+    assert "saved k_i = 0.1 to" in r.stdout and "[traction]" in r.stdout
+    text = cfg.read_text()
+    assert "k_i = 0.1  # torque increase slope [Nm/s]" in text  # comment kept
+    assert text.startswith("# robot config")
+    assert load_config(cfg).traction.k_i == 0.1
+    r = _run("tune", "set", "v_ref", "0.08", "--save", str(cfg), *bus)
+    assert r.exit_code == 0, r.output
+    assert load_config(cfg).velocity.v_ref == pytest.approx(0.08)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.toml"]
+
+
+def test_cli_save_refusals_change_nothing(daemon: Daemon, tmp_path: Path) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text(CONFIG)
+    bus = ["-i", "virtual", "-c", daemon.channel, "--timeout", "2"]
+    r = _run("tune", "set", "k_i", "6", "--wheel", "2", "--save", str(cfg), *bus)
+    assert r.exit_code == 2 and "--wheel 0" in r.output
+    r = _run("tune", "set", "alpha_max", "-3", "--save", str(cfg), *bus)
+    assert r.exit_code == 1 and "INVALID_VALUE" in r.output
+    r = _run("tune", "set", "k_i", "6", "--save", str(tmp_path / "missing.toml"), *bus)
+    assert r.exit_code == 2 and "does not exist" in r.output
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[traction\n")
+    r = _run("tune", "set", "k_i", "6", "--save", str(broken), *bus)
+    assert r.exit_code == 1 and "not valid TOML" in r.output
+    assert cfg.read_text() == CONFIG
+    assert _traction(daemon.node, 2).k_i == 4.0  # nothing was sent in any of these
+    assert daemon.node.tune_requests == 1  # only the refused alpha_max reached the daemon

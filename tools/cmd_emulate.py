@@ -1,0 +1,90 @@
+"""``stickslip emulate``: the six drives, each with its own plant, on a CAN bus (wall clock)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .cmd_run import (
+    EarlySignals,
+    bus_options,
+    config_option,
+    duration_option,
+    load,
+    make_adapter,
+    open_configured_bus,
+    write_stats,
+)
+from .common import domain_errors, echo_json, out_path_option, setup_logging
+
+
+def _nodes(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    try:
+        nodes = tuple(int(v) for v in value.split(",") if v.strip())
+    except ValueError:
+        raise click.BadParameter(f"not a list of node ids: {value!r}") from None
+    bad = [n for n in nodes if n not in range(1, 7)]
+    if bad or not nodes or len(set(nodes)) != len(nodes):
+        raise click.BadParameter(f"node ids must be distinct, in 1..6: {value!r}")
+    return nodes
+
+
+@click.command("emulate")
+@config_option
+@click.option("--plant", type=click.Choice(["wheel"]), default=None,
+              help="Plant behind every drive; wheel: the single-wheel plant of section 4.1 "
+                   "with the [emulator] parameters (default: [emulator] plant).")
+@bus_options
+@duration_option
+@click.option("--nodes", callback=_nodes, default=None,
+              help="Comma-separated drive node ids to play (default: 1,2,3,4,5,6).")
+@out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
+@click.pass_context
+@domain_errors
+def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
+            interface: str | None, channel: str | None, duration: float | None,
+            nodes: tuple[int, ...] | None, stats_json: Path | None) -> None:
+    """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
+
+    Each drive has its own plant stepping at [emulator] plant_dt (1 ms) locked to the wall
+    clock, answers a SYNC at once with its encoder sampled at SYNC time, applies a torque
+    command at the next SYNC, and engages its timeout action (default hold) when valid torque
+    commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration)
+    and prints a JSON summary.
+    """
+    from stickslip_sim.emulate_rt import RealtimeEmulator
+
+    cfg = load(config_path)
+    if plant is not None and plant != cfg.emulator.plant:  # pragma: no cover - one plant kind
+        raise click.BadParameter(f"unknown plant {plant!r}", param_hint="--plant")
+    early = EarlySignals()
+    try:
+        adapter = make_adapter(ctx)
+        bus = open_configured_bus(cfg, interface, channel)
+        try:
+            emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter)
+            early.forward_to(emu)
+            summary = emu.run(duration)
+        finally:
+            bus.shutdown()
+    finally:
+        early.restore()
+    write_stats(stats_json, summary)
+    echo_json(summary)
+
+
+COMMANDS: list[click.Command] = [emulate]
+
+
+def main() -> None:
+    """``python -m stickslip_cli.cmd_emulate ...`` (same options as ``stickslip emulate``)."""
+    setup_logging(1 if "-v" in sys.argv else 0)
+    emulate.main(args=[a for a in sys.argv[1:] if a != "-v"], prog_name="stickslip emulate")
+
+
+if __name__ == "__main__":
+    main()

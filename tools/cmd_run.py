@@ -1,0 +1,165 @@
+"""``stickslip run``: the real-time controller daemon on a CAN bus."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .common import Ctx, domain_errors, echo_json, out_path_option, setup_logging
+
+INTERFACES = ("socketcan", "udp_multicast", "virtual")
+
+
+def config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        default=None,
+        help="Robot config TOML (see config/robot.toml); default: the built-in defaults.",
+    )(fn)
+
+
+def bus_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """--interface / --channel, overriding [bus] of the config."""
+    fn = click.option("--channel", default=None,
+                      help="Bus channel (can0, vcan0, a multicast group, a virtual channel "
+                           "name); default: [bus] channel, or the interface's default.")(fn)
+    return click.option("--interface", type=click.Choice(INTERFACES), default=None,
+                        help="python-can interface; default: [bus] interface. udp_multicast "
+                             "only works inside a private network namespace.")(fn)
+
+
+def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
+                        help="Stop after this many seconds [s]; default: run until SIGTERM/SIGINT.")(fn)
+
+
+def load(config_path: Path | None) -> Any:
+    """The config from the file, or the defaults."""
+    from stickslip_fw.shell.config import default_config, load_config
+
+    return load_config(config_path) if config_path is not None else default_config()
+
+
+def open_configured_bus(cfg: Any, interface: str | None, channel: str | None) -> Any:
+    """Open the bus of ``[bus]`` with CLI overrides; one-line ClickException if impossible."""
+    from stickslip_fw.shell.bus import BusUnavailable, open_bus
+    from stickslip_fw.shell.config import DEFAULT_CHANNELS
+
+    iface = interface or cfg.bus.interface
+    if channel is None:
+        channel = cfg.bus.channel if iface == cfg.bus.interface else DEFAULT_CHANNELS[iface]
+    try:
+        return open_bus(iface, channel)
+    except BusUnavailable as exc:
+        raise click.ClickException(str(exc).splitlines()[0]) from None
+
+
+def make_adapter(ctx: click.Context) -> Any:
+    """CanAdapter for the root ``--dbc`` (if any)."""
+    from stickslip_fw.shell.codec import Codec
+    from stickslip_fw.shell.frames import CanAdapter
+
+    obj = ctx.find_object(Ctx)
+    return CanAdapter(Codec(obj.dbc if obj is not None else None))
+
+
+class EarlySignals:
+    """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers)."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._target: Any = None
+        self._old = {s: signal.signal(s, self._on) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    def _on(self, signum: int, frame: object) -> None:
+        self.received = signal.Signals(signum).name
+        if self._target is not None:
+            self._target.request_stop(self.received)
+
+    def forward_to(self, target: Any) -> None:
+        """From now on a signal stops ``target`` (anything with ``request_stop(reason)``)."""
+        self._target = target
+        if self.received:
+            target.request_stop(self.received)
+
+    def restore(self) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def write_stats(path: Path | None, summary: dict[str, Any]) -> None:
+    if path is not None:
+        import json
+
+        path.write_text(json.dumps(summary, indent=2) + "\n")
+
+
+@click.command("run")
+@config_option
+@click.option("--controller", type=click.Choice(["traction", "velocity"]), default=None,
+              help="traction: the [wheels] assignment (paper: front wheels PID velocity, "
+                   "middle and rear traction control; the default); velocity: every wheel "
+                   "PID velocity control (the conventional baseline).")
+@bus_options
+@duration_option
+@click.option("--require-rt", is_flag=True,
+              help="Refuse to start unless every [rt] setting (SCHED_FIFO, affinity, "
+                   "mlockall) is permitted.")
+@click.option("--no-rt", is_flag=True, help="Skip all [rt] settings (ordinary scheduling).")
+@out_path_option("Per-tick trace CSV (t, wheel, omega, alpha_hat, state, torque); "
+                 "default: [loop] trace.", name="--trace")
+@out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
+@click.pass_context
+@domain_errors
+def run(ctx: click.Context, config_path: Path | None, controller: str | None,
+        interface: str | None, channel: str | None, duration: float | None, require_rt: bool,
+        no_rt: bool, trace: Path | None, stats_json: Path | None) -> None:
+    """Run the controller daemon: the SYNC-driven loop on CAN (default 10 ms).
+
+    Each tick: SYNC, collect the six drives' feedback until [loop] collect_deadline, compute
+    (traction or PID per wheel), send six torque commands, six telemetry frames and a status
+    frame. Stops on SIGTERM/SIGINT (or --duration): zero torque and disable to every drive,
+    trace flushed, the summary printed as JSON, exit 0.
+    """
+    from stickslip_fw.shell.daemon import Daemon
+    from stickslip_fw.shell.rt import RtError
+
+    if require_rt and no_rt:
+        raise click.UsageError("--require-rt and --no-rt exclude each other")
+    cfg = load(config_path)
+    early = EarlySignals()
+    try:
+        adapter = make_adapter(ctx)
+        bus = open_configured_bus(cfg, interface, channel)
+        try:
+            daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
+                            trace=trace, rt=not no_rt, require_rt=require_rt)
+            early.forward_to(daemon)
+            try:
+                summary = daemon.run(duration)
+            except RtError as exc:
+                raise click.ClickException(str(exc)) from None
+        finally:
+            bus.shutdown()
+    finally:
+        early.restore()
+    write_stats(stats_json, summary)
+    echo_json(summary)
+
+
+COMMANDS: list[click.Command] = [run]
+
+
+def main() -> None:
+    """``python -m stickslip_cli.cmd_run ...`` (same options as ``stickslip run``)."""
+    setup_logging(1 if "-v" in sys.argv else 0)
+    run.main(args=[a for a in sys.argv[1:] if a != "-v"], prog_name="stickslip run")
+
+
+if __name__ == "__main__":
+    main()

@@ -31,7 +31,6 @@ limited at some time since the previous SYNC.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
@@ -244,7 +243,7 @@ class DriveModel:
         """
         if (
             isinstance(torque, bool)
-            or not isinstance(torque, numbers.Real)
+            or not isinstance(torque, float | int)
             or not math.isfinite(torque)
             or enable not in (True, False)
             or isinstance(mode, bool)

@@ -75,6 +75,9 @@ class RealtimeEmulator:
         clock: monotonic clock, integer nanoseconds.
         nodes: drive node ids to play (default 1..6).
         adapter: CAN adapter (DBC).
+        silence: fault injection: ``(node, t_from, t_to)`` windows [s since start] in which
+            that drive's feedback frames are not sent (the drive still samples and applies
+            commands at SYNC, as if its answers were lost on the bus).
     """
 
     def __init__(
@@ -85,6 +88,7 @@ class RealtimeEmulator:
         *,
         nodes: Iterable[int] | None = None,
         adapter: CanAdapter | None = None,
+        silence: Iterable[tuple[int, float, float]] = (),
     ) -> None:
         self.cfg = cfg
         self.bus = bus
@@ -94,6 +98,14 @@ class RealtimeEmulator:
         self.node = DriveEmulatorNode(self.drives, adapter, e.heartbeat_period)
         self.adapter = self.node.adapter
         self._sync_id = self.adapter.sync.frame_id
+        windows = list(silence)
+        for n, a, b in windows:
+            if n not in self.drives or not 0 <= a < b:
+                raise ValueError(f"silence: need a played node and 0 <= from < to, got "
+                                 f"{n}@{a}-{b}")
+        self.silence = [(self.adapter.feedback[n].frame_id, round(a * 1e9), round(b * 1e9))
+                        for n, a, b in windows]
+        self.silenced = 0  # feedback frames not sent (fault injection)
         self.dt = e.plant_dt
         self._dt_ns = round(e.plant_dt * 1e9)
         self.steps = 0  # plant steps done; plant time = steps * dt
@@ -129,6 +141,9 @@ class RealtimeEmulator:
             self._rlog.warn("send", self.steps, f"send 0x{msg.arbitration_id:03X} failed: {exc}")
         else:
             self.frames_sent += 1
+
+    def _silenced(self, frame_id: int, since_ns: int) -> bool:
+        return any(f == frame_id and a <= since_ns < b for f, a, b in self.silence)
 
     def _advance_to(self, now_ns: int) -> None:
         """Step every plant by the whole ``dt`` steps elapsed up to ``now_ns`` (since start)."""
@@ -193,7 +208,11 @@ class RealtimeEmulator:
             if msg.arbitration_id == sync_id:
                 t_rx = clock()
                 self._advance_to(t_rx - t0)  # sample at SYNC time
+                since = t_rx - t0
                 for r in node.handle(msg, self.plant_time):
+                    if self.silence and self._silenced(r.arbitration_id, since):
+                        self.silenced += 1
+                        continue
                     send(r)
                 t_done = clock()
                 stats.record(t_done - t_rx, (t_rx - t0) - self.steps * dt_ns)
@@ -223,6 +242,7 @@ class RealtimeEmulator:
             "commands_taken": n.commands,
             "dropped": n.dropped,
             "frames_sent": self.frames_sent,
+            "silenced": self.silenced,
             "send_errors": self.send_errors,
             "recv_errors": self.recv_errors,
             "answer_us": self.answer_stats.lateness_us(),

@@ -17,7 +17,8 @@ from collections.abc import Mapping
 
 import can
 
-from stickslip_fw.shell.frames import CanAdapter, Command, FrameError, Heartbeat, Sync
+from stickslip_fw.shell.codec import CodecError
+from stickslip_fw.shell.frames import CanAdapter, FrameError, Heartbeat, Sync
 
 from .drive import DriveModel
 
@@ -65,18 +66,21 @@ class DriveEmulatorNode:
         node = self._cmd_ids.get(fid)
         if node is None:
             return []  # not for us (other traffic on the bus)
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            self.dropped += 1
+            return []
         try:
-            c = self.adapter.from_message(msg)
-        except FrameError as exc:
+            torque, enable, mode, _counter = self.adapter.command[node].unpack(msg.data)
+        except CodecError as exc:
             self.dropped += 1
             log.debug("drive %d: dropped command: %s", node, exc)
             return []
-        assert isinstance(c, Command)
-        if not math.isfinite(c.torque):
+        if not math.isfinite(torque) or not self.drives[node].set_command(
+            torque, bool(enable), mode
+        ):
             self.dropped += 1
             return []
         self.commands += 1
-        self.drives[node].set_command(c.torque, c.enable, c.mode)
         return []
 
     def on_sync(self, counter: int, t: float) -> list[can.Message]:

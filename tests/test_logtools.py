@@ -107,6 +107,20 @@ def test_recorder_as_notifier_listener_and_idempotent_stop(tmp_path: Path) -> No
     assert [_key(m) for m in can.LogReader(path)] == [_key(m) for m in sent]
 
 
+def test_blf_with_a_channel_name_that_does_not_fit(tmp_path: Path) -> None:
+    # BLF keeps a uint16 channel parsed from the name's digits; "run-20250101" would overflow
+    msgs = _sample_messages(10)
+    for m in msgs:
+        m.channel = "run-20250101"
+    path = tmp_path / "c.blf"
+    with logtools.Recorder(path) as rec:
+        for m in msgs:
+            rec.on_message_received(m)
+    assert rec.count == 10
+    assert [_key(m) for m in can.LogReader(path)] == [_key(m) for m in msgs]
+    assert all(m.channel == "run-20250101" for m in msgs)  # the caller's messages untouched
+
+
 def test_record_max_frames_and_duration(tmp_path: Path) -> None:
     ch = _channel()
     rx = can.Bus(interface="virtual", channel=ch)

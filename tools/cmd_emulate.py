@@ -33,6 +33,22 @@ def _nodes(ctx: click.Context, param: click.Parameter, value: str | None) -> tup
     return nodes
 
 
+def _silence(ctx: click.Context, param: click.Parameter,
+             value: tuple[str, ...]) -> list[tuple[int, float, float]]:
+    out = []
+    for v in value:
+        try:
+            node_s, window = v.split("@", 1)
+            a_s, b_s = window.split("-", 1)
+            node, a, b = int(node_s), float(a_s), float(b_s)
+        except ValueError:
+            raise click.BadParameter(f"expected NODE@FROM-TO (e.g. 3@1.0-1.5), got {v!r}") from None
+        if node not in range(1, 7) or not 0 <= a < b:
+            raise click.BadParameter(f"need a node 1..6 and 0 <= FROM < TO [s], got {v!r}")
+        out.append((node, a, b))
+    return out
+
+
 @click.command("emulate")
 @config_option
 @click.option("--plant", type=click.Choice(["wheel"]), default=None,
@@ -42,12 +58,16 @@ def _nodes(ctx: click.Context, param: click.Parameter, value: str | None) -> tup
 @duration_option
 @click.option("--nodes", callback=_nodes, default=None,
               help="Comma-separated drive node ids to play (default: 1,2,3,4,5,6).")
+@click.option("--silence", multiple=True, callback=_silence, metavar="NODE@FROM-TO",
+              help="Fault injection: drive NODE sends no feedback from FROM to TO seconds "
+                   "after start (repeatable), e.g. 3@1.0-1.5.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, duration: float | None,
-            nodes: tuple[int, ...] | None, stats_json: Path | None) -> None:
+            nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
+            stats_json: Path | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
     Each drive has its own plant stepping at [emulator] plant_dt (1 ms) locked to the wall
@@ -66,7 +86,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         adapter = make_adapter(ctx)
         bus = open_configured_bus(cfg, interface, channel)
         try:
-            emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter)
+            emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence)
             early.forward_to(emu)
             summary = emu.run(duration)
         finally:

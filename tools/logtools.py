@@ -21,6 +21,7 @@ is here, where it can be tested without a terminal:
 from __future__ import annotations
 
 import contextlib
+import copy
 import csv
 import json
 import math
@@ -228,6 +229,10 @@ class Recorder(can.Listener):
         check_log_suffix(self.path, mode="write")
         self._lock = threading.Lock()
         self._writer: can.io.generic.MessageWriter | None = can.Logger(self.path, **writer_kwargs)
+        # BLF stores the channel as a uint16 parsed from the channel name's digits
+        # (can.util.channel2int): "vcan0" -> 0, but a virtual channel "run-20250101" would not
+        # fit and make the writer raise. Such frames are written with the default channel.
+        self._blf = isinstance(self._writer, can.BLFWriter)
         self.count = 0
         self.error_frames = 0
 
@@ -240,6 +245,11 @@ class Recorder(can.Listener):
             w = self._writer
             if w is None:
                 return  # stopped: late deliveries from a Notifier are ignored
+            if self._blf and msg.channel is not None:
+                ch = can.util.channel2int(msg.channel)
+                if ch is not None and not 0 <= ch < 0xFFFF:
+                    msg = copy.copy(msg)
+                    msg.channel = None
             w.on_message_received(msg)
             self.count += 1
             if msg.is_error_frame:

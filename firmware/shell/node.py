@@ -35,7 +35,6 @@ from .frames import (
     MODE_TORQUE,
     CanAdapter,
     Command,
-    CtrlStatus,
     Feedback,
     FrameError,
     Sync,
@@ -272,8 +271,11 @@ class ControllerNode:
                 s.node, rec.omega, rec.alpha_hat, torque, rec.state,
                 0 if s.kind == "traction" else 1,
                 (rec.stale, rec.safe, rec.slip, rec.limited, w.bad_frame), tick, timestamp))
-        out.append(a.to_message(CtrlStatus(self.lateness_us, self.compute_us, self.overruns,
-                                           self.dropped, tick), timestamp))
+        st = a.status
+        out.append(can.Message(
+            timestamp=timestamp, arbitration_id=st.frame_id, is_extended_id=False, check=False,
+            data=st.pack(min(self.lateness_us, 65535), min(self.compute_us, 65535),
+                         self.overruns & 0xFFFF, self.dropped & 0xFF, tick)))
         return out
 
     def records(self) -> list[WheelRecord]:

@@ -1,0 +1,5 @@
+"""``python -m stickslip_cli`` = ``stickslip``."""
+
+from .main import cli
+
+cli(prog_name="stickslip")

@@ -1,0 +1,150 @@
+"""Starting the cross-process system: transport choice and ``stickslip`` child processes.
+
+Used by ``stickslip demo``, ``stickslip bench loop`` and the hardware-in-the-loop tests.
+Children inherit the network namespace of their parent, so a caller that needs
+``udp_multicast`` enters a private namespace first (``ensure_transport``) and then
+starts the daemon, the emulator and the logger as its children.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+UDP_CHANNEL = "239.74.163.2"
+
+
+@dataclass(frozen=True)
+class Transport:
+    """Which bus the processes share."""
+
+    interface: str  # socketcan | udp_multicast | lockstep
+    channel: str
+    reason: str
+
+
+def choose_transport(prefer: str = "auto") -> Transport:
+    """vcan0 if the kernel has it, else udp_multicast in a private namespace, else lockstep.
+
+    ``prefer`` = auto | socketcan | udp_multicast | lockstep.
+    """
+    from stickslip_fw.shell.bus import in_private_netns, kernel_has_can
+
+    from .netns import can_make_netns
+
+    have_vcan = kernel_has_can() and Path("/sys/class/net/vcan0").exists()
+    if prefer in ("auto", "socketcan") and have_vcan:
+        return Transport("socketcan", "vcan0", "SocketCAN vcan0 is present")
+    if prefer == "socketcan":
+        raise RuntimeError("socketcan requested but the kernel has no CAN / no vcan0 "
+                           "(sudo modprobe vcan; sudo ip link add dev vcan0 type vcan)")
+    if prefer in ("auto", "udp_multicast"):
+        if in_private_netns():
+            return Transport("udp_multicast", UDP_CHANNEL,
+                             "no vcan0; udp_multicast inside this private network namespace")
+        if can_make_netns():
+            return Transport("udp_multicast", UDP_CHANNEL,
+                             "no vcan0; udp_multicast inside a private network namespace "
+                             "(re-executing there)")
+        if prefer == "udp_multicast":
+            raise RuntimeError("udp_multicast needs a private network namespace, and none can "
+                               "be created here (need root or unprivileged user namespaces)")
+    return Transport("lockstep", "in-process",
+                     "no vcan0 and no private network namespace: in-process lockstep instead")
+
+
+def ensure_transport(t: Transport) -> None:
+    """For udp_multicast outside a private namespace, re-exec this process inside one."""
+    if t.interface != "udp_multicast":
+        return
+    from stickslip_fw.shell.bus import in_private_netns
+
+    from .netns import reexec_in_private_netns
+
+    if not in_private_netns():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        reexec_in_private_netns()
+
+
+def stickslip_cmd(*args: str) -> list[str]:
+    """Command line running ``stickslip ARGS`` with this interpreter."""
+    return [sys.executable, "-m", "stickslip_cli", *args]
+
+
+class Child:
+    """A ``stickslip`` child process with its stdout/stderr captured to files."""
+
+    def __init__(self, name: str, args: list[str], workdir: Path,
+                 prefix: list[str] | None = None) -> None:
+        self.name = name
+        self.stdout_path = workdir / f"{name}.out"
+        self.stderr_path = workdir / f"{name}.err"
+        self._out = open(self.stdout_path, "wb")  # noqa: SIM115 - closed in wait()
+        self._err = open(self.stderr_path, "wb")  # noqa: SIM115
+        self.proc = subprocess.Popen([*(prefix or []), *stickslip_cmd(*args)], stdout=self._out,
+                                     stderr=self._err, start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal(self, sig: int = signal.SIGTERM) -> None:
+        if self.alive():
+            self.proc.send_signal(sig)
+
+    def wait(self, timeout: float = 10.0) -> int:
+        """Wait for exit (SIGKILL after ``timeout``); returns the exit code."""
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            rc = self.proc.wait()
+        self._out.close()
+        self._err.close()
+        return rc
+
+    def stop(self, timeout: float = 10.0) -> int:
+        self.signal(signal.SIGTERM)
+        return self.wait(timeout)
+
+    def stderr_tail(self, n: int = 5) -> str:
+        try:
+            lines = self.stderr_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+    def json(self, path: Path) -> dict[str, Any]:
+        """Read a JSON summary the child wrote (``--stats-json``)."""
+        return json.loads(path.read_text())
+
+
+def wait_for(pred: Any, timeout: float, interval: float = 0.05) -> bool:
+    """Poll ``pred()`` until true or ``timeout`` [s]."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(interval)
+    return bool(pred())
+
+
+def cpu_hogs(n: int) -> list[subprocess.Popen[bytes]]:
+    """Start ``n`` busy-loop processes (ordinary scheduling) as CPU load."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                             start_new_session=True) for _ in range(n)]
+
+
+def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    for p in procs:
+        p.wait()

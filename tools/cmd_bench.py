@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from .common import domain_errors, echo_json
@@ -37,6 +39,47 @@ def bench_bus(bitrate: int, period: float) -> None:
     from .benchmarks import bench_bus as run
 
     echo_json(run(bitrate=bitrate, period=period))
+
+
+@bench.command("loop")
+@click.option("--duration", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
+              help="Daemon run time per configuration [s].")
+@click.option("--load", "load", type=click.IntRange(min=0), default=2, show_default=True,
+              help="CPU-hog processes for the loaded runs (0: idle only).")
+@click.option("--rt", "rt_mode", type=click.Choice(["both", "on", "off"]), default="both",
+              show_default=True, help="Measure with RT settings, without, or both.")
+@click.option("--interface", "prefer", type=click.Choice(["auto", "socketcan", "udp_multicast"]),
+              default="auto", show_default=True,
+              help="Bus between the processes; auto: vcan0 if present, else udp_multicast in a "
+                   "private network namespace (created here).")
+@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              default=None, help="Robot config for daemon and emulator (default: built-in).")
+@click.option("--keep", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Keep logs and summaries in this folder.")
+@domain_errors
+def bench_loop(duration: float, load: int, rt_mode: str, prefer: str, config_path: Path | None,
+               keep: Path | None) -> None:
+    """Tick lateness, compute time, overruns and SYNC-to-command latency across processes.
+
+    Daemon, emulator and a bus logger run as separate processes; configurations: RT
+    settings off/on, idle and with --load CPU hogs. Takes about 4 x --duration.
+    """
+    from .launch import choose_transport, ensure_transport
+    from .loopbench import bench_loop as run
+
+    try:
+        t = choose_transport(prefer)
+    except RuntimeError as exc:
+        raise click.ClickException(str(exc)) from None
+    if t.interface == "lockstep":
+        raise click.ClickException(f"bench loop needs a cross-process bus: {t.reason}")
+    ensure_transport(t)  # may re-exec this command inside a private network namespace
+    modes = {"both": (False, True), "on": (True,), "off": (False,)}[rt_mode]
+    if keep is not None:
+        keep.mkdir(parents=True, exist_ok=True)
+    res = run(t, duration, load, modes, config_path, keep,
+              progress=lambda s: click.echo(f"bench loop: {s}", err=True))
+    echo_json(res)
 
 
 COMMANDS = [bench]

@@ -8,7 +8,6 @@ starts the daemon, the emulator and the logger as its children.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -120,10 +119,6 @@ class Child:
         except OSError:
             return ""
         return "\n".join(lines[-n:])
-
-    def json(self, path: Path) -> dict[str, Any]:
-        """Read a JSON summary the child wrote (``--stats-json``)."""
-        return json.loads(path.read_text())
 
 
 def wait_for(pred: Any, timeout: float, interval: float = 0.05) -> bool:

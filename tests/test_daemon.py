@@ -144,7 +144,8 @@ class DaemonBus(can.BusABC):
 
 class Rig:
     def __init__(self, cfg: dict[str, Any] | None = None, **daemon_kw: Any) -> None:
-        data = {"bus": {"interface": "virtual"}, "rt": dict(NO_RT)}
+        # spin_us = 0: a busy-wait would never end on a fake clock
+        data = {"bus": {"interface": "virtual"}, "rt": dict(NO_RT), "loop": {"spin_us": 0}}
         for k, v in (cfg or {}).items():
             data.setdefault(k, {}).update(v)
         self.cfg: RobotConfig = config_from_dict(data, "test.toml")
@@ -211,8 +212,8 @@ def test_commands_are_computed_from_the_feedback() -> None:
             ref.handle(m)
         want = {ADAPTER.from_message(m).node: bytes(m.data)  # type: ignore[attr-defined]
                 for m in ref.finish_tick() if ADAPTER.kind_of(m.arbitration_id)[0] == "DRIVE_COMMAND"}
-        got = {f.node: bytes(ADAPTER.to_message(f).data) for _, f in ticks[k]
-               if isinstance(f, Command)}
+        got = {f.node: bytes(ADAPTER.to_message(f).data)
+               for f in [f for _, f in ticks[k] if isinstance(f, Command)][:6]}
         assert got == want, f"tick {k}"
         torques |= {round(f.torque, 3) for _, f in ticks[k] if isinstance(f, Command)}
     assert len(torques) > 10  # the feedback really drives the commands

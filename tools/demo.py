@@ -1,0 +1,195 @@
+"""``stickslip demo``: emulator + daemon (+ logger) on a virtual bus, velocity then traction.
+
+Real-time path (vcan0, or udp_multicast in a private network namespace): for each
+controller mode the drive emulator, a bus logger and the daemon run as separate
+processes; the daemon runs ``duration`` seconds, then the others are stopped.
+Each phase leaves in the output folder: the bus log (python-can writer), the
+daemon's trace CSV, both exit summaries, and a plot. At the end: the comparison
+table (plant truth from the emulator, loop statistics from the daemon, frames
+counted at the senders vs in the log) and a comparison plot.
+
+Fallback path (no cross-process bus possible): the same two phases in lockstep.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from .launch import Child, Transport
+
+PHASES = ("velocity", "traction")
+
+
+def _progress_line(label: str, done: float, total: float) -> None:
+    if not sys.stderr.isatty():
+        return
+    width = 30
+    k = int(width * min(done / total, 1.0))
+    sys.stderr.write(f"\r  {label:<9} [{'#' * k}{'.' * (width - k)}] {done:5.1f}/{total:.0f} s")
+    sys.stderr.flush()
+    if done >= total:
+        sys.stderr.write("\n")
+
+
+def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
+                       config: Path | None, log_suffix: str = ".blf",
+                       say: Callable[[str], None] = print) -> dict[str, Any]:
+    """One phase with three processes; returns the summaries."""
+    bus = ["--interface", t.interface, "--channel", t.channel]
+    cfg = ["--config", str(config)] if config is not None else []
+    d = out / controller
+    d.mkdir(parents=True, exist_ok=True)
+    log_path = d / f"bus{log_suffix}"
+    emu_json, run_json, trace = d / "emulate.json", d / "run.json", d / "trace.csv"
+    children: list[Child] = []
+    try:
+        logger = Child("log", ["log", str(log_path), *bus], d)
+        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json)], d)
+        children += [logger, emu]
+        time.sleep(1.0)
+        for c in children:
+            if not c.alive():
+                raise RuntimeError(f"{c.name} exited early: {c.stderr_tail()}")
+        daemon = Child("run", ["run", *cfg, *bus, "--controller", controller,
+                               "--duration", str(duration), "--trace", str(trace),
+                               "--stats-json", str(run_json)], d)
+        children.append(daemon)
+        t0 = time.monotonic()
+        while daemon.alive():
+            _progress_line(controller, time.monotonic() - t0, duration)
+            time.sleep(0.25)
+        _progress_line(controller, duration, duration)
+        rc = daemon.wait()
+        if rc != 0:
+            raise RuntimeError(f"daemon exited {rc}: {daemon.stderr_tail()}")
+        time.sleep(0.3)  # the last frames reach the logger
+        if emu.stop() != 0:
+            raise RuntimeError(f"emulator failed: {emu.stderr_tail()}")
+        if logger.stop() != 0:
+            raise RuntimeError(f"logger failed: {logger.stderr_tail()}")
+    finally:
+        for c in children:
+            if c.alive():
+                c.proc.kill()
+                c.wait()
+    run_s = json.loads(run_json.read_text())
+    emu_s = json.loads(emu_json.read_text())
+    logged = sum(1 for _ in _iter(log_path))
+    return {"controller": controller, "daemon": run_s, "emulator": emu_s, "log": str(log_path),
+            "trace": str(trace), "frames_logged": logged,
+            "frames_sent": run_s["frames_sent"] + emu_s["frames_sent"],
+            "drives": {int(k): v for k, v in emu_s["drives"].items()}}
+
+
+def _iter(path: Path) -> Any:
+    from .logtools import iter_log
+
+    return iter_log(path)
+
+
+def run_phase_lockstep(controller: str, duration: float, out: Path,
+                       config: Path | None) -> dict[str, Any]:
+    """The same phase in one process on the simulated clock (fallback)."""
+    from stickslip_fw.shell.config import default_config, load_config, wheel_setups
+    from stickslip_fw.shell.trace import write_trace
+
+    from stickslip_sim.emulate_rt import build_drives
+    from stickslip_sim.lockstep import LockstepRunner
+
+    cfg = load_config(config) if config is not None else default_config()
+    setups = wheel_setups(cfg, controller_override=controller)
+    runner = LockstepRunner(setups, build_drives(cfg.emulator), cfg.loop.period)
+    res = runner.run(duration)
+    d = out / controller
+    d.mkdir(parents=True, exist_ok=True)
+    trace = d / "trace.csv"
+    write_trace(trace, res.columns, res.rows)
+    drives = {n: {"slip_distance": m.slip_distance, "contact_work": m.contact_work,
+                  "work_in": m.work_in, "distance": m.distance} for n, m in res.metrics.items()}
+    return {"controller": controller, "daemon": {"ticks": res.ticks, "overruns": 0},
+            "trace": str(trace), "frames_logged": None, "frames_sent": res.frames,
+            "drives": drives, "log": None}
+
+
+def comparison(phases: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Totals over all wheels and over the wheels whose controller differs (2, 3, 5, 6)."""
+    out: dict[str, Any] = {}
+    for name, ph in phases.items():
+        dr = ph["drives"]
+        tot = {k: sum(float(v.get(k, 0.0)) for v in dr.values())
+               for k in ("slip_distance", "contact_work", "work_in")}
+        diff = {k: sum(float(dr[n].get(k, 0.0)) for n in dr if n not in (1, 4))
+                for k in ("slip_distance", "contact_work")}
+        d = ph["daemon"]
+        out[name] = {
+            "slip_distance_all_m": tot["slip_distance"],
+            "slip_distance_mid_rear_m": diff["slip_distance"],
+            "contact_work_all_J": tot["contact_work"],
+            "contact_work_mid_rear_J": diff["contact_work"],
+            "drive_work_all_J": tot["work_in"],
+            "ticks": d.get("ticks"), "overruns": d.get("overruns"),
+            "lateness_p99_us": (d.get("lateness_us") or {}).get("p99"),
+            "frames_sent": ph["frames_sent"], "frames_logged": ph["frames_logged"],
+        }
+    return out
+
+
+def table(cmp: dict[str, Any]) -> str:
+    rows = [
+        ("slip distance, all wheels [m]", "slip_distance_all_m", "{:.3f}"),
+        ("slip distance, middle+rear [m]", "slip_distance_mid_rear_m", "{:.3f}"),
+        ("contact work, all wheels [J]", "contact_work_all_J", "{:.1f}"),
+        ("contact work, middle+rear [J]", "contact_work_mid_rear_J", "{:.1f}"),
+        ("drive work, all wheels [J]", "drive_work_all_J", "{:.1f}"),
+        ("ticks", "ticks", "{}"),
+        ("overruns", "overruns", "{}"),
+        ("tick lateness p99 [us]", "lateness_p99_us", "{:.1f}"),
+        ("frames sent (daemon+emulator)", "frames_sent", "{}"),
+        ("frames in the bus log", "frames_logged", "{}"),
+    ]
+    names = list(cmp)
+    lines = [f"{'':34}" + "".join(f"{n:>14}" for n in names)]
+    for label, key, fmt in rows:
+        cells = []
+        for n in names:
+            v = cmp[n][key]
+            cells.append(f"{'-' if v is None else fmt.format(v):>14}")
+        lines.append(f"{label:34}" + "".join(cells))
+    if len(names) == 2:
+        a, b = cmp[names[0]], cmp[names[1]]
+        for label, key in (("slip distance, middle+rear", "slip_distance_mid_rear_m"),
+                           ("contact work, middle+rear", "contact_work_mid_rear_J")):
+            if a[key]:
+                lines.append(f"{names[1]} vs {names[0]}, {label}: {100 * (b[key] / a[key] - 1):+.1f} %")
+    return "\n".join(lines)
+
+
+def plot_comparison(phases: dict[str, dict[str, Any]], path: Path) -> None:
+    """Bar chart of slip distance and contact work per wheel, both modes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    wheels = sorted(next(iter(phases.values()))["drives"])
+    x = np.arange(len(wheels))
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    for i, (name, ph) in enumerate(phases.items()):
+        dr = ph["drives"]
+        for j, key in enumerate(("slip_distance", "contact_work")):
+            ax[j].bar(x + (i - 0.5) * 0.38, [float(dr[w].get(key, 0.0)) for w in wheels], 0.38,
+                      label=name)
+    for a, lab in zip(ax, ("slip distance [m]", "contact work [J]"), strict=True):
+        a.set_xticks(x, [f"wheel {w}" for w in wheels])
+        a.set_ylabel(lab)
+        a.legend()
+    fig.suptitle("demo: velocity control vs traction control (front wheels 1, 4 PID in both)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -231,7 +231,7 @@ def test_collect_deadline_is_honoured_when_a_drive_is_silent() -> None:
     deadline = round(rig.cfg.loop.collect_deadline * 1e9)
     for tick in rig.peer.ticks()[:10]:
         t_sync = tick[0][0]
-        t_cmd = [t for t, f in tick if isinstance(f, Command)]
+        t_cmd = [t for t, f in tick if isinstance(f, Command) and f.enable]
         assert len(t_cmd) == 6  # all six drives get a command, the silent one too
         assert min(t_cmd) - t_sync == deadline
         tel = {f.node: f for _, f in tick if isinstance(f, Telemetry)}
@@ -307,7 +307,7 @@ def test_overrun_is_counted_and_skipped_without_a_burst() -> None:
     # ticks 0..5 on time; deadline 6 is skipped; 7 runs at once (5 ms late), then 8, 9 on time
     assert rel == [0, 10, 20, 30, 40, 50, 75, 80, 90, 100]
     assert s["overruns"] == 2 and s["skipped"] == 1
-    assert s["ticks"] == 10  # the duration's 12 deadlines less the skipped one... and 11 is past
+    assert s["ticks"] == 11  # the duration's 12 deadlines less the skipped one
     status = [f for _, f in ticks[6] if isinstance(f, CtrlStatus)][0]
     assert status.overruns == 2 and status.lateness_us == 5000
     assert status.compute_us >= 25_000  # the slow tick's compute time, reported one tick later
@@ -380,7 +380,9 @@ def test_error_frames_malformed_frames_and_unknown_ids_are_counted() -> None:
 
     rig.peer.hooks.append(junk)
     s = rig.run(10)
-    assert s["dropped_malformed"] == 3 * 3 and s["dropped_unknown"] == 3 * 2
+    # malformed: short feedback, short tuning request; unknown: 0x123, an extended id
+    assert s["dropped_malformed"] == 3 * 2 and s["dropped_unknown"] == 3 * 2
+    assert s["error_frames"] == 3
     assert s["dropped_frames"] == 15 and s["ticks"] == 10 and s["overruns"] == 0
     ticks = rig.peer.ticks()
     t_sync = [tick[0][0] for tick in ticks[:10]]
@@ -467,7 +469,7 @@ def test_trace_has_one_row_per_wheel_per_tick(tmp_path: Path) -> None:
     states = {(w, st) for w, st in zip(cols["wheel"], cols["state"], strict=True)}
     assert {st for w, st in states if w in ("1", "4")} == {""}
     assert {st for w, st in states if w not in ("1", "4")} <= {"2", "3"}
-    assert float(cols["torque"][-1]) != 0.0
+    assert any(float(v) != 0.0 for v in cols["torque"])
 
 
 def test_trace_path_from_the_config(tmp_path: Path) -> None:

@@ -398,6 +398,7 @@ class Daemon:
             "dropped_frames": node.dropped,
             "dropped_malformed": node.dropped_malformed,
             "dropped_unknown": node.dropped_unknown,
+            "error_frames": node.error_frames,
             "late_feedback": node.late_feedback,
             "stale_ticks": {str(n): v for n, v in self.stale_ticks.items()},
             "safe_ticks": {str(n): v for n, v in self.safe_ticks.items()},

@@ -1,0 +1,24 @@
+"""HIL driver: run emulator, logger and daemon as separate processes on one bus.
+
+Run *inside* the bus environment (a private network namespace for udp_multicast, or
+anywhere for vcan0): ``python tests/hil/driver.py OUT DURATION CONTROLLER INTERFACE CHANNEL``.
+Writes OUT/result.json with the summaries of all three processes.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+from stickslip_cli.demo import run_phase_realtime
+from stickslip_cli.launch import Transport
+
+
+def main() -> None:
+    out, duration, controller, iface, channel = sys.argv[1:6]
+    t = Transport(iface, channel, "hil test")
+    res = run_phase_realtime(t, controller, float(duration), Path(out), None, ".blf")
+    (Path(out) / "result.json").write_text(json.dumps(res, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,139 @@
+"""Hardware-in-the-loop: daemon, drive emulator and bus logger as three OS processes.
+
+On vcan0 where the kernel has it, else on udp_multicast inside a private network
+namespace created for the test (needs root or unprivileged user namespaces). One
+60 s traction-control run is shared by the tests of this module; the same
+scenario is run in lockstep and compared.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import cantools
+import pytest
+
+from stickslip_cli.launch import UDP_CHANNEL
+from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
+from stickslip_dbc import dbc_path
+from stickslip_fw.core.params import TractionParams
+from stickslip_fw.shell.bus import kernel_has_can
+
+DURATION = 60.0
+TRACTION_WHEELS = (2, 3, 5, 6)
+DRIVER = Path(__file__).parent / "hil" / "driver.py"
+
+
+def _env() -> tuple[list[str], str, str] | None:
+    if kernel_has_can() and Path("/sys/class/net/vcan0").exists():
+        return [], "socketcan", "vcan0"
+    if can_make_netns():
+        return ["netns"], "udp_multicast", UDP_CHANNEL
+    return None
+
+
+@pytest.fixture(scope="module")
+def hil(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    env = _env()
+    if env is None:
+        pytest.skip("no vcan0 and no private network namespace possible (not root, "
+                    "no user namespaces)")
+    prefix, iface, channel = env
+    out = tmp_path_factory.mktemp("hil")
+    argv = [sys.executable, str(DRIVER), str(out), str(DURATION), "traction", iface, channel]
+    cmd = enter_private_netns_cmd(argv) if prefix else argv
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=DURATION + 120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads((out / "result.json").read_text())
+    db = cantools.database.load_file(str(dbc_path()))
+    import can
+
+    frames = []
+    with can.LogReader(res["log"]) as reader:
+        for m in reader:
+            frames.append((m.timestamp, m.arbitration_id,
+                           db.decode_message(m.arbitration_id, m.data, decode_choices=False)))
+    res["decoded"] = frames
+    return res
+
+
+def _telemetry(res: dict[str, Any], wheel: int) -> list[dict[str, float]]:
+    fid = 0x280 + wheel
+    return [sig for _, i, sig in res["decoded"] if i == fid]
+
+
+def _commands(res: dict[str, Any], wheel: int) -> list[dict[str, float]]:
+    fid = 0x200 + wheel
+    return [sig for _, i, sig in res["decoded"] if i == fid]
+
+
+def test_no_frame_lost_in_the_logger(hil: dict[str, Any]) -> None:
+    assert hil["frames_logged"] == hil["frames_sent"]
+    assert hil["frames_logged"] > DURATION * 100 * 19  # 19+ frames per tick
+
+
+def test_bus_log_decodes_with_cantools(hil: dict[str, Any]) -> None:
+    names = {i for _, i, _ in hil["decoded"]}
+    assert 0x080 in names and all(0x180 + n in names for n in range(1, 7))
+    syncs = [s for _, i, s in hil["decoded"] if i == 0x080]
+    assert len(syncs) == hil["daemon"]["ticks"]
+
+
+def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> None:
+    d = hil["daemon"]
+    assert d["ticks"] == pytest.approx(DURATION * 100, abs=2)
+    assert sum(d["stale_ticks"].values()) <= 0.01 * d["ticks"] * 6
+    assert d["send_errors"] == 0
+
+
+def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
+    p = TractionParams()
+    step_up, step_down = p.k_i * p.period, -p.k_d * p.period
+    for w in TRACTION_WHEELS:
+        tq = [c["torque"] for c in _commands(hil, w)]
+        steps = [b - a for a, b in zip(tq, tq[1:], strict=False)]
+        ok = sum(1 for s in steps if abs(s - step_up) < 1.5e-3 or abs(s - step_down) < 1.5e-3)
+        assert ok >= 0.99 * len(steps), f"wheel {w}: {ok}/{len(steps)} ramp steps"
+
+
+def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
+    """Literal eq. 15: st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min, else st_k."""
+    p = TractionParams()
+    res = 0.01  # telemetry resolution of alpha_hat [rad/s^2]
+    switches = 0
+    for w in TRACTION_WHEELS:
+        tel = [t for t in _telemetry(hil, w) if not t["flag_stale"]]
+        for a, b in zip(tel, tel[1:], strict=False):
+            if a["alpha_hat"] > p.alpha_max + res:
+                assert b["ramp_state"] == 2
+            elif a["alpha_hat"] < p.alpha_min - res:
+                assert b["ramp_state"] == 3
+            elif p.alpha_min + res < a["alpha_hat"] < p.alpha_max - res:
+                assert b["ramp_state"] == a["ramp_state"]
+            switches += a["ramp_state"] != b["ramp_state"]
+    assert switches > 8  # the run does break away and re-ramp
+
+
+def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
+    """Same config, same plant: first breakaway within 3 ticks and 0.15 Nm; slip within 20 %."""
+    from stickslip_fw.shell.config import default_config, wheel_setups
+    from stickslip_sim.emulate_rt import build_drives
+    from stickslip_sim.lockstep import LockstepRunner
+
+    cfg = default_config()
+    ls = LockstepRunner(wheel_setups(cfg, "traction"), build_drives(cfg.emulator),
+                        cfg.loop.period).run(DURATION)
+    for w in TRACTION_WHEELS:
+        rows = [r for r in ls.rows if r[1] == w]
+        k_ls = next(i for i, r in enumerate(rows) if r[4] == 2)
+        tel = _telemetry(hil, w)
+        k_rt = next(i for i, t in enumerate(tel) if t["ramp_state"] == 2)
+        assert abs(k_rt - k_ls) <= 3, (w, k_rt, k_ls)
+        assert tel[k_rt]["torque_cmd"] == pytest.approx(rows[k_ls][5], abs=0.15)
+        slip_rt = hil["drives"][str(w)]["slip_distance"]
+        slip_ls = ls.metrics[w].slip_distance
+        assert slip_rt == pytest.approx(slip_ls, rel=0.20), (w, slip_rt, slip_ls)

@@ -4,9 +4,12 @@ What ``stickslip emulate`` runs. One :class:`~stickslip_sim.drive.DriveModel` pe
 each around its own single-wheel plant built from ``[emulator]``, behind a
 :class:`~stickslip_sim.emulator.DriveEmulatorNode` (the same node the lockstep runner uses).
 
-Timing: the plants step in ``plant_dt`` (1 ms) steps of simulated time locked to the wall
-clock. The process wakes at every step boundary (or when a frame arrives), advances every
-plant by the whole steps that have elapsed, and then
+Timing: plant time starts at the first SYNC (as in lockstep, where t = 0 is the first tick;
+until then the drives are PRE_OPERATIONAL in their heartbeats and their plants rest). From
+then on the plants step in ``plant_dt`` (1 ms) steps of simulated time locked to the wall
+clock: plant time 0 is placed half a step before the first SYNC's arrival, so SYNC jitter
+under 0.5 ms does not move a sample to another step. The process wakes at every step
+boundary (or when a frame arrives), advances every plant by the whole steps elapsed, and then
 
 * answers a SYNC at once: the drives sample at the plant time of that moment (so the sample
   is at SYNC time, to within one plant step) and apply their pending command (one-tick
@@ -22,6 +25,7 @@ If the process falls behind by more than one step it catches up in one go (count
 
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import threading
@@ -33,7 +37,7 @@ from typing import Any
 import can
 
 from stickslip_fw.shell.config import NODES, EmulatorConfig, RobotConfig
-from stickslip_fw.shell.frames import CanAdapter
+from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.scheduler import LoopStats
 
@@ -42,9 +46,11 @@ from .emulator import DriveEmulatorNode
 from .friction import FrictionParams
 from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
 
-__all__ = ["RealtimeEmulator", "build_drives", "build_plant"]
+__all__ = ["HB_PRE_OPERATIONAL", "RealtimeEmulator", "build_drives", "build_plant"]
 
 log = logging.getLogger(__name__)
+
+HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
 
 
 def build_plant(e: EmulatorConfig) -> WheelPlant:
@@ -165,9 +171,14 @@ class RealtimeEmulator:
         old = {}
         if threading.current_thread() is threading.main_thread():
             old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        # What is alive now is never garbage: keep the collector from rescanning it (a full
+        # collection over the loaded DBC and libraries stalls the loop for milliseconds).
+        gc.collect()
+        gc.freeze()
         try:
             self._loop(duration, stop_event)
         finally:
+            gc.unfreeze()
             for s, h in old.items():
                 signal.signal(s, h)
         return self.summary()
@@ -180,24 +191,37 @@ class RealtimeEmulator:
         dt_ns = self._dt_ns
         sync_id = self._sync_id
         stats = self.answer_stats
-        t0 = self._t0 = clock()
+        hb_ns = round(self.cfg.emulator.heartbeat_period * 1e9)
+        t0 = self._t0 = clock()  # wall start: --duration and --silence count from here
         end = None if duration is None else round(duration * 1e9)
+        p0: int | None = None  # clock reading at plant time 0 (set by the first SYNC)
+        next_pre_hb = 0
         while True:
             if self._stop:
                 break
             if stop_event is not None and stop_event.is_set():
                 self.request_stop("stop_event")
                 break
-            now = clock() - t0
-            if end is not None and now >= end:
+            now = clock()
+            if p0 is not None:
+                self._advance_to(now - p0)
+            if end is not None and now - t0 >= end:
                 self.request_stop("duration")
                 break
-            self._advance_to(now)
-            for m in node.heartbeats(self.plant_time):
-                send(m)
-            timeout = ((self.steps + 1) * dt_ns - now) * 1e-9
+            if p0 is not None:
+                for m in node.heartbeats(self.plant_time):
+                    send(m)
+                wake = p0 + (self.steps + 1) * dt_ns  # the next plant step
+            else:
+                if now - t0 >= next_pre_hb:
+                    for n in self.drives:
+                        send(self.adapter.to_message(Heartbeat(n, HB_PRE_OPERATIONAL)))
+                    next_pre_hb += hb_ns
+                wake = t0 + next_pre_hb
+            if end is not None:
+                wake = min(wake, t0 + end)
             try:
-                msg = bus.recv(max(timeout, 0.0))
+                msg = bus.recv(max(wake - now, 0) * 1e-9)
             except (can.CanError, OSError) as exc:
                 self.recv_errors += 1
                 self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
@@ -205,9 +229,17 @@ class RealtimeEmulator:
                 continue
             if msg is None:
                 continue
-            if msg.arbitration_id == sync_id:
-                t_rx = clock()
-                self._advance_to(t_rx - t0)  # sample at SYNC time
+            t_rx = clock()
+            is_sync = msg.arbitration_id == sync_id
+            if p0 is None and is_sync:
+                # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
+                # that SYNC jitter below +-0.5 ms always samples at the same whole step.
+                p0 = t_rx - dt_ns // 2
+            if p0 is not None:
+                # Bring the plants to the arrival time: a SYNC samples them then, and a
+                # command feeds the watchdog at that plant time.
+                self._advance_to(t_rx - p0)
+            if is_sync:
                 since = t_rx - t0
                 for r in node.handle(msg, self.plant_time):
                     if self.silence and self._silenced(r.arbitration_id, since):
@@ -215,7 +247,7 @@ class RealtimeEmulator:
                         continue
                     send(r)
                 t_done = clock()
-                stats.record(t_done - t_rx, (t_rx - t0) - self.steps * dt_ns)
+                stats.record(t_done - t_rx, (t_rx - p0) - self.steps * dt_ns)  # type: ignore[operator]
             else:
                 node.handle(msg, self.plant_time)
 

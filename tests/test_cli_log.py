@@ -239,6 +239,11 @@ def test_decode_cli_errors(tmp_path: Path) -> None:
     small_log(log, ticks=2)
     r = _run("decode", log, "--out", tmp_path / "o.xlsx")
     assert r.exit_code == 2 and "name it .csv or .json" in r.output
+    pycsv = tmp_path / "ok.csv"
+    small_log(pycsv, ticks=2)
+    r = _run("decode", pycsv, "--out", pycsv)
+    assert r.exit_code == 2 and "would overwrite the input log" in r.output
+    pycsv.unlink()
     r = _run("decode", log, "--out", tmp_path / "nodir" / "o.csv")
     assert r.exit_code == 2 and "does not exist" in r.output
     assert _files(tmp_path) == ["corrupt.blf", "notes.txt", "ok.log"]

@@ -80,7 +80,9 @@ def test_bus_log_decodes_with_cantools(hil: dict[str, Any]) -> None:
     names = {i for _, i, _ in hil["decoded"]}
     assert 0x080 in names and all(0x180 + n in names for n in range(1, 7))
     syncs = [s for _, i, s in hil["decoded"] if i == 0x080]
-    assert len(syncs) == hil["daemon"]["ticks"]
+    # one per tick, plus the SYNCs after the shutdown commands (drives apply at SYNC)
+    assert len(syncs) == hil["daemon"]["ticks"] + hil["daemon"]["shutdown"]["syncs_sent"]
+    assert hil["daemon"]["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]
 
 
 def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> None:
@@ -106,8 +108,10 @@ def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
     res = 0.01  # telemetry resolution of alpha_hat [rad/s^2]
     switches = 0
     for w in TRACTION_WHEELS:
-        tel = [t for t in _telemetry(hil, w) if not t["flag_stale"]]
+        tel = _telemetry(hil, w)
         for a, b in zip(tel, tel[1:], strict=False):
+            if a["flag_stale"] or b["flag_stale"]:
+                continue  # the controller did not step on a stale tick
             if a["alpha_hat"] > p.alpha_max + res:
                 assert b["ramp_state"] == 2
             elif a["alpha_hat"] < p.alpha_min - res:

@@ -61,13 +61,17 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @click.option("--silence", multiple=True, callback=_silence, metavar="NODE@FROM-TO",
               help="Fault injection: drive NODE sends no feedback from FROM to TO seconds "
                    "after start (repeatable), e.g. 3@1.0-1.5.")
+@click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
+              help="SCHED_FIFO priority (and mlockall) for the emulator process, so it answers "
+                   "promptly on a loaded machine; 0 = ordinary scheduling. A warning if not "
+                   "permitted.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, duration: float | None,
             nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
-            stats_json: Path | None) -> None:
+            rt_priority: int, stats_json: Path | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
     Each drive has its own plant stepping at [emulator] plant_dt (1 ms) locked to the wall
@@ -76,6 +80,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration)
     and prints a JSON summary.
     """
+    from stickslip_fw.shell.rt import RtConfig, apply_rt, undo_rt
     from stickslip_sim.emulate_rt import RealtimeEmulator
 
     cfg = load(config_path)
@@ -88,7 +93,14 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         try:
             emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence)
             early.forward_to(emu)
-            summary = emu.run(duration)
+            rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
+            try:
+                summary = emu.run(duration)
+            finally:
+                if rep is not None:
+                    undo_rt(rep)
+            if rep is not None:
+                summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
         finally:
             bus.shutdown()
     finally:

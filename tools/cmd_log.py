@@ -177,6 +177,8 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
                     "--format", param_hint="--out")
             fmt = sfx[1:]
     logtools.check_log_suffix(file, mode="read")
+    if out is not None and out.resolve() == file.resolve():
+        raise click.BadParameter("would overwrite the input log", param_hint="--out")
     adapter = adapter_from(ctx)
     target: Any = out if out is not None else sys.stdout
     stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter)

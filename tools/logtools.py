@@ -865,7 +865,7 @@ def plot_trace(
     t, wh = data["t"], data["wheel"]
     present = sorted({int(w) for w in wh})
     if not present:
-        raise PlotError("no controller telemetry in the input (nothing to plot)")
+        raise PlotError("no controller telemetry (CTRL_TELEMETRY after a SYNC) in the input")
     chosen = present if wheels is None else [w for w in wheels if w in present]
     if wheels is not None:
         absent = [w for w in wheels if w not in present]

@@ -110,8 +110,11 @@ class Daemon:
         self.warmup_ticks = warmup_ticks
         self._rlog = RateLimitedLog(log, rate_limit_ticks)
         self._collect_ns = round(cfg.loop.collect_deadline * 1e9)
+        # At shutdown nothing is time-critical: wait longer for the drives' confirmations.
+        self._shutdown_wait_ns = max(self._collect_ns, 5 * cfg.loop.period_ns)
         self._stop = False
         self.stop_reason: str | None = None
+        self.ticks = 0  # ticks run (a deadline reached just as the loop stops is not one)
         self.frames_sent = 0
         self.send_errors = 0
         self.recv_errors = 0
@@ -306,6 +309,7 @@ class Daemon:
             stats.record(tick.lateness_ns, compute_ns)
             bus_stats.record(t_sent - t_sync, t_read - t_sync)
             prev_compute_ns = compute_ns
+            self.ticks += 1
             for r in node.records():
                 if r.stale:
                     stale[r.node] += 1
@@ -313,7 +317,7 @@ class Daemon:
                         safe[r.node] += 1
             if tracing:
                 self._trace_tick(t)
-            if sched.ticks == freeze_at:
+            if self.ticks == freeze_at:
                 gc_was_enabled = freeze_gc()
                 self.gc_frozen = True
         return gc_was_enabled
@@ -347,11 +351,11 @@ class Daemon:
                  sent, confirmed)
 
     def _await_feedback(self, counter: int) -> dict[int, int]:
-        """Status bits of the drives answering SYNC ``counter``, until all or the deadline."""
+        """Status bits of the drives answering SYNC ``counter``, until all or a deadline."""
         node = self.node
         fb_ids = {self.adapter.feedback[n].frame_id for n in node.wheels}
         out: dict[int, int] = {}
-        end = self.clock() + self._collect_ns
+        end = self.clock() + self._shutdown_wait_ns
         while len(out) < len(node.wheels):
             now = self.clock()
             if now >= end:
@@ -382,7 +386,7 @@ class Daemon:
                            "detail": f"after {self.warmup_ticks} ticks" if self.gc_frozen
                            else "not applied"}
         return {
-            "ticks": sched.ticks,
+            "ticks": self.ticks,
             "period_s": self.cfg.loop.period,
             "stop_reason": self.stop_reason,
             "controllers": {str(s.node): s.kind for s in node.setups()},

@@ -7,7 +7,8 @@ each around its own single-wheel plant built from ``[emulator]``, behind a
 Timing: plant time starts at the first SYNC (as in lockstep, where t = 0 is the first tick;
 until then the drives are PRE_OPERATIONAL in their heartbeats and their plants rest). From
 then on the plants step in ``plant_dt`` (1 ms) steps of simulated time locked to the wall
-clock: plant time 0 is placed half a step before the first SYNC's arrival, so SYNC jitter
+clock: plant time 0 is placed half a step before the first SYNC's arrival, and once, after
+the first few SYNCs, the step grid is re-centred on their median arrival, so that SYNC jitter
 under 0.5 ms does not move a sample to another step. The process wakes at every step
 boundary (or when a frame arrives), advances every plant by the whole steps elapsed, and then
 
@@ -51,6 +52,7 @@ __all__ = ["HB_PRE_OPERATIONAL", "RealtimeEmulator", "build_drives", "build_plan
 log = logging.getLogger(__name__)
 
 HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
+_ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
 
 
 def build_plant(e: EmulatorConfig) -> WheelPlant:
@@ -117,6 +119,7 @@ class RealtimeEmulator:
         self.steps = 0  # plant steps done; plant time = steps * dt
         self.catch_ups = 0  # wake-ups that had to advance more than one step
         self.max_steps_behind = 0
+        self.anchor_shift_us = 0.0  # how far the step grid was moved to centre the SYNCs
         self.frames_sent = 0
         self.send_errors = 0
         self.recv_errors = 0
@@ -195,6 +198,7 @@ class RealtimeEmulator:
         t0 = self._t0 = clock()  # wall start: --duration and --silence count from here
         end = None if duration is None else round(duration * 1e9)
         p0: int | None = None  # clock reading at plant time 0 (set by the first SYNC)
+        phases: list[int] = []
         next_pre_hb = 0
         while True:
             if self._stop:
@@ -247,7 +251,20 @@ class RealtimeEmulator:
                         continue
                     send(r)
                 t_done = clock()
-                stats.record(t_done - t_rx, (t_rx - p0) - self.steps * dt_ns)  # type: ignore[operator]
+                assert p0 is not None
+                phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
+                if len(phases) < _ANCHOR_SYNCS:
+                    phases.append(phase)
+                    if len(phases) == _ANCHOR_SYNCS:
+                        # Re-centre the step grid once on the typical SYNC arrival (the first
+                        # SYNC is often late or early by a few hundred us): from now on
+                        # arrivals sit mid-step, and each sample is at the same whole step
+                        # as in lockstep, with room for +-0.5 ms of jitter.
+                        p0 += sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
+                        self.anchor_shift_us = (sorted(phases)[_ANCHOR_SYNCS // 2]
+                                                - dt_ns // 2) / 1e3
+                else:
+                    stats.record(t_done - t_rx, phase)
             else:
                 node.handle(msg, self.plant_time)
 
@@ -270,6 +287,7 @@ class RealtimeEmulator:
             "plant_steps": self.steps,
             "catch_ups": self.catch_ups,
             "max_steps_behind": self.max_steps_behind,
+            "anchor_shift_us": self.anchor_shift_us,
             "syncs_answered": n.syncs,
             "commands_taken": n.commands,
             "dropped": n.dropped,

@@ -45,22 +45,27 @@ class LockstepBus(can.BusABC):
         self._open = True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Deliver ``msg`` to every other bus on the channel, stamped with sim time."""
+        """Deliver ``msg`` to every other bus on the channel, stamped with sim time.
+
+        The message object itself goes to the last receiver (copies to the others):
+        as on any bus, a message is a value and must not be changed after sending.
+        """
         if not self._open:
             raise can.CanOperationError("bus is shut down")
         t = self._medium.clock()
         self._medium.frames += 1
-        for b in self._medium.buses:
-            if b is self and not self.receive_own_messages:
-                continue
-            b._queue.append(
-                can.Message(
-                    timestamp=t, arbitration_id=msg.arbitration_id, data=msg.data,
-                    is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                    is_error_frame=msg.is_error_frame, dlc=msg.dlc, is_rx=b is not self,
-                    channel=self._medium.name, check=False,
-                )
+        receivers = [b for b in self._medium.buses if b is not self or self.receive_own_messages]
+        name = self._medium.name
+        for i, b in enumerate(receivers):
+            m = msg if i == len(receivers) - 1 else can.Message(
+                arbitration_id=msg.arbitration_id, data=msg.data,
+                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame, dlc=msg.dlc, check=False,
             )
+            m.timestamp = t
+            m.is_rx = b is not self
+            m.channel = name
+            b._queue.append(m)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         q = self._queue

@@ -40,7 +40,8 @@ def test_defaults() -> None:
     assert dict(c.wheels) == {1: "velocity", 2: "traction", 3: "traction", 4: "velocity",
                               5: "traction", 6: "traction"}
     e = c.emulator
-    assert (e.plant, e.body, e.command_timeout, e.timeout_action) == ("wheel", "blocked", 0.05, "hold")
+    assert (e.plant, e.body, e.command_timeout) == ("wheel", "blocked", 0.05)
+    assert e.timeout_action == "hold"
     assert (e.heartbeat_period, e.plant_dt, e.J, e.mu_s, e.mu_k) == (0.1, 0.001, 0.06, 0.7, 0.5)
     rt = c.rt.rt_config()
     assert (rt.priority, rt.cpus, rt.mlockall, rt.gc_freeze) == (80, (1,), True, False)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import gc
+import itertools
 import math
 import os
 import signal
@@ -196,7 +197,7 @@ def test_a_tick_is_sync_then_six_commands_six_telemetry_one_status() -> None:
         assert len(tick) == 14 or k == 4  # nothing else in the tick (the last has the shutdown)
     # SYNCs exactly one period apart on the fake clock
     t_sync = [tick[0][0] for tick in ticks[:5]]
-    assert [b - a for a, b in zip(t_sync, t_sync[1:], strict=False)] == [PERIOD_NS] * 4
+    assert [b - a for a, b in itertools.pairwise(t_sync)] == [PERIOD_NS] * 4
     assert s["frames_sent"] == 5 * 14 + 2 * 7 and s["send_errors"] == 0
 
 
@@ -211,7 +212,8 @@ def test_commands_are_computed_from_the_feedback() -> None:
         for m in rig.peer.sent[k]:
             ref.handle(m)
         want = {ADAPTER.from_message(m).node: bytes(m.data)  # type: ignore[attr-defined]
-                for m in ref.finish_tick() if ADAPTER.kind_of(m.arbitration_id)[0] == "DRIVE_COMMAND"}
+                for m in ref.finish_tick()
+                if ADAPTER.kind_of(m.arbitration_id)[0] == "DRIVE_COMMAND"}
         got = {f.node: bytes(ADAPTER.to_message(f).data)
                for f in [f for _, f in ticks[k] if isinstance(f, Command)][:6]}
         assert got == want, f"tick {k}"
@@ -237,7 +239,7 @@ def test_collect_deadline_is_honoured_when_a_drive_is_silent() -> None:
         tel = {f.node: f for _, f in tick if isinstance(f, Telemetry)}
         assert tel[3].stale and not any(tel[n].stale for n in (1, 2, 4, 5, 6))
     t_sync = [tick[0][0] for tick in rig.peer.ticks()[:10]]
-    assert {b - a for a, b in zip(t_sync, t_sync[1:], strict=False)} == {PERIOD_NS}
+    assert {b - a for a, b in itertools.pairwise(t_sync)} == {PERIOD_NS}
     assert s["overruns"] == 0 and s["stale_ticks"]["3"] == 10 and s["stale_ticks"]["1"] == 0
     assert s["collect_us"]["median"] == deadline / 1e3
 
@@ -308,7 +310,7 @@ def test_overrun_is_counted_and_skipped_without_a_burst() -> None:
     assert rel == [0, 10, 20, 30, 40, 50, 75, 80, 90, 100]
     assert s["overruns"] == 2 and s["skipped"] == 1
     assert s["ticks"] == 11  # the duration's 12 deadlines less the skipped one
-    status = [f for _, f in ticks[6] if isinstance(f, CtrlStatus)][0]
+    status = next(f for _, f in ticks[6] if isinstance(f, CtrlStatus))
     assert status.overruns == 2 and status.lateness_us == 5000
     assert status.compute_us >= 25_000  # the slow tick's compute time, reported one tick later
     assert s["lateness_us"]["max"] == 5000.0
@@ -386,12 +388,12 @@ def test_error_frames_malformed_frames_and_unknown_ids_are_counted() -> None:
     assert s["dropped_frames"] == 15 and s["ticks"] == 10 and s["overruns"] == 0
     ticks = rig.peer.ticks()
     t_sync = [tick[0][0] for tick in ticks[:10]]
-    assert {b - a for a, b in zip(t_sync, t_sync[1:], strict=False)} == {PERIOD_NS}
+    assert {b - a for a, b in itertools.pairwise(t_sync)} == {PERIOD_NS}
     tel4 = [next(f for _, f in tick if isinstance(f, Telemetry) and f.node == 4)
             for tick in ticks[:10]]
     assert [t.bad_frame for t in tel4] == [k in (2, 3, 4) for k in range(10)]
     assert not any(t.stale for t in tel4)  # the good feedback of that tick was still used
-    status = [f for _, f in ticks[9] if isinstance(f, CtrlStatus)][0]
+    status = next(f for _, f in ticks[9] if isinstance(f, CtrlStatus))
     assert status.dropped == 15
 
 
@@ -442,7 +444,7 @@ def test_sigterm_stops_the_loop_and_disables_every_drive() -> None:
     assert signal.getsignal(signal.SIGTERM) == before  # handler restored
     tail = [f for _, f in rig.peer.frames()][5 * 14:]
     # zero torque + disable to every drive, SYNC, again, SYNC
-    assert families([(0, f) for f in tail]) == ["Command"] * 6 + ["Sync"] + ["Command"] * 6 + ["Sync"]
+    assert families([(0, f) for f in tail]) == (["Command"] * 6 + ["Sync"]) * 2
     for f in tail:
         if isinstance(f, Command):
             assert f.torque == 0.0 and not f.enable and f.mode == MODE_HOLD

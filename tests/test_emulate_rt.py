@@ -142,19 +142,32 @@ def test_sync_is_answered_at_once_with_the_sample_at_sync_time() -> None:
                        3: {(29_800_000, 20_000)}, 4: {(40_400_000, 30_000)}}
     assert s["syncs_answered"] == 4 and s["plant_steps"] == 40
     assert s["plant_time_s"] == pytest.approx(0.04)
-    assert s["answer_us"]["max"] == 0.0  # fake clock: no time passes while answering
-    assert s["sample_lag_us"]["max"] == 900.0 and s["sample_lag_us"]["median"] < 900.0
     assert all(abs(d.t - 0.04) < 1e-9 for d in emu.drives.values())
 
 
+def test_the_step_grid_is_centred_on_the_typical_sync_arrival() -> None:
+    # the first SYNC comes 0.4 ms early compared with the others; after 11 SYNCs the grid
+    # is re-centred, so that later SYNCs 0.45 ms late still sample at the nominal step
+    script = [(10 * MS, sync(0))]
+    script += [((10 * k + 10) * MS + 400_000, sync(k)) for k in range(1, 20)]
+    script += [((10 * k + 10) * MS + 850_000, sync(k)) for k in range(20, 25)]
+    _emu, bus, s = emulate(script, 0.27)
+    samples = {f.sync: f.sample_time_us for _, f in feedback(bus, 1)}
+    assert samples == {k: 10_000 * k for k in range(25)}
+    assert s["anchor_shift_us"] == 400.0
+    assert s["answer_us"]["max"] == 0.0  # fake clock: no time passes while answering
+    # recorded after the re-centring: SYNCs mid-step, and the late ones 0.45 ms later
+    assert s["sample_lag_us"]["median"] == 500.0 and s["sample_lag_us"]["max"] == 950.0
+
+
 def test_the_plant_steps_in_1ms_locked_to_the_clock_after_the_first_sync() -> None:
-    emu, bus, s = emulate([(5 * MS, sync(0))], 0.0555)
+    emu, _bus, s = emulate([(5 * MS, sync(0))], 0.0555)
     assert s["plant_steps"] == 51 and s["catch_ups"] == 0  # floor(55.5 - 5 + 0.5)
     assert abs(emu.drives[1].t - 0.051) < 1e-9
 
 
 def test_before_the_first_sync_the_plants_rest_and_the_drives_are_pre_operational() -> None:
-    emu, bus, s = emulate([], 0.35)
+    _emu, bus, s = emulate([], 0.35)
     assert s["plant_steps"] == 0 and s["syncs_answered"] == 0
     hb = [(t, f) for t, f in bus.sent if isinstance(f, Heartbeat)]
     assert len(hb) == 6 * 4 and {f.state for _, f in hb} == {HB_PRE_OPERATIONAL}
@@ -163,7 +176,7 @@ def test_before_the_first_sync_the_plants_rest_and_the_drives_are_pre_operationa
 
 def test_a_command_is_applied_at_the_next_sync() -> None:
     script = [(10 * MS, sync(1)), (11 * MS, command(2, 3.0, 1)), (20 * MS, sync(2))]
-    emu, bus, s = emulate(script, 0.015)
+    emu, _bus, _s = emulate(script, 0.015)
     d = emu.drives[2]
     assert d.pending is not None and d.pending.torque == 3.0
     assert d.applied.torque == 0.0 and not d.applied.enable  # not before the next SYNC
@@ -220,7 +233,7 @@ def test_command_timeout_engages_hold_when_valid_commands_stop(junk: bool) -> No
 
 def test_heartbeats_every_heartbeat_period_of_plant_time() -> None:
     script = [(t * MS, sync(t // 10)) for t in range(30, 400, 10)]
-    emu, bus, s = emulate(script, 0.4)
+    _emu, bus, _s = emulate(script, 0.4)
     hb = [(t / MS, f.state) for t, f in bus.sent if isinstance(f, Heartbeat) and f.node == 2]
     # pre-operational until the first SYNC (30 ms), then every 100 ms of plant time, which
     # starts half a plant step before that SYNC
@@ -231,7 +244,7 @@ def test_heartbeats_every_heartbeat_period_of_plant_time() -> None:
 
 def test_silence_window_drops_one_drives_feedback() -> None:
     script = [(t * MS, sync(t // 10)) for t in range(10, 200, 10)]
-    emu, bus, s = emulate(script, 0.2, silence=[(3, 0.05, 0.1)])
+    _emu, bus, s = emulate(script, 0.2, silence=[(3, 0.05, 0.1)])
     t3 = [t // MS for t, _ in feedback(bus, 3)]
     assert t3 == [t for t in range(10, 200, 10) if not 50 <= t < 100]
     assert len(feedback(bus, 2)) == 19 and s["silenced"] == 5
@@ -240,7 +253,7 @@ def test_silence_window_drops_one_drives_feedback() -> None:
 
 
 def test_nodes_subset() -> None:
-    emu, bus, s = emulate([(10 * MS, sync(0))], 0.02, nodes=(1, 2))
+    emu, bus, _s = emulate([(10 * MS, sync(0))], 0.02, nodes=(1, 2))
     assert sorted(f.node for _, f in feedback(bus)) == [1, 2] and sorted(emu.drives) == [1, 2]
 
 

@@ -19,6 +19,7 @@ these tests show the same behaviour across processes, on the wall clock.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -336,7 +337,7 @@ def test_error_frames_malformed_frames_and_unknown_ids_are_counted(tmp_path: Pat
     # the loop kept its period while the junk arrived
     assert s["skipped"] == 0
     t = r["sync_times"]
-    gaps = [b - a for a, b in zip(t, t[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(t)]
     assert len(t) >= 15
     assert sum(gaps) / len(gaps) == pytest.approx(PERIOD, rel=0.05)
     assert max(gaps) < 2 * PERIOD
@@ -383,7 +384,7 @@ def test_sigkill_of_the_daemon_engages_the_drives_command_timeout(tmp_path: Path
         held = [f for f in fb if f["t"] >= engaged["t"] + 0.1]
         assert len(held) >= 10
         assert omega_between(held[0], held[-1]) < 0.02, node
-        assert max(abs(b["count"] - a["count"]) for a, b in zip(held, held[1:], strict=False)) <= 2
+        assert max(abs(b["count"] - a["count"]) for a, b in itertools.pairwise(held)) <= 2
     # ...while before the kill the front wheels turned at about v_ref / r = 1 rad/s
     fb1 = [f for f in frames if f["type"] == "Feedback" and f["node"] == 1 and f["t"] < t_kill]
     assert 0.5 < omega_between(fb1[-11], fb1[-1]) < 1.5

@@ -35,7 +35,8 @@ def bus_options(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
-                        help="Stop after this many seconds [s]; default: run until SIGTERM/SIGINT.")(fn)
+                        help="Stop after this many seconds [s]; default: run until "
+                             "SIGTERM/SIGINT.")(fn)
 
 
 def load(config_path: Path | None) -> Any:

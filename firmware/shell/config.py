@@ -177,55 +177,55 @@ def default_config() -> RobotConfig:
 _Check = Callable[[str, Any], Any]
 
 
-class _Bad(Exception):
+class _BadValueError(Exception):
     """Internal: a value is invalid; the message is the reason."""
 
 
 def _number(v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise _Bad(f"must be a number, got {v!r}")
+        raise _BadValueError(f"must be a number, got {v!r}")
     f = float(v)
     if not math.isfinite(f):
-        raise _Bad(f"must be finite, got {v!r}")
+        raise _BadValueError(f"must be finite, got {v!r}")
     return f
 
 
 def _positive(v: Any) -> float:
     f = _number(v)
     if f <= 0.0:
-        raise _Bad(f"must be > 0, got {v!r}")
+        raise _BadValueError(f"must be > 0, got {v!r}")
     return f
 
 
 def _non_negative(v: Any) -> float:
     f = _number(v)
     if f < 0.0:
-        raise _Bad(f"must be >= 0, got {v!r}")
+        raise _BadValueError(f"must be >= 0, got {v!r}")
     return f
 
 
 def _int(v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
-        raise _Bad(f"must be an integer, got {v!r}")
+        raise _BadValueError(f"must be an integer, got {v!r}")
     return v
 
 
 def _bool(v: Any) -> bool:
     if not isinstance(v, bool):
-        raise _Bad(f"must be true or false, got {v!r}")
+        raise _BadValueError(f"must be true or false, got {v!r}")
     return v
 
 
 def _string(v: Any) -> str:
     if not isinstance(v, str):
-        raise _Bad(f"must be a string, got {v!r}")
+        raise _BadValueError(f"must be a string, got {v!r}")
     return v
 
 
 def _choice(*options: str) -> Callable[[Any], str]:
     def check(v: Any) -> str:
         if v not in options:
-            raise _Bad(f"must be one of {', '.join(repr(o) for o in options)}; got {v!r}")
+            raise _BadValueError(f"must be one of {', '.join(repr(o) for o in options)}; got {v!r}")
         return str(v)
 
     return check
@@ -234,25 +234,25 @@ def _choice(*options: str) -> Callable[[Any], str]:
 def _priority(v: Any) -> int:
     p = _int(v)
     if not (p == 0 or 1 <= p <= 99):
-        raise _Bad(f"must be 0 (none) or a SCHED_FIFO priority 1..99, got {v!r}")
+        raise _BadValueError(f"must be 0 (none) or a SCHED_FIFO priority 1..99, got {v!r}")
     return p
 
 
 def _cpus(v: Any) -> tuple[int, ...]:
     if not isinstance(v, list):
-        raise _Bad(f"must be a list of CPU numbers, e.g. [1], got {v!r}")
+        raise _BadValueError(f"must be a list of CPU numbers, e.g. [1], got {v!r}")
     for c in v:
         if isinstance(c, bool) or not isinstance(c, int) or c < 0:
-            raise _Bad(f"must be a list of non-negative integers, got {v!r}")
+            raise _BadValueError(f"must be a list of non-negative integers, got {v!r}")
     if len(set(v)) != len(v):
-        raise _Bad(f"lists a CPU twice: {v!r}")
+        raise _BadValueError(f"lists a CPU twice: {v!r}")
     return tuple(v)
 
 
 def _spin(v: Any) -> int:
     s = _int(v)
     if s < 0:
-        raise _Bad(f"must be >= 0, got {v!r}")
+        raise _BadValueError(f"must be >= 0, got {v!r}")
     return s
 
 
@@ -308,7 +308,7 @@ class _Loader:
         for k, v in t.items():
             try:
                 out[k] = spec[k](v)
-            except _Bad as exc:
+            except _BadValueError as exc:
                 raise self.err(section, k, str(exc)) from None
         return out
 
@@ -363,7 +363,7 @@ class _Loader:
                 raise self.err("wheels", k, "not a drive node id (1..6)")
             try:
                 wheels[int(k)] = _choice("traction", "velocity")(v)  # type: ignore[assignment]
-            except _Bad as exc:
+            except _BadValueError as exc:
                 raise self.err("wheels", k, str(exc)) from None
 
         emu = EmulatorConfig(**self.checked(self.table(data, "emulator"), "emulator", _EMU))
@@ -441,7 +441,8 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
     p = Path(path)
     name = str(p)
     if section not in TUNING_SECTIONS:
-        raise ConfigError(name, f"can only save tuning of [traction] or [velocity], not [{section}]")
+        raise ConfigError(name,
+                          f"can only save tuning of [traction] or [velocity], not [{section}]")
     keys = TRACTION_KEYS if section == "traction" else VELOCITY_KEYS
     for k in values:
         if k not in keys:

@@ -201,7 +201,7 @@ class Daemon:
     def _open_trace(self) -> None:
         if self.trace_path is None:
             return
-        self._trace = open(self.trace_path, "w", encoding="ascii", buffering=1 << 20)  # noqa: SIM115
+        self._trace = open(self.trace_path, "w", encoding="ascii", buffering=1 << 20)
         self._trace.write(",".join(CONTROLLER_COLUMNS) + "\n")
 
     def _trace_tick(self, t: float) -> None:

@@ -21,7 +21,8 @@ What the controller sees of a drive, without any bus:
 Modes (the DBC's ``mode`` values): 0 TORQUE, 1 HOLD (viscous brake down to
 ``hold_latch_speed``, then a PD position hold of the angle reached there; torque updated
 every plant step and saturated at the limit), 2 FREEWHEEL (zero torque).
-``enable = False`` gives zero torque too.
+``enable = False`` switches the power stage off and engages the holding brake, modelled as
+HOLD (as the DBC says: a disabled drive holds/brakes; a robot on stairs must not roll).
 
 Status bits (sampled at SYNC, i.e. they describe the period that just ended):
 bit0 power stage enabled, bit1 fault, bit2 command-timeout action engaged, bit3 torque
@@ -316,13 +317,13 @@ class DriveModel:
             self._pending = None  # stale: it arrived before the timeout
 
     def _behaviour(self) -> DriveMode | None:
-        """Mode in force now; None means zero torque (disabled or fault)."""
+        """Mode in force now; None means zero torque (fault)."""
         if self._fault:
             return None
         if self._timed_out:
             return self.params.timeout_action
         if not self._applied.enable:
-            return None
+            return DriveMode.HOLD  # power stage off, holding brake on
         return self._applied.mode
 
     def _run(self, duration: float) -> None:

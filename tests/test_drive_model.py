@@ -394,3 +394,21 @@ def test_advance_validation() -> None:
     with pytest.raises(ValueError, match="duration"):
         drive.advance(-1.0)
     assert drive.advance(0.0) is drive.plant_state
+
+
+def test_disabled_drive_brakes_and_does_not_roll_away() -> None:
+    """enable = False (the daemon's shutdown command): power stage off, holding brake on."""
+    drive = DriveModel(slope_plant(), DriveParams(command_timeout=10.0))
+    for _ in range(50):
+        drive.set_command(2.5, True, int(DriveMode.TORQUE))
+        drive.on_sync()
+        drive.advance(0.01)
+    x_stop = drive.plant_state.x
+    for _ in range(200):  # 2 s of valid "disable" commands: the watchdog never fires
+        drive.set_command(0.0, False, int(DriveMode.TORQUE))
+        fb = drive.on_sync()
+        drive.advance(0.01)
+    assert not drive.timed_out
+    assert fb.status & STATUS_ENABLED == 0
+    assert abs(drive.plant_state.omega) < 1e-6
+    assert abs(drive.plant_state.x - x_stop) < 0.02  # the load would pull it back > 0.5 m

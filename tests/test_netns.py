@@ -6,7 +6,10 @@ import json
 import os
 import subprocess
 import sys
+import shlex
 import textwrap
+import time
+from pathlib import Path
 
 import pytest
 
@@ -20,13 +23,16 @@ needs_netns = pytest.mark.skipif(
 
 
 def test_cmd_shape() -> None:
-    cmd = netns.enter_private_netns_cmd(["python", "-c", "print('a b')"], unprivileged=False)
+    full = netns.enter_private_netns_cmd(["python", "-c", "print('a b')"], unprivileged=False)
+    host_ino = os.stat("/proc/self/ns/net").st_ino
+    assert full[:2] == ["env", f"{netns.HOST_NETNS_ENV}={host_ino}"]
+    cmd = full[2:]
     assert os.path.basename(cmd[0]) == "unshare"
     assert cmd[1:3] == ["-n", "--"]
     assert cmd[3:5] == ["sh", "-c"]
     assert "ip link set lo up" in cmd[5] and "ip route add 224.0.0.0/4 dev lo" in cmd[5]
     assert cmd[6:] == ["sh", "python", "-c", "print('a b')"]  # argv is passed verbatim
-    assert netns.enter_private_netns_cmd(["x"], unprivileged=True)[1] == "-rn"
+    assert netns.enter_private_netns_cmd(["x"], unprivileged=True)[3] == "-rn"
     with pytest.raises(ValueError):
         netns.enter_private_netns_cmd([])
 
@@ -95,3 +101,19 @@ def test_setup_refuses_in_main_namespace(monkeypatch: pytest.MonkeyPatch) -> Non
     monkeypatch.setattr(netns.subprocess, "run", no_run)
     with pytest.raises(netns.NetnsError, match="refusing"):
         netns.setup_loopback_multicast()
+
+
+@needs_netns
+def test_orphaned_child_still_proves_its_namespace(tmp_path: Path) -> None:
+    """A child whose parent exited (reparented to init) is still known to be private."""
+    out = tmp_path / "status.txt"
+    code = ("import time; time.sleep(0.5); from stickslip_fw.shell.bus import netns_status; "
+            f"open({str(out)!r}, 'w').write(repr(netns_status()))")
+    inner = netns.enter_private_netns_cmd([sys.executable, "-c", code])
+    # sh backgrounds the namespaced child and exits at once: the child is orphaned
+    subprocess.run(["sh", "-c", " ".join(shlex.quote(a) for a in inner) + " &"], check=True)
+    for _ in range(100):
+        if out.exists() and out.read_text():
+            break
+        time.sleep(0.05)
+    assert out.read_text().startswith("(True,"), out.read_text()

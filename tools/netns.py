@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 
 MULTICAST_ROUTE = "224.0.0.0/4"
 _ENV_MARK = "STICKSLIP_NETNS_REEXEC"
+HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"  # must match stickslip_fw.shell.bus
 _SETUP = f'ip link set lo up && ip route add {MULTICAST_ROUTE} dev lo && exec "$@"'
 
 
@@ -48,7 +49,11 @@ def enter_private_netns_cmd(argv: Sequence[str], *, unprivileged: bool | None = 
     if unprivileged is None:
         unprivileged = os.geteuid() != 0
     unshare = shutil.which("unshare") or "unshare"
-    return [unshare, "-rn" if unprivileged else "-n", "--", "sh", "-c", _SETUP, "sh", *argv]
+    # tell the child which namespace it came from, so it can prove it is in another one
+    # even when its parent has exited (see stickslip_fw.shell.bus.netns_status)
+    host = f"{HOST_NETNS_ENV}={os.stat('/proc/self/ns/net').st_ino}"
+    return ["env", host, unshare, "-rn" if unprivileged else "-n", "--", "sh", "-c", _SETUP,
+            "sh", *argv]
 
 
 @functools.lru_cache(maxsize=2)

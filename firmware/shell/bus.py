@@ -49,6 +49,9 @@ log = logging.getLogger(__name__)
 DEFAULT_UDP_CHANNEL: str = UdpMulticastBus.DEFAULT_GROUP_IPv4
 #: Channel name shared by in-process virtual buses.
 DEFAULT_VIRTUAL_CHANNEL = "stickslip"
+# set by stickslip_cli.netns when it starts a process in a new namespace: the inode of the
+# namespace it was started from
+HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"
 
 
 class BusUnavailable(can.CanInitializationError):
@@ -120,6 +123,9 @@ def netns_status(proc: str = "/proc") -> tuple[bool, str]:
         return True, "private network namespace (differs from PID 1's), only lo"
     except OSError:
         pass
+    host = os.environ.get(HOST_NETNS_ENV, "")
+    if host.isdigit() and int(host) != own:
+        return True, "private network namespace (differs from the one it was started from), only lo"
     pid: str | None = _ppid("self", proc)
     while pid is not None:
         try:

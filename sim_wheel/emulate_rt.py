@@ -32,7 +32,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterable
-from types import FrameType
 from typing import Any
 
 import can
@@ -46,6 +45,7 @@ from .drive import DriveMode, DriveModel, DriveParams
 from .emulator import DriveEmulatorNode
 from .friction import FrictionParams
 from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_fw.shell.stop import Stoppable
 
 __all__ = ["HB_PRE_OPERATIONAL", "RealtimeEmulator", "build_drives", "build_plant"]
 
@@ -74,7 +74,7 @@ def build_drives(e: EmulatorConfig, nodes: Iterable[int] = NODES) -> dict[int, D
     return {n: DriveModel(build_plant(e), params) for n in nodes}
 
 
-class RealtimeEmulator:
+class RealtimeEmulator(Stoppable):
     """Play the drives on ``bus`` against the wall clock.
 
     Args:
@@ -129,13 +129,7 @@ class RealtimeEmulator:
         self._rlog = RateLimitedLog(log, 1000)
         self._t0 = 0
 
-    def request_stop(self, reason: str = "request") -> None:
-        if self.stop_reason is None:
-            self.stop_reason = reason
-        self._stop = True
 
-    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
-        self.request_stop(signal.Signals(signum).name)
 
     @property
     def plant_time(self) -> float:

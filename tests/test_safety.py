@@ -95,7 +95,8 @@ DRIVER = textwrap.dedent(
         if mod == "cmd_emulate":  # SCHED_FIFO: prompt answers even when the machine is busy
             args = ("--rt-priority", "70", *args)
         return subprocess.Popen(
-            [sys.executable, "-m", f"stickslip_cli.{mod}", "--config", cfg, *args],
+            [sys.executable, "-m", "stickslip_cli", mod.removeprefix("cmd_"), "--config", cfg,
+             *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def wait_for(pred, timeout, what):

@@ -218,7 +218,7 @@ def test_stats_record_does_not_allocate() -> None:
     tracemalloc.start()
     try:
         before = tracemalloc.take_snapshot()
-        for k in range(5000):
+        for _ in range(5000):
             st.record(123_456, 789)
         after = tracemalloc.take_snapshot()
     finally:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
@@ -17,7 +16,7 @@ from .cmd_run import (
     open_configured_bus,
     write_stats,
 )
-from .common import domain_errors, echo_json, out_path_option, setup_logging
+from .common import domain_errors, echo_json, out_path_option
 
 
 def _nodes(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, ...] | None:
@@ -110,13 +109,3 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
 
 
 COMMANDS: list[click.Command] = [emulate]
-
-
-def main() -> None:
-    """``python -m stickslip_cli.cmd_emulate ...`` (same options as ``stickslip emulate``)."""
-    setup_logging(1 if "-v" in sys.argv else 0)
-    emulate.main(args=[a for a in sys.argv[1:] if a != "-v"], prog_name="stickslip emulate")
-
-
-if __name__ == "__main__":
-    main()

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import signal
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import click
 
-from .common import Ctx, domain_errors, echo_json, out_path_option, setup_logging
+from .common import Ctx, domain_errors, echo_json, out_path_option
 
 INTERFACES = ("socketcan", "udp_multicast", "virtual")
 
@@ -154,13 +153,3 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
 
 
 COMMANDS: list[click.Command] = [run]
-
-
-def main() -> None:
-    """``python -m stickslip_cli.cmd_run ...`` (same options as ``stickslip run``)."""
-    setup_logging(1 if "-v" in sys.argv else 0)
-    run.main(args=[a for a in sys.argv[1:] if a != "-v"], prog_name="stickslip run")
-
-
-if __name__ == "__main__":
-    main()

@@ -51,6 +51,7 @@ from stickslip_fw.shell.frames import (
     TuneResponse,
 )
 from stickslip_fw.shell.trace import CONTROLLER_COLUMNS, read_trace, write_trace
+from stickslip_fw.shell.trace import fmt_value as _fmt
 
 __all__ = [
     "TRACE_COLUMNS",
@@ -514,14 +515,6 @@ def trace_rows(
         yield (ts - t_first_sync, f.node, f.omega, f.alpha_hat, f.ramp_state, f.torque,
                kinds.get(f.kind, str(f.kind)), int(f.slip), int(f.stale), int(f.safe),
                int(f.limit))
-
-
-def _fmt(v: object) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return f"{v:.9g}"
-    return str(v)
 
 
 def _json_value(v: object) -> object:

@@ -37,7 +37,6 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from types import FrameType
 from typing import IO, Any
 
 import can
@@ -47,6 +46,7 @@ from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
 from .node import ControllerNode, RateLimitedLog
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
 from .scheduler import LoopStats, PeriodicScheduler
+from .stop import Stoppable
 from .trace import CONTROLLER_COLUMNS
 
 __all__ = ["Daemon"]
@@ -56,7 +56,7 @@ log = logging.getLogger(__name__)
 _DRAIN_MAX = 16  # frames taken without waiting once every drive has answered
 
 
-class Daemon:
+class Daemon(Stoppable):
     """The controller loop around a :class:`ControllerNode`.
 
     Args:
@@ -128,14 +128,7 @@ class Daemon:
         self._t0_ns = 0
 
     # -- control -------------------------------------------------------------
-    def request_stop(self, reason: str = "request") -> None:
-        """Ask the loop to stop at the next tick boundary (signal-safe)."""
-        if self.stop_reason is None:
-            self.stop_reason = reason
-        self._stop = True
 
-    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
-        self.request_stop(signal.Signals(signum).name)
 
     def _install_signals(self) -> dict[int, Any]:
         if threading.current_thread() is not threading.main_thread():

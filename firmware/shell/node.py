@@ -38,7 +38,6 @@ from .frames import (
     Feedback,
     FrameError,
     Sync,
-    Telemetry,
     TuneRequest,
     TuneResponse,
 )

@@ -21,7 +21,8 @@ PLANT_COLUMNS = ("slip_velocity", "traction", "normal_force", "mu_s_n", "mu_k_n"
 SIM_COLUMNS = CONTROLLER_COLUMNS + PLANT_COLUMNS
 
 
-def _fmt(v: object) -> str:
+def fmt_value(v: object) -> str:
+    """A trace cell: empty for None, floats with 9 significant digits."""
     if v is None:
         return ""
     if isinstance(v, float):
@@ -41,7 +42,7 @@ def write_trace(path: str | Path, columns: Sequence[str], rows: Iterable[Sequenc
     w.writerow(columns)
     n = 0
     for r in rows:
-        cells = [_fmt(v) for v in r]
+        cells = [fmt_value(v) for v in r]
         if si >= 0 and cells[si] in ("0", "None"):
             cells[si] = ""
         w.writerow(cells)

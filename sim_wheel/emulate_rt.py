@@ -271,6 +271,7 @@ class RealtimeEmulator(Stoppable):
             s = d.plant_state
             drives[str(k)] = {
                 "omega": s.omega, "theta": s.theta, "slip_distance": s.slip_distance,
+                "contact_work": s.contact_loss, "work_in": s.work_in, "distance": s.x,
                 "timed_out": d.timed_out, "status": d.status(),
                 "rejected_commands": d.rejected_commands,
             }

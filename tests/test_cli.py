@@ -124,3 +124,17 @@ def test_frame_bits_worst_case() -> None:
     assert can_frame_bits(8) == 135
     assert can_frame_bits(8, worst_case_stuffing=False) == 111
     assert can_frame_bits(0) == 8 + 34 + 13
+
+
+def test_demo_lockstep_fallback_writes_table_and_plots(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    r = CliRunner().invoke(cli, ["demo", "--interface", "lockstep", "--duration", "1",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "bus: lockstep" in r.output
+    assert "slip distance, middle+rear [m]" in r.output
+    for name in ("velocity.png", "traction.png", "comparison.png", "summary.json"):
+        assert (out / name).stat().st_size > 0
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s["comparison"]) == {"velocity", "traction"}
+    assert s["comparison"]["traction"]["ticks"] == 100

@@ -36,7 +36,7 @@ def choose_transport(prefer: str = "auto") -> Transport:
     """
     from stickslip_fw.shell.bus import in_private_netns, kernel_has_can
 
-    from .netns import can_make_netns
+    from .netns import REEXEC_ENV, can_make_netns
 
     have_vcan = kernel_has_can() and Path("/sys/class/net/vcan0").exists()
     if prefer in ("auto", "socketcan") and have_vcan:
@@ -46,8 +46,9 @@ def choose_transport(prefer: str = "auto") -> Transport:
                            "(sudo modprobe vcan; sudo ip link add dev vcan0 type vcan)")
     if prefer in ("auto", "udp_multicast"):
         if in_private_netns():
+            made = "that stickslip created" if os.environ.get(REEXEC_ENV) else "it runs in"
             return Transport("udp_multicast", UDP_CHANNEL,
-                             "no vcan0; udp_multicast inside this private network namespace")
+                             f"no vcan0; udp_multicast inside the private network namespace {made}")
         if can_make_netns():
             return Transport("udp_multicast", UDP_CHANNEL,
                              "no vcan0; udp_multicast inside a private network namespace "

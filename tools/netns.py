@@ -30,7 +30,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MULTICAST_ROUTE = "224.0.0.0/4"
-_ENV_MARK = "STICKSLIP_NETNS_REEXEC"
+REEXEC_ENV = "STICKSLIP_NETNS_REEXEC"
 HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"  # must match stickslip_fw.shell.bus
 _SETUP = f'ip link set lo up && ip route add {MULTICAST_ROUTE} dev lo && exec "$@"'
 
@@ -112,12 +112,12 @@ def reexec_in_private_netns(argv: Sequence[str] | None = None) -> None:
     """
     if in_private_netns():
         return
-    if os.environ.get(_ENV_MARK):
+    if os.environ.get(REEXEC_ENV):
         raise NetnsError(f"re-executed but still not in a private namespace: {netns_status()[1]}")
     if not can_make_netns():
         raise NetnsError("cannot create a private network namespace (need root or user namespaces)")
     args = list(argv) if argv is not None else [sys.executable, *sys.orig_argv[1:]]
     cmd = enter_private_netns_cmd(args)
     log.info("re-executing in a private network namespace: %s", cmd)
-    os.environ[_ENV_MARK] = "1"
+    os.environ[REEXEC_ENV] = "1"
     os.execvp(cmd[0], cmd)

@@ -138,3 +138,22 @@ def test_demo_lockstep_fallback_writes_table_and_plots(tmp_path: Path) -> None:
     s = json.loads((out / "summary.json").read_text())
     assert set(s["comparison"]) == {"velocity", "traction"}
     assert s["comparison"]["traction"]["ticks"] == 100
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["demo", "--duration", "0"], "--duration"),
+        (["demo", "--interface", "can9"], "--interface"),
+        (["bench", "loop", "--duration", "0.1"], "--duration"),
+        (["bench", "loop", "--load", "-1"], "--load"),
+        (["bench", "bus", "--bitrate", "5"], "--bitrate"),
+        (["bench", "controller", "--ticks", "3"], "--ticks"),
+        (["compare", "wheel", "--mu-k", "nan"], "mu_k"),
+        (["sim", "jsweep", "--values", "0.1,abc"], "--values"),
+        (["sim", "fig8", "--grid", "1"], "--grid"),
+    ],
+)
+def test_bad_option_is_one_clear_error(args: list[str], needle: str) -> None:
+    r = CliRunner().invoke(cli, args)
+    assert needle in _one_line_error(r)

@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stickslip-installed
 
-.PHONY: demo test install clean
+.PHONY: demo test install lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/mypy firmware sim_wheel tools
+	$(BIN)/ruff check --select F,B,E9 firmware sim_wheel tools tests
 
 clean:
 	rm -rf $(VENV) demo-out .pytest_cache

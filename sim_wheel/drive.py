@@ -78,7 +78,7 @@ def wrap_int32(x: int) -> int:
 class DriveFeedback(NamedTuple):
     """What the drive answers to a SYNC."""
 
-    count: int  # [counts] int32 encoder count
+    count: int  # type: ignore[assignment]  # [counts] int32 encoder count (shadows tuple.count)
     sample_time_us: int  # [us] drive clock at the sample, wraps at 2**time_bits
     status: int  # status bits, see module docstring
 

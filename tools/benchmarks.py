@@ -83,9 +83,9 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     tick = _percentiles_us(cost[warmup:])
     speeds = []
     for _ in range(lockstep_runs):
-        t0 = time.perf_counter()
+        w0 = time.perf_counter()
         run_wheel("traction", WheelScenario(duration=lockstep_duration))
-        speeds.append(lockstep_duration / (time.perf_counter() - t0))
+        speeds.append(lockstep_duration / (time.perf_counter() - w0))
     return {
         "benchmark": "controller",
         "tick_us": tick,

@@ -69,13 +69,13 @@ def stop_on_signals() -> Iterator[threading.Event]:
     ev = threading.Event()
     saved: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
-        for s in (signal.SIGINT, signal.SIGTERM):
-            saved[s] = signal.signal(s, lambda *_: ev.set())
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            saved[sig] = signal.signal(sig, lambda *_: ev.set())
     try:
         yield ev
     finally:
-        for s, h in saved.items():
-            signal.signal(s, h)
+        for signum, h in saved.items():
+            signal.signal(signum, h)
 
 
 def _err_one_line(exc: BaseException) -> click.ClickException:

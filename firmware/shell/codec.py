@@ -146,9 +146,12 @@ class Codec:
     def __init__(self, path: str | Path | None = None) -> None:
         self.path = Path(path) if path is not None else dbc_path()
         try:
-            self.db = cantools.database.load_file(str(self.path), strict=True)
+            db = cantools.database.load_file(str(self.path), strict=True)
         except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
             raise CodecError(f"cannot load DBC {self.path}: {exc}") from exc
+        if not isinstance(db, cantools.database.can.Database):
+            raise CodecError(f"{self.path}: not a CAN database")
+        self.db: cantools.database.can.Database = db
         self._by_name = {m.name: FrameCodec(m) for m in self.db.messages}
         self._by_id = {c.frame_id: c for c in self._by_name.values()}
 

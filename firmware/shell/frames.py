@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass
 
 import can
+import cantools
 
 from .codec import Codec, CodecError, FrameCodec
 
@@ -119,6 +120,13 @@ _SIGNAL_ORDER = {
 }
 
 
+def _limits(sig: cantools.database.can.Signal) -> tuple[float, float]:
+    lo, hi = sig.minimum, sig.maximum
+    if lo is None or hi is None:
+        raise CodecError(f"{sig.name}: the DBC must give a [min|max] range")
+    return float(lo), float(hi)
+
+
 def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
@@ -156,9 +164,9 @@ class CanAdapter:
                     raise CodecError(f"{fc.name}: signals {fc.signal_names}, adapter expects {want}")
         tel = next(iter(self.telemetry.values()))
         sig = {s.name: s for s in c.db.get_message_by_frame_id(tel.frame_id).signals}
-        self._omega_lim = (sig["omega"].minimum, sig["omega"].maximum)
-        self._alpha_lim = (sig["alpha_hat"].minimum, sig["alpha_hat"].maximum)
-        self._tq_lim = (sig["torque_cmd"].minimum, sig["torque_cmd"].maximum)
+        self._omega_lim = _limits(sig["omega"])
+        self._alpha_lim = _limits(sig["alpha_hat"])
+        self._tq_lim = _limits(sig["torque_cmd"])
 
     def _family(self, fam: str) -> list[FrameCodec]:
         table = {"DRIVE_FEEDBACK": self.feedback, "DRIVE_COMMAND": self.command,
@@ -174,32 +182,31 @@ class CanAdapter:
     # -- encode ------------------------------------------------------------
     def encode(self, f: Frame) -> tuple[int, bytes]:
         """(arbitration id, payload) of a typed frame. CodecError if out of range."""
-        t = type(f)
-        if t is Command:
+        if isinstance(f, Command):
             fc = self.command[f.node]
             return fc.frame_id, fc.pack(f.torque, int(f.enable), f.mode, f.counter)
-        if t is Telemetry:
+        if isinstance(f, Telemetry):
             fid, m = self.telemetry[f.node].frame_id, self.telemetry_message(
                 f.node, f.omega, f.alpha_hat, f.torque, f.ramp_state, f.kind,
                 (f.stale, f.safe, f.slip, f.limit, f.bad_frame), f.tick,
             )
             return fid, bytes(m.data)
-        if t is Feedback:
+        if isinstance(f, Feedback):
             fc = self.feedback[f.node]
             return fc.frame_id, fc.pack(f.count, f.sample_time_us, f.status, f.sync)
-        if t is Sync:
+        if isinstance(f, Sync):
             return self.sync.frame_id, self.sync.pack(f.counter)
-        if t is Heartbeat:
+        if isinstance(f, Heartbeat):
             fc = self.heartbeat[f.node]
             return fc.frame_id, fc.pack(f.state)
-        if t is CtrlStatus:
+        if isinstance(f, CtrlStatus):
             return self.status.frame_id, self.status.pack(
                 min(f.lateness_us, 65535), min(f.compute_us, 65535), f.overruns & 0xFFFF,
                 f.dropped & 0xFF, f.counter,
             )
-        if t is TuneRequest:
+        if isinstance(f, TuneRequest):
             return self.tune_req.frame_id, self.tune_req.pack(f.op, f.wheel, f.param, f.seq, f.value)
-        if t is TuneResponse:
+        if isinstance(f, TuneResponse):
             return self.tune_resp.frame_id, self.tune_resp.pack(
                 f.result, f.wheel, f.param, f.seq, f.value
             )
@@ -264,8 +271,9 @@ class CanAdapter:
             if fam == "SYNC":
                 return Sync(self.sync.unpack(msg.data)[0])
             if fam == "CTRL_TELEMETRY":
-                v = self.telemetry[node].unpack(msg.data)
-                return Telemetry(node, *v[:5], *(bool(b) for b in v[5:10]), v[10])
+                om, al, tq, rs, kd, st, sf, sl, li, bf, tk = self.telemetry[node].unpack(msg.data)
+                return Telemetry(node, om, al, tq, rs, kd, bool(st), bool(sf), bool(sl), bool(li),
+                                 bool(bf), tk)
             if fam == "DRIVE_HEARTBEAT":
                 return Heartbeat(node, self.heartbeat[node].unpack(msg.data)[0])
             if fam == "CTRL_STATUS":

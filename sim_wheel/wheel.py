@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .friction import FrictionParams, mu
+from .friction import FrictionParams, _check_finite, mu
 
 __all__ = [
     "GAMMA",
@@ -40,13 +40,7 @@ __all__ = [
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)  # SDIRK2 diagonal coefficient (and stage-1 time fraction)
 
 
-def _finite(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
-    return v
+_finite = _check_finite  # validation shared with the friction parameters
 
 
 def _positive(name: str, value: float) -> float:

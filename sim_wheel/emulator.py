@@ -18,7 +18,7 @@ from collections.abc import Mapping
 import can
 
 from stickslip_fw.shell.codec import CodecError
-from stickslip_fw.shell.frames import CanAdapter, FrameError, Heartbeat, Sync
+from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 
 from .drive import DriveModel
 
@@ -56,13 +56,15 @@ class DriveEmulatorNode:
         """Take one received message at time ``t`` [s]; return frames to send."""
         fid = msg.arbitration_id
         if fid == self._sync_id:
-            try:
-                f = self.adapter.from_message(msg)
-            except FrameError:
+            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
                 self.dropped += 1
                 return []
-            assert isinstance(f, Sync)
-            return self.on_sync(f.counter, t)
+            try:
+                (counter,) = self.adapter.sync.unpack(msg.data)
+            except CodecError:
+                self.dropped += 1
+                return []
+            return self.on_sync(counter, t)
         node = self._cmd_ids.get(fid)
         if node is None:
             return []  # not for us (other traffic on the bus)

@@ -54,7 +54,8 @@ class LockstepBus(can.BusABC):
             raise can.CanOperationError("bus is shut down")
         t = self._medium.clock()
         self._medium.frames += 1
-        receivers = [b for b in self._medium.buses if b is not self or self.receive_own_messages]
+        buses = self._medium.buses
+        receivers = buses if self.receive_own_messages else [b for b in buses if b is not self]
         name = self._medium.name
         for i, b in enumerate(receivers):
             m = msg if i == len(receivers) - 1 else can.Message(

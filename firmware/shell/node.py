@@ -37,7 +37,6 @@ from .frames import (
     Command,
     Feedback,
     FrameError,
-    Sync,
     TuneRequest,
     TuneResponse,
 )
@@ -180,7 +179,9 @@ class ControllerNode:
         for w in self._wheel_list:
             w.feedback = None
             w.bad_frame = False
-        return self.adapter.to_message(Sync(self.counter), timestamp)
+        sync = self.adapter.sync
+        return can.Message(timestamp=timestamp, arbitration_id=sync.frame_id, is_extended_id=False,
+                           check=False, data=sync.pack(self.counter))
 
     def missing_feedback(self) -> int:
         """Drives whose feedback for the current tick has not arrived (yet)."""

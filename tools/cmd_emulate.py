@@ -7,13 +7,11 @@ from pathlib import Path
 import click
 
 from .cmd_run import (
-    EarlySignals,
     bus_options,
     config_option,
     duration_option,
     load,
-    make_adapter,
-    open_configured_bus,
+    loop_on_bus,
     write_stats,
 )
 from .common import domain_errors, echo_json, out_path_option
@@ -85,25 +83,17 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     cfg = load(config_path)
     if plant is not None and plant != cfg.emulator.plant:  # pragma: no cover - one plant kind
         raise click.BadParameter(f"unknown plant {plant!r}", param_hint="--plant")
-    early = EarlySignals()
-    try:
-        adapter = make_adapter(ctx)
-        bus = open_configured_bus(cfg, interface, channel)
+    with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+        emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence)
+        early.forward_to(emu)
+        rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
         try:
-            emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence)
-            early.forward_to(emu)
-            rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
-            try:
-                summary = emu.run(duration)
-            finally:
-                if rep is not None:
-                    undo_rt(rep)
-            if rep is not None:
-                summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
+            summary = emu.run(duration)
         finally:
-            bus.shutdown()
-    finally:
-        early.restore()
+            if rep is not None:
+                undo_rt(rep)
+        if rep is not None:
+            summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
     write_stats(stats_json, summary)
     echo_json(summary)
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +100,26 @@ def write_stats(path: Path | None, summary: dict[str, Any]) -> None:
         path.write_text(json.dumps(summary, indent=2) + "\n")
 
 
+@contextlib.contextmanager
+def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
+                channel: str | None) -> Iterator[tuple[Any, Any, EarlySignals]]:
+    """(adapter, bus, early signals) for a long-running loop command.
+
+    Signals that arrive during start-up are recorded (forward them with
+    ``early.forward_to(loop)``); on exit the bus is shut down and the handlers restored.
+    """
+    early = EarlySignals()
+    try:
+        adapter = make_adapter(ctx)
+        bus = open_configured_bus(cfg, interface, channel)
+        try:
+            yield adapter, bus, early
+        finally:
+            bus.shutdown()
+    finally:
+        early.restore()
+
+
 @click.command("run")
 @config_option
 @click.option("--controller", type=click.Choice(["traction", "velocity"]), default=None,
@@ -132,22 +153,14 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     if require_rt and no_rt:
         raise click.UsageError("--require-rt and --no-rt exclude each other")
     cfg = load(config_path)
-    early = EarlySignals()
-    try:
-        adapter = make_adapter(ctx)
-        bus = open_configured_bus(cfg, interface, channel)
+    with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+        daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
+                        trace=trace, rt=not no_rt, require_rt=require_rt)
+        early.forward_to(daemon)
         try:
-            daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
-                            trace=trace, rt=not no_rt, require_rt=require_rt)
-            early.forward_to(daemon)
-            try:
-                summary = daemon.run(duration)
-            except RtError as exc:
-                raise click.ClickException(str(exc)) from None
-        finally:
-            bus.shutdown()
-    finally:
-        early.restore()
+            summary = daemon.run(duration)
+        except RtError as exc:
+            raise click.ClickException(str(exc)) from None
     write_stats(stats_json, summary)
     echo_json(summary)
 

@@ -395,3 +395,24 @@ def test_state_untouched_by_tuning_same_direction(node: ControllerNode, adapter:
     assert x != TractionState()
     assert node.tune(_req(pid_of, "sigma", 50.0)).result == result["OK"]
     assert node.wheels[2].ctl.x == x
+
+
+def test_one_missed_feedback_does_not_trip_alpha_max(adapter: CanAdapter) -> None:
+    """A wheel accelerating at 0.8 rad/s^2 (below alpha_max) misses one answer: no slip flag."""
+    from stickslip_fw.shell.frames import Feedback
+    from stickslip_fw.shell.node import ControllerNode, WheelSetup
+
+    node = ControllerNode([WheelSetup(2, "traction")], adapter)
+    alpha, dt, cpr = 0.8, 0.01, 160_000
+    slips = []
+    for k in range(300):
+        node.start_tick()
+        if k != 200:  # drive 2's answer to SYNC 200 is lost
+            theta = 0.5 * alpha * (k * dt) ** 2
+            count = round(theta / (2 * 3.141592653589793) * cpr)
+            node.handle(adapter.to_message(Feedback(2, count, (k * 10_000) & 0xFFFFF, 1,
+                                                    node.counter)))
+        node.finish_tick()
+        slips.append(node.records()[0].slip)
+    assert not any(slips[150:])
+    assert node.records()[0].alpha_hat == pytest.approx(alpha, abs=0.05)

@@ -147,3 +147,13 @@ def test_reset_makes_next_sample_first() -> None:
     enc.reset()
     s = enc.update(999_999, 70_000)
     assert (s.theta, s.omega) == (0.0, 0.0)
+
+
+def test_span_is_the_distance_between_interval_midpoints() -> None:
+    """Velocities are interval averages: after a missed sample, two spans of 1.5 periods."""
+    from stickslip_fw.core.encoder import EncoderTracker
+
+    enc = EncoderTracker()
+    spans = [enc.update(c, t).span for c, t in
+             ((0, 0), (100, 10_000), (200, 20_000), (400, 40_000), (500, 50_000))]
+    assert spans == pytest.approx([0.0, 0.0, 0.010, 0.015, 0.015])

@@ -339,3 +339,32 @@ def test_same_direction_set_params_keeps_state() -> None:
     ctl.set_params(replace_validated(P, k_i=8.0))
     assert ctl.x == x
     assert ctl.step(0.0).torque == approx(0.16)  # 0.08 + 8*0.01
+
+
+def test_missed_samples_do_not_fake_an_acceleration_jump() -> None:
+    """After a gap, the filter takes one backward-Euler step of the gap's length."""
+    p = TractionParams(alpha_max=100.0)  # never switch: look at the filter only
+    alpha = 0.8  # [rad/s^2], just below the default alpha_max of 1
+    full, gappy = TractionController(p), TractionController(p)
+    for k in range(1, 301):
+        full.step(alpha * k * p.period)
+    for k in range(1, 301):
+        if k in (150, 151):
+            continue  # two samples missing
+        gappy.step(alpha * k * p.period, periods=3 if k == 152 else 1)
+    # constant acceleration: both settle to exactly alpha, the gap leaves no spike
+    assert full.x.alpha_hat == pytest.approx(alpha, abs=1e-9)
+    assert gappy.x.alpha_hat == pytest.approx(alpha, abs=1e-9)
+    # and right after the gap the estimate is still alpha
+    g2 = TractionController(p)
+    for k in range(1, 150):
+        g2.step(alpha * k * p.period)
+    out = g2.step(alpha * 152 * p.period, periods=3)
+    assert out.alpha_hat == pytest.approx(alpha, rel=1e-6)
+    g3 = TractionController(p)
+    for k in range(1, 150):
+        g3.step(alpha * k * p.period)
+    naive = g3.step(alpha * 152 * p.period)
+    # a one-period step over a three-period difference: (0.8 + 100 * 0.024) / 2 = 1.6,
+    # above the default alpha_max of 1: a false breakaway
+    assert naive.alpha_hat == pytest.approx(1.6, abs=1e-9)

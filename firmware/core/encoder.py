@@ -43,6 +43,9 @@ class EncoderSample:
     theta: float  # [rad] unwrapped wheel angle since the first sample
     omega: float  # [rad/s] count difference over the drive's sample-time difference
     dt: float  # [s] drive time since the previous sample (0 on the first)
+    span: float  # [s] time between this velocity and the previous one (0 on the first
+    #              two samples): each velocity is an interval average, so this is the
+    #              distance between interval midpoints, (dt_prev + dt) / 2
 
 
 class EncoderTracker:
@@ -53,7 +56,7 @@ class EncoderTracker:
     previous velocity.
     """
 
-    __slots__ = ("_count", "_omega", "_t_us", "counts_per_rev", "theta", "time_bits")
+    __slots__ = ("_count", "_dt_prev", "_omega", "_t_us", "counts_per_rev", "theta", "time_bits")
 
     def __init__(self, counts_per_rev: int = COUNTS_PER_REV, time_bits: int = TIME_BITS) -> None:
         if counts_per_rev <= 0:
@@ -67,6 +70,7 @@ class EncoderTracker:
         self._count: int | None = None
         self._t_us = 0
         self._omega = 0.0
+        self._dt_prev = 0.0
         self.theta = 0.0
 
     def update(self, count: int, sample_time_us: int) -> EncoderSample:
@@ -74,13 +78,16 @@ class EncoderTracker:
         if self._count is None:
             self._count = count
             self._t_us = sample_time_us
-            return EncoderSample(0.0, 0.0, 0.0)
+            return EncoderSample(0.0, 0.0, 0.0, 0.0)
         dc = count_delta(count, self._count)
         dt_us = time_delta_us(sample_time_us, self._t_us, self.time_bits)
         self._count = count
         self._t_us = sample_time_us
         dtheta = dc * (2.0 * math.pi / self.counts_per_rev)
         self.theta += dtheta
+        dt = dt_us * 1e-6
         if dt_us > 0:
-            self._omega = dtheta / (dt_us * 1e-6)
-        return EncoderSample(self.theta, self._omega, dt_us * 1e-6)
+            self._omega = dtheta / dt
+        span = 0.5 * (self._dt_prev + dt) if self._dt_prev > 0.0 else 0.0
+        self._dt_prev = dt
+        return EncoderSample(self.theta, self._omega, dt, span)

@@ -41,11 +41,15 @@ class PIDVelocityController:
         """Swap parameters, keeping the integrator (bumpless for small changes)."""
         self.params = params
 
-    def step(self, omega_meas: float) -> PIDOutput:
-        """One period with the measured wheel velocity [rad/s]."""
+    def step(self, omega_meas: float, periods: float = 1.0) -> PIDOutput:
+        """One period with the measured wheel velocity [rad/s].
+
+        ``periods`` > 1: samples were missed since the previous one, so the derivative
+        spans ``periods`` controller periods (the integrator, held meanwhile, takes one).
+        """
         p = self.params
         e = p.omega_ref - omega_meas
-        d_meas = 0.0 if self._first else (omega_meas - self._omega_prev) / p.period
+        d_meas = 0.0 if self._first else (omega_meas - self._omega_prev) / (p.period * periods)
         self._first = False
         self._omega_prev = omega_meas
         integral = self.integral + e * p.period

@@ -54,15 +54,21 @@ def _switch(p: TractionParams, a: float, st: RampState) -> RampState:
     return st
 
 
-def traction_step(p: TractionParams, x: TractionState, omega_meas: float) -> TractionState:
+def traction_step(
+    p: TractionParams, x: TractionState, omega_meas: float, periods: float = 1.0
+) -> TractionState:
     """Eq. 15: X_{k+1} from X_k and the measured w_{k+1} [rad/s].
 
     The ramp torque tau_{k+1} is kept inside [tau_min, tau_max] (anti-windup);
     the literal switch timing uses a_k for st_{k+1} and st_k for tau_{k+1}.
+    ``periods`` > 1 means samples were missed since w_k: the velocity difference then
+    spans ``periods * dt``, and the backward-Euler filter takes one step of that length
+    (with periods = 1 this is eq. 15 exactly). The ramp moves one step either way: the
+    torque was held while the samples were missing.
     """
     w1 = p.direction * float(omega_meas)
     dt = p.period
-    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / (1.0 + p.sigma * dt)
+    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / (1.0 + p.sigma * dt * periods)
     if p.switch is SwitchTiming.LITERAL:
         st1 = _switch(p, x.alpha_hat, x.state)
         ramp_state = x.state
@@ -108,9 +114,12 @@ class TractionController:
             self.x = TractionState()
         self.params = params
 
-    def step(self, omega_meas: float) -> TractionOutput:
-        """Advance one period with the measured w_{k+1} [rad/s]; return Y_{k+1}."""
-        self.x = traction_step(self.params, self.x, omega_meas)
+    def step(self, omega_meas: float, periods: float = 1.0) -> TractionOutput:
+        """Advance with the measured w_{k+1} [rad/s]; return Y_{k+1}.
+
+        ``periods``: controller periods since the previous measurement (see traction_step).
+        """
+        self.x = traction_step(self.params, self.x, omega_meas, periods)
         return traction_output(self.params, self.x)
 
     def output(self) -> TractionOutput:

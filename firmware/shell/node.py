@@ -242,8 +242,13 @@ class ControllerNode:
                     w.ctl.reset()
                     self._log.warn(f"recover{s.node}", self.tick, f"drive {s.node}: feedback back")
                 w.stale_ticks = 0
-                omega = w.enc.update(fb.count, fb.sample_time_us).omega
-                r = w.ctl.step(omega)
+                es = w.enc.update(fb.count, fb.sample_time_us)
+                omega = es.omega
+                # periods the velocity difference spans, from the drive's clock: about 1.5
+                # on each side of one missed sample, so the acceleration filter does not see
+                # a false jump; 1 (eq. 15 exactly) when nothing was missed
+                periods = es.span / self.period if es.span > 1.25 * self.period else 1.0
+                r = w.ctl.step(omega, periods)
                 torque = r.torque
                 rec.omega = omega
                 rec.limited = r.limited

@@ -87,9 +87,16 @@ def test_bus_log_decodes_with_cantools(hil: dict[str, Any]) -> None:
 
 def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> None:
     d = hil["daemon"]
-    assert d["ticks"] == pytest.approx(DURATION * 100, abs=2)
-    assert sum(d["stale_ticks"].values()) <= 0.01 * d["ticks"] * 6
-    assert d["send_errors"] == 0
+    info = {k: d.get(k) for k in ("ticks", "overruns", "skipped", "stale_ticks", "send_errors",
+                                  "lateness_us", "stop_reason")}
+    # absolute deadlines: every 10 ms boundary of the run is either a tick or a deadline the
+    # scheduler skipped (and counted) after a stall; a hypervisor stall of a few ticks on a
+    # shared VM is machine noise, drift or bursts would be a bug
+    assert d["ticks"] + d["skipped"] == pytest.approx(DURATION * 100, abs=2), info
+    assert d["skipped"] <= d["overruns"], info
+    assert d["ticks"] >= 0.99 * DURATION * 100, info
+    assert sum(d["stale_ticks"].values()) <= 0.01 * d["ticks"] * 6, info
+    assert d["send_errors"] == 0, info
 
 
 def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:

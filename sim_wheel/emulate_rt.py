@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import gc
 import logging
-import signal
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -165,9 +164,7 @@ class RealtimeEmulator(Stoppable):
         """Serve until ``duration`` [s], ``stop_event`` or SIGTERM/SIGINT; the summary."""
         if duration is not None and not duration > 0:
             raise ValueError(f"duration: must be > 0 s, got {duration!r}")
-        old = {}
-        if threading.current_thread() is threading.main_thread():
-            old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        old = self._install_signals()
         # What is alive now is never garbage: keep the collector from rescanning it (a full
         # collection over the loaded DBC and libraries stalls the loop for milliseconds).
         gc.collect()
@@ -176,8 +173,7 @@ class RealtimeEmulator(Stoppable):
             self._loop(duration, stop_event)
         finally:
             gc.unfreeze()
-            for s, h in old.items():
-                signal.signal(s, h)
+            self._restore_signals(old)
         return self.summary()
 
     def _loop(self, duration: float | None, stop_event: threading.Event | None) -> None:

@@ -72,10 +72,13 @@ def _build(duration: float, body: str, J: float | None, n0: float | None, n_amp:
 
 
 def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
-    """Read [traction]/[velocity] tables from a TOML file; errors name file and key."""
+    """Read [traction]/[velocity] tables from a TOML file; errors name file and key.
+
+    Validated by the daemon's config loader, so the keys and messages are the same.
+    """
     import tomllib
 
-    from stickslip_fw.core.params import ParameterError, replace_validated
+    from stickslip_fw.shell.config import config_from_dict
 
     try:
         data = tomllib.loads(path.read_text())
@@ -86,15 +89,10 @@ def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
         raise click.ClickException(f"{path}: unknown table(s) {sorted(unknown)}; "
                                    "expected [traction] and/or [velocity]")
     try:
-        if "traction" in data:
-            tp = replace_validated(tp, **data["traction"])
-        if "velocity" in data:
-            pp = replace_validated(pp, **data["velocity"])
-    except ParameterError as exc:
-        raise click.ClickException(f"{path}: {exc}") from exc
-    except TypeError as exc:
-        raise click.ClickException(f"{path}: {exc}") from exc
-    return tp, pp
+        cfg = config_from_dict(data, str(path))
+    except ValueError as exc:
+        raise click.ClickException(str(exc).splitlines()[0]) from exc
+    return (cfg.traction if "traction" in data else tp), (cfg.velocity if "velocity" in data else pp)
 
 
 def _metrics_table(results: dict[str, Any]) -> str:

@@ -13,14 +13,11 @@ Fallback path (no cross-process bus possible): the same two phases in lockstep.
 
 from __future__ import annotations
 
-import json
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .launch import Child, Transport
+from .launch import Transport, run_system
 
 PHASES = ("velocity", "traction")
 
@@ -37,59 +34,24 @@ def _progress_line(label: str, done: float, total: float) -> None:
 
 
 def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
-                       config: Path | None, log_suffix: str = ".blf",
-                       say: Callable[[str], None] = print) -> dict[str, Any]:
+                       config: Path | None, log_suffix: str = ".blf") -> dict[str, Any]:
     """One phase with three processes; returns the summaries."""
-    bus = ["--interface", t.interface, "--channel", t.channel]
-    cfg = ["--config", str(config)] if config is not None else []
+    from .logtools import iter_log
+
     d = out / controller
     d.mkdir(parents=True, exist_ok=True)
     log_path = d / f"bus{log_suffix}"
-    emu_json, run_json, trace = d / "emulate.json", d / "run.json", d / "trace.csv"
-    children: list[Child] = []
-    try:
-        logger = Child("log", ["log", str(log_path), *bus], d)
-        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json)], d)
-        children += [logger, emu]
-        time.sleep(1.0)
-        for c in children:
-            if not c.alive():
-                raise RuntimeError(f"{c.name} exited early: {c.stderr_tail()}")
-        daemon = Child("run", ["run", *cfg, *bus, "--controller", controller,
-                               "--duration", str(duration), "--trace", str(trace),
-                               "--stats-json", str(run_json)], d)
-        children.append(daemon)
-        t0 = time.monotonic()
-        while daemon.alive():
-            _progress_line(controller, time.monotonic() - t0, duration)
-            time.sleep(0.25)
-        _progress_line(controller, duration, duration)
-        rc = daemon.wait()
-        if rc != 0:
-            raise RuntimeError(f"daemon exited {rc}: {daemon.stderr_tail()}")
-        time.sleep(0.3)  # the last frames reach the logger
-        if emu.stop() != 0:
-            raise RuntimeError(f"emulator failed: {emu.stderr_tail()}")
-        if logger.stop() != 0:
-            raise RuntimeError(f"logger failed: {logger.stderr_tail()}")
-    finally:
-        for c in children:
-            if c.alive():
-                c.proc.kill()
-                c.wait()
-    run_s = json.loads(run_json.read_text())
-    emu_s = json.loads(emu_json.read_text())
-    logged = sum(1 for _ in _iter(log_path))
+    trace = d / "trace.csv"
+    run_s, emu_s = run_system(
+        t, d, duration, log_path, config,
+        daemon_args=["--controller", controller, "--trace", str(trace)],
+        progress=lambda el: _progress_line(controller, el, duration))
+    _progress_line(controller, duration, duration)
+    logged = sum(1 for _ in iter_log(log_path))
     return {"controller": controller, "daemon": run_s, "emulator": emu_s, "log": str(log_path),
             "trace": str(trace), "frames_logged": logged,
             "frames_sent": run_s["frames_sent"] + emu_s["frames_sent"],
             "drives": {int(k): v for k, v in emu_s["drives"].items()}}
-
-
-def _iter(path: Path) -> Any:
-    from .logtools import iter_log
-
-    return iter_log(path)
 
 
 def run_phase_lockstep(controller: str, duration: float, out: Path,

@@ -13,11 +13,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-UDP_CHANNEL = "239.74.163.2"
+from stickslip_fw.shell.bus import DEFAULT_UDP_CHANNEL as UDP_CHANNEL
+
 
 
 @dataclass(frozen=True)
@@ -122,16 +124,6 @@ class Child:
         return "\n".join(lines[-n:])
 
 
-def wait_for(pred: Any, timeout: float, interval: float = 0.05) -> bool:
-    """Poll ``pred()`` until true or ``timeout`` [s]."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(interval)
-    return bool(pred())
-
-
 def cpu_hogs(n: int) -> list[subprocess.Popen[bytes]]:
     """Start ``n`` busy-loop processes (ordinary scheduling) as CPU load."""
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"],
@@ -144,3 +136,54 @@ def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
             os.killpg(p.pid, signal.SIGKILL)
     for p in procs:
         p.wait()
+
+
+def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
+               config: Path | None = None, daemon_args: Sequence[str] = (),
+               emu_prefix: list[str] | None = None,
+               progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any],
+                                                                        dict[str, Any]]:
+    """Logger, emulator and daemon as three processes on ``t``; (daemon, emulator) summaries.
+
+    The logger and the emulator start first (1 s to bind), then the daemon runs
+    ``duration`` [s] with ``daemon_args``; then the emulator and the logger are stopped.
+    ``progress(elapsed)`` is called about 4 times a second while the daemon runs.
+    RuntimeError (with the child's last stderr lines) if any of them fails.
+    """
+    import json
+
+    bus = ["--interface", t.interface, "--channel", t.channel]
+    cfg = ["--config", str(config)] if config is not None else []
+    emu_json, run_json = workdir / "emulate.json", workdir / "run.json"
+    children: list[Child] = []
+    try:
+        logger = Child("log", ["log", str(log_path), *bus], workdir)
+        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json)], workdir,
+                    prefix=emu_prefix)
+        children += [logger, emu]
+        time.sleep(1.0)  # let both bind before the daemon's first SYNC
+        for c in children:
+            if not c.alive():
+                raise RuntimeError(f"{c.name} exited early: {c.stderr_tail()}")
+        daemon = Child("run", ["run", *cfg, *bus, "--duration", str(duration),
+                               "--stats-json", str(run_json), *daemon_args], workdir)
+        children.append(daemon)
+        t0 = time.monotonic()
+        while daemon.alive() and time.monotonic() - t0 < duration + 60:
+            if progress is not None:
+                progress(time.monotonic() - t0)
+            time.sleep(0.25)
+        rc = daemon.wait()
+        if rc != 0:
+            raise RuntimeError(f"daemon exited {rc}: {daemon.stderr_tail()}")
+        time.sleep(0.3)  # the last frames reach the logger
+        if emu.stop() != 0:
+            raise RuntimeError(f"emulator failed: {emu.stderr_tail()}")
+        if logger.stop() != 0:
+            raise RuntimeError(f"logger failed: {logger.stderr_tail()}")
+    finally:
+        for c in children:
+            if c.alive():
+                c.proc.kill()
+                c.wait()
+    return json.loads(run_json.read_text()), json.loads(emu_json.read_text())

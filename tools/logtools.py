@@ -297,6 +297,14 @@ def record(
     if duration is not None and not duration > 0:
         raise ValueError(f"duration: must be > 0, got {duration}")
     rec = Recorder(path)
+
+    def take(msg: can.Message) -> bool:
+        """Write one frame; True when ``max_frames`` is reached."""
+        rec.on_message_received(msg)
+        if on_frame is not None:
+            on_frame(rec.count)
+        return max_frames is not None and rec.count >= max_frames
+
     deadline = None if duration is None else clock() + duration
     try:
         while not stop_event.is_set():
@@ -307,23 +315,13 @@ def record(
                     return rec.count
                 timeout = min(poll, left)
             msg = bus.recv(timeout)
-            if msg is None:
-                continue
-            rec.on_message_received(msg)
-            if on_frame is not None:
-                on_frame(rec.count)
-            if max_frames is not None and rec.count >= max_frames:
+            if msg is not None and take(msg):
                 return rec.count
         # stopped from outside: drain what is queued / in flight
         end = clock() + max(drain_timeout, 0.0) * 20  # hard bound on a bus that never idles
         while clock() < end:
             msg = bus.recv(drain_timeout)
-            if msg is None:
-                break
-            rec.on_message_received(msg)
-            if on_frame is not None:
-                on_frame(rec.count)
-            if max_frames is not None and rec.count >= max_frames:
+            if msg is None or take(msg):
                 break
         return rec.count
     finally:

@@ -13,17 +13,15 @@ runs the daemon for ``duration`` seconds, and reports:
 
 from __future__ import annotations
 
-import json
 import shutil
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .launch import Child, Transport, cpu_hogs, stop_all
+from .launch import Transport, cpu_hogs, run_system, stop_all
 
 
 def _pct(us: np.ndarray) -> dict[str, float]:
@@ -84,42 +82,18 @@ def bus_latency(log_path: Path, n_commands: int = 6) -> dict[str, Any]:
 def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
             config: Path | None = None) -> dict[str, Any]:
     """One configuration; returns the daemon summary plus the bus-side latency."""
-    bus = ["--interface", t.interface, "--channel", t.channel]
-    cfg = ["--config", str(config)] if config is not None else []
     tag = f"rt{'on' if rt else 'off'}_load{hogs}"
     d = workdir / tag
     d.mkdir(parents=True, exist_ok=True)
     log_path = d / "bus.log"
-    emu_json, run_json = d / "emulate.json", d / "run.json"
     # the emulator stands in for hardware drives: real-time too when RT is measured
     emu_prefix = ["chrt", "-f", "70"] if rt and shutil.which("chrt") else None
     load = cpu_hogs(hogs)
-    children: list[Child] = []
     try:
-        logger = Child("log", ["log", str(log_path), *bus], d)
-        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json)], d,
-                    prefix=emu_prefix)
-        children += [logger, emu]
-        time.sleep(1.0)  # let both bind before the daemon's first SYNC
-        for c in children:
-            if not c.alive():
-                raise RuntimeError(f"{c.name} exited early: {c.stderr_tail()}")
-        daemon = Child("run", ["run", *cfg, *bus, "--duration", str(duration),
-                               "--stats-json", str(run_json), *([] if rt else ["--no-rt"])], d)
-        children.append(daemon)
-        rc = daemon.wait(duration + 60)
-        if rc != 0:
-            raise RuntimeError(f"daemon exited {rc}: {daemon.stderr_tail()}")
-        time.sleep(0.2)
-        emu.stop()
-        logger.stop()
+        summary, _ = run_system(t, d, duration, log_path, config,
+                                daemon_args=[] if rt else ["--no-rt"], emu_prefix=emu_prefix)
     finally:
-        for c in children:
-            if c.alive():
-                c.proc.kill()
-                c.wait()
         stop_all(load)
-    summary = json.loads(run_json.read_text())
     lat = bus_latency(log_path)
     return {
         "config": tag, "rt": rt, "cpu_hogs": hogs, "duration_s": duration,

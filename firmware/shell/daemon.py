@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import gc
 import logging
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -129,11 +128,6 @@ class Daemon(Stoppable):
 
     # -- control -------------------------------------------------------------
 
-
-    def _install_signals(self) -> dict[int, Any]:
-        if threading.current_thread() is not threading.main_thread():
-            return {}
-        return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
 
     # -- I/O helpers ---------------------------------------------------------
     def _send(self, msg: can.Message) -> bool:
@@ -243,8 +237,7 @@ class Daemon(Stoppable):
                 gc.unfreeze()  # undo the start-up freeze (no-op if there was none)
             if self.rt_report is not None:
                 undo_rt(self.rt_report)
-            for s, h in old_handlers.items():
-                signal.signal(s, h)
+            self._restore_signals(old_handlers)
         return self.summary()
 
     def _loop(self, duration: float | None, stop_event: threading.Event | None) -> bool:

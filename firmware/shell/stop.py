@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import signal
+import threading
 from types import FrameType
+from typing import Any
 
 
 class Stoppable:
@@ -23,3 +25,14 @@ class Stoppable:
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self.request_stop(signal.Signals(signum).name)
+
+    def _install_signals(self) -> dict[int, Any]:
+        """SIGTERM/SIGINT request a stop; returns the old handlers ({} off the main thread)."""
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    @staticmethod
+    def _restore_signals(old: dict[int, Any]) -> None:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -1,0 +1,136 @@
+"""Wheel-stair contact: the wheel circle against the stair polyline, and eq. 17's normal force.
+
+Pure functions of geometry and speeds, no MuJoCo. Features of the stairs are treads
+(horizontal), risers (vertical, facing -x) and nosings (the convex corner at the top of each
+riser). A face contacts where the wheel centre projects onto it; a nosing only in its own
+region (centre in front of and above the corner: left of the riser and above the tread),
+so a wheel rolling over a nosing is never counted twice. The concave corner at the foot of a
+riser gives two face contacts (tread and riser), which is physical.
+
+Normal force, eq. 17 (ADAMS IMPACT): ``N = k_c g^n + c STEP(g, 0, d_max) dg/dt`` for
+penetration ``g > 0``, with k_c = 150 N/mm^2.1, n = 2.1, c = 20 N s/mm, d_max = 0.1 mm;
+never pulling (N >= 0). Tangential force: ``mu(v) N`` with ``mu`` the Fig. 6 law of
+:mod:`stickslip_sim.friction`, ``v`` the slip velocity of the wheel's surface point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .geometry import Stairs
+
+__all__ = ["Contact", "ContactLaw", "StairFeatures", "normal_force"]
+
+
+@dataclass(frozen=True, slots=True)
+class ContactLaw:
+    """Eq. 17 parameters in SI units."""
+
+    k_c: float = 150.0 * 1000.0**2.1  # [N/m^n] 150 N/mm^2.1
+    n: float = 2.1  # [-] exponent
+    c: float = 2.0 * 1000.0  # [N s/m] 2 N s/mm: a tenth of eq. 17's 20 (see the module doc)
+    d_max: float = 1e-4  # [m] penetration over which the damping ramps in (0.1 mm)
+
+    def elastic_energy(self, g: float) -> float:
+        """[J] stored in a penetration ``g`` [m]: k_c g^(n+1) / (n+1)."""
+        return self.k_c * g ** (self.n + 1.0) / (self.n + 1.0) if g > 0.0 else 0.0
+
+
+def normal_force(law: ContactLaw, g: float, gdot: float) -> tuple[float, float]:
+    """Eq. 17: (spring part k_c g^n [N], damping coefficient c STEP(g) [N s/m]) for ``g`` [m].
+
+    The force is ``spring + coeff * gdot`` clamped at >= 0; the caller applies the damping
+    implicitly.
+    """
+    if g <= 0.0:
+        return 0.0, 0.0
+    spring = law.k_c * g**law.n
+    if g >= law.d_max:
+        coeff = law.c
+    else:
+        d = g / law.d_max
+        coeff = law.c * d * d * (3.0 - 2.0 * d)
+    return spring, coeff
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """One wheel-stair contact: penetration [m], unit normal (into the wheel) and point [m]."""
+
+    g: float
+    nx: float
+    nz: float
+    px: float
+    pz: float
+    feature: int  # index of the feature (for bookkeeping)
+
+
+class StairFeatures:
+    """The stairs as faces and nosings for fast circle queries."""
+
+    __slots__ = ("nosings", "risers", "treads")  # noqa: RUF023
+
+    def __init__(self, stairs: Stairs) -> None:
+        xs = stairs.risers()
+        self.treads: list[tuple[float, float, float]] = []  # (x0, x1, z)
+        self.risers: list[tuple[float, float, float]] = []  # (x, z0, z1)
+        self.nosings: list[tuple[float, float]] = []  # (x, z)
+        x0 = -stairs.approach
+        for i, xr in enumerate(xs):
+            self.treads.append((x0, xr, i * stairs.rise))
+            self.risers.append((xr, i * stairs.rise, (i + 1) * stairs.rise))
+            self.nosings.append((xr, (i + 1) * stairs.rise))
+            x0 = xr
+        self.treads.append((x0, x0 + stairs.landing, stairs.top))
+
+    def contacts(self, cx: float, cz: float, r: float) -> list[Contact]:
+        """Every contact of a wheel of radius ``r`` centred at (cx, cz) [m]."""
+        out: list[Contact] = []
+        lo, hi = cx - r, cx + r
+        k = 0
+        for x0, x1, z in self.treads:
+            if x0 <= cx <= x1:
+                g = r - (cz - z)
+                if g > 0.0 and cz > z:
+                    out.append(Contact(g, 0.0, 1.0, cx, z, k))
+            k += 1
+        for xr, z0, z1 in self.risers:
+            if lo < xr and cx < xr and z0 <= cz <= z1:
+                g = r - (xr - cx)
+                if g > 0.0:
+                    out.append(Contact(g, -1.0, 0.0, xr, cz, k))
+            k += 1
+        for xn, zn in self.nosings:
+            if cx < xn and cz > zn and lo < xn < hi:
+                dx, dz = cx - xn, cz - zn
+                d = math.hypot(dx, dz)
+                if d < r:
+                    out.append(Contact(r - d, dx / d, dz / d, xn, zn, k))
+            k += 1
+        return out
+
+    def contact_tuples(self, cx: float, cz: float, r: float
+                       ) -> list[tuple[float, float, float, float, float]]:
+        """As :meth:`contacts`, as tuples (g, nx, nz, px, pz): the plant's hot path."""
+        out = []
+        lo, hi = cx - r, cx + r
+        for x0, x1, z in self.treads:
+            if x0 <= cx <= x1 and z < cz < z + r:
+                out.append((r - (cz - z), 0.0, 1.0, cx, z))
+        for xr, z0, z1 in self.risers:
+            if cx < xr < hi and z0 <= cz <= z1:
+                out.append((r - (xr - cx), -1.0, 0.0, xr, cz))
+        for xn, zn in self.nosings:
+            if cx < xn < hi and cz > zn:
+                dx, dz = cx - xn, cz - zn
+                d2 = dx * dx + dz * dz
+                if d2 < r * r:
+                    d = math.sqrt(d2)
+                    out.append((r - d, dx / d, dz / d, xn, zn))
+        del lo
+        return out
+
+    def min_clearance(self, cx: float, cz: float, r: float) -> float:
+        """Largest penetration [m] of the wheel (0 when clear)."""
+        return max((c.g for c in self.contacts(cx, cz, r)), default=0.0)

@@ -1,0 +1,146 @@
+"""Designing the linkage: a four-bar from intuitive parameters, a quick climb, a random search.
+
+The lost link lengths are found by search (Sect. 2 keeps only fragments). ``fourbar()`` turns
+design parameters (axle positions, pin height and spacing, rocker lengths and leans, centre
+of mass, stops) into a :class:`RobotGeometry`; ``quick_climb()`` drives it up the stairs
+under plain per-wheel PID velocity control on the plant's true wheel speed (no bus, no
+encoder: a screening run; the accepted geometry is re-checked through the full lockstep);
+``search()`` samples the space and keeps the climbs.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, replace
+
+from stickslip_fw.core.params import PIDParams
+from stickslip_fw.core.pid import PIDVelocityController
+
+from ..friction import FrictionParams
+from .geometry import GeometryError, RobotGeometry, Stairs
+
+__all__ = ["ClimbResult", "fourbar", "quick_climb", "search"]
+
+
+def fourbar(
+    x2: float = 0.45, x1: float = 0.61, xc: float = 0.50, lc: float = 0.10, hc: float = 0.05,
+    la: float = 0.10, lb: float = 0.10, lean_a: float = 0.0, lean_b: float = 0.0,
+    com: tuple[float, float] = (0.33, 0.06), stops: tuple[float, float] = (-0.35, 0.35),
+    base: RobotGeometry | None = None,
+) -> RobotGeometry:
+    """A four-bar bogie: pins C = (xc, hc), D = (xc + lc, hc) above the axles (z = 0), rockers
+    of length la, lb rising to the chassis pivots, leaning lean_a, lean_b [rad] from vertical
+    (positive = pivot forward of its pin). All lengths [m], chassis frame, flat pose."""
+    C = (xc, hc)
+    D = (xc + lc, hc)
+    A = (C[0] + la * math.sin(lean_a), C[1] + la * math.cos(lean_a))
+    B = (D[0] + lb * math.sin(lean_b), D[1] + lb * math.cos(lean_b))
+    ang = math.atan2(C[1] - A[1], C[0] - A[0])
+    u = (1.0, 0.0)  # C->D along +x, v up
+    w2 = ((x2 - C[0]) * u[0], -hc)
+    w1 = ((x1 - C[0]) * u[0], -hc)
+    top = max(A[1], B[1]) + 0.03
+    outline = ((-0.07, 0.02), (0.02, top), (max(A[0], B[0]) + 0.02, top))
+    g = base if base is not None else RobotGeometry()
+    for branch in (1, -1):
+        try:
+            cand = replace(g, A=A, B_pivot=B, rocker_a=la, rocker_b=lb, coupler=lc,
+                           rocker_a_angle=ang, branch=branch, w2_uv=w2, w1_uv=w1,
+                           chassis_com=com, stops=stops, chassis_outline=outline)
+        except GeometryError:
+            continue
+        Cc, Dc = cand.start_pose()
+        if math.dist(Dc, D) < 1e-6:
+            return cand
+    raise GeometryError("fourbar: the linkage does not close")
+
+
+@dataclass
+class ClimbResult:
+    top: bool
+    stuck: bool
+    time: float  # [s]
+    progress: float  # [m] rear axle x travelled
+    slip: tuple[float, float, float]  # [m] w1, w2, w3
+    work: float  # [J] contact dissipation
+    max_torque: tuple[float, float, float]  # [Nm]
+
+
+def finish_x(g: RobotGeometry, s: Stairs) -> float:
+    """Rear-axle x [m] of the finish line: the rear wheel fully on the top landing."""
+    return s.last_riser + g.r
+
+
+def quick_climb(
+    g: RobotGeometry, s: Stairs, friction: FrictionParams | None = None,
+    pid: PIDParams | None = None, max_time: float = 60.0, stuck_time: float = 4.0,
+) -> ClimbResult:
+    """Screen a geometry: every wheel PID at v_ref on the true wheel speed, 10 ms, 1 tick delay."""
+    from .robot import RobotPlant
+
+    plant = RobotPlant(g, s, friction=friction, sides=1)
+    pp = pid if pid is not None else PIDParams(radius=g.r)
+    ctl = {n: PIDVelocityController(pp) for n in (1, 2, 3)}
+    pending = {n: 0.0 for n in (1, 2, 3)}
+    applied = dict(pending)
+    steps = round(pp.period / plant.dt)
+    fin = finish_x(g, s)
+    best, best_t = plant.body()[0], 0.0
+    max_tau = [0.0, 0.0, 0.0]
+    t = 0.0
+    top = stuck = False
+    while t < max_time:
+        applied = pending
+        pending = {n: ctl[n].step(plant.omega(n)).torque for n in (1, 2, 3)}
+        for n in (1, 2, 3):
+            max_tau[n - 1] = max(max_tau[n - 1], abs(applied[n]))
+        for _ in range(steps):
+            plant.step(applied)
+        t = plant.t
+        x = plant.body()[0]
+        if x >= fin:
+            top = True
+            break
+        if x > best + 0.005:
+            best, best_t = x, t
+        elif t - best_t > stuck_time:
+            stuck = True
+            break
+    tr = [plant.truth(n) for n in (1, 2, 3)]
+    e = plant.energy()
+    return ClimbResult(top, stuck, t, plant.body()[0],
+                       tuple(x.slip_distance for x in tr),  # type: ignore[arg-type]
+                       e.contact_tangential + e.contact_normal,
+                       tuple(max_tau))  # type: ignore[arg-type]
+
+
+def sample(rng: random.Random) -> dict[str, object]:
+    """One random design point."""
+    x2 = rng.uniform(0.30, 0.50)
+    x1 = x2 + rng.uniform(0.14, 0.26)
+    lc = rng.uniform(0.05, 0.16)
+    xc = rng.uniform(x2 - 0.05, x1 - lc)
+    return dict(
+        x2=x2, x1=x1, xc=xc, lc=lc, hc=rng.uniform(0.0, 0.08),
+        la=rng.uniform(0.05, 0.15), lb=rng.uniform(0.05, 0.15),
+        lean_a=rng.uniform(-0.9, 0.9), lean_b=rng.uniform(-0.9, 0.9),
+        com=(rng.uniform(0.15, 0.50), rng.uniform(0.0, 0.12)),
+        stops=(-rng.uniform(0.08, 0.7), rng.uniform(0.08, 0.7)),
+    )
+
+
+def search(s: Stairs, n: int, seed: int = 0, friction: FrictionParams | None = None,
+           base: RobotGeometry | None = None) -> list[tuple[dict[str, object], ClimbResult]]:
+    """``n`` random design points, each screened by :func:`quick_climb`."""
+    rng = random.Random(seed)
+    out = []
+    for _ in range(n):
+        p = sample(rng)
+        try:
+            g = fourbar(base=base, **p)  # type: ignore[arg-type]
+            res = quick_climb(g, s, friction=friction)
+        except GeometryError:
+            continue
+        out.append((p, res))
+    return out

@@ -1,0 +1,159 @@
+"""The MJCF of the planar robot on the stairs, generated from the geometry (the model is data).
+
+Bodies: chassis (slide x, slide z, hinge pitch at the rear axle) carrying the rear wheel w3,
+rocker a (hinge with limit stops at pivot A) carrying the bogie (hinge at pin C) with the
+middle and front wheels, rocker b (hinge at pivot B) whose end D is tied to the bogie by a
+``connect`` equality: the four-bar's closed loop. Wheels are hinges with the reflected rotor
+inertia J as armature and the module's damping B.
+
+MuJoCo's own collisions are used only for the chassis outline, the rockers and the bogie
+against the stair boxes (capsules, frictional, soft). Wheels have no MuJoCo geoms that
+collide: their contact with the stairs is ours (:mod:`.contact`), applied through two site
+actuators per contact slot (tangential and normal) whose sites and directions are moved
+to the contact point every step, so the stiff velocity terms (the friction slope in the
+stick region and eq. 17's damping) are integrated implicitly by ``implicitfast``.
+
+Conventions: MuJoCo hinges about +y turn +x towards -z, so a positive wheel angle rolls the
+robot forward (+x) and a positive chassis pitch joint is nose down.
+"""
+
+from __future__ import annotations
+
+from .geometry import RobotGeometry, Stairs
+
+__all__ = ["SLOTS", "WHEELS", "build_mjcf", "build_rig_mjcf"]
+
+WHEELS = ("w1", "w2", "w3")  # front, middle, rear (drive nodes 1, 2, 3 and 4, 5, 6)
+SLOTS = 2  # contacts per wheel handled at once (a concave corner gives two)
+ROBOT_COLLIDE = 'contype="2" conaffinity="1"'
+STAIR_COLLIDE = 'contype="1" conaffinity="2"'
+
+
+def _f(*v: float) -> str:
+    return " ".join(f"{x:.9g}" for x in v)
+
+
+def _capsule(name: str, p0: tuple[float, float], p1: tuple[float, float], radius: float) -> str:
+    return (f'<geom name="{name}" type="capsule" fromto="{_f(p0[0], 0, p0[1], p1[0], 0, p1[1])}" '
+            f'size="{radius:.9g}" mass="0" {ROBOT_COLLIDE} friction="0.5 0.005 0.0001" '
+            f'rgba="0.3 0.3 0.35 1"/>')
+
+
+def _wheel(name: str, pos: tuple[float, float], g: RobotGeometry) -> str:
+    sites = "".join(f'<site name="{name}_s{k}" size="0.004"/>' for k in range(SLOTS))
+    return (
+        f'<body name="{name}" pos="{_f(pos[0], 0, pos[1])}">'
+        f'<joint name="{name}" type="hinge" axis="0 1 0" armature="{g.J:.9g}" '
+        f'damping="{g.B:.9g}"/>'
+        f'<inertial pos="0 0 0" mass="{g.wheel_mass:.9g}" diaginertia="1e-5 1e-5 1e-5"/>'
+        f'<geom type="cylinder" size="{g.r:.9g} 0.02" euler="1.5707963 0 0" contype="0" '
+        f'conaffinity="0" mass="0" rgba="0.1 0.1 0.1 1"/>'
+        f"{sites}</body>"
+    )
+
+
+def _contact_actuators(names: tuple[str, ...]) -> str:
+    out = [f'<motor name="{n}_motor" joint="{n}" gear="1"/>' for n in names]
+    for n in names:
+        for k in range(SLOTS):
+            for axis in ("t", "n"):
+                out.append(f'<general name="{n}_{axis}{k}" site="{n}_s{k}" gear="0 0 0 0 0 0" '
+                           'gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>')
+    return "\n".join(out)
+
+
+def build_rig_mjcf(g: RobotGeometry, load_mass: float, blocked: bool, dt: float = 1e-3) -> str:
+    """One wheel under a cart of ``load_mass`` [kg] on a floor; ``blocked``: the cart cannot
+    move in x (the wheel spins in place, eq. 1's blocked wheel)."""
+    xj = "" if blocked else '<joint name="x" type="slide" axis="1 0 0"/>'
+    return f"""<mujoco model="stickslip-wheel-rig">
+<compiler angle="radian" autolimits="true"/>
+<option timestep="{dt:.9g}" integrator="implicitfast" gravity="0 0 -9.81">
+  <flag energy="enable"/>
+</option>
+<worldbody>
+<body name="cart" pos="0 0 {g.r:.9g}">
+  {xj}<joint name="z" type="slide" axis="0 0 1"/>
+  <inertial pos="0 0 0" mass="{load_mass:.9g}" diaginertia="0.01 0.01 0.01"/>
+  {_wheel("w", (0.0, 0.0), g)}
+</body>
+</worldbody>
+<actuator>
+{_contact_actuators(("w",))}
+</actuator>
+</mujoco>
+"""
+
+
+def build_mjcf(g: RobotGeometry, s: Stairs, dt: float = 1e-3) -> str:
+    """MJCF text of the robot (start pose: rear axle at x = 0, z = lift) on the stairs."""
+    C, D = g.start_pose()
+    w = g.wheels()
+    A, B = g.A, g.B_pivot
+    lift = g.r - min(p[1] for p in w.values())  # chassis origin height: lowest wheel on the floor
+    rad = g.link_radius
+    # stair boxes: floor, then one box per step reaching the end of the landing
+    end = s.last_riser + s.landing
+    boxes = [f'<geom name="floor" type="box" pos="{_f((end - s.approach) / 2, 0, -0.05)}" '
+             f'size="{_f((end + s.approach) / 2, 0.3, 0.05)}" {STAIR_COLLIDE} '
+             f'friction="0.5 0.005 0.0001" rgba="0.8 0.75 0.6 1"/>']
+    for i, xr in enumerate(s.risers()):
+        boxes.append(
+            f'<geom name="step{i + 1}" type="box" pos="{_f((xr + end) / 2, 0, (i + 0.5) * s.rise)}" '
+            f'size="{_f((end - xr) / 2, 0.3, s.rise / 2)}" {STAIR_COLLIDE} '
+            f'friction="0.5 0.005 0.0001" rgba="0.8 0.75 0.6 1"/>')
+    outline = "".join(_capsule(f"chassis{i}", a, b, rad)
+                      for i, (a, b) in enumerate(zip(g.chassis_outline, g.chassis_outline[1:],
+                                                      strict=False)))
+    cx, cz = g.chassis_com
+    bog_com = ((C[0] + D[0] + w["w1"][0] + w["w2"][0]) / 4 - C[0],
+               (C[1] + D[1] + w["w1"][1] + w["w2"][1]) / 4 - C[1])
+    lo, hi = g.stops
+    Ca = (C[0] - A[0], C[1] - A[1])
+    Db = (D[0] - B[0], D[1] - B[1])
+    return f"""<mujoco model="stickslip-robot">
+<compiler angle="radian" autolimits="true"/>
+<option timestep="{dt:.9g}" integrator="implicitfast" gravity="0 0 -9.81">
+  <flag energy="enable"/>
+</option>
+<worldbody>
+{''.join(boxes)}
+<body name="chassis" pos="{_f(0, 0, lift)}">
+  <joint name="x" type="slide" axis="1 0 0"/>
+  <joint name="z" type="slide" axis="0 0 1"/>
+  <joint name="pitch" type="hinge" axis="0 1 0"/>
+  <inertial pos="{_f(cx, 0, cz)}" mass="{g.chassis_mass:.9g}" diaginertia="{_f(g.chassis_inertia, g.chassis_inertia, g.chassis_inertia)}"/>
+  {outline}
+  {_wheel("w3", g.w3, g)}
+  <body name="rocker_a" pos="{_f(A[0], 0, A[1])}">
+    <joint name="rocker_a" type="hinge" axis="0 1 0" range="{_f(-hi, -lo)}"/>
+    <inertial pos="{_f(Ca[0] / 2, 0, Ca[1] / 2)}" mass="{g.rocker_mass:.9g}" diaginertia="1e-3 1e-3 1e-3"/>
+    {_capsule("rocker_a", (0.0, 0.0), Ca, rad)}
+    <body name="bogie" pos="{_f(*Ca[:1], 0, Ca[1])}">
+      <joint name="bogie" type="hinge" axis="0 1 0"/>
+      <inertial pos="{_f(bog_com[0], 0, bog_com[1])}" mass="{g.bogie_mass:.9g}" diaginertia="0.01 0.01 0.01"/>
+      {_capsule("bogie", (0.0, 0.0), (D[0] - C[0], D[1] - C[1]), rad)}
+      {_wheel("w2", (w["w2"][0] - C[0], w["w2"][1] - C[1]), g)}
+      {_wheel("w1", (w["w1"][0] - C[0], w["w1"][1] - C[1]), g)}
+    </body>
+  </body>
+  <body name="rocker_b" pos="{_f(B[0], 0, B[1])}">
+    <joint name="rocker_b" type="hinge" axis="0 1 0"/>
+    <inertial pos="{_f(Db[0] / 2, 0, Db[1] / 2)}" mass="{g.rocker_mass:.9g}" diaginertia="1e-3 1e-3 1e-3"/>
+    {_capsule("rocker_b", (0.0, 0.0), Db, rad)}
+  </body>
+</body>
+</worldbody>
+<contact>
+  <exclude body1="chassis" body2="rocker_a"/><exclude body1="chassis" body2="rocker_b"/>
+  <exclude body1="chassis" body2="bogie"/><exclude body1="rocker_a" body2="bogie"/>
+  <exclude body1="rocker_b" body2="bogie"/>
+</contact>
+<equality>
+  <connect name="fourbar" body1="rocker_b" body2="bogie" anchor="{_f(Db[0], 0, Db[1])}"/>
+</equality>
+<actuator>
+{_contact_actuators(WHEELS)}
+</actuator>
+</mujoco>
+"""

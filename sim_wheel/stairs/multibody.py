@@ -1,0 +1,273 @@
+"""MuJoCo multibody with our wheel contact: the engine under every plant with wheels on stairs.
+
+A model (MJCF) whose wheels are hinge bodies named in ``wheels``, each with ``SLOTS`` sites and
+a tangential and a normal site actuator per site (see :mod:`.mjcf`), and a root body (the
+first body with the free planar joints). Per step (``_step_planar``): ``mj_step1``; every
+wheel circle against the stair features (:mod:`.contact`); eq. 17's normal force and the
+Fig. 6 friction at the slip velocity of the wheel's surface point, written to the contact
+actuators (the friction slope where positive and the normal damping as the actuators'
+velocity bias, which ``implicitfast`` integrates implicitly); ``mj_step2``; bookkeeping of
+energy with trapezoidal velocities (``mj_comVel`` after the step gives the end velocities on
+the step's own geometry, so the bookkeeping matches the implicit update).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+
+from ..friction import FrictionParams, dmu_dv, mu
+from .contact import ContactLaw, StairFeatures
+from .mjcf import SLOTS
+
+__all__ = ["EnergyTerms", "MultibodyWheels"]
+
+
+@dataclass(frozen=True, slots=True)
+class EnergyTerms:
+    """Energy terms since the start [J]; ``residual`` is what the balance leaves."""
+
+    motor_work: float
+    kinetic: float  # change
+    potential: float  # change
+    damping: float
+    contact_tangential: float  # dissipated by friction
+    contact_normal: float  # dissipated by eq. 17's damping (elastic storage excluded)
+    constraint: float  # dissipated by joint stops, the four-bar closure, body contacts
+    elastic: float  # change of energy stored in the penetrations
+
+    @property
+    def residual(self) -> float:
+        """motor work - (every sink) [J]; ideally 0."""
+        return self.motor_work - (self.kinetic + self.potential + self.damping
+                                  + self.contact_tangential + self.contact_normal
+                                  + self.constraint + self.elastic)
+
+
+class _Wheel:
+    __slots__ = ("arc_r", "body", "chain", "chain_fast", "contact_work", "spin", "dof", "in_contact", "main_n",
+                 "main_v", "motor", "motor_energy", "n_sum", "qadr", "sites", "slip",
+                 "slip_sliding", "slots", "t_sum", "work_in")
+
+    def __init__(self) -> None:
+        self.slip = 0.0
+        self.slip_sliding = 0.0
+        self.contact_work = 0.0
+        self.work_in = 0.0
+        self.motor_energy = 0.0
+        self.main_v = 0.0
+        self.main_n = 0.0
+        self.n_sum = 0.0
+        self.t_sum = 0.0
+        self.in_contact = False
+
+
+
+class MultibodyWheels:
+    """A MuJoCo model plus the wheel-stair contact of its wheels; steps all wheels together."""
+
+    def __init__(self, xml: str, wheels: Sequence[str], root: str, features: StairFeatures,
+                 r: float, B: float, friction: FrictionParams, law: ContactLaw) -> None:
+        self.xml = xml
+        self.model = m = mujoco.MjModel.from_xml_string(xml)
+        self.data = d = mujoco.MjData(m)
+        self.features = features
+        self.r = r
+        self.B = B
+        self.friction = friction
+        self.law = law
+        self.dt = float(m.opt.timestep)
+        self._wheels: list[_Wheel] = []
+        for name in wheels:
+            w = _Wheel()
+            j = m.joint(name).id
+            w.body = m.body(name).id
+            w.dof = int(m.jnt_dofadr[j])
+            w.qadr = int(m.jnt_qposadr[j])
+            w.motor = m.actuator(f"{name}_motor").id
+            w.sites = [m.site(f"{name}_s{k}").id for k in range(SLOTS)]
+            w.slots = [(m.actuator(f"{name}_t{k}").id, m.actuator(f"{name}_n{k}").id)
+                       for k in range(SLOTS)]
+            w.arc_r = r
+            self._wheels.append(w)
+        self._motor_act = [w.motor for w in self._wheels]
+        self._used: set[int] = set()
+        self._root = m.body(root).id
+        self._law = (law.k_c, law.n, law.c, law.d_max)
+        # flat views for scalar writes in the hot loop (fancy indexing costs ~5-10 us a call)
+        self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
+                      d.actuator_velocity, d.site_xpos.reshape(-1))
+        self._elastic = 0.0
+        self._e = dict(motor=0.0, damping=0.0, tang=0.0, normal=0.0, constraint=0.0)
+        self._e0 = (0.0, 0.0)
+        self._elastic0 = 0.0
+
+    def reset_accounts(self) -> None:
+        """Zero every accumulator and the clock; energies are measured from here."""
+        m, d = self.model, self.data
+        for w in self._wheels:
+            w.__init__()  # type: ignore[misc]
+        for k in self._e:
+            self._e[k] = 0.0
+        d.time = 0.0
+        mujoco.mj_forward(m, d)
+        self._e0 = (float(d.energy[1]), float(d.energy[0]))
+        self._elastic0 = self._elastic
+
+    def energy(self) -> EnergyTerms:
+        """Energy terms since :meth:`reset_accounts` [J] (state now)."""
+        m, d = self.model, self.data
+        mujoco.mj_energyPos(m, d)
+        mujoco.mj_energyVel(m, d)
+        e = self._e
+        return EnergyTerms(
+            motor_work=e["motor"], kinetic=float(d.energy[1]) - self._e0[0],
+            potential=float(d.energy[0]) - self._e0[1], damping=e["damping"],
+            contact_tangential=e["tang"],
+            contact_normal=e["normal"] - (self._elastic - self._elastic0),
+            constraint=e["constraint"], elastic=self._elastic - self._elastic0,
+        )
+
+    def _step_planar(self, taus: Sequence[float]) -> None:
+        m, d = self.model, self.data
+        dt = self.dt
+        mujoco.mj_step1(m, d)
+        qv = d.qvel.tolist()
+        xposl = d.xpos.tolist()
+        xmats = d.xmat.tolist()
+        cvel = d.cvel.tolist()
+        ox, _, oz = d.subtree_com[self._root].tolist()
+        r = self.r
+        fp = self.friction
+        k_c, n_exp, c_max, d_max = self._law
+        n1 = n_exp + 1.0
+        contacts = self.features.contact_tuples
+        bflat, cflat, gflat, vflat, sflat = self._flat
+        recs = []
+        elastic = 0.0
+        used: set[int] = set()
+        for wi, w in enumerate(self._wheels):
+            b = w.body
+            cx, _, cz = xposl[b]
+            cv = cvel[b]
+            om = cv[1]
+            vcx = cv[3] + om * (cz - oz)
+            vcz = cv[5] - om * (cx - ox)
+            cons = contacts(cx, cz, r)
+            if len(cons) > SLOTS:
+                cons = sorted(cons, key=lambda k: -k[0])[:SLOTS]
+            R = xmats[b]
+            for k, (g, nx, nz, px, pz) in enumerate(cons):
+                tx, tz = nz, -nx
+                ex, ez = pz - cz, cx - px  # spin lever: v_p = v_c + om * (ex, ez)
+                vpx, vpz = vcx + om * ex, vcz + om * ez
+                vt = tx * vpx + tz * vpz
+                vn = nx * vpx + nz * vpz
+                if g >= d_max:
+                    coeff = c_max
+                else:
+                    u = g / d_max
+                    coeff = c_max * u * u * (3.0 - 2.0 * u)
+                gn = g**n_exp
+                n0 = k_c * gn - coeff * vn
+                if n0 <= 0.0:
+                    n0, coeff = 0.0, 0.0
+                b2 = dmu_dv(vt, fp)
+                b2 = -b2 * n0 if b2 > 0.0 else 0.0
+                ft0 = -mu(vt, fp) * n0
+                ta, na = w.slots[k]
+                used.add(ta)
+                used.add(na)
+                # tangential actuator: force ft0 + b2 (v - vt) along t
+                bflat[ta * 10 + 2] = b2
+                cflat[ta] = ft0 - b2 * vt
+                vflat[ta] = vt
+                o = ta * 6  # gear in the site (= wheel body) frame: R^T t
+                gflat[o] = R[0] * tx + R[6] * tz
+                gflat[o + 1] = R[1] * tx + R[7] * tz
+                gflat[o + 2] = R[2] * tx + R[8] * tz
+                # normal actuator: n0 - coeff (v - vn) along n
+                bflat[na * 10 + 2] = -coeff
+                cflat[na] = n0 + coeff * vn
+                vflat[na] = vn
+                o = na * 6
+                gflat[o] = R[0] * nx + R[6] * nz
+                gflat[o + 1] = R[1] * nx + R[7] * nz
+                gflat[o + 2] = R[2] * nx + R[8] * nz
+                o = w.sites[k] * 3
+                sflat[o] = px
+                sflat[o + 1] = 0.0
+                sflat[o + 2] = pz
+                elastic += k_c * gn * g / n1
+                recs.append((wi, tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff))
+        for a in self._used - used:
+            bflat[a * 10 + 2] = 0.0
+            cflat[a] = 0.0
+        self._used = used
+        tau_list = [float(x) for x in taus]
+        for wi, a in enumerate(self._motor_act):
+            cflat[a] = tau_list[wi]
+        mujoco.mj_transmission(m, d)
+        mujoco.mj_step2(m, d)
+        # ---------------------------------------------------------- bookkeeping
+        mujoco.mj_comVel(m, d)  # velocities after the step on the step's geometry
+        cvel1 = d.cvel.tolist()
+        qv1 = d.qvel.tolist()
+        B = self.B
+        hdt = 0.5 * dt
+        motor = damping = 0.0
+        for wi, w in enumerate(self._wheels):
+            tau = tau_list[wi]
+            w0, w1 = qv[w.dof], qv1[w.dof]
+            pw = tau * (w0 + w1) * hdt
+            w.work_in += pw
+            w.motor_energy += abs(pw)
+            motor += pw
+            damping += B * w1 * (w0 + w1) * hdt
+            w.n_sum = 0.0
+            w.t_sum = 0.0
+            w.main_n = 0.0
+            w.in_contact = False
+        tang = normal = 0.0
+        for wi, tx, tz, nx, nz, ex, ez, vt0, vn0, ft0, b2, n0, coeff in recs:
+            w = self._wheels[wi]
+            b = w.body
+            cx, _, cz = xposl[b]
+            cv = cvel1[b]
+            om = cv[1]
+            vpx = cv[3] + om * (cz - oz) + om * ex
+            vpz = cv[5] - om * (cx - ox) + om * ez
+            vt1 = tx * vpx + tz * vpz
+            vn1 = nx * vpx + nz * vpz
+            ft = ft0 + b2 * (vt1 - vt0)
+            fn = n0 - coeff * (vn1 - vn0)
+            dt_ = -ft * (vt0 + vt1) * hdt
+            dn_ = -fn * (vn0 + vn1) * hdt
+            tang += dt_
+            normal += dn_
+            w.contact_work += dt_ + dn_
+            w.n_sum += fn
+            w.t_sum += ft
+            w.in_contact = True
+            if fn > w.main_n:
+                w.main_n = fn
+                w.main_v = -vt1
+        vs = fp.v_s
+        for w in self._wheels:
+            if w.in_contact:
+                a = w.main_v if w.main_v >= 0.0 else -w.main_v
+                w.slip += a * dt
+                if a > vs:
+                    w.slip_sliding += a * dt
+            else:
+                w.main_v = 0.0
+        qc = d.qfrc_constraint.tolist()
+        e = self._e
+        e["motor"] += motor
+        e["damping"] += damping
+        e["tang"] += tang
+        e["normal"] += normal
+        e["constraint"] -= hdt * sum(f * (a + b) for f, a, b in zip(qc, qv, qv1, strict=True))
+        self._elastic = elastic  # stored in the penetrations at the start of this step

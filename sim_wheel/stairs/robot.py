@@ -1,0 +1,171 @@
+"""The robot on the stairs as a coupled plant: MuJoCo multibody + our stick-slip wheel contact.
+
+``RobotPlant.step(torques)`` advances every wheel together by one ``dt`` (default 1 ms, the
+paper's dynamics step). Per step: MuJoCo's position/velocity stage (``mj_step1``); the wheel
+circles against the stair polyline (:mod:`.contact`); per contact, eq. 17's normal force and
+the Fig. 6 friction at the slip velocity of the wheel's surface point, applied by two site
+actuators at the contact point whose velocity-dependent parts (the friction slope where it is
+positive, eq. 17's damping) MuJoCo's ``implicitfast`` integrates implicitly; then
+``mj_step2``. The rest of each force is explicit. Why: the stick region's slope and eq. 17's
+damping make an explicit step unstable above ~0.2 ms; implicit they are stable at 1 ms.
+
+Energy bookkeeping (trapezoidal velocities over each step, consistent with the implicit update):
+``motor work = dKE + dPE + damping + contact dissipation (tangential + normal) + constraint
+dissipation (joint stops, four-bar closure, chassis/link-stair contacts) + elastic energy
+stored in the penetrations``; :meth:`RobotPlant.energy` reports each term.
+
+Nodes: with ``sides = 2`` (default) drive nodes 1, 2, 3 (left front, middle, rear) and
+4, 5, 6 (right) both act on the planar model, which is one side with half the robot's mass;
+the torque applied to a planar wheel is the mean of its two drives' torques, and both drives
+read the same wheel. With identical controllers and feedback the two torques are identical.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import mujoco
+
+from ..friction import FrictionParams
+from .contact import ContactLaw, StairFeatures
+from .geometry import GeometryError, RobotGeometry, Stairs
+from .mjcf import WHEELS, build_mjcf
+from .multibody import EnergyTerms, MultibodyWheels
+
+__all__ = ["EnergyTerms", "RobotPlant", "RobotWheelTruth"]
+
+
+@dataclass(frozen=True, slots=True)
+class RobotWheelTruth:
+    """Plant truth of one wheel (sums over its contacts; slip at its main contact)."""
+
+    slip_velocity: float  # [m/s] surface point against the stairs, + = spinning forward
+    traction: float  # [N] tangential contact force on the wheel, along the climbing tangent
+    normal_force: float  # [N] sum over contacts
+    mu_s_n: float  # [N]
+    mu_k_n: float  # [N]
+    slip_distance: float  # [m] integral |v_slip| dt while in contact
+    slip_distance_sliding: float  # [m] the part with |v_slip| > v_s (beyond the creep of stick)
+    contact_work: float  # [J] dissipated at this wheel's contacts (tangential + normal)
+    work_in: float  # [J] motor work, integral tau omega dt
+    motor_energy: float  # [J] integral |tau omega| dt
+    x: float  # [m] axle x
+    arc: float  # [m] r theta
+    z: float  # [m] axle z
+    in_contact: bool
+
+
+class RobotPlant(MultibodyWheels):
+    """Coupled plant: all wheels of the robot on the stairs (implements the Plant protocol)."""
+
+    def __init__(
+        self,
+        geometry: RobotGeometry,
+        stairs: Stairs,
+        friction: FrictionParams | None = None,
+        law: ContactLaw | None = None,
+        dt: float = 1e-3,
+        sides: int = 2,
+        settle: float = 0.5,
+    ) -> None:
+        if isinstance(dt, bool) or not isinstance(dt, float | int) or not 0.0 < dt <= 0.005:
+            raise GeometryError(f"dt: must be in (0, 0.005] s, got {dt!r}")
+        if sides not in (1, 2):
+            raise GeometryError(f"sides: must be 1 or 2, got {sides!r}")
+        self.geometry = geometry
+        self.stairs = stairs
+        self.sides = sides
+        self.nodes: tuple[int, ...] = (1, 2, 3, 4, 5, 6) if sides == 2 else (1, 2, 3)
+        super().__init__(build_mjcf(geometry, stairs, float(dt)), WHEELS, "chassis",
+                         StairFeatures(stairs), geometry.r, geometry.B,
+                         friction if friction is not None else FrictionParams(),
+                         law if law is not None else ContactLaw())
+        m = self.model
+        self._check_start()
+        self._node_wheel = {1: 0, 2: 1, 3: 2, 4: 0, 5: 1, 6: 2}
+        self._chassis = m.body("chassis").id
+        self._p_dof = int(m.jnt_dofadr[m.joint("pitch").id])
+        self._p_q = int(m.jnt_qposadr[m.joint("pitch").id])
+        self._ra_q = int(m.jnt_qposadr[m.joint("rocker_a").id])
+        self._settle(settle)
+        self.reset_accounts()
+
+    # ------------------------------------------------------------------ set-up
+
+    def _check_start(self) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        r = self.geometry.r
+        for name in WHEELS:
+            c = d.xpos[m.body(name).id]
+            g = self.features.min_clearance(float(c[0]), float(c[2]), r)
+            if g > 1e-3:
+                raise GeometryError(
+                    f"first_riser: wheel {name} starts inside a step (penetration {g * 1e3:.1f} mm"
+                    f" at x = {c[0]:.3f} m)")
+        if d.ncon:
+            raise GeometryError("chassis_outline: chassis or linkage starts inside the stairs")
+
+    def _settle(self, duration: float) -> None:
+        """Let the robot come to rest on its wheels, wheels braked (before the clock starts)."""
+        qv = self.data.qvel
+        dofs = [w.dof for w in self._wheels]
+        for _ in range(round(duration / self.dt)):
+            self._step_planar([-5.0 * float(qv[k]) for k in dofs])
+
+    # ------------------------------------------------------------------ Plant protocol
+
+    @property
+    def t(self) -> float:
+        """[s] plant time (0 after settling)."""
+        return float(self.data.time)
+
+    def theta(self, node: int) -> float:
+        """[rad] wheel angle relative to its mount (hub encoder)."""
+        return float(self.data.qpos[self._wheels[self._node_wheel[node]].qadr])
+
+    def omega(self, node: int) -> float:
+        """[rad/s] wheel rate relative to its mount."""
+        return float(self.data.qvel[self._wheels[self._node_wheel[node]].dof])
+
+    def step(self, torques: Mapping[int, float]) -> None:
+        """Advance one ``dt`` with wheel torques [Nm] per drive node (missing nodes: 0)."""
+        acc = [0.0, 0.0, 0.0]
+        nw = self._node_wheel
+        for node, tau in torques.items():
+            acc[nw[node]] += tau
+        s = float(self.sides)
+        self._step_planar([acc[0] / s, acc[1] / s, acc[2] / s])
+
+    def body(self) -> tuple[float, float, float]:
+        """(x [m], z [m], pitch [rad], nose up positive) of the chassis at the rear axle."""
+        c = self.data.xpos[self._chassis]
+        return (float(c[0]), float(c[2]), -float(self.data.qpos[self._p_q]))
+
+    def linkage_angle(self) -> float:
+        """[rad] rocker a relative to its start angle, in the x-z plane (counter-clockwise +)."""
+        return -float(self.data.qpos[self._ra_q])
+
+    def truth(self, node: int) -> RobotWheelTruth:
+        """Plant truth of the wheel driven by ``node``."""
+        w = self._wheels[self._node_wheel[node]]
+        d = self.data
+        fp = self.friction
+        c = d.xpos[w.body]
+        return RobotWheelTruth(
+            slip_velocity=w.main_v, traction=w.t_sum, normal_force=w.n_sum,
+            mu_s_n=fp.mu_s * w.n_sum, mu_k_n=fp.mu_k * w.n_sum,
+            slip_distance=w.slip, slip_distance_sliding=w.slip_sliding,
+            contact_work=w.contact_work, work_in=w.work_in, motor_energy=w.motor_energy,
+            x=float(c[0]), arc=w.arc_r * float(d.qpos[w.qadr]), z=float(c[2]),
+            in_contact=w.in_contact,
+        )
+
+    # ------------------------------------------------------------------ extras
+
+    def wheel_positions(self) -> list[tuple[float, float]]:
+        """Axle (x, z) [m] of w1, w2, w3."""
+        return [(float(self.data.xpos[w.body][0]), float(self.data.xpos[w.body][2]))
+                for w in self._wheels]

@@ -20,7 +20,8 @@ from stickslip_fw.core.pid import PIDVelocityController
 from ..friction import FrictionParams
 from .geometry import GeometryError, RobotGeometry, Stairs
 
-__all__ = ["ClimbResult", "fourbar", "quick_climb", "search"]
+__all__ = ["ClimbResult", "Incompatibility", "finish_x", "fourbar", "kinematic_incompatibility",
+           "quick_climb", "sample", "search"]
 
 
 def fourbar(
@@ -144,3 +145,89 @@ def search(s: Stairs, n: int, seed: int = 0, friction: FrictionParams | None = N
             continue
         out.append((p, res))
     return out
+
+
+def _feature_key(c: tuple[float, float, float, float, float]) -> tuple[str, float]:
+    """Which stair feature a contact is on: tread (by height), riser or nosing (by x)."""
+    _, nx, nz, px, pz = c
+    if nx == 0.0 and nz == 1.0:
+        return ("tread", round(pz, 6))
+    if nz == 0.0:
+        return ("riser", round(px, 6))
+    return ("nosing", round(px, 6))
+
+
+@dataclass
+class Incompatibility:
+    """Fig. 11: wheel angular accelerations from kinematic incompatibility alone."""
+
+    t: list[float]  # [s] controller ticks
+    x: list[float]  # [m] rear axle x
+    alpha: list[tuple[float, float, float]]  # [rad/s^2] eq. 15 filtered, w1, w2, w3
+    singular: list[bool]  # a wheel changed contact features within the guard window
+    max_alpha: float  # [rad/s^2] largest |alpha| of any wheel outside singular configurations
+    max_alpha_all: float  # [rad/s^2] including them
+    reached_top: bool
+
+
+def kinematic_incompatibility(
+    g: RobotGeometry, s: Stairs, v_ref: float = 0.06, sigma: float = 100.0,
+    period: float = 0.01, guard: float = 0.15, no_slip_mu: float = 2.0, max_time: float = 60.0,
+) -> Incompatibility:
+    """Drive the robot with every wheel's PID at ``v_ref`` [m/s] on a friction that cannot slip
+    (mu_s = mu_k = ``no_slip_mu``): no wheel slips, so each wheel turns as rolling on the
+    stairs dictates, and what its angular acceleration shows (through the controller's
+    filter, eq. 15, cut-off ``sigma`` [rad/s], ``period`` [s]) is kinematic incompatibility
+    alone (eq. 7).
+
+    Singular configurations (the paper ignores them): within ``guard`` [s] of a wheel's contact
+    set changing (a wheel touching a riser or a nosing, or leaving one).
+    """
+    from .robot import RobotPlant
+
+    # same stick slope as the default law (mu_s / v_s), so the implicit step stays as stiff
+    fr = FrictionParams(mu_s=no_slip_mu, mu_k=no_slip_mu * 0.999, v_s=0.006 * no_slip_mu / 0.7,
+                        v_k=0.02 * no_slip_mu / 0.7)
+    plant = RobotPlant(g, s, friction=fr, sides=1)
+    pp = PIDParams(radius=g.r, v_ref=v_ref, period=period)
+    pids = [PIDVelocityController(pp) for _ in range(3)]
+    steps = round(period / plant.dt)
+    fin = finish_x(g, s)
+    w_prev = [0.0, 0.0, 0.0]
+    a = [0.0, 0.0, 0.0]
+    ts: list[float] = []
+    xs: list[float] = []
+    al: list[tuple[float, float, float]] = []
+    changes: list[float] = []
+    feats_prev: list[tuple[int, ...]] = [(), (), ()]
+    tau_next = {1: 0.0, 2: 0.0, 3: 0.0}
+    top = False
+    while plant.t < max_time:
+        tau = tau_next
+        tau_next = {n: pids[n - 1].step(plant.omega(n)).torque for n in (1, 2, 3)}
+        for _ in range(steps):
+            plant.step(tau)
+        w = [plant.omega(n) for n in (1, 2, 3)]
+        for i in range(3):
+            a[i] = (a[i] + sigma * (w[i] - w_prev[i])) / (1.0 + sigma * period)
+        w_prev = w
+        ts.append(plant.t)
+        xs.append(plant.body()[0])
+        al.append((a[0], a[1], a[2]))
+        for i, (cx, cz) in enumerate(plant.wheel_positions()):
+            f = tuple(sorted(_feature_key(c) for c in plant.features.contact_tuples(cx, cz, g.r)))
+            if f != feats_prev[i]:
+                changes.append(plant.t)
+                feats_prev[i] = f
+        if xs[-1] >= fin:
+            top = True
+            break
+    sing = []
+    j = 0
+    for t in ts:
+        while j < len(changes) and changes[j] < t - guard:
+            j += 1
+        sing.append(j < len(changes) and abs(changes[j] - t) <= guard)
+    free = [max(abs(v) for v in row) for row, sg in zip(al, sing, strict=True) if not sg]
+    every = [max(abs(v) for v in row) for row in al]
+    return Incompatibility(ts, xs, al, sing, max(free, default=0.0), max(every, default=0.0), top)

@@ -1,9 +1,15 @@
 """The MJCF of the planar robot on the stairs, generated from the geometry (the model is data).
 
 Bodies: chassis (slide x, slide z, hinge pitch at the rear axle) carrying the rear wheel w3,
-rocker a (hinge with limit stops at pivot A) carrying the bogie (hinge at pin C) with the
-middle and front wheels, rocker b (hinge at pivot B) whose end D is tied to the bogie by a
-``connect`` equality: the four-bar's closed loop. Wheels are hinges with the reflected rotor
+rocker a (hinge at pivot A, with limit stops) carrying the bogie (hinge at pin C) with the
+middle and front wheels, and rocker b from pivot B on the chassis to pin D on the bogie as a
+stiff strut (a spatial tendon of rest length |BD|, 2e6 N/m, 3e3 N s/m; its 0.5 kg is lumped
+into the bogie): the four-bar's closed loop. Why not MuJoCo's ``connect`` equality: the
+constraint solver does not see the contact's implicit damping, and the mismatch injected
+energy (measured: +209 J in 3 s at rest with eq. 17's damping, instability at high loads);
+a passive strut is integrated with the rest (its damping implicitly) and stores its energy
+visibly. The stops are a penalty torque (2e3 Nm/rad, 20 Nm s/rad) on a joint actuator for
+the same reason. Wheels are hinges with the reflected rotor
 inertia J as armature and the module's damping B.
 
 MuJoCo's own collisions are used only for the chassis outline, the rockers and the bogie
@@ -21,10 +27,15 @@ from __future__ import annotations
 
 from .geometry import RobotGeometry, Stairs
 
-__all__ = ["SLOTS", "WHEELS", "build_mjcf", "build_rig_mjcf"]
+__all__ = ["SLOTS", "STOP_C", "STOP_K", "STRUT_C", "STRUT_K", "WHEELS", "build_mjcf",
+           "build_rig_mjcf"]
 
 WHEELS = ("w1", "w2", "w3")  # front, middle, rear (drive nodes 1, 2, 3 and 4, 5, 6)
 SLOTS = 2  # contacts per wheel handled at once (a concave corner gives two)
+STRUT_K = 2.0e6  # [N/m] axial stiffness of rocker b, the four-bar's strut
+STRUT_C = 3.0e3  # [N s/m] its damping (about critical for the bogie's mass)
+STOP_K = 2.0e3  # [Nm/rad] stiffness of rocker a's limit stops
+STOP_C = 20.0  # [Nm s/rad] their damping
 ROBOT_COLLIDE = 'contype="2" conaffinity="1"'
 STAIR_COLLIDE = 'contype="1" conaffinity="2"'
 
@@ -108,9 +119,8 @@ def build_mjcf(g: RobotGeometry, s: Stairs, dt: float = 1e-3) -> str:
     cx, cz = g.chassis_com
     bog_com = ((C[0] + D[0] + w["w1"][0] + w["w2"][0]) / 4 - C[0],
                (C[1] + D[1] + w["w1"][1] + w["w2"][1]) / 4 - C[1])
-    lo, hi = g.stops
     Ca = (C[0] - A[0], C[1] - A[1])
-    Db = (D[0] - B[0], D[1] - B[1])
+    Dc = (D[0] - C[0], D[1] - C[1])
     return f"""<mujoco model="stickslip-robot">
 <compiler angle="radian" autolimits="true"/>
 <option timestep="{dt:.9g}" integrator="implicitfast" gravity="0 0 -9.81">
@@ -126,34 +136,29 @@ def build_mjcf(g: RobotGeometry, s: Stairs, dt: float = 1e-3) -> str:
   {outline}
   {_wheel("w3", g.w3, g)}
   <body name="rocker_a" pos="{_f(A[0], 0, A[1])}">
-    <joint name="rocker_a" type="hinge" axis="0 1 0" range="{_f(-hi, -lo)}"/>
+    <joint name="rocker_a" type="hinge" axis="0 1 0"/>
     <inertial pos="{_f(Ca[0] / 2, 0, Ca[1] / 2)}" mass="{g.rocker_mass:.9g}" diaginertia="1e-3 1e-3 1e-3"/>
     {_capsule("rocker_a", (0.0, 0.0), Ca, rad)}
     <body name="bogie" pos="{_f(*Ca[:1], 0, Ca[1])}">
       <joint name="bogie" type="hinge" axis="0 1 0"/>
-      <inertial pos="{_f(bog_com[0], 0, bog_com[1])}" mass="{g.bogie_mass:.9g}" diaginertia="0.01 0.01 0.01"/>
-      {_capsule("bogie", (0.0, 0.0), (D[0] - C[0], D[1] - C[1]), rad)}
+      <inertial pos="{_f(bog_com[0], 0, bog_com[1])}" mass="{g.bogie_mass + g.rocker_mass:.9g}" diaginertia="0.01 0.01 0.01"/>
+      {_capsule("bogie", (0.0, 0.0), Dc, rad)}
+      <site name="pin_D" pos="{_f(Dc[0], 0, Dc[1])}" size="0.005"/>
       {_wheel("w2", (w["w2"][0] - C[0], w["w2"][1] - C[1]), g)}
       {_wheel("w1", (w["w1"][0] - C[0], w["w1"][1] - C[1]), g)}
     </body>
   </body>
-  <body name="rocker_b" pos="{_f(B[0], 0, B[1])}">
-    <joint name="rocker_b" type="hinge" axis="0 1 0"/>
-    <inertial pos="{_f(Db[0] / 2, 0, Db[1] / 2)}" mass="{g.rocker_mass:.9g}" diaginertia="1e-3 1e-3 1e-3"/>
-    {_capsule("rocker_b", (0.0, 0.0), Db, rad)}
-  </body>
+  <site name="pivot_B" pos="{_f(B[0], 0, B[1])}" size="0.005"/>
 </body>
 </worldbody>
-<contact>
-  <exclude body1="chassis" body2="rocker_a"/><exclude body1="chassis" body2="rocker_b"/>
-  <exclude body1="chassis" body2="bogie"/><exclude body1="rocker_a" body2="bogie"/>
-  <exclude body1="rocker_b" body2="bogie"/>
-</contact>
-<equality>
-  <connect name="fourbar" body1="rocker_b" body2="bogie" anchor="{_f(Db[0], 0, Db[1])}"/>
-</equality>
+<tendon>
+  <spatial name="rocker_b" stiffness="{STRUT_K:.9g}" damping="{STRUT_C:.9g}" springlength="{g.rocker_b:.9g}">
+    <site site="pivot_B"/><site site="pin_D"/>
+  </spatial>
+</tendon>
 <actuator>
 {_contact_actuators(WHEELS)}
+<general name="stops" joint="rocker_a" gaintype="fixed" gainprm="0" biastype="affine" biasprm="0 0 0"/>
 </actuator>
 </mujoco>
 """

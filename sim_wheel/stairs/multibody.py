@@ -31,12 +31,12 @@ class EnergyTerms:
 
     motor_work: float
     kinetic: float  # change
-    potential: float  # change
-    damping: float
+    potential: float  # change: gravity and the strut's spring (MuJoCo's potential energy)
+    damping: float  # wheel damping B and the strut's damping
     contact_tangential: float  # dissipated by friction
     contact_normal: float  # dissipated by eq. 17's damping (elastic storage excluded)
     constraint: float  # dissipated by joint stops, the four-bar closure, body contacts
-    elastic: float  # change of energy stored in the penetrations
+    elastic: float  # change of energy stored in the penetrations and the stops' springs
 
     @property
     def residual(self) -> float:
@@ -99,10 +99,9 @@ class MultibodyWheels:
         # flat views for scalar writes in the hot loop (fancy indexing costs ~5-10 us a call)
         self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
                       d.actuator_velocity, d.site_xpos.reshape(-1))
-        self._elastic = 0.0
+        self._stored0 = (0.0, 0.0, 0.0)
         self._e = dict(motor=0.0, damping=0.0, tang=0.0, normal=0.0, constraint=0.0)
         self._e0 = (0.0, 0.0)
-        self._elastic0 = 0.0
 
     def reset_accounts(self) -> None:
         """Zero every accumulator and the clock; energies are measured from here."""
@@ -114,20 +113,23 @@ class MultibodyWheels:
         d.time = 0.0
         mujoco.mj_forward(m, d)
         self._e0 = (float(d.energy[1]), float(d.energy[0]))
-        self._elastic0 = self._elastic
+        self._stored0 = self._stored()
 
     def energy(self) -> EnergyTerms:
         """Energy terms since :meth:`reset_accounts` [J] (state now)."""
         m, d = self.model, self.data
-        mujoco.mj_energyPos(m, d)
-        mujoco.mj_energyVel(m, d)
+        mujoco.mj_forward(m, d)  # everything at the current state (the next step redoes it)
+        pen, stop, strut = self._stored()
+        pen0, stop0, strut0 = self._stored0
         e = self._e
         return EnergyTerms(
             motor_work=e["motor"], kinetic=float(d.energy[1]) - self._e0[0],
-            potential=float(d.energy[0]) - self._e0[1], damping=e["damping"],
+            potential=float(d.energy[0]) - self._e0[1],
+            damping=e["damping"] - (strut - strut0),
             contact_tangential=e["tang"],
-            contact_normal=e["normal"] - (self._elastic - self._elastic0),
-            constraint=e["constraint"], elastic=self._elastic - self._elastic0,
+            contact_normal=e["normal"] - (pen - pen0),
+            constraint=e["constraint"] - (stop - stop0),
+            elastic=(pen - pen0) + (stop - stop0),
         )
 
     def _step_planar(self, taus: Sequence[float]) -> None:
@@ -142,11 +144,9 @@ class MultibodyWheels:
         r = self.r
         fp = self.friction
         k_c, n_exp, c_max, d_max = self._law
-        n1 = n_exp + 1.0
         contacts = self.features.contact_tuples
         bflat, cflat, gflat, vflat, sflat = self._flat
         recs = []
-        elastic = 0.0
         used: set[int] = set()
         for wi, w in enumerate(self._wheels):
             b = w.body
@@ -200,7 +200,6 @@ class MultibodyWheels:
                 sflat[o] = px
                 sflat[o + 1] = 0.0
                 sflat[o + 2] = pz
-                elastic += k_c * gn * g / n1
                 recs.append((wi, tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff))
         for a in self._used - used:
             bflat[a * 10 + 2] = 0.0
@@ -209,15 +208,20 @@ class MultibodyWheels:
         tau_list = [float(x) for x in taus]
         for wi, a in enumerate(self._motor_act):
             cflat[a] = tau_list[wi]
+        self._pre_step(qv)
         mujoco.mj_transmission(m, d)
         mujoco.mj_step2(m, d)
         # ---------------------------------------------------------- bookkeeping
-        mujoco.mj_comVel(m, d)  # velocities after the step on the step's geometry
+        # velocities after the step on the step's own geometry: what the implicit update used
+        # for every linear velocity term (contacts, passive damping)
+        mujoco.mj_fwdVelocity(m, d)
         cvel1 = d.cvel.tolist()
         qv1 = d.qvel.tolist()
-        B = self.B
         hdt = 0.5 * dt
-        motor = damping = 0.0
+        motor = 0.0
+        # passive forces (wheel damping B, the strut's spring and damping) at the end velocity
+        qp = d.qfrc_passive.tolist()
+        passive = hdt * sum(f * (a + b) for f, a, b in zip(qp, qv, qv1, strict=True))
         for wi, w in enumerate(self._wheels):
             tau = tau_list[wi]
             w0, w1 = qv[w.dof], qv1[w.dof]
@@ -225,7 +229,6 @@ class MultibodyWheels:
             w.work_in += pw
             w.motor_energy += abs(pw)
             motor += pw
-            damping += B * w1 * (w0 + w1) * hdt
             w.n_sum = 0.0
             w.t_sum = 0.0
             w.main_n = 0.0
@@ -266,8 +269,43 @@ class MultibodyWheels:
         qc = d.qfrc_constraint.tolist()
         e = self._e
         e["motor"] += motor
-        e["damping"] += damping
+        e["damping"] -= passive
+        e["constraint"] += self._post_step(qv, qv1, hdt)
         e["tang"] += tang
         e["normal"] += normal
         e["constraint"] -= hdt * sum(f * (a + b) for f, a, b in zip(qc, qv, qv1, strict=True))
-        self._elastic = elastic  # stored in the penetrations at the start of this step
+
+    # hooks for plants with extra penalty actuators
+    def _pre_step(self, qv: list[float]) -> None:
+        """Set extra actuators before the step (qv: velocities at the step's start)."""
+
+    def _post_step(self, qv: list[float], qv1: list[float], hdt: float) -> float:
+        """Energy [J] the extra actuators dissipated over the step."""
+        return 0.0
+
+    def _stop_energy(self) -> float:
+        """Energy [J] stored in extra penalty springs (state now)."""
+        return 0.0
+
+    def _penetration_energy(self) -> float:
+        """Energy [J] stored in the wheels' penetrations (state now, after mj_forward)."""
+        law, r = self.law, self.r
+        total = 0.0
+        for w in self._wheels:
+            c = self.data.xpos[w.body]
+            for con in self.features.contact_tuples(float(c[0]), float(c[2]), r):
+                total += law.elastic_energy(con[0])
+        return total
+
+    def _strut_energy(self) -> float:
+        """Energy [J] in tendon springs (part of MuJoCo's potential energy)."""
+        m, d = self.model, self.data
+        total = 0.0
+        for i in range(m.ntendon):
+            k = float(m.tendon_stiffness[i])
+            L0 = float(m.tendon_lengthspring[i][0])
+            total += 0.5 * k * (float(d.ten_length[i]) - L0) ** 2
+        return total
+
+    def _stored(self) -> tuple[float, float, float]:
+        return self._penetration_energy(), self._stop_energy(), self._strut_energy()

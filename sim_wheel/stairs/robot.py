@@ -31,7 +31,7 @@ import mujoco
 from ..friction import FrictionParams
 from .contact import ContactLaw, StairFeatures
 from .geometry import GeometryError, RobotGeometry, Stairs
-from .mjcf import WHEELS, build_mjcf
+from .mjcf import STOP_C, STOP_K, WHEELS, build_mjcf
 from .multibody import EnergyTerms, MultibodyWheels
 
 __all__ = ["EnergyTerms", "RobotPlant", "RobotWheelTruth"]
@@ -89,6 +89,11 @@ class RobotPlant(MultibodyWheels):
         self._p_dof = int(m.jnt_dofadr[m.joint("pitch").id])
         self._p_q = int(m.jnt_qposadr[m.joint("pitch").id])
         self._ra_q = int(m.jnt_qposadr[m.joint("rocker_a").id])
+        self._ra_dof = int(m.jnt_dofadr[m.joint("rocker_a").id])
+        self._stop_act = m.actuator("stops").id
+        lo, hi = geometry.stops
+        self._qlim = (-hi, -lo)  # MuJoCo's hinge sign is opposite to the x-z angle
+        self._stop = (0.0, 0.0, 0.0)  # (b0, b1, b2) in force this step
         self._settle(settle)
         self.reset_accounts()
 
@@ -114,6 +119,36 @@ class RobotPlant(MultibodyWheels):
         dofs = [w.dof for w in self._wheels]
         for _ in range(round(duration / self.dt)):
             self._step_planar([-5.0 * float(qv[k]) for k in dofs])
+
+    # ------------------------------------------------------------------ the stops
+
+    def _pre_step(self, qv: list[float]) -> None:
+        q = float(self.data.qpos[self._ra_q])
+        lo, hi = self._qlim
+        if q > hi:
+            b = (STOP_K * hi, -STOP_K, -STOP_C)
+        elif q < lo:
+            b = (STOP_K * lo, -STOP_K, -STOP_C)
+        else:
+            b = (0.0, 0.0, 0.0)
+        if b != self._stop:
+            self.model.actuator_biasprm[self._stop_act, :3] = b
+            self._stop = b
+        self._stop_q = q
+
+    def _post_step(self, qv: list[float], qv1: list[float], hdt: float) -> float:
+        b0, b1, b2 = self._stop
+        if b1 == 0.0:
+            return 0.0
+        i = self._ra_dof
+        f = b0 + b1 * self._stop_q + b2 * qv1[i]
+        return -f * (qv[i] + qv1[i]) * hdt
+
+    def _stop_energy(self) -> float:
+        q = float(self.data.qpos[self._ra_q])
+        lo, hi = self._qlim
+        over = q - hi if q > hi else (q - lo if q < lo else 0.0)
+        return 0.5 * STOP_K * over * over
 
     # ------------------------------------------------------------------ Plant protocol
 

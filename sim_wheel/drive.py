@@ -1,6 +1,7 @@
-"""Pure model of one Maxon drive on top of a :class:`~stickslip_sim.wheel.WheelPlant`.
+"""Pure model of one Maxon drive, and the bank that puts drives in front of one plant.
 
-What the controller sees of a drive, without any bus:
+A :class:`DriveModel` is what the controller sees of a drive, without any bus and without a
+plant (it never steps one; see :class:`DriveBank` and :mod:`stickslip_sim.plant`):
 
 * an incremental encoder: ``counts_per_rev`` counts per wheel revolution (500 pulses x4
   quadrature x 80:1 = 160 000), floor-quantised, int32 two's-complement wraparound, with an
@@ -8,15 +9,20 @@ What the controller sees of a drive, without any bus:
 * a free-running microsecond sample clock of ``time_bits`` (20) bits that wraps, with an
   optional initial offset;
 * synchronous command application (CANopen RPDO, transmission type 1): ``set_command``
-  only stores a pending command; ``on_sync(t)`` samples encoder, clock and status at ``t``
-  and *then* makes the pending command the applied one. A command sent after SYNC k-1 acts
-  on the plant from SYNC k on: one tick of delay, by construction;
+  only stores a pending command; ``on_sync(t, theta)`` samples encoder, clock and status and
+  *then* makes the pending command the applied one. A command sent after SYNC k-1 acts on the
+  plant from SYNC k on: one tick of delay, by construction;
 * a command watchdog in plant time: if no *valid* command reaches ``set_command`` for
   ``command_timeout`` seconds, the drive engages its ``timeout_action`` (default HOLD),
   drops any stale pending command and sets status bit 2; the next valid command clears it
   when it takes effect at the next SYNC. The watchdog runs from construction, so a drive
-  that never hears from a controller holds too;
+  that never hears from a controller holds too. It is checked at every plant step (and at
+  SYNC), so its resolution is one plant step ``dt``: it engages at the first step that starts
+  at or after the deadline;
 * a torque limit: commanded torque is clamped to +-``torque_limit`` (status bit 3).
+
+:meth:`DriveModel.torque` gives the torque [Nm] the drive applies during the next plant step
+from the wheel's angle and speed at its start.
 
 Modes (the DBC's ``mode`` values): 0 TORQUE, 1 HOLD (viscous brake down to
 ``hold_latch_speed``, then a PD position hold of the angle reached there; torque updated
@@ -32,17 +38,19 @@ limited at some time since the previous SYNC.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
-from .wheel import WheelPlant, WheelState
+from .plant import Plant
 
 __all__ = [
     "STATUS_ENABLED",
     "STATUS_FAULT",
     "STATUS_TIMEOUT",
     "STATUS_TORQUE_LIMITED",
+    "DriveBank",
     "DriveCommand",
     "DriveFeedback",
     "DriveMode",
@@ -94,7 +102,10 @@ class DriveCommand:
 
 @dataclass(frozen=True, slots=True)
 class DriveParams:
-    """Drive configuration. Hold gains are tuned for J in 0.005..0.2 kg m^2 at dt = 1 ms."""
+    """Drive configuration. Hold gains are tuned for J in 0.005..0.2 kg m^2 at a 1 ms plant step.
+
+    The plant step itself is the plant's (:attr:`stickslip_sim.plant.Plant.dt`).
+    """
 
     counts_per_rev: int = 160_000  # [counts/rev] 500 pulses x4 quadrature x 80:1
     time_bits: int = 20  # [bits] width of the sample timestamp
@@ -106,7 +117,6 @@ class DriveParams:
     hold_kp: float = 40.0  # [Nm/rad] position gain of the hold
     hold_kd: float = 2.0  # [Nm s/rad] velocity gain of brake and hold (< 2 J / dt: stable)
     hold_latch_speed: float = 0.5  # [rad/s] the hold latches the angle below this speed
-    dt: float = 1e-3  # [s] plant integration step
 
     def __post_init__(self) -> None:
         for name in ("counts_per_rev", "time_bits", "count_offset", "time_offset_us"):
@@ -125,7 +135,6 @@ class DriveParams:
             "hold_kp",
             "hold_kd",
             "hold_latch_speed",
-            "dt",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -148,42 +157,32 @@ _OFF = DriveCommand(0.0, False, DriveMode.FREEWHEEL)
 
 
 class DriveModel:
-    """One drive: encoder, clock, synchronous command, watchdog, hold, around a plant.
+    """One drive: encoder, clock, synchronous command, watchdog, hold; no plant inside.
 
-    Mutable (it is the emulator's node state); the plant itself stays pure. Plant time
-    is the drive's time base.
+    Mutable (it is the emulator's node state). Time is plant time [s], passed in by the owner
+    (:class:`DriveBank`); ``t0`` is the plant time at construction (the watchdog starts then).
     """
 
-    def __init__(
-        self,
-        plant: WheelPlant,
-        params: DriveParams | None = None,
-        state: WheelState | None = None,
-    ) -> None:
-        self.plant = plant
+    def __init__(self, params: DriveParams | None = None, t0: float = 0.0) -> None:
         self.params = params if params is not None else DriveParams()
-        self._state = state if state is not None else plant.initial_state()
+        self._t = float(t0)  # [s] latest plant time the drive was told
         self._pending: DriveCommand | None = None
         self._applied: DriveCommand = _OFF
-        self._last_valid_t = self._state.t  # watchdog runs from construction
+        self._last_valid_t = self._t  # watchdog runs from construction
         self._timed_out = False
         self._fault = False
         self._limited = False  # torque limited since the previous SYNC
         self._hold_anchor: float | None = None  # [rad] latched angle of the current hold
+        self._torque = 0.0  # [Nm] torque of the latest plant step
         self.rejected_commands = 0  # invalid commands seen (they do not feed the watchdog)
         self.syncs = 0
 
     # ------------------------------------------------------------------ inspection
 
     @property
-    def plant_state(self) -> WheelState:
-        """Plant truth (the latest :class:`WheelState`)."""
-        return self._state
-
-    @property
     def t(self) -> float:
-        """Plant time [s]."""
-        return self._state.t
+        """Latest plant time [s] the drive was told (SYNC, command or torque request)."""
+        return self._t
 
     @property
     def applied(self) -> DriveCommand:
@@ -205,16 +204,21 @@ class DriveModel:
         """True while a fault is latched (zero torque)."""
         return self._fault
 
-    def count(self) -> int:
-        """Encoder count [counts, int32] at the current plant angle."""
+    @property
+    def last_torque(self) -> float:
+        """Torque [Nm] the drive applied during the latest plant step (0 before any)."""
+        return self._torque
+
+    def count(self, theta: float) -> int:
+        """Encoder count [counts, int32] at wheel angle ``theta`` [rad]."""
         p = self.params
-        raw = math.floor(self._state.theta * p.counts_per_rev / (2.0 * math.pi))
+        raw = math.floor(theta * p.counts_per_rev / (2.0 * math.pi))
         return wrap_int32(p.count_offset + raw)
 
-    def sample_time_us(self) -> int:
-        """Drive clock [us] at the current plant time, wrapped to ``time_bits``."""
+    def sample_time_us(self, t: float) -> int:
+        """Drive clock [us] at plant time ``t`` [s], wrapped to ``time_bits``."""
         p = self.params
-        us = p.time_offset_us + round(self._state.t * 1e6)
+        us = p.time_offset_us + round(t * 1e6)
         return us & ((1 << p.time_bits) - 1)
 
     def status(self) -> int:
@@ -235,12 +239,25 @@ class DriveModel:
 
     # ------------------------------------------------------------------ inputs
 
-    def set_command(self, torque: float, enable: bool, mode: int) -> bool:
-        """Store a pending command (applied at the next SYNC); feed the watchdog.
+    def _now(self, t: float | None) -> float:
+        if t is None:
+            return self._t
+        if not math.isfinite(t):
+            raise ValueError(f"t: must be finite, got {t!r}")
+        if t < self._t - _EPS_T:
+            raise ValueError(f"t: {t!r} is before the drive's time {self._t!r}")
+        self._t = max(self._t, float(t))
+        return self._t
 
-        ``torque`` [Nm] at the wheel. Returns False, and changes nothing but
-        ``rejected_commands``, for an invalid command (non-finite torque, unknown mode,
-        non-boolean enable): those do not feed the watchdog.
+    def set_command(
+        self, torque: float, enable: bool, mode: int, t: float | None = None
+    ) -> bool:
+        """Store a pending command (applied at the next SYNC); feed the watchdog at ``t`` [s].
+
+        ``torque`` [Nm] at the wheel; ``t`` plant time of receipt (default: the latest time the
+        drive was told). Returns False, and changes nothing but ``rejected_commands``, for an
+        invalid command (non-finite torque, unknown mode, non-boolean enable): those do not
+        feed the watchdog.
         """
         if (
             isinstance(torque, bool)
@@ -252,8 +269,9 @@ class DriveModel:
         ):
             self.rejected_commands += 1
             return False
+        now = self._now(t)
         self._pending = DriveCommand(float(torque), bool(enable), DriveMode(mode))
-        self._last_valid_t = self._state.t
+        self._last_valid_t = now
         return True
 
     def inject_fault(self) -> None:
@@ -264,22 +282,13 @@ class DriveModel:
         """Clear a latched fault."""
         self._fault = False
 
-    def on_sync(self, t: float | None = None) -> DriveFeedback:
-        """SYNC at plant time ``t`` [s] (default: now): sample, then apply the pending command.
+    def on_sync(self, t: float, theta: float) -> DriveFeedback:
+        """SYNC at plant time ``t`` [s], wheel at ``theta`` [rad]: sample, then apply pending.
 
-        If ``t`` is ahead of the plant, the plant is advanced to ``t`` first with the
-        command in force; ``t`` behind the plant is an error.
+        ``t`` before the latest time the drive was told is an error.
         """
-        if t is not None:
-            if not math.isfinite(t):
-                raise ValueError(f"t: must be finite, got {t!r}")
-            ahead = t - self._state.t
-            if ahead < -_EPS_T:
-                raise ValueError(f"t: {t!r} is before the plant time {self._state.t!r}")
-            if ahead > _EPS_T:
-                self.advance(ahead)
-        self._check_watchdog()
-        fb = DriveFeedback(self.count(), self.sample_time_us(), self.status())
+        self._check_watchdog(self._now(t))
+        fb = DriveFeedback(self.count(theta), self.sample_time_us(self._t), self.status())
         self._limited = False
         self.syncs += 1
         if self._pending is not None:
@@ -288,31 +297,53 @@ class DriveModel:
             self._timed_out = False
         return fb
 
-    # ------------------------------------------------------------------ plant
+    # ------------------------------------------------------------------ output
 
-    def advance(self, duration: float) -> WheelState:
-        """Run the plant for ``duration`` [s] under the drive's current behaviour."""
-        if not duration >= 0.0 or not math.isfinite(duration):
-            raise ValueError(f"duration: must be finite and >= 0, got {duration!r}")
-        end = self._state.t + duration
-        while end - self._state.t > _EPS_T:
-            self._check_watchdog()
-            chunk = end - self._state.t
-            if not self._timed_out:
-                to_deadline = self._last_valid_t + self.params.command_timeout - self._state.t
-                if to_deadline < chunk - _EPS_T:
-                    chunk = max(to_deadline, 0.0)
-            if chunk > _EPS_T:
-                self._run(chunk)
-            else:
-                self._check_watchdog(force=True)
-        return self._state
+    def torque(self, t: float, theta: float, omega: float) -> float:
+        """Torque [Nm] to apply during the plant step that starts at ``t`` [s].
 
-    def _check_watchdog(self, force: bool = False) -> None:
+        ``theta`` [rad], ``omega`` [rad/s]: the wheel at the start of that step. Checks the
+        watchdog at ``t`` first. TORQUE: the command clamped to +-``torque_limit``; HOLD (also
+        disabled, and the HOLD timeout action): brake, then PD hold of the angle latched
+        below ``hold_latch_speed``, saturated; FREEWHEEL and fault: 0.
+        """
+        self._check_watchdog(self._now(t))
+        mode = self._behaviour()
+        lim = self.params.torque_limit
+        if mode is DriveMode.HOLD:
+            tau = self._hold(theta, omega)
+        else:
+            self._hold_anchor = None  # the next hold latches afresh
+            tau = self._applied.torque if mode is DriveMode.TORQUE else 0.0
+        if tau > lim:
+            tau = lim
+            self._limited = True
+        elif tau < -lim:
+            tau = -lim
+            self._limited = True
+        self._torque = tau
+        return tau
+
+    def _hold(self, theta: float, omega: float) -> float:
+        """Brake, then hold (unsaturated torque [Nm]).
+
+        Until the wheel is slower than ``hold_latch_speed`` the drive is a viscous brake
+        (``-hold_kd * omega``); then it latches the angle and holds it with a PD
+        (``-hold_kp * (theta - latched) - hold_kd * omega``). So a hold engaged at speed
+        stops the wheel instead of driving it back to where the hold began.
+        """
+        p = self.params
+        anchor = self._hold_anchor
+        if anchor is None and -p.hold_latch_speed <= omega <= p.hold_latch_speed:
+            anchor = self._hold_anchor = theta
+        if anchor is None:
+            return -p.hold_kd * omega
+        return -p.hold_kp * (theta - anchor) - p.hold_kd * omega
+
+    def _check_watchdog(self, now: float) -> None:
         if self._timed_out:
             return
-        elapsed = self._state.t - self._last_valid_t
-        if force or elapsed >= self.params.command_timeout - _EPS_T:
+        if now - self._last_valid_t >= self.params.command_timeout - _EPS_T:
             self._timed_out = True
             self._pending = None  # stale: it arrived before the timeout
 
@@ -326,55 +357,68 @@ class DriveModel:
             return DriveMode.HOLD  # power stage off, holding brake on
         return self._applied.mode
 
-    def _run(self, duration: float) -> None:
-        p = self.params
-        mode = self._behaviour()
-        if mode is DriveMode.HOLD:
-            self._run_hold(duration)
-            return
-        self._hold_anchor = None  # the next hold latches afresh
-        if mode is DriveMode.TORQUE:
-            tau = self._applied.torque
-            lim = p.torque_limit
-            if tau > lim:
-                tau = lim
-                self._limited = True
-            elif tau < -lim:
-                tau = -lim
-                self._limited = True
-        else:
-            tau = 0.0
-        self._state = self.plant.advance(self._state, tau, duration, p.dt)
 
-    def _run_hold(self, duration: float) -> None:
-        """Brake, then hold: torque updated every plant step, saturated at the limit.
+class DriveBank:
+    """One :class:`~stickslip_sim.plant.Plant` behind a set of drives; no bus, no clock.
 
-        Until the wheel is slower than ``hold_latch_speed`` the drive is a viscous brake
-        (``-hold_kd * omega``); then it latches the angle and holds it with a PD
-        (``-hold_kp * (theta - latched) - hold_kd * omega``). So a hold engaged at speed
-        stops the wheel instead of driving it back to where the hold began.
-        """
-        p = self.params
+    Per plant step every drive gives its torque from its wheel's ``theta``/``omega`` at the
+    start of the step, then the plant steps once with all of them. Plant wheels without a
+    drive get 0 Nm. Time is the plant's.
+    """
+
+    def __init__(self, plant: Plant, drives: Mapping[int, DriveModel]) -> None:
+        for n in drives:
+            if n not in plant.nodes:
+                raise ValueError(f"drives: node {n} has no wheel in the plant "
+                                 f"(plant nodes: {plant.nodes})")
+        self.plant = plant
+        self.drives = dict(drives)
+        self.steps = 0  # plant steps done through this bank
+
+    @property
+    def t(self) -> float:
+        """Plant time [s]."""
+        return self.plant.t
+
+    def step(self, n: int = 1) -> None:
+        """``n`` plant steps, each with every drive's torque from the wheel at its start."""
         plant = self.plant
-        anchor = self._hold_anchor
-        lim = p.torque_limit
-        kp = p.hold_kp
-        kd = p.hold_kd
-        latch = p.hold_latch_speed
-        n = max(1, math.ceil(duration / p.dt - 1e-9))
-        h = duration / n
-        st = self._state
+        items = tuple(self.drives.items())
         for _ in range(n):
-            w = st.omega
-            if anchor is None and -latch <= w <= latch:
-                anchor = st.theta
-            tau = -kd * w if anchor is None else -kp * (st.theta - anchor) - kd * w
-            if tau > lim:
-                tau = lim
-                self._limited = True
-            elif tau < -lim:
-                tau = -lim
-                self._limited = True
-            st = plant.step(st, tau, h)
-        self._state = st
-        self._hold_anchor = anchor
+            t = plant.t
+            plant.step({k: d.torque(t, plant.theta(k), plant.omega(k)) for k, d in items})
+        self.steps += n
+
+    def advance_to(self, t: float) -> None:
+        """Step until the plant is at the step boundary nearest ``t`` [s] (never backwards)."""
+        if not math.isfinite(t):
+            raise ValueError(f"t: must be finite, got {t!r}")
+        plant = self.plant
+        k = round((t - plant.t) / plant.dt)
+        if k > 0:
+            self.step(k)
+
+    def advance(self, duration: float) -> None:
+        """Step for ``duration`` [s], rounded to whole plant steps."""
+        if not duration >= 0.0 or not math.isfinite(duration):
+            raise ValueError(f"duration: must be finite and >= 0, got {duration!r}")
+        self.step(round(duration / self.plant.dt))
+
+    def sync(self, t: float | None = None) -> dict[int, DriveFeedback]:
+        """SYNC: bring the plant to ``t`` [s] (default: now), sample every drive, apply pending.
+
+        ``t`` more than half a step before the plant time is an error.
+        """
+        plant = self.plant
+        if t is not None:
+            if not math.isfinite(t):
+                raise ValueError(f"t: must be finite, got {t!r}")
+            if t < plant.t - 0.5 * plant.dt:
+                raise ValueError(f"t: {t!r} is before the plant time {plant.t!r}")
+            self.advance_to(t)
+        now = plant.t
+        return {k: d.on_sync(now, plant.theta(k)) for k, d in self.drives.items()}
+
+    def command(self, node: int, torque: float, enable: bool, mode: int) -> bool:
+        """Pending command for drive ``node``, received now (plant time); False if invalid."""
+        return self.drives[node].set_command(torque, enable, mode, self.plant.t)

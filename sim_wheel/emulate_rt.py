@@ -1,16 +1,17 @@
-"""The drive emulator as a real-time process: six DriveModels on a CAN bus, wall clock.
+"""The drive emulator as a real-time process: six DriveModels and one plant on a CAN bus.
 
 What ``stickslip emulate`` runs. One :class:`~stickslip_sim.drive.DriveModel` per drive node,
-each around its own single-wheel plant built from ``[emulator]``, behind a
+all in front of one plant (:func:`~stickslip_sim.config.build_plant` of ``[emulator] plant``:
+independent single wheels, or the robot), behind a
 :class:`~stickslip_sim.emulator.DriveEmulatorNode` (the same node the lockstep runner uses).
 
 Timing: plant time starts at the first SYNC (as in lockstep, where t = 0 is the first tick;
-until then the drives are PRE_OPERATIONAL in their heartbeats and their plants rest). From
-then on the plants step in ``plant_dt`` (1 ms) steps of simulated time locked to the wall
+until then the drives are PRE_OPERATIONAL in their heartbeats and the plant rests). From
+then on the plant steps in ``plant_dt`` (1 ms) steps of simulated time locked to the wall
 clock: plant time 0 is placed half a step before the first SYNC's arrival, and once, after
 the first few SYNCs, the step grid is re-centred on their median arrival, so that SYNC jitter
 under 0.5 ms does not move a sample to another step. The process wakes at every step
-boundary (or when a frame arrives), advances every plant by the whole steps elapsed, and then
+boundary (or when a frame arrives), advances the plant by the whole steps elapsed, and then
 
 * answers a SYNC at once: the drives sample at the plant time of that moment (so the sample
   is at SYNC time, to within one plant step) and apply their pending command (one-tick
@@ -35,16 +36,15 @@ from typing import Any
 
 import can
 
-from stickslip_fw.shell.config import NODES, EmulatorConfig, RobotConfig
+from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.scheduler import LoopStats
-
-from .drive import DriveMode, DriveModel, DriveParams
-from .emulator import DriveEmulatorNode
-from .friction import FrictionParams
-from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
 from stickslip_fw.shell.stop import Stoppable
+
+from .config import EmulatorConfig, build_drives, build_plant, emulator_config_of
+from .emulator import DriveEmulatorNode
+from .plant import Plant
 
 __all__ = ["HB_PRE_OPERATIONAL", "RealtimeEmulator", "build_drives", "build_plant"]
 
@@ -54,30 +54,11 @@ HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first 
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
 
 
-def build_plant(e: EmulatorConfig) -> WheelPlant:
-    """The single-wheel plant of ``[emulator]`` (Sect. 4.1 defaults)."""
-    body = (BlockedWheel() if e.body == "blocked"
-            else QuarterVehicle(mass=e.mass, f_load=e.f_load, c_load=e.c_load))
-    return WheelPlant(WheelParams(J=e.J, B=e.B, r=e.r),
-                      FrictionParams(mu_s=e.mu_s, mu_k=e.mu_k, v_s=e.v_s, v_k=e.v_k),
-                      NormalForce(N0=e.N0, amplitude=e.N_amplitude, f=e.N_freq), body)
-
-
-def build_drives(e: EmulatorConfig, nodes: Iterable[int] = NODES) -> dict[int, DriveModel]:
-    """One DriveModel, with its own plant, per node id."""
-    params = DriveParams(
-        command_timeout=e.command_timeout,
-        timeout_action=DriveMode.HOLD if e.timeout_action == "hold" else DriveMode.FREEWHEEL,
-        dt=e.plant_dt,
-    )
-    return {n: DriveModel(build_plant(e), params) for n in nodes}
-
-
 class RealtimeEmulator(Stoppable):
     """Play the drives on ``bus`` against the wall clock.
 
     Args:
-        cfg: the robot configuration (``[emulator]`` is used).
+        cfg: the robot configuration (``[emulator]`` is used, validated here).
         bus: an open python-can bus (owned by the caller).
         clock: monotonic clock, integer nanoseconds.
         nodes: drive node ids to play (default 1..6).
@@ -85,6 +66,11 @@ class RealtimeEmulator(Stoppable):
         silence: fault injection: ``(node, t_from, t_to)`` windows [s since start] in which
             that drive's feedback frames are not sent (the drive still samples and applies
             commands at SYNC, as if its answers were lost on the bus).
+        emulator: the emulator configuration to use instead of ``cfg``'s ``[emulator]``.
+        plant: the plant to play (default: built from the emulator configuration); it needs
+            a wheel for every played node.
+
+    The plant is ``self.plant``; ``self.drives`` the DriveModels.
     """
 
     def __init__(
@@ -96,13 +82,17 @@ class RealtimeEmulator(Stoppable):
         nodes: Iterable[int] | None = None,
         adapter: CanAdapter | None = None,
         silence: Iterable[tuple[int, float, float]] = (),
+        emulator: EmulatorConfig | None = None,
+        plant: Plant | None = None,
     ) -> None:
         self.cfg = cfg
         self.bus = bus
         self.clock = clock
-        e = cfg.emulator
-        self.drives = build_drives(e, NODES if nodes is None else nodes)
-        self.node = DriveEmulatorNode(self.drives, adapter, e.heartbeat_period)
+        e = self.emulator = emulator if emulator is not None else emulator_config_of(cfg)
+        played = tuple(NODES if nodes is None else nodes)
+        self.plant = plant if plant is not None else build_plant(e, played)
+        self.drives = build_drives(e, played)
+        self.node = DriveEmulatorNode(self.plant, self.drives, adapter, e.heartbeat_period)
         self.adapter = self.node.adapter
         self._sync_id = self.adapter.sync.frame_id
         windows = list(silence)
@@ -113,8 +103,8 @@ class RealtimeEmulator(Stoppable):
         self.silence = [(self.adapter.feedback[n].frame_id, round(a * 1e9), round(b * 1e9))
                         for n, a, b in windows]
         self.silenced = 0  # feedback frames not sent (fault injection)
-        self.dt = e.plant_dt
-        self._dt_ns = round(e.plant_dt * 1e9)
+        self.dt = self.plant.dt
+        self._dt_ns = round(self.dt * 1e9)
         self.steps = 0  # plant steps done; plant time = steps * dt
         self.catch_ups = 0  # wake-ups that had to advance more than one step
         self.max_steps_behind = 0
@@ -128,12 +118,10 @@ class RealtimeEmulator(Stoppable):
         self._rlog = RateLimitedLog(log, 1000)
         self._t0 = 0
 
-
-
     @property
     def plant_time(self) -> float:
-        """Simulated time of the plants [s]."""
-        return self.steps * self.dt
+        """Simulated time of the plant [s]."""
+        return self.plant.t
 
     def _send(self, msg: can.Message) -> None:
         try:
@@ -148,7 +136,7 @@ class RealtimeEmulator(Stoppable):
         return any(f == frame_id and a <= since_ns < b for f, a, b in self.silence)
 
     def _advance_to(self, now_ns: int) -> None:
-        """Step every plant by the whole ``dt`` steps elapsed up to ``now_ns`` (since start)."""
+        """Step the plant by the whole ``dt`` steps elapsed up to ``now_ns`` (since start)."""
         k = now_ns // self._dt_ns - self.steps
         if k <= 0:
             return
@@ -156,7 +144,7 @@ class RealtimeEmulator(Stoppable):
             self.catch_ups += 1
             if k > self.max_steps_behind:
                 self.max_steps_behind = k
-        self.node.advance(k * self.dt)
+        self.node.step(k)
         self.steps += k
 
     def run(self, duration: float | None = None,
@@ -184,7 +172,7 @@ class RealtimeEmulator(Stoppable):
         dt_ns = self._dt_ns
         sync_id = self._sync_id
         stats = self.answer_stats
-        hb_ns = round(self.cfg.emulator.heartbeat_period * 1e9)
+        hb_ns = round(self.emulator.heartbeat_period * 1e9)
         t0 = self._t0 = clock()  # wall start: --duration and --silence count from here
         end = None if duration is None else round(duration * 1e9)
         p0: int | None = None  # clock reading at plant time 0 (set by the first SYNC)
@@ -230,7 +218,7 @@ class RealtimeEmulator(Stoppable):
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.
                 p0 = t_rx - dt_ns // 2
             if p0 is not None:
-                # Bring the plants to the arrival time: a SYNC samples them then, and a
+                # Bring the plant to the arrival time: a SYNC samples them then, and a
                 # command feeds the watchdog at that plant time.
                 self._advance_to(t_rx - p0)
             if is_sync:
@@ -261,16 +249,18 @@ class RealtimeEmulator(Stoppable):
     def summary(self) -> dict[str, Any]:
         """Counters and the final drive states (JSON-serialisable)."""
         n = self.node
+        p = self.plant
         wall = (self.clock() - self._t0) * 1e-9 if self._t0 else 0.0
         drives = {}
         for k, d in self.drives.items():
-            s = d.plant_state
+            s = p.truth(k)
             drives[str(k)] = {
-                "omega": s.omega, "theta": s.theta, "slip_distance": s.slip_distance,
-                "contact_work": s.contact_loss, "work_in": s.work_in, "distance": s.x,
+                "omega": p.omega(k), "theta": p.theta(k), "slip_distance": s.slip_distance,
+                "contact_work": s.contact_work, "work_in": s.work_in, "distance": s.x,
                 "timed_out": d.timed_out, "status": d.status(),
                 "rejected_commands": d.rejected_commands,
             }
+        body = p.body()
         return {
             "stop_reason": self.stop_reason,
             "wall_s": round(wall, 6),
@@ -289,5 +279,7 @@ class RealtimeEmulator(Stoppable):
             "answer_us": self.answer_stats.lateness_us(),
             "sample_lag_us": self.answer_stats.compute_us(),
             "drives": drives,
+            **({"body": dict(zip(("x", "z", "pitch"), body, strict=True))}
+               if body is not None else {}),
             "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
         }

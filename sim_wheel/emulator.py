@@ -1,5 +1,8 @@
-"""The drive emulator node: puts one DriveModel per node id on the bus.
+"""The drive emulator node: puts a plant and one DriveModel per node id on the bus.
 
+It owns one :class:`~stickslip_sim.plant.Plant` behind all its drives (a
+:class:`~stickslip_sim.drive.DriveBank`): per plant step every drive gives its torque from its
+wheel's angle and speed, then the plant steps once with all of them.
 It plays the six Maxon drives of the DBC: answers each SYNC with one
 DRIVE_FEEDBACK frame per drive (the encoder sampled at SYNC, the drive's own
 timestamp, status, the SYNC counter echoed), takes DRIVE_COMMAND frames as the
@@ -20,7 +23,8 @@ import can
 from stickslip_fw.shell.codec import CodecError
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 
-from .drive import DriveModel
+from .drive import DriveBank, DriveModel
+from .plant import Plant
 
 log = logging.getLogger(__name__)
 
@@ -30,10 +34,11 @@ STATUS_TIMEOUT = 4
 
 
 class DriveEmulatorNode:
-    """Drive side of the SYNC protocol for a set of DriveModels."""
+    """Drive side of the SYNC protocol for a set of DriveModels in front of one plant."""
 
     def __init__(
         self,
+        plant: Plant,
         drives: Mapping[int, DriveModel],
         adapter: CanAdapter | None = None,
         heartbeat_period: float = 0.1,
@@ -42,7 +47,9 @@ class DriveEmulatorNode:
         for n in drives:
             if n not in self.adapter.feedback:
                 raise ValueError(f"drives: node {n} has no frames in the DBC")
-        self.drives = dict(drives)
+        self.bank = DriveBank(plant, drives)
+        self.plant = plant
+        self.drives = self.bank.drives
         self.heartbeat_period = heartbeat_period
         self._next_hb = 0.0
         self.syncs = 0
@@ -77,21 +84,21 @@ class DriveEmulatorNode:
             self.dropped += 1
             log.debug("drive %d: dropped command: %s", node, exc)
             return []
-        if not math.isfinite(torque) or not self.drives[node].set_command(
-            torque, bool(enable), mode
-        ):
+        if not math.isfinite(torque) or not self.bank.command(node, torque, bool(enable), mode):
             self.dropped += 1
             return []
         self.commands += 1
         return []
 
     def on_sync(self, counter: int, t: float) -> list[can.Message]:
-        """Sample every drive at SYNC (applying its pending command); feedback frames."""
+        """Sample every drive at SYNC (applying its pending command); feedback frames.
+
+        The plant is first brought to the step boundary nearest ``t`` [s].
+        """
         self.syncs += 1
         out = []
         fb = self.adapter.feedback
-        for n, d in self.drives.items():
-            count, ts, status = d.on_sync(t)
+        for n, (count, ts, status) in self.bank.sync(t).items():
             fc = fb[n]
             out.append(can.Message(
                 timestamp=t, arbitration_id=fc.frame_id, is_extended_id=False, check=False,
@@ -112,7 +119,14 @@ class DriveEmulatorNode:
         self.frames_sent += len(out)
         return out
 
+    def step(self, n: int = 1) -> None:
+        """``n`` plant steps: per step every drive's torque, then one ``plant.step``."""
+        self.bank.step(n)
+
     def advance(self, duration: float) -> None:
-        """Step every drive's plant by ``duration`` [s] with its applied command."""
-        for d in self.drives.values():
-            d.advance(duration)
+        """Step the plant for ``duration`` [s] (whole plant steps) under the drives."""
+        self.bank.advance(duration)
+
+    def advance_to(self, t: float) -> None:
+        """Step the plant to the step boundary nearest ``t`` [s]."""
+        self.bank.advance_to(t)

@@ -9,30 +9,36 @@ python-can bus (:mod:`stickslip_sim.lockstep_bus`):
    during the previous tick: one-tick synchronous delay) and answers feedback;
 3. the controller decodes the feedback, steps its controllers, sends torque
    commands, telemetry and status;
-4. the emulator takes the commands as pending; the plants advance one period.
+4. the emulator takes the commands as pending; the plant advances one period
+   (period / dt plant steps; per step every drive gives its torque, then the one
+   plant steps all wheels together).
 
 The trace row of tick k pairs the controller's view with the plant truth at
-the SYNC sample t_k.
+the SYNC sample t_k (``plant.truth(node)``), plus the body pose
+(``body_x, body_z, body_pitch``) when the plant has a body. A run ends after a
+duration or on a condition (``run(until=...)``, e.g. a finish line).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.shell.frames import CanAdapter
 from stickslip_fw.shell.node import ControllerNode, WheelSetup
-from stickslip_fw.shell.trace import SIM_COLUMNS
+from stickslip_fw.shell.trace import BODY_COLUMNS, SIM_COLUMNS
 
 from .drive import DriveModel, DriveParams
 from .emulator import DriveEmulatorNode
 from .friction import FrictionParams
 from .lockstep_bus import LockstepChannel
+from .plant import PLANT_DT, IndependentWheels, Plant
 from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
 
 BodyKind = Literal["blocked", "vehicle"]
+DEFAULT_MAX_DURATION = 600.0  # [s] longest run when it ends on a condition (``until``)
 
 
 class SimClock:
@@ -48,20 +54,25 @@ class SimClock:
 
 @dataclass(frozen=True)
 class WheelScenario:
-    """The single-wheel plant of Sect. 4.1 and how long to run it."""
+    """The single-wheel plant of Sect. 4.1 and how long to run it (sim-side defaults)."""
 
     wheel: WheelParams = field(default_factory=WheelParams)
     friction: FrictionParams = field(default_factory=FrictionParams)
     normal: NormalForce = field(default_factory=NormalForce)
     body: BodyKind = "blocked"  # "blocked": eq. 1 alone (slip speed = r w); "vehicle": quarter car
-    vehicle: QuarterVehicle = field(default_factory=lambda: QuarterVehicle(f_load=20.0, c_load=400.0))
+    vehicle: QuarterVehicle = field(default_factory=QuarterVehicle)
     duration: float = 20.0  # [s]
     period: float = 0.01  # [s] controller tick
-    plant_dt: float = 0.001  # [s] dynamics step (Table 2)
+    plant_dt: float = PLANT_DT  # [s] dynamics step (Table 2)
 
     def plant(self) -> WheelPlant:
+        """The single-wheel model."""
         body = BlockedWheel() if self.body == "blocked" else self.vehicle
         return WheelPlant(self.wheel, self.friction, self.normal, body)
+
+    def wheels(self, nodes: Sequence[int]) -> IndependentWheels:
+        """The plant behind the drives ``nodes``: one independent wheel each."""
+        return IndependentWheels(self.plant(), nodes, self.plant_dt)
 
 
 @dataclass
@@ -90,31 +101,44 @@ class LockstepResult:
     ticks: int
     frames: int
     dropped: int
+    stop_reason: str = "duration"  # "duration" or "until" (the stop condition held)
 
 
 class LockstepRunner:
-    """Run a ControllerNode against DriveModels in lockstep."""
+    """Run a ControllerNode against drives in front of one :class:`Plant`, in lockstep.
+
+    ``drives``: the DriveModels per node, or the DriveParams to build one per setup node
+    (default ``DriveParams()``). Every drive node needs a wheel in ``plant``. The plant is
+    ``self.plant`` (read it during or after a run); the drive side is ``self.emu``.
+    """
 
     def __init__(
         self,
         setups: Sequence[WheelSetup],
-        drives: dict[int, DriveModel],
+        plant: Plant,
+        drives: Mapping[int, DriveModel] | DriveParams | None = None,
         period: float = 0.01,
         adapter: CanAdapter | None = None,
     ) -> None:
+        if drives is None or isinstance(drives, DriveParams):
+            params = drives if drives is not None else DriveParams()
+            drives = {s.node: DriveModel(params, plant.t) for s in setups}
         self.adapter = adapter if adapter is not None else CanAdapter()
         self.clock = SimClock(period)
         self.channel = LockstepChannel(self.clock)
         self.ctrl_bus = self.channel.bus()
         self.drive_bus = self.channel.bus()
         self.node = ControllerNode(setups, self.adapter, period)
-        self.emu = DriveEmulatorNode(drives, self.adapter)
-        self.drives = drives
+        self.emu = DriveEmulatorNode(plant, drives, self.adapter)
+        self.plant = plant
+        self.drives = self.emu.drives
         self.period = period
+        self.has_body = plant.body() is not None
+        self.columns = SIM_COLUMNS + BODY_COLUMNS if self.has_body else SIM_COLUMNS
         self.rows: list[tuple[object, ...]] = []
-        self._band = dict.fromkeys(drives, 0)
-        self._sum_t = dict.fromkeys(drives, 0.0)
-        self._sum_mus = dict.fromkeys(drives, 0.0)
+        self._band = dict.fromkeys(self.drives, 0)
+        self._sum_t = dict.fromkeys(self.drives, 0.0)
+        self._sum_mus = dict.fromkeys(self.drives, 0.0)
 
     def tick(self) -> None:
         """One controller period."""
@@ -134,43 +158,65 @@ class LockstepRunner:
         for m in db.drain():
             emu.handle(m, t)
         rows = self.rows
+        plant = self.plant
+        body = plant.body() if self.has_body else None
         for rec in node.records():
-            s = self.drives[rec.node].plant_state
-            rows.append((t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
-                         s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n))
+            s = plant.truth(rec.node)
+            row = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
+                   s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n)
+            rows.append(row + body if body is not None else row)
             if s.mu_k_n <= s.traction <= s.mu_s_n:
                 self._band[rec.node] += 1
             self._sum_t[rec.node] += s.traction
             self._sum_mus[rec.node] += s.mu_s_n
-        emu.advance(self.period)
         self.clock.tick += 1
+        emu.advance_to(self.clock())
 
-    def run(self, duration: float, progress: Callable[[int, int], None] | None = None) -> LockstepResult:
-        """Run ``duration`` [s] of ticks; ``progress(done, total)`` every 100 ticks."""
+    def run(
+        self,
+        duration: float | None = None,
+        until: Callable[[LockstepRunner], bool] | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> LockstepResult:
+        """Run ticks until ``until(self)`` holds (checked after each tick) or ``duration`` [s].
+
+        With ``until`` the duration is the maximum (default ``DEFAULT_MAX_DURATION``);
+        without it ``duration`` is required. ``progress(done, total)`` every 100 ticks.
+        """
+        if duration is None:
+            if until is None:
+                raise ValueError("run: give a duration, an until condition, or both")
+            duration = DEFAULT_MAX_DURATION
+        if not duration >= 0.0:
+            raise ValueError(f"duration: must be >= 0 s, got {duration!r}")
         total = round(duration / self.period)
+        reason = "duration"
         for k in range(total):
             self.tick()
             if progress is not None and (k % 100 == 99 or k == total - 1):
                 progress(k + 1, total)
-        return self.result()
+            if until is not None and until(self):
+                reason = "until"
+                break
+        return self.result(reason)
 
-    def result(self) -> LockstepResult:
+    def result(self, stop_reason: str = "duration") -> LockstepResult:
         ticks = self.clock.tick
         metrics = {}
-        for n, d in self.drives.items():
-            s = d.plant_state
+        for n in self.drives:
+            s = self.plant.truth(n)
             band = self._band[n] * self.period
             dur = max(ticks * self.period, 1e-12)
             metrics[n] = WheelMetrics(
-                slip_distance=s.slip_distance, contact_work=s.contact_loss, work_in=s.work_in,
-                distance=s.x, wheel_arc=d.plant.params.r * s.theta, time_in_band=band,
+                slip_distance=s.slip_distance, contact_work=s.contact_work, work_in=s.work_in,
+                distance=s.x, wheel_arc=s.arc, time_in_band=band,
                 band_fraction=band / dur, mean_traction=self._sum_t[n] / max(ticks, 1),
                 mean_mu_s_n=self._sum_mus[n] / max(ticks, 1),
             )
         self.ctrl_bus.shutdown()
         self.drive_bus.shutdown()
-        return LockstepResult(self.rows, SIM_COLUMNS, metrics, ticks, self.channel.frames,
-                              self.node.dropped)
+        return LockstepResult(self.rows, self.columns, metrics, ticks, self.channel.frames,
+                              self.node.dropped, stop_reason)
 
 
 def run_wheel(
@@ -188,5 +234,5 @@ def run_wheel(
         traction if traction is not None else TractionParams(period=scn.period),
         pid if pid is not None else PIDParams(period=scn.period, radius=scn.wheel.r),
     )
-    drive = DriveModel(scn.plant(), DriveParams(dt=scn.plant_dt))
-    return LockstepRunner([setup], {node: drive}, scn.period).run(scn.duration, progress)
+    runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period)
+    return runner.run(scn.duration, progress=progress)

@@ -121,8 +121,8 @@ class QuarterVehicle:
     """
 
     mass: float = 5.5  # [kg] 33 kg robot / 6 wheels
-    f_load: float = 30.0  # [N] constant resisting force (positive opposes forward motion)
-    c_load: float = 0.0  # [N s/m] viscous resisting coefficient
+    f_load: float = 20.0  # [N] constant resisting force (positive opposes forward motion)
+    c_load: float = 400.0  # [N s/m] viscous resisting coefficient
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mass", _positive("mass", self.mass))

@@ -19,6 +19,7 @@ from stickslip_fw.shell.config import (
     save_tuning,
     wheel_setups,
 )
+from stickslip_sim.config import EMULATOR_KEYS, emulator_config_of
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "config" / "robot.toml"
 
@@ -39,10 +40,7 @@ def test_defaults() -> None:
     assert c.velocity == PIDParams(period=0.01) and c.velocity.v_ref == 0.06
     assert dict(c.wheels) == {1: "velocity", 2: "traction", 3: "traction", 4: "velocity",
                               5: "traction", 6: "traction"}
-    e = c.emulator
-    assert (e.plant, e.body, e.command_timeout) == ("wheel", "blocked", 0.05)
-    assert e.timeout_action == "hold"
-    assert (e.heartbeat_period, e.plant_dt, e.J, e.mu_s, e.mu_k) == (0.1, 0.001, 0.06, 0.7, 0.5)
+    assert dict(c.emulator) == {}  # the simulator's table, kept as read (tests/test_sim_config.py)
     rt = c.rt.rt_config()
     assert (rt.priority, rt.cpus, rt.mlockall, rt.gc_freeze) == (80, (1,), True, False)
 
@@ -55,14 +53,16 @@ def test_empty_file_is_the_defaults(tmp_path: Path) -> None:
 
 def test_example_config_loads_and_documents_the_defaults() -> None:
     c = load_config(EXAMPLE)
-    assert replace(c, source=None) == default_config()
+    assert replace(c, source=None, emulator={}) == default_config()
+    # the example's [emulator] values are the simulator's dataclass defaults
+    assert emulator_config_of(c) == emulator_config_of(default_config())
     text = EXAMPLE.read_text()
     # every key of every section appears in the example, with a comment
     from stickslip_fw.shell import config as m
 
     for section, keys in (("bus", m._BUS), ("loop", m._LOOP), ("rt", m._RT),
                           ("traction", m.TRACTION_KEYS), ("velocity", m.VELOCITY_KEYS),
-                          ("emulator", m._EMU)):
+                          ("emulator", EMULATOR_KEYS)):
         assert f"[{section}]" in text
         for k in keys:
             lines = [ln for ln in text.splitlines() if ln.split("=")[0].strip() == k]
@@ -106,7 +106,9 @@ timeout_action = "freewheel"
     assert c.wheels[1] == "traction" and c.wheels[4] == "velocity"
     assert c.rt.priority == 0 and c.rt.cpus == ()
     assert c.trace_path() == (tmp_path / "out" / "trace.csv").resolve()
-    assert c.emulator.body == "vehicle" and c.emulator.timeout_action == "freewheel"
+    assert dict(c.emulator) == {"body": "vehicle", "timeout_action": "freewheel"}
+    e = emulator_config_of(c)
+    assert e.body == "vehicle" and e.drive.timeout_action.name == "FREEWHEEL"
     s = wheel_setups(c)
     assert [w.safe_action for w in s] == ["zero"] * 6 and s[0].stale_limit == 0.02
 
@@ -158,12 +160,17 @@ BAD = [
     ("[emulator]\nv_k = 0.001\n", "[emulator] v_k: must be > v_s"),
     ("[emulator]\nN_amplitude = 150.0\n", "[emulator] N_amplitude: must be <= N0"),
     ("[emulator]\nJ = -0.1\n", "[emulator] J: must be > 0"),
-    ("[emulator]\nplant = \"robot\"\n", "[emulator] plant: must be one of 'wheel'"),
+    ("[emulator]\nplant = \"robot\"\n", "[emulator] plant: must be one of 'wheel', 'stairs'"),
     ("[emulator]\nbody = \"floating\"\n", "[emulator] body: must be one of 'blocked', 'vehicle'"),
     ("[emulator]\ntimeout_action = \"torque\"\n", "[emulator] timeout_action: must be one of"),
     ("[emulator]\ncommand_timeout = 0.001\n", "[emulator] command_timeout: must be >= the loop"),
     ("[emulator]\nplant_dt = 0.1\n", "[emulator] plant_dt: must be <= the loop period"),
     ("[emulator]\nfoo = 1\n", "[emulator] foo: unknown key"),
+    ("[emulator]\nN0 = 20.0\n", "[emulator] N_amplitude: must be <= N0 (20.0)"),
+    ("[emulator]\nN_freq = -1\n", "[emulator] N_freq: must be >= 0"),
+    ("[emulator]\nmass = \"heavy\"\n", "[emulator] mass: must be a number"),
+    ("[emulator]\nplant_dt = 0\n", "[emulator] plant_dt: must be > 0"),
+    ("emulator = 3\n", "emulator must be a table [emulator]"),
     ("loop = 3\n", "loop must be a table [loop]"),
     ("[loop\nperiod = 0.01\n", "not valid TOML"),
 ]
@@ -173,7 +180,8 @@ BAD = [
 def test_every_bad_value_is_one_clear_error(tmp_path: Path, text: str, expected: str) -> None:
     p = write(tmp_path, text)
     with pytest.raises(ConfigError) as ei:
-        load_config(p)
+        # [emulator] is the simulator's: `stickslip emulate` validates it after loading
+        emulator_config_of(load_config(p))
     msg = str(ei.value)
     assert "\n" not in msg
     assert msg.startswith(f"{p}: "), msg

@@ -1,4 +1,8 @@
-"""Drive model: encoder maths, clock, one-tick delay, watchdog/hold, torque limit."""
+"""Drive model: encoder maths, clock, one-tick delay, watchdog/hold, torque limit.
+
+Each test puts one drive in front of one single-wheel plant through the drive/plant seam
+(:class:`Rig`: an :class:`IndependentWheels` plant and a :class:`DriveBank` of one drive).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ from stickslip_sim.drive import (
     STATUS_FAULT,
     STATUS_TIMEOUT,
     STATUS_TORQUE_LIMITED,
+    DriveBank,
     DriveFeedback,
     DriveMode,
     DriveModel,
@@ -18,7 +23,8 @@ from stickslip_sim.drive import (
     wrap_int32,
 )
 from stickslip_sim.friction import FrictionParams
-from stickslip_sim.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_sim.plant import IndependentWheels
+from stickslip_sim.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant, WheelState
 
 TICK = 0.01  # [s] controller period
 CPR = 160_000
@@ -30,6 +36,40 @@ def ref_wrap(x: int) -> int:
     return (x + TWO31) % (2 * TWO31) - TWO31
 
 
+class Rig:
+    """One drive (node 1) in front of one wheel: what the emulator node does, without a bus."""
+
+    def __init__(self, plant: WheelPlant, params: DriveParams | None = None,
+                 state: WheelState | None = None) -> None:
+        self.wheels = IndependentWheels(plant, (1,), states=None if state is None else {1: state})
+        self.drive = DriveModel(params, self.wheels.t)
+        self.bank = DriveBank(self.wheels, {1: self.drive})
+
+    def __getattr__(self, name: str) -> object:  # the drive's inspection API
+        return getattr(self.drive, name)
+
+    @property
+    def plant_state(self) -> WheelState:
+        return self.wheels.state(1)
+
+    @property
+    def t(self) -> float:
+        return self.wheels.t
+
+    def count(self) -> int:
+        return self.drive.count(self.wheels.theta(1))
+
+    def on_sync(self, t: float | None = None) -> DriveFeedback:
+        return self.bank.sync(t)[1]
+
+    def set_command(self, torque: float, enable: bool, mode: int) -> bool:
+        return self.bank.command(1, torque, enable, mode)
+
+    def advance(self, duration: float) -> WheelState:
+        self.bank.advance(duration)
+        return self.plant_state
+
+
 def blocked_plant(j: float = 0.06) -> WheelPlant:
     return WheelPlant(WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0))
 
@@ -37,12 +77,13 @@ def blocked_plant(j: float = 0.06) -> WheelPlant:
 def slope_plant() -> WheelPlant:
     """Quarter vehicle with a 30 N load: with zero torque it rolls backwards."""
     return WheelPlant(
-        WheelParams(), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle(f_load=30.0)
+        WheelParams(), FrictionParams(), NormalForce(amplitude=0.0),
+        QuarterVehicle(f_load=30.0, c_load=0.0),
     )
 
 
 def tick(
-    drive: DriveModel, torque: float | None, mode: int = 0, enable: bool = True
+    drive: Rig, torque: float | None, mode: int = 0, enable: bool = True
 ) -> DriveFeedback:
     """One lockstep controller tick: SYNC (sample + apply), command, then 10 ms of plant."""
     fb = drive.on_sync()
@@ -64,20 +105,20 @@ def test_wrap_int32() -> None:
 
 def test_count_quantisation() -> None:
     plant = blocked_plant()
-    drive = DriveModel(plant)
+    drive = Rig(plant)
     one = 2 * math.pi / CPR  # [rad] one count
     for theta in (0.0, 1e-6, 0.999 * one, 1.001 * one, 1.0, -1e-6, -1.0, 2 * math.pi):
-        d = DriveModel(plant, state=plant.initial_state(theta=theta))
+        d = Rig(plant, state=plant.initial_state(theta=theta))
         expected = math.floor(theta / (2 * math.pi) * CPR)
         assert d.on_sync().count == expected
     assert drive.on_sync().count == 0
-    one_rev = DriveModel(plant, state=plant.initial_state(theta=2 * math.pi))
+    one_rev = Rig(plant, state=plant.initial_state(theta=2 * math.pi))
     assert one_rev.on_sync().count == CPR
-    assert DriveModel(plant, state=plant.initial_state(theta=-1e-9)).count() == -1
+    assert Rig(plant, state=plant.initial_state(theta=-1e-9)).count() == -1
 
 
 def test_counts_follow_the_plant_angle() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     for _ in range(50):
         fb = drive.on_sync()  # samples the angle the plant has now
         assert fb.count == math.floor(drive.plant_state.theta / (2 * math.pi) * CPR)
@@ -88,7 +129,7 @@ def test_counts_follow_the_plant_angle() -> None:
 
 @pytest.mark.parametrize(("offset", "torque"), [(TWO31 - 1 - 50_000, 8.0), (-TWO31 + 50_000, -8.0)])
 def test_count_wraps_at_both_int32_ends(offset: int, torque: float) -> None:
-    drive = DriveModel(blocked_plant(), DriveParams(count_offset=offset))
+    drive = Rig(blocked_plant(), DriveParams(count_offset=offset))
     counts, thetas = [], []
     for _ in range(100):
         counts.append(drive.on_sync().count)
@@ -109,7 +150,7 @@ def test_count_wraps_at_both_int32_ends(offset: int, torque: float) -> None:
 
 def test_count_offset_wraps_on_construction() -> None:
     plant = blocked_plant()
-    d = DriveModel(plant, DriveParams(count_offset=TWO31 + 5))
+    d = Rig(plant, DriveParams(count_offset=TWO31 + 5))
     assert d.count() == -TWO31 + 5
 
 
@@ -117,14 +158,14 @@ def test_count_offset_wraps_on_construction() -> None:
 
 
 def test_timestamp_is_plant_time_in_us() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     stamps = [tick(drive, 0.0).sample_time_us for _ in range(5)]
     assert stamps == [0, 10_000, 20_000, 30_000, 40_000]
 
 
 def test_timestamp_wraps_at_20_bits() -> None:
     start = (1 << 20) - 25_000
-    drive = DriveModel(blocked_plant(), DriveParams(time_offset_us=start))
+    drive = Rig(blocked_plant(), DriveParams(time_offset_us=start))
     stamps = [tick(drive, 0.0).sample_time_us for _ in range(6)]
     assert stamps[0] == start
     assert all(0 <= s < (1 << 20) for s in stamps)
@@ -134,7 +175,7 @@ def test_timestamp_wraps_at_20_bits() -> None:
 
 
 def test_on_sync_advances_to_t_and_refuses_the_past() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     fb = drive.on_sync(0.02)
     assert drive.t == pytest.approx(0.02)
     assert fb.sample_time_us == 20_000
@@ -146,7 +187,7 @@ def test_on_sync_advances_to_t_and_refuses_the_past() -> None:
 
 
 def test_command_applies_from_the_next_sync_only() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     drive.on_sync()  # sync 0
     assert drive.set_command(3.0, True, DriveMode.TORQUE)
     assert drive.pending is not None and drive.applied.torque == 0.0
@@ -167,7 +208,7 @@ def test_command_applies_from_the_next_sync_only() -> None:
 
 
 def test_latest_command_before_sync_wins() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     drive.on_sync()
     drive.set_command(1.0, True, 0)
     drive.set_command(2.0, True, 0)
@@ -178,7 +219,7 @@ def test_latest_command_before_sync_wins() -> None:
 def test_disable_and_freewheel_give_zero_torque() -> None:
     cases = ((False, DriveMode.TORQUE), (True, DriveMode.FREEWHEEL), (False, DriveMode.HOLD))
     for enable, mode in cases:
-        drive = DriveModel(blocked_plant())
+        drive = Rig(blocked_plant())
         drive.on_sync()
         drive.set_command(4.0, enable, mode)
         drive.on_sync()
@@ -193,7 +234,7 @@ def test_disable_and_freewheel_give_zero_torque() -> None:
     ("cmd", "applied"), [(15.0, 10.0), (-15.0, -10.0), (10.0, 10.0), (-9.5, -9.5)]
 )
 def test_torque_limit_clamps_and_flags(cmd: float, applied: float) -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     tick(drive, cmd)
     fb = tick(drive, cmd)  # cmd applied during this tick
     fb2 = drive.on_sync()
@@ -203,7 +244,7 @@ def test_torque_limit_clamps_and_flags(cmd: float, applied: float) -> None:
 
 
 def test_limit_flag_clears_after_a_sync_without_limiting() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     tick(drive, 20.0)
     tick(drive, 1.0)  # 20 applied in this tick
     fb = tick(drive, 1.0)  # 1 applied in this tick
@@ -217,9 +258,9 @@ def test_limit_flag_clears_after_a_sync_without_limiting() -> None:
 
 def run_then_stop(
     action: DriveMode, stop_after: int = 50, total: int = 250
-) -> tuple[DriveModel, list[DriveFeedback], float]:
+) -> tuple[Rig, list[DriveFeedback], float]:
     """Command 2.5 Nm for ``stop_after`` ticks, then only SYNCs; x [m] when it stopped."""
-    drive = DriveModel(slope_plant(), DriveParams(timeout_action=action))
+    drive = Rig(slope_plant(), DriveParams(timeout_action=action))
     feedback = []
     x_stop = 0.0
     for k in range(total):
@@ -258,7 +299,7 @@ def test_freewheel_timeout_rolls_away() -> None:
 
 
 def test_timeout_time_is_measured_from_the_last_valid_command() -> None:
-    drive = DriveModel(blocked_plant(), DriveParams(command_timeout=0.05))
+    drive = Rig(blocked_plant(), DriveParams(command_timeout=0.05))
     drive.on_sync()
     drive.advance(0.1)
     assert drive.timed_out  # watchdog runs from construction
@@ -273,7 +314,9 @@ def test_timeout_time_is_measured_from_the_last_valid_command() -> None:
 
 
 def test_hold_engages_mid_tick_at_the_deadline() -> None:
-    drive = DriveModel(slope_plant(), DriveParams(command_timeout=0.035))
+    # the watchdog is checked at every plant step: the hold engages at the step of the
+    # deadline (35 ms), inside the 10 ms the owner advances
+    drive = Rig(slope_plant(), DriveParams(command_timeout=0.035))
     drive.on_sync()
     drive.set_command(1.0, True, 0)  # t = 0
     drive.advance(0.03)
@@ -285,7 +328,7 @@ def test_hold_engages_mid_tick_at_the_deadline() -> None:
 
 
 def test_invalid_commands_do_not_feed_the_watchdog() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     for _ in range(3):
         tick(drive, 1.0)
     bads = ((math.nan, True, 0), (math.inf, True, 0), (1.0, True, 7), (1.0, "yes", 0), (1.0, True, True))
@@ -315,7 +358,7 @@ def test_new_valid_command_clears_the_timeout_at_the_next_sync() -> None:
 def test_stale_pending_command_is_dropped_on_timeout() -> None:
     # the controller sent a command, then the SYNCs stopped: the drive holds, and the old
     # command must not take effect when SYNCs come back
-    drive = DriveModel(slope_plant())
+    drive = Rig(slope_plant())
     tick(drive, 2.0)
     drive.on_sync()
     drive.set_command(9.0, True, 0)
@@ -330,9 +373,10 @@ def test_stale_pending_command_is_dropped_on_timeout() -> None:
 @pytest.mark.parametrize("j", [0.005, 0.06, 0.2])
 def test_commanded_hold_stops_a_spinning_wheel(j: float) -> None:
     plant = WheelPlant(
-        WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0), QuarterVehicle()
+        WheelParams(J=j), FrictionParams(), NormalForce(amplitude=0.0),
+        QuarterVehicle(f_load=30.0, c_load=0.0),
     )
-    drive = DriveModel(plant)
+    drive = Rig(plant)
     for _ in range(30):
         tick(drive, 9.0)
     assert drive.plant_state.omega > 5.0
@@ -350,7 +394,7 @@ def test_commanded_hold_stops_a_spinning_wheel(j: float) -> None:
 
 
 def test_fault_gives_zero_torque_and_status() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     tick(drive, 3.0)
     tick(drive, 3.0)
     drive.inject_fault()
@@ -379,7 +423,6 @@ def test_fault_gives_zero_torque_and_status() -> None:
         ({"hold_kp": 0.0}, "hold_kp"),
         ({"hold_kd": math.inf}, "hold_kd"),
         ({"hold_latch_speed": 0.0}, "hold_latch_speed"),
-        ({"dt": 0.0}, "dt"),
         ({"timeout_action": DriveMode.TORQUE}, "timeout_action"),
         ({"timeout_action": 9}, "timeout_action"),
     ],
@@ -390,15 +433,16 @@ def test_params_validation_names_the_field(kwargs: dict[str, object], field: str
 
 
 def test_advance_validation() -> None:
-    drive = DriveModel(blocked_plant())
+    drive = Rig(blocked_plant())
     with pytest.raises(ValueError, match="duration"):
         drive.advance(-1.0)
-    assert drive.advance(0.0) is drive.plant_state
+    st = drive.plant_state
+    assert drive.advance(0.0) is st
 
 
 def test_disabled_drive_brakes_and_does_not_roll_away() -> None:
     """enable = False (the daemon's shutdown command): power stage off, holding brake on."""
-    drive = DriveModel(slope_plant(), DriveParams(command_timeout=10.0))
+    drive = Rig(slope_plant(), DriveParams(command_timeout=10.0))
     for _ in range(50):
         drive.set_command(2.5, True, int(DriveMode.TORQUE))
         drive.on_sync()

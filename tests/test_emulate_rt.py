@@ -31,14 +31,11 @@ from stickslip_fw.shell.frames import (
     Heartbeat,
     Sync,
 )
+from stickslip_sim.config import build_drives, build_plant, emulator_config_of, wheel_plant
 from stickslip_sim.drive import DriveMode
-from stickslip_sim.emulate_rt import (
-    HB_PRE_OPERATIONAL,
-    RealtimeEmulator,
-    build_drives,
-    build_plant,
-)
+from stickslip_sim.emulate_rt import HB_PRE_OPERATIONAL, RealtimeEmulator
 from stickslip_sim.emulator import HB_OPERATIONAL, HB_TIMEOUT_HOLD
+from stickslip_sim.plant import IndependentWheels
 from stickslip_sim.wheel import BlockedWheel, QuarterVehicle
 
 A = CanAdapter()
@@ -108,8 +105,8 @@ def test_plant_and_drives_come_from_the_emulator_table() -> None:
                                          "mass": 4.0, "f_load": 15.0, "c_load": 10.0,
                                          "command_timeout": 0.08,
                                          "timeout_action": "freewheel", "plant_dt": 0.0005}})
-    e = cfg.emulator
-    p = build_plant(e)
+    e = emulator_config_of(cfg)
+    p = wheel_plant(e)
     assert p.params.J == 0.02 and p.friction.mu_s == 0.8 and p.friction.mu_k == 0.4
     assert p.normal_force.N0 == 80.0 and p.normal_force.amplitude == 10.0
     assert p.normal_force.f == 0.5
@@ -118,10 +115,12 @@ def test_plant_and_drives_come_from_the_emulator_table() -> None:
     assert sorted(drives) == [1, 2, 3, 4, 5, 6]
     d = drives[1]
     assert d.params.command_timeout == 0.08 and d.params.timeout_action is DriveMode.FREEWHEEL
-    assert d.params.dt == 0.0005
-    assert len({id(d.plant) for d in drives.values()}) == 6  # each drive its own plant
-    assert isinstance(build_plant(default_config().emulator).body, BlockedWheel)
-    assert build_drives(default_config().emulator)[2].params.timeout_action is DriveMode.HOLD
+    plant = build_plant(e)  # one plant behind all six drives
+    assert isinstance(plant, IndependentWheels) and plant.nodes == (1, 2, 3, 4, 5, 6)
+    assert plant.dt == 0.0005 and plant.plant.params.J == 0.02
+    d0 = emulator_config_of(default_config())
+    assert isinstance(wheel_plant(d0).body, BlockedWheel)
+    assert build_drives(d0)[2].params.timeout_action is DriveMode.HOLD
 
 
 # --------------------------------------------------------------------------- timing
@@ -142,7 +141,7 @@ def test_sync_is_answered_at_once_with_the_sample_at_sync_time() -> None:
                        3: {(29_800_000, 20_000)}, 4: {(40_400_000, 30_000)}}
     assert s["syncs_answered"] == 4 and s["plant_steps"] == 40
     assert s["plant_time_s"] == pytest.approx(0.04)
-    assert all(abs(d.t - 0.04) < 1e-9 for d in emu.drives.values())
+    assert abs(emu.plant.t - 0.04) < 1e-9
 
 
 def test_the_step_grid_is_centred_on_the_typical_sync_arrival() -> None:
@@ -163,7 +162,7 @@ def test_the_step_grid_is_centred_on_the_typical_sync_arrival() -> None:
 def test_the_plant_steps_in_1ms_locked_to_the_clock_after_the_first_sync() -> None:
     emu, _bus, s = emulate([(5 * MS, sync(0))], 0.0555)
     assert s["plant_steps"] == 51 and s["catch_ups"] == 0  # floor(55.5 - 5 + 0.5)
-    assert abs(emu.drives[1].t - 0.051) < 1e-9
+    assert abs(emu.plant.t - 0.051) < 1e-9
 
 
 def test_before_the_first_sync_the_plants_rest_and_the_drives_are_pre_operational() -> None:
@@ -207,13 +206,13 @@ def _closed_loop_script(stop_ms: int, until_ms: int, junk: bool = False) -> list
 @pytest.mark.parametrize("junk", [False, True], ids=["silence", "only-invalid-commands"])
 def test_command_timeout_engages_hold_when_valid_commands_stop(junk: bool) -> None:
     emu, bus, s = emulate(_closed_loop_script(200, 400, junk), 0.4)
-    timeout = default_config().emulator.command_timeout
+    timeout = emulator_config_of(default_config()).drive.command_timeout
     last_cmd = 190.5 * MS
     fb1 = feedback(bus, 1)
     first_to = next(t for t, f in fb1 if f.status & STATUS_TIMEOUT)
     # engaged in plant time command_timeout after the last valid command (which the plant
     # dates to its last whole 1 ms step), visible at the next SYNC: within one tick
-    dt = default_config().emulator.plant_dt * 1e9
+    dt = emulator_config_of(default_config()).plant_dt * 1e9
     assert last_cmd + timeout * 1e9 - dt <= first_to <= last_cmd + timeout * 1e9 + 10 * MS
     assert all(not f.status & STATUS_TIMEOUT for t, f in fb1 if t < first_to)
     assert all(f.status & STATUS_TIMEOUT and f.status & STATUS_ENABLED  # hold is powered

@@ -132,11 +132,12 @@ def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
 def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
     """Same config, same plant: first breakaway within 3 ticks and 0.15 Nm; slip within 20 %."""
     from stickslip_fw.shell.config import default_config, wheel_setups
-    from stickslip_sim.emulate_rt import build_drives
+    from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.lockstep import LockstepRunner
 
     cfg = default_config()
-    ls = LockstepRunner(wheel_setups(cfg, "traction"), build_drives(cfg.emulator),
+    emu = emulator_config_of(cfg)
+    ls = LockstepRunner(wheel_setups(cfg, "traction"), build_plant(emu), build_drives(emu),
                         cfg.loop.period).run(DURATION)
     for w in TRACTION_WHEELS:
         rows = [r for r in ls.rows if r[1] == w]

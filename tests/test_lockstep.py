@@ -46,16 +46,14 @@ def test_torque_ramp_matches_eq15_while_stuck() -> None:
 def test_plant_sees_command_one_tick_later() -> None:
     """The torque commanded at tick k is the torque applied over [t_{k+1}, t_{k+2})."""
     from stickslip_fw.shell.node import WheelSetup
-    from stickslip_sim.drive import DriveModel, DriveParams
     from stickslip_sim.lockstep import LockstepRunner
 
     scn = WheelScenario(duration=0.1)
-    drive = DriveModel(scn.plant(), DriveParams())
-    runner = LockstepRunner([WheelSetup(2, "traction")], {2: drive})
+    runner = LockstepRunner([WheelSetup(2, "traction")], scn.wheels((2,)))
     applied = []
     for _ in range(6):
         runner.tick()
-        applied.append(drive.plant_state.torque)
+        applied.append(runner.plant.state(2).torque)
     cmds = [row[5] for row in runner.rows]
     # after tick k the plant has run one period with the command of tick k-1
     assert applied[0] == 0.0

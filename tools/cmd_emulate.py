@@ -1,4 +1,4 @@
-"""``stickslip emulate``: the six drives, each with its own plant, on a CAN bus (wall clock)."""
+"""``stickslip emulate``: the six drives in front of one plant, on a CAN bus (wall clock)."""
 
 from __future__ import annotations
 
@@ -48,9 +48,10 @@ def _silence(ctx: click.Context, param: click.Parameter,
 
 @click.command("emulate")
 @config_option
-@click.option("--plant", type=click.Choice(["wheel"]), default=None,
-              help="Plant behind every drive; wheel: the single-wheel plant of section 4.1 "
-                   "with the [emulator] parameters (default: [emulator] plant).")
+@click.option("--plant", type=click.Choice(["wheel", "stairs"]), default=None,
+              help="Plant behind the drives; wheel: independent single-wheel plants of "
+                   "section 4.1 with the [emulator] parameters; stairs: the robot on stairs "
+                   "(when available) (default: [emulator] plant).")
 @bus_options
 @duration_option
 @click.option("--nodes", callback=_nodes, default=None,
@@ -71,20 +72,28 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             rt_priority: int, stats_json: Path | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
-    Each drive has its own plant stepping at [emulator] plant_dt (1 ms) locked to the wall
-    clock, answers a SYNC at once with its encoder sampled at SYNC time, applies a torque
+    One plant behind all drives steps at [emulator] plant_dt (1 ms) locked to the wall
+    clock; each drive answers a SYNC at once with its encoder sampled at SYNC time, applies a torque
     command at the next SYNC, and engages its timeout action (default hold) when valid torque
     commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration)
     and prints a JSON summary.
     """
+    import dataclasses
+
+    from stickslip_fw.shell.config import NODES
     from stickslip_fw.shell.rt import RtConfig, apply_rt, undo_rt
+    from stickslip_sim.config import build_plant, emulator_config_of
     from stickslip_sim.emulate_rt import RealtimeEmulator
 
     cfg = load(config_path)
-    if plant is not None and plant != cfg.emulator.plant:  # pragma: no cover - one plant kind
-        raise click.BadParameter(f"unknown plant {plant!r}", param_hint="--plant")
+    ecfg = emulator_config_of(cfg)  # ConfigError: one line naming the file and key
+    if plant is not None:
+        ecfg = dataclasses.replace(ecfg, plant=plant)
+    # a plant that cannot be built fails here, in one line, before the bus opens
+    the_plant = build_plant(ecfg, nodes if nodes is not None else NODES)
     with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
-        emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence)
+        emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,
+                               emulator=ecfg, plant=the_plant)
         early.forward_to(emu)
         rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
         try:

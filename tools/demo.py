@@ -60,12 +60,15 @@ def run_phase_lockstep(controller: str, duration: float, out: Path,
     from stickslip_fw.shell.config import default_config, load_config, wheel_setups
     from stickslip_fw.shell.trace import write_trace
 
-    from stickslip_sim.emulate_rt import build_drives
+    from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.lockstep import LockstepRunner
 
     cfg = load_config(config) if config is not None else default_config()
+    emu = emulator_config_of(cfg)
     setups = wheel_setups(cfg, controller_override=controller)
-    runner = LockstepRunner(setups, build_drives(cfg.emulator), cfg.loop.period)
+    nodes = [s.node for s in setups]
+    runner = LockstepRunner(setups, build_plant(emu, nodes), build_drives(emu, nodes),
+                            cfg.loop.period)
     res = runner.run(duration)
     d = out / controller
     d.mkdir(parents=True, exist_ok=True)

@@ -9,8 +9,10 @@ types, ranges and cross-field rules; an unknown table or key is an error too. Ev
 Controller tables are validated by the core's own parameter classes
 (:class:`~stickslip_fw.core.params.TractionParams`, :class:`~stickslip_fw.core.params.PIDParams`);
 their ``period`` is the loop period, so it is not a key of its own. The ``[emulator]`` table
-describes the plant the drive emulator plays; it is validated here with plain range checks
-because the firmware does not import the simulator.
+describes the plant and drives that ``stickslip emulate`` plays: the firmware owns no plant
+parameters and does not import the simulator, so it keeps that table as an opaque, read-only
+mapping (:attr:`RobotConfig.emulator`) that the simulator validates
+(``stickslip_sim.config.emulator_config_of``), with errors in the same one-line form.
 
 :func:`save_tuning` writes accepted tuning values back into the file atomically (temporary file
 in the same folder, then ``os.replace``), keeping comments and layout (tomlkit).
@@ -40,7 +42,6 @@ __all__ = [
     "NODES",
     "BusConfig",
     "ConfigError",
-    "EmulatorConfig",
     "LoopConfig",
     "RobotConfig",
     "RtSettings",
@@ -119,31 +120,6 @@ class RtSettings:
         return bool(self.priority or self.cpus or self.mlockall or self.gc_freeze)
 
 
-@dataclass(frozen=True, slots=True)
-class EmulatorConfig:
-    """``[emulator]``: the plant and drive behaviour ``stickslip emulate`` plays."""
-
-    plant: Literal["wheel"] = "wheel"  # single-wheel plant per drive (Sect. 4.1)
-    body: Literal["blocked", "vehicle"] = "blocked"
-    J: float = 0.06  # [kg m^2] wheel inertia, rotor reflected
-    B: float = 0.01  # [N m s] viscous damping
-    r: float = 0.06  # [m] wheel radius
-    mu_s: float = 0.7  # [-] static friction coefficient
-    mu_k: float = 0.5  # [-] kinetic friction coefficient
-    v_s: float = 0.006  # [m/s] static transition slip speed
-    v_k: float = 0.020  # [m/s] kinetic transition slip speed
-    N0: float = 100.0  # [N] mean normal force
-    N_amplitude: float = 50.0  # [N] normal force sine amplitude
-    N_freq: float = 0.2  # [Hz] normal force sine frequency
-    mass: float = 5.5  # [kg] body mass per wheel (body = "vehicle")
-    f_load: float = 20.0  # [N] constant resisting load (body = "vehicle")
-    c_load: float = 400.0  # [N s/m] viscous resisting load (body = "vehicle")
-    command_timeout: float = 0.05  # [s] no valid torque command this long -> timeout action
-    timeout_action: Literal["hold", "freewheel"] = "hold"
-    heartbeat_period: float = 0.1  # [s]
-    plant_dt: float = 0.001  # [s] plant integration step
-
-
 @dataclass(frozen=True)
 class RobotConfig:
     """The whole configuration. ``source`` is the file it came from (None for defaults)."""
@@ -154,7 +130,8 @@ class RobotConfig:
     traction: TractionParams = field(default_factory=TractionParams)
     velocity: PIDParams = field(default_factory=PIDParams)
     wheels: Mapping[int, ControllerKind] = field(default_factory=lambda: PAPER_WHEELS)
-    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    #: ``[emulator]`` as read, not validated here (the simulator's table, see the module doc)
+    emulator: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     source: Path | None = None
 
     def trace_path(self) -> Path | None:
@@ -264,15 +241,6 @@ _LOOP: dict[str, Callable[[Any], Any]] = {
 _RT: dict[str, Callable[[Any], Any]] = {
     "priority": _priority, "cpus": _cpus, "mlockall": _bool, "gc_freeze": _bool,
 }
-_EMU: dict[str, Callable[[Any], Any]] = {
-    "plant": _choice("wheel"), "body": _choice("blocked", "vehicle"),
-    "J": _positive, "B": _non_negative, "r": _positive,
-    "mu_s": _non_negative, "mu_k": _non_negative, "v_s": _positive, "v_k": _positive,
-    "N0": _non_negative, "N_amplitude": _non_negative, "N_freq": _non_negative,
-    "mass": _positive, "f_load": _number, "c_load": _non_negative,
-    "command_timeout": _positive, "timeout_action": _choice("hold", "freewheel"),
-    "heartbeat_period": _positive, "plant_dt": _positive,
-}
 #: Keys of the controller tables: the parameter fields, less ``period`` (= [loop] period).
 TRACTION_KEYS = tuple(f.name for f in fields(TractionParams) if f.name != "period")
 VELOCITY_KEYS = tuple(f.name for f in fields(PIDParams) if f.name != "period")
@@ -366,19 +334,7 @@ class _Loader:
             except _BadValueError as exc:
                 raise self.err("wheels", k, str(exc)) from None
 
-        emu = EmulatorConfig(**self.checked(self.table(data, "emulator"), "emulator", _EMU))
-        if emu.v_k <= emu.v_s:
-            raise self.err("emulator", "v_k", f"must be > v_s ({emu.v_s!r}), got {emu.v_k!r}")
-        if emu.N_amplitude > emu.N0:
-            raise self.err("emulator", "N_amplitude",
-                           f"must be <= N0 ({emu.N0!r}) so N stays >= 0, got {emu.N_amplitude!r}")
-        if emu.plant_dt > loop.period:
-            raise self.err("emulator", "plant_dt",
-                           f"must be <= the loop period ({loop.period!r}), got {emu.plant_dt!r}")
-        if emu.command_timeout < loop.period:
-            raise self.err("emulator", "command_timeout",
-                           f"must be >= the loop period ({loop.period!r}), got "
-                           f"{emu.command_timeout!r}")
+        emu = MappingProxyType(dict(self.table(data, "emulator")))
 
         return RobotConfig(bus, loop, rt, traction, velocity,
                            MappingProxyType(dict(sorted(wheels.items()))), emu, source)

@@ -4,7 +4,8 @@ Columns: ``t`` [s], ``wheel`` (1..6), ``omega`` [rad/s, as the controller saw
 it], ``alpha_hat`` [rad/s^2], ``state`` (2/3 for traction wheels, empty for PID
 wheels), ``torque`` [Nm commanded that tick]. Simulated traces add plant truth:
 ``slip_velocity`` [m/s], ``traction`` [N], ``normal_force`` [N], ``mu_s_n`` and
-``mu_k_n`` [N]. Floats are written with 9 significant digits, so the same run
+``mu_k_n`` [N]; robot plants (with a body) add ``body_x``, ``body_z`` [m] and
+``body_pitch`` [rad] on every row. Floats are written with 9 significant digits, so the same run
 gives byte-identical files.
 """
 
@@ -19,6 +20,8 @@ from pathlib import Path
 CONTROLLER_COLUMNS = ("t", "wheel", "omega", "alpha_hat", "state", "torque")
 PLANT_COLUMNS = ("slip_velocity", "traction", "normal_force", "mu_s_n", "mu_k_n")
 SIM_COLUMNS = CONTROLLER_COLUMNS + PLANT_COLUMNS
+BODY_COLUMNS = ("body_x", "body_z", "body_pitch")
+ROBOT_COLUMNS = SIM_COLUMNS + BODY_COLUMNS
 
 
 def fmt_value(v: object) -> str:

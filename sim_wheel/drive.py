@@ -324,6 +324,43 @@ class DriveModel:
         self._torque = tau
         return tau
 
+    def held_torque(self, t: float, dt: float, n: int) -> tuple[float, int] | None:
+        """The torque of the next ``n`` plant steps of ``dt`` [s] from ``t``, if state-free.
+
+        ``(tau [Nm], m)``: the drive applies ``tau`` during the first ``m`` (1..n) of those
+        steps whatever the wheel does (TORQUE, FREEWHEEL, fault), up to the step at which the
+        watchdog would fire; None when the torque depends on the wheel (HOLD). Calling it
+        has the effect of :meth:`torque` at each of those ``m`` steps (the fast path of
+        :class:`DriveBank`; results are bit for bit those of stepping one by one).
+        """
+        self._check_watchdog(self._now(t))
+        mode = self._behaviour()
+        if mode is DriveMode.HOLD:
+            return None
+        self._hold_anchor = None
+        tau = self._applied.torque if mode is DriveMode.TORQUE else 0.0
+        lim = self.params.torque_limit
+        if tau > lim:
+            tau = lim
+            self._limited = True
+        elif tau < -lim:
+            tau = -lim
+            self._limited = True
+        self._torque = tau
+        if self._timed_out:
+            return tau, n
+        # step start times accumulate as the plant's clock does: t, t + dt, t + dt + dt, ...
+        last = self._last_valid_t
+        limit = self.params.command_timeout - _EPS_T
+        m = 1
+        tj = t
+        while m < n:
+            tj += dt
+            if tj - last >= limit:
+                break
+            m += 1
+        return tau, m
+
     def _hold(self, theta: float, omega: float) -> float:
         """Brake, then hold (unsaturated torque [Nm]).
 
@@ -381,12 +418,36 @@ class DriveBank:
         return self.plant.t
 
     def step(self, n: int = 1) -> None:
-        """``n`` plant steps, each with every drive's torque from the wheel at its start."""
+        """``n`` plant steps, each with every drive's torque from the wheel at its start.
+
+        Fast path: if the plant has ``step_held(torques, m)`` (:class:`IndependentWheels
+        <stickslip_sim.plant.IndependentWheels>`) and no drive's torque depends on the wheel
+        for the next ``m`` steps (:meth:`DriveModel.held_torque`), those steps go in one call,
+        bit for bit the same as one by one.
+        """
         plant = self.plant
         items = tuple(self.drives.items())
-        for _ in range(n):
+        held = getattr(plant, "step_held", None)
+        left = n
+        while left > 0:
             t = plant.t
+            if held is not None:
+                m = left
+                torques: dict[int, float] = {}
+                for k, d in items:
+                    r = d.held_torque(t, plant.dt, m)
+                    if r is None:
+                        break
+                    torques[k] = r[0]
+                    if r[1] < m:
+                        m = r[1]
+                else:
+                    held(torques, m)
+                    left -= m
+                    continue
+                held = None  # a drive holds (state feedback): step by step for this call
             plant.step({k: d.torque(t, plant.theta(k), plant.omega(k)) for k, d in items})
+            left -= 1
         self.steps += n
 
     def advance_to(self, t: float) -> None:

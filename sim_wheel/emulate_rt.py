@@ -35,7 +35,6 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import can
-
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog

@@ -19,7 +19,6 @@ import math
 from collections.abc import Mapping
 
 import can
-
 from stickslip_fw.shell.codec import CodecError
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 

@@ -128,9 +128,25 @@ class IndependentWheels:
         step = self.plant.step
         dt = self.dt
         states = self._states
-        for n, st in states.items():
-            states[n] = step(st, torques.get(n, 0.0), dt)
+        for k, st in states.items():
+            states[k] = step(st, torques.get(k, 0.0), dt)
         self._t += dt
+
+    def step_held(self, torques: Mapping[int, float], n: int) -> None:
+        """``n`` steps with ``torques`` [Nm] held: bit for bit ``n`` :meth:`step` calls.
+
+        Not part of :class:`Plant`; a :class:`~stickslip_sim.drive.DriveBank` uses it, when a
+        plant has it, for spans over which no drive's torque depends on the wheel.
+        """
+        steps = self.plant.steps
+        dt = self.dt
+        states = self._states
+        for k, st in states.items():
+            states[k] = steps(st, torques.get(k, 0.0), n, dt)
+        t = self._t
+        for _ in range(n):
+            t += dt  # as the wheels' own clocks
+        self._t = t
 
     def truth(self, node: int) -> WheelTruth:
         """Plant truth of one wheel now."""

@@ -410,6 +410,18 @@ class WheelPlant:
             raise ValueError(f"tau: must be finite, got {tau!r}")
         return self._run(state, float(tau), 1, float(dt))
 
+    def steps(self, state: WheelState, tau: float, n: int, dt: float = 1e-3) -> WheelState:
+        """``n`` steps of ``dt`` [s] with ``tau`` [Nm] held: bit for bit ``n`` :meth:`step` calls."""
+        if not dt > 0.0 or not math.isfinite(dt):
+            raise ValueError(f"dt: must be finite and > 0, got {dt!r}")
+        if not math.isfinite(tau):
+            raise ValueError(f"tau: must be finite, got {tau!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"n: must be an integer >= 0, got {n!r}")
+        if n == 0:
+            return state
+        return self._run(state, float(tau), n, float(dt))
+
     def advance(
         self, state: WheelState, tau: float, duration: float, dt: float = 1e-3
     ) -> WheelState:
@@ -430,7 +442,7 @@ class WheelPlant:
         return self._run(state, float(tau), n, duration / n)
 
     def _run(self, st: WheelState, tau: float, n: int, h: float) -> WheelState:
-        """``n`` SDIRK2 steps of ``h`` [s]; all hot state in locals."""
+        """``n`` SDIRK2 steps of ``h`` [s]; all hot state in locals (no validation)."""
         p = self.params
         J = p.J
         B = p.B
@@ -474,11 +486,13 @@ class WheelPlant:
         sd = st.slip_distance
         s_prev = st.slip_velocity
         n2 = st.normal_force
-        t2 = t1 = 0.0
+        t2 = t0
         tr2 = s2 = 0.0
-        for k in range(n):
-            t1 = t0 + (k + GAMMA) * h
-            t2 = t0 + (k + 1) * h
+        for _ in range(n):
+            # time accumulates step by step, so n steps in one call are bit for bit n calls
+            # of one step (the drive/plant seam steps one dt at a time)
+            t1 = t2 + GAMMA * h
+            t2 = t2 + h
             if nf is None:
                 n1 = n0 + amp * sin(om * t1 + ph)
                 n2 = n0 + amp * sin(om * t2 + ph)

@@ -11,8 +11,8 @@ Controller tables are validated by the core's own parameter classes
 their ``period`` is the loop period, so it is not a key of its own. The ``[emulator]`` table
 describes the plant and drives that ``stickslip emulate`` plays: the firmware owns no plant
 parameters and does not import the simulator, so it keeps that table as an opaque, read-only
-mapping (:attr:`RobotConfig.emulator`) that the simulator validates
-(``stickslip_sim.config.emulator_config_of``), with errors in the same one-line form.
+mapping (:attr:`RobotConfig.emulator`) that the simulator's own config module validates,
+with errors in the same one-line form.
 
 :func:`save_tuning` writes accepted tuning values back into the file atomically (temporary file
 in the same folder, then ``os.replace``), keeping comments and layout (tomlkit).

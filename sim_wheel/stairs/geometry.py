@@ -89,8 +89,8 @@ class RobotGeometry:
     branch: int = 1  # which closure of the four-bar (+1: D left of B->C, -1: right)
     w2_uv: Vec = (-0.05, -0.05)  # [m] middle axle in the coupler frame
     w1_uv: Vec = (0.16, -0.05)  # [m] front axle in the coupler frame
-    rocker_mass: float = 0.5  # [kg] each rocker
-    bogie_mass: float = 1.5  # [kg] coupler/bogie frame
+    rocker_mass: float = 0.75  # [kg] each rocker (linkage 4 kg per side with the bogie)
+    bogie_mass: float = 2.5  # [kg] coupler/bogie frame
     stops: Vec = (-0.6, 0.6)  # [rad] rocker a hinge range about its start angle
     chassis_outline: tuple[Vec, ...] = ((-0.08, 0.03), (0.12, 0.16), (0.52, 0.16), (0.62, 0.10))
     # ^ [m] polyline of the chassis's underside/front, for chassis-stair collisions

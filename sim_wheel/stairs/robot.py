@@ -174,6 +174,18 @@ class RobotPlant(MultibodyWheels):
         s = float(self.sides)
         self._step_planar([acc[0] / s, acc[1] / s, acc[2] / s])
 
+    def step_held(self, torques: Mapping[int, float], n: int) -> None:
+        """``n`` steps with the same torques (the drive bank's fast path)."""
+        acc = [0.0, 0.0, 0.0]
+        nw = self._node_wheel
+        for node, tau in torques.items():
+            acc[nw[node]] += tau
+        s = float(self.sides)
+        taus = [acc[0] / s, acc[1] / s, acc[2] / s]
+        step = self._step_planar
+        for _ in range(n):
+            step(taus)
+
     def body(self) -> tuple[float, float, float]:
         """(x [m], z [m], pitch [rad], nose up positive) of the chassis at the rear axle."""
         c = self.data.xpos[self._chassis]

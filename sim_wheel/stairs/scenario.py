@@ -1,0 +1,157 @@
+"""Lockstep climbs of the stairs: the firmware node, six emulated drives and the robot plant.
+
+Table 3's layout: ``velocity`` runs every wheel under PID at ``v_ref`` (the baseline);
+``traction`` runs the front wheels (nodes 1, 4) under PID and the middle and rear wheels
+(2, 3, 5, 6) under the traction controller. A run ends at the finish line (the rear axle past
+the last riser by one wheel radius: the rear wheel on the landing), or when the body made no
+forward progress for ``stuck_time`` (``stuck``), or at ``max_time`` (``timeout``); never at a
+fixed time, so two controllers are compared over the same task.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.shell.node import WheelSetup
+
+from ..drive import DriveParams
+from ..friction import FrictionParams
+from ..lockstep import LockstepResult, LockstepRunner
+from .contact import ContactLaw
+from .geometry import RobotGeometry, Stairs, default_robot, default_stairs
+from .robot import RobotPlant
+
+__all__ = ["ROBOT_TRACE_EXTRA", "StairsResult", "StairsScenario", "run_stairs", "setups_for"]
+
+Controller = Literal["traction", "velocity"]
+ROBOT_TRACE_EXTRA = ("linkage",)  # [rad] rocker a from its start angle: with body x, z, pitch
+#                                  it fixes the robot's pose (snapshots, animation)
+FRONT = (1, 4)
+
+
+@dataclass(frozen=True)
+class StairsScenario:
+    """The robot, the stairs, the contact and how a run ends."""
+
+    geometry: RobotGeometry = field(default_factory=default_robot)
+    stairs: Stairs = field(default_factory=default_stairs)
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    law: ContactLaw = field(default_factory=ContactLaw)
+    plant_dt: float = 1e-3  # [s]
+    period: float = 0.01  # [s] controller tick
+    sides: int = 2  # 2: drive nodes 1..6 on the planar model (both sides alike)
+    stuck_time: float = 6.0  # [s] no forward progress this long -> stuck
+    progress_step: float = 0.005  # [m] what counts as forward progress
+    max_time: float = 120.0  # [s]
+
+    @property
+    def finish_x(self) -> float:
+        """[m] rear-axle x of the finish line."""
+        return self.stairs.last_riser + self.geometry.r
+
+    def plant(self) -> RobotPlant:
+        return RobotPlant(self.geometry, self.stairs, self.friction, self.law, self.plant_dt,
+                          self.sides)
+
+
+@dataclass
+class StairsResult:
+    """A climb: the lockstep result plus robot-level figures (plant truth)."""
+
+    controller: str
+    outcome: str  # "top", "stuck" or "timeout"
+    time: float  # [s] at the end of the run (arrival time when outcome is "top")
+    wheels: dict[int, dict[str, float]]  # per planar wheel 1, 2, 3 (front, middle, rear)
+    energy: dict[str, float]
+    lockstep: LockstepResult
+    columns: tuple[str, ...]
+    rows: list[tuple[object, ...]]
+
+    @property
+    def top(self) -> bool:
+        return self.outcome == "top"
+
+    def totals(self) -> dict[str, float]:
+        """Sums over the planar wheels (one side: multiply by 2 for the whole robot)."""
+        keys = ("slip_distance", "slip_sliding", "contact_work", "motor_energy")
+        return {k: sum(w[k] for w in self.wheels.values()) for k in keys}
+
+    def summary(self) -> dict[str, Any]:
+        return {"controller": self.controller, "outcome": self.outcome, "top": self.top,
+                "time": self.time, "wheels": self.wheels, "totals": self.totals(),
+                "energy": self.energy, "ticks": self.lockstep.ticks,
+                "frames": self.lockstep.frames}
+
+
+def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
+               pid: PIDParams, front_pid: PIDParams | None = None) -> list[WheelSetup]:
+    """Table 3's controller layout over the drive ``nodes``."""
+    fp = front_pid if front_pid is not None else pid
+    out = []
+    for n in nodes:
+        if controller == "velocity":
+            out.append(WheelSetup(n, "velocity", traction, pid))
+        elif n in FRONT:
+            out.append(WheelSetup(n, "velocity", traction, fp))
+        else:
+            out.append(WheelSetup(n, "traction", traction, pid))
+    return out
+
+
+def run_stairs(
+    controller: Controller = "traction",
+    scenario: StairsScenario | None = None,
+    traction: TractionParams | None = None,
+    pid: PIDParams | None = None,
+    front_pid: PIDParams | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> StairsResult:
+    """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks."""
+    scn = scenario if scenario is not None else StairsScenario()
+    tp = traction if traction is not None else TractionParams(period=scn.period)
+    pp = pid if pid is not None else PIDParams(period=scn.period, radius=scn.geometry.r)
+    plant = scn.plant()
+    runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
+                            DriveParams(), scn.period)
+    fin = scn.finish_x
+    state = {"best": plant.body()[0], "best_t": 0.0, "outcome": "timeout", "n": 0}
+    linkage: list[float] = []
+
+    def until(r: LockstepRunner) -> bool:
+        linkage.append(plant.linkage_angle())
+        x = plant.body()[0]
+        t = plant.t
+        state["n"] += 1
+        if progress is not None and state["n"] % 100 == 0:
+            progress(x, fin)
+        if x >= fin:
+            state["outcome"] = "top"
+            return True
+        if x > state["best"] + scn.progress_step:
+            state["best"], state["best_t"] = x, t
+        elif t - state["best_t"] > scn.stuck_time:
+            state["outcome"] = "stuck"
+            return True
+        return False
+
+    res = runner.run(scn.max_time, until=until)
+    nper = len(plant.nodes)
+    rows = [row + (linkage[i // nper],) for i, row in enumerate(res.rows)]
+    wheels = {}
+    for n in (1, 2, 3):
+        tr = plant.truth(n)
+        wheels[n] = {"slip_distance": tr.slip_distance, "slip_sliding": tr.slip_distance_sliding,
+                     "contact_work": tr.contact_work, "motor_energy": tr.motor_energy,
+                     "work_in": tr.work_in}
+    e = plant.energy()
+    energy = {"motor_work": e.motor_work, "kinetic": e.kinetic, "potential": e.potential,
+              "damping": e.damping, "contact_tangential": e.contact_tangential,
+              "contact_normal": e.contact_normal, "constraint": e.constraint,
+              "elastic": e.elastic, "residual": e.residual}
+    if progress is not None:
+        progress(min(plant.body()[0], fin), fin)
+    return StairsResult(controller, state["outcome"], plant.t, wheels, energy, res,
+                        res.columns + ROBOT_TRACE_EXTRA, rows)

@@ -1,0 +1,212 @@
+"""``stickslip sim stairs``, ``stickslip design stairs``, ``stickslip bench sim``: the robot."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .cmd_bench import bench
+from .cmd_sim import CONTROLLERS, _load_params, sim
+from .common import Progress, domain_errors, echo_json, out_path_option
+
+
+def _robot_options(fn: Any) -> Any:
+    opts = [
+        click.option("--geometry", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                     default=None, help="Robot geometry TOML ([robot]; default: the shipped "
+                                        "parameter set)."),
+        click.option("--stairs", "stairs_file", type=click.Path(exists=True, dir_okay=False,
+                                                                path_type=Path),
+                     default=None, help="Stairs TOML ([stairs]; default: the shipped stairs)."),
+        click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
+        click.option("--mu-k", type=float, default=None, help="Kinetic friction coefficient (0.5)."),
+        click.option("--max-time", type=click.FloatRange(min=0.1), default=None,
+                     help="Give up after this much simulated time [s] (default 120)."),
+    ]
+    for o in reversed(opts):
+        fn = o(fn)
+    return fn
+
+
+def build_scenario(geometry: Path | None, stairs_file: Path | None, mu_s: float | None,
+                   mu_k: float | None, max_time: float | None) -> Any:
+    """A StairsScenario from the CLI options, validated (GeometryError names the field)."""
+    from dataclasses import replace
+
+    from stickslip_sim.friction import FrictionParams
+    from stickslip_sim.stairs.geometry import load_robot, load_stairs
+    from stickslip_sim.stairs.scenario import StairsScenario
+
+    scn = StairsScenario()
+    if geometry is not None:
+        scn = replace(scn, geometry=load_robot(geometry))
+    if stairs_file is not None:
+        scn = replace(scn, stairs=load_stairs(stairs_file))
+    fr = {k: v for k, v in (("mu_s", mu_s), ("mu_k", mu_k)) if v is not None}
+    if fr:
+        scn = replace(scn, friction=replace(FrictionParams(), **fr))
+    if max_time is not None:
+        scn = replace(scn, max_time=max_time)
+    return scn
+
+
+class _ClimbProgress:
+    """Progress of a climb: rear-axle x against the finish line [m]."""
+
+    def __init__(self, label: str) -> None:
+        self._p = Progress(label)
+
+    def __call__(self, x: float, finish: float) -> None:
+        self._p(max(0, round(1000 * x)), max(1, round(1000 * finish)))
+
+
+def _table(summary: dict[str, Any]) -> str:
+    w = summary["wheels"]
+    lines = [f"{summary['controller']} control: {summary['outcome']} after {summary['time']:.2f} s"
+             f" (planar wheels: w1 front, w2 middle, w3 rear; one side of the robot)",
+             f"{'':28}{'w1':>10}{'w2':>10}{'w3':>10}{'total':>10}"]
+    for label, key, fmt in (("slip distance [m]", "slip_distance", "{:.3f}"),
+                            ("  of it above v_s [m]", "slip_sliding", "{:.3f}"),
+                            ("contact dissipation [J]", "contact_work", "{:.2f}"),
+                            ("motor energy |P| [J]", "motor_energy", "{:.2f}")):
+        vals = [w[n][key] for n in (1, 2, 3)]
+        lines.append(f"{label:28}" + "".join(f"{fmt.format(v):>10}" for v in vals)
+                     + f"{fmt.format(sum(vals)):>10}")
+    e = summary["energy"]
+    lines.append(f"energy balance: motor work {e['motor_work']:.3f} J, residual "
+                 f"{e['residual']:.2e} J ({e['residual'] / e['motor_work']:.1e} of it)"
+                 if e["motor_work"] else "energy balance: no motor work")
+    return "\n".join(lines)
+
+
+@sim.command("stairs")
+@click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True,
+              help="traction: front wheels PID, middle and rear wheels the traction controller "
+                   "(Table 3); velocity: every wheel PID at 60 mm/s.")
+@_robot_options
+@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="TOML with [traction] and/or [velocity] tables (the daemon config's keys).")
+@out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
+@out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
+@out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
+@out_path_option("Write an animation of the climb (gif or mp4).", name="--animate")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@domain_errors
+def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot: Path | None,
+               snapshots: Path | None, animate: Path | None, as_json: bool, **kw: Any) -> None:
+    """One climb of the robot in lockstep: firmware node, six emulated drives, MuJoCo robot.
+
+    Ends at the finish line (rear wheel on the landing), or when stuck; never at a fixed time.
+    """
+    from stickslip_fw.core.params import PIDParams, TractionParams
+    from stickslip_fw.shell.trace import write_trace
+    from stickslip_sim.stairs.scenario import run_stairs
+
+    scn = build_scenario(**kw)
+    tp, pp = TractionParams(period=scn.period), PIDParams(period=scn.period, radius=scn.geometry.r)
+    if params_file is not None:
+        tp, pp = _load_params(Path(params_file), tp, pp)
+    t0 = time.perf_counter()
+    res = run_stairs(controller, scn, tp, pp,  # type: ignore[arg-type]
+                     progress=_ClimbProgress(f"sim stairs {controller} [mm]"))
+    wall = time.perf_counter() - t0
+    if out is not None:
+        write_trace(out, res.columns, res.rows)
+    _pictures(res, scn, plot, snapshots, animate, controller)
+    summary = {**res.summary(), "wall_s": round(wall, 3),
+               "x_real_time": round(res.time / wall, 1) if wall > 0 else None}
+    if as_json:
+        echo_json(summary)
+    else:
+        click.echo(_table(summary))
+        click.echo(f"{res.lockstep.ticks} ticks in {wall:.1f} s wall "
+                   f"({res.time / wall:.1f}x real time)" + (f"; trace {out}" if out else ""))
+
+
+def _pictures(res: Any, scn: Any, plot: Path | None, snapshots: Path | None,
+              animate: Path | None, controller: str) -> None:
+    if plot is None and snapshots is None and animate is None:
+        return
+    try:
+        from . import robot_figures as rf
+    except ImportError as exc:  # pragma: no cover - the module ships with the CLI
+        raise click.ClickException(f"robot figures unavailable: {exc}") from None
+    if plot is not None:
+        rf.plot_climb(res.columns, res.rows, plot, title=f"{controller} control on the stairs")
+    if snapshots is not None:
+        rf.snapshots(res.columns, res.rows, scn.geometry, scn.stairs, snapshots)
+    if animate is not None:
+        rf.animate(res.columns, res.rows, scn.geometry, scn.stairs, animate)
+
+
+@click.group()
+def design() -> None:
+    """Parameter design from the robot model (eqs. 6-8)."""
+
+
+@design.command("stairs")
+@_robot_options
+@out_path_option("Write Fig. 11 (wheel accelerations from kinematic incompatibility).",
+                 name="--plot")
+@click.option("--guard", type=click.FloatRange(min=0.0), default=0.15, show_default=True,
+              help="Singular configuration window around each contact change [s].")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@domain_errors
+def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> None:
+    """Kinematic incompatibility (Fig. 11, eq. 7): every wheel's angular acceleration while the
+    robot climbs at 60 mm/s with no wheel slipping; the largest outside singular configurations.
+    """
+    from stickslip_sim.stairs.design import kinematic_incompatibility
+
+    scn = build_scenario(**kw)
+    inc = kinematic_incompatibility(scn.geometry, scn.stairs, guard=guard)
+    if plot is not None:
+        from . import robot_figures as rf
+
+        rf.plot_fig11(inc, plot)
+    out = {"max_alpha": inc.max_alpha, "max_alpha_with_singular": inc.max_alpha_all,
+           "reached_top": inc.reached_top, "time": inc.t[-1] if inc.t else 0.0,
+           "singular_fraction": sum(inc.singular) / max(len(inc.singular), 1),
+           "guard_s": guard}
+    if as_json:
+        echo_json(out)
+        return
+    click.echo(f"largest wheel angular acceleration from kinematic incompatibility, outside "
+               f"singular configurations: {inc.max_alpha:.3f} rad/s^2 (paper: < 1)")
+    click.echo(f"including singular configurations (contact changes, +-{guard:g} s, "
+               f"{out['singular_fraction']:.0%} of the climb): {inc.max_alpha_all:.1f} rad/s^2"
+               + (f"; plot {plot}" if plot else ""))
+
+
+@bench.command("sim")
+@click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True)
+@click.option("--runs", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Climbs timed (median quoted).")
+@domain_errors
+def bench_sim(controller: str, runs: int) -> None:
+    """Lockstep speed of one climb (firmware + drives + robot at the 1 ms step), x real time."""
+    import statistics
+
+    from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
+
+    scn = StairsScenario()
+    walls, cpus, sims = [], [], []
+    for _ in range(runs):
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = run_stairs(controller, scn)  # type: ignore[arg-type]
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        sims.append(r.time)
+    xs = [s / w for s, w in zip(sims, walls, strict=True)]
+    echo_json({"bench": "sim", "controller": controller, "runs": runs,
+               "plant_dt_s": scn.plant_dt, "sim_time_s": sims, "wall_s": walls, "cpu_s": cpus,
+               "x_real_time_median": statistics.median(xs),
+               "x_real_time_cpu_median": statistics.median(
+                   s / c for s, c in zip(sims, cpus, strict=True)),
+               "target_x_real_time": 20.0})
+
+
+COMMANDS = [design]

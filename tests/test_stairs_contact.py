@@ -155,3 +155,44 @@ def test_toml_errors(tmp_path):
         load_stairs(p)
     with pytest.raises(GeometryError, match="cannot read"):
         load_stairs(tmp_path / "missing.toml")
+
+
+# ------------------------------------------------------------------ compiled loop
+
+
+def test_compiled_loop_matches_the_python_reference():
+    from stickslip_sim.stairs import fast
+    from stickslip_sim.stairs.robot import RobotPlant
+    from stickslip_sim.stairs.scenario import StairsScenario
+
+    if fast.load() is None:
+        pytest.skip(f"compiled loop unavailable: {fast.why_not}")
+    scn = StairsScenario()
+    out = []
+    for compiled in (False, True):
+        p = RobotPlant(scn.geometry, scn.stairs, compiled=compiled)
+        assert p.compiled is compiled
+        for k in range(300):  # 3 s: drive into the first riser, then back off
+            tau = 4.0 if k < 200 else -2.0
+            p.step_held(dict.fromkeys(p.nodes, tau), 10)
+        out.append((p.body(), [p.truth(n) for n in (1, 2, 3)], p.energy()))
+    (b0, t0, e0), (b1, t1, e1) = out
+    assert b0 == b1  # same arithmetic in the same order: bit for bit
+    assert t0 == t1
+    assert e0 == e1
+    assert any(t.slip_distance > 0.01 for t in t0)  # it did something
+
+
+def test_no_compiler_falls_back_to_python(monkeypatch, tmp_path):
+    from stickslip_sim.stairs import fast
+
+    monkeypatch.setattr(fast, "_tried", False)
+    monkeypatch.setattr(fast, "_lib", None)
+    monkeypatch.setenv("CC", "definitely-not-a-compiler")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no gcc either
+    monkeypatch.setenv("STICKSLIP_CACHE", str(tmp_path / "cache"))
+    assert fast.load() is None
+    assert "no C compiler" in (fast.why_not or "")
+    rig = WheelRig(blocked=True)
+    assert not rig.compiled
+    rig.step(1.0)

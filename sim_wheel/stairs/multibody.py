@@ -13,6 +13,7 @@ the step's own geometry, so the bookkeeping matches the implicit update).
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -100,8 +101,91 @@ class MultibodyWheels:
         self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
                       d.actuator_velocity, d.site_xpos.reshape(-1))
         self._stored0 = (0.0, 0.0, 0.0)
+        self._fast = None  # the compiled loop, set up by _setup_fast() once the model is final
         self._e = dict(motor=0.0, damping=0.0, tang=0.0, normal=0.0, constraint=0.0)
         self._e0 = (0.0, 0.0)
+
+    # ------------------------------------------------------------------ compiled loop
+
+    def _stop_config(self) -> tuple[int, int, int, float, float, float, float] | None:
+        """(actuator, qpos adr, dof, q_lo, q_hi, K, C) of a joint stop, or None."""
+        return None
+
+    def _setup_fast(self, use: bool | None = None) -> None:
+        """Use the compiled step loop if it builds (``use=False``: the Python loop)."""
+        from . import fast
+
+        lib = fast.load() if use is not False else None
+        if lib is None:
+            self._fast = None
+            return
+        c = fast.Ctx()
+        c.nw = len(self._wheels)
+        if c.nw > fast.MAXW:
+            self._fast = None
+            return
+        for i, w in enumerate(self._wheels):
+            c.body[i], c.dof[i], c.motor[i] = w.body, w.dof, w.motor
+            for k in range(SLOTS):
+                c.site[i][k] = w.sites[k]
+                c.tact[i][k], c.nact[i][k] = w.slots[k]
+        c.root = self._root
+        c.r = self.r
+        f = self.features
+        if max(len(f.treads), len(f.risers), len(f.nosings)) > fast.MAXF:
+            self._fast = None
+            return
+        c.ntread, c.nriser, c.nnose = len(f.treads), len(f.risers), len(f.nosings)
+        for i, t in enumerate(f.treads):
+            c.tread[i][0], c.tread[i][1], c.tread[i][2] = t
+        for i, t in enumerate(f.risers):
+            c.riser[i][0], c.riser[i][1], c.riser[i][2] = t
+        for i, t in enumerate(f.nosings):
+            c.nose[i][0], c.nose[i][1] = t
+        fp = self.friction
+        c.mu_s, c.mu_k, c.v_s, c.v_k = fp.mu_s, fp.mu_k, fp.v_s, fp.v_k
+        c.k_c, c.n_exp, c.c_max, c.d_max = self._law
+        stop = self._stop_config()
+        if stop is None:
+            c.stop_act = -1
+        else:
+            (c.stop_act, c.stop_qadr, c.stop_dof, c.stop_lo, c.stop_hi, c.stop_k,
+             c.stop_c) = stop
+        self._ctx = c
+        self._taus = (ctypes.c_double * c.nw)()
+        self._fast = lib.stairs_step
+        self._mptr = ctypes.c_void_p(self.model._address)
+        self._dptr = ctypes.c_void_p(self.data._address)
+        self._cref = ctypes.byref(c)
+        self._tref = self._taus
+
+    @property
+    def compiled(self) -> bool:
+        """True when the compiled step loop runs."""
+        return self._fast is not None
+
+    def _run_fast(self, taus: Sequence[float], n: int) -> None:
+        t = self._taus
+        for i, x in enumerate(taus):
+            t[i] = x
+        if self._fast(self._mptr, self._dptr, self._cref, t, n) != 0:
+            raise RuntimeError("compiled step failed (model too large)")
+        c = self._ctx
+        for i, w in enumerate(self._wheels):
+            row = c.w[i]
+            (w.slip, w.slip_sliding, w.contact_work, w.work_in, w.motor_energy, w.main_v,
+             w.main_n, w.n_sum, w.t_sum) = row[0:9]
+            w.in_contact = row[9] != 0.0
+        e = self._e
+        e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = c.acc[0:5]
+
+    def _step_n(self, taus: Sequence[float], n: int) -> None:
+        """``n`` steps with the same wheel torques [Nm]."""
+        if self._fast is not None:
+            self._run_fast(taus, n)
+            return
+        for _ in range(n):
+            self._step_python(taus)
 
     def reset_accounts(self) -> None:
         """Zero every accumulator and the clock; energies are measured from here."""
@@ -110,6 +194,13 @@ class MultibodyWheels:
             w.__init__()  # type: ignore[misc]
         for k in self._e:
             self._e[k] = 0.0
+        if self._fast is not None:
+            c = self._ctx
+            for i in range(5):
+                c.acc[i] = 0.0
+            for i in range(c.nw):
+                for j in range(10):
+                    c.w[i][j] = 0.0
         d.time = 0.0
         mujoco.mj_forward(m, d)
         self._e0 = (float(d.energy[1]), float(d.energy[0]))
@@ -133,6 +224,14 @@ class MultibodyWheels:
         )
 
     def _step_planar(self, taus: Sequence[float]) -> None:
+        """One step with wheel torques [Nm] (compiled loop when available)."""
+        if self._fast is not None:
+            self._run_fast(taus, 1)
+        else:
+            self._step_python(taus)
+
+    def _step_python(self, taus: Sequence[float]) -> None:
+        """The reference step loop (the compiled one does the same arithmetic)."""
         m, d = self.model, self.data
         dt = self.dt
         mujoco.mj_step1(m, d)

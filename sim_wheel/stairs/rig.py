@@ -24,7 +24,7 @@ class WheelRig(MultibodyWheels):
     def __init__(self, load_mass: float = 8.0, blocked: bool = False,
                  friction: FrictionParams | None = None, law: ContactLaw | None = None,
                  geometry: RobotGeometry | None = None, dt: float = 1e-3,
-                 settle: float = 0.3) -> None:
+                 settle: float = 0.3, compiled: bool | None = None) -> None:
         g = geometry if geometry is not None else RobotGeometry()
         floor = Stairs(first_riser=1e3, rise=0.05, run=1.0, steps=1, landing=1.0, approach=1e3)
         super().__init__(build_rig_mjcf(g, load_mass, blocked, dt), ("w",), "cart",
@@ -32,6 +32,7 @@ class WheelRig(MultibodyWheels):
                          friction if friction is not None else FrictionParams(),
                          law if law is not None else ContactLaw())
         self.weight = (load_mass + g.wheel_mass) * 9.81  # [N] what the floor carries at rest
+        self._setup_fast(compiled)
         for _ in range(round(settle / self.dt)):
             self._step_planar([0.0])
         self.reset_accounts()

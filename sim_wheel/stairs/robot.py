@@ -69,7 +69,9 @@ class RobotPlant(MultibodyWheels):
         dt: float = 1e-3,
         sides: int = 2,
         settle: float = 0.5,
+        compiled: bool | None = None,
     ) -> None:
+        """``compiled``: None uses the compiled step loop if it builds, False never."""
         if isinstance(dt, bool) or not isinstance(dt, float | int) or not 0.0 < dt <= 0.005:
             raise GeometryError(f"dt: must be in (0, 0.005] s, got {dt!r}")
         if sides not in (1, 2):
@@ -94,6 +96,7 @@ class RobotPlant(MultibodyWheels):
         lo, hi = geometry.stops
         self._qlim = (-hi, -lo)  # MuJoCo's hinge sign is opposite to the x-z angle
         self._stop = (0.0, 0.0, 0.0)  # (b0, b1, b2) in force this step
+        self._setup_fast(compiled)
         self._settle(settle)
         self.reset_accounts()
 
@@ -121,6 +124,10 @@ class RobotPlant(MultibodyWheels):
             self._step_planar([-5.0 * float(qv[k]) for k in dofs])
 
     # ------------------------------------------------------------------ the stops
+
+    def _stop_config(self) -> tuple[int, int, int, float, float, float, float]:
+        lo, hi = self._qlim
+        return (self._stop_act, self._ra_q, self._ra_dof, lo, hi, STOP_K, STOP_C)
 
     def _pre_step(self, qv: list[float]) -> None:
         q = float(self.data.qpos[self._ra_q])
@@ -181,10 +188,7 @@ class RobotPlant(MultibodyWheels):
         for node, tau in torques.items():
             acc[nw[node]] += tau
         s = float(self.sides)
-        taus = [acc[0] / s, acc[1] / s, acc[2] / s]
-        step = self._step_planar
-        for _ in range(n):
-            step(taus)
+        self._step_n([acc[0] / s, acc[1] / s, acc[2] / s], n)
 
     def body(self) -> tuple[float, float, float]:
         """(x [m], z [m], pitch [rad], nose up positive) of the chassis at the rear axle."""

@@ -42,7 +42,7 @@ class StairsScenario:
     law: ContactLaw = field(default_factory=ContactLaw)
     plant_dt: float = 1e-3  # [s]
     period: float = 0.01  # [s] controller tick
-    sides: int = 2  # 2: drive nodes 1..6 on the planar model (both sides alike)
+    sides: int = 1  # 1: drive nodes 1..3 (one side; the other is alike); 2: nodes 1..6
     stuck_time: float = 6.0  # [s] no forward progress this long -> stuck
     progress_step: float = 0.005  # [m] what counts as forward progress
     max_time: float = 120.0  # [s]

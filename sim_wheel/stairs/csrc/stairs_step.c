@@ -1,0 +1,277 @@
+/* The robot plant's step loop in C: the same arithmetic as MultibodyWheels._step_planar
+ * (sim_wheel/stairs/multibody.py), which stays the reference and the fallback.
+ *
+ * Per step: mj_step1; every wheel circle against the stair features; eq. 17's normal force
+ * and the Fig. 6 friction at the slip velocity of the wheel's surface point written to the
+ * contact site actuators (velocity terms as the actuators' bias, integrated implicitly by
+ * implicitfast); the optional joint stop; mj_transmission; mj_step2; mj_fwdVelocity; the
+ * energy bookkeeping with trapezoidal velocities. Compiled at first use against the
+ * installed MuJoCo's headers (stickslip_sim.stairs.fast).
+ */
+#include <math.h>
+#include <string.h>
+#include <mujoco/mujoco.h>
+
+#define SLOTS 2
+#define MAXW 8
+#define MAXF 64
+
+typedef struct {
+  /* wheels */
+  int nw;
+  int body[MAXW], dof[MAXW], motor[MAXW];
+  int site[MAXW][SLOTS], tact[MAXW][SLOTS], nact[MAXW][SLOTS];
+  int root;
+  double r;
+  /* stairs features */
+  int ntread, nriser, nnose;
+  double tread[MAXF][3], riser[MAXF][3], nose[MAXF][2];
+  /* laws */
+  double mu_s, mu_k, v_s, v_k;
+  double k_c, n_exp, c_max, d_max;
+  /* stop on one joint (stop_act < 0: none) */
+  int stop_act, stop_qadr, stop_dof;
+  double stop_lo, stop_hi, stop_k, stop_c;
+  double stop_b[3];
+  /* accumulators: motor, damping, tang, normal, constraint */
+  double acc[5];
+  /* per wheel: slip, slip_sliding, contact_work, work_in, motor_energy, main_v, main_n,
+     n_sum, t_sum, in_contact */
+  double w[MAXW][10];
+  /* actuators used last step (flags by actuator id) */
+  int nused;
+  int used[4 * MAXW * SLOTS];
+} Ctx;
+
+static double mu_of(const Ctx* c, double v) {
+  double a = v < 0.0 ? -v : v, m;
+  if (a >= c->v_k) {
+    m = c->mu_k;
+  } else if (a > c->v_s) {
+    double d = (a - c->v_s) / (c->v_k - c->v_s);
+    m = c->mu_s + (c->mu_k - c->mu_s) * d * d * (3.0 - 2.0 * d);
+  } else {
+    double u = a / c->v_s;
+    m = 0.5 * c->mu_s * u * (3.0 - u * u);
+  }
+  return v < 0.0 ? -m : m;
+}
+
+static double dmu_of(const Ctx* c, double v) {
+  double a = v < 0.0 ? -v : v;
+  if (a >= c->v_k) return 0.0;
+  if (a > c->v_s) {
+    double w = c->v_k - c->v_s, d = (a - c->v_s) / w;
+    return (c->mu_k - c->mu_s) * 6.0 * d * (1.0 - d) / w;
+  }
+  double u = a / c->v_s;
+  return 1.5 * c->mu_s * (1.0 - u * u) / c->v_s;
+}
+
+typedef struct { double g, nx, nz, px, pz; } Con;
+
+static int contacts(const Ctx* c, double cx, double cz, Con* out, int cap) {
+  double r = c->r, hi = cx + r;
+  int n = 0;
+  for (int i = 0; i < c->ntread && n < cap; i++) {
+    double x0 = c->tread[i][0], x1 = c->tread[i][1], z = c->tread[i][2];
+    if (x0 <= cx && cx <= x1 && z < cz && cz < z + r) {
+      Con k = {r - (cz - z), 0.0, 1.0, cx, z};
+      out[n++] = k;
+    }
+  }
+  for (int i = 0; i < c->nriser && n < cap; i++) {
+    double xr = c->riser[i][0], z0 = c->riser[i][1], z1 = c->riser[i][2];
+    if (cx < xr && xr < hi && z0 <= cz && cz <= z1) {
+      Con k = {r - (xr - cx), -1.0, 0.0, xr, cz};
+      out[n++] = k;
+    }
+  }
+  for (int i = 0; i < c->nnose && n < cap; i++) {
+    double xn = c->nose[i][0], zn = c->nose[i][1];
+    if (cx < xn && xn < hi && cz > zn) {
+      double dx = cx - xn, dz = cz - zn, d2 = dx * dx + dz * dz;
+      if (d2 < r * r) {
+        double d = sqrt(d2);
+        Con k = {r - d, dx / d, dz / d, xn, zn};
+        out[n++] = k;
+      }
+    }
+  }
+  return n;
+}
+
+typedef struct { int wi; double tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff; } Rec;
+
+int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nsteps) {
+  const int nv = m->nv;
+  double qv[64], qv1[64];
+  if (nv > 64) return -1;
+  for (int s = 0; s < nsteps; s++) {
+    const double dt = m->opt.timestep;
+    mj_step1(m, d);
+    memcpy(qv, d->qvel, sizeof(double) * nv);
+    const double ox = d->subtree_com[3 * c->root], oz = d->subtree_com[3 * c->root + 2];
+    Rec recs[MAXW * SLOTS];
+    int nrec = 0;
+    int used[4 * MAXW * SLOTS], nused = 0;
+    for (int wi = 0; wi < c->nw; wi++) {
+      const int b = c->body[wi];
+      const double cx = d->xpos[3 * b], cz = d->xpos[3 * b + 2];
+      const double* cv = d->cvel + 6 * b;
+      const double om = cv[1];
+      const double vcx = cv[3] + om * (cz - oz);
+      const double vcz = cv[5] - om * (cx - ox);
+      Con cons[8];
+      int nc = contacts(c, cx, cz, cons, 8);
+      if (nc > SLOTS) { /* keep the deepest SLOTS, stable (as Python's sorted) */
+        Con sel[SLOTS];
+        int taken[8] = {0};
+        for (int k = 0; k < SLOTS; k++) {
+          int best = -1;
+          for (int j = 0; j < nc; j++)
+            if (!taken[j] && (best < 0 || cons[j].g > cons[best].g)) best = j;
+          taken[best] = 1;
+          sel[k] = cons[best];
+        }
+        for (int k = 0; k < SLOTS; k++) cons[k] = sel[k];
+        nc = SLOTS;
+      }
+      const double* R = d->xmat + 9 * b;
+      for (int k = 0; k < nc; k++) {
+        const double g = cons[k].g, nx = cons[k].nx, nz = cons[k].nz;
+        const double px = cons[k].px, pz = cons[k].pz;
+        const double tx = nz, tz = -nx;
+        const double ex = pz - cz, ez = cx - px;
+        const double vpx = vcx + om * ex, vpz = vcz + om * ez;
+        const double vt = tx * vpx + tz * vpz;
+        const double vn = nx * vpx + nz * vpz;
+        double coeff;
+        if (g >= c->d_max) {
+          coeff = c->c_max;
+        } else {
+          double u = g / c->d_max;
+          coeff = c->c_max * u * u * (3.0 - 2.0 * u);
+        }
+        const double gn = pow(g, c->n_exp);
+        double n0 = c->k_c * gn - coeff * vn;
+        if (n0 <= 0.0) { n0 = 0.0; coeff = 0.0; }
+        double b2 = dmu_of(c, vt);
+        b2 = b2 > 0.0 ? -b2 * n0 : 0.0;
+        const double ft0 = -mu_of(c, vt) * n0;
+        const int ta = c->tact[wi][k], na = c->nact[wi][k];
+        used[nused++] = ta;
+        used[nused++] = na;
+        m->actuator_biasprm[ta * mjNBIAS + 2] = b2;
+        d->ctrl[ta] = ft0 - b2 * vt;
+        d->actuator_velocity[ta] = vt;
+        mjtNum* gt = m->actuator_gear + 6 * ta;
+        gt[0] = R[0] * tx + R[6] * tz;
+        gt[1] = R[1] * tx + R[7] * tz;
+        gt[2] = R[2] * tx + R[8] * tz;
+        m->actuator_biasprm[na * mjNBIAS + 2] = -coeff;
+        d->ctrl[na] = n0 + coeff * vn;
+        d->actuator_velocity[na] = vn;
+        mjtNum* gnn = m->actuator_gear + 6 * na;
+        gnn[0] = R[0] * nx + R[6] * nz;
+        gnn[1] = R[1] * nx + R[7] * nz;
+        gnn[2] = R[2] * nx + R[8] * nz;
+        const int st = c->site[wi][k];
+        d->site_xpos[3 * st] = px;
+        d->site_xpos[3 * st + 1] = 0.0;
+        d->site_xpos[3 * st + 2] = pz;
+        Rec rc = {wi, tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff};
+        recs[nrec++] = rc;
+      }
+    }
+    for (int i = 0; i < c->nused; i++) {
+      int a = c->used[i], still = 0;
+      for (int j = 0; j < nused; j++) if (used[j] == a) { still = 1; break; }
+      if (!still) { m->actuator_biasprm[a * mjNBIAS + 2] = 0.0; d->ctrl[a] = 0.0; }
+    }
+    memcpy(c->used, used, sizeof(int) * nused);
+    c->nused = nused;
+    for (int wi = 0; wi < c->nw; wi++) d->ctrl[c->motor[wi]] = taus[wi];
+    double stop_q = 0.0;
+    if (c->stop_act >= 0) {
+      stop_q = d->qpos[c->stop_qadr];
+      double b0 = 0.0, b1 = 0.0, bb = 0.0;
+      if (stop_q > c->stop_hi) { b0 = c->stop_k * c->stop_hi; b1 = -c->stop_k; bb = -c->stop_c; }
+      else if (stop_q < c->stop_lo) { b0 = c->stop_k * c->stop_lo; b1 = -c->stop_k; bb = -c->stop_c; }
+      if (b0 != c->stop_b[0] || b1 != c->stop_b[1] || bb != c->stop_b[2]) {
+        c->stop_b[0] = b0; c->stop_b[1] = b1; c->stop_b[2] = bb;
+        m->actuator_biasprm[c->stop_act * mjNBIAS] = b0;
+        m->actuator_biasprm[c->stop_act * mjNBIAS + 1] = b1;
+        m->actuator_biasprm[c->stop_act * mjNBIAS + 2] = bb;
+      }
+    }
+    mj_transmission(m, d);
+    mj_step2(m, d);
+    mj_fwdVelocity(m, d);
+    memcpy(qv1, d->qvel, sizeof(double) * nv);
+    const double hdt = 0.5 * dt;
+    double motor = 0.0, passive = 0.0;
+    for (int i = 0; i < nv; i++) passive += d->qfrc_passive[i] * (qv[i] + qv1[i]);
+    passive = hdt * passive;
+    for (int wi = 0; wi < c->nw; wi++) {
+      double* W = c->w[wi];
+      const double w0 = qv[c->dof[wi]], w1 = qv1[c->dof[wi]];
+      const double pw = taus[wi] * (w0 + w1) * hdt;
+      W[3] += pw;
+      W[4] += fabs(pw);
+      motor += pw;
+      W[7] = 0.0; W[8] = 0.0; W[6] = 0.0; W[9] = 0.0;
+    }
+    double tang = 0.0, normal = 0.0;
+    for (int i = 0; i < nrec; i++) {
+      const Rec* q = recs + i;
+      double* W = c->w[q->wi];
+      const int b = c->body[q->wi];
+      const double cx = d->xpos[3 * b], cz = d->xpos[3 * b + 2];
+      const double* cv = d->cvel + 6 * b;
+      const double om = cv[1];
+      const double vpx = cv[3] + om * (cz - oz) + om * q->ex;
+      const double vpz = cv[5] - om * (cx - ox) + om * q->ez;
+      const double vt1 = q->tx * vpx + q->tz * vpz;
+      const double vn1 = q->nx * vpx + q->nz * vpz;
+      const double ft = q->ft0 + q->b2 * (vt1 - q->vt);
+      const double fn = q->n0 - q->coeff * (vn1 - q->vn);
+      const double dtt = -ft * (q->vt + vt1) * hdt;
+      const double dnn = -fn * (q->vn + vn1) * hdt;
+      tang += dtt;
+      normal += dnn;
+      W[2] += dtt + dnn;
+      W[7] += fn;
+      W[8] += ft;
+      W[9] = 1.0;
+      if (fn > W[6]) { W[6] = fn; W[5] = -vt1; }
+    }
+    for (int wi = 0; wi < c->nw; wi++) {
+      double* W = c->w[wi];
+      if (W[9] != 0.0) {
+        const double a = W[5] >= 0.0 ? W[5] : -W[5];
+        W[0] += a * dt;
+        if (a > c->v_s) W[1] += a * dt;
+      } else {
+        W[5] = 0.0;
+      }
+    }
+    double post = 0.0;
+    if (c->stop_act >= 0 && c->stop_b[1] != 0.0) {
+      const int i = c->stop_dof;
+      const double f = c->stop_b[0] + c->stop_b[1] * stop_q + c->stop_b[2] * qv1[i];
+      post = -f * (qv[i] + qv1[i]) * hdt;
+    }
+    double cons = 0.0;
+    for (int i = 0; i < nv; i++) cons += d->qfrc_constraint[i] * (qv[i] + qv1[i]);
+    c->acc[0] += motor;
+    c->acc[1] -= passive;
+    c->acc[4] += post;
+    c->acc[2] += tang;
+    c->acc[3] += normal;
+    c->acc[4] -= hdt * cons;
+  }
+  return 0;
+}
+
+int ctx_size(void) { return (int)sizeof(Ctx); }

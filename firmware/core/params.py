@@ -52,6 +52,20 @@ def _positive(name: str, value: Any) -> float:
     return v
 
 
+class Variant(str, Enum):
+    """Which traction algorithm runs.
+
+    ``LITERAL``: eqs. 14-16 (with ``switch``), unchanged. ``GOVERNED``: ours, for the robot
+    (see :mod:`stickslip_fw.core.traction` and docs/controller.md): the stick-slip ramp as
+    a torque ceiling (released to ``release`` x the breakaway torque on breakaway, held until
+    the wheel has re-stuck, ramped up again) under a velocity governor toward the commanded
+    wheel speed; the applied torque is the smaller of the two, never below ``tau_min``.
+    """
+
+    LITERAL = "literal"
+    GOVERNED = "governed"
+
+
 @dataclass(frozen=True, slots=True)
 class TractionParams:
     """Stick-slip traction controller parameters (eqs. 14-16, Table 2)."""
@@ -67,10 +81,33 @@ class TractionParams:
     tau_min: float = 0.0  # [Nm] lower limit of the ramp state (in the driving direction)
     direction: int = 1  # +1 forward, -1 reverse: the algorithm is mirrored
     switch: SwitchTiming = SwitchTiming.LITERAL
+    variant: Variant = Variant.LITERAL
+    # governed variant only:
+    release: float = 0.7  # [-] ceiling after breakaway as a fraction of the breakaway torque
+    restick_alpha: float = -0.3  # [rad/s^2] the deceleration after a breakaway has ended above this
+    hold_time: float = 0.3  # [s] longest wait for the re-stick before ramping up again
+    k_slow: float = 1.0  # [Nm/s] ceiling slope near the last breakaway torque
+    slow_band: float = 0.9  # [-] ... above this fraction of it (k_i below)
+    v_ref: float = 0.06  # [m/s] governor setpoint: wheel surface speed
+    radius: float = 0.06  # [m] wheel radius for v_ref
+    gov_kp: float = 1.0  # [Nm s/rad] governor proportional gain
+    gov_ki: float = 3.0  # [Nm/rad] governor integral gain
 
     def __post_init__(self) -> None:
-        for name in ("k_i", "k_d", "sigma", "period"):
+        for name in ("k_i", "k_d", "sigma", "period", "hold_time", "k_slow", "radius"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        for name in ("restick_alpha", "v_ref"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+        for name in ("gov_kp", "gov_ki"):
+            v = _finite(name, getattr(self, name))
+            if v < 0.0:
+                raise ParameterError(name, f"must be >= 0, got {v}")
+            object.__setattr__(self, name, v)
+        for name in ("release", "slow_band"):
+            v = _finite(name, getattr(self, name))
+            if not 0.0 < v <= 1.0:
+                raise ParameterError(name, f"must be in (0, 1], got {v}")
+            object.__setattr__(self, name, v)
         for name in ("alpha_max", "alpha_min", "tau_v", "tau_min"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         object.__setattr__(self, "tau_max", _positive("tau_max", self.tau_max))
@@ -82,6 +119,12 @@ class TractionParams:
             raise ParameterError("tau_min", f"must be < tau_max ({self.tau_max}), got {self.tau_min}")
         if type(self.direction) is not int or self.direction not in (1, -1):
             raise ParameterError("direction", f"must be +1 or -1, got {self.direction!r}")
+        try:
+            object.__setattr__(self, "variant", Variant(self.variant))
+        except ValueError:
+            raise ParameterError(
+                "variant", f"must be one of {[s.value for s in Variant]}, got {self.variant!r}"
+            ) from None
         try:
             object.__setattr__(self, "switch", SwitchTiming(self.switch))
         except ValueError:

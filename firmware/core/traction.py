@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from .params import SwitchTiming, TractionParams
+from .params import SwitchTiming, TractionParams, Variant
 
 
 class RampState(IntEnum):
@@ -95,33 +95,119 @@ def traction_output(p: TractionParams, x: TractionState) -> TractionOutput:
     return TractionOutput(d * out, d * x.omega, d * x.alpha_hat, x.state, limited)
 
 
+# --------------------------------------------------------------------------- governed variant
+
+
+@dataclass(frozen=True, slots=True)
+class GovernedState:
+    """State of the governed variant, in the controller (direction-mirrored) frame."""
+
+    omega: float = 0.0  # [rad/s] w_k
+    alpha_hat: float = 0.0  # [rad/s^2] a_k, eq. 15's filter
+    state: RampState = RampState.INCREASING  # of the ceiling
+    ceiling: float = 0.0  # [Nm] the stick-slip ramp: upper bound of the torque
+    tau_b: float = 0.0  # [Nm] torque at the last breakaway (0: none yet)
+    held: float = 0.0  # [s] time spent in DECREASING since the breakaway
+    integral: float = 0.0  # [rad] governor integral of the speed error
+    tau: float = 0.0  # [Nm] the applied torque (before the direction)
+    limited: bool = False
+
+
+def governed_step(
+    p: TractionParams, x: GovernedState, omega_meas: float, periods: float = 1.0
+) -> GovernedState:
+    """One period of the governed variant, from the measured w_{k+1} [rad/s].
+
+    1. a_{k+1} by eq. 15 (the same filter as the literal algorithm).
+    2. Breakaway (a_{k+1} > alpha_max while INCREASING): remember tau_b = the torque that was
+       applied, release the ceiling to ``release * tau_b``, DECREASING.
+    3. DECREASING holds the ceiling until the deceleration has ended (a > restick_alpha after
+       it went below, i.e. the wheel has re-stuck) or ``hold_time`` passed: INCREASING.
+    4. INCREASING ramps the ceiling up at k_i, or k_slow above ``slow_band * tau_b``.
+    5. The governor (PI on the speed error to v_ref / radius, integrating only when it is not
+       held by the ceiling or the limits) asks for u; the torque is min(u, ceiling), kept in
+       [tau_min, tau_max]. So the wheel never pushes harder than needed to keep its speed
+       (rolling), and never harder than the stick-slip ramp allows (traction limit).
+    """
+    dt = p.period
+    w1 = p.direction * float(omega_meas)
+    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / (1.0 + p.sigma * dt * periods)
+    st, ceiling, tau_b, held = x.state, x.ceiling, x.tau_b, x.held
+    if st is RampState.INCREASING:
+        if a1 > p.alpha_max:
+            tau_b = x.tau
+            ceiling = p.release * tau_b
+            st, held = RampState.DECREASING, 0.0
+        else:
+            slope = p.k_slow if tau_b > 0.0 and ceiling >= p.slow_band * tau_b else p.k_i
+            ceiling = ceiling + slope * dt * periods
+    else:
+        held += dt * periods
+        if (a1 > p.restick_alpha and x.alpha_hat <= p.restick_alpha) or held >= p.hold_time:
+            st = RampState.INCREASING
+    ceiling = min(max(ceiling, p.tau_min), p.tau_max)
+    err = p.v_ref / p.radius - w1
+    integral = x.integral + err * dt * periods
+    u = p.gov_kp * err + p.gov_ki * integral
+    tau = u
+    limited = False
+    if tau > ceiling:
+        tau, limited = ceiling, True
+    if tau < p.tau_min:
+        tau, limited = p.tau_min, True
+    if limited and ((u > tau and err > 0.0) or (u < tau and err < 0.0)):
+        integral = x.integral  # conditional integration: no windup against the ceiling
+    return GovernedState(w1, a1, st, ceiling, tau_b, held, integral, tau, limited)
+
+
+def governed_output(p: TractionParams, x: GovernedState) -> TractionOutput:
+    """The command of the governed variant for state ``x``."""
+    d = p.direction
+    return TractionOutput(d * x.tau, d * x.omega, d * x.alpha_hat, x.state, x.limited)
+
+
 class TractionController:
-    """Stateful wrapper: ``step(omega)`` once per period returns the command."""
+    """Stateful wrapper: ``step(omega)`` once per period returns the command.
+
+    Runs the algorithm ``params.variant`` selects (literal eqs. 14-16 by default).
+    """
 
     __slots__ = ("params", "x")
 
     def __init__(self, params: TractionParams | None = None) -> None:
         self.params = params if params is not None else TractionParams()
-        self.x = TractionState()
+        self.x: TractionState | GovernedState = self._initial()
+
+    def _initial(self) -> TractionState | GovernedState:
+        return GovernedState() if self.params.variant is Variant.GOVERNED else TractionState()
 
     def reset(self) -> None:
-        """Back to X_0 = [0, 0, 0, 3, 0]."""
-        self.x = TractionState()
+        """Back to the initial state (X_0 = [0, 0, 0, 3, 0] for the literal algorithm)."""
+        self.x = self._initial()
 
     def set_params(self, params: TractionParams) -> None:
-        """Swap parameters; a direction change restarts from X_0."""
-        if params.direction != self.params.direction:
-            self.x = TractionState()
+        """Swap parameters; a direction or variant change restarts from the initial state."""
+        restart = (params.direction != self.params.direction
+                   or params.variant != self.params.variant)
         self.params = params
+        if restart:
+            self.x = self._initial()
 
     def step(self, omega_meas: float, periods: float = 1.0) -> TractionOutput:
         """Advance with the measured w_{k+1} [rad/s]; return Y_{k+1}.
 
         ``periods``: controller periods since the previous measurement (see traction_step).
         """
-        self.x = traction_step(self.params, self.x, omega_meas, periods)
-        return traction_output(self.params, self.x)
+        x = self.x
+        if isinstance(x, GovernedState):
+            self.x = x = governed_step(self.params, x, omega_meas, periods)
+            return governed_output(self.params, x)
+        self.x = x = traction_step(self.params, x, omega_meas, periods)
+        return traction_output(self.params, x)
 
     def output(self) -> TractionOutput:
         """The command for the current state without stepping (e.g. on a stale tick)."""
-        return traction_output(self.params, self.x)
+        x = self.x
+        if isinstance(x, GovernedState):
+            return governed_output(self.params, x)
+        return traction_output(self.params, x)

@@ -269,29 +269,55 @@ def _parse_wheels(
 
 @click.command("plot")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@out_path_option("PNG to write (default: FILE with the suffix .png).")
+@out_path_option("PNG to write (default: FILE with the suffix .png); for a stairs trace also "
+                 ".svg or .pdf.")
 @click.option("--wheels", callback=_parse_wheels, default=None,
               help="Comma-separated wheels to draw, e.g. 2,3 (default: all present).")
 @click.option("--t0", type=float, default=None, help="Start of the time window [s].")
 @click.option("--t1", type=float, default=None, help="End of the time window [s].")
 @click.option("--title", default=None, help="Figure title (default: the file name).")
+@out_path_option("Stairs trace: robot snapshots (Fig. 12) to this .png/.svg/.pdf.",
+                 name="--snapshots")
+@out_path_option("Stairs trace: animation of the run to this .gif (or .mp4 with ffmpeg).",
+                 name="--animate")
+@click.option("--geometry", "geometry_file", default=None,
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Stairs trace: robot geometry TOML (default: the shipped one).")
+@click.option("--stairs", "stairs_file", default=None,
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Stairs trace: stairs TOML (default: the shipped one).")
 @click.pass_context
 @domain_errors
 def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | None,
-         t0: float | None, t1: float | None, title: str | None) -> None:
+         t0: float | None, t1: float | None, title: str | None, snapshots: Path | None,
+         animate: Path | None, geometry_file: Path | None, stairs_file: Path | None) -> None:
     """Draw torque, omega, alpha_hat and ramp state over time from a bus log or a trace CSV.
 
     FILE is any log python-can reads (telemetry is reconstructed as by `decode --trace`) or a
     trace CSV (from `sim`, `decode --trace` or the daemon). One subplot per quantity, one line
     per wheel; ticks with the slip flag are marked on alpha_hat.
 
+    A stairs trace (a CSV with the robot columns body_x, body_z, body_pitch, linkage) gets the
+    climb's panels per planar wheel 1-3 instead (--out, written unless only --snapshots /
+    --animate are asked for), and --snapshots / --animate draw the robot on the stairs.
+
     \b
     Examples:
       stickslip plot run.blf --out run.png
       stickslip plot trace.csv --wheels 2,3 --t0 2 --t1 6
+      stickslip plot stairs.csv --out climb.pdf --snapshots fig12.png --animate climb.gif
     """
     from . import logtools
 
+    if _is_robot_trace(file):
+        _plot_robot(file, out, wheels, t0, t1, title, snapshots, animate, geometry_file,
+                    stairs_file)
+        return
+    for name, v in (("--snapshots", snapshots), ("--animate", animate),
+                    ("--geometry", geometry_file), ("--stairs", stairs_file)):
+        if v is not None:
+            raise click.BadParameter("needs a stairs trace CSV (with the columns body_x, "
+                                     "body_z, body_pitch, linkage)", param_hint=name)
     adapter = adapter_from(ctx)
     if wheels is not None:
         bad = [w for w in wheels if w not in adapter.nodes]
@@ -312,6 +338,79 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     except logtools.PlotError as exc:
         raise _err_one_line(exc) from None
     click.echo(f"wrote {target} (wheels {', '.join(map(str, drawn))})")
+
+
+def _is_robot_trace(file: Path) -> bool:
+    """A trace CSV whose header has the robot pose columns."""
+    import csv
+
+    from .robot_figures import has_robot_columns
+
+    if file.suffix.lower() != ".csv":
+        return False
+    try:
+        with open(file, newline="") as f:
+            header = next(csv.reader(f), [])
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False
+    return has_robot_columns(header)
+
+
+def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: float | None,
+                t1: float | None, title: str | None, snapshots: Path | None,
+                animate: Path | None, geometry_file: Path | None,
+                stairs_file: Path | None) -> None:
+    """``plot`` of a stairs trace: climb panels, snapshots, animation."""
+    from stickslip_fw.shell.trace import read_trace
+    from stickslip_sim.stairs.geometry import (
+        default_robot,
+        default_stairs,
+        load_robot,
+        load_stairs,
+    )
+
+    from . import robot_figures as rf
+
+    if t0 is not None and t1 is not None and t1 <= t0:
+        raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
+    target = out if out is not None else (
+        file.with_suffix(".png") if snapshots is None and animate is None else None)
+    checks = ((target, "--out", rf.STATIC_SUFFIXES), (snapshots, "--snapshots",
+              rf.STATIC_SUFFIXES), (animate, "--animate", rf.ANIM_SUFFIXES))
+    for p, hint, sfx in checks:
+        if p is not None and p.suffix.lower() not in sfx:
+            raise click.BadParameter(f"{p.name}: name it {', '.join(sfx)}", param_hint=hint)
+    try:
+        g = load_robot(geometry_file) if geometry_file is not None else default_robot()
+        s = load_stairs(stairs_file) if stairs_file is not None else default_stairs()
+        raw = read_trace(file)
+        columns = list(raw)
+        rows = list(zip(*raw.values(), strict=True))
+        ti, wi = columns.index("t"), columns.index("wheel")
+
+        def keep(r: tuple[str, ...]) -> bool:
+            t = float(r[ti])
+            return ((t0 is None or t >= t0) and (t1 is None or t <= t1)
+                    and (wheels is None or int(float(r[wi])) in wheels))
+
+        rows = [r for r in rows if keep(r)]
+        if not rows:
+            raise rf.FigureError("no samples in the time window / wheel selection")
+        done: list[str] = []
+        if target is not None:
+            rf.plot_climb(columns, rows, target,
+                          title=title if title is not None else file.name)
+            done.append(f"wrote {target}")
+        if snapshots is not None:
+            ts = rf.snapshots(columns, rows, g, s, snapshots, title=title)
+            done.append(f"wrote {snapshots} ({len(ts)} snapshots)")
+        if animate is not None:
+            n = rf.animate(columns, rows, g, s, animate)
+            done.append(f"wrote {animate} ({n} frames)")
+    except (ValueError, OSError) as exc:
+        raise _err_one_line(exc) from None
+    for line in done:
+        click.echo(line)
 
 
 COMMANDS: list[click.Command] = [log, decode, monitor, plot]

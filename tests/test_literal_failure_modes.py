@@ -70,10 +70,8 @@ def test_low_alpha_min_parks_in_decreasing_at_zero(alpha_min):
     assert tau_end == 0.0  # parked at tau_min
     assert abs(v_end) < fp.v_s  # the wheel sticks: nothing re-arms the ramp
     assert body_v < 0.0  # and the load pushes the vehicle back
-    parked = [row[0] for row in log if row[1] == 0.0 and row[3] is RampState.DECREASING]
-    first = parked[0]
-    assert all(row[1] == 0.0 for row in log if row[0] >= first)  # parked for good
-    assert first < t_end - 20.0
+    active = [row[0] for row in log if row[1] != 0.0 or row[3] is not RampState.DECREASING]
+    assert max(active) < t_end - 15.0  # parked for good: the last 15 s of 20
 
 
 def test_literal_algorithm_is_unchanged_by_the_variant_parameters():

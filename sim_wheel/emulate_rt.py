@@ -22,7 +22,14 @@ boundary (or when a frame arrives), advances the plant by the whole steps elapse
 * sends heartbeats every ``heartbeat_period``.
 
 If the process falls behind by more than one step it catches up in one go (counted in
-``catch_ups``). SIGTERM / SIGINT end the run cleanly with a summary.
+``catch_ups``; ``step_us`` is the wall time of each plant advance). SIGTERM / SIGINT end the
+run cleanly with a summary.
+
+A plant with a body (the robot on the stairs) adds its pose and the climb to the summary:
+body x, z, pitch, whether the rear axle passed the finish line, and, with a
+:class:`FinishRule` (``stickslip emulate --until-finish``), the emulator stops itself at the
+finish line or when the robot is stuck, with the rule of the lockstep climbs
+(:func:`stickslip_sim.stairs.scenario.run_stairs`), checked at each SYNC on plant time.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -45,12 +53,86 @@ from .config import EmulatorConfig, build_drives, build_plant, emulator_config_o
 from .emulator import DriveEmulatorNode
 from .plant import Plant
 
-__all__ = ["HB_PRE_OPERATIONAL", "RealtimeEmulator", "build_drives", "build_plant"]
+__all__ = ["HB_PRE_OPERATIONAL", "ClimbWatch", "FinishRule", "RealtimeEmulator",
+           "build_drives", "build_plant", "finish_line"]
 
 log = logging.getLogger(__name__)
 
 HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
+_KERNEL_RX_MAX = 20_000_000  # [ns] older receive timestamps are not trusted (clock steps)
+
+
+def finish_line(plant: Plant) -> float | None:
+    """[m] rear-axle x of the plant's finish line (last riser + wheel radius), None if none.
+
+    For the shipped robot and stairs this is ``StairsScenario().finish_x``.
+    """
+    stairs = getattr(plant, "stairs", None)
+    geometry = getattr(plant, "geometry", None)
+    if stairs is None or geometry is None or plant.body() is None:
+        return None
+    return float(stairs.last_riser + geometry.r)
+
+
+@dataclass(frozen=True, slots=True)
+class FinishRule:
+    """When a climb ends (as in the lockstep climbs): on plant time, checked once per SYNC.
+
+    ``top`` when body x >= ``finish_x`` [m]; ``stuck`` when body x made no forward progress
+    of ``progress_step`` [m] for ``stuck_time`` [s]; ``timeout`` at ``max_time`` [s].
+    """
+
+    finish_x: float
+    stuck_time: float = 6.0
+    progress_step: float = 0.005
+    max_time: float = 120.0
+
+    def __post_init__(self) -> None:
+        for name in ("finish_x", "stuck_time", "progress_step", "max_time"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, float | int) or v != v or (
+                    name != "finish_x" and not v > 0):
+                raise ValueError(f"{name}: must be a number{'' if name == 'finish_x' else ' > 0'}"
+                                 f", got {v!r}")
+
+    @classmethod
+    def of_scenario(cls, scenario: Any = None) -> FinishRule:
+        """The rule of a ``StairsScenario`` (default: ``StairsScenario()``)."""
+        if scenario is None:
+            from .stairs.scenario import StairsScenario
+
+            scenario = StairsScenario()
+        return cls(scenario.finish_x, scenario.stuck_time, scenario.progress_step,
+                   scenario.max_time)
+
+
+class ClimbWatch:
+    """Applies a :class:`FinishRule` to (plant time [s], body x [m]) samples."""
+
+    def __init__(self, rule: FinishRule, x0: float, t0: float = 0.0) -> None:
+        self.rule = rule
+        self.best_x = x0
+        self.best_t = t0
+        self.outcome: str | None = None  # "top", "stuck", "timeout" once over
+        self.time: float | None = None  # [s] plant time the outcome was decided
+
+    def update(self, t: float, x: float) -> str | None:
+        """Feed one sample; the outcome once the climb is over, else None."""
+        if self.outcome is not None:
+            return self.outcome
+        r = self.rule
+        if x >= r.finish_x:
+            self.outcome = "top"
+        elif x > self.best_x + r.progress_step:
+            self.best_x, self.best_t = x, t
+        elif t - self.best_t > r.stuck_time:
+            self.outcome = "stuck"
+        if self.outcome is None and t >= r.max_time:
+            self.outcome = "timeout"
+        if self.outcome is not None:
+            self.time = t
+        return self.outcome
 
 
 class RealtimeEmulator(Stoppable):
@@ -68,6 +150,16 @@ class RealtimeEmulator(Stoppable):
         emulator: the emulator configuration to use instead of ``cfg``'s ``[emulator]``.
         plant: the plant to play (default: built from the emulator configuration); it needs
             a wheel for every played node.
+        until: stop the run when this climb rule decides (needs a plant with a body);
+            ``stop_reason`` is then ``"top"``, ``"stuck"`` or ``"timeout"``.
+        kernel_rx_time: take a frame's arrival from its receive timestamp (the kernel's,
+            CLOCK_REALTIME, as socketcan and udp_multicast give it) instead of the moment this
+            process reads it, so that the process being descheduled while a SYNC waits in the
+            socket does not move the sample to a later plant step; back from a stall, frames
+            waiting in the socket are read (each placed at its own time) before the plant
+            catches up to now. Used only with the real clock and when the timestamp is at
+            most ``_KERNEL_RX_MAX`` old (``kernel_rx_used`` counts the SYNCs it placed;
+            ``answer_us`` then includes the time the SYNC waited in the socket).
 
     The plant is ``self.plant``; ``self.drives`` the DriveModels.
     """
@@ -83,6 +175,8 @@ class RealtimeEmulator(Stoppable):
         silence: Iterable[tuple[int, float, float]] = (),
         emulator: EmulatorConfig | None = None,
         plant: Plant | None = None,
+        until: FinishRule | None = None,
+        kernel_rx_time: bool = False,
     ) -> None:
         self.cfg = cfg
         self.bus = bus
@@ -102,11 +196,22 @@ class RealtimeEmulator(Stoppable):
         self.silence = [(self.adapter.feedback[n].frame_id, round(a * 1e9), round(b * 1e9))
                         for n, a, b in windows]
         self.silenced = 0  # feedback frames not sent (fault injection)
+        body = self.plant.body()
+        if until is not None and body is None:
+            raise ValueError(f"until-finish: plant {e.plant!r} has no body to reach a finish line "
+                             f"(use the stairs plant)")
+        self.finish_x = until.finish_x if until is not None else finish_line(self.plant)
+        self.watch = ClimbWatch(until, body[0], self.plant.t) if (
+            until is not None and body is not None) else None
+        self.kernel_rx_time = bool(kernel_rx_time) and clock is time.monotonic_ns
+        self.kernel_rx_used = 0  # SYNCs placed by their kernel receive time
+        self.kernel_rx_shift = LoopStats()  # how much earlier than read (lateness slot), ns
         self.dt = self.plant.dt
         self._dt_ns = round(self.dt * 1e9)
         self.steps = 0  # plant steps done; plant time = steps * dt
         self.catch_ups = 0  # wake-ups that had to advance more than one step
         self.max_steps_behind = 0
+        self.step_stats = LoopStats()  # wall time of each plant advance (as compute time)
         self.anchor_shift_us = 0.0  # how far the step grid was moved to centre the SYNCs
         self.frames_sent = 0
         self.send_errors = 0
@@ -143,7 +248,9 @@ class RealtimeEmulator(Stoppable):
             self.catch_ups += 1
             if k > self.max_steps_behind:
                 self.max_steps_behind = k
+        c0 = self.clock()
         self.node.step(k)
+        self.step_stats.record(0, self.clock() - c0)
         self.steps += k
 
     def run(self, duration: float | None = None,
@@ -171,12 +278,18 @@ class RealtimeEmulator(Stoppable):
         dt_ns = self._dt_ns
         sync_id = self._sync_id
         stats = self.answer_stats
+        watch = self.watch
+        plant = self.plant
+        kernel_rx = self.kernel_rx_time
         hb_ns = round(self.emulator.heartbeat_period * 1e9)
         t0 = self._t0 = clock()  # wall start: --duration and --silence count from here
         end = None if duration is None else round(duration * 1e9)
         p0: int | None = None  # clock reading at plant time 0 (set by the first SYNC)
-        phases: list[int] = []
+        phases: list[int] = []  # first SYNCs: arrival - nominal plant time [ns]
+        first_rx: int | None = None
+        period_ns = round(self.cfg.loop.period * 1e9)
         next_pre_hb = 0
+        polled = False  # after a stall, the socket was read empty: catch up now
         while True:
             if self._stop:
                 break
@@ -184,8 +297,15 @@ class RealtimeEmulator(Stoppable):
                 self.request_stop("stop_event")
                 break
             now = clock()
+            behind = False
             if p0 is not None:
-                self._advance_to(now - p0)
+                if kernel_rx and not polled and (now - p0) // dt_ns - self.steps > 1:
+                    # back from a stall: first read what waits in the socket (each frame is
+                    # placed at its kernel receive time), then catch up to now
+                    behind = True
+                else:
+                    self._advance_to(now - p0)
+            polled = False
             if end is not None and now - t0 >= end:
                 self.request_stop("duration")
                 break
@@ -201,6 +321,8 @@ class RealtimeEmulator(Stoppable):
                 wake = t0 + next_pre_hb
             if end is not None:
                 wake = min(wake, t0 + end)
+            if behind:
+                wake = now
             try:
                 msg = bus.recv(max(wake - now, 0) * 1e-9)
             except (can.CanError, OSError) as exc:
@@ -209,9 +331,18 @@ class RealtimeEmulator(Stoppable):
                 time.sleep(self.dt)
                 continue
             if msg is None:
+                polled = behind  # nothing was waiting: catch up at the top
                 continue
             t_rx = clock()
             is_sync = msg.arbitration_id == sync_id
+            if kernel_rx and msg.timestamp:
+                # the kernel's receive time on our clock (CLOCK_REALTIME -> monotonic)
+                k_rx = round(msg.timestamp * 1e9) - (time.time_ns() - clock())
+                if t_rx - _KERNEL_RX_MAX <= k_rx <= t_rx:
+                    if is_sync:
+                        self.kernel_rx_used += 1
+                        self.kernel_rx_shift.record(t_rx - k_rx, 0)
+                    t_rx = k_rx
             if p0 is None and is_sync:
                 # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.
@@ -231,17 +362,28 @@ class RealtimeEmulator(Stoppable):
                 assert p0 is not None
                 phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
                 if len(phases) < _ANCHOR_SYNCS:
-                    phases.append(phase)
+                    # arrival against the SYNC's nominal plant time (i loop periods after
+                    # the first), not just within its step: a first SYNC off by more than
+                    # half a step must not leave every later sample a whole step off
+                    if first_rx is None:
+                        first_rx = t_rx
+                    i = round((t_rx - first_rx) / period_ns)
+                    phases.append((t_rx - p0) - i * period_ns)
                     if len(phases) == _ANCHOR_SYNCS:
                         # Re-centre the step grid once on the typical SYNC arrival (the first
                         # SYNC is often late or early by a few hundred us): from now on
                         # arrivals sit mid-step, and each sample is at the same whole step
                         # as in lockstep, with room for +-0.5 ms of jitter.
-                        p0 += sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
-                        self.anchor_shift_us = (sorted(phases)[_ANCHOR_SYNCS // 2]
-                                                - dt_ns // 2) / 1e3
+                        shift = sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
+                        p0 += shift
+                        self.anchor_shift_us = shift / 1e3
                 else:
                     stats.record(t_done - t_rx, phase)
+                if watch is not None:
+                    outcome = watch.update(plant.t, plant.body()[0])  # type: ignore[index]
+                    if outcome is not None:
+                        self.request_stop(outcome)
+                        break
             else:
                 node.handle(msg, self.plant_time)
 
@@ -260,6 +402,20 @@ class RealtimeEmulator(Stoppable):
                 "rejected_commands": d.rejected_commands,
             }
         body = p.body()
+        if body is not None:
+            for k in drives:
+                s = p.truth(int(k))
+                for f in ("motor_energy", "slip_distance_sliding", "z", "in_contact"):
+                    if hasattr(s, f):
+                        drives[k][f] = getattr(s, f)
+        climb: dict[str, Any] | None = None
+        if body is not None and self.finish_x is not None:
+            w = self.watch
+            climb = {"finish_x": self.finish_x, "passed_finish": body[0] >= self.finish_x,
+                     "outcome": w.outcome if w is not None else None,
+                     "time": w.time if w is not None else None,
+                     "best_x": w.best_x if w is not None else None}
+        steps = self.step_stats.compute_us() if len(self.step_stats) else None
         return {
             "stop_reason": self.stop_reason,
             "wall_s": round(wall, 6),
@@ -267,7 +423,11 @@ class RealtimeEmulator(Stoppable):
             "plant_steps": self.steps,
             "catch_ups": self.catch_ups,
             "max_steps_behind": self.max_steps_behind,
+            "step_us": steps,  # wall time per plant advance (one step unless catching up)
             "anchor_shift_us": self.anchor_shift_us,
+            "kernel_rx_used": self.kernel_rx_used,
+            "kernel_rx_shift_us": (self.kernel_rx_shift.lateness_us()
+                                   if len(self.kernel_rx_shift) else None),
             "syncs_answered": n.syncs,
             "commands_taken": n.commands,
             "dropped": n.dropped,
@@ -280,5 +440,6 @@ class RealtimeEmulator(Stoppable):
             "drives": drives,
             **({"body": dict(zip(("x", "z", "pitch"), body, strict=True))}
                if body is not None else {}),
+            **({"climb": climb} if climb is not None else {}),
             "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
         }

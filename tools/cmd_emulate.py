@@ -51,7 +51,7 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @click.option("--plant", type=click.Choice(["wheel", "stairs"]), default=None,
               help="Plant behind the drives; wheel: independent single-wheel plants of "
                    "section 4.1 with the [emulator] parameters; stairs: the robot on stairs "
-                   "(when available) (default: [emulator] plant).")
+                   "(default: [emulator] plant).")
 @bus_options
 @duration_option
 @click.option("--nodes", callback=_nodes, default=None,
@@ -63,27 +63,38 @@ def _silence(ctx: click.Context, param: click.Parameter,
               help="SCHED_FIFO priority (and mlockall) for the emulator process, so it answers "
                    "promptly on a loaded machine; 0 = ordinary scheduling. A warning if not "
                    "permitted.")
+@click.option("--until-finish", is_flag=True,
+              help="Stairs plant: stop when the rear axle passes the finish line (last riser "
+                   "+ wheel radius) or the robot is stuck (no 5 mm forward progress of body x "
+                   "for 6 s of plant time), as the lockstep climbs do; the summary's climb "
+                   "outcome is top, stuck or timeout (120 s of plant time).")
+@click.option("--kernel-rx-time/--no-kernel-rx-time", default=False, show_default=True,
+              help="Place each received frame at its kernel receive timestamp instead of "
+                   "when this process reads it, so a briefly descheduled emulator still "
+                   "samples at the SYNC's plant step.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, duration: float | None,
             nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
-            rt_priority: int, stats_json: Path | None) -> None:
+            rt_priority: int, until_finish: bool, kernel_rx_time: bool,
+            stats_json: Path | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
     One plant behind all drives steps at [emulator] plant_dt (1 ms) locked to the wall
     clock; each drive answers a SYNC at once with its encoder sampled at SYNC time, applies a torque
     command at the next SYNC, and engages its timeout action (default hold) when valid torque
-    commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration)
-    and prints a JSON summary.
+    commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration,
+    or with --until-finish at the end of the climb) and prints a JSON summary (with the stairs
+    plant: per-wheel slip, contact work and motor energy, the body pose and the climb).
     """
     import dataclasses
 
     from stickslip_fw.shell.config import NODES
     from stickslip_fw.shell.rt import RtConfig, apply_rt, undo_rt
     from stickslip_sim.config import build_plant, emulator_config_of
-    from stickslip_sim.emulate_rt import RealtimeEmulator
+    from stickslip_sim.emulate_rt import FinishRule, RealtimeEmulator
 
     cfg = load(config_path)
     ecfg = emulator_config_of(cfg)  # ConfigError: one line naming the file and key
@@ -91,9 +102,16 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         ecfg = dataclasses.replace(ecfg, plant=plant)
     # a plant that cannot be built fails here, in one line, before the bus opens
     the_plant = build_plant(ecfg, nodes if nodes is not None else NODES)
+    until = None
+    if until_finish:
+        if the_plant.body() is None:
+            raise click.BadParameter(f"needs a plant with a body (--plant stairs), not "
+                                     f"{ecfg.plant!r}", param_hint="--until-finish")
+        until = FinishRule.of_scenario()
     with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
         emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,
-                               emulator=ecfg, plant=the_plant)
+                               emulator=ecfg, plant=the_plant, until=until,
+                               kernel_rx_time=kernel_rx_time)
         early.forward_to(emu)
         rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
         try:

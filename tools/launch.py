@@ -187,3 +187,135 @@ def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
                 c.proc.kill()
                 c.wait()
     return json.loads(run_json.read_text()), json.loads(emu_json.read_text())
+
+
+def _udp_bound(pid: int, port: int) -> bool:
+    """True if process ``pid`` holds a UDP socket bound to ``port`` (Linux /proc)."""
+    inodes = set()
+    fd_dir = Path(f"/proc/{pid}/fd")
+    try:
+        for fd in fd_dir.iterdir():
+            try:
+                link = os.readlink(fd)
+            except OSError:
+                continue
+            if link.startswith("socket:["):
+                inodes.add(link[8:-1])
+    except OSError:
+        return False
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            if len(f) > 9 and int(f[1].rsplit(":", 1)[1], 16) == port and f[9] in inodes:
+                return True
+    return False
+
+
+def wait_until_listening(t: Transport, child: Child, timeout: float = 30.0) -> None:
+    """Until ``child`` has its bus open (udp_multicast: its socket bound; else 1 s).
+
+    RuntimeError if the child exits first or is not listening within ``timeout`` [s].
+    """
+    if t.interface != "udp_multicast":
+        time.sleep(1.0)
+        return
+    import inspect
+
+    from can.interfaces.udp_multicast import UdpMulticastBus
+
+    port = int(inspect.signature(UdpMulticastBus.__init__).parameters["port"].default)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if _udp_bound(child.proc.pid, port):
+            time.sleep(0.1)  # it joins the group right after binding
+            return
+        if not child.alive():
+            raise RuntimeError(f"{child.name} exited early: {child.stderr_tail()}")
+        time.sleep(0.05)
+    raise RuntimeError(f"{child.name}: not listening after {timeout:.0f} s: "
+                       f"{child.stderr_tail()}")
+
+
+def wait_for_heartbeat(t: Transport, child: Child, timeout: float = 30.0) -> None:
+    """Listen on ``t`` (receive only) until a drive heartbeat arrives: the emulator is serving.
+
+    RuntimeError if ``child`` (the emulator) exits first or nothing comes within ``timeout``
+    [s]. The listener is closed before returning; it sends nothing.
+    """
+    from stickslip_fw.shell.bus import open_bus
+    from stickslip_fw.shell.frames import CanAdapter
+
+    ids = {fc.frame_id for fc in CanAdapter().heartbeat.values()}
+    bus = open_bus(t.interface, t.channel)  # the transport rules apply (private netns)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            msg = bus.recv(0.1)
+            if msg is not None and msg.arbitration_id in ids:
+                return
+            if not child.alive():
+                raise RuntimeError(f"{child.name} exited early: {child.stderr_tail()}")
+        raise RuntimeError(f"{child.name}: no heartbeat after {timeout:.0f} s: "
+                           f"{child.stderr_tail()}")
+    finally:
+        bus.shutdown()
+
+
+def run_climb(t: Transport, workdir: Path, log_path: Path, config: Path | None = None,
+              daemon_args: Sequence[str] = (), emu_args: Sequence[str] = (),
+              max_wall: float = 150.0,
+              progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any],
+                                                                       dict[str, Any]]:
+    """A stairs climb with logger, emulator and daemon as three processes on ``t``.
+
+    The logger and the emulator (``--plant stairs --until-finish`` plus ``emu_args``) start
+    first; the daemon (``daemon_args``) starts once the logger records and the emulator
+    heartbeats. The emulator ends the run (finish line, stuck, or 120 s of plant time): then
+    the daemon is stopped (SIGTERM: zero torque, disable, summary) and then the logger.
+    Returns the (daemon, emulator) summaries. RuntimeError (with the child's last stderr
+    lines) if a child fails or the climb has not ended after ``max_wall`` [s].
+    """
+    import json
+
+    bus = ["--interface", t.interface, "--channel", t.channel]
+    cfg = ["--config", str(config)] if config is not None else []
+    emu_json, run_json = workdir / "emulate.json", workdir / "run.json"
+    children: list[Child] = []
+    try:
+        logger = Child("log", ["log", str(log_path), *bus], workdir)
+        children.append(logger)
+        wait_until_listening(t, logger)  # before anyone sends: no frame missing in the log
+        emu = Child("emulate", ["emulate", *cfg, *bus, "--plant", "stairs", "--until-finish",
+                                "--stats-json", str(emu_json), *emu_args], workdir)
+        children.append(emu)
+        wait_for_heartbeat(t, emu)
+        daemon = Child("run", ["run", *cfg, *bus, "--duration", str(max_wall),
+                               "--stats-json", str(run_json), *daemon_args], workdir)
+        children.append(daemon)
+        t0 = time.monotonic()
+        while emu.alive() and time.monotonic() - t0 < max_wall:
+            if not daemon.alive():
+                raise RuntimeError(f"daemon exited before the climb ended: "
+                                   f"{daemon.stderr_tail()}")
+            if progress is not None:
+                progress(time.monotonic() - t0)
+            time.sleep(0.1)
+        if emu.alive():
+            raise RuntimeError(f"climb not over after {max_wall:.0f} s wall")
+        if emu.wait() != 0:
+            raise RuntimeError(f"emulator failed: {emu.stderr_tail()}")
+        if daemon.stop() != 0:
+            raise RuntimeError(f"daemon failed: {daemon.stderr_tail()}")
+        time.sleep(0.3)  # the last frames reach the logger
+        if logger.stop() != 0:
+            raise RuntimeError(f"logger failed: {logger.stderr_tail()}")
+    finally:
+        for c in children:
+            if c.alive():
+                c.proc.kill()
+                c.wait()
+    return json.loads(run_json.read_text()), json.loads(emu_json.read_text())

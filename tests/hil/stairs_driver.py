@@ -1,0 +1,58 @@
+"""HIL driver for stairs climbs: logger, emulator (stairs plant) and daemon as three processes.
+
+Run *inside* the bus environment (a private network namespace for udp_multicast, or
+anywhere for vcan0)::
+
+    python tests/hil/stairs_driver.py OUT INTERFACE CHANNEL CONTROLLER [...] [-- EMU_ARG ...]
+
+One climb per CONTROLLER (``traction``: the daemon's [wheels] layout; ``velocity``:
+``--controller velocity``), one after the other, each to the finish line or stuck (the
+emulator's ``--until-finish``). Writes OUT/CONTROLLER/result.json: the daemon and emulator
+summaries, the bus log path and its frame count. EMU_ARGs after ``--`` are extra
+``stickslip emulate`` options (default: ``--kernel-rx-time --rt-priority 70``).
+"""
+
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from stickslip_cli.launch import Transport, run_climb
+from stickslip_cli.logtools import iter_log
+
+EMU_ARGS = ("--kernel-rx-time", "--rt-priority", "70")  # SCHED_FIFO: a warning if not allowed
+
+
+def climb(t: Transport, controller: str, out: Path, emu_args: Sequence[str] = EMU_ARGS) -> dict:
+    """One climb with ``controller``; the summaries (also written to OUT/result.json)."""
+    d = out / controller
+    d.mkdir(parents=True, exist_ok=True)
+    log_path = d / "bus.blf"
+    run_s, emu_s = run_climb(t, d, log_path, daemon_args=["--controller", controller],
+                             emu_args=emu_args)
+    res = {"controller": controller, "daemon": run_s, "emulator": emu_s, "log": str(log_path),
+           "frames_logged": sum(1 for _ in iter_log(log_path)),
+           "frames_sent": run_s["frames_sent"] + emu_s["frames_sent"]}
+    (d / "result.json").write_text(json.dumps(res, indent=1, default=str))
+    return res
+
+
+def main() -> None:
+    if len(sys.argv) < 5:
+        sys.exit("usage: stairs_driver.py OUT INTERFACE CHANNEL CONTROLLER [...] [-- EMU_ARG ...]")
+    args = sys.argv[1:]
+    emu_args: Sequence[str] = EMU_ARGS
+    if "--" in args:
+        i = args.index("--")
+        args, emu_args = args[:i], args[i + 1:]
+    out, iface, channel, *controllers = args
+    bad = [c for c in controllers if c not in ("traction", "velocity")]
+    if bad:
+        sys.exit(f"controller: must be traction or velocity, got {bad[0]!r}")
+    t = Transport(iface, channel, "hil stairs test")
+    for c in controllers:
+        climb(t, c, Path(out), emu_args)
+
+
+if __name__ == "__main__":
+    main()

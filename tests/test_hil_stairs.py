@@ -1,0 +1,314 @@
+"""Hardware-in-the-loop stairs climbs: daemon, emulator (robot on stairs) and bus logger.
+
+Three OS processes on vcan0 where the kernel has it, else on udp_multicast inside a private
+network namespace created for the test (the transport and skip rules of ``test_hil.py``).
+One velocity-control climb (``--controller velocity``: every wheel PID) and one
+traction-control climb (the daemon's default ``[wheels]``: Table 3's layout), each ended by
+the emulator (``--until-finish``) at the finish line or stuck, with the rule of the lockstep
+climbs; then the same climbs in lockstep (:func:`run_stairs`) and the two compared.
+
+Tolerances (measured on this 2-core shared VM, several runs, see ``TOL``):
+
+* A climb whose timing was clean (every drive sample on its SYNC's 10 ms grid of 1 ms plant
+  steps, no stale tick, no skipped tick) is the lockstep climb: same arrival tick,
+  slip and contact work equal to the float noise of the trace (measured: identical to
+  1e-7 m). Then ``CLEAN_TOL`` applies.
+* Host jitter (a SYNC read > 0.5 ms late moves that sample one plant step; a stall of the
+  emulator or the daemon makes ticks stale or skipped) changes the trajectory after that
+  tick. Velocity control is insensitive to it: measured 21.44-21.46 s against 21.44 s, slip
+  per wheel within 1.5 %. Traction control is not: its breakaway/re-stick switching makes a
+  one-step change grow, and the stuck climb's rear-wheel slip is mostly its spinning during
+  the 6 s stuck window; measured end 21.78-22.41 s against 21.78 s, slip +14..+27 % on the
+  rear wheel, +5..+13 % on the front and middle ones, always stuck at the same riser
+  (body x 0.571 m). ``TOL`` allows about 1.5x the worst measured deviation.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+
+from stickslip_cli.netns import enter_private_netns_cmd
+from stickslip_sim.emulate_rt import ClimbWatch, FinishRule
+from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
+
+CONTROLLERS = ("velocity", "traction")
+DRIVER = Path(__file__).parent / "hil" / "stairs_driver.py"
+PERIOD = 0.01  # [s] controller tick (default [loop] period)
+WRAP_US = 1 << 20  # DRIVE_FEEDBACK sample_time wraps (DriveParams.time_bits = 20)
+
+#: lockstep outcome -> (end time [s], relative slip / contact work, absolute slip [m]),
+#: for a climb with host jitter (see the module doc)
+TOL: dict[str, tuple[float, float, float]] = {
+    "top": (0.2, 0.10, 0.002),
+    "stuck": (1.0, 0.40, 0.01),
+}
+CLEAN_TOL = (PERIOD + 1e-3, 1e-3, 1e-4)  # one tick; float noise
+
+
+def _env() -> tuple[list[str], str, str] | None:
+    from test_hil import _env as hil_env  # the same transport choice and skip rule
+
+    return hil_env()
+
+
+# --------------------------------------------------------------------------- the runs
+
+
+def _climb(cmd_env: tuple[list[str], str, str], out: Path,
+           controllers: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """Run the driver (its own private namespace) for ``controllers``; their graded results."""
+    prefix, iface, channel = cmd_env
+    argv = [sys.executable, str(DRIVER), str(out), iface, channel, *controllers]
+    cmd = enter_private_netns_cmd(argv) if prefix else argv
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = {}
+    for c in controllers:
+        h = json.loads((out / c / "result.json").read_text())
+        h.update(_from_log(Path(h["log"]), h["emulator"]["syncs_answered"]))
+        h["grade"] = _grade(h)
+        res[c] = h
+    return res
+
+
+def _grade(h: dict[str, Any]) -> str:
+    """``clean``, ``jittered`` (the loop kept its period) or ``disturbed`` (host stalls)."""
+    d = h["daemon"]
+    if h["off_grid"] == 0 and h["stale_before_end"] == 0 and d["skipped"] == 0:
+        return "clean"
+    ticks = h["emulator"]["syncs_answered"]
+    if h["stale_before_end"] <= 0.01 * 6 * ticks and d["skipped"] <= 0.005 * ticks:
+        return "jittered"
+    return "disturbed"
+
+
+@pytest.fixture(scope="module")
+def climbs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    env = _env()
+    if env is None:
+        pytest.skip("no vcan0 and no private network namespace possible (not root, "
+                    "no user namespaces)")
+    res = _climb(env, tmp_path_factory.mktemp("hil_stairs"), CONTROLLERS)
+    again = tuple(c for c in CONTROLLERS if res[c]["grade"] == "disturbed")
+    if again:  # a host stall (another job on the shared machine): once more
+        for c, h in _climb(env, tmp_path_factory.mktemp("hil_stairs_retry"), again).items():
+            h["retried"] = res[c]["grade"]
+            if h["grade"] != "disturbed" or h["stale_before_end"] < res[c]["stale_before_end"]:
+                res[c] = h
+    for c, h in res.items():
+        h["lockstep"] = ls = lockstep(c)  # after the HIL runs: the CPU was theirs
+        e = h["emulator"]
+        print(f"\n{c}: lockstep {ls.outcome} {ls.time:.2f} s slip "
+              f"{[round(w['slip_distance'], 4) for w in ls.wheels.values()]} work "
+              f"{[round(w['contact_work'], 3) for w in ls.wheels.values()]} | HIL "
+              f"{e['climb']['outcome']} {e['climb']['time']:.2f} s slip "
+              f"{[round(e['drives'][str(n)]['slip_distance'], 4) for n in (1, 2, 3)]} work "
+              f"{[round(e['drives'][str(n)]['contact_work'], 3) for n in (1, 2, 3)]} | "
+              f"catch-ups {e['catch_ups']} (max {e['max_steps_behind']} steps), step "
+              f"{e['step_us']['median']:.0f} us median, off-grid samples {h['off_grid']}, "
+              f"stale before end {h['stale_before_end']}, skipped {h['daemon']['skipped']}, "
+              f"{h['grade']}" + (f" (retried after {h['retried']})" if "retried" in h else ""))
+    return res
+
+
+def lockstep(controller: str) -> Any:
+    """The lockstep climb with the daemon's and the emulator's own configuration.
+
+    Both processes run with no ``--config``: the built-in defaults, whose controller
+    parameters and ``[emulator]`` plant (wheel J, B, friction, plant_dt) are used here too.
+    """
+    from dataclasses import replace
+
+    from stickslip_fw.shell.config import default_config
+    from stickslip_sim.config import emulator_config_of
+    from stickslip_sim.stairs.geometry import default_robot
+
+    cfg = default_config()
+    e = emulator_config_of(cfg)
+    scn = StairsScenario(geometry=replace(default_robot(), J=e.wheel.J, B=e.wheel.B),
+                         friction=e.friction, plant_dt=e.plant_dt, period=cfg.loop.period)
+    return run_stairs(controller, scn, traction=cfg.traction, pid=cfg.velocity)  # type: ignore[arg-type]
+
+
+def _from_log(path: Path, syncs: int) -> dict[str, Any]:
+    """From the bus log: drive 1's sample times and the controller's stale flags."""
+    import can
+    import cantools
+
+    from stickslip_dbc import dbc_path
+
+    db = cantools.database.load_file(str(dbc_path()))
+    fb = db.get_message_by_name("DRIVE_FEEDBACK_1")
+    tel = {db.get_message_by_name(f"CTRL_TELEMETRY_{n}").frame_id: n for n in range(1, 7)}
+    samples: list[int] = []
+    stale_before_end = 0
+    ticks = dict.fromkeys(range(1, 7), 0)
+    with can.LogReader(str(path)) as reader:
+        for m in reader:
+            if m.arbitration_id == fb.frame_id:
+                samples.append(int(fb.decode(m.data)["sample_time"]))
+            elif m.arbitration_id in tel:
+                n = tel[m.arbitration_id]
+                # ticks after the emulator's last answer (it ended the climb) are stale
+                if ticks[n] < syncs and db.decode_message(m.arbitration_id, m.data)[
+                        "flag_stale"]:
+                    stale_before_end += 1
+                ticks[n] += 1
+    acc, unwrapped = 0, [0]
+    for a, b in zip(samples, samples[1:], strict=False):
+        acc += (b - a) % WRAP_US
+        unwrapped.append(acc)
+    return {"samples_us": unwrapped, "stale_before_end": stale_before_end,
+            "off_grid": sum(1 for u in unwrapped if u % round(PERIOD * 1e6))}
+
+
+def _tol(h: dict[str, Any]) -> tuple[float, float, float]:
+    return CLEAN_TOL if h["grade"] == "clean" else TOL[h["lockstep"].outcome]
+
+
+# --------------------------------------------------------------------------- HIL tests
+
+
+@pytest.mark.hil
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_no_frame_lost_between_the_senders_and_the_bus_log(
+        climbs: dict[str, dict[str, Any]], controller: str) -> None:
+    h = climbs[controller]
+    assert h["frames_logged"] == h["frames_sent"], (h["frames_logged"], h["frames_sent"])
+    assert h["frames_logged"] > h["daemon"]["ticks"] * 19  # SYNC, 6 feedback, 6 cmd, 6 tel
+    assert h["daemon"]["send_errors"] == 0 and h["emulator"]["send_errors"] == 0
+
+
+@pytest.mark.hil
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_the_emulator_keeps_up_with_the_robot_plant(
+        climbs: dict[str, dict[str, Any]], controller: str) -> None:
+    e = climbs[controller]["emulator"]
+    info = {k: e[k] for k in ("catch_ups", "max_steps_behind", "step_us", "plant_steps",
+                              "syncs_answered", "kernel_rx_used")}
+    # 1 ms plant steps locked to the wall clock: the plant is at the last SYNC's time, which
+    # is syncs - 1 periods after the first plus the periods the daemon skipped (stalls)
+    d = climbs[controller]["daemon"]
+    extra = round(e["plant_time_s"] / PERIOD) - (e["syncs_answered"] - 1)
+    assert 0 <= extra <= d["skipped"], (extra, d["skipped"], info)
+    assert e["plant_time_s"] == pytest.approx(climbs[controller]["samples_us"][-1] * 1e-6,
+                                              abs=1e-9)
+    assert e["step_us"]["median"] < 500, info  # a step costs well under its 1 ms
+    assert e["catch_ups"] < 0.3 * e["plant_steps"], info  # counted; host stalls only
+    assert e["dropped"] == 0 and e["recv_errors"] == 0, info
+    # every drive sample is at a whole plant step of 1 ms; off the 10 ms grid only by jitter
+    samples = climbs[controller]["samples_us"]
+    assert len(samples) == e["syncs_answered"]
+    assert all(u % 1000 == 0 for u in samples)
+    assert climbs[controller]["off_grid"] <= 0.05 * len(samples), info
+
+
+@pytest.mark.hil
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_the_climb_ends_at_the_finish_line_or_stuck(
+        climbs: dict[str, dict[str, Any]], controller: str) -> None:
+    e = climbs[controller]["emulator"]
+    c = e["climb"]
+    assert c["outcome"] in ("top", "stuck") and e["stop_reason"] == c["outcome"]
+    assert c["finish_x"] == pytest.approx(StairsScenario().finish_x)
+    assert c["passed_finish"] == (c["outcome"] == "top") == (e["body"]["x"] >= c["finish_x"])
+    assert set(e["body"]) == {"x", "z", "pitch"}
+    for n in range(1, 7):
+        d = e["drives"][str(n)]
+        assert {"slip_distance", "contact_work", "motor_energy"} <= set(d)
+        if climbs[controller]["grade"] != "disturbed":
+            assert not d["timed_out"]  # the daemon commanded every drive to the end
+
+
+@pytest.mark.hil
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_hil_climb_agrees_with_the_lockstep_climb(
+        climbs: dict[str, dict[str, Any]], controller: str) -> None:
+    h = climbs[controller]
+    if h["grade"] == "disturbed":
+        pytest.skip(f"host stalls in both tries ({h['daemon']['skipped']} skipped ticks, "
+                    f"{h['stale_before_end']} stale wheel-ticks): not the lockstep experiment")
+    ls = h["lockstep"]
+    e = h["emulator"]
+    t_tol, rel, ab = _tol(h)
+    assert e["climb"]["outcome"] == ls.outcome  # top reached or not, same as lockstep
+    assert e["climb"]["time"] == pytest.approx(ls.time, abs=t_tol)
+    for n, w in ls.wheels.items():  # planar wheel n = drive node n (and n + 3)
+        for k in ("slip_distance", "contact_work"):
+            rt = e["drives"][str(n)][k]
+            assert rt == pytest.approx(w[k], rel=rel, abs=ab), (n, k, rt, w[k], h["grade"])
+            assert e["drives"][str(n + 3)][k] == rt  # both sides read the same planar wheel
+
+
+# --------------------------------------------------------------------------- fast checks
+
+
+def test_the_climb_rule_is_the_lockstep_rule() -> None:
+    scn = StairsScenario()
+    rule = FinishRule.of_scenario()
+    assert (rule.finish_x, rule.stuck_time, rule.progress_step, rule.max_time) == (
+        scn.finish_x, scn.stuck_time, scn.progress_step, scn.max_time)
+    w = ClimbWatch(rule, 0.0)
+    assert w.update(1.0, 0.004) is None  # under 5 mm: no progress, still within 6 s
+    assert w.update(5.0, 0.006) is None and w.best_t == 5.0  # progress resets the clock
+    assert w.update(11.0, 0.010) is None  # 4 mm since the best: not progress
+    assert w.update(11.02, 0.010) == "stuck" and w.time == 11.02
+    assert ClimbWatch(rule, 0.0).update(0.5, scn.finish_x) == "top"
+    assert ClimbWatch(FinishRule(1.0, max_time=2.0), 0.0).update(2.0, 0.9) == "timeout"
+    with pytest.raises(ValueError, match="stuck_time"):
+        FinishRule(1.0, stuck_time=0.0)
+
+
+def test_until_finish_needs_a_plant_with_a_body() -> None:
+    from stickslip_cli.main import cli
+
+    r = CliRunner().invoke(cli, ["emulate", "--plant", "wheel", "--until-finish",
+                                 "--interface", "virtual", "--duration", "0.1"])
+    assert r.exit_code != 0
+    assert "--until-finish" in r.output and "plant" in r.output
+    assert len(r.output.strip().splitlines()[-1]) < 200
+
+
+def test_the_stairs_emulator_stops_itself_at_the_finish_line() -> None:
+    from test_emulate_rt import MS, emulate, sync
+
+    from stickslip_sim.config import EmulatorConfig, build_plant
+
+    plant = build_plant(EmulatorConfig(plant="stairs"))
+    x0 = plant.body()[0]
+    rule = FinishRule(finish_x=x0 + 1.0)
+    script = [((10 + 10 * k) * MS, sync(k)) for k in range(30)]
+    _e, _b, s = emulate(script, 0.5, plant=plant, until=rule)
+    assert s["stop_reason"] == "duration" and s["climb"]["outcome"] is None
+    assert s["climb"]["passed_finish"] is False and s["body"]["x"] == pytest.approx(x0, abs=0.01)
+    assert {"motor_energy", "contact_work", "slip_distance"} <= set(s["drives"]["1"])
+    plant2 = build_plant(EmulatorConfig(plant="stairs"))
+    _e, _b, s2 = emulate(script, 0.5, plant=plant2, until=FinishRule(finish_x=x0 - 0.01))
+    assert s2["stop_reason"] == "top" and s2["syncs_answered"] == 1
+    assert s2["climb"]["time"] == 0.0 and s2["climb"]["passed_finish"]
+    with pytest.raises(ValueError, match="until-finish"):  # a bodiless plant is refused
+        emulate([], 0.01, until=rule)
+
+
+def test_a_first_sync_off_by_more_than_half_a_step_does_not_shift_every_sample() -> None:
+    from test_emulate_rt import MS, emulate, feedback, sync
+
+    # the first SYNC 0.7 ms late compared with the others: after re-centring the grid on
+    # the typical arrival, SYNC k samples at plant time k * 10 ms, as in lockstep
+    script = [(10 * MS + 700_000, sync(0))]
+    script += [((10 * k + 10) * MS, sync(k)) for k in range(1, 25)]
+    _emu, bus, s = emulate(script, 0.27)
+    samples = {f.sync: f.sample_time_us for _, f in feedback(bus, 1)}
+    assert {k: samples[k] for k in range(11, 25)} == {k: 10_000 * k for k in range(11, 25)}
+    assert s["anchor_shift_us"] == -700.0

@@ -185,9 +185,14 @@ def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> 
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True)
 @click.option("--runs", type=click.IntRange(min=1), default=3, show_default=True,
               help="Climbs timed (median quoted).")
+@click.option("--sweep", "sweep_n", type=click.IntRange(min=1), default=None,
+              help="Also time N independent climbs (the shipped parameters) through a "
+                   "1-process pool and through the all-core process pool: climbs per minute "
+                   "of each and the speed-up (key 'sweep').")
 @domain_errors
-def bench_sim(controller: str, runs: int) -> None:
-    """Lockstep speed of one climb (firmware + drives + robot at the 1 ms step), x real time."""
+def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
+    """Lockstep speed of one climb (firmware + drives + robot at the 1 ms step), x real time;
+    with --sweep N, the sweep's throughput on this machine."""
     import statistics
 
     from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
@@ -206,7 +211,34 @@ def bench_sim(controller: str, runs: int) -> None:
                "x_real_time_median": statistics.median(xs),
                "x_real_time_cpu_median": statistics.median(
                    s / c for s, c in zip(sims, cpus, strict=True)),
-               "target_x_real_time": 20.0})
+               "target_x_real_time": 20.0,
+               **({"sweep": _sweep_throughput(controller, sweep_n)} if sweep_n else {})})
+
+
+def _sweep_throughput(controller: str, n: int) -> dict[str, Any]:
+    """N climbs through ProcessPoolExecutor(1) and ProcessPoolExecutor(all cores)."""
+    import os
+
+    from stickslip_fw.shell.config import default_config
+    from stickslip_sim.stairs.compare import ClimbSpec, make_executor, run_many
+    from stickslip_sim.stairs.scenario import StairsScenario
+
+    cfg = default_config()
+    ctrl: Any = controller
+    specs = [ClimbSpec(ctrl, StairsScenario(), cfg.traction, cfg.velocity, f"bench{i}")
+             for i in range(n)]
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+    out: dict[str, Any] = {"climbs": n, "cores": cores}
+    for name, workers in (("one_process", 1), ("pool", cores)):
+        t0 = time.perf_counter()
+        with make_executor("process", workers) as ex:
+            res = run_many(specs, ex, Progress(f"bench sweep {name} [climbs]"))
+        wall = time.perf_counter() - t0
+        out[name] = {"workers": workers, "wall_s": wall, "climbs_per_minute": 60.0 * n / wall,
+                     "outcomes": sorted({r["outcome"] for r in res})}
+    out["speedup"] = out["one_process"]["wall_s"] / out["pool"]["wall_s"]
+    return out
 
 
 COMMANDS = [design]

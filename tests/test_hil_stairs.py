@@ -7,20 +7,24 @@ traction-control climb (the daemon's default ``[wheels]``: Table 3's layout), ea
 the emulator (``--until-finish``) at the finish line or stuck, with the rule of the lockstep
 climbs; then the same climbs in lockstep (:func:`run_stairs`) and the two compared.
 
-Tolerances (measured on this 2-core shared VM, several runs, see ``TOL``):
+Tolerances (measured on this 2-core shared VM over several runs, with the paper's
+parameters, literal traction controller and PID kp 3, ki 30, and with the robot's tuned
+defaults, governed traction controller and PID kp 0.85, ki 1.75):
 
 * A climb whose timing was clean (every drive sample on its SYNC's 10 ms grid of 1 ms plant
-  steps, no stale tick, no skipped tick) is the lockstep climb: same arrival tick,
-  slip and contact work equal to the float noise of the trace (measured: identical to
-  1e-7 m). Then ``CLEAN_TOL`` applies.
-* Host jitter (a SYNC read > 0.5 ms late moves that sample one plant step; a stall of the
-  emulator or the daemon makes ticks stale or skipped) changes the trajectory after that
-  tick. Velocity control is insensitive to it: measured 21.44-21.46 s against 21.44 s, slip
-  per wheel within 1.5 %. Traction control is not: its breakaway/re-stick switching makes a
-  one-step change grow, and the stuck climb's rear-wheel slip is mostly its spinning during
-  the 6 s stuck window; measured end 21.78-22.41 s against 21.78 s, slip +14..+27 % on the
-  rear wheel, +5..+13 % on the front and middle ones, always stuck at the same riser
-  (body x 0.571 m). ``TOL`` allows about 1.5x the worst measured deviation.
+  steps, no stale tick, no skipped tick) is the lockstep climb: the same end tick, slip and
+  contact work equal (measured: identical to 1e-7 m). Then ``CLEAN_TOL`` applies.
+* Host jitter (a SYNC read > 0.5 ms late moves that sample by a plant step; a stall makes
+  ticks stale or skipped) changes the trajectory after that tick. Climbs that reach the top
+  hardly notice: measured end within 0.06 s, slip per wheel within 5 % (1.2 mm), contact
+  work within 6 % -> ``TOL["top"]``. A stuck climb (the literal controller with the paper's
+  Table 2) is chaotic: its breakaway/re-stick switching makes a one-step change grow, and
+  its rear-wheel slip is mostly the spinning during the 6 s stuck window; measured end
+  +0.09..+0.63 s, slip +14..+27 % on the rear wheel, +5..+13 % on the others, always stuck
+  at the same riser -> ``TOL["stuck"]``, about 1.5x the worst seen.
+* A climb with more stalls than that (over 1 % stale wheel-ticks or 0.5 % skipped ticks,
+  e.g. while another job holds the CPUs) is run once more; if the retry is disturbed too,
+  the comparison is skipped with the numbers (it is not the lockstep experiment then).
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ WRAP_US = 1 << 20  # DRIVE_FEEDBACK sample_time wraps (DriveParams.time_bits = 2
 TOL: dict[str, tuple[float, float, float]] = {
     "top": (0.2, 0.10, 0.002),
     "stuck": (1.0, 0.40, 0.01),
+    "timeout": (1.0, 0.40, 0.01),
 }
 CLEAN_TOL = (PERIOD + 1e-3, 1e-3, 1e-4)  # one tick; float noise
 

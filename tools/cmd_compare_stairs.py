@@ -17,7 +17,8 @@ from .common import Progress, domain_errors, echo_json, out_path_option
 
 EXECUTOR_HELP = ("Where the climbs run: process (a process pool, all cores or --workers), "
                  "serial (this process), or dask://HOST:PORT (a Dask distributed scheduler; "
-                 "needs the 'distributed' package: pip install 'stickslip[dask]').")
+                 "needs the 'distributed' package: pip install 'stickslip[dask]', and stickslip on the "
+                 "workers; --workers does not apply).")
 
 
 def _executor_option(fn: Any) -> Any:
@@ -179,9 +180,11 @@ def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,
     plot_dir.mkdir(parents=True, exist_ok=True)
     pid = default_pid(scn) if res["better_baseline"] == "velocity_default" else tuned
     traces = {}
-    for label, ctrl, pp in (("velocity", "velocity", pid), ("traction", "traction", front)):
+    gains = res["better_baseline"].removeprefix("velocity_")
+    for label, ctrl, pp in ((f"velocity ({gains} gains)", "velocity", pid),
+                            ("traction (shipped)", "traction", front)):
         r = run_stairs(ctrl, scn, traction, pp, pp)
-        write_trace(plot_dir / f"trace_{label}.csv", r.columns, r.rows)
+        write_trace(plot_dir / f"trace_{ctrl}.csv", r.columns, r.rows)
         traces[label] = sf.trace_from_rows(r.columns, r.rows)
     sf.plot_fig13(traces, plot_dir / "fig13.png")
     sf.plot_fig15(traces, plot_dir / "fig15.png")

@@ -231,12 +231,14 @@ def _sweep_throughput(controller: str, n: int) -> dict[str, Any]:
         os.cpu_count() or 1)
     out: dict[str, Any] = {"climbs": n, "cores": cores}
     for name, workers in (("one_process", 1), ("pool", cores)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), os.times()
         with make_executor("process", workers) as ex:
             res = run_many(specs, ex, Progress(f"bench sweep {name} [climbs]"))
-        wall = time.perf_counter() - t0
+        wall, c1 = time.perf_counter() - t0, os.times()  # pool joined: its children counted
+        cpu = (c1.children_user + c1.children_system) - (c0.children_user + c0.children_system)
         out[name] = {"workers": workers, "wall_s": wall, "climbs_per_minute": 60.0 * n / wall,
-                     "outcomes": sorted({r["outcome"] for r in res})}
+                     "cpu_s_workers": cpu, "outcomes": sorted({r["outcome"] for r in res})}
+    out["load_average_1min"] = os.getloadavg()[0]  # other work on the machine shares the cores
     out["speedup"] = out["one_process"]["wall_s"] / out["pool"]["wall_s"]
     return out
 

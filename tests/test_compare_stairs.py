@@ -418,3 +418,19 @@ def test_plot_stairs_errors(tmp_path: Path) -> None:
         assert r.exit_code != 0, args
         assert msg in r.output, (args, r.output)
 
+
+
+def test_compare_stairs_sweep_cli_dask_equals_serial(short_finish: None,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setitem(sw.GRIDS, "small", ({"mu_s": (0.9,)},))  # 1 point = 2 climbs
+    serial = _run("compare", "stairs", "--sweep", "--executor", "serial", "--json")
+    assert serial.exit_code == 0, serial.output
+    with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=1,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        address = cluster.scheduler_address.removeprefix("tcp://")
+        r = _run("compare", "stairs", "--sweep", "--executor", f"dask://{address}", "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["rows"] == json.loads(serial.output)["rows"]
+    assert json.loads(r.output)["meta"]["executor"] == f"dask://{address}"

@@ -9,6 +9,7 @@ cluster) executors must give identical results.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -271,6 +272,7 @@ def test_compare_stairs_sweep_cli(tmp_path: Path, short_finish: None,
             "wins"} <= set(rows[0])
     d = json.loads((out / "sweep.json").read_text())
     assert d["summary"]["points"] == 4 and len(d["rows"]) == 4
+    assert d["meta"]["reference"] == dataclasses.asdict(sw.REFERENCE)
     assert all(r["velocity_outcome"] == "top" for r in d["rows"])
     for name in ("heatmap_slip_distance_mu_s_mu_k.png", "heatmap_contact_work_mu_s_mu_k.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
@@ -285,6 +287,7 @@ def test_compare_stairs_sweep_cli(tmp_path: Path, short_finish: None,
     (["--executor", "dask://nohost"], "--executor"),
     (["--out", "x"], "--out is for --sweep"),
     (["--sweep", "--plot", "x"], "--plot is not for --sweep"),
+    (["--sweep", "--mu-s", "0.8"], "factors of the sweep"),
     (["--grid", "huge"], "--grid"),
     (["--mu-s", "-1"], "mu_s"),
     (["--workers", "0"], "--workers"),

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -17,8 +18,8 @@ from .common import Progress, domain_errors, echo_json, out_path_option
 
 EXECUTOR_HELP = ("Where the climbs run: process (a process pool, all cores or --workers), "
                  "serial (this process), or dask://HOST:PORT (a Dask distributed scheduler; "
-                 "needs the 'distributed' package: pip install 'stickslip[dask]', and stickslip on the "
-                 "workers; --workers does not apply).")
+                 "needs the 'distributed' package: pip install 'stickslip[dask]', and "
+                 "stickslip on the workers; --workers does not apply).")
 
 
 def _executor_option(fn: Any) -> Any:
@@ -147,6 +148,9 @@ def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_lite
         raise click.UsageError("--out is for --sweep (Table 3 figures: --json, --plot)")
     if do_sweep and plot_dir is not None:
         raise click.UsageError("--plot is not for --sweep (heatmaps go into --out)")
+    if do_sweep and (kw.get("mu_s") is not None or kw.get("mu_k") is not None):
+        raise click.UsageError("--mu-s/--mu-k are factors of the sweep (see --grid); "
+                               "not with --sweep")
     scn = build_scenario(**kw)
     traction, front = _shipped(config_path)
     tuned = _tuned(baseline_path)
@@ -199,13 +203,15 @@ def _sweep(scn: Any, traction: Any, front: Any, tuned: Any, grid: str, out_dir: 
     from stickslip_sim.stairs.sweep import (
         grid_points,
         point_specs,
+        reference_for,
         run_sweep,
         summarize,
         write_csv,
         write_json,
     )
 
-    points = grid_points(grid)
+    ref = reference_for(scn, tuned.v_ref)
+    points = grid_points(grid, ref)
     for p in points:  # validate every point before any work (one-line error)
         point_specs(p, scn, traction, front, tuned)
     if out_dir is not None:
@@ -220,13 +226,14 @@ def _sweep(scn: Any, traction: Any, front: Any, tuned: Any, grid: str, out_dir: 
             "front_pid": {"kp": front.kp, "ki": front.ki},
             "traction_variant": getattr(traction.variant, "value", traction.variant),
             "options": {k: (str(v) if isinstance(v, Path) else v) for k, v in kw.items()}}
-    summary = summarize(rows)
+    meta["reference"] = dataclasses.asdict(ref)
+    summary = summarize(rows, ref)
     if out_dir is not None:
         from . import stairs_figures as sf
 
         write_csv(out_dir / "sweep.csv", rows)
-        write_json(out_dir / "sweep.json", rows, meta)
-        sf.plot_sweep_heatmaps(rows, out_dir)
+        write_json(out_dir / "sweep.json", rows, meta, ref)
+        sf.plot_sweep_heatmaps(rows, out_dir, ref)
     if as_json:
         echo_json({"meta": meta, "summary": summary, "rows": _clean(rows)})
         return

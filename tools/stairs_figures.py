@@ -205,7 +205,8 @@ HEATMAP_METRICS = (("reduction_slip_distance", "total slip"),
                    ("reduction_contact_work", "contact work"))
 
 
-def plot_sweep_heatmaps(rows: Sequence[dict[str, Any]], out_dir: str | Path) -> list[Path]:
+def plot_sweep_heatmaps(rows: Sequence[dict[str, Any]], out_dir: str | Path,
+                        reference: Any = None) -> list[Path]:
     """For each pair of :data:`HEATMAP_PAIRS` that the rows vary (others at the reference):
     the reduction [%] of total slip and of contact work by traction control against the
     tuned baseline, colour on a diverging scale (blue: traction control less), each cell
@@ -213,11 +214,12 @@ def plot_sweep_heatmaps(rows: Sequence[dict[str, Any]], out_dir: str | Path) -> 
     files written (``heatmap_<metric>_<x>_<y>.png``)."""
     from stickslip_sim.stairs.sweep import AXES, REFERENCE
 
+    ref = reference if reference is not None else REFERENCE
     plt = _plt()
     written: list[Path] = []
     for x, y in HEATMAP_PAIRS:
         others = [a for a in AXES if a not in (x, y)]
-        sel = [r for r in rows if all(r[a] == getattr(REFERENCE, a) for a in others)]
+        sel = [r for r in rows if all(r[a] == getattr(ref, a) for a in others)]
         xs = sorted({r[x] for r in sel})
         ys = sorted({r[y] for r in sel})
         if len(xs) < 2 or len(ys) < 2:

@@ -8,7 +8,8 @@ Each point is two independent climbs (velocity control with the tuned gains, tra
 control with the shipped parameters) handed to an executor with every other point's
 (:func:`run_sweep`), then reduced to one flat row (:func:`point_row`).
 
-A grid is a union of *slices* through the reference point (:data:`REFERENCE`): each slice
+A grid is a union of *slices* through a reference point (:data:`REFERENCE`, or the base
+scenario's with :func:`reference_for`): each slice
 varies one or two factors over their values and holds the others at the reference, so the
 2-D slices are the heatmaps (mu_s x mu_k, rise x J) and the 1-D slices the curves; a full
 factorial of six factors is out of reach (5^6 points). Points with ``mu_k >= mu_s`` (no
@@ -34,7 +35,7 @@ from .compare import METRICS, ClimbSpec, Progress, reduction, run_many
 from .scenario import StairsScenario
 
 __all__ = ["AXES", "GRIDS", "REFERENCE", "SweepPoint", "grid_points", "point_row",
-           "point_specs", "run_sweep", "summarize", "write_csv", "write_json"]
+           "point_specs", "reference_for", "run_sweep", "summarize", "write_csv", "write_json"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,13 @@ GRIDS: dict[str, tuple[Slice, ...]] = {
         {"mu_s": (0.6, 0.7, 0.9), "rise": (0.04, 0.05)},
     ),
 }
+
+
+def reference_for(scenario: StairsScenario, v_ref: float) -> SweepPoint:
+    """The reference point of a base scenario: its friction, rise, J, speed ``v_ref`` [m/s],
+    no payload (the slices' other factors are held here)."""
+    return SweepPoint(scenario.friction.mu_s, scenario.friction.mu_k, scenario.stairs.rise,
+                      v_ref, scenario.geometry.J, 0.0)
 
 
 def grid_points(grid: str | Sequence[Slice], reference: SweepPoint = REFERENCE
@@ -145,10 +153,11 @@ def run_sweep(points: Sequence[SweepPoint], base: StairsScenario, traction: Trac
     return [point_row(p, res[2 * i], res[2 * i + 1]) for i, p in enumerate(points)]
 
 
-def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def summarize(rows: Sequence[dict[str, Any]], reference: SweepPoint = REFERENCE
+              ) -> dict[str, Any]:
     """Counts and the points where traction control does not win (factors off the reference)."""
     def off_ref(r: dict[str, Any]) -> dict[str, float]:
-        return {a: r[a] for a in AXES if r[a] != getattr(REFERENCE, a)}
+        return {a: r[a] for a in AXES if r[a] != getattr(reference, a)}
 
     red = [r["reduction_slip_distance"] for r in rows if r["both_top"]
            and r["reduction_slip_distance"] is not None]
@@ -184,7 +193,8 @@ def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
     _atomic_write(Path(path), buf.getvalue())
 
 
-def write_json(path: str | Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> None:
+def write_json(path: str | Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any],
+               reference: SweepPoint = REFERENCE) -> None:
     """``{"meta": .., "summary": summarize(rows), "rows": rows}`` (non-finite floats as null)."""
     def clean(v: Any) -> Any:
         if isinstance(v, float) and not math.isfinite(v):
@@ -195,6 +205,6 @@ def write_json(path: str | Path, rows: Sequence[dict[str, Any]], meta: dict[str,
             return [clean(x) for x in v]
         return v
 
-    _atomic_write(Path(path), json.dumps(clean({"meta": meta, "summary": summarize(rows),
+    _atomic_write(Path(path), json.dumps(clean({"meta": meta, "summary": summarize(rows, reference),
                                                 "rows": list(rows)}), indent=2) + "\n")
 

@@ -36,8 +36,13 @@ def test_defaults() -> None:
     assert (c.loop.period, c.loop.collect_deadline, c.loop.stale_limit) == (0.01, 0.006, 0.05)
     assert (c.loop.safe_action, c.loop.spin_us, c.loop.trace) == ("hold", 200, "")
     assert (c.rt.priority, c.rt.cpus, c.rt.mlockall, c.rt.gc_freeze) == (80, (1,), True, True)
-    assert c.traction == TractionParams(period=0.01)
-    assert c.velocity == PIDParams(period=0.01) and c.velocity.v_ref == 0.06
+    # the robot's shipped controllers (docs/controller.md), not the paper's class defaults
+    from stickslip_fw.shell.config import ROBOT_TRACTION, ROBOT_VELOCITY
+
+    assert c.traction == ROBOT_TRACTION and c.traction.variant.value == "governed"
+    assert c.velocity == ROBOT_VELOCITY and c.velocity.v_ref == 0.06
+    assert TractionParams().variant.value == "literal"  # Table 2 stays the class default
+    assert (PIDParams().kp, PIDParams().ki) == (3.0, 30.0)
     assert dict(c.wheels) == {1: "velocity", 2: "traction", 3: "traction", 4: "velocity",
                               5: "traction", 6: "traction"}
     assert dict(c.emulator) == {}  # the simulator's table, kept as read (tests/test_sim_config.py)

@@ -23,7 +23,7 @@ from typing import Any
 import can
 import pytest
 
-from stickslip_fw.shell.config import RobotConfig, config_from_dict, wheel_setups
+from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.shell.daemon import Daemon
 from stickslip_fw.shell.frames import (
     MODE_HOLD,
@@ -423,10 +423,11 @@ def test_tuning_request_over_the_bus_gets_a_response_in_the_same_tick() -> None:
         resp[r.seq] = r
     assert resp[7].result == codes["OK"] and resp[7].value == 5.0
     assert resp[8].result == codes["OK"] and resp[8].value == 5.0
-    assert resp[9].result == codes["INVALID_VALUE"] and resp[9].value == 1.0  # unchanged
+    a_max = default_config().traction.alpha_max
+    assert resp[9].result == codes["INVALID_VALUE"] and resp[9].value == a_max  # unchanged
     assert resp[10].result == codes["OK"] and resp[10].value == pytest.approx(0.08)
     setups = {w.node: w for w in rig.daemon.node.setups()}
-    assert all(setups[n].traction.k_i == 5.0 and setups[n].traction.alpha_max == 1.0
+    assert all(setups[n].traction.k_i == 5.0 and setups[n].traction.alpha_max == a_max
                for n in (2, 3, 5, 6))
     assert setups[1].pid.v_ref == pytest.approx(0.08)
     assert s["tune_requests"] == 4

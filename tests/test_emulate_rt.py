@@ -277,7 +277,10 @@ def test_closed_loop_in_real_time_with_the_daemon() -> None:
     channel = f"emu-{uuid.uuid4().hex}"
     cfg = config_from_dict({"bus": {"interface": "virtual", "channel": channel},
                             "rt": {"priority": 0, "cpus": [], "mlockall": False,
-                                   "gc_freeze": False}})
+                                   "gc_freeze": False},
+                            # the single wheel of Sect. 4.1 with the paper's controllers
+                            "traction": {"variant": "literal", "k_i": 4.0, "alpha_max": 1.0},
+                            "velocity": {"kp": 3.0, "ki": 30.0}})
     ebus = can.Bus(interface="virtual", channel=channel)
     dbus = can.Bus(interface="virtual", channel=channel)
     emu = RealtimeEmulator(cfg, ebus)

@@ -55,6 +55,13 @@ stale_limit = {STALE_LIMIT}
 [emulator]
 command_timeout = {COMMAND_TIMEOUT}
 heartbeat_period = {HEARTBEAT}
+[traction]
+variant = "literal"
+k_i = 4.0
+alpha_max = 1.0
+[velocity]
+kp = 3.0
+ki = 30.0
 """
 
 DRIVER = textwrap.dedent(

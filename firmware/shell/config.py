@@ -59,6 +59,16 @@ DEFAULT_CHANNELS = {
 }
 NODES = (1, 2, 3, 4, 5, 6)  # left front, left middle, left rear, right front, ...
 #: Paper set-up (Sect. 5): front wheels PID velocity control, middle and rear traction control.
+#: The robot's shipped traction controller: the governed variant (docs/controller.md), with
+#: the parameters that won on the robot model (docs/stairs-results.md). The paper's literal
+#: algorithm with Table 2 is ``TractionParams()`` (``variant = "literal"``).
+ROBOT_TRACTION = TractionParams(
+    variant="governed", alpha_max=8.0, release=0.45, restick_alpha=-2.6, hold_time=0.9,
+    k_i=10.0, k_slow=0.9, slow_band=0.5, gov_kp=2.2, gov_ki=7.3, sigma=100.0)
+#: The robot's front-wheel PID (and the daemon's --controller velocity): tuned with the
+#: traction wheels above. The paper's default gains are ``PIDParams()`` (kp 3, ki 30).
+ROBOT_VELOCITY = PIDParams(kp=0.85, ki=1.75)
+
 PAPER_WHEELS: Mapping[int, ControllerKind] = MappingProxyType(
     {1: "velocity", 2: "traction", 3: "traction", 4: "velocity", 5: "traction", 6: "traction"}
 )
@@ -127,8 +137,8 @@ class RobotConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     rt: RtSettings = field(default_factory=RtSettings)
-    traction: TractionParams = field(default_factory=TractionParams)
-    velocity: PIDParams = field(default_factory=PIDParams)
+    traction: TractionParams = field(default_factory=lambda: ROBOT_TRACTION)
+    velocity: PIDParams = field(default_factory=lambda: ROBOT_VELOCITY)
     wheels: Mapping[int, ControllerKind] = field(default_factory=lambda: PAPER_WHEELS)
     #: ``[emulator]`` as read, not validated here (the simulator's table, see the module doc)
     emulator: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
@@ -286,10 +296,15 @@ class _Loader:
                 raise self.err(section, k, f"unknown key (known: {', '.join(known)})")
 
     def params(self, t: Mapping[str, Any], section: str, cls: type, keys: tuple[str, ...],
-               **fixed: Any) -> Any:
+               base: Any = None, **fixed: Any) -> Any:
+        """``cls`` from the table ``t`` over ``base`` (the robot's defaults) and ``fixed``."""
         self.no_unknown(t, section, keys)
+        kw: dict[str, Any] = ({f.name: getattr(base, f.name) for f in fields(cls)}
+                              if base is not None else {})
+        kw.update(fixed)
+        kw.update(t)
         try:
-            return cls(**fixed, **t)
+            return cls(**kw)
         except ParameterError as exc:
             raise self.err(section, exc.field, exc.reason) from None
 
@@ -321,9 +336,9 @@ class _Loader:
         rt = RtSettings(**self.checked(self.table(data, "rt"), "rt", _RT))
 
         traction = self.params(self.table(data, "traction"), "traction", TractionParams,
-                               TRACTION_KEYS, period=loop.period)
+                               TRACTION_KEYS, base=ROBOT_TRACTION, period=loop.period)
         velocity = self.params(self.table(data, "velocity"), "velocity", PIDParams,
-                               VELOCITY_KEYS, period=loop.period)
+                               VELOCITY_KEYS, base=ROBOT_VELOCITY, period=loop.period)
 
         wheels = dict(PAPER_WHEELS)
         for k, v in self.table(data, "wheels").items():

@@ -16,7 +16,9 @@ from stickslip_cli.launch import Transport
 def main() -> None:
     out, duration, controller, iface, channel = sys.argv[1:6]
     t = Transport(iface, channel, "hil test")
-    res = run_phase_realtime(t, controller, float(duration), Path(out), None, ".blf")
+    # the single-wheel HIL checks the paper's algorithm: its Table 2 and PID gains
+    paper = Path(__file__).resolve().parents[2] / "config" / "paper.toml"
+    res = run_phase_realtime(t, controller, float(duration), Path(out), paper, ".blf")
     (Path(out) / "result.json").write_text(json.dumps(res, indent=1, default=str))
 
 

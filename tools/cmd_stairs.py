@@ -167,7 +167,8 @@ def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> 
         from . import robot_figures as rf
 
         rf.plot_fig11(inc, plot)
-    out = {"max_alpha": inc.max_alpha, "max_alpha_with_singular": inc.max_alpha_all,
+    out = {"max_alpha": inc.max_alpha, "p99_alpha": inc.p99_alpha,
+           "max_alpha_with_singular": inc.max_alpha_all,
            "reached_top": inc.reached_top, "time": inc.t[-1] if inc.t else 0.0,
            "singular_fraction": sum(inc.singular) / max(len(inc.singular), 1),
            "guard_s": guard}
@@ -175,7 +176,8 @@ def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> 
         echo_json(out)
         return
     click.echo(f"largest wheel angular acceleration from kinematic incompatibility, outside "
-               f"singular configurations: {inc.max_alpha:.3f} rad/s^2 (paper: < 1)")
+               f"singular configurations: {inc.max_alpha:.3f} rad/s^2, 99 % of the time below "
+               f"{inc.p99_alpha:.3f} (paper: < 1)")
     click.echo(f"including singular configurations (contact changes, +-{guard:g} s, "
                f"{out['singular_fraction']:.0%} of the climb): {inc.max_alpha_all:.1f} rad/s^2"
                + (f"; plot {plot}" if plot else ""))

@@ -551,3 +551,60 @@ def plot_fig11(inc: Any, path: str | Path, alpha_max: float = 1.0) -> int:
     fig.tight_layout()
     _save(fig, path)
     return len(wins)
+
+
+# --------------------------------------------------------------------------------------------
+# the geometry drawing (docs/robot.md)
+
+
+def draw_geometry(g: Any, s: Any, path: str | Path) -> None:
+    """The linkage in its start pose, dimensioned, with the stairs ahead (png, svg, pdf)."""
+    path = Path(path)
+    _check_suffix(path, (".png", ".svg", ".pdf"))
+    plt = _plt()
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 8.5),
+                                  gridspec_kw={"height_ratios": [1.3, 1]})
+    p = robot_pose(g, 0.0, 0.0, 0.0, 0.0)
+    _draw_pose(ax, p, "C0", lw=2.0)
+    for name in ("A", "B", "C", "D"):
+        x, z = p[name]
+        ax.annotate(name, (x, z), xytext=(6, 4), textcoords="offset points", fontsize=11)
+    for name, (x, z) in p["wheels"].items():
+        ax.plot([x], [z], "+", color="k")
+        ax.annotate(f"{name} ({x:.3f}, {z:.3f})", (x, z), xytext=(-34, 10),
+                    textcoords="offset points", fontsize=9)
+    ic = g.instant_centre()
+    if ic is not None:
+        ax.plot([ic[0]], [ic[1]], "x", color="C3", ms=9)
+        ax.annotate("instant centre", ic, xytext=(8, -12), textcoords="offset points",
+                    color="C3", fontsize=9)
+        for a, b in ((p["A"], p["C"]), (p["B"], p["D"])):  # rocker lines to the centre
+            ax.plot([a[0], ic[0]], [a[1], ic[1]], ":", color="C3", lw=0.8)
+    cm = g.chassis_com
+    ax.plot([cm[0]], [cm[1]], "o", mfc="none", mec="C2", ms=10)
+    ax.annotate("chassis CoM", cm, xytext=(8, 6), textcoords="offset points", color="C2",
+                fontsize=9)
+    ax.axhline(-g.r, color="0.4", lw=1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (chassis frame, rear axle at 0)")
+    ax.set_ylabel("z [m]")
+    la = math.dist(g.A, p["C"])
+    ax.set_title(f"Linkage, flat start pose: rocker a |AC| = {la * 1e3:.0f} mm, rocker b "
+                 f"|BD| = {g.rocker_b * 1e3:.0f} mm, coupler |CD| = {g.coupler * 1e3:.0f} mm, "
+                 f"stops {math.degrees(g.stops[0]):.0f}/+{math.degrees(g.stops[1]):.0f} deg",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    _draw_stairs(ax2, s)
+    p2 = robot_pose(g, 0.0, g.r, 0.0, 0.0)
+    _draw_pose(ax2, p2, "C0")
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("x [m]")
+    ax2.set_ylabel("z [m]")
+    ax2.set_title(f"Start on the stairs: {s.steps} steps of {s.rise * 1e3:.0f} mm rise, "
+                  f"{s.run * 1e3:.0f} mm run; first riser at x = {s.first_riser:.2f} m; "
+                  f"finish: rear axle at x = {s.last_riser + g.r:.2f} m", fontsize=10)
+    ax2.axvline(s.last_riser + g.r, color="C3", ls="--", lw=1)
+    ax2.set_xlim(-0.15, s.last_riser + 0.5)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)

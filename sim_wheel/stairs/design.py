@@ -168,6 +168,7 @@ class Incompatibility:
     max_alpha: float  # [rad/s^2] largest |alpha| of any wheel outside singular configurations
     max_alpha_all: float  # [rad/s^2] including them
     reached_top: bool
+    p99_alpha: float = 0.0  # [rad/s^2] 99th percentile of max |alpha| outside singular ones
 
 
 def kinematic_incompatibility(
@@ -230,4 +231,6 @@ def kinematic_incompatibility(
         sing.append(j < len(changes) and abs(changes[j] - t) <= guard)
     free = [max(abs(v) for v in row) for row, sg in zip(al, sing, strict=True) if not sg]
     every = [max(abs(v) for v in row) for row in al]
-    return Incompatibility(ts, xs, al, sing, max(free, default=0.0), max(every, default=0.0), top)
+    p99 = sorted(free)[min(len(free) - 1, int(0.99 * len(free)))] if free else 0.0
+    return Incompatibility(ts, xs, al, sing, max(free, default=0.0), max(every, default=0.0),
+                           top, p99)

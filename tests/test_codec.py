@@ -155,9 +155,21 @@ def test_choices_used_by_node_exist(adapter: CanAdapter) -> None:
     assert adapter.choices("TUNE_RESPONSE", "tune_param") == params
     from stickslip_fw.core.params import PIDParams, TractionParams
     for name in node_mod.TRACTION_TUNABLE:
-        assert hasattr(TractionParams(), name)
+        assert hasattr(TractionParams(), node_mod.tune_field(name))
     for name in node_mod.PID_TUNABLE:
         assert hasattr(PIDParams(), name)
+
+
+def test_tune_param_ids(adapter: CanAdapter) -> None:
+    """Ids 1..12 are unchanged; the governed variant's parameters are 13..20."""
+    params = adapter.choices("TUNE_REQUEST", "tune_param")
+    old = ("k_i", "k_d", "alpha_max", "alpha_min", "sigma", "tau_v", "tau_max", "tau_min",
+           "kp", "ki", "kd", "v_ref")
+    assert {n: params[n] for n in old} == {n: i for i, n in enumerate(old, 1)}
+    new = ("release", "restick_alpha", "hold_time", "k_slow", "slow_band", "gov_v_ref",
+           "gov_kp", "gov_ki")
+    assert {n: params[n] for n in new} == {n: i for i, n in enumerate(new, 13)}
+    assert node_mod.tune_field("gov_v_ref") == "v_ref" and node_mod.tune_field("k_i") == "k_i"
 
 
 def test_hardcoded_codes_match_dbc_tables(adapter: CanAdapter) -> None:

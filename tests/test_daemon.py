@@ -412,10 +412,11 @@ def test_tuning_request_over_the_bus_gets_a_response_in_the_same_tick() -> None:
     rig.on_tick(4, req(0, "k_i", 8, 0.0))
     rig.on_tick(5, req(1, "alpha_max", 9, -5.0))
     rig.on_tick(6, req(1, "v_ref", 10, 0.08))
+    rig.on_tick(7, req(1, "release", 11, 0.5))  # a governed-variant parameter (id 13)
     s = rig.run(10)
     ticks = rig.peer.ticks()
     resp = {}
-    for k in (3, 4, 5, 6):
+    for k in (3, 4, 5, 6, 7):
         fam = families(ticks[k])
         assert "TuneResponse" in fam
         assert fam.index("TuneResponse") < fam.index("CtrlStatus")  # answered within the tick
@@ -430,7 +431,9 @@ def test_tuning_request_over_the_bus_gets_a_response_in_the_same_tick() -> None:
     assert all(setups[n].traction.k_i == 5.0 and setups[n].traction.alpha_max == a_max
                for n in (2, 3, 5, 6))
     assert setups[1].pid.v_ref == pytest.approx(0.08)
-    assert s["tune_requests"] == 4
+    assert resp[11].result == codes["OK"] and resp[11].value == 0.5
+    assert all(setups[n].traction.release == 0.5 for n in (2, 3, 5, 6))
+    assert s["tune_requests"] == 5
 
 
 # --------------------------------------------------------------------------- stopping

@@ -182,6 +182,47 @@ def test_float32_short_and_sections() -> None:
     assert logtools.config_section("alpha_max") == "traction"
     assert logtools.config_section("v_ref") == "velocity"
     assert logtools.tunable_names(ADAPTER)[:2] == ["k_i", "k_d"]
+    for name in ("release", "restick_alpha", "hold_time", "k_slow", "slow_band", "gov_v_ref",
+                 "gov_kp", "gov_ki"):
+        assert logtools.config_section(name) == "traction"
+    assert logtools.tunable_names(ADAPTER)[12:] == [
+        "release", "restick_alpha", "hold_time", "k_slow", "slow_band", "gov_v_ref", "gov_kp",
+        "gov_ki"]
+
+
+def test_governed_parameters_get_and_set(daemon: Daemon) -> None:
+    """The governed variant's parameters, with the dataclass's validation."""
+    bus = _bus(daemon.channel)
+    try:
+        r = logtools.tune_request(bus, ADAPTER, "get", "release", timeout=2.0)
+        assert r.result == RESULT["OK"] and r.value == pytest.approx(0.7)
+        r = logtools.tune_request(bus, ADAPTER, "set", "release", 0.5, timeout=2.0)
+        assert r.result == RESULT["OK"] and r.value == 0.5
+        assert _traction(daemon.node, 2).release == 0.5 and _traction(daemon.node, 3).release == 0.5
+        for name, value in (("restick_alpha", -1.5), ("hold_time", 0.5), ("k_slow", 0.75),
+                            ("slow_band", 0.625), ("gov_kp", 2.5), ("gov_ki", 6.0)):
+            r = logtools.tune_request(bus, ADAPTER, "set", name, value, wheel=2, timeout=2.0)
+            assert r.result == RESULT["OK"] and r.value == value, name
+            assert getattr(_traction(daemon.node, 2), name) == value
+            assert getattr(_traction(daemon.node, 3), name) != value  # only wheel 2
+        # gov_v_ref is TractionParams.v_ref; v_ref stays the PID's
+        r = logtools.tune_request(bus, ADAPTER, "set", "gov_v_ref", 0.08, timeout=2.0)
+        assert r.result == RESULT["OK"] and r.value == pytest.approx(0.08)
+        assert _traction(daemon.node, 2).v_ref == pytest.approx(0.08)
+        pid = next(s for s in daemon.node.setups() if s.node == 1).pid
+        assert pid.v_ref == pytest.approx(0.06)
+        r = logtools.tune_request(bus, ADAPTER, "get", "gov_v_ref", wheel=1, timeout=2.0)
+        assert logtools.result_name(ADAPTER, r.result) == "NOT_APPLICABLE"
+        # bounds are the dataclass's: release and slow_band in (0, 1], hold_time > 0, gains >= 0
+        before = daemon.node.setups()
+        for name, bad in (("release", 1.5), ("release", 0.0), ("slow_band", -0.1),
+                          ("hold_time", 0.0), ("k_slow", -1.0), ("gov_kp", -0.1),
+                          ("gov_ki", -1.0)):
+            r = logtools.tune_request(bus, ADAPTER, "set", name, bad, timeout=2.0)
+            assert logtools.result_name(ADAPTER, r.result) == "INVALID_VALUE", (name, bad)
+        assert daemon.node.setups() == before
+    finally:
+        bus.shutdown()
 
 
 # ------------------------------------------------------------------------------ CLI
@@ -249,6 +290,29 @@ def test_cli_set_save_writes_config(daemon: Daemon, tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert load_config(cfg).velocity.v_ref == pytest.approx(0.08)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.toml"]
+
+
+def test_cli_set_save_governed(daemon: Daemon, tmp_path: Path) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text(CONFIG)
+    bus = ["-i", "virtual", "-c", daemon.channel, "--timeout", "2"]
+    r = _run("tune", "set", "release", "0.5", "--save", str(cfg), *bus)
+    assert r.exit_code == 0, r.output
+    assert "release = 0.5 (all wheels, accepted)" in r.stdout
+    assert "saved release = 0.5 to" in r.stdout and "[traction]" in r.stdout
+    assert load_config(cfg).traction.release == 0.5
+    r = _run("tune", "get", "release", *bus)
+    assert r.exit_code == 0 and "release = 0.5 (all wheels)" in r.stdout
+    r = _run("tune", "set", "gov_v_ref", "0.08", "--save", str(cfg), *bus)
+    assert r.exit_code == 0, r.output
+    assert "saved v_ref = 0.08" in r.stdout and "[traction]" in r.stdout
+    c = load_config(cfg)
+    assert c.traction.v_ref == pytest.approx(0.08) and c.velocity.v_ref == pytest.approx(0.06)
+    text = cfg.read_text()
+    assert "k_i = 4.0  # torque increase slope [Nm/s]" in text  # comment kept
+    r = _run("tune", "set", "slow_band", "1.5", "--save", str(cfg), *bus)
+    assert r.exit_code == 1 and "INVALID_VALUE" in r.output
+    assert load_config(cfg).traction.slow_band == c.traction.slow_band
 
 
 def test_cli_save_refusals_change_nothing(daemon: Daemon, tmp_path: Path) -> None:

@@ -79,14 +79,17 @@ def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
 def tune() -> None:
     """Read or change controller parameters of the running daemon over CAN.
 
-    Names (from the DBC): traction k_i k_d alpha_max alpha_min sigma tau_v tau_max tau_min;
-    velocity kp ki kd v_ref. A refused value changes nothing and exits non-zero.
+    Names (from the DBC): traction k_i k_d alpha_max alpha_min sigma tau_v tau_max tau_min,
+    and the governed variant's release restick_alpha hold_time k_slow slow_band gov_v_ref
+    (its [traction] v_ref) gov_kp gov_ki; velocity kp ki kd v_ref. Bounds are the
+    parameters' own. A refused value changes nothing and exits non-zero.
 
     \b
     Examples:
       stickslip tune get alpha_max -i socketcan -c vcan0
       stickslip tune set k_i 5.0 -i socketcan -c vcan0 --save robot.toml
       stickslip tune set v_ref 0.08 --wheel 1 -i socketcan -c vcan0
+      stickslip tune set release 0.5 -i socketcan -c vcan0 --save robot.toml
     """
 
 
@@ -142,14 +145,16 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, interface: str
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)}, accepted)")
     if save is not None:
         from stickslip_fw.shell.config import save_tuning
+        from stickslip_fw.shell.node import tune_field
 
         v = logtools.float32_short(resp.value)
+        key = tune_field(name)  # gov_v_ref is [traction] v_ref
         try:
-            save_tuning(save, section, {name: v})
+            save_tuning(save, section, {key: v})
         except (ValueError, OSError) as exc:
             s = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise click.ClickException(f"accepted by the daemon but not saved: {s}") from None
-        click.echo(f"saved {name} = {v:.9g} to {save} [{section}]")
+        click.echo(f"saved {key} = {v:.9g} to {save} [{section}]")
 
 
 COMMANDS: list[click.Command] = [tune]

@@ -46,8 +46,20 @@ log = logging.getLogger(__name__)
 ControllerKind = Literal["traction", "velocity"]
 SafeAction = Literal["hold", "zero"]
 
-TRACTION_TUNABLE = ("k_i", "k_d", "alpha_max", "alpha_min", "sigma", "tau_v", "tau_max", "tau_min")
+#: Tunable names (the DBC's ``tune_param`` value table, ids 1..8, then 13..20 for the governed
+#: variant's own parameters, which the literal algorithm ignores).
+TRACTION_TUNABLE = ("k_i", "k_d", "alpha_max", "alpha_min", "sigma", "tau_v", "tau_max", "tau_min",
+                    "release", "restick_alpha", "hold_time", "k_slow", "slow_band", "gov_v_ref",
+                    "gov_kp", "gov_ki")
 PID_TUNABLE = ("kp", "ki", "kd", "v_ref")
+#: Tunable name -> parameter field where they differ: the governor's setpoint is
+#: ``TractionParams.v_ref``, but "v_ref" on the bus is the PID's (ids are per name).
+TUNE_FIELDS = {"gov_v_ref": "v_ref"}
+
+
+def tune_field(name: str) -> str:
+    """The parameter dataclass field (and config key) a tunable name sets."""
+    return TUNE_FIELDS.get(name, name)
 
 
 @dataclass(frozen=True, slots=True)
@@ -309,6 +321,7 @@ class ControllerNode:
         if req.op not in (0, 1):
             return reply("BAD_REQUEST")
         is_traction = name in TRACTION_TUNABLE
+        key = tune_field(name)
         kind = "traction" if is_traction else "velocity"
         if req.wheel == 0:
             targets = [w for w in self._wheel_list if w.setup.kind == kind]
@@ -323,12 +336,12 @@ class ControllerNode:
             return w.setup.traction if is_traction else w.setup.pid
 
         if req.op == 0:
-            return reply("OK", float(getattr(params_of(targets[0]), name)))
+            return reply("OK", float(getattr(params_of(targets[0]), key)))
         try:
-            new = [replace_validated(params_of(w), **{name: req.value}) for w in targets]
+            new = [replace_validated(params_of(w), **{key: req.value}) for w in targets]
         except ParameterError as exc:
             self._log.warn("tune", self.tick, f"tuning refused: {exc}")
-            return reply("INVALID_VALUE", float(getattr(params_of(targets[0]), name)))
+            return reply("INVALID_VALUE", float(getattr(params_of(targets[0]), key)))
         for w, p in zip(targets, new, strict=True):
             if is_traction:
                 w.setup = _replace_setup(w.setup, traction=p)
@@ -336,7 +349,7 @@ class ControllerNode:
                 w.setup = _replace_setup(w.setup, pid=p)
             w.ctl.set_params(p)  # type: ignore[arg-type]
         log.info("tuned %s = %s on wheels %s", name, req.value, [w.setup.node for w in targets])
-        return reply("OK", float(getattr(new[0], name)))
+        return reply("OK", float(getattr(new[0], key)))
 
     def setups(self) -> list[WheelSetup]:
         """Current per-wheel setups (reflect accepted tuning)."""

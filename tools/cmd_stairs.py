@@ -88,7 +88,8 @@ def _table(summary: dict[str, Any]) -> str:
                    "(Table 3); velocity: every wheel PID at 60 mm/s.")
 @_robot_options
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="TOML with [traction] and/or [velocity] tables (the daemon config's keys).")
+              help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
+                   "default: the robot's shipped controllers; config/paper.toml: the paper's).")
 @out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
 @out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
 @out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
@@ -101,12 +102,13 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
 
     Ends at the finish line (rear wheel on the landing), or when stuck; never at a fixed time.
     """
-    from stickslip_fw.core.params import PIDParams, TractionParams
+    from stickslip_fw.shell.config import default_config
     from stickslip_fw.shell.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
     scn = build_scenario(**kw)
-    tp, pp = TractionParams(period=scn.period), PIDParams(period=scn.period, radius=scn.geometry.r)
+    robot = default_config()  # the robot's shipped controllers; --params overrides
+    tp, pp = robot.traction, robot.velocity
     if params_file is not None:
         tp, pp = _load_params(Path(params_file), tp, pp)
     t0 = time.perf_counter()
@@ -181,6 +183,88 @@ def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> 
     click.echo(f"including singular configurations (contact changes, +-{guard:g} s, "
                f"{out['singular_fraction']:.0%} of the climb): {inc.max_alpha_all:.1f} rad/s^2"
                + (f"; plot {plot}" if plot else ""))
+
+
+def _fmt_value(v: float) -> str:
+    return f"{v:.4g}"
+
+
+@design.command("traction")
+@_robot_options
+@click.option("--margin", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+              help="Eq. 7's epsilon: alpha_max above the largest kinematic-incompatibility "
+                   "acceleration [rad/s^2].")
+@click.option("--guard", type=click.FloatRange(min=0.0), default=0.15, show_default=True,
+              help="Singular configuration window around each contact change [s].")
+@click.option("--json", "as_json", is_flag=True, help="Print the design as JSON.")
+@click.option("--write", "write", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the derived [traction] values (variant = \"governed\") into this robot "
+                   "config file, keeping its comments and other tables.")
+@click.option("--force", is_flag=True, help="With --write: create the file if it does not exist.")
+@domain_errors
+def design_traction(margin: float, guard: float, as_json: bool, write: Path | None, force: bool,
+                    **kw: Any) -> None:
+    """The governed traction variant's parameters from the robot model, each with its reason.
+
+    alpha_max by eq. 7 (kinematic incompatibility climb, like `design stairs`) and checked by
+    eq. 8 at the traction wheels' loads (10th percentile of the normal force of a lockstep
+    velocity climb); release, restick_alpha, hold_time, slow_band, k_slow and the governor
+    gains from the friction, the loads, the wheel inertia and the loop period. Where the
+    shipped value (the robot's default config) differs, both are printed.
+    """
+    from stickslip_sim.stairs.param_design import design_traction as derive
+
+    if write is not None and not write.exists() and not force:
+        raise click.BadParameter(f"{write} does not exist (--force creates it)",
+                                 param_hint="--write")
+    scn = build_scenario(**kw)
+    d = derive(scn, margin=margin, guard=guard)
+    if write is not None:
+        _write_traction(write, d.params())
+    if as_json:
+        echo_json({**d.as_dict(), "written": str(write) if write is not None else None})
+        return
+    e7, e8 = d.eq7, d.eq8
+    click.echo(f"eq. 7: kinematic incompatibility {e7['max_alpha']:.2f} rad/s^2 outside singular "
+               f"configurations (99 % below {e7['p99_alpha']:.2f}) + margin {margin:g} "
+               f"-> alpha_max {e7['alpha_max']:g}")
+    verdict = ("> alpha_max: detected in time" if e8["ok"]
+               else f"<= alpha_max {e7['alpha_max']:g}: NOT detected within t_r")
+    click.echo(f"eq. 8: after a breakaway at N = {e8['n_low']:.1f} N (p{e8['quantile'] * 100:.0f} "
+               f"load, wheel w{e8['wheel']}), within t_r = {e8['t_r'] * 1e3:.0f} ms (tick + "
+               f"command delay + filter lag) a wheel reaches {e8['a_reach']:.2f} rad/s^2 "
+               f"{verdict}" + ("" if e8["ok_shipped"] else
+                               f"; the shipped alpha_max {e8['shipped_alpha_max']:g} is too high"))
+    width = max(len(v.name) for v in d.values)
+    for v in d.values:
+        shipped = (f"  (shipped {_fmt_value(v.shipped)})" if v.differs and v.shipped is not None
+                   else "")
+        click.echo(f"  {v.name:<{width}} = {_fmt_value(v.value):<6} {v.unit:<9}{shipped:<18}"
+                   f" {v.reason}")
+    for n in d.notes:
+        click.echo(f"note: {n}")
+    if write is not None:
+        click.echo(f"wrote [traction] ({len(d.params())} keys) to {write}")
+
+
+def _write_traction(path: Path, values: dict[str, Any]) -> None:
+    """Into an existing config (comments kept), or a new one holding only [traction]."""
+    from stickslip_fw.shell.config import save_tuning
+
+    created = False
+    if not path.exists():
+        if not path.parent.is_dir():
+            raise click.BadParameter(f"{path.parent} is not a folder", param_hint="--write")
+        path.write_text("# Robot configuration: [traction] from `stickslip design traction`.\n"
+                        "# Every other table and key has its default (config/robot.toml).\n",
+                        encoding="utf-8")
+        created = True
+    try:
+        save_tuning(path, "traction", values)
+    except BaseException:
+        if created:
+            path.unlink(missing_ok=True)
+        raise
 
 
 @bench.command("sim")

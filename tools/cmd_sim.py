@@ -88,8 +88,20 @@ def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
     if unknown:
         raise click.ClickException(f"{path}: unknown table(s) {sorted(unknown)}; "
                                    "expected [traction] and/or [velocity]")
+    # keys the file leaves out keep the caller's values (``tp``/``pp``), not the robot's
+    # config defaults: a partial table over the paper's Table 2 stays the paper's algorithm
+    from dataclasses import fields as _fields
+
+    filled = dict(data)
+    for section, base in (("traction", tp), ("velocity", pp)):
+        if isinstance(data.get(section), dict):
+            own = {f.name: getattr(base, f.name) for f in _fields(base) if f.name != "period"}
+            for k, v in own.items():
+                if hasattr(v, "value"):  # enums (switch, variant) as in a TOML file
+                    own[k] = v.value
+            filled[section] = {**own, **data[section]}
     try:
-        cfg = config_from_dict(data, str(path))
+        cfg = config_from_dict(filled, str(path))
     except ValueError as exc:
         raise click.ClickException(str(exc).splitlines()[0]) from exc
     return (cfg.traction if "traction" in data else tp), (cfg.velocity if "velocity" in data else pp)

@@ -14,7 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from dataclasses import replace
+
 from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.shell.config import default_config
 from stickslip_fw.shell.node import WheelSetup
 
 from ..drive import DriveParams
@@ -109,10 +112,16 @@ def run_stairs(
     front_pid: PIDParams | None = None,
     progress: Callable[[float, float], None] | None = None,
 ) -> StairsResult:
-    """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks."""
+    """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks.
+
+    ``traction`` / ``pid`` default to the robot's shipped controllers (the config defaults:
+    the governed variant and the front-wheel PID); ``front_pid`` defaults to ``pid``.
+    """
     scn = scenario if scenario is not None else StairsScenario()
-    tp = traction if traction is not None else TractionParams(period=scn.period)
-    pp = pid if pid is not None else PIDParams(period=scn.period, radius=scn.geometry.r)
+    robot = default_config()  # the robot's shipped controllers unless given
+    tp = traction if traction is not None else replace(robot.traction, period=scn.period)
+    pp = pid if pid is not None else replace(robot.velocity, period=scn.period,
+                                             radius=scn.geometry.r)
     plant = scn.plant()
     runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
                             DriveParams(), scn.period)

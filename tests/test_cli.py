@@ -128,8 +128,8 @@ def test_frame_bits_worst_case() -> None:
 
 def test_demo_lockstep_fallback_writes_table_and_plots(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    r = CliRunner().invoke(cli, ["demo", "--interface", "lockstep", "--duration", "1",
-                                 "--out", str(out)])
+    r = CliRunner().invoke(cli, ["demo", "--plant", "wheel", "--interface", "lockstep",
+                                 "--duration", "1", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert "bus: lockstep" in r.output
     assert "slip distance, middle+rear [m]" in r.output
@@ -143,7 +143,7 @@ def test_demo_lockstep_fallback_writes_table_and_plots(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["demo", "--duration", "0"], "--duration"),
+        (["demo", "--plant", "wheel", "--duration", "0"], "--duration"),
         (["demo", "--interface", "can9"], "--interface"),
         (["bench", "loop", "--duration", "0.1"], "--duration"),
         (["bench", "loop", "--load", "-1"], "--load"),

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -11,11 +13,18 @@ from .common import domain_errors
 
 
 @click.command("demo")
+@click.option("--plant", type=click.Choice(["stairs", "wheel"]), default="stairs",
+              show_default=True,
+              help="stairs: the robot climbing the stairs (Table 3: velocity control at the "
+                   "paper's and at the tuned gains, then traction control, each to the finish "
+                   "line); wheel: the single-wheel plant, velocity then traction control for "
+                   "--duration each.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("demo-out"), show_default=True,
               help="Folder for bus logs, traces, summaries and plots (created).")
 @click.option("--duration", type=click.FloatRange(min=1.0), default=10.0, show_default=True,
-              help="Seconds per phase (velocity control, then traction control).")
+              help="Seconds per phase (velocity control, then traction control; --plant "
+                   "wheel only: a stairs climb ends at the finish line).")
 @click.option("--interface", "prefer",
               type=click.Choice(["auto", "socketcan", "udp_multicast", "lockstep"]),
               default="auto", show_default=True,
@@ -25,25 +34,58 @@ from .common import domain_errors
               default=None, help="Robot config (default: built-in, as config/robot.toml).")
 @click.option("--log-format", type=click.Choice([".blf", ".log", ".asc", ".csv"]), default=".blf",
               show_default=True, help="Bus log format (python-can writer).")
+@click.option("--max-time", type=click.FloatRange(min=0.01), default=None,
+              help="Stairs, lockstep fallback only: give up a climb after this much plant "
+                   "time [s] (default 120; a short value makes a quick check).")
+@click.option("--no-animation", is_flag=True,
+              help="Stairs: skip the GIF of the traction climb (saves ~10 s).")
+@click.pass_context
 @domain_errors
-def demo(out_dir: Path, duration: float, prefer: str, config_path: Path | None,
-         log_format: str) -> None:
-    """Emulator + daemon on a virtual bus: velocity control, then traction control.
+def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer: str,
+         config_path: Path | None, log_format: str, max_time: float | None,
+         no_animation: bool) -> None:
+    """Emulator + daemon on a virtual bus: velocity control against traction control.
 
-    Starts the six-drive emulator, a bus logger and the daemon as separate processes, runs
-    each phase for --duration seconds, prints the comparison table and writes bus logs,
-    traces, summaries and plots to --out.
+    --plant stairs (default): three climbs of the robot to the finish line (velocity control
+    at the paper's gains kp 3, ki 30, at the tuned gains, and traction control with the
+    shipped parameters), each as the emulator, a bus logger and the daemon in separate
+    processes; prints Table 3 from the emulator's plant truth over the bus next to the
+    lockstep figures of the same climbs, and writes bus logs, traces, summary.json, Fig. 12
+    snapshots, Figs. 13 and 15 and an animation of the traction climb to --out.
+
+    --plant wheel: the single-wheel plant, velocity then traction control for --duration
+    seconds each; prints the comparison table and writes logs, traces and plots.
     """
-    from . import demo as d
     from .launch import choose_transport, ensure_transport
 
+    src = ctx.get_parameter_source("duration")
+    if plant == "stairs" and src is not None and src.name == "COMMANDLINE":
+        raise click.BadParameter("is for --plant wheel (a stairs climb ends at the finish "
+                                 "line or stuck)", param_hint="'--duration'")
+    if plant == "wheel" and (max_time is not None or no_animation):
+        raise click.UsageError("--max-time and --no-animation are for --plant stairs")
     try:
         t = choose_transport(prefer)
     except RuntimeError as exc:
         raise click.ClickException(str(exc)) from None
+    if plant == "stairs" and max_time is not None and t.interface != "lockstep":
+        raise click.BadParameter("applies to the lockstep fallback only (--interface "
+                                 "lockstep); the emulator ends a climb itself",
+                                 param_hint="'--max-time'")
     ensure_transport(t)  # may re-exec this command inside a private network namespace
     click.echo(f"bus: {t.interface} {t.channel} ({t.reason})")
     out_dir.mkdir(parents=True, exist_ok=True)
+    if plant == "stairs":
+        _demo_stairs(t, out_dir, config_path, log_format, max_time, not no_animation)
+        return
+    _demo_wheel(t, out_dir, duration, config_path, log_format)
+
+
+def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None,
+                log_format: str) -> None:
+    """The single-wheel demo (velocity then traction control, ``duration`` [s] each)."""
+    from . import demo as d
+
     phases = {}
     for c in d.PHASES:
         click.echo(f"phase {c} control: {duration:g} s")
@@ -72,6 +114,63 @@ def demo(out_dir: Path, duration: float, prefer: str, config_path: Path | None,
     click.echo("")
     click.echo(f"wrote {out_dir}/: " + ", ".join(p.name for p in plots)
                + ", summary.json, per-phase bus logs, traces and summaries")
+
+
+def _demo_stairs(t: Any, out_dir: Path, config_path: Path | None, log_format: str,
+                 max_time: float | None, gif: bool) -> None:
+    """The stairs demo: three climbs over the bus (or in lockstep), Table 3, pictures."""
+    from stickslip_sim.stairs.compare import load_baseline
+
+    from . import demo_stairs as ds
+
+    t_start = time.monotonic()
+    cfg = ds.load_robot_config(config_path)
+    scn = ds.scenario_of(cfg, max_time)
+    climbs = ds.climbs_of(cfg, scn, load_baseline())
+    realtime = t.interface != "lockstep"
+    phases: dict[str, dict[str, Any]] | None = None
+    if realtime:
+        phases = {}
+        for i, c in enumerate(climbs, 1):
+            click.echo(f"climb {i}/{len(climbs)}: {c.title} (daemon --controller "
+                       f"{c.controller}, [velocity] kp {c.pid.kp:g} ki {c.pid.ki:g}): "
+                       f"emulator + logger + daemon")
+            try:
+                ph = ds.run_realtime(t, c, out_dir, config_path, log_format)
+            except RuntimeError as exc:
+                raise click.ClickException(f"{c.name} climb failed: {exc}") from None
+            r, dm = ph["run"], ph["daemon"]
+            click.echo(f"  {r['outcome']} at {r['time']:.2f} s plant time, {ph['wall_s']:.1f} s "
+                       f"wall; {dm.get('ticks')} ticks, {dm.get('overruns')} overruns, "
+                       f"{dm.get('skipped')} skipped; frames {ph['frames_sent']} sent, "
+                       f"{ph['frames_logged']} logged")
+            phases[c.name] = ph
+    click.echo("lockstep: the same climbs" + (" (for the figures beside them and the "
+                                              "pictures)" if realtime else ""))
+    try:
+        lock, written = ds.lockstep_and_figures(climbs, scn, cfg.traction, out_dir, phases,
+                                                gif=gif, log=click.echo)
+    except ValueError as exc:
+        raise click.ClickException(f"figures: {str(exc).splitlines()[0]}") from None
+    bus = {n: ph["run"] for n, ph in phases.items()} if phases is not None else None
+    click.echo("")
+    click.echo(ds.table(bus, lock))
+    wall = time.monotonic() - t_start
+    summary = {
+        "transport": t.__dict__, "plant": "stairs",
+        "climbs": {c.name: {"controller": c.controller, "title": c.title,
+                            "velocity_gains": {"kp": c.pid.kp, "ki": c.pid.ki, "kd": c.pid.kd}}
+                   for c in climbs},
+        "bus": bus, "lockstep": lock,
+        "reductions": {"bus": ds.reductions(bus) if bus is not None else None,
+                       "lockstep": ds.reductions(lock)},
+        "phases": phases, "finish_x": scn.finish_x, "wall_s": round(wall, 1)}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    click.echo("")
+    click.echo(f"wrote {out_dir}/: " + ", ".join(p.name for p in written)
+               + ", summary.json; per climb: "
+               + ("config.toml, bus log, daemon trace, " if realtime else "")
+               + f"lockstep_trace.csv ({wall:.0f} s wall)")
 
 
 COMMANDS: list[click.Command] = [demo]

@@ -286,11 +286,19 @@ def _parse_wheels(
 @click.option("--stairs", "stairs_file", default=None,
               type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Stairs trace: stairs TOML (default: the shipped one).")
+@out_path_option("Stairs runs: Fig. 13 (slip speed, slip distance, dissipated power and work "
+                 "per wheel) of FILE and every --with run (trace CSVs).", name="--fig13")
+@out_path_option("Stairs runs: Fig. 15 (applied torque per wheel) of FILE and every --with run "
+                 "(trace CSVs or bus logs).", name="--fig15")
+@click.option("--with", "others", multiple=True,
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Another run to draw beside FILE in --fig13 / --fig15 (repeatable).")
 @click.pass_context
 @domain_errors
 def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | None,
          t0: float | None, t1: float | None, title: str | None, snapshots: Path | None,
-         animate: Path | None, geometry_file: Path | None, stairs_file: Path | None) -> None:
+         animate: Path | None, geometry_file: Path | None, stairs_file: Path | None,
+         fig13: Path | None, fig15: Path | None, others: tuple[Path, ...]) -> None:
     """Draw torque, omega, alpha_hat and ramp state over time from a bus log or a trace CSV.
 
     FILE is any log python-can reads (telemetry is reconstructed as by `decode --trace`) or a
@@ -309,6 +317,26 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     """
     from . import logtools
 
+    if fig13 is not None or fig15 is not None:
+        from . import stairs_figures as sf
+
+        files = (file, *others)
+        names = [f.stem for f in files]
+        if len(set(names)) != len(names):
+            names = [f"{i + 1}:{n}" for i, n in enumerate(names)]
+        try:
+            traces = {n: sf.load_source(f) for n, f in zip(names, files, strict=True)}
+            if fig13 is not None:
+                sf.plot_fig13(traces, fig13)
+            if fig15 is not None:
+                sf.plot_fig15(traces, fig15)
+        except sf.FigureError as exc:
+            raise click.ClickException(str(exc)) from None
+        click.echo("wrote " + ", ".join(str(p) for p in (fig13, fig15) if p is not None))
+        if out is None and snapshots is None and animate is None:
+            return
+    elif others:
+        raise click.BadParameter("only with --fig13 or --fig15", param_hint="--with")
     if _is_robot_trace(file):
         _plot_robot(file, out, wheels, t0, t1, title, snapshots, animate, geometry_file,
                     stairs_file)

@@ -403,11 +403,11 @@ class RealtimeEmulator(Stoppable):
             }
         body = p.body()
         if body is not None:
-            for k in drives:
-                s = p.truth(int(k))
+            for key in drives:
+                extra = p.truth(int(key))
                 for f in ("motor_energy", "slip_distance_sliding", "z", "in_contact"):
-                    if hasattr(s, f):
-                        drives[k][f] = getattr(s, f)
+                    if hasattr(extra, f):
+                        drives[key][f] = getattr(extra, f)
         climb: dict[str, Any] | None = None
         if body is not None and self.finish_x is not None:
             w = self.watch

@@ -578,7 +578,7 @@ def draw_geometry(g: Any, s: Any, path: str | Path) -> None:
         ax.plot([ic[0]], [ic[1]], "x", color="C3", ms=9)
         ax.annotate("instant centre", ic, xytext=(8, -12), textcoords="offset points",
                     color="C3", fontsize=9)
-        for a, b in ((p["A"], p["C"]), (p["B"], p["D"])):  # rocker lines to the centre
+        for a in (p["A"], p["B"]):  # the rockers' lines through the centre
             ax.plot([a[0], ic[0]], [a[1], ic[1]], ":", color="C3", lw=0.8)
     cm = g.chassis_com
     ax.plot([cm[0]], [cm[1]], "o", mfc="none", mec="C2", ms=10)

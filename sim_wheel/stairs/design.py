@@ -200,7 +200,7 @@ def kinematic_incompatibility(
     xs: list[float] = []
     al: list[tuple[float, float, float]] = []
     changes: list[float] = []
-    feats_prev: list[tuple[int, ...]] = [(), (), ()]
+    feats_prev: list[tuple[tuple[str, float], ...]] = [(), (), ()]
     tau_next = {1: 0.0, 2: 0.0, 3: 0.0}
     top = False
     while plant.t < max_time:

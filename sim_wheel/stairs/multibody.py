@@ -16,6 +16,7 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 
@@ -48,6 +49,13 @@ class EnergyTerms:
 
 
 class _Wheel:
+    body: int
+    dof: int
+    qadr: int
+    motor: int
+    sites: list[int]
+    slots: list[tuple[int, int]]
+    arc_r: float
     __slots__ = ("arc_r", "body", "chain", "chain_fast", "contact_work", "spin", "dof", "in_contact", "main_n",
                  "main_v", "motor", "motor_energy", "n_sum", "qadr", "sites", "slip",
                  "slip_sliding", "slots", "t_sum", "work_in")
@@ -101,7 +109,7 @@ class MultibodyWheels:
         self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
                       d.actuator_velocity, d.site_xpos.reshape(-1))
         self._stored0 = (0.0, 0.0, 0.0)
-        self._fast = None  # the compiled loop, set up by _setup_fast() once the model is final
+        self._fast: Any = None  # the compiled loop, set up by _setup_fast() once the model is final
         self._e = dict(motor=0.0, damping=0.0, tang=0.0, normal=0.0, constraint=0.0)
         self._e0 = (0.0, 0.0)
 
@@ -136,12 +144,12 @@ class MultibodyWheels:
             self._fast = None
             return
         c.ntread, c.nriser, c.nnose = len(f.treads), len(f.risers), len(f.nosings)
-        for i, t in enumerate(f.treads):
-            c.tread[i][0], c.tread[i][1], c.tread[i][2] = t
-        for i, t in enumerate(f.risers):
-            c.riser[i][0], c.riser[i][1], c.riser[i][2] = t
-        for i, t in enumerate(f.nosings):
-            c.nose[i][0], c.nose[i][1] = t
+        for i, (a0, a1, a2) in enumerate(f.treads):
+            c.tread[i][0], c.tread[i][1], c.tread[i][2] = a0, a1, a2
+        for i, (a0, a1, a2) in enumerate(f.risers):
+            c.riser[i][0], c.riser[i][1], c.riser[i][2] = a0, a1, a2
+        for i, (b0, b1) in enumerate(f.nosings):
+            c.nose[i][0], c.nose[i][1] = b0, b1
         fp = self.friction
         c.mu_s, c.mu_k, c.v_s, c.v_k = fp.mu_s, fp.mu_k, fp.v_s, fp.v_k
         c.k_c, c.n_exp, c.c_max, c.d_max = self._law
@@ -359,10 +367,10 @@ class MultibodyWheels:
         vs = fp.v_s
         for w in self._wheels:
             if w.in_contact:
-                a = w.main_v if w.main_v >= 0.0 else -w.main_v
-                w.slip += a * dt
-                if a > vs:
-                    w.slip_sliding += a * dt
+                speed = w.main_v if w.main_v >= 0.0 else -w.main_v
+                w.slip += speed * dt
+                if speed > vs:
+                    w.slip_sliding += speed * dt
             else:
                 w.main_v = 0.0
         qc = d.qfrc_constraint.tolist()

@@ -22,13 +22,13 @@ read the same wheel. With identical controllers and feedback the two torques are
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import mujoco
 
 from ..friction import FrictionParams
+from ..plant import WheelTruth
 from .contact import ContactLaw, StairFeatures
 from .geometry import GeometryError, RobotGeometry, Stairs
 from .mjcf import STOP_C, STOP_K, WHEELS, build_mjcf
@@ -38,23 +38,14 @@ __all__ = ["EnergyTerms", "RobotPlant", "RobotWheelTruth"]
 
 
 @dataclass(frozen=True, slots=True)
-class RobotWheelTruth:
-    """Plant truth of one wheel (sums over its contacts; slip at its main contact)."""
+class RobotWheelTruth(WheelTruth):
+    """Plant truth of one wheel: :class:`WheelTruth` (sums over its contacts, slip at its main
+    contact; slip_velocity + = spinning forward, traction along the climbing tangent) plus:"""
 
-    slip_velocity: float  # [m/s] surface point against the stairs, + = spinning forward
-    traction: float  # [N] tangential contact force on the wheel, along the climbing tangent
-    normal_force: float  # [N] sum over contacts
-    mu_s_n: float  # [N]
-    mu_k_n: float  # [N]
-    slip_distance: float  # [m] integral |v_slip| dt while in contact
-    slip_distance_sliding: float  # [m] the part with |v_slip| > v_s (beyond the creep of stick)
-    contact_work: float  # [J] dissipated at this wheel's contacts (tangential + normal)
-    work_in: float  # [J] motor work, integral tau omega dt
-    motor_energy: float  # [J] integral |tau omega| dt
-    x: float  # [m] axle x
-    arc: float  # [m] r theta
-    z: float  # [m] axle z
-    in_contact: bool
+    slip_distance_sliding: float = 0.0  # [m] the part of slip_distance with |v| > v_s
+    motor_energy: float = 0.0  # [J] integral |tau omega| dt
+    z: float = 0.0  # [m] axle z
+    in_contact: bool = False
 
 
 class RobotPlant(MultibodyWheels):

@@ -89,6 +89,16 @@ class StairsResult:
                 "frames": self.lockstep.frames}
 
 
+@dataclass
+class _Watch:
+    """Progress of a climb: the best rear-axle x [m] so far and when [s]."""
+
+    best: float
+    best_t: float = 0.0
+    outcome: str = "timeout"
+    n: int = 0
+
+
 def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
                pid: PIDParams, front_pid: PIDParams | None = None) -> list[WheelSetup]:
     """Table 3's controller layout over the drive ``nodes``."""
@@ -126,23 +136,23 @@ def run_stairs(
     runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
                             DriveParams(), scn.period)
     fin = scn.finish_x
-    state = {"best": plant.body()[0], "best_t": 0.0, "outcome": "timeout", "n": 0}
+    watch = _Watch(plant.body()[0])
     linkage: list[float] = []
 
     def until(r: LockstepRunner) -> bool:
         linkage.append(plant.linkage_angle())
         x = plant.body()[0]
         t = plant.t
-        state["n"] += 1
-        if progress is not None and state["n"] % 100 == 0:
+        watch.n += 1
+        if progress is not None and watch.n % 100 == 0:
             progress(x, fin)
         if x >= fin:
-            state["outcome"] = "top"
+            watch.outcome = "top"
             return True
-        if x > state["best"] + scn.progress_step:
-            state["best"], state["best_t"] = x, t
-        elif t - state["best_t"] > scn.stuck_time:
-            state["outcome"] = "stuck"
+        if x > watch.best + scn.progress_step:
+            watch.best, watch.best_t = x, t
+        elif t - watch.best_t > scn.stuck_time:
+            watch.outcome = "stuck"
             return True
         return False
 
@@ -162,5 +172,5 @@ def run_stairs(
               "elastic": e.elastic, "residual": e.residual}
     if progress is not None:
         progress(min(plant.body()[0], fin), fin)
-    return StairsResult(controller, state["outcome"], plant.t, wheels, energy, res,
+    return StairsResult(controller, watch.outcome, plant.t, wheels, energy, res,
                         res.columns + ROBOT_TRACE_EXTRA, rows)

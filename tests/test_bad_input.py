@@ -24,7 +24,9 @@ from stickslip_fw.shell.frames import (
     TuneRequest,
     TuneResponse,
 )
-from stickslip_fw.shell.node import ControllerNode, WheelSetup
+from stickslip_fw.shell.node import ControllerNode, TuningPolicy, WheelSetup
+
+TUNING = TuningPolicy(enabled=True, rate=100.0, burst=100)
 
 NODES = (1, 2, 3, 4, 5, 6)
 EPS = 1e-12
@@ -52,7 +54,7 @@ def pid_of(adapter: CanAdapter) -> dict[str, int]:
 
 @pytest.fixture
 def node(adapter: CanAdapter) -> ControllerNode:
-    return ControllerNode([WheelSetup(n) for n in NODES], adapter=adapter)
+    return ControllerNode([WheelSetup(n) for n in NODES], adapter=adapter, tuning=TUNING)
 
 
 @dataclass
@@ -347,11 +349,11 @@ def test_tune_unknown_param(node: ControllerNode, result: dict[str, int],
 
 def test_tune_bad_wheel(adapter: CanAdapter, result: dict[str, int],
                         pid_of: dict[str, int]) -> None:
-    node = ControllerNode([WheelSetup(n) for n in (1, 2, 3)], adapter=adapter)
+    node = ControllerNode([WheelSetup(n) for n in (1, 2, 3)], adapter=adapter, tuning=TUNING)
     for wheel in (4, 6, 7):
         r = node.tune(_req(pid_of, "k_i", 5.0, wheel=wheel))
         assert r.result == result["BAD_WHEEL"]
-    six = ControllerNode([WheelSetup(n) for n in NODES], adapter=adapter)
+    six = ControllerNode([WheelSetup(n) for n in NODES], adapter=adapter, tuning=TUNING)
     assert six.tune(_req(pid_of, "k_i", 5.0, wheel=7)).result == result["BAD_WHEEL"]
 
 
@@ -402,7 +404,7 @@ def test_one_missed_feedback_does_not_trip_alpha_max(adapter: CanAdapter) -> Non
     from stickslip_fw.shell.frames import Feedback
     from stickslip_fw.shell.node import ControllerNode, WheelSetup
 
-    node = ControllerNode([WheelSetup(2, "traction")], adapter)
+    node = ControllerNode([WheelSetup(2, "traction")], adapter, tuning=TUNING)
     alpha, dt, cpr = 0.8, 0.01, 160_000
     slips = []
     for k in range(300):

@@ -82,7 +82,7 @@ def test_frame_ids(db: cantools.database.can.Database) -> None:
         assert name in ids
     assert len(set(ids.values())) == len(ids)
     assert all(not m.is_extended_frame and m.frame_id < 0x800 for m in db.messages)
-    assert len(db.messages) == 1 + 4 * 6 + 3
+    assert len(db.messages) == 1 + 4 * 6 + 4
 
 
 def test_dbc_round_trip(db: cantools.database.can.Database) -> None:

@@ -401,7 +401,7 @@ def test_error_frames_malformed_frames_and_unknown_ids_are_counted() -> None:
 
 
 def test_tuning_request_over_the_bus_gets_a_response_in_the_same_tick() -> None:
-    rig = Rig()
+    rig = Rig({"tuning": {"enabled": True}})
     codes = ADAPTER.choices("TUNE_RESPONSE", "tune_result")
     pid = ADAPTER.choices("TUNE_REQUEST", "tune_param")
 
@@ -442,7 +442,7 @@ def test_sigterm_stops_the_loop_and_disables_every_drive() -> None:
     s = rig.run(100)
     assert s["stop_reason"] == "SIGTERM" and s["ticks"] == 5
     assert signal.getsignal(signal.SIGTERM) == before  # handler restored
-    tail = [f for _, f in rig.peer.frames()][5 * 14:]
+    tail = [f for _, f in rig.peer.frames()][5 * 14 + 1:]  # + CTRL_REJECTS of tick 0
     # zero torque + disable to every drive, SYNC, again, SYNC
     assert families([(0, f) for f in tail]) == (["Command"] * 6 + ["Sync"]) * 2
     for f in tail:

@@ -74,5 +74,6 @@ def test_traction_stays_within_friction_band_most_of_the_time() -> None:
 
 def test_frames_go_through_the_bus() -> None:
     r = run_wheel("velocity", WheelScenario(duration=1.0))
-    # per tick: SYNC, 1 feedback, 1 command, 1 telemetry, 1 status; heartbeats every 100 ms
-    assert r.frames == 100 * 5 + 10
+    # per tick: SYNC, 1 feedback, 1 command, 1 telemetry, 1 status; heartbeats every 100 ms;
+    # CTRL_REJECTS every 10th tick
+    assert r.frames == 100 * 5 + 10 + 10

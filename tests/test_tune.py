@@ -17,7 +17,7 @@ from stickslip_cli import cmd_tune, logtools
 from stickslip_cli.common import Ctx
 from stickslip_fw.shell.config import load_config
 from stickslip_fw.shell.frames import CanAdapter, TuneRequest, TuneResponse
-from stickslip_fw.shell.node import ControllerNode, WheelSetup
+from stickslip_fw.shell.node import ControllerNode, TuningPolicy, WheelSetup
 
 ADAPTER = CanAdapter()
 RESULT = ADAPTER.choices("TUNE_RESPONSE", "tune_result")
@@ -46,7 +46,8 @@ class Daemon:
 def daemon() -> Iterator[Daemon]:
     ch = f"test-tune-{uuid.uuid4().hex[:8]}"
     node = ControllerNode([WheelSetup(1, "velocity"), WheelSetup(2, "traction"),
-                           WheelSetup(3, "traction")], ADAPTER)
+                           WheelSetup(3, "traction")], ADAPTER,
+                          tuning=TuningPolicy(enabled=True, rate=100.0, burst=100))
     bus = can.Bus(interface="virtual", channel=ch)
     stop = threading.Event()
     seen: list[can.Message] = []

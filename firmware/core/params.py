@@ -13,6 +13,8 @@ from dataclasses import dataclass, fields
 from enum import Enum
 from typing import Any
 
+from . import limits
+
 
 class ParameterError(ValueError):
     """A controller parameter is invalid; the message names the field."""
@@ -52,6 +54,16 @@ def _positive(name: str, value: Any) -> float:
     return v
 
 
+def _bounded(obj: Any, table: Any) -> None:
+    """Check every field that has a bound in ``table`` (limits.py: the one place)."""
+    for name, bound in table.items():
+        if hasattr(obj, name):
+            try:
+                bound.check(name, getattr(obj, name))
+            except limits.BoundError as exc:
+                raise ParameterError(name, exc.reason) from None
+
+
 @dataclass(frozen=True, slots=True)
 class TractionParams:
     """Stick-slip traction controller parameters (eqs. 14-16, Table 2)."""
@@ -74,6 +86,7 @@ class TractionParams:
         for name in ("alpha_max", "alpha_min", "tau_v", "tau_min"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         object.__setattr__(self, "tau_max", _positive("tau_max", self.tau_max))
+        _bounded(self, limits.TRACTION)
         if self.alpha_max <= self.alpha_min:
             raise ParameterError(
                 "alpha_max", f"must be > alpha_min ({self.alpha_min}), got {self.alpha_max}"
@@ -115,6 +128,11 @@ class PIDParams:
         object.__setattr__(self, "v_ref", _finite("v_ref", self.v_ref))
         for name in ("radius", "period", "tau_max"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        _bounded(self, limits.PID)
+        if abs(self.omega_ref) > limits.OMEGA_ENCODABLE:
+            raise ParameterError("v_ref", f"v_ref / radius must be within +-"
+                                 f"{limits.OMEGA_ENCODABLE} rad/s (CTRL_TELEMETRY omega range), "
+                                 f"got {self.omega_ref:g}")
 
     @property
     def omega_ref(self) -> float:

@@ -37,6 +37,12 @@ class PIDVelocityController:
         self._omega_prev = 0.0
         self._first = True
 
+    def resume(self, omega_meas: float) -> None:
+        """Continue after a gap in the measurements: keep the integrator (no torque jump),
+        forget the derivative memory (the next derivative starts from ``omega_meas``)."""
+        self._omega_prev = float(omega_meas)
+        self._first = False
+
     def set_params(self, params: PIDParams) -> None:
         """Swap parameters, keeping the integrator (bumpless for small changes)."""
         self.params = params

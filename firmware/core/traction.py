@@ -108,6 +108,16 @@ class TractionController:
         """Back to X_0 = [0, 0, 0, 3, 0]."""
         self.x = TractionState()
 
+    def resume(self, omega_meas: float) -> None:
+        """Continue after a gap in the measurements (a stall, a lost drive clock span).
+
+        The ramp torque and state are kept (no torque jump); the velocity memory is set to
+        ``omega_meas`` and the acceleration estimate to 0, so the next step does not see a
+        false acceleration across the gap.
+        """
+        w = self.params.direction * float(omega_meas)
+        self.x = TractionState(w, w, 0.0, self.x.state, self.x.tau)
+
     def set_params(self, params: TractionParams) -> None:
         """Swap parameters; a direction change restarts from X_0."""
         if params.direction != self.params.direction:

@@ -28,10 +28,11 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Literal
 
+from stickslip_fw.core import limits
 from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams, replace_validated
 
 from .bus import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
-from .node import ControllerKind, WheelSetup
+from .node import ControllerKind, IntegrityPolicy, TuningPolicy, WheelSetup
 from .rt import RtConfig
 
 __all__ = [
@@ -41,9 +42,11 @@ __all__ = [
     "BusConfig",
     "ConfigError",
     "EmulatorConfig",
+    "IntegrityConfig",
     "LoopConfig",
     "RobotConfig",
     "RtSettings",
+    "TuningConfig",
     "default_config",
     "load_config",
     "save_tuning",
@@ -94,6 +97,7 @@ class LoopConfig:
     safe_action: Literal["hold", "zero"] = "hold"  # HOLD (brake) command, or zero torque
     spin_us: int = 200  # [us] busy-wait the last part before each deadline
     trace: str = ""  # per-tick trace CSV path ("" = none); relative to the config file
+    recovery_slew: float = 20.0  # [Nm/s] torque slew after a loop gap or a drive watchdog hold
 
     @property
     def period_ns(self) -> int:
@@ -120,6 +124,26 @@ class RtSettings:
 
 
 @dataclass(frozen=True, slots=True)
+class TuningConfig:
+    """``[tuning]``: tuning over CAN (``stickslip tune``); off unless enabled."""
+
+    enabled: bool = False
+    rate: float = 10.0  # [requests/s] token-bucket rate (refusals count too)
+    burst: int = 10  # [requests]
+
+    def policy(self) -> TuningPolicy:
+        return TuningPolicy(self.enabled, self.rate, self.burst)
+
+
+@dataclass(frozen=True, slots=True)
+class IntegrityConfig:
+    """``[integrity]``: reactions to a second controller and to drives in the wrong state."""
+
+    foreign_controller: Literal["warn", "safe_stop"] = "warn"
+    drive_state: Literal["warn", "safe_stop"] = "warn"
+
+
+@dataclass(frozen=True, slots=True)
 class EmulatorConfig:
     """``[emulator]``: the plant and drive behaviour ``stickslip emulate`` plays."""
 
@@ -142,6 +166,7 @@ class EmulatorConfig:
     timeout_action: Literal["hold", "freewheel"] = "hold"
     heartbeat_period: float = 0.1  # [s]
     plant_dt: float = 0.001  # [s] plant integration step
+    torque_limit: float = 10.0  # [Nm] the drive's own limit, whatever the controller commands
 
 
 @dataclass(frozen=True)
@@ -156,6 +181,12 @@ class RobotConfig:
     wheels: Mapping[int, ControllerKind] = field(default_factory=lambda: PAPER_WHEELS)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
     source: Path | None = None
+    tuning: TuningConfig = field(default_factory=TuningConfig)
+    integrity: IntegrityConfig = field(default_factory=IntegrityConfig)
+
+    def integrity_policy(self) -> IntegrityPolicy:
+        return IntegrityPolicy(self.integrity.foreign_controller, self.integrity.drive_state,
+                               self.loop.recovery_slew)
 
     def trace_path(self) -> Path | None:
         """``[loop] trace`` as a path (relative to the config file's folder), None if unset."""
@@ -260,6 +291,11 @@ _BUS: dict[str, Callable[[Any], Any]] = {"interface": _choice(*INTERFACES), "cha
 _LOOP: dict[str, Callable[[Any], Any]] = {
     "period": _positive, "collect_deadline": _positive, "stale_limit": _positive,
     "safe_action": _choice("hold", "zero"), "spin_us": _spin, "trace": _string,
+    "recovery_slew": _positive,
+}
+_TUNING: dict[str, Callable[[Any], Any]] = {"enabled": _bool, "rate": _positive, "burst": _int}
+_INTEGRITY: dict[str, Callable[[Any], Any]] = {
+    "foreign_controller": _choice("warn", "safe_stop"), "drive_state": _choice("warn", "safe_stop"),
 }
 _RT: dict[str, Callable[[Any], Any]] = {
     "priority": _priority, "cpus": _cpus, "mlockall": _bool, "gc_freeze": _bool,
@@ -271,12 +307,15 @@ _EMU: dict[str, Callable[[Any], Any]] = {
     "N0": _non_negative, "N_amplitude": _non_negative, "N_freq": _non_negative,
     "mass": _positive, "f_load": _number, "c_load": _non_negative,
     "command_timeout": _positive, "timeout_action": _choice("hold", "freewheel"),
-    "heartbeat_period": _positive, "plant_dt": _positive,
+    "heartbeat_period": _positive, "plant_dt": _positive, "torque_limit": _positive,
 }
 #: Keys of the controller tables: the parameter fields, less ``period`` (= [loop] period).
 TRACTION_KEYS = tuple(f.name for f in fields(TractionParams) if f.name != "period")
 VELOCITY_KEYS = tuple(f.name for f in fields(PIDParams) if f.name != "period")
-_SECTIONS = ("bus", "loop", "rt", "traction", "velocity", "wheels", "emulator")
+_SECTIONS = ("bus", "loop", "rt", "traction", "velocity", "wheels", "emulator", "tuning",
+             "integrity")
+#: the largest config file read (a robot.toml is ~6 kB)
+MAX_CONFIG_BYTES = 1 << 20
 
 
 # --------------------------------------------------------------------------- loading
@@ -310,6 +349,12 @@ class _Loader:
                 out[k] = spec[k](v)
             except _BadValueError as exc:
                 raise self.err(section, k, str(exc)) from None
+            b = limits.bound_for(section, k)
+            if b is not None:
+                try:
+                    b.check(k, out[k])
+                except limits.BoundError as exc:
+                    raise self.err(section, k, exc.reason) from None
         return out
 
     def no_unknown(self, t: Mapping[str, Any], section: str, known: Any) -> None:
@@ -380,25 +425,75 @@ class _Loader:
                            f"must be >= the loop period ({loop.period!r}), got "
                            f"{emu.command_timeout!r}")
 
+        tuning = TuningConfig(**self.checked(self.table(data, "tuning"), "tuning", _TUNING))
+        integrity = IntegrityConfig(**self.checked(self.table(data, "integrity"), "integrity",
+                                                   _INTEGRITY))
         return RobotConfig(bus, loop, rt, traction, velocity,
-                           MappingProxyType(dict(sorted(wheels.items()))), emu, source)
+                           MappingProxyType(dict(sorted(wheels.items()))), emu, source,
+                           tuning, integrity)
 
 
 def load_config(path: str | Path) -> RobotConfig:
     """Read and validate a TOML config file; ConfigError (one line) on any problem."""
     p = Path(path)
     name = str(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(name, f"cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(name, f"not UTF-8 text: {exc.reason}") from None
+    text = read_config_text(p)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(name, f"not valid TOML: {exc}") from None
-    return _Loader(name).load(data, p.resolve())
+    except RecursionError:
+        raise ConfigError(name, "not valid TOML: nested too deeply") from None
+    try:
+        return _Loader(name).load(data, p.resolve())
+    except RecursionError:
+        raise ConfigError(name, "a value is nested too deeply") from None
+
+
+def read_config_text(p: Path) -> str:
+    """The text of a config file: a regular file (not a FIFO, device or folder), at most
+    :data:`MAX_CONFIG_BYTES`, UTF-8 with an optional BOM. ConfigError (one line) otherwise.
+
+    Opened with O_NONBLOCK so that a FIFO cannot hang the open; checked with fstat on the
+    descriptor that is read, so it cannot be swapped in between.
+    """
+    import stat
+
+    name = str(p)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise ConfigError(name, f"cannot read: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device"
+                    if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "a folder"
+                    if stat.S_ISDIR(st.st_mode) else "not a regular file")
+            raise ConfigError(name, f"cannot read: {kind}, not a regular file")
+        if st.st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(name, f"cannot read: {st.st_size} bytes, more than the "
+                              f"{MAX_CONFIG_BYTES} a config may have")
+        chunks = []
+        total = 0
+        while True:
+            b = os.read(fd, 65536)
+            if not b:
+                break
+            total += len(b)
+            if total > MAX_CONFIG_BYTES:
+                raise ConfigError(name, f"cannot read: more than {MAX_CONFIG_BYTES} bytes")
+            chunks.append(b)
+    except OSError as exc:
+        raise ConfigError(name, f"cannot read: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+    raw = b"".join(chunks)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(name, f"not UTF-8 text: {exc.reason}") from None
+    return text[1:] if text.startswith("\ufeff") else text
 
 
 def config_from_dict(data: Mapping[str, Any], name: str = "<config>") -> RobotConfig:
@@ -433,9 +528,15 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
 
     The whole configuration with the new values is validated first; nothing is written when
     anything is invalid (ConfigError naming the key). Comments and layout are kept (tomlkit).
-    The new text goes to a temporary file in the same folder, is fsynced, gets the original's
-    permission bits, and replaces the file with ``os.replace``. Returns the new configuration.
+
+    A symlink is kept: the file it points to is rewritten. The new text goes to a temporary
+    file in the target's folder, is fsynced, gets the original's permission bits, owner and
+    group, and replaces the file with ``os.replace``. Concurrent saves are serialised by an
+    exclusive ``flock`` on the target (re-taken if a concurrent save replaced it), and each
+    reads the file under the lock, so no update is lost. Returns the new configuration.
     """
+    import fcntl
+
     import tomlkit
 
     p = Path(path)
@@ -449,48 +550,71 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
             raise ConfigError(name, f"[{section}] {k}: unknown key (known: {', '.join(keys)})", k)
     if not values:
         return load_config(p)
-    cfg = load_config(p)
-    current = cfg.traction if section == "traction" else cfg.velocity
-    try:
-        replace_validated(current, **dict(values))
-    except ParameterError as exc:
-        raise ConfigError(name, f"[{section}] {exc.field}: {exc.reason}", exc.field) from None
-
-    text = p.read_text(encoding="utf-8")
-    doc = tomlkit.parse(text)
-    if section not in doc:
-        doc.add(section, tomlkit.table())
-    table = doc[section]
-    for k, v in values.items():
-        table[k] = v
-    new_text = tomlkit.dumps(doc)
-    # Validate exactly what will be written.
-    try:
-        new_cfg = _Loader(name).load(tomllib.loads(new_text), p.resolve())
-    except tomllib.TOMLDecodeError as exc:  # pragma: no cover - tomlkit writes valid TOML
-        raise ConfigError(name, f"rewritten file would not be valid TOML: {exc}") from None
-
-    mode = os.stat(p).st_mode & 0o7777
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(new_text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, mode)
-        os.replace(tmp, p)
-    except BaseException:
+    real = Path(os.path.realpath(p))
+    while True:  # lock the file itself; retry if a concurrent save replaced it meanwhile
         try:
-            os.unlink(tmp)
-        except FileNotFoundError:
+            lock_fd = os.open(real, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        except OSError as exc:
+            raise ConfigError(name, f"cannot read: {exc.strerror or exc}") from None
+        fcntl.flock(lock_fd, fcntl.LOCK_EX)
+        try:
+            same = os.fstat(lock_fd).st_ino == os.stat(real).st_ino
+        except OSError:
+            same = False
+        if same:
+            break
+        os.close(lock_fd)
+    try:
+        cfg = load_config(real)
+        current = cfg.traction if section == "traction" else cfg.velocity
+        try:
+            replace_validated(current, **dict(values))
+        except ParameterError as exc:
+            raise ConfigError(name, f"[{section}] {exc.field}: {exc.reason}", exc.field) from None
+
+        text = read_config_text(real)
+        doc = tomlkit.parse(text)
+        if section not in doc:
+            doc.add(section, tomlkit.table())
+        table = doc[section]
+        for k, v in values.items():
+            table[k] = v
+        new_text = tomlkit.dumps(doc)
+        # Validate exactly what will be written.
+        try:
+            new_cfg = _Loader(name).load(tomllib.loads(new_text), p.resolve())
+        except tomllib.TOMLDecodeError as exc:  # pragma: no cover - tomlkit writes valid TOML
+            raise ConfigError(name, f"rewritten file would not be valid TOML: {exc}") from None
+        st = os.stat(real)
+        fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(new_text)
+                f.flush()
+                os.fchmod(f.fileno(), st.st_mode & 0o7777)
+                try:
+                    os.fchown(f.fileno(), st.st_uid, st.st_gid)
+                except PermissionError:
+                    if (st.st_uid, st.st_gid) != (os.geteuid(), os.getegid()):
+                        raise ConfigError(name, "cannot keep the file's owner and group "
+                                          f"({st.st_uid}:{st.st_gid}): not permitted; "
+                                          "nothing written") from None
+                os.fsync(f.fileno())
+            os.replace(tmp, real)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+        try:  # make the rename durable
+            dfd = os.open(real.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+        except OSError:
             pass
-        raise
-    try:  # make the rename durable
-        dfd = os.open(p.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    finally:
+        os.close(lock_fd)  # releases the flock
     return new_cfg

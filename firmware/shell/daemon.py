@@ -41,6 +41,7 @@ from typing import IO, Any
 import can
 
 from .config import RobotConfig, wheel_setups
+from .files import AtomicFile, check_target
 from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
 from .node import ControllerNode, RateLimitedLog
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
@@ -53,6 +54,8 @@ __all__ = ["Daemon"]
 log = logging.getLogger(__name__)
 
 _DRAIN_MAX = 16  # frames taken without waiting once every drive has answered
+_PRE_SYNC_MAX = 256  # frames queued before a SYNC, taken (and judged) before sending it
+_RECV_ERRORS_MAX = 64  # consecutive receive errors that end a collect phase
 
 
 class Daemon(Stoppable):
@@ -87,13 +90,18 @@ class Daemon(Stoppable):
         require_rt: bool = False,
         warmup_ticks: int = 50,
         rate_limit_ticks: int = 100,
+        force: bool = False,
+        wall: Callable[[], float] = time.time,
     ) -> None:
         self.cfg = cfg
         self.bus = bus
         self.clock = clock
         self.sleep = sleep
         self.node = ControllerNode(wheel_setups(cfg, controller), adapter, cfg.loop.period,
-                                   rate_limit_ticks=rate_limit_ticks)
+                                   rate_limit_ticks=rate_limit_ticks,
+                                   tuning=cfg.tuning.policy(),
+                                   integrity=cfg.integrity_policy())
+        self.wall = wall
         self.adapter = self.node.adapter
         self.scheduler = PeriodicScheduler(cfg.loop.period_ns, clock=clock, sleep=sleep,
                                            spin_ns=cfg.loop.spin_us * 1000)
@@ -104,6 +112,9 @@ class Daemon(Stoppable):
             self.trace_path = cfg.trace_path()
         else:
             self.trace_path = Path(trace) if str(trace) else None
+        self.force = force
+        if self.trace_path is not None:
+            check_target(self.trace_path, force)  # before anything runs
         self.rt = rt
         self.require_rt = require_rt
         self.warmup_ticks = warmup_ticks
@@ -124,6 +135,10 @@ class Daemon(Stoppable):
         self.safe_ticks = dict.fromkeys(self.node.wheels, 0)
         self.shutdown_info: dict[str, Any] = {}
         self._trace: IO[str] | None = None
+        self._trace_file: AtomicFile | None = None
+        self.trace_errors = 0
+        self.trace_complete = True
+        self.gaps = 0
         self._t0_ns = 0
 
     # -- control -------------------------------------------------------------
@@ -159,6 +174,7 @@ class Daemon(Stoppable):
         end = t_sync + self._collect_ns
         missing = node.missing_feedback()
         drained = 0
+        errors = 0
         now = clock()
         while True:
             if missing:
@@ -172,7 +188,14 @@ class Daemon(Stoppable):
                 drained += 1
             msg, ok = self._recv(timeout)
             if not ok:
-                break
+                # transport trouble ends nothing early: keep reading until the deadline,
+                # unless the bus is failing on every call
+                errors += 1
+                if errors >= _RECV_ERRORS_MAX:
+                    break
+                now = clock()
+                continue
+            errors = 0
             if msg is None:
                 if not missing:
                     break
@@ -184,30 +207,68 @@ class Daemon(Stoppable):
             now = clock()
         return now
 
+    def _pre_sync_drain(self) -> None:
+        """Take what queued up since the last collect phase, before the next SYNC is sent.
+
+        Feedback among it was sent before that SYNC (it can answer nothing: early or late);
+        tuning requests are answered; everything is judged by the node. Bounded, so junk
+        cannot delay the SYNC by more than ``_PRE_SYNC_MAX`` cheap receives.
+        """
+        node = self.node
+        for _ in range(_PRE_SYNC_MAX):
+            msg, ok = self._recv(0.0)
+            if not ok or msg is None:
+                return
+            for reply in node.handle(msg):
+                self._send(reply)
+
     # -- trace ---------------------------------------------------------------
     def _open_trace(self) -> None:
         if self.trace_path is None:
             return
-        self._trace = open(self.trace_path, "w", encoding="ascii", buffering=1 << 20)
-        self._trace.write(",".join(CONTROLLER_COLUMNS) + "\n")
+        self._trace_file = AtomicFile(self.trace_path, force=self.force, buffering=1 << 20,
+                                      encoding="ascii")
+        self._trace = self._trace_file.fh
+        self._trace_write(",".join(CONTROLLER_COLUMNS) + "\n")
+
+    def _trace_write(self, text: str) -> bool:
+        """Write to the trace; a failure (ENOSPC, EIO) stops tracing, never the loop."""
+        f = self._trace
+        if f is None:
+            return False
+        try:
+            f.write(text)
+        except (OSError, ValueError) as exc:
+            self.trace_errors += 1
+            self.trace_complete = False
+            self._trace = None  # no more trace rows; the loop goes on
+            log.error("trace %s: write failed (%s); tracing stopped, the loop goes on; "
+                      "%d rows were written", self.trace_path, exc, self.trace_rows)
+            return False
+        return True
 
     def _trace_tick(self, t: float) -> None:
-        f = self._trace
-        assert f is not None
+        rows = []
         for r in self.node.records():
             # Same formatting as trace.write_trace: 9 significant digits, PID state empty.
-            f.write(f"{t:.9g},{r.node},{r.omega:.9g},{r.alpha_hat:.9g},"
-                    f"{r.state or ''},{r.torque:.9g}\n")
-            self.trace_rows += 1
+            rows.append(f"{t:.9g},{r.node},{r.omega:.9g},{r.alpha_hat:.9g},"
+                        f"{r.state or ''},{r.torque:.9g}\n")
+        if self._trace_write("".join(rows)):
+            self.trace_rows += len(rows)
 
     def _close_trace(self) -> None:
-        if self._trace is not None:
-            try:
-                self._trace.flush()
-                self._trace.close()
-            except OSError as exc:
-                log.warning("trace %s: %s", self.trace_path, exc)
-            self._trace = None
+        tf = self._trace_file
+        self._trace = None
+        if tf is None:
+            return
+        self._trace_file = None
+        try:
+            tf.commit()  # a partial trace (after ENOSPC) is kept: what it has is true
+        except OSError as exc:
+            self.trace_errors += 1
+            self.trace_complete = False
+            log.error("trace %s: %s", self.trace_path, exc)
+            tf.abort()
 
     # -- the loop ------------------------------------------------------------
     def run(self, duration: float | None = None,
@@ -247,7 +308,8 @@ class Daemon(Stoppable):
         stats = self.stats
         bus_stats = self.bus_stats
         send = self._send
-        tracing = self._trace is not None
+        wall = self.wall
+        period_s = self.cfg.loop.period
         freeze_at = self.warmup_ticks if (self.rt and self.cfg.rt.gc_freeze) else -1
         gc_was_enabled = True
         stale, safe = self.stale_ticks, self.safe_ticks
@@ -285,7 +347,14 @@ class Daemon(Stoppable):
             node.lateness_us = tick.lateness_ns // 1000
             node.compute_us = prev_compute_ns // 1000
             node.overruns = sched.overruns
-            send(node.start_tick(t))
+            node.bus_errors = self.send_errors + self.recv_errors
+            if tick.skipped:
+                self.gaps += 1
+                node.note_gap((tick.skipped + 1) * period_s + tick.lateness_ns * 1e-9)
+            self._pre_sync_drain()
+            sync = node.start_tick(t)
+            node.not_before = wall()
+            send(sync)
             t_sync = clock()
             t_read = self._collect(t_sync)
             for m in node.finish_tick(t):
@@ -301,7 +370,7 @@ class Daemon(Stoppable):
                     stale[r.node] += 1
                     if r.safe:
                         safe[r.node] += 1
-            if tracing:
+            if self._trace is not None:
                 self._trace_tick(t)
             if self.ticks == freeze_at:
                 gc_was_enabled = freeze_gc()
@@ -390,6 +459,13 @@ class Daemon(Stoppable):
             "dropped_unknown": node.dropped_unknown,
             "error_frames": node.error_frames,
             "late_feedback": node.late_feedback,
+            "rejected": dict(node.rejected),
+            "foreign_controller_frames": node.foreign_seen,
+            "safe_stop": node.safe_stop_reason,
+            "drive_mismatch_ticks": {str(n): w.mismatch_ticks for n, w in node.wheels.items()},
+            "gaps": self.gaps,
+            "tune_changes": node.tune_changes,
+            "tuning_enabled": node.tuning.enabled,
             "stale_ticks": {str(n): v for n, v in self.stale_ticks.items()},
             "safe_ticks": {str(n): v for n, v in self.safe_ticks.items()},
             "tune_requests": node.tune_requests,
@@ -397,5 +473,7 @@ class Daemon(Stoppable):
             "shutdown": self.shutdown_info,
             "trace": str(self.trace_path) if self.trace_path is not None else None,
             "trace_rows": self.trace_rows,
+            "trace_errors": self.trace_errors,
+            "trace_complete": self.trace_complete,
             "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
         }

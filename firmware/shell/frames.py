@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import can
 import cantools
 
+from stickslip_fw.core.limits import TORQUE_ENCODABLE
+
 from .codec import Codec, CodecError, FrameCodec
 
 
@@ -81,6 +83,22 @@ class CtrlStatus:
 
 
 @dataclass(frozen=True, slots=True)
+class CtrlRejects:
+    """Rejection counters by reason (each wraps at 256) and integrity flags."""
+
+    malformed: int
+    unknown: int
+    error_frames: int
+    feedback: int
+    foreign: int
+    tuning: int
+    bus_errors: int
+    drive_mismatch: int  # bit n-1: drive n not in the commanded state
+    foreign_seen: bool
+    safe_stop: bool
+
+
+@dataclass(frozen=True, slots=True)
 class TuneRequest:
     op: int  # 0 get, 1 set
     wheel: int  # 1..6, 0 = all applicable wheels
@@ -98,7 +116,8 @@ class TuneResponse:
     value: float
 
 
-Frame = Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | TuneRequest | TuneResponse
+Frame = (Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | CtrlRejects | TuneRequest
+         | TuneResponse)
 
 MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = 0, 1, 2
 STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT, STATUS_LIMITED = 1, 2, 4, 8
@@ -115,6 +134,9 @@ _SIGNAL_ORDER = {
     "CTRL_TELEMETRY": ("omega", "alpha_hat", "torque_cmd", "ramp_state", "ctrl_kind", "flag_stale",
                        "flag_safe", "flag_slip", "flag_limit", "flag_bad_frame", "tick_counter"),
     "CTRL_STATUS": ("lateness", "compute_time", "overruns", "dropped_frames", "status_counter"),
+    "CTRL_REJECTS": ("rej_malformed", "rej_unknown", "rej_error_frames", "rej_feedback",
+                     "rej_foreign", "rej_tuning", "rej_bus_errors", "drive_mismatch",
+                     "flag_foreign", "flag_safe_stop"),
     "TUNE_REQUEST": ("tune_op", "tune_wheel", "tune_param", "tune_seq", "tune_value"),
     "TUNE_RESPONSE": ("tune_result", "tune_wheel", "tune_param", "tune_seq", "tune_value"),
 }
@@ -139,6 +161,7 @@ class CanAdapter:
         c = self.codec
         self.sync = c.message("SYNC")
         self.status = c.message("CTRL_STATUS")
+        self.rejects = c.message("CTRL_REJECTS")
         self.tune_req = c.message("TUNE_REQUEST")
         self.tune_resp = c.message("TUNE_RESPONSE")
         per_node: dict[str, dict[int, FrameCodec]] = {
@@ -151,7 +174,7 @@ class CanAdapter:
                 fc = c.message(name)
                 per_node[m.group(1)][int(m.group(2))] = fc
                 self._kind_by_id[fc.frame_id] = (m.group(1), int(m.group(2)))
-        for name in ("SYNC", "CTRL_STATUS", "TUNE_REQUEST", "TUNE_RESPONSE"):
+        for name in ("SYNC", "CTRL_STATUS", "CTRL_REJECTS", "TUNE_REQUEST", "TUNE_RESPONSE"):
             self._kind_by_id[c.frame_id(name)] = (name, 0)
         self.feedback = per_node["DRIVE_FEEDBACK"]
         self.command = per_node["DRIVE_COMMAND"]
@@ -167,6 +190,14 @@ class CanAdapter:
         self._omega_lim = _limits(sig["omega"])
         self._alpha_lim = _limits(sig["alpha_hat"])
         self._tq_lim = _limits(sig["torque_cmd"])
+        # The parameter bounds (core/limits.py) promise that any accepted torque limit is
+        # encodable: check that this DBC keeps that promise.
+        cmd = next(iter(self.command.values()))
+        csig = {s.name: s for s in c.db.get_message_by_frame_id(cmd.frame_id).signals}
+        lo, hi = _limits(csig["torque"])
+        if hi < TORQUE_ENCODABLE or lo > -TORQUE_ENCODABLE:
+            raise CodecError(f"{cmd.name}.torque: range [{lo}, {hi}] cannot encode the "
+                             f"+-{TORQUE_ENCODABLE} Nm the parameter bounds allow")
 
     def _family(self, fam: str) -> list[FrameCodec]:
         table = {"DRIVE_FEEDBACK": self.feedback, "DRIVE_COMMAND": self.command,
@@ -204,6 +235,11 @@ class CanAdapter:
                 min(f.lateness_us, 65535), min(f.compute_us, 65535), f.overruns & 0xFFFF,
                 f.dropped & 0xFF, f.counter,
             )
+        if isinstance(f, CtrlRejects):
+            return self.rejects.frame_id, self.rejects.pack(
+                f.malformed & 0xFF, f.unknown & 0xFF, f.error_frames & 0xFF, f.feedback & 0xFF,
+                f.foreign & 0xFF, f.tuning & 0xFF, f.bus_errors & 0xFF, f.drive_mismatch & 0x3F,
+                int(f.foreign_seen), int(f.safe_stop))
         if isinstance(f, TuneRequest):
             return self.tune_req.frame_id, self.tune_req.pack(f.op, f.wheel, f.param, f.seq, f.value)
         if isinstance(f, TuneResponse):
@@ -254,6 +290,11 @@ class CanAdapter:
     # -- decode ------------------------------------------------------------
     def from_message(self, msg: can.Message) -> Frame:
         """Typed frame of a received message; FrameError if unknown or malformed."""
+        fid = msg.arbitration_id
+        if type(fid) is not int or not 0 <= fid < (1 << 29):
+            raise FrameError(f"invalid arbitration id {fid!r}", "malformed")
+        if not isinstance(msg.data, bytes | bytearray):
+            raise FrameError(f"0x{fid:03X}: payload is not bytes", "malformed")
         if msg.is_error_frame:
             raise FrameError("error frame", "malformed")
         if msg.is_remote_frame or msg.is_extended_id:
@@ -278,6 +319,9 @@ class CanAdapter:
                 return Heartbeat(node, self.heartbeat[node].unpack(msg.data)[0])
             if fam == "CTRL_STATUS":
                 return CtrlStatus(*self.status.unpack(msg.data))
+            if fam == "CTRL_REJECTS":
+                *cnt, fo, ss = self.rejects.unpack(msg.data)
+                return CtrlRejects(*cnt, bool(fo), bool(ss))
             if fam == "TUNE_REQUEST":
                 return TuneRequest(*self.tune_req.unpack(msg.data))
             return TuneResponse(*self.tune_resp.unpack(msg.data))

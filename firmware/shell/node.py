@@ -30,11 +30,17 @@ from stickslip_fw.core.params import (
 from stickslip_fw.core.pid import PIDVelocityController
 from stickslip_fw.core.traction import TractionController
 
+from stickslip_fw.core.limits import TORQUE_ENCODABLE
+
 from .frames import (
     MODE_HOLD,
     MODE_TORQUE,
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    STATUS_TIMEOUT,
     CanAdapter,
     Command,
+    CtrlRejects,
     Feedback,
     FrameError,
     TuneRequest,
@@ -45,6 +51,51 @@ log = logging.getLogger(__name__)
 
 ControllerKind = Literal["traction", "velocity"]
 SafeAction = Literal["hold", "zero"]
+
+Reaction = Literal["warn", "safe_stop"]
+
+#: Every reason a received frame (or a tuning request) is rejected, as counted in
+#: ``ControllerNode.rejected``, the exit summary and (grouped) CTRL_REJECTS.
+REJECT_REASONS = (
+    "malformed",  # our id, payload does not decode (DLC, non-finite float, bad fields)
+    "unknown",  # id the DBC does not define, extended or remote frame
+    "error_frame",  # CAN error frame
+    "late_feedback",  # answer to an older SYNC, or after the collect phase
+    "early_feedback",  # answer to a SYNC not sent yet, or received before this SYNC
+    "duplicate_feedback",  # a second answer from one drive in one tick (a foreign sender)
+    "foreign_sync",  # SYNC from another sender (a second controller)
+    "foreign_command",  # DRIVE_COMMAND from another sender
+    "foreign_other",  # telemetry, status or tuning response from another sender
+    "tune_disabled",  # tuning request while tuning is disabled
+    "tune_rate_limited",  # tuning request above the rate limit (no answer)
+    "internal",  # an exception caught while handling a frame or computing a tick
+)
+_GROUP = {  # REJECT_REASONS -> CTRL_REJECTS signal
+    "malformed": "malformed", "unknown": "unknown", "error_frame": "error_frames",
+    "late_feedback": "feedback", "early_feedback": "feedback", "duplicate_feedback": "feedback",
+    "foreign_sync": "foreign", "foreign_command": "foreign", "foreign_other": "foreign",
+    "tune_disabled": "tuning", "tune_rate_limited": "tuning", "internal": "bus_errors",
+}
+REJECTS_EVERY = 10  # ticks between CTRL_REJECTS frames
+
+
+@dataclass(frozen=True, slots=True)
+class TuningPolicy:
+    """Tuning over CAN: off unless enabled; a token bucket of ``rate`` requests/s, ``burst``."""
+
+    enabled: bool = False
+    rate: float = 10.0  # [requests/s]
+    burst: int = 10
+
+
+@dataclass(frozen=True, slots=True)
+class IntegrityPolicy:
+    """Reactions to a second controller on the bus and to drives not in the commanded state."""
+
+    foreign_controller: Reaction = "warn"
+    drive_state: Reaction = "warn"
+    recovery_slew: float = 20.0  # [Nm/s] torque slew after a gap / a drive timeout hold
+
 
 TRACTION_TUNABLE = ("k_i", "k_d", "alpha_max", "alpha_min", "sigma", "tau_v", "tau_max", "tau_min")
 PID_TUNABLE = ("kp", "ki", "kd", "v_ref")
@@ -97,7 +148,8 @@ class RateLimitedLog:
 
 
 class _Wheel:
-    __slots__ = ("bad_frame", "ctl", "enc", "feedback", "last_torque", "rec", "setup",
+    __slots__ = ("bad_frame", "cmd_ticks", "ctl", "duplicate", "enc", "feedback", "last_torque",
+                 "mismatch", "mismatch_ticks", "rec", "recovering", "resync", "setup",
                  "stale_limit_ticks", "stale_ticks")
 
     def __init__(self, setup: WheelSetup, counts_per_rev: int, period: float) -> None:
@@ -114,6 +166,12 @@ class _Wheel:
         self.stale_ticks = 0
         self.last_torque = 0.0
         self.bad_frame = False
+        self.duplicate = False  # a second answer this tick: feedback not trusted
+        self.cmd_ticks = 0  # consecutive ticks commanded enabled
+        self.mismatch = False  # drive not in the commanded state this tick
+        self.mismatch_ticks = 0
+        self.recovering = False  # torque slew-limited back to the controller output
+        self.resync = 0  # 2: next sample primes the encoder; 1: next step resumes
         self.rec = WheelRecord(setup.node)
 
 
@@ -127,6 +185,9 @@ class ControllerNode:
         period: float = 0.01,
         counts_per_rev: int = COUNTS_PER_REV,
         rate_limit_ticks: int = 100,
+        *,
+        tuning: TuningPolicy | None = None,
+        integrity: IntegrityPolicy | None = None,
     ) -> None:
         if not wheels:
             raise ValueError("wheels: at least one wheel is needed")
@@ -144,41 +205,115 @@ class ControllerNode:
         self._wheel_list = list(self.wheels.values())
         self.counter = 0  # SYNC counter of the current tick
         self.tick = -1
-        self.dropped_malformed = 0
-        self.dropped_unknown = 0
-        self.late_feedback = 0
-        self.error_frames = 0
+        self.rejected = dict.fromkeys(REJECT_REASONS, 0)
         self.tune_requests = 0
+        self.tune_changes = 0
         self.lateness_us = 0
         self.compute_us = 0
         self.overruns = 0
+        self.bus_errors = 0  # set by the daemon (send + receive errors), for CTRL_REJECTS
+        #: wall-clock time [s] the current SYNC was sent (set by the daemon): feedback with an
+        #: earlier receive timestamp was sent before the SYNC and answers nothing
+        self.not_before: float | None = None
+        self.tuning = tuning if tuning is not None else TuningPolicy()
+        self.integrity = integrity if integrity is not None else IntegrityPolicy()
+        self._tokens = float(self.tuning.burst)
+        self._token_rate = self.tuning.rate * period
+        self._slew = self.integrity.recovery_slew * period  # [Nm] per tick
+        self.foreign_seen = 0  # foreign SYNC/DRIVE_COMMAND frames
+        self.safe_stop_reason: str | None = None
+        self._collecting = False
         self._log = RateLimitedLog(log, rate_limit_ticks)
         a = self.adapter
         self._result = a.choices("TUNE_RESPONSE", "tune_result")
         self._param_names = {v: k for k, v in a.choices("TUNE_REQUEST", "tune_param").items()}
         self._sync_id = a.sync.frame_id
+        self._tune_id = a.tune_req.frame_id
         self._fb_ids = {fc.frame_id: n for n, fc in a.feedback.items() if n in self.wheels}
-        # DBC frames this node does not consume: our own (echoed) frames, heartbeats,
-        # other drives' feedback. They are ignored, not counted as errors.
+        self._cmd_ids = {fc.frame_id for fc in a.command.values()}
+        # Frames only a controller sends: from anyone else they mean a second controller.
+        self._ctrl_ids = {fc.frame_id for fc in a.telemetry.values()} | {
+            a.status.frame_id, a.rejects.frame_id, a.tune_resp.frame_id}
+        # DBC frames this node does not consume: heartbeats, other drives' feedback.
         self._ignore_ids = {
-            fc.frame_id
-            for fam in (a.command, a.telemetry, a.heartbeat, a.feedback)
-            for fc in fam.values()
-        } - set(self._fb_ids) | {a.status.frame_id, a.tune_resp.frame_id, self._sync_id}
+            fc.frame_id for fam in (a.heartbeat, a.feedback) for fc in fam.values()
+        } - set(self._fb_ids)
+        self._reply_wheels = {0, *a.nodes}
+
+    # -- counters ---------------------------------------------------------------
+    @property
+    def dropped_malformed(self) -> int:
+        return self.rejected["malformed"]
+
+    @property
+    def dropped_unknown(self) -> int:
+        return self.rejected["unknown"]
+
+    @property
+    def error_frames(self) -> int:
+        return self.rejected["error_frame"]
+
+    @property
+    def late_feedback(self) -> int:
+        return self.rejected["late_feedback"]
+
+    def reject(self, reason: str, msg: str) -> None:
+        """Count a rejection by reason and log it (rate-limited per reason)."""
+        self.rejected[reason] += 1
+        self._log.warn(reason, self.tick, f"rejected ({reason}): {msg}")
+
+    def rejects_frame(self) -> CtrlRejects:
+        """The CTRL_REJECTS content now (counters grouped by signal, wrapping)."""
+        g = dict.fromkeys(("malformed", "unknown", "error_frames", "feedback", "foreign",
+                           "tuning", "bus_errors"), 0)
+        for k, v in self.rejected.items():
+            g[_GROUP[k]] += v
+        g["bus_errors"] += self.bus_errors
+        mism = 0
+        for w in self._wheel_list:
+            if w.mismatch and 1 <= w.setup.node <= 6:
+                mism |= 1 << (w.setup.node - 1)
+        return CtrlRejects(g["malformed"], g["unknown"], g["error_frames"], g["feedback"],
+                           g["foreign"], g["tuning"], g["bus_errors"], mism,
+                           self.foreign_seen > 0, self.safe_stop_reason is not None)
+
+    def safe_stop(self, reason: str) -> None:
+        """Latch the safe stop: every wheel in its safe action (torque 0, HOLD) from now on."""
+        if self.safe_stop_reason is None:
+            self.safe_stop_reason = reason
+            log.error("safe stop: %s; every wheel commanded its safe action", reason)
+
+    def note_gap(self, seconds: float) -> None:
+        """The loop did not run for ``seconds`` (a stall, skipped deadlines).
+
+        Across a gap the drive clock may have wrapped (20 bits: 1.05 s) and the drive has
+        probably engaged its watchdog hold: every wheel re-primes its encoder, resumes its
+        controller without a derivative jump, and slews its torque back (no torque jump).
+        """
+        if seconds > 1.5 * self.period:
+            for w in self._wheel_list:
+                w.resync = 2
+                w.recovering = True
+            self._log.warn("gap", self.tick, f"loop gap of {seconds * 1e3:.1f} ms: "
+                           "encoders re-primed, torque slew-limited")
 
     @property
     def dropped(self) -> int:
         """Malformed + unknown + error frames dropped so far."""
-        return self.dropped_malformed + self.dropped_unknown + self.error_frames
+        r = self.rejected
+        return r["malformed"] + r["unknown"] + r["error_frame"]
 
     # -- the tick ------------------------------------------------------------
     def start_tick(self, timestamp: float = 0.0) -> can.Message:
         """Begin a tick: clear the feedback slots and return the SYNC to send."""
         self.tick += 1
         self.counter = self.tick & 0xFF
+        self._collecting = True
+        self._tokens = min(self._tokens + self._token_rate, float(self.tuning.burst))
         for w in self._wheel_list:
             w.feedback = None
             w.bad_frame = False
+            w.duplicate = False
         sync = self.adapter.sync
         return can.Message(timestamp=timestamp, arbitration_id=sync.frame_id, is_extended_id=False,
                            check=False, data=sync.pack(self.counter))
@@ -188,89 +323,126 @@ class ControllerNode:
         return sum(1 for w in self._wheel_list if w.feedback is None)
 
     def handle(self, msg: can.Message) -> list[can.Message]:
-        """Take one received message; returns any replies (tuning responses)."""
-        fid = msg.arbitration_id
-        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
-            # none of our frames is extended or remote; error frames are bus events
-            if msg.is_error_frame:
-                self.error_frames += 1
-            else:
-                self.dropped_unknown += 1
-            self._log.warn("odd", self.tick, f"dropped {'error' if msg.is_error_frame else 'extended/remote'} frame 0x{fid:X}")
-            return []
-        node = self._fb_ids.get(fid)
+        """Take one received message; returns any replies (tuning responses).
+
+        Never raises: whatever the frame (id, DLC, payload, flags, field types), it is taken,
+        ignored, or rejected and counted by reason.
+        """
         try:
-            if node is not None:
-                fb = self.adapter.from_message(msg)
-                assert isinstance(fb, Feedback)
-                if fb.sync != self.counter:
-                    self.late_feedback += 1
-                    self._log.warn("late", self.tick, f"drive {node}: late feedback for SYNC {fb.sync}")
-                    return []
-                self.wheels[node].feedback = fb
-                return []
-            if fid in self._ignore_ids:
-                return []
-            f = self.adapter.from_message(msg)
-            if isinstance(f, TuneRequest):
-                return [self.adapter.to_message(self.tune(f))]
-            return []
-        except FrameError as exc:
-            if exc.kind == "malformed":
-                self.dropped_malformed += 1
-                if node is not None:
-                    self.wheels[node].bad_frame = True
-            else:
-                self.dropped_unknown += 1
-            self._log.warn(exc.kind, self.tick, f"dropped frame 0x{fid:03X}: {exc}")
+            return self._handle(msg)
+        except Exception as exc:  # the guarantee: no frame raises out of the loop
+            self.reject("internal", f"handling a frame failed: {type(exc).__name__}: {exc}")
             return []
 
+    def _handle(self, msg: can.Message) -> list[can.Message]:
+        fid = msg.arbitration_id
+        if type(fid) is not int:
+            self.reject("malformed", f"arbitration id {fid!r} is not an integer")
+            return []
+        if msg.is_error_frame:
+            self.reject("error_frame", f"error frame 0x{fid:X}")
+            return []
+        if msg.is_extended_id or msg.is_remote_frame:
+            self.reject("unknown", f"extended/remote frame 0x{fid:X}")
+            return []
+        node = self._fb_ids.get(fid)
+        if node is not None:
+            try:
+                fb = self.adapter.from_message(msg)
+            except FrameError as exc:
+                self.reject("malformed", f"drive {node}: {exc}")
+                self.wheels[node].bad_frame = True
+                return []
+            assert isinstance(fb, Feedback)
+            self._feedback(node, fb, msg.timestamp)
+            return []
+        if fid in self._ignore_ids:
+            return []
+        if fid == self._sync_id:
+            self._foreign("foreign_sync", f"SYNC 0x{fid:03X} from another sender")
+            return []
+        if fid in self._cmd_ids:
+            self._foreign("foreign_command", f"DRIVE_COMMAND 0x{fid:03X} from another sender")
+            return []
+        if fid in self._ctrl_ids:
+            self.reject("foreign_other", f"controller frame 0x{fid:03X} from another sender")
+            return []
+        try:
+            f = self.adapter.from_message(msg)
+        except FrameError as exc:
+            self.reject("malformed" if exc.kind == "malformed" else "unknown",
+                        f"frame 0x{fid:03X}: {exc}")
+            return []
+        if isinstance(f, TuneRequest):
+            resp = self._tune_gate(f)
+            return [] if resp is None else [self.adapter.to_message(resp)]
+        return []
+
+    def _feedback(self, node: int, fb: Feedback, timestamp: float) -> None:
+        w = self.wheels[node]
+        d = (fb.sync - self.counter) & 0xFF
+        if d != 0:
+            reason = "early_feedback" if d < 128 else "late_feedback"
+            self.reject(reason, f"drive {node}: feedback for SYNC {fb.sync} during tick "
+                        f"{self.counter}")
+            return
+        if not self._collecting:
+            self.reject("late_feedback", f"drive {node}: feedback after the collect phase")
+            return
+        nb = self.not_before
+        if nb is not None and timestamp and timestamp < nb:
+            self.reject("early_feedback", f"drive {node}: feedback for SYNC {fb.sync} received "
+                        f"{(nb - timestamp) * 1e3:.2f} ms before that SYNC was sent")
+            return
+        if w.feedback is not None or w.duplicate:
+            # Two answers to one SYNC: one of them is not from the drive. Trust neither.
+            w.feedback = None
+            w.duplicate = True
+            self.reject("duplicate_feedback", f"drive {node}: a second answer to SYNC "
+                        f"{fb.sync}: another node sends this drive's feedback")
+            return
+        w.feedback = fb
+
+    def _foreign(self, reason: str, msg: str) -> None:
+        self.foreign_seen += 1
+        self.reject(reason, msg + " (a second controller on the bus?)")
+        if self.integrity.foreign_controller == "safe_stop":
+            self.safe_stop(f"{reason}: {msg}")
+
     def finish_tick(self, timestamp: float = 0.0) -> list[can.Message]:
-        """Compute every wheel; return the torque commands, telemetry and status."""
+        """Compute every wheel; return the torque commands, telemetry and status.
+
+        Never raises: a wheel whose computation fails (or yields a non-finite torque) is
+        commanded its safe action for this tick, counted as ``internal``.
+        """
+        self._collecting = False
         a = self.adapter
         out = []
         tick = self.counter
+        stopped = self.safe_stop_reason is not None
         for w in self._wheel_list:
             s = w.setup
             rec = w.rec
-            fb = w.feedback
-            mode = MODE_TORQUE
-            if fb is not None:
-                if w.stale_ticks > w.stale_limit_ticks:
-                    # recovering from the safe action: restart cleanly
-                    w.enc.reset()
-                    w.ctl.reset()
-                    self._log.warn(f"recover{s.node}", self.tick, f"drive {s.node}: feedback back")
-                w.stale_ticks = 0
-                es = w.enc.update(fb.count, fb.sample_time_us)
-                omega = es.omega
-                # periods the velocity difference spans, from the drive's clock: about 1.5
-                # on each side of one missed sample, so the acceleration filter does not see
-                # a false jump; 1 (eq. 15 exactly) when nothing was missed
-                periods = es.span / self.period if es.span > 1.25 * self.period else 1.0
-                r = w.ctl.step(omega, periods)
-                torque = r.torque
-                rec.omega = omega
-                rec.limited = r.limited
-                if s.kind == "traction":
-                    rec.alpha_hat = r.alpha_hat
-                    rec.state = int(r.state)
-                    rec.slip = s.traction.direction * r.alpha_hat > s.traction.alpha_max
-                rec.stale = False
-                rec.safe = False
-            else:
-                w.stale_ticks += 1
-                rec.stale = True
-                torque = w.last_torque  # hold the last command while briefly stale
-                if w.stale_ticks > w.stale_limit_ticks:
-                    rec.safe = True
-                    torque = 0.0
-                    if s.safe_action == "hold":
-                        mode = MODE_HOLD
-                    self._log.warn(f"stale{s.node}", self.tick,
-                                   f"drive {s.node}: feedback stale, safe action {s.safe_action}")
+            try:
+                torque, mode = self._wheel_tick(w)
+            except Exception as exc:  # defence in depth: never an exception, never NaN
+                self.reject("internal", f"drive {s.node}: tick failed: {type(exc).__name__}: "
+                            f"{exc}")
+                torque, mode = 0.0, MODE_HOLD
+                rec.safe = True
+            if not math.isfinite(torque):
+                self.reject("internal", f"drive {s.node}: non-finite torque {torque!r}")
+                torque, mode = 0.0, MODE_HOLD
+                rec.safe = True
+            elif torque > TORQUE_ENCODABLE or torque < -TORQUE_ENCODABLE:
+                torque = TORQUE_ENCODABLE if torque > 0 else -TORQUE_ENCODABLE
+                rec.limited = True
+            if stopped:
+                torque, mode = 0.0, MODE_HOLD
+                rec.safe = True
             w.last_torque = torque
             rec.torque = torque
+            w.cmd_ticks += 1
             out.append(a.command_message(s.node, torque, True, mode, tick, timestamp))
             out.append(a.telemetry_message(
                 s.node, rec.omega, rec.alpha_hat, torque, rec.state,
@@ -279,9 +451,104 @@ class ControllerNode:
         st = a.status
         out.append(can.Message(
             timestamp=timestamp, arbitration_id=st.frame_id, is_extended_id=False, check=False,
-            data=st.pack(min(self.lateness_us, 65535), min(self.compute_us, 65535),
+            data=st.pack(min(max(self.lateness_us, 0), 65535), min(max(self.compute_us, 0), 65535),
                          self.overruns & 0xFFFF, self.dropped & 0xFF, tick)))
+        if self.tick % REJECTS_EVERY == 0:
+            out.append(a.to_message(self.rejects_frame(), timestamp))
         return out
+
+    def _wheel_tick(self, w: _Wheel) -> tuple[float, int]:
+        s = w.setup
+        rec = w.rec
+        fb = w.feedback
+        mode = MODE_TORQUE
+        if fb is not None:
+            self._check_status(w, fb.status)
+            if w.stale_ticks > w.stale_limit_ticks:
+                # recovering from the safe action: restart cleanly
+                w.enc.reset()
+                w.ctl.reset()
+                w.resync = 0
+                self._log.warn(f"recover{s.node}", self.tick, f"drive {s.node}: feedback back")
+            w.stale_ticks = 0
+            if w.resync == 2:
+                w.enc.reset()
+            es = w.enc.update(fb.count, fb.sample_time_us)
+            omega = es.omega
+            rec.stale = False
+            rec.safe = False
+            if w.resync == 2:
+                # priming sample after a gap: no velocity yet, hold the last command
+                w.resync = 1
+                return self._slewed(w, w.last_torque), mode
+            if w.resync == 1:
+                w.ctl.resume(omega)
+                w.resync = 0
+            # periods the velocity difference spans, from the drive's clock: about 1.5
+            # on each side of one missed sample, so the acceleration filter does not see
+            # a false jump; 1 (eq. 15 exactly) when nothing was missed
+            periods = es.span / self.period if es.span > 1.25 * self.period else 1.0
+            r = w.ctl.step(omega, periods)
+            torque = r.torque
+            rec.omega = omega
+            rec.limited = r.limited
+            if s.kind == "traction":
+                rec.alpha_hat = r.alpha_hat
+                rec.state = int(r.state)
+                rec.slip = s.traction.direction * r.alpha_hat > s.traction.alpha_max
+            return self._slewed(w, torque), mode
+        w.stale_ticks += 1
+        w.mismatch = False
+        rec.stale = True
+        if w.duplicate:
+            w.bad_frame = True
+        torque = w.last_torque  # hold the last command while briefly stale
+        if w.stale_ticks > w.stale_limit_ticks:
+            rec.safe = True
+            torque = 0.0
+            w.recovering = False
+            if s.safe_action == "hold":
+                mode = MODE_HOLD
+            self._log.warn(f"stale{s.node}", self.tick,
+                           f"drive {s.node}: feedback stale, safe action {s.safe_action}")
+        return torque, mode
+
+    def _slewed(self, w: _Wheel, torque: float) -> float:
+        if not w.recovering:
+            return torque
+        last = w.last_torque
+        step = self._slew
+        if torque > last + step:
+            return last + step
+        if torque < last - step:
+            return last - step
+        w.recovering = False
+        return torque
+
+    def _check_status(self, w: _Wheel, status: int) -> None:
+        """Is the drive in the state we command (enabled, no fault, no watchdog hold)?"""
+        if status & STATUS_TIMEOUT:
+            w.recovering = True  # its watchdog held the wheel: come back without a jump
+        # A command acts at the next SYNC and the status describes the period before the
+        # SYNC it answers: only after two ticks of commands must the status show them.
+        if w.cmd_ticks < 2 or self.safe_stop_reason is not None:
+            w.mismatch = False
+            return
+        bad = []
+        if not status & STATUS_ENABLED:
+            bad.append("disabled")
+        if status & STATUS_FAULT:
+            bad.append("fault")
+        if status & STATUS_TIMEOUT:
+            bad.append("watchdog hold")
+        w.mismatch = bool(bad)
+        if not bad:
+            return
+        w.mismatch_ticks += 1
+        what = f"drive {w.setup.node} not in the commanded state: {', '.join(bad)}"
+        self._log.warn(f"mismatch{w.setup.node}", self.tick, what)
+        if self.integrity.drive_state == "safe_stop":
+            self.safe_stop(what)
 
     def records(self) -> list[WheelRecord]:
         """This tick's per-wheel records (reused objects: copy what you keep)."""
@@ -295,14 +562,34 @@ class ControllerNode:
         ]
 
     # -- tuning ----------------------------------------------------------------
+    def _tune_gate(self, req: TuneRequest) -> TuneResponse | None:
+        """Rate limit (token bucket, also for refusals), then disabled or :meth:`tune`."""
+        if self._tokens < 1.0:
+            self.reject("tune_rate_limited", "tuning request above the rate limit "
+                        f"({self.tuning.rate:g}/s, burst {self.tuning.burst}): not answered")
+            return None
+        self._tokens -= 1.0
+        if not self.tuning.enabled:
+            self.reject("tune_disabled", "tuning request refused: tuning is disabled "
+                        "([tuning] enabled = false)")
+            wheel = req.wheel if req.wheel in self._reply_wheels else 0
+            return TuneResponse(self._result["DISABLED"], wheel, req.param & 0xFF,
+                                req.seq & 0xFF, 0.0)
+        return self.tune(req)
+
     def tune(self, req: TuneRequest) -> TuneResponse:
-        """Answer a get/set request. A refused set changes nothing."""
+        """Answer a get/set request. A refused set changes nothing.
+
+        (Not gated: :meth:`handle` applies the enable switch and the rate limit first.)
+        """
         self.tune_requests += 1
         res = self._result
         name = self._param_names.get(req.param)
+        # the response echoes the request; a wheel outside the DBC range is answered as 0
+        wheel = req.wheel if req.wheel in self._reply_wheels else 0
 
         def reply(code: str, value: float = 0.0) -> TuneResponse:
-            return TuneResponse(res[code], req.wheel, req.param, req.seq, value)
+            return TuneResponse(res[code], wheel, req.param, req.seq, value)
 
         if name is None:
             return reply("UNKNOWN_PARAM")
@@ -329,13 +616,16 @@ class ControllerNode:
         except ParameterError as exc:
             self._log.warn("tune", self.tick, f"tuning refused: {exc}")
             return reply("INVALID_VALUE", float(getattr(params_of(targets[0]), name)))
+        old_value = float(getattr(params_of(targets[0]), name))
         for w, p in zip(targets, new, strict=True):
             if is_traction:
                 w.setup = _replace_setup(w.setup, traction=p)
             else:
                 w.setup = _replace_setup(w.setup, pid=p)
             w.ctl.set_params(p)  # type: ignore[arg-type]
-        log.info("tuned %s = %s on wheels %s", name, req.value, [w.setup.node for w in targets])
+        self.tune_changes += 1
+        log.warning("tuning: %s %s -> %s on wheels %s", name, old_value,
+                    float(getattr(new[0], name)), [w.setup.node for w in targets])
         return reply("OK", float(getattr(new[0], name)))
 
     def setups(self) -> list[WheelSetup]:

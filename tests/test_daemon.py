@@ -194,11 +194,12 @@ def test_a_tick_is_sync_then_six_commands_six_telemetry_one_status() -> None:
         assert isinstance(body[-1][1], CtrlStatus) and body[-1][1].counter == k
         assert all(f.counter == k for _, f in body if isinstance(f, Command))
         assert all(f.enable and f.mode == MODE_TORQUE for _, f in body if isinstance(f, Command))
-        assert len(tick) == 14 or k == 4  # nothing else in the tick (the last has the shutdown)
+        # nothing else in the tick (CTRL_REJECTS every 10th; the last has the shutdown)
+        assert len(tick) == 14 + (k % 10 == 0) or k == 4
     # SYNCs exactly one period apart on the fake clock
     t_sync = [tick[0][0] for tick in ticks[:5]]
     assert [b - a for a, b in itertools.pairwise(t_sync)] == [PERIOD_NS] * 4
-    assert s["frames_sent"] == 5 * 14 + 2 * 7 and s["send_errors"] == 0
+    assert s["frames_sent"] == 5 * 14 + 1 + 2 * 7 and s["send_errors"] == 0
 
 
 def test_commands_are_computed_from_the_feedback() -> None:
@@ -363,7 +364,8 @@ def test_receive_errors_are_counted_and_the_loop_goes_on() -> None:
     rig.bus.recv_fail = recv_fail
     s = rig.run(10)
     assert s["recv_errors"] == 3 and s["ticks"] == 10 and s["overruns"] == 0
-    assert s["late_feedback"] > 0  # the frames not read in those ticks come late, and are dropped
+    # a receive error does not end the collect phase: the answers are still read in time
+    assert s["late_feedback"] == 0 and sum(s["stale_ticks"].values()) == 0
 
 
 def test_error_frames_malformed_frames_and_unknown_ids_are_counted() -> None:

@@ -69,6 +69,7 @@ def build_drives(e: EmulatorConfig, nodes: Iterable[int] = NODES) -> dict[int, D
         command_timeout=e.command_timeout,
         timeout_action=DriveMode.HOLD if e.timeout_action == "hold" else DriveMode.FREEWHEEL,
         dt=e.plant_dt,
+        torque_limit=e.torque_limit,
     )
     return {n: DriveModel(build_plant(e), params) for n in nodes}
 
@@ -127,6 +128,12 @@ class RealtimeEmulator(Stoppable):
         self.stop_reason: str | None = None
         self._rlog = RateLimitedLog(log, 1000)
         self._t0 = 0
+        # A drive answers at most one SYNC per quarter loop period (its configured cycle,
+        # with room for jitter): a second SYNC source, or a SYNC flood, is not amplified
+        # into feedback frames.
+        self._min_sync_ns = round(cfg.loop.period * 1e9) // 4
+        self.syncs_ignored = 0
+        self._recv_error_run = 0
 
 
 
@@ -190,6 +197,8 @@ class RealtimeEmulator(Stoppable):
         p0: int | None = None  # clock reading at plant time 0 (set by the first SYNC)
         phases: list[int] = []
         next_pre_hb = 0
+        last_sync: int | None = None
+        sync_len = self.adapter.sync.length
         while True:
             if self._stop:
                 break
@@ -219,12 +228,24 @@ class RealtimeEmulator(Stoppable):
             except (can.CanError, OSError) as exc:
                 self.recv_errors += 1
                 self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
-                time.sleep(self.dt)
+                self._recv_error_run += 1
+                if self._recv_error_run > 10:  # a failing socket, not one bad frame: back off
+                    time.sleep(self.dt)
                 continue
+            self._recv_error_run = 0
             if msg is None:
                 continue
             t_rx = clock()
-            is_sync = msg.arbitration_id == sync_id
+            is_sync = (msg.arbitration_id == sync_id and not msg.is_error_frame
+                       and not msg.is_remote_frame and not msg.is_extended_id
+                       and len(msg.data) == sync_len)
+            if is_sync:
+                if last_sync is not None and t_rx - last_sync < self._min_sync_ns:
+                    self.syncs_ignored += 1
+                    self._rlog.warn("sync", self.steps, "SYNC sooner than a quarter period after "
+                                    "the last one: ignored (a second SYNC source?)")
+                    continue
+                last_sync = t_rx
             if p0 is None and is_sync:
                 # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.
@@ -280,6 +301,7 @@ class RealtimeEmulator(Stoppable):
             "max_steps_behind": self.max_steps_behind,
             "anchor_shift_us": self.anchor_shift_us,
             "syncs_answered": n.syncs,
+            "syncs_ignored": self.syncs_ignored,
             "commands_taken": n.commands,
             "dropped": n.dropped,
             "frames_sent": self.frames_sent,

@@ -153,7 +153,10 @@ SIGTERM_SCRIPT = textwrap.dedent("""
     root.add_command(cmd_log.log)
 
     def sender():
-        while not os.path.exists(path):  # the writer is created after the bus is open
+        d, base = os.path.dirname(path), os.path.basename(path)
+        # the writer (a temporary file beside path, renamed at the end) is created after the bus
+        while not any(f == base or f.startswith("." + base.split(".")[0] + ".")
+                      for f in os.listdir(d)):
             time.sleep(0.005)
         tx = can.Bus(interface="virtual", channel=ch)
         for k in range(n):

@@ -12,6 +12,8 @@ from .cmd_run import (
     duration_option,
     load,
     loop_on_bus,
+    check_outputs,
+    force_option,
     write_stats,
 )
 from .common import domain_errors, echo_json, out_path_option
@@ -63,12 +65,16 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "promptly on a loaded machine; 0 = ordinary scheduling. A warning if not "
                    "permitted.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
+@force_option
+@click.option("--faults", "faults", default=None, metavar="SPEC",
+              help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
+                   "stickslip_sim.faultbus.FaultSpec).")
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, duration: float | None,
             nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
-            rt_priority: int, stats_json: Path | None) -> None:
+            rt_priority: int, stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
     Each drive has its own plant stepping at [emulator] plant_dt (1 ms) locked to the wall
@@ -83,7 +89,12 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     cfg = load(config_path)
     if plant is not None and plant != cfg.emulator.plant:  # pragma: no cover - one plant kind
         raise click.BadParameter(f"unknown plant {plant!r}", param_hint="--plant")
+    check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+        if faults:
+            from stickslip_sim.faultbus import FaultBus, FaultSpec
+
+            bus = FaultBus(bus, FaultSpec.from_json(faults))
         emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence)
         early.forward_to(emu)
         rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
@@ -94,7 +105,9 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
                 undo_rt(rep)
         if rep is not None:
             summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
-    write_stats(stats_json, summary)
+    if faults:
+        summary["faults"] = bus.counts()
+    write_stats(stats_json, summary, force)
     echo_json(summary)
 
 

@@ -94,9 +94,10 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
               help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None,
               help="Stop after this many frames.")
+@click.option("--force", is_flag=True, help="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
 def log(file: Path, interface: str | None, channel: str | None, duration: float | None,
-        max_frames: int | None) -> None:
+        max_frames: int | None, force: bool) -> None:
     """Record the bus to FILE with python-can's writers, chosen by suffix.
 
     .log (candump), .asc (Vector), .blf (Vector binary), .csv, .trc, .db (sqlite); text
@@ -109,9 +110,16 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
     """
     from . import logtools
 
+    from stickslip_fw.shell.files import OutputFileError, check_target
+
     logtools.check_log_suffix(file, mode="write")  # before anything is opened or created
     if not file.parent.exists():
         raise click.BadParameter(f"folder {file.parent} does not exist", param_hint="FILE")
+    try:
+        check_target(file, force)
+    except OutputFileError as exc:
+        raise click.ClickException(str(exc)) from None
+    rstats: dict[str, Any] = {}
     bus = open_cli_bus(interface, channel)
     tty = sys.stderr.isatty()
     last = [0.0]
@@ -128,12 +136,19 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
         logtools.enlarge_rx_buffer(bus)
         with stop_on_signals() as stop:
             n = logtools.record(bus, file, stop, duration=duration, max_frames=max_frames,
-                                on_frame=progress if tty else None)
+                                on_frame=progress if tty else None, force=force,
+                                stats=rstats)
     finally:
         bus.shutdown()
     if tty:
         click.echo("\r", err=True, nl=False)
     click.echo(f"{n} frames recorded to {file}")
+    drops = rstats.get("kernel_drops")
+    click.echo(f"kernel receive drops: {'unknown' if drops is None else drops}; receive "
+               f"errors: {rstats.get('recv_errors', 0)}", err=True)
+    if drops:
+        raise click.ClickException(f"{drops} frames were dropped by the kernel (receive buffer "
+                                   "full): the log is incomplete")
 
 
 # --------------------------------------------------------------------------------------------
@@ -148,9 +163,11 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
 @click.option("--trace", is_flag=True,
               help="Write the trace columns (t, wheel, omega, alpha_hat, state, torque, ...) "
                    "from CTRL_TELEMETRY instead of one row per frame.")
+@click.option("--force", is_flag=True, help="Overwrite --out if it exists (never a symlink).")
 @click.pass_context
 @domain_errors
-def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, trace: bool) -> None:
+def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, trace: bool,
+           force: bool) -> None:
     """Decode a CAN log (any format python-can reads) through the DBC.
 
     One row per frame (t relative to the first frame, id, message name, then every DBC signal
@@ -179,11 +196,20 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
     logtools.check_log_suffix(file, mode="read")
     if out is not None and out.resolve() == file.resolve():
         raise click.BadParameter("would overwrite the input log", param_hint="--out")
+    if out is not None:
+        from stickslip_fw.shell.files import OutputFileError, check_target
+
+        try:
+            check_target(out, force)
+        except OutputFileError as exc:
+            raise click.ClickException(str(exc)) from None
     adapter = adapter_from(ctx)
     target: Any = out if out is not None else sys.stdout
     stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter)
     dest = f" -> {out}" if out is not None else ""
     click.echo(f"{file.name}: {stats.summary()}{dest}", err=True)
+    if stats.truncated:
+        raise click.ClickException(f"{stats.truncated}: the output holds only those frames")
 
 
 # --------------------------------------------------------------------------------------------

@@ -93,11 +93,35 @@ class EarlySignals:
             signal.signal(s, h)
 
 
-def write_stats(path: Path | None, summary: dict[str, Any]) -> None:
+def check_outputs(force: bool, *paths: Path | None) -> None:
+    """Refuse (one line, exit 1) an output that exists (without --force) or is a symlink,
+    before any work starts."""
+    from stickslip_fw.shell.files import OutputFileError, check_target
+
+    for p in paths:
+        if p is not None:
+            try:
+                check_target(p, force)
+            except OutputFileError as exc:
+                raise click.ClickException(str(exc)) from None
+
+
+def write_stats(path: Path | None, summary: dict[str, Any], force: bool = False) -> None:
+    """The summary as JSON, written atomically (see stickslip_fw.shell.files)."""
     if path is not None:
         import json
 
-        path.write_text(json.dumps(summary, indent=2) + "\n")
+        from stickslip_fw.shell.files import OutputFileError, write_atomic
+
+        try:
+            write_atomic(path, json.dumps(summary, indent=2) + "\n", force=force)
+        except OutputFileError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option("--force", is_flag=True,
+                        help="Overwrite existing output files (never through a symlink).")(fn)
 
 
 @contextlib.contextmanager
@@ -135,11 +159,12 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
 @out_path_option("Per-tick trace CSV (t, wheel, omega, alpha_hat, state, torque); "
                  "default: [loop] trace.", name="--trace")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
+@force_option
 @click.pass_context
 @domain_errors
 def run(ctx: click.Context, config_path: Path | None, controller: str | None,
         interface: str | None, channel: str | None, duration: float | None, require_rt: bool,
-        no_rt: bool, trace: Path | None, stats_json: Path | None) -> None:
+        no_rt: bool, trace: Path | None, stats_json: Path | None, force: bool) -> None:
     """Run the controller daemon: the SYNC-driven loop on CAN (default 10 ms).
 
     Each tick: SYNC, collect the six drives' feedback until [loop] collect_deadline, compute
@@ -153,15 +178,16 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     if require_rt and no_rt:
         raise click.UsageError("--require-rt and --no-rt exclude each other")
     cfg = load(config_path)
+    check_outputs(force, trace if trace is not None else cfg.trace_path(), stats_json)
     with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
         daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
-                        trace=trace, rt=not no_rt, require_rt=require_rt)
+                        trace=trace, rt=not no_rt, require_rt=require_rt, force=force)
         early.forward_to(daemon)
         try:
             summary = daemon.run(duration)
         except RtError as exc:
             raise click.ClickException(str(exc)) from None
-    write_stats(stats_json, summary)
+    write_stats(stats_json, summary, force)
     echo_json(summary)
 
 

@@ -69,6 +69,10 @@ def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
     from .logtools import result_name
 
     code = result_name(adapter, resp.result)
+    if code == "DISABLED":
+        return click.ClickException(
+            "refused: tuning is disabled on the daemon (set [tuning] enabled = true in its "
+            "config and restart it); nothing changed")
     if code == "INVALID_VALUE":
         return click.ClickException(
             f"refused: {code}; {name} still {_fmt(resp.value)} ({_wheel_label(resp.wheel)})")
@@ -127,6 +131,14 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, interface: str
     _check_local(adapter, name, wheel)
     if not math.isfinite(value):
         raise click.BadParameter(f"{value!r}: must be a finite number", param_hint="VALUE")
+    from stickslip_fw.core import limits
+
+    bound = limits.bound_for(logtools.config_section(name), name)
+    if bound is not None:  # the same bounds as the daemon and the config (core/limits.py)
+        try:
+            bound.check(name, value)
+        except limits.BoundError as exc:
+            raise click.BadParameter(exc.reason, param_hint="VALUE") from None
     section = logtools.config_section(name)
     if save is not None:
         from stickslip_fw.shell.config import load_config

@@ -157,16 +157,16 @@ def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
     emu_json, run_json = workdir / "emulate.json", workdir / "run.json"
     children: list[Child] = []
     try:
-        logger = Child("log", ["log", str(log_path), *bus], workdir)
-        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json)], workdir,
-                    prefix=emu_prefix)
+        logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir)
+        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json), "--force"],
+                    workdir, prefix=emu_prefix)
         children += [logger, emu]
         time.sleep(1.0)  # let both bind before the daemon's first SYNC
         for c in children:
             if not c.alive():
                 raise RuntimeError(f"{c.name} exited early: {c.stderr_tail()}")
         daemon = Child("run", ["run", *cfg, *bus, "--duration", str(duration),
-                               "--stats-json", str(run_json), *daemon_args], workdir)
+                               "--stats-json", str(run_json), "--force", *daemon_args], workdir)
         children.append(daemon)
         t0 = time.monotonic()
         while daemon.alive() and time.monotonic() - t0 < duration + 60:

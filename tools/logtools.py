@@ -43,6 +43,7 @@ import can
 from stickslip_fw.shell.codec import Codec, CodecError
 from stickslip_fw.shell.frames import (
     CanAdapter,
+    CtrlRejects,
     CtrlStatus,
     FrameError,
     Heartbeat,
@@ -96,6 +97,14 @@ class LogFormatError(ValueError):
 
 class LogReadError(ValueError):
     """A log file cannot be read (corrupt, wrong format); ``str()`` is one line."""
+
+
+class LogTruncatedError(LogReadError):
+    """A log ended early (truncated, or its writer never finished it); ``frames`` were read."""
+
+    def __init__(self, msg: str, frames: int) -> None:
+        super().__init__(msg)
+        self.frames = frames
 
 
 # Formats that python-can writes but cannot read back (.txt is a pretty-printer) are refused for
@@ -281,6 +290,8 @@ def record(
     drain_timeout: float = 0.05,
     on_frame: Callable[[int], None] | None = None,
     clock: Callable[[], float] = time.monotonic,
+    force: bool = True,
+    stats: dict[str, Any] | None = None,
 ) -> int:
     """Record ``bus`` to ``path`` until ``stop_event`` is set, ``duration`` [s] has passed or
     ``max_frames`` frames were written; returns the number of frames written.
@@ -291,12 +302,38 @@ def record(
     they sent. The file is flushed
     and closed on return, also on an exception. ``on_frame(count)`` is called after each frame
     (keep it cheap). Does not install signal handlers: the caller sets ``stop_event``.
+
+    The log is written to a temporary file beside ``path`` and moved into place when done
+    (atomic; ``force`` False: refuse an existing ``path``, never follow a symlink). A receive
+    error is counted and the recording goes on. ``stats`` (if given) gets ``recv_errors`` and
+    ``kernel_drops`` (datagrams the kernel dropped because the receive buffer was full, for
+    socket buses where /proc tells; None otherwise).
     """
+    from stickslip_fw.shell.files import check_target
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"max_frames: must be >= 1, got {max_frames}")
     if duration is not None and not duration > 0:
         raise ValueError(f"duration: must be > 0, got {duration}")
-    rec = Recorder(path)
+    final = check_target(path, force)
+    tmp = final.with_name(f".{final.name.split('.')[0]}.{os.getpid()}.{secrets.token_hex(3)}"
+                          f".part{''.join(final.suffixes)}")
+    rec = Recorder(tmp)
+    st = stats if stats is not None else {}
+    st.update(recv_errors=0, kernel_drops=None)
+    drops0 = socket_drops(bus)
+    errors_in_row = [0]
+
+    def recv(timeout: float) -> can.Message | None:
+        try:
+            m = bus.recv(timeout)
+        except (can.CanError, OSError):
+            st["recv_errors"] += 1
+            errors_in_row[0] += 1
+            if errors_in_row[0] > 10:
+                time.sleep(min(timeout, 0.01))
+            return None
+        errors_in_row[0] = 0
+        return m
 
     def take(msg: can.Message) -> bool:
         """Write one frame; True when ``max_frames`` is reached."""
@@ -314,18 +351,74 @@ def record(
                 if left <= 0:
                     return rec.count
                 timeout = min(poll, left)
-            msg = bus.recv(timeout)
+            msg = recv(timeout)
             if msg is not None and take(msg):
                 return rec.count
         # stopped from outside: drain what is queued / in flight
         end = clock() + max(drain_timeout, 0.0) * 20  # hard bound on a bus that never idles
         while clock() < end:
-            msg = bus.recv(drain_timeout)
+            msg = recv(drain_timeout)
             if msg is None or take(msg):
                 break
         return rec.count
     finally:
         rec.stop()
+        drops1 = socket_drops(bus)
+        if drops0 is not None and drops1 is not None:
+            st["kernel_drops"] = drops1 - drops0
+        try:
+            if force:
+                os.replace(tmp, final)
+            else:
+                os.link(tmp, final)
+                os.unlink(tmp)
+        except OSError:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
+
+
+def socket_drops(bus: can.BusABC) -> int | None:
+    """Datagrams the kernel dropped on this bus's socket (receive buffer full), from the
+    ``drops`` column of /proc/net/udp{,6}; None where that cannot be told (virtual, socketcan).
+    """
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError, OSError, ValueError):
+        return None
+    if not isinstance(fd, int) or fd < 0:
+        return None
+    try:
+        link = os.readlink(f"/proc/self/fd/{fd}")
+    except OSError:
+        return None
+    if not link.startswith("socket:["):
+        return None
+    inode = link[8:-1]
+    return udp_drops(inode)
+
+
+def udp_drops(inode: str | None = None, port: int | None = None) -> int | None:
+    """Sum of the ``drops`` column of /proc/net/udp{,6} for a socket inode, or for every
+    socket bound to ``port`` (this network namespace); None if /proc does not tell."""
+    total, found = 0, False
+    for name in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(name, encoding="ascii") as f:
+                lines = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            cols = line.split()
+            if len(cols) < 13:
+                continue
+            if inode is not None and cols[9] != inode:
+                continue
+            if port is not None and int(cols[1].rsplit(":", 1)[1], 16) != port:
+                continue
+            found = True
+            total += int(cols[-1])
+    return total if found else None
 
 
 # =============================================================================================
@@ -339,7 +432,7 @@ def iter_log(path: str | Path) -> Iterator[can.Message]:
     n = 0
     try:
         reader = can.LogReader(p)
-    except (OSError, ValueError, struct.error, EOFError) as exc:
+    except Exception as exc:  # python-can readers raise many kinds on corrupt input
         raise LogReadError(f"{p.name}: cannot open as a CAN log: {_one_line(exc)}") from exc
     try:
         it = iter(reader)
@@ -347,6 +440,8 @@ def iter_log(path: str | Path) -> Iterator[can.Message]:
             try:
                 msg = next(it)
             except StopIteration:
+                if isinstance(reader, can.BLFReader):
+                    _check_blf_complete(p, reader, n)
                 return
             except Exception as exc:  # python-can readers raise many kinds on corrupt input
                 raise LogReadError(
@@ -357,6 +452,34 @@ def iter_log(path: str | Path) -> Iterator[can.Message]:
     finally:
         with contextlib.suppress(Exception):
             reader.stop()
+
+
+def _check_blf_complete(p: Path, reader: can.BLFReader, n: int) -> None:
+    """LogTruncatedError if a BLF was cut short or never finished by its writer.
+
+    The writer finalises the header at the end (file size, object count); a file whose header
+    still holds the initial placeholder, that is shorter than the header says, or that holds
+    fewer frames than the header counts, is incomplete.
+    """
+    from can.io.blf import FILE_HEADER_SIZE
+
+    try:
+        size = os.path.getsize(p)
+    except OSError:
+        return
+    declared = int(getattr(reader, "file_size", 0))
+    count = int(getattr(reader, "object_count", 0))
+    why = None
+    if declared <= FILE_HEADER_SIZE and size > FILE_HEADER_SIZE:
+        why = "its writer never finished it (header not finalised)"
+    elif size < declared:
+        why = f"{size} of {declared} bytes"
+    elif n < count:
+        why = f"{n} of {count} frames"
+    elif getattr(reader, "_tail", b""):
+        why = "it ends inside a frame"
+    if why is not None:
+        raise LogTruncatedError(f"{p.name}: truncated log ({why}); {n} frames read", n)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -379,6 +502,7 @@ class DecodeStats:
     trace_rows: int = 0
     no_sync: int = 0  # telemetry whose tick had no SYNC in the log before it
     t0: float | None = None  # timestamp of the first frame (or first SYNC, for a trace) [s]
+    truncated: str | None = None  # why the log ended early (then what was read is decoded)
 
     def as_dict(self) -> dict[str, Any]:
         d = {k: v for k, v in self.__dict__.items() if k != "unknown_ids"}
@@ -401,6 +525,8 @@ class DecodeStats:
             parts.append(f"{self.trace_rows} trace rows")
         if self.no_sync:
             parts.append(f"{self.no_sync} telemetry frames before the first SYNC skipped")
+        if self.truncated:
+            parts.append(f"WARNING {self.truncated}")
         return "; ".join(parts)
 
 
@@ -426,6 +552,9 @@ def _classify(
     msg: can.Message, codec: Codec, stats: DecodeStats
 ) -> tuple[str, dict[str, Any]] | None:
     """Decode one message or count why not."""
+    if type(msg.arbitration_id) is not int or not isinstance(msg.data, bytes | bytearray):
+        stats.malformed += 1
+        return None
     if msg.is_error_frame:
         stats.error_frames += 1
         return None
@@ -557,6 +686,14 @@ def _write_trace_json(rows: Iterable[Sequence[object]], fh: IO[str], source: str
     fh.write(f'\n], "stats": {json.dumps(stats.as_dict())}}}\n')
 
 
+def _until_truncated(msgs: Iterator[can.Message], stats: DecodeStats) -> Iterator[can.Message]:
+    """The messages; a truncated log ends the stream and is noted in ``stats.truncated``."""
+    try:
+        yield from msgs
+    except LogTruncatedError as exc:
+        stats.truncated = str(exc)
+
+
 def decode_log(
     path: str | Path,
     out: str | Path | IO[str],
@@ -579,7 +716,7 @@ def decode_log(
     stats = DecodeStats()
     src = Path(path)
     check_log_suffix(src, mode="read")
-    msgs = iter_log(src)
+    msgs = _until_truncated(iter_log(src), stats)
     if trace and fmt == "csv":
         rows = trace_rows(msgs, ad, stats)
         if isinstance(out, str | os.PathLike):
@@ -643,6 +780,8 @@ class MonitorModel:
         self.frames = 0
         self.unknown = 0
         self.malformed = 0
+        self.recv_errors = 0
+        self.rejects: CtrlRejects | None = None
         tel = next(iter(adapter.telemetry.values())).name
         self._state_names = {v: k for k, v in adapter.choices(tel, "ramp_state").items()}
         self._kind_names = {v: k.lower() for k, v in adapter.choices(tel, "ctrl_kind").items()}
@@ -651,11 +790,26 @@ class MonitorModel:
         self._tel_ids = {fc.frame_id for fc in adapter.telemetry.values()}
         self._hb_ids = {fc.frame_id for fc in adapter.heartbeat.values()}
         self._status_id = adapter.status.frame_id
+        self._rejects_id = adapter.rejects.frame_id
 
     def feed(self, msg: can.Message, now: float) -> None:
-        """Take one received message at monitor time ``now`` [s]."""
+        """Take one received message at monitor time ``now`` [s]. Never raises."""
+        try:
+            self._feed(msg, now)
+        except Exception:  # whatever arrives, the monitor keeps running
+            self.malformed += 1
+
+    def _feed(self, msg: can.Message, now: float) -> None:
         self.frames += 1
+        if type(msg.arbitration_id) is not int:
+            self.malformed += 1
+            return
         fid = msg.arbitration_id
+        if fid == self._rejects_id:
+            f = self.adapter.from_message(msg)
+            if isinstance(f, CtrlRejects):
+                self.rejects = f
+            return
         if fid not in self._tel_ids and fid not in self._hb_ids and fid != self._status_id:
             if self.adapter.kind_of(fid) is None or msg.is_extended_id:
                 self.unknown += 1
@@ -737,6 +891,18 @@ class MonitorModel:
     def status_line(self, now: float) -> str:
         s = self.status
         counts = (f"frames {self.frames}, unknown {self.unknown}, malformed {self.malformed}")
+        r = self.rejects
+        if r is not None:
+            counts += (f" | controller rejects: malformed {r.malformed}, unknown {r.unknown}, "
+                       f"error {r.error_frames}, feedback {r.feedback}, foreign {r.foreign}, "
+                       f"tuning {r.tuning}, bus {r.bus_errors}")
+            if r.drive_mismatch:
+                bad = [str(n + 1) for n in range(6) if r.drive_mismatch >> n & 1]
+                counts += f", drives not as commanded: {','.join(bad)}"
+            if r.foreign_seen:
+                counts += ", SECOND CONTROLLER SEEN"
+            if r.safe_stop:
+                counts += ", SAFE STOP"
         if s is None or self.status_seen is None:
             return f"loop: no CTRL_STATUS yet | {counts}"
         age = max(now - self.status_seen, 0.0)
@@ -773,7 +939,12 @@ def run_monitor(
         limit = end if once and end is not None else next_draw
         if end is not None:
             limit = min(limit, end)
-        msg = bus.recv(max(min(limit - now, refresh), 0.0))
+        try:
+            msg = bus.recv(max(min(limit - now, refresh), 0.0))
+        except (can.CanError, OSError):
+            model.recv_errors += 1
+            time.sleep(min(refresh, 0.01))
+            continue
         if msg is not None:
             model.feed(msg, clock())
     draw(model.render(clock()))
@@ -1028,8 +1199,13 @@ def tune_request(
         left = deadline - clock()
         if left <= 0:
             break
-        m = bus.recv(left)
-        if m is None or m.arbitration_id != resp_id or m.is_extended_id:
+        try:
+            m = bus.recv(left)
+        except (can.CanError, OSError):
+            time.sleep(min(left, 0.01))
+            continue
+        if m is None or type(m.arbitration_id) is not int or m.arbitration_id != resp_id \
+                or m.is_extended_id:
             continue
         try:
             r = adapter.from_message(m)

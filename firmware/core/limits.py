@@ -123,7 +123,6 @@ LOOP = _table({
     "stale_limit": Bound(0.001, 1.0, "s", why="a wheel without feedback must reach its safe "
                                                 "action within 1 s"),
     "spin_us": Bound(0, 5000, "us", integer=True),
-    "recovery_slew": Bound(0.0, 10_000.0, "Nm/s", lo_open=True),
 })
 
 #: ``[emulator]``: plant and drive.

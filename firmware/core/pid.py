@@ -37,11 +37,20 @@ class PIDVelocityController:
         self._omega_prev = 0.0
         self._first = True
 
-    def resume(self, omega_meas: float) -> None:
-        """Continue after a gap in the measurements: keep the integrator (no torque jump),
-        forget the derivative memory (the next derivative starts from ``omega_meas``)."""
+    def resume(self, omega_meas: float, torque: float | None = None) -> None:
+        """Continue after a gap (a stall, a drive watchdog hold, the safe action): bumpless.
+
+        The derivative memory starts from ``omega_meas``; with ``torque`` [Nm] (the command in
+        force), the integrator is back-calculated so that the output at ``omega_meas`` is
+        that torque: the next step moves on from it instead of jumping.
+        """
+        p = self.params
         self._omega_prev = float(omega_meas)
         self._first = False
+        if torque is not None and p.ki > 0.0:
+            e = p.omega_ref - float(omega_meas)
+            lim = p.tau_max / p.ki
+            self.integral = min(max((float(torque) - p.kp * e) / p.ki, -lim), lim)
 
     def set_params(self, params: PIDParams) -> None:
         """Swap parameters, keeping the integrator (bumpless for small changes)."""

@@ -108,12 +108,12 @@ class TractionController:
         """Back to X_0 = [0, 0, 0, 3, 0]."""
         self.x = TractionState()
 
-    def resume(self, omega_meas: float) -> None:
-        """Continue after a gap in the measurements (a stall, a lost drive clock span).
+    def resume(self, omega_meas: float, torque: float | None = None) -> None:
+        """Continue after a gap in the measurements (a stall, a drive watchdog hold).
 
-        The ramp torque and state are kept (no torque jump); the velocity memory is set to
-        ``omega_meas`` and the acceleration estimate to 0, so the next step does not see a
-        false acceleration across the gap.
+        The ramp torque and state are kept (no torque jump: the ramp is continuous by
+        construction, ``torque`` is not needed); the velocity memory is set to ``omega_meas``
+        and the acceleration estimate to 0, so the next step sees no false acceleration.
         """
         w = self.params.direction * float(omega_meas)
         self.x = TractionState(w, w, 0.0, self.x.state, self.x.tau)

@@ -195,6 +195,37 @@ def best_available(*, consider_netns_creation: bool = True) -> tuple[str, str, s
 # ---------------------------------------------------------------------------------------------
 # udp_multicast with own-echo filtering
 
+_BOOL_FIELDS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
+                "error_state_indicator", "is_rx")
+
+
+def _decode_datagram(data: bytes, timestamp: float) -> can.Message | None:
+    """A python-can udp_multicast datagram as a well-formed ``can.Message``, or None.
+
+    Well-formed: msgpack of a mapping that ``can.Message`` accepts with ``check=True``, an
+    integer arbitration id within 11 (29) bits, a bytes payload of at most 64 bytes, boolean
+    flags, an integer DLC, a str/int/None channel.
+    """
+    from can.interfaces.udp_multicast.utils import unpack_message
+
+    try:
+        msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
+    except Exception:  # msgpack errors, TypeError, ValueError, ...: not a frame
+        return None
+    fid = msg.arbitration_id
+    if type(fid) is not int or not 0 <= fid < (1 << (29 if msg.is_extended_id is True else 11)):
+        return None
+    if not isinstance(msg.data, bytes | bytearray) or len(msg.data) > 64:
+        return None
+    if type(msg.dlc) is not int or not 0 <= msg.dlc <= 64:
+        return None
+    if any(type(getattr(msg, f)) is not bool for f in _BOOL_FIELDS):
+        return None
+    if msg.channel is not None and not isinstance(msg.channel, str | int):
+        return None
+    return msg
+
+
 
 class EchoFilteringUdpMulticastBus(UdpMulticastBus):
     """``UdpMulticastBus`` that recognises its own frames coming back.
@@ -223,6 +254,8 @@ class EchoFilteringUdpMulticastBus(UdpMulticastBus):
         self._own = bool(receive_own_messages)
         self.sender_tag = f"stickslip:{os.getpid()}:{secrets.token_hex(4)}"
         self.own_echoes = 0
+        self.bad_datagrams = 0  # datagrams that were not valid CAN frames (dropped)
+        self._fd_enabled = bool(fd)
         self.channel_info = f"udp_multicast {channel}:{port}"
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -234,9 +267,20 @@ class EchoFilteringUdpMulticastBus(UdpMulticastBus):
             msg.channel = saved
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg, filtered = super()._recv_internal(timeout)
+        # Transport errors (the socket) propagate as python-can's CanOperationError; a
+        # datagram that is not a valid CAN frame is dropped here and counted, so junk on the
+        # group never raises out of recv() and never ends a caller's wait early (BusABC.recv
+        # keeps waiting for the rest of its timeout).
+        result = self._multicast.recv(timeout)
+        if not result:
+            return None, False
+        data, _, timestamp = result
+        msg = _decode_datagram(data, timestamp)
         if msg is None:
-            return None, filtered
+            self.bad_datagrams += 1
+            return None, False
+        if msg.is_fd and not self._fd_enabled:
+            return None, False
         own = msg.channel == self.sender_tag
         msg.channel = self._group
         if own:
@@ -244,7 +288,7 @@ class EchoFilteringUdpMulticastBus(UdpMulticastBus):
             if not self._own:
                 return None, False
             msg.is_rx = False
-        return msg, filtered
+        return msg, False
 
 
 # ---------------------------------------------------------------------------------------------

@@ -97,7 +97,6 @@ class LoopConfig:
     safe_action: Literal["hold", "zero"] = "hold"  # HOLD (brake) command, or zero torque
     spin_us: int = 200  # [us] busy-wait the last part before each deadline
     trace: str = ""  # per-tick trace CSV path ("" = none); relative to the config file
-    recovery_slew: float = 20.0  # [Nm/s] torque slew after a loop gap or a drive watchdog hold
 
     @property
     def period_ns(self) -> int:
@@ -185,8 +184,7 @@ class RobotConfig:
     integrity: IntegrityConfig = field(default_factory=IntegrityConfig)
 
     def integrity_policy(self) -> IntegrityPolicy:
-        return IntegrityPolicy(self.integrity.foreign_controller, self.integrity.drive_state,
-                               self.loop.recovery_slew)
+        return IntegrityPolicy(self.integrity.foreign_controller, self.integrity.drive_state)
 
     def trace_path(self) -> Path | None:
         """``[loop] trace`` as a path (relative to the config file's folder), None if unset."""
@@ -291,7 +289,6 @@ _BUS: dict[str, Callable[[Any], Any]] = {"interface": _choice(*INTERFACES), "cha
 _LOOP: dict[str, Callable[[Any], Any]] = {
     "period": _positive, "collect_deadline": _positive, "stale_limit": _positive,
     "safe_action": _choice("hold", "zero"), "spin_us": _spin, "trace": _string,
-    "recovery_slew": _positive,
 }
 _TUNING: dict[str, Callable[[Any], Any]] = {"enabled": _bool, "rate": _positive, "burst": _int}
 _INTEGRITY: dict[str, Callable[[Any], Any]] = {

@@ -139,6 +139,7 @@ class Daemon(Stoppable):
         self.trace_errors = 0
         self.trace_complete = True
         self.gaps = 0
+        self._last_sync_ns: int | None = None
         self._t0_ns = 0
 
     # -- control -------------------------------------------------------------
@@ -356,6 +357,7 @@ class Daemon(Stoppable):
             node.not_before = wall()
             send(sync)
             t_sync = clock()
+            self._last_sync_ns = t_sync
             t_read = self._collect(t_sync)
             for m in node.finish_tick(t):
                 send(m)
@@ -389,8 +391,16 @@ class Daemon(Stoppable):
         sent = 0
         statuses: dict[int, int] = {}
         syncs = 0
+        last_sync = self._last_sync_ns
         for _ in range(2):
             sent += sum(self._send(m) for m in node.shutdown_messages(t))
+            # SYNCs at least one period apart, as in the loop (drives ignore a SYNC that comes
+            # much sooner than their cycle)
+            if last_sync is not None:
+                due = last_sync + self.cfg.loop.period_ns
+                while (now := self.clock()) < due:
+                    self.sleep((due - now) * 1e-9)
+            last_sync = self.clock()
             if not self._send(node.start_tick(t)):
                 continue
             syncs += 1

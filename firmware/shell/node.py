@@ -94,7 +94,6 @@ class IntegrityPolicy:
 
     foreign_controller: Reaction = "warn"
     drive_state: Reaction = "warn"
-    recovery_slew: float = 20.0  # [Nm/s] torque slew after a gap / a drive timeout hold
 
 
 TRACTION_TUNABLE = ("k_i", "k_d", "alpha_max", "alpha_min", "sigma", "tau_v", "tau_max", "tau_min")
@@ -149,8 +148,8 @@ class RateLimitedLog:
 
 class _Wheel:
     __slots__ = ("bad_frame", "cmd_ticks", "ctl", "duplicate", "enc", "feedback", "last_torque",
-                 "mismatch", "mismatch_ticks", "rec", "recovering", "resync", "setup",
-                 "stale_limit_ticks", "stale_ticks")
+                 "mismatch", "mismatch_ticks", "rec", "resync", "setup", "stale_limit_ticks",
+                 "stale_ticks")
 
     def __init__(self, setup: WheelSetup, counts_per_rev: int, period: float) -> None:
         self.setup = setup
@@ -170,8 +169,7 @@ class _Wheel:
         self.cmd_ticks = 0  # consecutive ticks commanded enabled
         self.mismatch = False  # drive not in the commanded state this tick
         self.mismatch_ticks = 0
-        self.recovering = False  # torque slew-limited back to the controller output
-        self.resync = 0  # 2: next sample primes the encoder; 1: next step resumes
+        self.resync = 0  # 2: next sample primes the encoder; 1: next step resumes bumplessly
         self.rec = WheelRecord(setup.node)
 
 
@@ -219,7 +217,6 @@ class ControllerNode:
         self.integrity = integrity if integrity is not None else IntegrityPolicy()
         self._tokens = float(self.tuning.burst)
         self._token_rate = self.tuning.rate * period
-        self._slew = self.integrity.recovery_slew * period  # [Nm] per tick
         self.foreign_seen = 0  # foreign SYNC/DRIVE_COMMAND frames
         self.safe_stop_reason: str | None = None
         self._collecting = False
@@ -287,15 +284,15 @@ class ControllerNode:
         """The loop did not run for ``seconds`` (a stall, skipped deadlines).
 
         Across a gap the drive clock may have wrapped (20 bits: 1.05 s) and the drive has
-        probably engaged its watchdog hold: every wheel re-primes its encoder, resumes its
-        controller without a derivative jump, and slews its torque back (no torque jump).
+        probably engaged its watchdog hold: every wheel re-primes its encoder (holding its
+        last command for that tick), then resumes its controller bumplessly from that command
+        (no torque jump).
         """
         if seconds > 1.5 * self.period:
             for w in self._wheel_list:
                 w.resync = 2
-                w.recovering = True
             self._log.warn("gap", self.tick, f"loop gap of {seconds * 1e3:.1f} ms: "
-                           "encoders re-primed, torque slew-limited")
+                           "encoders re-primed, controllers resume bumplessly")
 
     @property
     def dropped(self) -> int:
@@ -394,8 +391,13 @@ class ControllerNode:
             self.reject("early_feedback", f"drive {node}: feedback for SYNC {fb.sync} received "
                         f"{(nb - timestamp) * 1e3:.2f} ms before that SYNC was sent")
             return
+        if w.feedback is not None and w.feedback == fb and not w.duplicate:
+            # the same frame twice (a retransmission): harmless, counted
+            self.reject("duplicate_feedback", f"drive {node}: the same answer to SYNC "
+                        f"{fb.sync} twice")
+            return
         if w.feedback is not None or w.duplicate:
-            # Two answers to one SYNC: one of them is not from the drive. Trust neither.
+            # Two different answers to one SYNC: one is not from the drive. Trust neither.
             w.feedback = None
             w.duplicate = True
             self.reject("duplicate_feedback", f"drive {node}: a second answer to SYNC "
@@ -463,11 +465,13 @@ class ControllerNode:
         fb = w.feedback
         mode = MODE_TORQUE
         if fb is not None:
-            self._check_status(w, fb.status)
+            held = self._check_status(w, fb.status)
             if w.stale_ticks > w.stale_limit_ticks:
-                # recovering from the safe action: restart cleanly
+                # recovering from the safe action (zero torque): restart cleanly, bumpless
+                # from zero
                 w.enc.reset()
                 w.ctl.reset()
+                w.ctl.resume(0.0, 0.0)
                 w.resync = 0
                 self._log.warn(f"recover{s.node}", self.tick, f"drive {s.node}: feedback back")
             w.stale_ticks = 0
@@ -480,9 +484,16 @@ class ControllerNode:
             if w.resync == 2:
                 # priming sample after a gap: no velocity yet, hold the last command
                 w.resync = 1
-                return self._slewed(w, w.last_torque), mode
+                return w.last_torque, mode
+            rec.omega = omega
+            if held:
+                # the drive's watchdog holds the wheel: our commands did not reach it. Do not
+                # integrate against a held wheel; re-send the last command, resume bumplessly
+                # once the drive takes commands again.
+                w.resync = 1
+                return w.last_torque, mode
             if w.resync == 1:
-                w.ctl.resume(omega)
+                w.ctl.resume(omega, w.last_torque)
                 w.resync = 0
             # periods the velocity difference spans, from the drive's clock: about 1.5
             # on each side of one missed sample, so the acceleration filter does not see
@@ -490,13 +501,12 @@ class ControllerNode:
             periods = es.span / self.period if es.span > 1.25 * self.period else 1.0
             r = w.ctl.step(omega, periods)
             torque = r.torque
-            rec.omega = omega
             rec.limited = r.limited
             if s.kind == "traction":
                 rec.alpha_hat = r.alpha_hat
                 rec.state = int(r.state)
                 rec.slip = s.traction.direction * r.alpha_hat > s.traction.alpha_max
-            return self._slewed(w, torque), mode
+            return torque, mode
         w.stale_ticks += 1
         w.mismatch = False
         rec.stale = True
@@ -506,34 +516,23 @@ class ControllerNode:
         if w.stale_ticks > w.stale_limit_ticks:
             rec.safe = True
             torque = 0.0
-            w.recovering = False
             if s.safe_action == "hold":
                 mode = MODE_HOLD
             self._log.warn(f"stale{s.node}", self.tick,
                            f"drive {s.node}: feedback stale, safe action {s.safe_action}")
         return torque, mode
 
-    def _slewed(self, w: _Wheel, torque: float) -> float:
-        if not w.recovering:
-            return torque
-        last = w.last_torque
-        step = self._slew
-        if torque > last + step:
-            return last + step
-        if torque < last - step:
-            return last - step
-        w.recovering = False
-        return torque
+    def _check_status(self, w: _Wheel, status: int) -> bool:
+        """Is the drive in the state we command (enabled, no fault, no watchdog hold)?
 
-    def _check_status(self, w: _Wheel, status: int) -> None:
-        """Is the drive in the state we command (enabled, no fault, no watchdog hold)?"""
-        if status & STATUS_TIMEOUT:
-            w.recovering = True  # its watchdog held the wheel: come back without a jump
+        True if the drive reports its watchdog hold (after our commands should have reached
+        it): the controller then holds still.
+        """
         # A command acts at the next SYNC and the status describes the period before the
         # SYNC it answers: only after two ticks of commands must the status show them.
         if w.cmd_ticks < 2 or self.safe_stop_reason is not None:
             w.mismatch = False
-            return
+            return False
         bad = []
         if not status & STATUS_ENABLED:
             bad.append("disabled")
@@ -543,12 +542,13 @@ class ControllerNode:
             bad.append("watchdog hold")
         w.mismatch = bool(bad)
         if not bad:
-            return
+            return False
         w.mismatch_ticks += 1
         what = f"drive {w.setup.node} not in the commanded state: {', '.join(bad)}"
         self._log.warn(f"mismatch{w.setup.node}", self.tick, what)
         if self.integrity.drive_state == "safe_stop":
             self.safe_stop(what)
+        return bool(status & STATUS_TIMEOUT)
 
     def records(self) -> list[WheelRecord]:
         """This tick's per-wheel records (reused objects: copy what you keep)."""

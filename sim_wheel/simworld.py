@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -145,9 +146,10 @@ class SimWorld:
                 req = {"tune_set": TuneRequest(1, 0, pid["k_i"], 1, 4.0),
                        "tune_get_bad_wheel": TuneRequest(0, 200, pid["k_i"], 2, 0.0),
                        "tune_tau_max": TuneRequest(1, 0, pid["tau_max"], 3, 100.0)}[f.kind]
+                # raw bytes: a hostile sender is not bound by the DBC's ranges
                 m = can.Message(arbitration_id=a.tune_req.frame_id,
-                                data=a.tune_req.pack(req.op, req.wheel, req.param, req.seq,
-                                                     req.value),
+                                data=struct.pack("<BBBBf", req.op, req.wheel, req.param,
+                                                 req.seq, req.value),
                                 is_extended_id=False, check=False)
             self._medium(m, "foreign")
 

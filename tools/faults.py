@@ -363,7 +363,11 @@ def _foreign_row(kind: str, hz: float, reaction: str) -> Row:
 
 def _tuning_row(kind: str) -> Row:
     def setup(w: SimWorld, t0: float, t1: float) -> None:
-        w.foreign.append(Foreign(kind, 10_000.0 if kind == "tune_set" else 50.0, t0, t1))
+        if kind == "tune_set":
+            w.foreign.append(Foreign(kind, 10_000.0, t0, t1))
+        else:
+            w.foreign.append(Foreign("tune_tau_max", 20.0, t0, t1))
+            w.foreign.append(Foreign("tune_get_bad_wheel", 20.0, t0, t1))
 
     def check(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]], str]:
         s = r.summary

@@ -134,6 +134,7 @@ class RealtimeEmulator(Stoppable):
         self._min_sync_ns = round(cfg.loop.period * 1e9) // 4
         self.syncs_ignored = 0
         self._recv_error_run = 0
+        self._last_arrival = 0
 
 
 
@@ -150,6 +151,24 @@ class RealtimeEmulator(Stoppable):
             self._rlog.warn("send", self.steps, f"send 0x{msg.arbitration_id:03X} failed: {exc}")
         else:
             self.frames_sent += 1
+
+    def _poll(self, bus: can.BusABC) -> can.Message | None:
+        """A frame already queued (non-blocking), or None."""
+        try:
+            return bus.recv(0.0)
+        except (can.CanError, OSError) as exc:
+            self.recv_errors += 1
+            self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
+            return None
+
+    def _arrival(self, msg: can.Message, now: int) -> int:
+        """Clock reading [ns] when ``msg`` arrived: from its receive timestamp (kernel,
+        CLOCK_REALTIME) if that is recent, else ``now``; never before the previous one."""
+        age = time.time() - msg.timestamp if msg.timestamp else -1.0
+        t = now - round(age * 1e9) if 0.0 < age < 0.5 else now
+        t = max(t, self._last_arrival)
+        self._last_arrival = t
+        return t
 
     def _silenced(self, frame_id: int, since_ns: int) -> bool:
         return any(f == frame_id and a <= since_ns < b for f, a, b in self.silence)
@@ -206,12 +225,21 @@ class RealtimeEmulator(Stoppable):
                 self.request_stop("stop_event")
                 break
             now = clock()
+            msg = None
             if p0 is not None:
-                self._advance_to(now - p0)
+                # Frames that queued up while this process did not run (a stall) are taken
+                # first, each at its arrival time, before the plants are brought to "now":
+                # otherwise a stalled emulator would trip its own watchdogs although the
+                # commands arrived in time.
+                msg = self._poll(bus)
+                if msg is None:
+                    self._advance_to(now - p0)
             if end is not None and now - t0 >= end:
                 self.request_stop("duration")
                 break
-            if p0 is not None:
+            if msg is not None:
+                pass
+            elif p0 is not None:
                 for m in node.heartbeats(self.plant_time):
                     send(m)
                 wake = p0 + (self.steps + 1) * dt_ns  # the next plant step
@@ -221,21 +249,22 @@ class RealtimeEmulator(Stoppable):
                         send(self.adapter.to_message(Heartbeat(n, HB_PRE_OPERATIONAL)))
                     next_pre_hb += hb_ns
                 wake = t0 + next_pre_hb
-            if end is not None:
-                wake = min(wake, t0 + end)
-            try:
-                msg = bus.recv(max(wake - now, 0) * 1e-9)
-            except (can.CanError, OSError) as exc:
-                self.recv_errors += 1
-                self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
-                self._recv_error_run += 1
-                if self._recv_error_run > 10:  # a failing socket, not one bad frame: back off
-                    time.sleep(self.dt)
-                continue
-            self._recv_error_run = 0
             if msg is None:
-                continue
-            t_rx = clock()
+                if end is not None:
+                    wake = min(wake, t0 + end)
+                try:
+                    msg = bus.recv(max(wake - now, 0) * 1e-9)
+                except (can.CanError, OSError) as exc:
+                    self.recv_errors += 1
+                    self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
+                    self._recv_error_run += 1
+                    if self._recv_error_run > 10:  # a failing socket, not one bad frame
+                        time.sleep(self.dt)
+                    continue
+                self._recv_error_run = 0
+                if msg is None:
+                    continue
+            t_rx = self._arrival(msg, clock())
             is_sync = (msg.arbitration_id == sync_id and not msg.is_error_frame
                        and not msg.is_remote_frame and not msg.is_extended_id
                        and len(msg.data) == sync_len)

@@ -1,0 +1,79 @@
+"""``stickslip soak``: a long run of daemon + emulator + logger beside a bare reference loop."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import click
+
+from .common import domain_errors, echo_json
+
+__all__ = ["COMMANDS", "soak"]
+
+
+@click.command("soak")
+@click.option("--duration", type=click.FloatRange(min=5.0), default=600.0, show_default=True,
+              help="Seconds the daemon runs.")
+@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False,
+                                                          path_type=Path), default=None,
+              help="Robot config for daemon, emulator and the reference loop.")
+@click.option("--no-rt", is_flag=True, help="Without the [rt] settings (daemon and reference).")
+@click.option("--load", type=click.IntRange(0, 16), default=0, show_default=True,
+              help="CPU hog processes to add during the run.")
+@click.option("--warmup", type=click.FloatRange(min=0.0), default=30.0, show_default=True,
+              help="Seconds after which RSS is taken as the baseline.")
+@click.option("--keep", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Keep the bus log, summaries and stderr in this folder.")
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the report JSON to this file (atomic; refuses to overwrite).")
+@domain_errors
+def soak(duration: float, config_path: Path | None, no_rt: bool, load: int, warmup: float,
+         keep: Path | None, out: Path | None) -> None:
+    """Daemon + emulator + logger for --duration seconds, and a bare reference loop.
+
+    Reports RSS per process (after warm-up and at the end), overruns and lateness percentiles
+    per minute, frames sent against frames logged, kernel receive drops, drive watchdog trips
+    (and whether the machine or the controller caused them), and the daemon's p99.9 and
+    maximum lateness as ratios to the reference loop of the same run (same RT settings).
+    Exit 1 if a frame was lost, a drop or a controller-caused watchdog trip happened, or RSS
+    grew by 1 MB or more after warm-up.
+    """
+    import json
+
+    from stickslip_fw.shell.files import check_target, write_atomic
+
+    from .launch import choose_transport, ensure_transport
+    from .soak import soak as run
+
+    if out is not None:
+        check_target(out)
+    t = choose_transport("auto")
+    if t.interface == "lockstep":
+        raise click.ClickException(f"soak needs a cross-process bus: {t.reason}")
+    ensure_transport(t)
+    with tempfile.TemporaryDirectory(prefix="stickslip-soak-") as tmp:
+        wd = keep if keep is not None else Path(tmp)
+        res = run(t, duration, wd, config=config_path, rt=not no_rt, load=load, warmup=warmup,
+                  progress=lambda el: click.echo(f"\rsoak: {el:.0f}/{duration:.0f} s", err=True,
+                                                 nl=False))
+    click.echo("", err=True)
+    if out is not None:
+        write_atomic(out, json.dumps(res, indent=2) + "\n")
+    echo_json(res)
+    bad = []
+    if res["frames"]["lost"] != 0:
+        bad.append(f"{res['frames']['lost']} frames lost")
+    if res["kernel_receive_drops"]:
+        bad.append(f"{res['kernel_receive_drops']} kernel receive drops")
+    if res["watchdog_trips"]["caused_by_controller"]:
+        bad.append(f"{res['watchdog_trips']['caused_by_controller']} watchdog trips caused by "
+                   "the controller")
+    growth = [v["growth_kb"] for v in res["rss"].values() if v["growth_kb"] is not None]
+    if any(g >= 1024 for g in growth):
+        bad.append("RSS grew by >= 1 MB after warm-up")
+    if bad:
+        raise click.ClickException("; ".join(bad))
+
+
+COMMANDS: list[click.Command] = [soak]

@@ -211,7 +211,8 @@ def _rej(r: SimResult, *reasons: str) -> int:
 
 
 #: ticks after the fault ends over which the recovery torque step is measured
-RECOVERY_TICKS = 4  # later steps are the controller's own dynamics (e.g. a breakaway)
+RECOVERY_TICKS = 2  # the resume itself; later steps are the controller's own dynamics
+#                    (e.g. the PID reacting to a wheel breaking away from the drive's hold)
 #: [Nm] the largest torque step per tick allowed on recovery (the issue's stall: 3.5 Nm)
 SLEW_STEP = 0.5
 

@@ -310,7 +310,7 @@ class Daemon(Stoppable):
         bus_stats = self.bus_stats
         send = self._send
         wall = self.wall
-        period_s = self.cfg.loop.period
+        gap_ns = 3 * self.cfg.loop.period_ns // 2
         freeze_at = self.warmup_ticks if (self.rt and self.cfg.rt.gc_freeze) else -1
         gc_was_enabled = True
         stale, safe = self.stale_ticks, self.safe_ticks
@@ -349,14 +349,17 @@ class Daemon(Stoppable):
             node.compute_us = prev_compute_ns // 1000
             node.overruns = sched.overruns
             node.bus_errors = self.send_errors + self.recv_errors
-            if tick.skipped:
-                self.gaps += 1
-                node.note_gap((tick.skipped + 1) * period_s + tick.lateness_ns * 1e-9)
             self._pre_sync_drain()
             sync = node.start_tick(t)
             node.not_before = wall()
             send(sync)
             t_sync = clock()
+            # A gap between two SYNCs (skipped deadlines, or a stall anywhere in the loop,
+            # e.g. SIGSTOP between the wake-up and the SYNC): the drives ran without us.
+            last = self._last_sync_ns
+            if last is not None and t_sync - last > gap_ns:
+                self.gaps += 1
+                node.note_gap((t_sync - last) * 1e-9)
             self._last_sync_ns = t_sync
             t_read = self._collect(t_sync)
             for m in node.finish_tick(t):

@@ -87,10 +87,11 @@ class FaultSpec:
 
 
 def _copy(m: can.Message, **kw: Any) -> can.Message:
-    args = dict(timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=bytes(m.data),
-                is_extended_id=m.is_extended_id, is_remote_frame=m.is_remote_frame,
-                is_error_frame=m.is_error_frame, channel=m.channel, dlc=m.dlc, is_rx=m.is_rx,
-                check=False)
+    args: dict[str, Any] = dict(
+        timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=bytes(m.data),
+        is_extended_id=m.is_extended_id, is_remote_frame=m.is_remote_frame,
+        is_error_frame=m.is_error_frame, channel=m.channel, dlc=m.dlc, is_rx=m.is_rx,
+        check=False)
     args.update(kw)
     return can.Message(**args)
 

@@ -232,3 +232,48 @@ def test_config_text_never_raises_anything_but_config_error(text: str) -> None:
         pass
     finally:
         os.unlink(name)
+
+
+@st.composite
+def valid_frames(draw: st.DrawFn) -> can.Message:
+    """Frames as a bus delivers them (the udp bus drops anything else)."""
+    ext = draw(st.booleans())
+    fid = draw(st.integers(0, (1 << 29) - 1 if ext else 0x7FF))
+    fd = draw(st.booleans())
+    data = draw(st.binary(max_size=64 if fd else 8))
+    err = draw(st.sampled_from([False] * 6 + [True]))
+    rtr = (not fd and not err) and draw(st.sampled_from([False] * 6 + [True]))
+    return can.Message(timestamp=1000.0 + draw(st.floats(0, 100)), arbitration_id=fid,
+                       is_extended_id=ext, is_fd=fd, data=b"" if rtr else data,
+                       is_remote_frame=rtr, is_error_frame=err, check=False,
+                       dlc=len(data) if not rtr else draw(st.integers(0, 8)),
+                       channel=draw(st.sampled_from([None, "vcan0", "239.74.163.2"])))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(valid_frames(), max_size=30), st.sampled_from([".log", ".blf", ".asc", ".csv"]))
+def test_log_tool_records_any_frame_and_reads_it_back(msgs: list[can.Message], sfx: str) -> None:
+    import tempfile
+    import threading
+    from pathlib import Path
+
+    class Feed(can.BusABC):
+        def __init__(self) -> None:
+            super().__init__(channel="feed")
+            self.q = list(msgs)
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            pass
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            return (self.q.pop(0) if self.q else None), False
+
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / f"f{sfx}"
+        bus = Feed()
+        n = logtools.record(bus, p, threading.Event(), max_frames=len(msgs) or None,
+                            duration=None if msgs else 0.05)
+        bus.shutdown()
+        assert n == len(msgs)
+        back = list(logtools.iter_log(p))
+        assert len(back) == n

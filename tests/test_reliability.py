@@ -52,7 +52,6 @@ from stickslip_fw.shell.frames import (
     CtrlRejects,
     Feedback,
     Sync,
-    TuneRequest,
     TuneResponse,
 )
 from stickslip_fw.shell.node import ControllerNode, IntegrityPolicy, TuningPolicy, WheelSetup
@@ -626,3 +625,118 @@ def test_fault_bus_is_reproducible() -> None:
     for k in ("rejected", "stale_ticks", "frames_sent"):
         assert a[k] == b[k]
     assert struct is not None and errno is not None
+
+
+# ----------------------------------------------------------------------------------- processes
+
+_NETNS = pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("unshare"),
+                            reason="needs root for a private network namespace")
+
+
+@pytest.mark.hil
+@_NETNS
+def test_fault_matrix_process_rows(tmp_path: Path) -> None:
+    from stickslip_cli.faults_proc import process_rows
+
+    for row in process_rows(tmp_path):
+        res = row.run(0.6)
+        assert res["pass"] or res.get("skipped"), (row.name, res["observed"])
+
+
+# ----------------------------------------------------------------------------------- 13
+
+
+@pytest.mark.hil
+@_NETNS
+def test_13_soak_short_no_loss_no_controller_watchdog_trip(tmp_path: Path) -> None:
+    """The soak, short: no frame lost, no kernel drop, no drive watchdog trip that the bare
+    reference loop does not explain (the issue's HOLD episodes came from the emulator running
+    its plants ahead over queued commands after a stall; it now takes them at arrival time)."""
+    out = tmp_path / "soak.json"
+    r = subprocess.run([sys.executable, "-m", "stickslip_cli", "soak", "--duration", "12",
+                        "--warmup", "4", "--out", str(out)], capture_output=True, text=True,
+                       timeout=180, cwd=ROOT)
+    rep = json.loads(out.read_text()) if out.exists() else None
+    assert rep is not None, r.stderr[-2000:]
+    assert rep["frames"]["lost"] == 0 and rep["kernel_receive_drops"] == 0
+    assert rep["watchdog_trips"]["caused_by_controller"] == 0, rep["watchdog_trips"]
+    assert rep["reference_loop"]["ticks"] > 1000 and rep["daemon"]["ticks"] >= 1190
+    assert set(rep["rss"]) == {"daemon", "emulator", "logger", "reference"}
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_13_emulator_takes_queued_commands_at_their_arrival_time() -> None:
+    """A stalled emulator must not trip its own watchdog over commands that arrived in time:
+    frames queued while it did not run are taken at their receive timestamps."""
+    cfg = config_from_dict({})
+
+    class Stalling(can.BusABC):
+        def __init__(self) -> None:
+            super().__init__(channel="stall")
+            self.q: list[can.Message] = []
+            self.t_start = time.time()
+            self.k = 0
+            self.channel_info = "stall"
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            pass
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            now = time.time()
+            # a SYNC + 6 commands every 10 ms, stamped when they "arrived"
+            while self.t_start + self.k * 0.01 <= now:
+                ts = self.t_start + self.k * 0.01
+                for m in [A.to_message(Sync(self.k & 0xFF)),
+                          *[A.to_message(Command(n, 1.0, True, 0, self.k & 0xFF))
+                            for n in range(1, 7)]]:
+                    m.timestamp = ts
+                    self.q.append(m)
+                self.k += 1
+                if self.k == 20:
+                    time.sleep(0.12)  # the emulator process is stalled for 120 ms
+            if self.q:
+                return self.q.pop(0), False
+            time.sleep(min(timeout or 0.0, 0.002))
+            return None, False
+
+    emu = RealtimeEmulator(cfg, Stalling())
+    trips: list[int] = []
+    for n, d in emu.drives.items():
+        orig = d._check_watchdog
+
+        def check(force: bool = False, d: Any = d, orig: Any = orig, n: int = n) -> None:
+            was = d.timed_out
+            orig(force)
+            if d.timed_out and not was and d.t > 0.06:  # not the start-up watchdog
+                trips.append(n)
+        d._check_watchdog = check  # type: ignore[method-assign]
+    s = emu.run(0.6)
+    assert s["syncs_answered"] >= 30
+    assert trips == []
+
+
+def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
+    """`stickslip emulate --faults SPEC` wraps the emulator's bus (as in the process rig)."""
+    from stickslip_sim.faultbus import FaultSpec
+
+    spec = FaultSpec(seed=3, direction="rx", drop=1.0).to_json()
+    out = tmp_path / "emu.json"
+    ch = f"rel-emu-{os.getpid()}"
+    tx = can.Bus(interface="virtual", channel=ch)
+
+    def syncs() -> None:
+        time.sleep(0.3)
+        for k in range(20):
+            tx.send(A.to_message(Sync(k)))
+            time.sleep(0.01)
+
+    th = threading.Thread(target=syncs)
+    th.start()
+    r = CliRunner().invoke(cli, ["emulate", "--interface", "virtual", "--channel", ch,
+                                 "--duration", "0.8", "--faults", spec, "--stats-json",
+                                 str(out)])
+    th.join()
+    tx.shutdown()
+    assert r.exit_code == 0, r.output
+    s = json.loads(out.read_text())
+    assert s["faults"]["dropped"] == 20 and s["syncs_answered"] == 0

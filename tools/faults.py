@@ -556,12 +556,9 @@ def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
     out = []
     all_rows = rows(workdir)
     if process_rows:
-        try:
-            from .faults_proc import process_rows as prow
-        except ImportError:  # pragma: no cover
-            prow = None
-        if prow is not None:
-            all_rows += prow(workdir)
+        from . import faults_proc
+
+        all_rows += faults_proc.process_rows(workdir)
     for row in all_rows:
         if only and only not in row.name:
             continue

@@ -88,13 +88,32 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
     log_path = d / "bus.log"
     # the emulator stands in for hardware drives: real-time too when RT is measured
     emu_prefix = ["chrt", "-f", "70"] if rt and shutil.which("chrt") else None
+    from stickslip_fw.shell.config import default_config, load_config
+
+    from .soak import start_reference, stop_reference
+
+    cfg = load_config(config) if config is not None else default_config()
     load = cpu_hogs(hogs)
+    # the bare reference loop beside the daemon, same RT settings, same run (see soak)
+    ref_out = d / "reference.json"
+    ref = start_reference(t, cfg, duration, rt, ref_out, warmup=1.0)
     try:
         summary, _ = run_system(t, d, duration, log_path, config,
                                 daemon_args=[] if rt else ["--no-rt"], emu_prefix=emu_prefix)
     finally:
+        refd: dict[str, Any] | None
+        try:
+            refd = stop_reference(ref, ref_out)
+        except (OSError, ValueError):
+            refd = None
         stop_all(load)
     lat = bus_latency(log_path)
+    ref_lat = refd["lateness_us"] if refd else None
+
+    def ratio(key: str) -> float | None:
+        if not ref_lat or not ref_lat.get(key):
+            return None
+        return round(summary["lateness_us"][key] / ref_lat[key], 3)
     return {
         "config": tag, "rt": rt, "cpu_hogs": hogs, "duration_s": duration,
         "ticks": summary["ticks"], "overruns": summary["overruns"],
@@ -103,6 +122,8 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
         **lat,
         "stale_ticks": summary.get("stale_ticks"), "send_errors": summary.get("send_errors"),
         "rt_applied": summary.get("rt"),
+        "reference_lateness_us": ref_lat,
+        "ratio_daemon_to_reference": {"p99.9": ratio("p99.9"), "max": ratio("max")},
     }
 
 

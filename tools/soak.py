@@ -117,6 +117,35 @@ def reference_loop(out: str, duration: float, period: float, spin_us: int, prior
     }))
 
 
+def start_reference(t: Transport, cfg: Any, duration: float, rt: bool, out: Path,
+                    warmup: float = 0.0) -> subprocess.Popen[bytes]:
+    """The reference loop as a process with the daemon's RT settings (see reference_loop).
+
+    Start it before the daemon: it waits for the daemon's first SYNC to set its phase."""
+    r = cfg.rt
+    code = ("import sys, json; from stickslip_cli.soak import reference_loop; "
+            "a = json.loads(sys.argv[1]); reference_loop(**a)")
+    args = {"out": str(out), "duration": duration, "period": cfg.loop.period,
+            "spin_us": cfg.loop.spin_us, "priority": r.priority if rt else 0,
+            "cpus": list(r.cpus) if rt else [], "mlock": bool(r.mlockall and rt),
+            "phase": cfg.loop.period / 2, "interface": t.interface, "channel": t.channel,
+            "warmup": warmup}
+    return subprocess.Popen([sys.executable, "-c", code, json.dumps(args)],
+                            start_new_session=True)
+
+
+def stop_reference(p: subprocess.Popen[bytes], out: Path) -> dict[str, Any]:
+    """SIGTERM the reference loop (it writes its JSON on the way out); its results."""
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+    try:
+        p.wait(20)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+    return json.loads(out.read_text())
+
+
 # ------------------------------------------------------------------------- helpers
 
 
@@ -215,16 +244,7 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
                     workdir)
         children += [logger, emu]
         time.sleep(1.0)
-        r = cfg.rt
-        ref_code = ("import sys, json; from stickslip_cli.soak import reference_loop; "
-                    "a = json.loads(sys.argv[1]); reference_loop(**a)")
-        ref_args = {"out": str(ref_json), "duration": duration, "period": cfg.loop.period,
-                    "spin_us": cfg.loop.spin_us, "priority": r.priority if rt else 0,
-                    "cpus": list(r.cpus) if rt else [], "mlock": bool(r.mlockall and rt),
-                    "phase": cfg.loop.period / 2, "interface": t.interface,
-                    "channel": t.channel, "warmup": warmup}
-        ref = subprocess.Popen([sys.executable, "-c", ref_code, json.dumps(ref_args)],
-                               start_new_session=True)
+        ref = start_reference(t, cfg, duration, rt, ref_json, warmup)
         daemon = Child("run", ["run", *cfg_args, *bus, "--duration", str(duration),
                                "--stats-json", str(run_json), "--force",
                                *([] if rt else ["--no-rt"])], workdir)

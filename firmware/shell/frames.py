@@ -320,8 +320,8 @@ class CanAdapter:
             if fam == "CTRL_STATUS":
                 return CtrlStatus(*self.status.unpack(msg.data))
             if fam == "CTRL_REJECTS":
-                *cnt, fo, ss = self.rejects.unpack(msg.data)
-                return CtrlRejects(*cnt, bool(fo), bool(ss))
+                ma, un, er, fb, fo_n, tu, be, dm, fo, ss = self.rejects.unpack(msg.data)
+                return CtrlRejects(ma, un, er, fb, fo_n, tu, be, dm, bool(fo), bool(ss))
             if fam == "TUNE_REQUEST":
                 return TuneRequest(*self.tune_req.unpack(msg.data))
             return TuneResponse(*self.tune_resp.unpack(msg.data))

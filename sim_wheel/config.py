@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
+from stickslip_fw.core import limits
 from stickslip_fw.shell.config import NODES, ConfigError, RobotConfig
 
 from .drive import DriveMode, DriveModel, DriveParams
@@ -70,6 +71,7 @@ _KEYS: dict[str, tuple[str | None, str]] = {
     "N0": ("normal", "N0"), "N_amplitude": ("normal", "amplitude"), "N_freq": ("normal", "f"),
     "mass": ("vehicle", "mass"), "f_load": ("vehicle", "f_load"), "c_load": ("vehicle", "c_load"),
     "command_timeout": ("drive", "command_timeout"),
+    "torque_limit": ("drive", "torque_limit"),
     "timeout_action": ("drive", "timeout_action"),
     "heartbeat_period": (None, "heartbeat_period"),
     "plant_dt": (None, "plant_dt"),
@@ -131,6 +133,11 @@ def emulator_config(
                 value = _ACTIONS[_choice(key, value, _ACTIONS)]
             elif key in ("heartbeat_period", "plant_dt"):
                 value = _positive(key, value)
+            bound = limits.bound_for("emulator", key)  # plausibility: the one place
+            if bound is not None:
+                bound.check(key, value)
+        except limits.BoundError as exc:
+            raise err(key, exc.reason) from None
         except ValueError as exc:
             raise err(key, str(exc).split(": ", 1)[1]) from None
         groups.setdefault(group, {})[fname] = value

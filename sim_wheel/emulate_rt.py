@@ -152,7 +152,7 @@ class RealtimeEmulator(Stoppable):
             a wheel for every played node.
         until: stop the run when this climb rule decides (needs a plant with a body);
             ``stop_reason`` is then ``"top"``, ``"stuck"`` or ``"timeout"``.
-        kernel_rx_time: take a frame's arrival from its receive timestamp (the kernel's,
+        kernel_rx_time: (default on) take a frame's arrival from its receive timestamp (the kernel's,
             CLOCK_REALTIME, as socketcan and udp_multicast give it) instead of the moment this
             process reads it, so that the process being descheduled while a SYNC waits in the
             socket does not move the sample to a later plant step; back from a stall, frames
@@ -176,7 +176,7 @@ class RealtimeEmulator(Stoppable):
         emulator: EmulatorConfig | None = None,
         plant: Plant | None = None,
         until: FinishRule | None = None,
-        kernel_rx_time: bool = False,
+        kernel_rx_time: bool = True,
     ) -> None:
         self.cfg = cfg
         self.bus = bus
@@ -221,6 +221,13 @@ class RealtimeEmulator(Stoppable):
         self.stop_reason: str | None = None
         self._rlog = RateLimitedLog(log, 1000)
         self._t0 = 0
+        # A drive answers at most one SYNC per quarter loop period (its configured cycle,
+        # with room for jitter): a second SYNC source, or a SYNC flood, is not amplified
+        # into feedback frames.
+        self._min_sync_ns = round(cfg.loop.period * 1e9) // 4
+        self.syncs_ignored = 0
+        self._recv_error_run = 0
+        self._last_arrival = 0
 
     @property
     def plant_time(self) -> float:
@@ -290,6 +297,8 @@ class RealtimeEmulator(Stoppable):
         period_ns = round(self.cfg.loop.period * 1e9)
         next_pre_hb = 0
         polled = False  # after a stall, the socket was read empty: catch up now
+        last_sync: int | None = None
+        sync_len = self.adapter.sync.length
         while True:
             if self._stop:
                 break
@@ -309,7 +318,9 @@ class RealtimeEmulator(Stoppable):
             if end is not None and now - t0 >= end:
                 self.request_stop("duration")
                 break
-            if p0 is not None:
+            if msg is not None:
+                pass
+            elif p0 is not None:
                 for m in node.heartbeats(self.plant_time):
                     send(m)
                 wake = p0 + (self.steps + 1) * dt_ns  # the next plant step
@@ -328,13 +339,18 @@ class RealtimeEmulator(Stoppable):
             except (can.CanError, OSError) as exc:
                 self.recv_errors += 1
                 self._rlog.warn("recv", self.steps, f"receive failed: {exc}")
-                time.sleep(self.dt)
+                self._recv_error_run += 1
+                if self._recv_error_run > 10:  # a failing socket, not one bad frame
+                    time.sleep(self.dt)
                 continue
+            self._recv_error_run = 0
             if msg is None:
                 polled = behind  # nothing was waiting: catch up at the top
                 continue
             t_rx = clock()
-            is_sync = msg.arbitration_id == sync_id
+            is_sync = (msg.arbitration_id == sync_id and not msg.is_error_frame
+                       and not msg.is_remote_frame and not msg.is_extended_id
+                       and len(msg.data) == sync_len)
             if kernel_rx and msg.timestamp:
                 # the kernel's receive time on our clock (CLOCK_REALTIME -> monotonic)
                 k_rx = round(msg.timestamp * 1e9) - (time.time_ns() - clock())
@@ -343,6 +359,15 @@ class RealtimeEmulator(Stoppable):
                         self.kernel_rx_used += 1
                         self.kernel_rx_shift.record(t_rx - k_rx, 0)
                     t_rx = k_rx
+            t_rx = max(t_rx, self._last_arrival)  # never before the previous frame
+            self._last_arrival = t_rx
+            if is_sync:
+                if last_sync is not None and t_rx - last_sync < self._min_sync_ns:
+                    self.syncs_ignored += 1
+                    self._rlog.warn("sync", self.steps, "SYNC sooner than a quarter period after "
+                                    "the last one: ignored (a second SYNC source?)")
+                    continue
+                last_sync = t_rx
             if p0 is None and is_sync:
                 # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.
@@ -429,6 +454,7 @@ class RealtimeEmulator(Stoppable):
             "kernel_rx_shift_us": (self.kernel_rx_shift.lateness_us()
                                    if len(self.kernel_rx_shift) else None),
             "syncs_answered": n.syncs,
+            "syncs_ignored": self.syncs_ignored,
             "commands_taken": n.commands,
             "dropped": n.dropped,
             "frames_sent": self.frames_sent,

@@ -12,6 +12,8 @@ from .cmd_run import (
     duration_option,
     load,
     loop_on_bus,
+    check_outputs,
+    force_option,
     write_stats,
 )
 from .common import domain_errors, echo_json, out_path_option
@@ -68,18 +70,23 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "+ wheel radius) or the robot is stuck (no 5 mm forward progress of body x "
                    "for 6 s of plant time), as the lockstep climbs do; the summary's climb "
                    "outcome is top, stuck or timeout (120 s of plant time).")
-@click.option("--kernel-rx-time/--no-kernel-rx-time", default=False, show_default=True,
+@click.option("--kernel-rx-time/--no-kernel-rx-time", default=True, show_default=True,
               help="Place each received frame at its kernel receive timestamp instead of "
                    "when this process reads it, so a briefly descheduled emulator still "
-                   "samples at the SYNC's plant step.")
+                   "samples at the SYNC's plant step, and commands that queued up while it was "
+                   "stalled feed the drives' watchdogs at their arrival times.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
+@force_option
+@click.option("--faults", "faults", default=None, metavar="SPEC",
+              help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
+                   "stickslip_sim.faultbus.FaultSpec).")
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, duration: float | None,
             nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
             rt_priority: int, until_finish: bool, kernel_rx_time: bool,
-            stats_json: Path | None) -> None:
+            stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
     One plant behind all drives steps at [emulator] plant_dt (1 ms) locked to the wall
@@ -108,7 +115,12 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             raise click.BadParameter(f"needs a plant with a body (--plant stairs), not "
                                      f"{ecfg.plant!r}", param_hint="--until-finish")
         until = FinishRule.of_scenario()
+    check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+        if faults:
+            from stickslip_sim.faultbus import FaultBus, FaultSpec
+
+            bus = FaultBus(bus, FaultSpec.from_json(faults))
         emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,
                                emulator=ecfg, plant=the_plant, until=until,
                                kernel_rx_time=kernel_rx_time)
@@ -121,7 +133,9 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
                 undo_rt(rep)
         if rep is not None:
             summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
-    write_stats(stats_json, summary)
+    if faults:
+        summary["faults"] = bus.counts()
+    write_stats(stats_json, summary, force)
     echo_json(summary)
 
 

@@ -185,6 +185,16 @@ class TractionController:
         """Back to the initial state (X_0 = [0, 0, 0, 3, 0] for the literal algorithm)."""
         self.x = self._initial()
 
+    def resume(self, omega_meas: float, torque: float | None = None) -> None:
+        """Continue after a gap in the measurements (a stall, a drive watchdog hold).
+
+        The ramp torque and state are kept (no torque jump: the ramp is continuous by
+        construction, ``torque`` is not needed); the velocity memory is set to ``omega_meas``
+        and the acceleration estimate to 0, so the next step sees no false acceleration.
+        """
+        w = self.params.direction * float(omega_meas)
+        self.x = TractionState(w, w, 0.0, self.x.state, self.x.tau)
+
     def set_params(self, params: TractionParams) -> None:
         """Swap parameters; a direction or variant change restarts from the initial state."""
         restart = (params.direction != self.params.direction

@@ -60,7 +60,8 @@ log = logging.getLogger(__name__)
 
 HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
-_KERNEL_RX_MAX = 20_000_000  # [ns] older receive timestamps are not trusted (clock steps)
+_KERNEL_RX_MAX = 500_000_000  # [ns] older receive timestamps are not trusted (clock steps);
+#                                   younger ones place frames queued during a stall of up to 0.5 s
 
 
 def finish_line(plant: Plant) -> float | None:
@@ -318,9 +319,7 @@ class RealtimeEmulator(Stoppable):
             if end is not None and now - t0 >= end:
                 self.request_stop("duration")
                 break
-            if msg is not None:
-                pass
-            elif p0 is not None:
+            if p0 is not None:
                 for m in node.heartbeats(self.plant_time):
                     send(m)
                 wake = p0 + (self.steps + 1) * dt_ns  # the next plant step

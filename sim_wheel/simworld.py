@@ -3,7 +3,7 @@
 The :class:`~stickslip_fw.shell.daemon.Daemon` runs unchanged on it: ``world.clock`` and
 ``world.sleep`` are its clock and sleep (simulated nanoseconds: sleeping advances the world),
 ``world.bus()`` is its python-can bus. Behind the bus the drives behave as ``stickslip
-emulate`` does (one DriveModel with its own plant per node, plants stepped in whole
+emulate`` does (one plant behind one DriveModel per node, stepped in whole
 ``plant_dt`` steps from the first SYNC, a SYNC answered after ``latency`` with the sample at
 that plant step, commands applied at the next SYNC, watchdog, heartbeats, a SYNC sooner than a
 quarter period after the previous one ignored). Nothing sleeps, so fault runs are fast and,
@@ -31,7 +31,7 @@ import can
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, TuneRequest
 
-from .emulate_rt import build_drives
+from .config import build_drives, build_plant, emulator_config_of
 from .emulator import DriveEmulatorNode
 
 __all__ = ["Foreign", "SimWorld"]
@@ -53,9 +53,11 @@ class SimWorld:
                  nodes: Iterable[int] = NODES, latency: float = 150e-6) -> None:
         self.cfg = cfg
         self.adapter = adapter if adapter is not None else CanAdapter()
-        e = cfg.emulator
-        self.drives = build_drives(e, nodes)
-        self.emu = DriveEmulatorNode(self.drives, self.adapter, e.heartbeat_period)
+        e = emulator_config_of(cfg)
+        played = tuple(nodes)
+        self.plant = build_plant(e, played)
+        self.drives = build_drives(e, played)
+        self.emu = DriveEmulatorNode(self.plant, self.drives, self.adapter, e.heartbeat_period)
         self.t_ns = 1_000_000_000  # the daemon's monotonic clock starts somewhere
         self._dt_ns = round(e.plant_dt * 1e9)
         self._p0: int | None = None  # clock at plant time 0 (the first SYNC)
@@ -193,7 +195,7 @@ class SimWorld:
             self.emu.handle(m, self.steps * self._dt_ns * 1e-9)
 
     def _snapshot(self) -> None:
-        slip = sum(d.plant_state.slip_distance for d in self.drives.values())
+        slip = sum(self.plant.truth(n).slip_distance for n in self.drives)
         self.snapshots.append((self.t, slip, {n: d.status() for n, d in self.drives.items()}))
 
     def bus(self) -> WorldBus:

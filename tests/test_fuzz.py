@@ -26,10 +26,10 @@ from hypothesis import strategies as st
 from stickslip_cli import logtools
 from stickslip_fw.core import limits
 from stickslip_fw.shell.bus import _decode_datagram
-from stickslip_fw.shell.config import ConfigError, config_from_dict
+from stickslip_fw.shell.config import NODES, ConfigError, config_from_dict
 from stickslip_fw.shell.frames import CanAdapter, Command, Feedback
 from stickslip_fw.shell.node import ControllerNode, TuningPolicy, WheelSetup
-from stickslip_sim.emulate_rt import build_drives
+from stickslip_sim.config import build_drives, build_plant, emulator_config_of
 from stickslip_sim.emulator import DriveEmulatorNode
 
 A = CanAdapter()
@@ -99,8 +99,10 @@ def test_daemon_receive_path_never_raises_and_never_sends_a_bad_command(
     max_size=12))
 def test_emulator_receive_path_never_raises_and_keeps_its_torque_limit(
         junk: list[can.Message], cmds: list[tuple[int, float, bool, int]]) -> None:
-    drives = build_drives(config_from_dict({}).emulator)
-    emu = DriveEmulatorNode(drives, A)
+    e = emulator_config_of(config_from_dict({}))
+    plant = build_plant(e, NODES)
+    drives = build_drives(e, NODES)
+    emu = DriveEmulatorNode(plant, drives, A)
     t = 0.0
     for m in junk:
         emu.handle(m, t)
@@ -112,10 +114,9 @@ def test_emulator_receive_path_never_raises_and_keeps_its_torque_limit(
         emu.on_sync(0, t)
         emu.advance(0.01)
         t += 0.01
-    for d in drives.values():
+    for n, d in drives.items():
         assert abs(d.applied.torque) <= 32.768
-        s = d.plant_state
-        assert math.isfinite(s.omega) and math.isfinite(s.theta)
+        assert math.isfinite(plant.omega(n)) and math.isfinite(plant.theta(n))
 
 
 @FAST
@@ -188,6 +189,7 @@ def test_config_values_are_accepted_within_bounds_or_refused(sections: dict[str,
            for sec in sections}
     try:
         cfg = config_from_dict(doc)
+        emulator_config_of(cfg)  # [emulator] is the simulator's to validate
     except ConfigError as exc:
         assert "\n" not in str(exc)
         return
@@ -195,8 +197,10 @@ def test_config_values_are_accepted_within_bounds_or_refused(sections: dict[str,
         b.check(name, getattr(cfg.traction, name))
     for name, b in limits.LOOP.items():
         b.check(name, getattr(cfg.loop, name))
-    for name, b in limits.EMULATOR.items():
-        b.check(name, getattr(cfg.emulator, name))
+    for name, value in cfg.emulator.items():  # every accepted [emulator] value is in bounds
+        b = limits.EMULATOR.get(name)
+        if b is not None:
+            b.check(name, value)
 
 
 @pytest.mark.parametrize("text", ["\ufeff", "[loop\n", "a = [[[[[[", "[traction]\nk_i = nan\n",

@@ -304,7 +304,11 @@ def test_6_real_enospc_on_a_full_tmpfs(tmp_path: Path) -> None:
 ])
 def test_7_implausible_config_values_are_refused(section: str, key: str, value: float) -> None:
     with pytest.raises(ConfigError, match=rf"\[{section}\] {key}: must be in"):
-        config_from_dict({section: {key: value}})
+        cfg = config_from_dict({section: {key: value}})
+        if section == "emulator":  # the simulator validates its own table (docs/daemon.md)
+            from stickslip_sim.config import emulator_config_of
+
+            emulator_config_of(cfg)
 
 
 def test_7_fifo_dev_zero_deep_nesting_and_bom(tmp_path: Path) -> None:
@@ -704,10 +708,10 @@ def test_13_emulator_takes_queued_commands_at_their_arrival_time() -> None:
     for n, d in emu.drives.items():
         orig = d._check_watchdog
 
-        def check(force: bool = False, d: Any = d, orig: Any = orig, n: int = n) -> None:
+        def check(now: float, d: Any = d, orig: Any = orig, n: int = n) -> None:
             was = d.timed_out
-            orig(force)
-            if d.timed_out and not was and d.t > 0.06:  # not the start-up watchdog
+            orig(now)
+            if d.timed_out and not was and now > 0.06:  # not the start-up watchdog
                 trips.append(n)
         d._check_watchdog = check  # type: ignore[method-assign]
     s = emu.run(0.6)

@@ -19,6 +19,7 @@ import importlib
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
+from types import MappingProxyType
 from typing import Any, Literal
 
 from stickslip_fw.core import limits
@@ -105,6 +106,32 @@ def _positive(key: str, value: Any) -> float:
     return v
 
 
+_TQ = f"DRIVE_COMMAND torque encodes +-{limits.TORQUE_ENCODABLE} Nm"
+
+#: Plausibility bounds of ``[emulator]`` (plant and drive), the simulator's own (the firmware
+#: owns no plant parameter); the Bound type and the torque range are the firmware's.
+EMULATOR_BOUNDS: Mapping[str, limits.Bound] = MappingProxyType({
+    "J": limits.Bound(0.0, 100.0, "kg m^2", lo_open=True),
+    "B": limits.Bound(0.0, 100.0, "N m s"),
+    "r": limits.Bound(0.01, 1.0, "m"),
+    "mu_s": limits.Bound(0.0, 5.0),
+    "mu_k": limits.Bound(0.0, 5.0),
+    "v_s": limits.Bound(0.0, 1.0, "m/s", lo_open=True),
+    "v_k": limits.Bound(0.0, 1.0, "m/s", lo_open=True),
+    "N0": limits.Bound(0.0, 10_000.0, "N"),
+    "N_amplitude": limits.Bound(0.0, 10_000.0, "N"),
+    "N_freq": limits.Bound(0.0, 100.0, "Hz"),
+    "mass": limits.Bound(0.0, 1000.0, "kg", lo_open=True),
+    "f_load": limits.Bound(-10_000.0, 10_000.0, "N"),
+    "c_load": limits.Bound(0.0, 100_000.0, "N s/m"),
+    "command_timeout": limits.Bound(0.001, 1.0, "s", why="a drive must react to a dead controller "
+                                                    "within 1 s"),
+    "heartbeat_period": limits.Bound(0.001, 10.0, "s"),
+    "plant_dt": limits.Bound(1e-5, 1.0, "s"),
+    "torque_limit": limits.Bound(0.0, limits.TORQUE_ENCODABLE, "Nm", lo_open=True, why=_TQ),
+})
+
+
 def emulator_config(
     table: Mapping[str, Any], name: str = "<config>", loop_period: float | None = None
 ) -> EmulatorConfig:
@@ -133,7 +160,7 @@ def emulator_config(
                 value = _ACTIONS[_choice(key, value, _ACTIONS)]
             elif key in ("heartbeat_period", "plant_dt"):
                 value = _positive(key, value)
-            bound = limits.bound_for("emulator", key)  # plausibility: the one place
+            bound = EMULATOR_BOUNDS.get(key)  # plausibility (the one table of them)
             if bound is not None:
                 bound.check(key, value)
         except limits.BoundError as exc:

@@ -29,7 +29,7 @@ from stickslip_fw.shell.bus import _decode_datagram
 from stickslip_fw.shell.config import NODES, ConfigError, config_from_dict
 from stickslip_fw.shell.frames import CanAdapter, Command, Feedback
 from stickslip_fw.shell.node import ControllerNode, TuningPolicy, WheelSetup
-from stickslip_sim.config import build_drives, build_plant, emulator_config_of
+from stickslip_sim.config import EMULATOR_BOUNDS, build_drives, build_plant, emulator_config_of
 from stickslip_sim.emulator import DriveEmulatorNode
 
 A = CanAdapter()
@@ -198,7 +198,7 @@ def test_config_values_are_accepted_within_bounds_or_refused(sections: dict[str,
     for name, b in limits.LOOP.items():
         b.check(name, getattr(cfg.loop, name))
     for name, value in cfg.emulator.items():  # every accepted [emulator] value is in bounds
-        b = limits.EMULATOR.get(name)
+        b = EMULATOR_BOUNDS.get(name)
         if b is not None:
             b.check(name, value)
 

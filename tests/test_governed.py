@@ -335,3 +335,27 @@ def test_torque_and_ceiling_always_within_the_limits(
         assert p.tau_min <= x.ceiling <= p.tau_max
         assert x.tau <= x.ceiling or x.tau == p.tau_min
         assert math.isfinite(x.integral) and x.held >= 0.0
+
+
+def test_resume_after_a_gap_keeps_the_governed_variant() -> None:
+    """A resume (after a stall, a safe action, a drive hold) must not turn the governed
+    controller into the literal one: it keeps the ceiling, the breakaway memory and the
+    integral, forgets the velocity memory and the acceleration estimate."""
+    from stickslip_fw.core.traction import GovernedState, TractionController
+
+    ctl = TractionController(ROBOT_TRACTION)
+    for w in (0.0, 0.2, 0.5, 0.8, 1.0, 1.0):
+        ctl.step(w)
+    before = ctl.x
+    assert isinstance(before, GovernedState)
+    ctl.resume(0.3, 1.0)
+    after = ctl.x
+    assert isinstance(after, GovernedState)
+    assert (after.omega, after.alpha_hat) == (0.3, 0.0)
+    assert (after.ceiling, after.tau_b, after.integral, after.state, after.tau) == (
+        before.ceiling, before.tau_b, before.integral, before.state, before.tau)
+    # and the literal controller still resumes as before
+    lit = TractionController(TractionParams())
+    lit.step(0.5)
+    lit.resume(0.2)
+    assert lit.x.omega == 0.2 and lit.x.omega_prev == 0.2 and lit.x.alpha_hat == 0.0

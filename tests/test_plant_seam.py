@@ -307,7 +307,7 @@ def test_emulator_errors_name_the_file_and_key(tmp_path: Path) -> None:
     p.write_text("[emulator]\nmu_s = -1\n")
     with pytest.raises(ConfigError) as ei:
         emulator_config_of(load_config(p))
-    assert str(ei.value) == f"{p.resolve()}: [emulator] mu_s: must be >= 0, got -1.0"
+    assert str(ei.value) == f"{p.resolve()}: [emulator] mu_s: must be in [0, 5], got -1"
     with pytest.raises(ConfigError, match=r"^<config>: \[emulator\] plant_dt: must be <= the loop"):
         emulator_config_of(config_from_dict({"emulator": {"plant_dt": 0.02}}))
 

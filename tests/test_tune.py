@@ -312,7 +312,8 @@ def test_cli_set_save_governed(daemon: Daemon, tmp_path: Path) -> None:
     text = cfg.read_text()
     assert "k_i = 4.0  # torque increase slope [Nm/s]" in text  # comment kept
     r = _run("tune", "set", "slow_band", "1.5", "--save", str(cfg), *bus)
-    assert r.exit_code == 1 and "INVALID_VALUE" in r.output
+    # refused before it is sent: the bound (core/limits.py) is checked by the CLI too
+    assert r.exit_code == 2 and "must be in (0, 1], got 1.5" in r.output
     assert load_config(cfg).traction.slow_band == c.traction.slow_band
 
 

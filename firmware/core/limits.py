@@ -20,7 +20,6 @@ from types import MappingProxyType
 from typing import Any
 
 __all__ = [
-    "EMULATOR",
     "LOOP",
     "PID",
     "TORQUE_ENCODABLE",
@@ -135,36 +134,13 @@ LOOP = _table({
     "spin_us": Bound(0, 5000, "us", integer=True),
 })
 
-#: ``[emulator]``: plant and drive.
-EMULATOR = _table({
-    "J": Bound(0.0, 100.0, "kg m^2", lo_open=True),
-    "B": Bound(0.0, 100.0, "N m s"),
-    "r": Bound(0.01, 1.0, "m"),
-    "mu_s": Bound(0.0, 5.0),
-    "mu_k": Bound(0.0, 5.0),
-    "v_s": Bound(0.0, 1.0, "m/s", lo_open=True),
-    "v_k": Bound(0.0, 1.0, "m/s", lo_open=True),
-    "N0": Bound(0.0, 10_000.0, "N"),
-    "N_amplitude": Bound(0.0, 10_000.0, "N"),
-    "N_freq": Bound(0.0, 100.0, "Hz"),
-    "mass": Bound(0.0, 1000.0, "kg", lo_open=True),
-    "f_load": Bound(-10_000.0, 10_000.0, "N"),
-    "c_load": Bound(0.0, 100_000.0, "N s/m"),
-    "command_timeout": Bound(0.001, 1.0, "s", why="a drive must react to a dead controller "
-                                                    "within 1 s"),
-    "heartbeat_period": Bound(0.001, 10.0, "s"),
-    "plant_dt": Bound(1e-5, 1.0, "s"),
-    "torque_limit": Bound(0.0, TORQUE_ENCODABLE, "Nm", lo_open=True, why=_TQ),
-})
-
 #: ``[tuning]``: tuning over CAN.
 TUNING = _table({
     "rate": Bound(0.0, 100.0, "requests/s", lo_open=True),
     "burst": Bound(1, 100, "requests", integer=True),
 })
 
-_BY_SECTION = {"traction": TRACTION, "velocity": PID, "loop": LOOP, "emulator": EMULATOR,
-               "tuning": TUNING}
+_BY_SECTION = {"traction": TRACTION, "velocity": PID, "loop": LOOP, "tuning": TUNING}
 
 
 def bound_for(section: str, name: str) -> Bound | None:

@@ -11,7 +11,7 @@ commanded direction". All quantities in the state are in that mirrored frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 
 from .params import SwitchTiming, TractionParams, Variant
@@ -193,7 +193,12 @@ class TractionController:
         and the acceleration estimate to 0, so the next step sees no false acceleration.
         """
         w = self.params.direction * float(omega_meas)
-        self.x = TractionState(w, w, 0.0, self.x.state, self.x.tau)
+        x = self.x
+        if isinstance(x, GovernedState):
+            # the governed variant keeps its ceiling, breakaway memory and governor integral
+            self.x = replace(x, omega=w, alpha_hat=0.0)
+        else:
+            self.x = TractionState(w, w, 0.0, x.state, x.tau)
 
     def set_params(self, params: TractionParams) -> None:
         """Swap parameters; a direction or variant change restarts from the initial state."""

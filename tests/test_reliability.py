@@ -740,3 +740,28 @@ def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     s = json.loads(out.read_text())
     assert s["faults"]["dropped"] == 20 and s["syncs_answered"] == 0
+
+
+def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() -> None:
+    """Build item 5: the drive's torque_limit (config) and watchdog hold independently."""
+    from stickslip_sim.emulate_rt import build_drives
+    from stickslip_sim.emulator import DriveEmulatorNode
+
+    cfg = config_from_dict({"emulator": {"torque_limit": 5.0}})
+    drives = build_drives(cfg.emulator, [1])
+    emu = DriveEmulatorNode(drives, A)
+    d = drives[1]
+    emu.handle(A.to_message(Command(1, 30.0, True, 0, 0)), 0.0)  # a controller bug: 30 Nm
+    emu.on_sync(0, 0.0)
+    emu.advance(0.01)
+    fbk = d.on_sync(0.01)
+    assert fbk.status & 8  # torque limited
+    assert d.params.torque_limit == 5.0
+    # the wheel accelerates as under 5 Nm, not 30: compare with a drive commanded exactly 5
+    ref = build_drives(cfg.emulator, [1])[1]
+    ref.set_command(5.0, True, 0)
+    ref.on_sync(0.0)
+    ref.advance(0.01)
+    assert abs(d.plant_state.omega - ref.plant_state.omega) < 1e-12
+    with pytest.raises(ConfigError, match="torque_limit"):
+        config_from_dict({"emulator": {"torque_limit": 40.0}})

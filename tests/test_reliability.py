@@ -765,3 +765,16 @@ def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() 
     assert abs(d.plant_state.omega - ref.plant_state.omega) < 1e-12
     with pytest.raises(ConfigError, match="torque_limit"):
         config_from_dict({"emulator": {"torque_limit": 40.0}})
+
+
+def test_fault_bus_on_the_daemon_side_via_run_faults(tmp_path: Path) -> None:
+    from stickslip_sim.faultbus import FaultSpec
+
+    out = tmp_path / "run.json"
+    spec = FaultSpec(seed=4, direction="tx", drop=0.5).to_json()
+    r = CliRunner().invoke(cli, ["run", "--interface", "virtual", "--channel", "rel-run-faults",
+                                 "--duration", "0.2", "--no-rt", "--faults", spec,
+                                 "--stats-json", str(out)])
+    assert r.exit_code == 0, r.output
+    s = json.loads(out.read_text())
+    assert s["ticks"] == 20 and s["faults"]["dropped"] > 50

@@ -106,7 +106,10 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         if rep is not None:
             summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
     if faults:
+        import can
+
         summary["faults"] = bus.counts()
+        can.BusABC.shutdown(bus)  # the wrapper; the wrapped bus was shut down above
     write_stats(stats_json, summary, force)
     echo_json(summary)
 

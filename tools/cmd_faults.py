@@ -62,11 +62,16 @@ def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
     """
     from . import faults as fm
 
-    logging.getLogger("stickslip_fw").setLevel(logging.CRITICAL)
-    with tempfile.TemporaryDirectory(prefix="stickslip-faults-") as tmp:
-        wd = workdir if workdir is not None else Path(tmp)
-        wd.mkdir(parents=True, exist_ok=True)
-        results = fm.run_matrix(wd, scale, only=only, process_rows=not no_processes)
+    fw_log = logging.getLogger("stickslip_fw")
+    level = fw_log.level
+    fw_log.setLevel(logging.CRITICAL)  # the rows provoke thousands of (expected) warnings
+    try:
+        with tempfile.TemporaryDirectory(prefix="stickslip-faults-") as tmp:
+            wd = workdir if workdir is not None else Path(tmp)
+            wd.mkdir(parents=True, exist_ok=True)
+            results = fm.run_matrix(wd, scale, only=only, process_rows=not no_processes)
+    finally:
+        fw_log.setLevel(level)
     if as_json:
         click.echo(json.dumps(results, indent=2, default=str))
     else:

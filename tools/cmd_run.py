@@ -160,11 +160,15 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
                  "default: [loop] trace.", name="--trace")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @force_option
+@click.option("--faults", "faults", default=None, metavar="SPEC",
+              help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
+                   "stickslip_sim.faultbus.FaultSpec).")
 @click.pass_context
 @domain_errors
 def run(ctx: click.Context, config_path: Path | None, controller: str | None,
         interface: str | None, channel: str | None, duration: float | None, require_rt: bool,
-        no_rt: bool, trace: Path | None, stats_json: Path | None, force: bool) -> None:
+        no_rt: bool, trace: Path | None, stats_json: Path | None, force: bool,
+        faults: str | None) -> None:
     """Run the controller daemon: the SYNC-driven loop on CAN (default 10 ms).
 
     Each tick: SYNC, collect the six drives' feedback until [loop] collect_deadline, compute
@@ -180,6 +184,10 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     cfg = load(config_path)
     check_outputs(force, trace if trace is not None else cfg.trace_path(), stats_json)
     with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+        if faults:
+            from stickslip_sim.faultbus import FaultBus, FaultSpec
+
+            bus = FaultBus(bus, FaultSpec.from_json(faults))
         daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
                         trace=trace, rt=not no_rt, require_rt=require_rt, force=force)
         early.forward_to(daemon)
@@ -187,6 +195,11 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
             summary = daemon.run(duration)
         except RtError as exc:
             raise click.ClickException(str(exc)) from None
+    if faults:
+        import can
+
+        summary["faults"] = bus.counts()
+        can.BusABC.shutdown(bus)  # the wrapper; the wrapped bus was shut down above
     write_stats(stats_json, summary, force)
     echo_json(summary)
 

@@ -114,6 +114,13 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
             kids.append(d2)
             rc = d2.wait(30)
             res["rc"] = rc
+        elif scenario == "second":
+            d2 = Child("run2", ["run", *bus, "--duration", "1.0", "--stats-json",
+                                str(out / "run2.json"), "--force", "--no-rt"], out)
+            kids.append(d2)
+            d2.wait(30)
+            t_back = time.time()
+            res["rc"] = d1.wait(30)
         elif scenario == "emulator":
             emu.signal(signal.SIGTERM)
             emu.wait()
@@ -138,6 +145,10 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
     ev = _events(log)
     t_last_cmd = max((ts for ts, *_ in ev["cmds"] if ts < t_fault + 0.5 and ts <= t_back), default=0)
     hold = _first_hold_after(ev, t_fault)
+    if scenario == "second":  # amplification: feedback frames per SYNC while both ran
+        n_sync = sum(1 for ts in ev["syncs"] if t_fault <= ts <= t_back)
+        n_fb = sum(1 for ts, *_ in ev["fb"] if t_fault <= ts <= t_back)
+        res["answers_per_sync"] = round(n_fb / n_sync, 2) if n_sync else None
     if scenario == "emulator":  # recovery starts when the new drives answer
         t_back = min((ts for ts, *_ in ev["fb"] if ts > t_back), default=t_back)
     res.update({
@@ -207,6 +218,22 @@ def judge(scenario: str, r: dict[str, Any]) -> dict[str, Any]:
                    "Nm (start-up from 0)")
             if run2.get("ticks", 0) < 100:
                 bad.append("the restarted daemon did not run")
+    elif scenario == "second":
+        run1 = r.get("run1", {})
+        rej = run1.get("rejected", {})
+        n = rej.get("foreign_sync", 0) + rej.get("foreign_command", 0)
+        figs["ticks_to_detect"] = 1 if n else None
+        if r.get("rc") != 0:
+            bad.append(f"daemon exit {r.get('rc')}")
+        if n < 50:
+            bad.append(f"only {n} foreign SYNC/DRIVE_COMMAND frames detected")
+        ans = r.get("answers_per_sync")
+        if ans is not None and ans > 6.5:
+            bad.append(f"drives answered {ans} frames per SYNC")
+        obs = (f"first daemon detected {rej.get('foreign_sync', 0)} foreign SYNCs and "
+               f"{rej.get('foreign_command', 0)} foreign commands, ran on "
+               f"({run1.get('ticks')} ticks); feedback frames per SYNC during the overlap: "
+               f"{ans}")
     else:
         run1 = r.get("run1", {})
         safe = sum(run1.get("safe_ticks", {}).values())
@@ -229,6 +256,10 @@ def process_rows(workdir: Path) -> list[Row]:
              "drives hold within command_timeout (seen by the next heartbeat), wheels do not "
              "roll; the new "
              "daemon takes over (start-up step <= PID first output 3.3 Nm)"),
+        _row("second", "a second daemon on the bus for 1 s (processes)",
+             "the first daemon detects the foreign SYNCs and commands (counted, reaction "
+             "warn); the drives answer at most one SYNC per quarter period (6 frames per SYNC, "
+             "no amplification)"),
         _row("emulator", "emulator restarted (processes)",
              "every wheel stale, safe action after stale_limit; the daemon runs on and "
              "recovers without a torque jump when the drives answer again"),

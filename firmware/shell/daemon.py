@@ -310,7 +310,9 @@ class Daemon(Stoppable):
         bus_stats = self.bus_stats
         send = self._send
         wall = self.wall
-        gap_ns = 3 * self.cfg.loop.period_ns // 2
+        # Below stale_limit a late SYNC is an ordinary missed sample (the encoder span logic
+        # handles it); beyond it the drives ran without us (watchdog, clock wrap): a gap.
+        gap_ns = max(3 * self.cfg.loop.period_ns // 2, round(self.cfg.loop.stale_limit * 1e9))
         freeze_at = self.warmup_ticks if (self.rt and self.cfg.rt.gc_freeze) else -1
         gc_was_enabled = True
         stale, safe = self.stale_ticks, self.safe_ticks
@@ -354,8 +356,8 @@ class Daemon(Stoppable):
             node.not_before = wall()
             send(sync)
             t_sync = clock()
-            # A gap between two SYNCs (skipped deadlines, or a stall anywhere in the loop,
-            # e.g. SIGSTOP between the wake-up and the SYNC): the drives ran without us.
+            # A gap between two SYNCs longer than stale_limit (skipped deadlines, or a stall
+            # anywhere in the loop, e.g. SIGSTOP between the wake-up and the SYNC).
             last = self._last_sync_ns
             if last is not None and t_sync - last > gap_ns:
                 self.gaps += 1

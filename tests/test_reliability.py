@@ -748,27 +748,32 @@ def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
 
 def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() -> None:
     """Build item 5: the drive's torque_limit (config) and watchdog hold independently."""
-    from stickslip_sim.emulate_rt import build_drives
+    from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.emulator import DriveEmulatorNode
 
-    cfg = config_from_dict({"emulator": {"torque_limit": 5.0}})
-    drives = build_drives(cfg.emulator, [1])
-    emu = DriveEmulatorNode(drives, A)
+    e = emulator_config_of(config_from_dict({"emulator": {"torque_limit": 5.0}}))
+
+    def rig() -> tuple[Any, Any, Any]:
+        plant = build_plant(e, [1])
+        drives = build_drives(e, [1])
+        return plant, drives, DriveEmulatorNode(plant, drives, A)
+
+    plant, drives, emu = rig()
     d = drives[1]
     emu.handle(A.to_message(Command(1, 30.0, True, 0, 0)), 0.0)  # a controller bug: 30 Nm
     emu.on_sync(0, 0.0)
     emu.advance(0.01)
-    fbk = d.on_sync(0.01)
-    assert fbk.status & 8  # torque limited
+    assert d.status() & 8  # torque limited since the last SYNC
     assert d.params.torque_limit == 5.0
     # the wheel accelerates as under 5 Nm, not 30: compare with a drive commanded exactly 5
-    ref = build_drives(cfg.emulator, [1])[1]
-    ref.set_command(5.0, True, 0)
-    ref.on_sync(0.0)
-    ref.advance(0.01)
-    assert abs(d.plant_state.omega - ref.plant_state.omega) < 1e-12
+    ref_plant, ref_drives, ref_emu = rig()
+    ref_emu.handle(A.to_message(Command(1, 5.0, True, 0, 0)), 0.0)
+    ref_emu.on_sync(0, 0.0)
+    ref_emu.advance(0.01)
+    assert abs(plant.omega(1) - ref_plant.omega(1)) < 1e-12
+    assert plant.omega(1) > 0.0
     with pytest.raises(ConfigError, match="torque_limit"):
-        config_from_dict({"emulator": {"torque_limit": 40.0}})
+        emulator_config_of(config_from_dict({"emulator": {"torque_limit": 40.0}}))
 
 
 def test_fault_bus_on_the_daemon_side_via_run_faults(tmp_path: Path) -> None:

@@ -357,14 +357,10 @@ def plot_stairs(files: tuple[Path, ...], labels: tuple[str, ...], fig13: Path | 
     if len(set(names)) != len(names):
         raise click.UsageError("two inputs have the same label; give --label for each")
     try:
-        traces = {n: sf.load_source(f) for n, f in zip(names, files, strict=True)}
-        if fig13 is not None:
-            sf.plot_fig13(traces, fig13)
-        if fig15 is not None:
-            sf.plot_fig15(traces, fig15)
+        written = sf.draw_figures(files, names, fig13, fig15)
     except sf.FigureError as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo("wrote " + ", ".join(str(p) for p in (fig13, fig15) if p is not None))
+    click.echo("wrote " + ", ".join(written))
 
 
 COMMANDS = [plot_stairs]

@@ -351,14 +351,10 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
         if len(set(names)) != len(names):
             names = [f"{i + 1}:{n}" for i, n in enumerate(names)]
         try:
-            traces = {n: sf.load_source(f) for n, f in zip(names, files, strict=True)}
-            if fig13 is not None:
-                sf.plot_fig13(traces, fig13)
-            if fig15 is not None:
-                sf.plot_fig15(traces, fig15)
+            written = sf.draw_figures(files, names, fig13, fig15)
         except sf.FigureError as exc:
             raise click.ClickException(str(exc)) from None
-        click.echo("wrote " + ", ".join(str(p) for p in (fig13, fig15) if p is not None))
+        click.echo("wrote " + ", ".join(written))
         if out is None and snapshots is None and animate is None:
             return
     elif others:

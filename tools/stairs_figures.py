@@ -268,3 +268,14 @@ def _axis_label(a: str) -> str:
              "v_ref": "speed v_ref", "payload": "payload"}
     u = UNITS.get(a, "")
     return f"{names.get(a, a)} [{u}]" if u else names.get(a, a)
+
+
+def draw_figures(files: Sequence[str | Path], names: Sequence[str], fig13: str | Path | None,
+                 fig15: str | Path | None) -> list[str]:
+    """Figs. 13 and/or 15 of the runs ``files`` (legend ``names``); the paths written."""
+    traces = {n: load_source(f) for n, f in zip(names, files, strict=True)}
+    if fig13 is not None:
+        plot_fig13(traces, fig13)
+    if fig15 is not None:
+        plot_fig15(traces, fig15)
+    return [str(p) for p in (fig13, fig15) if p is not None]

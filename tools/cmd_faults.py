@@ -25,10 +25,14 @@ def render_table(results: list[dict[str, Any]]) -> str:
     lines = ["| fault | path | expected | observed | result | detect [ticks] | safe [ticks] "
              "| recovery step [Nm] | slip during [m] | watchdog trips | frames lost |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    def cell(v: Any) -> str:
+        return str(v).replace("|", "\\|")  # a Markdown table cell
+
     for r in results:
         f = r.get("figures", {})
         res = "SKIP" if r.get("skipped") else "PASS" if r["pass"] else "FAIL"
-        lines.append(f"| {r['fault']} | {r['path']} | {r['expected']} | {r['observed']} | "
+        lines.append(f"| {cell(r['fault'])} | {r['path']} | {cell(r['expected'])} | "
+                     f"{cell(r['observed'])} | "
                      f"{res} | {_fig(f, 'ticks_to_detect')} | {_fig(f, 'ticks_to_safe')} | "
                      f"{_fig(f, 'max_torque_step_recovery')} | {_fig(f, 'slip_during_fault_m')} "
                      f"| {_fig(f, 'watchdog_trips')} | {_fig(f, 'frames_lost')} |")

@@ -311,7 +311,7 @@ def _drive_held(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]]
 
 def _bounded(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]], str]:
     return ([], f"{sum(r.summary['rejected'].values())} rejected, {_stale_sum(r)} stale, "
-                f"|torque| <= {f['max_abs_torque']} Nm, all finite")
+                f"max abs torque {f['max_abs_torque']} Nm, all finite")
 
 
 def _stall(seconds: float) -> Row:

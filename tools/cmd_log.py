@@ -156,31 +156,66 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
 
 
 @click.command("decode")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, allow_dash=True,
+                                        path_type=Path))
 @out_path_option("Output file (.csv or .json); default: standard output.")
 @click.option("--format", "fmt", type=click.Choice(["csv", "json"]), default=None,
               help="Output format (default: from --out's suffix, else csv).")
 @click.option("--trace", is_flag=True,
               help="Write the trace columns (t, wheel, omega, alpha_hat, state, torque, ...) "
                    "from CTRL_TELEMETRY instead of one row per frame.")
+@click.option("--raw", is_flag=True,
+              help="Signals with a DBC value table as numbers (default: their labels, e.g. "
+                   "mode TORQUE).")
+@click.option("--input-format", "in_fmt", default=None, metavar="SUFFIX",
+              help="Log format of standard input (FILE -), e.g. .blf, .log, .asc, .log.gz "
+                   "(default: recognised from its first bytes).")
 @click.option("--force", is_flag=True, help="Overwrite --out if it exists (never a symlink).")
 @click.pass_context
 @domain_errors
 def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, trace: bool,
-           force: bool) -> None:
-    """Decode a CAN log (any format python-can reads) through the DBC.
+           raw: bool, in_fmt: str | None, force: bool) -> None:
+    """Decode a CAN log (any format python-can reads) through the DBC; FILE - is stdin.
 
     One row per frame (t relative to the first frame, id, message name, then every DBC signal
-    as a column), or with --trace the design's trace columns, t relative to the first SYNC.
-    Unknown ids and malformed frames are counted and reported on stderr, not fatal. The output
-    file is written atomically.
+    as a column; value-table signals as their labels), or with --trace the design's trace
+    columns, t relative to the first SYNC. Unknown ids and malformed frames are counted and
+    reported on stderr, not fatal. The output file is written atomically. A closed output
+    pipe (`| head`) ends it quietly.
 
     \b
     Examples:
       stickslip decode run.blf --out run.csv
       stickslip decode run.log --trace --out trace.csv
       stickslip decode run.asc --format json | jq '.stats'
+      candump -L can0 | stickslip decode -
     """
+    import tempfile
+
+    from . import logtools
+
+    if str(file) == "-":
+        data = sys.stdin.buffer.read()
+        sfx = in_fmt if in_fmt is not None else logtools.sniff_log_suffix(data[:1 << 16])
+        if sfx is None:
+            raise click.ClickException(
+                "standard input: not a bus log python-can reads (recognised: BLF, candump "
+                ".log, Vector .asc, python-can .csv, PEAK .trc, sqlite .db, gzipped text); "
+                "pass --input-format if it is one")
+        sfx = sfx if sfx.startswith(".") else f".{sfx}"
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d) / f"stdin{sfx}"
+            logtools.check_log_suffix(tmp, mode="read")
+            tmp.write_bytes(data)
+            _decode(ctx, tmp, "<stdin>", out, fmt, trace, raw, force)
+        return
+    if in_fmt is not None:
+        raise click.BadParameter("only for standard input (FILE -)", param_hint="--input-format")
+    _decode(ctx, file, None, out, fmt, trace, raw, force)
+
+
+def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
+            fmt: str | None, trace: bool, raw: bool, force: bool) -> None:
     from . import logtools
 
     if fmt is None:
@@ -205,9 +240,12 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
             raise click.ClickException(str(exc)) from None
     adapter = adapter_from(ctx)
     target: Any = out if out is not None else sys.stdout
-    stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter)
+    stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter,
+                                labels=not raw, source_name=name)
+    if out is None:
+        sys.stdout.flush()  # a closed pipe shows here, before the summary
     dest = f" -> {out}" if out is not None else ""
-    click.echo(f"{file.name}: {stats.summary()}{dest}", err=True)
+    click.echo(f"{name or file.name}: {stats.summary()}{dest}", err=True)
     if stats.truncated:
         raise click.ClickException(f"{stats.truncated}: the output holds only those frames")
 

@@ -14,11 +14,17 @@ from .common import Progress, domain_errors, echo_json, out_path_option
 CONTROLLERS = ("traction", "velocity")
 
 
-def _scenario_options(fn: Any) -> Any:
-    """Options describing the single-wheel plant (Sect. 4.1 defaults)."""
+def _scenario_options(fn: Any = None, *, duration: float = 20.0) -> Any:
+    """Options describing the single-wheel plant (Sect. 4.1 defaults).
+
+    ``duration`` is the default of ``--duration`` for that command; a value given on the
+    command line is always honoured.
+    """
+    if fn is None:
+        return lambda f: _scenario_options(f, duration=duration)
     opts = [
-        click.option("--duration", type=click.FloatRange(min=0.01), default=20.0, show_default=True,
-                     help="Simulated time [s]."),
+        click.option("--duration", type=click.FloatRange(min=0.01), default=duration,
+                     show_default=True, help="Simulated time [s] (of each run)."),
         click.option("--body", type=click.Choice(["blocked", "vehicle"]), default="blocked",
                      show_default=True,
                      help="blocked: eq. 1 alone, slip speed = r*omega (the paper's single wheel); "
@@ -222,7 +228,7 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
 
 
 @sim.command("fig8")
-@_scenario_options
+@_scenario_options(duration=10.0)
 @click.option("--grid", type=click.IntRange(2, 30), default=8, show_default=True,
               help="Grid points per friction axis (mu from 0.2 to 0.9).")
 @out_path_option("PNG to write.", name="--plot")
@@ -233,8 +239,6 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
     from .figures import fig8_grid, plot_fig8
 
     kw = {**kw, "n_amp": 0.0 if kw.get("n_amp") is None else kw["n_amp"]}
-    if kw.get("duration") == 20.0:
-        kw["duration"] = 10.0
     scn, tp, pp = _build(**kw)
     data = fig8_grid(scn, tp, grid, progress=Progress("fig8 grid"))
     path = plot or Path("fig8.png")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -34,12 +35,27 @@ def domain_errors(fn: F) -> F:
 
         try:
             return fn(*args, **kwargs)
+        except BrokenPipeError:
+            quiet_broken_pipe()
         except (ParameterError, CodecError, ValueError, OSError) as exc:
             if isinstance(exc, click.ClickException):
                 raise
             raise click.ClickException(str(exc).splitlines()[0] if str(exc) else repr(exc)) from exc
 
     return wrapper  # type: ignore[return-value]
+
+
+def quiet_broken_pipe() -> None:
+    """The reader of stdout went away (``| head``): exit 0 without a traceback or message.
+
+    stdout is pointed at /dev/null so the interpreter's final flush cannot fail again.
+    """
+    import os
+
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    raise SystemExit(0)
 
 
 def setup_logging(verbose: int) -> None:

@@ -80,9 +80,11 @@ __all__ = [
     "result_name",
     "run_monitor",
     "signal_columns",
+    "sniff_log_suffix",
     "trace_rows",
     "tunable_names",
     "tune_request",
+    "value_labels",
     "writable_suffixes",
 ]
 
@@ -444,6 +446,8 @@ def iter_log(path: str | Path) -> Iterator[can.Message]:
                     _check_blf_complete(p, reader, n)
                 return
             except Exception as exc:  # python-can readers raise many kinds on corrupt input
+                if n == 0:
+                    raise LogReadError(f"{p.name}: {_not_a_log(p, exc)}") from exc
                 raise LogReadError(
                     f"{p.name}: cannot read frame {n + 1}: {_one_line(exc)}"
                 ) from exc
@@ -480,6 +484,61 @@ def _check_blf_complete(p: Path, reader: can.BLFReader, n: int) -> None:
         why = "it ends inside a frame"
     if why is not None:
         raise LogTruncatedError(f"{p.name}: truncated log ({why}); {n} frames read", n)
+
+
+#: First line of a python-can CSV log (``can.CSVWriter``).
+_PYCAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def _not_a_log(p: Path, exc: BaseException) -> str:
+    """Why the first frame of ``p`` could not be read, in words a user can act on."""
+    sfx, _ = _split_suffix(p)
+    if sfx == ".csv":
+        try:
+            with open(p, encoding="utf-8", errors="replace") as fh:
+                head = fh.readline().strip()
+        except OSError:
+            head = ""
+        if head.startswith("t,wheel"):
+            return ("not a bus log but a trace CSV (from sim, decode --trace or the daemon); "
+                    "decode reads bus logs, `stickslip plot` draws traces")
+        if head != _PYCAN_CSV_HEADER:
+            return (f"not a bus log: a python-can CSV log starts with the header "
+                    f"{_PYCAN_CSV_HEADER!r}, this one with {head[:40]!r}")
+    return f"not a {sfx or 'CAN'} bus log python-can can read ({_one_line(exc)})"
+
+
+def sniff_log_suffix(head: bytes) -> str | None:
+    """The log format suffix (".blf", ".log", ...) that the first bytes of a log look like.
+
+    Used for logs without a file name (standard input). ``None`` if nothing matches.
+    """
+    import gzip
+    import io
+    import zlib
+
+    if head[:2] == b"\x1f\x8b":
+        try:
+            inner = gzip.GzipFile(fileobj=io.BytesIO(head)).read(4096)
+        except (OSError, EOFError, zlib.error):
+            inner = b""
+        sfx = sniff_log_suffix(inner) if inner else None
+        return f"{sfx}.gz" if sfx is not None and sfx not in _GZIP_INCOMPATIBLE else None
+    if head.startswith(b"LOGG"):
+        return ".blf"
+    if head.startswith(b"SQLite format 3\x00"):
+        return ".db"
+    text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
+    first = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
+    if first.startswith(_PYCAN_CSV_HEADER):
+        return ".csv"
+    if first.startswith("("):
+        return ".log"
+    if first.lower().startswith(("date ", "base ")):
+        return ".asc"
+    if first.startswith(";"):
+        return ".trc"
+    return None
 
 
 def _one_line(exc: BaseException) -> str:
@@ -575,11 +634,28 @@ def _classify(
     return fc.name, values
 
 
+def value_labels(codec: Codec) -> dict[str, dict[str, dict[int, str]]]:
+    """The DBC's value tables: {message: {signal: {value: label}}} (signals with one only)."""
+    out: dict[str, dict[str, dict[int, str]]] = {}
+    for m in codec.db.messages:
+        tables = {s.name: {int(v): str(lbl) for v, lbl in s.choices.items()}
+                  for s in m.signals if s.choices}
+        if tables:
+            out[m.name] = tables
+    return out
+
+
 def decode_frames(
-    messages: Iterable[can.Message], codec: Codec, stats: DecodeStats | None = None
+    messages: Iterable[can.Message], codec: Codec, stats: DecodeStats | None = None,
+    *, labels: bool = True,
 ) -> Iterator[DecodedFrame]:
-    """Decode messages through the DBC; what cannot be decoded is counted in ``stats``."""
+    """Decode messages through the DBC; what cannot be decoded is counted in ``stats``.
+
+    With ``labels`` a signal that has a value table in the DBC gets its label
+    (``mode`` = "TORQUE", not 0); a value the table does not name stays a number.
+    """
     st = stats if stats is not None else DecodeStats()
+    tables = value_labels(codec) if labels else {}
     for msg in messages:
         st.frames += 1
         if st.t0 is None:
@@ -588,6 +664,13 @@ def decode_frames(
         if r is None:
             continue
         name, values = r
+        tab = tables.get(name)
+        if tab:
+            values = dict(values)
+            for sig, table in tab.items():
+                v = values.get(sig)
+                if v is not None and float(v).is_integer():
+                    values[sig] = table.get(int(v), v)
         yield DecodedFrame(msg.timestamp - st.t0, msg.timestamp, msg.arbitration_id, name, values)
 
 
@@ -687,11 +770,27 @@ def _write_trace_json(rows: Iterable[Sequence[object]], fh: IO[str], source: str
 
 
 def _until_truncated(msgs: Iterator[can.Message], stats: DecodeStats) -> Iterator[can.Message]:
-    """The messages; a truncated log ends the stream and is noted in ``stats.truncated``."""
+    """The messages; a truncated log ends the stream and is noted in ``stats.truncated``.
+
+    The first message is read before anything is yielded, so a file that is not a bus log
+    raises LogReadError before any output is written.
+    """
     try:
-        yield from msgs
+        first = next(msgs)
+    except StopIteration:
+        return iter(())
     except LogTruncatedError as exc:
         stats.truncated = str(exc)
+        return iter(())
+
+    def rest() -> Iterator[can.Message]:
+        yield first
+        try:
+            yield from msgs
+        except LogTruncatedError as exc:
+            stats.truncated = str(exc)
+
+    return rest()
 
 
 def decode_log(
@@ -701,6 +800,8 @@ def decode_log(
     fmt: str = "csv",
     trace: bool = False,
     adapter: CanAdapter | None = None,
+    labels: bool = True,
+    source_name: str | None = None,
 ) -> DecodeStats:
     """Decode the log ``path`` into ``out`` (a path, written atomically, or a text stream).
 
@@ -708,7 +809,10 @@ def decode_log(
     first frame, ``id`` as hex, ``name``, then every DBC signal as a column, empty where the
     frame has no such signal; JSON: objects with a ``signals`` mapping). With ``trace``: the
     trace columns (:data:`TRACE_COLUMNS`; CSV through ``stickslip_fw.shell.trace.write_trace``).
-    Raises LogReadError / LogFormatError; then no output file is left behind.
+    ``labels``: value-table signals as their DBC labels (frame rows). ``source_name``: the name
+    recorded in the JSON (default: the file name).
+    Raises LogReadError / LogFormatError before anything is written; then no output file is
+    left behind.
     """
     if fmt not in ("csv", "json"):
         raise ValueError(f"format: must be csv or json, got {fmt!r}")
@@ -717,6 +821,7 @@ def decode_log(
     src = Path(path)
     check_log_suffix(src, mode="read")
     msgs = _until_truncated(iter_log(src), stats)
+    name = source_name if source_name is not None else src.name
     if trace and fmt == "csv":
         rows = trace_rows(msgs, ad, stats)
         if isinstance(out, str | os.PathLike):
@@ -731,11 +836,13 @@ def decode_log(
 
     def body(fh: IO[str]) -> None:
         if trace:
-            _write_trace_json(trace_rows(msgs, ad, stats), fh, src.name, stats)
+            _write_trace_json(trace_rows(msgs, ad, stats), fh, name, stats)
         elif fmt == "csv":
-            _write_frames_csv(decode_frames(msgs, ad.codec, stats), fh, signal_columns(ad.codec))
+            _write_frames_csv(decode_frames(msgs, ad.codec, stats, labels=labels), fh,
+                              signal_columns(ad.codec))
         else:
-            _write_frames_json(decode_frames(msgs, ad.codec, stats), fh, src.name, stats)
+            _write_frames_json(decode_frames(msgs, ad.codec, stats, labels=labels), fh, name,
+                               stats)
 
     if isinstance(out, str | os.PathLike):
         with atomic_output(out) as fh:

@@ -70,7 +70,9 @@ def test_example_config_loads_and_documents_the_defaults() -> None:
                           ("emulator", EMULATOR_KEYS)):
         assert f"[{section}]" in text
         for k in keys:
-            lines = [ln for ln in text.splitlines() if ln.split("=")[0].strip() == k]
+            # a key without a default value is shown commented out ("# bitrate = ...")
+            lines = [ln for ln in text.splitlines()
+                     if ln.lstrip("# ").split("=")[0].strip() == k]
             assert lines, f"[{section}] {k} not in the example config"
             assert "#" in lines[0] or section == "bus", f"[{section}] {k} has no comment"
 
@@ -147,8 +149,9 @@ BAD = [
     ("[wheels]\n0 = \"traction\"\n", "[wheels] 0: not a drive node id (1..6)"),
     ("[wheels]\nleft = \"traction\"\n", "[wheels] left: not a drive node id (1..6)"),
     ("[wheels]\n2 = \"pid\"\n", "[wheels] 2: must be one of 'traction', 'velocity'"),
-    ("[bus]\ninterface = \"can\"\n", "[bus] interface: must be one of 'socketcan', "
-     "'udp_multicast', 'virtual'"),
+    ("[bus]\ninterface = \"can\"\n", "[bus] interface: must be a python-can interface "
+     "(socketcan, udp_multicast, virtual, pcan"),
+    ("[bus]\nbitrate = 0\n", "[bus] bitrate: must be in 1..10000000 bit/s"),
     ("[bus]\nchannel = 3\n", "[bus] channel: must be a string"),
     ("[loop]\nperiod = 0\n", "[loop] period: must be > 0"),
     ("[loop]\nperiod = true\n", "[loop] period: must be a number"),

@@ -54,7 +54,7 @@ def _silence(ctx: click.Context, param: click.Parameter,
               help="Plant behind the drives; wheel: independent single-wheel plants of "
                    "section 4.1 with the [emulator] parameters; stairs: the robot on stairs "
                    "(default: [emulator] plant).")
-@bus_options
+@bus_options(config=False)
 @duration_option
 @click.option("--nodes", callback=_nodes, default=None,
               help="Comma-separated drive node ids to play (default: 1,2,3,4,5,6).")
@@ -83,8 +83,8 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
-            interface: str | None, channel: str | None, duration: float | None,
-            nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
+            interface: str | None, channel: str | None, bitrate: int | None,
+            duration: float | None, nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
             rt_priority: int, until_finish: bool, kernel_rx_time: bool,
             stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
@@ -116,7 +116,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
                                      f"{ecfg.plant!r}", param_hint="--until-finish")
         until = FinishRule.of_scenario()
     check_outputs(force, stats_json)
-    with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+    with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:
             from stickslip_sim.faultbus import FaultBus, FaultSpec
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import click
 
+from .busopts import bus_options, open_cli_bus
 from .common import Ctx, domain_errors, out_path_option
 
 __all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus", "plot"]
@@ -25,18 +26,6 @@ __all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus"
 # shared pieces (also used by cmd_tune)
 
 
-def bus_options(fn: Any) -> Any:
-    """``--interface`` / ``--channel`` (default: python-can's own configuration)."""
-    fn = click.option("-c", "--channel", default=None,
-                      help="Bus channel (vcan0, can0, a multicast group, a virtual channel "
-                           "name). Default: the interface's default.")(fn)
-    fn = click.option("-i", "--interface", default=None,
-                      help="python-can interface: socketcan, udp_multicast (only inside a "
-                           "private network namespace), virtual, ... Default: python-can's "
-                           "configuration (CAN_INTERFACE, ~/.canrc).")(fn)
-    return fn
-
-
 def adapter_from(ctx: click.Context) -> Any:
     """The CanAdapter for the root's ``--dbc`` (or the shipped DBC)."""
     from stickslip_fw.shell.codec import Codec
@@ -44,19 +33,6 @@ def adapter_from(ctx: click.Context) -> Any:
 
     obj = ctx.find_object(Ctx) or Ctx()
     return CanAdapter(Codec(obj.dbc))
-
-
-def open_cli_bus(interface: str | None, channel: str | None) -> Any:
-    """open_bus with its refusals turned into a one-line click error."""
-    import can
-
-    from stickslip_fw.shell.bus import open_bus
-
-    try:
-        return open_bus(interface, channel)
-    except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise click.ClickException(f"cannot open the bus: {msg}") from None
 
 
 @contextlib.contextmanager
@@ -96,8 +72,9 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
               help="Stop after this many frames.")
 @click.option("--force", is_flag=True, help="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
-def log(file: Path, interface: str | None, channel: str | None, duration: float | None,
-        max_frames: int | None, force: bool) -> None:
+def log(file: Path, interface: str | None, channel: str | None, bitrate: int | None,
+        bus_config: Path | None, duration: float | None, max_frames: int | None,
+        force: bool) -> None:
     """Record the bus to FILE with python-can's writers, chosen by suffix.
 
     .log (candump), .asc (Vector), .blf (Vector binary), .csv, .trc, .db (sqlite); text
@@ -120,7 +97,7 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
     except OutputFileError as exc:
         raise click.ClickException(str(exc)) from None
     rstats: dict[str, Any] = {}
-    bus = open_cli_bus(interface, channel)
+    bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     tty = sys.stderr.isatty()
     last = [0.0]
 
@@ -267,7 +244,8 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
 @click.pass_context
 @domain_errors
 def monitor(ctx: click.Context, interface: str | None, channel: str | None,
-            duration: float | None, once: bool, refresh: float, stale_after: float) -> None:
+            bitrate: int | None, bus_config: Path | None, duration: float | None, once: bool,
+            refresh: float, stale_after: float) -> None:
     """Live per-wheel table from CTRL_TELEMETRY and CTRL_STATUS, refreshed in place.
 
     Columns: wheel, controller kind, omega [rad/s], alpha_hat [rad/s^2], ramp state, torque
@@ -303,7 +281,7 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
                 click.echo(text + ("" if once else "\n"))
 
     final: Callable[[str], None] = draw
-    bus = open_cli_bus(interface, channel)
+    bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     try:
         with stop_on_signals() as stop:
             logtools.run_monitor(bus, model, final, refresh=refresh, duration=duration,

@@ -10,9 +10,12 @@ from typing import Any
 
 import click
 
+from .busopts import bus_options, open_cli_bus
 from .common import Ctx, domain_errors, echo_json, out_path_option
 
-INTERFACES = ("socketcan", "udp_multicast", "virtual")
+__all__ = ["COMMANDS", "bus_options", "config_option", "loop_on_bus", "open_configured_bus",
+           "run"]
+
 
 
 def config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -21,16 +24,6 @@ def config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
         default=None,
         help="Robot config TOML (see config/robot.toml); default: the built-in defaults.",
     )(fn)
-
-
-def bus_options(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """--interface / --channel, overriding [bus] of the config."""
-    fn = click.option("--channel", default=None,
-                      help="Bus channel (can0, vcan0, a multicast group, a virtual channel "
-                           "name); default: [bus] channel, or the interface's default.")(fn)
-    return click.option("--interface", type=click.Choice(INTERFACES), default=None,
-                        help="python-can interface; default: [bus] interface. udp_multicast "
-                             "only works inside a private network namespace.")(fn)
 
 
 def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -46,18 +39,11 @@ def load(config_path: Path | None) -> Any:
     return load_config(config_path) if config_path is not None else default_config()
 
 
-def open_configured_bus(cfg: Any, interface: str | None, channel: str | None) -> Any:
-    """Open the bus of ``[bus]`` with CLI overrides; one-line ClickException if impossible."""
-    from stickslip_fw.shell.bus import BusUnavailable, open_bus
-    from stickslip_fw.shell.config import DEFAULT_CHANNELS
-
-    iface = interface or cfg.bus.interface
-    if channel is None:
-        channel = cfg.bus.channel if iface == cfg.bus.interface else DEFAULT_CHANNELS[iface]
-    try:
-        return open_bus(iface, channel)
-    except BusUnavailable as exc:
-        raise click.ClickException(str(exc).splitlines()[0]) from None
+def open_configured_bus(cfg: Any, interface: str | None, channel: str | None,
+                        bitrate: int | None = None) -> Any:
+    """Open the bus the options and ``cfg``'s [bus] mean (:mod:`stickslip_cli.busopts`);
+    one-line ClickException if impossible."""
+    return open_cli_bus(interface, channel, bitrate, cfg=cfg, fallback_to_cfg=True)
 
 
 def make_adapter(ctx: click.Context) -> Any:
@@ -126,7 +112,8 @@ def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 @contextlib.contextmanager
 def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
-                channel: str | None) -> Iterator[tuple[Any, Any, EarlySignals]]:
+                channel: str | None,
+                bitrate: int | None = None) -> Iterator[tuple[Any, Any, EarlySignals]]:
     """(adapter, bus, early signals) for a long-running loop command.
 
     Signals that arrive during start-up are recorded (forward them with
@@ -135,7 +122,7 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
     early = EarlySignals()
     try:
         adapter = make_adapter(ctx)
-        bus = open_configured_bus(cfg, interface, channel)
+        bus = open_configured_bus(cfg, interface, channel, bitrate)
         try:
             yield adapter, bus, early
         finally:
@@ -150,7 +137,7 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
               help="traction: the [wheels] assignment (paper: front wheels PID velocity, "
                    "middle and rear traction control; the default); velocity: every wheel "
                    "PID velocity control (the conventional baseline).")
-@bus_options
+@bus_options(config=False)
 @duration_option
 @click.option("--require-rt", is_flag=True,
               help="Refuse to start unless every [rt] setting (SCHED_FIFO, affinity, "
@@ -163,8 +150,8 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
 @click.pass_context
 @domain_errors
 def run(ctx: click.Context, config_path: Path | None, controller: str | None,
-        interface: str | None, channel: str | None, duration: float | None, require_rt: bool,
-        no_rt: bool, trace: Path | None, stats_json: Path | None, force: bool) -> None:
+        interface: str | None, channel: str | None, bitrate: int | None,
+        duration: float | None, require_rt: bool, no_rt: bool, trace: Path | None, stats_json: Path | None, force: bool) -> None:
     """Run the controller daemon: the SYNC-driven loop on CAN (default 10 ms).
 
     Each tick: SYNC, collect the six drives' feedback until [loop] collect_deadline, compute
@@ -179,7 +166,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
         raise click.UsageError("--require-rt and --no-rt exclude each other")
     cfg = load(config_path)
     check_outputs(force, trace if trace is not None else cfg.trace_path(), stats_json)
-    with loop_on_bus(ctx, cfg, interface, channel) as (adapter, bus, early):
+    with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
                         trace=trace, rt=not no_rt, require_rt=require_rt, force=force)
         early.forward_to(daemon)

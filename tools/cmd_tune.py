@@ -12,7 +12,8 @@ from typing import Any
 
 import click
 
-from .cmd_log import adapter_from, bus_options, open_cli_bus
+from .busopts import bus_options, open_cli_bus
+from .cmd_log import adapter_from
 from .common import domain_errors
 
 __all__ = ["COMMANDS", "tune"]
@@ -52,11 +53,12 @@ def _check_local(adapter: Any, name: str, wheel: int) -> None:
             param_hint="--wheel")
 
 
-def _exchange(adapter: Any, interface: str | None, channel: str | None, op: str, name: str,
+def _exchange(adapter: Any, bus_opts: dict[str, Any], op: str, name: str,
               value: float, wheel: int, timeout: float) -> Any:
     from . import logtools
 
-    bus = open_cli_bus(interface, channel)
+    bus = open_cli_bus(bus_opts["interface"], bus_opts["channel"], bus_opts["bitrate"],
+                       config_path=bus_opts["bus_config"])
     try:
         return logtools.tune_request(bus, adapter, op, name, value, wheel, timeout)
     except logtools.TuneError as exc:
@@ -102,14 +104,13 @@ def tune() -> None:
 @_common
 @click.pass_context
 @domain_errors
-def get(ctx: click.Context, name: str, wheel: int, interface: str | None, channel: str | None,
-        timeout: float) -> None:
+def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: Any) -> None:
     """Print the value of parameter NAME in effect on the daemon."""
     from .logtools import result_name
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
-    resp = _exchange(adapter, interface, channel, "get", name, 0.0, wheel, timeout)
+    resp = _exchange(adapter, bus_opts, "get", name, 0.0, wheel, timeout)
     if result_name(adapter, resp.result) != "OK":
         raise _refused(adapter, name, resp)
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)})")
@@ -125,8 +126,8 @@ def get(ctx: click.Context, name: str, wheel: int, interface: str | None, channe
                    "[velocity]), atomically, keeping its comments. Needs --wheel 0.")
 @click.pass_context
 @domain_errors
-def set_(ctx: click.Context, name: str, value: float, wheel: int, interface: str | None,
-         channel: str | None, timeout: float, save: Path | None) -> None:
+def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float,
+         save: Path | None, **bus_opts: Any) -> None:
     """Set parameter NAME to VALUE on the daemon (validated there; refused = unchanged)."""
     from . import logtools
 
@@ -151,7 +152,7 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, interface: str
                 f"the config's [{section}] applies to every {section} wheel; set it on all "
                 "of them (--wheel 0) to --save it", param_hint="--save")
         load_config(save)  # a broken config is reported before the daemon is changed
-    resp = _exchange(adapter, interface, channel, "set", name, value, wheel, timeout)
+    resp = _exchange(adapter, bus_opts, "set", name, value, wheel, timeout)
     if logtools.result_name(adapter, resp.result) != "OK":
         raise _refused(adapter, name, resp)
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)}, accepted)")

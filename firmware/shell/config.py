@@ -94,8 +94,11 @@ class ConfigError(ValueError):
 class BusConfig:
     """``[bus]``: which python-can bus to open."""
 
-    interface: str = "udp_multicast"  # socketcan | udp_multicast | virtual
-    channel: str = DEFAULT_UDP_CHANNEL  # default depends on the interface
+    interface: str = "udp_multicast"  # any python-can interface (socketcan, pcan, virtual...)
+    channel: str = DEFAULT_UDP_CHANNEL  # default depends on the interface ("" = its default)
+    bitrate: int | None = None  # [bit/s] for interfaces that set it; None = the interface's
+    # the file has a [bus] table (else python-can's configuration is asked first)
+    explicit: bool = field(default=False, compare=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -271,7 +274,25 @@ def _spin(v: Any) -> int:
     return s
 
 
-_BUS: dict[str, Callable[[Any], Any]] = {"interface": _choice(*INTERFACES), "channel": _string}
+def _interface(v: Any) -> str:
+    import can
+
+    if not isinstance(v, str) or v not in can.interfaces.VALID_INTERFACES:
+        raise _BadValueError(
+            f"must be a python-can interface ({', '.join(INTERFACES)}, pcan, kvaser, slcan, "
+            f"gs_usb, ...); got {v!r}")
+    return v
+
+
+def _bitrate(v: Any) -> int:
+    b = _int(v)
+    if not 1 <= b <= 10_000_000:
+        raise _BadValueError(f"must be in 1..10000000 bit/s, got {v!r}")
+    return b
+
+
+_BUS: dict[str, Callable[[Any], Any]] = {"interface": _interface, "channel": _string,
+                                         "bitrate": _bitrate}
 _LOOP: dict[str, Callable[[Any], Any]] = {
     "period": _positive, "collect_deadline": _positive, "stale_limit": _positive,
     "safe_action": _choice("hold", "zero"), "spin_us": _spin, "trace": _string,
@@ -357,8 +378,8 @@ class _Loader:
 
         bus_t = self.checked(self.table(data, "bus"), "bus", _BUS)
         iface = bus_t.get("interface", "udp_multicast")
-        chan = bus_t.get("channel") or DEFAULT_CHANNELS[iface]
-        bus = BusConfig(iface, chan)
+        chan = bus_t.get("channel") or DEFAULT_CHANNELS.get(iface, "")
+        bus = BusConfig(iface, chan, bus_t.get("bitrate"), explicit="bus" in data)
 
         loop = LoopConfig(**self.checked(self.table(data, "loop"), "loop", _LOOP))
         if loop.period > 1.0:

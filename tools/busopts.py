@@ -1,0 +1,181 @@
+"""The one set of bus options of every command that touches a bus, and how they resolve.
+
+``-i/--interface`` (any python-can interface: socketcan, pcan, kvaser, slcan, gs_usb,
+udp_multicast, virtual, ...), ``-c/--channel``, ``-b/--bitrate`` and, on commands that do
+not have a robot config of their own, ``--config`` (its ``[bus]`` table). Which bus is opened
+(:func:`resolve_bus`), first match wins per setting:
+
+1. the command line (``-i``, ``-c``, ``-b``);
+2. the robot config's ``[bus]`` table, if the file has one (for the channel and bitrate only
+   when ``-i`` is not given or names the same interface);
+3. python-can's own configuration (``can.util.load_config``: ``CAN_INTERFACE``,
+   ``CAN_CHANNEL``, ``CAN_BITRATE``, ``~/.canrc``, ``can.ini``...), merged the way ``can.Bus``
+   merges it;
+4. for ``run`` / ``emulate`` the built-in ``[bus]`` defaults (udp_multicast, which only opens
+   inside a private network namespace); elsewhere a one-line error.
+
+The bus is opened with :func:`stickslip_fw.shell.bus.open_bus` (the project's transport rules).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+__all__ = ["BusSpec", "bus_options", "open_cli_bus", "python_can_config", "resolve_bus"]
+
+_NOT_PASSED = ("interface", "channel", "receive_own_messages")
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    """What to open: interface, channel, bitrate, other python-can options, and from where."""
+
+    interface: str
+    channel: str | None = None
+    bitrate: int | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    source: str = "command line"
+
+    def describe(self) -> str:
+        b = f" at {self.bitrate} bit/s" if self.bitrate else ""
+        return f"{self.interface} {self.channel or '(default channel)'}{b} (from {self.source})"
+
+
+def bus_options(fn: F | None = None, *, config: bool = True) -> Any:
+    """Decorator: ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` [, ``--config``].
+
+    ``config=False`` for commands that already take a robot ``--config`` (run, emulate): they
+    pass their loaded config to :func:`open_cli_bus`.
+    """
+    if fn is None:
+        return lambda f: bus_options(f, config=config)
+    if config:
+        fn = click.option(
+            "--config", "bus_config", default=None,
+            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            help="Robot config TOML whose [bus] table says which bus to open "
+                 "(e.g. config/robot.toml).")(fn)
+    fn = click.option(
+        "-b", "--bitrate", type=click.IntRange(min=1), default=None,
+        help="Bit rate [bit/s] for interfaces that set it (pcan, kvaser, slcan, gs_usb, ...); "
+             "socketcan takes it from `ip link`.")(fn)
+    fn = click.option(
+        "-c", "--channel", default=None,
+        help="Bus channel (can0, vcan0, PCAN_USBBUS1, a multicast group, a virtual channel "
+             "name). Default: [bus] channel, python-can's configuration, or the "
+             "interface's default.")(fn)
+    fn = click.option(
+        "-i", "--interface", default=None,
+        help="Any python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, vector, "
+             "udp_multicast (only inside a private network namespace), virtual, ... "
+             "Default: --config's [bus], else python-can's configuration (CAN_INTERFACE, "
+             "~/.canrc).")(fn)
+    return fn
+
+
+def python_can_config() -> dict[str, Any]:
+    """python-can's own configuration (environment, ~/.canrc, can.ini), {} if none or broken."""
+    import can
+
+    try:
+        cfg = dict(can.util.load_config())
+    except (ValueError, TypeError, can.CanInterfaceNotImplementedError):
+        return {}
+    return {k: v for k, v in cfg.items() if v is not None}
+
+
+def resolve_bus(interface: str | None, channel: str | None, bitrate: int | None,
+                cfg: Any = None, *, fallback_to_cfg: bool = False) -> BusSpec:
+    """Which bus the options mean (see the module docstring); ClickException if none.
+
+    ``cfg``: a loaded ``RobotConfig`` or None. ``fallback_to_cfg``: use its ``[bus]`` even when
+    the file had no ``[bus]`` table (the built-in defaults), after python-can's configuration.
+    """
+    from stickslip_fw.shell.config import DEFAULT_CHANNELS
+
+    bus_cfg = getattr(cfg, "bus", None)
+    explicit = bus_cfg is not None and bool(getattr(bus_cfg, "explicit", False))
+    if interface is not None:
+        given: dict[str, Any] = {"interface": interface}
+        src = "command line"
+        if explicit and bus_cfg.interface == interface:
+            given["channel"] = bus_cfg.channel or None
+            if bus_cfg.bitrate is not None:
+                given["bitrate"] = bus_cfg.bitrate
+            src = "command line and [bus]"
+    elif explicit:
+        given = {"interface": bus_cfg.interface, "channel": bus_cfg.channel or None}
+        if bus_cfg.bitrate is not None:
+            given["bitrate"] = bus_cfg.bitrate
+        src = "[bus] of the config"
+    else:
+        given = {}
+        src = "python-can configuration"
+    if channel is not None:
+        given["channel"] = channel
+    if bitrate is not None:
+        given["bitrate"] = bitrate
+    given = {k: v for k, v in given.items() if v is not None}
+    # python-can's configuration fills what is not given, if it is about the same interface
+    pc = python_can_config()
+    if pc.get("interface") and ("interface" not in given
+                                or pc["interface"] == given["interface"]):
+        merged = {**pc, **given}
+        if "interface" not in given:
+            src = "python-can configuration"
+        elif any(k not in given for k in pc):
+            src += " and python-can configuration"
+    else:
+        merged = dict(given)
+    if "interface" not in merged:
+        if fallback_to_cfg and bus_cfg is not None:
+            merged = {"interface": bus_cfg.interface, "channel": bus_cfg.channel or None,
+                      **{k: v for k, v in given.items() if k != "interface"}}
+            src = "built-in [bus] defaults"
+        else:
+            raise click.ClickException(
+                "no CAN interface configured: pass -i/--interface (and -c/--channel), "
+                "--config with a [bus] table, or configure python-can (CAN_INTERFACE, "
+                "~/.canrc)")
+    iface = str(merged["interface"])
+    chan = merged.get("channel")
+    if chan in (None, "") and iface in DEFAULT_CHANNELS and iface != "socketcan":
+        chan = DEFAULT_CHANNELS[iface]
+    if chan in (None, "") and iface == "socketcan":
+        chan = DEFAULT_CHANNELS["socketcan"]
+    br = merged.get("bitrate")
+    extra = {k: v for k, v in merged.items() if k not in (*_NOT_PASSED, "bitrate")}
+    return BusSpec(iface, None if chan is None else str(chan),
+                   None if br is None else int(br), extra, src)
+
+
+def open_cli_bus(interface: str | None, channel: str | None, bitrate: int | None = None, *,
+                 config_path: Path | None = None, cfg: Any = None,
+                 fallback_to_cfg: bool = False) -> Any:
+    """Resolve the options and open the bus; any refusal is one line (ClickException)."""
+    import can
+
+    from stickslip_fw.shell.bus import open_bus
+
+    if cfg is None and config_path is not None:
+        from stickslip_fw.shell.config import load_config
+
+        cfg = load_config(config_path)
+    spec = resolve_bus(interface, channel, bitrate, cfg, fallback_to_cfg=fallback_to_cfg)
+    kw = dict(spec.extra)
+    if spec.bitrate is not None:
+        kw["bitrate"] = spec.bitrate
+    try:
+        return open_bus(spec.interface, spec.channel, **kw)
+    except (can.CanError, OSError, ValueError, NotImplementedError, ImportError,
+            TypeError) as exc:
+        s = str(exc).strip()
+        msg = s.splitlines()[0] if s else type(exc).__name__
+        raise click.ClickException(f"cannot open the bus: {msg}") from None

@@ -48,6 +48,7 @@ __all__ = [
     "RobotConfig",
     "RtSettings",
     "TuningConfig",
+    "config_from_data",
     "default_config",
     "load_config",
     "save_tuning",
@@ -434,6 +435,16 @@ def load_config(path: str | Path) -> RobotConfig:
         raise ConfigError(name, "not valid TOML: nested too deeply") from None
     try:
         return _Loader(name).load(data, p.resolve())
+    except RecursionError:
+        raise ConfigError(name, "a value is nested too deeply") from None
+
+
+def config_from_data(data: Mapping[str, Any], name: str,
+                     source: Path | None = None) -> RobotConfig:
+    """Validate an already parsed config (the tables of a TOML file) as :func:`load_config`
+    does; ``name`` prefixes the errors, ``source`` resolves relative paths."""
+    try:
+        return _Loader(name).load(data, source)
     except RecursionError:
         raise ConfigError(name, "a value is nested too deeply") from None
 

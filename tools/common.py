@@ -87,17 +87,55 @@ def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
 
 
 class Progress:
-    """A one-line progress display on stderr (only on a terminal unless forced)."""
+    """A progress bar on stderr through tqdm (only on a terminal unless forced).
 
-    def __init__(self, label: str, enabled: bool | None = None) -> None:
+    ``progress(done, total)`` is the call every long command makes (a callback of the
+    libraries); ``done`` is clamped to ``total`` so the bar never overruns ("2.5/2 s"), and the
+    bar is closed when ``done`` reaches ``total`` (or by :meth:`close`). ``total=None``: no
+    known end, a counter. ``unit``: shown after the numbers (e.g. "s"); with a unit the
+    numbers are printed with ``decimals`` decimals (float progress such as seconds).
+    """
+
+    def __init__(self, label: str, enabled: bool | None = None, *, unit: str = "",
+                 decimals: int = 1) -> None:
         self.label = label
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self._last = -1
+        self.unit = unit
+        self.decimals = decimals
+        self._bar: Any = None
+        self._closed = False
 
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
+    def _make(self, total: float | None) -> Any:
+        from tqdm import tqdm
+
+        if self.unit:
+            d = self.decimals
+            nums = f"{{n:.{d}f}}/{{total:.{d}f}} {self.unit}" if total is not None \
+                else f"{{n:.{d}f}} {self.unit}"
+            fmt = ("{desc}: {percentage:3.0f}%|{bar}| " + nums + " [{elapsed}<{remaining}]"
+                   if total is not None else "{desc}: " + nums + " [{elapsed}]")
+        else:
+            fmt = None
+        return tqdm(total=total, desc=self.label, file=sys.stderr, leave=True,
+                    dynamic_ncols=True, bar_format=fmt, mininterval=0.1)
+
+    def __call__(self, done: float, total: float | None) -> None:
+        if not self.enabled or self._closed:
             return
-        pct = int(100 * done / max(total, 1))
-        if pct != self._last:
-            self._last = pct
-            click.echo(f"\r{self.label}: {pct:3d}% ({done}/{total})", err=True, nl=done >= total)
+        if self._bar is None:
+            self._bar = self._make(total)
+        bar = self._bar
+        if total is not None:
+            if bar.total != total:
+                bar.total = total
+            done = min(max(done, 0), total)
+        bar.n = done
+        bar.refresh()
+        if total is not None and done >= total:
+            self.close()
+
+    def close(self) -> None:
+        """End the bar (idempotent)."""
+        if self._bar is not None and not self._closed:
+            self._bar.close()
+        self._closed = True

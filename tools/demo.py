@@ -13,24 +13,13 @@ Fallback path (no cross-process bus possible): the same two phases in lockstep.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any
 
+from .common import Progress
 from .launch import Transport, run_system
 
 PHASES = ("velocity", "traction")
-
-
-def _progress_line(label: str, done: float, total: float) -> None:
-    if not sys.stderr.isatty():
-        return
-    width = 30
-    k = int(width * min(done / total, 1.0))
-    sys.stderr.write(f"\r  {label:<9} [{'#' * k}{'.' * (width - k)}] {done:5.1f}/{total:.0f} s")
-    sys.stderr.flush()
-    if done >= total:
-        sys.stderr.write("\n")
 
 
 def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
@@ -42,11 +31,12 @@ def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path
     d.mkdir(parents=True, exist_ok=True)
     log_path = d / f"bus{log_suffix}"
     trace = d / "trace.csv"
+    bar = Progress(f"  {controller}", unit="s")
     run_s, emu_s = run_system(
         t, d, duration, log_path, config,
         daemon_args=["--controller", controller, "--trace", str(trace)],
-        progress=lambda el: _progress_line(controller, el, duration))
-    _progress_line(controller, duration, duration)
+        progress=lambda el: bar(el, duration))
+    bar(duration, duration)
     logged = sum(1 for _ in iter_log(log_path))
     return {"controller": controller, "daemon": run_s, "emulator": emu_s, "log": str(log_path),
             "trace": str(trace), "frames_logged": logged,

@@ -27,7 +27,6 @@ n and n + 3 read the same planar wheel).
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -38,6 +37,7 @@ from typing import Any
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.shell.config import RobotConfig, default_config, load_config
 
+from .common import Progress
 from .launch import Transport
 
 __all__ = ["CLIMBS", "EMU_ARGS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
@@ -143,12 +143,9 @@ def bus_run(name: str, controller: str, emu: dict[str, Any]) -> dict[str, Any]:
             "totals": totals, "ticks": emu.get("syncs_answered")}
 
 
-def _progress(label: str) -> Callable[[float], None]:
-    def show(elapsed: float) -> None:
-        if sys.stderr.isatty():
-            sys.stderr.write(f"\r  {label:<18} climbing ... {elapsed:5.1f} s wall")
-            sys.stderr.flush()
-    return show
+def _progress(label: str) -> Progress:
+    """Wall time of a climb (its end is the finish line, not a known time)."""
+    return Progress(f"  {label:<18} climbing", unit="s wall")
 
 
 def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
@@ -166,13 +163,13 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     log_path = d / f"bus{log_suffix}"
     trace = d / "trace.csv"
     t0 = time.monotonic()
+    bar = _progress(climb.name)
     run_s, emu_s = run_climb(t, d, log_path, cfg_path,
                              daemon_args=["--controller", climb.controller, "--trace", str(trace)],
                              emu_args=emu_args, max_wall=MAX_WALL,
-                             progress=_progress(climb.name))
+                             progress=lambda el: bar(el, None))
+    bar.close()
     wall = time.monotonic() - t0
-    if sys.stderr.isatty():
-        sys.stderr.write("\n")
     return {"name": climb.name, "controller": climb.controller, "config": str(cfg_path),
             "daemon": run_s, "emulator": emu_s, "log": str(log_path), "trace": str(trace),
             "frames_logged": sum(1 for _ in iter_log(log_path)),

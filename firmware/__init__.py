@@ -1,1 +1,48 @@
-"""stickslip."""
+"""stickslip firmware: the pure core (``stickslip_fw.core``) and its shell (``stickslip_fw.shell``).
+
+The most used names are re-exported here; see docs/api.md."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: public name -> the module that defines it (imported on first use, PEP 562)
+_EXPORTS: dict[str, str] = {
+    "CanAdapter": ".shell.frames",
+    "Codec": ".shell.codec",
+    "ControllerNode": ".shell.node",
+    "PIDParams": ".core.params",
+    "PIDVelocityController": ".core.pid",
+    "RampState": ".core.traction",
+    "TractionController": ".core.traction",
+    "TractionParams": ".core.params",
+    "WheelSetup": ".shell.node",
+    "load_config": ".shell.config",
+}
+
+__all__ = [
+    "CanAdapter",
+    "Codec",
+    "ControllerNode",
+    "PIDParams",
+    "PIDVelocityController",
+    "RampState",
+    "TractionController",
+    "TractionParams",
+    "WheelSetup",
+    "load_config",
+]
+
+
+def __getattr__(name: str) -> Any:
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(mod, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

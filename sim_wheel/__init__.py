@@ -1,1 +1,66 @@
-"""stickslip."""
+"""stickslip simulation: plants, the drive emulator, the lockstep runner.
+
+See docs/api.md."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: public name -> the module that defines it (imported on first use, PEP 562)
+_EXPORTS: dict[str, str] = {
+    "BlockedWheel": ".wheel",
+    "DriveEmulatorNode": ".emulator",
+    "DriveModel": ".drive",
+    "DriveParams": ".drive",
+    "FrictionParams": ".friction",
+    "IndependentWheels": ".plant",
+    "LockstepResult": ".lockstep",
+    "LockstepRunner": ".lockstep",
+    "NormalForce": ".wheel",
+    "PLANT_DT": ".plant",
+    "Plant": ".plant",
+    "QuarterVehicle": ".wheel",
+    "SimClock": ".lockstep",
+    "WheelMetrics": ".lockstep",
+    "WheelParams": ".wheel",
+    "WheelPlant": ".wheel",
+    "WheelScenario": ".lockstep",
+    "WheelTruth": ".plant",
+    "run_wheel": ".lockstep",
+}
+
+__all__ = [
+    "BlockedWheel",
+    "DriveEmulatorNode",
+    "DriveModel",
+    "DriveParams",
+    "FrictionParams",
+    "IndependentWheels",
+    "LockstepResult",
+    "LockstepRunner",
+    "NormalForce",
+    "PLANT_DT",
+    "Plant",
+    "QuarterVehicle",
+    "SimClock",
+    "WheelMetrics",
+    "WheelParams",
+    "WheelPlant",
+    "WheelScenario",
+    "WheelTruth",
+    "run_wheel",
+]
+
+
+def __getattr__(name: str) -> Any:
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(mod, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

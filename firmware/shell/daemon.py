@@ -44,6 +44,7 @@ from .config import RobotConfig, wheel_setups
 from .files import AtomicFile, check_target
 from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
 from .node import ControllerNode, RateLimitedLog
+from .sdnotify import SdNotifier
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
 from .scheduler import LoopStats, PeriodicScheduler
 from .stop import Stoppable
@@ -74,6 +75,7 @@ class Daemon(Stoppable):
         require_rt: raise RtError if a requested real-time step is not permitted.
         warmup_ticks: ticks before the gc is frozen (``[rt] gc_freeze``).
         rate_limit_ticks: a repeated warning is logged at most once per this many ticks.
+        notifier: systemd notifications (default: from $NOTIFY_SOCKET / $WATCHDOG_USEC).
     """
 
     def __init__(
@@ -92,8 +94,12 @@ class Daemon(Stoppable):
         rate_limit_ticks: int = 100,
         force: bool = False,
         wall: Callable[[], float] = time.time,
+        notifier: SdNotifier | None = None,
     ) -> None:
         self.cfg = cfg
+        #: systemd notifications (READY after the first tick, WATCHDOG from the loop,
+        #: STOPPING at shutdown); a no-op without $NOTIFY_SOCKET
+        self.notifier = notifier if notifier is not None else SdNotifier()
         self.bus = bus
         self.clock = clock
         self.sleep = sleep
@@ -311,6 +317,7 @@ class Daemon(Stoppable):
         send = self._send
         wall = self.wall
         gap_ns = 3 * self.cfg.loop.period_ns // 2
+        notifier = self.notifier
         freeze_at = self.warmup_ticks if (self.rt and self.cfg.rt.gc_freeze) else -1
         gc_was_enabled = True
         stale, safe = self.stale_ticks, self.safe_ticks
@@ -370,6 +377,11 @@ class Daemon(Stoppable):
             bus_stats.record(t_sent - t_sync, t_read - t_sync)
             prev_compute_ns = compute_ns
             self.ticks += 1
+            if notifier.enabled:
+                if self.ticks == 1:
+                    notifier.ready(f"running: {len(node.wheels)} wheels, period "
+                                   f"{self.cfg.loop.period * 1e3:g} ms")
+                notifier.tick(t_sent)
             for r in node.records():
                 if r.stale:
                     stale[r.node] += 1
@@ -390,6 +402,8 @@ class Daemon(Stoppable):
         answers confirm it: status bit 0 clear).
         """
         node = self.node
+        self.notifier.stopping(f"stopping ({self.stop_reason or 'stop'}): zero torque and "
+                               "disable to every drive")
         t = (self.clock() - self._t0_ns) * 1e-9 if self._t0_ns else 0.0
         sent = 0
         statuses: dict[int, int] = {}

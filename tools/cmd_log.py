@@ -311,8 +311,8 @@ def _parse_wheels(
 
 @click.command("plot")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@out_path_option("PNG to write (default: FILE with the suffix .png); for a stairs trace also "
-                 ".svg or .pdf.")
+@out_path_option("Image to write, format by suffix: .png, .svg or .pdf (default: FILE with the "
+                 "suffix .png).")
 @click.option("--wheels", callback=_parse_wheels, default=None,
               help="Comma-separated wheels to draw, e.g. 2,3 (default: all present).")
 @click.option("--t0", type=float, default=None, help="Start of the time window [s].")
@@ -398,9 +398,10 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
     target = out if out is not None else file.with_suffix(".png")
-    if target.suffix.lower() != ".png":
-        raise click.BadParameter(f"{target.name}: the plot is a PNG; name it .png",
-                                 param_hint="--out")
+    if target.suffix.lower() not in logtools.PLOT_SUFFIXES:
+        raise click.BadParameter(f"{target.name}: name it "
+                                 f"{', '.join(logtools.PLOT_SUFFIXES)} (the format comes from "
+                                 "the suffix)", param_hint="--out")
     try:
         data = logtools.load_plot_data(file, adapter)
         drawn = logtools.plot_trace(data, target, wheels=wheels, t0=t0, t1=t1,

@@ -149,7 +149,8 @@ def sim() -> None:
               help="traction: the stick-slip controller; velocity: PID at 60 mm/s.")
 @_scenario_options
 @out_path_option("Write the per-tick trace CSV (design contract columns + plant truth).")
-@out_path_option("Write a PNG of traction vs mu_s N / mu_k N, slip speed, torque, state.",
+@out_path_option("Write a figure (.png, .svg or .pdf) of traction vs mu_s N / mu_k N, slip "
+                 "speed, torque, state.", callback_format=True,
                  name="--plot")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
@@ -209,7 +210,8 @@ def compare_wheel(as_json: bool, **kw: Any) -> None:
 
 @sim.command("fig7")
 @_scenario_options
-@out_path_option("PNG to write.", name="--plot")
+@out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
+                 callback_format=True)
 @domain_errors
 def sim_fig7(plot: Path | None, **kw: Any) -> None:
     """Paper Figure 7: traction vs mu_s N(t) and mu_k N(t), and slip speed."""
@@ -231,7 +233,8 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
 @_scenario_options(duration=10.0)
 @click.option("--grid", type=click.IntRange(2, 30), default=8, show_default=True,
               help="Grid points per friction axis (mu from 0.2 to 0.9).")
-@out_path_option("PNG to write.", name="--plot")
+@out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
+                 callback_format=True)
 @out_path_option("Also write the grid as JSON.", name="--json-out")
 @domain_errors
 def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> None:
@@ -253,7 +256,8 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
 @_scenario_options
 @click.option("--values", default="0.01,0.02,0.06,0.1,0.2", show_default=True,
               help="Comma-separated J values [kg m^2].")
-@out_path_option("PNG to write.", name="--plot")
+@out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
+                 callback_format=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def sim_jsweep(values: str, plot: Path | None, as_json: bool, **kw: Any) -> None:

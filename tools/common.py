@@ -69,8 +69,16 @@ def echo_json(obj: Any) -> None:
     click.echo(json.dumps(obj, indent=2, sort_keys=False))
 
 
+#: Image formats of the figures, by suffix.
+FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+
 def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
-    """An output-file option whose parent folder must exist (checked before any work)."""
+    """An output-file option whose parent folder must exist (checked before any work).
+
+    ``callback_format=True``: a figure; its suffix must be one of :data:`FIGURE_SUFFIXES`.
+    """
+    figure = kw.pop("callback_format", False)
 
     def check(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | None:
         if value is None:
@@ -80,6 +88,9 @@ def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
             raise click.BadParameter(f"folder {p.parent} does not exist")
         if p.is_dir():
             raise click.BadParameter(f"{p} is a folder")
+        if figure and p.suffix.lower() not in FIGURE_SUFFIXES:
+            raise click.BadParameter(f"{p.name}: name it {', '.join(FIGURE_SUFFIXES)} "
+                                     "(the format comes from the suffix)")
         return p
 
     return click.option(kw.pop("name", "--out"), type=click.Path(dir_okay=False), callback=check,

@@ -23,11 +23,29 @@ def _cols(rows: Sequence[Sequence[Any]], columns: Sequence[str]) -> dict[str, np
     return {c: arr[:, i] for i, c in enumerate(columns)}
 
 
+#: Image formats the figures are written in, by suffix.
+FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def figure_format(path: Path) -> str:
+    """png / svg / pdf from the suffix of ``path``; ValueError (one line) otherwise."""
+    sfx = Path(path).suffix.lower()
+    if sfx not in FIGURE_SUFFIXES:
+        raise ValueError(f"{Path(path).name}: cannot tell the image format; name it "
+                         f"{', '.join(FIGURE_SUFFIXES)}")
+    return sfx[1:]
+
+
 def _save(fig: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    _plt().close(fig)
+    """Write atomically in the format of the suffix (PNG, SVG, PDF)."""
+    path = Path(path)
+    try:
+        fmt = figure_format(path)
+        tmp = path.with_name(f".{path.stem}.tmp.{fmt}")
+        fig.savefig(tmp, dpi=110, format=fmt)
+        tmp.replace(path)
+    finally:
+        _plt().close(fig)
 
 
 def plot_wheel_trace(rows: Sequence[Sequence[Any]], columns: Sequence[str], path: Path,
@@ -107,21 +125,25 @@ def plot_fig8(data: dict[str, Any], path: Path) -> None:
     """Fig. 8: slip distance over mu_s (rows) x mu_k (columns)."""
     plt = _plt()
     mu = np.array(data["mu"])
-    z = 1000 * np.array(data["slip_distance"])
+    z_m = np.array(data["slip_distance"])
+    # metres from 1 m up (the old mm axis read 17,500), millimetres below
+    scale, unit = (1.0, "m") if np.nanmax(z_m) >= 1.0 else (1000.0, "mm")
+    z = scale * z_m
     fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     K, S = np.meshgrid(mu, mu)
     ax.plot_surface(S, K, z, cmap="viridis", linewidth=0.3, edgecolor="k")
     ax.set_xlabel(r"$\mu_s$")
     ax.set_ylabel(r"$\mu_k$")
-    ax.set_zlabel("slip distance [mm]")
+    ax.set_zlabel(f"slip distance [{unit}]")
+    ax.zaxis.get_major_formatter().set_useOffset(False)
     ax2 = fig.add_subplot(1, 2, 2)
     im = ax2.pcolormesh(mu, mu, z, shading="nearest", cmap="viridis")
     ax2.plot([mu[0], mu[-1]], [mu[0], mu[-1]], "w--", lw=1)
     ax2.set_xlabel(r"$\mu_k$")
     ax2.set_ylabel(r"$\mu_s$")
     ax2.set_title(r"above the dashed line $\mu_s > \mu_k$")
-    fig.colorbar(im, ax=ax2, label="slip distance [mm]")
+    fig.colorbar(im, ax=ax2, label=f"slip distance [{unit}]")
     fig.suptitle(f"Traction control slip distance, N = {data['N']:g} N, {data['duration']:g} s runs")
     fig.tight_layout()
     _save(fig, path)
@@ -140,5 +162,8 @@ def plot_jsweep(out: dict[float, dict[str, dict[str, float]]], path: Path) -> No
         a.set_xlabel(r"J [kg m$^2$]")
         a.set_ylabel(lab)
         a.legend()
+    ax[0].set_title("slip distance")
+    ax[1].set_title("contact work (dissipated)")
+    fig.suptitle("Velocity vs traction control over the wheel inertia J")
     fig.tight_layout()
     _save(fig, path)

@@ -61,6 +61,7 @@ __all__ = [
     "LogFormatError",
     "LogReadError",
     "MonitorModel",
+    "PLOT_SUFFIXES",
     "PlotError",
     "Recorder",
     "TuneError",
@@ -74,6 +75,7 @@ __all__ = [
     "float32_short",
     "iter_log",
     "load_plot_data",
+    "plot_format",
     "plot_trace",
     "readable_suffixes",
     "record",
@@ -1067,6 +1069,43 @@ class PlotError(ValueError):
 
 _PLOT_QUANTITIES = (("torque", "torque [Nm]"), ("omega", "omega [rad/s]"),
                     ("alpha_hat", "alpha_hat [rad/s^2]"), ("state", "ramp state"))
+#: Plant truth of a simulated trace: traction against the friction band [N].
+PLANT_BAND_COLUMNS = ("traction", "mu_s_n", "mu_k_n")
+#: Image formats :func:`plot_trace` writes, by suffix.
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+_LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)))
+
+
+def plot_format(path: str | Path) -> str:
+    """The image format of ``path`` by its suffix (png, svg, pdf); PlotError otherwise."""
+    sfx = Path(path).suffix.lower()
+    if sfx not in PLOT_SUFFIXES:
+        raise PlotError(f"{Path(path).name}: cannot tell the image format; name it "
+                        f"{', '.join(PLOT_SUFFIXES)}")
+    return sfx[1:]
+
+
+def _groups(data: dict[str, list[float]], idx: dict[int, list[int]],
+            keys: Sequence[str]) -> list[list[int]]:
+    """Wheels whose series are identical in ``keys`` (drawn once, labelled together)."""
+    out: list[tuple[tuple[Any, ...], list[int]]] = []
+    for w, ii in idx.items():
+        if not ii:
+            continue
+        sig = tuple(tuple(round(data[k][i], 9) if math.isfinite(data[k][i]) else None
+                          for i in ii) for k in keys)
+        for s, ws in out:
+            if s == sig:
+                ws.append(w)
+                break
+        else:
+            out.append((sig, [w]))
+    return [ws for _, ws in out]
+
+
+def _label(ws: Sequence[int]) -> str:
+    return (f"wheel {ws[0]}" if len(ws) == 1
+            else f"wheels {', '.join(map(str, ws))} (identical)")
 
 
 def _is_trace_csv(path: Path) -> bool:
@@ -1096,8 +1135,9 @@ def load_plot_data(path: str | Path, adapter: CanAdapter | None = None) -> dict[
                 raise PlotError(f"{p.name}: not a number: {s!r}") from None
 
         data = {c: [num(v) for v in raw[c]] for c in cols}
-        if "slip" in raw:
-            data["slip"] = [num(v) for v in raw["slip"]]
+        for extra in ("slip", *PLANT_BAND_COLUMNS):  # plant truth of a simulated trace
+            if extra in raw:
+                data[extra] = [num(v) for v in raw[extra]]
         return data
     ad = adapter if adapter is not None else CanAdapter()
     data = {c: [] for c in (*cols, "slip")}
@@ -1120,9 +1160,13 @@ def plot_trace(
     t1: float | None = None,
     title: str | None = None,
 ) -> list[int]:
-    """Draw torque / omega / alpha_hat / ramp state over time (one subplot per quantity, one
-    line per wheel; slip-flagged ticks marked on alpha_hat) into the PNG ``out``, atomically.
-    Returns the wheels drawn. PlotError if the selection is empty.
+    """Draw torque / omega / alpha_hat / ramp state over time into ``out`` (PNG, SVG or PDF by
+    its suffix), atomically: one subplot per quantity, one line per wheel (colour and line
+    style per wheel; wheels with identical data drawn once and labelled together);
+    slip-flagged ticks marked on alpha_hat. A panel with no data (alpha_hat and ramp state
+    of PID-only runs) is left out and the title says so; with the plant truth of a simulated
+    trace (traction, mu_s_n, mu_k_n) the first panel is the traction against the friction
+    band. Returns the wheels drawn. PlotError if the selection is empty.
     """
     import matplotlib
 
@@ -1148,36 +1192,74 @@ def plot_trace(
             idx[w].append(i)
     if not any(idx.values()):
         raise PlotError(f"no samples in the time window [{t0}, {t1}]")
-    fig, axes = plt.subplots(len(_PLOT_QUANTITIES), 1, sharex=True, figsize=(10, 9))
+    fmt = plot_format(out)
+
+    def has_data(q: str) -> bool:
+        vals = [data[q][i] for ii in idx.values() for i in ii] if q in data else []
+        return any(math.isfinite(v) and v != 0.0 for v in vals)
+
+    quantities = [(q, lab) for q, lab in _PLOT_QUANTITIES
+                  if q in ("torque", "omega") or has_data(q)]
+    band = all(c in data for c in PLANT_BAND_COLUMNS) and has_data("mu_s_n")
+    left_out = [lab.split(" [")[0] for q, lab in _PLOT_QUANTITIES
+                if (q, lab) not in quantities]
+    keys = [q for q, _ in quantities] + (["traction"] if band else [])
+    groups = _groups(data, idx, keys)
+    n_panels = len(quantities) + (1 if band else 0)
+    fig, axes = plt.subplots(n_panels, 1, sharex=True, figsize=(10, 2.3 * n_panels + 0.8),
+                             squeeze=False)
+    axes = list(axes[:, 0])
+    colors = plt.get_cmap("tab10").colors
     try:
         slip = data.get("slip")
-        for ax, (q, label) in zip(axes, _PLOT_QUANTITIES, strict=True):
-            for w, ii in idx.items():
-                if not ii:
-                    continue
-                xs = [t[i] for i in ii]
+        for gi, ws in enumerate(groups):
+            ii = idx[ws[0]]
+            style = {"color": colors[(ws[0] - 1) % 10],
+                     "linestyle": _LINESTYLES[gi % len(_LINESTYLES)],
+                     "linewidth": 1.1, "label": _label(ws)}
+            xs = [t[i] for i in ii]
+            row = 0
+            if band:
+                ax = axes[0]
+                ax.plot(xs, [data["traction"][i] for i in ii], **style)
+                if gi == 0 or len(groups) <= 2:
+                    lo = [data["mu_k_n"][i] for i in ii]
+                    hi = [data["mu_s_n"][i] for i in ii]
+                    ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.12,
+                                    label=f"[mu_k N, mu_s N] {_label(ws)}")
+                row = 1
+            for ax, (q, _lab) in zip(axes[row:], quantities, strict=True):
                 ys = [data[q][i] for i in ii]
                 if q == "state":
-                    (line,) = ax.step(xs, ys, where="post", label=f"wheel {w}")
+                    ax.step(xs, ys, where="post", **style)
                 else:
-                    (line,) = ax.plot(xs, ys, linewidth=0.9, label=f"wheel {w}")
+                    ax.plot(xs, ys, **style)
                 if q == "alpha_hat" and slip is not None:
                     sx = [t[i] for i in ii if slip[i] > 0]
                     sy = [data[q][i] for i in ii if slip[i] > 0]
                     if sx:
-                        ax.plot(sx, sy, "o", markersize=2.5, color=line.get_color())
-            ax.set_ylabel(label)
+                        ax.plot(sx, sy, "o", markersize=2.5, color=style["color"])
+        ylabels = (["traction T [N]"] if band else []) + [lab for _, lab in quantities]
+        for ax, lab in zip(axes, ylabels, strict=True):
+            ax.set_ylabel(lab)
             ax.grid(True, alpha=0.3)
-        axes[-1].set_yticks([2, 3], ["2 dec", "3 inc"])
+        if band:
+            axes[0].set_title("traction against the friction band [mu_k N, mu_s N] "
+                              "(plant truth)", fontsize="small")
+        if any(q == "state" for q, _ in quantities):
+            axes[-1].set_yticks([2, 3], ["2 dec", "3 inc"])
         axes[-1].set_xlabel("t [s]")
-        axes[0].legend(loc="upper right", fontsize="small", ncol=min(len(idx), 6))
-        if title:
-            fig.suptitle(title)
+        axes[0].legend(loc="upper right", fontsize="small", ncol=min(len(groups), 3))
+        head = title or ""
+        if left_out:
+            head += (" " if head else "") + f"(no {' or '.join(left_out)}: PID wheels only)"
+        if head:
+            fig.suptitle(head)
         fig.tight_layout()
         p = Path(out)
         tmp = _tmp_name(p)
         try:
-            fig.savefig(tmp, format="png", dpi=100)
+            fig.savefig(tmp, format=fmt, dpi=100)
             os.replace(tmp, p)
         finally:
             with contextlib.suppress(FileNotFoundError):

@@ -31,6 +31,7 @@ _EXPORTS: dict[str, str] = {
 }
 
 __all__ = [
+    "PLANT_DT",
     "BlockedWheel",
     "DriveEmulatorNode",
     "DriveModel",
@@ -40,7 +41,6 @@ __all__ = [
     "LockstepResult",
     "LockstepRunner",
     "NormalForce",
-    "PLANT_DT",
     "Plant",
     "QuarterVehicle",
     "SimClock",

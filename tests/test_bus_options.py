@@ -18,7 +18,6 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli.busopts import resolve_bus
 from stickslip_cli.main import cli
 from stickslip_fw.shell.config import load_config

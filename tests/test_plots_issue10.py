@@ -9,7 +9,6 @@ from pathlib import Path
 import matplotlib
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli import figures, logtools
 from stickslip_cli.main import cli
 

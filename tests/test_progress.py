@@ -7,7 +7,6 @@ import re
 import sys
 
 import pytest
-
 from stickslip_cli.common import Progress
 
 

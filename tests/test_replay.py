@@ -13,7 +13,6 @@ from pathlib import Path
 
 import can
 from click.testing import CliRunner
-
 from stickslip_cli.main import cli
 from stickslip_cli.replay import load_replay_config, replay_log
 from stickslip_fw.shell.frames import CanAdapter, Command, Sync

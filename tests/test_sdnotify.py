@@ -9,7 +9,6 @@ import uuid
 from pathlib import Path
 
 import can
-
 from stickslip_fw.shell.config import default_config
 from stickslip_fw.shell.daemon import Daemon
 from stickslip_fw.shell.sdnotify import SdNotifier

@@ -100,7 +100,7 @@ def resolve_bus(interface: str | None, channel: str | None, bitrate: int | None,
     """
     from stickslip_fw.shell.config import DEFAULT_CHANNELS
 
-    bus_cfg = getattr(cfg, "bus", None)
+    bus_cfg: Any = getattr(cfg, "bus", None)
     explicit = bus_cfg is not None and bool(getattr(bus_cfg, "explicit", False))
     if interface is not None:
         given: dict[str, Any] = {"interface": interface}
@@ -161,7 +161,6 @@ def open_cli_bus(interface: str | None, channel: str | None, bitrate: int | None
                  fallback_to_cfg: bool = False) -> Any:
     """Resolve the options and open the bus; any refusal is one line (ClickException)."""
     import can
-
     from stickslip_fw.shell.bus import open_bus
 
     if cfg is None and config_path is not None:

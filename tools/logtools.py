@@ -1206,10 +1206,10 @@ def plot_trace(
     keys = [q for q, _ in quantities] + (["traction"] if band else [])
     groups = _groups(data, idx, keys)
     n_panels = len(quantities) + (1 if band else 0)
-    fig, axes = plt.subplots(n_panels, 1, sharex=True, figsize=(10, 2.3 * n_panels + 0.8),
+    fig, grid = plt.subplots(n_panels, 1, sharex=True, figsize=(10, 2.3 * n_panels + 0.8),
                              squeeze=False)
-    axes = list(axes[:, 0])
-    colors = plt.get_cmap("tab10").colors
+    axes = list(grid[:, 0])
+    colors = [f"C{i}" for i in range(10)]  # matplotlib's default cycle (tab10)
     try:
         slip = data.get("slip")
         for gi, ws in enumerate(groups):

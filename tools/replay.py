@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-
 from stickslip_fw.shell.config import RobotConfig, config_from_data, default_config, wheel_setups
 from stickslip_fw.shell.frames import CanAdapter, Command, Sync
 from stickslip_fw.shell.node import ControllerNode

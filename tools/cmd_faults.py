@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from .common import domain_errors
+from .common import Progress, domain_errors
 
 __all__ = ["COMMANDS", "faults"]
 
@@ -66,7 +66,8 @@ def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
     with tempfile.TemporaryDirectory(prefix="stickslip-faults-") as tmp:
         wd = workdir if workdir is not None else Path(tmp)
         wd.mkdir(parents=True, exist_ok=True)
-        results = fm.run_matrix(wd, scale, only=only, process_rows=not no_processes)
+        results = fm.run_matrix(wd, scale, only=only, process_rows=not no_processes,
+                                progress=Progress("fault matrix [rows]"))
     if as_json:
         click.echo(json.dumps(results, indent=2, default=str))
     else:

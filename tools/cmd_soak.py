@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .common import domain_errors, echo_json
+from .common import Progress, domain_errors, echo_json
 
 __all__ = ["COMMANDS", "soak"]
 
@@ -54,10 +54,10 @@ def soak(duration: float, config_path: Path | None, no_rt: bool, load: int, warm
     ensure_transport(t)
     with tempfile.TemporaryDirectory(prefix="stickslip-soak-") as tmp:
         wd = keep if keep is not None else Path(tmp)
+        bar = Progress("soak", unit="s", decimals=0)
         res = run(t, duration, wd, config=config_path, rt=not no_rt, load=load, warmup=warmup,
-                  progress=lambda el: click.echo(f"\rsoak: {el:.0f}/{duration:.0f} s", err=True,
-                                                 nl=False))
-    click.echo("", err=True)
+                  progress=lambda el: bar(el, duration))
+        bar.close()
     if out is not None:
         write_atomic(out, json.dumps(res, indent=2) + "\n")
     echo_json(res)

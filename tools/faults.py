@@ -551,21 +551,28 @@ ROWS = rows  # the matrix (a function of the work folder, for the trace row)
 
 
 def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
-               process_rows: bool = True) -> list[dict[str, Any]]:
-    """Run every row (``only``: rows whose name contains it); one result dict per row."""
+               process_rows: bool = True,
+               progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Run every row (``only``: rows whose name contains it); one result dict per row.
+
+    ``progress(done, total)`` after each row (e.g. :class:`stickslip_cli.common.Progress`).
+    """
     out = []
     all_rows = rows(workdir)
     if process_rows:
         from . import faults_proc
 
         all_rows += faults_proc.process_rows(workdir)
-    for row in all_rows:
-        if only and only not in row.name:
-            continue
+    chosen = [r for r in all_rows if not only or only in r.name]
+    for i, row in enumerate(chosen):
+        if progress is not None:
+            progress(i, len(chosen))
         try:
             res = row.run(scale)
         except Exception as exc:  # a row that crashes is a failing row, not a crash
             res = {"pass": False, "observed": f"row crashed: {type(exc).__name__}: {exc}",
                    "figures": {}, "rejected": {}}
         out.append({"fault": row.name, "path": row.path, "expected": row.expected, **res})
+    if progress is not None:
+        progress(len(chosen), len(chosen))
     return out

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import can
-from stickslip_fw.shell.config import RobotConfig, config_from_data, default_config, wheel_setups
+from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.shell.frames import CanAdapter, Command, Sync
 from stickslip_fw.shell.node import ControllerNode
 
@@ -121,7 +121,7 @@ def load_replay_config(config: Path | None, params: Path | None) -> RobotConfig:
         name = str(p) if name == "defaults" else f"{name} + {p}"
     if not data:
         return default_config()
-    return config_from_data(data, name, config.resolve() if config is not None else None)
+    return config_from_dict(data, name, config.resolve() if config is not None else None)
 
 
 def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,

@@ -48,7 +48,6 @@ __all__ = [
     "RobotConfig",
     "RtSettings",
     "TuningConfig",
-    "config_from_data",
     "default_config",
     "load_config",
     "save_tuning",
@@ -439,16 +438,6 @@ def load_config(path: str | Path) -> RobotConfig:
         raise ConfigError(name, "a value is nested too deeply") from None
 
 
-def config_from_data(data: Mapping[str, Any], name: str,
-                     source: Path | None = None) -> RobotConfig:
-    """Validate an already parsed config (the tables of a TOML file) as :func:`load_config`
-    does; ``name`` prefixes the errors, ``source`` resolves relative paths."""
-    try:
-        return _Loader(name).load(data, source)
-    except RecursionError:
-        raise ConfigError(name, "a value is nested too deeply") from None
-
-
 def read_config_text(p: Path) -> str:
     """The text of a config file: a regular file (not a FIFO, device or folder), at most
     :data:`MAX_CONFIG_BYTES`, UTF-8 with an optional BOM. ConfigError (one line) otherwise.
@@ -495,9 +484,11 @@ def read_config_text(p: Path) -> str:
     return text[1:] if text.startswith("\ufeff") else text
 
 
-def config_from_dict(data: Mapping[str, Any], name: str = "<config>") -> RobotConfig:
-    """Validate an already-parsed TOML document (tests, embedded configs)."""
-    return _Loader(name).load(data, None)
+def config_from_dict(data: Mapping[str, Any], name: str = "<config>",
+                     source: Path | None = None) -> RobotConfig:
+    """Validate an already-parsed TOML document (tests, embedded configs, merged files);
+    ``source``: the file relative paths in it are relative to."""
+    return _Loader(name).load(data, source)
 
 
 def wheel_setups(cfg: RobotConfig, controller_override: str | None = None) -> list[WheelSetup]:

@@ -63,3 +63,13 @@ def test_progress_without_total(monkeypatch: pytest.MonkeyPatch) -> None:
     p(1.25, None)
     p.close()
     assert "1.2 s wall" in tty.getvalue() or "1.3 s wall" in tty.getvalue()
+
+
+def test_progress_write_keeps_the_bar(monkeypatch: pytest.MonkeyPatch) -> None:
+    tty = _tty(monkeypatch)
+    p = Progress("bench loop [configurations]")
+    p(1, 4)
+    p.write("bench loop: RT on, 2 CPU hogs, 60 s")
+    p(4, 4)
+    out = tty.getvalue()
+    assert "bench loop: RT on, 2 CPU hogs, 60 s\n" in out and "4/4" in out

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import domain_errors, echo_json
+from .common import Progress, domain_errors, echo_json
 
 
 @click.group()
@@ -77,8 +77,10 @@ def bench_loop(duration: float, load: int, rt_mode: str, prefer: str, config_pat
     modes = {"both": (False, True), "on": (True,), "off": (False,)}[rt_mode]
     if keep is not None:
         keep.mkdir(parents=True, exist_ok=True)
-    res = run(t, duration, load, modes, config_path, keep,
-              progress=lambda s: click.echo(f"bench loop: {s}", err=True))
+    bar = Progress("bench loop [configurations]")
+    res = run(t, duration, load, modes, config_path, keep, count=bar,
+              progress=lambda s: bar.write(f"bench loop: {s}") if bar.enabled
+              else click.echo(f"bench loop: {s}", err=True))
     echo_json(res)
 
 

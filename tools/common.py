@@ -145,6 +145,12 @@ class Progress:
         if total is not None and done >= total:
             self.close()
 
+    def write(self, text: str) -> None:
+        """A line on stderr above the bar (tqdm.write), so the bar is not torn."""
+        from tqdm import tqdm
+
+        tqdm.write(text, file=sys.stderr)
+
     def close(self) -> None:
         """End the bar (idempotent)."""
         if self._bar is not None and not self._closed:

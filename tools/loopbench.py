@@ -129,17 +129,25 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
 
 def bench_loop(t: Transport, duration: float, load: int, rt_modes: tuple[bool, ...] = (False, True),
                config: Path | None = None, keep: Path | None = None,
-               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """All configurations: RT off/on x idle / ``load`` hogs."""
+               progress: Callable[[str], None] | None = None,
+               count: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """All configurations: RT off/on x idle / ``load`` hogs.
+
+    ``progress(label)`` before each configuration, ``count(done, total)`` after each one
+    (e.g. :class:`stickslip_cli.common.Progress`).
+    """
     loads = (0, load) if load > 0 else (0,)
     work = keep if keep is not None else Path(tempfile.mkdtemp(prefix="stickslip-bench-"))
     runs = []
+    total = len(rt_modes) * len(loads)
     try:
         for rt in rt_modes:
             for n in loads:
                 if progress is not None:
                     progress(f"RT {'on' if rt else 'off'}, {n} CPU hogs, {duration:g} s")
                 runs.append(run_one(t, duration, rt, n, work, config))
+                if count is not None:
+                    count(len(runs), total)
     finally:
         if keep is None:
             shutil.rmtree(work, ignore_errors=True)

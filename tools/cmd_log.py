@@ -17,22 +17,13 @@ from typing import Any
 import click
 
 from .busopts import bus_options, open_cli_bus
-from .common import Ctx, domain_errors, out_path_option
+from .common import adapter_from, domain_errors, out_path_option
 
 __all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus", "plot"]
 
 
 # --------------------------------------------------------------------------------------------
 # shared pieces (also used by cmd_tune)
-
-
-def adapter_from(ctx: click.Context) -> Any:
-    """The CanAdapter for the root's ``--dbc`` (or the shipped DBC)."""
-    from stickslip_fw.shell.codec import Codec
-    from stickslip_fw.shell.frames import CanAdapter
-
-    obj = ctx.find_object(Ctx) or Ctx()
-    return CanAdapter(Codec(obj.dbc))
 
 
 @contextlib.contextmanager

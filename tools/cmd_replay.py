@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .common import domain_errors, out_path_option
+from .common import adapter_from, domain_errors, out_path_option
 
 __all__ = ["COMMANDS", "replay"]
 
@@ -53,18 +53,13 @@ def replay(ctx: click.Context, log: Path, config_path: Path | None, params_path:
     """
     from . import logtools
     from . import replay as rp
-    from .common import Ctx
 
     if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
         raise click.BadParameter(f"{plot.name}: name it {', '.join(PLOT_SUFFIXES)}",
                                  param_hint="--plot")
     logtools.check_log_suffix(log, mode="read")
     cfg = rp.load_replay_config(config_path, params_path)
-    obj = ctx.find_object(Ctx)
-    from stickslip_fw.shell.codec import Codec
-    from stickslip_fw.shell.frames import CanAdapter
-
-    adapter = CanAdapter(Codec(obj.dbc if obj is not None else None))
+    adapter = adapter_from(ctx)
     tol = max(tolerance, 1e-9)
     res = rp.replay_log(log, cfg, controller=controller, adapter=adapter, tolerance=tol)
     if res.ticks == 0:

@@ -11,7 +11,7 @@ from typing import Any
 import click
 
 from .busopts import bus_options, open_cli_bus
-from .common import Ctx, domain_errors, echo_json, out_path_option
+from .common import adapter_from, domain_errors, echo_json, out_path_option
 
 __all__ = ["COMMANDS", "bus_options", "config_option", "loop_on_bus", "open_configured_bus",
            "run"]
@@ -46,13 +46,7 @@ def open_configured_bus(cfg: Any, interface: str | None, channel: str | None,
     return open_cli_bus(interface, channel, bitrate, cfg=cfg, fallback_to_cfg=True)
 
 
-def make_adapter(ctx: click.Context) -> Any:
-    """CanAdapter for the root ``--dbc`` (if any)."""
-    from stickslip_fw.shell.codec import Codec
-    from stickslip_fw.shell.frames import CanAdapter
-
-    obj = ctx.find_object(Ctx)
-    return CanAdapter(Codec(obj.dbc if obj is not None else None))
+make_adapter = adapter_from  # the one construction, in common
 
 
 class EarlySignals:

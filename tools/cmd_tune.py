@@ -13,8 +13,7 @@ from typing import Any
 import click
 
 from .busopts import bus_options, open_cli_bus
-from .cmd_log import adapter_from
-from .common import domain_errors
+from .common import adapter_from, domain_errors
 
 __all__ = ["COMMANDS", "tune"]
 

@@ -25,6 +25,16 @@ class Ctx:
     verbose: int = 0
 
 
+def adapter_from(ctx: click.Context) -> Any:
+    """The CanAdapter for the root's ``--dbc`` (or the shipped DBC): the one place the CLI
+    builds it."""
+    from stickslip_fw.shell.codec import Codec
+    from stickslip_fw.shell.frames import CanAdapter
+
+    obj = ctx.find_object(Ctx)
+    return CanAdapter(Codec(obj.dbc if obj is not None else None))
+
+
 def domain_errors(fn: F) -> F:
     """Turn the libraries' validation errors into one-line click errors (exit 1)."""
 

@@ -16,47 +16,14 @@ from typing import Any
 
 import click
 
-from .common import Ctx, domain_errors, out_path_option
+from .busopts import bus_options, open_cli_bus
+from .common import adapter_from, domain_errors, out_path_option
 
 __all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus", "plot"]
 
 
 # --------------------------------------------------------------------------------------------
 # shared pieces (also used by cmd_tune)
-
-
-def bus_options(fn: Any) -> Any:
-    """``--interface`` / ``--channel`` (default: python-can's own configuration)."""
-    fn = click.option("-c", "--channel", default=None,
-                      help="Bus channel (vcan0, can0, a multicast group, a virtual channel "
-                           "name). Default: the interface's default.")(fn)
-    fn = click.option("-i", "--interface", default=None,
-                      help="python-can interface: socketcan, udp_multicast (only inside a "
-                           "private network namespace), virtual, ... Default: python-can's "
-                           "configuration (CAN_INTERFACE, ~/.canrc).")(fn)
-    return fn
-
-
-def adapter_from(ctx: click.Context) -> Any:
-    """The CanAdapter for the root's ``--dbc`` (or the shipped DBC)."""
-    from stickslip_fw.shell.codec import Codec
-    from stickslip_fw.shell.frames import CanAdapter
-
-    obj = ctx.find_object(Ctx) or Ctx()
-    return CanAdapter(Codec(obj.dbc))
-
-
-def open_cli_bus(interface: str | None, channel: str | None) -> Any:
-    """open_bus with its refusals turned into a one-line click error."""
-    import can
-
-    from stickslip_fw.shell.bus import open_bus
-
-    try:
-        return open_bus(interface, channel)
-    except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise click.ClickException(f"cannot open the bus: {msg}") from None
 
 
 @contextlib.contextmanager
@@ -96,8 +63,9 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
               help="Stop after this many frames.")
 @click.option("--force", is_flag=True, help="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
-def log(file: Path, interface: str | None, channel: str | None, duration: float | None,
-        max_frames: int | None, force: bool) -> None:
+def log(file: Path, interface: str | None, channel: str | None, bitrate: int | None,
+        bus_config: Path | None, duration: float | None, max_frames: int | None,
+        force: bool) -> None:
     """Record the bus to FILE with python-can's writers, chosen by suffix.
 
     .log (candump), .asc (Vector), .blf (Vector binary), .csv, .trc, .db (sqlite); text
@@ -120,7 +88,7 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
     except OutputFileError as exc:
         raise click.ClickException(str(exc)) from None
     rstats: dict[str, Any] = {}
-    bus = open_cli_bus(interface, channel)
+    bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     tty = sys.stderr.isatty()
     last = [0.0]
 
@@ -156,31 +124,66 @@ def log(file: Path, interface: str | None, channel: str | None, duration: float 
 
 
 @click.command("decode")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, allow_dash=True,
+                                        path_type=Path))
 @out_path_option("Output file (.csv or .json); default: standard output.")
 @click.option("--format", "fmt", type=click.Choice(["csv", "json"]), default=None,
               help="Output format (default: from --out's suffix, else csv).")
 @click.option("--trace", is_flag=True,
               help="Write the trace columns (t, wheel, omega, alpha_hat, state, torque, ...) "
                    "from CTRL_TELEMETRY instead of one row per frame.")
+@click.option("--raw", is_flag=True,
+              help="Signals with a DBC value table as numbers (default: their labels, e.g. "
+                   "mode TORQUE).")
+@click.option("--input-format", "in_fmt", default=None, metavar="SUFFIX",
+              help="Log format of standard input (FILE -), e.g. .blf, .log, .asc, .log.gz "
+                   "(default: recognised from its first bytes).")
 @click.option("--force", is_flag=True, help="Overwrite --out if it exists (never a symlink).")
 @click.pass_context
 @domain_errors
 def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, trace: bool,
-           force: bool) -> None:
-    """Decode a CAN log (any format python-can reads) through the DBC.
+           raw: bool, in_fmt: str | None, force: bool) -> None:
+    """Decode a CAN log (any format python-can reads) through the DBC; FILE - is stdin.
 
     One row per frame (t relative to the first frame, id, message name, then every DBC signal
-    as a column), or with --trace the design's trace columns, t relative to the first SYNC.
-    Unknown ids and malformed frames are counted and reported on stderr, not fatal. The output
-    file is written atomically.
+    as a column; value-table signals as their labels), or with --trace the design's trace
+    columns, t relative to the first SYNC. Unknown ids and malformed frames are counted and
+    reported on stderr, not fatal. The output file is written atomically. A closed output
+    pipe (`| head`) ends it quietly.
 
     \b
     Examples:
       stickslip decode run.blf --out run.csv
       stickslip decode run.log --trace --out trace.csv
       stickslip decode run.asc --format json | jq '.stats'
+      candump -L can0 | stickslip decode -
     """
+    import tempfile
+
+    from . import logtools
+
+    if str(file) == "-":
+        data = sys.stdin.buffer.read()
+        sfx = in_fmt if in_fmt is not None else logtools.sniff_log_suffix(data[:1 << 16])
+        if sfx is None:
+            raise click.ClickException(
+                "standard input: not a bus log python-can reads (recognised: BLF, candump "
+                ".log, Vector .asc, python-can .csv, PEAK .trc, sqlite .db, gzipped text); "
+                "pass --input-format if it is one")
+        sfx = sfx if sfx.startswith(".") else f".{sfx}"
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d) / f"stdin{sfx}"
+            logtools.check_log_suffix(tmp, mode="read")
+            tmp.write_bytes(data)
+            _decode(ctx, tmp, "<stdin>", out, fmt, trace, raw, force)
+        return
+    if in_fmt is not None:
+        raise click.BadParameter("only for standard input (FILE -)", param_hint="--input-format")
+    _decode(ctx, file, None, out, fmt, trace, raw, force)
+
+
+def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
+            fmt: str | None, trace: bool, raw: bool, force: bool) -> None:
     from . import logtools
 
     if fmt is None:
@@ -205,9 +208,12 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
             raise click.ClickException(str(exc)) from None
     adapter = adapter_from(ctx)
     target: Any = out if out is not None else sys.stdout
-    stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter)
+    stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter,
+                                labels=not raw, source_name=name)
+    if out is None:
+        sys.stdout.flush()  # a closed pipe shows here, before the summary
     dest = f" -> {out}" if out is not None else ""
-    click.echo(f"{file.name}: {stats.summary()}{dest}", err=True)
+    click.echo(f"{name or file.name}: {stats.summary()}{dest}", err=True)
     if stats.truncated:
         raise click.ClickException(f"{stats.truncated}: the output holds only those frames")
 
@@ -229,7 +235,8 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
 @click.pass_context
 @domain_errors
 def monitor(ctx: click.Context, interface: str | None, channel: str | None,
-            duration: float | None, once: bool, refresh: float, stale_after: float) -> None:
+            bitrate: int | None, bus_config: Path | None, duration: float | None, once: bool,
+            refresh: float, stale_after: float) -> None:
     """Live per-wheel table from CTRL_TELEMETRY and CTRL_STATUS, refreshed in place.
 
     Columns: wheel, controller kind, omega [rad/s], alpha_hat [rad/s^2], ramp state, torque
@@ -265,7 +272,7 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
                 click.echo(text + ("" if once else "\n"))
 
     final: Callable[[str], None] = draw
-    bus = open_cli_bus(interface, channel)
+    bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     try:
         with stop_on_signals() as stop:
             logtools.run_monitor(bus, model, final, refresh=refresh, duration=duration,
@@ -295,8 +302,8 @@ def _parse_wheels(
 
 @click.command("plot")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@out_path_option("PNG to write (default: FILE with the suffix .png); for a stairs trace also "
-                 ".svg or .pdf.")
+@out_path_option("Image to write, format by suffix: .png, .svg or .pdf (default: FILE with the "
+                 "suffix .png).")
 @click.option("--wheels", callback=_parse_wheels, default=None,
               help="Comma-separated wheels to draw, e.g. 2,3 (default: all present).")
 @click.option("--t0", type=float, default=None, help="Start of the time window [s].")
@@ -378,9 +385,10 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
     target = out if out is not None else file.with_suffix(".png")
-    if target.suffix.lower() != ".png":
-        raise click.BadParameter(f"{target.name}: the plot is a PNG; name it .png",
-                                 param_hint="--out")
+    if target.suffix.lower() not in logtools.PLOT_SUFFIXES:
+        raise click.BadParameter(f"{target.name}: name it "
+                                 f"{', '.join(logtools.PLOT_SUFFIXES)} (the format comes from "
+                                 "the suffix)", param_hint="--out")
     try:
         data = logtools.load_plot_data(file, adapter)
         drawn = logtools.plot_trace(data, target, wheels=wheels, t0=t0, t1=t1,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -24,6 +25,16 @@ class Ctx:
     verbose: int = 0
 
 
+def adapter_from(ctx: click.Context) -> Any:
+    """The CanAdapter for the root's ``--dbc`` (or the shipped DBC): the one place the CLI
+    builds it."""
+    from stickslip_fw.shell.codec import Codec
+    from stickslip_fw.shell.frames import CanAdapter
+
+    obj = ctx.find_object(Ctx)
+    return CanAdapter(Codec(obj.dbc if obj is not None else None))
+
+
 def domain_errors(fn: F) -> F:
     """Turn the libraries' validation errors into one-line click errors (exit 1)."""
 
@@ -34,12 +45,27 @@ def domain_errors(fn: F) -> F:
 
         try:
             return fn(*args, **kwargs)
+        except BrokenPipeError:
+            quiet_broken_pipe()
         except (ParameterError, CodecError, ValueError, OSError) as exc:
             if isinstance(exc, click.ClickException):
                 raise
             raise click.ClickException(str(exc).splitlines()[0] if str(exc) else repr(exc)) from exc
 
     return wrapper  # type: ignore[return-value]
+
+
+def quiet_broken_pipe() -> None:
+    """The reader of stdout went away (``| head``): exit 0 without a traceback or message.
+
+    stdout is pointed at /dev/null so the interpreter's final flush cannot fail again.
+    """
+    import os
+
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    raise SystemExit(0)
 
 
 def setup_logging(verbose: int) -> None:
@@ -53,8 +79,16 @@ def echo_json(obj: Any) -> None:
     click.echo(json.dumps(obj, indent=2, sort_keys=False))
 
 
+#: Image formats of the figures, by suffix.
+FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+
 def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
-    """An output-file option whose parent folder must exist (checked before any work)."""
+    """An output-file option whose parent folder must exist (checked before any work).
+
+    ``callback_format=True``: a figure; its suffix must be one of :data:`FIGURE_SUFFIXES`.
+    """
+    figure = kw.pop("callback_format", False)
 
     def check(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | None:
         if value is None:
@@ -64,6 +98,9 @@ def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
             raise click.BadParameter(f"folder {p.parent} does not exist")
         if p.is_dir():
             raise click.BadParameter(f"{p} is a folder")
+        if figure and p.suffix.lower() not in FIGURE_SUFFIXES:
+            raise click.BadParameter(f"{p.name}: name it {', '.join(FIGURE_SUFFIXES)} "
+                                     "(the format comes from the suffix)")
         return p
 
     return click.option(kw.pop("name", "--out"), type=click.Path(dir_okay=False), callback=check,
@@ -71,17 +108,61 @@ def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
 
 
 class Progress:
-    """A one-line progress display on stderr (only on a terminal unless forced)."""
+    """A progress bar on stderr through tqdm (only on a terminal unless forced).
 
-    def __init__(self, label: str, enabled: bool | None = None) -> None:
+    ``progress(done, total)`` is the call every long command makes (a callback of the
+    libraries); ``done`` is clamped to ``total`` so the bar never overruns ("2.5/2 s"), and the
+    bar is closed when ``done`` reaches ``total`` (or by :meth:`close`). ``total=None``: no
+    known end, a counter. ``unit``: shown after the numbers (e.g. "s"); with a unit the
+    numbers are printed with ``decimals`` decimals (float progress such as seconds).
+    """
+
+    def __init__(self, label: str, enabled: bool | None = None, *, unit: str = "",
+                 decimals: int = 1) -> None:
         self.label = label
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self._last = -1
+        self.unit = unit
+        self.decimals = decimals
+        self._bar: Any = None
+        self._closed = False
 
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
+    def _make(self, total: float | None) -> Any:
+        from tqdm import tqdm
+
+        if self.unit:
+            d = self.decimals
+            nums = f"{{n:.{d}f}}/{{total:.{d}f}} {self.unit}" if total is not None \
+                else f"{{n:.{d}f}} {self.unit}"
+            fmt = ("{desc}: {percentage:3.0f}%|{bar}| " + nums + " [{elapsed}<{remaining}]"
+                   if total is not None else "{desc}: " + nums + " [{elapsed}]")
+        else:
+            fmt = None
+        return tqdm(total=total, desc=self.label, file=sys.stderr, leave=True,
+                    dynamic_ncols=True, bar_format=fmt, mininterval=0.1)
+
+    def __call__(self, done: float, total: float | None) -> None:
+        if not self.enabled or self._closed:
             return
-        pct = int(100 * done / max(total, 1))
-        if pct != self._last:
-            self._last = pct
-            click.echo(f"\r{self.label}: {pct:3d}% ({done}/{total})", err=True, nl=done >= total)
+        if self._bar is None:
+            self._bar = self._make(total)
+        bar = self._bar
+        if total is not None:
+            if bar.total != total:
+                bar.total = total
+            done = min(max(done, 0), total)
+        bar.n = done
+        bar.refresh()
+        if total is not None and done >= total:
+            self.close()
+
+    def write(self, text: str) -> None:
+        """A line on stderr above the bar (tqdm.write), so the bar is not torn."""
+        from tqdm import tqdm
+
+        tqdm.write(text, file=sys.stderr)
+
+    def close(self) -> None:
+        """End the bar (idempotent)."""
+        if self._bar is not None and not self._closed:
+            self._bar.close()
+        self._closed = True

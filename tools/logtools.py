@@ -61,6 +61,7 @@ __all__ = [
     "LogFormatError",
     "LogReadError",
     "MonitorModel",
+    "PLOT_SUFFIXES",
     "PlotError",
     "Recorder",
     "TuneError",
@@ -74,15 +75,18 @@ __all__ = [
     "float32_short",
     "iter_log",
     "load_plot_data",
+    "plot_format",
     "plot_trace",
     "readable_suffixes",
     "record",
     "result_name",
     "run_monitor",
     "signal_columns",
+    "sniff_log_suffix",
     "trace_rows",
     "tunable_names",
     "tune_request",
+    "value_labels",
     "writable_suffixes",
 ]
 
@@ -444,6 +448,8 @@ def iter_log(path: str | Path) -> Iterator[can.Message]:
                     _check_blf_complete(p, reader, n)
                 return
             except Exception as exc:  # python-can readers raise many kinds on corrupt input
+                if n == 0:
+                    raise LogReadError(f"{p.name}: {_not_a_log(p, exc)}") from exc
                 raise LogReadError(
                     f"{p.name}: cannot read frame {n + 1}: {_one_line(exc)}"
                 ) from exc
@@ -480,6 +486,61 @@ def _check_blf_complete(p: Path, reader: can.BLFReader, n: int) -> None:
         why = "it ends inside a frame"
     if why is not None:
         raise LogTruncatedError(f"{p.name}: truncated log ({why}); {n} frames read", n)
+
+
+#: First line of a python-can CSV log (``can.CSVWriter``).
+_PYCAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def _not_a_log(p: Path, exc: BaseException) -> str:
+    """Why the first frame of ``p`` could not be read, in words a user can act on."""
+    sfx, _ = _split_suffix(p)
+    if sfx == ".csv":
+        try:
+            with open(p, encoding="utf-8", errors="replace") as fh:
+                head = fh.readline().strip()
+        except OSError:
+            head = ""
+        if head.startswith("t,wheel"):
+            return ("not a bus log but a trace CSV (from sim, decode --trace or the daemon); "
+                    "decode reads bus logs, `stickslip plot` draws traces")
+        if head != _PYCAN_CSV_HEADER:
+            return (f"not a bus log: a python-can CSV log starts with the header "
+                    f"{_PYCAN_CSV_HEADER!r}, this one with {head[:40]!r}")
+    return f"not a {sfx or 'CAN'} bus log python-can can read ({_one_line(exc)})"
+
+
+def sniff_log_suffix(head: bytes) -> str | None:
+    """The log format suffix (".blf", ".log", ...) that the first bytes of a log look like.
+
+    Used for logs without a file name (standard input). ``None`` if nothing matches.
+    """
+    import gzip
+    import io
+    import zlib
+
+    if head[:2] == b"\x1f\x8b":
+        try:
+            inner = gzip.GzipFile(fileobj=io.BytesIO(head)).read(4096)
+        except (OSError, EOFError, zlib.error):
+            inner = b""
+        sfx = sniff_log_suffix(inner) if inner else None
+        return f"{sfx}.gz" if sfx is not None and sfx not in _GZIP_INCOMPATIBLE else None
+    if head.startswith(b"LOGG"):
+        return ".blf"
+    if head.startswith(b"SQLite format 3\x00"):
+        return ".db"
+    text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
+    first = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
+    if first.startswith(_PYCAN_CSV_HEADER):
+        return ".csv"
+    if first.startswith("("):
+        return ".log"
+    if first.lower().startswith(("date ", "base ")):
+        return ".asc"
+    if first.startswith(";"):
+        return ".trc"
+    return None
 
 
 def _one_line(exc: BaseException) -> str:
@@ -575,11 +636,28 @@ def _classify(
     return fc.name, values
 
 
+def value_labels(codec: Codec) -> dict[str, dict[str, dict[int, str]]]:
+    """The DBC's value tables: {message: {signal: {value: label}}} (signals with one only)."""
+    out: dict[str, dict[str, dict[int, str]]] = {}
+    for m in codec.db.messages:
+        tables = {s.name: {int(v): str(lbl) for v, lbl in s.choices.items()}
+                  for s in m.signals if s.choices}
+        if tables:
+            out[m.name] = tables
+    return out
+
+
 def decode_frames(
-    messages: Iterable[can.Message], codec: Codec, stats: DecodeStats | None = None
+    messages: Iterable[can.Message], codec: Codec, stats: DecodeStats | None = None,
+    *, labels: bool = True,
 ) -> Iterator[DecodedFrame]:
-    """Decode messages through the DBC; what cannot be decoded is counted in ``stats``."""
+    """Decode messages through the DBC; what cannot be decoded is counted in ``stats``.
+
+    With ``labels`` a signal that has a value table in the DBC gets its label
+    (``mode`` = "TORQUE", not 0); a value the table does not name stays a number.
+    """
     st = stats if stats is not None else DecodeStats()
+    tables = value_labels(codec) if labels else {}
     for msg in messages:
         st.frames += 1
         if st.t0 is None:
@@ -588,6 +666,13 @@ def decode_frames(
         if r is None:
             continue
         name, values = r
+        tab = tables.get(name)
+        if tab:
+            values = dict(values)
+            for sig, table in tab.items():
+                v = values.get(sig)
+                if v is not None and float(v).is_integer():
+                    values[sig] = table.get(int(v), v)
         yield DecodedFrame(msg.timestamp - st.t0, msg.timestamp, msg.arbitration_id, name, values)
 
 
@@ -687,11 +772,27 @@ def _write_trace_json(rows: Iterable[Sequence[object]], fh: IO[str], source: str
 
 
 def _until_truncated(msgs: Iterator[can.Message], stats: DecodeStats) -> Iterator[can.Message]:
-    """The messages; a truncated log ends the stream and is noted in ``stats.truncated``."""
+    """The messages; a truncated log ends the stream and is noted in ``stats.truncated``.
+
+    The first message is read before anything is yielded, so a file that is not a bus log
+    raises LogReadError before any output is written.
+    """
     try:
-        yield from msgs
+        first = next(msgs)
+    except StopIteration:
+        return iter(())
     except LogTruncatedError as exc:
         stats.truncated = str(exc)
+        return iter(())
+
+    def rest() -> Iterator[can.Message]:
+        yield first
+        try:
+            yield from msgs
+        except LogTruncatedError as exc:
+            stats.truncated = str(exc)
+
+    return rest()
 
 
 def decode_log(
@@ -701,6 +802,8 @@ def decode_log(
     fmt: str = "csv",
     trace: bool = False,
     adapter: CanAdapter | None = None,
+    labels: bool = True,
+    source_name: str | None = None,
 ) -> DecodeStats:
     """Decode the log ``path`` into ``out`` (a path, written atomically, or a text stream).
 
@@ -708,7 +811,10 @@ def decode_log(
     first frame, ``id`` as hex, ``name``, then every DBC signal as a column, empty where the
     frame has no such signal; JSON: objects with a ``signals`` mapping). With ``trace``: the
     trace columns (:data:`TRACE_COLUMNS`; CSV through ``stickslip_fw.shell.trace.write_trace``).
-    Raises LogReadError / LogFormatError; then no output file is left behind.
+    ``labels``: value-table signals as their DBC labels (frame rows). ``source_name``: the name
+    recorded in the JSON (default: the file name).
+    Raises LogReadError / LogFormatError before anything is written; then no output file is
+    left behind.
     """
     if fmt not in ("csv", "json"):
         raise ValueError(f"format: must be csv or json, got {fmt!r}")
@@ -717,6 +823,7 @@ def decode_log(
     src = Path(path)
     check_log_suffix(src, mode="read")
     msgs = _until_truncated(iter_log(src), stats)
+    name = source_name if source_name is not None else src.name
     if trace and fmt == "csv":
         rows = trace_rows(msgs, ad, stats)
         if isinstance(out, str | os.PathLike):
@@ -731,11 +838,13 @@ def decode_log(
 
     def body(fh: IO[str]) -> None:
         if trace:
-            _write_trace_json(trace_rows(msgs, ad, stats), fh, src.name, stats)
+            _write_trace_json(trace_rows(msgs, ad, stats), fh, name, stats)
         elif fmt == "csv":
-            _write_frames_csv(decode_frames(msgs, ad.codec, stats), fh, signal_columns(ad.codec))
+            _write_frames_csv(decode_frames(msgs, ad.codec, stats, labels=labels), fh,
+                              signal_columns(ad.codec))
         else:
-            _write_frames_json(decode_frames(msgs, ad.codec, stats), fh, src.name, stats)
+            _write_frames_json(decode_frames(msgs, ad.codec, stats, labels=labels), fh, name,
+                               stats)
 
     if isinstance(out, str | os.PathLike):
         with atomic_output(out) as fh:
@@ -960,6 +1069,43 @@ class PlotError(ValueError):
 
 _PLOT_QUANTITIES = (("torque", "torque [Nm]"), ("omega", "omega [rad/s]"),
                     ("alpha_hat", "alpha_hat [rad/s^2]"), ("state", "ramp state"))
+#: Plant truth of a simulated trace: traction against the friction band [N].
+PLANT_BAND_COLUMNS = ("traction", "mu_s_n", "mu_k_n")
+#: Image formats :func:`plot_trace` writes, by suffix.
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+_LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)))
+
+
+def plot_format(path: str | Path) -> str:
+    """The image format of ``path`` by its suffix (png, svg, pdf); PlotError otherwise."""
+    sfx = Path(path).suffix.lower()
+    if sfx not in PLOT_SUFFIXES:
+        raise PlotError(f"{Path(path).name}: cannot tell the image format; name it "
+                        f"{', '.join(PLOT_SUFFIXES)}")
+    return sfx[1:]
+
+
+def _groups(data: dict[str, list[float]], idx: dict[int, list[int]],
+            keys: Sequence[str]) -> list[list[int]]:
+    """Wheels whose series are identical in ``keys`` (drawn once, labelled together)."""
+    out: list[tuple[tuple[Any, ...], list[int]]] = []
+    for w, ii in idx.items():
+        if not ii:
+            continue
+        sig = tuple(tuple(round(data[k][i], 9) if math.isfinite(data[k][i]) else None
+                          for i in ii) for k in keys)
+        for s, ws in out:
+            if s == sig:
+                ws.append(w)
+                break
+        else:
+            out.append((sig, [w]))
+    return [ws for _, ws in out]
+
+
+def _label(ws: Sequence[int]) -> str:
+    return (f"wheel {ws[0]}" if len(ws) == 1
+            else f"wheels {', '.join(map(str, ws))} (identical)")
 
 
 def _is_trace_csv(path: Path) -> bool:
@@ -989,8 +1135,9 @@ def load_plot_data(path: str | Path, adapter: CanAdapter | None = None) -> dict[
                 raise PlotError(f"{p.name}: not a number: {s!r}") from None
 
         data = {c: [num(v) for v in raw[c]] for c in cols}
-        if "slip" in raw:
-            data["slip"] = [num(v) for v in raw["slip"]]
+        for extra in ("slip", *PLANT_BAND_COLUMNS):  # plant truth of a simulated trace
+            if extra in raw:
+                data[extra] = [num(v) for v in raw[extra]]
         return data
     ad = adapter if adapter is not None else CanAdapter()
     data = {c: [] for c in (*cols, "slip")}
@@ -1013,9 +1160,13 @@ def plot_trace(
     t1: float | None = None,
     title: str | None = None,
 ) -> list[int]:
-    """Draw torque / omega / alpha_hat / ramp state over time (one subplot per quantity, one
-    line per wheel; slip-flagged ticks marked on alpha_hat) into the PNG ``out``, atomically.
-    Returns the wheels drawn. PlotError if the selection is empty.
+    """Draw torque / omega / alpha_hat / ramp state over time into ``out`` (PNG, SVG or PDF by
+    its suffix), atomically: one subplot per quantity, one line per wheel (colour and line
+    style per wheel; wheels with identical data drawn once and labelled together);
+    slip-flagged ticks marked on alpha_hat. A panel with no data (alpha_hat and ramp state
+    of PID-only runs) is left out and the title says so; with the plant truth of a simulated
+    trace (traction, mu_s_n, mu_k_n) the first panel is the traction against the friction
+    band. Returns the wheels drawn. PlotError if the selection is empty.
     """
     import matplotlib
 
@@ -1041,36 +1192,74 @@ def plot_trace(
             idx[w].append(i)
     if not any(idx.values()):
         raise PlotError(f"no samples in the time window [{t0}, {t1}]")
-    fig, axes = plt.subplots(len(_PLOT_QUANTITIES), 1, sharex=True, figsize=(10, 9))
+    fmt = plot_format(out)
+
+    def has_data(q: str) -> bool:
+        vals = [data[q][i] for ii in idx.values() for i in ii] if q in data else []
+        return any(math.isfinite(v) and v != 0.0 for v in vals)
+
+    quantities = [(q, lab) for q, lab in _PLOT_QUANTITIES
+                  if q in ("torque", "omega") or has_data(q)]
+    band = all(c in data for c in PLANT_BAND_COLUMNS) and has_data("mu_s_n")
+    left_out = [lab.split(" [")[0] for q, lab in _PLOT_QUANTITIES
+                if (q, lab) not in quantities]
+    keys = [q for q, _ in quantities] + (["traction"] if band else [])
+    groups = _groups(data, idx, keys)
+    n_panels = len(quantities) + (1 if band else 0)
+    fig, grid = plt.subplots(n_panels, 1, sharex=True, figsize=(10, 2.3 * n_panels + 0.8),
+                             squeeze=False)
+    axes = list(grid[:, 0])
+    colors = [f"C{i}" for i in range(10)]  # matplotlib's default cycle (tab10)
     try:
         slip = data.get("slip")
-        for ax, (q, label) in zip(axes, _PLOT_QUANTITIES, strict=True):
-            for w, ii in idx.items():
-                if not ii:
-                    continue
-                xs = [t[i] for i in ii]
+        for gi, ws in enumerate(groups):
+            ii = idx[ws[0]]
+            style = {"color": colors[(ws[0] - 1) % 10],
+                     "linestyle": _LINESTYLES[gi % len(_LINESTYLES)],
+                     "linewidth": 1.1, "label": _label(ws)}
+            xs = [t[i] for i in ii]
+            row = 0
+            if band:
+                ax = axes[0]
+                ax.plot(xs, [data["traction"][i] for i in ii], **style)
+                if gi == 0 or len(groups) <= 2:
+                    lo = [data["mu_k_n"][i] for i in ii]
+                    hi = [data["mu_s_n"][i] for i in ii]
+                    ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.12,
+                                    label=f"[mu_k N, mu_s N] {_label(ws)}")
+                row = 1
+            for ax, (q, _lab) in zip(axes[row:], quantities, strict=True):
                 ys = [data[q][i] for i in ii]
                 if q == "state":
-                    (line,) = ax.step(xs, ys, where="post", label=f"wheel {w}")
+                    ax.step(xs, ys, where="post", **style)
                 else:
-                    (line,) = ax.plot(xs, ys, linewidth=0.9, label=f"wheel {w}")
+                    ax.plot(xs, ys, **style)
                 if q == "alpha_hat" and slip is not None:
                     sx = [t[i] for i in ii if slip[i] > 0]
                     sy = [data[q][i] for i in ii if slip[i] > 0]
                     if sx:
-                        ax.plot(sx, sy, "o", markersize=2.5, color=line.get_color())
-            ax.set_ylabel(label)
+                        ax.plot(sx, sy, "o", markersize=2.5, color=style["color"])
+        ylabels = (["traction T [N]"] if band else []) + [lab for _, lab in quantities]
+        for ax, lab in zip(axes, ylabels, strict=True):
+            ax.set_ylabel(lab)
             ax.grid(True, alpha=0.3)
-        axes[-1].set_yticks([2, 3], ["2 dec", "3 inc"])
+        if band:
+            axes[0].set_title("traction against the friction band [mu_k N, mu_s N] "
+                              "(plant truth)", fontsize="small")
+        if any(q == "state" for q, _ in quantities):
+            axes[-1].set_yticks([2, 3], ["2 dec", "3 inc"])
         axes[-1].set_xlabel("t [s]")
-        axes[0].legend(loc="upper right", fontsize="small", ncol=min(len(idx), 6))
-        if title:
-            fig.suptitle(title)
+        axes[0].legend(loc="upper right", fontsize="small", ncol=min(len(groups), 3))
+        head = title or ""
+        if left_out:
+            head += (" " if head else "") + f"(no {' or '.join(left_out)}: PID wheels only)"
+        if head:
+            fig.suptitle(head)
         fig.tight_layout()
         p = Path(out)
         tmp = _tmp_name(p)
         try:
-            fig.savefig(tmp, format="png", dpi=100)
+            fig.savefig(tmp, format=fmt, dpi=100)
             os.replace(tmp, p)
         finally:
             with contextlib.suppress(FileNotFoundError):

@@ -30,6 +30,7 @@ from stickslip_sim import config as simcfg
 from stickslip_sim.config import (
     EmulatorConfig,
     PlantUnavailableError,
+    build_drives,
     build_plant,
     emulator_config,
     emulator_config_of,
@@ -312,31 +313,26 @@ def test_emulator_errors_name_the_file_and_key(tmp_path: Path) -> None:
         emulator_config_of(config_from_dict({"emulator": {"plant_dt": 0.02}}))
 
 
-def test_stairs_is_a_known_kind_but_not_available_yet() -> None:
+def test_stairs_kind_builds_the_robot_behind_six_drives() -> None:
+    """``plant = "stairs"`` builds the coupled robot plant for the six drive nodes."""
     e = emulator_config({"plant": "stairs"})
-    try:
-        import stickslip_sim.stairs  # noqa: F401
-    except ModuleNotFoundError:
-        with pytest.raises(PlantUnavailableError, match="not available yet"):
-            build_plant(e)
-    else:  # pragma: no cover - once the robot plant lands
-        pytest.skip("stickslip_sim.stairs exists")
+    plant = build_plant(e)
+    assert plant.nodes == (1, 2, 3, 4, 5, 6)
+    assert plant.body() is not None and plant.dt == e.plant_dt
+    drives = build_drives(e)
+    for _ in range(20):  # one plant step for all wheels, torques from every drive
+        plant.step({n: d.torque(plant.t, plant.theta(n), plant.omega(n))
+                    for n, d in drives.items()})
+    assert plant.t == pytest.approx(20 * e.plant_dt)
 
 
-def test_cli_emulate_stairs_is_one_clear_line() -> None:
-    try:
-        import stickslip_sim.stairs  # noqa: F401
-    except ModuleNotFoundError:
-        pass
-    else:  # pragma: no cover
-        pytest.skip("stickslip_sim.stairs exists")
+def test_cli_emulate_unknown_plant_is_one_clear_line() -> None:
     from stickslip_cli.main import cli
 
-    r = CliRunner().invoke(cli, ["emulate", "--plant", "stairs", "--interface", "virtual",
+    r = CliRunner().invoke(cli, ["emulate", "--plant", "robot", "--interface", "virtual",
                                  "--duration", "0.1"])
-    assert r.exit_code == 1
-    lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "not available yet" in lines[0], r.output
+    assert r.exit_code == 2
+    assert "robot" in r.output and "Traceback" not in r.output
 
 
 def test_plants_are_built_by_name_from_the_registry(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -22,15 +22,10 @@ retry is disturbed too, the goal is not judged on it (skipped with the numbers).
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-
-from stickslip_cli.netns import enter_private_netns_cmd
 
 NAMES = ("velocity_default", "velocity_tuned", "traction")
 DRIVER = Path(__file__).parent / "hil" / "goal_driver.py"
@@ -41,40 +36,12 @@ MAX_LATER = 10.0  # [%] traction's arrival after a baseline's
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 
 
-def _run(cmd_env: tuple[list[str], str, str], out: Path,
-         names: tuple[str, ...]) -> dict[str, dict[str, Any]]:
-    """The driver (in its own private namespace) for ``names``; their graded results."""
-    from test_hil_stairs import _from_log, _grade
-
-    prefix, iface, channel = cmd_env
-    argv = [sys.executable, str(DRIVER), str(out), iface, channel, *names]
-    cmd = enter_private_netns_cmd(argv) if prefix else argv
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=100 * len(names))
-    assert r.returncode == 0, r.stderr[-2000:]
-    res = {}
-    for n in names:
-        h = json.loads((out / n / "result.json").read_text())
-        h.update(_from_log(Path(h["log"]), h["emulator"]["syncs_answered"]))
-        h["grade"] = _grade(h)
-        res[n] = h
-    return res
-
-
 @pytest.fixture(scope="module")
 def climbs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    from test_hil_stairs import _env
+    from test_hil_stairs import graded_climbs
 
-    env = _env()
-    if env is None:
-        pytest.skip("no vcan0 and no private network namespace possible (not root, "
-                    "no user namespaces)")
-    res = _run(env, tmp_path_factory.mktemp("hil_goal"), NAMES)
-    again = tuple(n for n in NAMES if res[n]["grade"] == "disturbed")
-    if again:  # a host stall (another job on the shared machine): once more
-        for n, h in _run(env, tmp_path_factory.mktemp("hil_goal_retry"), again).items():
-            h["retried"] = res[n]["grade"]
-            if h["grade"] != "disturbed" or h["stale_before_end"] < res[n]["stale_before_end"]:
-                res[n] = h
+    res = graded_climbs(tmp_path_factory, "hil_goal", NAMES, DRIVER,
+                        timeout=lambda n: 100.0 * n)
     for n in NAMES:
         r = res[n]["run"]
         print(f"\n{n}: {r['outcome']} {r['time']:.2f} s slip "

@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -66,20 +67,40 @@ def _env() -> tuple[list[str], str, str] | None:
 # --------------------------------------------------------------------------- the runs
 
 
-def _climb(cmd_env: tuple[list[str], str, str], out: Path,
-           controllers: tuple[str, ...]) -> dict[str, dict[str, Any]]:
-    """Run the driver (its own private namespace) for ``controllers``; their graded results."""
+def _climb(cmd_env: tuple[list[str], str, str], out: Path, names: tuple[str, ...],
+           driver: Path = DRIVER, timeout: float = 240.0) -> dict[str, dict[str, Any]]:
+    """Run ``driver`` (its own private namespace) for ``names``; their graded results."""
     prefix, iface, channel = cmd_env
-    argv = [sys.executable, str(DRIVER), str(out), iface, channel, *controllers]
+    argv = [sys.executable, str(driver), str(out), iface, channel, *names]
     cmd = enter_private_netns_cmd(argv) if prefix else argv
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     assert r.returncode == 0, r.stderr[-2000:]
     res = {}
-    for c in controllers:
+    for c in names:
         h = json.loads((out / c / "result.json").read_text())
         h.update(_from_log(Path(h["log"]), h["emulator"]["syncs_answered"]))
         h["grade"] = _grade(h)
         res[c] = h
+    return res
+
+
+def graded_climbs(tmp_path_factory: pytest.TempPathFactory, tag: str, names: tuple[str, ...],
+                  driver: Path = DRIVER, timeout: Callable[[int], float] = lambda n: 240.0,
+                  ) -> dict[str, dict[str, Any]]:
+    """The climbs ``names`` over the bus, graded; a climb disturbed by host stalls (another
+    job on the shared machine) once more, the better try kept. Skips without a transport."""
+    env = _env()
+    if env is None:
+        pytest.skip("no vcan0 and no private network namespace possible (not root, "
+                    "no user namespaces)")
+    res = _climb(env, tmp_path_factory.mktemp(tag), names, driver, timeout(len(names)))
+    again = tuple(c for c in names if res[c]["grade"] == "disturbed")
+    if again:
+        for c, h in _climb(env, tmp_path_factory.mktemp(f"{tag}_retry"), again, driver,
+                           timeout(len(again))).items():
+            h["retried"] = res[c]["grade"]
+            if h["grade"] != "disturbed" or h["stale_before_end"] < res[c]["stale_before_end"]:
+                res[c] = h
     return res
 
 
@@ -96,17 +117,7 @@ def _grade(h: dict[str, Any]) -> str:
 
 @pytest.fixture(scope="module")
 def climbs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    env = _env()
-    if env is None:
-        pytest.skip("no vcan0 and no private network namespace possible (not root, "
-                    "no user namespaces)")
-    res = _climb(env, tmp_path_factory.mktemp("hil_stairs"), CONTROLLERS)
-    again = tuple(c for c in CONTROLLERS if res[c]["grade"] == "disturbed")
-    if again:  # a host stall (another job on the shared machine): once more
-        for c, h in _climb(env, tmp_path_factory.mktemp("hil_stairs_retry"), again).items():
-            h["retried"] = res[c]["grade"]
-            if h["grade"] != "disturbed" or h["stale_before_end"] < res[c]["stale_before_end"]:
-                res[c] = h
+    res = graded_climbs(tmp_path_factory, "hil_stairs", CONTROLLERS)
     for c, h in res.items():
         h["lockstep"] = ls = lockstep(c)  # after the HIL runs: the CPU was theirs
         e = h["emulator"]

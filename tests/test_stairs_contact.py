@@ -86,7 +86,7 @@ def test_nosing_counted_once_and_corner_gives_two():
     f = StairFeatures(s)
     # wheel rolling over the first nosing: one contact, from the corner
     cx, cz = 1.0 - 0.02, 0.05 + 0.05
-    cons = f.contact_tuples(cx, cz, R)
+    cons = f.contacts(cx, cz, R)
     assert len(cons) == 1
     g, nx, nz, px, pz = cons[0]
     assert (px, pz) == (1.0, 0.05)
@@ -94,14 +94,11 @@ def test_nosing_counted_once_and_corner_gives_two():
     assert math.hypot(nx, nz) == pytest.approx(1.0)
     # in the concave corner at the foot of a riser taller than r: tread and riser both touch
     f2 = StairFeatures(Stairs(first_riser=1.0, rise=0.08, run=0.3, steps=2))
-    cons = f2.contact_tuples(1.3 - R + 0.001, 0.08 + R - 0.001, R)
+    cons = f2.contacts(1.3 - R + 0.001, 0.08 + R - 0.001, R)
     assert sorted((c[1], c[2]) for c in cons) == [(-1.0, 0.0), (0.0, 1.0)]
     # on the top tread just past the nosing: the tread only
-    cons = f.contact_tuples(1.01, 0.05 + R - 0.0005, R)
+    cons = f.contacts(1.01, 0.05 + R - 0.0005, R)
     assert len(cons) == 1 and cons[0][2] == 1.0
-    # object API agrees with the hot path
-    assert [(c.g, c.nx, c.nz, c.px, c.pz) for c in f.contacts(cx, cz, R)] == \
-        f.contact_tuples(cx, cz, R)
 
 
 def test_eq17_normal_force():

@@ -54,16 +54,9 @@ def normal_force(law: ContactLaw, g: float, gdot: float) -> tuple[float, float]:
     return spring, coeff
 
 
-@dataclass(frozen=True, slots=True)
-class Contact:
-    """One wheel-stair contact: penetration [m], unit normal (into the wheel) and point [m]."""
-
-    g: float
-    nx: float
-    nz: float
-    px: float
-    pz: float
-    feature: int  # index of the feature (for bookkeeping)
+#: One wheel-stair contact: (penetration g [m], unit normal nx, nz (into the wheel), point
+#: px, pz [m]); plain tuples, since the plant's step loop builds them for every wheel every step.
+Contact = tuple[float, float, float, float, float]
 
 
 class StairFeatures:
@@ -86,35 +79,8 @@ class StairFeatures:
 
     def contacts(self, cx: float, cz: float, r: float) -> list[Contact]:
         """Every contact of a wheel of radius ``r`` centred at (cx, cz) [m]."""
-        out: list[Contact] = []
-        lo, hi = cx - r, cx + r
-        k = 0
-        for x0, x1, z in self.treads:
-            if x0 <= cx <= x1:
-                g = r - (cz - z)
-                if g > 0.0 and cz > z:
-                    out.append(Contact(g, 0.0, 1.0, cx, z, k))
-            k += 1
-        for xr, z0, z1 in self.risers:
-            if lo < xr and cx < xr and z0 <= cz <= z1:
-                g = r - (xr - cx)
-                if g > 0.0:
-                    out.append(Contact(g, -1.0, 0.0, xr, cz, k))
-            k += 1
-        for xn, zn in self.nosings:
-            if cx < xn and cz > zn and lo < xn < hi:
-                dx, dz = cx - xn, cz - zn
-                d = math.hypot(dx, dz)
-                if d < r:
-                    out.append(Contact(r - d, dx / d, dz / d, xn, zn, k))
-            k += 1
-        return out
-
-    def contact_tuples(self, cx: float, cz: float, r: float
-                       ) -> list[tuple[float, float, float, float, float]]:
-        """As :meth:`contacts`, as tuples (g, nx, nz, px, pz): the plant's hot path."""
         out = []
-        lo, hi = cx - r, cx + r
+        hi = cx + r
         for x0, x1, z in self.treads:
             if x0 <= cx <= x1 and z < cz < z + r:
                 out.append((r - (cz - z), 0.0, 1.0, cx, z))
@@ -128,9 +94,8 @@ class StairFeatures:
                 if d2 < r * r:
                     d = math.sqrt(d2)
                     out.append((r - d, dx / d, dz / d, xn, zn))
-        del lo
         return out
 
     def min_clearance(self, cx: float, cz: float, r: float) -> float:
         """Largest penetration [m] of the wheel (0 when clear)."""
-        return max((c.g for c in self.contacts(cx, cz, r)), default=0.0)
+        return max((c[0] for c in self.contacts(cx, cz, r)), default=0.0)

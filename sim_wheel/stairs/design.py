@@ -216,7 +216,7 @@ def kinematic_incompatibility(
         xs.append(plant.body()[0])
         al.append((a[0], a[1], a[2]))
         for i, (cx, cz) in enumerate(plant.wheel_positions()):
-            f = tuple(sorted(_feature_key(c) for c in plant.features.contact_tuples(cx, cz, g.r)))
+            f = tuple(sorted(_feature_key(c) for c in plant.features.contacts(cx, cz, g.r)))
             if f != feats_prev[i]:
                 changes.append(plant.t)
                 feats_prev[i] = f

@@ -260,22 +260,22 @@ def _read(path: str | Path) -> dict[str, Any]:
         raise GeometryError(f"{p}: not valid TOML: {exc}") from None
 
 
+def _load(path: str | Path, table: str, cls: type) -> Any:
+    data = _read(path)
+    t = data.get(table)
+    if not isinstance(t, dict):
+        raise GeometryError(f"{path}: needs a [{table}] table")
+    return _from_table(cls, t, f"{Path(path).name}: [{table}]")
+
+
 def load_robot(path: str | Path) -> RobotGeometry:
     """Robot geometry from a TOML file (table ``[robot]``; angles in degrees)."""
-    data = _read(path)
-    t = data.get("robot")
-    if not isinstance(t, dict):
-        raise GeometryError(f"{path}: needs a [robot] table")
-    return _from_table(RobotGeometry, t, f"{Path(path).name}: [robot]")
+    return _load(path, "robot", RobotGeometry)  # type: ignore[no-any-return]
 
 
 def load_stairs(path: str | Path) -> Stairs:
     """Stairs from a TOML file (table ``[stairs]``)."""
-    data = _read(path)
-    t = data.get("stairs")
-    if not isinstance(t, dict):
-        raise GeometryError(f"{path}: needs a [stairs] table")
-    return _from_table(Stairs, t, f"{Path(path).name}: [stairs]")
+    return _load(path, "stairs", Stairs)  # type: ignore[no-any-return]
 
 
 def default_robot() -> RobotGeometry:

@@ -251,7 +251,7 @@ class MultibodyWheels:
         r = self.r
         fp = self.friction
         k_c, n_exp, c_max, d_max = self._law
-        contacts = self.features.contact_tuples
+        contacts = self.features.contacts
         bflat, cflat, gflat, vflat, sflat = self._flat
         recs = []
         used: set[int] = set()
@@ -400,7 +400,7 @@ class MultibodyWheels:
         total = 0.0
         for w in self._wheels:
             c = self.data.xpos[w.body]
-            for con in self.features.contact_tuples(float(c[0]), float(c[2]), r):
+            for con in self.features.contacts(float(c[0]), float(c[2]), r):
                 total += law.elastic_energy(con[0])
         return total
 

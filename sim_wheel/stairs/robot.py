@@ -165,21 +165,20 @@ class RobotPlant(MultibodyWheels):
 
     def step(self, torques: Mapping[int, float]) -> None:
         """Advance one ``dt`` with wheel torques [Nm] per drive node (missing nodes: 0)."""
-        acc = [0.0, 0.0, 0.0]
-        nw = self._node_wheel
-        for node, tau in torques.items():
-            acc[nw[node]] += tau
-        s = float(self.sides)
-        self._step_planar([acc[0] / s, acc[1] / s, acc[2] / s])
+        self._step_n(self._planar_torques(torques), 1)
 
     def step_held(self, torques: Mapping[int, float], n: int) -> None:
         """``n`` steps with the same torques (the drive bank's fast path)."""
+        self._step_n(self._planar_torques(torques), n)
+
+    def _planar_torques(self, torques: Mapping[int, float]) -> list[float]:
+        """Per planar wheel [Nm]: the mean of its drives' torques (a missing node: 0)."""
         acc = [0.0, 0.0, 0.0]
         nw = self._node_wheel
         for node, tau in torques.items():
             acc[nw[node]] += tau
         s = float(self.sides)
-        self._step_n([acc[0] / s, acc[1] / s, acc[2] / s], n)
+        return [acc[0] / s, acc[1] / s, acc[2] / s]
 
     def body(self) -> tuple[float, float, float]:
         """(x [m], z [m], pitch [rad], nose up positive) of the chassis at the rear axle."""

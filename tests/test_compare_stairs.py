@@ -359,6 +359,26 @@ def test_plot_stairs_from_traces(tmp_path: Path) -> None:
     assert b"<svg" in (tmp_path / "f15.svg").read_bytes()[:2000]
 
 
+def test_plot_fig13_fig15_with_other_runs(tmp_path: Path) -> None:
+    """`stickslip plot A --with B --fig13 --fig15`: the same figures as plot-stairs."""
+    v, t = _trace(tmp_path, "velocity"), _trace(tmp_path, "traction")
+    r = _run("plot", v, "--with", t, "--fig13", tmp_path / "f13.pdf", "--fig15",
+             tmp_path / "f15.png")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "f13.pdf").read_bytes()[:4] == b"%PDF"
+    assert (tmp_path / "f15.png").read_bytes()[:4] == b"\x89PNG"
+    # --with alone is refused in one line, nothing written
+    r = _run("plot", v, "--with", t, "--out", tmp_path / "x.png")
+    assert r.exit_code == 2 and "only with --fig13 or --fig15" in r.output
+    assert not (tmp_path / "x.png").exists()
+    # Fig. 13 needs plant truth: a bus log is refused in one line
+    log = tmp_path / "run.asc"
+    _bus_log(log)
+    r = _run("plot", log, "--fig13", tmp_path / "g13.png")
+    assert r.exit_code == 1 and "Fig. 13 needs a lockstep trace" in r.output
+    assert "Traceback" not in r.output and not (tmp_path / "g13.png").exists()
+
+
 def test_fig13_integrals_match_the_trace(tmp_path: Path) -> None:
     from stickslip_cli import stairs_figures as sf
 

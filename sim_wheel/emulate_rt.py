@@ -39,7 +39,6 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -49,6 +48,7 @@ from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.scheduler import LoopStats
 from stickslip_fw.shell.stop import Stoppable
 
+from .climb import ClimbWatch, FinishRule
 from .config import EmulatorConfig, build_drives, build_plant, emulator_config_of
 from .emulator import DriveEmulatorNode
 from .plant import Plant
@@ -74,66 +74,6 @@ def finish_line(plant: Plant) -> float | None:
     if stairs is None or geometry is None or plant.body() is None:
         return None
     return float(stairs.last_riser + geometry.r)
-
-
-@dataclass(frozen=True, slots=True)
-class FinishRule:
-    """When a climb ends (as in the lockstep climbs): on plant time, checked once per SYNC.
-
-    ``top`` when body x >= ``finish_x`` [m]; ``stuck`` when body x made no forward progress
-    of ``progress_step`` [m] for ``stuck_time`` [s]; ``timeout`` at ``max_time`` [s].
-    """
-
-    finish_x: float
-    stuck_time: float = 6.0
-    progress_step: float = 0.005
-    max_time: float = 120.0
-
-    def __post_init__(self) -> None:
-        for name in ("finish_x", "stuck_time", "progress_step", "max_time"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, float | int) or v != v or (
-                    name != "finish_x" and not v > 0):
-                raise ValueError(f"{name}: must be a number{'' if name == 'finish_x' else ' > 0'}"
-                                 f", got {v!r}")
-
-    @classmethod
-    def of_scenario(cls, scenario: Any = None) -> FinishRule:
-        """The rule of a ``StairsScenario`` (default: ``StairsScenario()``)."""
-        if scenario is None:
-            from .stairs.scenario import StairsScenario
-
-            scenario = StairsScenario()
-        return cls(scenario.finish_x, scenario.stuck_time, scenario.progress_step,
-                   scenario.max_time)
-
-
-class ClimbWatch:
-    """Applies a :class:`FinishRule` to (plant time [s], body x [m]) samples."""
-
-    def __init__(self, rule: FinishRule, x0: float, t0: float = 0.0) -> None:
-        self.rule = rule
-        self.best_x = x0
-        self.best_t = t0
-        self.outcome: str | None = None  # "top", "stuck", "timeout" once over
-        self.time: float | None = None  # [s] plant time the outcome was decided
-
-    def update(self, t: float, x: float) -> str | None:
-        """Feed one sample; the outcome once the climb is over, else None."""
-        if self.outcome is not None:
-            return self.outcome
-        r = self.rule
-        if x >= r.finish_x:
-            self.outcome = "top"
-        elif x > self.best_x + r.progress_step:
-            self.best_x, self.best_t = x, t
-        elif t - self.best_t > r.stuck_time:
-            self.outcome = "stuck"
-        if self.outcome is None and t >= r.max_time:
-            self.outcome = "timeout"
-        if self.outcome is not None:
-            self.time = t
-        return self.outcome
 
 
 class RealtimeEmulator(Stoppable):

@@ -20,6 +20,7 @@ from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.shell.config import default_config
 from stickslip_fw.shell.node import WheelSetup
 
+from ..climb import ClimbWatch, FinishRule
 from ..drive import DriveParams
 from ..friction import FrictionParams
 from ..lockstep import LockstepResult, LockstepRunner
@@ -89,16 +90,6 @@ class StairsResult:
                 "frames": self.lockstep.frames}
 
 
-@dataclass
-class _Watch:
-    """Progress of a climb: the best rear-axle x [m] so far and when [s]."""
-
-    best: float
-    best_t: float = 0.0
-    outcome: str = "timeout"
-    n: int = 0
-
-
 def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
                pid: PIDParams, front_pid: PIDParams | None = None) -> list[WheelSetup]:
     """Table 3's controller layout over the drive ``nodes``."""
@@ -136,25 +127,18 @@ def run_stairs(
     runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
                             DriveParams(), scn.period)
     fin = scn.finish_x
-    watch = _Watch(plant.body()[0])
+    watch = ClimbWatch(FinishRule.of_scenario(scn), plant.body()[0], plant.t)
     linkage: list[float] = []
+    ticks = 0
 
     def until(r: LockstepRunner) -> bool:
+        nonlocal ticks
         linkage.append(plant.linkage_angle())
         x = plant.body()[0]
-        t = plant.t
-        watch.n += 1
-        if progress is not None and watch.n % 100 == 0:
+        ticks += 1
+        if progress is not None and ticks % 100 == 0:
             progress(x, fin)
-        if x >= fin:
-            watch.outcome = "top"
-            return True
-        if x > watch.best + scn.progress_step:
-            watch.best, watch.best_t = x, t
-        elif t - watch.best_t > scn.stuck_time:
-            watch.outcome = "stuck"
-            return True
-        return False
+        return watch.update(plant.t, x) is not None
 
     res = runner.run(scn.max_time, until=until)
     nper = len(plant.nodes)
@@ -172,5 +156,5 @@ def run_stairs(
               "elastic": e.elastic, "residual": e.residual}
     if progress is not None:
         progress(min(plant.body()[0], fin), fin)
-    return StairsResult(controller, watch.outcome, plant.t, wheels, energy, res,
+    return StairsResult(controller, watch.outcome or "timeout", plant.t, wheels, energy, res,
                         res.columns + ROBOT_TRACE_EXTRA, rows)

@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
-
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, TuneRequest
 

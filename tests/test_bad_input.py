@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import can
 import pytest
-
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.core.traction import TractionState
 from stickslip_fw.shell.frames import (

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import can
 import pytest
-
 from stickslip_cli import netns
 from stickslip_fw.shell import bus as busmod
 from stickslip_fw.shell.bus import (

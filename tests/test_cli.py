@@ -8,7 +8,6 @@ from pathlib import Path
 import click
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli.main import cli
 
 CONTRACT = ("demo", "run", "emulate", "sim", "compare", "log", "decode", "monitor", "tune",

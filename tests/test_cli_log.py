@@ -3,6 +3,7 @@ per bad input with a non-zero exit and no output file left behind."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -19,7 +20,6 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli import cmd_log, cmd_tune, logtools
 from stickslip_cli.common import Ctx
 from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Sync
@@ -114,7 +114,7 @@ def test_log_cli_max_frames(tmp_path: Path) -> None:
     back = list(can.LogReader(out))
     assert len(back) == 25
     counters = [b[0] for b in (bytes(m.data) for m in back)]
-    assert all((b - a) & 0xFF == 1 for a, b in zip(counters, counters[1:], strict=False))
+    assert all((b - a) & 0xFF == 1 for a, b in itertools.pairwise(counters))
 
 
 def test_log_cli_duration_zero_frames(tmp_path: Path) -> None:

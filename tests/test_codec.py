@@ -12,7 +12,6 @@ from pathlib import Path
 
 import cantools
 import pytest
-
 import stickslip_fw.shell.frames as frames_mod
 import stickslip_fw.shell.node as node_mod
 from stickslip_dbc import dbc_path

@@ -8,7 +8,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.shell.config import (
     DEFAULT_CHANNELS,

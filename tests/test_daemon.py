@@ -22,7 +22,6 @@ from typing import Any
 
 import can
 import pytest
-
 from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.shell.daemon import Daemon
 from stickslip_fw.shell.frames import (

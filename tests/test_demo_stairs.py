@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli import demo_stairs as ds
 from stickslip_cli.main import cli
 from stickslip_fw.shell.config import default_config, load_config

@@ -8,7 +8,6 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli.main import cli
 from stickslip_fw.shell.config import ROBOT_TRACTION, load_config
 from stickslip_sim.stairs import param_design as pd

@@ -6,10 +6,10 @@ Each test puts one drive in front of one single-wheel plant through the drive/pl
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
-
 from stickslip_sim.drive import (
     STATUS_ENABLED,
     STATUS_FAULT,
@@ -138,12 +138,12 @@ def test_count_wraps_at_both_int32_ends(offset: int, torque: float) -> None:
         drive.advance(TICK)
     assert counts[0] == offset
     assert all(-TWO31 <= c <= TWO31 - 1 for c in counts)
-    jumps = sum(1 for a, b in zip(counts, counts[1:], strict=False) if abs(b - a) > TWO31)
+    jumps = sum(1 for a, b in itertools.pairwise(counts) if abs(b - a) > TWO31)
     assert jumps == 1  # crossed the int32 end exactly once
     # every sample is offset + floor(angle), wrapped; wrapped differences give the motion
     for c, th in zip(counts, thetas, strict=True):
         assert c == ref_wrap(offset + math.floor(th / (2 * math.pi) * CPR))
-    total = sum(ref_wrap(b - a) for a, b in zip(counts, counts[1:], strict=False))
+    total = sum(ref_wrap(b - a) for a, b in itertools.pairwise(counts))
     assert total == math.floor(thetas[-1] / (2 * math.pi) * CPR)
     assert abs(total) > 50_000 and math.copysign(1, total) == math.copysign(1, torque)
 
@@ -170,7 +170,7 @@ def test_timestamp_wraps_at_20_bits() -> None:
     assert stamps[0] == start
     assert all(0 <= s < (1 << 20) for s in stamps)
     assert stamps[3] == (start + 30_000) - (1 << 20)  # wrapped
-    deltas = [(b - a) & ((1 << 20) - 1) for a, b in zip(stamps, stamps[1:], strict=False)]
+    deltas = [(b - a) & ((1 << 20) - 1) for a, b in itertools.pairwise(stamps)]
     assert deltas == [10_000] * 5
 
 
@@ -343,7 +343,7 @@ def test_invalid_commands_do_not_feed_the_watchdog() -> None:
 
 
 def test_new_valid_command_clears_the_timeout_at_the_next_sync() -> None:
-    drive, fbs, _ = run_then_stop(DriveMode.HOLD, stop_after=5, total=20)
+    drive, _fbs, _ = run_then_stop(DriveMode.HOLD, stop_after=5, total=20)
     assert drive.timed_out
     assert drive.set_command(0.5, True, DriveMode.TORQUE)
     assert drive.timed_out  # still holding until the command takes effect

@@ -16,7 +16,6 @@ from typing import Any
 import can
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli.cmd_emulate import COMMANDS as EMULATE_COMMANDS
 from stickslip_cli.cmd_run import COMMANDS as RUN_COMMANDS
 from stickslip_fw.shell.config import config_from_dict, default_config

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from stickslip_fw.core.encoder import (
     COUNTS_PER_REV,
     INT32_MAX,

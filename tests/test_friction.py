@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
-
 from stickslip_sim.friction import FrictionParams, dmu_dv, max_slope, mu, step
 
 P = FrictionParams()
@@ -61,8 +61,8 @@ def test_odd_and_sign() -> None:
 def test_monotone_pieces() -> None:
     rising = [mu(i * 1e-5, P) for i in range(0, 601)]  # 0 .. v_s
     falling = [mu(0.006 + i * 1e-5, P) for i in range(0, 1401)]  # v_s .. v_k
-    assert all(b > a for a, b in zip(rising, rising[1:], strict=False))
-    assert all(b < a for a, b in zip(falling, falling[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(rising))
+    assert all(b < a for a, b in itertools.pairwise(falling))
 
 
 @pytest.mark.parametrize(
@@ -91,7 +91,7 @@ def test_slope_at_zero_is_the_stiffest_point_for_defaults() -> None:
 def test_mu_k_above_mu_s_rises() -> None:
     p = FrictionParams(mu_s=0.5, mu_k=0.8)
     vals = [mu(0.006 + i * 1e-4, p) for i in range(141)]
-    assert all(b >= a for a, b in zip(vals, vals[1:], strict=False))
+    assert all(b >= a for a, b in itertools.pairwise(vals))
     assert mu(0.02, p) == pytest.approx(0.8)
     assert mu(0.006, p) == pytest.approx(0.5)
 

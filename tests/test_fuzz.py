@@ -22,7 +22,6 @@ import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from stickslip_cli import logtools
 from stickslip_fw.core import limits
 from stickslip_fw.shell.bus import _decode_datagram

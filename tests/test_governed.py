@@ -11,7 +11,6 @@ import math
 from dataclasses import fields, replace
 
 import pytest
-
 from stickslip_fw.core.params import TractionParams, Variant, replace_validated
 from stickslip_fw.core.traction import (
     GovernedState,

@@ -8,6 +8,7 @@ scenario is run in lockstep and compared.
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -16,7 +17,6 @@ from typing import Any
 
 import cantools
 import pytest
-
 from stickslip_cli.launch import UDP_CHANNEL
 from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
 from stickslip_dbc import dbc_path
@@ -104,7 +104,7 @@ def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
     step_up, step_down = p.k_i * p.period, -p.k_d * p.period
     for w in TRACTION_WHEELS:
         tq = [c["torque"] for c in _commands(hil, w)]
-        steps = [b - a for a, b in zip(tq, tq[1:], strict=False)]
+        steps = [b - a for a, b in itertools.pairwise(tq)]
         ok = sum(1 for s in steps if abs(s - step_up) < 1.5e-3 or abs(s - step_down) < 1.5e-3)
         assert ok >= 0.99 * len(steps), f"wheel {w}: {ok}/{len(steps)} ramp steps"
 
@@ -116,7 +116,7 @@ def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
     switches = 0
     for w in TRACTION_WHEELS:
         tel = _telemetry(hil, w)
-        for a, b in zip(tel, tel[1:], strict=False):
+        for a, b in itertools.pairwise(tel):
             if a["flag_stale"] or b["flag_stale"]:
                 continue  # the controller did not step on a stale tick
             if a["alpha_hat"] > p.alpha_max + res:

@@ -29,6 +29,7 @@ defaults, governed traction controller and PID kp 0.85, ki 1.75):
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -38,7 +39,6 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli.netns import enter_private_netns_cmd
 from stickslip_sim.emulate_rt import ClimbWatch, FinishRule
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
@@ -157,7 +157,6 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     """From the bus log: drive 1's sample times and the controller's stale flags."""
     import can
     import cantools
-
     from stickslip_dbc import dbc_path
 
     db = cantools.database.load_file(str(dbc_path()))
@@ -178,7 +177,7 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
                     stale_before_end += 1
                 ticks[n] += 1
     acc, unwrapped = 0, [0]
-    for a, b in zip(samples, samples[1:], strict=False):
+    for a, b in itertools.pairwise(samples):
         acc += (b - a) % WRAP_US
         unwrapped.append(acc)
     return {"samples_us": unwrapped, "stale_before_end": stale_before_end,
@@ -297,9 +296,8 @@ def test_until_finish_needs_a_plant_with_a_body() -> None:
 
 
 def test_the_stairs_emulator_stops_itself_at_the_finish_line() -> None:
-    from test_emulate_rt import MS, emulate, sync
-
     from stickslip_sim.config import EmulatorConfig, build_plant
+    from test_emulate_rt import MS, emulate, sync
 
     plant = build_plant(EmulatorConfig(plant="stairs"))
     x0 = plant.body()[0]

@@ -19,7 +19,6 @@ one-tick command delay:
 from __future__ import annotations
 
 import pytest
-
 from stickslip_fw.core.params import TractionParams
 from stickslip_fw.core.traction import RampState, TractionController
 from stickslip_sim.friction import FrictionParams

@@ -6,7 +6,6 @@ import math
 from pathlib import Path
 
 import pytest
-
 from stickslip_fw.shell.trace import SIM_COLUMNS, read_trace, write_trace
 from stickslip_sim.lockstep import WheelScenario, run_wheel
 

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import can
 import pytest
-
 from stickslip_cli import logtools
 from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Heartbeat, Telemetry
 from stickslip_fw.shell.node import ControllerNode, WheelSetup

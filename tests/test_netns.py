@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import subprocess
 import sys
-import shlex
 import textwrap
 import time
 from pathlib import Path
 
 import pytest
-
 from stickslip_cli import netns
 from stickslip_fw.shell.bus import in_private_netns
 

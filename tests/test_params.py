@@ -6,7 +6,6 @@ import dataclasses
 import math
 
 import pytest
-
 from stickslip_fw.core.params import (
     ParameterError,
     PIDParams,

@@ -6,7 +6,6 @@ Default setpoint: v_ref = 0.06 m/s on r = 0.06 m -> omega_ref = 1 rad/s; dt = 0.
 from __future__ import annotations
 
 import pytest
-
 from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 

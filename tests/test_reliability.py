@@ -32,7 +32,6 @@ import can
 import msgpack
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli import faults as F
 from stickslip_cli import logtools
 from stickslip_cli.main import cli
@@ -770,7 +769,7 @@ def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() 
     assert d.status() & 8  # torque limited since the last SYNC
     assert d.params.torque_limit == 5.0
     # the wheel accelerates as under 5 Nm, not 30: compare with a drive commanded exactly 5
-    ref_plant, ref_drives, ref_emu = rig()
+    ref_plant, _ref_drives, ref_emu = rig()
     ref_emu.handle(A.to_message(Command(1, 5.0, True, 0, 0)), 0.0)
     ref_emu.on_sync(0, 0.0)
     ref_emu.advance(0.01)

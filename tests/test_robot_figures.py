@@ -11,7 +11,6 @@ import click
 import pytest
 from click.testing import CliRunner
 from PIL import Image
-
 from stickslip_cli import cmd_log
 from stickslip_cli import robot_figures as rf
 from stickslip_cli.common import Ctx
@@ -118,14 +117,14 @@ def test_plot_climb(run: Any, tmp_path: Path) -> None:
             "body_pitch"} <= set(panels)
     # every wheel PID (velocity layout): no state panel
     si = run.columns.index("state")
-    pid_rows = [r[:si] + (0,) + r[si + 1:] for r in run.rows]
+    pid_rows = [(*r[:si], 0, *r[si + 1:]) for r in run.rows]
     panels = rf.plot_climb(run.columns, pid_rows, tmp_path / "pid.png")
     assert "state" not in panels
     _magic(tmp_path / "pid.png", PNG)
     with pytest.raises(rf.FigureError, match="name it"):
         rf.plot_climb(run.columns, run.rows, tmp_path / "c.jpg")
     wi = run.columns.index("wheel")
-    other = [r[:wi] + (4,) + r[wi + 1:] for r in run.rows]  # only the other side's node
+    other = [(*r[:wi], 4, *r[wi + 1:]) for r in run.rows]  # only the other side's node
     with pytest.raises(rf.FigureError, match="planar wheels 1, 2, 3"):
         rf.plot_climb(run.columns, other, tmp_path / "c.png")
 

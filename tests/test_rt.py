@@ -12,7 +12,6 @@ import sys
 import textwrap
 
 import pytest
-
 from stickslip_fw.shell.rt import RtConfig, RtError, apply_rt, freeze_gc, restore_gc, undo_rt
 
 IS_ROOT = os.geteuid() == 0

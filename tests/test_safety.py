@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
 
 pytestmark = [

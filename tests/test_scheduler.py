@@ -7,7 +7,6 @@ import tracemalloc
 
 import numpy as np
 import pytest
-
 from stickslip_fw.shell.scheduler import LoopStats, PeriodicScheduler, TickInfo
 
 MS = 1_000_000

@@ -7,7 +7,6 @@ from dataclasses import replace
 
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli.main import cli
 from stickslip_sim.stairs.robot import RobotPlant
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs

@@ -11,7 +11,6 @@ from __future__ import annotations
 import random
 
 import pytest
-
 from stickslip_fw.core.params import SwitchTiming, TractionParams, replace_validated
 from stickslip_fw.core.traction import (
     RampState,

@@ -12,7 +12,6 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-
 from stickslip_cli import cmd_tune, logtools
 from stickslip_cli.common import Ctx
 from stickslip_fw.shell.config import load_config
@@ -75,7 +74,7 @@ def _bus(ch: str) -> can.BusABC:
     return can.Bus(interface="virtual", channel=ch)
 
 
-def _traction(node: ControllerNode, wheel: int):  # noqa: ANN202
+def _traction(node: ControllerNode, wheel: int):
     return next(s for s in node.setups() if s.node == wheel).traction
 
 

@@ -12,17 +12,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import pytest
-
 from stickslip_sim.friction import FrictionParams, mu
 from stickslip_sim.wheel import (
     BlockedWheel,
     Body,
-    make_stage_solver,
     NormalForce,
     QuarterVehicle,
     WheelParams,
     WheelPlant,
     WheelState,
+    make_stage_solver,
 )
 
 DT = 1e-3  # [s] the paper's dynamics step

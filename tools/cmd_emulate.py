@@ -8,12 +8,12 @@ import click
 
 from .cmd_run import (
     bus_options,
+    check_outputs,
     config_option,
     duration_option,
+    force_option,
     load,
     loop_on_bus,
-    check_outputs,
-    force_option,
     write_stats,
 )
 from .common import domain_errors, echo_json, out_path_option

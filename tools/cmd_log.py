@@ -76,9 +76,9 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
     Example:
       stickslip log run.blf --interface socketcan --channel vcan0 --duration 60
     """
-    from . import logtools
-
     from stickslip_fw.shell.files import OutputFileError, check_target
+
+    from . import logtools
 
     logtools.check_log_suffix(file, mode="write")  # before anything is opened or created
     if not file.parent.exists():

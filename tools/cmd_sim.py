@@ -242,7 +242,7 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
     from .figures import fig8_grid, plot_fig8
 
     kw = {**kw, "n_amp": 0.0 if kw.get("n_amp") is None else kw["n_amp"]}
-    scn, tp, pp = _build(**kw)
+    scn, tp, _pp = _build(**kw)
     data = fig8_grid(scn, tp, grid, progress=Progress("fig8 grid"))
     path = plot or Path("fig8.png")
     plot_fig8(data, path)

@@ -17,6 +17,7 @@ slip during the fault (sum over the wheels), drive watchdog trips, frames lost f
 from __future__ import annotations
 
 import errno
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -148,7 +149,7 @@ def _figures(r: SimResult, t0: float, t1: float) -> dict[str, Any]:
     safe = [i for i, tk in enumerate(r.ticks) if i >= k0 and (tk["safe"] or tk["hold"])]
     step = 0.0
     after = r.ticks[max(k1 - 1, 0): k1 + RECOVERY_TICKS]
-    for a, b in zip(after, after[1:], strict=False):
+    for a, b in itertools.pairwise(after):
         for n, tq in b["torque"].items():
             if n in a["torque"] and n not in b["hold"] and n not in a["hold"]:
                 step = max(step, abs(tq - a["torque"][n]))

@@ -11,6 +11,7 @@ daemon as processes, applies the fault with a signal, and judges from the bus lo
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -70,7 +71,7 @@ def _max_step(ev: dict[str, Any], t_from: float, ticks: int = RECOVERY_TICKS,
         before = [tq for ts, tq in seq if ts < t_from]
         after = [tq for ts, tq in seq if ts >= t_from][:ticks]
         chain = ([before[-1]] if before and from_last else []) + after
-        for x, y in zip(chain, chain[1:], strict=False):
+        for x, y in itertools.pairwise(chain):
             step = max(step, abs(y - x))
     return round(step, 4)
 

@@ -21,7 +21,6 @@ from typing import Any
 from stickslip_fw.shell.bus import DEFAULT_UDP_CHANNEL as UDP_CHANNEL
 
 
-
 @dataclass(frozen=True)
 class Transport:
     """Which bus the processes share."""
@@ -89,8 +88,8 @@ class Child:
         self.name = name
         self.stdout_path = workdir / f"{name}.out"
         self.stderr_path = workdir / f"{name}.err"
-        self._out = open(self.stdout_path, "wb")  # noqa: SIM115 - closed in wait()
-        self._err = open(self.stderr_path, "wb")  # noqa: SIM115
+        self._out = open(self.stdout_path, "wb")
+        self._err = open(self.stderr_path, "wb")
         self.proc = subprocess.Popen([*(prefix or []), *stickslip_cmd(*args)], stdout=self._out,
                                      stderr=self._err, start_new_session=True)
 

@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import IO, Any
 
 import can
-
 from stickslip_fw.shell.codec import Codec, CodecError
 from stickslip_fw.shell.frames import (
     CanAdapter,
@@ -55,13 +54,13 @@ from stickslip_fw.shell.trace import CONTROLLER_COLUMNS, read_trace, write_trace
 from stickslip_fw.shell.trace import fmt_value as _fmt
 
 __all__ = [
+    "PLOT_SUFFIXES",
     "TRACE_COLUMNS",
     "DecodeStats",
     "DecodedFrame",
     "LogFormatError",
     "LogReadError",
     "MonitorModel",
-    "PLOT_SUFFIXES",
     "PlotError",
     "Recorder",
     "TuneError",

@@ -483,7 +483,7 @@ def plot_climb(columns: Sequence[str], rows: Sequence[Sequence[Any]], path: str 
 def _running_mean(y: np.ndarray, t: np.ndarray, window: float) -> np.ndarray:
     """Centred running mean of ``y`` over ``window`` [s] (NaN ignored)."""
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    k = max(1, int(round(window / dt)))
+    k = max(1, round(window / dt))
     v = np.nan_to_num(y)
     m = np.isfinite(y).astype(float)
     ker = np.ones(k)

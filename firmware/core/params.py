@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from . import limits
@@ -25,7 +25,7 @@ class ParameterError(ValueError):
         self.reason = reason
 
 
-class SwitchTiming(str, Enum):
+class SwitchTiming(StrEnum):
     """When a detected acceleration changes the ramp.
 
     ``LITERAL``: eqs. 14-16 as printed: st_{k+1} from a_k, tau_{k+1} from st_k, so a
@@ -54,7 +54,7 @@ def _positive(name: str, value: Any) -> float:
     return v
 
 
-class Variant(str, Enum):
+class Variant(StrEnum):
     """Which traction algorithm runs.
 
     ``LITERAL``: eqs. 14-16 (with ``switch``), unchanged. ``GOVERNED``: ours, for the robot

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import cantools
-
 from stickslip_dbc import dbc_path
 
 
@@ -135,7 +134,7 @@ class FrameCodec:
                 dec.append(f"    r{i} = r{i} * {sg.scale!r} + {sg.offset!r}")
             outs.append(f"r{i}")
         dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
-        exec("\n".join(enc) + "\n\n" + "\n".join(dec), ns)  # noqa: S102 - generated from the DBC
+        exec("\n".join(enc) + "\n\n" + "\n".join(dec), ns)
         self.pack: Callable[..., bytes] = ns["pack"]  # type: ignore[assignment]
         self.unpack: Callable[[bytes | bytearray], tuple[Any, ...]] = ns["unpack"]  # type: ignore[assignment]
 

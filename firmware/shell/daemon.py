@@ -44,9 +44,9 @@ from .config import RobotConfig, wheel_setups
 from .files import AtomicFile, check_target
 from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
 from .node import ControllerNode, RateLimitedLog
-from .sdnotify import SdNotifier
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
 from .scheduler import LoopStats, PeriodicScheduler
+from .sdnotify import SdNotifier
 from .stop import Stoppable
 from .trace import CONTROLLER_COLUMNS
 

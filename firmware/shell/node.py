@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import can
-
 from stickslip_fw.core.encoder import COUNTS_PER_REV, EncoderTracker
+from stickslip_fw.core.limits import TORQUE_ENCODABLE
 from stickslip_fw.core.params import (
     ParameterError,
     PIDParams,
@@ -29,8 +29,6 @@ from stickslip_fw.core.params import (
 )
 from stickslip_fw.core.pid import PIDVelocityController
 from stickslip_fw.core.traction import TractionController
-
-from stickslip_fw.core.limits import TORQUE_ENCODABLE
 
 from .frames import (
     MODE_HOLD,

@@ -62,7 +62,7 @@ Contact = tuple[float, float, float, float, float]
 class StairFeatures:
     """The stairs as faces and nosings for fast circle queries."""
 
-    __slots__ = ("nosings", "risers", "treads")  # noqa: RUF023
+    __slots__ = ("nosings", "risers", "treads")
 
     def __init__(self, stairs: Stairs) -> None:
         xs = stairs.risers()

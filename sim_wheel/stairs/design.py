@@ -51,7 +51,7 @@ def fourbar(
                            chassis_com=com, stops=stops, chassis_outline=outline)
         except GeometryError:
             continue
-        Cc, Dc = cand.start_pose()
+        _Cc, Dc = cand.start_pose()
         if math.dist(Dc, D) < 1e-6:
             return cand
     raise GeometryError("fourbar: the linkage does not close")

@@ -39,7 +39,7 @@ _D = ctypes.c_double
 class Ctx(ctypes.Structure):
     """Mirror of the C ``Ctx`` (same order and types: ctypes lays it out as the C compiler)."""
 
-    _fields_ = [  # noqa: RUF012 - ctypes API
+    _fields_ = [
         ("nw", _I), ("body", _I * MAXW), ("dof", _I * MAXW), ("motor", _I * MAXW),
         ("site", (_I * SLOTS) * MAXW), ("tact", (_I * SLOTS) * MAXW),
         ("nact", (_I * SLOTS) * MAXW), ("root", _I), ("r", _D),

@@ -288,4 +288,4 @@ def default_stairs() -> Stairs:
     return load_stairs(DATA / "stairs.toml")
 
 
-__all__ += ["replace", "field"]
+__all__ += ["field", "replace"]

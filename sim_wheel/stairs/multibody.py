@@ -56,9 +56,28 @@ class _Wheel:
     sites: list[int]
     slots: list[tuple[int, int]]
     arc_r: float
-    __slots__ = ("arc_r", "body", "chain", "chain_fast", "contact_work", "spin", "dof", "in_contact", "main_n",
-                 "main_v", "motor", "motor_energy", "n_sum", "qadr", "sites", "slip",
-                 "slip_sliding", "slots", "t_sum", "work_in")
+    __slots__ = (
+        "arc_r",
+        "body",
+        "chain",
+        "chain_fast",
+        "contact_work",
+        "dof",
+        "in_contact",
+        "main_n",
+        "main_v",
+        "motor",
+        "motor_energy",
+        "n_sum",
+        "qadr",
+        "sites",
+        "slip",
+        "slip_sliding",
+        "slots",
+        "spin",
+        "t_sum",
+        "work_in",
+    )
 
     def __init__(self) -> None:
         self.slip = 0.0

@@ -47,7 +47,7 @@ class WheelRig(MultibodyWheels):
         return float(self.data.qvel[self._wheels[0].dof])
 
     @property
-    def wheel(self):  # noqa: ANN201 - internal record, for tests
+    def wheel(self):
         return self._wheels[0]
 
 

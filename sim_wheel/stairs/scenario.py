@@ -11,10 +11,8 @@ fixed time, so two controllers are compared over the same task.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
-
-from dataclasses import replace
 
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.shell.config import default_config
@@ -142,7 +140,7 @@ def run_stairs(
 
     res = runner.run(scn.max_time, until=until)
     nper = len(plant.nodes)
-    rows = [row + (linkage[i // nper],) for i, row in enumerate(res.rows)]
+    rows = [(*row, linkage[i // nper]) for i, row in enumerate(res.rows)]
     wheels = {}
     for n in (1, 2, 3):
         tr = plant.truth(n)

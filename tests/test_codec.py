@@ -75,7 +75,7 @@ def test_frame_ids(db: cantools.database.can.Database) -> None:
     for n in NODES:
         assert ids[f"DRIVE_FEEDBACK_{n}"] == 0x180 + n
         assert ids[f"DRIVE_COMMAND_{n}"] == 0x200 + n
-        assert ids[f"CTRL_TELEMETRY_{n}"] == 0x280 + n
+        assert ids[f"CTRL_TELEMETRY_{n}"] == 0x690 + n
         assert ids[f"DRIVE_HEARTBEAT_{n}"] == 0x700 + n
     for name in ("CTRL_STATUS", "TUNE_REQUEST", "TUNE_RESPONSE"):
         assert name in ids
@@ -228,13 +228,13 @@ def test_telemetry_bytes(adapter: CanAdapter) -> None:
     # tick 42 = 0x2A
     t = Telemetry(1, 1.234, -2.5, 0.5, 3, 0, False, True, True, False, True, 42)
     fid, data = adapter.encode(t)
-    assert (fid, data) == (0x281, bytes.fromhex("d20406fff401b32a"))
+    assert (fid, data) == (0x691, bytes.fromhex("d20406fff401b32a"))
     back = adapter.from_message(adapter.to_message(t))
     assert back == Telemetry(1, 1.234, -2.5, 0.5, 3, 0, False, True, True, False, True, 42)
     # PID wheel 4: ramp 0, kind 1 (0x04), stale (0x08), limit (0x40) -> 0x4C
     m = adapter.telemetry_message(4, -0.001, 0.01, -32.768, 0, 1,
                                   (True, False, False, True, False), 0)
-    assert (m.arbitration_id, bytes(m.data)) == (0x284, bytes.fromhex("ffff01000080" "4c00"))
+    assert (m.arbitration_id, bytes(m.data)) == (0x694, bytes.fromhex("ffff01000080" "4c00"))
 
 
 def test_telemetry_message_saturates(adapter: CanAdapter) -> None:
@@ -250,13 +250,13 @@ def test_sync_heartbeat_status_tune_bytes(adapter: CanAdapter) -> None:
     # lateness 300 = 0x012C, compute 1000 = 0x03E8, overruns 2, dropped 5, counter 17
     fid, data = adapter.encode(CtrlStatus(300, 1000, 2, 5, 17))
     assert data == bytes.fromhex("2c01e80302000511")
-    assert fid == 0x290
+    assert fid == 0x6A0
     # op 1 wheel 2 param 3 seq 9, value 1.5f = 0x3FC00000 -> 00 00 C0 3F
     fid, data = adapter.encode(TuneRequest(1, 2, 3, 9, 1.5))
-    assert (fid, data) == (0x601, bytes.fromhex("010203090000c03f"))
+    assert (fid, data) == (0x6C0, bytes.fromhex("010203090000c03f"))
     # result 2 wheel 0 param 4 seq 255, value -0.7f = 0xBF333333
     fid, data = adapter.encode(TuneResponse(2, 0, 4, 255, -0.7))
-    assert (fid, data) == (0x581, bytes.fromhex("020004ff333333bf"))
+    assert (fid, data) == (0x6C1, bytes.fromhex("020004ff333333bf"))
     back = adapter.from_message(adapter.to_message(TuneResponse(2, 0, 4, 255, -0.7)))
     assert back.value == pytest.approx(-0.7, rel=1e-7)
 
@@ -417,12 +417,32 @@ def test_decode_refuses_bad_length_and_non_finite(codec: Codec) -> None:
         codec.decode(0x555, bytes(8))
     nan = bytes.fromhex("01010100") + struct.pack("<f", math.nan)
     with pytest.raises(CodecError, match="tune_value"):
-        codec.decode(0x601, nan)
+        codec.decode(0x6C0, nan)
     inf = bytes.fromhex("01010100") + struct.pack("<f", math.inf)
     with pytest.raises(CodecError, match="non-finite"):
-        codec.decode(0x601, inf)
+        codec.decode(0x6C0, inf)
 
 
 def test_bad_dbc_path(tmp_path: Path) -> None:
     with pytest.raises(CodecError, match="cannot load DBC"):
         Codec(tmp_path / "missing.dbc")
+
+
+def _canopen_predefined(fid: int) -> bool:
+    """Is ``fid`` in the CANopen predefined connection set of nodes 1..127 (CiA 301)?"""
+    return (0x081 <= fid <= 0x0FF or 0x181 <= fid <= 0x57F or 0x581 <= fid <= 0x67F
+            or 0x701 <= fid <= 0x77F)
+
+
+def test_controller_frames_stay_off_the_canopen_predefined_connection_set() -> None:
+    """The id plan: only the native drive frames (SYNC, feedback, command, heartbeat: a
+    drive's own CANopen-style slots) may use CANopen ids; the controller's and the tools'
+    frames (telemetry, status, rejects, tuning) must not, so that real CANopen drives can
+    share the bus (0x601/0x581 are node 1's SDO channel, 0x281.. TPDO2)."""
+    db = cantools.database.load_file(str(dbc_path()))
+    drive_side = ("SYNC", "DRIVE_FEEDBACK_", "DRIVE_COMMAND_", "DRIVE_HEARTBEAT_")
+    own = [m for m in db.messages if not m.name.startswith(drive_side)]
+    assert {m.name for m in own} >= {"CTRL_STATUS", "CTRL_REJECTS", "TUNE_REQUEST",
+                                     "TUNE_RESPONSE", "CTRL_TELEMETRY_1"}
+    clash = [(m.name, hex(m.frame_id)) for m in own if _canopen_predefined(m.frame_id)]
+    assert clash == []

@@ -258,7 +258,7 @@ def test_decode_frames_counts_bad_frames_csv_and_json(tmp_path: Path) -> None:
     assert len(doc["frames"]) == len(msgs) and doc["stats"]["malformed"] == 1
     assert doc["stats"]["unknown_ids"] == {"0x123": 1} and st2.decoded == len(msgs)
     tel = next(f for f in doc["frames"] if f["name"] == "CTRL_TELEMETRY_1")
-    assert tel["id"] == "0x281" and set(tel["signals"]) >= {"omega", "torque_cmd", "flag_slip"}
+    assert tel["id"] == "0x691" and set(tel["signals"]) >= {"omega", "torque_cmd", "flag_slip"}
 
 
 def test_decode_unreadable_log_leaves_nothing(tmp_path: Path) -> None:

@@ -1,11 +1,22 @@
-"""The DBC database shipped with stickslip (the single source of truth for frames)."""
+"""The DBC database shipped with stickslip (the single source of truth for frames), and the
+EDS of the Maxon EPOS4 drives (the CiA 402 object dictionary the cia402 profile and the drive
+emulator use)."""
 
 from importlib.resources import files
 from pathlib import Path
 
 DBC_NAME = "stickslip.dbc"
+EDS_NAME = "epos4.eds"
 
 
 def dbc_path() -> Path:
     """Filesystem path of the shipped ``stickslip.dbc``."""
     return Path(str(files(__name__) / DBC_NAME))
+
+
+def eds_path() -> Path:
+    """Filesystem path of the shipped ``epos4.eds`` (CiA 306; objects documented in its header).
+
+    ``canopen.import_od`` wants a ``str``: ``canopen.import_od(str(eds_path()), node_id)``.
+    """
+    return Path(str(files(__name__) / EDS_NAME))

@@ -205,7 +205,8 @@ def test_garbage_never_raises(node: ControllerNode, adapter: CanAdapter) -> None
     """A storm of odd frames on every id the DBC knows (and some it does not)."""
     d = _healthy(node, adapter, 1)
     msgs = []
-    for fid in [*range(0x000, 0x800, 0x11), 0x080, 0x181, 0x186, 0x201, 0x281, 0x601, 0x691, 0x6C0, 0x701]:
+    for fid in [*range(0x000, 0x800, 0x11), 0x080, 0x181, 0x186, 0x201, 0x281, 0x601,
+                0x691, 0x6C0, 0x701]:
         for n in (0, 1, 3, 7, 8):
             msgs.append(can.Message(arbitration_id=fid, data=bytes([0xFF] * n), dlc=n,
                                     is_extended_id=False, check=False))

@@ -62,7 +62,7 @@ def hil(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def _telemetry(res: dict[str, Any], wheel: int) -> list[dict[str, float]]:
-    fid = 0x280 + wheel
+    fid = 0x690 + wheel  # CTRL_TELEMETRY_n (the id plan: off the CANopen ids)
     return [sig for _, i, sig in res["decoded"] if i == fid]
 
 

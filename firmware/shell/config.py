@@ -156,6 +156,24 @@ class IntegrityConfig:
     drive_state: Literal["warn", "safe_stop"] = "warn"
 
 
+@dataclass(frozen=True, slots=True)
+class DrivesConfig:
+    """``[drives]``: the drive profile and, for ``cia402``, units, heartbeats and timeouts."""
+
+    profile: Literal["native", "cia402"] = "native"
+    #: [Nm] per unit of 0x6076 motor rated torque (read at boot): EPOS4 1e-6 (uNm);
+    #: CiA 402 itself says mNm (1e-3)
+    rated_torque_unit: float = 1e-6
+    gear_ratio: float = 80.0  # wheel turns 1 : motor turns gear_ratio
+    efficiency: float = 0.9  # gearhead efficiency: wheel torque = motor torque x ratio x eff
+    max_torque: float = 10.0  # [Nm] at the wheel: the drive-side limit written to 0x6072
+    heartbeat_ms: int = 100  # producer heartbeat of the drives (0x1017) and the controller
+    consumer_ms: int = 300  # heartbeat consumer time on both sides (0x1016 on the drives)
+    controller_id: int = 127  # the controller's node id (its heartbeat is 0x700 + id)
+    boot_timeout: float = 3.0  # [s] for the boot-up of every node after reset communication
+    step_timeout: float = 0.5  # [s] per SDO transfer and per CiA 402 state transition
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """The whole configuration. ``source`` is the file it came from (None for defaults)."""
@@ -171,6 +189,7 @@ class RobotConfig:
     source: Path | None = None
     tuning: TuningConfig = field(default_factory=TuningConfig)
     integrity: IntegrityConfig = field(default_factory=IntegrityConfig)
+    drives: DrivesConfig = field(default_factory=DrivesConfig)
 
     def integrity_policy(self) -> IntegrityPolicy:
         return IntegrityPolicy(self.integrity.foreign_controller, self.integrity.drive_state)
@@ -301,6 +320,26 @@ _TUNING: dict[str, Callable[[Any], Any]] = {"enabled": _bool, "rate": _positive,
 _INTEGRITY: dict[str, Callable[[Any], Any]] = {
     "foreign_controller": _choice("warn", "safe_stop"), "drive_state": _choice("warn", "safe_stop"),
 }
+def _node_id(v: Any) -> int:
+    n = _int(v)
+    if not 1 <= n <= 127:
+        raise _BadValueError(f"must be a CANopen node id 1..127, got {v!r}")
+    return n
+
+
+def _ms(v: Any) -> int:
+    n = _int(v)
+    if not 10 <= n <= 60_000:
+        raise _BadValueError(f"must be 10..60000 ms, got {v!r}")
+    return n
+
+
+_DRIVES: dict[str, Callable[[Any], Any]] = {
+    "profile": _choice("native", "cia402"), "rated_torque_unit": _positive,
+    "gear_ratio": _positive, "efficiency": _positive, "max_torque": _positive,
+    "heartbeat_ms": _ms, "consumer_ms": _ms, "controller_id": _node_id,
+    "boot_timeout": _positive, "step_timeout": _positive,
+}
 _RT: dict[str, Callable[[Any], Any]] = {
     "priority": _priority, "cpus": _cpus, "mlockall": _bool, "gc_freeze": _bool,
 }
@@ -308,7 +347,7 @@ _RT: dict[str, Callable[[Any], Any]] = {
 TRACTION_KEYS = tuple(f.name for f in fields(TractionParams) if f.name != "period")
 VELOCITY_KEYS = tuple(f.name for f in fields(PIDParams) if f.name != "period")
 _SECTIONS = ("bus", "loop", "rt", "traction", "velocity", "wheels", "emulator", "tuning",
-             "integrity")
+             "integrity", "drives")
 #: the largest config file read (a robot.toml is ~6 kB)
 MAX_CONFIG_BYTES = 1 << 20
 
@@ -416,9 +455,21 @@ class _Loader:
         tuning = TuningConfig(**self.checked(self.table(data, "tuning"), "tuning", _TUNING))
         integrity = IntegrityConfig(**self.checked(self.table(data, "integrity"), "integrity",
                                                    _INTEGRITY))
+        drives = DrivesConfig(**self.checked(self.table(data, "drives"), "drives", _DRIVES))
+        if drives.efficiency > 1.0:
+            raise self.err("drives", "efficiency", f"must be <= 1, got {drives.efficiency!r}")
+        if drives.max_torque > limits.TORQUE_ENCODABLE:
+            raise self.err("drives", "max_torque", f"must be <= {limits.TORQUE_ENCODABLE} Nm, "
+                           f"got {drives.max_torque!r}")
+        if drives.consumer_ms <= drives.heartbeat_ms:
+            raise self.err("drives", "consumer_ms", "must be longer than heartbeat_ms "
+                           f"({drives.heartbeat_ms}), got {drives.consumer_ms!r}")
+        for k in ("boot_timeout", "step_timeout"):
+            if getattr(drives, k) > 60.0:
+                raise self.err("drives", k, f"must be <= 60 s, got {getattr(drives, k)!r}")
         return RobotConfig(bus, loop, rt, traction, velocity,
                            MappingProxyType(dict(sorted(wheels.items()))), emu, source,
-                           tuning, integrity)
+                           tuning, integrity, drives)
 
 
 def load_config(path: str | Path) -> RobotConfig:

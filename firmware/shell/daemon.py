@@ -42,8 +42,9 @@ import can
 
 from .config import RobotConfig, wheel_setups
 from .files import AtomicFile, check_target
-from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
+from .frames import STATUS_ENABLED, CanAdapter, FrameError
 from .node import ControllerNode, RateLimitedLog
+from .profile import BootReport, DriveProfile, make_profile
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
 from .scheduler import LoopStats, PeriodicScheduler
 from .sdnotify import SdNotifier
@@ -76,6 +77,7 @@ class Daemon(Stoppable):
         warmup_ticks: ticks before the gc is frozen (``[rt] gc_freeze``).
         rate_limit_ticks: a repeated warning is logged at most once per this many ticks.
         notifier: systemd notifications (default: from $NOTIFY_SOCKET / $WATCHDOG_USEC).
+        profile: the drive profile; default: ``[drives] profile`` of the config.
     """
 
     def __init__(
@@ -95,6 +97,7 @@ class Daemon(Stoppable):
         force: bool = False,
         wall: Callable[[], float] = time.time,
         notifier: SdNotifier | None = None,
+        profile: DriveProfile | None = None,
     ) -> None:
         self.cfg = cfg
         #: systemd notifications (READY after the first tick, WATCHDOG from the loop,
@@ -103,10 +106,14 @@ class Daemon(Stoppable):
         self.bus = bus
         self.clock = clock
         self.sleep = sleep
+        if profile is None:
+            adapter, profile = make_profile(cfg, adapter)
         self.node = ControllerNode(wheel_setups(cfg, controller), adapter, cfg.loop.period,
                                    rate_limit_ticks=rate_limit_ticks,
                                    tuning=cfg.tuning.policy(),
-                                   integrity=cfg.integrity_policy())
+                                   integrity=cfg.integrity_policy(), profile=profile)
+        self.profile = self.node.profile
+        self.boot_report: BootReport | None = None
         self.wall = wall
         self.adapter = self.node.adapter
         self.scheduler = PeriodicScheduler(cfg.loop.period_ns, clock=clock, sleep=sleep,
@@ -286,6 +293,10 @@ class Daemon(Stoppable):
         """
         if duration is not None and not duration > 0:
             raise ValueError(f"duration: must be > 0 s, got {duration!r}")
+        # The drives first (CiA 402: NMT, SDO configuration, enable); BootError = nothing on.
+        self.boot_report = self.profile.boot(
+            self.bus, tuple(self.node.wheels), clock=lambda: self.clock() * 1e-9,
+            sleep=self.sleep)
         rt_cfg = self.cfg.rt
         if self.rt and rt_cfg.rt_config().requested:
             self.rt_report = apply_rt(rt_cfg.rt_config(), require=self.require_rt)
@@ -316,6 +327,7 @@ class Daemon(Stoppable):
         bus_stats = self.bus_stats
         send = self._send
         wall = self.wall
+        sync_sent = self.profile.sync_sent
         # Below stale_limit a late SYNC is an ordinary missed sample (the encoder span logic
         # handles it); beyond it the drives ran without us (watchdog, clock wrap): a gap.
         gap_ns = max(3 * self.cfg.loop.period_ns // 2, round(self.cfg.loop.stale_limit * 1e9))
@@ -363,6 +375,7 @@ class Daemon(Stoppable):
             node.not_before = wall()
             send(sync)
             t_sync = clock()
+            sync_sent((t_sync - t0) * 1e-9)  # the sample time of drives without a clock
             # A gap between two SYNCs longer than stale_limit (skipped deadlines, or a stall
             # anywhere in the loop, e.g. SIGSTOP between the wake-up and the SYNC).
             last = self._last_sync_ns
@@ -411,8 +424,8 @@ class Daemon(Stoppable):
         statuses: dict[int, int] = {}
         syncs = 0
         last_sync = self._last_sync_ns
-        for _ in range(2):
-            sent += sum(self._send(m) for m in node.shutdown_messages(t))
+        for step in range(len(self.profile.shutdown_steps)):
+            sent += sum(self._send(m) for m in node.shutdown_messages(t, step))
             # SYNCs at least one period apart, as in the loop (drives ignore a SYNC that comes
             # much sooner than their cycle)
             if last_sync is not None:
@@ -427,7 +440,7 @@ class Daemon(Stoppable):
         confirmed = sorted(n for n, st in statuses.items() if not st & STATUS_ENABLED)
         self.shutdown_info = {
             "commands_sent": sent,
-            "drives": len(self.adapter.nodes),
+            "drives": len(self.profile.nodes),
             "syncs_sent": syncs,
             "disabled_confirmed": confirmed,
         }
@@ -437,7 +450,7 @@ class Daemon(Stoppable):
     def _await_feedback(self, counter: int) -> dict[int, int]:
         """Status bits of the drives answering SYNC ``counter``, until all or a deadline."""
         node = self.node
-        fb_ids = {self.adapter.feedback[n].frame_id for n in node.wheels}
+        fb_ids = node._fb_ids
         out: dict[int, int] = {}
         end = self.clock() + self._shutdown_wait_ns
         while len(out) < len(node.wheels):
@@ -450,10 +463,10 @@ class Daemon(Stoppable):
             if msg is None or msg.arbitration_id not in fb_ids:
                 continue
             try:
-                fb = self.adapter.from_message(msg)
+                fb = self.profile.decode_feedback(fb_ids[msg.arbitration_id], msg)
             except FrameError:
                 continue
-            if isinstance(fb, Feedback) and fb.sync == counter:
+            if fb.sync == counter:
                 out[fb.node] = fb.status
         return out
 

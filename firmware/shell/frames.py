@@ -191,12 +191,14 @@ class CanAdapter:
         self._tq_lim = _limits(sig["torque_cmd"])
         # The parameter bounds (core/limits.py) promise that any accepted torque limit is
         # encodable: check that this DBC keeps that promise.
-        cmd = next(iter(self.command.values()))
-        csig = {s.name: s for s in c.db.get_message_by_frame_id(cmd.frame_id).signals}
-        lo, hi = _limits(csig["torque"])
-        if hi < TORQUE_ENCODABLE or lo > -TORQUE_ENCODABLE:
-            raise CodecError(f"{cmd.name}.torque: range [{lo}, {hi}] cannot encode the "
-                             f"+-{TORQUE_ENCODABLE} Nm the parameter bounds allow")
+        # (A DBC of another drive profile, e.g. cia402.dbc, has no DRIVE_* frames: the
+        # profile encodes the drive side, see stickslip_fw.shell.profile.)
+        for cmd in list(self.command.values())[:1]:
+            csig = {s.name: s for s in c.db.get_message_by_frame_id(cmd.frame_id).signals}
+            lo, hi = _limits(csig["torque"])
+            if hi < TORQUE_ENCODABLE or lo > -TORQUE_ENCODABLE:
+                raise CodecError(f"{cmd.name}.torque: range [{lo}, {hi}] cannot encode the "
+                                 f"+-{TORQUE_ENCODABLE} Nm the parameter bounds allow")
 
     def _family(self, fam: str) -> list[FrameCodec]:
         table = {"DRIVE_FEEDBACK": self.feedback, "DRIVE_COMMAND": self.command,

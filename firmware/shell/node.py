@@ -44,6 +44,7 @@ from .frames import (
     TuneRequest,
     TuneResponse,
 )
+from .profile import DriveProfile, NativeProfile
 
 log = logging.getLogger(__name__)
 
@@ -196,18 +197,22 @@ class ControllerNode:
         *,
         tuning: TuningPolicy | None = None,
         integrity: IntegrityPolicy | None = None,
+        profile: DriveProfile | None = None,
     ) -> None:
         if not wheels:
             raise ValueError("wheels: at least one wheel is needed")
         if not (period > 0.0 and math.isfinite(period)):
             raise ValueError(f"period: must be > 0, got {period}")
         self.adapter = adapter if adapter is not None else CanAdapter()
+        #: the drive protocol (SYNC, feedback, commands, drive faults); native by default
+        self.profile: DriveProfile = profile if profile is not None else NativeProfile(
+            self.adapter)
         self.period = period
         nodes = [w.node for w in wheels]
         if len(set(nodes)) != len(nodes):
             raise ValueError(f"wheels: duplicate node ids {nodes}")
         for n in nodes:
-            if n not in self.adapter.feedback:
+            if n not in self.profile.nodes:
                 raise ValueError(f"wheels: node {n} has no frames in the DBC")
         self.wheels = {w.node: _Wheel(w, counts_per_rev, period) for w in wheels}
         self._wheel_list = list(self.wheels.values())
@@ -234,17 +239,19 @@ class ControllerNode:
         a = self.adapter
         self._result = a.choices("TUNE_RESPONSE", "tune_result")
         self._param_names = {v: k for k, v in a.choices("TUNE_REQUEST", "tune_param").items()}
-        self._sync_id = a.sync.frame_id
+        pr = self.profile
+        self._sync_id = pr.sync_id
         self._tune_id = a.tune_req.frame_id
-        self._fb_ids = {fc.frame_id: n for n, fc in a.feedback.items() if n in self.wheels}
-        self._cmd_ids = {fc.frame_id for fc in a.command.values()}
+        self._fb_ids = {fid: n for fid, n in pr.feedback_ids.items() if n in self.wheels}
+        self._cmd_ids = set(pr.command_ids)
         # Frames only a controller sends: from anyone else they mean a second controller.
         self._ctrl_ids = {fc.frame_id for fc in a.telemetry.values()} | {
             a.status.frame_id, a.rejects.frame_id, a.tune_resp.frame_id}
-        # DBC frames this node does not consume: heartbeats, other drives' feedback.
-        self._ignore_ids = {
-            fc.frame_id for fam in (a.heartbeat, a.feedback) for fc in fam.values()
-        } - set(self._fb_ids)
+        # Drive frames the profile reads besides feedback (heartbeats, emergencies).
+        self._passive_ids = set(pr.passive_ids)
+        # Frames this node does not consume: other drives' feedback.
+        self._ignore_ids = set(pr.feedback_ids) - set(self._fb_ids)
+        self.drive_events = 0  # drive frames (emergencies) the profile reported
         self._reply_wheels = {0, *a.nodes}
 
     # -- counters ---------------------------------------------------------------
@@ -321,9 +328,7 @@ class ControllerNode:
             w.feedback = None
             w.bad_frame = False
             w.duplicate = False
-        sync = self.adapter.sync
-        return can.Message(timestamp=timestamp, arbitration_id=sync.frame_id, is_extended_id=False,
-                           check=False, data=sync.pack(self.counter))
+        return self.profile.sync_message(self.counter, timestamp)
 
     def missing_feedback(self) -> int:
         """Drives whose feedback for the current tick has not arrived (yet)."""
@@ -355,13 +360,18 @@ class ControllerNode:
         node = self._fb_ids.get(fid)
         if node is not None:
             try:
-                fb = self.adapter.from_message(msg)
+                fb = self.profile.decode_feedback(node, msg)
             except FrameError as exc:
                 self.reject("malformed", f"drive {node}: {exc}")
                 self.wheels[node].bad_frame = True
                 return []
-            assert isinstance(fb, Feedback)
             self._feedback(node, fb, msg.timestamp)
+            return []
+        if fid in self._passive_ids:
+            note = self.profile.drive_frame(msg)
+            if note is not None:
+                self.drive_events += 1
+                self._log.warn(f"drive{fid}", self.tick, note)
             return []
         if fid in self._ignore_ids:
             return []
@@ -432,11 +442,15 @@ class ControllerNode:
         out = []
         tick = self.counter
         stopped = self.safe_stop_reason is not None
+        pr = self.profile
+        down = {d.node: d.reason for d in pr.drives_down(timestamp)}
         for w in self._wheel_list:
             s = w.setup
             rec = w.rec
             try:
                 torque, mode = self._wheel_tick(w)
+                if s.node in down:
+                    torque, mode = self._drive_down(w, down[s.node])
             except Exception as exc:  # defence in depth: never an exception, never NaN
                 self.reject("internal", f"drive {s.node}: tick failed: {type(exc).__name__}: "
                             f"{exc}")
@@ -455,7 +469,7 @@ class ControllerNode:
             w.last_torque = torque
             rec.torque = torque
             w.cmd_ticks += 1
-            out.append(a.command_message(s.node, torque, True, mode, tick, timestamp))
+            out.append(pr.command_message(s.node, torque, True, mode, tick, timestamp))
             out.append(a.telemetry_message(
                 s.node, rec.omega, rec.alpha_hat, torque, rec.state,
                 0 if s.kind == "traction" else 1,
@@ -467,7 +481,23 @@ class ControllerNode:
                          self.overruns & 0xFFFF, self.dropped & 0xFF, tick)))
         if self.tick % REJECTS_EVERY == 0:
             out.append(a.to_message(self.rejects_frame(), timestamp))
+        out.extend(pr.tick_messages(self.tick, timestamp))
         return out
+
+    def _drive_down(self, w: _Wheel, reason: str) -> tuple[float, int]:
+        """A drive that cannot take commands (fault, lost heartbeat): its wheel's safe action.
+
+        Torque 0 and HOLD; the controller resumes bumplessly from zero once the drive is back.
+        """
+        rec = w.rec
+        rec.safe = True
+        w.mismatch = True
+        w.mismatch_ticks += 1
+        w.last_torque = 0.0
+        w.resync = max(w.resync, 1)
+        self._log.warn(f"down{w.setup.node}", self.tick,
+                       f"drive {w.setup.node} down ({reason}): safe action")
+        return 0.0, MODE_HOLD
 
     def _wheel_tick(self, w: _Wheel) -> tuple[float, int]:
         s = w.setup
@@ -564,12 +594,12 @@ class ControllerNode:
         """This tick's per-wheel records (reused objects: copy what you keep)."""
         return [w.rec for w in self._wheel_list]
 
-    def shutdown_messages(self, timestamp: float = 0.0) -> list[can.Message]:
-        """Zero torque and disable, to every drive the DBC knows."""
-        return [
-            self.adapter.to_message(Command(n, 0.0, False, MODE_HOLD, self.counter), timestamp)
-            for n in self.adapter.nodes
-        ]
+    def shutdown_messages(self, timestamp: float = 0.0, step: int = -1) -> list[can.Message]:
+        """Zero torque and the profile's shutdown step ``step`` (default: the last, disable)
+        to every drive the profile knows."""
+        enable, mode = self.profile.shutdown_steps[step]
+        return [self.profile.command_message(n, 0.0, enable, mode, self.counter, timestamp)
+                for n in self.profile.nodes]
 
     # -- tuning ----------------------------------------------------------------
     def _tune_gate(self, req: TuneRequest) -> TuneResponse | None:

@@ -20,3 +20,12 @@ def eds_path() -> Path:
     ``canopen.import_od`` wants a ``str``: ``canopen.import_od(str(eds_path()), node_id)``.
     """
     return Path(str(files(__name__) / EDS_NAME))
+
+
+CIA402_DBC_NAME = "cia402.dbc"
+
+
+def cia402_dbc_path() -> Path:
+    """Filesystem path of the shipped ``cia402.dbc`` (the CiA 402 PDOs, NMT, SYNC, EMCY, SDO,
+    heartbeats, and the controller's own frames; built by ``stickslip_dbc.build_cia402``)."""
+    return Path(str(files(__name__) / CIA402_DBC_NAME))

@@ -37,7 +37,6 @@ from .frames import (
     STATUS_FAULT,
     STATUS_TIMEOUT,
     CanAdapter,
-    Command,
     CtrlRejects,
     Feedback,
     FrameError,

@@ -109,16 +109,19 @@ class NativeProfile:
     are informational; a drive reports disabled, fault and watchdog hold in its status bits.
     """
 
-    name = "native"
-    shutdown_steps = ((False, MODE_HOLD), (False, MODE_HOLD))
+    name: str = "native"
+    shutdown_steps: tuple[tuple[bool, int], ...] = ((False, MODE_HOLD), (False, MODE_HOLD))
 
     def __init__(self, adapter: CanAdapter) -> None:
         self.adapter = adapter
-        self.nodes = adapter.nodes
-        self.sync_id = adapter.sync.frame_id
-        self.feedback_ids = {fc.frame_id: n for n, fc in adapter.feedback.items()}
-        self.command_ids = frozenset(fc.frame_id for fc in adapter.command.values())
-        self.passive_ids = frozenset(fc.frame_id for fc in adapter.heartbeat.values())
+        self.nodes: tuple[int, ...] = adapter.nodes
+        self.sync_id: int = adapter.sync.frame_id
+        self.feedback_ids: Mapping[int, int] = {
+            fc.frame_id: n for n, fc in adapter.feedback.items()}
+        self.command_ids: frozenset[int] = frozenset(
+            fc.frame_id for fc in adapter.command.values())
+        self.passive_ids: frozenset[int] = frozenset(
+            fc.frame_id for fc in adapter.heartbeat.values())
         self._sync = adapter.sync
         self._feedback = adapter.feedback
 

@@ -156,6 +156,18 @@ class DriveParams:
 _OFF = DriveCommand(0.0, False, DriveMode.FREEWHEEL)
 
 
+def _valid_command(torque: float, enable: bool, mode: int) -> bool:
+    """A finite torque, a boolean enable and a known mode (see :meth:`DriveModel.set_command`)."""
+    return not (
+        isinstance(torque, bool)
+        or not isinstance(torque, float | int)
+        or not math.isfinite(torque)
+        or enable not in (True, False)
+        or isinstance(mode, bool)
+        or mode not in (0, 1, 2)
+    )
+
+
 class DriveModel:
     """One drive: encoder, clock, synchronous command, watchdog, hold; no plant inside.
 
@@ -259,19 +271,32 @@ class DriveModel:
         invalid command (non-finite torque, unknown mode, non-boolean enable): those do not
         feed the watchdog.
         """
-        if (
-            isinstance(torque, bool)
-            or not isinstance(torque, float | int)
-            or not math.isfinite(torque)
-            or enable not in (True, False)
-            or isinstance(mode, bool)
-            or mode not in (0, 1, 2)
-        ):
+        if not _valid_command(torque, enable, mode):
             self.rejected_commands += 1
             return False
         now = self._now(t)
         self._pending = DriveCommand(float(torque), bool(enable), DriveMode(mode))
         self._last_valid_t = now
+        return True
+
+    def apply_now(
+        self, torque: float, enable: bool, mode: int, t: float | None = None
+    ) -> bool:
+        """Make a command the applied one at once (not at the next SYNC), at ``t`` [s].
+
+        For the drive's own reactions between SYNCs (a CiA 402 drive that quick-stops,
+        faults or is disabled brakes at once, it does not wait for the next SYNC). Drops any
+        pending command, feeds the watchdog and ends an engaged timeout action. Validation
+        and return value as :meth:`set_command`.
+        """
+        if not _valid_command(torque, enable, mode):
+            self.rejected_commands += 1
+            return False
+        now = self._now(t)
+        self._applied = DriveCommand(float(torque), bool(enable), DriveMode(mode))
+        self._pending = None
+        self._last_valid_t = now
+        self._timed_out = False
         return True
 
     def inject_fault(self) -> None:

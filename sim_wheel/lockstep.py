@@ -21,15 +21,20 @@ duration or on a condition (``run(until=...)``, e.g. a finish line).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.shell.config import DrivesConfig
 from stickslip_fw.shell.frames import CanAdapter
 from stickslip_fw.shell.node import ControllerNode, WheelSetup
+from stickslip_fw.shell.profile import BootReport
 from stickslip_fw.shell.trace import BODY_COLUMNS, SIM_COLUMNS
 
+from .canopen_loopback import SyncLoopbackBus
+from .cia402_drive import Cia402DriveEmulatorNode
 from .drive import DriveModel, DriveParams
 from .emulator import DriveEmulatorNode
 from .friction import FrictionParams
@@ -119,17 +124,27 @@ class LockstepRunner:
         drives: Mapping[int, DriveModel] | DriveParams | None = None,
         period: float = 0.01,
         adapter: CanAdapter | None = None,
+        profile: Literal["native", "cia402"] = "native",
+        drives_cfg: DrivesConfig | None = None,
     ) -> None:
         if drives is None or isinstance(drives, DriveParams):
             params = drives if drives is not None else DriveParams()
             drives = {s.node: DriveModel(params, plant.t) for s in setups}
-        self.adapter = adapter if adapter is not None else CanAdapter()
         self.clock = SimClock(period)
         self.channel = LockstepChannel(self.clock)
         self.ctrl_bus = self.channel.bus()
         self.drive_bus = self.channel.bus()
-        self.node = ControllerNode(setups, self.adapter, period)
-        self.emu = DriveEmulatorNode(plant, drives, self.adapter)
+        self.profile = profile
+        self.boot_report: BootReport | None = None
+        self.emu: DriveEmulatorNode | Cia402DriveEmulatorNode
+        if profile == "cia402":
+            self.adapter, self.node, self.emu = _cia402_pair(
+                setups, plant, drives, period, drives_cfg or DrivesConfig(profile="cia402"))
+            self._boot()
+        else:
+            self.adapter = adapter if adapter is not None else CanAdapter()
+            self.node = ControllerNode(setups, self.adapter, period)
+            self.emu = DriveEmulatorNode(plant, drives, self.adapter)
         self.plant = plant
         self.drives = self.emu.drives
         self.period = period
@@ -139,6 +154,20 @@ class LockstepRunner:
         self._band = dict.fromkeys(self.drives, 0)
         self._sum_t = dict.fromkeys(self.drives, 0.0)
         self._sum_mus = dict.fromkeys(self.drives, 0.0)
+
+    def _boot(self) -> None:
+        """Power the CiA 402 drives on and boot them over a synchronous canopen loopback."""
+        emu = self.emu
+        assert isinstance(emu, Cia402DriveEmulatorNode)
+        t = self.clock()
+        emu.power_on(t)
+        bus = SyncLoopbackBus(emu, self.clock)
+        try:
+            self.boot_report = self.node.profile.boot(
+                bus, tuple(self.node.wheels), clock=time.monotonic, sleep=time.sleep)
+        finally:
+            bus.shutdown()
+        self.boot_frames = len(bus.seen)
 
     def tick(self) -> None:
         """One controller period."""
@@ -236,3 +265,23 @@ def run_wheel(
     )
     runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period)
     return runner.run(scn.duration, progress=progress)
+
+
+def _cia402_pair(setups: Sequence[WheelSetup], plant: Plant, drives: Mapping[int, DriveModel],
+                 period: float, cfg: DrivesConfig,
+                 ) -> tuple[CanAdapter, ControllerNode, Cia402DriveEmulatorNode]:
+    """The controller node on the cia402 profile and the CiA 402 drives in front of ``plant``.
+
+    The emulated drives' torque scale is their EDS's rated torque (0x6076) in ``cfg``'s unit,
+    the value the master reads at boot.
+    """
+    from stickslip_fw.shell.cia402 import Cia402Profile, cia402_adapter
+
+    adapter = cia402_adapter()
+    prof = Cia402Profile(adapter.codec, cfg, period)
+    node = ControllerNode(setups, adapter, period, profile=prof)
+    scale = next(iter(prof.drives.values())).scale
+    emu = Cia402DriveEmulatorNode(plant, drives, scale=scale,
+                                  heartbeat_period=cfg.heartbeat_ms * 1e-3,
+                                  controller_id=cfg.controller_id)
+    return adapter, node, emu

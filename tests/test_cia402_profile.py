@@ -219,14 +219,18 @@ def test_emcy_is_decoded_and_latched_until_the_drive_is_reset(prof: Cia402Profil
     assert prof.emergencies == 1
     # a sample taken before the EMCY arrived still shows OPERATION ENABLED: still down
     prof.decode_feedback(3, _tpdo(prof, 3, statusword(State.OPERATION_ENABLED), 0))
-    assert [d.node for d in prof.drives_down(0.01)] == [3]
+    assert [d.node for d in prof.drives_down(0.01)] == [3]  # pending until the error reset
     prof.sync_message(2, 0.02)
     prof.decode_feedback(3, _tpdo(prof, 3, statusword(State.FAULT), 0))
     assert [d.node for d in prof.drives_down(0.02)] == [3]
-    # in FAULT the controller never resets it; after `drives reset` it comes back
+    # in FAULT the controller never resets it; after `drives reset` it comes back (the
+    # drive's EMCY "error reset" clears the pending error)
     _, _ = _rpdo(prof, prof.command_message(3, 1.0, True, MODE_TORQUE, 2))
     prof.sync_message(3, 0.03)
     prof.decode_feedback(3, _tpdo(prof, 3, statusword(State.SWITCH_ON_DISABLED), 0))
+    down = prof.drives_down(0.03)
+    assert [d.node for d in down] == [3] and "0x2310" in down[0].reason  # EMCY pending
+    assert "error reset" in (prof.drive_frame(_emcy(3, 0x0000, 0)) or "")
     down = prof.drives_down(0.03)
     assert [d.node for d in down] == [3] and "enabling" in down[0].reason
     cw, pm = _rpdo(prof, prof.command_message(3, 1.0, True, MODE_TORQUE, 3))

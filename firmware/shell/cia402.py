@@ -12,10 +12,10 @@ Loop side (:class:`Cia402Profile`, frames in and out, time passed in, like the n
   gear ratio and efficiency (``[drives]``);
 * the statusword is mapped to the node's status bits (enabled, fault, watchdog hold = quick
   stop the drive engaged by itself, torque limited = internal limit active);
-* heartbeats (0x700 + n) and EMCY (0x080 + n): a drive in FAULT, with an EMCY error pending,
-  not OPERATIONAL, not enabled, or silent for longer than the consumer time is *down*: its
-  wheel gets its safe action. A fault is reset only on request (``stickslip drives reset``),
-  never here;
+* heartbeats (0x700 + n) and EMCY (0x080 + n): a drive in FAULT, with an EMCY error pending
+  (until its EMCY "error reset", code 0x0000, as CiA 301 has it), not OPERATIONAL, not
+  enabled, or silent for longer than the consumer time is *down*: its wheel gets its safe
+  action. A fault is reset only on request (``stickslip drives reset``), never here;
 * the controller's own heartbeat (0x700 + ``controller_id``) every ``heartbeat_ms``; the
   drives consume it (0x1016) and quick-stop (0x6007 = 3) when it stops.
 
@@ -109,9 +109,8 @@ class _Drive:
     commanded_mode: int = MODE_TORQUE
     nmt: int | None = None  # last heartbeat state
     heartbeat_t: float | None = None  # [s] tick time of the last heartbeat
-    emcy: int = 0  # pending EMCY error code (0: none)
+    emcy: int = 0  # pending EMCY error code, until the drive's EMCY "error reset" (code 0)
     emcy_register: int = 0
-    emcy_sync: int = 0  # SYNC count when the EMCY came: only later samples clear it
 
 
 class Cia402Profile:
@@ -184,8 +183,6 @@ class Cia402Profile:
         d = self.drives[node]
         st = state_of(int(sw))
         d.state = st
-        if d.emcy and st not in _FAULTY and self._syncs > d.emcy_sync:
-            d.emcy = 0  # sampled after the EMCY and not in fault: it was reset
         status = 0
         if st in _ENABLED:
             status |= STATUS_ENABLED
@@ -242,7 +239,7 @@ class Cia402Profile:
         if code == 0:
             d.emcy = 0
             return f"drive {n}: EMCY error reset (register 0x{int(reg):02X})"
-        d.emcy, d.emcy_register, d.emcy_sync = int(code), int(reg), self._syncs
+        d.emcy, d.emcy_register = int(code), int(reg)
         return f"drive {n}: EMCY {error_text(int(code))}, error register 0x{int(reg):02X}"
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
@@ -307,7 +304,11 @@ class Cia402Boot:
 
         t0 = self.clock()
         net = canopen.Network(bus=self.bus)
+        # A lockstep loopback answers inside send() and delivers to the network itself.
         threaded = not getattr(self.bus, "delivers_synchronously", False)
+        attach = getattr(self.bus, "attach_network", None)
+        if attach is not None:
+            attach(net)
         if threaded:
             net.notifier = can.Notifier(self.bus, net.listeners, 0.02)
         enabled: list[Any] = []
@@ -332,14 +333,9 @@ class Cia402Boot:
                 net.add_node(rn)
                 remote[n] = rn
                 self._configure(n, rn)
+            # (OPERATIONAL is checked by the loop: a drive whose heartbeat says otherwise,
+            # or that sends no TPDO, is down and gets its wheel's safe action)
             net.send_message(0x000, bytes([NMT_START, 0]))
-            self._wait(lambda: all(self._nmt.get(n) == NMT_OPERATIONAL for n in self.nodes),
-                       self.cfg.boot_timeout)
-            late = [n for n in self.nodes if self._nmt.get(n) != NMT_OPERATIONAL]
-            if late:
-                raise BootError(f"drive node {late[0]}: no OPERATIONAL heartbeat within "
-                                f"{self.cfg.boot_timeout:g} s after NMT start; no drive was "
-                                "enabled")
             for n in self.nodes:
                 enabled.append(remote[n])
                 self.info[n]["state"] = self._enable(n, remote[n]).name

@@ -173,6 +173,8 @@ def make_profile(cfg: RobotConfig, adapter: CanAdapter | None = None,
     if name == "cia402":
         from .cia402 import Cia402Profile, cia402_adapter
 
-        ad = adapter if adapter is not None else cia402_adapter()
+        # a DBC without the CiA 402 PDOs (the native default) cannot carry this profile
+        ok = adapter is not None and "TPDO1_1" in adapter.codec.names()
+        ad = adapter if ok and adapter is not None else cia402_adapter()
         return ad, Cia402Profile(ad.codec, cfg.drives, cfg.loop.period)
     raise ValueError(f"profile: unknown drive profile {name!r} (known: {', '.join(PROFILES)})")

@@ -110,8 +110,12 @@ def run_stairs(
     pid: PIDParams | None = None,
     front_pid: PIDParams | None = None,
     progress: Callable[[float, float], None] | None = None,
+    profile: Literal["native", "cia402"] = "native",
 ) -> StairsResult:
     """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks.
+
+    ``profile``: the drive protocol between controller and drives (``cia402``: CANopen
+    CiA 402 PDOs after a boot by SDO; torque quantised to per mille of the rated torque).
 
     ``traction`` / ``pid`` default to the robot's shipped controllers (the config defaults:
     the governed variant and the front-wheel PID); ``front_pid`` defaults to ``pid``.
@@ -123,7 +127,7 @@ def run_stairs(
                                              radius=scn.geometry.r)
     plant = scn.plant()
     runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
-                            DriveParams(), scn.period)
+                            DriveParams(), scn.period, profile=profile)
     fin = scn.finish_x
     watch = ClimbWatch(FinishRule.of_scenario(scn), plant.body()[0], plant.t)
     linkage: list[float] = []

@@ -1,0 +1,244 @@
+"""``stickslip drives scan|status|reset``: bring-up of the CiA 402 drives over SDO.
+
+A thin shell over :mod:`stickslip_cli.drives`; the bus comes from the common bus options
+(:mod:`stickslip_cli.busopts`). See docs/bring-up.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import click
+
+from .busopts import bus_options, open_cli_bus
+from .common import echo_json
+
+__all__ = ["COMMANDS", "drives"]
+
+_NODE = click.IntRange(1, 127)
+
+
+def _common(fn: Any) -> Any:
+    fn = click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")(fn)
+    fn = click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=0.5,
+                      show_default=True,
+                      help="Seconds to wait for each SDO response (scan: for all of them).")(fn)
+    return bus_options(fn)
+
+
+def _parse_nodes(text: str) -> list[int]:
+    """``1-127``, ``1,2,5`` or ``1-6,10`` -> sorted node ids (1..127)."""
+    out: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            a, _, b = part.partition("-")
+            lo, hi = int(a), int(b or a)
+        except ValueError:
+            raise click.BadParameter(f"{part!r}: give node ids like 1-127 or 1,2,5",
+                                     param_hint="--nodes") from None
+        if not 1 <= lo <= hi <= 127:
+            raise click.BadParameter(f"{part!r}: node ids are 1..127", param_hint="--nodes")
+        out.update(range(lo, hi + 1))
+    return sorted(out)
+
+
+def _span(ids: Sequence[int]) -> str:
+    if list(ids) == list(range(ids[0], ids[-1] + 1)):
+        return f"{ids[0]}..{ids[-1]}" if len(ids) > 1 else str(ids[0])
+    return ",".join(map(str, ids))
+
+
+@contextmanager
+def _link(bus_opts: dict[str, Any], timeout: float) -> Iterator[Any]:
+    """Open the bus and a DriveLink on it; bus and drive errors become one-line errors."""
+    import can
+
+    from .drives import DriveError, DriveLink
+
+    bus = open_cli_bus(bus_opts["interface"], bus_opts["channel"], bus_opts["bitrate"],
+                       config_path=bus_opts["bus_config"])
+    try:
+        link = DriveLink(bus, timeout)
+    except (can.CanError, OSError) as exc:
+        bus.shutdown()
+        raise click.ClickException(f"cannot use the bus: {_line(exc)}") from None
+    try:
+        yield link
+    except DriveError as exc:
+        raise click.ClickException(str(exc)) from None
+    except (can.CanError, OSError) as exc:
+        raise click.ClickException(f"bus error: {_line(exc)}") from None
+    finally:
+        link.close()
+
+
+def _line(exc: BaseException) -> str:
+    s = str(exc).strip()
+    return s.splitlines()[0] if s else type(exc).__name__
+
+
+def _hex(v: int | None, width: int = 8) -> str:
+    return "-" if v is None else f"0x{v:0{width}X}"
+
+
+def _table(rows: list[list[str]]) -> None:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
+
+
+@click.group("drives", context_settings={"help_option_names": ["-h", "--help"]})
+def drives() -> None:
+    """Bring-up of the CiA 402 drives (Maxon EPOS4) over CANopen SDO.
+
+    scan: which node ids answer; status: identity, NMT and CiA 402 state, errors;
+    reset: CiA 402 fault reset on request (the daemon never resets a fault by itself).
+    Nothing here enables a drive. Any python-can interface, through -i/-c/-b/--config or
+    python-can's own configuration. See docs/bring-up.md.
+
+    \b
+    Examples:
+      stickslip drives scan -i socketcan -c can0
+      stickslip drives status 1 2 -i pcan -c PCAN_USBBUS1 -b 1000000
+      stickslip drives reset 3 --config /etc/stickslip/robot.toml
+    """
+
+
+@drives.command("scan")
+@click.option("--nodes", "nodes_text", default="1-127", show_default=True,
+              help="Node ids to ask, e.g. 1-127, 1-6 or 1,2,5.")
+@_common
+def scan(nodes_text: str, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """List the node ids that answer an SDO upload of 0x1000 (device type).
+
+    All requests go out at once and the answers are collected for --timeout seconds.
+    Nodes heard only by their heartbeat (NMT STOPPED: no SDO) are listed too.
+    Exit 1 if no node answers.
+    """
+    ids = _parse_nodes(nodes_text)
+    with _link(bus_opts, timeout) as link:
+        hits = link.scan(ids)
+    if not hits:
+        raise click.ClickException(f"no node answers (SDO upload of 0x1000 to nodes "
+                                   f"{_span(ids)}, {timeout:g} s)")
+    if as_json:
+        echo_json([{"node": h.node, "wheel": h.wheel, "sdo": h.sdo,
+                    "device_type": h.device_type, "profile": h.profile, "nmt": h.nmt}
+                   for h in hits])
+        return
+    rows = [["node", "wheel", "SDO", "device type", "profile", "heartbeat"]]
+    for h in hits:
+        rows.append([str(h.node), h.wheel or "-", "yes" if h.sdo else "no",
+                     _hex(h.device_type), "-" if h.profile is None else f"CiA {h.profile}",
+                     h.nmt or "not heard"])
+    _table(rows)
+    n_sdo = sum(h.sdo for h in hits)
+    click.echo(f"{n_sdo} node(s) answer SDO (asked {_span(ids)}, {timeout:g} s)")
+
+
+def _default_nodes(link: Any, timeout: float) -> list[int]:
+    hits = [h.node for h in link.scan(range(1, 128)) if h.sdo]
+    if not hits:
+        raise click.ClickException(f"no node answers (SDO upload of 0x1000 to nodes "
+                                   f"1..127, {timeout:g} s)")
+    return hits
+
+
+@drives.command("status")
+@click.argument("nodes", nargs=-1, type=_NODE)
+@click.option("--listen", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Seconds to listen for heartbeats (longer if a node's 0x1017 is longer).")
+@_common
+def status(nodes: tuple[int, ...], listen: float, timeout: float, as_json: bool,
+           **bus_opts: Any) -> None:
+    """Identity, NMT and CiA 402 state, mode and errors of NODE... (default: those found).
+
+    Reads 0x1000, 0x1018, 0x1008, 0x1017, 0x6041, 0x6061, 0x1001, 0x603F by SDO and
+    listens for heartbeats and EMCY. Exit 1 if a node does not answer (the others are
+    still printed).
+    """
+    from .drives import DriveStatus
+
+    with _link(bus_opts, timeout) as link:
+        ids = list(dict.fromkeys(nodes)) or _default_nodes(link, timeout)
+        res = link.status(ids, listen)
+    ok = [r for r in res if isinstance(r, DriveStatus)]
+    bad = [r for r in res if not isinstance(r, DriveStatus)]
+    if as_json:
+        echo_json([r.to_json() if isinstance(r, DriveStatus)
+                   else {"node": r.node, "error": str(r)} for r in res])
+    elif ok:
+        _print_status(ok)
+    if bad:
+        raise click.ClickException("; ".join(str(e) for e in bad))
+
+
+def _print_status(ok: list[Any]) -> None:
+    rows = [["node", "wheel", "NMT", "CiA 402 state", "statusword", "mode",
+             "error register", "error code"]]
+    for s in ok:
+        mode = "-" if s.mode is None else f"{s.mode} {s.mode_text}"
+        code = "-" if s.error_code is None else f"{_hex(s.error_code, 4)} {s.error_text}"
+        rows.append([str(s.node), s.wheel or "-", s.nmt or "no heartbeat", s.state,
+                     _hex(s.statusword, 4), mode,
+                     f"{_hex(s.error_register, 2)} {s.error_register_text}", code])
+    _table(rows)
+    click.echo("")
+    rows = [["node", "device type", "vendor", "product", "revision", "serial", "name",
+             "0x1017"]]
+    for s in ok:
+        i = s.identity
+        rows.append([str(s.node), _hex(s.device_type), _hex(i.vendor_id), _hex(i.product_code),
+                     _hex(i.revision), _hex(i.serial), s.device_name or "-",
+                     "-" if s.heartbeat_ms is None else f"{s.heartbeat_ms} ms"])
+    _table(rows)
+    for s in ok:
+        for e in s.emcy:
+            click.echo(f"node {s.node}: EMCY {_hex(e['code'], 4)} {e['text']}, "
+                       f"error register {_hex(e['register'], 2)}")
+
+
+@drives.command("reset")
+@click.argument("nodes", nargs=-1, type=_NODE, required=True)
+@click.option("--settle", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Seconds to wait for FAULT to clear after the reset.")
+@_common
+def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
+          **bus_opts: Any) -> None:
+    """CiA 402 fault reset of NODE... (controlword 0x6040: 0x0000, then 0x0080).
+
+    Only on this explicit request: the running daemon never resets a fault by itself.
+    Every node is asked first; if one does not answer, nothing is written. A node not in
+    FAULT is left alone. Exit 1 if a node stays in FAULT (the cause persists). The drive
+    ends in SWITCH ON DISABLED; it is not enabled (the daemon's boot sequence does that).
+    """
+    ids = list(dict.fromkeys(nodes))
+    with _link(bus_opts, timeout) as link:
+        res = link.reset(ids, settle)
+    if as_json:
+        echo_json([{"node": r.node, "before": r.before, "after": r.after,
+                    "statusword": r.statusword, "reset_sent": r.reset_sent,
+                    "error_code": r.error_code, "error_text": r.error_text} for r in res])
+    else:
+        from .drives import WHEELS
+
+        for r in res:
+            where = f"node {r.node}" + (f" ({WHEELS[r.node]})" if r.node in WHEELS else "")
+            code = "" if r.error_code is None else \
+                f", error code {_hex(r.error_code, 4)} ({r.error_text})"
+            if not r.reset_sent:
+                click.echo(f"{where}: not in FAULT ({r.before}), nothing written")
+            else:
+                click.echo(f"{where}: {r.before} -> {r.after} (statusword "
+                           f"{_hex(r.statusword, 4)}){code}")
+    stuck = [r for r in res if not r.cleared]
+    if stuck:
+        raise click.ClickException("; ".join(
+            f"node {r.node}: still FAULT after the fault reset (error code "
+            f"{_hex(r.error_code, 4)} {r.error_text}): its cause persists" for r in stuck))
+
+
+COMMANDS: list[click.Command] = [drives]

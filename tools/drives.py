@@ -1,0 +1,476 @@
+"""Bring-up of CANopen CiA 402 drives (Maxon EPOS4): scan, status and fault reset over SDO.
+
+The library behind ``stickslip drives``; built on the ``canopen`` package over any python-can
+bus. It never enables a drive and never writes anything but the fault-reset controlword
+sequence (:meth:`DriveLink.reset`, on explicit request only).
+
+- :meth:`DriveLink.scan`: an SDO upload of 0x1000 (device type) to every node id asked, all at
+  once; a node answers with the upload response or an abort for 0x1000. Heartbeats heard in
+  the same window are kept (a node in NMT STOPPED has its SDO server off, but still beats).
+- :meth:`DriveLink.status`: identity 0x1018, device name 0x1008, producer heartbeat 0x1017,
+  the NMT state from the heartbeat heard, the CiA 402 state from the statusword 0x6041, the
+  mode display 0x6061, the error register 0x1001 and the last error code 0x603F, EMCY seen.
+- :meth:`DriveLink.reset`: CiA 402 fault reset (controlword 0x6040 = 0x0000 then 0x0080, the
+  rising edge of bit 7) of the nodes that are in FAULT, after checking every node answers.
+
+Every failure is a :class:`DriveError` whose ``str()`` is one line naming the node.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import can
+
+__all__ = [
+    "ERROR_REGISTER_BITS",
+    "MODES",
+    "NMT_STATES",
+    "WHEELS",
+    "DriveError",
+    "DriveLink",
+    "DriveStatus",
+    "Identity",
+    "NoAnswer",
+    "ResetResult",
+    "ScanHit",
+    "SdoAbort",
+    "abort_text",
+    "error_code_text",
+    "error_register_text",
+]
+
+#: Node id -> wheel, as in the DBC (left/right x front/middle/rear).
+WHEELS: dict[int, str] = {1: "left front", 2: "left middle", 3: "left rear",
+                          4: "right front", 5: "right middle", 6: "right rear"}
+
+#: Heartbeat state byte (toggle bit masked) -> NMT state (CiA 301).
+NMT_STATES: dict[int, str] = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL",
+                              0x7F: "PRE-OPERATIONAL"}
+
+#: Modes of operation display 0x6061 (CiA 402; the ones an EPOS4 has).
+MODES: dict[int, str] = {0: "none", 1: "profile position", 3: "profile velocity",
+                         6: "homing", 8: "cyclic synchronous position",
+                         9: "cyclic synchronous velocity", 10: "cyclic synchronous torque"}
+
+#: Error register 0x1001 bits (CiA 301).
+ERROR_REGISTER_BITS: dict[int, str] = {0: "generic", 1: "current", 2: "voltage",
+                                       3: "temperature", 4: "communication",
+                                       5: "device profile", 7: "manufacturer"}
+
+#: Error codes 0x603F / EMCY (CiA 301/402 and the EPOS4 firmware specification).
+ERROR_CODES: dict[int, str] = {
+    0x0000: "no error",
+    0x1000: "generic error",
+    0x1090: "firmware incompatibility",
+    0x2310: "overcurrent",
+    0x2320: "power stage protection",
+    0x3210: "overvoltage",
+    0x3220: "undervoltage",
+    0x4210: "thermal overload",
+    0x4380: "thermal motor overload",
+    0x5113: "logic supply voltage too low",
+    0x5114: "logic supply voltage too high",
+    0x6100: "internal software error",
+    0x6320: "software parameter error",
+    0x7320: "position sensor error",
+    0x8110: "CAN overrun (objects lost)",
+    0x8111: "CAN overrun",
+    0x8120: "CAN passive mode",
+    0x8130: "CAN heartbeat / life guard error",
+    0x8150: "CAN PDO COB-ID collision",
+    0x81FD: "CAN bus off",
+    0x81FE: "CAN Rx queue overflow",
+    0x81FF: "CAN Tx queue overflow",
+    0x8210: "PDO not processed (length error)",
+    0x8220: "PDO length exceeded",
+    0x8250: "RPDO timeout",
+    0x8611: "following error",
+}
+
+#: Error code classes (high byte / high nibble, CiA 301), for codes not listed above.
+_ERROR_CLASSES: tuple[tuple[int, int, str], ...] = (
+    (0xFF00, 0xFF00, "device specific"),
+    (0xFF00, 0x8100, "communication"),
+    (0xFF00, 0x8200, "protocol error"),
+    (0xF000, 0x1000, "generic"),
+    (0xF000, 0x2000, "current"),
+    (0xF000, 0x3000, "voltage"),
+    (0xF000, 0x4000, "temperature"),
+    (0xF000, 0x5000, "device hardware"),
+    (0xF000, 0x6000, "device software"),
+    (0xF000, 0x7000, "additional modules"),
+    (0xF000, 0x8000, "monitoring"),
+    (0xF000, 0x9000, "external error"),
+)
+
+#: Aborts that mean "this object is not in this device" (an optional object is then omitted).
+_ABSENT = (0x06020000, 0x06090011, 0x060A0023, 0x08000024)
+
+_SCAN_REQUEST = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])  # upload 0x1000:00
+
+
+def error_code_text(code: int) -> str:
+    """A short text for an error code of 0x603F or an EMCY."""
+    if code in ERROR_CODES:
+        return ERROR_CODES[code]
+    for mask, value, text in _ERROR_CLASSES:
+        if code & mask == value:
+            return f"{text} error"
+    return "unknown error code"
+
+
+def error_register_text(reg: int) -> str:
+    """The set bits of error register 0x1001, e.g. "generic, current", or "none"."""
+    bits = [ERROR_REGISTER_BITS.get(b, f"bit {b}") for b in range(8) if reg >> b & 1]
+    return ", ".join(bits) if bits else "none"
+
+
+def abort_text(code: int) -> str:
+    """``0xCCCCCCCC (meaning)`` for an SDO abort code (CiA 301)."""
+    from canopen.sdo.exceptions import SdoAbortedError
+
+    meaning = SdoAbortedError.CODES.get(code, "unknown abort code")
+    return f"0x{code:08X} ({meaning[0].lower() + meaning[1:]})"
+
+
+class DriveError(Exception):
+    """A bring-up step failed; ``str()`` is one line naming the node."""
+
+    def __init__(self, node: int, message: str) -> None:
+        super().__init__(f"node {node}: {message}")
+        self.node = node
+
+
+class NoAnswer(DriveError):
+    """The node did not answer an SDO request within the timeout."""
+
+
+class SdoAbort(DriveError):
+    """The node aborted an SDO transfer."""
+
+    def __init__(self, node: int, what: str, code: int) -> None:
+        super().__init__(node, f"SDO abort {abort_text(code)} on {what}")
+        self.code = code
+
+
+@dataclass(frozen=True)
+class ScanHit:
+    """A node found by :meth:`DriveLink.scan`."""
+
+    node: int
+    wheel: str  # "" for a node id outside 1..6
+    sdo: bool  # it answered the SDO upload of 0x1000
+    device_type: int | None  # 0x1000 (None: aborted, or heartbeat only)
+    profile: int | None  # the low 16 bits of 0x1000: 402 for a drive
+    nmt: str | None  # NMT state from a heartbeat heard in the scan window
+
+
+@dataclass(frozen=True)
+class Identity:
+    """Identity object 0x1018 (sub-indices 1..4; an absent one is None)."""
+
+    vendor_id: int | None
+    product_code: int | None
+    revision: int | None
+    serial: int | None
+
+
+@dataclass
+class DriveStatus:
+    """What :meth:`DriveLink.status` read from one node."""
+
+    node: int
+    wheel: str
+    device_type: int
+    identity: Identity
+    device_name: str | None
+    heartbeat_ms: int | None  # producer heartbeat time 0x1017 (0 = off)
+    nmt: str | None  # from the heartbeat heard; None = no heartbeat
+    statusword: int
+    state: str  # CiA 402 state name (stickslip_fw.shell.ds402.state_of)
+    mode: int | None  # 0x6061
+    mode_text: str
+    error_register: int
+    error_register_text: str
+    error_code: int | None  # 0x603F
+    error_text: str
+    emcy: list[dict[str, Any]] = field(default_factory=list)  # EMCY heard meanwhile
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ResetResult:
+    """The outcome of a fault reset of one node."""
+
+    node: int
+    before: str  # CiA 402 state before
+    after: str  # CiA 402 state after
+    statusword: int  # after
+    reset_sent: bool  # False: the node was not in FAULT, nothing was written
+    error_code: int | None  # 0x603F after
+    error_text: str
+
+    @property
+    def cleared(self) -> bool:
+        return self.after != "FAULT"
+
+
+def _state_name(statusword: int) -> str:
+    from stickslip_fw.shell.ds402 import state_of
+
+    st = state_of(statusword)
+    return str(getattr(st, "label", None) or st.name.replace("_", " "))
+
+
+class DriveLink:
+    """A canopen network over an open python-can bus, for SDO bring-up work.
+
+    ``timeout``: seconds to wait for each SDO response. The bus is shut down by
+    :meth:`close` (or leaving the ``with`` block).
+    """
+
+    def __init__(self, bus: can.BusABC, timeout: float = 0.5) -> None:
+        import canopen
+
+        self.timeout = timeout
+        self.network = canopen.Network(bus)
+        self.network.connect()
+        self._nodes: dict[int, Any] = {}
+
+    def __enter__(self) -> DriveLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the notifier and shut the bus down."""
+        self.network.disconnect()
+
+    # ---------------------------------------------------------------------------- helpers
+
+    def _node(self, node: int) -> Any:
+        import canopen
+
+        if node not in self._nodes:
+            rn = canopen.RemoteNode(node, canopen.ObjectDictionary())
+            rn.sdo.RESPONSE_TIMEOUT = self.timeout
+            self.network.add_node(rn)
+            self._nodes[node] = rn
+        return self._nodes[node]
+
+    def _send(self, can_id: int, data: bytes) -> None:
+        """Send, retrying briefly on a full transmit queue (ENOBUFS on socketcan)."""
+        for attempt in range(50):
+            try:
+                self.network.send_message(can_id, data)
+                return
+            except can.CanOperationError:
+                if attempt == 49:
+                    raise
+                time.sleep(0.002)
+
+    def upload(self, node: int, index: int, sub: int, what: str, *,
+               optional: bool = False) -> bytes | None:
+        """SDO upload; None for an absent optional object; NoAnswer / SdoAbort otherwise."""
+        from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+        try:
+            return bytes(self._node(node).sdo.upload(index, sub))
+        except SdoAbortedError as exc:
+            if optional and exc.code in _ABSENT:
+                return None
+            raise SdoAbort(node, f"reading 0x{index:04X}:{sub:02X} {what}", exc.code) from None
+        except SdoCommunicationError as exc:
+            if "No SDO response" in str(exc):
+                raise NoAnswer(node, f"does not answer (no SDO response to 0x{index:04X} "
+                                     f"{what} within {self.timeout:g} s)") from None
+            raise DriveError(node, f"bad SDO response to 0x{index:04X} {what}: {exc}") from None
+
+    def _u(self, node: int, index: int, sub: int, what: str, fmt: str, *,
+           optional: bool = False) -> int | None:
+        raw = self.upload(node, index, sub, what, optional=optional)
+        if raw is None:
+            return None
+        size = struct.calcsize(fmt)
+        if len(raw) < size:
+            raise DriveError(node, f"0x{index:04X}:{sub:02X} {what}: {len(raw)} bytes, "
+                                   f"expected {size}")
+        return int(struct.unpack_from(fmt, raw)[0])
+
+    def download(self, node: int, index: int, sub: int, data: bytes, what: str) -> None:
+        """SDO download (expedited); NoAnswer / SdoAbort on failure."""
+        from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+        try:
+            self._node(node).sdo.download(index, sub, data)
+        except SdoAbortedError as exc:
+            raise SdoAbort(node, f"writing 0x{index:04X}:{sub:02X} {what}", exc.code) from None
+        except SdoCommunicationError as exc:
+            if "No SDO response" in str(exc):
+                raise NoAnswer(node, f"does not answer (no SDO response to writing "
+                                     f"0x{index:04X} {what} within {self.timeout:g} s)") \
+                    from None
+            raise DriveError(node, f"bad SDO response writing 0x{index:04X} {what}: {exc}") \
+                from None
+
+    # ------------------------------------------------------------------------------- scan
+
+    def scan(self, nodes: Iterable[int] = range(1, 128)) -> list[ScanHit]:
+        """Which of ``nodes`` answer an SDO upload of 0x1000 within the timeout (sorted).
+
+        Nodes heard only by heartbeat in that window are listed too (``sdo=False``).
+        """
+        ids = sorted(set(nodes))
+        lock = threading.Lock()
+        answers: dict[int, int | None] = {}
+        beats: dict[int, int] = {}
+
+        def on_sdo(can_id: int, data: bytearray, _t: float) -> None:
+            d = bytes(data)
+            if len(d) < 8 or d[1:4] != b"\x00\x10\x00":
+                return
+            n = can_id - 0x580
+            with lock:
+                if d[0] & 0xE0 == 0x40:  # upload response
+                    answers[n] = struct.unpack_from("<I", d, 4)[0] if d[0] & 0x02 else None
+                elif d[0] == 0x80:  # abort: the node is there all the same
+                    answers.setdefault(n, None)
+
+        def on_beat(can_id: int, data: bytearray, _t: float) -> None:
+            if len(data) >= 1:
+                with lock:
+                    beats[can_id - 0x700] = data[0] & 0x7F
+
+        for n in ids:
+            self.network.subscribe(0x580 + n, on_sdo)
+            self.network.subscribe(0x700 + n, on_beat)
+        try:
+            t_end = time.monotonic() + self.timeout
+            for n in ids:
+                self._send(0x600 + n, _SCAN_REQUEST)
+            t_end = max(t_end, time.monotonic() + min(self.timeout, 0.05))
+            while time.monotonic() < t_end:
+                with lock:
+                    if len(answers) == len(ids):
+                        break
+                time.sleep(0.005)
+        finally:
+            for n in ids:
+                self.network.unsubscribe(0x580 + n, on_sdo)
+                self.network.unsubscribe(0x700 + n, on_beat)
+        with lock:
+            found = sorted(set(answers) | set(beats))
+            return [ScanHit(n, WHEELS.get(n, ""), n in answers, answers.get(n),
+                            None if answers.get(n) is None else answers[n] & 0xFFFF,  # type: ignore[operator]
+                            NMT_STATES.get(beats[n], f"0x{beats[n]:02X}") if n in beats
+                            else None)
+                    for n in found]
+
+    # ----------------------------------------------------------------------------- status
+
+    def status(self, nodes: Sequence[int], listen: float = 1.0
+               ) -> list[DriveStatus | DriveError]:
+        """Read the status of each node; a node that fails gives its :class:`DriveError`.
+
+        ``listen``: seconds (from the start) to listen for heartbeats, extended to 1.5x a
+        node's producer heartbeat time 0x1017 if that is longer (at most 10 s).
+        """
+        t0 = time.monotonic()
+        rns = {n: self._node(n) for n in nodes}
+        for rn in rns.values():  # listen from now on
+            rn.nmt.timestamp = None
+            rn.emcy.reset()
+        out: dict[int, DriveStatus | DriveError] = {}
+        for n in nodes:
+            try:
+                out[n] = self._read_status(n)
+            except DriveError as exc:
+                out[n] = exc
+        wait = listen
+        for s in out.values():
+            if isinstance(s, DriveStatus) and s.heartbeat_ms:
+                wait = max(wait, min(1.5 * s.heartbeat_ms / 1000.0, 10.0))
+        while time.monotonic() - t0 < wait:
+            if all(rn.nmt.timestamp is not None for n, rn in rns.items()
+                   if isinstance(out[n], DriveStatus)):
+                break
+            time.sleep(0.01)
+        for n, s in out.items():
+            if not isinstance(s, DriveStatus):
+                continue
+            nmt = rns[n].nmt
+            if nmt.timestamp is not None:
+                st = nmt._state_received  # the byte as heard (0 = boot-up)
+                s.nmt = NMT_STATES.get(st, f"0x{st:02X}") if st is not None else None
+            s.emcy = [{"code": e.code, "register": e.register,
+                       "text": error_code_text(e.code)} for e in rns[n].emcy.log]
+        return [out[n] for n in nodes]
+
+    def _read_status(self, n: int) -> DriveStatus:
+        device_type = self._u(n, 0x1000, 0, "device type", "<I")
+        assert device_type is not None
+        ident = Identity(*(self._u(n, 0x1018, s, w, "<I", optional=True)
+                           for s, w in ((1, "vendor id"), (2, "product code"),
+                                        (3, "revision"), (4, "serial number"))))
+        raw_name = self.upload(n, 0x1008, 0, "device name", optional=True)
+        name = None if raw_name is None else raw_name.rstrip(b"\x00").decode("latin-1")
+        hb = self._u(n, 0x1017, 0, "producer heartbeat time", "<H", optional=True)
+        sw = self._u(n, 0x6041, 0, "statusword", "<H")
+        assert sw is not None
+        mode = self._u(n, 0x6061, 0, "modes of operation display", "<b", optional=True)
+        reg = self._u(n, 0x1001, 0, "error register", "<B")
+        assert reg is not None
+        code = self._u(n, 0x603F, 0, "error code", "<H", optional=True)
+        return DriveStatus(
+            node=n, wheel=WHEELS.get(n, ""), device_type=device_type, identity=ident,
+            device_name=name, heartbeat_ms=hb, nmt=None, statusword=sw,
+            state=_state_name(sw), mode=mode,
+            mode_text="-" if mode is None else MODES.get(mode, "manufacturer specific"),
+            error_register=reg, error_register_text=error_register_text(reg),
+            error_code=code, error_text="-" if code is None else error_code_text(code))
+
+    # ------------------------------------------------------------------------------ reset
+
+    def statusword(self, node: int) -> int:
+        """Statusword 0x6041 of ``node``."""
+        sw = self._u(node, 0x6041, 0, "statusword", "<H")
+        assert sw is not None
+        return sw
+
+    def reset(self, nodes: Sequence[int], settle: float = 1.0) -> list[ResetResult]:
+        """CiA 402 fault reset of those ``nodes`` in FAULT; the others are left alone.
+
+        Every node's statusword is read first: if one does not answer, nothing is written
+        (its :class:`NoAnswer` is raised). Then controlword 0x6040 = 0x0000, 0x0080 per node
+        in FAULT, and the statusword is polled until FAULT clears or ``settle`` s pass.
+        """
+        before = {n: self.statusword(n) for n in nodes}
+        out = []
+        for n in nodes:
+            b = _state_name(before[n])
+            if b != "FAULT":
+                out.append(self._result(n, b, before[n], sent=False))
+                continue
+            self.download(n, 0x6040, 0, b"\x00\x00", "controlword")
+            self.download(n, 0x6040, 0, b"\x80\x00", "controlword (fault reset)")
+            t_end = time.monotonic() + settle
+            sw = self.statusword(n)
+            while _state_name(sw) == "FAULT" and time.monotonic() < t_end:
+                time.sleep(0.02)
+                sw = self.statusword(n)
+            out.append(self._result(n, b, sw, sent=True))
+        return out
+
+    def _result(self, n: int, before: str, sw: int, *, sent: bool) -> ResetResult:
+        code = self._u(n, 0x603F, 0, "error code", "<H", optional=True)
+        return ResetResult(n, before, _state_name(sw), sw, sent, code,
+                           "-" if code is None else error_code_text(code))

@@ -36,10 +36,10 @@ __all__ = [
     "DriveLink",
     "DriveStatus",
     "Identity",
-    "NoAnswer",
+    "NoAnswerError",
     "ResetResult",
     "ScanHit",
-    "SdoAbort",
+    "SdoAbortError",
     "abort_text",
     "error_code_text",
     "error_register_text",
@@ -147,11 +147,11 @@ class DriveError(Exception):
         self.node = node
 
 
-class NoAnswer(DriveError):
+class NoAnswerError(DriveError):
     """The node did not answer an SDO request within the timeout."""
 
 
-class SdoAbort(DriveError):
+class SdoAbortError(DriveError):
     """The node aborted an SDO transfer."""
 
     def __init__(self, node: int, what: str, code: int) -> None:
@@ -280,7 +280,7 @@ class DriveLink:
 
     def upload(self, node: int, index: int, sub: int, what: str, *,
                optional: bool = False) -> bytes | None:
-        """SDO upload; None for an absent optional object; NoAnswer / SdoAbort otherwise."""
+        """SDO upload; None for an absent optional object, else NoAnswerError / SdoAbortError."""
         from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
         try:
@@ -288,10 +288,10 @@ class DriveLink:
         except SdoAbortedError as exc:
             if optional and exc.code in _ABSENT:
                 return None
-            raise SdoAbort(node, f"reading 0x{index:04X}:{sub:02X} {what}", exc.code) from None
+            raise SdoAbortError(node, f"reading 0x{index:04X}:{sub:02X} {what}", exc.code) from None
         except SdoCommunicationError as exc:
             if "No SDO response" in str(exc):
-                raise NoAnswer(node, f"does not answer (no SDO response to 0x{index:04X} "
+                raise NoAnswerError(node, f"does not answer (no SDO response to 0x{index:04X} "
                                      f"{what} within {self.timeout:g} s)") from None
             raise DriveError(node, f"bad SDO response to 0x{index:04X} {what}: {exc}") from None
 
@@ -307,16 +307,16 @@ class DriveLink:
         return int(struct.unpack_from(fmt, raw)[0])
 
     def download(self, node: int, index: int, sub: int, data: bytes, what: str) -> None:
-        """SDO download (expedited); NoAnswer / SdoAbort on failure."""
+        """SDO download (expedited); NoAnswerError / SdoAbortError on failure."""
         from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
         try:
             self._node(node).sdo.download(index, sub, data)
         except SdoAbortedError as exc:
-            raise SdoAbort(node, f"writing 0x{index:04X}:{sub:02X} {what}", exc.code) from None
+            raise SdoAbortError(node, f"writing 0x{index:04X}:{sub:02X} {what}", exc.code) from None
         except SdoCommunicationError as exc:
             if "No SDO response" in str(exc):
-                raise NoAnswer(node, f"does not answer (no SDO response to writing "
+                raise NoAnswerError(node, f"does not answer (no SDO response to writing "
                                      f"0x{index:04X} {what} within {self.timeout:g} s)") \
                     from None
             raise DriveError(node, f"bad SDO response writing 0x{index:04X} {what}: {exc}") \
@@ -369,11 +369,13 @@ class DriveLink:
                 self.network.unsubscribe(0x700 + n, on_beat)
         with lock:
             found = sorted(set(answers) | set(beats))
-            return [ScanHit(n, WHEELS.get(n, ""), n in answers, answers.get(n),
-                            None if answers.get(n) is None else answers[n] & 0xFFFF,  # type: ignore[operator]
-                            NMT_STATES.get(beats[n], f"0x{beats[n]:02X}") if n in beats
-                            else None)
-                    for n in found]
+            hits = []
+            for n in found:
+                dt = answers.get(n)
+                nmt = NMT_STATES.get(beats[n], f"0x{beats[n]:02X}") if n in beats else None
+                hits.append(ScanHit(n, WHEELS.get(n, ""), n in answers, dt,
+                                    None if dt is None else dt & 0xFFFF, nmt))
+            return hits
 
     # ----------------------------------------------------------------------------- status
 
@@ -450,7 +452,7 @@ class DriveLink:
         """CiA 402 fault reset of those ``nodes`` in FAULT; the others are left alone.
 
         Every node's statusword is read first: if one does not answer, nothing is written
-        (its :class:`NoAnswer` is raised). Then controlword 0x6040 = 0x0000, 0x0080 per node
+        (its :class:`NoAnswerError` is raised). Then controlword 0x6040 = 0x0000, 0x0080 per node
         in FAULT, and the statusword is polled until FAULT clears or ``settle`` s pass.
         """
         before = {n: self.statusword(n) for n in nodes}

@@ -224,10 +224,13 @@ class ResetResult:
 
 
 def _state_name(statusword: int) -> str:
+    """The CiA 402 state of a statusword, e.g. "SWITCH ON DISABLED"."""
     from stickslip_fw.shell.ds402 import state_of
 
-    st = state_of(statusword)
-    return str(getattr(st, "label", None) or st.name.replace("_", " "))
+    try:
+        return state_of(statusword).name.replace("_", " ")
+    except ValueError:
+        return "INVALID STATUSWORD"
 
 
 class DriveLink:
@@ -383,8 +386,8 @@ class DriveLink:
                ) -> list[DriveStatus | DriveError]:
         """Read the status of each node; a node that fails gives its :class:`DriveError`.
 
-        ``listen``: seconds (from the start) to listen for heartbeats, extended to 1.5x a
-        node's producer heartbeat time 0x1017 if that is longer (at most 10 s).
+        ``listen``: seconds (from the start) to listen for heartbeats and EMCY, extended to
+        1.5x a node's producer heartbeat time 0x1017 if that is longer (at most 10 s).
         """
         t0 = time.monotonic()
         rns = {n: self._node(n) for n in nodes}
@@ -401,11 +404,7 @@ class DriveLink:
         for s in out.values():
             if isinstance(s, DriveStatus) and s.heartbeat_ms:
                 wait = max(wait, min(1.5 * s.heartbeat_ms / 1000.0, 10.0))
-        while time.monotonic() - t0 < wait:
-            if all(rn.nmt.timestamp is not None for n, rn in rns.items()
-                   if isinstance(out[n], DriveStatus)):
-                break
-            time.sleep(0.01)
+        time.sleep(max(0.0, wait - (time.monotonic() - t0)))  # heartbeats and EMCY
         for n, s in out.items():
             if not isinstance(s, DriveStatus):
                 continue

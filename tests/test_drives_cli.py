@@ -1,21 +1,23 @@
-"""``stickslip drives scan|status|reset`` against emulated CiA 402 slaves on a virtual bus."""
+"""``stickslip drives scan|status|reset`` against the CiA 402 drive emulator on a virtual bus."""
 
 from __future__ import annotations
 
 import json
 import struct
+import threading
+import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import can
-import canopen
 import click
 import pytest
 from click.testing import CliRunner
 from stickslip_cli import cmd_drives, drives
 from stickslip_cli.common import Ctx
-from stickslip_dbc import eds_path
 from stickslip_fw.shell import ds402
+from stickslip_sim.cia402_drive import Cia402DriveEmulatorNode
+from stickslip_sim.config import build_drives, build_plant, emulator_config
 
 FAULT_CODE = 0x2310  # overcurrent
 FAST = ["--timeout", "0.2"]
@@ -32,60 +34,72 @@ for _c in cmd_drives.COMMANDS:
 
 
 class Slaves:
-    """CiA 402 slaves (canopen LocalNodes from the EDS) answering on a virtual channel."""
+    """The CiA 402 drive emulator (six EPOS4 slaves at most) on a python-can virtual channel.
+
+    A thread receives every frame on the channel, hands it to the emulator's ``handle()`` at
+    wall-clock time since start, sends the replies, and lets due heartbeats out. ``hooks``
+    run after each frame (with the emulator lock held) to fault a drive at a chosen moment.
+    """
 
     def __init__(self, nodes: tuple[int, ...], heartbeat_ms: int = 50) -> None:
         self.channel = f"test-drives-{uuid.uuid4().hex[:8]}"
         self.nodes = nodes
-        self.net = canopen.Network(can.Bus(interface="virtual", channel=self.channel))
-        self.net.connect()
-        self.local: dict[int, canopen.LocalNode] = {}
-        self.cw_writes: dict[int, list[int]] = {n: [] for n in nodes}
-        for n in nodes:
-            ln = self.net.create_node(n, canopen.import_od(str(eds_path()), n))
-            self._set(ln, 0x6041, 0, "<H", ds402.statusword(ds402.State.SWITCH_ON_DISABLED))
-            self._set(ln, 0x1017, 0, "<H", heartbeat_ms)
-            self._set(ln, 0x1018, 4, "<I", 1000 + n)  # serial: per node
-            ln.add_write_callback(self._on_write)
-            ln.nmt._state = 127  # PRE-OPERATIONAL, as after boot-up
-            if heartbeat_ms:
-                ln.nmt.start_heartbeat(heartbeat_ms)
-            self.local[n] = ln
+        cfg = emulator_config({})
+        self.emu = Cia402DriveEmulatorNode(
+            build_plant(cfg, nodes), build_drives(cfg, nodes),
+            scale=ds402.TorqueScale(rated_torque=0.177), heartbeat_period=heartbeat_ms / 1000)
+        self.bus = can.Bus(interface="virtual", channel=self.channel)
+        self.lock = threading.Lock()
+        self.hooks: list[Callable[[can.Message], None]] = []
+        self.cw_writes: dict[int, list[int]] = {n: [] for n in nodes}  # SDO writes of 0x6040
+        self._t0 = time.monotonic()
+        self._stop = threading.Event()
+        with self.lock:
+            self._send(self.emu.power_on(0.0))
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
 
-    @staticmethod
-    def _set(ln: canopen.LocalNode, index: int, sub: int, fmt: str, value: int) -> None:
-        ln.data_store.setdefault(index, {})[sub] = struct.pack(fmt, value)
+    def _now(self) -> float:
+        return time.monotonic() - self._t0
 
-    def _get(self, n: int, index: int, sub: int, fmt: str) -> int:
-        return int(struct.unpack(fmt, self.local[n].get_data(index, sub))[0])
+    def _send(self, msgs: list[can.Message]) -> None:
+        for m in msgs:
+            self.bus.send(m)
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            msg = self.bus.recv(0.002)
+            with self.lock:
+                if msg is not None:
+                    self._note(msg)
+                    self._send(self.emu.handle(msg, self._now()))
+                    for hook in self.hooks:
+                        hook(msg)
+                self._send(self.emu.heartbeats(self._now()))
+
+    def _note(self, msg: can.Message) -> None:
+        n = msg.arbitration_id - 0x600
+        d = bytes(msg.data)
+        download = len(d) == 8 and d[0] & 0xE0 == 0x20
+        if n in self.cw_writes and download and d[1:4] == b"\x40\x60\x00":
+            self.cw_writes[n].append(struct.unpack_from("<H", d, 4)[0])
 
     def state(self, n: int) -> ds402.State:
-        return ds402.state_of(self._get(n, 0x6041, 0, "<H"))
+        with self.lock:
+            return self.emu.state(n)
 
-    def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
-        if index != 0x6040:
-            return
-        ln = next(x for x in self.local.values() if x.object_dictionary[0x6040] is od)
-        cw = struct.unpack("<H", data)[0]
-        prev = self.cw_writes[ln.id][-1] if self.cw_writes[ln.id] else 0
-        self.cw_writes[ln.id].append(cw)
-        new = ds402.transition(self.state(ln.id), cw, prev)
-        self._set(ln, 0x6041, 0, "<H", ds402.statusword(new))
-        if new is not ds402.State.FAULT:
-            self._set(ln, 0x1001, 0, "<B", 0)
-            self._set(ln, 0x603F, 0, "<H", 0)
+    def inject_fault(self, n: int, code: int = FAULT_CODE) -> None:
+        """Fault drive ``n`` (from a hook: the lock is held already)."""
+        self._send(self.emu.inject_fault(n, code))
 
-    def inject_fault(self, n: int, code: int = FAULT_CODE, register: int = 0x03) -> None:
-        ln = self.local[n]
-        self._set(ln, 0x6041, 0, "<H", ds402.statusword(ds402.State.FAULT))
-        self._set(ln, 0x1001, 0, "<B", register)
-        self._set(ln, 0x603F, 0, "<H", code)
-        ln.emcy.send(code, register)
+    def fault(self, n: int, code: int = FAULT_CODE) -> None:
+        with self.lock:
+            self.inject_fault(n, code)
 
     def close(self) -> None:
-        for ln in self.local.values():
-            ln.nmt.stop_heartbeat()
-        self.net.disconnect()
+        self._stop.set()
+        self._thread.join(2)
+        self.bus.shutdown()
 
 
 @pytest.fixture
@@ -140,7 +154,7 @@ def test_status_reports_identity_nmt_and_402_state(slaves: Slaves) -> None:
     assert sorted(st) == [1, 2, 4]  # default: the nodes found
     s = st[2]
     assert s["identity"]["vendor_id"] == 0xFB
-    assert s["identity"]["serial"] == 1002
+    assert s["identity"]["serial"] == 2  # the emulator's serial number is the node id
     assert s["device_name"] == "EPOS4"
     assert s["heartbeat_ms"] == 50
     assert s["nmt"] == "PRE-OPERATIONAL"
@@ -150,7 +164,7 @@ def test_status_reports_identity_nmt_and_402_state(slaves: Slaves) -> None:
 
 
 def test_status_after_an_injected_fault(slaves: Slaves) -> None:
-    slaves.inject_fault(4)
+    slaves.fault(4)
     code, out = run(slaves, "status", "2", "4", "--listen", "0.3", *FAST)
     assert code == 0, out
     state_table = out.split("\n\n")[0]
@@ -166,11 +180,13 @@ def test_status_after_an_injected_fault(slaves: Slaves) -> None:
 def test_status_lists_an_emcy_sent_while_it_listens(slaves: Slaves) -> None:
     sent: list[int] = []
 
-    def fault_on_first_read(index: int, subindex: int, od: object) -> None:
-        if index == 0x1000 and not sent:  # status reads 0x1000 first
-            sent.append(index)
-            slaves.inject_fault(4, code=0x8130, register=0x11)
-    slaves.local[4].add_read_callback(fault_on_first_read)
+    def fault_at_first_read(msg: can.Message) -> None:
+        # status reads 0x1000 first: the drive faults right after that request
+        if msg.arbitration_id == 0x604 and bytes(msg.data[:4]) == b"\x40\x00\x10\x00" \
+                and not sent:
+            sent.append(1)
+            slaves.inject_fault(4, code=0x8130)
+    slaves.hooks.append(fault_at_first_read)
     code, out = run(slaves, "status", "4", "--listen", "0.3", *FAST)
     assert code == 0, out
     assert out.splitlines()[-1] == ("node 4: EMCY 0x8130 CAN heartbeat / life guard error, "
@@ -208,7 +224,7 @@ def test_status_without_heartbeat(slaves: Slaves) -> None:
 
 
 def test_reset_clears_a_fault(slaves: Slaves) -> None:
-    slaves.inject_fault(2)
+    slaves.fault(2)
     code, out = run(slaves, "reset", "2", "4", *FAST)
     assert code == 0, out
     assert "node 2 (left middle): FAULT -> SWITCH ON DISABLED (statusword 0x0250), " \
@@ -220,7 +236,7 @@ def test_reset_clears_a_fault(slaves: Slaves) -> None:
 
 
 def test_reset_refuses_a_node_that_does_not_answer_and_writes_nothing(slaves: Slaves) -> None:
-    slaves.inject_fault(1)
+    slaves.fault(1)
     code, out = run(slaves, "reset", "1", "7", *FAST)
     assert code == 1
     assert error_line(out) == ("Error: node 7: does not answer (no SDO response to 0x6041 "
@@ -230,10 +246,12 @@ def test_reset_refuses_a_node_that_does_not_answer_and_writes_nothing(slaves: Sl
 
 
 def test_reset_of_a_persisting_fault_exits_nonzero(slaves: Slaves) -> None:
-    slaves.inject_fault(1)
-    slaves.local[1].add_write_callback(  # the fault comes back at once
-        lambda index, subindex, od, data: index == 0x6040 and data == b"\x80\x00"
-        and slaves.inject_fault(1))
+    slaves.fault(1)
+
+    def fault_again(msg: can.Message) -> None:  # the cause persists: FAULT again at once
+        if msg.arbitration_id == 0x601 and bytes(msg.data[:6]) == b"\x2b\x40\x60\x00\x80\x00":
+            slaves.inject_fault(1)
+    slaves.hooks.append(fault_again)
     code, out = run(slaves, "reset", "1", "--settle", "0.1", *FAST)
     assert code == 1
     assert error_line(out) == ("Error: node 1: still FAULT after the fault reset (error code "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import struct
 import threading
 import time
@@ -235,10 +236,14 @@ def test_reset_clears_a_fault(slaves: Slaves) -> None:
     assert slaves.cw_writes[4] == []  # a node not in FAULT is left alone
 
 
-def test_reset_refuses_a_node_that_does_not_answer_and_writes_nothing(slaves: Slaves) -> None:
+def test_reset_refuses_a_node_that_does_not_answer_and_writes_nothing(
+        slaves: Slaves, caplog: pytest.LogCaptureFixture) -> None:
     slaves.fault(1)
-    code, out = run(slaves, "reset", "1", "7", *FAST)
+    with caplog.at_level(logging.WARNING):
+        code, out = run(slaves, "reset", "1", "7", *FAST)
     assert code == 1
+    assert len(out.splitlines()) == 1  # nothing but the error line...
+    assert not [r for r in caplog.records if r.name.startswith("canopen")]  # ...not on stderr
     assert error_line(out) == ("Error: node 7: does not answer (no SDO response to 0x6041 "
                                "statusword within 0.2 s)")
     assert slaves.cw_writes[1] == []

@@ -13,7 +13,7 @@ from typing import Any
 import click
 
 from .busopts import bus_options, open_cli_bus
-from .common import echo_json
+from .common import Ctx, echo_json
 
 __all__ = ["COMMANDS", "drives"]
 
@@ -54,10 +54,15 @@ def _span(ids: Sequence[int]) -> str:
 @contextmanager
 def _link(bus_opts: dict[str, Any], timeout: float) -> Iterator[Any]:
     """Open the bus and a DriveLink on it; bus and drive errors become one-line errors."""
+    import logging
+
     import can
 
     from .drives import DriveError, DriveLink
 
+    obj = click.get_current_context().find_object(Ctx)
+    if obj is None or obj.verbose == 0:  # canopen logs each SDO timeout; the error says it
+        logging.getLogger("canopen").setLevel(logging.CRITICAL)
     bus = open_cli_bus(bus_opts["interface"], bus_opts["channel"], bus_opts["bitrate"],
                        config_path=bus_opts["bus_config"])
     try:

@@ -138,6 +138,20 @@ def test_scan_finds_exactly_the_emulated_nodes(slaves: Slaves) -> None:
     assert out.splitlines()[-1] == "3 node(s) answer SDO (asked 1..127, 0.2 s)"
 
 
+def test_scan_lists_a_stopped_node_by_its_heartbeat(slaves: Slaves) -> None:
+    with can.Bus(interface="virtual", channel=slaves.channel) as bus:
+        bus.send(can.Message(arbitration_id=0x000, data=[0x02, 4], is_extended_id=False))
+    deadline = time.monotonic() + 2
+    while slaves.emu.nmt_state(4) != 4 and time.monotonic() < deadline:  # NMT STOPPED
+        time.sleep(0.01)
+    code, out = run(slaves, "scan", "--json", *FAST)
+    assert code == 0, out
+    hits = {h["node"]: h for h in json.loads(out)}
+    assert sorted(hits) == [1, 2, 4]
+    assert (hits[4]["sdo"], hits[4]["nmt"], hits[4]["device_type"]) == (False, "STOPPED", None)
+    assert (hits[1]["sdo"], hits[1]["nmt"]) == (True, "PRE-OPERATIONAL")
+
+
 def test_scan_of_a_range_without_drives_is_one_error_line(slaves: Slaves) -> None:
     code, out = run(slaves, "scan", "--nodes", "5-6,9", *FAST)
     assert code == 1

@@ -285,6 +285,11 @@ class Cia402DriveEmulatorNode:
             slave.add_read_callback(self._reader(slave))
             self.slaves[n] = slave
         self._t = plant.t  # [s] latest time told
+        #: [s] node time minus plant time. 0 when they are one clock (lockstep); the real-time
+        #: emulator runs the node on the wall clock from start and the plant from the first
+        #: SYNC, and sets this so that a SYNC at node time t samples at plant time t - offset.
+        self.plant_offset = 0.0
+        self._rx_t = self._t  # [s] time of the frame being handled
         self._sync_ids: set[int] = set()
         self._rpdo_ids: dict[int, list[tuple[_Slave, _Pdo]]] = {}
         self._last_sync_counter: int | None = None
@@ -338,6 +343,7 @@ class Cia402DriveEmulatorNode:
     def handle(self, msg: can.Message, t: float) -> list[can.Message]:
         """Take one received message at time ``t`` [s]; return the frames to send."""
         self._tell(t)
+        self._rx_t = t
         self._check_consumers(self._t)
         try:
             self._dispatch(msg)
@@ -375,17 +381,17 @@ class Cia402DriveEmulatorNode:
     def step(self, n: int = 1) -> None:
         """``n`` plant steps under the drives."""
         self.bank.step(n)
-        self._tell(self.plant.t)
+        self._tell(self.plant.t + self.plant_offset)
 
     def advance(self, duration: float) -> None:
         """Step the plant for ``duration`` [s] (whole plant steps) under the drives."""
         self.bank.advance(duration)
-        self._tell(self.plant.t)
+        self._tell(self.plant.t + self.plant_offset)
 
     def advance_to(self, t: float) -> None:
         """Step the plant to the step boundary nearest ``t`` [s]."""
         self.bank.advance_to(t)
-        self._tell(self.plant.t)
+        self._tell(self.plant.t + self.plant_offset)
 
     # ------------------------------------------------------------------ plumbing
 
@@ -846,7 +852,7 @@ class Cia402DriveEmulatorNode:
                 expected = last % overflow + 1
                 self.missed_syncs += (counter - expected) % overflow
             self._last_sync_counter = counter
-        self.bank.advance_to(self._t)
+        self.bank.advance_to(self._rx_t - self.plant_offset)
         now = self.plant.t
         active = [s for s in self.slaves.values() if s.drive_state.powered
                   and s.nmt._state in (NMT_PRE_OPERATIONAL, NMT_OPERATIONAL)

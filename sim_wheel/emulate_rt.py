@@ -43,22 +43,28 @@ from typing import Any
 
 import can
 from stickslip_fw.shell.config import NODES, RobotConfig
+from stickslip_fw.shell.ds402 import TorqueScale
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.scheduler import LoopStats
 from stickslip_fw.shell.stop import Stoppable
 
+from .cia402_drive import Cia402DriveEmulatorNode
 from .climb import ClimbWatch, FinishRule
 from .config import EmulatorConfig, build_drives, build_plant, emulator_config_of
 from .emulator import DriveEmulatorNode
 from .plant import Plant
 
-__all__ = ["HB_PRE_OPERATIONAL", "ClimbWatch", "FinishRule", "RealtimeEmulator",
-           "build_drives", "build_plant", "finish_line"]
+__all__ = ["DEFAULT_SCALE", "HB_PRE_OPERATIONAL", "PROFILES", "ClimbWatch", "FinishRule",
+           "RealtimeEmulator", "build_drives", "build_plant", "finish_line"]
 
 log = logging.getLogger(__name__)
 
 HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
+PROFILES = ("native", "cia402")  # drive protocols the emulator speaks
+#: the cia402 profile's torque units until the robot config has them: Maxon EC 45 flat
+#: rated torque 0.177 Nm (EPOS4 0x6076 = 177000 uNm), 80:1 harmonic drive, 90 % efficiency
+DEFAULT_SCALE = TorqueScale(rated_torque=0.177, gear_ratio=80.0, efficiency=0.9)
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
 _KERNEL_RX_MAX = 500_000_000  # [ns] older receive timestamps are not trusted (clock steps);
 #                                   younger ones place frames queued during a stall of up to 0.5 s
@@ -102,6 +108,14 @@ class RealtimeEmulator(Stoppable):
             most ``_KERNEL_RX_MAX`` old (``kernel_rx_used`` counts the SYNCs it placed;
             ``answer_us`` then includes the time the SYNC waited in the socket).
 
+        profile: the drive protocol, ``"native"`` (the DBC's frames, the default) or
+            ``"cia402"`` (CANopen CiA 301 + 402 CST:
+            :class:`~stickslip_sim.cia402_drive.Cia402DriveEmulatorNode`; the drives power on
+            at start with their boot-up frames, answer SDO and NMT and heartbeat on the wall
+            clock before the first SYNC, and the plant starts at the first SYNC as in native;
+            ``silence`` drops the drive's TPDOs 0x180/0x280/0x380/0x480 + node).
+        scale: cia402 torque units (default :data:`DEFAULT_SCALE`: 0.177 Nm, 80:1, 0.9).
+
     The plant is ``self.plant``; ``self.drives`` the DriveModels.
     """
 
@@ -118,6 +132,8 @@ class RealtimeEmulator(Stoppable):
         plant: Plant | None = None,
         until: FinishRule | None = None,
         kernel_rx_time: bool = True,
+        profile: str = "native",
+        scale: TorqueScale | None = None,
     ) -> None:
         self.cfg = cfg
         self.bus = bus
@@ -126,16 +142,26 @@ class RealtimeEmulator(Stoppable):
         played = tuple(NODES if nodes is None else nodes)
         self.plant = plant if plant is not None else build_plant(e, played)
         self.drives = build_drives(e, played)
-        self.node = DriveEmulatorNode(self.plant, self.drives, adapter, e.heartbeat_period)
-        self.adapter = self.node.adapter
+        if profile not in PROFILES:
+            raise ValueError(f"profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
+        self.profile = profile
+        self.node: DriveEmulatorNode | Cia402DriveEmulatorNode
+        if profile == "cia402":
+            self.node = Cia402DriveEmulatorNode(
+                self.plant, self.drives, scale=scale if scale is not None else DEFAULT_SCALE,
+                heartbeat_period=e.heartbeat_period)
+            self.adapter = adapter if adapter is not None else CanAdapter()
+        else:
+            self.node = DriveEmulatorNode(self.plant, self.drives, adapter, e.heartbeat_period)
+            self.adapter = self.node.adapter
         self._sync_id = self.adapter.sync.frame_id
         windows = list(silence)
         for n, a, b in windows:
             if n not in self.drives or not 0 <= a < b:
                 raise ValueError(f"silence: need a played node and 0 <= from < to, got "
                                  f"{n}@{a}-{b}")
-        self.silence = [(self.adapter.feedback[n].frame_id, round(a * 1e9), round(b * 1e9))
-                        for n, a, b in windows]
+        self.silence = [(f, round(a * 1e9), round(b * 1e9))
+                        for n, a, b in windows for f in self._feedback_ids(n)]
         self.silenced = 0  # feedback frames not sent (fault injection)
         body = self.plant.body()
         if until is not None and body is None:
@@ -174,6 +200,21 @@ class RealtimeEmulator(Stoppable):
     def plant_time(self) -> float:
         """Simulated time of the plant [s]."""
         return self.plant.t
+
+    def _feedback_ids(self, node: int) -> tuple[int, ...]:
+        """The ids of drive ``node``'s feedback frames (``--silence`` drops them)."""
+        if self.profile == "cia402":  # its TPDOs (predefined connection set)
+            return tuple(base + node for base in (0x180, 0x280, 0x380, 0x480))
+        return (self.adapter.feedback[node].frame_id,)
+
+    def _node_time(self, now_ns: int, p0: int | None) -> float:
+        """[s] the time handed to the node: plant time (native); cia402: wall time since
+        start until the first SYNC, then plant time + the node's ``plant_offset``."""
+        if self.profile != "cia402":
+            return self.plant.t
+        if p0 is None:
+            return (now_ns - self._t0) * 1e-9
+        return self.plant.t + self.node.plant_offset  # type: ignore[union-attr]
 
     def _send(self, msg: can.Message) -> None:
         try:
@@ -240,6 +281,10 @@ class RealtimeEmulator(Stoppable):
         polled = False  # after a stall, the socket was read empty: catch up now
         last_sync: int | None = None
         sync_len = self.adapter.sync.length
+        cia402 = self.profile == "cia402"
+        if cia402:  # the drives switch on with the emulator: boot-up frames
+            for m in node.power_on(0.0):  # type: ignore[union-attr]
+                send(m)
         while True:
             if self._stop:
                 break
@@ -260,9 +305,13 @@ class RealtimeEmulator(Stoppable):
                 self.request_stop("duration")
                 break
             if p0 is not None:
-                for m in node.heartbeats(self.plant_time):
+                for m in node.heartbeats(self._node_time(now, p0)):
                     send(m)
                 wake = p0 + (self.steps + 1) * dt_ns  # the next plant step
+            elif cia402:  # boot by SDO before the first SYNC: heartbeats on the wall clock
+                for m in node.heartbeats(self._node_time(now, None)):
+                    send(m)
+                wake = now + dt_ns
             else:
                 if now - t0 >= next_pre_hb:
                     for n in self.drives:
@@ -289,7 +338,7 @@ class RealtimeEmulator(Stoppable):
             t_rx = clock()
             is_sync = (msg.arbitration_id == sync_id and not msg.is_error_frame
                        and not msg.is_remote_frame and not msg.is_extended_id
-                       and len(msg.data) == sync_len)
+                       and (len(msg.data) == sync_len or (cia402 and len(msg.data) <= 1)))
             if kernel_rx and msg.timestamp:
                 # the kernel's receive time on our clock (CLOCK_REALTIME -> monotonic)
                 k_rx = round(msg.timestamp * 1e9) - (time.time_ns() - clock())
@@ -311,13 +360,15 @@ class RealtimeEmulator(Stoppable):
                 # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.
                 p0 = t_rx - dt_ns // 2
+                if cia402:
+                    node.plant_offset = (p0 - t0) * 1e-9  # type: ignore[union-attr]
             if p0 is not None:
                 # Bring the plant to the arrival time: a SYNC samples them then, and a
                 # command feeds the watchdog at that plant time.
                 self._advance_to(t_rx - p0)
             if is_sync:
                 since = t_rx - t0
-                for r in node.handle(msg, self.plant_time):
+                for r in node.handle(msg, self._node_time(t_rx, p0)):
                     if self.silence and self._silenced(r.arbitration_id, since):
                         self.silenced += 1
                         continue
@@ -340,6 +391,8 @@ class RealtimeEmulator(Stoppable):
                         # as in lockstep, with room for +-0.5 ms of jitter.
                         shift = sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
                         p0 += shift
+                        if cia402:
+                            node.plant_offset = (p0 - t0) * 1e-9  # type: ignore[union-attr]
                         self.anchor_shift_us = shift / 1e3
                 else:
                     stats.record(t_done - t_rx, phase)
@@ -348,6 +401,13 @@ class RealtimeEmulator(Stoppable):
                     if outcome is not None:
                         self.request_stop(outcome)
                         break
+            elif cia402:  # SDO answers, EMCY, event-driven TPDOs
+                since = t_rx - t0
+                for r in node.handle(msg, self._node_time(t_rx, p0)):
+                    if self.silence and self._silenced(r.arbitration_id, since):
+                        self.silenced += 1
+                        continue
+                    send(r)
             else:
                 node.handle(msg, self.plant_time)
 
@@ -365,6 +425,9 @@ class RealtimeEmulator(Stoppable):
                 "timed_out": d.timed_out, "status": d.status(),
                 "rejected_commands": d.rejected_commands,
             }
+            if isinstance(n, Cia402DriveEmulatorNode):
+                drives[str(k)]["cia402_state"] = n.state(k).name
+                drives[str(k)]["nmt_state"] = n.nmt_state(k)
         body = p.body()
         if body is not None:
             for key in drives:
@@ -382,6 +445,7 @@ class RealtimeEmulator(Stoppable):
         steps = self.step_stats.compute_us() if len(self.step_stats) else None
         return {
             "stop_reason": self.stop_reason,
+            "profile": self.profile,
             "wall_s": round(wall, 6),
             "plant_time_s": round(self.plant_time, 6),
             "plant_steps": self.steps,
@@ -396,6 +460,8 @@ class RealtimeEmulator(Stoppable):
             "syncs_ignored": self.syncs_ignored,
             "commands_taken": n.commands,
             "dropped": n.dropped,
+            **({"missed_syncs": n.missed_syncs, "emcys_sent": n.emcys_sent}
+               if isinstance(n, Cia402DriveEmulatorNode) else {}),
             "frames_sent": self.frames_sent,
             "silenced": self.silenced,
             "send_errors": self.send_errors,

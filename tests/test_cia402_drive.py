@@ -826,3 +826,84 @@ def test_no_threads_and_deterministic() -> None:
     a = run()
     assert threading.active_count() == threads
     assert a == run()
+
+
+# ------------------------------------------------ stickslip emulate --profile cia402
+
+MS = 1_000_000
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.ns = 7_000_000_000
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+class RawScriptBus(can.BusABC):
+    """Delivers scripted frames at their times [ns after the first clock reading]; records."""
+
+    def __init__(self, clock: FakeClock, script: list[tuple[int, int, bytes]]) -> None:
+        super().__init__(channel="script")
+        self.clock = clock
+        self.t0 = clock.ns
+        self.script = sorted(script, key=lambda e: e[0])
+        self.sent: list[tuple[int, int, bytes]] = []  # (ns after t0, id, data)
+        self.channel_info = "script"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append((self.clock.ns - self.t0, msg.arbitration_id, bytes(msg.data)))
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        limit = self.clock.ns + round((timeout or 0.0) * 1e9)
+        if self.script and self.t0 + self.script[0][0] <= limit:
+            t, fid, data = self.script.pop(0)
+            self.clock.ns = max(self.clock.ns, self.t0 + t)
+            return can.Message(arbitration_id=fid, data=data, is_extended_id=False)
+        self.clock.ns = limit
+        return None
+
+
+def test_realtime_emulator_speaks_cia402() -> None:
+    from stickslip_fw.shell.config import default_config
+    from stickslip_sim.emulate_rt import RealtimeEmulator
+
+    script = [
+        (20 * MS, 0x601, bytes.fromhex("2f6060000a000000")),  # 0x6060 = 10 (expedited)
+        (25 * MS, 0x601, bytes.fromhex("2b714000f4010000")),  # no such object 0x4071
+        (30 * MS, 0x000, b"\x01\x00"),  # NMT start all
+    ]
+    cws = [ds402.CW_SHUTDOWN, ds402.CW_SWITCH_ON, ds402.CW_ENABLE_OPERATION]
+    for k in range(1, 31):  # SYNCs from 200 ms; default RPDO1 = controlword
+        t = (190 + 10 * k) * MS
+        script.append((t, 0x080, bytes([k])))
+        if k <= 3:
+            script.append((t + 2 * MS, 0x201, struct.pack("<H", cws[k - 1])))
+        if k == 4:  # target torque 500 per mille by SDO
+            script.append((t + 2 * MS, 0x601, bytes.fromhex("2b716000f4010000")))
+    clock = FakeClock()
+    bus = RawScriptBus(clock, script)
+    plant = FreeWheels()
+    emu = RealtimeEmulator(default_config(), bus, clock, plant=plant, profile="cia402")
+    s = emu.run(0.5)
+    sent = bus.sent
+    assert [(t, f, d) for t, f, d in sent[:6]] == [(0, 0x700 + n, b"\x00") for n in NODES]
+    sdo = [(t // MS, d[:4]) for t, f, d in sent if f == 0x581]
+    assert sdo == [(20, bytes.fromhex("60606000")), (25, bytes.fromhex("80714000")),
+                   (232, bytes.fromhex("60716000"))]
+    # heartbeats before the first SYNC on the wall clock
+    hb = [(t // MS, d) for t, f, d in sent if f == 0x701]
+    assert hb[:3] == [(0, b"\x00"), (100, b"\x05"), (200, b"\x05")]  # boot-up, then 5
+    sw = [struct.unpack_from("<H", d)[0] for t, f, d in sent if f == 0x181]
+    assert sw[:5] == [0x0250, 0x0231, 0x0233, 0x1237, 0x1237]
+    assert len(sw) == 30
+    assert all(len([1 for _, f, _ in sent if f == 0x180 + n]) == 30 for n in NODES)
+    # torque from the SYNC after the SDO write (5th SYNC at plant time 40 ms) to the end
+    tau = 500 * SCALE.wheel_per_mille
+    assert plant.omega(1) == pytest.approx(tau * (plant.t - 0.04) / J, rel=1e-6)
+    assert all(plant.omega(n) == 0.0 for n in NODES[1:])
+    assert s["profile"] == "cia402" and s["syncs_answered"] == 30 and s["missed_syncs"] == 0
+    assert s["drives"]["1"]["cia402_state"] == "OPERATION_ENABLED"
+    assert s["drives"]["2"]["cia402_state"] == "SWITCH_ON_DISABLED"
+    assert s["drives"]["1"]["nmt_state"] == 5

@@ -75,6 +75,18 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "when this process reads it, so a briefly descheduled emulator still "
                    "samples at the SYNC's plant step, and commands that queued up while it was "
                    "stalled feed the drives' watchdogs at their arrival times.")
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
+              show_default=True,
+              help="Drive protocol: native (the DBC's DRIVE_* frames) or cia402 (CANopen "
+                   "CiA 301 + CiA 402 cyclic synchronous torque, Maxon EPOS4 objects of "
+                   "dbc/epos4.eds: boot-up at start, SDO, NMT, PDOs, heartbeat, EMCY).")
+@click.option("--rated-torque", type=click.FloatRange(0.0, 100.0, min_open=True),
+              default=0.177, show_default=True,
+              help="cia402: motor rated torque [Nm] (0x6076 per mille base).")
+@click.option("--gear-ratio", type=click.FloatRange(0.0, 1000.0, min_open=True),
+              default=80.0, show_default=True, help="cia402: gear ratio (motor/wheel).")
+@click.option("--efficiency", type=click.FloatRange(0.0, 1.0, min_open=True),
+              default=0.9, show_default=True, help="cia402: gearbox efficiency.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @force_option
 @click.option("--faults", "faults", default=None, metavar="SPEC",
@@ -85,7 +97,8 @@ def _silence(ctx: click.Context, param: click.Parameter,
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, bitrate: int | None,
             duration: float | None, nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
-            rt_priority: int, until_finish: bool, kernel_rx_time: bool,
+            rt_priority: int, until_finish: bool, kernel_rx_time: bool, profile: str,
+            rated_torque: float, gear_ratio: float, efficiency: float,
             stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
@@ -95,10 +108,14 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration,
     or with --until-finish at the end of the climb) and prints a JSON summary (with the stairs
     plant: per-wheel slip, contact work and motor energy, the body pose and the climb).
+    With --profile cia402 the drives are CANopen slaves (CiA 402 CST) that a cia402 master
+    boots by NMT and SDO; target torque in per mille of --rated-torque through
+    --gear-ratio and --efficiency.
     """
     import dataclasses
 
     from stickslip_fw.shell.config import NODES
+    from stickslip_fw.shell.ds402 import TorqueScale
     from stickslip_fw.shell.rt import RtConfig, apply_rt, undo_rt
     from stickslip_sim.config import build_plant, emulator_config_of
     from stickslip_sim.emulate_rt import FinishRule, RealtimeEmulator
@@ -115,6 +132,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             raise click.BadParameter(f"needs a plant with a body (--plant stairs), not "
                                      f"{ecfg.plant!r}", param_hint="--until-finish")
         until = FinishRule.of_scenario()
+    scale = TorqueScale(rated_torque, gear_ratio, efficiency)
     check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:
@@ -123,7 +141,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             bus = FaultBus(bus, FaultSpec.from_json(faults))
         emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,
                                emulator=ecfg, plant=the_plant, until=until,
-                               kernel_rx_time=kernel_rx_time)
+                               kernel_rx_time=kernel_rx_time, profile=profile, scale=scale)
         early.forward_to(emu)
         rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
         try:

@@ -149,7 +149,8 @@ class RealtimeEmulator(Stoppable):
         if profile == "cia402":
             self.node = Cia402DriveEmulatorNode(
                 self.plant, self.drives, scale=scale if scale is not None else DEFAULT_SCALE,
-                heartbeat_period=e.heartbeat_period)
+                heartbeat_period=e.heartbeat_period,
+                controller_id=cfg.drives.controller_id)
             self.adapter = adapter if adapter is not None else CanAdapter()
         else:
             self.node = DriveEmulatorNode(self.plant, self.drives, adapter, e.heartbeat_period)

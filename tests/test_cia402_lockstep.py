@@ -164,9 +164,8 @@ def test_emcy_fault_safe_action_and_explicit_reset() -> None:
     _ticks(r, 1.0)
     emu = r.emu
     assert isinstance(emu, Cia402DriveEmulatorNode)
-    for m in emu.inject_fault(2):
-        for reply in r.node.handle(m):
-            pass
+    for m in emu.inject_fault(2):  # the EMCY, broadcast: the controller takes it
+        assert r.node.handle(m) == []
     _ticks(r, 1.0)
     assert emu.state(2) is State.FAULT and emu.state(1) is State.OPERATION_ENABLED
     recs = {rec.node: rec for rec in r.node.records()}

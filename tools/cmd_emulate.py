@@ -75,18 +75,18 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "when this process reads it, so a briefly descheduled emulator still "
                    "samples at the SYNC's plant step, and commands that queued up while it was "
                    "stalled feed the drives' watchdogs at their arrival times.")
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
-              show_default=True,
-              help="Drive protocol: native (the DBC's DRIVE_* frames) or cia402 (CANopen "
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+              help="Drive protocol (default: the config's [drives] profile, native): native (the DBC's DRIVE_* frames) or cia402 (CANopen "
                    "CiA 301 + CiA 402 cyclic synchronous torque, Maxon EPOS4 objects of "
                    "dbc/epos4.eds: boot-up at start, SDO, NMT, PDOs, heartbeat, EMCY).")
 @click.option("--rated-torque", type=click.FloatRange(0.0, 100.0, min_open=True),
-              default=0.177, show_default=True,
-              help="cia402: motor rated torque [Nm] (0x6076 per mille base).")
+              default=None,
+              help="cia402: motor rated torque [Nm] (0x6076 per mille base; default: the "
+                   "EDS's 0x6076 in [drives] rated_torque_unit, 0.177 Nm).")
 @click.option("--gear-ratio", type=click.FloatRange(0.0, 1000.0, min_open=True),
-              default=80.0, show_default=True, help="cia402: gear ratio (motor/wheel).")
+              default=None, help="cia402: gear ratio (motor/wheel; default [drives], 80).")
 @click.option("--efficiency", type=click.FloatRange(0.0, 1.0, min_open=True),
-              default=0.9, show_default=True, help="cia402: gearbox efficiency.")
+              default=None, help="cia402: gearbox efficiency (default [drives], 0.9).")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @force_option
 @click.option("--faults", "faults", default=None, metavar="SPEC",
@@ -97,8 +97,8 @@ def _silence(ctx: click.Context, param: click.Parameter,
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, bitrate: int | None,
             duration: float | None, nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
-            rt_priority: int, until_finish: bool, kernel_rx_time: bool, profile: str,
-            rated_torque: float, gear_ratio: float, efficiency: float,
+            rt_priority: int, until_finish: bool, kernel_rx_time: bool, profile: str | None,
+            rated_torque: float | None, gear_ratio: float | None, efficiency: float | None,
             stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
@@ -132,7 +132,14 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             raise click.BadParameter(f"needs a plant with a body (--plant stairs), not "
                                      f"{ecfg.plant!r}", param_hint="--until-finish")
         until = FinishRule.of_scenario()
-    scale = TorqueScale(rated_torque, gear_ratio, efficiency)
+    dc = cfg.drives  # the units the master uses: one source for both ends of the bus
+    profile = profile if profile is not None else dc.profile
+    if rated_torque is None:
+        from stickslip_fw.shell.cia402 import eds_rated_torque
+
+        rated_torque = eds_rated_torque() * dc.rated_torque_unit
+    scale = TorqueScale(rated_torque, gear_ratio if gear_ratio is not None else dc.gear_ratio,
+                        efficiency if efficiency is not None else dc.efficiency)
     check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:

@@ -133,6 +133,10 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
                    "PID velocity control (the conventional baseline).")
 @bus_options(config=False)
 @duration_option
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+              help="Drive protocol (default: the config's [drives] profile, native): native "
+                   "(the DBC's DRIVE_* frames) or cia402 (CANopen CiA 402 cyclic synchronous "
+                   "torque: the drives are booted by NMT and SDO first; see docs/bring-up.md).")
 @click.option("--require-rt", is_flag=True,
               help="Refuse to start unless every [rt] setting (SCHED_FIFO, affinity, "
                    "mlockall) is permitted.")
@@ -148,7 +152,8 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
 @domain_errors
 def run(ctx: click.Context, config_path: Path | None, controller: str | None,
         interface: str | None, channel: str | None, bitrate: int | None,
-        duration: float | None, require_rt: bool, no_rt: bool, trace: Path | None,
+        duration: float | None, profile: str | None, require_rt: bool, no_rt: bool,
+        trace: Path | None,
         stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Run the controller daemon: the SYNC-driven loop on CAN (default 10 ms).
 
@@ -158,6 +163,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     trace flushed, the summary printed as JSON, exit 0.
     """
     from stickslip_fw.shell.daemon import Daemon
+    from stickslip_fw.shell.profile import make_profile
     from stickslip_fw.shell.rt import RtError
 
     if require_rt and no_rt:
@@ -169,7 +175,8 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
             from stickslip_sim.faultbus import FaultBus, FaultSpec
 
             bus = FaultBus(bus, FaultSpec.from_json(faults))
-        daemon = Daemon(cfg, bus, controller=controller, adapter=adapter,
+        adapter, prof = make_profile(cfg, adapter, profile)
+        daemon = Daemon(cfg, bus, controller=controller, adapter=adapter, profile=prof,
                         trace=trace, rt=not no_rt, require_rt=require_rt, force=force)
         early.forward_to(daemon)
         try:

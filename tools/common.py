@@ -42,12 +42,13 @@ def domain_errors(fn: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         from stickslip_fw.core.params import ParameterError
         from stickslip_fw.shell.codec import CodecError
+        from stickslip_fw.shell.profile import BootError
 
         try:
             return fn(*args, **kwargs)
         except BrokenPipeError:
             quiet_broken_pipe()
-        except (ParameterError, CodecError, ValueError, OSError) as exc:
+        except (ParameterError, CodecError, ValueError, OSError, BootError) as exc:
             if isinstance(exc, click.ClickException):
                 raise
             raise click.ClickException(str(exc).splitlines()[0] if str(exc) else repr(exc)) from exc

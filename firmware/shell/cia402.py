@@ -151,7 +151,7 @@ class Cia402Profile:
         self._hb_node = {codec.frame_id(f"HEARTBEAT_{n}"): n for n in self.nodes}
         self._emcy_node = {fc.frame_id: n for n, fc in self._emcy.items()}
         self._ctrl_hb = codec.message("CTRL_HEARTBEAT")
-        default = TorqueScale(_eds_rated_torque() * drives.rated_torque_unit,
+        default = TorqueScale(eds_rated_torque() * drives.rated_torque_unit,
                               drives.gear_ratio, drives.efficiency)
         self.drives = {n: _Drive(n, default) for n in self.nodes}
         self._hb_every = max(1, round(drives.heartbeat_ms * 1e-3 / period))
@@ -274,14 +274,22 @@ class Cia402Profile:
         return Cia402Boot(self, bus, nodes, clock, sleep).run()
 
 
-def _eds_rated_torque() -> float:
+def eds_rated_torque() -> float:
     """0x6076's default in the shipped EDS (raw units), used until a boot reads the drive."""
+    return _EDS_RATED[0] if _EDS_RATED else _read_eds_rated()
+
+
+_EDS_RATED: list[float] = []
+
+
+def _read_eds_rated() -> float:
     import canopen
 
     od = canopen.import_od(str(eds_path()), 1)
     var = od[0x6076]
     assert isinstance(var, canopen.objectdictionary.ODVariable)
-    return float(var.default or 0)
+    _EDS_RATED.append(float(var.default or 0))
+    return _EDS_RATED[0]
 
 
 class Cia402Boot:

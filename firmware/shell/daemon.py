@@ -513,6 +513,11 @@ class Daemon(Stoppable):
             "tune_requests": node.tune_requests,
             "rt": rt,
             "shutdown": self.shutdown_info,
+            "profile": self.profile.name,
+            "boot": None if self.boot_report is None else {
+                "seconds": self.boot_report.seconds, "nodes": list(self.boot_report.nodes),
+                "info": {str(n): dict(v) for n, v in self.boot_report.info.items()}},
+            "drive_events": node.drive_events,
             "trace": str(self.trace_path) if self.trace_path is not None else None,
             "trace_rows": self.trace_rows,
             "trace_errors": self.trace_errors,

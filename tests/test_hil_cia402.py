@@ -1,0 +1,171 @@
+"""Hardware-in-the-loop with the cia402 drive profile: daemon, CiA 402 drive emulator and bus
+logger as three OS processes (udp_multicast in a private network namespace, or vcan0).
+
+The daemon boots the six emulated EPOS4 drives by NMT and SDO and then runs the paper's
+controllers on PDOs; the closed-loop checks of test_hil.py, adapted to the CiA 402 frames
+(per-mille torque), and agreement with the native profile.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import pytest
+from stickslip_cli.launch import UDP_CHANNEL
+from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
+from stickslip_dbc import cia402_dbc_path
+from stickslip_fw.core.params import TractionParams
+from stickslip_fw.shell.bus import kernel_has_can
+from stickslip_fw.shell.config import load_config, wheel_setups
+from stickslip_fw.shell.ds402 import TorqueScale
+
+DURATION = 30.0
+TRACTION_WHEELS = (2, 3, 5, 6)
+ROOT = Path(__file__).resolve().parents[1]
+DRIVER = Path(__file__).parent / "hil" / "driver.py"
+SCALE = TorqueScale(0.177, 80.0, 0.9)  # the EDS's 0x6076 (177000 uNm), [drives] defaults
+
+pytestmark = pytest.mark.hil
+
+
+def _env() -> tuple[list[str], str, str] | None:
+    if kernel_has_can() and Path("/sys/class/net/vcan0").exists():
+        return [], "socketcan", "vcan0"
+    if can_make_netns():
+        return ["netns"], "udp_multicast", UDP_CHANNEL
+    return None
+
+
+@pytest.fixture(scope="module")
+def hil(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    env = _env()
+    if env is None:
+        pytest.skip("no vcan0 and no private network namespace possible (not root, "
+                    "no user namespaces)")
+    prefix, iface, channel = env
+    out = tmp_path_factory.mktemp("hil402")
+    config = out / "paper-cia402.toml"
+    config.write_text((ROOT / "config" / "paper.toml").read_text()
+                      + '\n[drives]\nprofile = "cia402"\n')
+    argv = [sys.executable, str(DRIVER), str(out), str(DURATION), "traction", iface, channel,
+            str(config)]
+    cmd = enter_private_netns_cmd(argv) if prefix else argv
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=DURATION + 120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads((out / "result.json").read_text())
+    db = cantools.database.load_file(str(cia402_dbc_path()))
+    frames = []
+    with can.LogReader(res["log"]) as reader:
+        for m in reader:
+            frames.append((m.timestamp, m.arbitration_id,
+                           db.decode_message(m.arbitration_id, m.data, decode_choices=False)))
+    res["decoded"] = frames
+    res["config"] = str(config)
+    return res
+
+
+def _of(res: dict[str, Any], fid: int) -> list[dict[str, float]]:
+    return [sig for _, i, sig in res["decoded"] if i == fid]
+
+
+def test_boot_by_sdo_then_pdos_and_a_confirmed_shutdown(hil: dict[str, Any]) -> None:
+    d = hil["daemon"]
+    assert d["profile"] == "cia402"
+    boot = d["boot"]
+    assert boot["nodes"] == [1, 2, 3, 4, 5, 6]
+    assert all(i["state"] == "OPERATION_ENABLED" for i in boot["info"].values())
+    assert 0.0 < boot["seconds"] < 5.0
+    ids = [i for _, i, _ in hil["decoded"]]
+    assert ids.count(0x000) == 2  # NMT reset communication, NMT start
+    assert all(0x600 + n in ids and 0x580 + n in ids for n in range(1, 7))  # SDO both ways
+    first_sync = ids.index(0x080)
+    assert all(ids.index(0x600 + n) < first_sync for n in range(1, 7))  # boot, then loop
+    syncs = _of(hil, 0x080)
+    assert len(syncs) == d["ticks"] + d["shutdown"]["syncs_sent"]
+    assert [s["sync_counter"] for s in syncs[:3]] == [1, 2, 3]
+    assert d["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]
+    assert _of(hil, 0x77F)  # the controller's heartbeat, consumed by the drives
+
+
+def test_no_frame_lost_in_the_logger(hil: dict[str, Any]) -> None:
+    # the logger also saw the boot (SDO, NMT, boot-ups) and the drives' heartbeats
+    assert hil["frames_logged"] >= hil["frames_sent"]
+    assert hil["frames_logged"] > DURATION * 100 * 19
+
+
+def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> None:
+    d = hil["daemon"]
+    info = {k: d.get(k) for k in ("ticks", "overruns", "skipped", "stale_ticks", "send_errors")}
+    assert d["ticks"] + d["skipped"] == pytest.approx(DURATION * 100, abs=2), info
+    assert d["ticks"] >= 0.99 * DURATION * 100, info
+    assert sum(d["stale_ticks"].values()) <= 0.01 * d["ticks"] * 6, info
+    assert sum(d["safe_ticks"].values()) == 0, info
+    assert d["send_errors"] == 0, info
+    assert hil["emulator"]["missed_syncs"] == 0
+
+
+def test_torque_ramps_at_k_i_and_k_d_in_per_mille(hil: dict[str, Any]) -> None:
+    """RPDO target torque (per mille of the rated torque) steps by k_i T or -k_d T at the
+    wheel, to within one per-mille step (0.0127 Nm) of quantisation."""
+    p = TractionParams()
+    q = SCALE.to_wheel(1)
+    for w in TRACTION_WHEELS:
+        tq = [SCALE.to_wheel(int(c["target_torque"])) for c in _of(hil, 0x200 + w)
+              if c["controlword"] == 0x000F]
+        steps = [b - a for a, b in itertools.pairwise(tq)]
+        ok = sum(1 for s in steps if abs(s - p.k_i * p.period) <= q + 1e-9
+                 or abs(s + p.k_d * p.period) <= q + 1e-9)
+        assert len(steps) > 1000 and ok >= 0.99 * len(steps), f"wheel {w}: {ok}/{len(steps)}"
+
+
+def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
+    p = TractionParams()
+    res = 0.01
+    switches = 0
+    for w in TRACTION_WHEELS:
+        tel = _of(hil, 0x690 + w)
+        for a, b in itertools.pairwise(tel):
+            if a["flag_stale"] or b["flag_stale"]:
+                continue
+            if a["alpha_hat"] > p.alpha_max + res:
+                assert b["ramp_state"] == 2
+            elif a["alpha_hat"] < p.alpha_min - res:
+                assert b["ramp_state"] == 3
+            elif p.alpha_min + res < a["alpha_hat"] < p.alpha_max - res:
+                assert b["ramp_state"] == a["ramp_state"]
+            switches += a["ramp_state"] != b["ramp_state"]
+    assert switches > 8
+
+
+def test_agrees_with_the_native_profile_and_cia402_lockstep(hil: dict[str, Any]) -> None:
+    """First breakaway within 3 ticks and 0.15 Nm of the lockstep runs; slip within 20 % of
+    the native lockstep run (the tolerance of the native HIL against its lockstep) and the
+    lockstep runs of the two profiles within 3 % of each other."""
+    from stickslip_sim.config import build_drives, build_plant, emulator_config_of
+    from stickslip_sim.lockstep import LockstepRunner
+
+    cfg = load_config(hil["config"])
+    emu = emulator_config_of(cfg)
+    ls = {p: LockstepRunner(wheel_setups(cfg, "traction"), build_plant(emu), build_drives(emu),
+                            cfg.loop.period, profile=p).run(DURATION)  # type: ignore[arg-type]
+          for p in ("native", "cia402")}
+    for w in TRACTION_WHEELS:
+        tel = _of(hil, 0x690 + w)
+        k_rt = next(i for i, t in enumerate(tel) if t["ramp_state"] == 2)
+        for prof, r in ls.items():
+            rows = [row for row in r.rows if row[1] == w]
+            k_ls = next(i for i, row in enumerate(rows) if row[4] == 2)
+            assert abs(k_rt - k_ls) <= 3, (prof, w, k_rt, k_ls)
+            assert tel[k_rt]["torque_cmd"] == pytest.approx(rows[k_ls][5], abs=0.15)
+        slip_rt = hil["drives"][str(w)]["slip_distance"]
+        slip_native = ls["native"].metrics[w].slip_distance
+        slip_402 = ls["cia402"].metrics[w].slip_distance
+        assert slip_rt == pytest.approx(slip_native, rel=0.20), (w, slip_rt, slip_native)
+        assert slip_402 == pytest.approx(slip_native, rel=0.03), (w, slip_402, slip_native)

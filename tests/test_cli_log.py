@@ -20,7 +20,7 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import cmd_log, cmd_tune, logtools
+from stickslip_cli import cmd_log, cmd_tune, record
 from stickslip_cli.common import Ctx
 from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Sync
 
@@ -53,7 +53,7 @@ def _files(d: Path) -> list[str]:
 def small_log(path: Path, ticks: int = 20) -> None:
     """SYNC + telemetry for wheels 2 (traction) and 4 (PID) + status, per tick, plus one frame
     with an unknown id."""
-    with logtools.Recorder(path) as rec:
+    with record.Recorder(path) as rec:
         for k in range(ticks):
             t = 10.0 + 0.01 * k
             rec.on_message_received(ADAPTER.to_message(Sync(k), t))

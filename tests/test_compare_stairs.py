@@ -393,11 +393,11 @@ def test_fig13_integrals_match_the_trace(tmp_path: Path) -> None:
 
 
 def _bus_log(path: Path, ticks: int = 30) -> None:
-    from stickslip_cli import logtools
+    from stickslip_cli import record
     from stickslip_fw.shell.frames import CanAdapter, Sync
 
     ad = CanAdapter()
-    with logtools.Recorder(path) as rec:
+    with record.Recorder(path) as rec:
         for k in range(ticks):
             t = 5.0 + 0.01 * k
             rec.on_message_received(ad.to_message(Sync(k), t))

@@ -22,7 +22,7 @@ import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from stickslip_cli import logtools
+from stickslip_cli import decode, logio, monitor, record
 from stickslip_fw.core import limits
 from stickslip_fw.shell.bus import _decode_datagram
 from stickslip_fw.shell.config import NODES, ConfigError, config_from_dict
@@ -121,10 +121,10 @@ def test_emulator_receive_path_never_raises_and_keeps_its_torque_limit(
 @FAST
 @given(st.lists(frames(), max_size=60))
 def test_tools_decode_and_monitor_never_raise(msgs: list[can.Message]) -> None:
-    stats = logtools.DecodeStats()
-    list(logtools.decode_frames(msgs, A.codec, stats))
-    list(logtools.trace_rows(msgs, A, logtools.DecodeStats()))
-    model = logtools.MonitorModel(A)
+    stats = decode.DecodeStats()
+    list(decode.decode_frames(msgs, A.codec, stats))
+    list(decode.trace_rows(msgs, A, decode.DecodeStats()))
+    model = monitor.MonitorModel(A)
     for k, m in enumerate(msgs):
         model.feed(m, float(k))
     model.render(float(len(msgs)))
@@ -274,9 +274,9 @@ def test_log_tool_records_any_frame_and_reads_it_back(msgs: list[can.Message], s
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / f"f{sfx}"
         bus = Feed()
-        n = logtools.record(bus, p, threading.Event(), max_frames=len(msgs) or None,
+        n = record.record(bus, p, threading.Event(), max_frames=len(msgs) or None,
                             duration=None if msgs else 0.05)
         bus.shutdown()
         assert n == len(msgs)
-        back = list(logtools.iter_log(p))
+        back = list(logio.iter_log(p))
         assert len(back) == n

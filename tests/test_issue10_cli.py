@@ -13,7 +13,7 @@ from pathlib import Path
 
 import can
 from click.testing import CliRunner
-from stickslip_cli import logtools
+from stickslip_cli import logio, record
 from stickslip_cli.main import cli
 from stickslip_fw.shell.frames import CanAdapter, Command, Sync
 
@@ -28,7 +28,7 @@ def _run(*args: object, input: bytes | None = None) -> object:
 
 def _command_log(path: Path, ticks: int = 50) -> None:
     """SYNC + one DRIVE_COMMAND per tick (mode TORQUE, then HOLD)."""
-    with logtools.Recorder(path) as rec:
+    with record.Recorder(path) as rec:
         for k in range(ticks):
             t = 1.0 + 0.01 * k
             rec.on_message_received(ADAPTER.to_message(Sync(k % 256), t))
@@ -109,10 +109,10 @@ def test_decode_not_a_bus_log_one_line_no_output(tmp_path: Path) -> None:
 
 
 def test_sniff_log_suffix() -> None:
-    assert logtools.sniff_log_suffix(b"LOGG\x00") == ".blf"
-    assert logtools.sniff_log_suffix(b"(1.0) vcan0 080#00\n") == ".log"
-    assert logtools.sniff_log_suffix(b"date Sun Dec 13\nbase hex\n") == ".asc"
-    assert logtools.sniff_log_suffix(b"hello") is None
+    assert logio.sniff_log_suffix(b"LOGG\x00") == ".blf"
+    assert logio.sniff_log_suffix(b"(1.0) vcan0 080#00\n") == ".log"
+    assert logio.sniff_log_suffix(b"date Sun Dec 13\nbase hex\n") == ".asc"
+    assert logio.sniff_log_suffix(b"hello") is None
 
 
 # ------------------------------------------------------------------------------ sim fig8

@@ -1,4 +1,6 @@
-"""Library behind log / decode / monitor / plot (stickslip_cli.logtools), no terminal needed."""
+"""The libraries behind log, decode, monitor and plot (record, decode, monitor, plotlog).
+
+No terminal needed."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from pathlib import Path
 
 import can
 import pytest
-from stickslip_cli import logtools
+from stickslip_cli import decode, logio, monitor, plotlog, record
 from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Heartbeat, Telemetry
 from stickslip_fw.shell.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.trace import read_trace
@@ -63,7 +65,7 @@ def test_record_round_trip_loses_no_frame(tmp_path: Path, suffix: str) -> None:
     sent = _sample_messages(400)
     stop = threading.Event()
     result: dict[str, int] = {}
-    th = threading.Thread(target=lambda: result.update(n=logtools.record(rx, path, stop)))
+    th = threading.Thread(target=lambda: result.update(n=record.record(rx, path, stop)))
     try:
         th.start()
         for m in sent:
@@ -87,7 +89,7 @@ def test_recorder_as_notifier_listener_and_idempotent_stop(tmp_path: Path) -> No
     path = tmp_path / "n.blf"
     rx = can.Bus(interface="virtual", channel=ch)
     tx = can.Bus(interface="virtual", channel=ch)
-    rec = logtools.Recorder(path)
+    rec = record.Recorder(path)
     notifier = can.Notifier(rx, [rec], timeout=0.01)
     try:
         sent = _sample_messages(50)
@@ -112,7 +114,7 @@ def test_blf_with_a_channel_name_that_does_not_fit(tmp_path: Path) -> None:
     for m in msgs:
         m.channel = "run-20250101"
     path = tmp_path / "c.blf"
-    with logtools.Recorder(path) as rec:
+    with record.Recorder(path) as rec:
         for m in msgs:
             rec.on_message_received(m)
     assert rec.count == 10
@@ -127,10 +129,10 @@ def test_record_max_frames_and_duration(tmp_path: Path) -> None:
     try:
         for m in _sample_messages(30):
             tx.send(m)
-        n = logtools.record(rx, tmp_path / "a.log", threading.Event(), max_frames=10)
+        n = record.record(rx, tmp_path / "a.log", threading.Event(), max_frames=10)
         assert n == 10 and len(list(can.LogReader(tmp_path / "a.log"))) == 10
         t = time.monotonic()
-        n2 = logtools.record(rx, tmp_path / "b.csv", threading.Event(), duration=0.2)
+        n2 = record.record(rx, tmp_path / "b.csv", threading.Event(), duration=0.2)
         assert n2 == 20 and time.monotonic() - t < 2.0
     finally:
         tx.shutdown()
@@ -139,15 +141,15 @@ def test_record_max_frames_and_duration(tmp_path: Path) -> None:
 
 def test_unsupported_suffix_creates_nothing(tmp_path: Path) -> None:
     for name in ("x.txt", "x.json", "x", "x.blf.gz"):
-        with pytest.raises(logtools.LogFormatError, match="cannot record"):
-            logtools.check_log_suffix(tmp_path / name)
-        with pytest.raises(logtools.LogFormatError):
-            logtools.Recorder(tmp_path / name)
+        with pytest.raises(logio.LogFormatError, match="cannot record"):
+            logio.check_log_suffix(tmp_path / name)
+        with pytest.raises(logio.LogFormatError):
+            record.Recorder(tmp_path / name)
     assert list(tmp_path.iterdir()) == []
-    assert logtools.check_log_suffix(tmp_path / "a.LOG") == ".log"
-    assert logtools.check_log_suffix(tmp_path / "a.asc.gz") == ".asc"
-    assert {".log", ".asc", ".blf", ".csv"} <= set(logtools.writable_suffixes())
-    assert ".txt" not in logtools.writable_suffixes()
+    assert logio.check_log_suffix(tmp_path / "a.LOG") == ".log"
+    assert logio.check_log_suffix(tmp_path / "a.asc.gz") == ".asc"
+    assert {".log", ".asc", ".blf", ".csv"} <= set(logio.writable_suffixes())
+    assert ".txt" not in logio.writable_suffixes()
 
 
 # ------------------------------------------------------------------------------ decode
@@ -190,7 +192,7 @@ def exchange_messages(ticks: int = 40, t0: float = 500.0) -> tuple[list[can.Mess
 
 
 def write_log(path: Path, msgs: list[can.Message]) -> None:
-    with logtools.Recorder(path) as rec:
+    with record.Recorder(path) as rec:
         for m in msgs:
             rec.on_message_received(m)
 
@@ -204,7 +206,7 @@ def test_decode_trace_matches_controller(tmp_path: Path, suffix: str) -> None:
     log = tmp_path / f"x{suffix}"
     write_log(log, [early, *msgs])
     out = tmp_path / "trace.csv"
-    st = logtools.decode_log(log, out, trace=True, adapter=ADAPTER)
+    st = decode.decode_log(log, out, trace=True, adapter=ADAPTER)
     assert st.no_sync == 1 and st.trace_rows == len(recs) and st.malformed == st.unknown == 0
     tr = read_trace(out)
     assert list(tr)[:6] == ["t", "wheel", "omega", "alpha_hat", "state", "torque"]
@@ -239,7 +241,7 @@ def test_decode_frames_counts_bad_frames_csv_and_json(tmp_path: Path) -> None:
     log = tmp_path / "x.asc"
     write_log(log, [*msgs, *bad])
     out = tmp_path / "frames.csv"
-    st = logtools.decode_log(log, out, fmt="csv", adapter=ADAPTER)
+    st = decode.decode_log(log, out, fmt="csv", adapter=ADAPTER)
     assert (st.frames, st.decoded) == (len(msgs) + 3, len(msgs))
     assert (st.unknown, st.malformed, st.error_frames) == (1, 1, 1)
     assert st.unknown_ids == {0x123: 1}
@@ -253,7 +255,7 @@ def test_decode_frames_counts_bad_frames_csv_and_json(tmp_path: Path) -> None:
     assert [int(r["encoder_count"]) for r in fb] == [5, 10, 15, 20, 25]
     assert all(r["torque"] == "" for r in fb)  # signals of other messages stay empty
     js = tmp_path / "frames.json"
-    st2 = logtools.decode_log(log, js, fmt="json", adapter=ADAPTER)
+    st2 = decode.decode_log(log, js, fmt="json", adapter=ADAPTER)
     doc = json.loads(js.read_text())
     assert len(doc["frames"]) == len(msgs) and doc["stats"]["malformed"] == 1
     assert doc["stats"]["unknown_ids"] == {"0x123": 1} and st2.decoded == len(msgs)
@@ -265,10 +267,10 @@ def test_decode_unreadable_log_leaves_nothing(tmp_path: Path) -> None:
     log = tmp_path / "broken.blf"
     log.write_bytes(b"LOGG" + b"\x00" * 10)
     out = tmp_path / "out.csv"
-    with pytest.raises(logtools.LogReadError):
-        logtools.decode_log(log, out, adapter=ADAPTER)
-    with pytest.raises(logtools.LogReadError):
-        logtools.decode_log(log, out, trace=True, adapter=ADAPTER)
+    with pytest.raises(logio.LogReadError):
+        decode.decode_log(log, out, adapter=ADAPTER)
+    with pytest.raises(logio.LogReadError):
+        decode.decode_log(log, out, trace=True, adapter=ADAPTER)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.blf"]
 
 
@@ -276,7 +278,7 @@ def test_decode_unreadable_log_leaves_nothing(tmp_path: Path) -> None:
 
 
 def test_monitor_model_from_synthetic_telemetry() -> None:
-    m = logtools.MonitorModel(ADAPTER, stale_after=0.1)
+    m = monitor.MonitorModel(ADAPTER, stale_after=0.1)
     m.feed(ADAPTER.telemetry_message(2, 1.5, 2.25, 3.125, 2, 0,
                                      (False, False, True, False, False), 10), now=10.0)
     m.feed(ADAPTER.telemetry_message(2, 1.6, 0.5, 3.0, 3, 0, (False,) * 5, 11), now=10.01)
@@ -322,8 +324,8 @@ def test_run_monitor_reads_the_bus() -> None:
     try:
         tx.send(ADAPTER.telemetry_message(3, -2.0, 1.0, 4.5, 3, 0, (False,) * 5, 1))
         tx.send(ADAPTER.to_message(CtrlStatus(10, 20, 0, 0, 1)))
-        model = logtools.MonitorModel(ADAPTER)
-        logtools.run_monitor(rx, model, drawn.append, duration=0.25, refresh=0.05)
+        model = monitor.MonitorModel(ADAPTER)
+        monitor.run_monitor(rx, model, drawn.append, duration=0.25, refresh=0.05)
     finally:
         tx.shutdown()
         rx.shutdown()
@@ -344,17 +346,17 @@ def test_plot_from_log_and_from_trace(tmp_path: Path) -> None:
     msgs, _ = exchange_messages()
     log = tmp_path / "x.log"
     write_log(log, msgs)
-    data = logtools.load_plot_data(log, ADAPTER)
+    data = plotlog.load_plot_data(log, ADAPTER)
     assert set(data["wheel"]) == {1.0, 2.0, 3.0} and math.isnan(data["state"][0])
     out = tmp_path / "a.png"
-    assert logtools.plot_trace(data, out) == [1, 2, 3]
+    assert plotlog.plot_trace(data, out) == [1, 2, 3]
     _png_ok(out)
     tr = tmp_path / "trace.csv"
-    logtools.decode_log(log, tr, trace=True, adapter=ADAPTER)
-    data2 = logtools.load_plot_data(tr)
+    decode.decode_log(log, tr, trace=True, adapter=ADAPTER)
+    data2 = plotlog.load_plot_data(tr)
     assert data2["t"] == pytest.approx(data["t"]) and "slip" in data2
     out2 = tmp_path / "b.png"
-    assert logtools.plot_trace(data2, out2, wheels=[2], t0=0.1, t1=0.3) == [2]
+    assert plotlog.plot_trace(data2, out2, wheels=[2], t0=0.1, t1=0.3) == [2]
     _png_ok(out2)
 
 
@@ -362,18 +364,18 @@ def test_plot_errors_write_nothing(tmp_path: Path) -> None:
     msgs, _ = exchange_messages(ticks=5)
     log = tmp_path / "x.log"
     write_log(log, msgs)
-    data = logtools.load_plot_data(log, ADAPTER)
+    data = plotlog.load_plot_data(log, ADAPTER)
     out = tmp_path / "p.png"
-    with pytest.raises(logtools.PlotError, match="no data for wheel"):
-        logtools.plot_trace(data, out, wheels=[5])
-    with pytest.raises(logtools.PlotError, match="time window"):
-        logtools.plot_trace(data, out, t0=100.0)
-    with pytest.raises(logtools.PlotError, match="must be >"):
-        logtools.plot_trace(data, out, t0=2.0, t1=1.0)
+    with pytest.raises(plotlog.PlotError, match="no data for wheel"):
+        plotlog.plot_trace(data, out, wheels=[5])
+    with pytest.raises(plotlog.PlotError, match="time window"):
+        plotlog.plot_trace(data, out, t0=100.0)
+    with pytest.raises(plotlog.PlotError, match="must be >"):
+        plotlog.plot_trace(data, out, t0=2.0, t1=1.0)
     empty = tmp_path / "e.log"
     write_log(empty, [m for m in msgs if m.arbitration_id == ADAPTER.sync.frame_id])
-    with pytest.raises(logtools.PlotError, match="no controller telemetry"):
-        logtools.plot_trace(logtools.load_plot_data(empty, ADAPTER), out)
+    with pytest.raises(plotlog.PlotError, match="no controller telemetry"):
+        plotlog.plot_trace(plotlog.load_plot_data(empty, ADAPTER), out)
     assert not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 

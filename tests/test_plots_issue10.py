@@ -9,7 +9,7 @@ from pathlib import Path
 import matplotlib
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import figures, logtools
+from stickslip_cli import figures, plotlog
 from stickslip_cli.main import cli
 
 
@@ -48,7 +48,7 @@ def _data(kind: str, wheels: tuple[int, ...], n: int = 50, band: bool = False,
 
 def test_no_empty_panels_for_pid_only_runs(tmp_path: Path) -> None:
     out = tmp_path / "velocity.svg"
-    logtools.plot_trace(_data("velocity", (1, 4), same=False), out, title="velocity control")
+    plotlog.plot_trace(_data("velocity", (1, 4), same=False), out, title="velocity control")
     svg = out.read_text()
     assert "torque [Nm]" in svg and "omega [rad/s]" in svg
     assert ">alpha_hat [rad/s^2]<" not in svg and ">ramp state<" not in svg
@@ -57,12 +57,12 @@ def test_no_empty_panels_for_pid_only_runs(tmp_path: Path) -> None:
 
 def test_identical_wheels_are_distinguishable(tmp_path: Path) -> None:
     out = tmp_path / "t.svg"
-    drawn = logtools.plot_trace(_data("traction", (2, 3, 5, 6)), out)
+    drawn = plotlog.plot_trace(_data("traction", (2, 3, 5, 6)), out)
     assert drawn == [2, 3, 5, 6]
     svg = out.read_text()
     assert "wheels 2, 3, 5, 6 (identical)" in svg and "wheel 2<" not in svg
     out2 = tmp_path / "u.svg"
-    logtools.plot_trace(_data("traction", (2, 3), same=False), out2)
+    plotlog.plot_trace(_data("traction", (2, 3), same=False), out2)
     svg2 = out2.read_text()
     assert "wheel 2" in svg2 and "wheel 3" in svg2
     assert "stroke-dasharray" in svg2  # the second wheel has its own line style
@@ -70,7 +70,7 @@ def test_identical_wheels_are_distinguishable(tmp_path: Path) -> None:
 
 def test_traction_against_the_band_when_the_plant_truth_is_known(tmp_path: Path) -> None:
     out = tmp_path / "sim.svg"
-    logtools.plot_trace(_data("traction", (2,), band=True), out)
+    plotlog.plot_trace(_data("traction", (2,), band=True), out)
     svg = out.read_text()
     assert "traction T [N]" in svg and "[mu_k N, mu_s N]" in svg
 
@@ -92,8 +92,8 @@ def test_unknown_image_suffix_is_refused_before_work(tmp_path: Path) -> None:
     r = CliRunner().invoke(cli, ["sim", "fig8", "--grid", "2", "--plot",
                                  str(tmp_path / "f.txt")])
     assert r.exit_code == 2 and "name it .png, .svg, .pdf" in r.output
-    with pytest.raises(logtools.PlotError):
-        logtools.plot_trace(_data("traction", (2,)), tmp_path / "x.jpg")
+    with pytest.raises(plotlog.PlotError):
+        plotlog.plot_trace(_data("traction", (2,)), tmp_path / "x.jpg")
 
 
 def test_fig8_units_and_jsweep_title(tmp_path: Path) -> None:

@@ -33,7 +33,7 @@ import msgpack
 import pytest
 from click.testing import CliRunner
 from stickslip_cli import faults as F
-from stickslip_cli import logtools
+from stickslip_cli import monitor, record, tuneclient
 from stickslip_cli.main import cli
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams
@@ -437,14 +437,14 @@ def test_8_log_monitor_and_tune_survive_receive_errors(tmp_path: Path) -> None:
     msgs = [can.Message(arbitration_id=0x100 + k, data=b"\x01", is_extended_id=False)
             for k in range(5)]
     st: dict[str, Any] = {}
-    n = logtools.record(_FlakyBus(3, msgs), tmp_path / "a.log", threading.Event(), duration=0.3,
+    n = record.record(_FlakyBus(3, msgs), tmp_path / "a.log", threading.Event(), duration=0.3,
                         stats=st)
     assert n == 5 and st["recv_errors"] == 3
-    model = logtools.MonitorModel(A)
-    logtools.run_monitor(_FlakyBus(3, msgs), model, lambda s: None, duration=0.2, once=True)
+    model = monitor.MonitorModel(A)
+    monitor.run_monitor(_FlakyBus(3, msgs), model, lambda s: None, duration=0.2, once=True)
     assert model.recv_errors == 3 and model.frames == 5
-    with pytest.raises(logtools.TuneTimeout):
-        logtools.tune_request(_FlakyBus(3, []), A, "get", "k_i", timeout=0.2)
+    with pytest.raises(tuneclient.TuneTimeout):
+        tuneclient.tune_request(_FlakyBus(3, []), A, "get", "k_i", timeout=0.2)
 
 
 # ----------------------------------------------------------------------------------- 9
@@ -575,10 +575,10 @@ def test_11_kernel_receive_drops_are_counted() -> None:
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         inode = os.readlink(f"/proc/self/fd/{rx.fileno()}")[8:-1]
-        assert logtools.udp_drops(inode) == 0
+        assert record.udp_drops(inode) == 0
         for _ in range(500):
             tx.sendto(b"x" * 200, rx.getsockname())
-        assert (logtools.udp_drops(inode) or 0) > 0
+        assert (record.udp_drops(inode) or 0) > 0
     finally:
         rx.close()
         tx.close()

@@ -1,4 +1,4 @@
-"""``stickslip tune`` and logtools.tune_request against a ControllerNode on a virtual bus."""
+"""``stickslip tune`` and tuneclient.tune_request against a ControllerNode on a virtual bus."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import cmd_tune, logtools
+from stickslip_cli import cmd_tune, tuneclient
 from stickslip_cli.common import Ctx
 from stickslip_fw.shell.config import load_config
 from stickslip_fw.shell.frames import CanAdapter, TuneRequest, TuneResponse
@@ -84,15 +84,15 @@ def _traction(node: ControllerNode, wheel: int):
 def test_get_and_set(daemon: Daemon) -> None:
     bus = _bus(daemon.channel)
     try:
-        r = logtools.tune_request(bus, ADAPTER, "get", "k_i", wheel=0, timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "get", "k_i", wheel=0, timeout=2.0)
         assert r.result == RESULT["OK"] and r.value == 4.0
-        r = logtools.tune_request(bus, ADAPTER, "set", "k_i", 5.5, wheel=0, timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "set", "k_i", 5.5, wheel=0, timeout=2.0)
         assert r.result == RESULT["OK"] and r.value == 5.5
         assert _traction(daemon.node, 2).k_i == 5.5 and _traction(daemon.node, 3).k_i == 5.5
-        r = logtools.tune_request(bus, ADAPTER, "set", "k_d", 2.0, wheel=3, timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "set", "k_d", 2.0, wheel=3, timeout=2.0)
         assert r.result == RESULT["OK"]
         assert _traction(daemon.node, 2).k_d == 4.0 and _traction(daemon.node, 3).k_d == 2.0
-        r = logtools.tune_request(bus, ADAPTER, "get", "v_ref", wheel=1, timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "get", "v_ref", wheel=1, timeout=2.0)
         assert r.value == pytest.approx(0.06)
     finally:
         bus.shutdown()
@@ -102,11 +102,11 @@ def test_refused_value_changes_nothing(daemon: Daemon) -> None:
     bus = _bus(daemon.channel)
     try:
         before = daemon.node.setups()
-        r = logtools.tune_request(bus, ADAPTER, "set", "alpha_max", -5.0, timeout=2.0)
-        assert logtools.result_name(ADAPTER, r.result) == "INVALID_VALUE"
+        r = tuneclient.tune_request(bus, ADAPTER, "set", "alpha_max", -5.0, timeout=2.0)
+        assert tuneclient.result_name(ADAPTER, r.result) == "INVALID_VALUE"
         assert r.value == 1.0  # the value still in effect
-        r = logtools.tune_request(bus, ADAPTER, "set", "kp", 1.0, wheel=2, timeout=2.0)
-        assert logtools.result_name(ADAPTER, r.result) == "NOT_APPLICABLE"
+        r = tuneclient.tune_request(bus, ADAPTER, "set", "kp", 1.0, wheel=2, timeout=2.0)
+        assert tuneclient.result_name(ADAPTER, r.result) == "NOT_APPLICABLE"
         assert daemon.node.setups() == before
     finally:
         bus.shutdown()
@@ -115,16 +115,16 @@ def test_refused_value_changes_nothing(daemon: Daemon) -> None:
 def test_local_refusals_send_nothing(daemon: Daemon) -> None:
     bus = _bus(daemon.channel)
     try:
-        with pytest.raises(logtools.TuneError, match=r"unknown parameter 'bogus'; valid: k_i, k_d"):
-            logtools.tune_request(bus, ADAPTER, "get", "bogus")
-        with pytest.raises(logtools.TuneError, match="wheel 7"):
-            logtools.tune_request(bus, ADAPTER, "get", "k_i", wheel=7)
-        with pytest.raises(logtools.TuneError, match="finite"):
-            logtools.tune_request(bus, ADAPTER, "set", "k_i", float("nan"))
-        with pytest.raises(logtools.TuneError, match="float32"):
-            logtools.tune_request(bus, ADAPTER, "set", "k_i", 1e300)
-        with pytest.raises(logtools.TuneError, match="op"):
-            logtools.tune_request(bus, ADAPTER, "reset", "k_i")
+        with pytest.raises(tuneclient.TuneError, match=r"unknown parameter 'bogus'; valid: k_i, k_d"):
+            tuneclient.tune_request(bus, ADAPTER, "get", "bogus")
+        with pytest.raises(tuneclient.TuneError, match="wheel 7"):
+            tuneclient.tune_request(bus, ADAPTER, "get", "k_i", wheel=7)
+        with pytest.raises(tuneclient.TuneError, match="finite"):
+            tuneclient.tune_request(bus, ADAPTER, "set", "k_i", float("nan"))
+        with pytest.raises(tuneclient.TuneError, match="float32"):
+            tuneclient.tune_request(bus, ADAPTER, "set", "k_i", 1e300)
+        with pytest.raises(tuneclient.TuneError, match="op"):
+            tuneclient.tune_request(bus, ADAPTER, "reset", "k_i")
     finally:
         bus.shutdown()
     assert daemon.seen == [] and daemon.node.tune_requests == 0
@@ -133,8 +133,8 @@ def test_local_refusals_send_nothing(daemon: Daemon) -> None:
 def test_timeout() -> None:
     bus = _bus(f"test-tune-nobody-{uuid.uuid4().hex[:8]}")
     try:
-        with pytest.raises(logtools.TuneTimeout, match=r"no answer to get k_i within 0.2 s"):
-            logtools.tune_request(bus, ADAPTER, "get", "k_i", timeout=0.2)
+        with pytest.raises(tuneclient.TuneTimeout, match=r"no answer to get k_i within 0.2 s"):
+            tuneclient.tune_request(bus, ADAPTER, "get", "k_i", timeout=0.2)
     finally:
         bus.shutdown()
 
@@ -164,7 +164,7 @@ def test_sequence_numbers_are_matched() -> None:
     th.start()
     bus = _bus(ch)
     try:
-        r = logtools.tune_request(bus, ADAPTER, "get", "sigma", wheel=2, timeout=2.0, seq=200)
+        r = tuneclient.tune_request(bus, ADAPTER, "get", "sigma", wheel=2, timeout=2.0, seq=200)
         assert (r.seq, r.param, r.wheel, r.value) == (200, param, 2, 42.0)
     finally:
         stop.set()
@@ -177,15 +177,15 @@ def test_float32_short_and_sections() -> None:
     import struct
 
     f32 = struct.unpack("<f", struct.pack("<f", 0.1))[0]
-    assert f32 != 0.1 and logtools.float32_short(f32) == 0.1
-    assert logtools.float32_short(4.0) == 4.0 and logtools.float32_short(-0.7) == -0.7
-    assert logtools.config_section("alpha_max") == "traction"
-    assert logtools.config_section("v_ref") == "velocity"
-    assert logtools.tunable_names(ADAPTER)[:2] == ["k_i", "k_d"]
+    assert f32 != 0.1 and tuneclient.float32_short(f32) == 0.1
+    assert tuneclient.float32_short(4.0) == 4.0 and tuneclient.float32_short(-0.7) == -0.7
+    assert tuneclient.config_section("alpha_max") == "traction"
+    assert tuneclient.config_section("v_ref") == "velocity"
+    assert tuneclient.tunable_names(ADAPTER)[:2] == ["k_i", "k_d"]
     for name in ("release", "restick_alpha", "hold_time", "k_slow", "slow_band", "gov_v_ref",
                  "gov_kp", "gov_ki"):
-        assert logtools.config_section(name) == "traction"
-    assert logtools.tunable_names(ADAPTER)[12:] == [
+        assert tuneclient.config_section(name) == "traction"
+    assert tuneclient.tunable_names(ADAPTER)[12:] == [
         "release", "restick_alpha", "hold_time", "k_slow", "slow_band", "gov_v_ref", "gov_kp",
         "gov_ki"]
 
@@ -194,32 +194,32 @@ def test_governed_parameters_get_and_set(daemon: Daemon) -> None:
     """The governed variant's parameters, with the dataclass's validation."""
     bus = _bus(daemon.channel)
     try:
-        r = logtools.tune_request(bus, ADAPTER, "get", "release", timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "get", "release", timeout=2.0)
         assert r.result == RESULT["OK"] and r.value == pytest.approx(0.7)
-        r = logtools.tune_request(bus, ADAPTER, "set", "release", 0.5, timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "set", "release", 0.5, timeout=2.0)
         assert r.result == RESULT["OK"] and r.value == 0.5
         assert _traction(daemon.node, 2).release == 0.5 and _traction(daemon.node, 3).release == 0.5
         for name, value in (("restick_alpha", -1.5), ("hold_time", 0.5), ("k_slow", 0.75),
                             ("slow_band", 0.625), ("gov_kp", 2.5), ("gov_ki", 6.0)):
-            r = logtools.tune_request(bus, ADAPTER, "set", name, value, wheel=2, timeout=2.0)
+            r = tuneclient.tune_request(bus, ADAPTER, "set", name, value, wheel=2, timeout=2.0)
             assert r.result == RESULT["OK"] and r.value == value, name
             assert getattr(_traction(daemon.node, 2), name) == value
             assert getattr(_traction(daemon.node, 3), name) != value  # only wheel 2
         # gov_v_ref is TractionParams.v_ref; v_ref stays the PID's
-        r = logtools.tune_request(bus, ADAPTER, "set", "gov_v_ref", 0.08, timeout=2.0)
+        r = tuneclient.tune_request(bus, ADAPTER, "set", "gov_v_ref", 0.08, timeout=2.0)
         assert r.result == RESULT["OK"] and r.value == pytest.approx(0.08)
         assert _traction(daemon.node, 2).v_ref == pytest.approx(0.08)
         pid = next(s for s in daemon.node.setups() if s.node == 1).pid
         assert pid.v_ref == pytest.approx(0.06)
-        r = logtools.tune_request(bus, ADAPTER, "get", "gov_v_ref", wheel=1, timeout=2.0)
-        assert logtools.result_name(ADAPTER, r.result) == "NOT_APPLICABLE"
+        r = tuneclient.tune_request(bus, ADAPTER, "get", "gov_v_ref", wheel=1, timeout=2.0)
+        assert tuneclient.result_name(ADAPTER, r.result) == "NOT_APPLICABLE"
         # bounds are the dataclass's: release and slow_band in (0, 1], hold_time > 0, gains >= 0
         before = daemon.node.setups()
         for name, bad in (("release", 1.5), ("release", 0.0), ("slow_band", -0.1),
                           ("hold_time", 0.0), ("k_slow", -1.0), ("gov_kp", -0.1),
                           ("gov_ki", -1.0)):
-            r = logtools.tune_request(bus, ADAPTER, "set", name, bad, timeout=2.0)
-            assert logtools.result_name(ADAPTER, r.result) == "INVALID_VALUE", (name, bad)
+            r = tuneclient.tune_request(bus, ADAPTER, "set", name, bad, timeout=2.0)
+            assert tuneclient.result_name(ADAPTER, r.result) == "INVALID_VALUE", (name, bad)
         assert daemon.node.setups() == before
     finally:
         bus.shutdown()

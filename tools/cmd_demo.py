@@ -99,7 +99,7 @@ def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None
     cmp = d.comparison(phases)
     click.echo("")
     click.echo(d.table(cmp))
-    from .logtools import load_plot_data, plot_trace
+    from .plotlog import load_plot_data, plot_trace
 
     plots = []
     for c, ph in phases.items():

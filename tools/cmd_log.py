@@ -1,6 +1,6 @@
 """``stickslip log | decode | monitor | plot``: record, decode, watch and draw the bus.
 
-A thin shell: options and printing here, the work in :mod:`stickslip_cli.logtools`.
+A thin shell: options and printing here, the work in the libraries :mod:`stickslip_cli.record`, ``.decode``, ``.monitor``, ``.plotlog``.
 """
 
 from __future__ import annotations
@@ -78,9 +78,9 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
     """
     from stickslip_fw.shell.files import OutputFileError, check_target
 
-    from . import logtools
+    from . import logio, record
 
-    logtools.check_log_suffix(file, mode="write")  # before anything is opened or created
+    logio.check_log_suffix(file, mode="write")  # before anything is opened or created
     if not file.parent.exists():
         raise click.BadParameter(f"folder {file.parent} does not exist", param_hint="FILE")
     try:
@@ -101,9 +101,9 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
     if tty:
         click.echo(f"recording {bus.channel_info} to {file} (Ctrl-C to stop)", err=True)
     try:
-        logtools.enlarge_rx_buffer(bus)
+        record.enlarge_rx_buffer(bus)
         with stop_on_signals() as stop:
-            n = logtools.record(bus, file, stop, duration=duration, max_frames=max_frames,
+            n = record.record(bus, file, stop, duration=duration, max_frames=max_frames,
                                 on_frame=progress if tty else None, force=force,
                                 stats=rstats)
     finally:
@@ -160,11 +160,11 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
     """
     import tempfile
 
-    from . import logtools
+    from . import logio
 
     if str(file) == "-":
         data = sys.stdin.buffer.read()
-        sfx = in_fmt if in_fmt is not None else logtools.sniff_log_suffix(data[:1 << 16])
+        sfx = in_fmt if in_fmt is not None else logio.sniff_log_suffix(data[:1 << 16])
         if sfx is None:
             raise click.ClickException(
                 "standard input: not a bus log python-can reads (recognised: BLF, candump "
@@ -173,7 +173,7 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
         sfx = sfx if sfx.startswith(".") else f".{sfx}"
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d) / f"stdin{sfx}"
-            logtools.check_log_suffix(tmp, mode="read")
+            logio.check_log_suffix(tmp, mode="read")
             tmp.write_bytes(data)
             _decode(ctx, tmp, "<stdin>", out, fmt, trace, raw, force)
         return
@@ -184,7 +184,7 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
 
 def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
             fmt: str | None, trace: bool, raw: bool, force: bool) -> None:
-    from . import logtools
+    from . import decode, logio
 
     if fmt is None:
         if out is None:
@@ -196,7 +196,7 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
                     f"cannot tell the format of {out.name}; name it .csv or .json, or pass "
                     "--format", param_hint="--out")
             fmt = sfx[1:]
-    logtools.check_log_suffix(file, mode="read")
+    logio.check_log_suffix(file, mode="read")
     if out is not None and out.resolve() == file.resolve():
         raise click.BadParameter("would overwrite the input log", param_hint="--out")
     if out is not None:
@@ -208,7 +208,7 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
             raise click.ClickException(str(exc)) from None
     adapter = adapter_from(ctx)
     target: Any = out if out is not None else sys.stdout
-    stats = logtools.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter,
+    stats = decode.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter,
                                 labels=not raw, source_name=name)
     if out is None:
         sys.stdout.flush()  # a closed pipe shows here, before the summary
@@ -249,10 +249,10 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
       stickslip monitor -i socketcan -c vcan0
       stickslip monitor -i socketcan -c can0 --once --duration 2
     """
-    from . import logtools
+    from . import monitor
 
     adapter = adapter_from(ctx)
-    model = logtools.MonitorModel(adapter, stale_after=stale_after)
+    model = monitor.MonitorModel(adapter, stale_after=stale_after)
     if once and duration is None:
         duration = 1.0
     tty = sys.stdout.isatty() and not once
@@ -275,7 +275,7 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
     bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     try:
         with stop_on_signals() as stop:
-            logtools.run_monitor(bus, model, final, refresh=refresh, duration=duration,
+            monitor.run_monitor(bus, model, final, refresh=refresh, duration=duration,
                                  stop_event=stop, once=once)
     finally:
         bus.shutdown()
@@ -348,7 +348,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
       stickslip plot trace.csv --wheels 2,3 --t0 2 --t1 6
       stickslip plot stairs.csv --out climb.pdf --snapshots fig12.png --animate climb.gif
     """
-    from . import logtools
+    from . import plotlog
 
     if fig13 is not None or fig15 is not None:
         from . import stairs_figures as sf
@@ -385,15 +385,15 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
     target = out if out is not None else file.with_suffix(".png")
-    if target.suffix.lower() not in logtools.PLOT_SUFFIXES:
+    if target.suffix.lower() not in plotlog.PLOT_SUFFIXES:
         raise click.BadParameter(f"{target.name}: name it "
-                                 f"{', '.join(logtools.PLOT_SUFFIXES)} (the format comes from "
+                                 f"{', '.join(plotlog.PLOT_SUFFIXES)} (the format comes from "
                                  "the suffix)", param_hint="--out")
     try:
-        data = logtools.load_plot_data(file, adapter)
-        drawn = logtools.plot_trace(data, target, wheels=wheels, t0=t0, t1=t1,
+        data = plotlog.load_plot_data(file, adapter)
+        drawn = plotlog.plot_trace(data, target, wheels=wheels, t0=t0, t1=t1,
                                     title=title if title is not None else file.name)
-    except logtools.PlotError as exc:
+    except plotlog.PlotError as exc:
         raise _err_one_line(exc) from None
     click.echo(f"wrote {target} (wheels {', '.join(map(str, drawn))})")
 

@@ -51,13 +51,13 @@ def replay(ctx: click.Context, log: Path, config_path: Path | None, params_path:
       stickslip replay run.blf --config robot.toml --params softer.toml --plot diff.png
       stickslip replay run.blf --json --check
     """
-    from . import logtools
+    from . import logio
     from . import replay as rp
 
     if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
         raise click.BadParameter(f"{plot.name}: name it {', '.join(PLOT_SUFFIXES)}",
                                  param_hint="--plot")
-    logtools.check_log_suffix(log, mode="read")
+    logio.check_log_suffix(log, mode="read")
     cfg = rp.load_replay_config(config_path, params_path)
     adapter = adapter_from(ctx)
     tol = max(tolerance, 1e-9)

@@ -1,6 +1,6 @@
 """``stickslip tune get|set``: controller parameters of the running daemon, over CAN.
 
-A thin shell over :func:`stickslip_cli.logtools.tune_request` (TUNE_REQUEST / TUNE_RESPONSE of
+A thin shell over :func:`stickslip_cli.tuneclient.tune_request` (TUNE_REQUEST / TUNE_RESPONSE of
 the DBC; parameter ids, op codes and result codes from its value tables).
 """
 
@@ -19,7 +19,7 @@ __all__ = ["COMMANDS", "tune"]
 
 
 def _fmt(v: float) -> str:
-    from .logtools import float32_short
+    from .tuneclient import float32_short
 
     return f"{float32_short(v):.9g}"
 
@@ -40,7 +40,7 @@ def _common(fn: Any) -> Any:
 
 def _check_local(adapter: Any, name: str, wheel: int) -> None:
     """Refuse an unknown name or wheel before anything is sent."""
-    from .logtools import tunable_names
+    from .tuneclient import tunable_names
 
     names = tunable_names(adapter)
     if name not in names:
@@ -54,20 +54,20 @@ def _check_local(adapter: Any, name: str, wheel: int) -> None:
 
 def _exchange(adapter: Any, bus_opts: dict[str, Any], op: str, name: str,
               value: float, wheel: int, timeout: float) -> Any:
-    from . import logtools
+    from . import tuneclient
 
     bus = open_cli_bus(bus_opts["interface"], bus_opts["channel"], bus_opts["bitrate"],
                        config_path=bus_opts["bus_config"])
     try:
-        return logtools.tune_request(bus, adapter, op, name, value, wheel, timeout)
-    except logtools.TuneError as exc:
+        return tuneclient.tune_request(bus, adapter, op, name, value, wheel, timeout)
+    except tuneclient.TuneError as exc:
         raise click.ClickException(str(exc)) from None
     finally:
         bus.shutdown()
 
 
 def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
-    from .logtools import result_name
+    from .tuneclient import result_name
 
     code = result_name(adapter, resp.result)
     if code == "DISABLED":
@@ -105,7 +105,7 @@ def tune() -> None:
 @domain_errors
 def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: Any) -> None:
     """Print the value of parameter NAME in effect on the daemon."""
-    from .logtools import result_name
+    from .tuneclient import result_name
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
@@ -128,7 +128,7 @@ def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: A
 def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float,
          save: Path | None, **bus_opts: Any) -> None:
     """Set parameter NAME to VALUE on the daemon (validated there; refused = unchanged)."""
-    from . import logtools
+    from . import tuneclient
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
@@ -136,13 +136,13 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
         raise click.BadParameter(f"{value!r}: must be a finite number", param_hint="VALUE")
     from stickslip_fw.core import limits
 
-    bound = limits.bound_for(logtools.config_section(name), name)
+    bound = limits.bound_for(tuneclient.config_section(name), name)
     if bound is not None:  # the same bounds as the daemon and the config (core/limits.py)
         try:
             bound.check(name, value)
         except limits.BoundError as exc:
             raise click.BadParameter(exc.reason, param_hint="VALUE") from None
-    section = logtools.config_section(name)
+    section = tuneclient.config_section(name)
     if save is not None:
         from stickslip_fw.shell.config import load_config
 
@@ -152,14 +152,14 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
                 "of them (--wheel 0) to --save it", param_hint="--save")
         load_config(save)  # a broken config is reported before the daemon is changed
     resp = _exchange(adapter, bus_opts, "set", name, value, wheel, timeout)
-    if logtools.result_name(adapter, resp.result) != "OK":
+    if tuneclient.result_name(adapter, resp.result) != "OK":
         raise _refused(adapter, name, resp)
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)}, accepted)")
     if save is not None:
         from stickslip_fw.shell.config import save_tuning
         from stickslip_fw.shell.node import tune_field
 
-        v = logtools.float32_short(resp.value)
+        v = tuneclient.float32_short(resp.value)
         key = tune_field(name)  # gov_v_ref is [traction] v_ref
         try:
             save_tuning(save, section, {key: v})

@@ -25,7 +25,7 @@ PHASES = ("velocity", "traction")
 def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
                        config: Path | None, log_suffix: str = ".blf") -> dict[str, Any]:
     """One phase with three processes; returns the summaries."""
-    from .logtools import iter_log
+    from .logio import iter_log
 
     d = out / controller
     d.mkdir(parents=True, exist_ok=True)

@@ -155,7 +155,7 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     config, bus log, daemon trace and the process outputs. Returns the phase record (the
     daemon's and the emulator's summaries, paths, frame counts, wall time [s])."""
     from .launch import run_climb
-    from .logtools import iter_log
+    from .logio import iter_log
 
     d = out / climb.name
     d.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ def _events(log: Path) -> dict[str, Any]:
     """SYNCs, commands per tick, feedback status from a bus log."""
     from stickslip_fw.shell.frames import CanAdapter, Command, Feedback, Heartbeat, Sync
 
-    from .logtools import iter_log
+    from .logio import iter_log
 
     a = CanAdapter()
     out: dict[str, Any] = {"syncs": [], "cmds": [], "fb": [], "hb": [], "frames": 0}

@@ -41,7 +41,7 @@ def bus_latency(log_path: Path, n_commands: int = 6) -> dict[str, Any]:
     """
     from stickslip_fw.shell.frames import CanAdapter
 
-    from .logtools import iter_log
+    from .logio import iter_log
 
     a = CanAdapter()
     sync_id = a.sync.frame_id

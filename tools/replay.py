@@ -216,8 +216,8 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
 
 
 def replay_log(path: str | Path, cfg: RobotConfig, **kw: Any) -> ReplayResult:
-    """:func:`replay` of a log file (any format :func:`stickslip_cli.logtools.iter_log` reads)."""
-    from .logtools import iter_log
+    """:func:`replay` of a log file (any format :func:`stickslip_cli.logio.iter_log` reads)."""
+    from .logio import iter_log
 
     return replay(iter_log(path), cfg, **kw)
 

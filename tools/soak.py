@@ -164,7 +164,7 @@ def _analyse_log(log_path: Path, t_start: float, warmup: float = 0.0) -> dict[st
     """Per-minute lateness/overruns from CTRL_STATUS; SYNC gaps; drive watchdog trips."""
     from stickslip_fw.shell.frames import CanAdapter
 
-    from .logtools import iter_log
+    from .logio import iter_log
 
     a = CanAdapter()
     st_id, sync_id = a.status.frame_id, a.sync.frame_id
@@ -230,7 +230,7 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
     log_path = workdir / "soak.blf"
     run_json, emu_json, ref_json = (workdir / "run.json", workdir / "emulate.json",
                                     workdir / "reference.json")
-    from .logtools import udp_drops
+    from .record import udp_drops
 
     drops0 = udp_drops(port=UDP_PORT) or 0
     hogs = cpu_hogs(load)

@@ -82,7 +82,8 @@ def load_source(path: str | Path) -> Trace:
                     return trace_from_rows(header, list(rd), p.name)
                 except ValueError as exc:
                     raise FigureError(f"{p.name}: not a number in the trace: {exc}") from None
-    from .logtools import LogFormatError, LogReadError, PlotError, load_plot_data
+    from .logio import LogFormatError, LogReadError
+    from .plotlog import PlotError, load_plot_data
 
     try:
         data = load_plot_data(p)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from stickslip_cli.launch import Transport, run_climb
-from stickslip_cli.logtools import iter_log
+from stickslip_cli.logio import iter_log
 
 EMU_ARGS = ("--kernel-rx-time", "--rt-priority", "70")  # SCHED_FIFO: a warning if not allowed
 

@@ -1,12 +1,12 @@
 """``stickslip log | decode | monitor | plot``: record, decode, watch and draw the bus.
 
-A thin shell: options and printing here, the work in the libraries :mod:`stickslip_cli.record`, ``.decode``, ``.monitor``, ``.plotlog``.
+A thin shell: options and printing here, the work in the libraries :mod:`stickslip_cli.record`,
+``.decode``, ``.monitor`` and ``.plotlog``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import signal
 import sys
 import threading
 import time
@@ -28,21 +28,15 @@ __all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus"
 
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[threading.Event]:
-    """An Event set by SIGINT/SIGTERM while inside (handlers restored on exit).
-
-    Signal handlers can only be installed from the main thread; elsewhere the event is only
-    set by the caller.
+    """An Event set by SIGINT/SIGTERM while inside (handlers restored on exit;
+    :func:`stickslip_fw.shell.stop.stop_signals`). Off the main thread the event is only set
+    by the caller.
     """
+    from stickslip_fw.shell.stop import stop_signals
+
     ev = threading.Event()
-    saved: dict[int, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            saved[sig] = signal.signal(sig, lambda *_: ev.set())
-    try:
+    with stop_signals(lambda _name: ev.set()):
         yield ev
-    finally:
-        for signum, h in saved.items():
-            signal.signal(signum, h)
 
 
 def _err_one_line(exc: BaseException) -> click.ClickException:

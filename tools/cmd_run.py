@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import signal
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -50,17 +49,23 @@ make_adapter = adapter_from  # the one construction, in common
 
 
 class EarlySignals:
-    """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers)."""
+    """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers).
+
+    Through :func:`stickslip_fw.shell.stop.install_stop_handlers` (nothing is installed off
+    the main thread).
+    """
 
     def __init__(self) -> None:
+        from stickslip_fw.shell.stop import install_stop_handlers
+
         self.received: str | None = None
         self._target: Any = None
-        self._old = {s: signal.signal(s, self._on) for s in (signal.SIGTERM, signal.SIGINT)}
+        self._old = install_stop_handlers(self._on)
 
-    def _on(self, signum: int, frame: object) -> None:
-        self.received = signal.Signals(signum).name
+    def _on(self, name: str) -> None:
+        self.received = name
         if self._target is not None:
-            self._target.request_stop(self.received)
+            self._target.request_stop(name)
 
     def forward_to(self, target: Any) -> None:
         """From now on a signal stops ``target`` (anything with ``request_stop(reason)``)."""
@@ -69,8 +74,9 @@ class EarlySignals:
             target.request_stop(self.received)
 
     def restore(self) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
+        from stickslip_fw.shell.stop import restore_handlers
+
+        restore_handlers(self._old)
 
 
 def check_outputs(force: bool, *paths: Path | None) -> None:

@@ -60,9 +60,10 @@ def reference_loop(out: str, duration: float, period: float, spin_us: int, prior
 
     from stickslip_fw.shell.rt import RtConfig, apply_rt
     from stickslip_fw.shell.scheduler import PeriodicScheduler
+    from stickslip_fw.shell.stop import install_stop_handlers
 
     stop = [False]
-    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__(0, True))
+    install_stop_handlers(lambda _name: stop.__setitem__(0, True))
     rep = apply_rt(RtConfig(priority=priority, cpus=tuple(cpus), mlockall=mlock,
                             gc_freeze=False))
     gc.collect()

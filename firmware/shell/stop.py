@@ -1,11 +1,57 @@
-"""A stop request shared by the long-running loops (daemon, emulator)."""
+"""Stop requests: the one SIGTERM/SIGINT handling of every long-running command.
+
+:func:`install_stop_handlers` / :func:`restore_handlers` (and :func:`stop_signals`, the same as
+a context manager) are used by the daemon and the emulator (through :class:`Stoppable`), by
+``stickslip run`` / ``emulate`` while they start up, by ``stickslip log`` / ``monitor`` and by
+the soak's reference loop. Handlers can only be installed from the main thread; elsewhere
+nothing is installed and the caller stops the loop itself.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
+from collections.abc import Callable, Iterator
 from types import FrameType
 from typing import Any
+
+__all__ = ["STOP_SIGNALS", "Stoppable", "install_stop_handlers", "restore_handlers",
+           "stop_signals"]
+
+#: The signals that ask a loop to stop (zero torque, disable, flush, exit 0).
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGINT)
+
+
+def install_stop_handlers(on_stop: Callable[[str], None]) -> dict[int, Any]:
+    """SIGTERM and SIGINT call ``on_stop(name)`` ("SIGTERM", "SIGINT"); the old handlers.
+
+    Off the main thread nothing is installed and ``{}`` is returned. ``on_stop`` runs in the
+    signal handler: keep it signal-safe (set a flag or an Event).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        on_stop(signal.Signals(signum).name)
+
+    return {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+
+
+def restore_handlers(old: dict[int, Any]) -> None:
+    """Put back the handlers :func:`install_stop_handlers` returned."""
+    for s, h in old.items():
+        signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def stop_signals(on_stop: Callable[[str], None]) -> Iterator[None]:
+    """:func:`install_stop_handlers` while inside, the old handlers restored on exit."""
+    old = install_stop_handlers(on_stop)
+    try:
+        yield
+    finally:
+        restore_handlers(old)
 
 
 class Stoppable:
@@ -23,16 +69,10 @@ class Stoppable:
             self.stop_reason = reason
         self._stop = True
 
-    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
-        self.request_stop(signal.Signals(signum).name)
-
     def _install_signals(self) -> dict[int, Any]:
         """SIGTERM/SIGINT request a stop; returns the old handlers ({} off the main thread)."""
-        if threading.current_thread() is not threading.main_thread():
-            return {}
-        return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        return install_stop_handlers(self.request_stop)
 
     @staticmethod
     def _restore_signals(old: dict[int, Any]) -> None:
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_handlers(old)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
+from .busopts import bus_options
 from .cmd_run import (
-    bus_options,
     check_outputs,
     config_option,
     duration_option,

@@ -19,7 +19,7 @@ import click
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors, out_path_option
 
-__all__ = ["COMMANDS", "bus_options", "decode", "log", "monitor", "open_cli_bus", "plot"]
+__all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
 
 # --------------------------------------------------------------------------------------------

@@ -12,8 +12,7 @@ import click
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors, echo_json, out_path_option
 
-__all__ = ["COMMANDS", "bus_options", "config_option", "loop_on_bus", "open_configured_bus",
-           "run"]
+__all__ = ["COMMANDS", "config_option", "loop_on_bus", "run"]
 
 
 
@@ -36,16 +35,6 @@ def load(config_path: Path | None) -> Any:
     from stickslip_fw.shell.config import default_config, load_config
 
     return load_config(config_path) if config_path is not None else default_config()
-
-
-def open_configured_bus(cfg: Any, interface: str | None, channel: str | None,
-                        bitrate: int | None = None) -> Any:
-    """Open the bus the options and ``cfg``'s [bus] mean (:mod:`stickslip_cli.busopts`);
-    one-line ClickException if impossible."""
-    return open_cli_bus(interface, channel, bitrate, cfg=cfg, fallback_to_cfg=True)
-
-
-make_adapter = adapter_from  # the one construction, in common
 
 
 class EarlySignals:
@@ -121,8 +110,9 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
     """
     early = EarlySignals()
     try:
-        adapter = make_adapter(ctx)
-        bus = open_configured_bus(cfg, interface, channel, bitrate)
+        adapter = adapter_from(ctx)
+        # the robot config's [bus] (or its built-in defaults) when the options do not say
+        bus = open_cli_bus(interface, channel, bitrate, cfg=cfg, fallback_to_cfg=True)
         try:
             yield adapter, bus, early
         finally:

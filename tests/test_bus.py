@@ -22,7 +22,6 @@ from stickslip_fw.shell import bus as busmod
 from stickslip_fw.shell.bus import (
     DEFAULT_UDP_CHANNEL,
     BusUnavailable,
-    best_available,
     in_private_netns,
     kernel_has_can,
     netns_status,
@@ -194,35 +193,45 @@ def test_udp_multicast_from_python_can_config_also_refused(
         open_bus(None, None)
 
 
-# --------------------------------------------------------------------------- best_available
+# --------------------------------------------------------------------------- transport choice
 
 
-def test_best_available_branches(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(busmod, "kernel_has_can", lambda: True)
-    monkeypatch.setattr(busmod, "_has_iface", lambda name: name == "vcan0")
-    assert best_available()[:2] == ("socketcan", "vcan0")
-    monkeypatch.setattr(busmod, "kernel_has_can", lambda: False)
-    monkeypatch.setattr(busmod, "netns_status", lambda: (True, "private"))
-    assert best_available()[:2] == ("udp_multicast", DEFAULT_UDP_CHANNEL)
-    monkeypatch.setattr(busmod, "netns_status", lambda: (False, "main namespace"))
-    monkeypatch.setattr(busmod, "can_create_private_netns", lambda: True)
-    iface, chan, reason = best_available()
-    assert (iface, chan) == ("udp_multicast", DEFAULT_UDP_CHANNEL) and "re-exec" in reason
-    assert best_available(consider_netns_creation=False)[0] == "virtual"
-    monkeypatch.setattr(busmod, "can_create_private_netns", lambda: False)
-    iface, _, reason = best_available()
-    assert iface == "virtual" and "no AF_CAN" in reason
+def test_choose_transport_branches(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one chooser (stickslip_cli.launch) over the one probe (stickslip_cli.netns)."""
+    from stickslip_cli import launch
+
+    monkeypatch.delenv(netns.REEXEC_ENV, raising=False)
+    monkeypatch.setattr(launch, "_have_vcan0", lambda: True)
+    assert launch.choose_transport().interface == "socketcan"
+    assert launch.choose_transport("udp_multicast").interface != "socketcan"
+    monkeypatch.setattr(launch, "_have_vcan0", lambda: False)
+    with pytest.raises(RuntimeError, match="no CAN"):
+        launch.choose_transport("socketcan")
+    monkeypatch.setattr(busmod, "in_private_netns", lambda: True)
+    t = launch.choose_transport()
+    assert (t.interface, t.channel) == ("udp_multicast", DEFAULT_UDP_CHANNEL)
+    monkeypatch.setattr(busmod, "in_private_netns", lambda: False)
+    monkeypatch.setattr(netns, "can_make_netns", lambda: True)
+    t = launch.choose_transport()
+    assert t.interface == "udp_multicast" and "re-executing" in t.reason
+    assert launch.choose_transport("lockstep").interface == "lockstep"
+    monkeypatch.setattr(netns, "can_make_netns", lambda: False)
+    assert launch.choose_transport().interface == "lockstep"
+    with pytest.raises(RuntimeError, match="namespace"):
+        launch.choose_transport("udp_multicast")
 
 
-def test_best_available_here_is_consistent() -> None:
-    iface, chan, reason = best_available()
-    assert reason
+def test_choose_transport_here_is_consistent() -> None:
+    from stickslip_cli import launch
+
+    t = launch.choose_transport()
+    assert t.reason
     if HAS_CAN and _has_vcan0():
-        assert (iface, chan) == ("socketcan", "vcan0")
-    elif in_private_netns() or busmod.can_create_private_netns():
-        assert iface == "udp_multicast"
+        assert (t.interface, t.channel) == ("socketcan", "vcan0")
+    elif in_private_netns() or netns.can_make_netns():
+        assert t.interface == "udp_multicast"
     else:
-        assert iface == "virtual"
+        assert t.interface == "lockstep"
 
 
 # --------------------------------------------------------------------------- udp_multicast, netns

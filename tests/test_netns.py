@@ -116,3 +116,31 @@ def test_orphaned_child_still_proves_its_namespace(tmp_path: Path) -> None:
             break
         time.sleep(0.05)
     assert out.read_text().startswith("(True,"), out.read_text()
+
+
+def test_unshare_flags_follow_the_user(monkeypatch: pytest.MonkeyPatch) -> None:
+    """-n as root, -rn (user namespace) otherwise: for the commands and for the probe."""
+    monkeypatch.setattr(netns.os, "geteuid", lambda: 1000)
+    assert netns.unshare_flags() == "-rn"
+    assert netns.enter_private_netns_cmd(["x"])[3] == "-rn"
+    monkeypatch.setattr(netns.os, "geteuid", lambda: 0)
+    assert netns.unshare_flags() == "-n"
+    assert netns.enter_private_netns_cmd(["x"])[3] == "-n"
+    assert netns.unshare_flags(unprivileged=True) == "-rn"
+    probed: list[list[str]] = []
+
+    def fake_run(cmd: list[str], **kw: object) -> subprocess.CompletedProcess[bytes]:
+        probed.append(cmd)
+        return subprocess.CompletedProcess(cmd, 0, b"", b"")
+
+    monkeypatch.setattr(netns.subprocess, "run", fake_run)
+    monkeypatch.setattr(netns.shutil, "which", lambda name: f"/usr/bin/{name}")
+    netns._probe.cache_clear()
+    try:
+        monkeypatch.setattr(netns.os, "geteuid", lambda: 1000)
+        assert netns.can_make_netns() is True
+        monkeypatch.setattr(netns.os, "geteuid", lambda: 0)
+        assert netns.can_make_netns() is True
+    finally:
+        netns._probe.cache_clear()
+    assert [c[3] for c in probed] == ["-rn", "-n"]

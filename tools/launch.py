@@ -30,16 +30,24 @@ class Transport:
     reason: str
 
 
+def _have_vcan0() -> bool:
+    from stickslip_fw.shell.bus import kernel_has_can
+
+    return kernel_has_can() and Path("/sys/class/net/vcan0").exists()
+
+
 def choose_transport(prefer: str = "auto") -> Transport:
     """vcan0 if the kernel has it, else udp_multicast in a private namespace, else lockstep.
 
-    ``prefer`` = auto | socketcan | udp_multicast | lockstep.
+    ``prefer`` = auto | socketcan | udp_multicast | lockstep. The project's one transport
+    chooser (demo, bench loop, soak); the namespace probe is
+    :func:`stickslip_cli.netns.can_make_netns`.
     """
-    from stickslip_fw.shell.bus import in_private_netns, kernel_has_can
+    from stickslip_fw.shell.bus import in_private_netns
 
     from .netns import REEXEC_ENV, can_make_netns
 
-    have_vcan = kernel_has_can() and Path("/sys/class/net/vcan0").exists()
+    have_vcan = _have_vcan0()
     if prefer in ("auto", "socketcan") and have_vcan:
         return Transport("socketcan", "vcan0", "SocketCAN vcan0 is present")
     if prefer == "socketcan":

@@ -16,7 +16,7 @@ import subprocess
 import sys
 from collections.abc import Sequence
 
-from stickslip_fw.shell.bus import in_private_netns, netns_status
+from stickslip_fw.shell.bus import HOST_NETNS_ENV, in_private_netns, netns_status
 
 __all__ = [
     "MULTICAST_ROUTE",
@@ -25,13 +25,13 @@ __all__ = [
     "enter_private_netns_cmd",
     "reexec_in_private_netns",
     "setup_loopback_multicast",
+    "unshare_flags",
 ]
 
 log = logging.getLogger(__name__)
 
 MULTICAST_ROUTE = "224.0.0.0/4"
 REEXEC_ENV = "STICKSLIP_NETNS_REEXEC"
-HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"  # must match stickslip_fw.shell.bus
 _SETUP = f'ip link set lo up && ip route add {MULTICAST_ROUTE} dev lo && exec "$@"'
 
 
@@ -39,28 +39,39 @@ class NetnsError(RuntimeError):
     """A private network namespace cannot be created or set up."""
 
 
+def unshare_flags(unprivileged: bool | None = None) -> str:
+    """The ``unshare`` flags of a private network namespace: ``-n`` as root, ``-rn`` (a user
+    namespace too, mapping this user to root inside it) otherwise.
+
+    ``unprivileged`` forces the choice; default: from the effective user id. The one place
+    that choice is made (commands, probe, tests).
+    """
+    if unprivileged is None:
+        unprivileged = os.geteuid() != 0
+    return "-rn" if unprivileged else "-n"
+
+
 def enter_private_netns_cmd(argv: Sequence[str], *, unprivileged: bool | None = None) -> list[str]:
     """Command line that runs ``argv`` in a new network namespace with lo up and the route.
 
-    ``unprivileged`` selects ``unshare -rn`` (a user namespace too); default: when not root.
+    ``unprivileged`` selects ``unshare -rn`` (a user namespace too); default: when not root
+    (:func:`unshare_flags`).
     """
     if not argv:
         raise ValueError("argv must not be empty")
-    if unprivileged is None:
-        unprivileged = os.geteuid() != 0
     unshare = shutil.which("unshare") or "unshare"
     # tell the child which namespace it came from, so it can prove it is in another one
     # even when its parent has exited (see stickslip_fw.shell.bus.netns_status)
     host = f"{HOST_NETNS_ENV}={os.stat('/proc/self/ns/net').st_ino}"
-    return ["env", host, unshare, "-rn" if unprivileged else "-n", "--", "sh", "-c", _SETUP,
+    return ["env", host, unshare, unshare_flags(unprivileged), "--", "sh", "-c", _SETUP,
             "sh", *argv]
 
 
 @functools.lru_cache(maxsize=2)
-def _probe(unprivileged: bool) -> bool:
+def _probe(flags: str) -> bool:
     try:
         r = subprocess.run(
-            enter_private_netns_cmd(["true"], unprivileged=unprivileged),
+            enter_private_netns_cmd(["true"], unprivileged=flags == "-rn"),
             capture_output=True,
             timeout=5,
         )
@@ -75,11 +86,12 @@ def can_make_netns() -> bool:
     """True if a private namespace with lo up and the multicast route can be made here.
 
     Needs ``unshare`` and ``ip``; tries the real setup once (``true`` as the payload; cached),
-    as root with ``unshare -n``, otherwise with ``unshare -rn``. Sends nothing.
+    as root with ``unshare -n``, otherwise with ``unshare -rn`` (:func:`unshare_flags`). Sends
+    nothing. The one probe of the project: the transport chooser and the tests use it.
     """
     if not shutil.which("unshare") or not shutil.which("ip"):
         return False
-    return _probe(os.geteuid() != 0)
+    return _probe(unshare_flags())
 
 
 def setup_loopback_multicast() -> None:

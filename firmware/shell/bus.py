@@ -18,13 +18,10 @@ socketcan does).
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 import secrets
-import shutil
 import socket
-import subprocess
 from typing import Any
 
 import can
@@ -35,8 +32,6 @@ __all__ = [
     "DEFAULT_VIRTUAL_CHANNEL",
     "BusUnavailable",
     "EchoFilteringUdpMulticastBus",
-    "best_available",
-    "can_create_private_netns",
     "in_private_netns",
     "kernel_has_can",
     "netns_status",
@@ -49,8 +44,8 @@ log = logging.getLogger(__name__)
 DEFAULT_UDP_CHANNEL: str = UdpMulticastBus.DEFAULT_GROUP_IPv4
 #: Channel name shared by in-process virtual buses.
 DEFAULT_VIRTUAL_CHANNEL = "stickslip"
-# set by stickslip_cli.netns when it starts a process in a new namespace: the inode of the
-# namespace it was started from
+#: set by stickslip_cli.netns when it starts a process in a new namespace: the inode of the
+#: namespace it was started from
 HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"
 
 
@@ -140,56 +135,6 @@ def netns_status(proc: str = "/proc") -> tuple[bool, str]:
 def in_private_netns() -> bool:
     """True if this process is in a private network namespace whose only interface is ``lo``."""
     return netns_status()[0]
-
-
-@functools.lru_cache(maxsize=1)
-def can_create_private_netns() -> bool:
-    """True if ``unshare -n`` (root) or ``unshare -rn`` (user namespaces) works and ``ip`` exists.
-
-    Runs ``unshare ... true`` once (cached); that creates and discards an empty namespace and
-    sends nothing.
-    """
-    unshare, ip = shutil.which("unshare"), shutil.which("ip")
-    if not unshare or not ip:
-        return False
-    flags = "-n" if os.geteuid() == 0 else "-rn"
-    try:
-        r = subprocess.run([unshare, flags, "--", "true"], capture_output=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return False
-    return r.returncode == 0
-
-
-def _has_iface(name: str) -> bool:
-    try:
-        return name in _interfaces()
-    except OSError:
-        return False
-
-
-def best_available(*, consider_netns_creation: bool = True) -> tuple[str, str, str]:
-    """Pick ``(interface, channel, reason)`` for a cross-process bus on this machine.
-
-    ``socketcan``/``vcan0`` if the kernel has CAN and vcan0 exists; else ``udp_multicast`` if
-    inside a private namespace, or if one can be created (then the reason says the caller must
-    re-exec under one first, e.g. ``stickslip_cli.netns.enter_private_netns_cmd``; opening it
-    before that is refused); else ``virtual`` (in-process only).
-    """
-    has_can = kernel_has_can()
-    if has_can and _has_iface("vcan0"):
-        return "socketcan", "vcan0", "kernel has AF_CAN and vcan0 exists"
-    why_not_can = "vcan0 does not exist" if has_can else "the kernel has no AF_CAN"
-    private, why = netns_status()
-    if private:
-        return "udp_multicast", DEFAULT_UDP_CHANNEL, f"{why_not_can}; {why}"
-    if consider_netns_creation and can_create_private_netns():
-        return (
-            "udp_multicast",
-            DEFAULT_UDP_CHANNEL,
-            f"{why_not_can}; a private network namespace can be created: re-exec under "
-            "`unshare -n` (stickslip_cli.netns.enter_private_netns_cmd) before opening",
-        )
-    return "virtual", DEFAULT_VIRTUAL_CHANNEL, f"{why_not_can}; {why}; in-process bus only"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -46,6 +46,7 @@ from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.scheduler import LoopStats
+from stickslip_fw.shell.screen import screen_frame
 from stickslip_fw.shell.stop import Stoppable
 
 from .climb import ClimbWatch, FinishRule
@@ -287,8 +288,7 @@ class RealtimeEmulator(Stoppable):
                 polled = behind  # nothing was waiting: catch up at the top
                 continue
             t_rx = clock()
-            is_sync = (msg.arbitration_id == sync_id and not msg.is_error_frame
-                       and not msg.is_remote_frame and not msg.is_extended_id
+            is_sync = (screen_frame(msg) is None and msg.arbitration_id == sync_id
                        and len(msg.data) == sync_len)
             if kernel_rx and msg.timestamp:
                 # the kernel's receive time on our clock (CLOCK_REALTIME -> monotonic)

@@ -21,6 +21,7 @@ from collections.abc import Mapping
 import can
 from stickslip_fw.shell.codec import CodecError
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
+from stickslip_fw.shell.screen import screen_frame
 
 from .drive import DriveBank, DriveModel
 from .plant import Plant
@@ -62,7 +63,7 @@ class DriveEmulatorNode:
         """Take one received message at time ``t`` [s]; return frames to send."""
         fid = msg.arbitration_id
         if fid == self._sync_id:
-            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            if screen_frame(msg) is not None:
                 self.dropped += 1
                 return []
             try:
@@ -74,7 +75,7 @@ class DriveEmulatorNode:
         node = self._cmd_ids.get(fid)
         if node is None:
             return []  # not for us (other traffic on the bus)
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+        if screen_frame(msg) is not None:
             self.dropped += 1
             return []
         try:

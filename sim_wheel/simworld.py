@@ -29,6 +29,7 @@ from typing import Any
 import can
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, TuneRequest
+from stickslip_fw.shell.screen import screen_frame
 
 from .config import build_drives, build_plant, emulator_config_of
 from .emulator import DriveEmulatorNode
@@ -169,7 +170,7 @@ class SimWorld:
         else:
             self._to_daemon(m, sender)
         fid = m.arbitration_id
-        if fid == self._sync_id and len(m.data) == 1 and not m.is_error_frame:
+        if screen_frame(m) is None and fid == self._sync_id and len(m.data) == 1:
             if self._last_sync is not None and self.t_ns - self._last_sync < self._min_sync_ns:
                 self.syncs_ignored += 1
                 return

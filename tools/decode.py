@@ -22,6 +22,14 @@ from typing import IO, Any
 import can
 from stickslip_fw.shell.codec import Codec, CodecError
 from stickslip_fw.shell.frames import CanAdapter, Telemetry
+from stickslip_fw.shell.screen import (
+    BAD_DATA,
+    BAD_ID,
+    ERROR_FRAME,
+    EXTENDED_ID,
+    REMOTE_FRAME,
+    screen_frame,
+)
 from stickslip_fw.shell.trace import CONTROLLER_COLUMNS, write_trace
 from stickslip_fw.shell.trace import fmt_value as _fmt
 
@@ -104,16 +112,17 @@ def _classify(
     msg: can.Message, codec: Codec, stats: DecodeStats
 ) -> tuple[str, dict[str, Any]] | None:
     """Decode one message or count why not."""
-    if type(msg.arbitration_id) is not int or not isinstance(msg.data, bytes | bytearray):
+    why = screen_frame(msg)
+    if why in (BAD_ID, BAD_DATA):
         stats.malformed += 1
         return None
-    if msg.is_error_frame:
+    if why == ERROR_FRAME:
         stats.error_frames += 1
         return None
-    if msg.is_remote_frame:
+    if why == REMOTE_FRAME:
         stats.remote_frames += 1
         return None
-    fc = None if msg.is_extended_id else codec.by_id(msg.arbitration_id)
+    fc = None if why == EXTENDED_ID else codec.by_id(msg.arbitration_id)
     if fc is None:
         stats.unknown += 1
         stats.unknown_ids[msg.arbitration_id] += 1

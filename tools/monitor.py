@@ -18,6 +18,7 @@ from stickslip_fw.shell.frames import (
     Heartbeat,
     Telemetry,
 )
+from stickslip_fw.shell.screen import BAD_DATA, BAD_ID, ERROR_FRAME, screen_frame
 
 __all__ = ["MonitorModel", "run_monitor"]
 
@@ -74,8 +75,12 @@ class MonitorModel:
 
     def _feed(self, msg: can.Message, now: float) -> None:
         self.frames += 1
-        if type(msg.arbitration_id) is not int:
+        why = screen_frame(msg)
+        if why in (BAD_ID, BAD_DATA, ERROR_FRAME):
             self.malformed += 1
+            return
+        if why is not None:  # remote frame, extended id: none of the DBC's frames
+            self.unknown += 1
             return
         fid = msg.arbitration_id
         if fid == self._rejects_id:
@@ -84,7 +89,7 @@ class MonitorModel:
                 self.rejects = f
             return
         if fid not in self._tel_ids and fid not in self._hb_ids and fid != self._status_id:
-            if self.adapter.kind_of(fid) is None or msg.is_extended_id:
+            if self.adapter.kind_of(fid) is None:
                 self.unknown += 1
             return
         try:

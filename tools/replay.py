@@ -27,6 +27,7 @@ import can
 from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.shell.frames import CanAdapter, Command, Sync
 from stickslip_fw.shell.node import ControllerNode
+from stickslip_fw.shell.screen import screen_frame
 
 __all__ = ["Divergence", "ReplayResult", "load_replay_config", "plot_replay", "replay",
            "replay_log"]
@@ -158,7 +159,7 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
 
     for msg in messages:
         fid = msg.arbitration_id
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+        if screen_frame(msg) is not None:
             continue
         if fid == sync_id:
             try:

@@ -12,6 +12,7 @@ from collections.abc import Callable
 import can
 from stickslip_fw.shell.codec import CodecError
 from stickslip_fw.shell.frames import CanAdapter, FrameError, TuneRequest, TuneResponse
+from stickslip_fw.shell.screen import screen_frame
 
 from .logio import one_line
 
@@ -146,8 +147,7 @@ def tune_request(
         except (can.CanError, OSError):
             time.sleep(min(left, 0.01))
             continue
-        if m is None or type(m.arbitration_id) is not int or m.arbitration_id != resp_id \
-                or m.is_extended_id:
+        if m is None or screen_frame(m) is not None or m.arbitration_id != resp_id:
             continue
         try:
             r = adapter.from_message(m)

@@ -17,6 +17,7 @@ import cantools
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 
 from .codec import Codec, CodecError, FrameCodec
+from .screen import BAD_DATA, BAD_ID, ERROR_FRAME, screen_frame
 
 
 class FrameError(ValueError):
@@ -290,14 +291,15 @@ class CanAdapter:
     def from_message(self, msg: can.Message) -> Frame:
         """Typed frame of a received message; FrameError if unknown or malformed."""
         fid = msg.arbitration_id
-        if type(fid) is not int or not 0 <= fid < (1 << 29):
+        why = screen_frame(msg)
+        if why == BAD_ID:
             raise FrameError(f"invalid arbitration id {fid!r}", "malformed")
-        if not isinstance(msg.data, bytes | bytearray):
-            raise FrameError(f"0x{fid:03X}: payload is not bytes", "malformed")
-        if msg.is_error_frame:
+        if why == ERROR_FRAME:
             raise FrameError("error frame", "malformed")
-        if msg.is_remote_frame or msg.is_extended_id:
-            raise FrameError(f"unexpected frame 0x{msg.arbitration_id:X}", "unknown")
+        if why == BAD_DATA:
+            raise FrameError(f"0x{fid:03X}: payload is not bytes", "malformed")
+        if why is not None:  # remote frame, extended id
+            raise FrameError(f"unexpected frame 0x{fid:X}", "unknown")
         k = self._kind_by_id.get(msg.arbitration_id)
         if k is None:
             raise FrameError(f"unknown id 0x{msg.arbitration_id:03X}", "unknown")

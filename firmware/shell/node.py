@@ -44,6 +44,7 @@ from .frames import (
     TuneRequest,
     TuneResponse,
 )
+from .screen import BAD_ID, ERROR_FRAME, EXTENDED_ID, REMOTE_FRAME, screen_frame
 
 log = logging.getLogger(__name__)
 
@@ -343,13 +344,14 @@ class ControllerNode:
 
     def _handle(self, msg: can.Message) -> list[can.Message]:
         fid = msg.arbitration_id
-        if type(fid) is not int:
-            self.reject("malformed", f"arbitration id {fid!r} is not an integer")
+        why = screen_frame(msg)  # BAD_DATA goes on: from_message refuses it (bad_frame flag)
+        if why == BAD_ID:
+            self.reject("malformed", f"arbitration id {fid!r} is not a CAN id")
             return []
-        if msg.is_error_frame:
+        if why == ERROR_FRAME:
             self.reject("error_frame", f"error frame 0x{fid:X}")
             return []
-        if msg.is_extended_id or msg.is_remote_frame:
+        if why in (EXTENDED_ID, REMOTE_FRAME):
             self.reject("unknown", f"extended/remote frame 0x{fid:X}")
             return []
         node = self._fb_ids.get(fid)

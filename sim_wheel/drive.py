@@ -43,13 +43,16 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
+from stickslip_fw.shell.drive_status import (
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    STATUS_TIMEOUT,
+    STATUS_TORQUE_LIMITED,
+)
+
 from .plant import Plant
 
 __all__ = [
-    "STATUS_ENABLED",
-    "STATUS_FAULT",
-    "STATUS_TIMEOUT",
-    "STATUS_TORQUE_LIMITED",
     "DriveBank",
     "DriveCommand",
     "DriveFeedback",
@@ -61,11 +64,6 @@ __all__ = [
 
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
-
-STATUS_ENABLED = 1 << 0
-STATUS_FAULT = 1 << 1
-STATUS_TIMEOUT = 1 << 2
-STATUS_TORQUE_LIMITED = 1 << 3
 
 _EPS_T = 1e-9  # [s] time comparisons (plant time is a float sum of steps)
 

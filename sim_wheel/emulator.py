@@ -20,6 +20,7 @@ from collections.abc import Mapping
 
 import can
 from stickslip_fw.shell.codec import CodecError
+from stickslip_fw.shell.drive_status import STATUS_TIMEOUT
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.screen import screen_frame
 
@@ -30,7 +31,6 @@ log = logging.getLogger(__name__)
 
 HB_OPERATIONAL = 5
 HB_TIMEOUT_HOLD = 128
-STATUS_TIMEOUT = 4
 
 
 class DriveEmulatorNode:

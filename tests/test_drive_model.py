@@ -10,11 +10,13 @@ import itertools
 import math
 
 import pytest
-from stickslip_sim.drive import (
+from stickslip_fw.shell.drive_status import (
     STATUS_ENABLED,
     STATUS_FAULT,
     STATUS_TIMEOUT,
     STATUS_TORQUE_LIMITED,
+)
+from stickslip_sim.drive import (
     DriveBank,
     DriveFeedback,
     DriveMode,

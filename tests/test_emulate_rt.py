@@ -20,10 +20,9 @@ from stickslip_cli.cmd_emulate import COMMANDS as EMULATE_COMMANDS
 from stickslip_cli.cmd_run import COMMANDS as RUN_COMMANDS
 from stickslip_fw.shell.config import config_from_dict, default_config
 from stickslip_fw.shell.daemon import Daemon
+from stickslip_fw.shell.drive_status import STATUS_ENABLED, STATUS_TIMEOUT
 from stickslip_fw.shell.frames import (
     MODE_TORQUE,
-    STATUS_ENABLED,
-    STATUS_TIMEOUT,
     CanAdapter,
     Command,
     Feedback,

@@ -7,9 +7,9 @@ import pytest
 from stickslip_cli.decode import DecodeStats, decode_frames
 from stickslip_cli.monitor import MonitorModel
 from stickslip_fw.shell import screen
+from stickslip_fw.shell.config import NODES, config_from_dict
 from stickslip_fw.shell.frames import CanAdapter, FrameError
 from stickslip_fw.shell.screen import screen_frame
-from stickslip_fw.shell.config import NODES, config_from_dict
 from stickslip_sim.config import build_drives, build_plant, emulator_config_of
 from stickslip_sim.emulator import DriveEmulatorNode
 

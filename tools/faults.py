@@ -26,7 +26,8 @@ from typing import Any
 
 from stickslip_fw.shell.config import ConfigError, RobotConfig, config_from_dict
 from stickslip_fw.shell.daemon import Daemon
-from stickslip_fw.shell.frames import MODE_HOLD, STATUS_TIMEOUT, CanAdapter, Command, Telemetry
+from stickslip_fw.shell.drive_status import STATUS_TIMEOUT
+from stickslip_fw.shell.frames import MODE_HOLD, CanAdapter, Command, Telemetry
 from stickslip_sim.faultbus import FaultBus, FaultSpec
 from stickslip_sim.simworld import Foreign, SimWorld
 

@@ -41,8 +41,9 @@ from typing import IO, Any
 import can
 
 from .config import RobotConfig, wheel_setups
+from .drive_status import STATUS_ENABLED
 from .files import AtomicFile, check_target
-from .frames import STATUS_ENABLED, CanAdapter, Feedback, FrameError
+from .frames import CanAdapter, Feedback, FrameError
 from .node import ControllerNode, RateLimitedLog
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
 from .scheduler import LoopStats, PeriodicScheduler

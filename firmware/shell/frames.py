@@ -120,7 +120,6 @@ Frame = (Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | CtrlRe
          | TuneResponse)
 
 MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = 0, 1, 2
-STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT, STATUS_LIMITED = 1, 2, 4, 8
 
 _NODE_RE = re.compile(r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY)_(\d+)$")
 

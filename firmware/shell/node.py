@@ -30,12 +30,10 @@ from stickslip_fw.core.params import (
 from stickslip_fw.core.pid import PIDVelocityController
 from stickslip_fw.core.traction import TractionController
 
+from .drive_status import STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT
 from .frames import (
     MODE_HOLD,
     MODE_TORQUE,
-    STATUS_ENABLED,
-    STATUS_FAULT,
-    STATUS_TIMEOUT,
     CanAdapter,
     Command,
     CtrlRejects,

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
+from stickslip_fw.core.numbers import NumberError, finite_float
 from stickslip_fw.shell.drive_status import (
     STATUS_ENABLED,
     STATUS_FAULT,
@@ -135,11 +136,13 @@ class DriveParams:
             "hold_latch_speed",
         ):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"{name}: must be a finite number, got {v!r}")
-            if v <= 0:
+            try:
+                f = finite_float(v)
+            except NumberError as exc:
+                raise ValueError(f"{name}: {exc}") from None
+            if f <= 0:
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, f)
         try:
             action = DriveMode(self.timeout_action)
         except ValueError:

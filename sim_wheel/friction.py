@@ -18,19 +18,18 @@ Pure functions, scalar floats, no numpy: these are called in the plant's inner l
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from stickslip_fw.core.numbers import NumberError, finite_float
 
 __all__ = ["FrictionParams", "dmu_dv", "max_slope", "mu", "step"]
 
 
 def _check_finite(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
-    return v
+    try:
+        return finite_float(value)
+    except NumberError as exc:
+        raise ValueError(f"{name}: {exc}") from None
 
 
 @dataclass(frozen=True, slots=True)

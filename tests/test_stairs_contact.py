@@ -147,7 +147,7 @@ def test_toml_errors(tmp_path):
     with pytest.raises(GeometryError, match="unknown key 'bogus'"):
         load_robot(p)
     p.write_text("[stairs]\nrise = 'high'\n")
-    with pytest.raises(GeometryError, match="rise: must be a finite number"):
+    with pytest.raises(GeometryError, match="rise: must be a number"):
         load_stairs(p)
     with pytest.raises(GeometryError, match="cannot read"):
         load_stairs(tmp_path / "missing.toml")

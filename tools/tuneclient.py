@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable
 
 import can
+from stickslip_fw.core.numbers import NumberError, finite_float
 from stickslip_fw.shell.codec import CodecError
 from stickslip_fw.shell.frames import CanAdapter, FrameError, TuneRequest, TuneResponse
 from stickslip_fw.shell.screen import screen_frame
@@ -117,9 +118,10 @@ def tune_request(
     if isinstance(wheel, bool) or wheel not in wheels:
         raise TuneError(f"wheel {wheel!r}: must be 0 (all) or one of "
                         f"{', '.join(map(str, adapter.nodes))}")
-    if not (isinstance(value, int | float) and not isinstance(value, bool)
-            and math.isfinite(value)):
-        raise TuneError(f"value {value!r}: must be a finite number")
+    try:
+        finite_float(value)
+    except NumberError as exc:
+        raise TuneError(f"value {value!r}: {exc}") from None
     try:
         _F32.pack(value)
     except OverflowError:

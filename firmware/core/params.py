@@ -8,12 +8,12 @@ Defaults are Table 2 of Choi et al. (2007). ``alpha_min`` = -0.7 rad/s^2 is
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from enum import StrEnum
 from typing import Any
 
 from . import limits
+from .numbers import NumberError, finite_float
 
 
 class ParameterError(ValueError):
@@ -39,12 +39,10 @@ class SwitchTiming(StrEnum):
 
 
 def _finite(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(name, f"must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(name, f"must be finite, got {value!r}")
-    return v
+    try:
+        return finite_float(value)
+    except NumberError as exc:
+        raise ParameterError(name, str(exc)) from None
 
 
 def _positive(name: str, value: Any) -> float:

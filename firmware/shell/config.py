@@ -20,7 +20,6 @@ in the same folder, then ``os.replace``), keeping comments and layout (tomlkit).
 
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 import tomllib
@@ -31,6 +30,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from stickslip_fw.core import limits
+from stickslip_fw.core.numbers import NumberError, finite_float
 from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams, replace_validated
 
 from .bus import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
@@ -200,12 +200,10 @@ class _BadValueError(Exception):
 
 
 def _number(v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise _BadValueError(f"must be a number, got {v!r}")
-    f = float(v)
-    if not math.isfinite(f):
-        raise _BadValueError(f"must be finite, got {v!r}")
-    return f
+    try:
+        return finite_float(v)
+    except NumberError as exc:
+        raise _BadValueError(str(exc)) from None
 
 
 def _positive(v: Any) -> float:

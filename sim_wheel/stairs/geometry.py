@@ -23,6 +23,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from stickslip_fw.core.numbers import NumberError, finite_float
+
 __all__ = [
     "GeometryError",
     "RobotGeometry",
@@ -43,9 +45,10 @@ class GeometryError(ValueError):
 
 
 def _num(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise GeometryError(f"{name}: must be a finite number, got {v!r}")
-    return float(v)
+    try:
+        return finite_float(v)
+    except NumberError as exc:
+        raise GeometryError(f"{name}: {exc}") from None
 
 
 def _pos(name: str, v: Any) -> float:

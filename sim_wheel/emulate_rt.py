@@ -45,7 +45,7 @@ import can
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog
-from stickslip_fw.shell.scheduler import LoopStats
+from stickslip_fw.shell.scheduler import DurationStats
 from stickslip_fw.shell.screen import screen_frame
 from stickslip_fw.shell.stop import Stoppable
 
@@ -147,18 +147,19 @@ class RealtimeEmulator(Stoppable):
             until is not None and body is not None) else None
         self.kernel_rx_time = bool(kernel_rx_time) and clock is time.monotonic_ns
         self.kernel_rx_used = 0  # SYNCs placed by their kernel receive time
-        self.kernel_rx_shift = LoopStats()  # how much earlier than read (lateness slot), ns
+        self.kernel_rx_shift = DurationStats()  # how much earlier than read, ns
         self.dt = self.plant.dt
         self._dt_ns = round(self.dt * 1e9)
         self.steps = 0  # plant steps done; plant time = steps * dt
         self.catch_ups = 0  # wake-ups that had to advance more than one step
         self.max_steps_behind = 0
-        self.step_stats = LoopStats()  # wall time of each plant advance (as compute time)
+        self.step_time = DurationStats()  # wall time of each plant advance
         self.anchor_shift_us = 0.0  # how far the step grid was moved to centre the SYNCs
         self.frames_sent = 0
         self.send_errors = 0
         self.recv_errors = 0
-        self.answer_stats = LoopStats()  # SYNC received -> last feedback sent, and plant lag
+        self.answer_time = DurationStats()  # SYNC received -> last feedback sent
+        self.sample_lag = DurationStats()  # SYNC phase within the plant step (plant lag)
         self._stop = False
         self.stop_reason: str | None = None
         self._rlog = RateLimitedLog(log, 1000)
@@ -199,7 +200,7 @@ class RealtimeEmulator(Stoppable):
                 self.max_steps_behind = k
         c0 = self.clock()
         self.node.step(k)
-        self.step_stats.record(0, self.clock() - c0)
+        self.step_time.record(self.clock() - c0)
         self.steps += k
 
     def run(self, duration: float | None = None,
@@ -226,7 +227,7 @@ class RealtimeEmulator(Stoppable):
         send = self._send
         dt_ns = self._dt_ns
         sync_id = self._sync_id
-        stats = self.answer_stats
+        answer_time, sample_lag = self.answer_time, self.sample_lag
         watch = self.watch
         plant = self.plant
         kernel_rx = self.kernel_rx_time
@@ -296,7 +297,7 @@ class RealtimeEmulator(Stoppable):
                 if t_rx - _KERNEL_RX_MAX <= k_rx <= t_rx:
                     if is_sync:
                         self.kernel_rx_used += 1
-                        self.kernel_rx_shift.record(t_rx - k_rx, 0)
+                        self.kernel_rx_shift.record(t_rx - k_rx)
                     t_rx = k_rx
             t_rx = max(t_rx, self._last_arrival)  # never before the previous frame
             self._last_arrival = t_rx
@@ -342,7 +343,8 @@ class RealtimeEmulator(Stoppable):
                         p0 += shift
                         self.anchor_shift_us = shift / 1e3
                 else:
-                    stats.record(t_done - t_rx, phase)
+                    answer_time.record(t_done - t_rx)
+                    sample_lag.record(phase)
                 if watch is not None:
                     outcome = watch.update(plant.t, plant.body()[0])  # type: ignore[index]
                     if outcome is not None:
@@ -379,7 +381,7 @@ class RealtimeEmulator(Stoppable):
                      "outcome": w.outcome if w is not None else None,
                      "time": w.time if w is not None else None,
                      "best_x": w.best_x if w is not None else None}
-        steps = self.step_stats.compute_us() if len(self.step_stats) else None
+        steps = self.step_time.us() if len(self.step_time) else None
         return {
             "stop_reason": self.stop_reason,
             "wall_s": round(wall, 6),
@@ -390,7 +392,7 @@ class RealtimeEmulator(Stoppable):
             "step_us": steps,  # wall time per plant advance (one step unless catching up)
             "anchor_shift_us": self.anchor_shift_us,
             "kernel_rx_used": self.kernel_rx_used,
-            "kernel_rx_shift_us": (self.kernel_rx_shift.lateness_us()
+            "kernel_rx_shift_us": (self.kernel_rx_shift.us()
                                    if len(self.kernel_rx_shift) else None),
             "syncs_answered": n.syncs,
             "syncs_ignored": self.syncs_ignored,
@@ -400,8 +402,8 @@ class RealtimeEmulator(Stoppable):
             "silenced": self.silenced,
             "send_errors": self.send_errors,
             "recv_errors": self.recv_errors,
-            "answer_us": self.answer_stats.lateness_us(),
-            "sample_lag_us": self.answer_stats.compute_us(),
+            "answer_us": self.answer_time.us(),
+            "sample_lag_us": self.sample_lag.us(),
             "drives": drives,
             **({"body": dict(zip(("x", "z", "pitch"), body, strict=True))}
                if body is not None else {}),

@@ -1,4 +1,4 @@
-"""PeriodicScheduler and LoopStats against a fake clock (no real sleeping)."""
+"""PeriodicScheduler and TickTimingStats against a fake clock (no real sleeping)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from stickslip_fw.shell.scheduler import LoopStats, PeriodicScheduler, TickInfo
+from stickslip_fw.shell.scheduler import DurationStats, PeriodicScheduler, TickInfo, TickTimingStats
 
 MS = 1_000_000
 US = 1_000
@@ -170,7 +170,7 @@ def test_invalid_arguments() -> None:
     with pytest.raises(ValueError):
         PeriodicScheduler(10 * MS, spin_ns=-1)
     with pytest.raises(ValueError):
-        LoopStats(0)
+        TickTimingStats(0)
 
 
 def test_real_clock_short_run() -> None:
@@ -183,7 +183,7 @@ def test_real_clock_short_run() -> None:
 
 
 def test_stats_percentiles_in_microseconds() -> None:
-    st = LoopStats(capacity=2000)
+    st = TickTimingStats(capacity=2000)
     for k in range(1, 1001):
         st.record(k * US, 2 * k * US)
     lat = st.lateness_us()
@@ -198,7 +198,7 @@ def test_stats_percentiles_in_microseconds() -> None:
 
 
 def test_stats_ring_buffer_keeps_recent_window_and_all_time_max() -> None:
-    st = LoopStats(capacity=100)
+    st = TickTimingStats(capacity=100)
     st.record(10_000 * US, 5 * US)  # an early spike
     for _ in range(150):
         st.record(1 * US, 5 * US)
@@ -211,7 +211,7 @@ def test_stats_ring_buffer_keeps_recent_window_and_all_time_max() -> None:
 
 
 def test_stats_record_does_not_allocate() -> None:
-    st = LoopStats(capacity=1000)
+    st = TickTimingStats(capacity=1000)
     for k in range(1000):  # warm up: fill once
         st.record(k, k)
     tracemalloc.start()
@@ -224,4 +224,21 @@ def test_stats_record_does_not_allocate() -> None:
         tracemalloc.stop()
     growth = sum(s.size_diff for s in after.compare_to(before, "filename"))
     assert growth < 4096
-    assert np.all(st._lateness == 123_456)
+    assert np.all(st.lateness._buf == 123_456)
+
+
+def test_duration_stats_one_series() -> None:
+    """One named series (the daemon's SYNC->command and collect times, the emulator's answer
+    time and sample lag are each one of these, no longer the 'lateness' and 'compute' slots
+    of a tick-timing pair)."""
+    with pytest.raises(ValueError):
+        DurationStats(0)
+    d = DurationStats(capacity=10)
+    assert d.us() == {"median": 0.0, "p99": 0.0, "p99.9": 0.0, "max": 0.0}
+    for k in range(1, 21):
+        d.record(k * US)
+    assert len(d) == 10 and d.total == 20 and d.capacity == 10
+    us = d.us()
+    assert us["median"] == pytest.approx(15.5) and us["max"] == pytest.approx(20.0)
+    d.reset()
+    assert len(d) == 0 and d.max_ns == 0

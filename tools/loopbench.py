@@ -4,7 +4,7 @@ For each configuration (RT settings off/on x idle/N CPU hogs) it starts, on one
 bus, the drive emulator, a bus logger and the daemon as separate processes,
 runs the daemon for ``duration`` seconds, and reports:
 
-- tick lateness and compute time per tick (the daemon's own LoopStats),
+- tick lateness and compute time per tick (the daemon's own TickTimingStats),
 - overruns,
 - SYNC-to-last-command latency *on the bus*: from the logger's receive
   timestamps, the time from each SYNC to the last of the six torque commands

@@ -46,7 +46,7 @@ from .files import AtomicFile, check_target
 from .frames import CanAdapter, Feedback, FrameError
 from .node import ControllerNode, RateLimitedLog
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
-from .scheduler import LoopStats, PeriodicScheduler
+from .scheduler import DurationStats, PeriodicScheduler, TickTimingStats
 from .sdnotify import SdNotifier
 from .stop import Stoppable
 from .trace import CONTROLLER_COLUMNS
@@ -112,9 +112,9 @@ class Daemon(Stoppable):
         self.adapter = self.node.adapter
         self.scheduler = PeriodicScheduler(cfg.loop.period_ns, clock=clock, sleep=sleep,
                                            spin_ns=cfg.loop.spin_us * 1000)
-        self.stats = LoopStats()
-        # Second ring buffer pair: SYNC -> last frame of the tick sent, and SYNC -> end of collect.
-        self.bus_stats = LoopStats()
+        self.stats = TickTimingStats()
+        self.sync_to_command = DurationStats()  # SYNC -> last frame of the tick sent
+        self.sync_to_collected = DurationStats()  # SYNC -> end of the feedback collection
         if trace is None:
             self.trace_path = cfg.trace_path()
         else:
@@ -314,7 +314,7 @@ class Daemon(Stoppable):
         sched = self.scheduler
         clock = self.clock
         stats = self.stats
-        bus_stats = self.bus_stats
+        to_command, to_collected = self.sync_to_command, self.sync_to_collected
         send = self._send
         wall = self.wall
         # Below stale_limit a late SYNC is an ordinary missed sample (the encoder span logic
@@ -377,7 +377,8 @@ class Daemon(Stoppable):
             t_sent = clock()
             compute_ns = (t_sync - tick.woke_ns) + (t_sent - t_read)
             stats.record(tick.lateness_ns, compute_ns)
-            bus_stats.record(t_sent - t_sync, t_read - t_sync)
+            to_command.record(t_sent - t_sync)
+            to_collected.record(t_read - t_sync)
             prev_compute_ns = compute_ns
             self.ticks += 1
             if notifier.enabled:
@@ -479,8 +480,8 @@ class Daemon(Stoppable):
             "skipped": sched.skipped,
             "lateness_us": self.stats.lateness_us(),
             "compute_us": self.stats.compute_us(),
-            "sync_to_command_us": self.bus_stats.lateness_us(),
-            "collect_us": self.bus_stats.compute_us(),
+            "sync_to_command_us": self.sync_to_command.us(),
+            "collect_us": self.sync_to_collected.us(),
             "frames_sent": self.frames_sent,
             "send_errors": self.send_errors,
             "recv_errors": self.recv_errors,

@@ -25,7 +25,7 @@ __all__ = [
     "RtConfig",
     "RtError",
     "RtReport",
-    "StepResult",
+    "RtSettingResult",
     "apply_rt",
     "freeze_gc",
     "restore_gc",
@@ -80,8 +80,8 @@ class RtConfig:
 
 
 @dataclass(frozen=True)
-class StepResult:
-    """Outcome of one setup step.
+class RtSettingResult:
+    """Outcome of one real-time setting (CPU affinity, SCHED_FIFO, mlockall, gc freeze).
 
     Attributes:
         name: ``"sched_fifo"``, ``"affinity"``, ``"mlockall"`` or ``"gc_freeze"``.
@@ -108,7 +108,7 @@ class RtReport:
     """Per-step results of :func:`apply_rt`, plus what :func:`undo_rt` needs to restore."""
 
     config: RtConfig
-    steps: tuple[StepResult, ...]
+    steps: tuple[RtSettingResult, ...]
     prev_policy: int
     prev_priority: int
     prev_affinity: frozenset[int]
@@ -125,7 +125,7 @@ class RtReport:
         """One line per failed step."""
         return tuple(f"{s.name}: {s.detail}" for s in self.steps if s.failed)
 
-    def step(self, name: str) -> StepResult:
+    def step(self, name: str) -> RtSettingResult:
         """The result of step ``name``."""
         for s in self.steps:
             if s.name == name:
@@ -200,7 +200,7 @@ def apply_rt(cfg: RtConfig, require: bool = False) -> RtReport:
     prev_priority = os.sched_getparam(0).sched_priority
     prev_affinity = frozenset(os.sched_getaffinity(0))
     gc_was_enabled = gc.isenabled()
-    steps: list[StepResult] = []
+    steps: list[RtSettingResult] = []
 
     # CPU affinity
     if cfg.cpus:
@@ -209,12 +209,12 @@ def apply_rt(cfg: RtConfig, require: bool = False) -> RtReport:
         except OSError as exc:
             detail, code = _reason(exc)
             steps.append(
-                StepResult("affinity", True, False, f"cpus {list(cfg.cpus)} {detail}", code)
+                RtSettingResult("affinity", True, False, f"cpus {list(cfg.cpus)} {detail}", code)
             )
         else:
-            steps.append(StepResult("affinity", True, True, f"pinned to cpus {list(cfg.cpus)}"))
+            steps.append(RtSettingResult("affinity", True, True, f"pinned to cpus {list(cfg.cpus)}"))
     else:
-        steps.append(StepResult("affinity", False, False, "not requested"))
+        steps.append(RtSettingResult("affinity", False, False, "not requested"))
 
     # SCHED_FIFO
     if cfg.priority:
@@ -224,13 +224,13 @@ def apply_rt(cfg: RtConfig, require: bool = False) -> RtReport:
         except OSError as exc:
             detail, code = _reason(exc)
             steps.append(
-                StepResult("sched_fifo", True, False, f"priority {cfg.priority} {detail}", code)
+                RtSettingResult("sched_fifo", True, False, f"priority {cfg.priority} {detail}", code)
             )
         else:
             detail = f"SCHED_FIFO priority {cfg.priority}"
-            steps.append(StepResult("sched_fifo", True, True, detail))
+            steps.append(RtSettingResult("sched_fifo", True, True, detail))
     else:
-        steps.append(StepResult("sched_fifo", False, False, "not requested"))
+        steps.append(RtSettingResult("sched_fifo", False, False, "not requested"))
 
     # mlockall
     if cfg.mlockall:
@@ -238,18 +238,18 @@ def apply_rt(cfg: RtConfig, require: bool = False) -> RtReport:
             _mlockall()
         except OSError as exc:
             detail, code = _reason(exc)
-            steps.append(StepResult("mlockall", True, False, detail, code))
+            steps.append(RtSettingResult("mlockall", True, False, detail, code))
         else:
-            steps.append(StepResult("mlockall", True, True, "MCL_CURRENT|MCL_FUTURE locked"))
+            steps.append(RtSettingResult("mlockall", True, True, "MCL_CURRENT|MCL_FUTURE locked"))
     else:
-        steps.append(StepResult("mlockall", False, False, "not requested"))
+        steps.append(RtSettingResult("mlockall", False, False, "not requested"))
 
     # gc freeze
     if cfg.gc_freeze:
         freeze_gc()
-        steps.append(StepResult("gc_freeze", True, True, "gc frozen and disabled"))
+        steps.append(RtSettingResult("gc_freeze", True, True, "gc frozen and disabled"))
     else:
-        steps.append(StepResult("gc_freeze", False, False, "not requested"))
+        steps.append(RtSettingResult("gc_freeze", False, False, "not requested"))
 
     report = RtReport(cfg, tuple(steps), prev_policy, prev_priority, prev_affinity, gc_was_enabled)
     if not report.ok:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopStats", "PeriodicScheduler", "TickInfo"]
+__all__ = ["DurationStats", "PeriodicScheduler", "TickInfo", "TickTimingStats"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,12 +167,13 @@ class PeriodicScheduler:
 _PCTS = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9))
 
 
-class LoopStats:
-    """Lateness and compute-time samples in preallocated ring buffers.
+class DurationStats:
+    """One series of durations [ns] (a lateness, a compute time, a latency) in a preallocated
+    ring buffer, with its all-time maximum.
 
-    ``record`` does not allocate: it writes into two fixed numpy int64 buffers (the most recent
-    ``capacity`` samples are kept); the all-time maxima are tracked separately. ``summary`` (not
-    meant for the hot path) computes median / p99 / p99.9 / max in microseconds.
+    ``record`` does not allocate: it writes into a fixed numpy int64 buffer (the most recent
+    ``capacity`` samples are kept). ``us`` (not meant for the hot path) computes median / p99 /
+    p99.9 over the kept window and the all-time max, in microseconds.
 
     Args:
         capacity: samples kept (default 60 000 = 10 min at 100 Hz).
@@ -182,12 +183,10 @@ class LoopStats:
         if int(capacity) <= 0:
             raise ValueError(f"capacity must be > 0, got {capacity}")
         self._cap = int(capacity)
-        self._lateness = np.zeros(self._cap, dtype=np.int64)
-        self._compute = np.zeros(self._cap, dtype=np.int64)
+        self._buf = np.zeros(self._cap, dtype=np.int64)
         self._pos = 0
         self.total = 0
-        self.max_lateness_ns = 0
-        self.max_compute_ns = 0
+        self.max_ns = 0
 
     @property
     def capacity(self) -> int:
@@ -197,42 +196,83 @@ class LoopStats:
     def __len__(self) -> int:
         return min(self.total, self._cap)
 
-    def record(self, lateness_ns: int, compute_ns: int) -> None:
-        """Record one tick: wake-up lateness and compute time, nanoseconds."""
+    def record(self, ns: int) -> None:
+        """Record one duration, nanoseconds."""
         pos = self._pos
-        self._lateness[pos] = lateness_ns
-        self._compute[pos] = compute_ns
+        self._buf[pos] = ns
         pos += 1
         self._pos = 0 if pos == self._cap else pos
         self.total += 1
-        if lateness_ns > self.max_lateness_ns:
-            self.max_lateness_ns = lateness_ns
-        if compute_ns > self.max_compute_ns:
-            self.max_compute_ns = compute_ns
+        if ns > self.max_ns:
+            self.max_ns = ns
 
     def reset(self) -> None:
-        """Forget all samples (buffers are reused)."""
+        """Forget all samples (the buffer is reused)."""
         self._pos = 0
         self.total = 0
-        self.max_lateness_ns = 0
-        self.max_compute_ns = 0
+        self.max_ns = 0
 
-    @staticmethod
-    def _pct_us(buf: np.ndarray, all_time_max_ns: int) -> dict[str, float]:
+    def us(self) -> dict[str, float]:
+        """``median``, ``p99``, ``p99.9`` (kept window) and ``max`` (all time), microseconds."""
+        buf = self._buf[: len(self)]
         if buf.size == 0:
             return {name: 0.0 for name, _ in _PCTS} | {"max": 0.0}
         values = np.percentile(buf, [q for _, q in _PCTS])
         out = {name: float(v) / 1e3 for (name, _), v in zip(_PCTS, values, strict=True)}
-        out["max"] = float(all_time_max_ns) / 1e3
+        out["max"] = float(self.max_ns) / 1e3
         return out
+
+
+class TickTimingStats:
+    """Per tick of a periodic loop: how late it woke (lateness) and how long its work took
+    (compute time), two :class:`DurationStats` of the same capacity.
+
+    Args:
+        capacity: ticks kept (default 60 000 = 10 min at 100 Hz).
+    """
+
+    def __init__(self, capacity: int = 60_000) -> None:
+        self.lateness = DurationStats(capacity)
+        self.compute = DurationStats(capacity)
+
+    @property
+    def capacity(self) -> int:
+        """Number of ticks kept."""
+        return self.lateness.capacity
+
+    @property
+    def total(self) -> int:
+        """Ticks recorded (all time)."""
+        return self.lateness.total
+
+    @property
+    def max_lateness_ns(self) -> int:
+        return self.lateness.max_ns
+
+    @property
+    def max_compute_ns(self) -> int:
+        return self.compute.max_ns
+
+    def __len__(self) -> int:
+        return len(self.lateness)
+
+    def record(self, lateness_ns: int, compute_ns: int) -> None:
+        """Record one tick: wake-up lateness and compute time, nanoseconds."""
+        self.lateness.record(lateness_ns)
+        self.compute.record(compute_ns)
+
+    def reset(self) -> None:
+        """Forget all ticks (buffers are reused)."""
+        self.lateness.reset()
+        self.compute.reset()
 
     def lateness_us(self) -> dict[str, float]:
         """Lateness percentiles (window) and all-time max, microseconds."""
-        return self._pct_us(self._lateness[: len(self)], self.max_lateness_ns)
+        return self.lateness.us()
 
     def compute_us(self) -> dict[str, float]:
         """Compute-time percentiles (window) and all-time max, microseconds."""
-        return self._pct_us(self._compute[: len(self)], self.max_compute_ns)
+        return self.compute.us()
 
     def summary(self) -> dict[str, object]:
         """``{"samples": total, "lateness_us": {...}, "compute_us": {...}}``.

@@ -19,7 +19,8 @@ def lazy_exports(namespace: dict[str, Any], exports: Mapping[str, str]
     """The package's ``__getattr__`` and ``__dir__`` for ``exports`` (name -> module)."""
     package = namespace["__name__"]
 
-    def __getattr__(name: str) -> Any:
+    # N807: these are the module protocol's own names (PEP 562), returned for the package
+    def __getattr__(name: str) -> Any:  # noqa: N807
         mod = exports.get(name)
         if mod is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
@@ -27,7 +28,7 @@ def lazy_exports(namespace: dict[str, Any], exports: Mapping[str, str]
         namespace[name] = value  # next time a plain global
         return value
 
-    def __dir__() -> list[str]:
+    def __dir__() -> list[str]:  # noqa: N807
         return sorted([*namespace, *namespace["__all__"]])
 
     return __getattr__, __dir__

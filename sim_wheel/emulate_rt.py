@@ -94,7 +94,7 @@ class RealtimeEmulator(Stoppable):
             a wheel for every played node.
         until: stop the run when this climb rule decides (needs a plant with a body);
             ``stop_reason`` is then ``"top"``, ``"stuck"`` or ``"timeout"``.
-        kernel_rx_time: (default on) take a frame's arrival from its receive timestamp (the kernel's,
+        kernel_rx_time: (default on) take a frame's arrival from its receive timestamp (kernel's,
             CLOCK_REALTIME, as socketcan and udp_multicast give it) instead of the moment this
             process reads it, so that the process being descheduled while a SYNC waits in the
             socket does not move the sample to a later plant step; back from a stall, frames

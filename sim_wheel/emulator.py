@@ -57,7 +57,8 @@ class DriveEmulatorNode:
         self.dropped = 0
         self.frames_sent = 0
         self._sync_id = self.adapter.sync.frame_id
-        self._cmd_ids = {fc.frame_id: n for n, fc in self.adapter.command.items() if n in self.drives}
+        self._cmd_ids = {fc.frame_id: n for n, fc in self.adapter.command.items()
+                         if n in self.drives}
 
     def handle(self, msg: can.Message, t: float) -> list[can.Message]:
         """Take one received message at time ``t`` [s]; return frames to send."""

@@ -411,7 +411,8 @@ class WheelPlant:
         return self._run(state, float(tau), 1, float(dt))
 
     def steps(self, state: WheelState, tau: float, n: int, dt: float = 1e-3) -> WheelState:
-        """``n`` steps of ``dt`` [s] with ``tau`` [Nm] held: bit for bit ``n`` :meth:`step` calls."""
+        """``n`` steps of ``dt`` [s] with ``tau`` [Nm] held: bit for bit ``n`` :meth:`step`
+        calls."""
         if not dt > 0.0 or not math.isfinite(dt):
             raise ValueError(f"dt: must be finite and > 0, got {dt!r}")
         if not math.isfinite(tau):

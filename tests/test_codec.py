@@ -186,7 +186,8 @@ def test_hardcoded_codes_match_dbc_tables(adapter: CanAdapter) -> None:
 # -- exact bytes, worked out by hand from the DBC layout -----------------------------------------
 
 
-def test_command_bytes(adapter: CanAdapter, codec: Codec, db: cantools.database.can.Database) -> None:
+def test_command_bytes(adapter: CanAdapter, codec: Codec,
+                       db: cantools.database.can.Database) -> None:
     # torque 0|16 LE signed, 0.001 Nm: 1.5 -> 1500 = 0x05DC -> DC 05
     # enable bit 16 = 1, mode bits 17..19 = 0 -> byte 2 = 0x01; cmd_counter byte 3 = 7
     fid, data = adapter.encode(Command(2, 1.5, True, MODE_TORQUE, 7))
@@ -224,7 +225,8 @@ def test_feedback_bytes_negative_count(adapter: CanAdapter) -> None:
 def test_telemetry_bytes(adapter: CanAdapter) -> None:
     # omega 1.234 -> 1234 = 0x04D2 -> D2 04; alpha_hat -2.5/0.01 = -250 = 0xFF06 -> 06 FF;
     # torque 0.5 -> 500 = 0x01F4 -> F4 01; byte 6: ramp_state 3 (bits 0-1) | kind 0 (bit 2) |
-    # stale 0 (3) | safe 1 (4: 0x10) | slip 1 (5: 0x20) | limit 0 (6) | bad_frame 1 (7: 0x80) = 0xB3;
+    # stale 0 (3) | safe 1 (4: 0x10) | slip 1 (5: 0x20) | limit 0 (6) | bad_frame 1 (7: 0x80)
+    # = 0xB3;
     # tick 42 = 0x2A
     t = Telemetry(1, 1.234, -2.5, 0.5, 3, 0, False, True, True, False, True, 42)
     fid, data = adapter.encode(t)

@@ -181,7 +181,7 @@ def test_on_sync_advances_to_t_and_refuses_the_past() -> None:
     fb = drive.on_sync(0.02)
     assert drive.t == pytest.approx(0.02)
     assert fb.sample_time_us == 20_000
-    with pytest.raises(ValueError, match="^t:"):
+    with pytest.raises(ValueError, match=r"^t:"):
         drive.on_sync(0.01)
 
 
@@ -333,7 +333,8 @@ def test_invalid_commands_do_not_feed_the_watchdog() -> None:
     drive = Rig(blocked_plant())
     for _ in range(3):
         tick(drive, 1.0)
-    bads = ((math.nan, True, 0), (math.inf, True, 0), (1.0, True, 7), (1.0, "yes", 0), (1.0, True, True))
+    bads = ((math.nan, True, 0), (math.inf, True, 0), (1.0, True, 7), (1.0, "yes", 0),
+            (1.0, True, True))
     for bad in bads:
         assert not drive.set_command(*bad)  # type: ignore[arg-type]
     assert drive.rejected_commands == 5

@@ -78,11 +78,11 @@ def test_literal_algorithm_is_unchanged_by_the_variant_parameters():
     a = _run(-0.7, seconds=3.0)
     from dataclasses import replace as _r
 
-    import stickslip_fw.core.params as P
+    from stickslip_fw.core.params import Variant
 
     base = TractionParams(alpha_min=-0.7)
     other = _r(base, release=0.3, hold_time=0.9, gov_kp=2.0, k_slow=7.0)
-    assert other.variant is P.Variant.LITERAL
+    assert other.variant is Variant.LITERAL
     ctl_a, ctl_b = TractionController(base), TractionController(other)
     for _, _, v, _, _ in a:
         assert ctl_a.step(v / R) == ctl_b.step(v / R)

@@ -65,7 +65,8 @@ def test_output_limited_to_tau_max() -> None:
         assert -2.0 <= r.torque <= 2.0
 
 
-def _naive_steps_to_recover(saturated_steps: int, p: PIDParams, w_stuck: float, w_over: float) -> int:
+def _naive_steps_to_recover(saturated_steps: int, p: PIDParams, w_stuck: float,
+                            w_over: float) -> int:
     """A naive PID: unbounded integrator, output clamp only."""
     i = 0.0
     for _ in range(saturated_steps):

@@ -32,8 +32,7 @@ import can
 import msgpack
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import faults as F
-from stickslip_cli import monitor, record, tuneclient
+from stickslip_cli import faults, monitor, record, tuneclient
 from stickslip_cli.main import cli
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams
@@ -95,7 +94,7 @@ def test_1_tune_request_with_wheel_byte_above_6_is_answered_not_fatal() -> None:
 
 
 def test_1_daemon_survives_hostile_tune_requests() -> None:
-    r = F._sim(0.5, cfg={"tuning": {"enabled": True}},
+    r = faults._sim(0.5, cfg={"tuning": {"enabled": True}},
                setup=lambda w: w.foreign.append(Foreign("tune_get_bad_wheel", 500, 0.1, 0.4)))
     assert r.summary["ticks"] == 50 and r.summary["rejected"]["internal"] == 0
     assert r.summary["tune_requests"] > 0
@@ -106,9 +105,9 @@ def test_1_daemon_survives_hostile_tune_requests() -> None:
 
 @pytest.mark.parametrize("field", ["tau_max", "tau_v"])
 def test_2_torque_parameters_are_bounded_by_what_drive_command_encodes(field: str) -> None:
-    with pytest.raises(ParameterError, match="32.767"):
+    with pytest.raises(ParameterError, match=r"32\.767"):
         TractionParams(**{field: 100.0})
-    with pytest.raises(ParameterError, match="32.767"):
+    with pytest.raises(ParameterError, match=r"32\.767"):
         PIDParams(tau_max=33.0)
     TractionParams(tau_max=TORQUE_ENCODABLE)  # the bound itself is fine
     # ...and the DBC can encode it
@@ -176,11 +175,11 @@ def test_3_daemon_cannot_be_taken_over_by_pre_sent_feedback() -> None:
                                  3_000_000)
         w._medium = medium
 
-    r = F._sim(1.0, setup=setup)
+    r = faults._sim(1.0, setup=setup)
     s = r.summary
     assert s["rejected"]["early_feedback"] >= 6 * 90
     assert sum(s["stale_ticks"].values()) == 0  # the real answers were used every tick
-    assert F._figures(r, 0.0, 1.0)["max_abs_torque"] <= 10.0
+    assert faults._figures(r, 0.0, 1.0)["max_abs_torque"] <= 10.0
 
 
 def test_3_two_different_answers_in_one_tick_are_both_distrusted() -> None:
@@ -223,10 +222,10 @@ def test_4_drive_status_bits_are_read_every_tick() -> None:
             orig(m, sender)
         w._medium = medium
 
-    r = F._sim(1.0, setup=setup)
+    r = faults._sim(1.0, setup=setup)
     mism = r.summary["drive_mismatch_ticks"]
     assert mism["4"] >= 45 and all(mism[str(n)] == 0 for n in (1, 2, 3, 5, 6))
-    r2 = F._sim(1.0, setup=setup, cfg={"integrity": {"drive_state": "safe_stop"}})
+    r2 = faults._sim(1.0, setup=setup, cfg={"integrity": {"drive_state": "safe_stop"}})
     assert r2.summary["safe_stop"] and "drive 4" in r2.summary["safe_stop"]
 
 
@@ -234,7 +233,7 @@ def test_4_drive_status_bits_are_read_every_tick() -> None:
 
 
 def test_5_a_10_khz_tuning_flood_is_rate_limited_and_the_wheels_stay_controlled() -> None:
-    r = F._sim(1.0, cfg={"tuning": {"enabled": True}},
+    r = faults._sim(1.0, cfg={"tuning": {"enabled": True}},
                setup=lambda w: w.foreign.append(Foreign("tune_set", 10_000.0, 0.1, 0.9)))
     s = r.summary
     assert s["rejected"]["tune_rate_limited"] > 7000
@@ -265,7 +264,7 @@ def test_5_accepted_change_is_logged_old_to_new(caplog: pytest.LogCaptureFixture
 
 
 def test_6_enospc_under_the_trace_does_not_stop_the_loop(tmp_path: Path) -> None:
-    row = next(r for r in F.rows(tmp_path) if "full disk" in r.name)
+    row = next(r for r in faults.rows(tmp_path) if "full disk" in r.name)
     res = row.run(0.6)
     assert res["pass"], res["observed"]
 
@@ -277,8 +276,8 @@ def test_6_real_enospc_on_a_full_tmpfs(tmp_path: Path) -> None:
     mnt.mkdir()
     code = textwrap.dedent(f"""
         import json
-        from stickslip_cli import faults as F
-        r = F._sim(3.0, trace={str(mnt / 'trace.csv')!r})
+        from stickslip_cli import faults
+        r = faults._sim(3.0, trace={str(mnt / 'trace.csv')!r})
         s = r.summary
         print(json.dumps({{k: s[k] for k in ("ticks", "trace_errors", "trace_complete",
                                              "trace_rows")}}))
@@ -443,7 +442,7 @@ def test_8_log_monitor_and_tune_survive_receive_errors(tmp_path: Path) -> None:
     model = monitor.MonitorModel(A)
     monitor.run_monitor(_FlakyBus(3, msgs), model, lambda s: None, duration=0.2, once=True)
     assert model.recv_errors == 3 and model.frames == 5
-    with pytest.raises(tuneclient.TuneTimeout):
+    with pytest.raises(tuneclient.TuneTimeoutError):
         tuneclient.tune_request(_FlakyBus(3, []), A, "get", "k_i", timeout=0.2)
 
 
@@ -451,7 +450,7 @@ def test_8_log_monitor_and_tune_survive_receive_errors(tmp_path: Path) -> None:
 
 
 def test_9_second_sync_source_is_detected_and_drives_do_not_amplify() -> None:
-    r = F._sim(1.0, setup=lambda w: w.foreign.append(Foreign("sync", 1000.0, 0.2, 0.8)))
+    r = faults._sim(1.0, setup=lambda w: w.foreign.append(Foreign("sync", 1000.0, 0.2, 0.8)))
     s = r.summary
     assert s["rejected"]["foreign_sync"] >= 500 and s["foreign_controller_frames"] >= 500
     assert r.world.syncs_ignored > 300
@@ -589,10 +588,10 @@ def test_11_kernel_receive_drops_are_counted() -> None:
 
 @pytest.mark.parametrize("stall", [0.2, 2.0])
 def test_12_no_pid_torque_jump_after_a_stall(stall: float) -> None:
-    r = F._sim(2.0 + stall, setup=lambda w: w.stalls.append((0.5, stall)))
+    r = faults._sim(2.0 + stall, setup=lambda w: w.stalls.append((0.5, stall)))
     s = r.summary
     assert s["gaps"] == 1 and s["skipped"] >= round(stall / 0.01) - 1
-    f = F._figures(r, 0.5, 0.5 + stall)
+    f = faults._figures(r, 0.5, 0.5 + stall)
     # the issue: 4.3 -> 7.8 Nm on resume; now the PID resumes bumplessly from its command
     assert f["max_torque_step_recovery"] <= 0.35, f
     assert f["watchdog_trips"] == 6  # the drives held during the stall, as they must
@@ -602,7 +601,7 @@ def test_12_no_pid_torque_jump_after_a_stall(stall: float) -> None:
 
 
 def test_fault_matrix_all_rows_pass_short(tmp_path: Path) -> None:
-    res = F.run_matrix(tmp_path, 0.6, process_rows=False)
+    res = faults.run_matrix(tmp_path, 0.6, process_rows=False)
     bad = [(r["fault"], r["observed"]) for r in res if not r["pass"]]
     assert not bad, bad
     assert len(res) >= 25
@@ -623,8 +622,8 @@ def test_fault_bus_is_reproducible() -> None:
 
     spec = FaultSpec(seed=7, direction="both", drop=0.1, duplicate=0.1, reorder=0.1,
                      bitflip=0.02)
-    a = F._sim(0.5, spec=spec).summary
-    b = F._sim(0.5, spec=spec).summary
+    a = faults._sim(0.5, spec=spec).summary
+    b = faults._sim(0.5, spec=spec).summary
     for k in ("rejected", "stale_ticks", "frames_sent"):
         assert a[k] == b[k]
     assert struct is not None and errno is not None

@@ -99,7 +99,7 @@ def test_animate_refusals(run: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPa
     with pytest.raises(rf.FigureError, match="MP4 needs ffmpeg"):
         rf.animate(run.columns, run.rows, default_robot(), default_stairs(),
                    tmp_path / "a.mp4")
-    with pytest.raises(rf.FigureError, match="name it .gif or .mp4"):
+    with pytest.raises(rf.FigureError, match=r"name it \.gif or \.mp4"):
         rf.animate(run.columns, run.rows, default_robot(), default_stairs(),
                    tmp_path / "a.avi")
     with pytest.raises(rf.FigureError, match="lacks columns"):

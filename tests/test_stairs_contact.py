@@ -126,13 +126,13 @@ def test_geometry_errors_name_the_field(kw, field):
 
 
 def test_stairs_errors_and_wheel_inside_a_step():
-    with pytest.raises(GeometryError, match="^rise"):
+    with pytest.raises(GeometryError, match=r"^rise"):
         Stairs(rise=-0.05)
-    with pytest.raises(GeometryError, match="^steps"):
+    with pytest.raises(GeometryError, match=r"^steps"):
         Stairs(steps=0)
     from stickslip_sim.stairs.robot import RobotPlant
 
-    with pytest.raises(GeometryError, match="^first_riser: wheel w1 starts inside a step"):
+    with pytest.raises(GeometryError, match=r"^first_riser: wheel w1 starts inside a step"):
         RobotPlant(RobotGeometry(), Stairs(first_riser=0.55))
 
 

@@ -115,7 +115,8 @@ def test_refused_value_changes_nothing(daemon: Daemon) -> None:
 def test_local_refusals_send_nothing(daemon: Daemon) -> None:
     bus = _bus(daemon.channel)
     try:
-        with pytest.raises(tuneclient.TuneError, match=r"unknown parameter 'bogus'; valid: k_i, k_d"):
+        with pytest.raises(tuneclient.TuneError,
+                           match=r"unknown parameter 'bogus'; valid: k_i, k_d"):
             tuneclient.tune_request(bus, ADAPTER, "get", "bogus")
         with pytest.raises(tuneclient.TuneError, match="wheel 7"):
             tuneclient.tune_request(bus, ADAPTER, "get", "k_i", wheel=7)
@@ -133,7 +134,7 @@ def test_local_refusals_send_nothing(daemon: Daemon) -> None:
 def test_timeout() -> None:
     bus = _bus(f"test-tune-nobody-{uuid.uuid4().hex[:8]}")
     try:
-        with pytest.raises(tuneclient.TuneTimeout, match=r"no answer to get k_i within 0.2 s"):
+        with pytest.raises(tuneclient.TuneTimeoutError, match=r"no answer to get k_i within 0.2 s"):
             tuneclient.tune_request(bus, ADAPTER, "get", "k_i", timeout=0.2)
     finally:
         bus.shutdown()

@@ -388,9 +388,9 @@ def test_initial_state() -> None:
     assert st.slip_velocity == pytest.approx(0.06 * 2.0 - 0.1)
     assert st.traction == pytest.approx(mu(0.02, FRICTION) * 100.0)
     assert st.work_in == st.contact_loss == st.slip_distance == 0.0
-    with pytest.raises(ValueError, match="^v:"):
+    with pytest.raises(ValueError, match=r"^v:"):
         WheelPlant(body=BlockedWheel()).initial_state(v=0.1)
-    with pytest.raises(ValueError, match="^omega:"):
+    with pytest.raises(ValueError, match=r"^omega:"):
         plant.initial_state(omega=math.inf)
 
 
@@ -424,7 +424,7 @@ def test_plant_rejects_wrong_types() -> None:
     with pytest.raises(TypeError, match="normal_force"):
         WheelPlant(normal_force=100.0)  # type: ignore[arg-type]
     lifting = WheelPlant(normal_force=lambda t: 100.0 - 1000.0 * t)  # N < 0 after 0.1 s
-    with pytest.raises(ValueError, match="^normal_force:"):
+    with pytest.raises(ValueError, match=r"^normal_force:"):
         lifting.advance(lifting.initial_state(), 1.0, 0.2)
 
 

@@ -52,7 +52,8 @@ def bench_bus(bitrate: int, period: float) -> None:
               default="auto", show_default=True,
               help="Bus between the processes; auto: vcan0 if present, else udp_multicast in a "
                    "private network namespace (created here).")
-@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--config", "config_path",
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="Robot config for daemon and emulator (default: built-in).")
 @click.option("--keep", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Keep logs and summaries in this folder.")

@@ -30,7 +30,8 @@ from .common import domain_errors
               default="auto", show_default=True,
               help="auto: vcan0 if present, else udp_multicast in a private network namespace "
                    "(created here), else in-process lockstep.")
-@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--config", "config_path",
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="Robot config (default: built-in, as config/robot.toml).")
 @click.option("--log-format", type=click.Choice([".blf", ".log", ".asc", ".csv"]), default=".blf",
               show_default=True, help="Bus log format (python-can writer).")

@@ -84,7 +84,8 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, bitrate: int | None,
-            duration: float | None, nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
+            duration: float | None, nodes: tuple[int, ...] | None,
+            silence: list[tuple[int, float, float]],
             rt_priority: int, until_finish: bool, kernel_rx_time: bool,
             stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.

@@ -31,11 +31,13 @@ def _scenario_options(fn: Any = None, *, duration: float = 20.0) -> Any:
                           "vehicle: a quarter-vehicle mass with a resisting load."),
         click.option("--inertia", "-J", "J", type=float, default=None,
                      help="Wheel inertia J [kg m^2] (default 0.06, documented in docs/plant.md)."),
-        click.option("--n0", type=float, default=None, help="Mean normal force N0 [N] (default 100)."),
+        click.option("--n0", type=float, default=None,
+                     help="Mean normal force N0 [N] (default 100)."),
         click.option("--n-amp", type=float, default=None,
                      help="Normal force amplitude [N] (default 50; 0 = constant)."),
         click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
-        click.option("--mu-k", type=float, default=None, help="Kinetic friction coefficient (0.5)."),
+        click.option("--mu-k", type=float, default=None,
+                     help="Kinetic friction coefficient (0.5)."),
         click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
                      default=None,
                      help="TOML file with [traction] and/or [velocity] tables of controller "
@@ -110,7 +112,8 @@ def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
         cfg = config_from_dict(filled, str(path))
     except ValueError as exc:
         raise click.ClickException(str(exc).splitlines()[0]) from exc
-    return (cfg.traction if "traction" in data else tp), (cfg.velocity if "velocity" in data else pp)
+    return ((cfg.traction if "traction" in data else tp),
+            (cfg.velocity if "velocity" in data else pp))
 
 
 def _metrics_table(results: dict[str, Any]) -> str:
@@ -135,7 +138,8 @@ def _metrics_table(results: dict[str, Any]) -> str:
         a, b = results[names[0]], results[names[1]]
         for label, key in (("slip distance", "slip_distance"), ("contact work", "contact_work")):
             if a[key] > 0:
-                lines.append(f"{names[1]} vs {names[0]}, {label}: {100 * (b[key] / a[key] - 1):+.1f} %")
+                change = 100 * (b[key] / a[key] - 1)
+                lines.append(f"{names[1]} vs {names[0]}, {label}: {change:+.1f} %")
     return "\n".join(lines)
 
 
@@ -170,7 +174,8 @@ def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: boo
     if plot is not None:
         from .figures import plot_wheel_trace
 
-        plot_wheel_trace(res.rows, res.columns, plot, title=f"{controller} control, J={scn.wheel.J}")
+        plot_wheel_trace(res.rows, res.columns, plot,
+                         title=f"{controller} control, J={scn.wheel.J}")
     summary = {"controller": controller, "duration_s": scn.duration, "ticks": res.ticks,
                "wall_s": round(wall, 3), "x_real_time": round(scn.duration / wall, 1), **m}
     if as_json:
@@ -267,7 +272,8 @@ def sim_jsweep(values: str, plot: Path | None, as_json: bool, **kw: Any) -> None
     try:
         js = [float(v) for v in values.split(",") if v.strip()]
     except ValueError:
-        raise click.BadParameter(f"not a list of numbers: {values!r}", param_hint="--values") from None
+        raise click.BadParameter(f"not a list of numbers: {values!r}",
+                                 param_hint="--values") from None
     out = {}
     prog = Progress("J sweep")
     for i, J in enumerate(js):

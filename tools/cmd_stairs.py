@@ -22,7 +22,8 @@ def _robot_options(fn: Any) -> Any:
                                                                 path_type=Path),
                      default=None, help="Stairs TOML ([stairs]; default: the shipped stairs)."),
         click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
-        click.option("--mu-k", type=float, default=None, help="Kinetic friction coefficient (0.5)."),
+        click.option("--mu-k", type=float, default=None,
+                     help="Kinetic friction coefficient (0.5)."),
         click.option("--max-time", type=click.FloatRange(min=0.1), default=None,
                      help="Give up after this much simulated time [s] (default 120)."),
     ]

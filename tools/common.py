@@ -71,7 +71,8 @@ def quiet_broken_pipe() -> None:
 def setup_logging(verbose: int) -> None:
     """Log to stderr; -v info, -vv debug."""
     level = logging.WARNING - 10 * min(verbose, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
 
 
 def echo_json(obj: Any) -> None:

@@ -119,7 +119,8 @@ def table(cmp: dict[str, Any]) -> str:
         for label, key in (("slip distance, middle+rear", "slip_distance_mid_rear_m"),
                            ("contact work, middle+rear", "contact_work_mid_rear_J")):
             if a[key]:
-                lines.append(f"{names[1]} vs {names[0]}, {label}: {100 * (b[key] / a[key] - 1):+.1f} %")
+                change = 100 * (b[key] / a[key] - 1)
+                lines.append(f"{names[1]} vs {names[0]}, {label}: {change:+.1f} %")
     return "\n".join(lines)
 
 

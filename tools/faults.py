@@ -475,7 +475,7 @@ def _disk_row(workdir: Path) -> Row:
 
 def rows(workdir: Path) -> list[Row]:
     fb, cmd, sync = list(FB_IDS), list(CMD_IDS), list(SYNC_IDS)
-    R = [
+    table = [
         _bus_row("no fault (baseline)", "-", "no stale tick, no rejection, no watchdog trip",
                  {"drop": 0.0}, _baseline),
         _bus_row("feedback: 20 % dropped", "feedback",
@@ -546,7 +546,7 @@ def rows(workdir: Path) -> list[Row]:
         _config_row(),
         _disk_row(workdir),
     ]
-    return R
+    return table
 
 
 ROWS = rows  # the matrix (a function of the work folder, for the trace row)

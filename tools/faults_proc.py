@@ -144,7 +144,8 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
         for c in kids:
             c.wait(10)
     ev = _events(log)
-    t_last_cmd = max((ts for ts, *_ in ev["cmds"] if ts < t_fault + 0.5 and ts <= t_back), default=0)
+    t_last_cmd = max((ts for ts, *_ in ev["cmds"] if ts < t_fault + 0.5 and ts <= t_back),
+                     default=0)
     hold = _first_hold_after(ev, t_fault)
     if scenario == "second":  # amplification: feedback frames per SYNC while both ran
         n_sync = sum(1 for ts in ev["syncs"] if t_fault <= ts <= t_back)

@@ -144,7 +144,8 @@ def plot_fig8(data: dict[str, Any], path: Path) -> None:
     ax2.set_ylabel(r"$\mu_s$")
     ax2.set_title(r"above the dashed line $\mu_s > \mu_k$")
     fig.colorbar(im, ax=ax2, label=f"slip distance [{unit}]")
-    fig.suptitle(f"Traction control slip distance, N = {data['N']:g} N, {data['duration']:g} s runs")
+    fig.suptitle(f"Traction control slip distance, N = {data['N']:g} N, "
+                 f"{data['duration']:g} s runs")
     fig.tight_layout()
     _save(fig, path)
 

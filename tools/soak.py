@@ -212,7 +212,8 @@ def _analyse_log(log_path: Path, t_start: float, warmup: float = 0.0) -> dict[st
             prev_ov = ov_end
     gaps = np.diff(np.array(syncs)) * 1e3 if len(syncs) > 1 else np.array([0.0])
     after = np.array([la for t, la, _ in lat if lat and t - lat[0][0] >= warmup], dtype=float)
-    return {"frames_logged": frames, "lateness_after_warmup_us": _pct(after), "per_minute": minutes, "watchdog_trips": trips,
+    return {"frames_logged": frames, "lateness_after_warmup_us": _pct(after),
+            "per_minute": minutes, "watchdog_trips": trips,
             "sync_gap_ms": _pct(gaps), "syncs_logged": len(syncs)}
 
 

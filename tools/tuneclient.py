@@ -19,7 +19,7 @@ from .logio import one_line
 
 __all__ = [
     "TuneError",
-    "TuneTimeout",
+    "TuneTimeoutError",
     "config_section",
     "float32_short",
     "result_name",
@@ -32,7 +32,7 @@ class TuneError(Exception):
     """A tuning exchange failed locally (bad name/wheel/value) or on the bus; one line."""
 
 
-class TuneTimeout(TuneError):
+class TuneTimeoutError(TuneError):
     """No matching TUNE_RESPONSE within the timeout."""
 
 
@@ -99,7 +99,7 @@ def tune_request(
     wheels the parameter applies to (get answers the first one's value). Parameter ids and op
     codes come from the DBC value tables. Returns the response, whatever its result code (the
     caller decides; :func:`result_name` labels it). Raises TuneError for a name, op, wheel or
-    value refused locally (nothing is sent), TuneTimeout when no matching answer arrives.
+    value refused locally (nothing is sent), TuneTimeoutError when no matching answer arrives.
     """
     req_name = adapter.tune_req.name
     ops = {k.lower(): v for k, v in adapter.choices(req_name, "tune_op").items()}
@@ -160,5 +160,5 @@ def tune_request(
             return r
     where = getattr(bus, "channel_info", "the bus")
     label = {v: k for k, v in ops.items()}[op_code]
-    raise TuneTimeout(f"no answer to {label} {name} within {timeout:g} s on {where} "
+    raise TuneTimeoutError(f"no answer to {label} {name} within {timeout:g} s on {where} "
                       "(is the daemon running?)")

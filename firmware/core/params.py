@@ -127,7 +127,8 @@ class TractionParams:
                 "alpha_max", f"must be > alpha_min ({self.alpha_min}), got {self.alpha_max}"
             )
         if self.tau_min >= self.tau_max:
-            raise ParameterError("tau_min", f"must be < tau_max ({self.tau_max}), got {self.tau_min}")
+            raise ParameterError("tau_min",
+                                 f"must be < tau_max ({self.tau_max}), got {self.tau_min}")
         if type(self.direction) is not int or self.direction not in (1, -1):
             raise ParameterError("direction", f"must be +1 or -1, got {self.direction!r}")
         try:

@@ -90,7 +90,8 @@ def traction_output(p: TractionParams, x: TractionState) -> TractionOutput:
     """Eq. 16 plus tau_v and the limits: the torque to command for state X_k."""
     raw = x.tau + p.tau_v
     out = min(max(raw, -p.tau_max), p.tau_max)
-    limited = out != raw or x.tau >= p.tau_max or (x.tau <= p.tau_min and x.state is RampState.DECREASING)
+    limited = (out != raw or x.tau >= p.tau_max
+               or (x.tau <= p.tau_min and x.state is RampState.DECREASING))
     d = p.direction
     return TractionOutput(d * out, d * x.omega, d * x.alpha_hat, x.state, limited)
 

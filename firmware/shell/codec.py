@@ -119,7 +119,8 @@ class FrameCodec:
         enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({self.length}, 'little')")
         dec = ["def unpack(data):",
                f"    if len(data) != {self.length}:",
-               f"        raise _CodecError(f'{{_name}}: {{len(data)}} bytes, expected {self.length}')",
+               "        raise _CodecError(f'{_name}: {len(data)} bytes, expected "
+               f"{self.length}')",
                "    raw = int.from_bytes(data, 'little')"]
         outs = []
         for i, sg in enumerate(self._sigs):

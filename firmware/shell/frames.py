@@ -183,7 +183,8 @@ class CanAdapter:
         for fams, want in _SIGNAL_ORDER.items():
             for fc in self._family(fams):
                 if fc.signal_names != want:
-                    raise CodecError(f"{fc.name}: signals {fc.signal_names}, adapter expects {want}")
+                    raise CodecError(
+                        f"{fc.name}: signals {fc.signal_names}, adapter expects {want}")
         tel = next(iter(self.telemetry.values()))
         sig = {s.name: s for s in c.db.get_message_by_frame_id(tel.frame_id).signals}
         self._omega_lim = _limits(sig["omega"])
@@ -240,7 +241,8 @@ class CanAdapter:
                 f.foreign & 0xFF, f.tuning & 0xFF, f.bus_errors & 0xFF, f.drive_mismatch & 0x3F,
                 int(f.foreign_seen), int(f.safe_stop))
         if isinstance(f, TuneRequest):
-            return self.tune_req.frame_id, self.tune_req.pack(f.op, f.wheel, f.param, f.seq, f.value)
+            return self.tune_req.frame_id, self.tune_req.pack(f.op, f.wheel, f.param, f.seq,
+                                                              f.value)
         if isinstance(f, TuneResponse):
             return self.tune_resp.frame_id, self.tune_resp.pack(
                 f.result, f.wheel, f.param, f.seq, f.value
@@ -256,7 +258,8 @@ class CanAdapter:
         )
 
     def command_message(
-        self, node: int, torque: float, enable: bool, mode: int, counter: int, timestamp: float = 0.0
+        self, node: int, torque: float, enable: bool, mode: int, counter: int,
+        timestamp: float = 0.0,
     ) -> can.Message:
         """Hot path: a DRIVE_COMMAND message without building a typed frame first."""
         fc = self.command[node]

@@ -212,7 +212,8 @@ def apply_rt(cfg: RtConfig, require: bool = False) -> RtReport:
                 RtSettingResult("affinity", True, False, f"cpus {list(cfg.cpus)} {detail}", code)
             )
         else:
-            steps.append(RtSettingResult("affinity", True, True, f"pinned to cpus {list(cfg.cpus)}"))
+            steps.append(RtSettingResult("affinity", True, True,
+                                         f"pinned to cpus {list(cfg.cpus)}"))
     else:
         steps.append(RtSettingResult("affinity", False, False, "not requested"))
 
@@ -224,7 +225,8 @@ def apply_rt(cfg: RtConfig, require: bool = False) -> RtReport:
         except OSError as exc:
             detail, code = _reason(exc)
             steps.append(
-                RtSettingResult("sched_fifo", True, False, f"priority {cfg.priority} {detail}", code)
+                RtSettingResult("sched_fifo", True, False, f"priority {cfg.priority} {detail}",
+                                code)
             )
         else:
             detail = f"SCHED_FIFO priority {cfg.priority}"

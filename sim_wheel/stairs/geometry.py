@@ -112,7 +112,8 @@ class RobotGeometry:
         lo, hi = self.stops
         if not lo < 0.0 < hi:
             raise GeometryError(f"stops: must be [lower < 0, upper > 0] rad, got {self.stops!r}")
-        outline = tuple(_vec(f"chassis_outline[{i}]", p) for i, p in enumerate(self.chassis_outline))
+        outline = tuple(_vec(f"chassis_outline[{i}]", p)
+                        for i, p in enumerate(self.chassis_outline))
         if len(outline) < 2:
             raise GeometryError("chassis_outline: needs at least two points")
         object.__setattr__(self, "chassis_outline", outline)
@@ -168,7 +169,8 @@ class RobotGeometry:
         return out
 
     def instant_centre(self) -> Vec | None:
-        """Where the rocker lines meet [m] (None if parallel): the bogie's pivot for small motions."""
+        """Where the rocker lines meet [m] (None if parallel): the bogie's pivot for small
+        motions."""
         C, D = self.start_pose()
         (ax, az), (bx, bz) = self.A, self.B_pivot
         d1 = (C[0] - ax, C[1] - az)
@@ -199,7 +201,8 @@ class Stairs:
     def __post_init__(self) -> None:
         for name in ("first_riser", "rise", "run", "landing", "approach"):
             object.__setattr__(self, name, _pos(name, getattr(self, name)))
-        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or not 1 <= self.steps <= 20:
+        if (isinstance(self.steps, bool) or not isinstance(self.steps, int)
+                or not 1 <= self.steps <= 20):
             raise GeometryError(f"steps: must be an integer in 1..20, got {self.steps!r}")
 
     def risers(self) -> list[float]:

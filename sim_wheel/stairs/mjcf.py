@@ -110,7 +110,8 @@ def build_mjcf(g: RobotGeometry, s: Stairs, dt: float = 1e-3) -> str:
              f'friction="0.5 0.005 0.0001" rgba="0.8 0.75 0.6 1"/>']
     for i, xr in enumerate(s.risers()):
         boxes.append(
-            f'<geom name="step{i + 1}" type="box" pos="{_f((xr + end) / 2, 0, (i + 0.5) * s.rise)}" '
+            f'<geom name="step{i + 1}" type="box" '
+            f'pos="{_f((xr + end) / 2, 0, (i + 0.5) * s.rise)}" '
             f'size="{_f((end - xr) / 2, 0.3, s.rise / 2)}" {STAIR_COLLIDE} '
             f'friction="0.5 0.005 0.0001" rgba="0.8 0.75 0.6 1"/>')
     outline = "".join(_capsule(f"chassis{i}", a, b, rad)
@@ -132,16 +133,19 @@ def build_mjcf(g: RobotGeometry, s: Stairs, dt: float = 1e-3) -> str:
   <joint name="x" type="slide" axis="1 0 0"/>
   <joint name="z" type="slide" axis="0 0 1"/>
   <joint name="pitch" type="hinge" axis="0 1 0"/>
-  <inertial pos="{_f(cx, 0, cz)}" mass="{g.chassis_mass:.9g}" diaginertia="{_f(g.chassis_inertia, g.chassis_inertia, g.chassis_inertia)}"/>
+  <inertial pos="{_f(cx, 0, cz)}" mass="{g.chassis_mass:.9g}"
+    diaginertia="{_f(g.chassis_inertia, g.chassis_inertia, g.chassis_inertia)}"/>
   {outline}
   {_wheel("w3", g.w3, g)}
   <body name="rocker_a" pos="{_f(A[0], 0, A[1])}">
     <joint name="rocker_a" type="hinge" axis="0 1 0"/>
-    <inertial pos="{_f(Ca[0] / 2, 0, Ca[1] / 2)}" mass="{g.rocker_mass:.9g}" diaginertia="1e-3 1e-3 1e-3"/>
+    <inertial pos="{_f(Ca[0] / 2, 0, Ca[1] / 2)}" mass="{g.rocker_mass:.9g}"
+      diaginertia="1e-3 1e-3 1e-3"/>
     {_capsule("rocker_a", (0.0, 0.0), Ca, rad)}
     <body name="bogie" pos="{_f(*Ca[:1], 0, Ca[1])}">
       <joint name="bogie" type="hinge" axis="0 1 0"/>
-      <inertial pos="{_f(bog_com[0], 0, bog_com[1])}" mass="{g.bogie_mass + g.rocker_mass:.9g}" diaginertia="0.01 0.01 0.01"/>
+      <inertial pos="{_f(bog_com[0], 0, bog_com[1])}" mass="{g.bogie_mass + g.rocker_mass:.9g}"
+        diaginertia="0.01 0.01 0.01"/>
       {_capsule("bogie", (0.0, 0.0), Dc, rad)}
       <site name="pin_D" pos="{_f(Dc[0], 0, Dc[1])}" size="0.005"/>
       {_wheel("w2", (w["w2"][0] - C[0], w["w2"][1] - C[1]), g)}
@@ -152,13 +156,15 @@ def build_mjcf(g: RobotGeometry, s: Stairs, dt: float = 1e-3) -> str:
 </body>
 </worldbody>
 <tendon>
-  <spatial name="rocker_b" stiffness="{STRUT_K:.9g}" damping="{STRUT_C:.9g}" springlength="{g.rocker_b:.9g}">
+  <spatial name="rocker_b" stiffness="{STRUT_K:.9g}" damping="{STRUT_C:.9g}"
+    springlength="{g.rocker_b:.9g}">
     <site site="pivot_B"/><site site="pin_D"/>
   </spatial>
 </tendon>
 <actuator>
 {_contact_actuators(WHEELS)}
-<general name="stops" joint="rocker_a" gaintype="fixed" gainprm="0" biastype="affine" biasprm="0 0 0"/>
+<general name="stops" joint="rocker_a" gaintype="fixed" gainprm="0" biastype="affine"
+  biasprm="0 0 0"/>
 </actuator>
 </mujoco>
 """

@@ -1,5 +1,6 @@
 # Two entry points: `make demo` (emulator + daemon on a virtual bus, summary and plots)
-# and `make test` (the whole suite). Each creates .venv and installs what it needs.
+# and `make test` (ruff and mypy, then the whole suite). Each creates .venv and installs what
+# it needs.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -18,13 +19,14 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/stickslip demo --out demo-out
 
-test: $(STAMP)
+# the lint and type policy of pyproject.toml ([tool.ruff.lint] select, [tool.mypy]), first:
+# it takes seconds, the suite minutes
+test: lint
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/ruff check .
 	$(BIN)/mypy firmware sim_wheel tools
-	$(BIN)/ruff check --select F,B,E9 firmware sim_wheel tools tests
 
 clean:
 	rm -rf $(VENV) demo-out .pytest_cache

@@ -144,3 +144,22 @@ def test_unshare_flags_follow_the_user(monkeypatch: pytest.MonkeyPatch) -> None:
     finally:
         netns._probe.cache_clear()
     assert [c[3] for c in probed] == ["-rn", "-n"]
+
+
+def test_safety_tests_run_unprivileged_with_unshare_rn(monkeypatch: pytest.MonkeyPatch) -> None:
+    """tests/test_safety.py's process tests need a namespace, not root: as a non-root user
+    where user namespaces work they run, under ``unshare -rn``."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_safety", Path(__file__).with_name(
+        "test_safety.py"))
+    assert spec is not None and spec.loader is not None
+    safety = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(safety)
+    monkeypatch.setattr(netns.os, "geteuid", lambda: 1000)
+    monkeypatch.setattr(safety, "can_make_netns", lambda: True)
+    assert safety.no_private_netns() is None
+    cmd = safety.enter_private_netns_cmd(["python", "-c", "driver"])
+    assert os.path.basename(cmd[2]) == "unshare" and cmd[3] == "-rn"
+    monkeypatch.setattr(safety, "can_make_netns", lambda: False)
+    assert "user namespaces" in str(safety.no_private_netns())

@@ -1,6 +1,7 @@
 """Safety behaviours with real processes: the daemon and the emulator as separate OS processes
-on udp_multicast inside a private network namespace that the test creates (``unshare -n``,
-lo up, 224.0.0.0/4 routed to lo), watched by a logger in the driver process.
+on udp_multicast inside a private network namespace that the test creates (``unshare -n`` as
+root, ``unshare -rn`` unprivileged; lo up, 224.0.0.0/4 routed to lo), watched by a logger in the
+driver process.
 
 Scenarios (one driver run each, see ``DRIVER``):
 
@@ -22,8 +23,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -33,11 +32,24 @@ from typing import Any
 import pytest
 from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
 
+
+def no_private_netns() -> str | None:
+    """Why these tests cannot run here, or None.
+
+    The same namespace trick as the HIL tests (stickslip_cli.netns): ``unshare -n`` as root,
+    ``unshare -rn`` (a user namespace too) for anyone else where the kernel allows unprivileged
+    user namespaces; can_make_netns() tries exactly the command :func:`drive` then runs. Being
+    root is not a condition.
+    """
+    if can_make_netns():
+        return None
+    return ("cannot create a private network namespace for udp_multicast here (needs unshare "
+            "and ip, and root or unprivileged user namespaces)")
+
+
 pytestmark = [
     pytest.mark.hil,
-    pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("unshare") or not can_make_netns(),
-                       reason="needs root and unshare/ip to create a private network namespace "
-                              "for udp_multicast"),
+    pytest.mark.skipif(no_private_netns() is not None, reason=str(no_private_netns())),
 ]
 
 PERIOD = 0.01

@@ -43,13 +43,17 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
+from stickslip_fw.core.numbers import NumberError, finite_float
+from stickslip_fw.shell.drive_status import (
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    STATUS_TIMEOUT,
+    STATUS_TORQUE_LIMITED,
+)
+
 from .plant import Plant
 
 __all__ = [
-    "STATUS_ENABLED",
-    "STATUS_FAULT",
-    "STATUS_TIMEOUT",
-    "STATUS_TORQUE_LIMITED",
     "DriveBank",
     "DriveCommand",
     "DriveFeedback",
@@ -61,11 +65,6 @@ __all__ = [
 
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
-
-STATUS_ENABLED = 1 << 0
-STATUS_FAULT = 1 << 1
-STATUS_TIMEOUT = 1 << 2
-STATUS_TORQUE_LIMITED = 1 << 3
 
 _EPS_T = 1e-9  # [s] time comparisons (plant time is a float sum of steps)
 
@@ -137,11 +136,13 @@ class DriveParams:
             "hold_latch_speed",
         ):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"{name}: must be a finite number, got {v!r}")
-            if v <= 0:
+            try:
+                f = finite_float(v)
+            except NumberError as exc:
+                raise ValueError(f"{name}: {exc}") from None
+            if f <= 0:
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, f)
         try:
             action = DriveMode(self.timeout_action)
         except ValueError:

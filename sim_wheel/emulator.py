@@ -20,7 +20,9 @@ from collections.abc import Mapping
 
 import can
 from stickslip_fw.shell.codec import CodecError
+from stickslip_fw.shell.drive_status import STATUS_TIMEOUT
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
+from stickslip_fw.shell.screen import screen_frame
 
 from .drive import DriveBank, DriveModel
 from .plant import Plant
@@ -29,7 +31,6 @@ log = logging.getLogger(__name__)
 
 HB_OPERATIONAL = 5
 HB_TIMEOUT_HOLD = 128
-STATUS_TIMEOUT = 4
 
 
 class DriveEmulatorNode:
@@ -56,13 +57,14 @@ class DriveEmulatorNode:
         self.dropped = 0
         self.frames_sent = 0
         self._sync_id = self.adapter.sync.frame_id
-        self._cmd_ids = {fc.frame_id: n for n, fc in self.adapter.command.items() if n in self.drives}
+        self._cmd_ids = {fc.frame_id: n for n, fc in self.adapter.command.items()
+                         if n in self.drives}
 
     def handle(self, msg: can.Message, t: float) -> list[can.Message]:
         """Take one received message at time ``t`` [s]; return frames to send."""
         fid = msg.arbitration_id
         if fid == self._sync_id:
-            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            if screen_frame(msg) is not None:
                 self.dropped += 1
                 return []
             try:
@@ -74,7 +76,7 @@ class DriveEmulatorNode:
         node = self._cmd_ids.get(fid)
         if node is None:
             return []  # not for us (other traffic on the bus)
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+        if screen_frame(msg) is not None:
             self.dropped += 1
             return []
         try:

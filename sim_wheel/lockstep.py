@@ -255,6 +255,7 @@ def run_wheel(
     pid: PIDParams | None = None,
     node: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    profile: Literal["native", "cia402"] = "native",
 ) -> LockstepResult:
     """Lockstep run of one wheel (drive ``node``) on the single-wheel plant."""
     scn = scenario if scenario is not None else WheelScenario()
@@ -263,7 +264,8 @@ def run_wheel(
         traction if traction is not None else TractionParams(period=scn.period),
         pid if pid is not None else PIDParams(period=scn.period, radius=scn.wheel.r),
     )
-    runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period)
+    runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period,
+                            profile=profile)
     return runner.run(scn.duration, progress=progress)
 
 

@@ -14,6 +14,12 @@ from stickslip_dbc import cia402_dbc_path, dbc_path
 from stickslip_dbc.build_cia402 import build
 from stickslip_fw.shell.cia402 import SYNC_OVERFLOW, Cia402Profile, cia402_adapter
 from stickslip_fw.shell.config import DrivesConfig, default_config
+from stickslip_fw.shell.drive_status import (
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    STATUS_TIMEOUT,
+)
+from stickslip_fw.shell.drive_status import STATUS_TORQUE_LIMITED as STATUS_LIMITED
 from stickslip_fw.shell.ds402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -25,14 +31,7 @@ from stickslip_fw.shell.ds402 import (
     TorqueScale,
     statusword,
 )
-from stickslip_fw.shell.frames import (
-    MODE_HOLD,
-    MODE_TORQUE,
-    STATUS_ENABLED,
-    STATUS_FAULT,
-    STATUS_LIMITED,
-    STATUS_TIMEOUT,
-)
+from stickslip_fw.shell.frames import MODE_HOLD, MODE_TORQUE
 from stickslip_fw.shell.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.profile import make_profile
 

@@ -8,6 +8,7 @@ import statistics
 import time
 from typing import Any
 
+import can
 import numpy as np
 
 # CAN 2.0A frame at the bit level (ISO 11898-1): bits covered by stuffing are
@@ -32,7 +33,8 @@ def _percentiles_us(ns: np.ndarray) -> dict[str, float]:
 
 
 def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int = 3,
-                     lockstep_duration: float = 20.0, freeze_gc: bool = True) -> dict[str, Any]:
+                     lockstep_duration: float = 20.0, freeze_gc: bool = True,
+                     profile: str = "native") -> dict[str, Any]:
     """Per-tick cost of one full 6-wheel tick and lockstep speed.
 
     A tick = encode SYNC, decode 6 feedback frames, 6 controller steps (paper
@@ -40,15 +42,20 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     telemetry + 1 status. Feedback frames are prebuilt (a drive's work, not
     the controller's). Lockstep speed = simulated seconds per wall second of
     ``stickslip sim wheel`` (one wheel, plant at 1 ms, frames over the
-    in-process bus).
+    in-process bus). ``profile`` ``cia402``: TPDO1 in (statusword, position), RPDO1 out, and
+    the lockstep run on the CiA 402 drives (booted by SDO first, not timed).
     """
-    from stickslip_fw.shell.frames import CanAdapter, Feedback
+    from stickslip_fw.shell.config import default_config
+    from stickslip_fw.shell.ds402 import State, statusword
+    from stickslip_fw.shell.frames import Feedback
     from stickslip_fw.shell.node import ControllerNode, WheelSetup
+    from stickslip_fw.shell.profile import make_profile
     from stickslip_sim.lockstep import WheelScenario, run_wheel
 
-    adapter = CanAdapter()
+    adapter, prof = make_profile(default_config(), name=profile)
     setups = [WheelSetup(n, "velocity" if n in (1, 4) else "traction") for n in range(1, 7)]
-    node = ControllerNode(setups, adapter)
+    node = ControllerNode(setups, adapter, profile=prof)
+    sw = statusword(State.OPERATION_ENABLED)
     total = ticks + warmup
     cpr = 160_000
     fb = []
@@ -58,8 +65,13 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
         for n in range(1, 7):
             theta = 1.0 * t + 0.02 * math.sin(2 * math.pi * 3 * t + n)
             count = round(theta / (2 * math.pi) * cpr)
-            row.append(adapter.to_message(
-                Feedback(n, count, (k * 10_000 + 7 * n) & 0xFFFFF, 1, k & 0xFF)))
+            if profile == "cia402":
+                fc = adapter.codec.message(f"TPDO1_{n}")
+                row.append(can.Message(arbitration_id=fc.frame_id, is_extended_id=False,
+                                       data=fc.pack(sw, count)))
+            else:
+                row.append(adapter.to_message(
+                    Feedback(n, count, (k * 10_000 + 7 * n) & 0xFFFFF, 1, k & 0xFF)))
         fb.append(row)
     cost = np.zeros(total, dtype=np.int64)
     clock = time.perf_counter_ns
@@ -84,10 +96,12 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     speeds = []
     for _ in range(lockstep_runs):
         w0 = time.perf_counter()
-        run_wheel("traction", WheelScenario(duration=lockstep_duration))
+        run_wheel("traction", WheelScenario(duration=lockstep_duration),
+                  profile=profile)  # type: ignore[arg-type]
         speeds.append(lockstep_duration / (time.perf_counter() - w0))
     return {
         "benchmark": "controller",
+        "profile": profile,
         "tick_us": tick,
         "ticks_measured": ticks,
         "gc_frozen": freeze_gc,
@@ -105,19 +119,31 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
 
 
 def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: float = 0.1,
-              wheels: int = 6) -> dict[str, Any]:
-    """CAN bus load of the SYNC protocol computed from the DBC's frame lengths."""
-    from stickslip_fw.shell.frames import CanAdapter
+              wheels: int = 6, profile: str = "native") -> dict[str, Any]:
+    """CAN bus load of the SYNC protocol of a drive ``profile``, from its DBC's frame lengths.
 
-    a = CanAdapter()
-    nodes = a.nodes[:wheels]
-    per_tick = [("SYNC", a.sync.length, 1.0)]
-    per_tick += [(a.feedback[n].name, a.feedback[n].length, 1.0) for n in nodes]
-    per_tick += [(a.command[n].name, a.command[n].length, 1.0) for n in nodes]
-    per_tick += [(a.telemetry[n].name, a.telemetry[n].length, 1.0) for n in nodes]
-    per_tick += [(a.status.name, a.status.length, 1.0)]
-    per_tick += [(a.heartbeat[n].name, a.heartbeat[n].length, period / heartbeat_period)
-                 for n in nodes]
+    Per tick: SYNC, one feedback frame (native DRIVE_FEEDBACK / cia402 TPDO1) and one command
+    (DRIVE_COMMAND / RPDO1) per drive, six CTRL_TELEMETRY and CTRL_STATUS; every 10th tick
+    CTRL_REJECTS; heartbeats of the drives (and, cia402, of the controller) every
+    ``heartbeat_period``. Boot traffic (NMT, SDO) happens before the loop and is not counted.
+    """
+    from stickslip_fw.shell.config import default_config
+    from stickslip_fw.shell.node import REJECTS_EVERY
+    from stickslip_fw.shell.profile import make_profile
+
+    adapter, prof = make_profile(default_config(), name=profile)
+    c = adapter.codec
+    nodes = prof.nodes[:wheels]
+    hb = period / heartbeat_period
+    fb, cmd, beat = (("TPDO1", "RPDO1", "HEARTBEAT") if profile == "cia402" else
+                     ("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT"))
+    rates = [("SYNC", 1.0)]
+    rates += [(f"{fam}_{n}", r) for fam, r in ((fb, 1.0), (cmd, 1.0), ("CTRL_TELEMETRY", 1.0),
+                                              (beat, hb)) for n in nodes]
+    rates += [("CTRL_STATUS", 1.0), ("CTRL_REJECTS", 1.0 / REJECTS_EVERY)]
+    if profile == "cia402":
+        rates.append(("CTRL_HEARTBEAT", hb))
+    per_tick = [(name, c.message(name).length, rate) for name, rate in rates]
     frames = []
     bits_worst = bits_none = 0.0
     for name, dlc, rate in per_tick:
@@ -128,10 +154,12 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     load_worst = bits_worst / period / bitrate
     load_none = bits_none / period / bitrate
     # the essential control path alone (no telemetry / status / heartbeats)
-    ctrl = can_frame_bits(a.sync.length) + sum(
-        can_frame_bits(a.feedback[n].length) + can_frame_bits(a.command[n].length) for n in nodes)
+    ctrl = can_frame_bits(c.message("SYNC").length) + sum(
+        can_frame_bits(c.message(f"{fb}_{n}").length)
+        + can_frame_bits(c.message(f"{cmd}_{n}").length) for n in nodes)
     return {
         "benchmark": "bus",
+        "profile": profile,
         "bitrate": bitrate,
         "period_s": period,
         "wheels": len(nodes),

@@ -20,12 +20,15 @@ def bench() -> None:
 @click.option("--lockstep-runs", type=click.IntRange(min=1), default=3, show_default=True,
               help="20 s lockstep runs timed for the real-time multiple.")
 @click.option("--no-gc-freeze", is_flag=True, help="Leave the garbage collector on while timing.")
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
+              show_default=True, help="Drive profile of the frames decoded and encoded.")
 @domain_errors
-def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool) -> None:
+def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile: str) -> None:
     """Cost of one full 6-wheel tick (decode, 6 steps, encode) and lockstep speed."""
     from .benchmarks import bench_controller as run
 
-    echo_json(run(ticks=ticks, lockstep_runs=lockstep_runs, freeze_gc=not no_gc_freeze))
+    echo_json(run(ticks=ticks, lockstep_runs=lockstep_runs, freeze_gc=not no_gc_freeze,
+                  profile=profile))
 
 
 @bench.command("bus")
@@ -33,12 +36,14 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool) -> None
               help="CAN bit rate [bit/s].")
 @click.option("--period", type=click.FloatRange(min=0.0005), default=0.01, show_default=True,
               help="Controller period [s].")
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
+              show_default=True, help="Drive profile whose frames are counted.")
 @domain_errors
-def bench_bus(bitrate: int, period: float) -> None:
+def bench_bus(bitrate: int, period: float, profile: str) -> None:
     """CAN bus load of six wheels at 100 Hz from the DBC's frames, worst-case stuffing."""
     from .benchmarks import bench_bus as run
 
-    echo_json(run(bitrate=bitrate, period=period))
+    echo_json(run(bitrate=bitrate, period=period, profile=profile))
 
 
 @bench.command("loop")
@@ -52,13 +57,16 @@ def bench_bus(bitrate: int, period: float) -> None:
               default="auto", show_default=True,
               help="Bus between the processes; auto: vcan0 if present, else udp_multicast in a "
                    "private network namespace (created here).")
-@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--config", "config_path",
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="Robot config for daemon and emulator (default: built-in).")
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+              help="Drive profile of daemon and emulator (default: the config's).")
 @click.option("--keep", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Keep logs and summaries in this folder.")
 @domain_errors
 def bench_loop(duration: float, load: int, rt_mode: str, prefer: str, config_path: Path | None,
-               keep: Path | None) -> None:
+               profile: str | None, keep: Path | None) -> None:
     """Tick lateness, compute time, overruns and SYNC-to-command latency across processes.
 
     Daemon, emulator and a bus logger run as separate processes; configurations: RT
@@ -78,7 +86,7 @@ def bench_loop(duration: float, load: int, rt_mode: str, prefer: str, config_pat
     if keep is not None:
         keep.mkdir(parents=True, exist_ok=True)
     bar = Progress("bench loop [configurations]")
-    res = run(t, duration, load, modes, config_path, keep, count=bar,
+    res = run(t, duration, load, modes, config_path, keep, count=bar, profile=profile,
               progress=lambda s: bar.write(f"bench loop: {s}") if bar.enabled
               else click.echo(f"bench loop: {s}", err=True))
     echo_json(res)

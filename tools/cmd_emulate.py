@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
+from .busopts import bus_options
 from .cmd_run import (
-    bus_options,
     check_outputs,
     config_option,
     duration_option,
@@ -76,7 +76,8 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "samples at the SYNC's plant step, and commands that queued up while it was "
                    "stalled feed the drives' watchdogs at their arrival times.")
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
-              help="Drive protocol (default: the config's [drives] profile, native): native (the DBC's DRIVE_* frames) or cia402 (CANopen "
+              help="Drive protocol (default: the config's [drives] profile, native): "
+                   "native (the DBC's DRIVE_* frames) or cia402 (CANopen "
                    "CiA 301 + CiA 402 cyclic synchronous torque, Maxon EPOS4 objects of "
                    "dbc/epos4.eds: boot-up at start, SDO, NMT, PDOs, heartbeat, EMCY).")
 @click.option("--rated-torque", type=click.FloatRange(0.0, 100.0, min_open=True),
@@ -96,7 +97,8 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             interface: str | None, channel: str | None, bitrate: int | None,
-            duration: float | None, nodes: tuple[int, ...] | None, silence: list[tuple[int, float, float]],
+            duration: float | None, nodes: tuple[int, ...] | None,
+            silence: list[tuple[int, float, float]],
             rt_priority: int, until_finish: bool, kernel_rx_time: bool, profile: str | None,
             rated_torque: float | None, gear_ratio: float | None, efficiency: float | None,
             stats_json: Path | None, force: bool, faults: str | None) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import signal
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -13,8 +12,7 @@ import click
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors, echo_json, out_path_option
 
-__all__ = ["COMMANDS", "bus_options", "config_option", "loop_on_bus", "open_configured_bus",
-           "run"]
+__all__ = ["COMMANDS", "config_option", "loop_on_bus", "run"]
 
 
 
@@ -39,28 +37,24 @@ def load(config_path: Path | None) -> Any:
     return load_config(config_path) if config_path is not None else default_config()
 
 
-def open_configured_bus(cfg: Any, interface: str | None, channel: str | None,
-                        bitrate: int | None = None) -> Any:
-    """Open the bus the options and ``cfg``'s [bus] mean (:mod:`stickslip_cli.busopts`);
-    one-line ClickException if impossible."""
-    return open_cli_bus(interface, channel, bitrate, cfg=cfg, fallback_to_cfg=True)
-
-
-make_adapter = adapter_from  # the one construction, in common
-
-
 class EarlySignals:
-    """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers)."""
+    """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers).
+
+    Through :func:`stickslip_fw.shell.stop.install_stop_handlers` (nothing is installed off
+    the main thread).
+    """
 
     def __init__(self) -> None:
+        from stickslip_fw.shell.stop import install_stop_handlers
+
         self.received: str | None = None
         self._target: Any = None
-        self._old = {s: signal.signal(s, self._on) for s in (signal.SIGTERM, signal.SIGINT)}
+        self._old = install_stop_handlers(self._on)
 
-    def _on(self, signum: int, frame: object) -> None:
-        self.received = signal.Signals(signum).name
+    def _on(self, name: str) -> None:
+        self.received = name
         if self._target is not None:
-            self._target.request_stop(self.received)
+            self._target.request_stop(name)
 
     def forward_to(self, target: Any) -> None:
         """From now on a signal stops ``target`` (anything with ``request_stop(reason)``)."""
@@ -69,8 +63,9 @@ class EarlySignals:
             target.request_stop(self.received)
 
     def restore(self) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
+        from stickslip_fw.shell.stop import restore_handlers
+
+        restore_handlers(self._old)
 
 
 def check_outputs(force: bool, *paths: Path | None) -> None:
@@ -115,8 +110,9 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
     """
     early = EarlySignals()
     try:
-        adapter = make_adapter(ctx)
-        bus = open_configured_bus(cfg, interface, channel, bitrate)
+        adapter = adapter_from(ctx)
+        # the robot config's [bus] (or its built-in defaults) when the options do not say
+        bus = open_cli_bus(interface, channel, bitrate, cfg=cfg, fallback_to_cfg=True)
         try:
             yield adapter, bus, early
         finally:

@@ -26,7 +26,8 @@ from typing import Any
 
 from stickslip_fw.shell.config import ConfigError, RobotConfig, config_from_dict
 from stickslip_fw.shell.daemon import Daemon
-from stickslip_fw.shell.frames import MODE_HOLD, STATUS_TIMEOUT, CanAdapter, Command, Telemetry
+from stickslip_fw.shell.drive_status import STATUS_TIMEOUT
+from stickslip_fw.shell.frames import MODE_HOLD, CanAdapter, Command, Telemetry
 from stickslip_sim.faultbus import FaultBus, FaultSpec
 from stickslip_sim.simworld import Foreign, SimWorld
 
@@ -474,7 +475,7 @@ def _disk_row(workdir: Path) -> Row:
 
 def rows(workdir: Path) -> list[Row]:
     fb, cmd, sync = list(FB_IDS), list(CMD_IDS), list(SYNC_IDS)
-    R = [
+    table = [
         _bus_row("no fault (baseline)", "-", "no stale tick, no rejection, no watchdog trip",
                  {"drop": 0.0}, _baseline),
         _bus_row("feedback: 20 % dropped", "feedback",
@@ -545,7 +546,7 @@ def rows(workdir: Path) -> list[Row]:
         _config_row(),
         _disk_row(workdir),
     ]
-    return R
+    return table
 
 
 ROWS = rows  # the matrix (a function of the work folder, for the trace row)

@@ -30,16 +30,24 @@ class Transport:
     reason: str
 
 
+def _have_vcan0() -> bool:
+    from stickslip_fw.shell.bus import kernel_has_can
+
+    return kernel_has_can() and Path("/sys/class/net/vcan0").exists()
+
+
 def choose_transport(prefer: str = "auto") -> Transport:
     """vcan0 if the kernel has it, else udp_multicast in a private namespace, else lockstep.
 
-    ``prefer`` = auto | socketcan | udp_multicast | lockstep.
+    ``prefer`` = auto | socketcan | udp_multicast | lockstep. The project's one transport
+    chooser (demo, bench loop, soak); the namespace probe is
+    :func:`stickslip_cli.netns.can_make_netns`.
     """
-    from stickslip_fw.shell.bus import in_private_netns, kernel_has_can
+    from stickslip_fw.shell.bus import in_private_netns
 
     from .netns import REEXEC_ENV, can_make_netns
 
-    have_vcan = kernel_has_can() and Path("/sys/class/net/vcan0").exists()
+    have_vcan = _have_vcan0()
     if prefer in ("auto", "socketcan") and have_vcan:
         return Transport("socketcan", "vcan0", "SocketCAN vcan0 is present")
     if prefer == "socketcan":
@@ -140,6 +148,7 @@ def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
 def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
                config: Path | None = None, daemon_args: Sequence[str] = (),
                emu_prefix: list[str] | None = None,
+               emu_args: Sequence[str] = (),
                progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any],
                                                                         dict[str, Any]]:
     """Logger, emulator and daemon as three processes on ``t``; (daemon, emulator) summaries.
@@ -157,8 +166,8 @@ def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
     children: list[Child] = []
     try:
         logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir)
-        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json), "--force"],
-                    workdir, prefix=emu_prefix)
+        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json), "--force",
+                                *emu_args], workdir, prefix=emu_prefix)
         children += [logger, emu]
         time.sleep(1.0)  # let both bind before the daemon's first SYNC
         for c in children:

@@ -4,7 +4,7 @@ For each configuration (RT settings off/on x idle/N CPU hogs) it starts, on one
 bus, the drive emulator, a bus logger and the daemon as separate processes,
 runs the daemon for ``duration`` seconds, and reports:
 
-- tick lateness and compute time per tick (the daemon's own LoopStats),
+- tick lateness and compute time per tick (the daemon's own TickTimingStats),
 - overruns,
 - SYNC-to-last-command latency *on the bus*: from the logger's receive
   timestamps, the time from each SYNC to the last of the six torque commands
@@ -41,7 +41,7 @@ def bus_latency(log_path: Path, n_commands: int = 6) -> dict[str, Any]:
     """
     from stickslip_fw.shell.frames import CanAdapter
 
-    from .logtools import iter_log
+    from .logio import iter_log
 
     a = CanAdapter()
     sync_id = a.sync.frame_id
@@ -80,7 +80,7 @@ def bus_latency(log_path: Path, n_commands: int = 6) -> dict[str, Any]:
 
 
 def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
-            config: Path | None = None) -> dict[str, Any]:
+            config: Path | None = None, profile: str | None = None) -> dict[str, Any]:
     """One configuration; returns the daemon summary plus the bus-side latency."""
     tag = f"rt{'on' if rt else 'off'}_load{hogs}"
     d = workdir / tag
@@ -98,8 +98,10 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
     ref_out = d / "reference.json"
     ref = start_reference(t, cfg, duration, rt, ref_out, warmup=1.0)
     try:
+        prof = ["--profile", profile] if profile is not None else []
         summary, _ = run_system(t, d, duration, log_path, config,
-                                daemon_args=[] if rt else ["--no-rt"], emu_prefix=emu_prefix)
+                                daemon_args=([] if rt else ["--no-rt"]) + prof,
+                                emu_prefix=emu_prefix, emu_args=prof)
     finally:
         refd: dict[str, Any] | None
         try:
@@ -130,8 +132,10 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
 def bench_loop(t: Transport, duration: float, load: int, rt_modes: tuple[bool, ...] = (False, True),
                config: Path | None = None, keep: Path | None = None,
                progress: Callable[[str], None] | None = None,
-               count: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """All configurations: RT off/on x idle / ``load`` hogs.
+               count: Callable[[int, int], None] | None = None,
+               profile: str | None = None) -> dict[str, Any]:
+    """All configurations: RT off/on x idle / ``load`` hogs; ``profile`` overrides the
+    config's drive profile for daemon and emulator.
 
     ``progress(label)`` before each configuration, ``count(done, total)`` after each one
     (e.g. :class:`stickslip_cli.common.Progress`).
@@ -145,7 +149,7 @@ def bench_loop(t: Transport, duration: float, load: int, rt_modes: tuple[bool, .
             for n in loads:
                 if progress is not None:
                     progress(f"RT {'on' if rt else 'off'}, {n} CPU hogs, {duration:g} s")
-                runs.append(run_one(t, duration, rt, n, work, config))
+                runs.append(run_one(t, duration, rt, n, work, config, profile))
                 if count is not None:
                     count(len(runs), total)
     finally:
@@ -163,5 +167,6 @@ def bench_loop(t: Transport, duration: float, load: int, rt_modes: tuple[bool, .
             "zero_overruns": target["overruns"] == 0,
             "sync_to_command_p99_le_1ms": bus["p99"] <= 1000.0,
         }
-    return {"benchmark": "loop", "transport": t.interface, "channel": t.channel,
+    return {"benchmark": "loop", "profile": profile or "config", "transport": t.interface,
+            "channel": t.channel,
             "reason": t.reason, "runs": runs, "targets": verdict}

@@ -60,9 +60,10 @@ def reference_loop(out: str, duration: float, period: float, spin_us: int, prior
 
     from stickslip_fw.shell.rt import RtConfig, apply_rt
     from stickslip_fw.shell.scheduler import PeriodicScheduler
+    from stickslip_fw.shell.stop import install_stop_handlers
 
     stop = [False]
-    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__(0, True))
+    install_stop_handlers(lambda _name: stop.__setitem__(0, True))
     rep = apply_rt(RtConfig(priority=priority, cpus=tuple(cpus), mlockall=mlock,
                             gc_freeze=False))
     gc.collect()
@@ -164,7 +165,7 @@ def _analyse_log(log_path: Path, t_start: float, warmup: float = 0.0) -> dict[st
     """Per-minute lateness/overruns from CTRL_STATUS; SYNC gaps; drive watchdog trips."""
     from stickslip_fw.shell.frames import CanAdapter
 
-    from .logtools import iter_log
+    from .logio import iter_log
 
     a = CanAdapter()
     st_id, sync_id = a.status.frame_id, a.sync.frame_id
@@ -211,7 +212,8 @@ def _analyse_log(log_path: Path, t_start: float, warmup: float = 0.0) -> dict[st
             prev_ov = ov_end
     gaps = np.diff(np.array(syncs)) * 1e3 if len(syncs) > 1 else np.array([0.0])
     after = np.array([la for t, la, _ in lat if lat and t - lat[0][0] >= warmup], dtype=float)
-    return {"frames_logged": frames, "lateness_after_warmup_us": _pct(after), "per_minute": minutes, "watchdog_trips": trips,
+    return {"frames_logged": frames, "lateness_after_warmup_us": _pct(after),
+            "per_minute": minutes, "watchdog_trips": trips,
             "sync_gap_ms": _pct(gaps), "syncs_logged": len(syncs)}
 
 
@@ -230,7 +232,7 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
     log_path = workdir / "soak.blf"
     run_json, emu_json, ref_json = (workdir / "run.json", workdir / "emulate.json",
                                     workdir / "reference.json")
-    from .logtools import udp_drops
+    from .record import udp_drops
 
     drops0 = udp_drops(port=UDP_PORT) or 0
     hogs = cpu_hogs(load)

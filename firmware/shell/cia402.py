@@ -39,6 +39,7 @@ import can
 from stickslip_dbc import cia402_dbc_path, eds_path
 
 from .codec import Codec, CodecError
+from .drive_status import STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT, STATUS_TORQUE_LIMITED
 from .ds402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -51,17 +52,7 @@ from .ds402 import (
     controlword_towards,
     state_of,
 )
-from .frames import (
-    MODE_HOLD,
-    MODE_TORQUE,
-    STATUS_ENABLED,
-    STATUS_FAULT,
-    STATUS_LIMITED,
-    STATUS_TIMEOUT,
-    CanAdapter,
-    Feedback,
-    FrameError,
-)
+from .frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Feedback, FrameError
 from .profile import BootError, BootReport, DriveDown
 
 if TYPE_CHECKING:
@@ -191,7 +182,7 @@ class Cia402Profile:
         if st is State.QUICK_STOP_ACTIVE and d.commanded_mode != MODE_HOLD:
             status |= STATUS_TIMEOUT  # the drive holds on its own (abort connection)
         if int(sw) & SW_INTERNAL_LIMIT:
-            status |= STATUS_LIMITED
+            status |= STATUS_TORQUE_LIMITED
         return Feedback(node, int(pos), self._sync_us, status, self._counter)
 
     def controlword(self, node: int, enable: bool, mode: int) -> int:

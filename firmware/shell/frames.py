@@ -17,6 +17,7 @@ import cantools
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 
 from .codec import Codec, CodecError, FrameCodec
+from .screen import BAD_DATA, BAD_ID, ERROR_FRAME, screen_frame
 
 
 class FrameError(ValueError):
@@ -119,7 +120,6 @@ Frame = (Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | CtrlRe
          | TuneResponse)
 
 MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = 0, 1, 2
-STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT, STATUS_LIMITED = 1, 2, 4, 8
 
 _NODE_RE = re.compile(r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY)_(\d+)$")
 
@@ -183,7 +183,8 @@ class CanAdapter:
         for fams, want in _SIGNAL_ORDER.items():
             for fc in self._family(fams):
                 if fc.signal_names != want:
-                    raise CodecError(f"{fc.name}: signals {fc.signal_names}, adapter expects {want}")
+                    raise CodecError(
+                        f"{fc.name}: signals {fc.signal_names}, adapter expects {want}")
         tel = next(iter(self.telemetry.values()))
         sig = {s.name: s for s in c.db.get_message_by_frame_id(tel.frame_id).signals}
         self._omega_lim = _limits(sig["omega"])
@@ -242,7 +243,8 @@ class CanAdapter:
                 f.foreign & 0xFF, f.tuning & 0xFF, f.bus_errors & 0xFF, f.drive_mismatch & 0x3F,
                 int(f.foreign_seen), int(f.safe_stop))
         if isinstance(f, TuneRequest):
-            return self.tune_req.frame_id, self.tune_req.pack(f.op, f.wheel, f.param, f.seq, f.value)
+            return self.tune_req.frame_id, self.tune_req.pack(f.op, f.wheel, f.param, f.seq,
+                                                              f.value)
         if isinstance(f, TuneResponse):
             return self.tune_resp.frame_id, self.tune_resp.pack(
                 f.result, f.wheel, f.param, f.seq, f.value
@@ -258,7 +260,8 @@ class CanAdapter:
         )
 
     def command_message(
-        self, node: int, torque: float, enable: bool, mode: int, counter: int, timestamp: float = 0.0
+        self, node: int, torque: float, enable: bool, mode: int, counter: int,
+        timestamp: float = 0.0,
     ) -> can.Message:
         """Hot path: a DRIVE_COMMAND message without building a typed frame first."""
         fc = self.command[node]
@@ -292,14 +295,15 @@ class CanAdapter:
     def from_message(self, msg: can.Message) -> Frame:
         """Typed frame of a received message; FrameError if unknown or malformed."""
         fid = msg.arbitration_id
-        if type(fid) is not int or not 0 <= fid < (1 << 29):
+        why = screen_frame(msg)
+        if why == BAD_ID:
             raise FrameError(f"invalid arbitration id {fid!r}", "malformed")
-        if not isinstance(msg.data, bytes | bytearray):
-            raise FrameError(f"0x{fid:03X}: payload is not bytes", "malformed")
-        if msg.is_error_frame:
+        if why == ERROR_FRAME:
             raise FrameError("error frame", "malformed")
-        if msg.is_remote_frame or msg.is_extended_id:
-            raise FrameError(f"unexpected frame 0x{msg.arbitration_id:X}", "unknown")
+        if why == BAD_DATA:
+            raise FrameError(f"0x{fid:03X}: payload is not bytes", "malformed")
+        if why is not None:  # remote frame, extended id
+            raise FrameError(f"unexpected frame 0x{fid:X}", "unknown")
         k = self._kind_by_id.get(msg.arbitration_id)
         if k is None:
             raise FrameError(f"unknown id 0x{msg.arbitration_id:03X}", "unknown")

@@ -1,7 +1,8 @@
 """HIL driver: run emulator, logger and daemon as separate processes on one bus.
 
 Run *inside* the bus environment (a private network namespace for udp_multicast, or
-anywhere for vcan0): ``python tests/hil/driver.py OUT DURATION CONTROLLER INTERFACE CHANNEL [CONFIG]``.
+anywhere for vcan0):
+``python tests/hil/driver.py OUT DURATION CONTROLLER INTERFACE CHANNEL [CONFIG]``.
 Writes OUT/result.json with the summaries of all three processes.
 """
 

@@ -1,0 +1,61 @@
+"""``stickslip run --profile cia402`` in-process against CiA 402 slaves on a virtual bus: the
+boot on canopen's threaded notifier (the daemon's real path), a drive that does not answer,
+and a confirmed shutdown."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from click.testing import CliRunner
+from stickslip_cli.main import cli
+from stickslip_fw.shell.ds402 import State
+from test_drives_cli import Slaves
+
+
+def _config(tmp_path: Path) -> Path:
+    p = tmp_path / "robot.toml"
+    p.write_text('[drives]\nprofile = "cia402"\nboot_timeout = 0.5\n')
+    return p
+
+
+def _run(s: Slaves, cfg: Path, *args: str) -> tuple[int, str]:
+    r = CliRunner().invoke(cli, ["run", "--config", str(cfg), "-i", "virtual", "-c", s.channel,
+                                 "--no-rt", *args])
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    return r.exit_code, r.output
+
+
+def test_boot_with_a_drive_missing_is_one_error_naming_it_and_nothing_enabled(
+        tmp_path: Path) -> None:
+    s = Slaves((1, 2, 3, 4, 5))  # node 6 does not answer
+    try:
+        code, out = _run(s, _config(tmp_path), "--duration", "1")
+        assert code == 1, out
+        err = [ln for ln in out.splitlines() if ln.startswith("Error:")]
+        assert err == ["Error: drive node 6: no boot-up within 0.5 s after NMT reset "
+                       "communication; no drive was enabled"], out
+        assert all(s.state(n) is State.SWITCH_ON_DISABLED for n in (1, 2, 3, 4, 5))
+        assert all(w == [] for w in s.cw_writes.values())  # not one controlword
+    finally:
+        s.close()
+
+
+def test_the_daemon_boots_six_drives_runs_and_disables_them(tmp_path: Path) -> None:
+    s = Slaves((1, 2, 3, 4, 5, 6))
+    try:
+        code, out = _run(s, _config(tmp_path), "--duration", "1", "--controller", "velocity")
+        assert code == 0, out
+        summary = json.loads(out[out.index("{"):])
+        assert summary["profile"] == "cia402"
+        assert summary["boot"]["nodes"] == [1, 2, 3, 4, 5, 6]
+        assert 0.0 < summary["boot"]["seconds"] < 3.0
+        assert summary["ticks"] >= 95
+        assert sum(summary["safe_ticks"].values()) == 0
+        assert summary["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]
+        # the boot walked each drive by controlword: shutdown, switch on, enable operation
+        assert all(w[:3] == [0x06, 0x07, 0x0F] for w in s.cw_writes.values())
+        assert all(s.state(n) in (State.READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED)
+                   for n in range(1, 7))
+    finally:
+        s.close()

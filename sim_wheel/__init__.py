@@ -8,6 +8,7 @@ from stickslip_fw._exports import lazy_exports
 
 #: public name -> the module that defines it (imported on first use, PEP 562)
 _EXPORTS: dict[str, str] = {
+    "Cia402DriveEmulatorNode": ".cia402_drive",
     "BlockedWheel": ".wheel",
     "DriveEmulatorNode": ".emulator",
     "DriveModel": ".drive",
@@ -32,6 +33,7 @@ _EXPORTS: dict[str, str] = {
 __all__ = [
     "PLANT_DT",
     "BlockedWheel",
+    "Cia402DriveEmulatorNode",
     "DriveEmulatorNode",
     "DriveModel",
     "DriveParams",

@@ -8,6 +8,11 @@ from .._exports import lazy_exports
 
 #: public name -> the module that defines it (imported on first use, PEP 562)
 _EXPORTS: dict[str, str] = {
+    "BootError": ".profile",
+    "Cia402Profile": ".cia402",
+    "DriveProfile": ".profile",
+    "NativeProfile": ".profile",
+    "make_profile": ".profile",
     "BusUnavailable": ".bus",
     "CanAdapter": ".frames",
     "Codec": ".codec",
@@ -33,17 +38,21 @@ _EXPORTS: dict[str, str] = {
 }
 
 __all__ = [
+    "BootError",
     "BusUnavailable",
     "CanAdapter",
+    "Cia402Profile",
     "Codec",
     "CodecError",
     "Command",
     "ConfigError",
     "ControllerNode",
     "Daemon",
+    "DriveProfile",
     "Feedback",
     "FrameCodec",
     "FrameError",
+    "NativeProfile",
     "RobotConfig",
     "Sync",
     "Telemetry",
@@ -51,6 +60,7 @@ __all__ = [
     "WheelSetup",
     "default_config",
     "load_config",
+    "make_profile",
     "open_bus",
     "read_trace",
     "wheel_setups",

@@ -9,56 +9,21 @@ scenario is run in lockstep and compared.
 from __future__ import annotations
 
 import itertools
-import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
-import cantools
 import pytest
-from stickslip_cli.launch import UDP_CHANNEL
-from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
+from hil_env import run_hil
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.params import TractionParams
-from stickslip_fw.shell.bus import kernel_has_can
 
 DURATION = 60.0
 TRACTION_WHEELS = (2, 3, 5, 6)
-DRIVER = Path(__file__).parent / "hil" / "driver.py"
-
-
-def _env() -> tuple[list[str], str, str] | None:
-    if kernel_has_can() and Path("/sys/class/net/vcan0").exists():
-        return [], "socketcan", "vcan0"
-    if can_make_netns():
-        return ["netns"], "udp_multicast", UDP_CHANNEL
-    return None
 
 
 @pytest.fixture(scope="module")
 def hil(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    env = _env()
-    if env is None:
-        pytest.skip("no vcan0 and no private network namespace possible (not root, "
-                    "no user namespaces)")
-    prefix, iface, channel = env
-    out = tmp_path_factory.mktemp("hil")
-    argv = [sys.executable, str(DRIVER), str(out), str(DURATION), "traction", iface, channel]
-    cmd = enter_private_netns_cmd(argv) if prefix else argv
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=DURATION + 120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    res = json.loads((out / "result.json").read_text())
-    db = cantools.database.load_file(str(dbc_path()))
-    import can
-
-    frames = []
-    with can.LogReader(res["log"]) as reader:
-        for m in reader:
-            frames.append((m.timestamp, m.arbitration_id,
-                           db.decode_message(m.arbitration_id, m.data, decode_choices=False)))
-    res["decoded"] = frames
-    return res
+    return run_hil(tmp_path_factory.mktemp("hil"), DURATION, "traction", dbc_path())
 
 
 def _telemetry(res: dict[str, Any], wheel: int) -> list[dict[str, float]]:

@@ -9,64 +9,31 @@ controllers on PDOs; the closed-loop checks of test_hil.py, adapted to the CiA 4
 from __future__ import annotations
 
 import itertools
-import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
-import can
-import cantools
 import pytest
-from stickslip_cli.launch import UDP_CHANNEL
-from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
+from hil_env import run_hil
 from stickslip_dbc import cia402_dbc_path
 from stickslip_fw.core.params import TractionParams
-from stickslip_fw.shell.bus import kernel_has_can
 from stickslip_fw.shell.config import load_config, wheel_setups
 from stickslip_fw.shell.ds402 import TorqueScale
 
 DURATION = 30.0
 TRACTION_WHEELS = (2, 3, 5, 6)
 ROOT = Path(__file__).resolve().parents[1]
-DRIVER = Path(__file__).parent / "hil" / "driver.py"
 SCALE = TorqueScale(0.177, 80.0, 0.9)  # the EDS's 0x6076 (177000 uNm), [drives] defaults
 
 pytestmark = pytest.mark.hil
 
 
-def _env() -> tuple[list[str], str, str] | None:
-    if kernel_has_can() and Path("/sys/class/net/vcan0").exists():
-        return [], "socketcan", "vcan0"
-    if can_make_netns():
-        return ["netns"], "udp_multicast", UDP_CHANNEL
-    return None
-
-
 @pytest.fixture(scope="module")
 def hil(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    env = _env()
-    if env is None:
-        pytest.skip("no vcan0 and no private network namespace possible (not root, "
-                    "no user namespaces)")
-    prefix, iface, channel = env
     out = tmp_path_factory.mktemp("hil402")
     config = out / "paper-cia402.toml"
     config.write_text((ROOT / "config" / "paper.toml").read_text()
                       + '\n[drives]\nprofile = "cia402"\n')
-    argv = [sys.executable, str(DRIVER), str(out), str(DURATION), "traction", iface, channel,
-            str(config)]
-    cmd = enter_private_netns_cmd(argv) if prefix else argv
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=DURATION + 120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    res = json.loads((out / "result.json").read_text())
-    db = cantools.database.load_file(str(cia402_dbc_path()))
-    frames = []
-    with can.LogReader(res["log"]) as reader:
-        for m in reader:
-            frames.append((m.timestamp, m.arbitration_id,
-                           db.decode_message(m.arbitration_id, m.data, decode_choices=False)))
-    res["decoded"] = frames
+    res = run_hil(out, DURATION, "traction", cia402_dbc_path(), config)
     res["config"] = str(config)
     return res
 

@@ -59,7 +59,7 @@ CLEAN_TOL = (PERIOD + 1e-3, 1e-3, 1e-4)  # one tick; float noise
 
 
 def _env() -> tuple[list[str], str, str] | None:
-    from test_hil import _env as hil_env  # the same transport choice and skip rule
+    from hil_env import hil_env  # the same transport choice and skip rule as test_hil
 
     return hil_env()
 

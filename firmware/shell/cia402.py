@@ -403,23 +403,16 @@ class Cia402Boot:
         ]
         for idx, sub, value, _ in writes:
             self._sdo(rn, idx, sub).raw = value
-        # PDOs with canopen's maps: disable, map, transmission type 1, enable
-        tp = rn.tpdo[1]
-        tp.clear()
-        tp.add_variable(0x6041)
-        tp.add_variable(0x6064)
-        tp.cob_id, tp.trans_type, tp.enabled = 0x180 + n, 1, True
-        tp.save()
-        tp2 = rn.tpdo[2]
-        tp2.clear()
-        tp2.cob_id, tp2.trans_type, tp2.enabled = 0x280 + n, 1, False
-        tp2.save()
-        rp = rn.rpdo[1]
-        rp.clear()
-        rp.add_variable(0x6040)
-        rp.add_variable(0x6071)
-        rp.cob_id, rp.trans_type, rp.enabled = 0x200 + n, 1, True
-        rp.save()
+        # PDOs with canopen's maps (disable, map, transmission type 1, enable): TPDO1
+        # statusword + position, TPDO2 off, RPDO1 controlword + target torque
+        for pdo_map, cob, objects in ((rn.tpdo[1], 0x180, (0x6041, 0x6064)),
+                                      (rn.tpdo[2], 0x280, ()),
+                                      (rn.rpdo[1], 0x200, (0x6040, 0x6071))):
+            pdo_map.clear()
+            for obj in objects:
+                pdo_map.add_variable(obj)
+            pdo_map.cob_id, pdo_map.trans_type, pdo_map.enabled = cob + n, 1, bool(objects)
+            pdo_map.save()
         writes += [
             (0x1800, 1, 0x180 + n, "TPDO1 COB-ID"), (0x1800, 2, 1, "TPDO1 transmission type"),
             (0x1A00, 0, 2, "TPDO1 entries"), (0x1A00, 1, 0x60410010, "TPDO1 statusword"),

@@ -1,0 +1,57 @@
+"""The bus the cross-process HIL tests run on, chosen once for every HIL module."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import pytest
+from stickslip_cli.launch import UDP_CHANNEL
+from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
+from stickslip_fw.shell.bus import kernel_has_can
+
+DRIVER = Path(__file__).parent / "hil" / "driver.py"
+
+NO_HIL = ("no vcan0 and no private network namespace possible (not root, no user "
+          "namespaces)")
+
+
+def hil_env() -> tuple[list[str], str, str] | None:
+    """(prefix, interface, channel): vcan0 where the kernel has it, else udp_multicast in a
+    private network namespace (prefix ``["netns"]``); None if neither is possible."""
+    if kernel_has_can() and Path("/sys/class/net/vcan0").exists():
+        return [], "socketcan", "vcan0"
+    if can_make_netns():
+        return ["netns"], "udp_multicast", UDP_CHANNEL
+    return None
+
+
+def run_hil(out: Path, duration: float, controller: str, dbc: Path,
+            config: Path | None = None) -> dict[str, Any]:
+    """One phase of tests/hil/driver.py (daemon, emulator, logger as processes) in the HIL
+    bus environment; its result with the bus log decoded through ``dbc`` (``decoded``:
+    (t, id, signals) per frame). Skips the test if no environment is possible."""
+    env = hil_env()
+    if env is None:
+        pytest.skip(NO_HIL)
+    prefix, iface, channel = env
+    argv = [sys.executable, str(DRIVER), str(out), str(duration), controller, iface, channel]
+    if config is not None:
+        argv.append(str(config))
+    cmd = enter_private_netns_cmd(argv) if prefix else argv
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res: dict[str, Any] = json.loads((out / "result.json").read_text())
+    db = cantools.database.load_file(str(dbc))
+    frames = []
+    with can.LogReader(res["log"]) as reader:
+        for m in reader:
+            frames.append((m.timestamp, m.arbitration_id,
+                           db.decode_message(m.arbitration_id, m.data, decode_choices=False)))
+    res["decoded"] = frames
+    return res

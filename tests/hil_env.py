@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -55,3 +56,23 @@ def run_hil(out: Path, duration: float, controller: str, dbc: Path,
                            db.decode_message(m.arbitration_id, m.data, decode_choices=False)))
     res["decoded"] = frames
     return res
+
+
+def threshold_switches(telemetry: list[list[dict[str, float]]], alpha_max: float,
+                       alpha_min: float, res: float = 0.01) -> int:
+    """Check the literal eq. 15 on telemetry (one list of CTRL_TELEMETRY signals per wheel):
+    st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min, else st_k (``res``: the
+    telemetry resolution of alpha_hat [rad/s^2]); the number of state switches."""
+    switches = 0
+    for tel in telemetry:
+        for a, b in itertools.pairwise(tel):
+            if a["flag_stale"] or b["flag_stale"]:
+                continue  # the controller did not step on a stale tick
+            if a["alpha_hat"] > alpha_max + res:
+                assert b["ramp_state"] == 2
+            elif a["alpha_hat"] < alpha_min - res:
+                assert b["ramp_state"] == 3
+            elif alpha_min + res < a["alpha_hat"] < alpha_max - res:
+                assert b["ramp_state"] == a["ramp_state"]
+            switches += a["ramp_state"] != b["ramp_state"]
+    return switches

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import run_hil
+from hil_env import run_hil, threshold_switches
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.params import TractionParams
 
@@ -77,21 +77,9 @@ def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
 def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
     """Literal eq. 15: st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min, else st_k."""
     p = TractionParams()
-    res = 0.01  # telemetry resolution of alpha_hat [rad/s^2]
-    switches = 0
-    for w in TRACTION_WHEELS:
-        tel = _telemetry(hil, w)
-        for a, b in itertools.pairwise(tel):
-            if a["flag_stale"] or b["flag_stale"]:
-                continue  # the controller did not step on a stale tick
-            if a["alpha_hat"] > p.alpha_max + res:
-                assert b["ramp_state"] == 2
-            elif a["alpha_hat"] < p.alpha_min - res:
-                assert b["ramp_state"] == 3
-            elif p.alpha_min + res < a["alpha_hat"] < p.alpha_max - res:
-                assert b["ramp_state"] == a["ramp_state"]
-            switches += a["ramp_state"] != b["ramp_state"]
-    assert switches > 8  # the run does break away and re-ramp
+    tel = [_telemetry(hil, w) for w in TRACTION_WHEELS]
+    assert threshold_switches(tel, p.alpha_max, p.alpha_min) > 8  # breaks away, re-ramps
+
 
 
 def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:

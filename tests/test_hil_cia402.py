@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import run_hil
+from hil_env import run_hil, threshold_switches
 from stickslip_dbc import cia402_dbc_path
 from stickslip_fw.core.params import TractionParams
 from stickslip_fw.shell.config import load_config, wheel_setups
@@ -94,21 +94,9 @@ def test_torque_ramps_at_k_i_and_k_d_in_per_mille(hil: dict[str, Any]) -> None:
 
 def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
     p = TractionParams()
-    res = 0.01
-    switches = 0
-    for w in TRACTION_WHEELS:
-        tel = _of(hil, 0x690 + w)
-        for a, b in itertools.pairwise(tel):
-            if a["flag_stale"] or b["flag_stale"]:
-                continue
-            if a["alpha_hat"] > p.alpha_max + res:
-                assert b["ramp_state"] == 2
-            elif a["alpha_hat"] < p.alpha_min - res:
-                assert b["ramp_state"] == 3
-            elif p.alpha_min + res < a["alpha_hat"] < p.alpha_max - res:
-                assert b["ramp_state"] == a["ramp_state"]
-            switches += a["ramp_state"] != b["ramp_state"]
-    assert switches > 8
+    tel = [_of(hil, 0x690 + w) for w in TRACTION_WHEELS]
+    assert threshold_switches(tel, p.alpha_max, p.alpha_min) > 8  # breaks away, re-ramps
+
 
 
 def test_agrees_with_the_native_profile_and_cia402_lockstep(hil: dict[str, Any]) -> None:

@@ -907,3 +907,110 @@ def test_realtime_emulator_speaks_cia402() -> None:
     assert s["drives"]["1"]["cia402_state"] == "OPERATION_ENABLED"
     assert s["drives"]["2"]["cia402_state"] == "SWITCH_ON_DISABLED"
     assert s["drives"]["1"]["nmt_state"] == 5
+
+
+@pytest.mark.slow
+def test_realtime_boot_with_a_canopen_master_on_a_virtual_bus() -> None:
+    """Wall clock, threads: canopen's master (notifier thread) boots the six emulated drives
+    as issue 9 describes, walks them to OPERATION ENABLED by PDO, then stops its heartbeat."""
+    import time
+    import uuid
+
+    from stickslip_fw.shell.config import default_config
+    from stickslip_sim.emulate_rt import RealtimeEmulator
+
+    channel = f"emu402-{uuid.uuid4().hex}"
+    net = canopen.Network()
+    boots: set[int] = set()
+    for n in NODES:
+        net.subscribe(0x700 + n, lambda i, d, t: boots.add(i - 0x700) if d[0] == 0 else None)
+    nodes = {n: net.add_node(n, str(eds_path())) for n in NODES}
+    for r in nodes.values():
+        r.sdo.RESPONSE_TIMEOUT = 2.0  # a loaded machine
+    net.connect(interface="virtual", channel=channel, receive_own_messages=False)
+    ebus = can.Bus(interface="virtual", channel=channel)
+    emu = RealtimeEmulator(default_config(), ebus, profile="cia402")
+    stop = threading.Event()
+    runner = threading.Thread(target=emu.run, kwargs={"stop_event": stop}, daemon=True)
+    ticker: threading.Thread | None = None
+    hb = None
+    try:
+        runner.start()
+        deadline = time.monotonic() + 5
+        while len(boots) < 6 and time.monotonic() < deadline:  # power-on boot-up frames
+            time.sleep(0.005)
+        assert boots == set(NODES)
+        boots.clear()
+        net.nmt.state = "RESET COMMUNICATION"
+        while len(boots) < 6 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert boots == set(NODES)
+        for r in nodes.values():
+            r.sdo[0x6060].raw = ds402.MODE_CST
+            r.sdo[0x1016][1].raw = MASTER << 16 | 150
+            r.sdo[0x6007].raw = 3
+            r.sdo[0x1019].raw = 240
+            r.tpdo.read()
+            r.rpdo.read()
+            t1 = r.tpdo[1]
+            t1.clear()
+            t1.add_variable(0x6041)
+            t1.add_variable(0x6064)
+            t1.trans_type = 1
+            t1.enabled = True
+            t1.save()
+            r1 = r.rpdo[1]
+            r1.clear()
+            r1.add_variable(0x6040)
+            r1.add_variable(0x6071)
+            r1.trans_type = 1
+            r1.enabled = True
+            r1.save()
+            assert r.sdo[0x6060].raw == 10 and r.sdo[0x1A00][2].raw == 0x60640020
+        net.nmt.state = "OPERATIONAL"
+        hb = net.send_periodic(0x700 + MASTER, b"\x05", 0.05)
+
+        def sync_loop() -> None:
+            k = 0
+            while not stop.is_set():
+                k = k % 240 + 1
+                net.send_message(0x80, bytes([k]))
+                time.sleep(TICK)
+
+        ticker = threading.Thread(target=sync_loop, daemon=True)
+        ticker.start()
+        states: dict[int, State] = {}
+        for _ in range(100):
+            for n, r in nodes.items():
+                if r.tpdo[1].wait_for_reception(0.5) is None:
+                    continue
+                states[n] = ds402.state_of(r.tpdo[1]["Statusword"].raw)
+                r.rpdo[1]["Controlword"].raw = ds402.controlword_towards(
+                    states[n], State.OPERATION_ENABLED)
+                r.rpdo[1]["Target torque"].raw = 0
+                r.rpdo[1].transmit()
+            if len(states) == 6 and set(states.values()) == {State.OPERATION_ENABLED}:
+                break
+        assert set(states.values()) == {State.OPERATION_ENABLED}, states
+        emcys = []
+        nodes[4].emcy.add_callback(emcys.append)
+        hb.stop()
+        hb = None
+        deadline = time.monotonic() + 3
+        while not emcys and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert [e.code for e in emcys] == [0x8130]
+        time.sleep(0.1)
+        assert all(emu.node.state(n) is State.QUICK_STOP_ACTIVE for n in NODES)
+    finally:
+        if hb is not None:
+            hb.stop()
+        stop.set()
+        runner.join(5)
+        if ticker is not None:
+            ticker.join(2)
+        net.disconnect()
+        ebus.shutdown()
+    s = emu.summary()
+    assert s["dropped"] == 0 and s["emcys_sent"] == 6
+    assert s["missed_syncs"] == s["syncs_ignored"]  # only those the RT filter dropped

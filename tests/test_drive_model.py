@@ -456,3 +456,21 @@ def test_disabled_drive_brakes_and_does_not_roll_away() -> None:
     assert fb.status & STATUS_ENABLED == 0
     assert abs(drive.plant_state.omega) < 1e-6
     assert abs(drive.plant_state.x - x_stop) < 0.02  # the load would pull it back > 0.5 m
+
+
+def test_apply_now_acts_at_once_and_drops_the_pending_command() -> None:
+    drive = Rig(blocked_plant())
+    drive.on_sync()
+    assert drive.set_command(2.0, True, 0)  # pending, for the next SYNC
+    assert drive.drive.apply_now(0.0, True, int(DriveMode.HOLD))
+    assert drive.applied.mode is DriveMode.HOLD and drive.pending is None
+    drive.on_sync()
+    assert drive.applied.mode is DriveMode.HOLD  # the stale pending command is gone
+    drive.advance(0.2)  # the watchdog engages without commands ...
+    assert drive.timed_out
+    assert drive.drive.apply_now(0.0, False, int(DriveMode.HOLD))  # ... and a reaction ends it
+    assert not drive.timed_out and drive.applied.enable is False
+    before = drive.rejected_commands
+    assert not drive.drive.apply_now(float("nan"), True, 0)
+    assert not drive.drive.apply_now(1.0, True, 7)
+    assert drive.rejected_commands == before + 2 and drive.applied.enable is False

@@ -42,6 +42,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import can
+from stickslip_fw.shell.cia402 import default_torque_scale
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.ds402 import TorqueScale
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
@@ -56,16 +57,13 @@ from .config import EmulatorConfig, build_drives, build_plant, emulator_config_o
 from .emulator import DriveEmulatorNode
 from .plant import Plant
 
-__all__ = ["DEFAULT_SCALE", "HB_PRE_OPERATIONAL", "PROFILES", "ClimbWatch", "FinishRule",
+__all__ = ["HB_PRE_OPERATIONAL", "PROFILES", "ClimbWatch", "FinishRule",
            "RealtimeEmulator", "build_drives", "build_plant", "finish_line"]
 
 log = logging.getLogger(__name__)
 
 HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
 PROFILES = ("native", "cia402")  # drive protocols the emulator speaks
-#: the cia402 profile's torque units until the robot config has them: Maxon EC 45 flat
-#: rated torque 0.177 Nm (EPOS4 0x6076 = 177000 uNm), 80:1 harmonic drive, 90 % efficiency
-DEFAULT_SCALE = TorqueScale(rated_torque=0.177, gear_ratio=80.0, efficiency=0.9)
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
 _KERNEL_RX_MAX = 500_000_000  # [ns] older receive timestamps are not trusted (clock steps);
 #                                   younger ones place frames queued during a stall of up to 0.5 s
@@ -115,7 +113,8 @@ class RealtimeEmulator(Stoppable):
             at start with their boot-up frames, answer SDO and NMT and heartbeat on the wall
             clock before the first SYNC, and the plant starts at the first SYNC as in native;
             ``silence`` drops the drive's TPDOs 0x180/0x280/0x380/0x480 + node).
-        scale: cia402 torque units (default :data:`DEFAULT_SCALE`: 0.177 Nm, 80:1, 0.9).
+        scale: cia402 torque units (default: the EDS's 0x6076 under ``cfg``'s ``[drives]``,
+            :func:`~stickslip_fw.shell.cia402.default_torque_scale`: 0.177 Nm, 80:1, 0.9).
 
     The plant is ``self.plant``; ``self.drives`` the DriveModels.
     """
@@ -149,7 +148,8 @@ class RealtimeEmulator(Stoppable):
         self.node: DriveEmulatorNode | Cia402DriveEmulatorNode
         if profile == "cia402":
             self.node = Cia402DriveEmulatorNode(
-                self.plant, self.drives, scale=scale if scale is not None else DEFAULT_SCALE,
+                self.plant, self.drives,
+                scale=scale if scale is not None else default_torque_scale(cfg.drives),
                 heartbeat_period=e.heartbeat_period,
                 controller_id=cfg.drives.controller_id)
             self.adapter = adapter if adapter is not None else CanAdapter()

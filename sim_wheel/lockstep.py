@@ -277,13 +277,12 @@ def _cia402_pair(setups: Sequence[WheelSetup], plant: Plant, drives: Mapping[int
     The emulated drives' torque scale is their EDS's rated torque (0x6076) in ``cfg``'s unit,
     the value the master reads at boot.
     """
-    from stickslip_fw.shell.cia402 import Cia402Profile, cia402_adapter
+    from stickslip_fw.shell.cia402 import default_torque_scale
+    from stickslip_fw.shell.profile import profile_of
 
-    adapter = cia402_adapter()
-    prof = Cia402Profile(adapter.codec, cfg, period)
+    adapter, prof = profile_of("cia402", cfg, period)
     node = ControllerNode(setups, adapter, period, profile=prof)
-    scale = next(iter(prof.drives.values())).scale
-    emu = Cia402DriveEmulatorNode(plant, drives, scale=scale,
+    emu = Cia402DriveEmulatorNode(plant, drives, scale=default_torque_scale(cfg),
                                   heartbeat_period=cfg.heartbeat_ms * 1e-3,
                                   controller_id=cfg.controller_id)
     return adapter, node, emu

@@ -165,28 +165,7 @@ class Rig:
         """What the cia402 master does in pre-operational (issue 9), through canopen's API."""
         r = self.nodes[node]
         r.sdo[0x6060].raw = ds402.MODE_CST
-        r.tpdo.read()
-        r.rpdo.read()
-        t1 = r.tpdo[1]
-        t1.clear()
-        t1.add_variable(0x6041)
-        t1.add_variable(0x6064)
-        t1.trans_type = 1
-        t1.enabled = True
-        t1.save()
-        t2 = r.tpdo[2]
-        t2.clear()
-        t2.add_variable(0x6077)
-        t2.trans_type = 1
-        t2.enabled = True
-        t2.save()
-        r1 = r.rpdo[1]
-        r1.clear()
-        r1.add_variable(0x6040)
-        r1.add_variable(0x6071)
-        r1.trans_type = 1
-        r1.enabled = True
-        r1.save()
+        map_pdos(r, tpdo2=(0x6077,))
 
     def tpdos(self, msgs: list[can.Message], cob: int) -> list[bytes]:
         return [bytes(m.data) for m in msgs if m.arbitration_id == cob]
@@ -205,6 +184,24 @@ class Rig:
             state = ds402.state_of(self.statusword_of(self.sync(), node))
             self.wait(TICK)
         assert state is State.OPERATION_ENABLED
+
+
+def map_pdos(r: canopen.RemoteNode, tpdo2: tuple[int, ...] = ()) -> None:
+    """The master's PDO mapping through canopen's maps (read first, then each map cleared,
+    filled, transmission type 1, enabled, saved): TPDO1 statusword + position actual, RPDO1
+    controlword + target torque, and TPDO2 with ``tpdo2`` if given."""
+    r.tpdo.read()
+    r.rpdo.read()
+    maps = [(r.tpdo[1], (0x6041, 0x6064)), (r.rpdo[1], (0x6040, 0x6071))]
+    if tpdo2:
+        maps.insert(1, (r.tpdo[2], tpdo2))
+    for m, objects in maps:
+        m.clear()
+        for obj in objects:
+            m.add_variable(obj)
+        m.trans_type = 1
+        m.enabled = True
+        m.save()
 
 
 def booted(**kw: object) -> Rig:
@@ -950,22 +947,7 @@ def test_realtime_boot_with_a_canopen_master_on_a_virtual_bus() -> None:
             r.sdo[0x1016][1].raw = MASTER << 16 | 150
             r.sdo[0x6007].raw = 3
             r.sdo[0x1019].raw = 240
-            r.tpdo.read()
-            r.rpdo.read()
-            t1 = r.tpdo[1]
-            t1.clear()
-            t1.add_variable(0x6041)
-            t1.add_variable(0x6064)
-            t1.trans_type = 1
-            t1.enabled = True
-            t1.save()
-            r1 = r.rpdo[1]
-            r1.clear()
-            r1.add_variable(0x6040)
-            r1.add_variable(0x6071)
-            r1.trans_type = 1
-            r1.enabled = True
-            r1.save()
+            map_pdos(r)
             assert r.sdo[0x6060].raw == 10 and r.sdo[0x1A00][2].raw == 0x60640020
         net.nmt.state = "OPERATIONAL"
         hb = net.send_periodic(0x700 + MASTER, b"\x05", 0.05)

@@ -280,3 +280,28 @@ def test_the_node_runs_unchanged_on_the_cia402_profile() -> None:
     assert recs[2].safe and not recs[1].safe
     assert node.rejects_frame().drive_mismatch == 0b10
     assert node.drive_events == 1
+
+
+def test_hostile_frames_on_the_cia402_ids_never_raise_and_are_counted() -> None:
+    """Wrong lengths on TPDO1, EMCY and heartbeat ids, remote/extended/error frames: taken,
+    rejected and counted, never an exception; commands stay encodable."""
+    cfg = default_config()
+    ad, prof = make_profile(cfg, name="cia402")
+    node = ControllerNode([WheelSetup(n, "velocity") for n in (1, 2)], ad, 0.01, profile=prof)
+    node.start_tick(0.0)
+    junk = []
+    for fid in (0x181, 0x182, 0x081, 0x082, 0x701, 0x702, 0x080, 0x201):
+        for n in (0, 1, 3, 5, 7, 8):
+            junk.append(can.Message(arbitration_id=fid, data=bytes([0xFF] * n), dlc=n,
+                                    is_extended_id=False, check=False))
+        junk.append(can.Message(arbitration_id=fid, is_remote_frame=True, is_extended_id=False,
+                                check=False))
+        junk.append(can.Message(arbitration_id=fid, is_error_frame=True, check=False))
+    for m in junk:
+        assert node.handle(m) == []
+    assert node.rejected["internal"] == 0
+    assert node.rejected["malformed"] >= 2 * 5  # TPDO1 of a wrong length, both drives
+    assert node.rejected["foreign_sync"] > 0 and node.rejected["foreign_command"] > 0
+    assert node.drive_events > 0  # the malformed EMCYs were reported
+    out = node.finish_tick(0.0)
+    assert len([m for m in out if m.arbitration_id in (0x201, 0x202)]) == 2

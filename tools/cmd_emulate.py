@@ -136,12 +136,12 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         until = FinishRule.of_scenario()
     dc = cfg.drives  # the units the master uses: one source for both ends of the bus
     profile = profile if profile is not None else dc.profile
-    if rated_torque is None:
-        from stickslip_fw.shell.cia402 import eds_rated_torque
+    from stickslip_fw.shell.cia402 import default_torque_scale
 
-        rated_torque = eds_rated_torque() * dc.rated_torque_unit
-    scale = TorqueScale(rated_torque, gear_ratio if gear_ratio is not None else dc.gear_ratio,
-                        efficiency if efficiency is not None else dc.efficiency)
+    scale = default_torque_scale(dc)
+    scale = TorqueScale(rated_torque if rated_torque is not None else scale.rated_torque,
+                        gear_ratio if gear_ratio is not None else scale.gear_ratio,
+                        efficiency if efficiency is not None else scale.efficiency)
     check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:

@@ -131,6 +131,14 @@ class Child:
         return "\n".join(lines[-n:])
 
 
+def kill_remaining(children: Sequence[Child]) -> None:
+    """Kill (and reap) every child still running: the clean-up after a failed run."""
+    for c in children:
+        if c.alive():
+            c.proc.kill()
+            c.wait()
+
+
 def cpu_hogs(n: int) -> list[subprocess.Popen[bytes]]:
     """Start ``n`` busy-loop processes (ordinary scheduling) as CPU load."""
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"],
@@ -190,10 +198,7 @@ def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
         if logger.stop() != 0:
             raise RuntimeError(f"logger failed: {logger.stderr_tail()}")
     finally:
-        for c in children:
-            if c.alive():
-                c.proc.kill()
-                c.wait()
+        kill_remaining(children)
     return json.loads(run_json.read_text()), json.loads(emu_json.read_text())
 
 
@@ -322,8 +327,5 @@ def run_climb(t: Transport, workdir: Path, log_path: Path, config: Path | None =
         if logger.stop() != 0:
             raise RuntimeError(f"logger failed: {logger.stderr_tail()}")
     finally:
-        for c in children:
-            if c.alive():
-                c.proc.kill()
-                c.wait()
+        kill_remaining(children)
     return json.loads(run_json.read_text()), json.loads(emu_json.read_text())

@@ -28,6 +28,7 @@ A node that does not answer ends the boot with one error naming it; nothing is e
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -142,8 +143,7 @@ class Cia402Profile:
         self._hb_node = {codec.frame_id(f"HEARTBEAT_{n}"): n for n in self.nodes}
         self._emcy_node = {fc.frame_id: n for n, fc in self._emcy.items()}
         self._ctrl_hb = codec.message("CTRL_HEARTBEAT")
-        default = TorqueScale(eds_rated_torque() * drives.rated_torque_unit,
-                              drives.gear_ratio, drives.efficiency)
+        default = default_torque_scale(drives)
         self.drives = {n: _Drive(n, default) for n in self.nodes}
         self._hb_every = max(1, round(drives.heartbeat_ms * 1e-3 / period))
         self._syncs = 0
@@ -265,22 +265,22 @@ class Cia402Profile:
         return Cia402Boot(self, bus, nodes, clock, sleep).run()
 
 
+@functools.cache
 def eds_rated_torque() -> float:
     """0x6076's default in the shipped EDS (raw units), used until a boot reads the drive."""
-    return _EDS_RATED[0] if _EDS_RATED else _read_eds_rated()
-
-
-_EDS_RATED: list[float] = []
-
-
-def _read_eds_rated() -> float:
     import canopen
 
-    od = canopen.import_od(str(eds_path()), 1)
-    var = od[0x6076]
+    var = canopen.import_od(str(eds_path()), 1)[0x6076]
     assert isinstance(var, canopen.objectdictionary.ODVariable)
-    _EDS_RATED.append(float(var.default or 0))
-    return _EDS_RATED[0]
+    return float(var.default or 0)
+
+
+def default_torque_scale(drives: DrivesConfig) -> TorqueScale:
+    """The torque units of an EDS-default drive under ``[drives]``: 0x6076 of the shipped
+    EDS in ``rated_torque_unit``, ``gear_ratio``, ``efficiency``. The master's until a boot
+    reads the drive's own 0x6076; the emulated drives' (they are that EDS)."""
+    return TorqueScale(eds_rated_torque() * drives.rated_torque_unit, drives.gear_ratio,
+                       drives.efficiency)
 
 
 class Cia402Boot:

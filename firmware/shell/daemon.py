@@ -452,7 +452,7 @@ class Daemon(Stoppable):
     def _await_feedback(self, counter: int) -> dict[int, int]:
         """Status bits of the drives answering SYNC ``counter``, until all or a deadline."""
         node = self.node
-        fb_ids = node._fb_ids
+        fb_ids = node.feedback_ids
         out: dict[int, int] = {}
         end = self.clock() + self._shutdown_wait_ns
         while len(out) < len(node.wheels):

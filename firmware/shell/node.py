@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -251,6 +251,11 @@ class ControllerNode:
         self._ignore_ids = set(pr.feedback_ids) - set(self._fb_ids)
         self.drive_events = 0  # drive frames (emergencies) the profile reported
         self._reply_wheels = {0, *a.nodes}
+
+    @property
+    def feedback_ids(self) -> Mapping[int, int]:
+        """Arbitration id -> node of the feedback frames this node's wheels consume."""
+        return self._fb_ids
 
     # -- counters ---------------------------------------------------------------
     @property

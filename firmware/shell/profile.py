@@ -26,7 +26,7 @@ import can
 from .frames import MODE_HOLD, CanAdapter, Feedback, FrameError
 
 if TYPE_CHECKING:
-    from .config import RobotConfig
+    from .config import DrivesConfig, RobotConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,7 +166,13 @@ def make_profile(cfg: RobotConfig, adapter: CanAdapter | None = None,
     ``adapter`` (native only) overrides the shipped DBC; the cia402 profile brings its own
     DBC (``cia402.dbc``: the CiA 402 PDOs plus the controller's own frames).
     """
-    name = name if name is not None else cfg.drives.profile
+    return profile_of(name if name is not None else cfg.drives.profile, cfg.drives,
+                      cfg.loop.period, adapter)
+
+
+def profile_of(name: str, drives: DrivesConfig, period: float,
+               adapter: CanAdapter | None = None) -> tuple[CanAdapter, DriveProfile]:
+    """:func:`make_profile` from its parts: ``[drives]`` and the loop period [s]."""
     if name == "native":
         ad = adapter if adapter is not None else CanAdapter()
         return ad, NativeProfile(ad)
@@ -176,5 +182,5 @@ def make_profile(cfg: RobotConfig, adapter: CanAdapter | None = None,
         # a DBC without the CiA 402 PDOs (the native default) cannot carry this profile
         ok = adapter is not None and "TPDO1_1" in adapter.codec.names()
         ad = adapter if ok and adapter is not None else cia402_adapter()
-        return ad, Cia402Profile(ad.codec, cfg.drives, cfg.loop.period)
+        return ad, Cia402Profile(ad.codec, drives, period)
     raise ValueError(f"profile: unknown drive profile {name!r} (known: {', '.join(PROFILES)})")

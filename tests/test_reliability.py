@@ -668,6 +668,11 @@ def test_13_soak_short_no_loss_no_controller_watchdog_trip(tmp_path: Path) -> No
     assert rep["reference_loop"]["ticks"] > 1000
     assert d["ticks"] + d["skipped"] >= 1190 and d["ticks"] >= 1150, d
     assert set(rep["rss"]) == {"daemon", "emulator", "logger", "reference"}
+    # the rig keeps the emulator and the logger off the daemon's CPU (default --isolate)
+    loop_cpus = set(rep["soak"]["daemon_cpus"])
+    if loop_cpus and len(os.sched_getaffinity(0) - loop_cpus) > 0:
+        for name, cpus in rep["soak"]["cpus_allowed"].items():
+            assert cpus and not loop_cpus & set(cpus), (name, cpus, loop_cpus)
     assert r.returncode == 0, r.stderr[-2000:]
 
 

@@ -23,13 +23,16 @@ __all__ = ["COMMANDS", "soak"]
               help="CPU hog processes to add during the run.")
 @click.option("--warmup", type=click.FloatRange(min=0.0), default=30.0, show_default=True,
               help="Seconds after which RSS is taken as the baseline.")
+@click.option("--isolate/--share-cpu", default=True, show_default=True,
+              help="With RT settings, keep the emulator and logger off the daemon's CPUs "
+                   "(the daemon's CPU then holds the daemon and the reference loop only).")
 @click.option("--keep", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Keep the bus log, summaries and stderr in this folder.")
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the report JSON to this file (atomic; refuses to overwrite).")
 @domain_errors
 def soak(duration: float, config_path: Path | None, no_rt: bool, load: int, warmup: float,
-         keep: Path | None, out: Path | None) -> None:
+         isolate: bool, keep: Path | None, out: Path | None) -> None:
     """Daemon + emulator + logger for --duration seconds, and a bare reference loop.
 
     Reports RSS per process (after warm-up and at the end), overruns and lateness percentiles
@@ -56,6 +59,7 @@ def soak(duration: float, config_path: Path | None, no_rt: bool, load: int, warm
         wd = keep if keep is not None else Path(tmp)
         bar = Progress("soak", unit="s", decimals=0)
         res = run(t, duration, wd, config=config_path, rt=not no_rt, load=load, warmup=warmup,
+                  isolate=isolate,
                   progress=lambda el: bar(el, duration))
         bar.close()
     if out is not None:

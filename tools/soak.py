@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -220,12 +221,29 @@ def _analyse_log(log_path: Path, t_start: float, warmup: float = 0.0) -> dict[st
 # ------------------------------------------------------------------------- the soak
 
 
+def rig_cpus(loop_cpus: tuple[int, ...] | list[int]) -> list[int]:
+    """The CPUs for the rig's other processes (emulator, logger): every CPU this process may
+    use except the control loop's; [] if that leaves none (or the loop is not pinned)."""
+    if not loop_cpus:
+        return []
+    return [c for c in sorted(os.sched_getaffinity(0)) if c not in set(loop_cpus)]
+
+
 def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = None,
          rt: bool = True, load: int = 0, warmup: float = 30.0, emu_priority: int = 70,
-         progress: Any = None) -> dict[str, Any]:
+         isolate: bool = True, progress: Any = None) -> dict[str, Any]:
+    """Run the soak; see ``stickslip soak --help``.
+
+    ``isolate``: with RT settings, start the emulator and the logger on the CPUs other than
+    the daemon's (``taskset``), so the daemon's CPU holds only the daemon and the reference
+    loop, as on a robot whose drives are other hardware. Off, they go where the kernel puts
+    them (the emulator's SCHED_FIFO 70 threads then share the daemon's CPU at times)."""
     from stickslip_fw.shell.config import default_config, load_config
 
     cfg = load_config(config) if config is not None else default_config()
+    others = rig_cpus(cfg.rt.cpus) if (rt and isolate) else []
+    taskset = shutil.which("taskset") if others else None
+    prefix = ["taskset", "-c", ",".join(map(str, others))] if taskset else None
     workdir.mkdir(parents=True, exist_ok=True)
     bus = ["--interface", t.interface, "--channel", t.channel]
     cfg_args = ["--config", str(config)] if config is not None else []
@@ -240,12 +258,14 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
     ref: subprocess.Popen[bytes] | None = None
     rss: dict[str, list[tuple[float, int | None]]] = {}
     try:
-        logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir)
+        logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir, prefix=prefix)
         emu = Child("emulate", ["emulate", *cfg_args, *bus, "--stats-json", str(emu_json),
                                 "--force", "--rt-priority", str(emu_priority if rt else 0)],
-                    workdir)
+                    workdir, prefix=prefix)
         children += [logger, emu]
         time.sleep(1.0)
+        placed = {c.name: sorted(os.sched_getaffinity(c.proc.pid)) for c in (logger, emu)
+                  if c.alive()}
         ref = start_reference(t, cfg, duration, rt, ref_json, warmup)
         daemon = Child("run", ["run", *cfg_args, *bus, "--duration", str(duration),
                                "--stats-json", str(run_json), "--force",
@@ -316,7 +336,9 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
     sent = d["frames_sent"] + e["frames_sent"]
     return {
         "soak": {"duration_s": duration, "transport": t.interface, "rt": rt, "cpu_hogs": load,
-                 "warmup_s": warmup, "workdir": str(workdir)},
+                 "warmup_s": warmup, "workdir": str(workdir),
+                 "daemon_cpus": list(cfg.rt.cpus) if rt else [],
+                 "cpus_allowed": {"emulator": placed.get("emulate"), "logger": placed.get("log")}},
         "rss": {name: rss_report(v) for name, v in rss.items()},
         "daemon": {"ticks": d["ticks"], "overruns": d["overruns"], "skipped": d["skipped"],
                    "lateness_us": d["lateness_us"], "lateness_after_warmup_us": dl,

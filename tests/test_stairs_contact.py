@@ -132,7 +132,8 @@ def test_stairs_errors_and_wheel_inside_a_step():
         Stairs(steps=0)
     from stickslip_sim.stairs.robot import RobotPlant
 
-    with pytest.raises(GeometryError, match=r"^first_riser: wheel w1 starts inside a step"):
+    with pytest.raises(GeometryError,
+                       match=r"^\[stairs\] first_riser: wheel w1 starts inside a step"):
         RobotPlant(RobotGeometry(), Stairs(first_riser=0.55))
 
 

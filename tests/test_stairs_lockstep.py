@@ -94,7 +94,7 @@ def test_sim_stairs_json_and_bad_input(tmp_path):
     st = tmp_path / "st.toml"
     st.write_text("[stairs]\nfirst_riser = 0.5\n")
     r = runner.invoke(cli, ["sim", "stairs", "--stairs", str(st)])
-    assert r.exit_code != 0 and "first_riser: wheel w2 starts inside a step" in r.output
+    assert r.exit_code != 0 and "[stairs] first_riser: wheel w2 starts inside a step" in r.output
 
 
 def test_stuck_ends_the_run():

@@ -102,10 +102,11 @@ class RobotPlant(MultibodyWheels):
             g = self.features.min_clearance(float(c[0]), float(c[2]), r)
             if g > 1e-3:
                 raise GeometryError(
-                    f"first_riser: wheel {name} starts inside a step (penetration {g * 1e3:.1f} mm"
-                    f" at x = {c[0]:.3f} m)")
+                    f"[stairs] first_riser: wheel {name} starts inside a step"
+                    f" (penetration {g * 1e3:.1f} mm at x = {c[0]:.3f} m)")
         if d.ncon:
-            raise GeometryError("chassis_outline: chassis or linkage starts inside the stairs")
+            raise GeometryError(
+                "[stairs] first_riser: the chassis or the linkage starts inside the stairs")
 
     def _settle(self, duration: float) -> None:
         """Let the robot come to rest on its wheels, wheels braked (before the clock starts)."""

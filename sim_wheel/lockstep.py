@@ -192,7 +192,8 @@ class LockstepRunner:
         for rec in node.records():
             s = plant.truth(rec.node)
             row = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
-                   s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n)
+                   s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n,
+                   s.slip_distance, s.contact_work)
             rows.append(row + body if body is not None else row)
             if s.mu_k_n <= s.traction <= s.mu_s_n:
                 self._band[rec.node] += 1

@@ -375,21 +375,50 @@ def test_plot_fig13_fig15_with_other_runs(tmp_path: Path) -> None:
     log = tmp_path / "run.asc"
     _bus_log(log)
     r = _run("plot", log, "--fig13", tmp_path / "g13.png")
-    assert r.exit_code == 1 and "Fig. 13 needs a lockstep trace" in r.output
+    assert r.exit_code == 1 and "Fig. 13 needs plant truth" in r.output
     assert "Traceback" not in r.output and not (tmp_path / "g13.png").exists()
 
 
-def test_fig13_integrals_match_the_trace(tmp_path: Path) -> None:
+def test_fig13_draws_the_plants_own_integrals(tmp_path: Path) -> None:
+    """Fig. 13's slip distance and dissipated work end at the run's own figures (the plant's
+    1 ms integrals, carried in the trace), and the dissipated power is never negative; the
+    old estimate from the 10 ms samples (traction x slip velocity) is kept as the fallback."""
+    import numpy as np
     from stickslip_cli import stairs_figures as sf
 
-    tr = sf.load_source(_trace(tmp_path, "velocity"))
+    out = tmp_path / "v.csv"
+    r = _run("sim", "stairs", "--controller", "velocity", "--max-time", "3", "--out", out,
+             "--json")
+    assert r.exit_code == 0, r.output
+    run = json.loads(r.output)
+    wheels = run["wheels"]
+    # per wheel: dissipation only (the penetrations' storage excluded), summing to the energy
+    # balance's contact terms (to 1e-4: the per-tick figure takes the penetration at the
+    # positions MuJoCo's last step started from, the balance at the state after it)
+    assert sum(w["contact_work"] for w in wheels.values()) == pytest.approx(
+        run["energy"]["contact_tangential"] + run["energy"]["contact_normal"], rel=1e-4)
+    tr = sf.load_source(out)
     assert tr.truth and set(tr.wheels) == {1, 2, 3}
-    d = tr.wheels[1]
-    import numpy as np
-
-    e = sf._cumulative(d["t"], d["traction"] * d["slip_velocity"])
-    assert e[-1] == pytest.approx(float(np.sum(d["traction"] * d["slip_velocity"]) * 0.01),
-                                  rel=1e-6, abs=1e-12)
+    for w in (1, 2, 3):
+        d = tr.wheels[w]
+        slip, p, e = sf._dissipation(d)
+        assert d["contact_work"][0] == pytest.approx(0.0, abs=1e-3)  # accounts start at t = 0
+        # the run's figures are taken after the last tick's plant steps, 10 ms after its row
+        assert slip[-1] + d["slip_distance"][0] == pytest.approx(
+            wheels[str(w)]["slip_distance"], rel=0.01)
+        assert e[-1] + d["contact_work"][0] == pytest.approx(
+            wheels[str(w)]["contact_work"], rel=0.01)
+        # never negative beyond the storage's one-step lag (it was -5 % of the work with the
+        # penetrations' storage counted, and -2.7 W peaks from the 10 ms samples)
+        assert p.min() >= -1e-3 * p.max()
+        assert -float(np.sum(np.minimum(p[1:], 0.0) * np.diff(d["t"]))) <= 1e-3 * e[-1]
+        # the power is the work's mean rate over each 10 ms sample interval
+        assert float(np.sum(p[1:] * np.diff(d["t"]))) == pytest.approx(e[-1], rel=1e-9)
+    fallback = {k: v for k, v in tr.wheels[1].items() if k not in ("slip_distance",
+                                                                   "contact_work")}
+    _, _, e_est = sf._dissipation(fallback)
+    f, v = fallback["traction"], fallback["slip_velocity"]
+    assert e_est[-1] == pytest.approx(float(np.sum(f * v) * 0.01), rel=1e-6, abs=1e-12)
 
 
 def _bus_log(path: Path, ticks: int = 30) -> None:
@@ -419,7 +448,7 @@ def test_plot_stairs_fig15_from_bus_log(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert (tmp_path / "f15.pdf").read_bytes()[:4] == b"%PDF"
     r = _run("plot-stairs", log, "--fig13", tmp_path / "f13.png")
-    assert r.exit_code == 1 and "Fig. 13 needs a lockstep trace" in r.output
+    assert r.exit_code == 1 and "Fig. 13 needs plant truth" in r.output
     assert not (tmp_path / "f13.png").exists()
 
 

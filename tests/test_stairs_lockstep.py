@@ -44,10 +44,10 @@ def test_energy_balance_over_a_climb(velocity_climb):
         assert e[k] > 0.0, k  # dissipation is dissipation
     assert abs(e["residual"]) < 0.01 * e["motor_work"]  # the target: 1 % of the motor work
     assert abs(e["residual"]) < 1e-4 * e["motor_work"]  # what it is: ~1e-7
-    # per-wheel contact dissipation adds up to the plant total
+    # per-wheel contact dissipation (the penetrations' storage excluded) adds up to the plant
+    # total; 1e-4: per wheel, the storage is taken at the positions the last step started from
     per_wheel = sum(w["contact_work"] for w in res.wheels.values())
-    assert per_wheel == pytest.approx(e["contact_tangential"] + e["contact_normal"]
-                                      + e["elastic"], rel=1e-6, abs=1e-6)
+    assert per_wheel == pytest.approx(e["contact_tangential"] + e["contact_normal"], rel=1e-4)
 
 
 def test_zero_torque_energy_change_is_minus_dissipation():

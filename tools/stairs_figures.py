@@ -3,9 +3,12 @@
 Inputs are :class:`Trace` objects, per wheel time series, from a lockstep trace CSV (written
 by ``stickslip sim stairs --out``: controller columns plus plant truth) or from a bus log
 (``CTRL_TELEMETRY`` frames decoded through the DBC: torque and omega only, so Fig. 15 only).
-Fig. 13's slip distance and dissipated work are integrated from the 10 ms trace samples
-(the plant's own figures integrate at its 1 ms step: a few per cent apart). Dissipated power
-at the contact is traction x slip velocity [W]. Every figure is written atomically; the
+Fig. 13's slip distance and dissipated work are the plant's own running integrals at its 1 ms
+step where the source has them (robot traces' ``slip_distance`` / ``contact_work`` columns;
+``PLANT_TRUTH`` frames of the emulator in a HIL bus log), so they end at Table 3's figures, and
+the dissipated power is their mean over each sample interval [W]. Sources without them (the
+single-wheel trace) fall back to integrating traction x slip velocity over the 10 ms samples,
+which misses most of a slip spike shorter than a tick. Every figure is written atomically; the
 format follows the file's suffix (png, svg, pdf).
 """
 
@@ -38,7 +41,8 @@ class FigureError(ValueError):
 class Trace:
     """Per-wheel series: ``wheels[n][column]`` numpy arrays, ``t`` [s] among them.
 
-    ``truth``: the plant-truth columns (slip_velocity [m/s], traction [N]) are present.
+    ``truth``: plant truth for Fig. 13 is present: slip_velocity [m/s] and either the
+    running integrals (slip_distance [m], contact_work [J]) or traction [N].
     """
 
     wheels: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
@@ -46,7 +50,7 @@ class Trace:
     source: str = ""
 
 
-_COLUMNS = ("t", "torque", "omega", "slip_velocity", "traction")
+_COLUMNS = ("t", "torque", "omega", "slip_velocity", "traction", "slip_distance", "contact_work")
 
 
 def trace_from_rows(columns: Sequence[str], rows: Sequence[Sequence[object]],
@@ -63,7 +67,7 @@ def trace_from_rows(columns: Sequence[str], rows: Sequence[Sequence[object]],
         for c, i in idx.items():
             v = r[i]
             d[c].append(float(v) if v not in ("", None) else math.nan)  # type: ignore[arg-type]
-    truth = "slip_velocity" in idx and "traction" in idx
+    truth = "slip_velocity" in idx and ("traction" in idx or "contact_work" in idx)
     return Trace({w: {c: np.asarray(v, float) for c, v in d.items()} for w, d in acc.items()},
                  truth, source)
 
@@ -131,6 +135,23 @@ def _cumulative(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.cumsum(np.nan_to_num(y) * dt)
 
 
+def _dissipation(d: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(slip distance [m], dissipated power [W], dissipated work [J]) of one wheel's series,
+    from the first sample on."""
+    t = d["t"]
+    if "slip_distance" in d and "contact_work" in d:  # the plant's own integrals
+        s = d["slip_distance"] - d["slip_distance"][0]
+        e = d["contact_work"] - d["contact_work"][0]
+        p = np.zeros_like(e)
+        if len(t) > 1:
+            dt = np.diff(t)
+            p[1:] = np.divide(np.diff(e), dt, out=np.zeros_like(dt), where=dt > 0)
+        return s, p, e
+    v, f = d["slip_velocity"], d["traction"]
+    p = f * v
+    return _cumulative(t, np.abs(v)), p, _cumulative(t, p)
+
+
 def plot_fig13(traces: Mapping[str, Trace], out: str | Path, title: str | None = None) -> None:
     """Fig. 13: per wheel (columns) slip speed [m/s], slip distance [m], dissipated power
     [W] and dissipated work [J] over time, one line style per trace (controller)."""
@@ -138,8 +159,8 @@ def plot_fig13(traces: Mapping[str, Trace], out: str | Path, title: str | None =
         raise FigureError("no inputs")
     for name, tr in traces.items():
         if not tr.truth:
-            raise FigureError(f"{tr.source or name}: Fig. 13 needs a lockstep trace with plant "
-                              f"truth (slip_velocity, traction); a bus log has torque only")
+            raise FigureError(f"{tr.source or name}: Fig. 13 needs plant truth (a lockstep "
+                              f"trace, or a HIL bus log with the emulator's PLANT_TRUTH frames)")
     wheels = _planar(traces)
     plt = _plt()
     rows = (("slip speed [m/s]", "v"), ("slip distance [m]", "s"),
@@ -152,10 +173,9 @@ def plot_fig13(traces: Mapping[str, Trace], out: str | Path, title: str | None =
                 d = tr.wheels.get(w)
                 if d is None:
                     continue
-                t, v, f = d["t"], d["slip_velocity"], d["traction"]
-                p = f * v
-                series = {"v": v, "s": _cumulative(t, np.abs(v)), "p": p,
-                          "e": _cumulative(t, p)}
+                t = d["t"]
+                slip, p, e = _dissipation(d)
+                series = {"v": d["slip_velocity"], "s": slip, "p": p, "e": e}
                 for i, (_, key) in enumerate(rows):
                     axes[i][j].plot(t, series[key], linewidth=0.9, label=name,
                                     **_STYLES[k % len(_STYLES)])

@@ -4,9 +4,10 @@ Columns: ``t`` [s], ``wheel`` (1..6), ``omega`` [rad/s, as the controller saw
 it], ``alpha_hat`` [rad/s^2], ``state`` (2/3 for traction wheels, empty for PID
 wheels), ``torque`` [Nm commanded that tick]. Simulated traces add plant truth:
 ``slip_velocity`` [m/s], ``traction`` [N], ``normal_force`` [N], ``mu_s_n`` and
-``mu_k_n`` [N]; robot plants (with a body) add ``body_x``, ``body_z`` [m] and
-``body_pitch`` [rad] on every row. Floats are written with 9 significant digits, so the same run
-gives byte-identical files.
+``mu_k_n`` [N], and the plant's own running integrals at its step, ``slip_distance`` [m]
+and ``contact_work`` [J dissipated at the contact] (what the run's summary totals); robot
+plants (with a body) add ``body_x``, ``body_z`` [m] and ``body_pitch`` [rad] on every row.
+Floats are written with 9 significant digits, so the same run gives byte-identical files.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 CONTROLLER_COLUMNS = ("t", "wheel", "omega", "alpha_hat", "state", "torque")
-PLANT_COLUMNS = ("slip_velocity", "traction", "normal_force", "mu_s_n", "mu_k_n")
+PLANT_COLUMNS = ("slip_velocity", "traction", "normal_force", "mu_s_n", "mu_k_n", "slip_distance",
+                 "contact_work")
 SIM_COLUMNS = CONTROLLER_COLUMNS + PLANT_COLUMNS
 BODY_COLUMNS = ("body_x", "body_z", "body_pitch")
 ROBOT_COLUMNS = SIM_COLUMNS + BODY_COLUMNS

@@ -69,6 +69,7 @@ class _Wheel:
         "motor",
         "motor_energy",
         "n_sum",
+        "pen0",
         "qadr",
         "sites",
         "slip",
@@ -82,7 +83,8 @@ class _Wheel:
     def __init__(self) -> None:
         self.slip = 0.0
         self.slip_sliding = 0.0
-        self.contact_work = 0.0
+        self.contact_work = 0.0  # [J] contact forces' work incl. the penetration's storage
+        self.pen0 = 0.0  # [J] energy stored in the wheel's penetrations at reset_accounts
         self.work_in = 0.0
         self.motor_energy = 0.0
         self.main_v = 0.0
@@ -232,6 +234,8 @@ class MultibodyWheels:
         mujoco.mj_forward(m, d)
         self._e0 = (float(d.energy[1]), float(d.energy[0]))
         self._stored0 = self._stored()
+        for w in self._wheels:
+            w.pen0 = self._wheel_penetration_energy(w)
 
     def energy(self) -> EnergyTerms:
         """Energy terms since :meth:`reset_accounts` [J] (state now)."""
@@ -413,15 +417,23 @@ class MultibodyWheels:
         """Energy [J] stored in extra penalty springs (state now)."""
         return 0.0
 
+    def _wheel_penetration_energy(self, w: _Wheel) -> float:
+        """Energy [J] stored in one wheel's penetrations (state now)."""
+        law = self.law
+        c = self.data.xpos[w.body]
+        return sum(law.elastic_energy(con[0])
+                   for con in self.features.contacts(float(c[0]), float(c[2]), self.r))
+
     def _penetration_energy(self) -> float:
         """Energy [J] stored in the wheels' penetrations (state now, after mj_forward)."""
-        law, r = self.law, self.r
-        total = 0.0
-        for w in self._wheels:
-            c = self.data.xpos[w.body]
-            for con in self.features.contacts(float(c[0]), float(c[2]), r):
-                total += law.elastic_energy(con[0])
-        return total
+        return sum(self._wheel_penetration_energy(w) for w in self._wheels)
+
+    def _dissipated(self, w: _Wheel) -> float:
+        """[J] dissipated at one wheel's contacts since reset_accounts (tangential friction and
+        eq. 17's damping): the contact forces' work less the change of the energy stored in
+        its penetrations, so it never decreases; the wheels' sum is the energy balance's
+        contact_tangential + contact_normal."""
+        return w.contact_work - (self._wheel_penetration_energy(w) - w.pen0)
 
     def _strut_energy(self) -> float:
         """Energy [J] in tendon springs (part of MuJoCo's potential energy)."""

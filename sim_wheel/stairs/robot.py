@@ -200,7 +200,7 @@ class RobotPlant(MultibodyWheels):
             slip_velocity=w.main_v, traction=w.t_sum, normal_force=w.n_sum,
             mu_s_n=fp.mu_s * w.n_sum, mu_k_n=fp.mu_k * w.n_sum,
             slip_distance=w.slip, slip_distance_sliding=w.slip_sliding,
-            contact_work=w.contact_work, work_in=w.work_in, motor_energy=w.motor_energy,
+            contact_work=self._dissipated(w), work_in=w.work_in, motor_energy=w.motor_energy,
             x=float(c[0]), arc=w.arc_r * float(d.qpos[w.qadr]), z=float(c[2]),
             in_contact=w.in_contact,
         )

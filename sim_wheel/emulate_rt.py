@@ -134,6 +134,7 @@ class RealtimeEmulator(Stoppable):
         kernel_rx_time: bool = True,
         profile: str = "native",
         scale: TorqueScale | None = None,
+        truth: bool = True,
     ) -> None:
         self.cfg = cfg
         self.bus = bus
@@ -157,6 +158,11 @@ class RealtimeEmulator(Stoppable):
             self.node = DriveEmulatorNode(self.plant, self.drives, adapter, e.heartbeat_period)
             self.adapter = self.node.adapter
         self._sync_id = self.adapter.sync.frame_id
+        # simulation only: after each SYNC's feedback, the plant truth per drive (PLANT_TRUTH),
+        # so that a HIL bus log alone gives Fig. 13 (native DBC; cia402.dbc has no such frame)
+        self.truth_nodes: tuple[int, ...] = tuple(
+            n for n in self.drives if n in self.adapter.truth) if (
+            truth and profile == "native") else ()
         windows = list(silence)
         for n, a, b in windows:
             if n not in self.drives or not 0 <= a < b:
@@ -227,6 +233,13 @@ class RealtimeEmulator(Stoppable):
             self._rlog.warn("send", self.steps, f"send 0x{msg.arbitration_id:03X} failed: {exc}")
         else:
             self.frames_sent += 1
+
+    def _send_truth(self, t_rx: int) -> None:
+        """PLANT_TRUTH of every played drive at the SYNC just answered (simulation only)."""
+        plant, ad = self.plant, self.adapter
+        for n in self.truth_nodes:
+            s = plant.truth(n)
+            self._send(ad.truth_message(n, s.slip_velocity, s.slip_distance, s.contact_work))
 
     def _silenced(self, frame_id: int, since_ns: int) -> bool:
         return any(f == frame_id and a <= since_ns < b for f, a, b in self.silence)
@@ -376,6 +389,8 @@ class RealtimeEmulator(Stoppable):
                         continue
                     send(r)
                 t_done = clock()
+                if self.truth_nodes:
+                    self._send_truth(t_rx)
                 assert p0 is not None
                 phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
                 if len(phases) < _ANCHOR_SYNCS:

@@ -263,8 +263,33 @@ def test_send_errors_are_counted_not_raised() -> None:
 
     bus.send = boom  # type: ignore[method-assign]
     s = RealtimeEmulator(default_config(), bus, clock).run(0.02)
-    # pre-operational heartbeats at 0, feedback and the first heartbeats at the SYNC
-    assert s["send_errors"] == 3 * 6 and s["frames_sent"] == 0 and s["syncs_answered"] == 1
+    # pre-operational heartbeats at 0, feedback, plant truth and the first heartbeats at the
+    # SYNC
+    assert s["send_errors"] == 4 * 6 and s["frames_sent"] == 0 and s["syncs_answered"] == 1
+
+
+def test_plant_truth_follows_each_syncs_feedback() -> None:
+    """After a SYNC's six feedback frames, one PLANT_TRUTH per drive with the plant's own
+    figures (simulation only); --no-truth sends none."""
+    from stickslip_fw.shell.frames import PlantTruth
+
+    for truth in (True, False):
+        clock = FakeClock()
+        bus = ScriptBus(clock, [(10 * MS, sync(0)), (20 * MS, sync(1))])
+        emu = RealtimeEmulator(default_config(), bus, clock, truth=truth)
+        emu.run(0.03)
+        frames = [f for _, f in bus.sent]
+        got = [f for f in frames if isinstance(f, PlantTruth)]
+        if not truth:
+            assert got == []
+            continue
+        assert [f.node for f in got] == [1, 2, 3, 4, 5, 6] * 2
+        kinds = [type(f).__name__ for f in frames if not isinstance(f, Heartbeat)]
+        assert kinds == (["Feedback"] * 6 + ["PlantTruth"] * 6) * 2  # truth after feedback
+        for f in got[6:]:
+            s = emu.plant.truth(f.node)
+            assert f.slip_distance == pytest.approx(s.slip_distance, abs=1e-5)
+            assert f.contact_work == pytest.approx(s.contact_work, abs=1e-4)
 
 
 # --------------------------------------------------------------------------- real time

@@ -162,6 +162,9 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     db = cantools.database.load_file(str(dbc_path()))
     fb = db.get_message_by_name("DRIVE_FEEDBACK_1")
     tel = {db.get_message_by_name(f"CTRL_TELEMETRY_{n}").frame_id: n for n in range(1, 7)}
+    truth_ids = {db.get_message_by_name(f"PLANT_TRUTH_{n}").frame_id: n for n in range(1, 7)}
+    truth: dict[int, dict[str, float]] = {}  # the last PLANT_TRUTH per drive
+    n_truth = 0
     samples: list[int] = []
     stale_before_end = 0
     ticks = dict.fromkeys(range(1, 7), 0)
@@ -169,6 +172,10 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
         for m in reader:
             if m.arbitration_id == fb.frame_id:
                 samples.append(int(fb.decode(m.data)["sample_time"]))
+            elif m.arbitration_id in truth_ids:
+                truth[truth_ids[m.arbitration_id]] = dict(
+                    db.decode_message(m.arbitration_id, m.data))  # type: ignore[arg-type]
+                n_truth += 1
             elif m.arbitration_id in tel:
                 n = tel[m.arbitration_id]
                 # ticks after the emulator's last answer (it ended the climb) are stale
@@ -181,6 +188,7 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
         acc += (b - a) % WRAP_US
         unwrapped.append(acc)
     return {"samples_us": unwrapped, "stale_before_end": stale_before_end,
+            "truth_last": truth, "truth_frames": n_truth,
             "off_grid": sum(1 for u in unwrapped if u % round(PERIOD * 1e6))}
 
 
@@ -264,6 +272,37 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
             rt = e["drives"][str(n)][k]
             assert rt == pytest.approx(w[k], rel=rel, abs=ab), (n, k, rt, w[k], h["grade"])
             assert e["drives"][str(n + 3)][k] == rt  # both sides read the same planar wheel
+
+
+@pytest.mark.hil
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_the_bus_log_alone_gives_fig13(climbs: dict[str, dict[str, Any]], controller: str,
+                                       tmp_path: Path) -> None:
+    """The emulator's PLANT_TRUTH frames (one per drive per SYNC answered) carry the plant's
+    slip and dissipation: the last ones in the log are the emulator's own summary (to the
+    last SYNC and the DBC resolution), and Fig. 13 is drawn from the log alone."""
+    import numpy as np
+    from stickslip_cli import stairs_figures as sf
+
+    h = climbs[controller]
+    e = h["emulator"]
+    assert h["truth_frames"] == 6 * e["syncs_answered"]
+    for n in range(1, 7):
+        last, end = h["truth_last"][n], e["drives"][str(n)]
+        for k in ("slip_distance", "contact_work"):
+            # after the last SYNC the emulator runs at most one more period to its finish
+            assert last[k] == pytest.approx(end[k], rel=0.02, abs=2e-4), (n, k, last, end)
+    tr = sf.load_source(h["log"])
+    assert tr.truth and set(tr.wheels) == set(range(1, 7))
+    for n in (1, 2, 3):
+        _, p, work = sf._dissipation(tr.wheels[n])
+        assert work[-1] == pytest.approx(e["drives"][str(n)]["contact_work"], rel=0.02,
+                                         abs=2e-4)
+        assert np.nanmin(p) >= -1e-3 * np.nanmax(p) - 0.011  # the 0.1 mJ steps over 10 ms
+    out = tmp_path / "fig13.png"
+    sf.plot_fig13({controller: tr}, out)
+    assert out.read_bytes()[:4] == b"\x89PNG"
 
 
 # --------------------------------------------------------------------------- fast checks

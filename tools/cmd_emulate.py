@@ -88,6 +88,10 @@ def _silence(ctx: click.Context, param: click.Parameter,
               default=None, help="cia402: gear ratio (motor/wheel; default [drives], 80).")
 @click.option("--efficiency", type=click.FloatRange(0.0, 1.0, min_open=True),
               default=None, help="cia402: gearbox efficiency (default [drives], 0.9).")
+@click.option("--truth/--no-truth", default=True, show_default=True,
+              help="Native profile: after each SYNC's feedback, send every drive's plant truth "
+                   "(PLANT_TRUTH_n, 0x6E1-0x6E6: slip velocity, slip distance, contact work; "
+                   "simulation only), so the bus log alone gives Fig. 13.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @force_option
 @click.option("--faults", "faults", default=None, metavar="SPEC",
@@ -101,7 +105,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             silence: list[tuple[int, float, float]],
             rt_priority: int, until_finish: bool, kernel_rx_time: bool, profile: str | None,
             rated_torque: float | None, gear_ratio: float | None, efficiency: float | None,
-            stats_json: Path | None, force: bool, faults: str | None) -> None:
+            truth: bool, stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
     One plant behind all drives steps at [emulator] plant_dt (1 ms) locked to the wall
@@ -150,7 +154,8 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             bus = FaultBus(bus, FaultSpec.from_json(faults))
         emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,
                                emulator=ecfg, plant=the_plant, until=until,
-                               kernel_rx_time=kernel_rx_time, profile=profile, scale=scale)
+                               kernel_rx_time=kernel_rx_time, profile=profile, scale=scale,
+                               truth=truth)
         early.forward_to(emu)
         rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
         try:

@@ -16,8 +16,9 @@ its ``[velocity]`` gains replaced). The figures of the table are the emulator's 
 reported over the bus run's exit summary. Afterwards the same three climbs run in lockstep
 (the ``compare stairs`` library: :class:`~stickslip_sim.stairs.compare.ClimbSpec`,
 :func:`~stickslip_sim.stairs.compare.reduction`) for the figures beside them and for the
-pictures that need plant truth per tick (Fig. 13) or the robot's pose (Fig. 12 snapshots,
-the animation). Fig. 15 is drawn from the bus logs.
+pictures that need the robot's pose (Fig. 12 snapshots, the animation). Figs. 13 and 15 are
+drawn from the bus logs (Fig. 13 from the emulator's PLANT_TRUTH frames), and Fig. 13 from
+the lockstep twins beside it (``fig13_lockstep.png``).
 
 Fallback path (no cross-process bus): the three climbs in lockstep only.
 
@@ -290,9 +291,10 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
 
     Lockstep traces go to ``out/<name>/lockstep_trace.csv``. While a worker renders the
     traction climb's animation (``traction_climb.gif``), this process draws Fig. 12
-    snapshots of it, Fig. 13 from the lockstep traces (plant truth per tick) and Fig. 15
-    from the bus logs of ``phases`` (the lockstep traces when ``phases`` is None: the
-    fallback). Returns the run dicts (``compare stairs`` format) and the files drawn.
+    snapshots of it, Figs. 13 and 15 from the bus logs of ``phases`` (Fig. 13 from the
+    emulator's PLANT_TRUTH frames in them; ``fig13_lockstep.png`` from the lockstep traces
+    beside it), or from the lockstep traces when ``phases`` is None (the fallback). Returns
+    the run dicts (``compare stairs`` format) and the files drawn.
     """
     from stickslip_fw.shell.trace import write_trace
 
@@ -329,11 +331,19 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
             rf.snapshots(robot[0], robot[1], scn.geometry, scn.stairs, written[-1],
                          title="traction control (shipped) on the stairs, lockstep twin "
                                "(cf. Fig. 12)")
-        written.append(out / "fig13.png")
-        sf.plot_fig13({labels[c.name]: traces[c.name] for c in climbs}, written[-1],
-                      title="Fig. 13: slip and dissipation per wheel (lockstep twins)")
+        src = {labels[c.name]: traces[c.name] for c in climbs}
         if phases is not None:
             src = {labels[c.name]: sf.load_source(phases[c.name]["log"]) for c in climbs}
+        if all(tr.truth for tr in src.values()):  # the emulator's PLANT_TRUTH in the bus logs
+            title13 = ("Fig. 13: slip and dissipation per wheel (from the bus logs)"
+                       if phases is not None else
+                       "Fig. 13: slip and dissipation per wheel (lockstep)")
+            written.append(out / "fig13.png")
+            sf.plot_fig13(src, written[-1], title=title13)
+        if phases is not None:
+            written.append(out / "fig13_lockstep.png")
+            sf.plot_fig13({labels[c.name]: traces[c.name] for c in climbs}, written[-1],
+                          title="Fig. 13: slip and dissipation per wheel (lockstep twins)")
             title = "Fig. 15: applied torque per wheel (from the bus logs)"
         else:
             src = {labels[c.name]: traces[c.name] for c in climbs}

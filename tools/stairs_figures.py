@@ -97,7 +97,62 @@ def load_source(path: str | Path) -> Trace:
     tr = trace_from_rows(cols, list(zip(*(data[c] for c in cols), strict=True)), p.name)
     if not tr.wheels:
         raise FigureError(f"{p.name}: no controller telemetry (CTRL_TELEMETRY) in the log")
+    try:
+        truth = _truth_from_log(p)
+    except (LogFormatError, LogReadError) as exc:
+        raise FigureError(f"{p.name}: {str(exc).splitlines()[0]}") from None
+    for w, d in tr.wheels.items():
+        if w in truth:
+            d.update(_align(d["t"], *truth[w]))
+    tr.truth = bool(truth) and all(w in truth for w in tr.wheels)
     return tr
+
+
+def _truth_from_log(path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """The emulator's PLANT_TRUTH frames of a bus log, per node: (t [s] from the log's first
+    SYNC, like the telemetry rows; columns slip_velocity, slip_distance, contact_work)."""
+    from stickslip_fw.shell.frames import CanAdapter, PlantTruth
+
+    from .logio import iter_log
+
+    ad = CanAdapter()
+    ids = {fc.frame_id for fc in ad.truth.values()}
+    sync_id = ad.sync.frame_id
+    t0: float | None = None
+    acc: dict[int, tuple[list[float], list[tuple[float, float, float]]]] = {}
+    for msg in iter_log(path):
+        fid = msg.arbitration_id
+        if fid == sync_id and t0 is None and not msg.is_error_frame:
+            t0 = msg.timestamp
+        if fid not in ids or t0 is None:
+            continue
+        try:
+            f = ad.from_message(msg)
+        except ValueError:  # FrameError: a malformed frame is left out of the figure
+            continue
+        if isinstance(f, PlantTruth):
+            ts, vals = acc.setdefault(f.node, ([], []))
+            ts.append(msg.timestamp - t0)
+            vals.append((f.slip_velocity, f.slip_distance, f.contact_work))
+    return {n: (np.asarray(ts, float), np.asarray(vals, float).reshape(-1, 3))
+            for n, (ts, vals) in acc.items()}
+
+
+#: the emulator sends a SYNC's truth right after its feedback, before the controller's
+#: telemetry for that tick: a telemetry row at SYNC time t takes the last truth before t + 5 ms
+_TRUTH_WINDOW = 0.005
+
+
+def _align(t: np.ndarray, tt: np.ndarray, vals: np.ndarray) -> dict[str, np.ndarray]:
+    """Truth columns sampled at the telemetry rows' times ``t`` [s] (NaN before the first)."""
+    k = np.searchsorted(tt, t + _TRUTH_WINDOW, side="right") - 1
+    out = {}
+    for i, name in enumerate(("slip_velocity", "slip_distance", "contact_work")):
+        col = np.full(len(t), math.nan)
+        ok = k >= 0
+        col[ok] = vals[k[ok], i]
+        out[name] = col
+    return out
 
 
 def _planar(traces: Mapping[str, Trace]) -> list[int]:
@@ -135,13 +190,18 @@ def _cumulative(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.cumsum(np.nan_to_num(y) * dt)
 
 
+def _first_finite(a: np.ndarray) -> float:
+    f = a[np.isfinite(a)]
+    return float(f[0]) if len(f) else 0.0
+
+
 def _dissipation(d: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(slip distance [m], dissipated power [W], dissipated work [J]) of one wheel's series,
     from the first sample on."""
     t = d["t"]
     if "slip_distance" in d and "contact_work" in d:  # the plant's own integrals
-        s = d["slip_distance"] - d["slip_distance"][0]
-        e = d["contact_work"] - d["contact_work"][0]
+        s = d["slip_distance"] - _first_finite(d["slip_distance"])
+        e = d["contact_work"] - _first_finite(d["contact_work"])
         p = np.zeros_like(e)
         if len(t) > 1:
             dt = np.diff(t)

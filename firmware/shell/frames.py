@@ -116,12 +116,24 @@ class TuneResponse:
     value: float
 
 
+@dataclass(frozen=True, slots=True)
+class PlantTruth:
+    """Simulation only: the drive emulator's plant truth for one drive, sent after its feedback
+    (PLANT_TRUTH_n; a robot's bus never carries it)."""
+
+    node: int
+    slip_velocity: float  # [m/s] at the wheel's main contact, + spinning forward
+    slip_distance: float  # [m] running integral of |slip_velocity|
+    contact_work: float  # [J] dissipated at the wheel's contacts so far
+
+
 Frame = (Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | CtrlRejects | TuneRequest
-         | TuneResponse)
+         | TuneResponse | PlantTruth)
 
 MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = 0, 1, 2
 
-_NODE_RE = re.compile(r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY)_(\d+)$")
+_NODE_RE = re.compile(
+    r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY|PLANT_TRUTH)_(\d+)$")
 
 
 # The positional order the adapter packs in; checked against the DBC at start-up.
@@ -130,6 +142,7 @@ _SIGNAL_ORDER = {
     "DRIVE_FEEDBACK": ("encoder_count", "sample_time", "status", "sync_echo"),
     "DRIVE_COMMAND": ("torque", "enable", "mode", "cmd_counter"),
     "DRIVE_HEARTBEAT": ("drive_state",),
+    "PLANT_TRUTH": ("slip_velocity", "slip_distance", "contact_work"),
     "CTRL_TELEMETRY": ("omega", "alpha_hat", "torque_cmd", "ramp_state", "ctrl_kind", "flag_stale",
                        "flag_safe", "flag_slip", "flag_limit", "flag_bad_frame", "tick_counter"),
     "CTRL_STATUS": ("lateness", "compute_time", "overruns", "dropped_frames", "status_counter"),
@@ -164,7 +177,8 @@ class CanAdapter:
         self.tune_req = c.message("TUNE_REQUEST")
         self.tune_resp = c.message("TUNE_RESPONSE")
         per_node: dict[str, dict[int, FrameCodec]] = {
-            "DRIVE_FEEDBACK": {}, "DRIVE_COMMAND": {}, "DRIVE_HEARTBEAT": {}, "CTRL_TELEMETRY": {}
+            "DRIVE_FEEDBACK": {}, "DRIVE_COMMAND": {}, "DRIVE_HEARTBEAT": {}, "CTRL_TELEMETRY": {},
+            "PLANT_TRUTH": {},
         }
         self._kind_by_id: dict[int, tuple[str, int]] = {}
         for name in c.names():
@@ -179,6 +193,8 @@ class CanAdapter:
         self.command = per_node["DRIVE_COMMAND"]
         self.heartbeat = per_node["DRIVE_HEARTBEAT"]
         self.telemetry = per_node["CTRL_TELEMETRY"]
+        # simulation only (the emulator's plant truth); a DBC without it (cia402.dbc) has none
+        self.truth = per_node["PLANT_TRUTH"]
         self.nodes: tuple[int, ...] = tuple(sorted(self.feedback))
         for fams, want in _SIGNAL_ORDER.items():
             for fc in self._family(fams):
@@ -190,6 +206,10 @@ class CanAdapter:
         self._omega_lim = _limits(sig["omega"])
         self._alpha_lim = _limits(sig["alpha_hat"])
         self._tq_lim = _limits(sig["torque_cmd"])
+        self._truth_lim: tuple[tuple[float, float], ...] = ()
+        for tr in list(self.truth.values())[:1]:
+            tsig = {s.name: s for s in c.db.get_message_by_frame_id(tr.frame_id).signals}
+            self._truth_lim = tuple(_limits(tsig[k]) for k in _SIGNAL_ORDER["PLANT_TRUTH"])
         # The parameter bounds (core/limits.py) promise that any accepted torque limit is
         # encodable: check that this DBC keeps that promise.
         # (A DBC of another drive profile, e.g. cia402.dbc, has no DRIVE_* frames: the
@@ -203,7 +223,8 @@ class CanAdapter:
 
     def _family(self, fam: str) -> list[FrameCodec]:
         table = {"DRIVE_FEEDBACK": self.feedback, "DRIVE_COMMAND": self.command,
-                 "DRIVE_HEARTBEAT": self.heartbeat, "CTRL_TELEMETRY": self.telemetry}
+                 "DRIVE_HEARTBEAT": self.heartbeat, "CTRL_TELEMETRY": self.telemetry,
+                 "PLANT_TRUTH": self.truth}
         if fam in table:
             return list(table[fam].values())
         return [self.codec.message(fam)]
@@ -249,6 +270,9 @@ class CanAdapter:
             return self.tune_resp.frame_id, self.tune_resp.pack(
                 f.result, f.wheel, f.param, f.seq, f.value
             )
+        if isinstance(f, PlantTruth):
+            m = self.truth_message(f.node, f.slip_velocity, f.slip_distance, f.contact_work)
+            return m.arbitration_id, bytes(m.data)
         raise TypeError(f"not a frame: {f!r}")
 
     def to_message(self, f: Frame, timestamp: float = 0.0) -> can.Message:
@@ -291,6 +315,16 @@ class CanAdapter:
             ),
         )
 
+    def truth_message(self, node: int, slip_velocity: float, slip_distance: float,
+                      contact_work: float, timestamp: float = 0.0) -> can.Message:
+        """PLANT_TRUTH of one drive (simulation only); values saturate at the DBC range."""
+        fc = self.truth[node]
+        (v_lo, v_hi), (s_lo, s_hi), (w_lo, w_hi) = self._truth_lim
+        return can.Message(
+            timestamp=timestamp, arbitration_id=fc.frame_id, is_extended_id=False, check=False,
+            data=fc.pack(_clip(slip_velocity, v_lo, v_hi), _clip(slip_distance, s_lo, s_hi),
+                         _clip(contact_work, w_lo, w_hi)))
+
     # -- decode ------------------------------------------------------------
     def from_message(self, msg: can.Message) -> Frame:
         """Typed frame of a received message; FrameError if unknown or malformed."""
@@ -322,6 +356,8 @@ class CanAdapter:
                                  bool(bf), tk)
             if fam == "DRIVE_HEARTBEAT":
                 return Heartbeat(node, self.heartbeat[node].unpack(msg.data)[0])
+            if fam == "PLANT_TRUTH":
+                return PlantTruth(node, *self.truth[node].unpack(msg.data))
             if fam == "CTRL_STATUS":
                 return CtrlStatus(*self.status.unpack(msg.data))
             if fam == "CTRL_REJECTS":

@@ -247,8 +247,10 @@ class ControllerNode:
             a.status.frame_id, a.rejects.frame_id, a.tune_resp.frame_id}
         # Drive frames the profile reads besides feedback (heartbeats, emergencies).
         self._passive_ids = set(pr.passive_ids)
-        # Frames this node does not consume: other drives' feedback.
-        self._ignore_ids = set(pr.feedback_ids) - set(self._fb_ids)
+        # Frames this node does not consume: other drives' feedback, and the emulator's
+        # simulation-only PLANT_TRUTH (a HIL rig's, for figures from its bus log).
+        self._ignore_ids = (set(pr.feedback_ids) - set(self._fb_ids)) | {
+            fc.frame_id for fc in a.truth.values()}
         self.drive_events = 0  # drive frames (emergencies) the profile reported
         self._reply_wheels = {0, *a.nodes}
 

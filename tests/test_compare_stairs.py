@@ -421,7 +421,10 @@ def test_fig13_draws_the_plants_own_integrals(tmp_path: Path) -> None:
     assert e_est[-1] == pytest.approx(float(np.sum(f * v) * 0.01), rel=1e-6, abs=1e-12)
 
 
-def _bus_log(path: Path, ticks: int = 30) -> None:
+def _bus_log(path: Path, ticks: int = 30, truth: bool = False) -> None:
+    """A bus log of ``ticks`` SYNCs with telemetry of drives 1-3; with ``truth`` the
+    emulator's PLANT_TRUTH after each SYNC: drive n slips n mm and dissipates n mJ per tick
+    (slip velocity 0.1 n m/s)."""
     from stickslip_cli import record
     from stickslip_fw.shell.frames import CanAdapter, Sync
 
@@ -430,6 +433,10 @@ def _bus_log(path: Path, ticks: int = 30) -> None:
         for k in range(ticks):
             t = 5.0 + 0.01 * k
             rec.on_message_received(ad.to_message(Sync(k), t))
+            if truth:
+                for node in (1, 2, 3):
+                    rec.on_message_received(ad.truth_message(
+                        node, 0.1 * node, 1e-3 * node * k, 1e-3 * node * k, t + 0.0004))
             for node, kind in ((1, 1), (2, 0), (3, 0)):
                 rec.on_message_received(ad.telemetry_message(
                     node, 1.0, 0.0, 0.1 * k + node, 3 if kind == 0 else 0, kind,
@@ -450,6 +457,28 @@ def test_plot_stairs_fig15_from_bus_log(tmp_path: Path) -> None:
     r = _run("plot-stairs", log, "--fig13", tmp_path / "f13.png")
     assert r.exit_code == 1 and "Fig. 13 needs plant truth" in r.output
     assert not (tmp_path / "f13.png").exists()
+
+
+def test_fig13_from_a_bus_log_with_the_emulators_plant_truth(tmp_path: Path) -> None:
+    """PLANT_TRUTH frames in a bus log: each telemetry row takes its SYNC's truth; Fig. 13
+    is drawn from the log (CLI), its work and power from the frames' running integrals."""
+    import numpy as np
+    from stickslip_cli import stairs_figures as sf
+
+    log = tmp_path / "hil.blf"
+    _bus_log(log, ticks=40, truth=True)
+    tr = sf.load_source(log)
+    assert tr.truth and set(tr.wheels) == {1, 2, 3}
+    for n in (1, 2, 3):
+        d = tr.wheels[n]
+        assert d["slip_velocity"] == pytest.approx(np.full(40, 0.1 * n), abs=1e-4)
+        assert d["contact_work"] == pytest.approx(1e-3 * n * np.arange(40), abs=1e-4)
+        _, p, e = sf._dissipation(d)
+        assert e[-1] == pytest.approx(1e-3 * n * 39, abs=2e-4)
+        assert p[1:] == pytest.approx(np.full(39, 0.1 * n), abs=0.02)  # 1 mJ per 10 ms
+    r = _run("plot", log, "--fig13", tmp_path / "f13.png", "--fig15", tmp_path / "f15.png")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "f13.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_plot_stairs_errors(tmp_path: Path) -> None:

@@ -115,7 +115,7 @@ class FaultBus(can.BusABC):
         self._foreign_ctr = 0
         self.stats = dict.fromkeys(("dropped", "delayed", "duplicated", "reordered", "flipped",
                                     "truncated", "error_frames", "enobufs", "bus_off",
-                                    "foreign_sync", "foreign_command"), 0)
+                                    "foreign_sync", "foreign_command", "tx_duplicated"), 0)
         super().__init__(channel=getattr(bus, "channel_info", "faults"), **kwargs)
         self.channel_info = f"faults({getattr(bus, 'channel_info', type(bus).__name__)})"
 
@@ -176,6 +176,8 @@ class FaultBus(can.BusABC):
             self._bus.send(msg, timeout)
             return
         out = self._mutate(msg)
+        if len(out) > 1:
+            self.stats["tx_duplicated"] += 1  # a second copy on the bus (the log sees both)
         if out and self.spec.reorder and self._rng.random() < self.spec.reorder \
                 and self._held is None:
             self._held = out.pop(0)

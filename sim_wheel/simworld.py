@@ -78,6 +78,7 @@ class SimWorld:
         self._sync_id = self.adapter.sync.frame_id
         self._cmd_ids = {fc.frame_id: n for n, fc in self.adapter.command.items()}
         self.snapshots: list[tuple[float, float, dict[int, int]]] = []  # (t, slip, status)
+        self.max_drive_torque = 0.0  # [Nm] largest |torque| a drive applied, seen at SYNCs
         self._bus: WorldBus | None = None
 
     # -- time ------------------------------------------------------------------------
@@ -196,6 +197,8 @@ class SimWorld:
 
     def _snapshot(self) -> None:
         slip = sum(self.plant.truth(n).slip_distance for n in self.drives)
+        self.max_drive_torque = max(self.max_drive_torque,
+                                    *(abs(d.last_torque) for d in self.drives.values()))
         self.snapshots.append((self.t, slip, {n: d.status() for n, d in self.drives.items()}))
 
     def bus(self) -> WorldBus:

@@ -604,7 +604,15 @@ def test_fault_matrix_all_rows_pass_short(tmp_path: Path) -> None:
     res = faults.run_matrix(tmp_path, 0.6, process_rows=False)
     bad = [(r["fault"], r["observed"]) for r in res if not r["pass"]]
     assert not bad, bad
-    assert len(res) >= 25
+    assert len(res) >= 36
+
+
+def test_fault_matrix_covers_every_fault_on_every_path(tmp_path: Path) -> None:
+    """Issue 8, item 7: each fault on the feedback, command and SYNC paths."""
+    names = [r.name for r in faults.rows(tmp_path)]
+    for path in ("feedback:", "commands:", "SYNC:"):
+        for kind in ("dropped", "delayed", "duplicated", "reordered", "bit flips", "truncated"):
+            assert any(n.startswith(path) and kind in n for n in names), (path, kind)
 
 
 def test_faults_cli_table_and_json(tmp_path: Path) -> None:

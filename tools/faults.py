@@ -167,7 +167,9 @@ def _figures(r: SimResult, t0: float, t1: float) -> dict[str, Any]:
             if on and not prev.get(n, False) and t > 0.05:
                 trips += 1
             prev[n] = on
-    sent = r.summary["frames_sent"]
+    # injected copies of sent frames are on the bus (and in the log) too
+    sent = r.summary["frames_sent"] + (r.bus.counts().get("tx_duplicated", 0)
+                                       if hasattr(r.bus, "counts") else 0)
     logged = sum(1 for _, s, _ in r.world.log if s == "daemon")
     torques = [tq for tk in r.ticks for tq in tk["torque"].values()]
     return {
@@ -309,6 +311,23 @@ def _drive_held(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]]
             f"{f['watchdog_trips']} drive watchdog holds, flagged {mism} wheel-ticks, "
             f"send errors {r.summary['send_errors']}, recv errors {r.summary['recv_errors']}, "
             f"recovery step {f['max_torque_step_recovery']} Nm")
+
+
+def _unaffected(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]], str]:
+    return ([(f["watchdog_trips"] == 0, "watchdog tripped"),
+             (_stale_sum(r) == 0, "stale ticks"), (_safe_sum(r) == 0, "safe action")],
+            f"{f['watchdog_trips']} watchdog trips, {_stale_sum(r)} stale, {_safe_sum(r)} safe "
+            f"ticks")
+
+
+def _drive_limited(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]], str]:
+    lim = max(d.params.torque_limit for d in r.world.drives.values())
+    rej = sum(d.rejected_commands for d in r.world.drives.values()) + r.world.emu.dropped
+    return ([(r.world.max_drive_torque <= lim + 1e-9, "a drive applied more than its limit"),
+             (f["watchdog_trips"] == 0, "watchdog tripped")],
+            f"{rej} commands rejected by the drives, largest torque applied "
+            f"{r.world.max_drive_torque:.3g} Nm (drive limit {lim:g} Nm), "
+            f"{f['watchdog_trips']} watchdog trips")
 
 
 def _bounded(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]], str]:
@@ -517,6 +536,57 @@ def rows(workdir: Path) -> list[Row]:
                  "drives hold (watchdog, within command_timeout); the daemon flags it from the "
                  "status bits; recovery without a torque jump",
                  {"direction": "tx", "ids": cmd, "drop": 1.0}, _drive_held),
+        _bus_row("commands: delayed 5 ms", "command",
+                 "a drive takes its command at the next SYNC, which a 5 ms delay still meets: "
+                 "no watchdog trip, no stale or safe tick",
+                 {"direction": "tx", "ids": cmd, "delay": 0.005}, _unaffected),
+        _bus_row("commands: 30 % duplicated", "command",
+                 "the same command twice is the same command: no watchdog trip, no stale or "
+                 "safe tick", {"direction": "tx", "ids": cmd, "duplicate": 0.3}, _unaffected),
+        _bus_row("commands: 30 % reordered", "command",
+                 "each drive has its own id, so order does not matter; one held back past the "
+                 "next SYNC applies a tick late: no watchdog trip, no safe tick",
+                 {"direction": "tx", "ids": cmd, "reorder": 0.3},
+                 lambda r, f: ([(f["watchdog_trips"] == 0, "watchdog tripped"),
+                                (_safe_sum(r) == 0, "safe action")],
+                               f"{r.bus.counts().get('reordered', 0)} commands reordered, "
+                               f"{f['watchdog_trips']} watchdog trips, {_safe_sum(r)} safe "
+                               f"ticks")),
+        _bus_row("commands: 5 % bit flips", "command",
+                 "a flipped command is applied as what it encodes, but never beyond the drive's "
+                 "own torque limit; an invalid one (a bad mode) is rejected and does not feed "
+                 "the watchdog; no watchdog trip",
+                 {"direction": "tx", "ids": cmd, "bitflip": 0.05}, _drive_limited),
+        _bus_row("commands: 10 % DLC truncated", "command",
+                 "the drive drops a short command and keeps the previous one: no watchdog "
+                 "trip, no stale or safe tick",
+                 {"direction": "tx", "ids": cmd, "truncate": 0.1},
+                 lambda r, f: ([(r.world.emu.dropped > 0, "no command dropped by the drives"),
+                                *_unaffected(r, f)[0]],
+                               f"{r.world.emu.dropped} short commands dropped by the drives, "
+                               f"{f['watchdog_trips']} watchdog trips, {_stale_sum(r)} stale, "
+                               f"{_safe_sum(r)} safe ticks")),
+        _bus_row("SYNC: delayed 3 ms", "sync",
+                 "the answers come 3 ms later, inside the collect phase: no stale or safe "
+                 "tick, no watchdog trip", {"direction": "tx", "ids": sync, "delay": 0.003},
+                 _unaffected),
+        _bus_row("SYNC: 30 % duplicated", "sync",
+                 "a drive answers one SYNC per quarter period: the copy is ignored, no 2x "
+                 "answers; control unaffected",
+                 {"direction": "tx", "ids": sync, "duplicate": 0.3},
+                 lambda r, f: ([(r.world.syncs_ignored > 0, "no duplicate SYNC ignored"),
+                                *_unaffected(r, f)[0]],
+                               f"drives ignored {r.world.syncs_ignored} duplicate SYNCs, "
+                               f"{_stale_sum(r)} stale, {_safe_sum(r)} safe ticks, "
+                               f"{f['watchdog_trips']} watchdog trips")),
+        _bus_row("SYNC: 30 % reordered", "sync",
+                 "a SYNC held back behind the tick's commands is answered late: stale ticks "
+                 "(last command held), no safe action, no watchdog trip",
+                 {"direction": "tx", "ids": sync, "reorder": 0.3}, _holds_last),
+        _bus_row("SYNC: 10 % DLC truncated", "sync",
+                 "the drives drop a short SYNC: no answers that tick = a stale tick; no safe "
+                 "action, no watchdog trip",
+                 {"direction": "tx", "ids": sync, "truncate": 0.1}, _holds_last),
         _bus_row("SYNC: 20 % dropped", "sync",
                  "no answers that tick = one stale tick; no safe action, no watchdog trip",
                  {"direction": "tx", "ids": sync, "drop": 0.2}, _holds_last),

@@ -161,6 +161,10 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
 
     db = cantools.database.load_file(str(dbc_path()))
     fb = db.get_message_by_name("DRIVE_FEEDBACK_1")
+    sync_id = db.get_message_by_name("SYNC").frame_id
+    first_sync: float | None = None  # kernel receive times at the logger [s]
+    last_sync: float | None = None
+    answered_sync: float | None = None  # the SYNC before drive 1's last feedback
     tel = {db.get_message_by_name(f"CTRL_TELEMETRY_{n}").frame_id: n for n in range(1, 7)}
     truth_ids = {db.get_message_by_name(f"PLANT_TRUTH_{n}").frame_id: n for n in range(1, 7)}
     truth: dict[int, dict[str, float]] = {}  # the last PLANT_TRUTH per drive
@@ -170,8 +174,13 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     ticks = dict.fromkeys(range(1, 7), 0)
     with can.LogReader(str(path)) as reader:
         for m in reader:
-            if m.arbitration_id == fb.frame_id:
+            if m.arbitration_id == sync_id:
+                last_sync = m.timestamp
+                if first_sync is None:
+                    first_sync = m.timestamp
+            elif m.arbitration_id == fb.frame_id:
                 samples.append(int(fb.decode(m.data)["sample_time"]))
+                answered_sync = last_sync
             elif m.arbitration_id in truth_ids:
                 truth[truth_ids[m.arbitration_id]] = dict(
                     db.decode_message(m.arbitration_id, m.data))  # type: ignore[arg-type]
@@ -189,6 +198,8 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
         unwrapped.append(acc)
     return {"samples_us": unwrapped, "stale_before_end": stale_before_end,
             "truth_last": truth, "truth_frames": n_truth,
+            "sync_span_s": (answered_sync - first_sync
+                            if answered_sync is not None and first_sync is not None else None),
             "off_grid": sum(1 for u in unwrapped if u % round(PERIOD * 1e6))}
 
 
@@ -218,11 +229,16 @@ def test_the_emulator_keeps_up_with_the_robot_plant(
     e = climbs[controller]["emulator"]
     info = {k: e[k] for k in ("catch_ups", "max_steps_behind", "step_us", "plant_steps",
                               "syncs_answered", "kernel_rx_used")}
-    # 1 ms plant steps locked to the wall clock: the plant is at the last SYNC's time, which
-    # is syncs - 1 periods after the first plus the periods the daemon skipped (stalls)
-    d = climbs[controller]["daemon"]
-    extra = round(e["plant_time_s"] / PERIOD) - (e["syncs_answered"] - 1)
-    assert 0 <= extra <= d["skipped"], (extra, d["skipped"], info)
+    # 1 ms plant steps locked to the wall clock: at the last SYNC answered the plant is at
+    # that SYNC's arrival (its kernel receive time, which the bus log also records) since the
+    # first SYNC, plus the half step and the grid's re-centring, to within one step; and at
+    # least syncs - 1 periods on (more when the daemon skipped ticks or a SYNC came late,
+    # which the host's load decides, so only the lower bound is a count)
+    span = climbs[controller]["sync_span_s"]
+    expected = span + 0.5e-3 - e["anchor_shift_us"] * 1e-6
+    assert -1e-3 - 5e-5 <= e["plant_time_s"] - expected <= 5e-5, (e["plant_time_s"], span,
+                                                                 e["anchor_shift_us"], info)
+    assert round(e["plant_time_s"] / PERIOD) >= e["syncs_answered"] - 1, info
     assert e["plant_time_s"] == pytest.approx(climbs[controller]["samples_us"][-1] * 1e-6,
                                               abs=1e-9)
     assert e["step_us"]["median"] < 500, info  # a step costs well under its 1 ms

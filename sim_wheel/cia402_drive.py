@@ -55,9 +55,10 @@ What a drive does (``n`` is its node id):
   drive stays in QUICK STOP ACTIVE, and an enable operation written then (transition 16)
   re-enables it: a master that sees QUICK STOP ACTIVE must stop writing enable operation.
 * **Units**: 0x6064 position actual value = the DriveModel's encoder count (increments,
-  int32 wrap); 0x6077 torque actual value = the torque applied in the latest plant step, in
-  per mille; 0x6076 is in uNm as on an EPOS4 (its default 177000 = 0.177 Nm); the scale used
-  is the ``scale`` argument (the emulator does not re-derive it from 0x6076).
+  int32 wrap; sampled at SYNC reception, see ``sample_lead``); 0x6077 torque actual value =
+  the torque applied in the latest plant step, in per mille; 0x6076 is in uNm as on an
+  EPOS4 (its default 177000 = 0.177 Nm); the scale used is the ``scale`` argument (the
+  emulator does not re-derive it from 0x6076).
 * **EMCY** (0x1014, default 0x080+n; error code u16, error register u8, 5 zero bytes):
   :meth:`~Cia402DriveEmulatorNode.inject_fault` -> FAULT (0x603F = code, 0x1001 = generic +
   the code's class bit) until a fault reset, which clears them and sends the EMCY "error
@@ -289,6 +290,12 @@ class Cia402DriveEmulatorNode:
         #: emulator runs the node on the wall clock from start and the plant from the first
         #: SYNC, and sets this so that a SYNC at node time t samples at plant time t - offset.
         self.plant_offset = 0.0
+        #: [s] how far the SYNC being handled is off its sample instant on the plant's step
+        #: grid (set by the real-time emulator, whose SYNCs carry host jitter; 0 in lockstep):
+        #: 0x6064 is then the wheel's angle extrapolated at its rate over that time, so the
+        #: drives' sample intervals are the SYNCs' intervals, as on an EPOS4 (it samples at
+        #: SYNC reception) and as the master, which gets no timestamp, assumes.
+        self.sample_lead = 0.0
         self._rx_t = self._t  # [s] time of the frame being handled
         self._sync_ids: set[int] = set()
         self._rpdo_ids: dict[int, list[tuple[_Slave, _Pdo]]] = {}
@@ -675,7 +682,8 @@ class Cia402DriveEmulatorNode:
             if index == 0x6041:
                 return self._statusword(slave)
             if index == 0x6064:
-                return self.drives[n].count(self.plant.theta(n))
+                plant = self.plant
+                return self.drives[n].count(plant.theta(n) + plant.omega(n) * self.sample_lead)
             if index == 0x6077:
                 return self.scale.to_per_mille(self.drives[n].last_torque)
             if index == 0x6061:

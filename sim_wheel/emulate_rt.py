@@ -14,8 +14,10 @@ under 0.5 ms does not move a sample to another step. The process wakes at every 
 boundary (or when a frame arrives), advances the plant by the whole steps elapsed, and then
 
 * answers a SYNC at once: the drives sample at the plant time of that moment (so the sample
-  is at SYNC time, to within one plant step) and apply their pending command (one-tick
-  synchronous delay, done by the DriveModel);
+  is at SYNC time, to within one plant step; native drives report that step's time in
+  ``sample_time``, CiA 402 drives, which report no time, give the angle extrapolated to the
+  SYNC's arrival, see ``Cia402DriveEmulatorNode.sample_lead``) and apply their pending
+  command (one-tick synchronous delay, done by the DriveModel);
 * takes a DRIVE_COMMAND as the drive's pending command; only decodable, finite torque
   commands reach ``set_command`` and feed that drive's watchdog, which engages the
   configured timeout action (default HOLD) ``command_timeout`` after the last one;
@@ -383,11 +385,20 @@ class RealtimeEmulator(Stoppable):
                 self._advance_to(t_rx - p0)
             if is_sync:
                 since = t_rx - t0
+                if cia402:
+                    # Its drives report no sample time: the master takes the SYNC's send time.
+                    # The grid puts the SYNC mid-step (the arrivals' median, half a step after
+                    # the step the sample is at, as in lockstep), so a SYNC off the middle by
+                    # jitter samples that much off the step, not at the step itself.
+                    node.sample_lead = (  # type: ignore[union-attr]
+                        t_rx - p0 - self.steps * dt_ns - dt_ns // 2) * 1e-9  # type: ignore[operator]
                 for r in node.handle(msg, self._node_time(t_rx, p0)):
                     if self.silence and self._silenced(r.arbitration_id, since):
                         self.silenced += 1
                         continue
                     send(r)
+                if cia402:
+                    node.sample_lead = 0.0  # type: ignore[union-attr]
                 t_done = clock()
                 if self.truth_nodes:
                     self._send_truth(t_rx)

@@ -9,6 +9,7 @@ per wheel, so the torque the drives apply is checked against ``J domega/dt``.
 
 from __future__ import annotations
 
+import math
 import struct
 import threading
 from collections.abc import Mapping
@@ -436,6 +437,28 @@ def test_position_actual_wraps_int32() -> None:
     rig.plant._theta[1] = 2e-3  # 50.9 counts forward: wraps past +2^31
     (data,) = rig.tpdos(rig.sync(), 0x181)
     assert struct.unpack_from("<i", data, 2)[0] == -(2**31) + 40
+
+
+
+def test_position_sampled_at_the_sync_arrival_off_the_step_grid() -> None:
+    """A SYNC ``sample_lead`` off its grid instant gives the angle extrapolated at the wheel's
+    rate (the real-time emulator's host jitter, which the master cannot see); none, the
+    step's own angle."""
+    rig = Rig()
+    rig.configure(1)
+    rig.start()
+    rig.plant._theta[1], rig.plant._omega[1] = 1.0, 3.0  # [rad], [rad/s]
+    cpr = DriveParams().counts_per_rev
+    (data,) = rig.tpdos(rig.sync(), 0x181)
+    at_step = struct.unpack_from("<i", data, 2)[0]
+    assert at_step == math.floor(1.0 * cpr / (2 * math.pi))  # 25464
+    for lead in (250e-6, -180e-6):
+        rig.emu.sample_lead = lead
+        (data,) = rig.tpdos(rig.sync(), 0x181)
+        rig.emu.sample_lead = 0.0
+        # 3 rad/s x 250 us = 0.75 mrad = 19.1 counts; x -180 us = -13.8 counts
+        assert struct.unpack_from("<i", data, 2)[0] == math.floor(
+            (1.0 + 3.0 * lead) * cpr / (2 * math.pi))
 
 
 # ---------------------------------------------------------------- CiA 402 state machine

@@ -102,7 +102,17 @@ def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
 def test_agrees_with_the_native_profile_and_cia402_lockstep(hil: dict[str, Any]) -> None:
     """First breakaway within 3 ticks and 0.15 Nm of the lockstep runs; slip within 20 % of
     the native lockstep run (the tolerance of the native HIL against its lockstep) and the
-    lockstep runs of the two profiles within 3 % of each other."""
+    lockstep runs of the two profiles within 3 % of each other.
+
+    The literal controller on the single wheel never re-sticks, and the speed it spins at
+    follows every count of difference in a sample (alpha_max 1 rad/s^2 is 2.5 counts per tick
+    at 160,000 per revolution), so its slip over 30 s is chaotic in the sample instants:
+    cia402 lockstep with the SYNCs' sample instants jittered by 5 us rms gave -5.7..+11 % over
+    16 seeds, by 20 us -7.9..+12.4 %, by 100 us -6.7..+51.8 % (jitter makes false
+    breakaways). These drives report no sample time, so the emulator samples at each SYNC's
+    own arrival (``sample_lead``); HIL runs then measured -8.6..+3.5 % idle and -7.1..+0.8 %
+    with three CPU hogs or three MuJoCo climbs beside them (sampled on the 1 ms step grid as
+    before: -18 % and +22 % under such load)."""
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.lockstep import LockstepRunner
 

@@ -76,6 +76,17 @@ def _max_step(ev: dict[str, Any], t_from: float, ticks: int = RECOVERY_TICKS,
     return round(step, 4)
 
 
+def _resume_after_gap(syncs: list[float], t_fault: float, t_back: float) -> float:
+    """[s] the first SYNC after the longest gap between SYNCs that ends by ``t_back`` + 0.1 s
+    (the stall), or ``t_back`` if there is none: after SIGCONT the daemon may run before the
+    process that sent the signal reads its clock."""
+    s = [t for t in syncs if t_fault - 0.1 <= t <= t_back + 0.1]
+    if len(s) < 2:
+        return t_back
+    gap, end = max((b - a, b) for a, b in itertools.pairwise(s))
+    return end if gap > 2 * PERIOD else t_back
+
+
 def _wheel_travel(ev: dict[str, Any], t0: float, t1: float) -> float:
     """Largest |count change| of a drive between t0 and t1 [rad]."""
     import math
@@ -153,6 +164,8 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
         res["answers_per_sync"] = round(n_fb / n_sync, 2) if n_sync else None
     if scenario == "emulator":  # recovery starts when the new drives answer
         t_back = min((ts for ts, *_ in ev["fb"] if ts > t_back), default=t_back)
+    if scenario == "stop":  # the daemon's own resume: it may run ticks before we read a clock
+        t_back = _resume_after_gap(ev["syncs"], t_fault, t_back)
     res.update({
         "t_fault": t_fault, "t_back": t_back, "frames_logged": ev["frames"],
         "hold_after_s": None if hold is None else round(hold - t_fault, 4),

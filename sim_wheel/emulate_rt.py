@@ -385,13 +385,14 @@ class RealtimeEmulator(Stoppable):
                 self._advance_to(t_rx - p0)
             if is_sync:
                 since = t_rx - t0
+                assert p0 is not None
+                phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
                 if cia402:
                     # Its drives report no sample time: the master takes the SYNC's send time.
                     # The grid puts the SYNC mid-step (the arrivals' median, half a step after
                     # the step the sample is at, as in lockstep), so a SYNC off the middle by
                     # jitter samples that much off the step, not at the step itself.
-                    node.sample_lead = (  # type: ignore[union-attr]
-                        t_rx - p0 - self.steps * dt_ns - dt_ns // 2) * 1e-9  # type: ignore[operator]
+                    node.sample_lead = (phase - dt_ns // 2) * 1e-9  # type: ignore[union-attr]
                 for r in node.handle(msg, self._node_time(t_rx, p0)):
                     if self.silence and self._silenced(r.arbitration_id, since):
                         self.silenced += 1
@@ -402,8 +403,6 @@ class RealtimeEmulator(Stoppable):
                 t_done = clock()
                 if self.truth_nodes:
                     self._send_truth(t_rx)
-                assert p0 is not None
-                phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
                 if len(phases) < _ANCHOR_SYNCS:
                     # arrival against the SYNC's nominal plant time (i loop periods after
                     # the first), not just within its step: a first SYNC off by more than

@@ -439,7 +439,6 @@ def test_position_actual_wraps_int32() -> None:
     assert struct.unpack_from("<i", data, 2)[0] == -(2**31) + 40
 
 
-
 def test_position_sampled_at_the_sync_arrival_off_the_step_grid() -> None:
     """A SYNC ``sample_lead`` off its grid instant gives the angle extrapolated at the wheel's
     rate (the real-time emulator's host jitter, which the master cannot see); none, the

@@ -33,7 +33,7 @@ from stickslip_fw.shell.frames import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-DBC = ROOT / "dbc" / "stickslip.dbc"
+DBC = ROOT / "dbc" / "stickslip_dbc" / "stickslip.dbc"
 CANTOOLS = ROOT / ".venv" / "bin" / "cantools"
 NODES = range(1, 7)
 FAMILIES = ("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT", "CTRL_TELEMETRY", "PLANT_TRUTH")

@@ -31,7 +31,7 @@ def test_firmware_never_imports_sim_or_tools() -> None:
 
 def test_core_is_pure() -> None:
     bad = {str(p.relative_to(ROOT)): sorted(_imports(p) & {"can", "time", "threading"})
-           for p in (ROOT / "firmware" / "core").rglob("*.py")}
+           for p in (ROOT / "firmware" / "stickslip_fw" / "core").rglob("*.py")}
     assert {k: v for k, v in bad.items() if v} == {}
 
 

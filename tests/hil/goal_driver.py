@@ -6,7 +6,7 @@ anywhere for vcan0)::
     python tests/hil/goal_driver.py OUT INTERFACE CHANNEL CLIMB [...]
 
 CLIMB is one of ``velocity_default`` (every wheel PID, kp 3, ki 30), ``velocity_tuned``
-(every wheel PID, the tuned gains of ``sim_wheel/stairs/data/baseline.toml``) and
+(every wheel PID, the tuned gains of ``sim_wheel/stickslip_sim/stairs/data/baseline.toml``) and
 ``traction`` (the shipped controllers), run one after the other exactly as ``stickslip
 demo`` runs them (:func:`stickslip_cli.demo_stairs.run_realtime`: a config file with the
 gains, ``--plant stairs --until-finish``). Writes OUT/CLIMB/result.json: the daemon and

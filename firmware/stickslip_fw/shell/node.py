@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import can
+
 from stickslip_fw.core.encoder import COUNTS_PER_REV, EncoderTracker
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 from stickslip_fw.core.params import (
@@ -28,7 +29,7 @@ from stickslip_fw.core.params import (
     replace_validated,
 )
 from stickslip_fw.core.pid import PIDVelocityController
-from stickslip_fw.core.traction import TractionController
+from stickslip_fw.core.traction import TractionController, TractionOutput
 
 from .drive_status import STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT
 from .frames import (
@@ -548,7 +549,7 @@ class ControllerNode:
             r = w.ctl.step(omega, periods)
             torque = r.torque
             rec.limited = r.limited
-            if s.kind == "traction":
+            if isinstance(r, TractionOutput):
                 rec.alpha_hat = r.alpha_hat
                 rec.state = int(r.state)
                 rec.slip = s.traction.direction * r.alpha_hat > s.traction.alpha_max

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import can
 import cantools
+
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 
 from .codec import Codec, CodecError, FrameCodec

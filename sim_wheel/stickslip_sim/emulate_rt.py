@@ -444,7 +444,7 @@ class RealtimeEmulator(Stoppable):
         n = self.node
         p = self.plant
         wall = (self.clock() - self._t0) * 1e-9 if self._t0 else 0.0
-        drives = {}
+        drives: dict[str, dict[str, Any]] = {}
         for k, d in self.drives.items():
             s = p.truth(k)
             drives[str(k)] = {

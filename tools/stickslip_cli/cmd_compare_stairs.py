@@ -8,7 +8,7 @@ import dataclasses
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import click
 
@@ -115,7 +115,7 @@ def table3(res: dict[str, Any]) -> str:
 @click.option("--baseline", "baseline_path", type=click.Path(exists=True, dir_okay=False,
                                                              path_type=Path),
               default=None, help="Tuned velocity gains ([velocity]; default: the shipped "
-                                 "sim_wheel/stairs/data/baseline.toml).")
+                                 "sim_wheel/stickslip_sim/stairs/data/baseline.toml).")
 @click.option("--no-literal", is_flag=True, help="Leave out the literal Table 2 reference run.")
 @click.option("--sweep", "do_sweep", is_flag=True,
               help="Sensitivity sweep over mu_s, mu_k, rise, speed, J and payload instead.")
@@ -185,8 +185,9 @@ def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,
     pid = default_pid(scn) if res["better_baseline"] == "velocity_default" else tuned
     traces = {}
     gains = res["better_baseline"].removeprefix("velocity_")
-    for label, ctrl, pp in ((f"velocity ({gains} gains)", "velocity", pid),
-                            ("traction (shipped)", "traction", front)):
+    runs: tuple[tuple[str, Literal["traction", "velocity"], Any], ...] = (
+        (f"velocity ({gains} gains)", "velocity", pid), ("traction (shipped)", "traction", front))
+    for label, ctrl, pp in runs:
         r = run_stairs(ctrl, scn, traction, pp, pp)
         write_trace(plot_dir / f"trace_{ctrl}.csv", r.columns, r.rows)
         traces[label] = sf.trace_from_rows(r.columns, r.rows)
@@ -278,7 +279,7 @@ def sweep_table(rows: list[dict[str, Any]]) -> str:
 @click.option("--write", "write_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the best gains as a [velocity] table (with the figures "
                                  "as comments) to this file, e.g. "
-                                 "sim_wheel/stairs/data/baseline.toml.")
+                                 "sim_wheel/stickslip_sim/stairs/data/baseline.toml.")
 @click.option("--refine", type=click.IntRange(0, 4), default=2, show_default=True,
               help="Refinement rounds around the best coarse-grid point.")
 @click.option("--kp", "kp_list", default="0.1,0.3,1,3", show_default=True,

@@ -5,7 +5,7 @@ RPDO1, SDO, heartbeats) and the controller's own telemetry, status, rejects and 
 which are defined once, in ``stickslip.dbc``, and copied here, so that one DBC decodes a
 whole cia402 bus log with cantools. Regenerate after changing either side::
 
-    python -m stickslip_dbc.build_cia402          # rewrites dbc/cia402.dbc
+    python -m stickslip_dbc.build_cia402          # rewrites dbc/stickslip_dbc/cia402.dbc
 
 ``tests/test_cia402_dbc.py`` fails when the shipped file is not what this script builds.
 

@@ -4,10 +4,10 @@ Same shape as :class:`~stickslip_sim.emulator.DriveEmulatorNode`: a pure node, m
 (:meth:`Cia402DriveEmulatorNode.handle`), messages out, time passed in, deterministic, no
 threads, no bus. One :class:`~stickslip_sim.drive.DriveModel` per node id in front of one
 plant (a :class:`~stickslip_sim.drive.DriveBank`), and per node a canopen ``LocalNode`` with
-the object dictionary of ``dbc/epos4.eds``. canopen runs without threads: its ``Network``
-gets a list-backed bus whose ``send()`` appends to the outbox that ``handle()`` returns, and
-received SDO requests are fed to it with ``network.notify``; NMT, heartbeat, SYNC, PDO and
-EMCY are done here (canopen's slave side would start periodic tasks on a real bus).
+the object dictionary of ``dbc/stickslip_dbc/epos4.eds``. canopen runs without threads: its
+``Network`` gets a list-backed bus whose ``send()`` appends to the outbox that ``handle()``
+returns, and received SDO requests are fed to it with ``network.notify``; NMT, heartbeat, SYNC,
+PDO and EMCY are done here (canopen's slave side would start periodic tasks on a real bus).
 
 What a drive does (``n`` is its node id):
 

@@ -31,7 +31,13 @@ from typing import Any, Literal
 
 from stickslip_fw.core import limits
 from stickslip_fw.core.numbers import NumberError, finite_float
-from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams, replace_validated
+from stickslip_fw.core.params import (
+    ParameterError,
+    PIDParams,
+    TractionParams,
+    Variant,
+    replace_validated,
+)
 
 from .bus import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
 from .node import ControllerKind, IntegrityPolicy, TuningPolicy, WheelSetup
@@ -66,7 +72,7 @@ NODES = (1, 2, 3, 4, 5, 6)  # left front, left middle, left rear, right front, .
 #: the parameters that won on the robot model (docs/stairs-results.md). The paper's literal
 #: algorithm with Table 2 is ``TractionParams()`` (``variant = "literal"``).
 ROBOT_TRACTION = TractionParams(
-    variant="governed", alpha_max=8.0, release=0.45, restick_alpha=-2.6, hold_time=0.9,
+    variant=Variant.GOVERNED, alpha_max=8.0, release=0.45, restick_alpha=-2.6, hold_time=0.9,
     k_i=10.0, k_slow=0.9, slow_band=0.5, gov_kp=2.2, gov_ki=7.3, sigma=100.0)
 #: The robot's front-wheel PID (and the daemon's --controller velocity): tuned with the
 #: traction wheels above. The paper's default gains are ``PIDParams()`` (kp 3, ki 30).

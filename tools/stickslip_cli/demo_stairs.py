@@ -4,7 +4,7 @@ Three climbs of the robot on the shipped stairs, each to the finish line (or stu
 
 * ``velocity_default``: every wheel PID at the paper's default gains (kp 3, ki 30);
 * ``velocity_tuned``: every wheel PID at the gains tuned for this robot
-  (``sim_wheel/stairs/data/baseline.toml``);
+  (``sim_wheel/stickslip_sim/stairs/data/baseline.toml``);
 * ``traction``: the shipped controllers (front wheels PID, middle and rear wheels the
   traction controller).
 

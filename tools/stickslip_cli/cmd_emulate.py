@@ -78,8 +78,9 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
               help="Drive protocol (default: the config's [drives] profile, native): "
                    "native (the DBC's DRIVE_* frames) or cia402 (CANopen "
-                   "CiA 301 + CiA 402 cyclic synchronous torque, Maxon EPOS4 objects of "
-                   "dbc/epos4.eds: boot-up at start, SDO, NMT, PDOs, heartbeat, EMCY).")
+                   "CiA 301 + CiA 402 cyclic synchronous torque, Maxon EPOS4 objects "
+                   "of dbc/stickslip_dbc/epos4.eds: boot-up at start, SDO, NMT, PDOs, "
+                   "heartbeat, EMCY).")
 @click.option("--rated-torque", type=click.FloatRange(0.0, 100.0, min_open=True),
               default=None,
               help="cia402: motor rated torque [Nm] (0x6076 per mille base; default: the "

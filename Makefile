@@ -1,12 +1,13 @@
 # Two entry points: `make demo` (emulator + daemon on a virtual bus, summary and plots)
-# and `make test` (ruff and mypy, then the whole suite). Each creates .venv and installs what
-# it needs.
+# and `make test` (ruff and mypy, then the whole suite but the long cross-process runs; what
+# .ci/run runs). `make hil` runs those long runs (tests marked hil, several minutes). Each
+# creates .venv and installs what it needs.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stickslip-installed
 
-.PHONY: demo test install lint clean
+.PHONY: demo test hil install lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +23,12 @@ demo: $(STAMP)
 # the lint and type policy of pyproject.toml ([tool.ruff.lint] select, [tool.mypy]), first:
 # it takes seconds, the suite minutes
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not hil"
+
+# the long cross-process runs (daemon, emulator and logger as processes for 30-60 s, stairs
+# climbs over the bus, the fault matrix's process rows, a short soak)
+hil: $(STAMP)
+	$(BIN)/python -m pytest -q -m hil
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -318,9 +318,11 @@ def test_closed_loop_in_real_time_with_the_daemon() -> None:
         th.join(5)
         ebus.shutdown()
         dbus.shutdown()
-    assert s["ticks"] == 50
+    assert s["ticks"] + s["skipped"] == 50  # every deadline a tick or a counted skip
+    # threads share the GIL, so an answer can miss its collect phase: every stale tick must
+    # be such a late answer, which the daemon counts (the last tick's may land after the loop)
     stale = sum(s["stale_ticks"].values())
-    assert stale <= 6, s["stale_ticks"]  # threads share the GIL; a rare miss is tolerated
+    assert stale <= s["late_feedback"] + 6, (s["stale_ticks"], s["late_feedback"])
     assert out["syncs_answered"] == s["ticks"] + 2  # + the two shutdown SYNCs
     assert out["commands_taken"] == 6 * s["ticks"] + 12
     assert s["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]

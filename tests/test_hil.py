@@ -17,6 +17,8 @@ from hil_env import run_hil, threshold_switches
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.params import TractionParams
 
+pytestmark = pytest.mark.hil  # a 60 s run: `make hil`
+
 DURATION = 60.0
 TRACTION_WHEELS = (2, 3, 5, 6)
 

@@ -47,8 +47,9 @@ def no_private_netns() -> str | None:
             "and ip, and root or unprivileged user namespaces)")
 
 
+# The signal tests assert only what host timing cannot change and run in `make test`; the
+# others judge periods and windows on the wall clock and run in `make hil` (marked hil).
 pytestmark = [
-    pytest.mark.hil,
     pytest.mark.skipif(no_private_netns() is not None, reason=str(no_private_netns())),
 ]
 
@@ -295,6 +296,7 @@ def test_signal_disables_every_drive_flushes_the_trace_and_exits_0(sig: str,
 # --------------------------------------------------------------------------- stale feedback
 
 
+@pytest.mark.hil
 def test_stale_drive_goes_to_its_safe_action_and_recovers(tmp_path: Path) -> None:
     r = drive("stale", tmp_path)
     assert r["daemon"]["rc"] == 0 and r["emulator"]["rc"] == 0, r["daemon"]["stderr"]
@@ -343,6 +345,7 @@ def test_stale_drive_goes_to_its_safe_action_and_recovers(tmp_path: Path) -> Non
 # --------------------------------------------------------------------------- junk frames
 
 
+@pytest.mark.hil
 def test_error_frames_malformed_frames_and_unknown_ids_are_counted(tmp_path: Path) -> None:
     r = drive("junk", tmp_path)
     d = r["daemon"]
@@ -366,6 +369,7 @@ def test_error_frames_malformed_frames_and_unknown_ids_are_counted(tmp_path: Pat
 # --------------------------------------------------------------------------- SIGKILL
 
 
+@pytest.mark.hil
 def test_sigkill_of_the_daemon_engages_the_drives_command_timeout(tmp_path: Path) -> None:
     r = drive("SIGKILL", tmp_path)
     assert r["daemon_rc"] == -9

@@ -10,10 +10,10 @@ import canopen
 import pytest
 from stickslip_dbc import eds_path
 from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.node import WheelSetup
 from stickslip_fw.shell.cia402 import Cia402Profile, cia402_adapter
 from stickslip_fw.shell.config import DrivesConfig
 from stickslip_fw.shell.ds402 import CW_DISABLE_VOLTAGE, CW_FAULT_RESET, State, TorqueScale
-from stickslip_fw.shell.node import WheelSetup
 from stickslip_fw.shell.profile import BootError
 from stickslip_sim.canopen_loopback import SyncLoopbackBus
 from stickslip_sim.cia402_drive import Cia402DriveEmulatorNode

@@ -12,6 +12,7 @@ import cantools
 import pytest
 from stickslip_dbc import cia402_dbc_path, dbc_path
 from stickslip_dbc.build_cia402 import build
+from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.cia402 import SYNC_OVERFLOW, Cia402Profile, cia402_adapter
 from stickslip_fw.shell.config import DrivesConfig, default_config
 from stickslip_fw.shell.drive_status import (
@@ -32,7 +33,6 @@ from stickslip_fw.shell.ds402 import (
     statusword,
 )
 from stickslip_fw.shell.frames import MODE_HOLD, MODE_TORQUE
-from stickslip_fw.shell.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.profile import make_profile
 
 CANTOOLS = Path(sys.executable).with_name("cantools")

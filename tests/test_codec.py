@@ -12,8 +12,8 @@ from pathlib import Path
 
 import cantools
 import pytest
+import stickslip_fw.node as node_mod
 import stickslip_fw.shell.frames as frames_mod
-import stickslip_fw.shell.node as node_mod
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.traction import RampState
 from stickslip_fw.shell.codec import Codec, CodecError
@@ -107,8 +107,11 @@ def test_dbc_round_trip(db: cantools.database.can.Database) -> None:
 
 
 def _source_constants(mod: object) -> set[str]:
-    tree = ast.parse(Path(mod.__file__).read_text())  # type: ignore[attr-defined]
-    return {n.value for n in ast.walk(tree)
+    """Upper-case string constants in a module's source (a package: all its modules)."""
+    path = Path(mod.__file__)  # type: ignore[attr-defined]
+    files = ([f for f in sorted(path.parent.glob("*.py")) if f.name != "__init__.py"]
+             if path.name == "__init__.py" else [path])  # a package: its modules, not exports
+    return {n.value for f in files for n in ast.walk(ast.parse(f.read_text()))
             if isinstance(n, ast.Constant) and isinstance(n.value, str)
             and re.fullmatch(r"[A-Z][A-Z0-9_]+", n.value)}
 
@@ -122,7 +125,8 @@ def test_every_upper_case_name_in_code_is_in_dbc(db: cantools.database.can.Datab
                                                  mod: object) -> None:
     names = {m.name for m in db.messages}
     labels = _choice_labels(db)
-    used = _source_constants(mod)
+    # the names a module exports (its ``__all__``) are Python names, not DBC names
+    used = _source_constants(mod) - set(getattr(mod, "__all__", ()))
     assert used, "scan found nothing: the test is broken"
     for s in used:
         ok = s in names or s in labels or all(f"{s}_{n}" in names for n in NODES)

@@ -22,6 +22,7 @@ from typing import Any
 
 import can
 import pytest
+from stickslip_fw.node import ControllerNode
 from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.shell.daemon import Daemon
 from stickslip_fw.shell.frames import (
@@ -35,7 +36,6 @@ from stickslip_fw.shell.frames import (
     TuneRequest,
     TuneResponse,
 )
-from stickslip_fw.shell.node import ControllerNode
 from stickslip_fw.shell.rt import RtError
 from stickslip_fw.shell.trace import CONTROLLER_COLUMNS, read_trace
 

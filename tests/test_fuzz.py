@@ -24,10 +24,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from stickslip_cli import decode, logio, monitor, record
 from stickslip_fw.core import limits
+from stickslip_fw.node import ControllerNode, TuningPolicy, WheelSetup
 from stickslip_fw.shell.bus import _decode_datagram
 from stickslip_fw.shell.config import NODES, ConfigError, config_from_dict
 from stickslip_fw.shell.frames import CanAdapter, Command, Feedback
-from stickslip_fw.shell.node import ControllerNode, TuningPolicy, WheelSetup
 from stickslip_sim.config import EMULATOR_BOUNDS, build_drives, build_plant, emulator_config_of
 from stickslip_sim.emulator import DriveEmulatorNode
 

@@ -44,7 +44,7 @@ def test_torque_ramp_matches_eq15_while_stuck() -> None:
 
 def test_plant_sees_command_one_tick_later() -> None:
     """The torque commanded at tick k is the torque applied over [t_{k+1}, t_{k+2})."""
-    from stickslip_fw.shell.node import WheelSetup
+    from stickslip_fw.node import WheelSetup
     from stickslip_sim.lockstep import LockstepRunner
 
     scn = WheelScenario(duration=0.1)

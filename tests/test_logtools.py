@@ -14,8 +14,8 @@ from pathlib import Path
 import can
 import pytest
 from stickslip_cli import decode, logio, monitor, plotlog, record
+from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Heartbeat, Telemetry
-from stickslip_fw.shell.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.trace import read_trace
 
 ADAPTER = CanAdapter()

@@ -22,9 +22,9 @@ import can
 import pytest
 from click.testing import CliRunner
 from stickslip_fw.core.params import PIDParams
+from stickslip_fw.node import WheelSetup
 from stickslip_fw.shell.config import ConfigError, config_from_dict, load_config
 from stickslip_fw.shell.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Command, Sync
-from stickslip_fw.shell.node import WheelSetup
 from stickslip_fw.shell.trace import BODY_COLUMNS, SIM_COLUMNS
 from stickslip_sim import config as simcfg
 from stickslip_sim.config import (

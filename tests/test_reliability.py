@@ -36,6 +36,7 @@ from stickslip_cli import faults, monitor, record, tuneclient
 from stickslip_cli.main import cli
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
 from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams
+from stickslip_fw.node import ControllerNode, IntegrityPolicy, TuningPolicy, WheelSetup
 from stickslip_fw.shell.bus import EchoFilteringUdpMulticastBus
 from stickslip_fw.shell.config import (
     ConfigError,
@@ -52,7 +53,6 @@ from stickslip_fw.shell.frames import (
     Sync,
     TuneResponse,
 )
-from stickslip_fw.shell.node import ControllerNode, IntegrityPolicy, TuningPolicy, WheelSetup
 from stickslip_sim.emulate_rt import RealtimeEmulator
 from stickslip_sim.simworld import Foreign
 
@@ -153,8 +153,7 @@ def test_3_feedback_for_a_future_sync_is_rejected() -> None:
 
 def test_3_feedback_received_before_the_sync_was_sent_is_early() -> None:
     nd = node()
-    nd.start_tick()
-    nd.not_before = 100.0
+    nd.start_tick(not_before=100.0)
     nd.handle(fb(1, 0, 0, sync=0, ts=99.99))  # right counter, but older than the SYNC
     assert nd.rejected["early_feedback"] == 1 and nd.missing_feedback() == 6
     nd.handle(fb(1, 0, 0, sync=0, ts=100.001))

@@ -10,13 +10,13 @@ from ._exports import lazy_exports
 _EXPORTS: dict[str, str] = {
     "CanAdapter": ".shell.frames",
     "Codec": ".shell.codec",
-    "ControllerNode": ".shell.node",
+    "ControllerNode": ".node",
     "PIDParams": ".core.params",
     "PIDVelocityController": ".core.pid",
     "RampState": ".core.traction",
     "TractionController": ".core.traction",
     "TractionParams": ".core.params",
-    "WheelSetup": ".shell.node",
+    "WheelSetup": ".node",
     "load_config": ".shell.config",
 }
 

@@ -44,11 +44,11 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import can
+from stickslip_fw.node import RateLimitedLog
 from stickslip_fw.shell.cia402 import default_torque_scale
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.ds402 import TorqueScale
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
-from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.scheduler import DurationStats
 from stickslip_fw.shell.screen import screen_frame
 from stickslip_fw.shell.stop import Stoppable

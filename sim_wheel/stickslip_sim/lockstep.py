@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.config import DrivesConfig
 from stickslip_fw.shell.frames import CanAdapter
-from stickslip_fw.shell.node import ControllerNode, WheelSetup
 from stickslip_fw.shell.profile import BootReport
 from stickslip_fw.shell.trace import BODY_COLUMNS, SIM_COLUMNS
 

@@ -45,10 +45,10 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     in-process bus). ``profile`` ``cia402``: TPDO1 in (statusword, position), RPDO1 out, and
     the lockstep run on the CiA 402 drives (booted by SDO first, not timed).
     """
+    from stickslip_fw.node import ControllerNode, WheelSetup
     from stickslip_fw.shell.config import default_config
     from stickslip_fw.shell.ds402 import State, statusword
     from stickslip_fw.shell.frames import Feedback
-    from stickslip_fw.shell.node import ControllerNode, WheelSetup
     from stickslip_fw.shell.profile import make_profile
     from stickslip_sim.lockstep import WheelScenario, run_wheel
 
@@ -127,8 +127,8 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     CTRL_REJECTS; heartbeats of the drives (and, cia402, of the controller) every
     ``heartbeat_period``. Boot traffic (NMT, SDO) happens before the loop and is not counted.
     """
+    from stickslip_fw.node import REJECTS_EVERY
     from stickslip_fw.shell.config import default_config
-    from stickslip_fw.shell.node import REJECTS_EVERY
     from stickslip_fw.shell.profile import make_profile
 
     adapter, prof = make_profile(default_config(), name=profile)

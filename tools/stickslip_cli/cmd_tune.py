@@ -156,8 +156,8 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
         raise _refused(adapter, name, resp)
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)}, accepted)")
     if save is not None:
+        from stickslip_fw.node import tune_field
         from stickslip_fw.shell.config import save_tuning
-        from stickslip_fw.shell.node import tune_field
 
         v = tuneclient.float32_short(resp.value)
         key = tune_field(name)  # gov_v_ref is [traction] v_ref

@@ -82,14 +82,8 @@ def _sim(duration: float, *, spec: FaultSpec | None = None, cfg: dict[str, Any] 
         bus = FaultBus(bus, spec, clock=lambda: world.t)
     d = Daemon(c, bus, world.clock, world.sleep, rt=False, wall=world.wall, trace=trace,
                force=True, rate_limit_ticks=10_000)
-    rejects: list[tuple[int, str]] = []
-    orig = d.node.reject
-
-    def reject(reason: str, msg: str) -> None:
-        rejects.append((d.node.tick, reason))
-        orig(reason, msg)
-
-    d.node.reject = reject  # type: ignore[method-assign]
+    rejects: list[tuple[int, str]] = []  # (tick, reason) of every rejection
+    d.node.rejects.listeners.append(lambda tick, reason: rejects.append((tick, reason)))
     sent: list[tuple[float, str, Any]] = []  # what the daemon sent, before any tx fault
     orig_send = d._send
 

@@ -1,7 +1,7 @@
 """Offline replay of a recorded bus log through the controller node.
 
 The recorded drives' feedback is fed, tick by tick, into the same
-:class:`stickslip_fw.shell.node.ControllerNode` the daemon and the lockstep runner drive
+:class:`stickslip_fw.node.ControllerNode` the daemon and the lockstep runner drive
 (``start_tick`` / ``handle`` / ``finish_tick``; no clock, no bus), and its torque commands are
 compared with the DRIVE_COMMAND frames the recorded controller sent.
 
@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 import can
+from stickslip_fw.node import ControllerNode
 from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.shell.frames import CanAdapter, Command, Sync
-from stickslip_fw.shell.node import ControllerNode
 from stickslip_fw.shell.screen import screen_frame
 
 __all__ = ["Divergence", "ReplayResult", "load_replay_config", "plot_replay", "replay",

@@ -50,7 +50,7 @@ def result_name(adapter: CanAdapter, code: int) -> str:
 
 def config_section(name: str) -> str:
     """Config section a tunable parameter lives in: "traction" or "velocity"."""
-    from stickslip_fw.shell.node import PID_TUNABLE, TRACTION_TUNABLE
+    from stickslip_fw.node import PID_TUNABLE, TRACTION_TUNABLE
 
     if name in TRACTION_TUNABLE:
         return "traction"

@@ -1,4 +1,5 @@
-"""The shell around the core: DBC codec, frame adapter, controller node, config, bus, daemon.
+"""The shell around the core: DBC codec, frame adapter, drive profiles, config, bus, daemon
+(the controller node is :mod:`stickslip_fw.node`).
 
 See docs/api.md."""
 
@@ -19,7 +20,6 @@ _EXPORTS: dict[str, str] = {
     "CodecError": ".codec",
     "Command": ".frames",
     "ConfigError": ".config",
-    "ControllerNode": ".node",
     "Daemon": ".daemon",
     "Feedback": ".frames",
     "FrameCodec": ".codec",
@@ -27,8 +27,6 @@ _EXPORTS: dict[str, str] = {
     "RobotConfig": ".config",
     "Sync": ".frames",
     "Telemetry": ".frames",
-    "WheelRecord": ".node",
-    "WheelSetup": ".node",
     "default_config": ".config",
     "load_config": ".config",
     "open_bus": ".bus",
@@ -46,7 +44,6 @@ __all__ = [
     "CodecError",
     "Command",
     "ConfigError",
-    "ControllerNode",
     "Daemon",
     "DriveProfile",
     "Feedback",
@@ -56,8 +53,6 @@ __all__ = [
     "RobotConfig",
     "Sync",
     "Telemetry",
-    "WheelRecord",
-    "WheelSetup",
     "default_config",
     "load_config",
     "make_profile",

@@ -38,9 +38,9 @@ from stickslip_fw.core.params import (
     Variant,
     replace_validated,
 )
+from stickslip_fw.node.setup import ControllerKind, IntegrityPolicy, TuningPolicy, WheelSetup
 
 from .bus import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
-from .node import ControllerKind, IntegrityPolicy, TuningPolicy, WheelSetup
 from .rt import RtConfig
 
 __all__ = [

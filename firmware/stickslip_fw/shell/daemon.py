@@ -40,11 +40,12 @@ from typing import IO, Any
 
 import can
 
+from stickslip_fw.node import ControllerNode, RateLimitedLog, TickTiming
+
 from .config import RobotConfig, wheel_setups
 from .drive_status import STATUS_ENABLED
 from .files import AtomicFile, check_target
 from .frames import CanAdapter, FrameError
-from .node import ControllerNode, RateLimitedLog
 from .profile import BootReport, DriveProfile, make_profile
 from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
 from .scheduler import DurationStats, PeriodicScheduler, TickTimingStats
@@ -367,13 +368,10 @@ class Daemon(Stoppable):
                 self.request_stop("duration")
                 break
             t = (tick.deadline_ns - t0) * 1e-9
-            node.lateness_us = tick.lateness_ns // 1000
-            node.compute_us = prev_compute_ns // 1000
-            node.overruns = sched.overruns
-            node.bus_errors = self.send_errors + self.recv_errors
+            timing = TickTiming(tick.lateness_ns // 1000, prev_compute_ns // 1000,
+                                sched.overruns, self.send_errors + self.recv_errors)
             self._pre_sync_drain()
-            sync = node.start_tick(t)
-            node.not_before = wall()
+            sync = node.start_tick(t, not_before=wall())
             send(sync)
             t_sync = clock()
             sync_sent((t_sync - t0) * 1e-9)  # the sample time of drives without a clock
@@ -385,7 +383,7 @@ class Daemon(Stoppable):
                 node.note_gap((t_sync - last) * 1e-9)
             self._last_sync_ns = t_sync
             t_read = self._collect(t_sync)
-            for m in node.finish_tick(t):
+            for m in node.finish_tick(t, timing):
                 send(m)
             t_sent = clock()
             compute_ns = (t_sync - tick.woke_ns) + (t_sent - t_read)

@@ -1,6 +1,6 @@
 """The status bits of DRIVE_FEEDBACK ``status`` (the DBC's comment on the signal): one definition.
 
-The controller reads them (:mod:`stickslip_fw.shell.node`, the daemon's shutdown check), the
+The controller reads them (:mod:`stickslip_fw.node`, the daemon's shutdown check), the
 simulator's drive model and emulator set them (the simulator may import the firmware; the
 firmware never imports the simulator), the fault matrix looks for the watchdog bit.
 """

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.node import WheelSetup
 from stickslip_fw.shell.config import default_config
-from stickslip_fw.shell.node import WheelSetup
 
 from ..climb import ClimbWatch, FinishRule
 from ..drive import DriveParams

@@ -46,3 +46,17 @@ def test_drive_status_bits_are_the_dbc_comment() -> None:
     assert drive_status.STATUS_FAULT == 1 << 1
     assert drive_status.STATUS_TIMEOUT == 1 << 2
     assert drive_status.STATUS_TORQUE_LIMITED == 1 << 3
+
+
+def test_nmt_numbers_are_canopens() -> None:
+    """Our one table of NMT numbers (kept free of a canopen import) is canopen's."""
+    from canopen.nmt import NMT_COMMANDS, NMT_STATES
+    from stickslip_fw.shell import nmt
+
+    for name, value in (("INITIALISING", nmt.INITIALISING), ("STOPPED", nmt.STOPPED),
+                        ("OPERATIONAL", nmt.OPERATIONAL),
+                        ("PRE-OPERATIONAL", nmt.PRE_OPERATIONAL)):
+        assert NMT_STATES[value] == name
+    assert (NMT_COMMANDS["OPERATIONAL"], NMT_COMMANDS["STOPPED"], NMT_COMMANDS["PRE-OPERATIONAL"],
+            NMT_COMMANDS["RESET"], NMT_COMMANDS["RESET COMMUNICATION"]) == (
+        nmt.START, nmt.STOP, nmt.ENTER_PRE_OPERATIONAL, nmt.RESET_NODE, nmt.RESET_COMMUNICATION)

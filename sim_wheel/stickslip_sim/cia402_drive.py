@@ -85,7 +85,7 @@ import canopen
 from canopen import objectdictionary
 from canopen.sdo import SdoAbortedError
 from stickslip_dbc import eds_path
-from stickslip_fw.shell import ds402
+from stickslip_fw.shell import ds402, nmt
 from stickslip_fw.shell.ds402 import State, TorqueScale
 
 from .drive import STATUS_TORQUE_LIMITED, DriveBank, DriveMode, DriveModel
@@ -94,20 +94,11 @@ from .plant import Plant
 __all__ = [
     "EMCY_COMMUNICATION",
     "EMCY_HEARTBEAT",
-    "NMT_OPERATIONAL",
-    "NMT_PRE_OPERATIONAL",
-    "NMT_STOPPED",
     "Cia402DriveEmulatorNode",
 ]
 
 log = logging.getLogger(__name__)
 
-NMT_INITIALISING = 0
-NMT_STOPPED = 4
-NMT_OPERATIONAL = 5
-NMT_PRE_OPERATIONAL = 127
-
-NMT_START, NMT_STOP, NMT_ENTER_PRE_OP, NMT_RESET_NODE, NMT_RESET_COMM = 0x01, 0x02, 0x80, 0x81, 0x82
 
 EMCY_HEARTBEAT = 0x8130  # CiA 301: life guard error or heartbeat error
 EMCY_COMMUNICATION = 0x8100  # CiA 301: communication, generic (NMT stop / reset while enabled)
@@ -321,7 +312,7 @@ class Cia402DriveEmulatorNode:
     def nmt_state(self, node: int) -> int:
         """NMT state of drive ``node`` (0 off or initialising, 4, 5, 127)."""
         s = self.slaves[node]
-        return s.nmt._state if s.drive_state.powered else NMT_INITIALISING
+        return s.nmt._state if s.drive_state.powered else nmt.INITIALISING
 
     def value(self, node: int, index: int, subindex: int = 0) -> Any:
         """The value of an object of drive ``node`` (as an SDO upload would read it)."""
@@ -452,7 +443,7 @@ class Cia402DriveEmulatorNode:
         elif 0x600 < fid <= 0x67F and (fid - 0x600) in self.slaves:
             slave = self.slaves[fid - 0x600]
             if (not plain or len(data) != 8 or not slave.drive_state.powered
-                    or slave.nmt._state not in (NMT_PRE_OPERATIONAL, NMT_OPERATIONAL)):
+                    or slave.nmt._state not in (nmt.PRE_OPERATIONAL, nmt.OPERATIONAL)):
                 self.dropped += 1
                 return
             try:
@@ -473,24 +464,24 @@ class Cia402DriveEmulatorNode:
             if not ds.powered:
                 continue
             st = slave.nmt._state
-            if cmd == NMT_START:
-                if st != NMT_OPERATIONAL:
+            if cmd == nmt.START:
+                if st != nmt.OPERATIONAL:
                     self._load_pdos(slave)
                     ds.rx_pending.clear()
                     for p in ds.tpdos:
                         p.last_data = None
                         p.syncs = 0
-                    slave.nmt._state = NMT_OPERATIONAL
-            elif cmd == NMT_STOP:
-                if st != NMT_STOPPED:
+                    slave.nmt._state = nmt.OPERATIONAL
+            elif cmd == nmt.STOP:
+                if st != nmt.STOPPED:
                     self._abort_connection(slave)
-                slave.nmt._state = NMT_STOPPED
-            elif cmd == NMT_ENTER_PRE_OP:
-                slave.nmt._state = NMT_PRE_OPERATIONAL
-            elif cmd == NMT_RESET_NODE:
+                slave.nmt._state = nmt.STOPPED
+            elif cmd == nmt.ENTER_PRE_OPERATIONAL:
+                slave.nmt._state = nmt.PRE_OPERATIONAL
+            elif cmd == nmt.RESET_NODE:
                 self._reset_application(slave)
                 self._boot(slave, comm=True)
-            elif cmd == NMT_RESET_COMM:
+            elif cmd == nmt.RESET_COMMUNICATION:
                 self._abort_connection(slave)
                 self._boot(slave, comm=True)
             else:
@@ -499,11 +490,11 @@ class Cia402DriveEmulatorNode:
 
     def _boot(self, slave: _Slave, *, comm: bool) -> None:
         """Initialisation -> boot-up frame -> PRE-OPERATIONAL; heartbeat from now."""
-        slave.nmt._state = NMT_INITIALISING
+        slave.nmt._state = nmt.INITIALISING
         if comm:
             self._reset_communication(slave)
         self._send(0x700 + slave.nid, b"\x00")
-        slave.nmt._state = NMT_PRE_OPERATIONAL
+        slave.nmt._state = nmt.PRE_OPERATIONAL
         self._restart_producer(slave)
 
     def _stored(self, slave: _Slave) -> dict[tuple[int, int], int]:
@@ -610,7 +601,7 @@ class Cia402DriveEmulatorNode:
 
     def _emcy(self, slave: _Slave, code: int) -> None:
         cob = slave.value(0x1014)
-        if cob & PDO_INVALID or slave.nmt._state == NMT_STOPPED:
+        if cob & PDO_INVALID or slave.nmt._state == nmt.STOPPED:
             return
         self._send(cob & 0x7FF, struct.pack("<HB5s", code, slave.drive_state.error_register,
                                             b""))
@@ -816,7 +807,7 @@ class Cia402DriveEmulatorNode:
 
     def _on_rpdo(self, fid: int, data: bytes, plain: bool) -> None:
         for slave, p in self._rpdo_ids[fid]:
-            if not plain or slave.nmt._state != NMT_OPERATIONAL or len(data) != p.length:
+            if not plain or slave.nmt._state != nmt.OPERATIONAL or len(data) != p.length:
                 self.dropped += 1
                 continue
             self.commands += 1
@@ -841,7 +832,7 @@ class Cia402DriveEmulatorNode:
 
     def _event_tpdos(self) -> None:
         for slave in self.slaves.values():
-            if slave.nmt._state != NMT_OPERATIONAL or not slave.drive_state.powered:
+            if slave.nmt._state != nmt.OPERATIONAL or not slave.drive_state.powered:
                 continue
             for p in slave.drive_state.tpdos:
                 if p.valid and p.trans_type >= 254:
@@ -863,13 +854,13 @@ class Cia402DriveEmulatorNode:
         self.bank.advance_to(self._rx_t - self.plant_offset)
         now = self.plant.t
         active = [s for s in self.slaves.values() if s.drive_state.powered
-                  and s.nmt._state in (NMT_PRE_OPERATIONAL, NMT_OPERATIONAL)
+                  and s.nmt._state in (nmt.PRE_OPERATIONAL, nmt.OPERATIONAL)
                   and s.value(0x1005) & 0x7FF == fid]
         for slave in active:
             ds = slave.drive_state
             if ds.state is State.QUICK_STOP_ACTIVE and not 5 <= slave.value(0x605A) <= 8:
                 self._set_state(slave, State.SWITCH_ON_DISABLED)  # 12: the quick stop ended
-            if slave.nmt._state == NMT_OPERATIONAL:
+            if slave.nmt._state == nmt.OPERATIONAL:
                 pending, ds.rx_pending = ds.rx_pending, {}
                 by_number = {p.number: p for p in ds.rpdos}
                 for number in sorted(pending):
@@ -883,7 +874,7 @@ class Cia402DriveEmulatorNode:
             self.slaves[n].drive_state.model_limited = bool(fb.status & STATUS_TORQUE_LIMITED)
         for slave in active:
             ds = slave.drive_state
-            if slave.nmt._state != NMT_OPERATIONAL:
+            if slave.nmt._state != nmt.OPERATIONAL:
                 continue
             for p in ds.tpdos:
                 if not p.valid or p.trans_type > 240:

@@ -509,3 +509,25 @@ class DriveBank:
     def command(self, node: int, torque: float, enable: bool, mode: int) -> bool:
         """Pending command for drive ``node``, received now (plant time); False if invalid."""
         return self.drives[node].set_command(torque, enable, mode, self.plant.t)
+
+
+class SyncGate:
+    """A drive answers at most one SYNC per quarter loop period (its configured cycle, with
+    room for jitter): a second SYNC source, or a SYNC flood, is not amplified into feedback.
+
+    ``accept(t_ns)`` for every SYNC heard, in arrival order; a refused one is counted in
+    :attr:`ignored` and does not move the reference.
+    """
+
+    def __init__(self, period_ns: int) -> None:
+        self.min_ns = period_ns // 4
+        self.last_ns: int | None = None
+        self.ignored = 0
+
+    def accept(self, t_ns: int) -> bool:
+        """Whether the SYNC heard at ``t_ns`` [ns] is answered."""
+        if self.last_ns is not None and t_ns - self.last_ns < self.min_ns:
+            self.ignored += 1
+            return False
+        self.last_ns = t_ns
+        return True

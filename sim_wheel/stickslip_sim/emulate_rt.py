@@ -36,7 +36,6 @@ finish line or when the robot is stuck, with the rule of the lockstep climbs
 
 from __future__ import annotations
 
-import gc
 import logging
 import threading
 import time
@@ -49,6 +48,7 @@ from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.ds402 import TorqueScale
 from stickslip_fw.shell.frames import CanAdapter, Heartbeat
 from stickslip_fw.shell.node import RateLimitedLog
+from stickslip_fw.shell.rt import RtConfig, RtReport, rt_process
 from stickslip_fw.shell.scheduler import DurationStats
 from stickslip_fw.shell.screen import screen_frame
 from stickslip_fw.shell.stop import Stoppable
@@ -56,6 +56,7 @@ from stickslip_fw.shell.stop import Stoppable
 from .cia402_drive import Cia402DriveEmulatorNode
 from .climb import ClimbWatch, FinishRule
 from .config import EmulatorConfig, build_drives, build_plant, emulator_config_of
+from .drive import SyncGate
 from .emulator import DriveEmulatorNode
 from .plant import Plant
 
@@ -197,15 +198,17 @@ class RealtimeEmulator(Stoppable):
         self.sample_lag = DurationStats()  # SYNC phase within the plant step (plant lag)
         self._stop = False
         self.stop_reason: str | None = None
+        self.rt_report: RtReport | None = None
         self._rlog = RateLimitedLog(log, 1000)
         self._t0 = 0
-        # A drive answers at most one SYNC per quarter loop period (its configured cycle,
-        # with room for jitter): a second SYNC source, or a SYNC flood, is not amplified
-        # into feedback frames.
-        self._min_sync_ns = round(cfg.loop.period * 1e9) // 4
-        self.syncs_ignored = 0
+        self._sync_gate = SyncGate(cfg.loop.period_ns)
         self._recv_error_run = 0
         self._last_arrival = 0
+
+    @property
+    def syncs_ignored(self) -> int:
+        """SYNCs not answered (sooner than a quarter period after the last one)."""
+        return self._sync_gate.ignored
 
     @property
     def plant_time(self) -> float:
@@ -260,21 +263,18 @@ class RealtimeEmulator(Stoppable):
         self.step_time.record(self.clock() - c0)
         self.steps += k
 
-    def run(self, duration: float | None = None,
-            stop_event: threading.Event | None = None) -> dict[str, Any]:
-        """Serve until ``duration`` [s], ``stop_event`` or SIGTERM/SIGINT; the summary."""
+    def run(self, duration: float | None = None, stop_event: threading.Event | None = None,
+            rt: RtConfig | None = None) -> dict[str, Any]:
+        """Serve until ``duration`` [s], ``stop_event`` or SIGTERM/SIGINT; the summary.
+
+        ``rt``: real-time settings for the run (:func:`~stickslip_fw.shell.rt.rt_process`,
+        as the daemon's; what was applied is ``self.rt_report``). The start-up gc freeze is
+        always done.
+        """
         if duration is not None and not duration > 0:
             raise ValueError(f"duration: must be > 0 s, got {duration!r}")
-        old = self._install_signals()
-        # What is alive now is never garbage: keep the collector from rescanning it (a full
-        # collection over the loaded DBC and libraries stalls the loop for milliseconds).
-        gc.collect()
-        gc.freeze()
-        try:
+        with rt_process(rt, on_stop=self.request_stop, freeze=True) as self.rt_report:
             self._loop(duration, stop_event)
-        finally:
-            gc.unfreeze()
-            self._restore_signals(old)
         return self.summary()
 
     def _loop(self, duration: float | None, stop_event: threading.Event | None) -> None:
@@ -297,7 +297,6 @@ class RealtimeEmulator(Stoppable):
         period_ns = round(self.cfg.loop.period * 1e9)
         next_pre_hb = 0
         polled = False  # after a stall, the socket was read empty: catch up now
-        last_sync: int | None = None
         sync_len = self.adapter.sync.length
         cia402 = self.profile == "cia402"
         if cia402:  # the drives switch on with the emulator: boot-up frames
@@ -366,13 +365,10 @@ class RealtimeEmulator(Stoppable):
                     t_rx = k_rx
             t_rx = max(t_rx, self._last_arrival)  # never before the previous frame
             self._last_arrival = t_rx
-            if is_sync:
-                if last_sync is not None and t_rx - last_sync < self._min_sync_ns:
-                    self.syncs_ignored += 1
-                    self._rlog.warn("sync", self.steps, "SYNC sooner than a quarter period after "
-                                    "the last one: ignored (a second SYNC source?)")
-                    continue
-                last_sync = t_rx
+            if is_sync and not self._sync_gate.accept(t_rx):
+                self._rlog.warn("sync", self.steps, "SYNC sooner than a quarter period after "
+                                "the last one: ignored (a second SYNC source?)")
+                continue
             if p0 is None and is_sync:
                 # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.

@@ -32,6 +32,7 @@ from stickslip_fw.shell.frames import CanAdapter, TuneRequest
 from stickslip_fw.shell.screen import screen_frame
 
 from .config import build_drives, build_plant, emulator_config_of
+from .drive import SyncGate
 from .emulator import DriveEmulatorNode
 
 __all__ = ["Foreign", "SimWorld"]
@@ -66,9 +67,7 @@ class SimWorld:
         self._q: list[tuple[int, int, can.Message]] = []  # (due, seq, msg) to the daemon
         self._seq = itertools.count()
         self.log: list[tuple[float, str, can.Message]] = []
-        self._min_sync_ns = cfg.loop.period_ns // 4
-        self._last_sync: int | None = None
-        self.syncs_ignored = 0
+        self._sync_gate = SyncGate(cfg.loop.period_ns)
         self.silence: list[tuple[int, float, float]] = []
         self.freeze: list[tuple[int, float, float]] = []
         self._frozen: dict[int, int] = {}
@@ -80,6 +79,11 @@ class SimWorld:
         self.snapshots: list[tuple[float, float, dict[int, int]]] = []  # (t, slip, status)
         self.max_drive_torque = 0.0  # [Nm] largest |torque| a drive applied, seen at SYNCs
         self._bus: WorldBus | None = None
+
+    @property
+    def syncs_ignored(self) -> int:
+        """SYNCs the drives did not answer (sooner than a quarter period after the last)."""
+        return self._sync_gate.ignored
 
     # -- time ------------------------------------------------------------------------
     @property
@@ -172,10 +176,8 @@ class SimWorld:
             self._to_daemon(m, sender)
         fid = m.arbitration_id
         if screen_frame(m) is None and fid == self._sync_id and len(m.data) == 1:
-            if self._last_sync is not None and self.t_ns - self._last_sync < self._min_sync_ns:
-                self.syncs_ignored += 1
+            if not self._sync_gate.accept(self.t_ns):
                 return
-            self._last_sync = self.t_ns
             if self._p0 is None:
                 self._p0 = self.t_ns - self._dt_ns // 2
             self._snapshot()

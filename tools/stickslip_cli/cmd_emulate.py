@@ -123,7 +123,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
 
     from stickslip_fw.shell.config import NODES
     from stickslip_fw.shell.ds402 import TorqueScale
-    from stickslip_fw.shell.rt import RtConfig, apply_rt, undo_rt
+    from stickslip_fw.shell.rt import RtConfig
     from stickslip_sim.config import build_plant, emulator_config_of
     from stickslip_sim.emulate_rt import FinishRule, RealtimeEmulator
 
@@ -158,12 +158,9 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
                                kernel_rx_time=kernel_rx_time, profile=profile, scale=scale,
                                truth=truth)
         early.forward_to(emu)
-        rep = apply_rt(RtConfig(priority=rt_priority, mlockall=True)) if rt_priority else None
-        try:
-            summary = emu.run(duration)
-        finally:
-            if rep is not None:
-                undo_rt(rep)
+        summary = emu.run(duration, rt=RtConfig(priority=rt_priority, mlockall=True)
+                          if rt_priority else None)
+        rep = emu.rt_report
         if rep is not None:
             summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
     if faults:

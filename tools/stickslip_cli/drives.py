@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
+from stickslip_fw.shell.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [
     "ERROR_REGISTER_BITS",
@@ -49,9 +50,6 @@ __all__ = [
 WHEELS: dict[int, str] = {1: "left front", 2: "left middle", 3: "left rear",
                           4: "right front", 5: "right middle", 6: "right rear"}
 
-#: Heartbeat state byte (toggle bit masked) -> NMT state (CiA 301).
-NMT_STATES: dict[int, str] = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL",
-                              0x7F: "PRE-OPERATIONAL"}
 
 #: Modes of operation display 0x6061 (CiA 402; the ones an EPOS4 has).
 MODES: dict[int, str] = {0: "none", 1: "profile position", 3: "profile velocity",

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 import can
 from stickslip_dbc import cia402_dbc_path, eds_path
 
+from . import nmt
 from .codec import Codec, CodecError
 from .drive_status import STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT, STATUS_TORQUE_LIMITED
 from .ds402 import (
@@ -61,8 +62,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-NMT_START, NMT_RESET_COMM = 0x01, 0x82
-NMT_OPERATIONAL, NMT_PRE_OPERATIONAL, NMT_BOOTUP = 5, 127, 0
 SYNC_OVERFLOW = 240  # 0x1019: the SYNC counter runs 1..240
 ABORT_QUICK_STOP = 3  # 0x6007 abort connection option: quick stop
 QUICK_STOP_STAY = 6  # 0x605A: quick stop ramp, stay in QUICK STOP ACTIVE (holds)
@@ -238,7 +237,7 @@ class Cia402Profile:
             return []
         return [can.Message(timestamp=timestamp, arbitration_id=self._ctrl_hb.frame_id,
                             is_extended_id=False, check=False,
-                            data=self._ctrl_hb.pack(NMT_OPERATIONAL))]
+                            data=self._ctrl_hb.pack(nmt.OPERATIONAL))]
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
         out = []
@@ -251,7 +250,7 @@ class Cia402Profile:
             elif d.state in _FAULTY or d.emcy:
                 out.append(DriveDown(n, f"fault {error_text(d.emcy)}" if d.emcy else
                                      f"{d.state.name}"))
-            elif d.nmt is not None and d.nmt != NMT_OPERATIONAL:
+            elif d.nmt is not None and d.nmt != nmt.OPERATIONAL:
                 out.append(DriveDown(n, f"NMT state {d.nmt}, not OPERATIONAL"))
             elif d.state not in _ENABLED:
                 out.append(DriveDown(n, f"{d.state.name}, enabling"))
@@ -314,7 +313,7 @@ class Cia402Boot:
         try:
             for n in self.nodes:
                 net.subscribe(0x700 + n, self._on_heartbeat)
-            net.send_message(0x000, bytes([NMT_RESET_COMM, 0]))
+            net.send_message(0x000, bytes([nmt.RESET_COMMUNICATION, 0]))
             self._wait(lambda: all(n in self._bootup for n in self.nodes),
                        self.cfg.boot_timeout)
             missing = [n for n in self.nodes if n not in self._bootup]
@@ -334,12 +333,12 @@ class Cia402Boot:
                 self._configure(n, rn)
             # (OPERATIONAL is checked by the loop: a drive whose heartbeat says otherwise,
             # or that sends no TPDO, is down and gets its wheel's safe action)
-            net.send_message(0x000, bytes([NMT_START, 0]))
+            net.send_message(0x000, bytes([nmt.START, 0]))
             for n in self.nodes:
                 enabled.append(remote[n])
                 self.info[n]["state"] = self._enable(n, remote[n]).name
             # the drives consume our heartbeat from now on; the loop keeps it going
-            net.send_message(0x700 + self.cfg.controller_id, bytes([NMT_OPERATIONAL]))
+            net.send_message(0x700 + self.cfg.controller_id, bytes([nmt.OPERATIONAL]))
         except BootError:
             self._disable(enabled)
             raise
@@ -357,7 +356,7 @@ class Cia402Boot:
         for n in self.nodes:
             d = self.p.drives[n]
             d.state = State.OPERATION_ENABLED
-            d.nmt = NMT_OPERATIONAL
+            d.nmt = nmt.OPERATIONAL
             d.heartbeat_t = None
         secs = self.clock() - t0
         log.info("cia402 boot: %d drives OPERATION ENABLED in %.3f s", len(self.nodes), secs)
@@ -367,7 +366,7 @@ class Cia402Boot:
         n = can_id - 0x700
         if not data:
             return
-        if data[0] == NMT_BOOTUP:
+        if data[0] == nmt.INITIALISING:
             self._bootup[n] = self.clock()
         self._nmt[n] = data[0] & 0x7F
 

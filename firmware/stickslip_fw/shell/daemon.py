@@ -46,7 +46,7 @@ from .files import AtomicFile, check_target
 from .frames import CanAdapter, FrameError
 from .node import ControllerNode, RateLimitedLog
 from .profile import BootReport, DriveProfile, make_profile
-from .rt import RtReport, apply_rt, freeze_gc, restore_gc, undo_rt
+from .rt import RtReport, freeze_gc, restore_gc, rt_process
 from .scheduler import DurationStats, PeriodicScheduler, TickTimingStats
 from .sdnotify import SdNotifier
 from .stop import Stoppable
@@ -298,26 +298,22 @@ class Daemon(Stoppable):
         self.boot_report = self.profile.boot(
             self.bus, tuple(self.node.wheels), clock=lambda: self.clock() * 1e-9,
             sleep=self.sleep)
-        rt_cfg = self.cfg.rt
-        if self.rt and rt_cfg.rt_config().requested:
-            self.rt_report = apply_rt(rt_cfg.rt_config(), require=self.require_rt)
-        old_handlers = self._install_signals()
-        gc_was_enabled = True
-        try:
-            self._open_trace()
+        rt_cfg = self.cfg.rt.rt_config() if self.rt else None
+        with rt_process(rt_cfg, require=self.require_rt,
+                        on_stop=self.request_stop) as self.rt_report:
+            gc_was_enabled = True
             try:
-                gc_was_enabled = self._loop(duration, stop_event)
+                self._open_trace()
+                try:
+                    gc_was_enabled = self._loop(duration, stop_event)
+                finally:
+                    self._shutdown()
+                    self._close_trace()
             finally:
-                self._shutdown()
-                self._close_trace()
-        finally:
-            if self.gc_frozen:
-                restore_gc(gc_was_enabled)
-            else:
-                gc.unfreeze()  # undo the start-up freeze (no-op if there was none)
-            if self.rt_report is not None:
-                undo_rt(self.rt_report)
-            self._restore_signals(old_handlers)
+                if self.gc_frozen:
+                    restore_gc(gc_was_enabled)
+                else:
+                    gc.unfreeze()  # undo the start-up freeze (no-op if there was none)
         return self.summary()
 
     def _loop(self, duration: float | None, stop_event: threading.Event | None) -> bool:

@@ -12,6 +12,7 @@ default) children the daemon starts do not inherit SCHED_FIFO.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import errno
@@ -19,7 +20,10 @@ import gc
 import logging
 import os
 import platform
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+
+from .stop import install_stop_handlers, restore_handlers
 
 __all__ = [
     "RtConfig",
@@ -29,6 +33,7 @@ __all__ = [
     "apply_rt",
     "freeze_gc",
     "restore_gc",
+    "rt_process",
     "undo_rt",
 ]
 
@@ -289,3 +294,34 @@ def undo_rt(report: RtReport) -> None:
                 os.sched_setaffinity(0, report.prev_affinity)
         except OSError as exc:
             log.warning("could not undo real-time %s: %s", s.name, _reason(exc)[0])
+
+
+@contextlib.contextmanager
+def rt_process(cfg: RtConfig | None = None, *, require: bool = False,
+               on_stop: Callable[[str], None] | None = None,
+               freeze: bool = False) -> Iterator[RtReport | None]:
+    """The process set-up of a real-time loop (the daemon's and the emulator's), undone on exit.
+
+    In order: :func:`apply_rt` of ``cfg`` if it requests anything (``require``: RtError, with
+    nothing left applied, if refused), SIGTERM/SIGINT call ``on_stop`` (see
+    :func:`~stickslip_fw.shell.stop.install_stop_handlers`), and with ``freeze`` what is
+    alive now is moved to the permanent generation (``gc.collect(); gc.freeze()``: it is never
+    garbage, and a full collection over the loaded DBC and libraries would stall the loop for
+    milliseconds). Yields the :class:`RtReport` (None if nothing was requested). On exit:
+    ``gc.unfreeze()``, the old signal handlers, :func:`undo_rt`.
+    """
+    report = apply_rt(cfg, require=require) if cfg is not None and cfg.requested else None
+    try:
+        old = install_stop_handlers(on_stop) if on_stop is not None else {}
+        try:
+            if freeze:
+                gc.collect()
+                gc.freeze()
+            yield report
+        finally:
+            if freeze:
+                gc.unfreeze()
+            restore_handlers(old)
+    finally:
+        if report is not None:
+            undo_rt(report)

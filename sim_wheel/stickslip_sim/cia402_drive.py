@@ -87,6 +87,7 @@ from canopen.sdo import SdoAbortedError
 from stickslip_dbc import eds_path
 from stickslip_fw.shell import ds402, nmt
 from stickslip_fw.shell.ds402 import State, TorqueScale
+from stickslip_fw.shell.screen import screen_frame
 
 from .drive import STATUS_TORQUE_LIMITED, DriveBank, DriveMode, DriveModel
 from .plant import Plant
@@ -322,6 +323,42 @@ class Cia402DriveEmulatorNode:
     def t(self) -> float:
         """Latest time [s] the node was told."""
         return self._t
+
+    # ------------------------------------------------------------------ the DriveNode seam
+
+    def idle(self, t: float) -> tuple[list[can.Message], float]:
+        """Before the first SYNC (the master boots the drives by SDO): :meth:`heartbeats`;
+        call again a plant step later (the consumer's timeouts are checked then)."""
+        return self.heartbeats(t), t + self.plant.dt
+
+    def start_plant(self, offset: float) -> None:
+        """Plant time 0 is node time ``offset`` [s]: sets :attr:`plant_offset`."""
+        self.plant_offset = offset
+
+    def time_at(self, plant_t: float) -> float:
+        """Node time at plant time ``plant_t``: plus :attr:`plant_offset`."""
+        return plant_t + self.plant_offset
+
+    def is_sync(self, msg: can.Message) -> bool:
+        """A SYNC (0 or 1 byte) on a COB-ID 0x1005 of a powered drive, passing the screen."""
+        return (msg.arbitration_id in self._sync_ids and len(msg.data) <= 1
+                and screen_frame(msg) is None)
+
+    def feedback_ids(self, node: int) -> tuple[int, ...]:
+        """Drive ``node``'s TPDOs 1..4 (predefined connection set)."""
+        return tuple(base + node for base in (0x180, 0x280, 0x380, 0x480))
+
+    def plant_truth(self) -> list[can.Message]:
+        """None: the CiA 402 DBC has no PLANT_TRUTH frame."""
+        return []
+
+    def counters(self) -> dict[str, int]:
+        """SYNCs missing from the counter sequence, EMCYs sent."""
+        return {"missed_syncs": self.missed_syncs, "emcys_sent": self.emcys_sent}
+
+    def drive_report(self, node: int) -> dict[str, object]:
+        """The drive's CiA 402 state (name) and NMT state."""
+        return {"cia402_state": self.state(node).name, "nmt_state": self.nmt_state(node)}
 
     # ------------------------------------------------------------------ inputs
 

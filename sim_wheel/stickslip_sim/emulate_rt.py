@@ -43,30 +43,27 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import can
-from stickslip_fw.shell.cia402 import default_torque_scale
 from stickslip_fw.shell.config import NODES, RobotConfig
 from stickslip_fw.shell.ds402 import TorqueScale
-from stickslip_fw.shell.frames import CanAdapter, Heartbeat
+from stickslip_fw.shell.frames import CanAdapter
 from stickslip_fw.shell.node import RateLimitedLog
 from stickslip_fw.shell.rt import RtConfig, RtReport, rt_process
 from stickslip_fw.shell.scheduler import DurationStats
-from stickslip_fw.shell.screen import screen_frame
 from stickslip_fw.shell.stop import Stoppable
 
-from .cia402_drive import Cia402DriveEmulatorNode
 from .climb import ClimbWatch, FinishRule
 from .config import EmulatorConfig, build_drives, build_plant, emulator_config_of
 from .drive import SyncGate
-from .emulator import DriveEmulatorNode
+from .emulator import HB_PRE_OPERATIONAL
 from .plant import Plant
+from .protocol import PROTOCOLS, DriveNode, drive_protocol
 
 __all__ = ["HB_PRE_OPERATIONAL", "PROFILES", "ClimbWatch", "FinishRule",
            "RealtimeEmulator", "build_drives", "build_plant", "finish_line"]
 
 log = logging.getLogger(__name__)
 
-HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
-PROFILES = ("native", "cia402")  # drive protocols the emulator speaks
+PROFILES = tuple(PROTOCOLS)  # drive protocols the emulator speaks
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
 _KERNEL_RX_MAX = 500_000_000  # [ns] older receive timestamps are not trusted (clock steps);
 #                                   younger ones place frames queued during a stall of up to 0.5 s
@@ -149,30 +146,20 @@ class RealtimeEmulator(Stoppable):
         if profile not in PROFILES:
             raise ValueError(f"profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
         self.profile = profile
-        self.node: DriveEmulatorNode | Cia402DriveEmulatorNode
-        if profile == "cia402":
-            self.node = Cia402DriveEmulatorNode(
-                self.plant, self.drives,
-                scale=scale if scale is not None else default_torque_scale(cfg.drives),
-                heartbeat_period=e.heartbeat_period,
-                controller_id=cfg.drives.controller_id)
-            self.adapter = adapter if adapter is not None else CanAdapter()
-        else:
-            self.node = DriveEmulatorNode(self.plant, self.drives, adapter, e.heartbeat_period)
-            self.adapter = self.node.adapter
-        self._sync_id = self.adapter.sync.frame_id
-        # simulation only: after each SYNC's feedback, the plant truth per drive (PLANT_TRUTH),
-        # so that a HIL bus log alone gives Fig. 13 (native DBC; cia402.dbc has no such frame)
-        self.truth_nodes: tuple[int, ...] = tuple(
-            n for n in self.drives if n in self.adapter.truth) if (
-            truth and profile == "native") else ()
+        self.adapter = adapter if adapter is not None else CanAdapter()
+        self.node: DriveNode = drive_protocol(profile).drive_node(
+            self.plant, self.drives, drives_cfg=cfg.drives, adapter=self.adapter,
+            heartbeat_period=e.heartbeat_period, scale=scale)
+        # simulation only: after each SYNC's feedback, the plant truth per drive (PLANT_TRUTH,
+        # where the protocol's DBC has it), so that a HIL bus log alone gives Fig. 13
+        self.truth = bool(truth)
         windows = list(silence)
         for n, a, b in windows:
             if n not in self.drives or not 0 <= a < b:
                 raise ValueError(f"silence: need a played node and 0 <= from < to, got "
                                  f"{n}@{a}-{b}")
         self.silence = [(f, round(a * 1e9), round(b * 1e9))
-                        for n, a, b in windows for f in self._feedback_ids(n)]
+                        for n, a, b in windows for f in self.node.feedback_ids(n)]
         self.silenced = 0  # feedback frames not sent (fault injection)
         body = self.plant.body()
         if until is not None and body is None:
@@ -215,21 +202,6 @@ class RealtimeEmulator(Stoppable):
         """Simulated time of the plant [s]."""
         return self.plant.t
 
-    def _feedback_ids(self, node: int) -> tuple[int, ...]:
-        """The ids of drive ``node``'s feedback frames (``--silence`` drops them)."""
-        if self.profile == "cia402":  # its TPDOs (predefined connection set)
-            return tuple(base + node for base in (0x180, 0x280, 0x380, 0x480))
-        return (self.adapter.feedback[node].frame_id,)
-
-    def _node_time(self, now_ns: int, p0: int | None) -> float:
-        """[s] the time handed to the node: plant time (native); cia402: wall time since
-        start until the first SYNC, then plant time + the node's ``plant_offset``."""
-        if self.profile != "cia402":
-            return self.plant.t
-        if p0 is None:
-            return (now_ns - self._t0) * 1e-9
-        return self.plant.t + self.node.plant_offset  # type: ignore[union-attr]
-
     def _send(self, msg: can.Message) -> None:
         try:
             self.bus.send(msg)
@@ -239,12 +211,13 @@ class RealtimeEmulator(Stoppable):
         else:
             self.frames_sent += 1
 
-    def _send_truth(self, t_rx: int) -> None:
-        """PLANT_TRUTH of every played drive at the SYNC just answered (simulation only)."""
-        plant, ad = self.plant, self.adapter
-        for n in self.truth_nodes:
-            s = plant.truth(n)
-            self._send(ad.truth_message(n, s.slip_velocity, s.slip_distance, s.contact_work))
+    def _reply(self, msg: can.Message, t: float, since_ns: int) -> None:
+        """Hand ``msg`` to the node at node time ``t``; send its answers but the silenced."""
+        for r in self.node.handle(msg, t):
+            if self.silence and self._silenced(r.arbitration_id, since_ns):
+                self.silenced += 1
+                continue
+            self._send(r)
 
     def _silenced(self, frame_id: int, since_ns: int) -> bool:
         return any(f == frame_id and a <= since_ns < b for f, a, b in self.silence)
@@ -283,25 +256,19 @@ class RealtimeEmulator(Stoppable):
         bus = self.bus
         send = self._send
         dt_ns = self._dt_ns
-        sync_id = self._sync_id
         answer_time, sample_lag = self.answer_time, self.sample_lag
         watch = self.watch
         plant = self.plant
         kernel_rx = self.kernel_rx_time
-        hb_ns = round(self.emulator.heartbeat_period * 1e9)
         t0 = self._t0 = clock()  # wall start: --duration and --silence count from here
         end = None if duration is None else round(duration * 1e9)
         p0: int | None = None  # clock reading at plant time 0 (set by the first SYNC)
         phases: list[int] = []  # first SYNCs: arrival - nominal plant time [ns]
         first_rx: int | None = None
-        period_ns = round(self.cfg.loop.period * 1e9)
-        next_pre_hb = 0
+        period_ns = self.cfg.loop.period_ns
         polled = False  # after a stall, the socket was read empty: catch up now
-        sync_len = self.adapter.sync.length
-        cia402 = self.profile == "cia402"
-        if cia402:  # the drives switch on with the emulator: boot-up frames
-            for m in node.power_on(0.0):  # type: ignore[union-attr]
-                send(m)
+        for m in node.power_on(0.0):  # the drives switch on with the emulator
+            send(m)
         while True:
             if self._stop:
                 break
@@ -322,19 +289,14 @@ class RealtimeEmulator(Stoppable):
                 self.request_stop("duration")
                 break
             if p0 is not None:
-                for m in node.heartbeats(self._node_time(now, p0)):
+                for m in node.heartbeats(node.time_at(plant.t)):
                     send(m)
                 wake = p0 + (self.steps + 1) * dt_ns  # the next plant step
-            elif cia402:  # boot by SDO before the first SYNC: heartbeats on the wall clock
-                for m in node.heartbeats(self._node_time(now, None)):
+            else:  # before the first SYNC the drives run on the wall clock
+                frames, again = node.idle((now - t0) * 1e-9)
+                for m in frames:
                     send(m)
-                wake = now + dt_ns
-            else:
-                if now - t0 >= next_pre_hb:
-                    for n in self.drives:
-                        send(self.adapter.to_message(Heartbeat(n, HB_PRE_OPERATIONAL)))
-                    next_pre_hb += hb_ns
-                wake = t0 + next_pre_hb
+                wake = t0 + round(again * 1e9)
             if end is not None:
                 wake = min(wake, t0 + end)
             if behind:
@@ -353,8 +315,7 @@ class RealtimeEmulator(Stoppable):
                 polled = behind  # nothing was waiting: catch up at the top
                 continue
             t_rx = clock()
-            is_sync = (screen_frame(msg) is None and msg.arbitration_id == sync_id
-                       and (len(msg.data) == sync_len or (cia402 and len(msg.data) <= 1)))
+            is_sync = node.is_sync(msg)
             if kernel_rx and msg.timestamp:
                 # the kernel's receive time on our clock (CLOCK_REALTIME -> monotonic)
                 k_rx = round(msg.timestamp * 1e9) - (time.time_ns() - clock())
@@ -373,67 +334,53 @@ class RealtimeEmulator(Stoppable):
                 # Plant time 0 is the first SYNC (as in lockstep), offset by half a step so
                 # that SYNC jitter below +-0.5 ms always samples at the same whole step.
                 p0 = t_rx - dt_ns // 2
-                if cia402:
-                    node.plant_offset = (p0 - t0) * 1e-9  # type: ignore[union-attr]
+                node.start_plant((p0 - t0) * 1e-9)
             if p0 is not None:
                 # Bring the plant to the arrival time: a SYNC samples them then, and a
                 # command feeds the watchdog at that plant time.
                 self._advance_to(t_rx - p0)
-            if is_sync:
-                since = t_rx - t0
-                assert p0 is not None
-                phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
-                if cia402:
-                    # Its drives report no sample time: the master takes the SYNC's send time.
-                    # The grid puts the SYNC mid-step (the arrivals' median, half a step after
-                    # the step the sample is at, as in lockstep), so a SYNC off the middle by
-                    # jitter samples that much off the step, not at the step itself.
-                    node.sample_lead = (phase - dt_ns // 2) * 1e-9  # type: ignore[union-attr]
-                for r in node.handle(msg, self._node_time(t_rx, p0)):
-                    if self.silence and self._silenced(r.arbitration_id, since):
-                        self.silenced += 1
-                        continue
-                    send(r)
-                if cia402:
-                    node.sample_lead = 0.0  # type: ignore[union-attr]
-                t_done = clock()
-                if self.truth_nodes:
-                    self._send_truth(t_rx)
-                if len(phases) < _ANCHOR_SYNCS:
-                    # arrival against the SYNC's nominal plant time (i loop periods after
-                    # the first), not just within its step: a first SYNC off by more than
-                    # half a step must not leave every later sample a whole step off
-                    if first_rx is None:
-                        first_rx = t_rx
-                    i = round((t_rx - first_rx) / period_ns)
-                    phases.append((t_rx - p0) - i * period_ns)
-                    if len(phases) == _ANCHOR_SYNCS:
-                        # Re-centre the step grid once on the typical SYNC arrival (the first
-                        # SYNC is often late or early by a few hundred us): from now on
-                        # arrivals sit mid-step, and each sample is at the same whole step
-                        # as in lockstep, with room for +-0.5 ms of jitter.
-                        shift = sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
-                        p0 += shift
-                        if cia402:
-                            node.plant_offset = (p0 - t0) * 1e-9  # type: ignore[union-attr]
-                        self.anchor_shift_us = shift / 1e3
-                else:
-                    answer_time.record(t_done - t_rx)
-                    sample_lag.record(phase)
-                if watch is not None:
-                    outcome = watch.update(plant.t, plant.body()[0])  # type: ignore[index]
-                    if outcome is not None:
-                        self.request_stop(outcome)
-                        break
-            elif cia402:  # SDO answers, EMCY, event-driven TPDOs
-                since = t_rx - t0
-                for r in node.handle(msg, self._node_time(t_rx, p0)):
-                    if self.silence and self._silenced(r.arbitration_id, since):
-                        self.silenced += 1
-                        continue
-                    send(r)
+            t_node = node.time_at(plant.t) if p0 is not None else (t_rx - t0) * 1e-9
+            if not is_sync:  # commands; SDO, NMT, heartbeats of a CANopen master
+                self._reply(msg, t_node, t_rx - t0)
+                continue
+            assert p0 is not None
+            phase = (t_rx - p0) - self.steps * dt_ns  # SYNC arrival within its plant step
+            # Drives without a clock of their own (CiA 402) sample at the SYNC's arrival: the
+            # grid puts the SYNC mid-step (the arrivals' median, half a step after the step
+            # the sample is at, as in lockstep), so a SYNC off the middle by jitter samples
+            # that much off the step, not at the step itself.
+            node.sample_lead = (phase - dt_ns // 2) * 1e-9
+            self._reply(msg, t_node, t_rx - t0)
+            node.sample_lead = 0.0
+            t_done = clock()
+            if self.truth:
+                for m in node.plant_truth():
+                    send(m)
+            if len(phases) < _ANCHOR_SYNCS:
+                # arrival against the SYNC's nominal plant time (i loop periods after the
+                # first), not just within its step: a first SYNC off by more than half a step
+                # must not leave every later sample a whole step off
+                if first_rx is None:
+                    first_rx = t_rx
+                i = round((t_rx - first_rx) / period_ns)
+                phases.append((t_rx - p0) - i * period_ns)
+                if len(phases) == _ANCHOR_SYNCS:
+                    # Re-centre the step grid once on the typical SYNC arrival (the first SYNC
+                    # is often late or early by a few hundred us): from now on arrivals sit
+                    # mid-step, and each sample is at the same whole step as in lockstep,
+                    # with room for +-0.5 ms of jitter.
+                    shift = sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
+                    p0 += shift
+                    node.start_plant((p0 - t0) * 1e-9)
+                    self.anchor_shift_us = shift / 1e3
             else:
-                node.handle(msg, self.plant_time)
+                answer_time.record(t_done - t_rx)
+                sample_lag.record(phase)
+            if watch is not None:
+                outcome = watch.update(plant.t, plant.body()[0])  # type: ignore[index]
+                if outcome is not None:
+                    self.request_stop(outcome)
+                    break
 
     def summary(self) -> dict[str, Any]:
         """Counters and the final drive states (JSON-serialisable)."""
@@ -449,9 +396,7 @@ class RealtimeEmulator(Stoppable):
                 "timed_out": d.timed_out, "status": d.status(),
                 "rejected_commands": d.rejected_commands,
             }
-            if isinstance(n, Cia402DriveEmulatorNode):
-                drives[str(k)]["cia402_state"] = n.state(k).name
-                drives[str(k)]["nmt_state"] = n.nmt_state(k)
+            drives[str(k)].update(n.drive_report(k))
         body = p.body()
         if body is not None:
             for key in drives:
@@ -484,8 +429,7 @@ class RealtimeEmulator(Stoppable):
             "syncs_ignored": self.syncs_ignored,
             "commands_taken": n.commands,
             "dropped": n.dropped,
-            **({"missed_syncs": n.missed_syncs, "emcys_sent": n.emcys_sent}
-               if isinstance(n, Cia402DriveEmulatorNode) else {}),
+            **n.counters(),
             "frames_sent": self.frames_sent,
             "silenced": self.silenced,
             "send_errors": self.send_errors,

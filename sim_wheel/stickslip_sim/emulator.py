@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 
 HB_OPERATIONAL = 5
 HB_TIMEOUT_HOLD = 128
+HB_PRE_OPERATIONAL = 127  # DBC drive_state: waiting for the controller's first SYNC
 
 
 class DriveEmulatorNode:
@@ -52,6 +53,10 @@ class DriveEmulatorNode:
         self.drives = self.bank.drives
         self.heartbeat_period = heartbeat_period
         self._next_hb = 0.0
+        self._next_pre_hb = 0.0
+        #: not used: a native drive samples on the plant step and reports that step's time
+        #: itself (``sample_time``); there for the :class:`~stickslip_sim.protocol.DriveNode`
+        self.sample_lead = 0.0
         self.syncs = 0
         self.commands = 0
         self.dropped = 0
@@ -59,6 +64,57 @@ class DriveEmulatorNode:
         self._sync_id = self.adapter.sync.frame_id
         self._cmd_ids = {fc.frame_id: n for n, fc in self.adapter.command.items()
                          if n in self.drives}
+
+    # -- the DriveNode seam (stickslip_sim.protocol) ------------------------------------
+
+    def power_on(self, t: float) -> list[can.Message]:
+        """Nothing to boot: the drives take commands from the first SYNC on."""
+        return []
+
+    def idle(self, t: float) -> tuple[list[can.Message], float]:
+        """Before the first SYNC: PRE_OPERATIONAL heartbeats every ``heartbeat_period``."""
+        out: list[can.Message] = []
+        if t + 1e-9 >= self._next_pre_hb:
+            out = [self.adapter.to_message(Heartbeat(n, HB_PRE_OPERATIONAL))
+                   for n in self.drives]
+            self._next_pre_hb += self.heartbeat_period
+        return out, self._next_pre_hb
+
+    def start_plant(self, offset: float) -> None:
+        """Nothing to do: the drives' clock is the plant's, from the first SYNC."""
+
+    def time_at(self, plant_t: float) -> float:
+        """The plant time itself (the drives' clock starts with the plant)."""
+        return plant_t
+
+    def is_sync(self, msg: can.Message) -> bool:
+        """A SYNC of the DBC's id and length that passes the frame screen."""
+        return (msg.arbitration_id == self._sync_id and len(msg.data) == self.adapter.sync.length
+                and screen_frame(msg) is None)
+
+    def feedback_ids(self, node: int) -> tuple[int, ...]:
+        """Drive ``node``'s DRIVE_FEEDBACK id."""
+        return (self.adapter.feedback[node].frame_id,)
+
+    def plant_truth(self) -> list[can.Message]:
+        """PLANT_TRUTH of every drive the DBC has one for (simulation only, for bus logs)."""
+        ad, plant = self.adapter, self.plant
+        out = []
+        for n in self.drives:
+            if n in ad.truth:
+                s = plant.truth(n)
+                out.append(ad.truth_message(n, s.slip_velocity, s.slip_distance, s.contact_work))
+        return out
+
+    def counters(self) -> dict[str, int]:
+        """None besides the common ones."""
+        return {}
+
+    def drive_report(self, node: int) -> dict[str, object]:
+        """None: the drive's state is in its status bits."""
+        return {}
+
+    # -- frames --------------------------------------------------------------------------
 
     def handle(self, msg: can.Message, t: float) -> list[can.Message]:
         """Take one received message at time ``t`` [s]; return frames to send."""

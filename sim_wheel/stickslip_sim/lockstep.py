@@ -34,12 +34,11 @@ from stickslip_fw.shell.profile import BootReport
 from stickslip_fw.shell.trace import BODY_COLUMNS, SIM_COLUMNS
 
 from .canopen_loopback import SyncLoopbackBus
-from .cia402_drive import Cia402DriveEmulatorNode
 from .drive import DriveModel, DriveParams
-from .emulator import DriveEmulatorNode
 from .friction import FrictionParams
 from .lockstep_bus import LockstepChannel
 from .plant import PLANT_DT, IndependentWheels, Plant
+from .protocol import DriveNode, drive_protocol
 from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
 
 BodyKind = Literal["blocked", "vehicle"]
@@ -135,16 +134,14 @@ class LockstepRunner:
         self.ctrl_bus = self.channel.bus()
         self.drive_bus = self.channel.bus()
         self.profile = profile
+        proto = drive_protocol(profile)
+        cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
+        self.adapter, prof = proto.master(cfg, period, adapter)
+        self.node = ControllerNode(setups, self.adapter, period, profile=prof)
+        self.emu: DriveNode = proto.drive_node(plant, drives, drives_cfg=cfg,
+                                               adapter=self.adapter)
         self.boot_report: BootReport | None = None
-        self.emu: DriveEmulatorNode | Cia402DriveEmulatorNode
-        if profile == "cia402":
-            self.adapter, self.node, self.emu = _cia402_pair(
-                setups, plant, drives, period, drives_cfg or DrivesConfig(profile="cia402"))
-            self._boot()
-        else:
-            self.adapter = adapter if adapter is not None else CanAdapter()
-            self.node = ControllerNode(setups, self.adapter, period)
-            self.emu = DriveEmulatorNode(plant, drives, self.adapter)
+        self._boot()
         self.plant = plant
         self.drives = self.emu.drives
         self.period = period
@@ -156,9 +153,10 @@ class LockstepRunner:
         self._sum_mus = dict.fromkeys(self.drives, 0.0)
 
     def _boot(self) -> None:
-        """Power the CiA 402 drives on and boot them over a synchronous canopen loopback."""
+        """Power the drives on and boot them (the profile's boot: CiA 402 NMT and SDO; none
+        for native) over a synchronous loopback (the canopen master's blocking SDO client
+        finds each answer queued)."""
         emu = self.emu
-        assert isinstance(emu, Cia402DriveEmulatorNode)
         t = self.clock()
         emu.power_on(t)
         bus = SyncLoopbackBus(emu, self.clock)
@@ -268,22 +266,3 @@ def run_wheel(
     runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period,
                             profile=profile)
     return runner.run(scn.duration, progress=progress)
-
-
-def _cia402_pair(setups: Sequence[WheelSetup], plant: Plant, drives: Mapping[int, DriveModel],
-                 period: float, cfg: DrivesConfig,
-                 ) -> tuple[CanAdapter, ControllerNode, Cia402DriveEmulatorNode]:
-    """The controller node on the cia402 profile and the CiA 402 drives in front of ``plant``.
-
-    The emulated drives' torque scale is their EDS's rated torque (0x6076) in ``cfg``'s unit,
-    the value the master reads at boot.
-    """
-    from stickslip_fw.shell.cia402 import default_torque_scale
-    from stickslip_fw.shell.profile import profile_of
-
-    adapter, prof = profile_of("cia402", cfg, period)
-    node = ControllerNode(setups, adapter, period, profile=prof)
-    emu = Cia402DriveEmulatorNode(plant, drives, scale=default_torque_scale(cfg),
-                                  heartbeat_period=cfg.heartbeat_ms * 1e-3,
-                                  controller_id=cfg.controller_id)
-    return adapter, node, emu

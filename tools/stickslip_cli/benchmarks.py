@@ -8,7 +8,6 @@ import statistics
 import time
 from typing import Any
 
-import can
 import numpy as np
 
 # CAN 2.0A frame at the bit level (ISO 11898-1): bits covered by stuffing are
@@ -46,16 +45,15 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     the lockstep run on the CiA 402 drives (booted by SDO first, not timed).
     """
     from stickslip_fw.shell.config import default_config
-    from stickslip_fw.shell.ds402 import State, statusword
-    from stickslip_fw.shell.frames import Feedback
     from stickslip_fw.shell.node import ControllerNode, WheelSetup
-    from stickslip_fw.shell.profile import make_profile
     from stickslip_sim.lockstep import WheelScenario, run_wheel
+    from stickslip_sim.protocol import drive_protocol
 
-    adapter, prof = make_profile(default_config(), name=profile)
+    cfg = default_config()
+    proto = drive_protocol(profile)
+    adapter, prof = proto.master(cfg.drives, cfg.loop.period)
     setups = [WheelSetup(n, "velocity" if n in (1, 4) else "traction") for n in range(1, 7)]
     node = ControllerNode(setups, adapter, profile=prof)
-    sw = statusword(State.OPERATION_ENABLED)
     total = ticks + warmup
     cpr = 160_000
     fb = []
@@ -65,13 +63,7 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
         for n in range(1, 7):
             theta = 1.0 * t + 0.02 * math.sin(2 * math.pi * 3 * t + n)
             count = round(theta / (2 * math.pi) * cpr)
-            if profile == "cia402":
-                fc = adapter.codec.message(f"TPDO1_{n}")
-                row.append(can.Message(arbitration_id=fc.frame_id, is_extended_id=False,
-                                       data=fc.pack(sw, count)))
-            else:
-                row.append(adapter.to_message(
-                    Feedback(n, count, (k * 10_000 + 7 * n) & 0xFFFFF, 1, k & 0xFF)))
+            row.append(proto.feedback_frame(adapter, n, count, k))
         fb.append(row)
     cost = np.zeros(total, dtype=np.int64)
     clock = time.perf_counter_ns
@@ -129,20 +121,22 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     """
     from stickslip_fw.shell.config import default_config
     from stickslip_fw.shell.node import REJECTS_EVERY
-    from stickslip_fw.shell.profile import make_profile
+    from stickslip_sim.protocol import drive_protocol
 
-    adapter, prof = make_profile(default_config(), name=profile)
+    cfg = default_config()
+    proto = drive_protocol(profile)
+    adapter, prof = proto.master(cfg.drives, cfg.loop.period)
     c = adapter.codec
     nodes = prof.nodes[:wheels]
     hb = period / heartbeat_period
-    fb, cmd, beat = (("TPDO1", "RPDO1", "HEARTBEAT") if profile == "cia402" else
-                     ("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT"))
+    frames_of = proto.bus_frames
+    fb, cmd, beat = frames_of.feedback, frames_of.command, frames_of.heartbeat
     rates = [("SYNC", 1.0)]
     rates += [(f"{fam}_{n}", r) for fam, r in ((fb, 1.0), (cmd, 1.0), ("CTRL_TELEMETRY", 1.0),
                                               (beat, hb)) for n in nodes]
     rates += [("CTRL_STATUS", 1.0), ("CTRL_REJECTS", 1.0 / REJECTS_EVERY)]
-    if profile == "cia402":
-        rates.append(("CTRL_HEARTBEAT", hb))
+    if frames_of.controller_heartbeat is not None:
+        rates.append((frames_of.controller_heartbeat, hb))
     per_tick = [(name, c.message(name).length, rate) for name, rate in rates]
     frames = []
     bits_worst = bits_none = 0.0

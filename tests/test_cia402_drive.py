@@ -1,4 +1,4 @@
-"""The CiA 402 drive emulator (stickslip_sim.cia402_drive) against a canopen master.
+"""The CiA 402 drive emulator (stickslip_sim.cia402) against a canopen master.
 
 The master side is canopen's own (``RemoteNode``: SDO client, PDO configuration, NMT, EMCY
 consumer) on a synchronous in-process loopback: its bus hands every frame to the emulator's
@@ -21,7 +21,7 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError, SdoVariable
 from stickslip_dbc import eds_path
 from stickslip_fw.shell import ds402
 from stickslip_fw.shell.ds402 import State, TorqueScale
-from stickslip_sim.cia402_drive import Cia402DriveEmulatorNode
+from stickslip_sim.cia402 import Cia402DriveEmulatorNode
 from stickslip_sim.drive import DriveMode, DriveModel, DriveParams
 from stickslip_sim.plant import WheelTruth
 

@@ -16,7 +16,7 @@ from stickslip_fw.shell.ds402 import CW_DISABLE_VOLTAGE, CW_FAULT_RESET, State, 
 from stickslip_fw.shell.node import WheelSetup
 from stickslip_fw.shell.profile import BootError
 from stickslip_sim.canopen_loopback import SyncLoopbackBus
-from stickslip_sim.cia402_drive import Cia402DriveEmulatorNode
+from stickslip_sim.cia402 import Cia402DriveEmulatorNode
 from stickslip_sim.drive import DriveModel, DriveParams
 from stickslip_sim.lockstep import LockstepRunner, WheelScenario
 from stickslip_sim.stairs.scenario import run_stairs

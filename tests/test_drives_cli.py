@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from stickslip_cli import cmd_drives, drives
 from stickslip_cli.common import Ctx
 from stickslip_fw.shell import ds402
-from stickslip_sim.cia402_drive import Cia402DriveEmulatorNode
+from stickslip_sim.cia402 import Cia402DriveEmulatorNode
 from stickslip_sim.config import build_drives, build_plant, emulator_config
 
 FAULT_CODE = 0x2310  # overcurrent

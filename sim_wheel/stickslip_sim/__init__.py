@@ -8,7 +8,7 @@ from stickslip_fw._exports import lazy_exports
 
 #: public name -> the module that defines it (imported on first use, PEP 562)
 _EXPORTS: dict[str, str] = {
-    "Cia402DriveEmulatorNode": ".cia402_drive",
+    "Cia402DriveEmulatorNode": ".cia402",
     "BlockedWheel": ".wheel",
     "DriveEmulatorNode": ".emulator",
     "DriveModel": ".drive",

@@ -109,7 +109,7 @@ class RealtimeEmulator(Stoppable):
 
         profile: the drive protocol, ``"native"`` (the DBC's frames, the default) or
             ``"cia402"`` (CANopen CiA 301 + 402 CST:
-            :class:`~stickslip_sim.cia402_drive.Cia402DriveEmulatorNode`; the drives power on
+            :class:`~stickslip_sim.cia402.Cia402DriveEmulatorNode`; the drives power on
             at start with their boot-up frames, answer SDO and NMT and heartbeat on the wall
             clock before the first SYNC, and the plant starts at the first SYNC as in native;
             ``silence`` drops the drive's TPDOs 0x180/0x280/0x380/0x480 + node).

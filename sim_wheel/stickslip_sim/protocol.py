@@ -179,7 +179,7 @@ class NativeProtocol(DriveProtocol):
 
 
 class Cia402Protocol(DriveProtocol):
-    """CANopen CiA 301 + 402 CST: :class:`~stickslip_sim.cia402_drive.Cia402DriveEmulatorNode`."""
+    """CANopen CiA 301 + 402 CST: :class:`~stickslip_sim.cia402.Cia402DriveEmulatorNode`."""
 
     name = "cia402"
     bus_frames = BusFrames("TPDO1", "RPDO1", "HEARTBEAT", "CTRL_HEARTBEAT")
@@ -190,7 +190,7 @@ class Cia402Protocol(DriveProtocol):
                    scale: TorqueScale | None = None) -> DriveNode:
         from stickslip_fw.shell.cia402 import default_torque_scale
 
-        from .cia402_drive import Cia402DriveEmulatorNode
+        from .cia402 import Cia402DriveEmulatorNode
 
         # the emulated drives' units are their EDS's rated torque (0x6076) in [drives]'s
         # unit, the value the master reads at boot

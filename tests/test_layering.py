@@ -60,3 +60,17 @@ def test_nmt_numbers_are_canopens() -> None:
     assert (NMT_COMMANDS["OPERATIONAL"], NMT_COMMANDS["STOPPED"], NMT_COMMANDS["PRE-OPERATIONAL"],
             NMT_COMMANDS["RESET"], NMT_COMMANDS["RESET COMMUNICATION"]) == (
         nmt.START, nmt.STOP, nmt.ENTER_PRE_OPERATIONAL, nmt.RESET_NODE, nmt.RESET_COMMUNICATION)
+
+
+def test_harnesses_do_not_ask_which_drive_protocol() -> None:
+    """Both ends of a protocol come from stickslip_sim.protocol: no harness compares the
+    profile's name or checks an emulator node's class."""
+    from stickslip_fw.shell.profile import PROFILES
+    from stickslip_sim.protocol import PROTOCOLS
+
+    assert tuple(PROTOCOLS) == PROFILES
+    pat = re.compile(r"profile\s*[!=]=\s*['\"]|isinstance\([^)]*(DriveEmulatorNode|Cia402Drive)")
+    bad = [f"{p.relative_to(ROOT)}:{i}" for d in ("sim_wheel", "tools")
+           for p in (ROOT / d).rglob("*.py")
+           for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert bad == []

@@ -9,12 +9,12 @@ import click
 from .common import Progress, domain_errors, echo_json
 
 
-@click.group()
+@click.group(short_help="Benchmarks: controller, bus, loop, simulation (JSON).")
 def bench() -> None:
     """Benchmarks (JSON on stdout). Quote medians; these machines are noisy."""
 
 
-@bench.command("controller")
+@bench.command("controller", short_help="Cost of one 6-wheel controller tick, lockstep speed.")
 @click.option("--ticks", type=click.IntRange(min=100), default=20000, show_default=True,
               help="Measured 6-wheel ticks.")
 @click.option("--lockstep-runs", type=click.IntRange(min=1), default=3, show_default=True,
@@ -31,7 +31,7 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile
                   profile=profile))
 
 
-@bench.command("bus")
+@bench.command("bus", short_help="Bus load of six wheels at 100 Hz, worst-case stuffing.")
 @click.option("--bitrate", type=click.IntRange(min=10_000), default=1_000_000, show_default=True,
               help="CAN bit rate [bit/s].")
 @click.option("--period", type=click.FloatRange(min=0.0005), default=0.01, show_default=True,
@@ -46,7 +46,7 @@ def bench_bus(bitrate: int, period: float, profile: str) -> None:
     echo_json(run(bitrate=bitrate, period=period, profile=profile))
 
 
-@bench.command("loop")
+@bench.command("loop", short_help="Real-time loop lateness and SYNC-to-command latency.")
 @click.option("--duration", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
               help="Daemon run time per configuration [s].")
 @click.option("--load", "load", type=click.IntRange(min=0), default=2, show_default=True,

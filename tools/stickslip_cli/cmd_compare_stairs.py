@@ -106,7 +106,7 @@ def table3(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-@compare.command("stairs")
+@compare.command("stairs", short_help="Table 3 on the stairs; --sweep: over a parameter grid.")
 @_robot_options
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False,
                                                          path_type=Path),
@@ -274,7 +274,7 @@ def sweep_table(rows: list[dict[str, Any]]) -> str:
 # --------------------------------------------------------------------------- design baseline
 
 
-@design.command("baseline")
+@design.command("baseline", short_help="Tune the velocity baseline's gains for this robot.")
 @_robot_options
 @click.option("--write", "write_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the best gains as a [velocity] table (with the figures "
@@ -335,7 +335,7 @@ def _floats(text: str, name: str) -> list[float]:
 # --------------------------------------------------------------------------- plot-stairs
 
 
-@click.command("plot-stairs")
+@click.command("plot-stairs", short_help="Figs. 13 and 15 from stairs traces or bus logs.")
 @click.argument("files", nargs=-1, required=True,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--label", "labels", multiple=True,

@@ -12,7 +12,7 @@ import click
 from .common import domain_errors
 
 
-@click.command("demo")
+@click.command("demo", short_help="Emulator, daemon and logger: velocity vs traction control.")
 @click.option("--plant", type=click.Choice(["stairs", "wheel"]), default="stairs",
               show_default=True,
               help="stairs: the robot climbing the stairs (Table 3: velocity control at the "

@@ -95,7 +95,8 @@ def _table(rows: list[list[str]]) -> None:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
 
 
-@click.group("drives", context_settings={"help_option_names": ["-h", "--help"]})
+@click.group("drives", context_settings={"help_option_names": ["-h", "--help"]},
+             short_help="Bring-up of CiA 402 drives (Maxon EPOS4) over CANopen.")
 def drives() -> None:
     """Bring-up of the CiA 402 drives (Maxon EPOS4) over CANopen SDO.
 
@@ -112,7 +113,7 @@ def drives() -> None:
     """
 
 
-@drives.command("scan")
+@drives.command("scan", short_help="List the CANopen node ids that answer on the bus.")
 @click.option("--nodes", "nodes_text", default="1-127", show_default=True,
               help="Node ids to ask, e.g. 1-127, 1-6 or 1,2,5.")
 @_common
@@ -152,7 +153,7 @@ def _default_nodes(link: Any, timeout: float) -> list[int]:
     return hits
 
 
-@drives.command("status")
+@drives.command("status", short_help="Identity, NMT and CiA 402 state and errors of nodes.")
 @click.argument("nodes", nargs=-1, type=_NODE)
 @click.option("--listen", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Seconds to listen for heartbeats (longer if a node's 0x1017 is longer).")
@@ -206,7 +207,7 @@ def _print_status(ok: list[Any]) -> None:
                        f"error register {_hex(e['register'], 2)}")
 
 
-@drives.command("reset")
+@drives.command("reset", short_help="CiA 402 fault reset of the given nodes.")
 @click.argument("nodes", nargs=-1, type=_NODE, required=True)
 @click.option("--settle", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Seconds to wait for FAULT to clear after the reset.")

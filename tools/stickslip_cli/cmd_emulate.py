@@ -48,7 +48,7 @@ def _silence(ctx: click.Context, param: click.Parameter,
     return out
 
 
-@click.command("emulate")
+@click.command("emulate", short_help="Play the six drives and their plant on a CAN bus.")
 @config_option
 @click.option("--plant", type=click.Choice(["wheel", "stairs"]), default=None,
               help="Plant behind the drives; wheel: independent single-wheel plants of "

@@ -44,7 +44,7 @@ def render_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-@click.command("faults")
+@click.command("faults", short_help="Run (or --list) the fault matrix; exit 1 if a row fails.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON.")
 @click.option("--scale", type=click.FloatRange(min=0.1, max=10.0), default=1.0,
               show_default=True, help="Duration scale of every row (the tests use 0.6).")

@@ -48,7 +48,7 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
 # log
 
 
-@click.command("log")
+@click.command("log", short_help="Record the bus to a log file (candump, ASC, BLF, CSV).")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @bus_options
 @click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -117,7 +117,7 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
 # decode
 
 
-@click.command("decode")
+@click.command("decode", short_help="Decode a CAN log through the DBC (CSV or JSON).")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, allow_dash=True,
                                         path_type=Path))
 @out_path_option("Output file (.csv or .json); default: standard output.")
@@ -216,7 +216,7 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
 # monitor
 
 
-@click.command("monitor")
+@click.command("monitor", short_help="Live per-wheel table of the running controller.")
 @bus_options
 @click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Stop after this many seconds (default: until Ctrl-C; with --once: 1 s).")
@@ -294,7 +294,7 @@ def _parse_wheels(
     return out
 
 
-@click.command("plot")
+@click.command("plot", short_help="Draw torque, omega, alpha_hat, state from a log or trace.")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @out_path_option("Image to write, format by suffix: .png, .svg or .pdf (default: FILE with the "
                  "suffix .png).")

@@ -14,7 +14,7 @@ __all__ = ["COMMANDS", "replay"]
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 
 
-@click.command("replay")
+@click.command("replay", short_help="Replay a bus log through the controller and compare.")
 @click.argument("log", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--config", "config_path", default=None,
               type=click.Path(exists=True, dir_okay=False, path_type=Path),

@@ -121,7 +121,7 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
         early.restore()
 
 
-@click.command("run")
+@click.command("run", short_help="Run the controller daemon (the 10 ms SYNC loop on CAN).")
 @config_option
 @click.option("--controller", type=click.Choice(["traction", "velocity"]), default=None,
               help="traction: the [wheels] assignment (paper: front wheels PID velocity, "

@@ -143,12 +143,12 @@ def _metrics_table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-@click.group()
+@click.group(short_help="Lockstep simulations (simulated clock, in-process bus).")
 def sim() -> None:
     """Lockstep simulations (simulated clock, frames through the DBC on an in-process bus)."""
 
 
-@sim.command("wheel")
+@sim.command("wheel", short_help="One wheel on the single-wheel plant (eq. 1, Fig. 6).")
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True,
               help="traction: the stick-slip controller; velocity: PID at 60 mm/s.")
 @_scenario_options
@@ -195,12 +195,12 @@ def run_compare(**kw: Any) -> dict[str, dict[str, float]]:
             for c in ("velocity", "traction")}
 
 
-@click.group()
+@click.group(short_help="Velocity control vs traction control, side by side.")
 def compare() -> None:
     """Velocity control vs traction control, side by side."""
 
 
-@compare.command("wheel")
+@compare.command("wheel", short_help="Velocity vs traction on one wheel: slip, work, time.")
 @_scenario_options
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
@@ -213,7 +213,7 @@ def compare_wheel(as_json: bool, **kw: Any) -> None:
         click.echo(_metrics_table(res))
 
 
-@sim.command("fig7")
+@sim.command("fig7", short_help="Paper Fig. 7: traction against the friction band.")
 @_scenario_options
 @out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
                  callback_format=True)
@@ -234,7 +234,7 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
                f"(velocity control: {m['velocity'].band_fraction:.0%})")
 
 
-@sim.command("fig8")
+@sim.command("fig8", short_help="Paper Fig. 8: slip distance over a (mu_s, mu_k) grid.")
 @_scenario_options(duration=10.0)
 @click.option("--grid", type=click.IntRange(2, 30), default=8, show_default=True,
               help="Grid points per friction axis (mu from 0.2 to 0.9).")
@@ -257,7 +257,7 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
                f"{scn.duration:g} s)")
 
 
-@sim.command("jsweep")
+@sim.command("jsweep", short_help="How the comparison depends on the wheel inertia J.")
 @_scenario_options
 @click.option("--values", default="0.01,0.02,0.06,0.1,0.2", show_default=True,
               help="Comma-separated J values [kg m^2].")

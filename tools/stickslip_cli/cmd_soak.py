@@ -12,7 +12,7 @@ from .common import Progress, domain_errors, echo_json
 __all__ = ["COMMANDS", "soak"]
 
 
-@click.command("soak")
+@click.command("soak", short_help="Long run of daemon and emulator beside a reference loop.")
 @click.option("--duration", type=click.FloatRange(min=5.0), default=600.0, show_default=True,
               help="Seconds the daemon runs.")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False,

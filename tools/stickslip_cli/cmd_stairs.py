@@ -83,7 +83,7 @@ def _table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-@sim.command("stairs")
+@sim.command("stairs", short_help="One climb of the robot in lockstep (MuJoCo).")
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True,
               help="traction: front wheels PID, middle and rear wheels the traction controller "
                    "(Table 3); velocity: every wheel PID at 60 mm/s.")
@@ -145,12 +145,12 @@ def _pictures(res: Any, scn: Any, plot: Path | None, snapshots: Path | None,
         rf.animate(res.columns, res.rows, scn.geometry, scn.stairs, animate)
 
 
-@click.group()
+@click.group(short_help="Parameter design from the robot model (eqs. 6-8).")
 def design() -> None:
     """Parameter design from the robot model (eqs. 6-8)."""
 
 
-@design.command("stairs")
+@design.command("stairs", short_help="Kinematic incompatibility of the climb (Fig. 11).")
 @_robot_options
 @out_path_option("Write Fig. 11 (wheel accelerations from kinematic incompatibility).",
                  name="--plot")
@@ -190,7 +190,7 @@ def _fmt_value(v: float) -> str:
     return f"{v:.4g}"
 
 
-@design.command("traction")
+@design.command("traction", short_help="Traction parameters from the robot model, with reasons.")
 @_robot_options
 @click.option("--margin", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
               help="Eq. 7's epsilon: alpha_max above the largest kinematic-incompatibility "
@@ -268,7 +268,7 @@ def _write_traction(path: Path, values: dict[str, Any]) -> None:
         raise
 
 
-@bench.command("sim")
+@bench.command("sim", short_help="Lockstep speed of one climb; --sweep N: sweep throughput.")
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True)
 @click.option("--runs", type=click.IntRange(min=1), default=3, show_default=True,
               help="Climbs timed (median quoted).")

@@ -80,7 +80,8 @@ def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
     return click.ClickException(f"refused: {code} ({name}, {_wheel_label(resp.wheel)})")
 
 
-@click.group("tune", context_settings={"help_option_names": ["-h", "--help"]})
+@click.group("tune", context_settings={"help_option_names": ["-h", "--help"]},
+             short_help="Read or change parameters of the running daemon over CAN.")
 def tune() -> None:
     """Read or change controller parameters of the running daemon over CAN.
 
@@ -98,7 +99,7 @@ def tune() -> None:
     """
 
 
-@tune.command("get")
+@tune.command("get", short_help="Print a parameter's value in effect on the daemon.")
 @click.argument("name")
 @_common
 @click.pass_context
@@ -115,7 +116,8 @@ def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: A
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)})")
 
 
-@tune.command("set", context_settings={"ignore_unknown_options": True})
+@tune.command("set", context_settings={"ignore_unknown_options": True},
+              short_help="Set a parameter on the running daemon.")
 @click.argument("name")
 @click.argument("value", type=float)
 @_common

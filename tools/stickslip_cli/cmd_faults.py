@@ -44,6 +44,18 @@ def render_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def render_list(listed: list[dict[str, str]]) -> str:
+    """The rows without results, as a Markdown table (fault, path, expected)."""
+    def cell(v: Any) -> str:
+        return str(v).replace("|", "\\|")
+
+    lines = ["| # | fault | path | expected |", "|---|---|---|---|"]
+    lines += [f"| {i} | {cell(r['fault'])} | {r['path']} | {cell(r['expected'])} |"
+              for i, r in enumerate(listed, 1)]
+    lines += ["", f"{len(listed)} rows (not run; run them without --list)"]
+    return "\n".join(lines)
+
+
 @click.command("faults", short_help="Run (or --list) the fault matrix; exit 1 if a row fails.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON.")
 @click.option("--scale", type=click.FloatRange(min=0.1, max=10.0), default=1.0,
@@ -51,21 +63,32 @@ def render_table(results: list[dict[str, Any]]) -> str:
 @click.option("--only", default=None, help="Run only the rows whose name contains this.")
 @click.option("--no-processes", is_flag=True,
               help="Skip the rows that start real processes (SIGKILL/restart, SIGSTOP).")
+@click.option("--list", "list_only", is_flag=True,
+              help="List the rows (fault, path, what must happen) without running them; "
+                   "with --only and --no-processes, the rows those would run.")
 @click.option("--workdir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for the rows' files (default: a temporary folder).")
 @domain_errors
 def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
-           workdir: Path | None) -> None:
+           list_only: bool, workdir: Path | None) -> None:
     """Run the fault matrix: every fault on the feedback, command and SYNC paths and in
     combination, drive, process, tuning, config and disk faults.
 
     Each row: the fault, the expected behaviour, the observed behaviour, pass/fail, and the
     figures (ticks to detect, ticks to the safe state, largest torque step on recovery, slip
     during the fault, drive watchdog trips, frames lost from the log). Exit status 1 if any
-    row fails. Runs are seeded: the same command gives the same table.
+    row fails. Runs are seeded: the same command gives the same table. --list prints the
+    rows (fault, path, expected) without running them.
     """
     from . import faults as fm
 
+    if list_only:
+        listed = fm.list_rows(workdir or Path(tempfile.gettempdir()), only,
+                              process_rows=not no_processes)
+        if not listed:
+            raise click.ClickException(f"no row matches {only!r}")
+        click.echo(json.dumps(listed, indent=2) if as_json else render_list(listed))
+        return
     fw_log = logging.getLogger("stickslip_fw")
     level = fw_log.level
     fw_log.setLevel(logging.CRITICAL)  # the rows provoke thousands of (expected) warnings

@@ -622,6 +622,25 @@ def rows(workdir: Path) -> list[Row]:
 ROWS = rows  # the matrix (a function of the work folder, for the trace row)
 
 
+def select_rows(workdir: Path, only: str | None = None,
+                process_rows: bool = True) -> list[Row]:
+    """The matrix's rows (``only``: those whose name contains it; ``process_rows``: with the
+    rows that start real processes), in the order they run. Builds them; runs nothing."""
+    all_rows = rows(workdir)
+    if process_rows:
+        from . import faults_proc
+
+        all_rows += faults_proc.process_rows(workdir)
+    return [r for r in all_rows if not only or only in r.name]
+
+
+def list_rows(workdir: Path, only: str | None = None,
+              process_rows: bool = True) -> list[dict[str, str]]:
+    """``{"fault", "path", "expected"}`` of each row :func:`run_matrix` would run."""
+    return [{"fault": r.name, "path": r.path, "expected": r.expected}
+            for r in select_rows(workdir, only, process_rows)]
+
+
 def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
                process_rows: bool = True,
                progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
@@ -630,12 +649,7 @@ def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
     ``progress(done, total)`` after each row (e.g. :class:`stickslip_cli.common.Progress`).
     """
     out = []
-    all_rows = rows(workdir)
-    if process_rows:
-        from . import faults_proc
-
-        all_rows += faults_proc.process_rows(workdir)
-    chosen = [r for r in all_rows if not only or only in r.name]
+    chosen = select_rows(workdir, only, process_rows)
     for i, row in enumerate(chosen):
         if progress is not None:
             progress(i, len(chosen))

@@ -25,6 +25,12 @@ import cantools
 
 NODES = range(1, 7)
 CONTROLLER_ID = 127
+#: [ms] GenMsgCycleTime of the periodic frames: the controller tick ([loop] period: SYNC, and
+#: the PDOs of transmission type 1) and the heartbeats ([drives] heartbeat_ms, written to
+#: 0x1017 at boot; the controller's own at the same period); tests/test_dbc_cycle_times.py
+#: checks them against the firmware's defaults
+TICK_MS = 10
+HEARTBEAT_MS = 100
 #: controller frames copied from stickslip.dbc (name prefixes)
 CONTROLLER_FRAMES = ("CTRL_TELEMETRY_", "CTRL_STATUS", "CTRL_REJECTS", "TUNE_REQUEST",
                      "TUNE_RESPONSE")
@@ -34,7 +40,8 @@ _NMT_STATES = '0 "BOOTUP" 4 "STOPPED" 5 "OPERATIONAL" 127 "PRE_OPERATIONAL"'
 def _canopen_text() -> str:
     drives = [f"DRIVE_{n}" for n in NODES]
     lines = [
-        'VERSION "stickslip-cia402"', "", "NS_ :", "\tCM_", "\tVAL_", "", "BS_:", "",
+        'VERSION "stickslip-cia402"', "", "NS_ :", "\tCM_", "\tBA_DEF_", "\tBA_", "\tVAL_",
+        "\tBA_DEF_DEF_", "", "BS_:", "",
         "BU_: CONTROLLER " + " ".join(drives) + " TOOL", "",
         "BO_ 0 NMT: 2 CONTROLLER",
         ' SG_ nmt_command : 0|8@1+ (1,0) [0|255] "" ' + ",".join(drives),
@@ -93,6 +100,10 @@ def _canopen_text() -> str:
             f"VAL_ {0x700 + n} nmt_state {_NMT_STATES} ;",
         ]
     lines.append(f"VAL_ {0x700 + CONTROLLER_ID} nmt_state {_NMT_STATES} ;")
+    cycles = [(0x80, TICK_MS)] + [(base + n, TICK_MS) for base in (0x180, 0x200) for n in NODES]
+    cycles += [(0x700 + n, HEARTBEAT_MS) for n in NODES] + [(0x700 + CONTROLLER_ID, HEARTBEAT_MS)]
+    lines += ['BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;', 'BA_DEF_DEF_ "GenMsgCycleTime" 0;']
+    lines += [f'BA_ "GenMsgCycleTime" BO_ {fid} {ms};' for fid, ms in cycles]
     return "\n".join(lines) + "\n"
 
 

@@ -9,6 +9,13 @@
 - ``virtual``: in-process, passed through.
 - Other python-can interfaces (USB adapters etc.) are passed through.
 
+Options as python-can's own tools (``can.logger``, ``can.viewer``) take them:
+:func:`parse_filters` reads ``ID:MASK`` / ``ID~MASK`` (hex), :func:`parse_bus_kwargs`
+``KEY=VALUE``, :func:`check_bus_kwargs` refuses ``data_bitrate`` without ``fd``. An inverse
+filter (``ID~MASK``: the frames that do *not* match) is a kernel filter on socketcan
+(``CAN_INV_FILTER``); elsewhere :func:`open_bus` expands it into the positive filters that
+python-can's software filtering ORs to the same set.
+
 python-can's ``UdpMulticastBus`` hears its own frames (multicast loopback) and marks every
 received frame ``is_rx=True``; it also refuses ``receive_own_messages=True``. :func:`open_bus`
 therefore returns :class:`EchoFilteringUdpMulticastBus`, which tags what it sends and drops its
@@ -20,8 +27,10 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import secrets
 import socket
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import can
@@ -32,10 +41,14 @@ __all__ = [
     "DEFAULT_VIRTUAL_CHANNEL",
     "BusUnavailable",
     "EchoFilteringUdpMulticastBus",
+    "check_bus_kwargs",
     "in_private_netns",
     "kernel_has_can",
     "netns_status",
     "open_bus",
+    "parse_bus_kwargs",
+    "parse_filters",
+    "software_filters",
 ]
 
 log = logging.getLogger(__name__)
@@ -51,6 +64,96 @@ HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"
 
 class BusUnavailable(can.CanInitializationError):
     """The requested bus cannot (or must not) be opened here; ``str()`` is one line."""
+
+
+# ---------------------------------------------------------------------------------------------
+# python-can's command-line bus options: filters, keyword arguments
+
+#: SocketCAN's inverse-filter bit in a filter's can_id (linux/can.h CAN_INV_FILTER)
+CAN_INV_FILTER = 0x20000000
+_ID_BITS = 0x1FFFFFFF
+#: options of their own (command line, [bus]); not through --bus-kwargs / [bus.kwargs]
+RESERVED_BUS_KWARGS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "can_filters",
+                       "receive_own_messages")
+_KWARG = re.compile(r"^(?P<name>[_a-zA-Z][_a-zA-Z0-9-]*)=(?P<value>\S*)$")
+
+
+def parse_filters(text: str) -> list[dict[str, int]]:
+    """python-can's ``--filter`` syntax, one or more items separated by spaces or commas.
+
+    ``ID:MASK`` (hex) passes a frame when ``frame_id & MASK == ID & MASK``; ``ID~MASK`` when
+    it does not (``can_id`` then carries :data:`CAN_INV_FILTER`). ValueError (one line) on
+    anything else, ids or masks beyond 29 bits, or an inverse filter with mask 0 (which would
+    pass nothing).
+    """
+    items = [t for t in re.split(r"[\s,]+", text.strip()) if t]
+    if not items:
+        raise ValueError(f"filter {text!r}: expected ID:MASK or ID~MASK (hex), e.g. 181:7F8")
+    out = []
+    for item in items:
+        sep = ":" if ":" in item else "~" if "~" in item else None
+        parts = item.split(sep) if sep else []
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            can_id, mask = int(parts[0], 16), int(parts[1], 16)
+        except ValueError:
+            raise ValueError(f"filter {item!r}: expected ID:MASK or ID~MASK (hex), "
+                             "e.g. 181:7F8") from None
+        if not (0 <= can_id <= _ID_BITS and 0 <= mask <= _ID_BITS):
+            raise ValueError(f"filter {item!r}: id and mask must be 0..1FFFFFFF")
+        if sep == "~" and mask == 0:
+            raise ValueError(f"filter {item!r}: an inverse filter with mask 0 passes nothing")
+        out.append({"can_id": can_id | (CAN_INV_FILTER if sep == "~" else 0), "can_mask": mask})
+    return out
+
+
+def software_filters(filters: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """``filters`` for python-can's software filtering (which ORs them and knows no inverse):
+    each inverse filter becomes one positive filter per mask bit (that bit differs)."""
+    out: list[dict[str, Any]] = []
+    for f in filters:
+        can_id, mask = int(f["can_id"]), int(f["can_mask"])
+        if not can_id & CAN_INV_FILTER:
+            out.append(dict(f))
+            continue
+        extra = {k: v for k, v in f.items() if k not in ("can_id", "can_mask")}
+        for bit in range(29):
+            b = 1 << bit
+            if mask & b:
+                out.append({"can_id": ~can_id & b, "can_mask": b, **extra})
+    return out
+
+
+def parse_bus_kwargs(items: Iterable[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items as python-can's ``--bus-kwargs``: values cast by
+    ``can.util.cast_from_string`` (int, float, bool, else str); ``-`` in a key becomes ``_``.
+    ValueError (one line) on a malformed item or a key that has an option of its own."""
+    from can.util import cast_from_string
+
+    out: dict[str, Any] = {}
+    for item in items:
+        for tok in item.split():
+            m = _KWARG.match(tok)
+            if not m:
+                raise ValueError(f"bus keyword argument {tok!r}: expected KEY=VALUE, "
+                                 "e.g. rx_queue_size=100")
+            key = m["name"].replace("-", "_")
+            out[key] = cast_from_string(m["value"])
+    return check_bus_kwargs(out, "bus keyword argument")
+
+
+def check_bus_kwargs(kwargs: Mapping[str, Any], what: str = "bus keyword argument"
+                     ) -> dict[str, Any]:
+    """``kwargs`` for ``can.Bus`` without the keys that have options of their own."""
+    for key in kwargs:
+        if key in RESERVED_BUS_KWARGS:
+            raise ValueError(f"{what} {key!r}: has an option of its own (-i, -c, -b, --fd, "
+                             "--data-bitrate, --filter; [bus] interface, channel, bitrate, "
+                             "fd, data_bitrate)")
+        if not re.match(r"^[_a-zA-Z][_a-zA-Z0-9]*$", key):
+            raise ValueError(f"{what} {key!r}: not a keyword argument name")
+    return dict(kwargs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -257,7 +360,8 @@ def open_bus(
             channel name); None = the interface's default (:data:`DEFAULT_UDP_CHANNEL` for
             udp_multicast, :data:`DEFAULT_VIRTUAL_CHANNEL` for virtual).
         receive_own_messages: deliver frames this bus sent (``is_rx=False``).
-        **kwargs: passed to the interface (e.g. ``port`` for udp_multicast, ``fd``).
+        **kwargs: passed to the interface (e.g. ``port`` for udp_multicast, ``fd``,
+            ``data_bitrate``, ``can_filters`` as :func:`parse_filters` gives them).
 
     Raises:
         BusUnavailable: one-line reason (no AF_CAN, not in a private namespace, device missing).
@@ -275,6 +379,10 @@ def open_bus(
     iface = str(cfg.pop("interface")).lower()
     chan = cfg.pop("channel", None)
     cfg.pop("receive_own_messages", None)
+    if cfg.get("data_bitrate") is not None and not cfg.get("fd"):
+        raise BusUnavailable(f"{iface}: a data bit rate needs CAN FD (--fd, [bus] fd = true)")
+    if cfg.get("can_filters") and iface != "socketcan":  # software filtering: no inverse
+        cfg["can_filters"] = software_filters(cfg["can_filters"])
 
     if iface == "socketcan":
         if not kernel_has_can():

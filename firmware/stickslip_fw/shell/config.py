@@ -103,6 +103,10 @@ class BusConfig:
     interface: str = "udp_multicast"  # any python-can interface (socketcan, pcan, virtual...)
     channel: str = DEFAULT_UDP_CHANNEL  # default depends on the interface ("" = its default)
     bitrate: int | None = None  # [bit/s] for interfaces that set it; None = the interface's
+    fd: bool = False  # CAN FD
+    data_bitrate: int | None = None  # [bit/s] CAN FD data phase (needs fd)
+    #: ``[bus.kwargs]``: further keyword arguments of ``can.Bus`` (interface-specific)
+    kwargs: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     # the file has a [bus] table (else python-can's configuration is asked first)
     explicit: bool = field(default=False, compare=False)
 
@@ -315,7 +319,8 @@ def _bitrate(v: Any) -> int:
 
 
 _BUS: dict[str, Callable[[Any], Any]] = {"interface": _interface, "channel": _string,
-                                         "bitrate": _bitrate}
+                                         "bitrate": _bitrate, "fd": _bool,
+                                         "data_bitrate": _bitrate}
 _LOOP: dict[str, Callable[[Any], Any]] = {
     "period": _positive, "collect_deadline": _positive, "stale_limit": _positive,
     "safe_action": _choice("hold", "zero"), "spin_us": _spin, "trace": _string,
@@ -413,16 +418,40 @@ class _Loader:
         except ParameterError as exc:
             raise self.err(section, exc.field, exc.reason) from None
 
+    def bus(self, t: Mapping[str, Any], explicit: bool) -> BusConfig:
+        """``[bus]``: the known keys checked (a typo is an error), ``[bus.kwargs]`` passed on."""
+        from .bus import check_bus_kwargs
+
+        t = dict(t)
+        kw = t.pop("kwargs", {})
+        for k in t:
+            if k not in _BUS:
+                raise self.err("bus", k, f"unknown key (known: {', '.join(_BUS)}; options of "
+                               "the interface go into a [bus.kwargs] table)")
+        bus_t = self.checked(t, "bus", _BUS)
+        if not isinstance(kw, dict):
+            raise self.err("bus", "kwargs", f"must be a table [bus.kwargs], got {kw!r}")
+        for k, v in kw.items():
+            if isinstance(v, dict | list) or v is None:
+                raise self.err("bus.kwargs", k, f"must be a string, number or boolean, got {v!r}")
+        try:
+            kwargs = check_bus_kwargs(kw, "key")
+        except ValueError as exc:
+            raise self.err("bus.kwargs", None, str(exc)) from None
+        if bus_t.get("data_bitrate") is not None and not bus_t.get("fd"):
+            raise self.err("bus", "data_bitrate", "needs fd = true (CAN FD)")
+        iface = bus_t.get("interface", "udp_multicast")
+        chan = bus_t.get("channel") or DEFAULT_CHANNELS.get(iface, "")
+        return BusConfig(iface, chan, bus_t.get("bitrate"), bus_t.get("fd", False),
+                         bus_t.get("data_bitrate"), MappingProxyType(kwargs), explicit=explicit)
+
     def load(self, data: Mapping[str, Any], source: Path | None) -> RobotConfig:
         for k in data:
             if k not in _SECTIONS:
                 raise self.err(None, None,
                                f"unknown table [{k}] (known: {', '.join(_SECTIONS)})")
 
-        bus_t = self.checked(self.table(data, "bus"), "bus", _BUS)
-        iface = bus_t.get("interface", "udp_multicast")
-        chan = bus_t.get("channel") or DEFAULT_CHANNELS.get(iface, "")
-        bus = BusConfig(iface, chan, bus_t.get("bitrate"), explicit="bus" in data)
+        bus = self.bus(self.table(data, "bus"), explicit="bus" in data)
 
         loop = LoopConfig(**self.checked(self.table(data, "loop"), "loop", _LOOP))
         if loop.period > 1.0:

@@ -187,12 +187,17 @@ def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,
     gains = res["better_baseline"].removeprefix("velocity_")
     runs: tuple[tuple[str, Literal["traction", "velocity"], Any], ...] = (
         (f"velocity ({gains} gains)", "velocity", pid), ("traction (shipped)", "traction", front))
-    for label, ctrl, pp in runs:
+    bar = Progress("compare stairs: traces and figures [steps]")
+    bar(0, len(runs) + 2)
+    for i, (label, ctrl, pp) in enumerate(runs, 1):
         r = run_stairs(ctrl, scn, traction, pp, pp)
         write_trace(plot_dir / f"trace_{ctrl}.csv", r.columns, r.rows)
         traces[label] = sf.trace_from_rows(r.columns, r.rows)
+        bar(i, len(runs) + 2)
     sf.plot_fig13(traces, plot_dir / "fig13.png")
+    bar(len(runs) + 1, len(runs) + 2)
     sf.plot_fig15(traces, plot_dir / "fig15.png")
+    bar(len(runs) + 2, len(runs) + 2)
 
 
 # --------------------------------------------------------------------------- sweep

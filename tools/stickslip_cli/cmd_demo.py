@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from .common import domain_errors
+from .common import Progress, domain_errors
 
 
 @click.command("demo", short_help="Emulator, daemon and logger: velocity vs traction control.")
@@ -149,8 +149,9 @@ def _demo_stairs(t: Any, out_dir: Path, config_path: Path | None, log_format: st
     click.echo("lockstep: the same climbs" + (" (for the figures beside them and the "
                                               "pictures)" if realtime else ""))
     try:
-        lock, written = ds.lockstep_and_figures(climbs, scn, cfg.traction, out_dir, phases,
-                                                gif=gif, log=click.echo)
+        lock, written = ds.lockstep_and_figures(
+            climbs, scn, cfg.traction, out_dir, phases, gif=gif, log=click.echo,
+            progress=Progress("demo: lockstep climbs and figures [steps]"))
     except ValueError as exc:
         raise click.ClickException(f"figures: {str(exc).splitlines()[0]}") from None
     bus = {n: ph["run"] for n, ph in phases.items()} if phases is not None else None

@@ -219,7 +219,8 @@ def design_traction(margin: float, guard: float, as_json: bool, write: Path | No
         raise click.BadParameter(f"{write} does not exist (--force creates it)",
                                  param_hint="--write")
     scn = build_scenario(**kw)
-    d = derive(scn, margin=margin, guard=guard)
+    d = derive(scn, margin=margin, guard=guard,
+               progress=_ClimbProgress("design traction: velocity climb [mm]"))
     if write is not None:
         _write_traction(write, d.params())
     if as_json:

@@ -23,6 +23,18 @@ class Ctx:
 
     dbc: Path | None = None
     verbose: int = 0
+    #: root --progress/--no-progress (STICKSLIP_PROGRESS); None = on a terminal only
+    progress: bool | None = None
+
+
+def progress_wanted() -> bool:
+    """Progress bars on stderr: as the root ``--progress/--no-progress`` says, else when
+    stderr is a terminal."""
+    ctx = click.get_current_context(silent=True)
+    obj = ctx.find_object(Ctx) if ctx is not None else None
+    if obj is not None and obj.progress is not None:
+        return obj.progress
+    return sys.stderr.isatty()
 
 
 def adapter_from(ctx: click.Context) -> Any:
@@ -110,23 +122,26 @@ def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
 
 
 class Progress:
-    """A progress bar on stderr through tqdm (only on a terminal unless forced).
+    """A progress bar on stderr through tqdm (see :func:`progress_wanted` for when).
 
     ``progress(done, total)`` is the call every long command makes (a callback of the
     libraries); ``done`` is clamped to ``total`` so the bar never overruns ("2.5/2 s"), and the
-    bar is closed when ``done`` reaches ``total`` (or by :meth:`close`). ``total=None``: no
-    known end, a counter. ``unit``: shown after the numbers (e.g. "s"); with a unit the
-    numbers are printed with ``decimals`` decimals (float progress such as seconds).
+    bar is closed when ``done`` reaches ``total`` (or by :meth:`close`). A call with
+    ``done == 0`` after that starts the next round in a new bar ("label, round 2"): a search
+    that runs batch after batch. ``total=None``: no known end, a counter. ``unit``: shown
+    after the numbers (e.g. "s"); with a unit the numbers are printed with ``decimals``
+    decimals (float progress such as seconds).
     """
 
     def __init__(self, label: str, enabled: bool | None = None, *, unit: str = "",
                  decimals: int = 1) -> None:
         self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.enabled = progress_wanted() if enabled is None else enabled
         self.unit = unit
         self.decimals = decimals
         self._bar: Any = None
         self._closed = False
+        self._round = 1
 
     def _make(self, total: float | None) -> Any:
         from tqdm import tqdm
@@ -139,10 +154,14 @@ class Progress:
                    if total is not None else "{desc}: " + nums + " [{elapsed}]")
         else:
             fmt = None
-        return tqdm(total=total, desc=self.label, file=sys.stderr, leave=True,
+        desc = self.label if self._round == 1 else f"{self.label}, round {self._round}"
+        return tqdm(total=total, desc=desc, file=sys.stderr, leave=True,
                     dynamic_ncols=True, bar_format=fmt, mininterval=0.1)
 
     def __call__(self, done: float, total: float | None) -> None:
+        if self._closed and done == 0 and self._bar is not None:  # the next round
+            self._bar, self._closed = None, False
+            self._round += 1
         if not self.enabled or self._closed:
             return
         if self._bar is None:

@@ -285,7 +285,8 @@ def table(bus: dict[str, dict[str, Any]] | None, lockstep: dict[str, dict[str, A
 
 def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionParams,
                          out: Path, phases: dict[str, dict[str, Any]] | None,
-                         gif: bool = True, log: Callable[[str], None] = print) -> tuple[
+                         gif: bool = True, log: Callable[[str], None] = print,
+                         progress: Callable[[int, int], None] | None = None) -> tuple[
                              dict[str, dict[str, Any]], list[Path]]:
     """The climbs in lockstep on two worker processes, then the pictures.
 
@@ -294,7 +295,8 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
     snapshots of it, Figs. 13 and 15 from the bus logs of ``phases`` (Fig. 13 from the
     emulator's PLANT_TRUTH frames in them; ``fig13_lockstep.png`` from the lockstep traces
     beside it), or from the lockstep traces when ``phases`` is None (the fallback). Returns
-    the run dicts (``compare stairs`` format) and the files drawn.
+    the run dicts (``compare stairs`` format) and the files drawn. ``progress(done, total)``
+    after each climb and each picture (e.g. :class:`stickslip_cli.common.Progress`).
     """
     from stickslip_fw.shell.trace import write_trace
 
@@ -302,6 +304,18 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
     from . import stairs_figures as sf
 
     specs = lockstep_specs(climbs, scn, traction)
+    has_traction = any(c.controller == "traction" for c in climbs)
+    # climbs, Fig. 12, Fig. 13, Fig. 13 lockstep (with bus logs), Fig. 15, the animation
+    total = len(climbs) + 3 + (phases is not None) + (gif and has_traction)
+    done = [0]
+
+    def step() -> None:
+        done[0] += 1
+        if progress is not None:
+            progress(min(done[0], total), total)
+
+    if progress is not None:
+        progress(0, total)
     runs: dict[str, dict[str, Any]] = {}
     traces: dict[str, Any] = {}
     robot: tuple[Any, Any] | None = None
@@ -318,6 +332,7 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
             traces[c.name] = sf.trace_from_rows(cols, rows, f"{c.name} (lockstep)")
             log(f"  lockstep {c.name:<17} {run['outcome']} at {run['time']:.2f} s "
                 f"({time.monotonic() - t0:.1f} s wall)")
+            step()
             if c.controller == "traction":
                 robot = (cols, rows)
                 if gif:
@@ -331,6 +346,7 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
             rf.snapshots(robot[0], robot[1], scn.geometry, scn.stairs, written[-1],
                          title="traction control (shipped) on the stairs, lockstep twin "
                                "(cf. Fig. 12)")
+        step()
         src = {labels[c.name]: traces[c.name] for c in climbs}
         if phases is not None:
             src = {labels[c.name]: sf.load_source(phases[c.name]["log"]) for c in climbs}
@@ -340,18 +356,22 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
                        "Fig. 13: slip and dissipation per wheel (lockstep)")
             written.append(out / "fig13.png")
             sf.plot_fig13(src, written[-1], title=title13)
+        step()
         if phases is not None:
             written.append(out / "fig13_lockstep.png")
             sf.plot_fig13({labels[c.name]: traces[c.name] for c in climbs}, written[-1],
                           title="Fig. 13: slip and dissipation per wheel (lockstep twins)")
+            step()
             title = "Fig. 15: applied torque per wheel (from the bus logs)"
         else:
             src = {labels[c.name]: traces[c.name] for c in climbs}
             title = "Fig. 15: applied torque per wheel (lockstep)"
         written.append(out / "fig15.png")
         sf.plot_fig15(src, written[-1], title=title)
+        step()
         if gif_f is not None:
             n = gif_f.result()
+            step()
             written.append(out / "traction_climb.gif")
             log(f"  pictures and animation ({n} frames): {time.monotonic() - t0:.1f} s wall")
     return runs, written

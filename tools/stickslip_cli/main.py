@@ -17,16 +17,19 @@ from .common import Ctx, setup_logging
 @click.option("--dbc", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="DBC file to use instead of the shipped dbc/stickslip_dbc/stickslip.dbc.")
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
+@click.option("--progress/--no-progress", default=None, envvar="STICKSLIP_PROGRESS",
+              help="Progress bars of long commands on stderr (never on stdout, so --json "
+                   "stays clean). Default: on a terminal only.")
 @click.version_option(package_name="stickslip")
 @click.pass_context
-def cli(ctx: click.Context, dbc: Path | None, verbose: int) -> None:
+def cli(ctx: click.Context, dbc: Path | None, verbose: int, progress: bool | None) -> None:
     """Stick-slip traction control firmware for a six-wheel robot (Choi et al. 2007).
 
     Controller, DBC codec, drive emulator, lockstep simulation, and the tools to
     log, decode, monitor, tune, plot and benchmark it.
     """
     setup_logging(verbose)
-    ctx.obj = Ctx(dbc=dbc, verbose=verbose)
+    ctx.obj = Ctx(dbc=dbc, verbose=verbose, progress=progress)
 
 
 # Command modules, each exposing COMMANDS (list of click commands/groups).

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -124,14 +125,16 @@ def wheel_loads(columns: tuple[str, ...], rows: list[tuple[object, ...]], period
 
 def design_traction(scenario: Any = None, shipped: TractionParams | None = None,
                     margin: float = 1.0, guard: float = 0.15, quantile: float = 0.1,
-                    phase_margin_deg: float = 60.0) -> TractionDesign:
+                    phase_margin_deg: float = 60.0,
+                    progress: Callable[[float, float], None] | None = None) -> TractionDesign:
     """Derive the governed variant's ``[traction]`` parameters for ``scenario`` (a
     :class:`~.scenario.StairsScenario`; default the shipped robot and stairs).
 
     ``shipped``: the parameters to compare with (default ``ROBOT_TRACTION``); its ``k_i`` and
     ``sigma`` are kept (they are inputs of eq. 8, not outputs). ``margin`` [rad/s^2]: eq. 7's
     epsilon. ``guard`` [s]: singular-configuration window. ``quantile``: which low wheel
-    load eq. 8 is checked at. ``phase_margin_deg``: of the governor's loop.
+    load eq. 8 is checked at. ``phase_margin_deg``: of the governor's loop. ``progress``:
+    of the lockstep velocity climb (the long part), as :func:`~.scenario.run_stairs`'s.
     """
     from stickslip_fw.shell.config import ROBOT_TRACTION
 
@@ -154,7 +157,8 @@ def design_traction(scenario: Any = None, shipped: TractionParams | None = None,
     body = inc.p99_alpha  # the body-motion accelerations a wheel sees most of the time
 
     # -- wheel loads from a lockstep velocity climb
-    res = run_stairs("velocity", scn, sp, PIDParams(period=dt, radius=r, v_ref=sp.v_ref))
+    res = run_stairs("velocity", scn, sp, PIDParams(period=dt, radius=r, v_ref=sp.v_ref),
+                     progress=progress)
     loads = wheel_loads(res.columns, res.rows, dt, quantile)
     j_low = min(TRACTION_WHEELS, key=lambda w: loads[w]["n_low"])
     n_low = loads[j_low]["n_low"]

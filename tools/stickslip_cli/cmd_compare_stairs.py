@@ -106,7 +106,7 @@ def table3(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-@compare.command("stairs")
+@compare.command("stairs", short_help="Table 3 on the stairs; --sweep: over a parameter grid.")
 @_robot_options
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False,
                                                          path_type=Path),
@@ -187,12 +187,17 @@ def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,
     gains = res["better_baseline"].removeprefix("velocity_")
     runs: tuple[tuple[str, Literal["traction", "velocity"], Any], ...] = (
         (f"velocity ({gains} gains)", "velocity", pid), ("traction (shipped)", "traction", front))
-    for label, ctrl, pp in runs:
+    bar = Progress("compare stairs: traces and figures [steps]")
+    bar(0, len(runs) + 2)
+    for i, (label, ctrl, pp) in enumerate(runs, 1):
         r = run_stairs(ctrl, scn, traction, pp, pp)
         write_trace(plot_dir / f"trace_{ctrl}.csv", r.columns, r.rows)
         traces[label] = sf.trace_from_rows(r.columns, r.rows)
+        bar(i, len(runs) + 2)
     sf.plot_fig13(traces, plot_dir / "fig13.png")
+    bar(len(runs) + 1, len(runs) + 2)
     sf.plot_fig15(traces, plot_dir / "fig15.png")
+    bar(len(runs) + 2, len(runs) + 2)
 
 
 # --------------------------------------------------------------------------- sweep
@@ -274,7 +279,7 @@ def sweep_table(rows: list[dict[str, Any]]) -> str:
 # --------------------------------------------------------------------------- design baseline
 
 
-@design.command("baseline")
+@design.command("baseline", short_help="Tune the velocity baseline's gains for this robot.")
 @_robot_options
 @click.option("--write", "write_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the best gains as a [velocity] table (with the figures "
@@ -335,7 +340,7 @@ def _floats(text: str, name: str) -> list[float]:
 # --------------------------------------------------------------------------- plot-stairs
 
 
-@click.command("plot-stairs")
+@click.command("plot-stairs", short_help="Figs. 13 and 15 from stairs traces or bus logs.")
 @click.argument("files", nargs=-1, required=True,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--label", "labels", multiple=True,

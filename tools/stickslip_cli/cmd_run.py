@@ -82,7 +82,11 @@ def check_outputs(force: bool, *paths: Path | None) -> None:
 
 
 def write_stats(path: Path | None, summary: dict[str, Any], force: bool = False) -> None:
-    """The summary as JSON, written atomically (see stickslip_fw.shell.files)."""
+    """The summary as JSON, written atomically (see stickslip_fw.shell.files).
+
+    If the file cannot be written (a full disk) the summary is not lost: it is printed on
+    stdout, then a one-line error (exit 1); no partial file, no temporary file.
+    """
     if path is not None:
         import json
 
@@ -91,7 +95,17 @@ def write_stats(path: Path | None, summary: dict[str, Any], force: bool = False)
         try:
             write_atomic(path, json.dumps(summary, indent=2) + "\n", force=force)
         except OutputFileError as exc:
-            raise click.ClickException(str(exc)) from None
+            echo_json(summary)
+            raise click.ClickException(f"{exc} (the summary is on stdout)") from None
+
+
+def trace_failed(summary: dict[str, Any], trace: Path | None) -> None:
+    """A trace that could not be written completely (a full disk): one line, exit 1, after
+    the summary was printed (its ``trace_rows`` are the rows in the file)."""
+    if summary.get("trace_errors"):
+        raise click.ClickException(
+            f"trace {trace or 'file'}: incomplete (a write failed); it keeps the "
+            f"{summary.get('trace_rows', 0)} rows that reached the disk")
 
 
 def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -186,6 +200,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
         can.BusABC.shutdown(bus)  # the wrapper; the wrapped bus was shut down above
     write_stats(stats_json, summary, force)
     echo_json(summary)
+    trace_failed(summary, daemon.trace_path)
 
 
 COMMANDS: list[click.Command] = [run]

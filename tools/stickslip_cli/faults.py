@@ -19,6 +19,7 @@ from __future__ import annotations
 import errno
 import itertools
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -447,19 +448,19 @@ def _config_row() -> Row:
 
 
 class _FullDisk:
-    """A file object that fails with ENOSPC once ``limit`` bytes were written."""
+    """A raw writer (``os.write``'s signature) that fills the disk after ``limit`` bytes: a
+    short write up to the limit, then ENOSPC (as a real full file system does)."""
 
-    def __init__(self, fh: Any, limit: int) -> None:
-        self.fh, self.limit, self.n = fh, limit, 0
+    def __init__(self, limit: int) -> None:
+        self.limit, self.n = limit, 0
 
-    def write(self, s: str) -> int:
-        self.n += len(s)
-        if self.n > self.limit:
+    def __call__(self, fd: int, data: Any) -> int:
+        room = self.limit - self.n
+        if room <= 0:
             raise OSError(errno.ENOSPC, "No space left on device (injected)")
-        return self.fh.write(s)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.fh, name)
+        n = os.write(fd, data[:room])
+        self.n += n
+        return n
 
 
 def _disk_row(workdir: Path) -> Row:
@@ -472,7 +473,8 @@ def _disk_row(workdir: Path) -> Row:
 
             def open_full() -> None:
                 orig()
-                d._trace = _FullDisk(d._trace, 20_000)  # type: ignore[assignment]
+                assert d._trace_file is not None
+                d._trace_file.raw_write = _FullDisk(20_000)
 
             d._open_trace = open_full  # type: ignore[method-assign]
 
@@ -481,7 +483,8 @@ def _disk_row(workdir: Path) -> Row:
         s = r.summary
         rows = len(trace.read_text().splitlines()) - 1 if trace.exists() else -1
         checks = [(s["trace_errors"] >= 1 and not s["trace_complete"], "ENOSPC not reported"),
-                  (rows > 0, "the partial trace was lost")]
+                  (rows > 0, "the partial trace was lost"),
+                  (rows == s["trace_rows"], "the summary's trace_rows is not what landed")]
         res = _result(r, f, dur, checks, f"loop ran {s['ticks']} ticks; trace stopped after "
                       f"{s['trace_rows']} rows, kept ({rows} rows on disk), "
                       f"trace_complete={s['trace_complete']}")

@@ -39,11 +39,11 @@ def figure_format(path: Path) -> str:
 def _save(fig: Any, path: Path) -> None:
     """Write atomically in the format of the suffix (PNG, SVG, PDF)."""
     path = Path(path)
+    from stickslip_fw.shell.files import write_via
+
     try:
         fmt = figure_format(path)
-        tmp = path.with_name(f".{path.stem}.tmp.{fmt}")
-        fig.savefig(tmp, dpi=110, format=fmt)
-        tmp.replace(path)
+        write_via(path, lambda tmp: fig.savefig(tmp, dpi=110, format=fmt), force=True)
     finally:
         _plt().close(fig)
 

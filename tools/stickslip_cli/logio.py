@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -27,7 +26,6 @@ __all__ = [
     "readable_suffixes",
     "sniff_log_suffix",
     "split_suffix",
-    "tmp_name",
     "writable_suffixes",
 ]
 
@@ -111,28 +109,22 @@ def check_log_suffix(path: str | Path, *, mode: str = "write") -> str:
     return sfx
 
 
-def tmp_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp{os.getpid()}.{secrets.token_hex(3)}")
-
-
 @contextlib.contextmanager
 def atomic_output(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Write ``path`` through a temporary file in the same folder, renamed on success.
+    """Write ``path`` through :class:`stickslip_fw.shell.files.AtomicFile` (replacing it).
 
-    On any exception the temporary file is removed and ``path`` is left as it was.
+    On any exception (a full disk: OutputFileError, one line) nothing is left behind and
+    ``path`` is as it was.
     """
-    p = Path(path)
-    tmp = tmp_name(p)
-    kw: dict[str, Any] = {"newline": ""} if "b" not in mode else {}
+    from stickslip_fw.shell.files import AtomicFile
+
+    f = AtomicFile(path, mode, force=True)
     try:
-        with open(tmp, mode, **kw) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        yield f.fh
+    except BaseException:
+        f.abort()
+        raise
+    f.commit()
 
 
 def iter_log(path: str | Path) -> Iterator[can.Message]:

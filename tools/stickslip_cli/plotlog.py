@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from stickslip_fw.shell.files import write_via
 from stickslip_fw.shell.frames import CanAdapter
 from stickslip_fw.shell.trace import read_trace
 
 from .decode import TRACE_COLUMNS, trace_rows
-from .logio import iter_log, split_suffix, tmp_name
+from .logio import iter_log, split_suffix
 
 __all__ = [
     "PLANT_BAND_COLUMNS",
@@ -219,14 +218,7 @@ def plot_trace(
         if head:
             fig.suptitle(head)
         fig.tight_layout()
-        p = Path(out)
-        tmp = tmp_name(p)
-        try:
-            fig.savefig(tmp, format=fmt, dpi=100)
-            os.replace(tmp, p)
-        finally:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
+        write_via(out, lambda tmp: fig.savefig(tmp, format=fmt, dpi=100), force=True)
     finally:
         plt.close(fig)
     return [w for w, ii in idx.items() if ii]

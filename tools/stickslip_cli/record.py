@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import os
-import secrets
 import socket
 import threading
 import time
@@ -97,7 +96,14 @@ class Recorder(can.Listener):
         with self._lock:
             w, self._writer = self._writer, None
         if w is not None:
-            w.stop()
+            try:
+                w.stop()
+            except BaseException:
+                fh = getattr(w, "file", None)  # python-can's writer left its file open
+                if fh is not None:
+                    with contextlib.suppress(Exception):
+                        fh.close()
+                raise
 
     def __enter__(self) -> Recorder:
         return self
@@ -136,15 +142,18 @@ def record(
     ``kernel_drops`` (datagrams the kernel dropped because the receive buffer was full, for
     socket buses where /proc tells; None otherwise).
     """
-    from stickslip_fw.shell.files import check_target
+    from stickslip_fw.shell.files import AtomicFile
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"max_frames: must be >= 1, got {max_frames}")
     if duration is not None and not duration > 0:
         raise ValueError(f"duration: must be > 0, got {duration}")
-    final = check_target(path, force)
-    tmp = final.with_name(f".{final.name.split('.')[0]}.{os.getpid()}.{secrets.token_hex(3)}"
-                          f".part{''.join(final.suffixes)}")
-    rec = Recorder(tmp)
+    out = AtomicFile(path, force=force, open_file=False, partial=True,
+                     suffix="".join(Path(path).suffixes))
+    try:
+        rec = Recorder(out.tmp)
+    except BaseException:
+        out.abort()
+        raise
     st = stats if stats is not None else {}
     st.update(recv_errors=0, kernel_drops=None)
     drops0 = socket_drops(bus)
@@ -170,6 +179,7 @@ def record(
         return max_frames is not None and rec.count >= max_frames
 
     deadline = None if duration is None else clock() + duration
+    failure: OSError | None = None
     try:
         while not stop_event.is_set():
             timeout = poll
@@ -188,21 +198,39 @@ def record(
             if msg is None or take(msg):
                 break
         return rec.count
+    except OSError as exc:  # the disk is full (ENOSPC) or failing: keep what landed
+        failure = exc
+        raise
     finally:
-        rec.stop()
+        try:
+            rec.stop()
+        except OSError as exc:
+            failure = failure or exc
         drops1 = socket_drops(bus)
         if drops0 is not None and drops1 is not None:
             st["kernel_drops"] = drops1 - drops0
-        try:
-            if force:
-                os.replace(tmp, final)
-            else:
-                os.link(tmp, final)
-                os.unlink(tmp)
-        except OSError:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
-            raise
+        if failure is None:
+            out.commit()
+        else:
+            _commit_partial(out, failure, rec.count)
+
+
+def _commit_partial(out: Any, failure: OSError, frames: int) -> None:
+    """After a write failure: keep the frames that reached the disk (a text log cut back to
+    its last whole line) and raise OutputFileError (one line); never a temporary file."""
+    from stickslip_fw.shell.files import OutputFileError
+
+    if out.path.suffix.lower() in (".log", ".asc", ".csv"):
+        out.keep_lines()
+    why = failure.strerror or str(failure)
+    try:
+        out.commit()
+    except OutputFileError:
+        raise OutputFileError(failure.errno or 5, f"{out.path}: write failed ({why}) after "
+                              f"{frames} frames; nothing reached the disk") from None
+    raise OutputFileError(failure.errno or 5, f"{out.path}: write failed ({why}) after "
+                          f"{frames} frames; the frames that reached the disk "
+                          f"({out.landed} bytes) are kept") from None
 
 
 def socket_drops(bus: can.BusABC) -> int | None:

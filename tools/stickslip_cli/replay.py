@@ -256,13 +256,12 @@ def plot_replay(res: ReplayResult, out: Path, *, title: str = "",
             a.axvline(res.first.t, color="tab:orange", lw=0.8)
     fig.suptitle(title or "replay: recorded vs replayed torque commands")
     fig.tight_layout()
+    from stickslip_fw.shell.files import write_via
+
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
     try:
-        fig.savefig(tmp, format=out.suffix.lstrip(".").lower() or "png")
-        tmp.replace(out)
+        write_via(out, lambda tmp: fig.savefig(tmp, format=out.suffix.lstrip(".").lower()
+                                               or "png"), force=True)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
 

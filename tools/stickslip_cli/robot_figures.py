@@ -10,7 +10,6 @@ angle, counter-clockwise +). Rows may hold floats, None or strings (a trace CSV 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -97,14 +96,13 @@ def _save(fig: Any, path: Path, dpi: int = 110) -> None:
     """Save by suffix (png, svg, pdf), atomically."""
     path = Path(path)
     sfx = _check_suffix(path, STATIC_SUFFIXES)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{sfx}")
+    from stickslip_fw.shell.files import write_via
+
     try:
-        fig.savefig(tmp, dpi=dpi, format=sfx[1:], bbox_inches="tight")
-        tmp.replace(path)
+        write_via(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=sfx[1:],
+                                                bbox_inches="tight"), force=True)
     finally:
         _plt().close(fig)
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _rot(pitch: float, p: Vec, origin: Vec) -> Vec:
@@ -373,14 +371,13 @@ def animate(columns: Sequence[str], rows: Sequence[Sequence[Any]], g: Any, s: An
     anim = animation.FuncAnimation(fig, update, frames=len(frames), blit=False)
     writer: Any = (animation.PillowWriter(fps=fps) if sfx == ".gif"
                    else animation.FFMpegWriter(fps=fps))
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{sfx}")
+    from stickslip_fw.shell.files import write_via
+
     try:
-        anim.save(str(tmp), writer=writer, dpi=dpi)
-        tmp.replace(path)
+        write_via(path, lambda tmp: anim.save(str(tmp), writer=writer, dpi=dpi), force=True,
+                  suffix=sfx)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return len(frames)
 
 

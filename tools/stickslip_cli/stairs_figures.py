@@ -15,7 +15,6 @@ format follows the file's suffix (png, svg, pdf).
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,9 +167,10 @@ def _save(fig: Any, out: str | Path) -> None:
     p = Path(out)
     if p.suffix.lower() not in FORMATS:
         raise FigureError(f"{p.name}: unsupported figure format (use {', '.join(FORMATS)})")
-    tmp = p.with_name(f".{p.stem}.tmp{os.getpid()}{p.suffix}")
-    fig.savefig(tmp, dpi=120)
-    os.replace(tmp, p)
+    from stickslip_fw.shell.files import write_via
+
+    write_via(p, lambda tmp: fig.savefig(tmp, dpi=120, format=p.suffix.lower()[1:]),
+              force=True)
 
 
 def _plt() -> Any:

@@ -15,13 +15,13 @@ mapping (:attr:`RobotConfig.emulator`) that the simulator's own config module va
 with errors in the same one-line form.
 
 :func:`save_tuning` writes accepted tuning values back into the file atomically (temporary file
-in the same folder, then ``os.replace``), keeping comments and layout (tomlkit).
+in the same folder, then ``os.replace``: :func:`stickslip_fw.shell.files.replace_atomic`),
+keeping comments and layout (tomlkit).
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
@@ -579,7 +579,7 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
 
     A symlink is kept: the file it points to is rewritten. The new text goes to a temporary
     file in the target's folder, is fsynced, gets the original's permission bits, owner and
-    group, and replaces the file with ``os.replace``. Concurrent saves are serialised by an
+    group, and replaces the file (``files.replace_atomic``). Concurrent saves are serialised by an
     exclusive ``flock`` on the target (re-taken if a concurrent save replaced it), and each
     reads the file under the lock, so no update is lost. Returns the new configuration.
     """
@@ -634,35 +634,16 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
         except tomllib.TOMLDecodeError as exc:  # pragma: no cover - tomlkit writes valid TOML
             raise ConfigError(name, f"rewritten file would not be valid TOML: {exc}") from None
         st = os.stat(real)
-        fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent)
+        from .files import replace_atomic
+
         try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(new_text)
-                f.flush()
-                os.fchmod(f.fileno(), st.st_mode & 0o7777)
-                try:
-                    os.fchown(f.fileno(), st.st_uid, st.st_gid)
-                except PermissionError:
-                    if (st.st_uid, st.st_gid) != (os.geteuid(), os.getegid()):
-                        raise ConfigError(name, "cannot keep the file's owner and group "
-                                          f"({st.st_uid}:{st.st_gid}): not permitted; "
-                                          "nothing written") from None
-                os.fsync(f.fileno())
-            os.replace(tmp, real)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
-        try:  # make the rename durable
-            dfd = os.open(real.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:
-            pass
+            replace_atomic(real, new_text, mode=st.st_mode & 0o7777,
+                           owner=(st.st_uid, st.st_gid))
+        except PermissionError:
+            raise ConfigError(name, "cannot keep the file's owner and group "
+                              f"({st.st_uid}:{st.st_gid}): not permitted; "
+                              "nothing written") from None
+        # a full disk: OutputFileError (one line), the file as it was, nothing left behind
     finally:
         os.close(lock_fd)  # releases the flock
     return new_cfg

@@ -36,7 +36,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import can
 
@@ -148,7 +148,7 @@ class Daemon(Stoppable):
         self.stale_ticks = dict.fromkeys(self.node.wheels, 0)
         self.safe_ticks = dict.fromkeys(self.node.wheels, 0)
         self.shutdown_info: dict[str, Any] = {}
-        self._trace: IO[str] | None = None
+        self._trace: AtomicFile | None = None
         self._trace_file: AtomicFile | None = None
         self.trace_errors = 0
         self.trace_complete = True
@@ -241,26 +241,35 @@ class Daemon(Stoppable):
     def _open_trace(self) -> None:
         if self.trace_path is None:
             return
-        self._trace_file = AtomicFile(self.trace_path, force=self.force, buffering=1 << 20,
-                                      encoding="ascii")
-        self._trace = self._trace_file.fh
-        self._trace_write(",".join(CONTROLLER_COLUMNS) + "\n")
+        self._trace_file = AtomicFile(self.trace_path, force=self.force, buffering=1 << 18,
+                                      encoding="ascii", partial=True)
+        self._trace = self._trace_file
+        self._trace_write(",".join(CONTROLLER_COLUMNS) + "\n", 0)
 
-    def _trace_write(self, text: str) -> bool:
-        """Write to the trace; a failure (ENOSPC, EIO) stops tracing, never the loop."""
+    def _trace_write(self, text: str, rows: int) -> bool:
+        """Write ``rows`` trace rows; a failure (ENOSPC, EIO) stops tracing, never the loop.
+
+        The trace keeps the whole rows that reached the disk (:class:`AtomicFile`, partial).
+        """
         f = self._trace
         if f is None:
             return False
         try:
-            f.write(text)
+            f.write(text, rows)
         except (OSError, ValueError) as exc:
-            self.trace_errors += 1
-            self.trace_complete = False
-            self._trace = None  # no more trace rows; the loop goes on
-            log.error("trace %s: write failed (%s); tracing stopped, the loop goes on; "
-                      "%d rows were written", self.trace_path, exc, self.trace_rows)
+            self._trace_failed(exc)
             return False
         return True
+
+    def _trace_failed(self, exc: BaseException) -> None:
+        self.trace_errors += 1
+        self.trace_complete = False
+        self._trace = None  # no more trace rows; the loop goes on
+        tf = self._trace_file
+        landed = tf.records if tf is not None else self.trace_rows
+        log.error("trace %s: write failed (%s); tracing stopped, the loop goes on; "
+                  "%d rows are on the disk", self.trace_path,
+                  getattr(exc, "strerror", None) or exc, landed)
 
     def _trace_tick(self, t: float) -> None:
         rows = []
@@ -268,22 +277,32 @@ class Daemon(Stoppable):
             # Same formatting as trace.write_trace: 9 significant digits, PID state empty.
             rows.append(f"{t:.9g},{r.node},{r.omega:.9g},{r.alpha_hat:.9g},"
                         f"{r.state or ''},{r.torque:.9g}\n")
-        if self._trace_write("".join(rows)):
-            self.trace_rows += len(rows)
+        if self._trace_write("".join(rows), len(rows)):
+            self.trace_rows += len(rows)  # buffered; the rows on the disk at _close_trace
 
     def _close_trace(self) -> None:
+        """Commit the trace: what reached the disk (whole rows) is kept, ``trace_rows`` is
+        the number of rows in the file; nothing at all written: no file, no temporary."""
         tf = self._trace_file
-        self._trace = None
+        f, self._trace = self._trace, None
         if tf is None:
             return
         self._trace_file = None
         try:
-            tf.commit()  # a partial trace (after ENOSPC) is kept: what it has is true
+            if f is not None:
+                tf.flush()
         except OSError as exc:
-            self.trace_errors += 1
-            self.trace_complete = False
+            self._trace_failed(exc)
+        try:
+            tf.commit()
+        except OSError as exc:
+            if self.trace_errors == 0:
+                self.trace_errors += 1
+                self.trace_complete = False
             log.error("trace %s: %s", self.trace_path, exc)
-            tf.abort()
+            self.trace_rows = 0
+            return
+        self.trace_rows = tf.records
 
     # -- the loop ------------------------------------------------------------
     def run(self, duration: float | None = None,

@@ -1,4 +1,4 @@
-"""Stop requests: the one SIGTERM/SIGINT handling of every long-running command.
+"""Stop requests: the one SIGTERM/SIGINT/SIGHUP handling of every long-running command.
 
 :func:`install_stop_handlers` / :func:`restore_handlers` (and :func:`stop_signals`, the same as
 a context manager) are used by the daemon and the emulator (through :class:`Stoppable`), by
@@ -19,12 +19,14 @@ from typing import Any
 __all__ = ["STOP_SIGNALS", "Stoppable", "install_stop_handlers", "restore_handlers",
            "stop_signals"]
 
-#: The signals that ask a loop to stop (zero torque, disable, flush, exit 0).
-STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGINT)
+#: The signals that ask a loop to stop (zero torque, disable, flush, exit 0). SIGHUP (the
+#: terminal or the ssh session went away) is a stop too: its default action would kill the
+#: process at once, with no disable frames, no summary and the trace lost.
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 
 
 def install_stop_handlers(on_stop: Callable[[str], None]) -> dict[int, Any]:
-    """SIGTERM and SIGINT call ``on_stop(name)`` ("SIGTERM", "SIGINT"); the old handlers.
+    """SIGTERM, SIGINT and SIGHUP call ``on_stop(name)`` ("SIGTERM", ...); the old handlers.
 
     Off the main thread nothing is installed and ``{}`` is returned. ``on_stop`` runs in the
     signal handler: keep it signal-safe (set a flag or an Event).

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -35,12 +34,16 @@ def fmt_value(v: object) -> str:
     return str(v)
 
 
-def write_trace(path: str | Path, columns: Sequence[str], rows: Iterable[Sequence[object]]) -> int:
-    """Write a trace CSV atomically (temp file then rename); returns the row count.
+def write_trace(path: str | Path, columns: Sequence[str], rows: Iterable[Sequence[object]],
+                *, force: bool = True) -> int:
+    """Write a trace CSV atomically (:class:`~stickslip_fw.shell.files.AtomicFile`); returns
+    the row count. ``force`` (default, as before): replace an existing file.
 
-    A ``state`` of 0 or None is written empty (a PID wheel has no ramp state).
+    A ``state`` of 0 or None is written empty (a PID wheel has no ramp state). A write that
+    fails (ENOSPC) raises OutputFileError (one line) and leaves nothing behind.
     """
-    path = Path(path)
+    from .files import AtomicFile
+
     si = columns.index("state") if "state" in columns else -1
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -52,9 +55,13 @@ def write_trace(path: str | Path, columns: Sequence[str], rows: Iterable[Sequenc
             cells[si] = ""
         w.writerow(cells)
         n += 1
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, path)
+    f = AtomicFile(path, force=force)
+    try:
+        f.write(buf.getvalue(), n)
+    except BaseException:
+        f.abort()
+        raise
+    f.commit()
     return n
 
 

@@ -365,8 +365,7 @@ def write_baseline(path: str | Path, search: BaselineSearch, note: str = "") -> 
         lines += [f"# {ln}" for ln in note.splitlines()]
     lines += ["[velocity]", f"kp = {b.kp!r}  # [Nm s/rad]", f"ki = {b.ki!r}  # [Nm/rad]",
               f"kd = {b.kd!r}  # [Nm s]", ""]
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    tmp.write_text("\n".join(lines), encoding="utf-8")
-    os.replace(tmp, p)
+    from stickslip_fw.shell.files import write_atomic
+
+    write_atomic(Path(path), "\n".join(lines), force=True)
 

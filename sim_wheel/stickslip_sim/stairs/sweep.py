@@ -22,7 +22,6 @@ import csv
 import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, fields, replace
@@ -176,9 +175,9 @@ def summarize(rows: Sequence[dict[str, Any]], reference: SweepPoint = REFERENCE
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    from stickslip_fw.shell.files import write_atomic
+
+    write_atomic(path, text, force=True)
 
 
 def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:

@@ -1,0 +1,218 @@
+"""Issue 18, item 5 "Nothing lost": bad input gives a clear error and loses nothing.
+
+Each test feeds the input the issue measured on main (a full disk under an output, SIGHUP,
+1e308 durations, /dev/zero and a FIFO as inputs, J = 1e-300, a file of zeros, ...). A full
+disk is a real one where root can mount a 4 KiB tmpfs in a private mount namespace (as
+``tests/test_reliability.py::test_6_real_enospc_on_a_full_tmpfs``); elsewhere the same path
+is taken through an injected writer that raises ENOSPC.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from stickslip_fw.shell.files import AtomicFile, OutputFileError
+
+ROOT = Path(__file__).resolve().parents[1]
+STICKSLIP = [sys.executable, "-c", "from stickslip_cli.main import cli; cli()"]
+
+needs_tmpfs = pytest.mark.skipif(
+    os.geteuid() != 0 or not shutil.which("unshare"),
+    reason="needs root to mount a tiny tmpfs in a private mount namespace")
+
+
+def _full_disk(limit: int) -> Any:
+    """An ``os.write`` that fills the disk after ``limit`` bytes (short write, then ENOSPC)."""
+    state = {"n": 0}
+
+    def write(fd: int, data: Any) -> int:
+        room = limit - state["n"]
+        if room <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device (injected)")
+        n = os.write(fd, data[:room])
+        state["n"] += n
+        return n
+
+    return write
+
+
+def _in_tiny_tmpfs(tmp_path: Path, argv: list[str], *, size: str = "4k", fill: int = 0,
+                   timeout: float = 60) -> tuple[subprocess.CompletedProcess[str], Path]:
+    """Run ``argv`` (MNT in it is the mount point) with a ``size`` tmpfs at MNT, ``fill``
+    bytes of it taken by a file ``fill`` first; returns the result and a copy of what the
+    tmpfs held afterwards (hidden files too)."""
+    mnt, after = tmp_path / "mnt", tmp_path / "after"
+    mnt.mkdir()
+    after.mkdir()
+    cmd = shlex.join(a.replace("MNT", str(mnt)) for a in argv)
+    pre = f"head -c {fill} /dev/zero > {mnt}/fill; " if fill else ""
+    script = (f"mount -t tmpfs -o size={size} tmpfs {mnt} || exit 99; {pre}{cmd}; rc=$?; "
+              f"cp -a {mnt}/. {after}/; exit $rc")
+    r = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True,
+                       timeout=timeout, cwd=tmp_path)
+    assert r.returncode != 99, r.stderr
+    return r, after
+
+
+def _errors(stderr: str) -> list[str]:
+    """The error lines of a CLI run (not the daemon's log warnings)."""
+    return [ln for ln in stderr.splitlines() if ln.startswith("Error")]
+
+
+# ------------------------------------------------------------------ the one atomic writer
+
+
+def test_writer_keeps_the_whole_records_that_landed_and_leaves_no_temporary(
+        tmp_path: Path) -> None:
+    out = tmp_path / "trace.csv"
+    f = AtomicFile(out, partial=True, buffering=64)
+    f.raw_write = _full_disk(100)
+    f.write("t,wheel\n", 0)
+    with pytest.raises(OutputFileError, match="No space left"):
+        for i in range(100):
+            f.write(f"{i},1\n{i},2\n", 2)  # one record: two rows
+    with pytest.raises(OutputFileError):
+        f.write("more\n")  # after a failure every write says so
+    f.commit()
+    text = out.read_text()
+    assert text.endswith("\n") and len(text) <= 100
+    rows = text.splitlines()[1:]
+    assert len(rows) == f.records and f.records % 2 == 0 and f.records > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trace.csv"]
+
+
+def test_writer_without_partial_writes_nothing_on_a_full_disk(tmp_path: Path) -> None:
+    out = tmp_path / "summary.json"
+    f = AtomicFile(out)
+    f.raw_write = _full_disk(10)
+    f.write("x" * 100)
+    with pytest.raises(OutputFileError, match="nothing was written") as ei:
+        f.commit()
+    assert "\n" not in str(ei.value) and "Errno" not in str(ei.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_hand_made_atomic_writes_are_left() -> None:
+    """Every output goes through stickslip_fw.shell.files (one writer)."""
+    bad = []
+    for pkg in ("firmware", "sim_wheel", "tools"):
+        for p in (ROOT / pkg).rglob("*.py"):
+            if p.name == "files.py":
+                continue
+            text = p.read_text()
+            for needle in ("os.replace(", ".replace(path)", "tempfile.mkstemp",
+                           "NamedTemporaryFile", "tmp_name(", ".tmp{"):
+                if needle in text and "fast.py" not in p.name:  # fast.py: a build artefact
+                    bad.append(f"{p.relative_to(ROOT)}: {needle}")
+    assert bad == []
+
+
+@needs_tmpfs
+def test_full_disk_under_the_daemon_trace_keeps_the_rows_and_the_summary_counts_them(
+        tmp_path: Path) -> None:
+    # 1 s at 10 ms = 100 ticks x 6 rows (~8 KB) into a 4 KiB tmpfs; the summary elsewhere
+    stats = tmp_path / "stats.json"
+    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, "run", "-i", "virtual", "-c", "nl-trace",
+                                         "--duration", "1", "--no-rt", "--trace",
+                                         "MNT/trace.csv", "--stats-json", str(stats)])
+    assert r.returncode == 1, r.stderr[-2000:]
+    errs = _errors(r.stderr)
+    assert len(errs) == 1 and "incomplete" in errs[0] and "rows" in errs[0], errs
+    assert sorted(p.name for p in after.iterdir()) == ["trace.csv"]  # no .tmp left
+    lines = (after / "trace.csv").read_text().splitlines()
+    s = json.loads(stats.read_text())
+    assert s["trace_complete"] is False and s["trace_errors"] >= 1
+    assert s["trace_rows"] == len(lines) - 1 > 0  # what the summary says landed, landed
+    assert lines[0].startswith("t,wheel") and len(lines[-1].split(",")) == 6
+
+
+@needs_tmpfs
+def test_stats_json_on_a_full_disk_prints_the_summary_and_leaves_nothing(
+        tmp_path: Path) -> None:
+    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, "run", "-i", "virtual", "-c", "nl-stats",
+                                         "--duration", "0.05", "--no-rt", "--stats-json",
+                                         "MNT/s.json"], fill=4096)
+    assert r.returncode == 1
+    errs = _errors(r.stderr)
+    assert len(errs) == 1 and "s.json" in errs[0] and "summary is on stdout" in errs[0]
+    summary = json.loads(r.stdout)
+    assert summary["ticks"] >= 1
+    assert sorted(p.name for p in after.iterdir()) == ["fill"]
+
+
+@needs_tmpfs
+def test_sim_out_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
+    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, "sim", "wheel", "--duration", "0.5",
+                                         "--out", "MNT/trace.csv"])
+    assert r.returncode == 1
+    assert len(_errors(r.stderr)) == 1 and "No space left" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert list(after.iterdir()) == []
+
+
+@needs_tmpfs
+def test_log_blf_on_a_full_disk_keeps_what_landed_and_leaves_no_temporary(
+        tmp_path: Path) -> None:
+    code = (
+        "import threading, os, can\n"
+        "from stickslip_cli.record import record\n"
+        "tx = can.Bus(interface='virtual', channel='nl-log')\n"
+        "rx = can.Bus(interface='virtual', channel='nl-log')\n"
+        "for i in range(3000):\n"
+        "    tx.send(can.Message(arbitration_id=0x100 + i % 64, data=os.urandom(8)))\n"
+        "try:\n"
+        "    record(rx, 'MNT/run.blf', threading.Event(), max_frames=3000, force=False)\n"
+        "except OSError as exc:\n"
+        "    print('ERR', exc)\n"
+    )
+    script = tmp_path / "log.py"
+    script.write_text(code.replace("MNT", str(tmp_path / "mnt")))
+    r, after = _in_tiny_tmpfs(tmp_path, [sys.executable, str(script)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout.strip()
+    assert out.startswith("ERR") and "No space left" in out and "\n" not in out, out
+    assert [p.name for p in after.iterdir()] in ([], ["run.blf"])  # never a .tmp
+
+
+# ------------------------------------------------------------------------------- SIGHUP
+
+
+def test_sighup_stops_the_daemon_like_sigterm(tmp_path: Path) -> None:
+    trace = tmp_path / "trace.csv"
+    p = subprocess.Popen([*STICKSLIP, "run", "-i", "virtual", "-c", "nl-hup", "--no-rt",
+                          "--trace", str(trace)], cwd=tmp_path, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not any(x.name.endswith(".tmp") for x in tmp_path.iterdir()):  # trace opened
+            assert p.poll() is None and time.monotonic() < deadline, p.communicate()
+            time.sleep(0.02)
+        p.send_signal(signal.SIGHUP)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err[-2000:]
+    s = json.loads(out)
+    assert s["stop_reason"] == "SIGHUP"
+    assert s["shutdown"]["commands_sent"] >= 6  # zero torque + disable to every drive
+    assert trace.exists() and s["trace_rows"] == len(trace.read_text().splitlines()) - 1
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["trace.csv"]
+
+
+def test_sighup_is_a_stop_signal_for_every_loop() -> None:
+    from stickslip_fw.shell.stop import STOP_SIGNALS
+
+    assert signal.SIGHUP in STOP_SIGNALS  # daemon, emulator, log, monitor share it

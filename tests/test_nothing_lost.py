@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from click.testing import CliRunner
+from stickslip_cli.main import cli
 from stickslip_fw.shell.files import AtomicFile, OutputFileError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -216,3 +218,77 @@ def test_sighup_is_a_stop_signal_for_every_loop() -> None:
     from stickslip_fw.shell.stop import STOP_SIGNALS
 
     assert signal.SIGHUP in STOP_SIGNALS  # daemon, emulator, log, monitor share it
+
+
+# ------------------------------------------------------------ numbers and file inputs
+
+
+def _cli(*args: str) -> Any:
+    return CliRunner().invoke(cli, list(args), catch_exceptions=True)
+
+
+def _one_line_usage_error(r: Any, option: str) -> None:
+    assert r.exit_code == 2, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
+    errs = [ln for ln in r.output.splitlines() if ln.startswith("Error")]
+    assert len(errs) == 1 and option in errs[0], r.output
+
+
+@pytest.mark.parametrize(("args", "option"), [
+    (["run", "-i", "virtual", "-c", "nl-x", "--duration", "1e308"], "--duration"),
+    (["emulate", "-i", "virtual", "-c", "nl-x", "--duration", "1e308"], "--duration"),
+    (["sim", "stairs", "--max-time", "1e308"], "--max-time"),
+    (["tune", "get", "k_i", "-i", "virtual", "-c", "nl-x", "--timeout", "1e308"], "--timeout"),
+    (["drives", "status", "-i", "virtual", "-c", "nl-x", "--timeout", "1e300"], "--timeout"),
+    (["drives", "status", "-i", "virtual", "-c", "nl-x", "--listen", "1e300"], "--listen"),
+    (["log", "x.log", "-i", "virtual", "-c", "nl-x", "--duration", "1e308"], "--duration"),
+    (["monitor", "-i", "virtual", "-c", "nl-x", "--duration", "1e308"], "--duration"),
+    (["sim", "wheel", "--duration", "1e308"], "--duration"),
+    (["demo", "--max-time", "1e308"], "--max-time"),
+    (["bench", "loop", "--duration", "1e308"], "--duration"),
+    (["soak", "--duration", "1e308"], "--duration"),
+])
+def test_huge_numbers_are_a_one_line_range_error_not_an_overflow(
+        args: list[str], option: str) -> None:
+    _one_line_usage_error(_cli(*args), option)
+
+
+@pytest.mark.parametrize(("args", "option"), [
+    (["sim", "stairs", "--stairs", "/dev/zero"], "--stairs"),
+    (["sim", "stairs", "--geometry", "/dev/zero"], "--geometry"),
+    (["sim", "stairs", "--params", "/dev/zero"], "--params"),
+    (["sim", "wheel", "--params", "/dev/zero"], "--params"),
+    (["run", "--config", "/dev/zero"], "--config"),
+    (["tune", "set", "k_i", "5", "--save", "/dev/zero"], "--save"),
+    (["decode", "/dev/zero"], "FILE"),
+])
+def test_a_device_as_a_file_input_is_refused_unread(args: list[str], option: str) -> None:
+    r = _cli(*args)
+    _one_line_usage_error(r, option)
+    assert "a device, not a regular file" in r.output
+
+
+def test_a_fifo_as_stairs_is_refused_without_hanging(tmp_path: Path) -> None:
+    fifo = tmp_path / "stairs.toml"
+    os.mkfifo(fifo)
+    t0 = time.monotonic()
+    r = _cli("sim", "stairs", "--stairs", str(fifo))  # opening it for reading would block
+    assert time.monotonic() - t0 < 5
+    _one_line_usage_error(r, "--stairs")
+    assert "a FIFO" in r.output
+
+
+def test_a_toml_input_over_1_mib_is_refused(tmp_path: Path) -> None:
+    big = tmp_path / "geometry.toml"
+    big.write_bytes(b"#" * ((1 << 20) + 1))
+    r = _cli("sim", "stairs", "--geometry", str(big))
+    _one_line_usage_error(r, "--geometry")
+    assert "more than the 1048576 bytes" in r.output
+
+
+@pytest.mark.parametrize("value", ["-inf", "inf", "nan", "-1"])
+def test_tune_set_negative_or_infinite_value_is_a_value_error(value: str) -> None:
+    r = _cli("tune", "set", "k_i", value, "-i", "virtual", "-c", "nl-tune", "--timeout", "0.1")
+    _one_line_usage_error(r, "VALUE")
+    assert "Missing argument" not in r.output
+    assert ("must be finite" in r.output or "must be in" in r.output), r.output

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from .common import Progress, domain_errors, echo_json
+from .inputs import TOML_FILE, run_seconds
 
 
 @click.group()
@@ -15,9 +16,9 @@ def bench() -> None:
 
 
 @bench.command("controller")
-@click.option("--ticks", type=click.IntRange(min=100), default=20000, show_default=True,
+@click.option("--ticks", type=click.IntRange(100, 10_000_000), default=20000, show_default=True,
               help="Measured 6-wheel ticks.")
-@click.option("--lockstep-runs", type=click.IntRange(min=1), default=3, show_default=True,
+@click.option("--lockstep-runs", type=click.IntRange(1, 1000), default=3, show_default=True,
               help="20 s lockstep runs timed for the real-time multiple.")
 @click.option("--no-gc-freeze", is_flag=True, help="Leave the garbage collector on while timing.")
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
@@ -32,9 +33,10 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile
 
 
 @bench.command("bus")
-@click.option("--bitrate", type=click.IntRange(min=10_000), default=1_000_000, show_default=True,
+@click.option("--bitrate", type=click.IntRange(10_000, 8_000_000), default=1_000_000,
+              show_default=True,
               help="CAN bit rate [bit/s].")
-@click.option("--period", type=click.FloatRange(min=0.0005), default=0.01, show_default=True,
+@click.option("--period", type=click.FloatRange(0.0005, 1.0), default=0.01, show_default=True,
               help="Controller period [s].")
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
               show_default=True, help="Drive profile whose frames are counted.")
@@ -47,9 +49,9 @@ def bench_bus(bitrate: int, period: float, profile: str) -> None:
 
 
 @bench.command("loop")
-@click.option("--duration", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
+@click.option("--duration", type=run_seconds(1.0, min_open=False), default=60.0, show_default=True,
               help="Daemon run time per configuration [s].")
-@click.option("--load", "load", type=click.IntRange(min=0), default=2, show_default=True,
+@click.option("--load", "load", type=click.IntRange(0, 64), default=2, show_default=True,
               help="CPU-hog processes for the loaded runs (0: idle only).")
 @click.option("--rt", "rt_mode", type=click.Choice(["both", "on", "off"]), default="both",
               show_default=True, help="Measure with RT settings, without, or both.")
@@ -58,7 +60,7 @@ def bench_bus(bitrate: int, period: float, profile: str) -> None:
               help="Bus between the processes; auto: vcan0 if present, else udp_multicast in a "
                    "private network namespace (created here).")
 @click.option("--config", "config_path",
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=TOML_FILE,
               default=None, help="Robot config for daemon and emulator (default: built-in).")
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
               help="Drive profile of daemon and emulator (default: the config's).")

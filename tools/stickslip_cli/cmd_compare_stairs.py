@@ -15,6 +15,7 @@ import click
 from .cmd_sim import compare
 from .cmd_stairs import _robot_options, build_scenario, design
 from .common import Progress, domain_errors, echo_json, out_path_option
+from .inputs import TOML_FILE, InputFile
 
 EXECUTOR_HELP = ("Where the climbs run: process (a process pool, all cores or --workers), "
                  "serial (this process), or dask://HOST:PORT (a Dask distributed scheduler; "
@@ -23,7 +24,7 @@ EXECUTOR_HELP = ("Where the climbs run: process (a process pool, all cores or --
 
 
 def _executor_option(fn: Any) -> Any:
-    fn = click.option("--workers", type=click.IntRange(min=1), default=None,
+    fn = click.option("--workers", type=click.IntRange(1, 1024), default=None,
                       help="Processes of the process pool (default: all cores).")(fn)
     return click.option("--executor", "executor_spec", default="process", show_default=True,
                         help=EXECUTOR_HELP)(fn)
@@ -108,12 +109,10 @@ def table3(res: dict[str, Any]) -> str:
 
 @compare.command("stairs")
 @_robot_options
-@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False,
-                                                         path_type=Path),
+@click.option("--config", "config_path", type=TOML_FILE,
               default=None, help="Robot config TOML: [traction] for wheels 2, 3 and [velocity] "
                                  "for the front wheel (default: the shipped config).")
-@click.option("--baseline", "baseline_path", type=click.Path(exists=True, dir_okay=False,
-                                                             path_type=Path),
+@click.option("--baseline", "baseline_path", type=TOML_FILE,
               default=None, help="Tuned velocity gains ([velocity]; default: the shipped "
                                  "sim_wheel/stickslip_sim/stairs/data/baseline.toml).")
 @click.option("--no-literal", is_flag=True, help="Leave out the literal Table 2 reference run.")
@@ -337,7 +336,7 @@ def _floats(text: str, name: str) -> list[float]:
 
 @click.command("plot-stairs")
 @click.argument("files", nargs=-1, required=True,
-                type=click.Path(exists=True, dir_okay=False, path_type=Path))
+                type=InputFile(None))
 @click.option("--label", "labels", multiple=True,
               help="Legend label of each FILE, in order (default: the file name).")
 @out_path_option("Fig. 13 (slip speed, slip distance, dissipated power and work per wheel); "

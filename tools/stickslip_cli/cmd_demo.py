@@ -10,6 +10,7 @@ from typing import Any
 import click
 
 from .common import domain_errors
+from .inputs import TOML_FILE, sim_seconds
 
 
 @click.command("demo")
@@ -22,7 +23,7 @@ from .common import domain_errors
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("demo-out"), show_default=True,
               help="Folder for bus logs, traces, summaries and plots (created).")
-@click.option("--duration", type=click.FloatRange(min=1.0), default=10.0, show_default=True,
+@click.option("--duration", type=sim_seconds(1.0), default=10.0, show_default=True,
               help="Seconds per phase (velocity control, then traction control; --plant "
                    "wheel only: a stairs climb ends at the finish line).")
 @click.option("--interface", "prefer",
@@ -31,11 +32,11 @@ from .common import domain_errors
               help="auto: vcan0 if present, else udp_multicast in a private network namespace "
                    "(created here), else in-process lockstep.")
 @click.option("--config", "config_path",
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=TOML_FILE,
               default=None, help="Robot config (default: built-in, as config/robot.toml).")
 @click.option("--log-format", type=click.Choice([".blf", ".log", ".asc", ".csv"]), default=".blf",
               show_default=True, help="Bus log format (python-can writer).")
-@click.option("--max-time", type=click.FloatRange(min=0.01), default=None,
+@click.option("--max-time", type=sim_seconds(0.01), default=None,
               help="Stairs, lockstep fallback only: give up a climb after this much plant "
                    "time [s] (default 120; a short value makes a quick check).")
 @click.option("--no-animation", is_flag=True,

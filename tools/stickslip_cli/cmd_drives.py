@@ -14,6 +14,7 @@ import click
 
 from .busopts import bus_options, open_cli_bus
 from .common import Ctx, echo_json
+from .inputs import wait_seconds
 
 __all__ = ["COMMANDS", "drives"]
 
@@ -22,7 +23,7 @@ _NODE = click.IntRange(1, 127)
 
 def _common(fn: Any) -> Any:
     fn = click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")(fn)
-    fn = click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=0.5,
+    fn = click.option("--timeout", type=wait_seconds(), default=0.5,
                       show_default=True,
                       help="Seconds to wait for each SDO response (scan: for all of them).")(fn)
     return bus_options(fn)
@@ -154,7 +155,7 @@ def _default_nodes(link: Any, timeout: float) -> list[int]:
 
 @drives.command("status")
 @click.argument("nodes", nargs=-1, type=_NODE)
-@click.option("--listen", type=click.FloatRange(min=0), default=1.0, show_default=True,
+@click.option("--listen", type=wait_seconds(min_open=False), default=1.0, show_default=True,
               help="Seconds to listen for heartbeats (longer if a node's 0x1017 is longer).")
 @_common
 def status(nodes: tuple[int, ...], listen: float, timeout: float, as_json: bool,
@@ -208,7 +209,7 @@ def _print_status(ok: list[Any]) -> None:
 
 @drives.command("reset")
 @click.argument("nodes", nargs=-1, type=_NODE, required=True)
-@click.option("--settle", type=click.FloatRange(min=0), default=1.0, show_default=True,
+@click.option("--settle", type=wait_seconds(min_open=False), default=1.0, show_default=True,
               help="Seconds to wait for FAULT to clear after the reset.")
 @_common
 def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,

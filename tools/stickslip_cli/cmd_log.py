@@ -18,6 +18,7 @@ import click
 
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors, out_path_option
+from .inputs import MAX_RUN_S, InputFile, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
@@ -51,9 +52,9 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
 @click.command("log")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @bus_options
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--duration", type=run_seconds(), default=None,
               help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
-@click.option("--max-frames", type=click.IntRange(min=1), default=None,
+@click.option("--max-frames", type=click.IntRange(1, 10**12), default=None,
               help="Stop after this many frames.")
 @click.option("--force", is_flag=True, help="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
@@ -118,8 +119,7 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
 
 
 @click.command("decode")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, allow_dash=True,
-                                        path_type=Path))
+@click.argument("file", type=InputFile(None, allow_dash=True))
 @out_path_option("Output file (.csv or .json); default: standard output.")
 @click.option("--format", "fmt", type=click.Choice(["csv", "json"]), default=None,
               help="Output format (default: from --out's suffix, else csv).")
@@ -218,13 +218,13 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
 
 @click.command("monitor")
 @bus_options
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--duration", type=run_seconds(), default=None,
               help="Stop after this many seconds (default: until Ctrl-C; with --once: 1 s).")
 @click.option("--once", is_flag=True,
               help="Listen for --duration seconds, print the table once (no ANSI), exit.")
-@click.option("--refresh", type=click.FloatRange(min=0.02), default=0.1, show_default=True,
+@click.option("--refresh", type=click.FloatRange(0.02, 60.0), default=0.1, show_default=True,
               help="Refresh period [s].")
-@click.option("--stale-after", type=click.FloatRange(min=0, min_open=True), default=0.1,
+@click.option("--stale-after", type=wait_seconds(), default=0.1,
               show_default=True, help="Mark a wheel OLD when its telemetry is older [s].")
 @click.pass_context
 @domain_errors
@@ -295,30 +295,32 @@ def _parse_wheels(
 
 
 @click.command("plot")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("file", type=InputFile(None))
 @out_path_option("Image to write, format by suffix: .png, .svg or .pdf (default: FILE with the "
                  "suffix .png).")
 @click.option("--wheels", callback=_parse_wheels, default=None,
               help="Comma-separated wheels to draw, e.g. 2,3 (default: all present).")
-@click.option("--t0", type=float, default=None, help="Start of the time window [s].")
-@click.option("--t1", type=float, default=None, help="End of the time window [s].")
+@click.option("--t0", type=click.FloatRange(-MAX_RUN_S, MAX_RUN_S), default=None,
+              help="Start of the time window [s].")
+@click.option("--t1", type=click.FloatRange(-MAX_RUN_S, MAX_RUN_S), default=None,
+              help="End of the time window [s].")
 @click.option("--title", default=None, help="Figure title (default: the file name).")
 @out_path_option("Stairs trace: robot snapshots (Fig. 12) to this .png/.svg/.pdf.",
                  name="--snapshots")
 @out_path_option("Stairs trace: animation of the run to this .gif (or .mp4 with ffmpeg).",
                  name="--animate")
 @click.option("--geometry", "geometry_file", default=None,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=InputFile(),
               help="Stairs trace: robot geometry TOML (default: the shipped one).")
 @click.option("--stairs", "stairs_file", default=None,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=InputFile(),
               help="Stairs trace: stairs TOML (default: the shipped one).")
 @out_path_option("Stairs runs: Fig. 13 (slip speed, slip distance, dissipated power and work "
                  "per wheel) of FILE and every --with run (trace CSVs).", name="--fig13")
 @out_path_option("Stairs runs: Fig. 15 (applied torque per wheel) of FILE and every --with run "
                  "(trace CSVs or bus logs).", name="--fig15")
 @click.option("--with", "others", multiple=True,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=InputFile(None),
               help="Another run to draw beside FILE in --fig13 / --fig15 (repeatable).")
 @click.pass_context
 @domain_errors

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from .common import adapter_from, domain_errors, out_path_option
+from .inputs import TOML_FILE, InputFile
 
 __all__ = ["COMMANDS", "replay"]
 
@@ -15,18 +16,18 @@ PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 
 
 @click.command("replay")
-@click.argument("log", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("log", type=InputFile(None))
 @click.option("--config", "config_path", default=None,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=TOML_FILE,
               help="The robot config the recorded run used (default: the built-in one, as "
                    "`stickslip run` without --config).")
 @click.option("--params", "params_path", default=None,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=TOML_FILE,
               help="TOML whose tables are merged over the config key by key, to replay with "
                    "other parameters (e.g. [traction] k_i = 5).")
 @click.option("--controller", type=click.Choice(["traction", "velocity"]), default=None,
               help="As `run --controller` of the recorded run (velocity: every wheel PID).")
-@click.option("--tolerance", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+@click.option("--tolerance", type=click.FloatRange(0.0, 100.0), default=0.0, show_default=True,
               help="Torque difference [Nm] that counts as a divergence (commands are compared "
                    "at the DBC's resolution, 0.001 Nm).")
 @out_path_option("Plot recorded and replayed torque per wheel and their difference "

@@ -11,6 +11,7 @@ import click
 
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors, echo_json, out_path_option
+from .inputs import TOML_FILE, run_seconds
 
 __all__ = ["COMMANDS", "config_option", "loop_on_bus", "run"]
 
@@ -18,14 +19,14 @@ __all__ = ["COMMANDS", "config_option", "loop_on_bus", "run"]
 
 def config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option(
-        "--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        "--config", "config_path", type=TOML_FILE,
         default=None,
         help="Robot config TOML (see config/robot.toml); default: the built-in defaults.",
     )(fn)
 
 
 def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
+    return click.option("--duration", type=run_seconds(), default=None,
                         help="Stop after this many seconds [s]; default: run until "
                              "SIGTERM/SIGINT.")(fn)
 

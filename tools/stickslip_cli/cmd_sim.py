@@ -10,6 +10,7 @@ from typing import Any
 import click
 
 from .common import Progress, domain_errors, echo_json, out_path_option
+from .inputs import TOML_FILE, sim_seconds
 
 CONTROLLERS = ("traction", "velocity")
 
@@ -23,7 +24,7 @@ def _scenario_options(fn: Any = None, *, duration: float = 20.0) -> Any:
     if fn is None:
         return lambda f: _scenario_options(f, duration=duration)
     opts = [
-        click.option("--duration", type=click.FloatRange(min=0.01), default=duration,
+        click.option("--duration", type=sim_seconds(0.01), default=duration,
                      show_default=True, help="Simulated time [s] (of each run)."),
         click.option("--body", type=click.Choice(["blocked", "vehicle"]), default="blocked",
                      show_default=True,
@@ -38,7 +39,7 @@ def _scenario_options(fn: Any = None, *, duration: float = 20.0) -> Any:
         click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
         click.option("--mu-k", type=float, default=None,
                      help="Kinetic friction coefficient (0.5)."),
-        click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
+        click.option("--params", "params_file", type=TOML_FILE,
                      default=None,
                      help="TOML file with [traction] and/or [velocity] tables of controller "
                           "parameters (same keys as the daemon config)."),

@@ -8,20 +8,20 @@ from pathlib import Path
 import click
 
 from .common import Progress, domain_errors, echo_json
+from .inputs import TOML_FILE, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "soak"]
 
 
 @click.command("soak")
-@click.option("--duration", type=click.FloatRange(min=5.0), default=600.0, show_default=True,
+@click.option("--duration", type=run_seconds(5.0, min_open=False), default=600.0, show_default=True,
               help="Seconds the daemon runs.")
-@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False,
-                                                          path_type=Path), default=None,
+@click.option("--config", "config_path", type=TOML_FILE, default=None,
               help="Robot config for daemon, emulator and the reference loop.")
 @click.option("--no-rt", is_flag=True, help="Without the [rt] settings (daemon and reference).")
 @click.option("--load", type=click.IntRange(0, 16), default=0, show_default=True,
               help="CPU hog processes to add during the run.")
-@click.option("--warmup", type=click.FloatRange(min=0.0), default=30.0, show_default=True,
+@click.option("--warmup", type=wait_seconds(min_open=False), default=30.0, show_default=True,
               help="Seconds after which RSS is taken as the baseline.")
 @click.option("--isolate/--share-cpu", default=True, show_default=True,
               help="With RT settings, keep the emulator and logger off the daemon's CPUs "

@@ -11,20 +11,20 @@ import click
 from .cmd_bench import bench
 from .cmd_sim import CONTROLLERS, _load_params, sim
 from .common import Progress, domain_errors, echo_json, out_path_option
+from .inputs import TOML_FILE, sim_seconds
 
 
 def _robot_options(fn: Any) -> Any:
     opts = [
-        click.option("--geometry", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        click.option("--geometry", type=TOML_FILE,
                      default=None, help="Robot geometry TOML ([robot]; default: the shipped "
                                         "parameter set)."),
-        click.option("--stairs", "stairs_file", type=click.Path(exists=True, dir_okay=False,
-                                                                path_type=Path),
+        click.option("--stairs", "stairs_file", type=TOML_FILE,
                      default=None, help="Stairs TOML ([stairs]; default: the shipped stairs)."),
         click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
         click.option("--mu-k", type=float, default=None,
                      help="Kinetic friction coefficient (0.5)."),
-        click.option("--max-time", type=click.FloatRange(min=0.1), default=None,
+        click.option("--max-time", type=sim_seconds(0.1), default=None,
                      help="Give up after this much simulated time [s] (default 120)."),
     ]
     for o in reversed(opts):
@@ -88,7 +88,7 @@ def _table(summary: dict[str, Any]) -> str:
               help="traction: front wheels PID, middle and rear wheels the traction controller "
                    "(Table 3); velocity: every wheel PID at 60 mm/s.")
 @_robot_options
-@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--params", "params_file", type=TOML_FILE, default=None,
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
                    "default: the robot's shipped controllers; config/paper.toml: the paper's).")
 @out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
@@ -154,7 +154,7 @@ def design() -> None:
 @_robot_options
 @out_path_option("Write Fig. 11 (wheel accelerations from kinematic incompatibility).",
                  name="--plot")
-@click.option("--guard", type=click.FloatRange(min=0.0), default=0.15, show_default=True,
+@click.option("--guard", type=click.FloatRange(0.0, 10.0), default=0.15, show_default=True,
               help="Singular configuration window around each contact change [s].")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
@@ -192,10 +192,10 @@ def _fmt_value(v: float) -> str:
 
 @design.command("traction")
 @_robot_options
-@click.option("--margin", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+@click.option("--margin", type=click.FloatRange(0.0, 1000.0), default=1.0, show_default=True,
               help="Eq. 7's epsilon: alpha_max above the largest kinematic-incompatibility "
                    "acceleration [rad/s^2].")
-@click.option("--guard", type=click.FloatRange(min=0.0), default=0.15, show_default=True,
+@click.option("--guard", type=click.FloatRange(0.0, 10.0), default=0.15, show_default=True,
               help="Singular configuration window around each contact change [s].")
 @click.option("--json", "as_json", is_flag=True, help="Print the design as JSON.")
 @click.option("--write", "write", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -270,9 +270,9 @@ def _write_traction(path: Path, values: dict[str, Any]) -> None:
 
 @bench.command("sim")
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True)
-@click.option("--runs", type=click.IntRange(min=1), default=3, show_default=True,
+@click.option("--runs", type=click.IntRange(1, 1000), default=3, show_default=True,
               help="Climbs timed (median quoted).")
-@click.option("--sweep", "sweep_n", type=click.IntRange(min=1), default=None,
+@click.option("--sweep", "sweep_n", type=click.IntRange(1, 1024), default=None,
               help="Also time N independent climbs (the shipped parameters) through a "
                    "1-process pool and through the all-core process pool: climbs per minute "
                    "of each and the speed-up (key 'sweep').")

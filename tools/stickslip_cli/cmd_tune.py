@@ -14,6 +14,7 @@ import click
 
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors
+from .inputs import TOML_FILE, wait_seconds
 
 __all__ = ["COMMANDS", "tune"]
 
@@ -29,10 +30,10 @@ def _wheel_label(w: int) -> str:
 
 
 def _common(fn: Any) -> Any:
-    fn = click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=1.0,
+    fn = click.option("--timeout", type=wait_seconds(), default=1.0,
                       show_default=True, help="Seconds to wait for the acknowledgement.")(fn)
     fn = bus_options(fn)
-    fn = click.option("-w", "--wheel", type=int, default=0, show_default=True,
+    fn = click.option("-w", "--wheel", type=click.IntRange(0, 127), default=0, show_default=True,
                       help="Drive node 1..6, or 0 = every wheel the parameter applies to "
                            "(traction or velocity wheels).")(fn)
     return fn
@@ -115,11 +116,29 @@ def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: A
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)})")
 
 
-@tune.command("set", context_settings={"ignore_unknown_options": True})
+def _is_number(arg: str) -> bool:
+    try:
+        float(arg)
+    except ValueError:
+        return False
+    return True
+
+
+class _NegativeValues(click.Command):
+    """A negative number (``-1.5``, ``-inf``) is a VALUE, not an option: click would read
+    ``-inf`` as ``-i nf`` (the interface option) and then miss VALUE. Such an argument is
+    passed on with a leading space (``float()`` ignores it)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        args = [f" {a}" if a.startswith("-") and _is_number(a) else a for a in args]
+        return super().parse_args(ctx, args)
+
+
+@tune.command("set", cls=_NegativeValues, context_settings={"ignore_unknown_options": True})
 @click.argument("name")
 @click.argument("value", type=float)
 @_common
-@click.option("--save", "save", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--save", "save", type=TOML_FILE,
               default=None,
               help="Also write the accepted value into this config file ([traction] or "
                    "[velocity]), atomically, keeping its comments. Needs --wheel 0.")
@@ -132,8 +151,6 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
-    if not math.isfinite(value):
-        raise click.BadParameter(f"{value!r}: must be a finite number", param_hint="VALUE")
     from stickslip_fw.core import limits
 
     bound = limits.bound_for(tuneclient.config_section(name), name)
@@ -142,6 +159,8 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
             bound.check(name, value)
         except limits.BoundError as exc:
             raise click.BadParameter(exc.reason, param_hint="VALUE") from None
+    if not math.isfinite(value):
+        raise click.BadParameter(f"{value!r}: must be a finite number", param_hint="VALUE")
     section = tuneclient.config_section(name)
     if save is not None:
         from stickslip_fw.shell.config import load_config

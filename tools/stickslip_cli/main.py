@@ -11,10 +11,11 @@ from pathlib import Path
 import click
 
 from .common import Ctx, setup_logging
+from .inputs import InputFile
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--dbc", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+@click.option("--dbc", type=InputFile(), default=None,
               help="DBC file to use instead of the shipped dbc/stickslip_dbc/stickslip.dbc.")
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
 @click.version_option(package_name="stickslip")

@@ -292,3 +292,55 @@ def test_tune_set_negative_or_infinite_value_is_a_value_error(value: str) -> Non
     _one_line_usage_error(r, "VALUE")
     assert "Missing argument" not in r.output
     assert ("must be finite" in r.output or "must be in" in r.output), r.output
+
+
+# ------------------------------------------------------------------ implausible geometry
+
+
+def _geometry(tmp_path: Path, key: str, value: str) -> Path:
+    src = ROOT / "sim_wheel/stickslip_sim/stairs/data/robot.toml"
+    lines = [f"{key} = {value}" if ln.split("=")[0].strip() == key else ln
+             for ln in src.read_text().splitlines()]
+    assert f"{key} = {value}" in lines
+    out = tmp_path / "robot.toml"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+@pytest.mark.parametrize(("key", "value"), [("J", "1e-300"), ("chassis_mass", "1e300"),
+                                            ("rocker_a", "1e6"), ("A", "[1e9, 0.1]")])
+def test_implausible_geometry_is_refused_in_one_line(tmp_path: Path, key: str,
+                                                     value: str) -> None:
+    r = _cli("sim", "stairs", "--geometry", str(_geometry(tmp_path, key, value)))
+    assert r.exit_code == 1, r.output
+    errs = [ln for ln in r.output.splitlines() if ln.startswith("Error")]
+    assert len(errs) == 1 and f"{key}:" in errs[0] and "implausible" in errs[0], r.output
+    assert "slip distance" not in r.output  # no table
+
+
+def test_a_simulation_that_goes_unstable_fails_in_one_line(tmp_path: Path) -> None:
+    # J = 1e-4 kg m^2 passes the plausibility bounds, but MuJoCo diverges at once
+    out = tmp_path / "trace.csv"
+    r = _cli("sim", "stairs", "--geometry", str(_geometry(tmp_path, "J", "1e-4")),
+             "--out", str(out))
+    assert r.exit_code == 1, r.output
+    errs = [ln for ln in r.output.splitlines() if ln.startswith("Error")]
+    assert len(errs) == 1 and "went unstable" in errs[0], r.output
+    assert "slip distance" not in r.output and not out.exists()
+
+
+def test_the_plant_raises_when_mujoco_reports_divergence() -> None:
+    from dataclasses import replace
+
+    from stickslip_sim.stairs.geometry import default_robot, default_stairs
+    from stickslip_sim.stairs.multibody import SimulationUnstableError
+    from stickslip_sim.stairs.robot import RobotPlant
+
+    geo = replace(default_robot(), J=1e-4)
+    with pytest.raises(SimulationUnstableError, match="went unstable"):
+        plant = RobotPlant(geo, default_stairs())
+        for _ in range(50):
+            plant.step({n: 5.0 for n in plant.nodes})
+    ok = RobotPlant(default_robot(), default_stairs(), settle=0.0)
+    for _ in range(50):
+        ok.step({n: 1.0 for n in ok.nodes})  # the shipped robot never trips it

@@ -26,6 +26,7 @@ from typing import Any
 from stickslip_fw.core.numbers import NumberError, finite_float
 
 __all__ = [
+    "PLAUSIBLE",
     "GeometryError",
     "RobotGeometry",
     "Stairs",
@@ -65,10 +66,48 @@ def _nonneg(name: str, v: Any) -> float:
     return f
 
 
-def _vec(name: str, v: Any) -> Vec:
+#: Plausible ranges of the geometry's values (a robot of this kind, in the file's units):
+#: outside them MuJoCo either goes unstable (J = 1e-300) or runs on for ever (a chassis of
+#: 1e300 kg). (low, high), both inclusive.
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "r": (0.005, 1.0),  # [m]
+    "J": (1e-4, 10.0),  # [kg m^2]
+    "B": (0.0, 100.0),  # [N m s]
+    "wheel_mass": (0.01, 1000.0),  # [kg]
+    "chassis_mass": (0.01, 1000.0),  # [kg]
+    "chassis_inertia": (1e-4, 1000.0),  # [kg m^2]
+    "rocker_a": (0.001, 5.0),  # [m]
+    "rocker_b": (0.001, 5.0),  # [m]
+    "coupler": (0.001, 5.0),  # [m]
+    "rocker_mass": (0.001, 1000.0),  # [kg]
+    "bogie_mass": (0.001, 1000.0),  # [kg]
+    "link_radius": (0.001, 0.5),  # [m]
+    "first_riser": (0.001, 1e4),  # [m] (far away: no stairs)
+    "rise": (0.001, 1.0),  # [m]
+    "run": (0.01, 1e4),  # [m]
+    "landing": (0.01, 1e4),  # [m]
+    "approach": (0.01, 1e4),  # [m]
+}
+#: Any point of the robot (pivots, axles, outline) within this of the rear axle [m].
+PLAUSIBLE_EXTENT = 10.0
+
+
+def _plausible(name: str, v: float) -> float:
+    lo, hi = PLAUSIBLE[name]
+    if not lo <= v <= hi:
+        raise GeometryError(f"{name}: {v!r} is implausible for this robot; must be in "
+                            f"[{lo:g}, {hi:g}]")
+    return v
+
+
+def _vec(name: str, v: Any, extent: float = PLAUSIBLE_EXTENT) -> Vec:
     if not isinstance(v, list | tuple) or len(v) != 2:
         raise GeometryError(f"{name}: must be a pair [x, z] in m, got {v!r}")
-    return (_num(f"{name}[0]", v[0]), _num(f"{name}[1]", v[1]))
+    out = (_num(f"{name}[0]", v[0]), _num(f"{name}[1]", v[1]))
+    if max(abs(out[0]), abs(out[1])) > extent:
+        raise GeometryError(f"{name}: {list(v)!r} is implausible for this robot; each "
+                            f"coordinate must be within +-{extent:g}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -102,9 +141,12 @@ class RobotGeometry:
     def __post_init__(self) -> None:
         for name in ("r", "J", "wheel_mass", "chassis_mass", "chassis_inertia", "rocker_a",
                      "rocker_b", "coupler", "rocker_mass", "bogie_mass", "link_radius"):
-            object.__setattr__(self, name, _pos(name, getattr(self, name)))
-        object.__setattr__(self, "B", _nonneg("B", self.B))
+            object.__setattr__(self, name, _plausible(name, _pos(name, getattr(self, name))))
+        object.__setattr__(self, "B", _plausible("B", _nonneg("B", self.B)))
         object.__setattr__(self, "rocker_a_angle", _num("rocker_a_angle", self.rocker_a_angle))
+        if abs(self.rocker_a_angle) > 4.0 * math.pi:
+            raise GeometryError(f"rocker_a_angle: {self.rocker_a_angle!r} rad is implausible; "
+                                "must be within +-720 deg")
         for name in ("chassis_com", "w3", "A", "B_pivot", "w2_uv", "w1_uv", "stops"):
             object.__setattr__(self, name, _vec(name, getattr(self, name)))
         if self.branch not in (1, -1):
@@ -200,7 +242,7 @@ class Stairs:
 
     def __post_init__(self) -> None:
         for name in ("first_riser", "rise", "run", "landing", "approach"):
-            object.__setattr__(self, name, _pos(name, getattr(self, name)))
+            object.__setattr__(self, name, _plausible(name, _pos(name, getattr(self, name))))
         if (isinstance(self.steps, bool) or not isinstance(self.steps, int)
                 or not 1 <= self.steps <= 20):
             raise GeometryError(f"steps: must be an integer in 1..20, got {self.steps!r}")

@@ -14,17 +14,28 @@ the step's own geometry, so the bookkeeping matches the implicit update).
 from __future__ import annotations
 
 import ctypes
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
+import numpy as np
 
 from ..friction import FrictionParams, dmu_dv, mu
 from .contact import ContactLaw, StairFeatures
 from .mjcf import SLOTS
 
 __all__ = ["EnergyTerms", "MultibodyWheels"]
+
+
+class SimulationUnstableError(ValueError):
+    """MuJoCo reported the simulation diverging (or the state is not finite); one line."""
+
+
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
+_BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,12 +220,28 @@ class MultibodyWheels:
         e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = c.acc[0:5]
 
     def _step_n(self, taus: Sequence[float], n: int) -> None:
-        """``n`` steps with the same wheel torques [Nm]."""
+        """``n`` steps with the same wheel torques [Nm]; SimulationUnstableError if MuJoCo found the
+        state diverging (its bad qacc/qpos/qvel warnings) or the state is not finite."""
         if self._fast is not None:
             self._run_fast(taus, n)
-            return
-        for _ in range(n):
-            self._step_python(taus)
+        else:
+            for _ in range(n):
+                self._step_python(taus)
+        d = self.data
+        w = d.warning
+        if (w[_BADQACC].number or w[_BADQPOS].number or w[_BADQVEL].number
+                or not math.isfinite(d.qpos[0] + d.qvel[0] + d.time)):
+            self._unstable()
+
+    def _unstable(self) -> None:
+        d = self.data
+        what = [name for name, i in (("bad acceleration", _BADQACC), ("bad position", _BADQPOS),
+                                     ("bad velocity", _BADQVEL)) if d.warning[i].number]
+        bad = not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        raise SimulationUnstableError(
+            f"the simulation went unstable at t = {d.time:.3f} s "
+            f"({', '.join(what + (['non-finite state'] if bad else []))}); the model's values "
+            "are implausible (check the geometry and the parameters)")
 
     def reset_accounts(self) -> None:
         """Zero every accumulator and the clock; energies are measured from here."""

@@ -344,3 +344,84 @@ def test_the_plant_raises_when_mujoco_reports_divergence() -> None:
     ok = RobotPlant(default_robot(), default_stairs(), settle=0.0)
     for _ in range(50):
         ok.step({n: 1.0 for n in ok.nodes})  # the shipped robot never trips it
+
+
+# ------------------------------------------------------------------------------- minor
+
+
+def _error_lines(r: Any) -> list[str]:
+    return [ln for ln in r.output.splitlines() if ln.startswith("Error")]
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".log", ".csv", ".trc"])
+def test_a_file_of_zeros_is_not_an_empty_log(tmp_path: Path, suffix: str) -> None:
+    z = tmp_path / f"zeros{suffix}"
+    z.write_bytes(bytes(4096))
+    out = tmp_path / "out.csv"
+    r = _cli("decode", str(z), "--out", str(out))
+    assert r.exit_code == 1, r.output
+    errs = _error_lines(r)
+    assert len(errs) == 1 and "NUL bytes" in errs[0] and "Traceback" not in r.output
+    assert not out.exists()
+
+
+ASC = """date Mon Jan 1 00:00:00.000 am 2024
+base hex  timestamps absolute
+internal events logged
+Begin Triggerblock Mon Jan 1 00:00:00.000 am 2024
+   0.000000 Start of measurement
+   0.010000 1  100             Rx   d 8 01 02 03 04 05 06 07 08
+   0.0200x0 1  101             Rx   d 8 01 02 03 04 05 06 07 08
+   0.030000 1  102             Rx   d 8 01 02 03 04 05 06 07 08
+End TriggerBlock
+"""
+
+
+def test_garbage_in_an_asc_line_is_counted_and_reported(tmp_path: Path) -> None:
+    log = tmp_path / "run.asc"
+    log.write_text(ASC)
+    r = _cli("decode", str(log), "--out", str(tmp_path / "out.csv"))
+    assert r.exit_code == 1, r.output
+    errs = _error_lines(r)
+    assert len(errs) == 1 and "1 frame line could not be read" in errs[0], r.output
+    assert "line 7" in errs[0]
+    ok = log.with_name("ok.asc")
+    ok.write_text(ASC.replace("0.0200x0", "0.020000"))
+    r = _cli("decode", str(ok), "--out", str(tmp_path / "ok.csv"))
+    assert r.exit_code == 0, r.output
+
+
+def test_a_nan_trace_to_plot_is_a_one_line_error(tmp_path: Path) -> None:
+    tr = tmp_path / "nan.csv"
+    tr.write_text("t,wheel,omega,alpha_hat,state,torque\nnan,1,0,0,,0\nnan,1,1,0,,1\n")
+    r = _cli("plot", str(tr))
+    assert r.exit_code == 1, r.output
+    errs = _error_lines(r)
+    assert len(errs) == 1 and "not a finite number" in errs[0] and "arange" not in r.output
+    assert not tr.with_suffix(".png").exists()
+
+
+def test_the_emulator_refuses_mu_k_above_mu_s(tmp_path: Path) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text("[emulator]\nmu_s = 0.5\nmu_k = 0.7\n")
+    r = _cli("emulate", "--config", str(cfg), "-i", "virtual", "-c", "nl-mu", "--duration",
+             "0.05")
+    assert r.exit_code == 1, r.output
+    errs = _error_lines(r)
+    assert len(errs) == 1 and "mu_k: must be <= mu_s" in errs[0], r.output
+
+
+def test_plot_default_output_never_clobbers_silently(tmp_path: Path) -> None:
+    tr = tmp_path / "run.csv"
+    tr.write_text("t,wheel,omega,alpha_hat,state,torque\n0,2,0,0,2,0\n0.01,2,0.1,1,3,0.04\n")
+    png = tmp_path / "run.png"
+    png.write_bytes(b"precious")
+    r = _cli("plot", str(tr))
+    assert r.exit_code == 1, r.output
+    errs = _error_lines(r)
+    assert len(errs) == 1 and "--force" in errs[0] and "run.png" in errs[0]
+    assert png.read_bytes() == b"precious"
+    r = _cli("plot", str(tr), "--force")
+    assert r.exit_code == 0, r.output
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.png"]

@@ -179,6 +179,9 @@ def emulator_config(
             fname, _, reason = str(exc).partition(": ")
             raise err(_FIELD_KEYS.get((f.name, fname), fname), reason) from None
     cfg = EmulatorConfig(**top, **built)
+    fr = cfg.friction
+    if fr.mu_k > fr.mu_s:  # a surface whose sliding friction exceeds its grip: not a real one
+        raise err("mu_k", f"must be <= mu_s ({fr.mu_s!r}), got {fr.mu_k!r}")
     if loop_period is not None:
         if cfg.plant_dt > loop_period:
             raise err("plant_dt", f"must be <= the loop period ({loop_period!r}), got "

@@ -322,12 +322,15 @@ def _parse_wheels(
 @click.option("--with", "others", multiple=True,
               type=InputFile(None),
               help="Another run to draw beside FILE in --fig13 / --fig15 (repeatable).")
+@click.option("--force", is_flag=True,
+              help="Overwrite the default output (FILE with the suffix .png) if it exists.")
 @click.pass_context
 @domain_errors
 def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | None,
          t0: float | None, t1: float | None, title: str | None, snapshots: Path | None,
          animate: Path | None, geometry_file: Path | None, stairs_file: Path | None,
-         fig13: Path | None, fig15: Path | None, others: tuple[Path, ...]) -> None:
+         fig13: Path | None, fig15: Path | None, others: tuple[Path, ...],
+         force: bool = False) -> None:
     """Draw torque, omega, alpha_hat and ramp state over time from a bus log or a trace CSV.
 
     FILE is any log python-can reads (telemetry is reconstructed as by `decode --trace`) or a
@@ -346,6 +349,8 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     """
     from . import plotlog
 
+    for f in (file, *others):
+        _check_finite_trace(f)
     if fig13 is not None or fig15 is not None:
         from . import stairs_figures as sf
 
@@ -364,7 +369,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
         raise click.BadParameter("only with --fig13 or --fig15", param_hint="--with")
     if _is_robot_trace(file):
         _plot_robot(file, out, wheels, t0, t1, title, snapshots, animate, geometry_file,
-                    stairs_file)
+                    stairs_file, force)
         return
     for name, v in (("--snapshots", snapshots), ("--animate", animate),
                     ("--geometry", geometry_file), ("--stairs", stairs_file)):
@@ -380,7 +385,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
                 param_hint="--wheels")
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
-    target = out if out is not None else file.with_suffix(".png")
+    target = out if out is not None else _default_target(file, force)
     if target.suffix.lower() not in plotlog.PLOT_SUFFIXES:
         raise click.BadParameter(f"{target.name}: name it "
                                  f"{', '.join(plotlog.PLOT_SUFFIXES)} (the format comes from "
@@ -392,6 +397,46 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     except plotlog.PlotError as exc:
         raise _err_one_line(exc) from None
     click.echo(f"wrote {target} (wheels {', '.join(map(str, drawn))})")
+
+
+def _default_target(file: Path, force: bool) -> Path:
+    """FILE with the suffix .png; an existing one is not overwritten without --force (one
+    line naming --force), a symlink never (``files.check_target``)."""
+    from stickslip_fw.shell.files import OutputFileError, check_target
+
+    try:
+        return check_target(file.with_suffix(".png"), force)
+    except OutputFileError as exc:
+        raise click.ClickException(f"{exc} (the default output of plot; or name one with "
+                                   "--out)") from None
+
+
+def _check_finite_trace(file: Path) -> None:
+    """A trace CSV whose numbers are not all finite (NaN, inf) cannot be drawn: one line
+    naming the first such cell (ClickException). Other files (bus logs) pass."""
+    import csv
+    import math
+
+    if file.suffix.lower() != ".csv":
+        return
+    try:
+        with open(file, newline="", encoding="utf-8", errors="replace") as f:
+            rows = csv.reader(f)
+            header = next(rows, [])
+            if not header or header[0] != "t":
+                return  # not a trace (a python-can CSV log): the log reader judges it
+            for n, row in enumerate(rows, 2):
+                for name, cell in zip(header, row, strict=False):
+                    try:
+                        v = float(cell)
+                    except ValueError:
+                        continue
+                    if not math.isfinite(v):
+                        raise click.ClickException(
+                            f"{file.name}: line {n}, column {name}: {cell!r} is not a finite "
+                            "number; a trace with NaN or inf cannot be drawn")
+    except (OSError, csv.Error) as exc:
+        raise click.ClickException(f"{file.name}: cannot read: {exc}") from None
 
 
 def _is_robot_trace(file: Path) -> bool:
@@ -413,7 +458,7 @@ def _is_robot_trace(file: Path) -> bool:
 def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: float | None,
                 t1: float | None, title: str | None, snapshots: Path | None,
                 animate: Path | None, geometry_file: Path | None,
-                stairs_file: Path | None) -> None:
+                stairs_file: Path | None, force: bool = False) -> None:
     """``plot`` of a stairs trace: climb panels, snapshots, animation."""
     from stickslip_fw.shell.trace import read_trace
     from stickslip_sim.stairs.geometry import (
@@ -428,7 +473,7 @@ def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: floa
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
     target = out if out is not None else (
-        file.with_suffix(".png") if snapshots is None and animate is None else None)
+        _default_target(file, force) if snapshots is None and animate is None else None)
     checks = ((target, "--out", rf.STATIC_SUFFIXES), (snapshots, "--snapshots",
               rf.STATIC_SUFFIXES), (animate, "--animate", rf.ANIM_SUFFIXES))
     for p, hint, sfx in checks:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -18,6 +19,7 @@ import can
 __all__ = [
     "LogFormatError",
     "LogReadError",
+    "LogSkippedError",
     "LogTruncatedError",
     "atomic_output",
     "check_log_suffix",
@@ -127,10 +129,58 @@ def atomic_output(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
     f.commit()
 
 
+class LogSkippedError(LogTruncatedError):
+    """Lines of a text log that look like frames but could not be read (python-can's reader
+    skips them silently); ``frames`` were read, the others are counted in the message."""
+
+
+#: Text log formats: a NUL byte in them means the file is not such a log.
+_TEXT_SUFFIXES = (".log", ".asc", ".csv", ".trc")
+#: A line of an ASC log that is meant as a CAN frame: time, channel, id, direction.
+_ASC_FRAME_LIKE = re.compile(r"^\S+\s+\d+\s+\S+\s+(Rx|Tx)\b", re.IGNORECASE)
+
+
+def _check_text_log(p: Path) -> None:
+    """LogReadError if a text log holds NUL bytes (a file of zeros is no log)."""
+    sfx, gz = split_suffix(p)
+    if gz or sfx not in _TEXT_SUFFIXES:
+        return
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(1 << 16)
+    except OSError:
+        return  # the reader reports it
+    if b"\x00" in head:
+        raise LogReadError(f"{p.name}: not a {sfx} bus log: it holds NUL bytes "
+                           f"(a text log has none)")
+
+
+def _asc_skipped(p: Path) -> tuple[int, int, str]:
+    """(lines, first line number, its text) of an ASC log's frame-like lines that python-can's
+    reader does not take as frames."""
+    from can.io.asc import ASC_MESSAGE_REGEX
+
+    count, first, text = 0, 0, ""
+    with open(p, encoding="utf-8", errors="replace") as fh:
+        for i, raw in enumerate(fh, 1):
+            line = raw.strip()
+            if _ASC_FRAME_LIKE.match(line) and not ASC_MESSAGE_REGEX.match(line):
+                count += 1
+                if count == 1:
+                    first, text = i, line
+    return count, first, text
+
+
 def iter_log(path: str | Path) -> Iterator[can.Message]:
-    """Messages of any log python-can reads; LogReadError (one line) if it cannot."""
+    """Messages of any log python-can reads; LogReadError (one line) if it cannot.
+
+    A text log with NUL bytes is refused (LogReadError); ASC lines that look like frames but
+    cannot be read are counted and reported at the end (LogSkippedError, after the frames
+    that could be read).
+    """
     p = Path(path)
     check_log_suffix(p, mode="read")
+    _check_text_log(p)
     n = 0
     try:
         reader = can.LogReader(p)
@@ -144,6 +194,13 @@ def iter_log(path: str | Path) -> Iterator[can.Message]:
             except StopIteration:
                 if isinstance(reader, can.BLFReader):
                     _check_blf_complete(p, reader, n)
+                if isinstance(reader, can.ASCReader):
+                    bad, line, text = _asc_skipped(p)
+                    if bad:
+                        raise LogSkippedError(
+                            f"{p.name}: {bad} frame line{'s' if bad > 1 else ''} could not be "
+                            f"read and {'were' if bad > 1 else 'was'} skipped (first: line "
+                            f"{line}: {text[:48]!r}); {n} frames read", n) from None
                 return
             except Exception as exc:  # python-can readers raise many kinds on corrupt input
                 if n == 0:

@@ -227,8 +227,8 @@ def _cli(*args: str) -> Any:
     return CliRunner().invoke(cli, list(args), catch_exceptions=True)
 
 
-def _one_line_usage_error(r: Any, option: str) -> None:
-    assert r.exit_code == 2, r.output
+def _one_line_usage_error(r: Any, option: str, code: int = 2) -> None:
+    assert r.exit_code == code, r.output
     assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
     errs = [ln for ln in r.output.splitlines() if ln.startswith("Error")]
     assert len(errs) == 1 and option in errs[0], r.output
@@ -264,7 +264,7 @@ def test_huge_numbers_are_a_one_line_range_error_not_an_overflow(
 ])
 def test_a_device_as_a_file_input_is_refused_unread(args: list[str], option: str) -> None:
     r = _cli(*args)
-    _one_line_usage_error(r, option)
+    _one_line_usage_error(r, option, 1)
     assert "a device, not a regular file" in r.output
 
 
@@ -274,7 +274,7 @@ def test_a_fifo_as_stairs_is_refused_without_hanging(tmp_path: Path) -> None:
     t0 = time.monotonic()
     r = _cli("sim", "stairs", "--stairs", str(fifo))  # opening it for reading would block
     assert time.monotonic() - t0 < 5
-    _one_line_usage_error(r, "--stairs")
+    _one_line_usage_error(r, "--stairs", 1)
     assert "a FIFO" in r.output
 
 
@@ -282,7 +282,7 @@ def test_a_toml_input_over_1_mib_is_refused(tmp_path: Path) -> None:
     big = tmp_path / "geometry.toml"
     big.write_bytes(b"#" * ((1 << 20) + 1))
     r = _cli("sim", "stairs", "--geometry", str(big))
-    _one_line_usage_error(r, "--geometry")
+    _one_line_usage_error(r, "--geometry", 1)
     assert "more than the 1048576 bytes" in r.output
 
 

@@ -87,7 +87,8 @@ def input_file(path: str | Path, max_bytes: int | None = MAX_INPUT_BYTES) -> Pat
 class InputFile(click.ParamType):
     """A file input: a regular file (a FIFO, device or folder is refused without being
     opened) of at most ``max_bytes`` (None: any size, e.g. a bus log); ``-`` if
-    ``allow_dash``. Converts to a :class:`~pathlib.Path` (or ``"-"``)."""
+    ``allow_dash``. Converts to a :class:`~pathlib.Path` (or ``"-"``). A missing file is a
+    usage error (exit 2); a file of the wrong kind or size a one-line error (exit 1)."""
 
     name = "file"
 
@@ -100,10 +101,13 @@ class InputFile(click.ParamType):
                 ctx: click.Context | None) -> Any:
         if self.allow_dash and value == "-":
             return value
+        if not os.path.lexists(value):
+            self.fail(f"{value}: file does not exist", param, ctx)  # a usage error (exit 2)
         try:
             return input_file(value, self.max_bytes)
-        except ValueError as exc:
-            self.fail(str(exc), param, ctx)
+        except ValueError as exc:  # a bad file, as the config loader says it (exit 1)
+            hint = param.get_error_hint(ctx) if param is not None and ctx is not None else ""
+            raise click.ClickException(f"Invalid value for {hint}: {exc}" if hint else str(exc)) from None
 
 
 #: A TOML input (config, geometry, stairs, parameters): at most :data:`MAX_INPUT_BYTES`.

@@ -107,7 +107,8 @@ class InputFile(click.ParamType):
             return input_file(value, self.max_bytes)
         except ValueError as exc:  # a bad file, as the config loader says it (exit 1)
             hint = param.get_error_hint(ctx) if param is not None and ctx is not None else ""
-            raise click.ClickException(f"Invalid value for {hint}: {exc}" if hint else str(exc)) from None
+            msg = f"Invalid value for {hint}: {exc}" if hint else str(exc)
+            raise click.ClickException(msg) from None
 
 
 #: A TOML input (config, geometry, stairs, parameters): at most :data:`MAX_INPUT_BYTES`.

@@ -123,11 +123,15 @@ def test_no_hand_made_atomic_writes_are_left() -> None:
 @needs_tmpfs
 def test_full_disk_under_the_daemon_trace_keeps_the_rows_and_the_summary_counts_them(
         tmp_path: Path) -> None:
-    # 1 s at 10 ms = 100 ticks x 6 rows (~8 KB) into a 4 KiB tmpfs; the summary elsewhere
+    # 0.6 s at 2 ms = 300 ticks x 6 rows (~25 KB; 4 KiB are 50 ticks, so it fills even if
+    # most deadlines were skipped) into a 4 KiB tmpfs; the summary elsewhere
     stats = tmp_path / "stats.json"
-    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, "run", "-i", "virtual", "-c", "nl-trace",
-                                         "--duration", "1", "--no-rt", "--trace",
-                                         "MNT/trace.csv", "--stats-json", str(stats)])
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text("[loop]\nperiod = 0.002\ncollect_deadline = 0.001\n")
+    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, "run", "--config", str(cfg), "-i",
+                                         "virtual", "-c", "nl-trace", "--duration", "0.6",
+                                         "--no-rt", "--trace", "MNT/trace.csv",
+                                         "--stats-json", str(stats)])
     assert r.returncode == 1, r.stderr[-2000:]
     errs = _errors(r.stderr)
     assert len(errs) == 1 and "incomplete" in errs[0] and "rows" in errs[0], errs
@@ -140,16 +144,18 @@ def test_full_disk_under_the_daemon_trace_keeps_the_rows_and_the_summary_counts_
 
 
 @needs_tmpfs
+@pytest.mark.parametrize(("cmd", "key"), [(["run", "--no-rt"], "ticks"),
+                                          (["emulate"], "syncs_answered")])
 def test_stats_json_on_a_full_disk_prints_the_summary_and_leaves_nothing(
-        tmp_path: Path) -> None:
-    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, "run", "-i", "virtual", "-c", "nl-stats",
-                                         "--duration", "0.05", "--no-rt", "--stats-json",
-                                         "MNT/s.json"], fill=4096)
-    assert r.returncode == 1
+        tmp_path: Path, cmd: list[str], key: str) -> None:
+    r, after = _in_tiny_tmpfs(tmp_path, [*STICKSLIP, *cmd, "-i", "virtual", "-c", "nl-stats",
+                                         "--duration", "0.05", "--stats-json", "MNT/s.json"],
+                              fill=4096)
+    assert r.returncode == 1, r.stderr[-2000:]
     errs = _errors(r.stderr)
     assert len(errs) == 1 and "s.json" in errs[0] and "summary is on stdout" in errs[0]
     summary = json.loads(r.stdout)
-    assert summary["ticks"] >= 1
+    assert key in summary
     assert sorted(p.name for p in after.iterdir()) == ["fill"]
 
 
@@ -212,6 +218,26 @@ def test_sighup_stops_the_daemon_like_sigterm(tmp_path: Path) -> None:
     assert s["shutdown"]["commands_sent"] >= 6  # zero torque + disable to every drive
     assert trace.exists() and s["trace_rows"] == len(trace.read_text().splitlines()) - 1
     assert sorted(x.name for x in tmp_path.iterdir()) == ["trace.csv"]
+
+
+def test_sighup_stops_the_logger_with_its_file_committed(tmp_path: Path) -> None:
+    log = tmp_path / "run.log"
+    p = subprocess.Popen([*STICKSLIP, "log", str(log), "-i", "virtual", "-c", "nl-hup-log"],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not any(x.name.startswith(".run.log.") for x in tmp_path.iterdir()):
+            assert p.poll() is None and time.monotonic() < deadline, p.communicate()
+            time.sleep(0.02)
+        p.send_signal(signal.SIGHUP)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err[-2000:]
+    assert "0 frames recorded" in out + err
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["run.log"]
 
 
 def test_sighup_is_a_stop_signal_for_every_loop() -> None:

@@ -273,6 +273,13 @@ def _one_line_usage_error(r: Any, option: str, code: int = 2) -> None:
     (["demo", "--max-time", "1e308"], "--max-time"),
     (["bench", "loop", "--duration", "1e308"], "--duration"),
     (["soak", "--duration", "1e308"], "--duration"),
+    (["sim", "wheel", "-J", "1e300"], "J: must be in"),
+    (["sim", "wheel", "--n0", "1e300"], "N0: must be in"),
+    (["compare", "wheel", "--mu-s", "1e300"], "mu_s: must be in"),
+    (["sim", "stairs", "--mu-k", "inf"], "mu_k: must be finite"),
+    (["design", "traction", "--guard", "1e300"], "--guard"),
+    (["compare", "stairs", "--workers", "1000000"], "--workers"),
+    (["bench", "controller", "--ticks", "1e12"], "--ticks"),
 ])
 def test_huge_numbers_are_a_one_line_range_error_not_an_overflow(
         args: list[str], option: str) -> None:

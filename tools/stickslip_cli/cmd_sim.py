@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from .common import Progress, domain_errors, echo_json, out_path_option
-from .inputs import TOML_FILE, sim_seconds
+from .inputs import TOML_FILE, plant_value, sim_seconds
 
 CONTROLLERS = ("traction", "velocity")
 
@@ -31,13 +31,18 @@ def _scenario_options(fn: Any = None, *, duration: float = 20.0) -> Any:
                      help="blocked: eq. 1 alone, slip speed = r*omega (the paper's single wheel); "
                           "vehicle: a quarter-vehicle mass with a resisting load."),
         click.option("--inertia", "-J", "J", type=float, default=None,
+                     callback=plant_value("J"),
                      help="Wheel inertia J [kg m^2] (default 0.06, documented in docs/plant.md)."),
         click.option("--n0", type=float, default=None,
+                     callback=plant_value("N0"),
                      help="Mean normal force N0 [N] (default 100)."),
         click.option("--n-amp", type=float, default=None,
+                     callback=plant_value("N_amplitude"),
                      help="Normal force amplitude [N] (default 50; 0 = constant)."),
-        click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
+        click.option("--mu-s", type=float, default=None,
+                     callback=plant_value("mu_s"), help="Static friction coefficient (0.7)."),
         click.option("--mu-k", type=float, default=None,
+                     callback=plant_value("mu_k"),
                      help="Kinetic friction coefficient (0.5)."),
         click.option("--params", "params_file", type=TOML_FILE,
                      default=None,

@@ -11,7 +11,7 @@ import click
 from .cmd_bench import bench
 from .cmd_sim import CONTROLLERS, _load_params, sim
 from .common import Progress, domain_errors, echo_json, out_path_option
-from .inputs import TOML_FILE, sim_seconds
+from .inputs import TOML_FILE, plant_value, sim_seconds
 
 
 def _robot_options(fn: Any) -> Any:
@@ -21,8 +21,10 @@ def _robot_options(fn: Any) -> Any:
                                         "parameter set)."),
         click.option("--stairs", "stairs_file", type=TOML_FILE,
                      default=None, help="Stairs TOML ([stairs]; default: the shipped stairs)."),
-        click.option("--mu-s", type=float, default=None, help="Static friction coefficient (0.7)."),
+        click.option("--mu-s", type=float, default=None,
+                     callback=plant_value("mu_s"), help="Static friction coefficient (0.7)."),
         click.option("--mu-k", type=float, default=None,
+                     callback=plant_value("mu_k"),
                      help="Kinetic friction coefficient (0.5)."),
         click.option("--max-time", type=sim_seconds(0.1), default=None,
                      help="Give up after this much simulated time [s] (default 120)."),

@@ -4,7 +4,8 @@ one file-input type (a regular file of bounded size, refused in one line without
 Every numeric option takes a ``click.FloatRange``/``IntRange`` from here (or its own, with a
 physical upper bound), so a value like ``1e308`` is a usage error (exit 2, one line), never an
 OverflowError deep in a timer. Plant and controller parameters (``--mu-s``, ``-J``, ...) are
-checked by their own validators (the same bounds as the config files).
+checked against the ``[emulator]`` plausibility bounds (:func:`plant_value`), the same as in
+the config files.
 """
 
 from __future__ import annotations
@@ -52,6 +53,25 @@ def sim_seconds(lo: float = 0.0, *, min_open: bool = False) -> click.FloatRange:
 def wait_seconds(lo: float = 0.0, *, min_open: bool = True) -> click.FloatRange:
     """A timeout or settle time [s] in (lo, MAX_WAIT_S]."""
     return click.FloatRange(lo, MAX_WAIT_S, min_open=min_open)
+
+
+def plant_value(key: str) -> Any:
+    """A click callback: the option's value within ``[emulator] key``'s plausibility bound
+    (``stickslip_sim.config.EMULATOR_BOUNDS``); a usage error naming ``key`` otherwise."""
+
+    def check(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+        if value is None:
+            return None
+        from stickslip_fw.core.limits import BoundError
+        from stickslip_sim.config import EMULATOR_BOUNDS
+
+        try:
+            EMULATOR_BOUNDS[key].check(key, value)
+        except BoundError as exc:
+            raise click.BadParameter(f"{key}: {exc.reason}") from None
+        return value
+
+    return check
 
 
 def _kind(mode: int) -> str:

@@ -22,7 +22,7 @@ SCHED_FIFO, CPU affinity, ``mlockall``; ``gc.freeze(); gc.disable()`` after ``wa
 ticks. Steps that are not permitted are warnings, unless ``require_rt`` (then
 :class:`~stickslip_fw.shell.rt.RtError` before any frame is sent).
 
-SIGTERM / SIGINT (handlers installed by ``run`` when it runs in the main thread) set a stop
+SIGTERM / SIGINT / SIGHUP (handlers installed by ``run`` when it runs in the main thread) set a stop
 flag; the loop leaves at the next tick boundary, sends zero torque + disable to every drive
 followed by one SYNC (a drive applies a command at the next SYNC), flushes the trace and
 returns the summary.
@@ -307,7 +307,7 @@ class Daemon(Stoppable):
     # -- the loop ------------------------------------------------------------
     def run(self, duration: float | None = None,
             stop_event: threading.Event | None = None) -> dict[str, Any]:
-        """Run until ``duration`` [s] of ticks, ``stop_event``, SIGTERM/SIGINT; the summary.
+        """Run until ``duration`` [s] of ticks, ``stop_event``, SIGTERM/SIGINT/SIGHUP; the summary.
 
         Raises RtError (before anything is sent) if ``require_rt`` and RT is not permitted.
         """

@@ -18,6 +18,7 @@ import click
 
 from .busopts import bus_options, open_cli_bus
 from .common import adapter_from, domain_errors, out_path_option
+from .inputs import MAX_RUN_S, InputFile, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
@@ -51,9 +52,9 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
 @click.command("log", short_help="Record the bus to a log file (candump, ASC, BLF, CSV).")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @bus_options
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--duration", type=run_seconds(), default=None,
               help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
-@click.option("--max-frames", type=click.IntRange(min=1), default=None,
+@click.option("--max-frames", type=click.IntRange(1, 10**12), default=None,
               help="Stop after this many frames.")
 @click.option("--force", is_flag=True, help="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
@@ -118,8 +119,7 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
 
 
 @click.command("decode", short_help="Decode a CAN log through the DBC (CSV or JSON).")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, allow_dash=True,
-                                        path_type=Path))
+@click.argument("file", type=InputFile(None, allow_dash=True))
 @out_path_option("Output file (.csv or .json); default: standard output.")
 @click.option("--format", "fmt", type=click.Choice(["csv", "json"]), default=None,
               help="Output format (default: from --out's suffix, else csv).")
@@ -218,13 +218,13 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
 
 @click.command("monitor", short_help="Live per-wheel table of the running controller.")
 @bus_options
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--duration", type=run_seconds(), default=None,
               help="Stop after this many seconds (default: until Ctrl-C; with --once: 1 s).")
 @click.option("--once", is_flag=True,
               help="Listen for --duration seconds, print the table once (no ANSI), exit.")
-@click.option("--refresh", type=click.FloatRange(min=0.02), default=0.1, show_default=True,
+@click.option("--refresh", type=click.FloatRange(0.02, 60.0), default=0.1, show_default=True,
               help="Refresh period [s].")
-@click.option("--stale-after", type=click.FloatRange(min=0, min_open=True), default=0.1,
+@click.option("--stale-after", type=wait_seconds(), default=0.1,
               show_default=True, help="Mark a wheel OLD when its telemetry is older [s].")
 @click.pass_context
 @domain_errors
@@ -295,37 +295,42 @@ def _parse_wheels(
 
 
 @click.command("plot", short_help="Draw torque, omega, alpha_hat, state from a log or trace.")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("file", type=InputFile(None))
 @out_path_option("Image to write, format by suffix: .png, .svg or .pdf (default: FILE with the "
                  "suffix .png).")
 @click.option("--wheels", callback=_parse_wheels, default=None,
               help="Comma-separated wheels to draw, e.g. 2,3 (default: all present).")
-@click.option("--t0", type=float, default=None, help="Start of the time window [s].")
-@click.option("--t1", type=float, default=None, help="End of the time window [s].")
+@click.option("--t0", type=click.FloatRange(-MAX_RUN_S, MAX_RUN_S), default=None,
+              help="Start of the time window [s].")
+@click.option("--t1", type=click.FloatRange(-MAX_RUN_S, MAX_RUN_S), default=None,
+              help="End of the time window [s].")
 @click.option("--title", default=None, help="Figure title (default: the file name).")
 @out_path_option("Stairs trace: robot snapshots (Fig. 12) to this .png/.svg/.pdf.",
                  name="--snapshots")
 @out_path_option("Stairs trace: animation of the run to this .gif (or .mp4 with ffmpeg).",
                  name="--animate")
 @click.option("--geometry", "geometry_file", default=None,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=InputFile(),
               help="Stairs trace: robot geometry TOML (default: the shipped one).")
 @click.option("--stairs", "stairs_file", default=None,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=InputFile(),
               help="Stairs trace: stairs TOML (default: the shipped one).")
 @out_path_option("Stairs runs: Fig. 13 (slip speed, slip distance, dissipated power and work "
                  "per wheel) of FILE and every --with run (trace CSVs).", name="--fig13")
 @out_path_option("Stairs runs: Fig. 15 (applied torque per wheel) of FILE and every --with run "
                  "(trace CSVs or bus logs).", name="--fig15")
 @click.option("--with", "others", multiple=True,
-              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              type=InputFile(None),
               help="Another run to draw beside FILE in --fig13 / --fig15 (repeatable).")
+@click.option("--force", is_flag=True,
+              help="Overwrite the default output (FILE with the suffix .png) if it exists.")
 @click.pass_context
 @domain_errors
 def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | None,
          t0: float | None, t1: float | None, title: str | None, snapshots: Path | None,
          animate: Path | None, geometry_file: Path | None, stairs_file: Path | None,
-         fig13: Path | None, fig15: Path | None, others: tuple[Path, ...]) -> None:
+         fig13: Path | None, fig15: Path | None, others: tuple[Path, ...],
+         force: bool = False) -> None:
     """Draw torque, omega, alpha_hat and ramp state over time from a bus log or a trace CSV.
 
     FILE is any log python-can reads (telemetry is reconstructed as by `decode --trace`) or a
@@ -344,6 +349,8 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     """
     from . import plotlog
 
+    for f in (file, *others):
+        _check_finite_trace(f)
     if fig13 is not None or fig15 is not None:
         from . import stairs_figures as sf
 
@@ -362,7 +369,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
         raise click.BadParameter("only with --fig13 or --fig15", param_hint="--with")
     if _is_robot_trace(file):
         _plot_robot(file, out, wheels, t0, t1, title, snapshots, animate, geometry_file,
-                    stairs_file)
+                    stairs_file, force)
         return
     for name, v in (("--snapshots", snapshots), ("--animate", animate),
                     ("--geometry", geometry_file), ("--stairs", stairs_file)):
@@ -378,7 +385,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
                 param_hint="--wheels")
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
-    target = out if out is not None else file.with_suffix(".png")
+    target = out if out is not None else _default_target(file, force)
     if target.suffix.lower() not in plotlog.PLOT_SUFFIXES:
         raise click.BadParameter(f"{target.name}: name it "
                                  f"{', '.join(plotlog.PLOT_SUFFIXES)} (the format comes from "
@@ -390,6 +397,46 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     except plotlog.PlotError as exc:
         raise _err_one_line(exc) from None
     click.echo(f"wrote {target} (wheels {', '.join(map(str, drawn))})")
+
+
+def _default_target(file: Path, force: bool) -> Path:
+    """FILE with the suffix .png; an existing one is not overwritten without --force (one
+    line naming --force), a symlink never (``files.check_target``)."""
+    from stickslip_fw.shell.files import OutputFileError, check_target
+
+    try:
+        return check_target(file.with_suffix(".png"), force)
+    except OutputFileError as exc:
+        raise click.ClickException(f"{exc} (the default output of plot; or name one with "
+                                   "--out)") from None
+
+
+def _check_finite_trace(file: Path) -> None:
+    """A trace CSV whose numbers are not all finite (NaN, inf) cannot be drawn: one line
+    naming the first such cell (ClickException). Other files (bus logs) pass."""
+    import csv
+    import math
+
+    if file.suffix.lower() != ".csv":
+        return
+    try:
+        with open(file, newline="", encoding="utf-8", errors="replace") as f:
+            rows = csv.reader(f)
+            header = next(rows, [])
+            if not header or header[0] != "t":
+                return  # not a trace (a python-can CSV log): the log reader judges it
+            for n, row in enumerate(rows, 2):
+                for name, cell in zip(header, row, strict=False):
+                    try:
+                        v = float(cell)
+                    except ValueError:
+                        continue
+                    if not math.isfinite(v):
+                        raise click.ClickException(
+                            f"{file.name}: line {n}, column {name}: {cell!r} is not a finite "
+                            "number; a trace with NaN or inf cannot be drawn")
+    except (OSError, csv.Error) as exc:
+        raise click.ClickException(f"{file.name}: cannot read: {exc}") from None
 
 
 def _is_robot_trace(file: Path) -> bool:
@@ -411,7 +458,7 @@ def _is_robot_trace(file: Path) -> bool:
 def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: float | None,
                 t1: float | None, title: str | None, snapshots: Path | None,
                 animate: Path | None, geometry_file: Path | None,
-                stairs_file: Path | None) -> None:
+                stairs_file: Path | None, force: bool = False) -> None:
     """``plot`` of a stairs trace: climb panels, snapshots, animation."""
     from stickslip_fw.shell.trace import read_trace
     from stickslip_sim.stairs.geometry import (
@@ -426,7 +473,7 @@ def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: floa
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")
     target = out if out is not None else (
-        file.with_suffix(".png") if snapshots is None and animate is None else None)
+        _default_target(file, force) if snapshots is None and animate is None else None)
     checks = ((target, "--out", rf.STATIC_SUFFIXES), (snapshots, "--snapshots",
               rf.STATIC_SUFFIXES), (animate, "--animate", rf.ANIM_SUFFIXES))
     for p, hint, sfx in checks:

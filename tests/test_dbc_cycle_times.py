@@ -16,8 +16,8 @@ from typing import Any, Literal
 import cantools
 import pytest
 from stickslip_dbc import cia402_dbc_path, dbc_path
+from stickslip_fw.node import REJECTS_EVERY
 from stickslip_fw.shell.config import DrivesConfig, default_config, wheel_setups
-from stickslip_fw.shell.node import REJECTS_EVERY
 from stickslip_sim.config import EmulatorConfig
 from stickslip_sim.lockstep import LockstepRunner, WheelScenario
 

@@ -12,9 +12,9 @@ from typing import Any
 import can
 import cantools
 import pytest
-from stickslip_cli.launch import UDP_CHANNEL
-from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
-from stickslip_fw.shell.bus import kernel_has_can
+from stickslip_fw.runtime.bus import kernel_has_can
+from stickslip_fw.runtime.netns import can_make_netns, enter_private_netns_cmd
+from stickslip_sim.harness.launch import UDP_CHANNEL
 
 DRIVER = Path(__file__).parent / "hil" / "driver.py"
 

@@ -1,4 +1,4 @@
-"""Issue 10 item 7: docs/api.md runs, and the packages export their public names."""
+"""docs/api.md runs, and the packages export their public names."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 API = ROOT / "docs" / "api.md"
-PACKAGES = ("stickslip_fw", "stickslip_fw.core", "stickslip_fw.shell", "stickslip_sim")
+PACKAGES = ("stickslip_fw", "stickslip_fw.core", "stickslip_fw.wire", "stickslip_fw.node",
+            "stickslip_fw.profiles", "stickslip_fw.runtime", "stickslip_sim")
 
 
 def _blocks() -> list[str]:

@@ -15,7 +15,7 @@ import pytest
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.core.traction import TractionState
 from stickslip_fw.node import ControllerNode, TuningPolicy, WheelSetup
-from stickslip_fw.shell.frames import (
+from stickslip_fw.wire.frames import (
     CanAdapter,
     Command,
     CtrlStatus,
@@ -402,7 +402,7 @@ def test_state_untouched_by_tuning_same_direction(node: ControllerNode, adapter:
 def test_one_missed_feedback_does_not_trip_alpha_max(adapter: CanAdapter) -> None:
     """A wheel accelerating at 0.8 rad/s^2 (below alpha_max) misses one answer: no slip flag."""
     from stickslip_fw.node import ControllerNode, WheelSetup
-    from stickslip_fw.shell.frames import Feedback
+    from stickslip_fw.wire.frames import Feedback
 
     node = ControllerNode([WheelSetup(2, "traction")], adapter, tuning=TUNING)
     alpha, dt, cpr = 0.8, 0.01, 160_000

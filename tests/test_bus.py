@@ -1,4 +1,4 @@
-"""Transport rules of stickslip_fw.shell.bus.
+"""Transport rules of stickslip_fw.runtime.bus.
 
 udp_multicast is only ever opened inside a private network namespace made by the test itself
 (a subprocess under ``unshare -n``); in pytest's own namespace it must be refused without a
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import can
 import pytest
-from stickslip_cli import netns
-from stickslip_fw.shell import bus as busmod
-from stickslip_fw.shell.bus import (
+from stickslip_fw.runtime import bus as busmod
+from stickslip_fw.runtime import netns
+from stickslip_fw.runtime.bus import (
     DEFAULT_UDP_CHANNEL,
     BusUnavailable,
     in_private_netns,
@@ -197,8 +197,9 @@ def test_udp_multicast_from_python_can_config_also_refused(
 
 
 def test_choose_transport_branches(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The one chooser (stickslip_cli.launch) over the one probe (stickslip_cli.netns)."""
-    from stickslip_cli import launch
+    """The one chooser (stickslip_sim.harness.launch) over the one probe
+    (stickslip_fw.runtime.netns)."""
+    from stickslip_sim.harness import launch
 
     monkeypatch.delenv(netns.REEXEC_ENV, raising=False)
     monkeypatch.setattr(launch, "_have_vcan0", lambda: True)
@@ -222,7 +223,7 @@ def test_choose_transport_branches(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_choose_transport_here_is_consistent() -> None:
-    from stickslip_cli import launch
+    from stickslip_sim.harness import launch
 
     t = launch.choose_transport()
     assert t.reason
@@ -240,7 +241,7 @@ ECHO = textwrap.dedent(
     """
     import json, sys
     import can
-    from stickslip_fw.shell.bus import open_bus
+    from stickslip_fw.runtime.bus import open_bus
     bus = open_bus("udp_multicast", None)
     own_leaked = 0
     n = 0
@@ -265,7 +266,7 @@ PING = textwrap.dedent(
     import json, statistics, subprocess, sys, time
     import can
     from can.interfaces.udp_multicast import UdpMulticastBus
-    from stickslip_fw.shell.bus import (DEFAULT_UDP_CHANNEL, EchoFilteringUdpMulticastBus,
+    from stickslip_fw.runtime.bus import (DEFAULT_UDP_CHANNEL, EchoFilteringUdpMulticastBus,
                                         in_private_netns, open_bus)
     assert in_private_netns()
     out = {}

@@ -20,8 +20,8 @@ import pytest
 from click.testing import CliRunner
 from stickslip_cli.busopts import resolve_bus
 from stickslip_cli.main import cli
-from stickslip_fw.shell.config import load_config
-from stickslip_fw.shell.frames import CanAdapter, Sync
+from stickslip_fw.config import load_config
+from stickslip_fw.wire.frames import CanAdapter, Sync
 
 ADAPTER = CanAdapter()
 BUS_COMMANDS = [["run"], ["emulate"], ["log", "x.log"], ["monitor"], ["tune", "get", "k_i"],

@@ -20,8 +20,8 @@ import pytest
 from click.testing import CliRunner
 from stickslip_cli.busopts import BusExtras, resolve_bus
 from stickslip_cli.main import cli
-from stickslip_fw.shell.bus import open_bus, parse_bus_kwargs, parse_filters, software_filters
-from stickslip_fw.shell.config import ConfigError, load_config
+from stickslip_fw.config import ConfigError, load_config
+from stickslip_fw.runtime.bus import open_bus, parse_bus_kwargs, parse_filters, software_filters
 
 NO_PYCAN_ENV = {"CAN_INTERFACE": None, "CAN_CHANNEL": None, "CAN_BITRATE": None,
                 "CAN_CONFIG": None}

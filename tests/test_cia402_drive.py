@@ -1,4 +1,4 @@
-"""The CiA 402 drive emulator (stickslip_sim.cia402) against a canopen master.
+"""The CiA 402 drive emulator (stickslip_sim.drives.cia402) against a canopen master.
 
 The master side is canopen's own (``RemoteNode``: SDO client, PDO configuration, NMT, EMCY
 consumer) on a synchronous in-process loopback: its bus hands every frame to the emulator's
@@ -19,11 +19,11 @@ import canopen
 import pytest
 from canopen.sdo import SdoAbortedError, SdoCommunicationError, SdoVariable
 from stickslip_dbc import eds_path
-from stickslip_fw.shell import ds402
-from stickslip_fw.shell.ds402 import State, TorqueScale
-from stickslip_sim.cia402 import Cia402DriveEmulatorNode
-from stickslip_sim.drive import DriveMode, DriveModel, DriveParams
-from stickslip_sim.plant import WheelTruth
+from stickslip_fw.wire import ds402
+from stickslip_fw.wire.ds402 import State, TorqueScale
+from stickslip_sim.drives.cia402 import Cia402DriveEmulatorNode
+from stickslip_sim.drives.model import DriveMode, DriveModel, DriveParams
+from stickslip_sim.plants.base import WheelTruth
 
 NODES = (1, 2, 3, 4, 5, 6)
 SCALE = TorqueScale(rated_torque=0.177)  # 1 per mille = 0.012744 Nm at the wheel
@@ -885,8 +885,8 @@ class RawScriptBus(can.BusABC):
 
 
 def test_realtime_emulator_speaks_cia402() -> None:
-    from stickslip_fw.shell.config import default_config
-    from stickslip_sim.emulate_rt import RealtimeEmulator
+    from stickslip_fw.config import default_config
+    from stickslip_sim.harness.realtime import RealtimeEmulator
 
     script = [
         (20 * MS, 0x601, bytes.fromhex("2f6060000a000000")),  # 0x6060 = 10 (expedited)
@@ -935,8 +935,8 @@ def test_realtime_boot_with_a_canopen_master_on_a_virtual_bus() -> None:
     import time
     import uuid
 
-    from stickslip_fw.shell.config import default_config
-    from stickslip_sim.emulate_rt import RealtimeEmulator
+    from stickslip_fw.config import default_config
+    from stickslip_sim.harness.realtime import RealtimeEmulator
 
     channel = f"emu402-{uuid.uuid4().hex}"
     net = canopen.Network()

@@ -9,16 +9,16 @@ from typing import Any
 import canopen
 import pytest
 from stickslip_dbc import eds_path
+from stickslip_fw.config import DrivesConfig
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.node import WheelSetup
-from stickslip_fw.shell.cia402 import Cia402Profile, cia402_adapter
-from stickslip_fw.shell.config import DrivesConfig
-from stickslip_fw.shell.ds402 import CW_DISABLE_VOLTAGE, CW_FAULT_RESET, State, TorqueScale
-from stickslip_fw.shell.profile import BootError
-from stickslip_sim.canopen_loopback import SyncLoopbackBus
-from stickslip_sim.cia402 import Cia402DriveEmulatorNode
-from stickslip_sim.drive import DriveModel, DriveParams
-from stickslip_sim.lockstep import LockstepRunner, WheelScenario
+from stickslip_fw.profiles.base import BootError
+from stickslip_fw.profiles.cia402 import Cia402Profile, cia402_adapter
+from stickslip_fw.wire.ds402 import CW_DISABLE_VOLTAGE, CW_FAULT_RESET, State, TorqueScale
+from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
+from stickslip_sim.drives.cia402 import Cia402DriveEmulatorNode
+from stickslip_sim.drives.model import DriveModel, DriveParams
+from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario
 from stickslip_sim.stairs.scenario import run_stairs
 
 CFG = DrivesConfig(profile="cia402")

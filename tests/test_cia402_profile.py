@@ -12,16 +12,17 @@ import cantools
 import pytest
 from stickslip_dbc import cia402_dbc_path, dbc_path
 from stickslip_dbc.build_cia402 import build
+from stickslip_fw.config import DrivesConfig, default_config
 from stickslip_fw.node import ControllerNode, WheelSetup
-from stickslip_fw.shell.cia402 import SYNC_OVERFLOW, Cia402Profile, cia402_adapter
-from stickslip_fw.shell.config import DrivesConfig, default_config
-from stickslip_fw.shell.drive_status import (
+from stickslip_fw.profiles.base import make_profile
+from stickslip_fw.profiles.cia402 import SYNC_OVERFLOW, Cia402Profile, cia402_adapter
+from stickslip_fw.wire.drive_status import (
     STATUS_ENABLED,
     STATUS_FAULT,
     STATUS_TIMEOUT,
 )
-from stickslip_fw.shell.drive_status import STATUS_TORQUE_LIMITED as STATUS_LIMITED
-from stickslip_fw.shell.ds402 import (
+from stickslip_fw.wire.drive_status import STATUS_TORQUE_LIMITED as STATUS_LIMITED
+from stickslip_fw.wire.ds402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
     CW_QUICK_STOP,
@@ -32,8 +33,7 @@ from stickslip_fw.shell.ds402 import (
     TorqueScale,
     statusword,
 )
-from stickslip_fw.shell.frames import MODE_HOLD, MODE_TORQUE
-from stickslip_fw.shell.profile import make_profile
+from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE
 
 CANTOOLS = Path(sys.executable).with_name("cantools")
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 from stickslip_cli.main import cli
-from stickslip_fw.shell.ds402 import State
+from stickslip_fw.wire.ds402 import State
 from test_drives_cli import Slaves
 
 

@@ -20,9 +20,10 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import cmd_log, cmd_tune, record
+from stickslip_cli import cmd_log, cmd_tune
 from stickslip_cli.common import Ctx
-from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Sync
+from stickslip_fw.buslog import record
+from stickslip_fw.wire.frames import CanAdapter, CtrlStatus, Feedback, Sync
 
 ADAPTER = CanAdapter()
 ROOT = Path(__file__).resolve().parents[1]

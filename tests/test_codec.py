@@ -13,11 +13,11 @@ from pathlib import Path
 import cantools
 import pytest
 import stickslip_fw.node as node_mod
-import stickslip_fw.shell.frames as frames_mod
+import stickslip_fw.wire.frames as frames_mod
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.traction import RampState
-from stickslip_fw.shell.codec import Codec, CodecError
-from stickslip_fw.shell.frames import (
+from stickslip_fw.wire.codec import Codec, CodecError
+from stickslip_fw.wire.frames import (
     MODE_FREEWHEEL,
     MODE_HOLD,
     MODE_TORQUE,

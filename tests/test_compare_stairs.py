@@ -18,8 +18,8 @@ from typing import Any
 import pytest
 from click.testing import CliRunner
 from stickslip_cli.main import cli
+from stickslip_fw.config import default_config
 from stickslip_fw.core.params import PIDParams
-from stickslip_fw.shell.config import default_config
 from stickslip_sim.stairs import compare as cmp
 from stickslip_sim.stairs import sweep as sw
 from stickslip_sim.stairs.scenario import StairsScenario
@@ -384,7 +384,7 @@ def test_fig13_draws_the_plants_own_integrals(tmp_path: Path) -> None:
     1 ms integrals, carried in the trace), and the dissipated power is never negative; the
     old estimate from the 10 ms samples (traction x slip velocity) is kept as the fallback."""
     import numpy as np
-    from stickslip_cli import stairs_figures as sf
+    from stickslip_cli.figures import stairs as sf
 
     out = tmp_path / "v.csv"
     r = _run("sim", "stairs", "--controller", "velocity", "--max-time", "3", "--out", out,
@@ -425,8 +425,8 @@ def _bus_log(path: Path, ticks: int = 30, truth: bool = False) -> None:
     """A bus log of ``ticks`` SYNCs with telemetry of drives 1-3; with ``truth`` the
     emulator's PLANT_TRUTH after each SYNC: drive n slips n mm and dissipates n mJ per tick
     (slip velocity 0.1 n m/s)."""
-    from stickslip_cli import record
-    from stickslip_fw.shell.frames import CanAdapter, Sync
+    from stickslip_fw.buslog import record
+    from stickslip_fw.wire.frames import CanAdapter, Sync
 
     ad = CanAdapter()
     with record.Recorder(path) as rec:
@@ -444,7 +444,7 @@ def _bus_log(path: Path, ticks: int = 30, truth: bool = False) -> None:
 
 
 def test_plot_stairs_fig15_from_bus_log(tmp_path: Path) -> None:
-    from stickslip_cli import stairs_figures as sf
+    from stickslip_cli.figures import stairs as sf
 
     log = tmp_path / "run.asc"
     _bus_log(log)
@@ -463,7 +463,7 @@ def test_fig13_from_a_bus_log_with_the_emulators_plant_truth(tmp_path: Path) -> 
     """PLANT_TRUTH frames in a bus log: each telemetry row takes its SYNC's truth; Fig. 13
     is drawn from the log (CLI), its work and power from the frames' running integrals."""
     import numpy as np
-    from stickslip_cli import stairs_figures as sf
+    from stickslip_cli.figures import stairs as sf
 
     log = tmp_path / "hil.blf"
     _bus_log(log, ticks=40, truth=True)

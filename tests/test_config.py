@@ -8,8 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from stickslip_fw.core.params import PIDParams, TractionParams
-from stickslip_fw.shell.config import (
+from stickslip_fw.config import (
     DEFAULT_CHANNELS,
     ConfigError,
     RobotConfig,
@@ -18,6 +17,7 @@ from stickslip_fw.shell.config import (
     save_tuning,
     wheel_setups,
 )
+from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_sim.config import EMULATOR_KEYS, emulator_config_of
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "config" / "robot.toml"
@@ -36,7 +36,7 @@ def test_defaults() -> None:
     assert (c.loop.safe_action, c.loop.spin_us, c.loop.trace) == ("hold", 200, "")
     assert (c.rt.priority, c.rt.cpus, c.rt.mlockall, c.rt.gc_freeze) == (80, (1,), True, True)
     # the robot's shipped controllers (docs/controller.md), not the paper's class defaults
-    from stickslip_fw.shell.config import ROBOT_TRACTION, ROBOT_VELOCITY
+    from stickslip_fw.config import ROBOT_TRACTION, ROBOT_VELOCITY
 
     assert c.traction == ROBOT_TRACTION and c.traction.variant.value == "governed"
     assert c.velocity == ROBOT_VELOCITY and c.velocity.v_ref == 0.06
@@ -62,7 +62,7 @@ def test_example_config_loads_and_documents_the_defaults() -> None:
     assert emulator_config_of(c) == emulator_config_of(default_config())
     text = EXAMPLE.read_text()
     # every key of every section appears in the example, with a comment
-    from stickslip_fw.shell import config as m
+    from stickslip_fw import config as m
 
     for section, keys in (("bus", m._BUS), ("loop", m._LOOP), ("rt", m._RT),
                           ("traction", m.TRACTION_KEYS), ("velocity", m.VELOCITY_KEYS),

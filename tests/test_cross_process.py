@@ -20,8 +20,8 @@ import pytest
 from hil_env import run_hil, threshold_switches
 from stickslip_dbc import cia402_dbc_path, dbc_path
 from stickslip_fw.core.params import TractionParams
-from stickslip_fw.shell.cia402 import SYNC_OVERFLOW
-from stickslip_fw.shell.ds402 import TorqueScale
+from stickslip_fw.profiles.cia402 import SYNC_OVERFLOW
+from stickslip_fw.wire.ds402 import TorqueScale
 
 DURATION = 3.0
 ROOT = Path(__file__).resolve().parents[1]

@@ -22,10 +22,12 @@ from typing import Any
 
 import can
 import pytest
+from stickslip_fw.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.node import ControllerNode
-from stickslip_fw.shell.config import RobotConfig, config_from_dict, default_config, wheel_setups
-from stickslip_fw.shell.daemon import Daemon
-from stickslip_fw.shell.frames import (
+from stickslip_fw.runtime.daemon import Daemon
+from stickslip_fw.runtime.rt import RtError
+from stickslip_fw.runtime.trace import CONTROLLER_COLUMNS, read_trace
+from stickslip_fw.wire.frames import (
     MODE_HOLD,
     MODE_TORQUE,
     CanAdapter,
@@ -36,8 +38,6 @@ from stickslip_fw.shell.frames import (
     TuneRequest,
     TuneResponse,
 )
-from stickslip_fw.shell.rt import RtError
-from stickslip_fw.shell.trace import CONTROLLER_COLUMNS, read_trace
 
 ADAPTER = CanAdapter()
 SYNC_ID = ADAPTER.sync.frame_id

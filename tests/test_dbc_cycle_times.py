@@ -16,10 +16,10 @@ from typing import Any, Literal
 import cantools
 import pytest
 from stickslip_dbc import cia402_dbc_path, dbc_path
+from stickslip_fw.config import DrivesConfig, default_config, wheel_setups
 from stickslip_fw.node import REJECTS_EVERY
-from stickslip_fw.shell.config import DrivesConfig, default_config, wheel_setups
 from stickslip_sim.config import EmulatorConfig
-from stickslip_sim.lockstep import LockstepRunner, WheelScenario
+from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario
 
 CFG = default_config()
 PERIOD_MS = round(CFG.loop.period * 1000)

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from click.testing import CliRunner
 from stickslip_cli.main import cli
-from stickslip_fw.shell.config import ROBOT_TRACTION, load_config
+from stickslip_fw.config import ROBOT_TRACTION, load_config
 from stickslip_sim.stairs import param_design as pd
 
 NAMES = ("alpha_max", "k_i", "sigma", "release", "restick_alpha", "hold_time", "slow_band",

@@ -10,13 +10,13 @@ import itertools
 import math
 
 import pytest
-from stickslip_fw.shell.drive_status import (
+from stickslip_fw.wire.drive_status import (
     STATUS_ENABLED,
     STATUS_FAULT,
     STATUS_TIMEOUT,
     STATUS_TORQUE_LIMITED,
 )
-from stickslip_sim.drive import (
+from stickslip_sim.drives.model import (
     DriveBank,
     DriveFeedback,
     DriveMode,
@@ -24,9 +24,15 @@ from stickslip_sim.drive import (
     DriveParams,
     wrap_int32,
 )
-from stickslip_sim.friction import FrictionParams
-from stickslip_sim.plant import IndependentWheels
-from stickslip_sim.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant, WheelState
+from stickslip_sim.plants.base import IndependentWheels
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.plants.wheel import (
+    NormalForce,
+    QuarterVehicle,
+    WheelParams,
+    WheelPlant,
+    WheelState,
+)
 
 TICK = 0.01  # [s] controller period
 CPR = 160_000

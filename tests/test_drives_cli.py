@@ -16,9 +16,9 @@ import pytest
 from click.testing import CliRunner
 from stickslip_cli import cmd_drives, drives
 from stickslip_cli.common import Ctx
-from stickslip_fw.shell import ds402
-from stickslip_sim.cia402 import Cia402DriveEmulatorNode
+from stickslip_fw.wire import ds402
 from stickslip_sim.config import build_drives, build_plant, emulator_config
+from stickslip_sim.drives.cia402 import Cia402DriveEmulatorNode
 
 FAULT_CODE = 0x2310  # overcurrent
 FAST = ["--timeout", "0.2"]

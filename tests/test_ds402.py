@@ -1,4 +1,4 @@
-"""CiA 402 state machine, controlword/statusword and torque units (stickslip_fw.shell.ds402).
+"""CiA 402 state machine, controlword/statusword and torque units (stickslip_fw.wire.ds402).
 
 The expected transitions and statusword patterns are written out from CiA 402-2 here, not
 derived from the module under test.
@@ -12,8 +12,8 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from stickslip_fw.shell import ds402
-from stickslip_fw.shell.ds402 import (
+from stickslip_fw.wire import ds402
+from stickslip_fw.wire.ds402 import (
     CW_DISABLE_OPERATION,
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,

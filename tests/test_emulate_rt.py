@@ -18,10 +18,10 @@ import pytest
 from click.testing import CliRunner
 from stickslip_cli.cmd_emulate import COMMANDS as EMULATE_COMMANDS
 from stickslip_cli.cmd_run import COMMANDS as RUN_COMMANDS
-from stickslip_fw.shell.config import config_from_dict, default_config
-from stickslip_fw.shell.daemon import Daemon
-from stickslip_fw.shell.drive_status import STATUS_ENABLED, STATUS_TIMEOUT
-from stickslip_fw.shell.frames import (
+from stickslip_fw.config import config_from_dict, default_config
+from stickslip_fw.runtime.daemon import Daemon
+from stickslip_fw.wire.drive_status import STATUS_ENABLED, STATUS_TIMEOUT
+from stickslip_fw.wire.frames import (
     MODE_TORQUE,
     CanAdapter,
     Command,
@@ -30,11 +30,11 @@ from stickslip_fw.shell.frames import (
     Sync,
 )
 from stickslip_sim.config import build_drives, build_plant, emulator_config_of, wheel_plant
-from stickslip_sim.drive import DriveMode
-from stickslip_sim.emulate_rt import HB_PRE_OPERATIONAL, RealtimeEmulator
-from stickslip_sim.emulator import HB_OPERATIONAL, HB_TIMEOUT_HOLD
-from stickslip_sim.plant import IndependentWheels
-from stickslip_sim.wheel import BlockedWheel, QuarterVehicle
+from stickslip_sim.drives.model import DriveMode
+from stickslip_sim.drives.native import HB_OPERATIONAL, HB_TIMEOUT_HOLD
+from stickslip_sim.harness.realtime import HB_PRE_OPERATIONAL, RealtimeEmulator
+from stickslip_sim.plants.base import IndependentWheels
+from stickslip_sim.plants.wheel import BlockedWheel, QuarterVehicle
 
 A = CanAdapter()
 MS = 1_000_000
@@ -271,7 +271,7 @@ def test_send_errors_are_counted_not_raised() -> None:
 def test_plant_truth_follows_each_syncs_feedback() -> None:
     """After a SYNC's six feedback frames, one PLANT_TRUTH per drive with the plant's own
     figures (simulation only); --no-truth sends none."""
-    from stickslip_fw.shell.frames import PlantTruth
+    from stickslip_fw.wire.frames import PlantTruth
 
     for truth in (True, False):
         clock = FakeClock()

@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import faults as fm
 from stickslip_cli.main import cli
+from stickslip_sim.harness.faults import matrix as fm
 
 
 @pytest.fixture

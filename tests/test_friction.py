@@ -6,7 +6,7 @@ import itertools
 import math
 
 import pytest
-from stickslip_sim.friction import FrictionParams, dmu_dv, max_slope, mu, step
+from stickslip_sim.plants.friction import FrictionParams, dmu_dv, max_slope, mu, step
 
 P = FrictionParams()
 GRID = [i * 1e-4 for i in range(-400, 401)]  # [m/s] -40 .. 40 mm/s in 0.1 mm/s

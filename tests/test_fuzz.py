@@ -22,14 +22,15 @@ import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from stickslip_cli import decode, logio, monitor, record
+from stickslip_cli import monitor
+from stickslip_fw.buslog import decode, logio, record
+from stickslip_fw.config import NODES, ConfigError, config_from_dict
 from stickslip_fw.core import limits
 from stickslip_fw.node import ControllerNode, TuningPolicy, WheelSetup
-from stickslip_fw.shell.bus import _decode_datagram
-from stickslip_fw.shell.config import NODES, ConfigError, config_from_dict
-from stickslip_fw.shell.frames import CanAdapter, Command, Feedback
+from stickslip_fw.runtime.bus import _decode_datagram
+from stickslip_fw.wire.frames import CanAdapter, Command, Feedback
 from stickslip_sim.config import EMULATOR_BOUNDS, build_drives, build_plant, emulator_config_of
-from stickslip_sim.emulator import DriveEmulatorNode
+from stickslip_sim.drives.native import DriveEmulatorNode
 
 A = CanAdapter()
 FAST = settings(max_examples=150, deadline=None,
@@ -205,7 +206,7 @@ def test_config_values_are_accepted_within_bounds_or_refused(sections: dict[str,
 @pytest.mark.parametrize("text", ["\ufeff", "[loop\n", "a = [[[[[[", "[traction]\nk_i = nan\n",
                                   "[traction]\nk_i = inf\n", "[loop]\nperiod = 1e400\n"])
 def test_config_text_oddities(tmp_path: Any, text: str) -> None:
-    from stickslip_fw.shell.config import load_config
+    from stickslip_fw.config import load_config
 
     p = tmp_path / "c.toml"
     p.write_text(text, encoding="utf-8")
@@ -221,7 +222,7 @@ def test_config_text_never_raises_anything_but_config_error(text: str) -> None:
     import os
     import tempfile
 
-    from stickslip_fw.shell.config import load_config
+    from stickslip_fw.config import load_config
 
     fd, name = tempfile.mkstemp(suffix=".toml")
     try:

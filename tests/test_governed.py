@@ -301,7 +301,7 @@ def test_literal_algorithm_ignores_the_governed_keys() -> None:
 hyp = pytest.importorskip("hypothesis")
 st = pytest.importorskip("hypothesis.strategies")
 
-from stickslip_fw.shell.config import ROBOT_TRACTION  # noqa: E402
+from stickslip_fw.config import ROBOT_TRACTION  # noqa: E402
 
 PARAM_SETS = (
     ROBOT_TRACTION,

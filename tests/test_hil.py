@@ -86,9 +86,9 @@ def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
 
 def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
     """Same config, same plant: first breakaway within 3 ticks and 0.15 Nm; slip within 20 %."""
-    from stickslip_fw.shell.config import load_config, wheel_setups
+    from stickslip_fw.config import load_config, wheel_setups
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
-    from stickslip_sim.lockstep import LockstepRunner
+    from stickslip_sim.harness.lockstep import LockstepRunner
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "config" / "paper.toml")
     emu = emulator_config_of(cfg)

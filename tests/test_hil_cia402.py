@@ -15,9 +15,9 @@ from typing import Any
 import pytest
 from hil_env import run_hil, threshold_switches
 from stickslip_dbc import cia402_dbc_path
+from stickslip_fw.config import load_config, wheel_setups
 from stickslip_fw.core.params import TractionParams
-from stickslip_fw.shell.config import load_config, wheel_setups
-from stickslip_fw.shell.ds402 import TorqueScale
+from stickslip_fw.wire.ds402 import TorqueScale
 
 DURATION = 30.0
 TRACTION_WHEELS = (2, 3, 5, 6)
@@ -114,7 +114,7 @@ def test_agrees_with_the_native_profile_and_cia402_lockstep(hil: dict[str, Any])
     with three CPU hogs or three MuJoCo climbs beside them (sampled on the 1 ms step grid as
     before: -18 % and +22 % under such load)."""
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
-    from stickslip_sim.lockstep import LockstepRunner
+    from stickslip_sim.harness.lockstep import LockstepRunner
 
     cfg = load_config(hil["config"])
     emu = emulator_config_of(cfg)

@@ -39,8 +39,8 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
-from stickslip_cli.netns import enter_private_netns_cmd
-from stickslip_sim.emulate_rt import ClimbWatch, FinishRule
+from stickslip_fw.runtime.netns import enter_private_netns_cmd
+from stickslip_sim.harness.realtime import ClimbWatch, FinishRule
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
 CONTROLLERS = ("velocity", "traction")
@@ -142,7 +142,7 @@ def lockstep(controller: str) -> Any:
     """
     from dataclasses import replace
 
-    from stickslip_fw.shell.config import default_config
+    from stickslip_fw.config import default_config
     from stickslip_sim.config import emulator_config_of
     from stickslip_sim.stairs.geometry import default_robot
 
@@ -299,7 +299,7 @@ def test_the_bus_log_alone_gives_fig13(climbs: dict[str, dict[str, Any]], contro
     slip and dissipation: the last ones in the log are the emulator's own summary (to the
     last SYNC and the DBC resolution), and Fig. 13 is drawn from the log alone."""
     import numpy as np
-    from stickslip_cli import stairs_figures as sf
+    from stickslip_cli.figures import stairs as sf
 
     h = climbs[controller]
     e = h["emulator"]

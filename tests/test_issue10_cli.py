@@ -13,9 +13,9 @@ from pathlib import Path
 
 import can
 from click.testing import CliRunner
-from stickslip_cli import logio, record
 from stickslip_cli.main import cli
-from stickslip_fw.shell.frames import CanAdapter, Command, Sync
+from stickslip_fw.buslog import logio, record
+from stickslip_fw.wire.frames import CanAdapter, Command, Sync
 
 ROOT = Path(__file__).resolve().parents[1]
 ADAPTER = CanAdapter()

@@ -7,8 +7,8 @@ import ast
 import re
 from pathlib import Path
 
-from stickslip_fw.shell import drive_status
-from stickslip_fw.shell.codec import Codec
+from stickslip_fw.wire import drive_status
+from stickslip_fw.wire.codec import Codec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,7 +51,7 @@ def test_drive_status_bits_are_the_dbc_comment() -> None:
 def test_nmt_numbers_are_canopens() -> None:
     """Our one table of NMT numbers (kept free of a canopen import) is canopen's."""
     from canopen.nmt import NMT_COMMANDS, NMT_STATES
-    from stickslip_fw.shell import nmt
+    from stickslip_fw.wire import nmt
 
     for name, value in (("INITIALISING", nmt.INITIALISING), ("STOPPED", nmt.STOPPED),
                         ("OPERATIONAL", nmt.OPERATIONAL),
@@ -63,10 +63,10 @@ def test_nmt_numbers_are_canopens() -> None:
 
 
 def test_harnesses_do_not_ask_which_drive_protocol() -> None:
-    """Both ends of a protocol come from stickslip_sim.protocol: no harness compares the
+    """Both ends of a protocol come from stickslip_sim.drives.protocol: no harness compares the
     profile's name or checks an emulator node's class."""
-    from stickslip_fw.shell.profile import PROFILES
-    from stickslip_sim.protocol import PROTOCOLS
+    from stickslip_fw.profiles.base import PROFILES
+    from stickslip_sim.drives.protocol import PROTOCOLS
 
     assert tuple(PROTOCOLS) == PROFILES
     pat = re.compile(r"profile\s*[!=]=\s*['\"]|isinstance\([^)]*(DriveEmulatorNode|Cia402Drive)")

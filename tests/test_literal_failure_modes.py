@@ -21,8 +21,8 @@ from __future__ import annotations
 import pytest
 from stickslip_fw.core.params import TractionParams
 from stickslip_fw.core.traction import RampState, TractionController
-from stickslip_sim.friction import FrictionParams
-from stickslip_sim.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.plants.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
 
 N = 50.0  # [N] about a robot wheel's load
 R = 0.06

@@ -6,8 +6,8 @@ import math
 from pathlib import Path
 
 import pytest
-from stickslip_fw.shell.trace import SIM_COLUMNS, read_trace, write_trace
-from stickslip_sim.lockstep import WheelScenario, run_wheel
+from stickslip_fw.runtime.trace import SIM_COLUMNS, read_trace, write_trace
+from stickslip_sim.harness.lockstep import WheelScenario, run_wheel
 
 
 def test_same_run_twice_gives_byte_identical_traces(tmp_path: Path) -> None:
@@ -45,7 +45,7 @@ def test_torque_ramp_matches_eq15_while_stuck() -> None:
 def test_plant_sees_command_one_tick_later() -> None:
     """The torque commanded at tick k is the torque applied over [t_{k+1}, t_{k+2})."""
     from stickslip_fw.node import WheelSetup
-    from stickslip_sim.lockstep import LockstepRunner
+    from stickslip_sim.harness.lockstep import LockstepRunner
 
     scn = WheelScenario(duration=0.1)
     runner = LockstepRunner([WheelSetup(2, "traction")], scn.wheels((2,)))

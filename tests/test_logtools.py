@@ -13,10 +13,12 @@ from pathlib import Path
 
 import can
 import pytest
-from stickslip_cli import decode, logio, monitor, plotlog, record
+from stickslip_cli import monitor
+from stickslip_cli.figures import log as plotlog
+from stickslip_fw.buslog import decode, logio, record
 from stickslip_fw.node import ControllerNode, WheelSetup
-from stickslip_fw.shell.frames import CanAdapter, CtrlStatus, Feedback, Heartbeat, Telemetry
-from stickslip_fw.shell.trace import read_trace
+from stickslip_fw.runtime.trace import read_trace
+from stickslip_fw.wire.frames import CanAdapter, CtrlStatus, Feedback, Heartbeat, Telemetry
 
 ADAPTER = CanAdapter()
 SUFFIXES = (".log", ".asc", ".blf", ".csv")

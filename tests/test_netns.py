@@ -1,4 +1,4 @@
-"""Private network namespace helpers (stickslip_cli.netns)."""
+"""Private network namespace helpers (stickslip_fw.runtime.netns)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-from stickslip_cli import netns
-from stickslip_fw.shell.bus import in_private_netns
+from stickslip_fw.runtime import netns
+from stickslip_fw.runtime.bus import in_private_netns
 
 NETNS_OK = netns.can_make_netns()
 needs_netns = pytest.mark.skipif(
@@ -39,8 +39,8 @@ def test_cmd_shape() -> None:
 CHILD = textwrap.dedent(
     """
     import json, subprocess
-    from stickslip_fw.shell.bus import netns_status
-    from stickslip_cli.netns import setup_loopback_multicast
+    from stickslip_fw.runtime.bus import netns_status
+    from stickslip_fw.runtime.netns import setup_loopback_multicast
     with open("/proc/self/net/dev") as f:
         ifaces = [l.split(":")[0].strip() for l in f.read().splitlines()[2:]]
     setup_loopback_multicast()  # idempotent inside the namespace
@@ -77,8 +77,8 @@ def test_reexec_enters_namespace() -> None:
     script = textwrap.dedent(
         """
         import logging, sys
-        from stickslip_cli.netns import reexec_in_private_netns
-        from stickslip_fw.shell.bus import in_private_netns
+        from stickslip_fw.runtime.netns import reexec_in_private_netns
+        from stickslip_fw.runtime.bus import in_private_netns
         reexec_in_private_netns()
         print("private" if in_private_netns() else "main", sys.argv[1:])
         """
@@ -106,7 +106,7 @@ def test_setup_refuses_in_main_namespace(monkeypatch: pytest.MonkeyPatch) -> Non
 def test_orphaned_child_still_proves_its_namespace(tmp_path: Path) -> None:
     """A child whose parent exited (reparented to init) is still known to be private."""
     out = tmp_path / "status.txt"
-    code = ("import time; time.sleep(0.5); from stickslip_fw.shell.bus import netns_status; "
+    code = ("import time; time.sleep(0.5); from stickslip_fw.runtime.bus import netns_status; "
             f"open({str(out)!r}, 'w').write(repr(netns_status()))")
     inner = netns.enter_private_netns_cmd([sys.executable, "-c", code])
     # sh backgrounds the namespaced child and exits at once: the child is orphaned

@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 from click.testing import CliRunner
 from stickslip_cli.main import cli
-from stickslip_fw.shell.files import AtomicFile, OutputFileError
+from stickslip_fw.runtime.files import AtomicFile, OutputFileError
 
 ROOT = Path(__file__).resolve().parents[1]
 STICKSLIP = [sys.executable, "-c", "from stickslip_cli.main import cli; cli()"]
@@ -106,7 +106,7 @@ def test_writer_without_partial_writes_nothing_on_a_full_disk(tmp_path: Path) ->
 
 
 def test_no_hand_made_atomic_writes_are_left() -> None:
-    """Every output goes through stickslip_fw.shell.files (one writer)."""
+    """Every output goes through stickslip_fw.runtime.files (one writer)."""
     bad = []
     for pkg in ("firmware", "sim_wheel", "tools"):
         for p in (ROOT / pkg).rglob("*.py"):
@@ -174,7 +174,7 @@ def test_log_blf_on_a_full_disk_keeps_what_landed_and_leaves_no_temporary(
         tmp_path: Path) -> None:
     code = (
         "import threading, os, can\n"
-        "from stickslip_cli.record import record\n"
+        "from stickslip_fw.buslog.record import record\n"
         "tx = can.Bus(interface='virtual', channel='nl-log')\n"
         "rx = can.Bus(interface='virtual', channel='nl-log')\n"
         "for i in range(3000):\n"
@@ -241,7 +241,7 @@ def test_sighup_stops_the_logger_with_its_file_committed(tmp_path: Path) -> None
 
 
 def test_sighup_is_a_stop_signal_for_every_loop() -> None:
-    from stickslip_fw.shell.stop import STOP_SIGNALS
+    from stickslip_fw.runtime.stop import STOP_SIGNALS
 
     assert signal.SIGHUP in STOP_SIGNALS  # daemon, emulator, log, monitor share it
 

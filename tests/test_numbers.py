@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
+from stickslip_fw.config import ConfigError, config_from_dict
 from stickslip_fw.core.numbers import NumberError, finite_float
 from stickslip_fw.core.params import ParameterError, TractionParams
-from stickslip_fw.shell.config import ConfigError, config_from_dict
-from stickslip_sim.drive import DriveParams
-from stickslip_sim.friction import FrictionParams
+from stickslip_sim.drives.model import DriveParams
+from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs import geometry
 
 HUGE = 10**400  # an int no float can hold: float() overflows, math.isfinite() too

@@ -21,11 +21,11 @@ from pathlib import Path
 import can
 import pytest
 from click.testing import CliRunner
+from stickslip_fw.config import ConfigError, config_from_dict, load_config
 from stickslip_fw.core.params import PIDParams
 from stickslip_fw.node import WheelSetup
-from stickslip_fw.shell.config import ConfigError, config_from_dict, load_config
-from stickslip_fw.shell.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Command, Sync
-from stickslip_fw.shell.trace import BODY_COLUMNS, SIM_COLUMNS
+from stickslip_fw.runtime.trace import BODY_COLUMNS, SIM_COLUMNS
+from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Command, Sync
 from stickslip_sim import config as simcfg
 from stickslip_sim.config import (
     EmulatorConfig,
@@ -36,12 +36,12 @@ from stickslip_sim.config import (
     emulator_config_of,
     register_plant,
 )
-from stickslip_sim.drive import DriveBank, DriveMode, DriveModel, DriveParams
-from stickslip_sim.emulator import DriveEmulatorNode
-from stickslip_sim.friction import FrictionParams
-from stickslip_sim.lockstep import LockstepRunner, WheelScenario, run_wheel
-from stickslip_sim.plant import IndependentWheels, Plant, WheelTruth
-from stickslip_sim.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_sim.drives.model import DriveBank, DriveMode, DriveModel, DriveParams
+from stickslip_sim.drives.native import DriveEmulatorNode
+from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario, run_wheel
+from stickslip_sim.plants.base import IndependentWheels, Plant, WheelTruth
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.plants.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
 
 A = CanAdapter()
 ROOT = Path(__file__).resolve().parents[1]
@@ -274,7 +274,7 @@ def test_runner_until_never_true_runs_the_duration_and_needs_a_bound(
     assert res.stop_reason == "duration" and res.columns == SIM_COLUMNS
     with pytest.raises(ValueError, match="duration"):
         robot_runner().run()
-    import stickslip_sim.lockstep as ls
+    import stickslip_sim.harness.lockstep as ls
 
     monkeypatch.setattr(ls, "DEFAULT_MAX_DURATION", 0.05)
     assert robot_runner().run(until=lambda r: False).ticks == 5
@@ -362,14 +362,14 @@ def test_the_firmware_owns_no_plant_parameter() -> None:
             if PLANT_WORDS.search(line):
                 hits.append(f"{f.relative_to(ROOT)}:{i}: {line.strip()}")
     assert not hits, "\n".join(hits)
-    from stickslip_fw.shell import config
+    from stickslip_fw import config
 
     assert not hasattr(config, "EmulatorConfig")
 
 
 def test_importing_the_firmware_does_not_import_the_simulator() -> None:
-    code = ("import sys, stickslip_fw.shell.daemon, stickslip_fw.shell.config, "
-            "stickslip_fw.shell.trace; "
+    code = ("import sys, stickslip_fw.runtime.daemon, stickslip_fw.config, "
+            "stickslip_fw.runtime.trace; "
             "print(sorted(m for m in sys.modules if m.startswith('stickslip_sim')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()

@@ -9,7 +9,8 @@ from pathlib import Path
 import matplotlib
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import figures, plotlog
+from stickslip_cli.figures import log as plotlog
+from stickslip_cli.figures import wheel as figures
 from stickslip_cli.main import cli
 
 

@@ -112,8 +112,8 @@ def test_demo_figures_report_each_step(monkeypatch: pytest.MonkeyPatch, tmp_path
     from concurrent.futures import Future
 
     from stickslip_cli import demo_stairs as ds
-    from stickslip_cli import robot_figures as rf
-    from stickslip_cli import stairs_figures as sf
+    from stickslip_cli.figures import robot as rf
+    from stickslip_cli.figures import stairs as sf
 
     class _Now:
         def __init__(self, *a: Any, **k: Any) -> None:
@@ -136,7 +136,7 @@ def test_demo_figures_report_each_step(monkeypatch: pytest.MonkeyPatch, tmp_path
         {"outcome": "top", "time": 1.0}, cols, [(0.0, 1)]))
     monkeypatch.setattr(ds, "lockstep_specs", lambda climbs, scn, tr: [
         type("S", (), {"label": c.name})() for c in climbs])
-    import stickslip_fw.shell.trace as trace
+    import stickslip_fw.runtime.trace as trace
 
     monkeypatch.setattr(trace, "write_trace", lambda *a: None)
     monkeypatch.setattr(sf, "trace_from_rows", lambda *a: type("T", (), {"truth": True})())

@@ -32,19 +32,20 @@ import can
 import msgpack
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import faults, monitor, record, tuneclient
+from stickslip_cli import monitor, tuneclient
 from stickslip_cli.main import cli
-from stickslip_fw.core.limits import TORQUE_ENCODABLE
-from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams
-from stickslip_fw.node import ControllerNode, IntegrityPolicy, TuningPolicy, WheelSetup
-from stickslip_fw.shell.bus import EchoFilteringUdpMulticastBus
-from stickslip_fw.shell.config import (
+from stickslip_fw.buslog import record
+from stickslip_fw.config import (
     ConfigError,
     config_from_dict,
     load_config,
     save_tuning,
 )
-from stickslip_fw.shell.frames import (
+from stickslip_fw.core.limits import TORQUE_ENCODABLE
+from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams
+from stickslip_fw.node import ControllerNode, IntegrityPolicy, TuningPolicy, WheelSetup
+from stickslip_fw.runtime.bus import EchoFilteringUdpMulticastBus
+from stickslip_fw.wire.frames import (
     MODE_HOLD,
     CanAdapter,
     Command,
@@ -53,8 +54,9 @@ from stickslip_fw.shell.frames import (
     Sync,
     TuneResponse,
 )
-from stickslip_sim.emulate_rt import RealtimeEmulator
-from stickslip_sim.simworld import Foreign
+from stickslip_sim.harness.faults import matrix as faults
+from stickslip_sim.harness.faults.world import Foreign
+from stickslip_sim.harness.realtime import RealtimeEmulator
 
 A = CanAdapter()
 RES = A.choices("TUNE_RESPONSE", "tune_result")
@@ -275,7 +277,7 @@ def test_6_real_enospc_on_a_full_tmpfs(tmp_path: Path) -> None:
     mnt.mkdir()
     code = textwrap.dedent(f"""
         import json
-        from stickslip_cli import faults
+        from stickslip_sim.harness.faults import matrix as faults
         r = faults._sim(3.0, trace={str(mnt / 'trace.csv')!r})
         s = r.summary
         print(json.dumps({{k: s[k] for k in ("ticks", "trace_errors", "trace_complete",
@@ -500,7 +502,7 @@ def test_10_concurrent_saves_lose_no_update(tmp_path: Path) -> None:
     cfg.write_text("[traction]\nk_i = 4.0\nk_d = 4.0\n[velocity]\nkp = 3.0\n")
     code = textwrap.dedent("""
         import sys
-        from stickslip_fw.shell.config import save_tuning
+        from stickslip_fw.config import save_tuning
         path, sec, key = sys.argv[1:4]
         for k in range(15):
             save_tuning(path, sec, {key: 1.0 + k})
@@ -625,7 +627,7 @@ def test_faults_cli_table_and_json(tmp_path: Path) -> None:
 
 
 def test_fault_bus_is_reproducible() -> None:
-    from stickslip_sim.faultbus import FaultSpec
+    from stickslip_sim.harness.faults.bus import FaultSpec
 
     spec = FaultSpec(seed=7, direction="both", drop=0.1, duplicate=0.1, reorder=0.1,
                      bitflip=0.02)
@@ -645,7 +647,7 @@ _NETNS = pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("unshare"),
 @pytest.mark.hil
 @_NETNS
 def test_fault_matrix_process_rows(tmp_path: Path) -> None:
-    from stickslip_cli.faults_proc import process_rows
+    from stickslip_sim.harness.faults.processes import process_rows
 
     for row in process_rows(tmp_path):
         res = row.run(0.6)
@@ -735,7 +737,7 @@ def test_13_emulator_takes_queued_commands_at_their_arrival_time() -> None:
 
 def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
     """`stickslip emulate --faults SPEC` wraps the emulator's bus (as in the process rig)."""
-    from stickslip_sim.faultbus import FaultSpec
+    from stickslip_sim.harness.faults.bus import FaultSpec
 
     spec = FaultSpec(seed=3, direction="rx", drop=1.0).to_json()
     out = tmp_path / "emu.json"
@@ -763,7 +765,7 @@ def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
 def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() -> None:
     """Build item 5: the drive's torque_limit (config) and watchdog hold independently."""
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
-    from stickslip_sim.emulator import DriveEmulatorNode
+    from stickslip_sim.drives.native import DriveEmulatorNode
 
     e = emulator_config_of(config_from_dict({"emulator": {"torque_limit": 5.0}}))
 
@@ -791,7 +793,7 @@ def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() 
 
 
 def test_fault_bus_on_the_daemon_side_via_run_faults(tmp_path: Path) -> None:
-    from stickslip_sim.faultbus import FaultSpec
+    from stickslip_sim.harness.faults.bus import FaultSpec
 
     out = tmp_path / "run.json"
     spec = FaultSpec(seed=4, direction="tx", drop=0.5).to_json()

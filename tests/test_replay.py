@@ -14,8 +14,8 @@ from pathlib import Path
 import can
 from click.testing import CliRunner
 from stickslip_cli.main import cli
-from stickslip_cli.replay import load_replay_config, replay_log
-from stickslip_fw.shell.frames import CanAdapter, Command, Sync
+from stickslip_fw.buslog.replay import load_replay_config, replay_log
+from stickslip_fw.wire.frames import CanAdapter, Command, Sync
 
 LOG = Path(__file__).resolve().parent / "data" / "replay_wheel_traction.blf"
 ADAPTER = CanAdapter()

@@ -12,9 +12,9 @@ import pytest
 from click.testing import CliRunner
 from PIL import Image
 from stickslip_cli import cmd_log
-from stickslip_cli import robot_figures as rf
 from stickslip_cli.common import Ctx
-from stickslip_fw.shell.trace import write_trace
+from stickslip_cli.figures import robot as rf
+from stickslip_fw.runtime.trace import write_trace
 from stickslip_sim.stairs.design import kinematic_incompatibility
 from stickslip_sim.stairs.geometry import default_robot, default_stairs
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs

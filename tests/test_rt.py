@@ -12,14 +12,14 @@ import sys
 import textwrap
 
 import pytest
-from stickslip_fw.shell.rt import RtConfig, RtError, apply_rt, freeze_gc, restore_gc, undo_rt
+from stickslip_fw.runtime.rt import RtConfig, RtError, apply_rt, freeze_gc, restore_gc, undo_rt
 
 IS_ROOT = os.geteuid() == 0
 
 CHILD = textwrap.dedent(
     """
     import json, os, sys
-    from stickslip_fw.shell.rt import RtConfig, apply_rt, undo_rt
+    from stickslip_fw.runtime.rt import RtConfig, apply_rt, undo_rt
     cfg = RtConfig(priority=int(sys.argv[1]), cpus=(int(sys.argv[2]),), mlockall=True,
                    gc_freeze=True)
     rep = apply_rt(cfg, require=True)
@@ -91,7 +91,7 @@ def test_require_with_impossible_cpu_raises_one_line() -> None:
 
 def test_not_required_failure_is_warned_and_reported(caplog: pytest.LogCaptureFixture) -> None:
     before = os.sched_getaffinity(0)
-    with caplog.at_level(logging.WARNING, logger="stickslip_fw.shell.rt"):
+    with caplog.at_level(logging.WARNING, logger="stickslip_fw.runtime.rt"):
         rep = apply_rt(RtConfig(cpus=(999,)))
     assert not rep.ok
     assert rep.step("affinity").failed and rep.step("affinity").errno == 22

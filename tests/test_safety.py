@@ -30,13 +30,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from stickslip_cli.netns import can_make_netns, enter_private_netns_cmd
+from stickslip_fw.runtime.netns import can_make_netns, enter_private_netns_cmd
 
 
 def no_private_netns() -> str | None:
     """Why these tests cannot run here, or None.
 
-    The same namespace trick as the HIL tests (stickslip_cli.netns): ``unshare -n`` as root,
+    The same namespace trick as the HIL tests (stickslip_fw.runtime.netns): ``unshare -n`` as root,
     ``unshare -rn`` (a user namespace too) for anyone else where the kernel allows unprivileged
     user namespaces; can_make_netns() tries exactly the command :func:`drive` then runs. Being
     root is not a condition.
@@ -80,8 +80,8 @@ DRIVER = textwrap.dedent(
     r'''
     import json, os, signal, subprocess, sys, threading, time
     import can
-    from stickslip_fw.shell.bus import in_private_netns, open_bus
-    from stickslip_fw.shell.frames import CanAdapter, Sync
+    from stickslip_fw.runtime.bus import in_private_netns, open_bus
+    from stickslip_fw.wire.frames import CanAdapter, Sync
 
     scenario, work = sys.argv[1], sys.argv[2]
     assert in_private_netns(), "driver must run in a private network namespace"

@@ -7,7 +7,12 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from stickslip_fw.shell.scheduler import DurationStats, PeriodicScheduler, TickInfo, TickTimingStats
+from stickslip_fw.runtime.scheduler import (
+    DurationStats,
+    PeriodicScheduler,
+    TickInfo,
+    TickTimingStats,
+)
 
 MS = 1_000_000
 US = 1_000

@@ -1,17 +1,17 @@
-"""The one screening of received frames (stickslip_fw.shell.screen) and its receivers."""
+"""The one screening of received frames (stickslip_fw.wire.screen) and its receivers."""
 
 from __future__ import annotations
 
 import can
 import pytest
-from stickslip_cli.decode import DecodeStats, decode_frames
 from stickslip_cli.monitor import MonitorModel
-from stickslip_fw.shell import screen
-from stickslip_fw.shell.config import NODES, config_from_dict
-from stickslip_fw.shell.frames import CanAdapter, FrameError
-from stickslip_fw.shell.screen import screen_frame
+from stickslip_fw.buslog.decode import DecodeStats, decode_frames
+from stickslip_fw.config import NODES, config_from_dict
+from stickslip_fw.wire import screen
+from stickslip_fw.wire.frames import CanAdapter, FrameError
+from stickslip_fw.wire.screen import screen_frame
 from stickslip_sim.config import build_drives, build_plant, emulator_config_of
-from stickslip_sim.emulator import DriveEmulatorNode
+from stickslip_sim.drives.native import DriveEmulatorNode
 
 A = CanAdapter()
 

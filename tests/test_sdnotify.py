@@ -9,9 +9,9 @@ import uuid
 from pathlib import Path
 
 import can
-from stickslip_fw.shell.config import default_config
-from stickslip_fw.shell.daemon import Daemon
-from stickslip_fw.shell.sdnotify import SdNotifier
+from stickslip_fw.config import default_config
+from stickslip_fw.runtime.daemon import Daemon
+from stickslip_fw.runtime.sdnotify import SdNotifier
 
 ROOT = Path(__file__).resolve().parents[1]
 UNIT = ROOT / "deploy" / "stickslip.service"

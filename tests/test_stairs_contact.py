@@ -6,7 +6,7 @@ import math
 from dataclasses import replace
 
 import pytest
-from stickslip_sim.friction import FrictionParams
+from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.contact import ContactLaw, StairFeatures, normal_force
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 from stickslip_sim.stairs.rig import WheelRig

@@ -1,4 +1,4 @@
-"""The one SIGTERM/SIGINT handling (stickslip_fw.shell.stop) and its users in the CLI."""
+"""The one SIGTERM/SIGINT handling (stickslip_fw.runtime.stop) and its users in the CLI."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import threading
 
 from stickslip_cli.cmd_log import stop_on_signals
 from stickslip_cli.cmd_run import EarlySignals
-from stickslip_fw.shell.stop import STOP_SIGNALS, Stoppable, install_stop_handlers, stop_signals
+from stickslip_fw.runtime.stop import STOP_SIGNALS, Stoppable, install_stop_handlers, stop_signals
 
 
 def _handlers() -> dict[int, object]:

@@ -12,7 +12,7 @@ top; traction control no more than 10 % later.
 from __future__ import annotations
 
 import pytest
-from stickslip_fw.shell.config import default_config
+from stickslip_fw.config import default_config
 from stickslip_sim.stairs.compare import SerialExecutor, compare_stairs, load_baseline
 from stickslip_sim.stairs.scenario import StairsScenario
 

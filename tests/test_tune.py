@@ -14,9 +14,9 @@ import pytest
 from click.testing import CliRunner
 from stickslip_cli import cmd_tune, tuneclient
 from stickslip_cli.common import Ctx
+from stickslip_fw.config import load_config
 from stickslip_fw.node import ControllerNode, TuningPolicy, WheelSetup
-from stickslip_fw.shell.config import load_config
-from stickslip_fw.shell.frames import CanAdapter, TuneRequest, TuneResponse
+from stickslip_fw.wire.frames import CanAdapter, TuneRequest, TuneResponse
 
 ADAPTER = CanAdapter()
 RESULT = ADAPTER.choices("TUNE_RESPONSE", "tune_result")

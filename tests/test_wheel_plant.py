@@ -12,8 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import pytest
-from stickslip_sim.friction import FrictionParams, mu
-from stickslip_sim.wheel import (
+from stickslip_sim.plants.friction import FrictionParams, mu
+from stickslip_sim.plants.wheel import (
     BlockedWheel,
     Body,
     NormalForce,

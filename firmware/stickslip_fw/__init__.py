@@ -1,15 +1,17 @@
-"""stickslip firmware: the pure core (``stickslip_fw.core``) and its shell (``stickslip_fw.shell``).
+"""stickslip firmware: the pure core (``core``), the wire format (``wire``), the controller node
+(``node``), drive profiles (``profiles``), the runtime (``runtime``), bus logs (``buslog``) and
+the config (``config``).
 
 The most used names are re-exported here; see docs/api.md."""
 
 from __future__ import annotations
 
-from ._exports import lazy_exports
+from stickslip_fw._exports import lazy_exports
 
 #: public name -> the module that defines it (imported on first use, PEP 562)
 _EXPORTS: dict[str, str] = {
-    "CanAdapter": ".shell.frames",
-    "Codec": ".shell.codec",
+    "CanAdapter": ".wire.frames",
+    "Codec": ".wire.codec",
     "ControllerNode": ".node",
     "PIDParams": ".core.params",
     "PIDVelocityController": ".core.pid",
@@ -17,7 +19,7 @@ _EXPORTS: dict[str, str] = {
     "TractionController": ".core.traction",
     "TractionParams": ".core.params",
     "WheelSetup": ".node",
-    "load_config": ".shell.config",
+    "load_config": ".config",
 }
 
 __all__ = [

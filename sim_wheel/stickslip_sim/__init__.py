@@ -1,4 +1,6 @@
-"""stickslip simulation: plants, the drive emulator, the lockstep runner.
+"""stickslip simulation: plants (``plants``, the robot on the stairs in ``stairs``), the drive
+side of each protocol (``drives``) and the harnesses (``harness``: lockstep, real time, faults,
+soak).
 
 See docs/api.md."""
 
@@ -8,26 +10,26 @@ from stickslip_fw._exports import lazy_exports
 
 #: public name -> the module that defines it (imported on first use, PEP 562)
 _EXPORTS: dict[str, str] = {
-    "Cia402DriveEmulatorNode": ".cia402",
-    "BlockedWheel": ".wheel",
-    "DriveEmulatorNode": ".emulator",
-    "DriveModel": ".drive",
-    "DriveParams": ".drive",
-    "FrictionParams": ".friction",
-    "IndependentWheels": ".plant",
-    "LockstepResult": ".lockstep",
-    "LockstepRunner": ".lockstep",
-    "NormalForce": ".wheel",
-    "PLANT_DT": ".plant",
-    "Plant": ".plant",
-    "QuarterVehicle": ".wheel",
-    "SimClock": ".lockstep",
-    "WheelMetrics": ".lockstep",
-    "WheelParams": ".wheel",
-    "WheelPlant": ".wheel",
-    "WheelScenario": ".lockstep",
-    "WheelTruth": ".plant",
-    "run_wheel": ".lockstep",
+    "Cia402DriveEmulatorNode": ".drives.cia402",
+    "BlockedWheel": ".plants.wheel",
+    "DriveEmulatorNode": ".drives.native",
+    "DriveModel": ".drives.model",
+    "DriveParams": ".drives.model",
+    "FrictionParams": ".plants.friction",
+    "IndependentWheels": ".plants.base",
+    "LockstepResult": ".harness.lockstep",
+    "LockstepRunner": ".harness.lockstep",
+    "NormalForce": ".plants.wheel",
+    "PLANT_DT": ".plants.base",
+    "Plant": ".plants.base",
+    "QuarterVehicle": ".plants.wheel",
+    "SimClock": ".harness.lockstep",
+    "WheelMetrics": ".harness.lockstep",
+    "WheelParams": ".plants.wheel",
+    "WheelPlant": ".plants.wheel",
+    "WheelScenario": ".harness.lockstep",
+    "WheelTruth": ".plants.base",
+    "run_wheel": ".harness.lockstep",
 }
 
 __all__ = [

@@ -2,14 +2,15 @@
 
 The firmware keeps ``[emulator]`` as an opaque table (it owns no plant parameters); this
 module validates it into an :class:`EmulatorConfig` whose defaults are those of the sim-side
-parameter classes (:class:`~stickslip_sim.wheel.WheelParams`,
-:class:`~stickslip_sim.friction.FrictionParams`, :class:`~stickslip_sim.wheel.NormalForce`,
-:class:`~stickslip_sim.wheel.QuarterVehicle`, :class:`~stickslip_sim.drive.DriveParams`): one
-source of defaults. Every error is a :class:`~stickslip_fw.shell.config.ConfigError`, one line
-naming the file and the key.
+parameter classes (:class:`~stickslip_sim.plants.wheel.WheelParams`,
+:class:`~stickslip_sim.plants.friction.FrictionParams`,
+:class:`~stickslip_sim.plants.wheel.NormalForce`,
+:class:`~stickslip_sim.plants.wheel.QuarterVehicle`,
+:class:`~stickslip_sim.drives.model.DriveParams`): one source of defaults. Every error is a
+:class:`~stickslip_fw.config.ConfigError`, one line naming the file and the key.
 
 Plants are built by name (``[emulator] plant``) from a registry: ``"wheel"`` (independent
-single-wheel plants, :class:`~stickslip_sim.plant.IndependentWheels`) is built in;
+single-wheel plants, :class:`~stickslip_sim.plants.base.IndependentWheels`) is built in;
 ``"stairs"`` is ``stickslip_sim.stairs.build_plant(cfg)`` when that package exists.
 """
 
@@ -22,13 +23,19 @@ from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any, Literal
 
+from stickslip_fw.config import NODES, ConfigError, RobotConfig
 from stickslip_fw.core import limits
-from stickslip_fw.shell.config import NODES, ConfigError, RobotConfig
 
-from .drive import DriveMode, DriveModel, DriveParams
-from .friction import FrictionParams
-from .plant import PLANT_DT, IndependentWheels, Plant
-from .wheel import BlockedWheel, NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_sim.drives.model import DriveMode, DriveModel, DriveParams
+from stickslip_sim.plants.base import PLANT_DT, IndependentWheels, Plant
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.plants.wheel import (
+    BlockedWheel,
+    NormalForce,
+    QuarterVehicle,
+    WheelParams,
+    WheelPlant,
+)
 
 __all__ = [
     "EMULATOR_KEYS",

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from stickslip_cli.demo import run_phase_realtime
-from stickslip_cli.launch import Transport
+from stickslip_sim.harness.launch import Transport
 
 
 def main() -> None:

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from stickslip_cli import demo_stairs as ds
-from stickslip_cli.launch import Transport
+from stickslip_sim.harness.launch import Transport
 from stickslip_sim.stairs.compare import load_baseline
 
 

@@ -17,8 +17,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from stickslip_cli.launch import Transport, run_climb
-from stickslip_cli.logio import iter_log
+from stickslip_fw.buslog.logio import iter_log
+from stickslip_sim.harness.launch import Transport, run_climb
 
 EMU_ARGS = ("--kernel-rx-time", "--rt-priority", "70")  # SCHED_FIFO: a warning if not allowed
 

@@ -1,5 +1,5 @@
 """``python -m stickslip_cli`` = ``stickslip``."""
 
-from .main import cli
+from stickslip_cli.main import cli
 
 cli(prog_name="stickslip")

@@ -44,10 +44,10 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     in-process bus). ``profile`` ``cia402``: TPDO1 in (statusword, position), RPDO1 out, and
     the lockstep run on the CiA 402 drives (booted by SDO first, not timed).
     """
+    from stickslip_fw.config import default_config
     from stickslip_fw.node import ControllerNode, WheelSetup
-    from stickslip_fw.shell.config import default_config
-    from stickslip_sim.lockstep import WheelScenario, run_wheel
-    from stickslip_sim.protocol import drive_protocol
+    from stickslip_sim.drives.protocol import drive_protocol
+    from stickslip_sim.harness.lockstep import WheelScenario, run_wheel
 
     cfg = default_config()
     proto = drive_protocol(profile)
@@ -119,9 +119,9 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     CTRL_REJECTS; heartbeats of the drives (and, cia402, of the controller) every
     ``heartbeat_period``. Boot traffic (NMT, SDO) happens before the loop and is not counted.
     """
+    from stickslip_fw.config import default_config
     from stickslip_fw.node import REJECTS_EVERY
-    from stickslip_fw.shell.config import default_config
-    from stickslip_sim.protocol import drive_protocol
+    from stickslip_sim.drives.protocol import drive_protocol
 
     cfg = default_config()
     proto = drive_protocol(profile)

@@ -18,7 +18,7 @@ opened (:func:`resolve_bus`), first match wins per setting:
 4. for ``run`` / ``emulate`` the built-in ``[bus]`` defaults (udp_multicast, which only opens
    inside a private network namespace); elsewhere a one-line error.
 
-The bus is opened with :func:`stickslip_fw.shell.bus.open_bus` (the project's transport rules).
+The bus is opened with :func:`stickslip_fw.runtime.bus.open_bus` (the project's transport rules).
 """
 
 from __future__ import annotations
@@ -74,13 +74,13 @@ def _store(key: str, parse: Callable[[Any], Any] | None = None) -> Callable[...,
 
 
 def _filters(values: tuple[str, ...]) -> list[dict[str, int]]:
-    from stickslip_fw.shell.bus import parse_filters
+    from stickslip_fw.runtime.bus import parse_filters
 
     return [f for v in values for f in parse_filters(v)]
 
 
 def _kwargs(values: tuple[str, ...]) -> dict[str, Any]:
-    from stickslip_fw.shell.bus import parse_bus_kwargs
+    from stickslip_fw.runtime.bus import parse_bus_kwargs
 
     return parse_bus_kwargs(values)
 
@@ -184,7 +184,7 @@ def resolve_bus(interface: str | None, channel: str | None, bitrate: int | None,
     ``extras``: ``--fd``, ``--data-bitrate``, ``--filter``, ``--bus-kwargs`` (they win over
     ``[bus]`` and python-can's configuration, as -c and -b do).
     """
-    from stickslip_fw.shell.config import DEFAULT_CHANNELS
+    from stickslip_fw.config import DEFAULT_CHANNELS
 
     ex = extras if extras is not None else BusExtras()
     bus_cfg: Any = getattr(cfg, "bus", None)
@@ -261,10 +261,10 @@ def open_cli_bus(interface: str | None, channel: str | None, bitrate: int | None
     ``--bus-kwargs`` (:meth:`BusExtras.from_context`).
     """
     import can
-    from stickslip_fw.shell.bus import open_bus
+    from stickslip_fw.runtime.bus import open_bus
 
     if cfg is None and config_path is not None:
-        from stickslip_fw.shell.config import load_config
+        from stickslip_fw.config import load_config
 
         cfg = load_config(config_path)
     spec = resolve_bus(interface, channel, bitrate, cfg, fallback_to_cfg=fallback_to_cfg,

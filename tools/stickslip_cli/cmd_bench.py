@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from .common import Progress, domain_errors, echo_json
-from .inputs import TOML_FILE, run_seconds
+from stickslip_cli.common import Progress, domain_errors, echo_json
+from stickslip_cli.inputs import TOML_FILE, run_seconds
 
 
 @click.group(short_help="Benchmarks: controller, bus, loop, simulation (JSON).")
@@ -26,7 +26,7 @@ def bench() -> None:
 @domain_errors
 def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile: str) -> None:
     """Cost of one full 6-wheel tick (decode, 6 steps, encode) and lockstep speed."""
-    from .benchmarks import bench_controller as run
+    from stickslip_cli.benchmarks import bench_controller as run
 
     echo_json(run(ticks=ticks, lockstep_runs=lockstep_runs, freeze_gc=not no_gc_freeze,
                   profile=profile))
@@ -43,7 +43,7 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile
 @domain_errors
 def bench_bus(bitrate: int, period: float, profile: str) -> None:
     """CAN bus load of six wheels at 100 Hz from the DBC's frames, worst-case stuffing."""
-    from .benchmarks import bench_bus as run
+    from stickslip_cli.benchmarks import bench_bus as run
 
     echo_json(run(bitrate=bitrate, period=period, profile=profile))
 
@@ -74,8 +74,8 @@ def bench_loop(duration: float, load: int, rt_mode: str, prefer: str, config_pat
     Daemon, emulator and a bus logger run as separate processes; configurations: RT
     settings off/on, idle and with --load CPU hogs. Takes about 4 x --duration.
     """
-    from .launch import choose_transport, ensure_transport
-    from .loopbench import bench_loop as run
+    from stickslip_sim.harness.launch import choose_transport, ensure_transport
+    from stickslip_sim.harness.loopbench import bench_loop as run
 
     try:
         t = choose_transport(prefer)

@@ -12,10 +12,10 @@ from typing import Any, Literal
 
 import click
 
-from .cmd_sim import compare
-from .cmd_stairs import _robot_options, build_scenario, design
-from .common import Progress, domain_errors, echo_json, out_path_option
-from .inputs import TOML_FILE, InputFile
+from stickslip_cli.cmd_sim import compare
+from stickslip_cli.cmd_stairs import _robot_options, build_scenario, design
+from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.inputs import TOML_FILE, InputFile
 
 EXECUTOR_HELP = ("Where the climbs run: process (a process pool, all cores or --workers), "
                  "serial (this process), or dask://HOST:PORT (a Dask distributed scheduler; "
@@ -40,7 +40,7 @@ def _check_executor(spec: str) -> None:
 
 def _shipped(config: Path | None) -> tuple[Any, Any]:
     """(traction params, front-wheel PID) of the robot config (default: the shipped one)."""
-    from stickslip_fw.shell.config import default_config, load_config
+    from stickslip_fw.config import default_config, load_config
 
     cfg = load_config(config) if config is not None else default_config()
     return cfg.traction, cfg.velocity
@@ -174,11 +174,11 @@ def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_lite
 def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,
            plot_dir: Path) -> None:
     """Traces of the better baseline and of traction control, Fig. 13 and Fig. 15."""
-    from stickslip_fw.shell.trace import write_trace
+    from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.compare import default_pid
     from stickslip_sim.stairs.scenario import run_stairs
 
-    from . import stairs_figures as sf
+    from stickslip_cli.figures import stairs as sf
 
     plot_dir.mkdir(parents=True, exist_ok=True)
     pid = default_pid(scn) if res["better_baseline"] == "velocity_default" else tuned
@@ -234,7 +234,7 @@ def _sweep(scn: Any, traction: Any, front: Any, tuned: Any, grid: str, out_dir: 
     meta["reference"] = dataclasses.asdict(ref)
     summary = summarize(rows, ref)
     if out_dir is not None:
-        from . import stairs_figures as sf
+        from stickslip_cli.figures import stairs as sf
 
         write_csv(out_dir / "sweep.csv", rows)
         write_json(out_dir / "sweep.json", rows, meta, ref)
@@ -352,7 +352,7 @@ def plot_stairs(files: tuple[Path, ...], labels: tuple[str, ...], fig13: Path | 
                 fig15: Path | None) -> None:
     """Figs. 13 and 15 from lockstep traces (stickslip sim stairs --out) or, Fig. 15 only,
     from bus logs (CTRL_TELEMETRY decoded through the DBC); one line per FILE and wheel."""
-    from . import stairs_figures as sf
+    from stickslip_cli.figures import stairs as sf
 
     if fig13 is None and fig15 is None:
         raise click.UsageError("nothing to draw: give --fig13 and/or --fig15")

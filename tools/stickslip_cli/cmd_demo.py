@@ -9,8 +9,8 @@ from typing import Any
 
 import click
 
-from .common import Progress, domain_errors
-from .inputs import TOML_FILE, sim_seconds
+from stickslip_cli.common import Progress, domain_errors
+from stickslip_cli.inputs import TOML_FILE, sim_seconds
 
 
 @click.command("demo", short_help="Emulator, daemon and logger: velocity vs traction control.")
@@ -58,7 +58,7 @@ def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer:
     --plant wheel: the single-wheel plant, velocity then traction control for --duration
     seconds each; prints the comparison table and writes logs, traces and plots.
     """
-    from .launch import choose_transport, ensure_transport
+    from stickslip_sim.harness.launch import choose_transport, ensure_transport
 
     src = ctx.get_parameter_source("duration")
     if plant == "stairs" and src is not None and src.name == "COMMANDLINE":
@@ -86,7 +86,7 @@ def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer:
 def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None,
                 log_format: str) -> None:
     """The single-wheel demo (velocity then traction control, ``duration`` [s] each)."""
-    from . import demo as d
+    from stickslip_cli import demo as d
 
     phases = {}
     for c in d.PHASES:
@@ -101,7 +101,7 @@ def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None
     cmp = d.comparison(phases)
     click.echo("")
     click.echo(d.table(cmp))
-    from .plotlog import load_plot_data, plot_trace
+    from stickslip_cli.figures.log import load_plot_data, plot_trace
 
     plots = []
     for c, ph in phases.items():
@@ -123,7 +123,7 @@ def _demo_stairs(t: Any, out_dir: Path, config_path: Path | None, log_format: st
     """The stairs demo: three climbs over the bus (or in lockstep), Table 3, pictures."""
     from stickslip_sim.stairs.compare import load_baseline
 
-    from . import demo_stairs as ds
+    from stickslip_cli import demo_stairs as ds
 
     t_start = time.monotonic()
     cfg = ds.load_robot_config(config_path)

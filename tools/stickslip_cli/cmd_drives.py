@@ -12,9 +12,9 @@ from typing import Any
 
 import click
 
-from .busopts import bus_options, open_cli_bus
-from .common import Ctx, echo_json
-from .inputs import wait_seconds
+from stickslip_cli.busopts import bus_options, open_cli_bus
+from stickslip_cli.common import Ctx, echo_json
+from stickslip_cli.inputs import wait_seconds
 
 __all__ = ["COMMANDS", "drives"]
 
@@ -59,7 +59,7 @@ def _link(bus_opts: dict[str, Any], timeout: float) -> Iterator[Any]:
 
     import can
 
-    from .drives import DriveError, DriveLink
+    from stickslip_cli.drives import DriveError, DriveLink
 
     obj = click.get_current_context().find_object(Ctx)
     if obj is None or obj.verbose == 0:  # canopen logs each SDO timeout; the error says it
@@ -167,7 +167,7 @@ def status(nodes: tuple[int, ...], listen: float, timeout: float, as_json: bool,
     listens for heartbeats and EMCY. Exit 1 if a node does not answer (the others are
     still printed).
     """
-    from .drives import DriveStatus
+    from stickslip_cli.drives import DriveStatus
 
     with _link(bus_opts, timeout) as link:
         ids = list(dict.fromkeys(nodes)) or _default_nodes(link, timeout)
@@ -230,7 +230,7 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
                     "statusword": r.statusword, "reset_sent": r.reset_sent,
                     "error_code": r.error_code, "error_text": r.error_text} for r in res])
     else:
-        from .drives import WHEELS
+        from stickslip_cli.drives import WHEELS
 
         for r in res:
             where = f"node {r.node}" + (f" ({WHEELS[r.node]})" if r.node in WHEELS else "")

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from .busopts import bus_options
-from .cmd_run import (
+from stickslip_cli.busopts import bus_options
+from stickslip_cli.cmd_run import (
     check_outputs,
     config_option,
     duration_option,
@@ -16,7 +16,7 @@ from .cmd_run import (
     loop_on_bus,
     write_stats,
 )
-from .common import domain_errors, echo_json, out_path_option
+from stickslip_cli.common import domain_errors, echo_json, out_path_option
 
 
 def _nodes(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, ...] | None:
@@ -97,7 +97,7 @@ def _silence(ctx: click.Context, param: click.Parameter,
 @force_option
 @click.option("--faults", "faults", default=None, metavar="SPEC",
               help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
-                   "stickslip_sim.faultbus.FaultSpec).")
+                   "stickslip_sim.harness.faults.bus.FaultSpec).")
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
@@ -121,11 +121,11 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     """
     import dataclasses
 
-    from stickslip_fw.shell.config import NODES
-    from stickslip_fw.shell.ds402 import TorqueScale
-    from stickslip_fw.shell.rt import RtConfig
+    from stickslip_fw.config import NODES
+    from stickslip_fw.runtime.rt import RtConfig
+    from stickslip_fw.wire.ds402 import TorqueScale
     from stickslip_sim.config import build_plant, emulator_config_of
-    from stickslip_sim.emulate_rt import FinishRule, RealtimeEmulator
+    from stickslip_sim.harness.realtime import FinishRule, RealtimeEmulator
 
     cfg = load(config_path)
     ecfg = emulator_config_of(cfg)  # ConfigError: one line naming the file and key
@@ -141,7 +141,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         until = FinishRule.of_scenario()
     dc = cfg.drives  # the units the master uses: one source for both ends of the bus
     profile = profile if profile is not None else dc.profile
-    from stickslip_fw.shell.cia402 import default_torque_scale
+    from stickslip_fw.profiles.cia402 import default_torque_scale
 
     scale = default_torque_scale(dc)
     scale = TorqueScale(rated_torque if rated_torque is not None else scale.rated_torque,
@@ -150,7 +150,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:
-            from stickslip_sim.faultbus import FaultBus, FaultSpec
+            from stickslip_sim.harness.faults.bus import FaultBus, FaultSpec
 
             bus = FaultBus(bus, FaultSpec.from_json(faults))
         emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,

@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from .common import Progress, domain_errors
+from stickslip_cli.common import Progress, domain_errors
 
 __all__ = ["COMMANDS", "faults"]
 
@@ -80,7 +80,7 @@ def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
     row fails. Runs are seeded: the same command gives the same table. --list prints the
     rows (fault, path, expected) without running them.
     """
-    from . import faults as fm
+    from stickslip_sim.harness.faults import matrix as fm
 
     if list_only:
         listed = fm.list_rows(workdir or Path(tempfile.gettempdir()), only,

@@ -1,7 +1,8 @@
 """``stickslip log | decode | monitor | plot``: record, decode, watch and draw the bus.
 
-A thin shell: options and printing here, the work in the libraries :mod:`stickslip_cli.record`,
-``.decode``, ``.monitor`` and ``.plotlog``.
+A thin shell: options and printing here, the work in the libraries
+:mod:`stickslip_fw.buslog.record`, :mod:`stickslip_fw.buslog.decode`,
+:mod:`stickslip_cli.monitor` and :mod:`stickslip_cli.figures.log`.
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from typing import Any
 
 import click
 
-from .busopts import bus_options, open_cli_bus
-from .common import adapter_from, domain_errors, out_path_option
-from .inputs import MAX_RUN_S, InputFile, run_seconds, wait_seconds
+from stickslip_cli.busopts import bus_options, open_cli_bus
+from stickslip_cli.common import adapter_from, domain_errors, out_path_option
+from stickslip_cli.inputs import MAX_RUN_S, InputFile, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
@@ -30,10 +31,10 @@ __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[threading.Event]:
     """An Event set by SIGINT/SIGTERM while inside (handlers restored on exit;
-    :func:`stickslip_fw.shell.stop.stop_signals`). Off the main thread the event is only set
+    :func:`stickslip_fw.runtime.stop.stop_signals`). Off the main thread the event is only set
     by the caller.
     """
-    from stickslip_fw.shell.stop import stop_signals
+    from stickslip_fw.runtime.stop import stop_signals
 
     ev = threading.Event()
     with stop_signals(lambda _name: ev.set()):
@@ -71,9 +72,8 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
     Example:
       stickslip log run.blf --interface socketcan --channel vcan0 --duration 60
     """
-    from stickslip_fw.shell.files import OutputFileError, check_target
-
-    from . import logio, record
+    from stickslip_fw.buslog import logio, record
+    from stickslip_fw.runtime.files import OutputFileError, check_target
 
     logio.check_log_suffix(file, mode="write")  # before anything is opened or created
     if not file.parent.exists():
@@ -154,7 +154,7 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
     """
     import tempfile
 
-    from . import logio
+    from stickslip_fw.buslog import logio
 
     if str(file) == "-":
         data = sys.stdin.buffer.read()
@@ -178,7 +178,7 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
 
 def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
             fmt: str | None, trace: bool, raw: bool, force: bool) -> None:
-    from . import decode, logio
+    from stickslip_fw.buslog import decode, logio
 
     if fmt is None:
         if out is None:
@@ -194,7 +194,7 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
     if out is not None and out.resolve() == file.resolve():
         raise click.BadParameter("would overwrite the input log", param_hint="--out")
     if out is not None:
-        from stickslip_fw.shell.files import OutputFileError, check_target
+        from stickslip_fw.runtime.files import OutputFileError, check_target
 
         try:
             check_target(out, force)
@@ -243,7 +243,7 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
       stickslip monitor -i socketcan -c vcan0
       stickslip monitor -i socketcan -c can0 --once --duration 2
     """
-    from . import monitor
+    from stickslip_cli import monitor
 
     adapter = adapter_from(ctx)
     model = monitor.MonitorModel(adapter, stale_after=stale_after)
@@ -347,12 +347,12 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
       stickslip plot trace.csv --wheels 2,3 --t0 2 --t1 6
       stickslip plot stairs.csv --out climb.pdf --snapshots fig12.png --animate climb.gif
     """
-    from . import plotlog
+    from stickslip_cli.figures import log as plotlog
 
     for f in (file, *others):
         _check_finite_trace(f)
     if fig13 is not None or fig15 is not None:
-        from . import stairs_figures as sf
+        from stickslip_cli.figures import stairs as sf
 
         files = (file, *others)
         names = [f.stem for f in files]
@@ -402,7 +402,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
 def _default_target(file: Path, force: bool) -> Path:
     """FILE with the suffix .png; an existing one is not overwritten without --force (one
     line naming --force), a symlink never (``files.check_target``)."""
-    from stickslip_fw.shell.files import OutputFileError, check_target
+    from stickslip_fw.runtime.files import OutputFileError, check_target
 
     try:
         return check_target(file.with_suffix(".png"), force)
@@ -443,7 +443,7 @@ def _is_robot_trace(file: Path) -> bool:
     """A trace CSV whose header has the robot pose columns."""
     import csv
 
-    from .robot_figures import has_robot_columns
+    from stickslip_cli.figures.robot import has_robot_columns
 
     if file.suffix.lower() != ".csv":
         return False
@@ -460,7 +460,7 @@ def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: floa
                 animate: Path | None, geometry_file: Path | None,
                 stairs_file: Path | None, force: bool = False) -> None:
     """``plot`` of a stairs trace: climb panels, snapshots, animation."""
-    from stickslip_fw.shell.trace import read_trace
+    from stickslip_fw.runtime.trace import read_trace
     from stickslip_sim.stairs.geometry import (
         default_robot,
         default_stairs,
@@ -468,7 +468,7 @@ def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: floa
         load_stairs,
     )
 
-    from . import robot_figures as rf
+    from stickslip_cli.figures import robot as rf
 
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from .common import adapter_from, domain_errors, out_path_option
-from .inputs import TOML_FILE, InputFile
+from stickslip_cli.common import adapter_from, domain_errors, out_path_option
+from stickslip_cli.inputs import TOML_FILE, InputFile
 
 __all__ = ["COMMANDS", "replay"]
 
@@ -52,8 +52,8 @@ def replay(ctx: click.Context, log: Path, config_path: Path | None, params_path:
       stickslip replay run.blf --config robot.toml --params softer.toml --plot diff.png
       stickslip replay run.blf --json --check
     """
-    from . import logio
-    from . import replay as rp
+    from stickslip_fw.buslog import logio
+    from stickslip_fw.buslog import replay as rp
 
     if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
         raise click.BadParameter(f"{plot.name}: name it {', '.join(PLOT_SUFFIXES)}",

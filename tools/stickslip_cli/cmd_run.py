@@ -9,9 +9,9 @@ from typing import Any
 
 import click
 
-from .busopts import bus_options, open_cli_bus
-from .common import adapter_from, domain_errors, echo_json, out_path_option
-from .inputs import TOML_FILE, run_seconds
+from stickslip_cli.busopts import bus_options, open_cli_bus
+from stickslip_cli.common import adapter_from, domain_errors, echo_json, out_path_option
+from stickslip_cli.inputs import TOML_FILE, run_seconds
 
 __all__ = ["COMMANDS", "config_option", "loop_on_bus", "run"]
 
@@ -33,7 +33,7 @@ def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def load(config_path: Path | None) -> Any:
     """The config from the file, or the defaults."""
-    from stickslip_fw.shell.config import default_config, load_config
+    from stickslip_fw.config import default_config, load_config
 
     return load_config(config_path) if config_path is not None else default_config()
 
@@ -41,12 +41,12 @@ def load(config_path: Path | None) -> Any:
 class EarlySignals:
     """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers).
 
-    Through :func:`stickslip_fw.shell.stop.install_stop_handlers` (nothing is installed off
+    Through :func:`stickslip_fw.runtime.stop.install_stop_handlers` (nothing is installed off
     the main thread).
     """
 
     def __init__(self) -> None:
-        from stickslip_fw.shell.stop import install_stop_handlers
+        from stickslip_fw.runtime.stop import install_stop_handlers
 
         self.received: str | None = None
         self._target: Any = None
@@ -64,7 +64,7 @@ class EarlySignals:
             target.request_stop(self.received)
 
     def restore(self) -> None:
-        from stickslip_fw.shell.stop import restore_handlers
+        from stickslip_fw.runtime.stop import restore_handlers
 
         restore_handlers(self._old)
 
@@ -72,7 +72,7 @@ class EarlySignals:
 def check_outputs(force: bool, *paths: Path | None) -> None:
     """Refuse (one line, exit 1) an output that exists (without --force) or is a symlink,
     before any work starts."""
-    from stickslip_fw.shell.files import OutputFileError, check_target
+    from stickslip_fw.runtime.files import OutputFileError, check_target
 
     for p in paths:
         if p is not None:
@@ -83,7 +83,7 @@ def check_outputs(force: bool, *paths: Path | None) -> None:
 
 
 def write_stats(path: Path | None, summary: dict[str, Any], force: bool = False) -> None:
-    """The summary as JSON, written atomically (see stickslip_fw.shell.files).
+    """The summary as JSON, written atomically (see stickslip_fw.runtime.files).
 
     If the file cannot be written (a full disk) the summary is not lost: it is printed on
     stdout, then a one-line error (exit 1); no partial file, no temporary file.
@@ -91,7 +91,7 @@ def write_stats(path: Path | None, summary: dict[str, Any], force: bool = False)
     if path is not None:
         import json
 
-        from stickslip_fw.shell.files import OutputFileError, write_atomic
+        from stickslip_fw.runtime.files import OutputFileError, write_atomic
 
         try:
             write_atomic(path, json.dumps(summary, indent=2) + "\n", force=force)
@@ -158,7 +158,7 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
 @force_option
 @click.option("--faults", "faults", default=None, metavar="SPEC",
               help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
-                   "stickslip_sim.faultbus.FaultSpec).")
+                   "stickslip_sim.harness.faults.bus.FaultSpec).")
 @click.pass_context
 @domain_errors
 def run(ctx: click.Context, config_path: Path | None, controller: str | None,
@@ -173,9 +173,9 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     frame. Stops on SIGTERM/SIGINT (or --duration): zero torque and disable to every drive,
     trace flushed, the summary printed as JSON, exit 0.
     """
-    from stickslip_fw.shell.daemon import Daemon
-    from stickslip_fw.shell.profile import make_profile
-    from stickslip_fw.shell.rt import RtError
+    from stickslip_fw.profiles.base import make_profile
+    from stickslip_fw.runtime.daemon import Daemon
+    from stickslip_fw.runtime.rt import RtError
 
     if require_rt and no_rt:
         raise click.UsageError("--require-rt and --no-rt exclude each other")
@@ -183,7 +183,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     check_outputs(force, trace if trace is not None else cfg.trace_path(), stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:
-            from stickslip_sim.faultbus import FaultBus, FaultSpec
+            from stickslip_sim.harness.faults.bus import FaultBus, FaultSpec
 
             bus = FaultBus(bus, FaultSpec.from_json(faults))
         adapter, prof = make_profile(cfg, adapter, profile)

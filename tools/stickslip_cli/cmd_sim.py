@@ -9,8 +9,8 @@ from typing import Any
 
 import click
 
-from .common import Progress, domain_errors, echo_json, out_path_option
-from .inputs import TOML_FILE, plant_value, sim_seconds
+from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 
 CONTROLLERS = ("traction", "velocity")
 
@@ -64,9 +64,9 @@ def _build(duration: float, body: str, J: float | None, n0: float | None, n_amp:
     from dataclasses import replace
 
     from stickslip_fw.core.params import PIDParams, TractionParams, replace_validated
-    from stickslip_sim.friction import FrictionParams
-    from stickslip_sim.lockstep import WheelScenario
-    from stickslip_sim.wheel import NormalForce, WheelParams
+    from stickslip_sim.harness.lockstep import WheelScenario
+    from stickslip_sim.plants.friction import FrictionParams
+    from stickslip_sim.plants.wheel import NormalForce, WheelParams
 
     scn = WheelScenario(duration=duration, body=body)  # type: ignore[arg-type]
     if J is not None:
@@ -92,7 +92,7 @@ def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
     """
     import tomllib
 
-    from stickslip_fw.shell.config import config_from_dict
+    from stickslip_fw.config import config_from_dict
 
     try:
         data = tomllib.loads(path.read_text())
@@ -167,8 +167,8 @@ def sim() -> None:
 def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: bool,
               **kw: Any) -> None:
     """One wheel on the single-wheel plant of section 4.1 (eq. 1, Fig. 6 friction)."""
-    from stickslip_fw.shell.trace import write_trace
-    from stickslip_sim.lockstep import run_wheel
+    from stickslip_fw.runtime.trace import write_trace
+    from stickslip_sim.harness.lockstep import run_wheel
 
     scn, tp, pp = _build(**kw)
     t0 = time.perf_counter()
@@ -178,7 +178,7 @@ def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: boo
     if out is not None:
         write_trace(out, res.columns, res.rows)
     if plot is not None:
-        from .figures import plot_wheel_trace
+        from stickslip_cli.figures.wheel import plot_wheel_trace
 
         plot_wheel_trace(res.rows, res.columns, plot,
                          title=f"{controller} control, J={scn.wheel.J}")
@@ -194,7 +194,7 @@ def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: boo
 
 def run_compare(**kw: Any) -> dict[str, dict[str, float]]:
     """Velocity vs traction control on the same plant: metrics by controller."""
-    from stickslip_sim.lockstep import run_wheel
+    from stickslip_sim.harness.lockstep import run_wheel
 
     scn, tp, pp = _build(**kw)
     return {c: next(iter(run_wheel(c, scn, tp, pp).metrics.values())).as_dict()  # type: ignore[arg-type]
@@ -226,9 +226,9 @@ def compare_wheel(as_json: bool, **kw: Any) -> None:
 @domain_errors
 def sim_fig7(plot: Path | None, **kw: Any) -> None:
     """Paper Figure 7: traction vs mu_s N(t) and mu_k N(t), and slip speed."""
-    from stickslip_sim.lockstep import run_wheel
+    from stickslip_sim.harness.lockstep import run_wheel
 
-    from .figures import plot_fig7
+    from stickslip_cli.figures.wheel import plot_fig7
 
     scn, tp, pp = _build(**kw)
     res = {c: run_wheel(c, scn, tp, pp) for c in ("traction", "velocity")}  # type: ignore[arg-type]
@@ -250,7 +250,7 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
 @domain_errors
 def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> None:
     """Paper Figure 8: slip distance over a (mu_s, mu_k) grid at constant N = 100 N."""
-    from .figures import fig8_grid, plot_fig8
+    from stickslip_cli.figures.wheel import fig8_grid, plot_fig8
 
     kw = {**kw, "n_amp": 0.0 if kw.get("n_amp") is None else kw["n_amp"]}
     scn, tp, _pp = _build(**kw)
@@ -273,7 +273,7 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
 @domain_errors
 def sim_jsweep(values: str, plot: Path | None, as_json: bool, **kw: Any) -> None:
     """How the comparison depends on the wheel inertia J."""
-    from .figures import plot_jsweep
+    from stickslip_cli.figures.wheel import plot_jsweep
 
     try:
         js = [float(v) for v in values.split(",") if v.strip()]

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from .common import Progress, domain_errors, echo_json
-from .inputs import TOML_FILE, run_seconds, wait_seconds
+from stickslip_cli.common import Progress, domain_errors, echo_json
+from stickslip_cli.inputs import TOML_FILE, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "soak"]
 
@@ -44,10 +44,9 @@ def soak(duration: float, config_path: Path | None, no_rt: bool, load: int, warm
     """
     import json
 
-    from stickslip_fw.shell.files import check_target, write_atomic
-
-    from .launch import choose_transport, ensure_transport
-    from .soak import soak as run
+    from stickslip_fw.runtime.files import check_target, write_atomic
+    from stickslip_sim.harness.launch import choose_transport, ensure_transport
+    from stickslip_sim.harness.soak import soak as run
 
     if out is not None:
         check_target(out)

@@ -8,10 +8,10 @@ from typing import Any
 
 import click
 
-from .cmd_bench import bench
-from .cmd_sim import CONTROLLERS, _load_params, sim
-from .common import Progress, domain_errors, echo_json, out_path_option
-from .inputs import TOML_FILE, plant_value, sim_seconds
+from stickslip_cli.cmd_bench import bench
+from stickslip_cli.cmd_sim import CONTROLLERS, _load_params, sim
+from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 
 
 def _robot_options(fn: Any) -> Any:
@@ -39,7 +39,7 @@ def build_scenario(geometry: Path | None, stairs_file: Path | None, mu_s: float 
     """A StairsScenario from the CLI options, validated (GeometryError names the field)."""
     from dataclasses import replace
 
-    from stickslip_sim.friction import FrictionParams
+    from stickslip_sim.plants.friction import FrictionParams
     from stickslip_sim.stairs.geometry import load_robot, load_stairs
     from stickslip_sim.stairs.scenario import StairsScenario
 
@@ -105,8 +105,8 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
 
     Ends at the finish line (rear wheel on the landing), or when stuck; never at a fixed time.
     """
-    from stickslip_fw.shell.config import default_config
-    from stickslip_fw.shell.trace import write_trace
+    from stickslip_fw.config import default_config
+    from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
     scn = build_scenario(**kw)
@@ -136,7 +136,7 @@ def _pictures(res: Any, scn: Any, plot: Path | None, snapshots: Path | None,
     if plot is None and snapshots is None and animate is None:
         return
     try:
-        from . import robot_figures as rf
+        from stickslip_cli.figures import robot as rf
     except ImportError as exc:  # pragma: no cover - the module ships with the CLI
         raise click.ClickException(f"robot figures unavailable: {exc}") from None
     if plot is not None:
@@ -169,7 +169,7 @@ def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> 
     scn = build_scenario(**kw)
     inc = kinematic_incompatibility(scn.geometry, scn.stairs, guard=guard)
     if plot is not None:
-        from . import robot_figures as rf
+        from stickslip_cli.figures import robot as rf
 
         rf.plot_fig11(inc, plot)
     out = {"max_alpha": inc.max_alpha, "p99_alpha": inc.p99_alpha,
@@ -253,7 +253,7 @@ def design_traction(margin: float, guard: float, as_json: bool, write: Path | No
 
 def _write_traction(path: Path, values: dict[str, Any]) -> None:
     """Into an existing config (comments kept), or a new one holding only [traction]."""
-    from stickslip_fw.shell.config import save_tuning
+    from stickslip_fw.config import save_tuning
 
     created = False
     if not path.exists():
@@ -309,7 +309,7 @@ def _sweep_throughput(controller: str, n: int) -> dict[str, Any]:
     """N climbs through ProcessPoolExecutor(1) and ProcessPoolExecutor(all cores)."""
     import os
 
-    from stickslip_fw.shell.config import default_config
+    from stickslip_fw.config import default_config
     from stickslip_sim.stairs.compare import ClimbSpec, make_executor, run_many
     from stickslip_sim.stairs.scenario import StairsScenario
 

@@ -12,15 +12,15 @@ from typing import Any
 
 import click
 
-from .busopts import bus_options, open_cli_bus
-from .common import adapter_from, domain_errors
-from .inputs import TOML_FILE, wait_seconds
+from stickslip_cli.busopts import bus_options, open_cli_bus
+from stickslip_cli.common import adapter_from, domain_errors
+from stickslip_cli.inputs import TOML_FILE, wait_seconds
 
 __all__ = ["COMMANDS", "tune"]
 
 
 def _fmt(v: float) -> str:
-    from .tuneclient import float32_short
+    from stickslip_cli.tuneclient import float32_short
 
     return f"{float32_short(v):.9g}"
 
@@ -41,7 +41,7 @@ def _common(fn: Any) -> Any:
 
 def _check_local(adapter: Any, name: str, wheel: int) -> None:
     """Refuse an unknown name or wheel before anything is sent."""
-    from .tuneclient import tunable_names
+    from stickslip_cli.tuneclient import tunable_names
 
     names = tunable_names(adapter)
     if name not in names:
@@ -55,7 +55,7 @@ def _check_local(adapter: Any, name: str, wheel: int) -> None:
 
 def _exchange(adapter: Any, bus_opts: dict[str, Any], op: str, name: str,
               value: float, wheel: int, timeout: float) -> Any:
-    from . import tuneclient
+    from stickslip_cli import tuneclient
 
     bus = open_cli_bus(bus_opts["interface"], bus_opts["channel"], bus_opts["bitrate"],
                        config_path=bus_opts["bus_config"])
@@ -68,7 +68,7 @@ def _exchange(adapter: Any, bus_opts: dict[str, Any], op: str, name: str,
 
 
 def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
-    from .tuneclient import result_name
+    from stickslip_cli.tuneclient import result_name
 
     code = result_name(adapter, resp.result)
     if code == "DISABLED":
@@ -107,7 +107,7 @@ def tune() -> None:
 @domain_errors
 def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: Any) -> None:
     """Print the value of parameter NAME in effect on the daemon."""
-    from .tuneclient import result_name
+    from stickslip_cli.tuneclient import result_name
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
@@ -149,7 +149,7 @@ class _NegativeValues(click.Command):
 def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float,
          save: Path | None, **bus_opts: Any) -> None:
     """Set parameter NAME to VALUE on the daemon (validated there; refused = unchanged)."""
-    from . import tuneclient
+    from stickslip_cli import tuneclient
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
@@ -165,7 +165,7 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
         raise click.BadParameter(f"{value!r}: must be a finite number", param_hint="VALUE")
     section = tuneclient.config_section(name)
     if save is not None:
-        from stickslip_fw.shell.config import load_config
+        from stickslip_fw.config import load_config
 
         if wheel != 0:
             raise click.BadParameter(
@@ -177,8 +177,8 @@ def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float
         raise _refused(adapter, name, resp)
     click.echo(f"{name} = {_fmt(resp.value)} ({_wheel_label(wheel)}, accepted)")
     if save is not None:
+        from stickslip_fw.config import save_tuning
         from stickslip_fw.node import tune_field
-        from stickslip_fw.shell.config import save_tuning
 
         v = tuneclient.float32_short(resp.value)
         key = tune_field(name)  # gov_v_ref is [traction] v_ref

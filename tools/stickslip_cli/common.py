@@ -40,8 +40,8 @@ def progress_wanted() -> bool:
 def adapter_from(ctx: click.Context) -> Any:
     """The CanAdapter for the root's ``--dbc`` (or the shipped DBC): the one place the CLI
     builds it."""
-    from stickslip_fw.shell.codec import Codec
-    from stickslip_fw.shell.frames import CanAdapter
+    from stickslip_fw.wire.codec import Codec
+    from stickslip_fw.wire.frames import CanAdapter
 
     obj = ctx.find_object(Ctx)
     return CanAdapter(Codec(obj.dbc if obj is not None else None))
@@ -53,8 +53,8 @@ def domain_errors(fn: F) -> F:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         from stickslip_fw.core.params import ParameterError
-        from stickslip_fw.shell.codec import CodecError
-        from stickslip_fw.shell.profile import BootError
+        from stickslip_fw.profiles.base import BootError
+        from stickslip_fw.wire.codec import CodecError
 
         try:
             return fn(*args, **kwargs)

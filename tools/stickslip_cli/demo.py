@@ -16,8 +16,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .common import Progress
-from .launch import Transport, run_system
+from stickslip_sim.harness.launch import Transport, run_system
+
+from stickslip_cli.common import Progress
 
 PHASES = ("velocity", "traction")
 
@@ -25,7 +26,7 @@ PHASES = ("velocity", "traction")
 def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
                        config: Path | None, log_suffix: str = ".blf") -> dict[str, Any]:
     """One phase with three processes; returns the summaries."""
-    from .logio import iter_log
+    from stickslip_fw.buslog.logio import iter_log
 
     d = out / controller
     d.mkdir(parents=True, exist_ok=True)
@@ -47,10 +48,10 @@ def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path
 def run_phase_lockstep(controller: str, duration: float, out: Path,
                        config: Path | None) -> dict[str, Any]:
     """The same phase in one process on the simulated clock (fallback)."""
-    from stickslip_fw.shell.config import default_config, load_config, wheel_setups
-    from stickslip_fw.shell.trace import write_trace
+    from stickslip_fw.config import default_config, load_config, wheel_setups
+    from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
-    from stickslip_sim.lockstep import LockstepRunner
+    from stickslip_sim.harness.lockstep import LockstepRunner
 
     cfg = load_config(config) if config is not None else default_config()
     emu = emulator_config_of(cfg)

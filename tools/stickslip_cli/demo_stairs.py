@@ -10,7 +10,7 @@ Three climbs of the robot on the shipped stairs, each to the finish line (or stu
 
 Real-time path (vcan0, or udp_multicast in a private network namespace): each climb is the
 drive emulator (``--plant stairs --until-finish``), a bus logger and the daemon as three
-processes (:func:`stickslip_cli.launch.run_climb`); the gains reach the daemon through a
+processes (:func:`stickslip_sim.harness.launch.run_climb`); the gains reach the daemon through a
 config file written into the output folder (``<climb>/config.toml``: the robot config with
 its ``[velocity]`` gains replaced). The figures of the table are the emulator's plant truth,
 reported over the bus run's exit summary. Afterwards the same three climbs run in lockstep
@@ -35,11 +35,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from stickslip_fw.config import RobotConfig, default_config, load_config
 from stickslip_fw.core.params import PIDParams, TractionParams
-from stickslip_fw.shell.config import RobotConfig, default_config, load_config
+from stickslip_sim.harness.launch import Transport
 
-from .common import Progress
-from .launch import Transport
+from stickslip_cli.common import Progress
 
 __all__ = ["CLIMBS", "EMU_ARGS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
            "lockstep_climb", "reductions", "run_realtime", "scenario_of", "table",
@@ -155,8 +155,8 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     """One climb as logger + emulator + daemon processes on ``t``; into ``out/<name>/``: the
     config, bus log, daemon trace and the process outputs. Returns the phase record (the
     daemon's and the emulator's summaries, paths, frame counts, wall time [s])."""
-    from .launch import run_climb
-    from .logio import iter_log
+    from stickslip_fw.buslog.logio import iter_log
+    from stickslip_sim.harness.launch import run_climb
 
     d = out / climb.name
     d.mkdir(parents=True, exist_ok=True)
@@ -298,10 +298,10 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
     the run dicts (``compare stairs`` format) and the files drawn. ``progress(done, total)``
     after each climb and each picture (e.g. :class:`stickslip_cli.common.Progress`).
     """
-    from stickslip_fw.shell.trace import write_trace
+    from stickslip_fw.runtime.trace import write_trace
 
-    from . import robot_figures as rf
-    from . import stairs_figures as sf
+    from stickslip_cli.figures import robot as rf
+    from stickslip_cli.figures import stairs as sf
 
     specs = lockstep_specs(climbs, scn, traction)
     has_traction = any(c.controller == "traction" for c in climbs)

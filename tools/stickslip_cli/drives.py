@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
-from stickslip_fw.shell.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
+from stickslip_fw.wire.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [
     "ERROR_REGISTER_BITS",
@@ -191,7 +191,7 @@ class DriveStatus:
     heartbeat_ms: int | None  # producer heartbeat time 0x1017 (0 = off)
     nmt: str | None  # from the heartbeat heard; None = no heartbeat
     statusword: int
-    state: str  # CiA 402 state name (stickslip_fw.shell.ds402.state_of)
+    state: str  # CiA 402 state name (stickslip_fw.wire.ds402.state_of)
     mode: int | None  # 0x6061
     mode_text: str
     error_register: int
@@ -223,7 +223,7 @@ class ResetResult:
 
 def _state_name(statusword: int) -> str:
     """The CiA 402 state of a statusword, e.g. "SWITCH ON DISABLED"."""
-    from stickslip_fw.shell.ds402 import state_of
+    from stickslip_fw.wire.ds402 import state_of
 
     try:
         return state_of(statusword).name.replace("_", " ")

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import click
 
-from .common import Ctx, setup_logging
-from .inputs import InputFile
+from stickslip_cli.common import Ctx, setup_logging
+from stickslip_cli.inputs import InputFile
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
-from stickslip_fw.shell.frames import (
+from stickslip_fw.wire.frames import (
     CanAdapter,
     CtrlRejects,
     CtrlStatus,
@@ -18,7 +18,7 @@ from stickslip_fw.shell.frames import (
     Heartbeat,
     Telemetry,
 )
-from stickslip_fw.shell.screen import BAD_DATA, BAD_ID, ERROR_FRAME, screen_frame
+from stickslip_fw.wire.screen import BAD_DATA, BAD_ID, ERROR_FRAME, screen_frame
 
 __all__ = ["MonitorModel", "run_monitor"]
 

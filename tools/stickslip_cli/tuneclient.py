@@ -10,12 +10,11 @@ import time
 from collections.abc import Callable
 
 import can
+from stickslip_fw.buslog.logio import one_line
 from stickslip_fw.core.numbers import NumberError, finite_float
-from stickslip_fw.shell.codec import CodecError
-from stickslip_fw.shell.frames import CanAdapter, FrameError, TuneRequest, TuneResponse
-from stickslip_fw.shell.screen import screen_frame
-
-from .logio import one_line
+from stickslip_fw.wire.codec import CodecError
+from stickslip_fw.wire.frames import CanAdapter, FrameError, TuneRequest, TuneResponse
+from stickslip_fw.wire.screen import screen_frame
 
 __all__ = [
     "TuneError",

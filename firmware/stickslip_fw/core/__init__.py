@@ -4,7 +4,7 @@ See docs/api.md."""
 
 from __future__ import annotations
 
-from .._exports import lazy_exports
+from stickslip_fw._exports import lazy_exports
 
 #: public name -> the module that defines it (imported on first use, PEP 562)
 _EXPORTS: dict[str, str] = {

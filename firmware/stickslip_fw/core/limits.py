@@ -7,7 +7,7 @@ classes) and the CLI (``stickslip tune set``) all check against these tables, so
 refused at one entry is refused at every entry, with the same reason.
 
 The encodable torque range is that of ``DRIVE_COMMAND_n.torque`` in the DBC (int16, 0.001 Nm:
-+-32.767 Nm); :class:`~stickslip_fw.shell.frames.CanAdapter` checks at start-up that the DBC
++-32.767 Nm); :class:`~stickslip_fw.wire.frames.CanAdapter` checks at start-up that the DBC
 it loads can encode at least :data:`TORQUE_ENCODABLE`, so the two cannot drift apart.
 """
 

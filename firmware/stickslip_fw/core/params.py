@@ -12,8 +12,8 @@ from dataclasses import dataclass, fields
 from enum import StrEnum
 from typing import Any
 
-from . import limits
-from .numbers import NumberError, finite_float
+from stickslip_fw.core import limits
+from stickslip_fw.core.numbers import NumberError, finite_float
 
 
 class ParameterError(ValueError):

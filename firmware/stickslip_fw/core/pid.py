@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .params import PIDParams
+from stickslip_fw.core.params import PIDParams
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from enum import IntEnum
 
-from .params import SwitchTiming, TractionParams, Variant
+from stickslip_fw.core.params import SwitchTiming, TractionParams, Variant
 
 
 class RampState(IntEnum):

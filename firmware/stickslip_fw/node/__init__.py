@@ -6,7 +6,7 @@ Names are imported on first use (PEP 562), so the config can take the plain setu
 
 from __future__ import annotations
 
-from .._exports import lazy_exports
+from stickslip_fw._exports import lazy_exports
 
 #: public name -> the module that defines it
 _EXPORTS: dict[str, str] = {

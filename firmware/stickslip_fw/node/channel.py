@@ -10,10 +10,9 @@ from enum import Enum
 from stickslip_fw.core.encoder import EncoderTracker
 from stickslip_fw.core.pid import PIDVelocityController
 from stickslip_fw.core.traction import TractionController, TractionOutput
-from stickslip_fw.shell.frames import MODE_HOLD, MODE_TORQUE, Feedback
-
-from .rejects import RateLimitedLog
-from .setup import WheelRecord, WheelSetup
+from stickslip_fw.node.rejects import RateLimitedLog
+from stickslip_fw.node.setup import WheelRecord, WheelSetup
+from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE, Feedback
 
 __all__ = ["Resync", "WheelChannel"]
 

@@ -8,14 +8,13 @@ from collections.abc import Mapping
 
 import can
 
-from stickslip_fw.shell.frames import CanAdapter, Feedback, FrameError, TuneRequest
-from stickslip_fw.shell.profile import DriveProfile
-from stickslip_fw.shell.screen import BAD_ID, ERROR_FRAME, EXTENDED_ID, REMOTE_FRAME, screen_frame
-
-from .channel import WheelChannel
-from .rejects import Rejects
-from .supervision import Supervisor
-from .tuning import TuningService
+from stickslip_fw.node.channel import WheelChannel
+from stickslip_fw.node.rejects import Rejects
+from stickslip_fw.node.supervision import Supervisor
+from stickslip_fw.node.tuning import TuningService
+from stickslip_fw.profiles.base import DriveProfile
+from stickslip_fw.wire.frames import CanAdapter, Feedback, FrameError, TuneRequest
+from stickslip_fw.wire.screen import BAD_ID, ERROR_FRAME, EXTENDED_ID, REMOTE_FRAME, screen_frame
 
 __all__ = ["FrameIntake"]
 

@@ -22,16 +22,15 @@ import can
 
 from stickslip_fw.core.encoder import COUNTS_PER_REV
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
-from stickslip_fw.shell.frames import MODE_HOLD, CanAdapter, CtrlRejects, TuneRequest, TuneResponse
-from stickslip_fw.shell.profile import DriveProfile, NativeProfile
-
-from .channel import WheelChannel
-from .intake import FrameIntake
-from .rejects import REJECTS_EVERY, RateLimitedLog, Rejects
-from .setup import IntegrityPolicy, TuningPolicy, WheelRecord, WheelSetup
-from .supervision import Supervisor
-from .telemetry import TickTiming, rejects_frame, status_message, telemetry_message
-from .tuning import TuningService
+from stickslip_fw.node.channel import WheelChannel
+from stickslip_fw.node.intake import FrameIntake
+from stickslip_fw.node.rejects import REJECTS_EVERY, RateLimitedLog, Rejects
+from stickslip_fw.node.setup import IntegrityPolicy, TuningPolicy, WheelRecord, WheelSetup
+from stickslip_fw.node.supervision import Supervisor
+from stickslip_fw.node.telemetry import TickTiming, rejects_frame, status_message, telemetry_message
+from stickslip_fw.node.tuning import TuningService
+from stickslip_fw.profiles.base import DriveProfile, NativeProfile
+from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, CtrlRejects, TuneRequest, TuneResponse
 
 __all__ = ["ControllerNode"]
 

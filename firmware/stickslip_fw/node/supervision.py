@@ -6,11 +6,10 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 
-from stickslip_fw.shell.drive_status import STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT
-
-from .channel import Resync, WheelChannel
-from .rejects import Rejects
-from .setup import IntegrityPolicy
+from stickslip_fw.node.channel import Resync, WheelChannel
+from stickslip_fw.node.rejects import Rejects
+from stickslip_fw.node.setup import IntegrityPolicy
+from stickslip_fw.wire.drive_status import STATUS_ENABLED, STATUS_FAULT, STATUS_TIMEOUT
 
 __all__ = ["Supervisor", "status_problems"]
 

@@ -7,10 +7,9 @@ from dataclasses import dataclass
 
 import can
 
-from stickslip_fw.shell.frames import CanAdapter, CtrlRejects
-
-from .channel import WheelChannel
-from .rejects import Rejects
+from stickslip_fw.node.channel import WheelChannel
+from stickslip_fw.node.rejects import Rejects
+from stickslip_fw.wire.frames import CanAdapter, CtrlRejects
 
 __all__ = ["TickTiming", "rejects_frame", "status_message", "telemetry_message"]
 

@@ -10,13 +10,12 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from stickslip_fw.core.params import ParameterError, PIDParams, TractionParams, replace_validated
-from stickslip_fw.shell.frames import CanAdapter, TuneRequest, TuneResponse
-
-from .rejects import Rejects
-from .setup import TuningPolicy
+from stickslip_fw.node.rejects import Rejects
+from stickslip_fw.node.setup import TuningPolicy
+from stickslip_fw.wire.frames import CanAdapter, TuneRequest, TuneResponse
 
 if TYPE_CHECKING:
-    from .channel import WheelChannel
+    from stickslip_fw.node.channel import WheelChannel
 
 __all__ = ["PID_TUNABLE", "TRACTION_TUNABLE", "TUNE_FIELDS", "TuningService", "tune_field"]
 

@@ -12,16 +12,16 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ..config import EmulatorConfig
-    from .robot import RobotPlant
+    from stickslip_sim.config import EmulatorConfig
+    from stickslip_sim.stairs.robot import RobotPlant
 
 __all__ = ["build_plant"]
 
 
 def build_plant(cfg: EmulatorConfig) -> RobotPlant:
     """The robot plant for the emulator (drive nodes 1..6 on the planar model)."""
-    from .geometry import default_robot, default_stairs
-    from .robot import RobotPlant
+    from stickslip_sim.stairs.geometry import default_robot, default_stairs
+    from stickslip_sim.stairs.robot import RobotPlant
 
     g = replace(default_robot(), J=cfg.wheel.J, B=cfg.wheel.B)
     return RobotPlant(g, default_stairs(), friction=cfg.friction, dt=cfg.plant_dt, sides=2)

@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 from stickslip_fw.core.params import PIDParams, TractionParams, replace_validated
 
-from .scenario import StairsScenario, run_stairs
+from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
 __all__ = [
     "BASELINE_FILE",
@@ -180,7 +180,7 @@ def default_pid(scenario: StairsScenario) -> PIDParams:
 def load_baseline(path: str | Path | None = None) -> PIDParams:
     """The tuned velocity-control gains from ``[velocity]`` of a TOML file (default the
     shipped :data:`BASELINE_FILE`), validated by the daemon's config loader."""
-    from stickslip_fw.shell.config import config_from_dict
+    from stickslip_fw.config import config_from_dict
 
     p = Path(path) if path is not None else BASELINE_FILE
     try:
@@ -365,7 +365,7 @@ def write_baseline(path: str | Path, search: BaselineSearch, note: str = "") -> 
         lines += [f"# {ln}" for ln in note.splitlines()]
     lines += ["[velocity]", f"kp = {b.kp!r}  # [Nm s/rad]", f"ki = {b.ki!r}  # [Nm/rad]",
               f"kd = {b.kd!r}  # [Nm s]", ""]
-    from stickslip_fw.shell.files import write_atomic
+    from stickslip_fw.runtime.files import write_atomic
 
     write_atomic(Path(path), "\n".join(lines), force=True)
 

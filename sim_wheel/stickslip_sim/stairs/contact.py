@@ -10,7 +10,7 @@ riser gives two face contacts (tread and riser), which is physical.
 Normal force, eq. 17 (ADAMS IMPACT): ``N = k_c g^n + c STEP(g, 0, d_max) dg/dt`` for
 penetration ``g > 0``, with k_c = 150 N/mm^2.1, n = 2.1, c = 20 N s/mm, d_max = 0.1 mm;
 never pulling (N >= 0). Tangential force: ``mu(v) N`` with ``mu`` the Fig. 6 law of
-:mod:`stickslip_sim.friction`, ``v`` the slip velocity of the wheel's surface point.
+:mod:`stickslip_sim.plants.friction`, ``v`` the slip velocity of the wheel's surface point.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .geometry import Stairs
+from stickslip_sim.stairs.geometry import Stairs
 
 __all__ = ["Contact", "ContactLaw", "StairFeatures", "normal_force"]
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
-from ..friction import FrictionParams
-from .geometry import GeometryError, RobotGeometry, Stairs
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
 __all__ = ["ClimbResult", "Incompatibility", "finish_x", "fourbar", "kinematic_incompatibility",
            "quick_climb", "sample", "search"]
@@ -78,7 +78,7 @@ def quick_climb(
     pid: PIDParams | None = None, max_time: float = 60.0, stuck_time: float = 4.0,
 ) -> ClimbResult:
     """Screen a geometry: every wheel PID at v_ref on the true wheel speed, 10 ms, 1 tick delay."""
-    from .robot import RobotPlant
+    from stickslip_sim.stairs.robot import RobotPlant
 
     plant = RobotPlant(g, s, friction=friction, sides=1)
     pp = pid if pid is not None else PIDParams(radius=g.r)
@@ -184,7 +184,7 @@ def kinematic_incompatibility(
     Singular configurations (the paper ignores them): within ``guard`` [s] of a wheel's contact
     set changing (a wheel touching a riser or a nosing, or leaving one).
     """
-    from .robot import RobotPlant
+    from stickslip_sim.stairs.robot import RobotPlant
 
     # same stick slope as the default law (mu_s / v_s), so the implicit step stays as stiff
     fr = FrictionParams(mu_s=no_slip_mu, mu_k=no_slip_mu * 0.999, v_s=0.006 * no_slip_mu / 0.7,

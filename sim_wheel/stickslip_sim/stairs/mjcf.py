@@ -25,7 +25,7 @@ robot forward (+x) and a positive chassis pitch joint is nose down.
 
 from __future__ import annotations
 
-from .geometry import RobotGeometry, Stairs
+from stickslip_sim.stairs.geometry import RobotGeometry, Stairs
 
 __all__ = ["SLOTS", "STOP_C", "STOP_K", "STRUT_C", "STRUT_K", "WHEELS", "build_mjcf",
            "build_rig_mjcf"]

@@ -22,9 +22,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ..friction import FrictionParams, dmu_dv, mu
-from .contact import ContactLaw, StairFeatures
-from .mjcf import SLOTS
+from stickslip_sim.plants.friction import FrictionParams, dmu_dv, mu
+from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
+from stickslip_sim.stairs.mjcf import SLOTS
 
 __all__ = ["EnergyTerms", "MultibodyWheels"]
 
@@ -153,7 +153,7 @@ class MultibodyWheels:
 
     def _setup_fast(self, use: bool | None = None) -> None:
         """Use the compiled step loop if it builds (``use=False``: the Python loop)."""
-        from . import fast
+        from stickslip_sim.stairs import fast
 
         lib = fast.load() if use is not False else None
         if lib is None:

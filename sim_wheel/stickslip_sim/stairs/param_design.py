@@ -136,10 +136,10 @@ def design_traction(scenario: Any = None, shipped: TractionParams | None = None,
     load eq. 8 is checked at. ``phase_margin_deg``: of the governor's loop. ``progress``:
     of the lockstep velocity climb (the long part), as :func:`~.scenario.run_stairs`'s.
     """
-    from stickslip_fw.shell.config import ROBOT_TRACTION
+    from stickslip_fw.config import ROBOT_TRACTION
 
-    from .design import kinematic_incompatibility
-    from .scenario import StairsScenario, run_stairs
+    from stickslip_sim.stairs.design import kinematic_incompatibility
+    from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     scn = scenario if scenario is not None else StairsScenario()
     sp = shipped if shipped is not None else ROBOT_TRACTION

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from ..friction import FrictionParams
-from .contact import ContactLaw, StairFeatures
-from .geometry import RobotGeometry, Stairs
-from .mjcf import build_rig_mjcf
-from .multibody import MultibodyWheels
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
+from stickslip_sim.stairs.geometry import RobotGeometry, Stairs
+from stickslip_sim.stairs.mjcf import build_rig_mjcf
+from stickslip_sim.stairs.multibody import MultibodyWheels
 
 __all__ = ["WheelRig"]
 

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import mujoco
 
-from ..friction import FrictionParams
-from ..plant import WheelTruth
-from .contact import ContactLaw, StairFeatures
-from .geometry import GeometryError, RobotGeometry, Stairs
-from .mjcf import STOP_C, STOP_K, WHEELS, build_mjcf
-from .multibody import EnergyTerms, MultibodyWheels
+from stickslip_sim.plants.base import WheelTruth
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
+from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
+from stickslip_sim.stairs.mjcf import STOP_C, STOP_K, WHEELS, build_mjcf
+from stickslip_sim.stairs.multibody import EnergyTerms, MultibodyWheels
 
 __all__ = ["EnergyTerms", "RobotPlant", "RobotWheelTruth"]
 

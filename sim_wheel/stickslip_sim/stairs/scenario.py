@@ -14,17 +14,17 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
+from stickslip_fw.config import default_config
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.node import WheelSetup
-from stickslip_fw.shell.config import default_config
 
-from ..climb import ClimbWatch, FinishRule
-from ..drive import DriveParams
-from ..friction import FrictionParams
-from ..lockstep import LockstepResult, LockstepRunner
-from .contact import ContactLaw
-from .geometry import RobotGeometry, Stairs, default_robot, default_stairs
-from .robot import RobotPlant
+from stickslip_sim.drives.model import DriveParams
+from stickslip_sim.harness.lockstep import LockstepResult, LockstepRunner
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
+from stickslip_sim.stairs.contact import ContactLaw
+from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
+from stickslip_sim.stairs.robot import RobotPlant
 
 __all__ = ["ROBOT_TRACE_EXTRA", "StairsResult", "StairsScenario", "run_stairs", "setups_for"]
 

@@ -30,8 +30,8 @@ from typing import Any
 
 from stickslip_fw.core.params import PIDParams, TractionParams, replace_validated
 
-from .compare import METRICS, ClimbSpec, Progress, reduction, run_many
-from .scenario import StairsScenario
+from stickslip_sim.stairs.compare import METRICS, ClimbSpec, Progress, reduction, run_many
+from stickslip_sim.stairs.scenario import StairsScenario
 
 __all__ = ["AXES", "GRIDS", "REFERENCE", "SweepPoint", "grid_points", "point_row",
            "point_specs", "reference_for", "run_sweep", "summarize", "write_csv", "write_json"]
@@ -175,7 +175,7 @@ def summarize(rows: Sequence[dict[str, Any]], reference: SweepPoint = REFERENCE
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    from stickslip_fw.shell.files import write_atomic
+    from stickslip_fw.runtime.files import write_atomic
 
     write_atomic(path, text, force=True)
 

@@ -1,0 +1,31 @@
+"""Drive profiles, the master's end of a drive protocol: native (the DBC's DRIVE_* frames) and
+cia402 (CiA 301 + CiA 402 cyclic synchronous torque). The drive's end lives with the drive
+emulators, outside the firmware.
+
+See docs/daemon.md."""
+
+from __future__ import annotations
+
+from stickslip_fw._exports import lazy_exports
+
+#: public name -> the module that defines it (imported on first use, PEP 562)
+_EXPORTS: dict[str, str] = {
+    "BootError": ".base",
+    "DriveProfile": ".base",
+    "NativeProfile": ".base",
+    "make_profile": ".base",
+    "profile_of": ".base",
+    "Cia402Profile": ".cia402",
+}
+
+__all__ = [
+    "BootError",
+    "Cia402Profile",
+    "DriveProfile",
+    "NativeProfile",
+    "make_profile",
+    "profile_of",
+]
+
+
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

@@ -1,0 +1,103 @@
+"""NMT slave (COB-ID 0) of the drives: start, stop, pre-operational, the two resets, boot-up.
+
+Reset node (0x81): application and communication objects back to their defaults, CiA 402
+SWITCH ON DISABLED, faults cleared; reset communication (0x82): objects 0x1000-0x1FFF only;
+both send the boot-up frame (0x700 + n, data 0x00) and enter PRE-OPERATIONAL. Start (0x01)
+enters OPERATIONAL and (re)reads the PDO configuration; stop (0x02) STOPPED. Stop and reset
+communication while the drive is enabled trigger the abort connection option (0x6007).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from stickslip_fw.wire import nmt
+from stickslip_fw.wire.ds402 import State
+
+from stickslip_sim.drives.cia402.slave import Slave, nmt_state, set_nmt_state
+
+if TYPE_CHECKING:
+    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
+
+
+class Nmt:
+    """The drives' NMT state machine and their resets."""
+
+    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+        self.node = node
+
+    def command(self, cmd: int, target: int) -> None:
+        """NMT command ``cmd`` to node ``target`` (0: all)."""
+        node = self.node
+        slaves = node.slaves
+        targets = list(slaves.values()) if target == 0 else (
+            [slaves[target]] if target in slaves else [])
+        for slave in targets:
+            ds = slave.drive_state
+            if not ds.powered:
+                continue
+            st = nmt_state(slave)
+            if cmd == nmt.START:
+                if st != nmt.OPERATIONAL:
+                    node.pdo.load(slave)
+                    ds.rx_pending.clear()
+                    for p in ds.tpdos:
+                        p.last_data = None
+                        p.syncs = 0
+                    set_nmt_state(slave, nmt.OPERATIONAL)
+            elif cmd == nmt.STOP:
+                if st != nmt.STOPPED:
+                    node.states.abort_connection(slave)
+                set_nmt_state(slave, nmt.STOPPED)
+            elif cmd == nmt.ENTER_PRE_OPERATIONAL:
+                set_nmt_state(slave, nmt.PRE_OPERATIONAL)
+            elif cmd == nmt.RESET_NODE:
+                self.reset_application(slave)
+                self.boot(slave)
+            elif cmd == nmt.RESET_COMMUNICATION:
+                node.states.abort_connection(slave)
+                self.boot(slave)
+            else:
+                node.dropped += 1
+        node.pdo.route()
+
+    def boot(self, slave: Slave) -> None:
+        """Initialisation (communication reset) -> boot-up frame -> PRE-OPERATIONAL;
+        heartbeat from now."""
+        set_nmt_state(slave, nmt.INITIALISING)
+        self.reset_communication(slave)
+        self.node.send(0x700 + slave.nid, bytes([nmt.INITIALISING]))
+        set_nmt_state(slave, nmt.PRE_OPERATIONAL)
+        self.node.heartbeat.restart_producer(slave)
+
+    def _stored(self, slave: Slave) -> dict[tuple[int, int], int]:
+        """Parameters the emulated drive has stored (its power-on values beside the EDS)."""
+        node = self.node
+        return {
+            (0x1017, 0): round(node.heartbeat_period * 1000),
+            (0x1016, 1): node.controller_id << 16,
+            (0x1018, 4): slave.nid,  # serial number: the node id, so a scan tells them apart
+        }
+
+    def reset_communication(self, slave: Slave) -> None:
+        """Objects 0x1000-0x1FFF back to their power-on values; PDOs and consumer re-read."""
+        for index in [i for i in slave.data_store if 0x1000 <= i <= 0x1FFF]:
+            del slave.data_store[index]
+        for (index, sub), v in self._stored(slave).items():
+            if 0x1000 <= index <= 0x1FFF:
+                slave.store(index, sub, v)
+        self.node.pdo.load(slave)
+        slave.drive_state.rx_pending.clear()
+        self.node.heartbeat.configure_consumer(slave)
+
+    def reset_application(self, slave: Slave) -> None:
+        """Objects from 0x2000 back to their defaults; SWITCH ON DISABLED, no error."""
+        for index in [i for i in slave.data_store if i >= 0x2000]:
+            del slave.data_store[index]
+        ds = slave.drive_state
+        ds.state = State.SWITCH_ON_DISABLED  # NOT READY TO SWITCH ON -> 1, automatic
+        ds.last_cw = 0
+        ds.error_register = 0
+        ds.error_code = 0
+        ds.cmd_limited = False
+        self.node.states.react(slave)

@@ -1,0 +1,144 @@
+"""SDO server (0x600 + n / 0x580 + n): canopen's, with the emulator's checks and write hooks.
+
+Values are checked: read-only objects, sizes, ranges (0x6007 0..3, 0x605A 0..8, 0x1019 0 or
+2..240, PDO transmission types 0..240, 254, 255), and PDO mapping as CiA 301 has it: a mapping
+is changed only while its PDO is disabled (COB-ID bit 31) and with sub 0 = 0 (else abort
+0x08000022), entries must be PDO-mappable objects of the right direction and size
+(0x06040041), at most 64 bits (0x06040042); a valid PDO's COB-ID cannot change (0x06090030).
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import TYPE_CHECKING, Any
+
+from canopen import objectdictionary
+from canopen.sdo import SdoAbortedError
+from stickslip_fw.wire import nmt
+
+from stickslip_sim.drives.cia402.slave import (
+    ABORT_COMMAND,
+    ABORT_NOT_IN_OD,
+    ABORT_NOT_MAPPABLE,
+    ABORT_PDO_LENGTH,
+    ABORT_RANGE,
+    ABORT_STATE,
+    NUMBER_TYPES,
+    PDO_INVALID,
+    Slave,
+    nmt_state,
+)
+
+if TYPE_CHECKING:
+    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
+
+
+class SdoServer:
+    """Serves SDO requests through canopen; checks and acts on every write."""
+
+    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+        self.node = node
+
+    def request(self, slave: Slave, fid: int, data: bytes, plain: bool) -> None:
+        """An SDO request frame to ``slave`` (answered in PRE-OPERATIONAL and OPERATIONAL)."""
+        node = self.node
+        if (not plain or len(data) != 8 or not slave.drive_state.powered
+                or nmt_state(slave) not in (nmt.PRE_OPERATIONAL, nmt.OPERATIONAL)):
+            node.dropped += 1
+            return
+        try:
+            node.network.notify(fid, bytearray(data), node.t)
+        except Exception:  # canopen's server fails on a segment with no transfer
+            node.dropped += 1
+            node.send(0x580 + slave.nid, struct.pack("<BHBL", 0x80, 0, 0, ABORT_COMMAND))
+
+    # ------------------------------------------------------------------ checks
+
+    def validate(self, slave: Slave, index: int, sub: int, obj: Any, data: bytes) -> None:
+        """Abort (SdoAbortedError) a write the drive refuses."""
+        if obj.data_type not in NUMBER_TYPES:
+            return
+        value: int = obj.decode_raw(data)
+        if index == 0x6007 and not 0 <= value <= 3:
+            raise SdoAbortedError(ABORT_RANGE)
+        if index == 0x605A and not 0 <= value <= 8:
+            raise SdoAbortedError(ABORT_RANGE)
+        if index == 0x1019 and (value == 1 or value > 240):
+            raise SdoAbortedError(ABORT_RANGE)
+        if index == 0x1005 and value & ((1 << 30) | (1 << 29)):
+            raise SdoAbortedError(ABORT_RANGE)  # no SYNC producer, no 29-bit ids
+        if index == 0x1014 and value & (1 << 29):
+            raise SdoAbortedError(ABORT_RANGE)
+        if 0x1400 <= index <= 0x15FF or 0x1800 <= index <= 0x19FF:
+            self._validate_comm(slave, index, sub, value)
+        elif 0x1600 <= index <= 0x17FF or 0x1A00 <= index <= 0x1BFF:
+            self._validate_mapping(slave, index, sub, value)
+
+    @staticmethod
+    def _validate_comm(slave: Slave, index: int, sub: int, value: int) -> None:
+        if sub == 1:
+            if value & (1 << 29):
+                raise SdoAbortedError(ABORT_RANGE)
+            cur = slave.value(index, 1)
+            if not cur & PDO_INVALID and not value & PDO_INVALID and (
+                    (cur & 0x7FF) != (value & 0x7FF)):
+                raise SdoAbortedError(ABORT_RANGE)  # change the COB-ID of a disabled PDO only
+        elif sub == 2 and not (value <= 240 or value in (254, 255)):
+            raise SdoAbortedError(ABORT_RANGE)
+
+    def _validate_mapping(self, slave: Slave, index: int, sub: int, value: int) -> None:
+        rx = index < 0x1A00
+        comm = index - 0x200
+        if not slave.value(comm, 1) & PDO_INVALID:
+            raise SdoAbortedError(ABORT_STATE)  # disable the PDO (COB-ID bit 31) first
+        if sub == 0:
+            if value > 8:
+                raise SdoAbortedError(ABORT_RANGE)
+            bits = 0
+            for k in range(1, value + 1):
+                bits += self._check_entry(slave, rx, slave.value(index, k))
+            if bits > 64:
+                raise SdoAbortedError(ABORT_PDO_LENGTH)
+        else:
+            if slave.value(index, 0) != 0:
+                raise SdoAbortedError(ABORT_STATE)  # set sub 0 to 0 first
+            if value:
+                self._check_entry(slave, rx, value)
+
+    @staticmethod
+    def _check_entry(slave: Slave, rx: bool, entry: int) -> int:
+        """Bits of a mapping entry ``index << 16 | sub << 8 | bits``; aborts if not mappable."""
+        index, sub, bits = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
+        od = slave.object_dictionary
+        if index not in od:
+            raise SdoAbortedError(ABORT_NOT_IN_OD)
+        obj = od[index]
+        if not isinstance(obj, objectdictionary.ODVariable):
+            if sub not in obj:
+                raise SdoAbortedError(ABORT_NOT_IN_OD)
+            obj = obj[sub]
+        elif sub != 0:
+            raise SdoAbortedError(ABORT_NOT_IN_OD)
+        if (not obj.pdo_mappable or obj.data_type not in NUMBER_TYPES or bits != len(obj)
+                or bits % 8 or (rx and not obj.writable) or (not rx and not obj.readable)):
+            raise SdoAbortedError(ABORT_NOT_MAPPABLE)
+        return bits
+
+    # ------------------------------------------------------------------ hooks
+
+    def written(self, slave: Slave, index: int, sub: int) -> None:
+        """Act on a stored write (controlword, mode, heartbeat, SYNC and PDO parameters)."""
+        node = self.node
+        if index == 0x6040:
+            node.states.on_controlword(slave, slave.value(0x6040))
+        elif index == 0x6060:
+            node.states.react(slave)  # leaving CST in OPERATION ENABLED holds at once
+        elif index == 0x1017:
+            node.heartbeat.restart_producer(slave)
+        elif index == 0x1016:
+            node.heartbeat.configure_consumer(slave)
+        elif index == 0x1005:
+            node.pdo.route()
+        elif 0x1400 <= index <= 0x1BFF:
+            node.pdo.load(slave)
+            node.pdo.route()

@@ -1,0 +1,274 @@
+"""Lockstep runner: firmware controller + drive emulation + plant on a simulated clock.
+
+Nothing sleeps. Each 10 ms tick does exactly what the real-time system does,
+with frames still encoded and decoded through the DBC on an in-process
+python-can bus (:mod:`stickslip_sim.harness.lockstep_bus`):
+
+1. the controller node sends SYNC (sim time t_k);
+2. the emulator samples every drive at SYNC (applying the command it received
+   during the previous tick: one-tick synchronous delay) and answers feedback;
+3. the controller decodes the feedback, steps its controllers, sends torque
+   commands, telemetry and status;
+4. the emulator takes the commands as pending; the plant advances one period
+   (period / dt plant steps; per step every drive gives its torque, then the one
+   plant steps all wheels together).
+
+The trace row of tick k pairs the controller's view with the plant truth at
+the SYNC sample t_k (``plant.truth(node)``), plus the body pose
+(``body_x, body_z, body_pitch``) when the plant has a body. A run ends after a
+duration or on a condition (``run(until=...)``, e.g. a finish line).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+from stickslip_fw.config import DrivesConfig
+from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.node import ControllerNode, WheelSetup
+from stickslip_fw.profiles.base import BootReport
+from stickslip_fw.runtime.trace import BODY_COLUMNS, SIM_COLUMNS
+from stickslip_fw.wire.frames import CanAdapter
+
+from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
+from stickslip_sim.drives.model import DriveModel, DriveParams
+from stickslip_sim.drives.protocol import DriveNode, drive_protocol
+from stickslip_sim.harness.lockstep_bus import LockstepChannel
+from stickslip_sim.plants.base import PLANT_DT, IndependentWheels, Plant
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.plants.wheel import (
+    BlockedWheel,
+    NormalForce,
+    QuarterVehicle,
+    WheelParams,
+    WheelPlant,
+)
+
+BodyKind = Literal["blocked", "vehicle"]
+DEFAULT_MAX_DURATION = 600.0  # [s] longest run when it ends on a condition (``until``)
+
+
+class SimClock:
+    """Simulated time [s], advanced in integer ticks so it never drifts."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.tick = 0
+
+    def __call__(self) -> float:
+        return self.tick * self.period
+
+
+@dataclass(frozen=True)
+class WheelScenario:
+    """The single-wheel plant of Sect. 4.1 and how long to run it (sim-side defaults)."""
+
+    wheel: WheelParams = field(default_factory=WheelParams)
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    normal: NormalForce = field(default_factory=NormalForce)
+    body: BodyKind = "blocked"  # "blocked": eq. 1 alone (slip speed = r w); "vehicle": quarter car
+    vehicle: QuarterVehicle = field(default_factory=QuarterVehicle)
+    duration: float = 20.0  # [s]
+    period: float = 0.01  # [s] controller tick
+    plant_dt: float = PLANT_DT  # [s] dynamics step (Table 2)
+
+    def plant(self) -> WheelPlant:
+        """The single-wheel model."""
+        body = BlockedWheel() if self.body == "blocked" else self.vehicle
+        return WheelPlant(self.wheel, self.friction, self.normal, body)
+
+    def wheels(self, nodes: Sequence[int]) -> IndependentWheels:
+        """The plant behind the drives ``nodes``: one independent wheel each."""
+        return IndependentWheels(self.plant(), nodes, self.plant_dt)
+
+
+@dataclass
+class WheelMetrics:
+    """Figures of merit of one wheel over a run (plant truth)."""
+
+    slip_distance: float  # [m] integral |v_slip| dt
+    contact_work: float  # [J] dissipated at the contact, integral T v_slip dt
+    work_in: float  # [J] drive work, integral tau w dt
+    distance: float  # [m] body travel (0 for a blocked wheel)
+    wheel_arc: float  # [m] r * theta
+    time_in_band: float  # [s] ticks with mu_k N <= T <= mu_s N, times the period
+    band_fraction: float  # time_in_band / duration
+    mean_traction: float  # [N]
+    mean_mu_s_n: float  # [N]
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class LockstepResult:
+    rows: list[tuple[object, ...]]
+    columns: tuple[str, ...]
+    metrics: dict[int, WheelMetrics]
+    ticks: int
+    frames: int
+    dropped: int
+    stop_reason: str = "duration"  # "duration" or "until" (the stop condition held)
+
+
+class LockstepRunner:
+    """Run a ControllerNode against drives in front of one :class:`Plant`, in lockstep.
+
+    ``drives``: the DriveModels per node, or the DriveParams to build one per setup node
+    (default ``DriveParams()``). Every drive node needs a wheel in ``plant``. The plant is
+    ``self.plant`` (read it during or after a run); the drive side is ``self.emu``.
+    """
+
+    def __init__(
+        self,
+        setups: Sequence[WheelSetup],
+        plant: Plant,
+        drives: Mapping[int, DriveModel] | DriveParams | None = None,
+        period: float = 0.01,
+        adapter: CanAdapter | None = None,
+        profile: Literal["native", "cia402"] = "native",
+        drives_cfg: DrivesConfig | None = None,
+    ) -> None:
+        if drives is None or isinstance(drives, DriveParams):
+            params = drives if drives is not None else DriveParams()
+            drives = {s.node: DriveModel(params, plant.t) for s in setups}
+        self.clock = SimClock(period)
+        self.channel = LockstepChannel(self.clock)
+        self.ctrl_bus = self.channel.bus()
+        self.drive_bus = self.channel.bus()
+        self.profile = profile
+        proto = drive_protocol(profile)
+        cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
+        self.adapter, prof = proto.master(cfg, period, adapter)
+        self.node = ControllerNode(setups, self.adapter, period, profile=prof)
+        self.emu: DriveNode = proto.drive_node(plant, drives, drives_cfg=cfg,
+                                               adapter=self.adapter)
+        self.boot_report: BootReport | None = None
+        self._boot()
+        self.plant = plant
+        self.drives = self.emu.drives
+        self.period = period
+        self.has_body = plant.body() is not None
+        self.columns = SIM_COLUMNS + BODY_COLUMNS if self.has_body else SIM_COLUMNS
+        self.rows: list[tuple[object, ...]] = []
+        self._band = dict.fromkeys(self.drives, 0)
+        self._sum_t = dict.fromkeys(self.drives, 0.0)
+        self._sum_mus = dict.fromkeys(self.drives, 0.0)
+
+    def _boot(self) -> None:
+        """Power the drives on and boot them (the profile's boot: CiA 402 NMT and SDO; none
+        for native) over a synchronous loopback (the canopen master's blocking SDO client
+        finds each answer queued)."""
+        emu = self.emu
+        t = self.clock()
+        emu.power_on(t)
+        bus = SyncLoopbackBus(emu, self.clock)
+        try:
+            self.boot_report = self.node.profile.boot(
+                bus, tuple(self.node.wheels), clock=time.monotonic, sleep=time.sleep)
+        finally:
+            bus.shutdown()
+        self.boot_frames = len(bus.seen)
+
+    def tick(self) -> None:
+        """One controller period."""
+        t = self.clock()
+        node, emu, cb, db = self.node, self.emu, self.ctrl_bus, self.drive_bus
+        cb.send(node.start_tick(t))
+        for m in db.drain():
+            for r in emu.handle(m, t):
+                db.send(r)
+        for r in emu.heartbeats(t):
+            db.send(r)
+        for m in cb.drain():
+            for r in node.handle(m):
+                cb.send(r)
+        for m in node.finish_tick(t):
+            cb.send(m)
+        for m in db.drain():
+            emu.handle(m, t)
+        rows = self.rows
+        plant = self.plant
+        body = plant.body() if self.has_body else None
+        for rec in node.records():
+            s = plant.truth(rec.node)
+            row = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
+                   s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n,
+                   s.slip_distance, s.contact_work)
+            rows.append(row + body if body is not None else row)
+            if s.mu_k_n <= s.traction <= s.mu_s_n:
+                self._band[rec.node] += 1
+            self._sum_t[rec.node] += s.traction
+            self._sum_mus[rec.node] += s.mu_s_n
+        self.clock.tick += 1
+        emu.advance_to(self.clock())
+
+    def run(
+        self,
+        duration: float | None = None,
+        until: Callable[[LockstepRunner], bool] | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> LockstepResult:
+        """Run ticks until ``until(self)`` holds (checked after each tick) or ``duration`` [s].
+
+        With ``until`` the duration is the maximum (default ``DEFAULT_MAX_DURATION``);
+        without it ``duration`` is required. ``progress(done, total)`` every 100 ticks.
+        """
+        if duration is None:
+            if until is None:
+                raise ValueError("run: give a duration, an until condition, or both")
+            duration = DEFAULT_MAX_DURATION
+        if not duration >= 0.0:
+            raise ValueError(f"duration: must be >= 0 s, got {duration!r}")
+        total = round(duration / self.period)
+        reason = "duration"
+        for k in range(total):
+            self.tick()
+            if progress is not None and (k % 100 == 99 or k == total - 1):
+                progress(k + 1, total)
+            if until is not None and until(self):
+                reason = "until"
+                break
+        return self.result(reason)
+
+    def result(self, stop_reason: str = "duration") -> LockstepResult:
+        ticks = self.clock.tick
+        metrics = {}
+        for n in self.drives:
+            s = self.plant.truth(n)
+            band = self._band[n] * self.period
+            dur = max(ticks * self.period, 1e-12)
+            metrics[n] = WheelMetrics(
+                slip_distance=s.slip_distance, contact_work=s.contact_work, work_in=s.work_in,
+                distance=s.x, wheel_arc=s.arc, time_in_band=band,
+                band_fraction=band / dur, mean_traction=self._sum_t[n] / max(ticks, 1),
+                mean_mu_s_n=self._sum_mus[n] / max(ticks, 1),
+            )
+        self.ctrl_bus.shutdown()
+        self.drive_bus.shutdown()
+        return LockstepResult(self.rows, self.columns, metrics, ticks, self.channel.frames,
+                              self.node.dropped, stop_reason)
+
+
+def run_wheel(
+    controller: Literal["traction", "velocity"] = "traction",
+    scenario: WheelScenario | None = None,
+    traction: TractionParams | None = None,
+    pid: PIDParams | None = None,
+    node: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+    profile: Literal["native", "cia402"] = "native",
+) -> LockstepResult:
+    """Lockstep run of one wheel (drive ``node``) on the single-wheel plant."""
+    scn = scenario if scenario is not None else WheelScenario()
+    setup = WheelSetup(
+        node, controller,
+        traction if traction is not None else TractionParams(period=scn.period),
+        pid if pid is not None else PIDParams(period=scn.period, radius=scn.wheel.r),
+    )
+    runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period,
+                            profile=profile)
+    return runner.run(scn.duration, progress=progress)

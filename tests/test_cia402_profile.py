@@ -14,8 +14,8 @@ from stickslip_dbc import cia402_dbc_path, dbc_path
 from stickslip_dbc.build_cia402 import build
 from stickslip_fw.config import DrivesConfig, default_config
 from stickslip_fw.node import ControllerNode, WheelSetup
-from stickslip_fw.profiles.base import make_profile
 from stickslip_fw.profiles.cia402 import SYNC_OVERFLOW, Cia402Profile, cia402_adapter
+from stickslip_fw.profiles.registry import make_profile
 from stickslip_fw.wire.drive_status import (
     STATUS_ENABLED,
     STATUS_FAULT,

@@ -326,7 +326,7 @@ def test_the_bus_log_alone_gives_fig13(climbs: dict[str, dict[str, Any]], contro
 
 def test_the_climb_rule_is_the_lockstep_rule() -> None:
     scn = StairsScenario()
-    rule = FinishRule.of_scenario()
+    rule = scn.finish_rule()
     assert (rule.finish_x, rule.stuck_time, rule.progress_step, rule.max_time) == (
         scn.finish_x, scn.stuck_time, scn.progress_step, scn.max_time)
     w = ClimbWatch(rule, 0.0)

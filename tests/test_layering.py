@@ -65,7 +65,7 @@ def test_nmt_numbers_are_canopens() -> None:
 def test_harnesses_do_not_ask_which_drive_protocol() -> None:
     """Both ends of a protocol come from stickslip_sim.drives.protocol: no harness compares the
     profile's name or checks an emulator node's class."""
-    from stickslip_fw.profiles.base import PROFILES
+    from stickslip_fw.profiles.registry import PROFILES
     from stickslip_sim.drives.protocol import PROTOCOLS
 
     assert tuple(PROTOCOLS) == PROFILES
@@ -74,3 +74,107 @@ def test_harnesses_do_not_ask_which_drive_protocol() -> None:
            for p in (ROOT / d).rglob("*.py")
            for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
     assert bad == []
+
+
+# ----------------------------------------------------------------------------- import loops
+
+_TOPS = {"stickslip_fw": "firmware", "stickslip_sim": "sim_wheel", "stickslip_cli": "tools",
+         "stickslip_dbc": "dbc"}
+
+
+def _modules() -> dict[str, Path]:
+    """Every module of the project's packages: dotted name -> file (folder path = import)."""
+    out = {}
+    for top, folder in _TOPS.items():
+        base = ROOT / folder
+        for p in (base / top).rglob("*.py"):
+            parts = list(p.relative_to(base).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join(parts)] = p
+    return out
+
+
+def _type_checking_lines(tree: ast.AST) -> set[int]:
+    """Lines inside ``if TYPE_CHECKING:`` blocks (never executed)."""
+    lines: set[int] = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.If) and "TYPE_CHECKING" in ast.unparse(n.test):
+            for b in n.body:
+                lines.update(range(b.lineno, (b.end_lineno or b.lineno) + 1))
+    return lines
+
+
+def import_graph(include_type_checking: bool = False) -> dict[str, set[str]]:
+    """module -> the project modules it imports when it runs (module level and inside
+    functions; ``if TYPE_CHECKING:`` imports only with ``include_type_checking``)."""
+    mods = _modules()
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for m, p in mods.items():
+        tree = ast.parse(p.read_text(), str(p))
+        skip = set() if include_type_checking else _type_checking_lines(tree)
+        for n in ast.walk(tree):
+            if getattr(n, "lineno", None) in skip:
+                continue
+            targets: list[str] = []
+            if isinstance(n, ast.Import):
+                targets = [a.name for a in n.names]
+            elif isinstance(n, ast.ImportFrom) and n.module:
+                assert n.level == 0, f"{p}: relative import (the project imports absolutely)"
+                targets = [f"{n.module}.{a.name}" if f"{n.module}.{a.name}" in mods
+                           else n.module for a in n.names]
+            graph[m].update(t for t in targets if t in mods and t != m)
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_loops_between_the_projects_modules() -> None:
+    assert _cycles(import_graph()) == []
+
+
+def test_the_loop_check_finds_a_loop() -> None:
+    g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert _cycles(g) == [["a", "b", "c"]]
+    assert len(import_graph()) > 100  # it read the tree
+
+
+def test_no_package_imports_a_package_above_it() -> None:
+    """The floors: cli -> sim -> firmware -> dbc; nothing runs back up."""
+    floor = {"stickslip_dbc": 0, "stickslip_fw": 1, "stickslip_sim": 2, "stickslip_cli": 3}
+    up = [(m, t) for m, ts in import_graph(include_type_checking=True).items() for t in ts
+          if floor[t.split(".")[0]] > floor[m.split(".")[0]]]
+    assert up == []

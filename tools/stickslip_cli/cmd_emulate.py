@@ -125,7 +125,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     from stickslip_fw.runtime.rt import RtConfig
     from stickslip_fw.wire.ds402 import TorqueScale
     from stickslip_sim.config import build_plant, emulator_config_of
-    from stickslip_sim.harness.realtime import FinishRule, RealtimeEmulator
+    from stickslip_sim.harness.realtime import RealtimeEmulator
 
     cfg = load(config_path)
     ecfg = emulator_config_of(cfg)  # ConfigError: one line naming the file and key
@@ -138,7 +138,9 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         if the_plant.body() is None:
             raise click.BadParameter(f"needs a plant with a body (--plant stairs), not "
                                      f"{ecfg.plant!r}", param_hint="--until-finish")
-        until = FinishRule.of_scenario()
+        from stickslip_sim.stairs.scenario import StairsScenario
+
+        until = StairsScenario().finish_rule()
     dc = cfg.drives  # the units the master uses: one source for both ends of the bus
     profile = profile if profile is not None else dc.profile
     from stickslip_fw.profiles.cia402 import default_torque_scale

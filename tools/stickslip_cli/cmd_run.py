@@ -173,7 +173,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     frame. Stops on SIGTERM/SIGINT (or --duration): zero torque and disable to every drive,
     trace flushed, the summary printed as JSON, exit 0.
     """
-    from stickslip_fw.profiles.base import make_profile
+    from stickslip_fw.profiles.registry import make_profile
     from stickslip_fw.runtime.daemon import Daemon
     from stickslip_fw.runtime.rt import RtError
 

@@ -13,12 +13,14 @@ _EXPORTS: dict[str, str] = {
     "BootError": ".base",
     "DriveProfile": ".base",
     "NativeProfile": ".base",
-    "make_profile": ".base",
-    "profile_of": ".base",
+    "make_profile": ".registry",
+    "profile_of": ".registry",
+    "PROFILES": ".registry",
     "Cia402Profile": ".cia402",
 }
 
 __all__ = [
+    "PROFILES",
     "BootError",
     "Cia402Profile",
     "DriveProfile",

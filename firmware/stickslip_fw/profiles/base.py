@@ -19,14 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import can
 
 from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Feedback, FrameError
-
-if TYPE_CHECKING:
-    from stickslip_fw.config import DrivesConfig, RobotConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,33 +151,3 @@ class NativeProfile:
     def boot(self, bus: can.BusABC, nodes: tuple[int, ...], *, clock: Clock,
              sleep: Sleep) -> BootReport:
         return BootReport(tuple(nodes), 0.0, {})
-
-
-PROFILES = ("native", "cia402")
-
-
-def make_profile(cfg: RobotConfig, adapter: CanAdapter | None = None,
-                 name: str | None = None) -> tuple[CanAdapter, DriveProfile]:
-    """The CAN adapter and the drive profile ``name`` (default ``[drives] profile``).
-
-    ``adapter`` (native only) overrides the shipped DBC; the cia402 profile brings its own
-    DBC (``cia402.dbc``: the CiA 402 PDOs plus the controller's own frames).
-    """
-    return profile_of(name if name is not None else cfg.drives.profile, cfg.drives,
-                      cfg.loop.period, adapter)
-
-
-def profile_of(name: str, drives: DrivesConfig, period: float,
-               adapter: CanAdapter | None = None) -> tuple[CanAdapter, DriveProfile]:
-    """:func:`make_profile` from its parts: ``[drives]`` and the loop period [s]."""
-    if name == "native":
-        ad = adapter if adapter is not None else CanAdapter()
-        return ad, NativeProfile(ad)
-    if name == "cia402":
-        from stickslip_fw.profiles.cia402 import Cia402Profile, cia402_adapter
-
-        # a DBC without the CiA 402 PDOs (the native default) cannot carry this profile
-        ok = adapter is not None and "TPDO1_1" in adapter.codec.names()
-        ad = adapter if ok and adapter is not None else cia402_adapter()
-        return ad, Cia402Profile(ad.codec, drives, period)
-    raise ValueError(f"profile: unknown drive profile {name!r} (known: {', '.join(PROFILES)})")

@@ -42,7 +42,8 @@ import can
 
 from stickslip_fw.config import RobotConfig, wheel_setups
 from stickslip_fw.node import ControllerNode, RateLimitedLog, TickTiming
-from stickslip_fw.profiles.base import BootReport, DriveProfile, make_profile
+from stickslip_fw.profiles.base import BootReport, DriveProfile
+from stickslip_fw.profiles.registry import make_profile
 from stickslip_fw.runtime.files import AtomicFile, check_target
 from stickslip_fw.runtime.rt import RtReport, freeze_gc, restore_gc, rt_process
 from stickslip_fw.runtime.scheduler import DurationStats, PeriodicScheduler, TickTimingStats

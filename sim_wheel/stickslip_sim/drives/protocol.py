@@ -4,7 +4,7 @@ The firmware's :class:`~stickslip_fw.profiles.base.DriveProfile` is the master e
 controller sends and expects); this module adds the drive end, the emulator node that plays
 the drives in front of a plant, and pairs the two by the profile's name. The firmware never
 imports the simulation, so the pairing lives here: :data:`PROTOCOLS` has one
-:class:`DriveProtocol` per name of :data:`stickslip_fw.profiles.base.PROFILES`.
+:class:`DriveProtocol` per name of :data:`stickslip_fw.profiles.registry.PROFILES`.
 
 A harness (the lockstep runner, the real-time emulator, the benchmarks) asks
 :func:`drive_protocol` for the plug-in of its ``[drives] profile`` and takes both ends from it
@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import can
-from stickslip_fw.profiles.base import PROFILES, DriveProfile, profile_of
+from stickslip_fw.profiles.base import DriveProfile
+from stickslip_fw.profiles.registry import PROFILES, profile_of
 from stickslip_fw.wire.frames import CanAdapter, Feedback
 
 from stickslip_sim.drives.model import DriveModel

@@ -8,7 +8,6 @@ the longest run: :func:`stickslip_sim.stairs.scenario.run_stairs` and the real-t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 __all__ = ["ClimbWatch", "FinishRule"]
 
@@ -33,16 +32,6 @@ class FinishRule:
                     name != "finish_x" and not v > 0):
                 raise ValueError(f"{name}: must be a number{'' if name == 'finish_x' else ' > 0'}"
                                  f", got {v!r}")
-
-    @classmethod
-    def of_scenario(cls, scenario: Any = None) -> FinishRule:
-        """The rule of a ``StairsScenario`` (default: ``StairsScenario()``)."""
-        if scenario is None:
-            from stickslip_sim.stairs.scenario import StairsScenario
-
-            scenario = StairsScenario()
-        return cls(scenario.finish_x, scenario.stuck_time, scenario.progress_step,
-                   scenario.max_time)
 
 
 class ClimbWatch:

@@ -54,6 +54,10 @@ class StairsScenario:
         """[m] rear-axle x of the finish line."""
         return self.stairs.last_riser + self.geometry.r
 
+    def finish_rule(self) -> FinishRule:
+        """How a run of this scenario ends (the same rule in lockstep and in real time)."""
+        return FinishRule(self.finish_x, self.stuck_time, self.progress_step, self.max_time)
+
     def plant(self) -> RobotPlant:
         return RobotPlant(self.geometry, self.stairs, self.friction, self.law, self.plant_dt,
                           self.sides)
@@ -129,7 +133,7 @@ def run_stairs(
     runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
                             DriveParams(), scn.period, profile=profile)
     fin = scn.finish_x
-    watch = ClimbWatch(FinishRule.of_scenario(scn), plant.body()[0], plant.t)
+    watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
     linkage: list[float] = []
     ticks = 0
 

@@ -30,7 +30,9 @@ from stickslip_fw.runtime.daemon import Daemon
 from stickslip_fw.wire.drive_status import STATUS_TIMEOUT
 from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Command, Telemetry
 
+from stickslip_sim.harness.faults import processes as faults_proc
 from stickslip_sim.harness.faults.bus import FaultBus, FaultSpec
+from stickslip_sim.harness.faults.rows import RECOVERY_TICKS, SLEW_STEP, Row
 from stickslip_sim.harness.faults.world import Foreign, SimWorld
 
 __all__ = ["ROWS", "Row", "run_matrix"]
@@ -39,14 +41,6 @@ FB_IDS = tuple(range(0x181, 0x187))
 CMD_IDS = tuple(range(0x201, 0x207))
 SYNC_IDS = (0x080,)
 T0, T1 = 0.5, 1.0  # default fault window [s]
-
-
-@dataclass
-class Row:
-    name: str
-    path: str  # feedback | command | sync | all | drive | process | tuning | config | disk
-    expected: str
-    run: Callable[[float], dict[str, Any]]  # (scale) -> result
 
 
 @dataclass
@@ -208,13 +202,6 @@ def _result(r: SimResult, f: dict[str, Any], duration: float, checks: list[tuple
 
 def _rej(r: SimResult, *reasons: str) -> int:
     return sum(r.summary["rejected"].get(x, 0) for x in reasons)
-
-
-#: ticks after the fault ends over which the recovery torque step is measured
-RECOVERY_TICKS = 2  # the resume itself; later steps are the controller's own dynamics
-#                    (e.g. the PID reacting to a wheel breaking away from the drive's hold)
-#: [Nm] the largest torque step per tick allowed on recovery (the issue's stall: 3.5 Nm)
-SLEW_STEP = 0.5
 
 
 # --------------------------------------------------------------------------- row builders
@@ -626,8 +613,6 @@ def select_rows(workdir: Path, only: str | None = None,
     rows that start real processes), in the order they run. Builds them; runs nothing."""
     all_rows = rows(workdir)
     if process_rows:
-        from stickslip_sim.harness.faults import processes as faults_proc
-
         all_rows += faults_proc.process_rows(workdir)
     return [r for r in all_rows if not only or only in r.name]
 

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from stickslip_sim.harness.faults.matrix import RECOVERY_TICKS, SLEW_STEP, Row
+from stickslip_sim.harness.faults.rows import RECOVERY_TICKS, SLEW_STEP, Row
 
 PERIOD = 0.01
 

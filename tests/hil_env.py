@@ -76,3 +76,47 @@ def threshold_switches(telemetry: list[list[dict[str, float]]], alpha_max: float
                 assert b["ramp_state"] == a["ramp_state"]
             switches += a["ramp_state"] != b["ramp_state"]
     return switches
+
+
+def by_tick(res: dict[str, Any]) -> list[list[tuple[int, dict[str, float]]]]:
+    """The decoded bus log from the first SYNC on, in SYNC-started groups of (id, signals)."""
+    out: list[list[tuple[int, dict[str, float]]]] = []
+    for _, fid, sig in res["decoded"]:
+        if fid == 0x080:
+            out.append([])
+        if out:
+            out[-1].append((fid, sig))
+    return out
+
+
+def undisturbed_ticks(res: dict[str, Any], profile: str = "native") -> int:
+    """How many ticks from the first one the host left undisturbed, from the bus log alone.
+
+    A tick is disturbed by a skipped deadline (the SYNC counter jumps), a drive's answer that
+    missed the collect phase (a wheel's telemetry flags it stale) or, for the native drives
+    (which stamp their sample; CiA 402 drives do not), a sample off the lockstep grid (a drive's
+    sample time not k periods after its first: the emulator put that SYNC into another plant
+    step than lockstep does). Up to the first disturbed tick the run over the bus must be the
+    lockstep run, command for command; after it, the two are different runs of a chaotic
+    system, and only invariants can be compared.
+    """
+    ticks = by_tick(res)[: res["daemon"]["ticks"]]
+    period_us = round(res["daemon"]["period_s"] * 1e6)
+    native = profile == "native"
+    first: dict[int, int] = {}
+    prev = None
+    for k, tick in enumerate(ticks):
+        counter = int(tick[0][1]["sync_counter"])
+        # consecutive counters: native 8 bits, CiA 301's SYNC counter 1..240
+        if prev is not None and counter != ((prev + 1) % 256 if native else prev % 240 + 1):
+            return k
+        prev = counter
+        for fid, sig in tick:
+            if 0x690 < fid <= 0x696 and sig["flag_stale"]:
+                return k
+            if native and 0x180 < fid <= 0x186:
+                st = int(sig["sample_time"])
+                t0 = first.setdefault(fid, st - k * period_us)
+                if (st - t0) % (1 << 20) != (k * period_us) % (1 << 20):
+                    return k
+    return len(ticks)

@@ -4,6 +4,12 @@ On vcan0 where the kernel has it, else on udp_multicast inside a private network
 namespace created for the test (needs root or unprivileged user namespaces). One
 60 s traction-control run is shared by the tests of this module; the same
 scenario is run in lockstep and compared.
+
+What the host's timing decides is measured in the same run and judged by it: the run over the
+bus must be the lockstep run command for command up to the first tick the host disturbed (a
+skipped deadline, a late answer, a sample off the lockstep grid: ``undisturbed_ticks``), and
+the rest is checked by invariants (the deadline grid, stale ticks as counted late answers,
+eq. 15, the ramps).
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import run_hil, threshold_switches
+from hil_env import by_tick, run_hil, threshold_switches, undisturbed_ticks
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.params import TractionParams
 
@@ -55,25 +61,34 @@ def test_bus_log_decodes_with_cantools(hil: dict[str, Any]) -> None:
 def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> None:
     d = hil["daemon"]
     info = {k: d.get(k) for k in ("ticks", "overruns", "skipped", "stale_ticks", "send_errors",
-                                  "lateness_us", "stop_reason")}
+                                  "late_feedback", "lateness_us", "stop_reason")}
     # absolute deadlines: every 10 ms boundary of the run is either a tick or a deadline the
-    # scheduler skipped (and counted) after a stall; a hypervisor stall of a few ticks on a
-    # shared VM is machine noise, drift or bursts would be a bug
+    # scheduler skipped (and counted) after a stall; drift or bursts would be a bug
     assert d["ticks"] + d["skipped"] == pytest.approx(DURATION * 100, abs=2), info
     assert d["skipped"] <= d["overruns"], info
-    assert d["ticks"] >= 0.99 * DURATION * 100, info
-    assert sum(d["stale_ticks"].values()) <= 0.01 * d["ticks"] * 6, info
+    # the emulator answered every SYNC; a stale tick is an answer that came after the collect
+    # phase, which the daemon counts (the last tick's may land after the loop ended)
+    assert hil["emulator"]["syncs_answered"] == d["ticks"] + d["shutdown"]["syncs_sent"], info
+    assert sum(d["stale_ticks"].values()) <= d["late_feedback"] + 6, info
     assert d["send_errors"] == 0, info
 
 
 def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
+    """Every step of a traction wheel's command is +k_i T or -k_d T, or 0 on a stale tick
+    (the last command is held), at the DBC's resolution."""
     p = TractionParams()
     step_up, step_down = p.k_i * p.period, -p.k_d * p.period
-    for w in TRACTION_WHEELS:
-        tq = [c["torque"] for c in _commands(hil, w)]
-        steps = [b - a for a, b in itertools.pairwise(tq)]
-        ok = sum(1 for s in steps if abs(s - step_up) < 1.5e-3 or abs(s - step_down) < 1.5e-3)
-        assert ok >= 0.99 * len(steps), f"wheel {w}: {ok}/{len(steps)} ramp steps"
+    n = 0
+    for a, b in itertools.pairwise(by_tick(hil)[: hil["daemon"]["ticks"]]):
+        for w in TRACTION_WHEELS:
+            ca = next(s for i, s in a if i == 0x200 + w)
+            cb = next(s for i, s in b if i == 0x200 + w)
+            stale = next(s for i, s in b if i == 0x690 + w)["flag_stale"]
+            allowed = (step_up, step_down, 0.0) if stale else (step_up, step_down)
+            dq = cb["torque"] - ca["torque"]
+            assert min(abs(dq - x) for x in allowed) < 1.5e-3, (w, dq, stale)
+            n += 1
+    assert n >= len(TRACTION_WHEELS) * (hil["daemon"]["ticks"] - 1)
 
 
 def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
@@ -85,7 +100,10 @@ def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
 
 
 def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
-    """Same config, same plant: first breakaway within 3 ticks and 0.15 Nm; slip within 20 %."""
+    """Same config, same plant: up to the first tick the host disturbed, every torque command
+    over the bus is the lockstep run's (at the DBC's 0.001 Nm) and the plant's slip (its
+    PLANT_TRUTH frames) is lockstep's (at their 1e-5 m). An idle host leaves all 6000 ticks
+    undisturbed; a loaded one fewer, which the run itself measures."""
     from stickslip_fw.config import load_config, wheel_setups
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.harness.lockstep import LockstepRunner
@@ -94,13 +112,15 @@ def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
     emu = emulator_config_of(cfg)
     ls = LockstepRunner(wheel_setups(cfg, "traction"), build_plant(emu), build_drives(emu),
                         cfg.loop.period).run(DURATION)
-    for w in TRACTION_WHEELS:
-        rows = [r for r in ls.rows if r[1] == w]
-        k_ls = next(i for i, r in enumerate(rows) if r[4] == 2)
-        tel = _telemetry(hil, w)
-        k_rt = next(i for i, t in enumerate(tel) if t["ramp_state"] == 2)
-        assert abs(k_rt - k_ls) <= 3, (w, k_rt, k_ls)
-        assert tel[k_rt]["torque_cmd"] == pytest.approx(rows[k_ls][5], abs=0.15)
-        slip_rt = hil["drives"][str(w)]["slip_distance"]
-        slip_ls = ls.metrics[w].slip_distance
-        assert slip_rt == pytest.approx(slip_ls, rel=0.20), (w, slip_rt, slip_ls)
+    n = undisturbed_ticks(hil)
+    print(f"undisturbed ticks: {n} of {hil['daemon']['ticks']}")
+    assert n >= 1
+    ticks = by_tick(hil)
+    rows = {w: [r for r in ls.rows if r[1] == w] for w in range(1, 7)}
+    for k in range(n):
+        got = {i - 0x200: s["torque"] for i, s in ticks[k] if 0x200 < i <= 0x206}
+        want = {w: rows[w][k][5] for w in range(1, 7)}
+        assert got == pytest.approx(want, abs=0.0006), (k, got, want)
+    last = n - 1
+    slip = {i - 0x6E0: s["slip_distance"] for i, s in ticks[last] if 0x6E0 < i <= 0x6E6}
+    assert slip == pytest.approx({w: rows[w][last][11] for w in range(1, 7)}, abs=2e-5)

@@ -24,7 +24,8 @@ defaults, governed traction controller and PID kp 0.85, ki 1.75):
   at the same riser -> ``TOL["stuck"]``, about 1.5x the worst seen.
 * A climb with more stalls than that (over 1 % stale wheel-ticks or 0.5 % skipped ticks,
   e.g. while another job holds the CPUs) is run once more; if the retry is disturbed too,
-  the comparison is skipped with the numbers (it is not the lockstep experiment then).
+  only the ticks before the first disturbance are compared (command for command, as for
+  every grade), not the end figures.
 """
 
 from __future__ import annotations
@@ -275,10 +276,33 @@ def test_the_climb_ends_at_the_finish_line_or_stuck(
 def test_hil_climb_agrees_with_the_lockstep_climb(
         climbs: dict[str, dict[str, Any]], controller: str) -> None:
     h = climbs[controller]
-    if h["grade"] == "disturbed":
-        pytest.skip(f"host stalls in both tries ({h['daemon']['skipped']} skipped ticks, "
-                    f"{h['stale_before_end']} stale wheel-ticks): not the lockstep experiment")
     ls = h["lockstep"]
+    # Up to the first tick the host disturbed (a skipped deadline, a late answer, a sample
+    # off the lockstep grid) the climb over the bus is the lockstep climb, command for
+    # command, whatever the grade; this is the comparison a disturbed climb still has.
+    import can
+    import cantools
+    from hil_env import by_tick, undisturbed_ticks
+    from stickslip_dbc import dbc_path
+
+    db = cantools.database.load_file(str(dbc_path()))
+    with can.LogReader(str(h["log"])) as reader:
+        decoded = [(m.timestamp, m.arbitration_id,
+                    db.decode_message(m.arbitration_id, m.data, decode_choices=False))
+                   for m in reader]
+    res = {"decoded": decoded, "daemon": h["daemon"]}
+    n = undisturbed_ticks(res)
+    ticks = by_tick(res)
+    rows = {w: [r for r in ls.rows if r[1] == w] for w in (1, 2, 3)}
+    n = min(n, *(len(r) for r in rows.values()))
+    print(f"{controller}: undisturbed ticks {n} of {h['daemon']['ticks']} ({h['grade']})")
+    assert n >= 1
+    for k in range(n):
+        got = {i - 0x200: s["torque"] for i, s in ticks[k] if 0x200 < i <= 0x206}
+        for w in (1, 2, 3):  # both sides read the same planar wheel
+            assert got[w] == got[w + 3] == pytest.approx(rows[w][k][5], abs=0.0006), (k, w)
+    if h["grade"] == "disturbed":
+        return  # after the disturbance the two are different climbs: nothing more to compare
     e = h["emulator"]
     t_tol, rel, ab = _tol(h)
     assert e["climb"]["outcome"] == ls.outcome  # top reached or not, same as lockstep

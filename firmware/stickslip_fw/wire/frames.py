@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from enum import IntEnum
 
 import can
 import cantools
@@ -130,7 +131,19 @@ class PlantTruth:
 Frame = (Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | CtrlRejects | TuneRequest
          | TuneResponse | PlantTruth)
 
-MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = 0, 1, 2
+
+
+class DriveMode(IntEnum):
+    """Command mode, as in the DBC ``DRIVE_COMMAND`` ``mode`` signal: the one definition."""
+
+    TORQUE = 0
+    HOLD = 1
+    FREEWHEEL = 2
+
+
+#: The modes as plain ints (what the frames carry), derived from :class:`DriveMode`.
+MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = (
+    int(DriveMode.TORQUE), int(DriveMode.HOLD), int(DriveMode.FREEWHEEL))
 
 _NODE_RE = re.compile(
     r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY|PLANT_TRUTH)_(\d+)$")

@@ -40,7 +40,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import NamedTuple
 
 from stickslip_fw.core.numbers import NumberError, finite_float
@@ -50,6 +49,7 @@ from stickslip_fw.wire.drive_status import (
     STATUS_TIMEOUT,
     STATUS_TORQUE_LIMITED,
 )
+from stickslip_fw.wire.frames import DriveMode
 
 from stickslip_sim.plants.base import Plant
 
@@ -67,14 +67,6 @@ INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
 
 _EPS_T = 1e-9  # [s] time comparisons (plant time is a float sum of steps)
-
-
-class DriveMode(IntEnum):
-    """Command mode, as in the DBC ``mode`` signal."""
-
-    TORQUE = 0
-    HOLD = 1
-    FREEWHEEL = 2
 
 
 def wrap_int32(x: int) -> int:
@@ -157,6 +149,9 @@ class DriveParams:
 _OFF = DriveCommand(0.0, False, DriveMode.FREEWHEEL)
 
 
+_MODES = frozenset(DriveMode)
+
+
 def _valid_command(torque: float, enable: bool, mode: int) -> bool:
     """A finite torque, a boolean enable and a known mode (see :meth:`DriveModel.set_command`)."""
     return not (
@@ -165,7 +160,7 @@ def _valid_command(torque: float, enable: bool, mode: int) -> bool:
         or not math.isfinite(torque)
         or enable not in (True, False)
         or isinstance(mode, bool)
-        or mode not in (0, 1, 2)
+        or mode not in _MODES
     )
 
 

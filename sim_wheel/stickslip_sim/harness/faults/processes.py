@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from stickslip_fw.wire.frames import MODE_TORQUE
+
 from stickslip_sim.harness.faults.rows import RECOVERY_TICKS, SLEW_STEP, Row
 
 PERIOD = 0.01
@@ -65,7 +67,7 @@ def _max_step(ev: dict[str, Any], t_from: float, ticks: int = RECOVERY_TICKS,
     step = 0.0
     for n in range(1, 7):
         # enabled commands; a HOLD command is torque 0 (the safe action)
-        seq = [(ts, tq if mode == 0 else 0.0) for ts, nd, tq, en, mode in ev["cmds"]
+        seq = [(ts, tq if mode == MODE_TORQUE else 0.0) for ts, nd, tq, en, mode in ev["cmds"]
                if nd == n and en]
         before = [tq for ts, tq in seq if ts < t_from]
         after = [tq for ts, tq in seq if ts >= t_from][:ticks]

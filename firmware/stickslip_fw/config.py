@@ -30,7 +30,12 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from stickslip_fw.core import limits
-from stickslip_fw.core.numbers import NumberError, finite_float
+from stickslip_fw.core.numbers import (
+    NumberError,
+    finite_float,
+    non_negative_float,
+    positive_float,
+)
 from stickslip_fw.core.params import (
     ParameterError,
     PIDParams,
@@ -227,25 +232,23 @@ class _BadValueError(Exception):
     """Internal: a value is invalid; the message is the reason."""
 
 
-def _number(v: Any) -> float:
+def _checked(check: Callable[[Any], float], v: Any) -> float:
     try:
-        return finite_float(v)
+        return check(v)
     except NumberError as exc:
         raise _BadValueError(str(exc)) from None
 
 
+def _number(v: Any) -> float:
+    return _checked(finite_float, v)
+
+
 def _positive(v: Any) -> float:
-    f = _number(v)
-    if f <= 0.0:
-        raise _BadValueError(f"must be > 0, got {v!r}")
-    return f
+    return _checked(positive_float, v)
 
 
 def _non_negative(v: Any) -> float:
-    f = _number(v)
-    if f < 0.0:
-        raise _BadValueError(f"must be >= 0, got {v!r}")
-    return f
+    return _checked(non_negative_float, v)
 
 
 def _int(v: Any) -> int:

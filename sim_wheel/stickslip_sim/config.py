@@ -17,7 +17,6 @@ single-wheel plants, :class:`~stickslip_sim.plants.base.IndependentWheels`) is b
 from __future__ import annotations
 
 import importlib
-import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
@@ -25,6 +24,7 @@ from typing import Any, Literal
 
 from stickslip_fw.config import NODES, ConfigError, RobotConfig
 from stickslip_fw.core import limits
+from stickslip_fw.core.numbers import NumberError, positive_float
 
 from stickslip_sim.drives.model import DriveMode, DriveModel, DriveParams
 from stickslip_sim.plants.base import PLANT_DT, IndependentWheels, Plant
@@ -103,14 +103,10 @@ def _choice(key: str, value: Any, options: Iterable[str]) -> str:
 
 
 def _positive(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{key}: must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{key}: must be finite, got {value!r}")
-    if v <= 0.0:
-        raise ValueError(f"{key}: must be > 0, got {value!r}")
-    return v
+    try:
+        return positive_float(value)
+    except NumberError as exc:
+        raise ValueError(f"{key}: {exc}") from None
 
 
 _TQ = f"DRIVE_COMMAND torque encodes +-{limits.TORQUE_ENCODABLE} Nm"

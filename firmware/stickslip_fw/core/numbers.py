@@ -1,4 +1,5 @@
-"""The one finite-number check of every entry (parameters, config, geometry, friction law).
+"""The one finite-number check of every entry (parameters, config, geometry, friction law),
+and the one "> 0" / ">= 0" check on top of it.
 
 Pure: no I/O. Each caller turns :class:`NumberError` into its own error type with the
 field name (``ParameterError``, ``ConfigError``, ``GeometryError``, ``ValueError``).
@@ -9,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["NumberError", "finite_float"]
+__all__ = ["NumberError", "finite_float", "non_negative_float", "positive_float"]
 
 
 class NumberError(ValueError):
@@ -30,4 +31,20 @@ def finite_float(value: Any) -> float:
         raise NumberError(f"must be finite, got {value!r}") from None
     if not math.isfinite(v):
         raise NumberError(f"must be finite, got {value!r}")
+    return v
+
+
+def positive_float(value: Any) -> float:
+    """:func:`finite_float` and > 0; else NumberError ("must be > 0, got ...")."""
+    v = finite_float(value)
+    if v <= 0.0:
+        raise NumberError(f"must be > 0, got {value!r}")
+    return v
+
+
+def non_negative_float(value: Any) -> float:
+    """:func:`finite_float` and >= 0; else NumberError ("must be >= 0, got ...")."""
+    v = finite_float(value)
+    if v < 0.0:
+        raise NumberError(f"must be >= 0, got {value!r}")
     return v

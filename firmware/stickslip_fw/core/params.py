@@ -13,7 +13,7 @@ from enum import StrEnum
 from typing import Any
 
 from stickslip_fw.core import limits
-from stickslip_fw.core.numbers import NumberError, finite_float
+from stickslip_fw.core.numbers import NumberError, finite_float, positive_float
 
 
 class ParameterError(ValueError):
@@ -46,10 +46,10 @@ def _finite(name: str, value: Any) -> float:
 
 
 def _positive(name: str, value: Any) -> float:
-    v = _finite(name, value)
-    if v <= 0.0:
-        raise ParameterError(name, f"must be > 0, got {value!r}")
-    return v
+    try:
+        return positive_float(value)
+    except NumberError as exc:
+        raise ParameterError(name, str(exc)) from None
 
 
 class Variant(StrEnum):

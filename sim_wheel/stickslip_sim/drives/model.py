@@ -42,7 +42,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from stickslip_fw.core.numbers import NumberError, finite_float
+from stickslip_fw.core.numbers import NumberError, positive_float
 from stickslip_fw.wire.drive_status import (
     STATUS_ENABLED,
     STATUS_FAULT,
@@ -129,11 +129,9 @@ class DriveParams:
         ):
             v = getattr(self, name)
             try:
-                f = finite_float(v)
+                f = positive_float(v)
             except NumberError as exc:
                 raise ValueError(f"{name}: {exc}") from None
-            if f <= 0:
-                raise ValueError(f"{name}: must be > 0, got {v!r}")
             object.__setattr__(self, name, f)
         try:
             action = DriveMode(self.timeout_action)

@@ -23,6 +23,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from stickslip_fw.core.numbers import NumberError, non_negative_float, positive_float
+
 from stickslip_sim.plants.friction import FrictionParams, _check_finite, mu
 
 __all__ = [
@@ -44,17 +46,17 @@ _finite = _check_finite  # validation shared with the friction parameters
 
 
 def _positive(name: str, value: float) -> float:
-    v = _finite(name, value)
-    if v <= 0.0:
-        raise ValueError(f"{name}: must be > 0, got {value!r}")
-    return v
+    try:
+        return positive_float(value)
+    except NumberError as exc:
+        raise ValueError(f"{name}: {exc}") from None
 
 
 def _non_negative(name: str, value: float) -> float:
-    v = _finite(name, value)
-    if v < 0.0:
-        raise ValueError(f"{name}: must be >= 0, got {value!r}")
-    return v
+    try:
+        return non_negative_float(value)
+    except NumberError as exc:
+        raise ValueError(f"{name}: {exc}") from None
 
 
 # --------------------------------------------------------------------------- parameters

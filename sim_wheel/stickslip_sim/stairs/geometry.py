@@ -18,12 +18,17 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from stickslip_fw.core.numbers import NumberError, finite_float
+from stickslip_fw.core.numbers import (
+    NumberError,
+    finite_float,
+    non_negative_float,
+    positive_float,
+)
 
 __all__ = [
     "PLAUSIBLE",
@@ -45,25 +50,23 @@ class GeometryError(ValueError):
     """A geometry or stairs file that cannot be built; the message names the field."""
 
 
-def _num(name: str, v: Any) -> float:
+def _checked(check: Callable[[Any], float], name: str, v: Any) -> float:
     try:
-        return finite_float(v)
+        return check(v)
     except NumberError as exc:
         raise GeometryError(f"{name}: {exc}") from None
 
 
+def _num(name: str, v: Any) -> float:
+    return _checked(finite_float, name, v)
+
+
 def _pos(name: str, v: Any) -> float:
-    f = _num(name, v)
-    if f <= 0.0:
-        raise GeometryError(f"{name}: must be > 0, got {v!r}")
-    return f
+    return _checked(positive_float, name, v)
 
 
 def _nonneg(name: str, v: Any) -> float:
-    f = _num(name, v)
-    if f < 0.0:
-        raise GeometryError(f"{name}: must be >= 0, got {v!r}")
-    return f
+    return _checked(non_negative_float, name, v)
 
 
 #: Plausible ranges of the geometry's values (a robot of this kind, in the file's units):

@@ -11,6 +11,7 @@ from stickslip_cli.cmd_run import (
     check_outputs,
     config_option,
     duration_option,
+    faults_option,
     force_option,
     load,
     loop_on_bus,
@@ -95,9 +96,7 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "simulation only), so the bus log alone gives Fig. 13.")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @force_option
-@click.option("--faults", "faults", default=None, metavar="SPEC",
-              help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
-                   "stickslip_sim.harness.faults.bus.FaultSpec).")
+@faults_option
 @click.pass_context
 @domain_errors
 def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,

@@ -114,6 +114,12 @@ def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
                         help="Overwrite existing output files (never through a symlink).")(fn)
 
 
+def faults_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option("--faults", "faults", default=None, metavar="SPEC",
+                        help="Testing: wrap the bus in the seeded fault-injecting bus (JSON "
+                             "spec, see stickslip_sim.harness.faults.bus.FaultSpec).")(fn)
+
+
 @contextlib.contextmanager
 def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
                 channel: str | None,
@@ -156,9 +162,7 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
                  "default: [loop] trace.", name="--trace")
 @out_path_option("Also write the exit summary as JSON to this file.", name="--stats-json")
 @force_option
-@click.option("--faults", "faults", default=None, metavar="SPEC",
-              help="Testing: wrap the bus in the seeded fault-injecting bus (JSON spec, see "
-                   "stickslip_sim.harness.faults.bus.FaultSpec).")
+@faults_option
 @click.pass_context
 @domain_errors
 def run(ctx: click.Context, config_path: Path | None, controller: str | None,

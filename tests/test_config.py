@@ -44,7 +44,7 @@ def test_defaults() -> None:
     assert (PIDParams().kp, PIDParams().ki) == (3.0, 30.0)
     assert dict(c.wheels) == {1: "velocity", 2: "traction", 3: "traction", 4: "velocity",
                               5: "traction", 6: "traction"}
-    assert dict(c.emulator) == {}  # the simulator's table, kept as read (tests/test_sim_config.py)
+    assert dict(c.emulator) == {}  # the simulator's table, kept as read (tests/test_plant_seam.py)
     rt = c.rt.rt_config()
     assert (rt.priority, rt.cpus, rt.mlockall, rt.gc_freeze) == (80, (1,), True, False)
 

@@ -1,5 +1,6 @@
-"""Who may import whom (design.md): the firmware never imports the simulator or the tools, the
-pure core imports neither ``can`` nor a clock; shared definitions live on the firmware side."""
+"""Who may import whom (the architecture, README.md "Layout"): the firmware never imports the
+simulator or the tools, the pure core imports neither ``can`` nor a clock; shared definitions
+live on the firmware side."""
 
 from __future__ import annotations
 

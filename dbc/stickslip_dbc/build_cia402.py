@@ -7,7 +7,8 @@ whole cia402 bus log with cantools. Regenerate after changing either side::
 
     python -m stickslip_dbc.build_cia402          # rewrites dbc/stickslip_dbc/cia402.dbc
 
-``tests/test_cia402_dbc.py`` fails when the shipped file is not what this script builds.
+``tests/test_cia402_profile.py`` (``test_the_shipped_cia402_dbc_is_what_the_generator_builds``)
+fails when the shipped file is not what this script builds.
 
 PDO contents (what the cia402 profile maps at boot, per node n = 1..6):
 TPDO1 0x180+n, transmission type 1 (every SYNC): statusword 0x6041 (16 bit), position actual

@@ -231,17 +231,19 @@ def _build_wheels(cfg: EmulatorConfig, nodes: tuple[int, ...]) -> Plant:
 
 
 def _build_stairs(cfg: EmulatorConfig, nodes: tuple[int, ...]) -> Plant:
+    # imported here: MuJoCo loads only for this plant (``--plant stairs``)
     try:
         mod = importlib.import_module(f"{__package__}.stairs")
     except ModuleNotFoundError as exc:
         if exc.name not in (f"{__package__}.stairs", f"{__package__}"):
             raise  # the package exists but something it imports is missing
         raise PlantUnavailableError(
-            "plant 'stairs': not available yet (no stickslip_sim.stairs package)") from None
+            "plant 'stairs': the stickslip_sim.stairs package is missing (a broken install)"
+        ) from None
     build = getattr(mod, "build_plant", None)
     if not callable(build):
         raise PlantUnavailableError(
-            "plant 'stairs': not available yet (stickslip_sim.stairs has no build_plant(cfg))")
+            "plant 'stairs': stickslip_sim.stairs has no build_plant(cfg) (a broken install)")
     plant: Plant = build(cfg)
     missing = [n for n in nodes if n not in plant.nodes]
     if missing:

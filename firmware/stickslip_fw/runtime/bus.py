@@ -1,4 +1,4 @@
-"""Opening a python-can bus under the project's transport rules (design.md "CAN transports").
+"""Opening a python-can bus under the project's transport rules (docs/daemon.md "Running it").
 
 - ``socketcan`` (``can0`` on the robot, ``vcan0`` on a developer machine): refused with
   :class:`BusUnavailable` when the kernel has no AF_CAN.

@@ -1,7 +1,7 @@
 """The real-time controller daemon: ControllerNode on a CAN bus, one tick per period.
 
 The loop follows ros2_control's ``read(); update(); write();`` then ``sleep_until(next +=
-period)``, with the CANopen-style timing of design.md:
+period)``, with the CANopen-style timing of docs/daemon.md "One tick":
 
 1. sleep to the absolute deadline (:class:`PeriodicScheduler`: overruns counted, skip-ahead);
 2. send SYNC;

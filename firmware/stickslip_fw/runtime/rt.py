@@ -1,7 +1,7 @@
 """Real-time process setup when permitted: SCHED_FIFO, CPU affinity, mlockall, gc freeze.
 
 Each step is applied and reported separately. Without ``require`` a step that is not permitted
-is logged as a warning and the loop runs anyway (design.md "Real-time practice"); with
+is logged as a warning and the loop runs anyway (docs/daemon.md "Real-time settings"); with
 ``require=True`` (``--require-rt``) any failure undoes what was applied and raises
 :class:`RtError` with one line.
 

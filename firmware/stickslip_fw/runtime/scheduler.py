@@ -4,7 +4,7 @@ The loop sleeps to an absolute deadline, ``next += period``, so compute time and
 never accumulate into drift. Optionally the last ``spin_ns`` before a deadline are busy-waited,
 because OS sleeps overshoot by tens to hundreds of microseconds.
 
-Overrun policy (design.md "Timing model"): a tick may run late, but at most by less than one
+Overrun policy (docs/daemon.md "One tick"): a tick may run late, but at most by less than one
 period. Deadlines whose whole period has already elapsed are *skipped*, counted as overruns, and
 the schedule moves forward to the boundary that is current, so a long stall is followed by one
 tick, never by a burst of catch-up ticks.

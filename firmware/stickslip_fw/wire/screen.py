@@ -1,6 +1,7 @@
 """Screening a received ``can.Message`` before anything decodes it: the one implementation.
 
-Anything on the bus may be hostile or broken (design.md, Safety). Every receiver (the
+Anything on the bus may be hostile or broken (docs/reliability.md "Everything that arrives").
+Every receiver (the
 controller node, the frame adapter, the drive emulator, decode, monitor, tune, replay) asks
 :func:`screen_frame` first and then counts or drops by the reason it gives. The project's own
 frames are standard-id data frames, so an error frame, a remote frame or an extended id is never

@@ -1,8 +1,8 @@
-"""Issue 10 item 1: one set of bus options on every command that touches a bus.
+"""One set of bus options on every command that touches a bus.
 
 ``-i/--interface`` (any python-can interface), ``-c/--channel``, ``-b/--bitrate``,
 ``--config`` ([bus] of the robot config) and python-can's own configuration when none is
-given. Each test fails on the behaviour before issue 10."""
+given."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 18 item 6: python-can's own bus options on every command that opens a bus.
+"""Python-can's own bus options on every command that opens a bus.
 
 ``--filter ID:MASK|ID~MASK`` (hex, repeatable), ``--bus-kwargs KEY=VALUE`` (repeatable),
 ``--fd``, ``--data-bitrate``, and the config's ``[bus] fd / data_bitrate`` and ``[bus.kwargs]``

@@ -1,4 +1,4 @@
-"""Issue 18 item 6: every command's one-line summary in ``--help`` reads whole.
+"""Every command's one-line summary in ``--help`` reads whole.
 
 click cuts a docstring's summary at its first full stop ("design ... (eqs.", "Figs.") or at
 the terminal width ("..."); each command and group states its own ``short_help``."""

@@ -1,4 +1,4 @@
-"""Issue 18 item 6: the DBCs carry cycle times (``GenMsgCycleTime``), and they are the ones the
+"""The DBCs carry cycle times (``GenMsgCycleTime``), and they are the ones the
 firmware and the emulator keep.
 
 The periods are measured: a lockstep run of the daemon's node against the emulated drives

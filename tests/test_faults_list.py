@@ -1,4 +1,4 @@
-"""Issue 18 item 6: ``stickslip faults --list`` names the matrix's rows without running them."""
+"""``stickslip faults --list`` names the matrix's rows without running them."""
 
 from __future__ import annotations
 

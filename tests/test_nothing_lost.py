@@ -1,4 +1,4 @@
-"""Issue 18, item 5 "Nothing lost": bad input gives a clear error and loses nothing.
+"""Nothing lost: bad input gives a clear error and loses nothing.
 
 Each test feeds the input the issue measured on main (a full disk under an output, SIGHUP,
 1e308 durations, /dev/zero and a FIFO as inputs, J = 1e-300, a file of zeros, ...). A full

@@ -1,4 +1,4 @@
-"""Issue 10 item 4: progress through tqdm, never past its total on a terminal."""
+"""Progress through tqdm, never past its total on a terminal."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 18 item 6: long commands show progress on stderr, and ``--json`` stdout stays JSON.
+"""Long commands show progress on stderr, and ``--json`` stdout stays JSON.
 
 The root ``--progress`` forces the bars where stderr is not a terminal (as here);
 ``--no-progress`` silences them on one. The climbs of ``design baseline`` and ``compare stairs

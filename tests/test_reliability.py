@@ -609,7 +609,7 @@ def test_fault_matrix_all_rows_pass_short(tmp_path: Path) -> None:
 
 
 def test_fault_matrix_covers_every_fault_on_every_path(tmp_path: Path) -> None:
-    """Issue 8, item 7: each fault on the feedback, command and SYNC paths."""
+    """Each fault on the feedback, command and SYNC paths."""
     names = [r.name for r in faults.rows(tmp_path)]
     for path in ("feedback:", "commands:", "SYNC:"):
         for kind in ("dropped", "delayed", "duplicated", "reordered", "bit flips", "truncated"):
@@ -763,7 +763,7 @@ def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
 
 
 def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() -> None:
-    """Build item 5: the drive's torque_limit (config) and watchdog hold independently."""
+    """The drive's torque_limit (config) and watchdog hold independently."""
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.drives.native import DriveEmulatorNode
 

@@ -1,4 +1,4 @@
-"""Issue 10 item 2: ``stickslip replay LOG`` on a committed bus log of an emulated run.
+"""``stickslip replay LOG`` on a committed bus log of an emulated run.
 
 ``tests/data/replay_wheel_traction.blf``: the traction phase of ``stickslip demo --plant wheel
 --duration 3`` (daemon, six-drive emulator on the single-wheel plant and the bus logger as

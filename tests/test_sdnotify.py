@@ -1,4 +1,4 @@
-"""Issue 10 item 6: systemd Type=notify with READY and WATCHDOG from the control loop, no
+"""Systemd Type=notify with READY and WATCHDOG from the control loop, no
 interface bounce on restart, documentation installed with the package."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 10 item 5: plots with distinguishable wheels, no empty panels, traction against the
+"""Plots of traces and bus logs: distinguishable wheels, no empty panels, traction against the
 friction band where the plant truth is known, titles and units, format by suffix."""
 
 from __future__ import annotations

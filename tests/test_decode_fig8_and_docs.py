@@ -1,7 +1,6 @@
-"""Issue 10, the rough edges a new user hits: decode (value-table labels, stdin, a closed
-pipe, a file that is not a bus log), ``sim fig8 --duration``, and the docs' facts.
-
-Each test fails on the behaviour before issue 10."""
+"""The rough edges a new user hits: decode (value-table labels, stdin, a closed pipe, a file
+that is not a bus log), ``sim fig8 --duration``, and the docs' facts (every project file the
+docs and the README cite exists)."""
 
 from __future__ import annotations
 
@@ -135,13 +134,19 @@ def test_fig8_duration_is_honoured(tmp_path: Path) -> None:
 def test_docs_no_local_paths_or_outside_files() -> None:
     plant = (ROOT / "docs" / "plant.md").read_text()
     assert "/work/" not in plant and not re.search(r"/\S*\.venv/bin/python", plant)
-    daemon = (ROOT / "docs" / "daemon.md").read_text()
-    # every repo-relative path cited in backquotes exists in the repository
-    for m in re.finditer(r"`((?:[\w.-]+/)+[\w.-]+\.(?:py|md|toml|dbc|service))`", daemon):
-        cited = m.group(1)
-        if cited.startswith("/") or cited.startswith("test_"):
-            continue
-        assert (ROOT / cited).exists() or (ROOT / "tests" / cited).exists(), cited
+    # every project path cited in backquotes (its first folder is one of the project's) in
+    # the README and every doc exists in the repository
+    tops = {p.name for p in ROOT.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    missing = []
+    for doc in (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))):
+        for m in re.finditer(r"`([^`\s]+)`", doc.read_text()):
+            cited = m.group(1).split(":")[0].rstrip("/")
+            if ("/" not in cited or cited.split("/")[0] not in tops
+                    or any(ch in cited for ch in "*{}<>$")):
+                continue  # not a project path, or a pattern
+            if not (ROOT / cited).exists():
+                missing.append(f"{doc.name}: {cited}")
+    assert missing == []
 
 
 def test_readme_encode_count_matches_benchmark() -> None:

@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 import click
 
@@ -100,6 +100,10 @@ class BusSpec:
         return f"{self.interface} {self.channel or '(default channel)'}{b} (from {self.source})"
 
 
+@overload
+def bus_options(fn: F, *, config: bool = True) -> F: ...
+@overload
+def bus_options(fn: None = None, *, config: bool = True) -> Callable[[F], F]: ...
 def bus_options(fn: F | None = None, *, config: bool = True) -> Any:
     """Decorator: ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` [, ``--config``].
 

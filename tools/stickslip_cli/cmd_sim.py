@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, overload
 
 import click
 
@@ -15,6 +16,13 @@ from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 CONTROLLERS = ("traction", "velocity")
 
 
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+@overload
+def _scenario_options(fn: _F, *, duration: float = 20.0) -> _F: ...
+@overload
+def _scenario_options(fn: None = None, *, duration: float = 20.0) -> Callable[[_F], _F]: ...
 def _scenario_options(fn: Any = None, *, duration: float = 20.0) -> Any:
     """Options describing the single-wheel plant (Sect. 4.1 defaults).
 
@@ -197,7 +205,7 @@ def run_compare(**kw: Any) -> dict[str, dict[str, float]]:
     from stickslip_sim.harness.lockstep import run_wheel
 
     scn, tp, pp = _build(**kw)
-    return {c: next(iter(run_wheel(c, scn, tp, pp).metrics.values())).as_dict()  # type: ignore[arg-type]
+    return {c: next(iter(run_wheel(c, scn, tp, pp).metrics.values())).as_dict()
             for c in ("velocity", "traction")}
 
 
@@ -231,7 +239,7 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
     from stickslip_cli.figures.wheel import plot_fig7
 
     scn, tp, pp = _build(**kw)
-    res = {c: run_wheel(c, scn, tp, pp) for c in ("traction", "velocity")}  # type: ignore[arg-type]
+    res = {c: run_wheel(c, scn, tp, pp) for c in ("traction", "velocity")}
     path = plot or Path("fig7.png")
     plot_fig7(res, path, J=scn.wheel.J)
     m = {c: r.metrics[next(iter(r.metrics))] for c, r in res.items()}

@@ -105,7 +105,7 @@ def tune() -> None:
 @_common
 @click.pass_context
 @domain_errors
-def get(ctx: click.Context, name: str, wheel: int, timeout: float, **bus_opts: Any) -> None:
+def get(ctx: click.Context, /, name: str, wheel: int, timeout: float, **bus_opts: Any) -> None:
     """Print the value of parameter NAME in effect on the daemon."""
     from stickslip_cli.tuneclient import result_name
 
@@ -146,7 +146,7 @@ class _NegativeValues(click.Command):
                    "[velocity]), atomically, keeping its comments. Needs --wheel 0.")
 @click.pass_context
 @domain_errors
-def set_(ctx: click.Context, name: str, value: float, wheel: int, timeout: float,
+def set_(ctx: click.Context, /, name: str, value: float, wheel: int, timeout: float,
          save: Path | None, **bus_opts: Any) -> None:
     """Set parameter NAME to VALUE on the daemon (validated there; refused = unchanged)."""
     from stickslip_cli import tuneclient

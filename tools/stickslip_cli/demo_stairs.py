@@ -117,9 +117,9 @@ def write_climb_config(path: Path, base: Path | None, pid: PIDParams) -> Path:
         doc.add("velocity", tomlkit.table())
     vel = doc["velocity"]
     for k in ("kp", "ki", "kd"):
-        vel[k] = float(getattr(pid, k))  # type: ignore[index]
-    if base is not None and "loop" in doc and "trace" in doc["loop"]:  # type: ignore[operator]
-        doc["loop"]["trace"] = ""  # type: ignore[index]  # the demo passes --trace itself
+        vel[k] = float(getattr(pid, k))
+    if base is not None and "loop" in doc and "trace" in doc["loop"]:
+        doc["loop"]["trace"] = ""  # the demo passes --trace itself
     path.write_text(tomlkit.dumps(doc), encoding="utf-8")
     load_config(path)  # ConfigError (one line) if the result is not a valid config
     return path

@@ -262,7 +262,8 @@ class DriveLink:
         import canopen
 
         if node not in self._nodes:
-            rn = canopen.RemoteNode(node, canopen.ObjectDictionary())
+            rn = canopen.RemoteNode(
+                node, canopen.ObjectDictionary())  # type: ignore[no-untyped-call]  # canopen: unannotated
             rn.sdo.RESPONSE_TIMEOUT = self.timeout
             self.network.add_node(rn)
             self._nodes[node] = rn

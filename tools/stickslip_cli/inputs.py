@@ -104,7 +104,7 @@ def input_file(path: str | Path, max_bytes: int | None = MAX_INPUT_BYTES) -> Pat
     return p
 
 
-class InputFile(click.ParamType):
+class InputFile(click.ParamType[Any]):
     """A file input: a regular file (a FIFO, device or folder is refused without being
     opened) of at most ``max_bytes`` (None: any size, e.g. a bus log); ``-`` if
     ``allow_dash``. Converts to a :class:`~pathlib.Path` (or ``"-"``). A missing file is a

@@ -122,7 +122,7 @@ class TuningService:
                 w.setup = replace(w.setup, traction=p)
             else:
                 w.setup = replace(w.setup, pid=p)
-            w.ctl.set_params(p)  # type: ignore[arg-type]
+            w.ctl.set_params(p)
         self.changes += 1
         log.warning("tuning: %s %s -> %s on wheels %s", name, old_value,
                     float(getattr(new[0], key)), [w.setup.node for w in targets])

@@ -147,7 +147,7 @@ class Codec:
         self.path = Path(path) if path is not None else dbc_path()
         try:
             db = cantools.database.load_file(str(self.path), strict=True)
-        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        except (OSError, cantools.database.errors.UnsupportedDatabaseFormatError) as exc:
             raise CodecError(f"cannot load DBC {self.path}: {exc}") from exc
         if not isinstance(db, cantools.database.can.Database):
             raise CodecError(f"{self.path}: not a CAN database")

@@ -114,7 +114,8 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
     def ratio(key: str) -> float | None:
         if not ref_lat or not ref_lat.get(key):
             return None
-        return round(summary["lateness_us"][key] / ref_lat[key], 3)
+        r: float = summary["lateness_us"][key] / ref_lat[key]
+        return round(r, 3)
     return {
         "config": tag, "rt": rt, "cpu_hogs": hogs, "duration_s": duration,
         "ticks": summary["ticks"], "overruns": summary["overruns"],

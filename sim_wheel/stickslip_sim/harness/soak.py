@@ -145,7 +145,8 @@ def stop_reference(p: subprocess.Popen[bytes], out: Path) -> dict[str, Any]:
     except subprocess.TimeoutExpired:
         p.kill()
         p.wait()
-    return json.loads(out.read_text())
+    result: dict[str, Any] = json.loads(out.read_text())
+    return result
 
 
 # ------------------------------------------------------------------------- helpers

@@ -140,13 +140,14 @@ def make_executor(spec: str = "process", workers: int | None = None) -> Iterator
             raise ValueError("executor dask://: the 'distributed' package is not installed "
                              "(pip install 'stickslip[dask]')") from None
         try:
-            client = Client(f"tcp://{address}", timeout=DASK_CONNECT_TIMEOUT)
+            client = Client(f"tcp://{address}",  # type: ignore[no-untyped-call]  # dask: unannotated
+                            timeout=DASK_CONNECT_TIMEOUT)
         except OSError as exc:
             raise ValueError(f"executor {spec}: cannot reach the scheduler: {exc}") from None
         try:
-            yield client.get_executor()
+            yield client.get_executor()  # type: ignore[no-untyped-call]  # dask: unannotated
         finally:
-            client.close()
+            client.close()  # type: ignore[no-untyped-call]  # dask: unannotated
     else:
         raise ValueError(f"executor: must be 'process', 'serial' or 'dask://HOST:PORT', "
                          f"got {spec!r}")
@@ -286,7 +287,8 @@ class BaselineSearch:
 def _cost(r: dict[str, Any], weight: float) -> float:
     if not r["top"]:
         return math.inf
-    return r["totals"]["slip_distance"] + weight * r["totals"]["contact_work"]
+    cost: float = r["totals"]["slip_distance"] + weight * r["totals"]["contact_work"]
+    return cost
 
 
 COARSE_KP = (0.1, 0.3, 1.0, 3.0)  # [Nm s/rad]

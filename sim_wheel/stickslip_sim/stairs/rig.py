@@ -13,7 +13,7 @@ from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs
 from stickslip_sim.stairs.mjcf import build_rig_mjcf
-from stickslip_sim.stairs.multibody import MultibodyWheels
+from stickslip_sim.stairs.multibody import MultibodyWheels, _Wheel
 
 __all__ = ["WheelRig"]
 
@@ -47,7 +47,7 @@ class WheelRig(MultibodyWheels):
         return float(self.data.qvel[self._wheels[0].dof])
 
     @property
-    def wheel(self):
+    def wheel(self) -> _Wheel:
         return self._wheels[0]
 
 

@@ -127,7 +127,7 @@ def robot_pose(g: Any, body_x: float, body_z: float, pitch: float,
     """
     C, D = g.closure(g.rocker_a_angle + linkage)
     u, v = g.bogie_frame(C, D)
-    local: dict[str, Vec] = {"w3": tuple(g.w3)}  # type: ignore[dict-item]
+    local: dict[str, Vec] = {"w3": tuple(g.w3)}
     for name, (a, b) in (("w2", g.w2_uv), ("w1", g.w1_uv)):
         local[name] = (C[0] + a * u[0] + b * v[0], C[1] + a * u[1] + b * v[1])
     o = (float(body_x), float(body_z))

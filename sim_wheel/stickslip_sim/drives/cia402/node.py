@@ -12,6 +12,7 @@ import can
 import canopen
 from stickslip_dbc import eds_path
 from stickslip_fw.wire import nmt
+from stickslip_fw.wire.drive_status import STATUS_TORQUE_LIMITED
 from stickslip_fw.wire.ds402 import State, TorqueScale
 from stickslip_fw.wire.screen import screen_frame
 
@@ -22,7 +23,7 @@ from stickslip_sim.drives.cia402.pdo import Pdos
 from stickslip_sim.drives.cia402.sdo import SdoServer
 from stickslip_sim.drives.cia402.slave import OutboxBus, Slave, nmt_state
 from stickslip_sim.drives.cia402.state_machine import StateMachines
-from stickslip_sim.drives.model import STATUS_TORQUE_LIMITED, DriveBank, DriveModel
+from stickslip_sim.drives.model import DriveBank, DriveModel
 from stickslip_sim.plants.base import Plant
 
 log = logging.getLogger(__name__)
@@ -85,7 +86,8 @@ class Cia402DriveEmulatorNode:
             slave = Slave(n, od, self.sdo.validate, self.sdo.written)
             self.network[n] = slave  # associates the network: SDO server subscribed
             self.network.unsubscribe(0, slave.nmt.on_command)  # NMT is ours
-            slave.add_read_callback(self.states.reader(slave))
+            slave.add_read_callback(  # type: ignore[no-untyped-call]  # canopen: unannotated
+                self.states.reader(slave))
             self.slaves[n] = slave
         self._t = plant.t  # [s] latest time told
         #: [s] node time minus plant time. 0 when they are one clock (lockstep); the real-time

@@ -14,7 +14,7 @@ import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from canopen.sdo import SdoAbortedError
+from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire import nmt
 
 from stickslip_sim.drives.cia402.slave import PDO_INVALID, Slave, nmt_state

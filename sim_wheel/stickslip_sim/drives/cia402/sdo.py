@@ -13,7 +13,7 @@ import struct
 from typing import TYPE_CHECKING, Any
 
 from canopen import objectdictionary
-from canopen.sdo import SdoAbortedError
+from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire import nmt
 
 from stickslip_sim.drives.cia402.slave import (

@@ -16,7 +16,7 @@ import can
 import canopen
 from canopen import objectdictionary
 from canopen.nmt import NMT_STATES
-from canopen.sdo import SdoAbortedError
+from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire.ds402 import State
 
 if TYPE_CHECKING:

@@ -102,7 +102,9 @@ def _wheel_travel(ev: dict[str, Any], t0: float, t1: float) -> float:
 
 def drive(scenario: str, out: Path) -> dict[str, Any]:
     """Run one scenario (inside a private namespace); the row result."""
-    from stickslip_sim.harness.launch import UDP_CHANNEL, Child
+    from stickslip_fw.runtime.bus import DEFAULT_UDP_CHANNEL as UDP_CHANNEL
+
+    from stickslip_sim.harness.launch import Child
 
     bus = ["--interface", "udp_multicast", "--channel", UDP_CHANNEL]
     log = out / "bus.blf"

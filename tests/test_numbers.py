@@ -6,7 +6,12 @@ import math
 
 import pytest
 from stickslip_fw.config import ConfigError, config_from_dict
-from stickslip_fw.core.numbers import NumberError, finite_float
+from stickslip_fw.core.numbers import (
+    NumberError,
+    finite_float,
+    non_negative_float,
+    positive_float,
+)
 from stickslip_fw.core.params import ParameterError, TractionParams
 from stickslip_sim.drives.model import DriveParams
 from stickslip_sim.plants.friction import FrictionParams
@@ -41,3 +46,16 @@ def test_every_entry_refuses_a_huge_int_with_its_own_error() -> None:
         DriveParams(torque_limit=HUGE)
     with pytest.raises(geometry.GeometryError, match="rise: must be finite"):
         geometry._num("rise", HUGE)
+
+
+def test_positive_and_non_negative_float() -> None:
+    """The one "> 0" / ">= 0" check: finite_float first, then the sign, with the raw value."""
+    assert positive_float(2) == 2.0 and non_negative_float(0) == 0.0
+    with pytest.raises(NumberError, match=r"^must be > 0, got 0$"):
+        positive_float(0)
+    with pytest.raises(NumberError, match=r"^must be >= 0, got -1$"):
+        non_negative_float(-1)
+    with pytest.raises(NumberError, match="must be finite"):
+        positive_float(math.inf)
+    with pytest.raises(NumberError, match="must be a number"):
+        non_negative_float(True)

@@ -342,6 +342,14 @@ def _ms(v: Any) -> int:
     return n
 
 
+#: plausibility bounds of the [drives] units: (key, low, high, unit)
+DRIVES_BOUNDS = (
+    ("rated_torque_unit", 1e-7, 1e-2, " Nm per 0x6076 increment (EPOS4: 1e-6, uNm)"),
+    ("gear_ratio", 1.0, 1000.0, ""),
+    ("boot_timeout", 0.01, 60.0, " s"),
+    ("step_timeout", 0.005, 10.0, " s"),
+)
+
 _DRIVES: dict[str, Callable[[Any], Any]] = {
     "profile": _choice("native", "cia402"), "rated_torque_unit": _positive,
     "gear_ratio": _positive, "efficiency": _positive, "max_torque": _positive,
@@ -488,6 +496,11 @@ class _Loader:
         integrity = IntegrityConfig(**self.checked(self.table(data, "integrity"), "integrity",
                                                    _INTEGRITY))
         drives = DrivesConfig(**self.checked(self.table(data, "drives"), "drives", _DRIVES))
+        for key, lo, hi, unit in DRIVES_BOUNDS:
+            v = getattr(drives, key)
+            if not lo <= v <= hi:
+                raise self.err("drives", key, f"must be in {lo:g}..{hi:g}{unit} (a plausible "
+                               f"value), got {v!r}")
         if drives.efficiency > 1.0:
             raise self.err("drives", "efficiency", f"must be <= 1, got {drives.efficiency!r}")
         if drives.max_torque > limits.TORQUE_ENCODABLE:

@@ -202,6 +202,8 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     write_stats(stats_json, summary, force)
     echo_json(summary)
     trace_failed(summary, daemon.trace_path)
+    if summary.get("problems"):
+        raise click.ClickException("; ".join(summary["problems"]))
 
 
 COMMANDS: list[click.Command] = [run]

@@ -38,6 +38,8 @@ class FrameIntake:
         self._sync_id = pr.sync_id
         self.feedback_ids = {fid: n for fid, n in pr.feedback_ids.items() if n in wheels}
         self._cmd_ids = set(pr.command_ids)
+        #: drive ids only this controller addresses (NMT, SDO requests, RPDOs): id -> service
+        self._foreign_ids = dict(pr.foreign_ids)
         # Frames only a controller sends: from anyone else they mean a second controller.
         self._ctrl_ids = {fc.frame_id for fc in a.telemetry.values()} | {
             a.status.frame_id, a.rejects.frame_id, a.tune_resp.frame_id}
@@ -96,7 +98,8 @@ class FrameIntake:
             try:
                 fb = self.profile.decode_feedback(node, msg)
             except FrameError as exc:
-                self._reject("malformed", tick, f"drive {node}: {exc}")
+                kind = "bad_statusword" if exc.kind == "bad_statusword" else "malformed"
+                self._reject(kind, tick, f"drive {node}: {exc}")
                 self._wheels[node].bad_frame = True
                 return []
             self._feedback(node, fb, msg.timestamp)
@@ -115,6 +118,16 @@ class FrameIntake:
         if fid in self._cmd_ids:
             self._sup.foreign("foreign_command", tick,
                               f"DRIVE_COMMAND 0x{fid:03X} from another sender")
+            self.profile.foreign_frame(msg, "command")
+            return []
+        service = self._foreign_ids.get(fid)
+        if service is not None:
+            # NMT, SDO requests, other RPDOs: only we address the drives there. Counted and
+            # told to the profile, which checks the drive (no safe stop of every wheel)
+            self._sup.foreign_drive(f"foreign_{service}", tick,
+                                    f"{service.upper()} 0x{fid:03X} "
+                                    f"{bytes(msg.data).hex()} from another node")
+            self.profile.foreign_frame(msg, service)
             return []
         if fid in self._ctrl_ids:
             self._reject("foreign_other", tick,

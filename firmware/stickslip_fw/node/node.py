@@ -199,6 +199,7 @@ class ControllerNode:
         sup = self.supervisor
         stopped = sup.stopped
         pr = self.profile
+        pr.hold_all = stopped
         down = {d.node: d.reason for d in pr.drives_down(timestamp)}
 
         def check(w: WheelChannel, status: int) -> bool:

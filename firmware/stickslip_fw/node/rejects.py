@@ -19,6 +19,10 @@ REJECT_REASONS = (
     "foreign_sync",  # SYNC from another sender (a second controller)
     "foreign_command",  # DRIVE_COMMAND from another sender
     "foreign_other",  # telemetry, status or tuning response from another sender
+    "foreign_nmt",  # NMT command from another node (the drives' NMT master is us)
+    "foreign_sdo",  # SDO request to a drive from another node
+    "foreign_rpdo",  # a frame on a drive's other RPDO ids (2..4) from another node
+    "bad_statusword",  # a drive's statusword that matches no CiA 402 state
     "tune_disabled",  # tuning request while tuning is disabled
     "tune_rate_limited",  # tuning request above the rate limit (no answer)
     "internal",  # an exception caught while handling a frame or computing a tick
@@ -28,6 +32,8 @@ REJECT_GROUPS = {
     "malformed": "malformed", "unknown": "unknown", "error_frame": "error_frames",
     "late_feedback": "feedback", "early_feedback": "feedback", "duplicate_feedback": "feedback",
     "foreign_sync": "foreign", "foreign_command": "foreign", "foreign_other": "foreign",
+    "foreign_nmt": "foreign", "foreign_sdo": "foreign", "foreign_rpdo": "foreign",
+    "bad_statusword": "malformed",
     "tune_disabled": "tuning", "tune_rate_limited": "tuning", "internal": "bus_errors",
 }
 REJECTS_EVERY = 10  # ticks between CTRL_REJECTS frames

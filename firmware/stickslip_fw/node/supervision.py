@@ -56,6 +56,12 @@ class Supervisor:
         if self.policy.foreign_controller == "safe_stop":
             self.safe_stop(f"{reason}: {msg}")
 
+    def foreign_drive(self, reason: str, tick: int, msg: str) -> None:
+        """A frame on a drive's NMT / SDO / RPDO ids from another node: counted as foreign
+        (the profile checks the drive itself; no safe stop of every wheel)."""
+        self.foreign_seen += 1
+        self._reject(reason, tick, msg)
+
     def note_gap(self, seconds: float, wheels: Sequence[WheelChannel], tick: int) -> None:
         """The loop did not run for ``seconds`` (a stall, skipped deadlines).
 
@@ -78,7 +84,7 @@ class Supervisor:
         """
         # A command acts at the next SYNC and the status describes the period before the
         # SYNC it answers: only after two ticks of commands must the status show them.
-        if w.cmd_ticks < 2 or self.stopped:
+        if w.cmd_ticks < 2:
             w.mismatch = False
             return False
         bad = status_problems(status)

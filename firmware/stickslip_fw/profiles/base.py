@@ -60,6 +60,11 @@ class DriveProfile(Protocol):
     feedback_ids: Mapping[int, int]  # arbitration id -> node
     command_ids: frozenset[int]  # ids only the controller sends to drives
     passive_ids: frozenset[int]  # other drive frames the profile reads (heartbeat, EMCY)
+    #: drive ids only this controller sends on besides the commands (NMT, SDO requests,
+    #: other RPDOs): id -> service name; a frame there is foreign
+    foreign_ids: Mapping[int, str]
+    #: set by the node every tick: the latched safe stop holds every wheel
+    hold_all: bool
     #: (enable, mode) commanded to every drive in turn at shutdown, each followed by a SYNC;
     #: the last one's statuses confirm the drives are disabled
     shutdown_steps: tuple[tuple[bool, int], ...]
@@ -87,6 +92,15 @@ class DriveProfile(Protocol):
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
         """Frames of the controller's own due this tick (e.g. its heartbeat)."""
+        ...
+
+    def foreign_frame(self, msg: can.Message, service: str) -> None:
+        """A frame on a drive's command / NMT / SDO / RPDO id from another node."""
+        ...
+
+    def report(self) -> dict[str, object]:
+        """What the profile's supervision did, for the summary; its ``problems`` (lines)
+        make a run fail (a safe action not confirmed, an escalation, drift, ...)."""
         ...
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
@@ -121,6 +135,8 @@ class NativeProfile:
             fc.frame_id for fc in adapter.heartbeat.values())
         self._sync = adapter.sync
         self._feedback = adapter.feedback
+        self.foreign_ids: Mapping[int, str] = {}
+        self.hold_all = False
 
     def sync_message(self, counter: int, timestamp: float) -> can.Message:
         return can.Message(timestamp=timestamp, arbitration_id=self.sync_id,
@@ -147,6 +163,12 @@ class NativeProfile:
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
         return []
+
+    def foreign_frame(self, msg: can.Message, service: str) -> None:
+        pass
+
+    def report(self) -> dict[str, object]:
+        return {"problems": []}
 
     def boot(self, bus: can.BusABC, nodes: tuple[int, ...], *, clock: Clock,
              sleep: Sleep) -> BootReport:

@@ -33,13 +33,15 @@ import logging
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import can
 from stickslip_dbc import cia402_dbc_path, eds_path
 
+from stickslip_fw.profiles import cia402_guard as guard
 from stickslip_fw.profiles.base import BootError, BootReport, DriveDown
+from stickslip_fw.profiles.cia402_guard import SdoLane, SdoOp, nmt_message
 from stickslip_fw.wire import nmt
 from stickslip_fw.wire.codec import Codec, CodecError
 from stickslip_fw.wire.drive_status import (
@@ -54,7 +56,9 @@ from stickslip_fw.wire.ds402 import (
     CW_QUICK_STOP,
     CW_SHUTDOWN,
     MODE_CST,
+    SW_DRIVE_FOLLOWS,
     SW_INTERNAL_LIMIT,
+    SW_WARNING,
     State,
     TorqueScale,
     controlword_towards,
@@ -107,6 +111,35 @@ class _Drive:
     heartbeat_t: float | None = None  # [s] tick time of the last heartbeat
     emcy: int = 0  # pending EMCY error code, until the drive's EMCY "error reset" (code 0)
     emcy_register: int = 0
+    emcy_tpdos: int = 0  # TPDOs since the pending EMCY showing neither fault nor warning
+    emcy_unconfirmed: int = 0  # EMCYs the drive's TPDOs contradicted (forged?)
+    tpdo_tick: int = 0  # profile tick of the latest TPDO
+    sdo_state: State | None = None  # state read by SDO (0x6041) in the loop
+    sdo_state_tick: int = -10
+    nmt_pending: str | None = None  # a foreign NMT command, until the drive's next heartbeat
+    hold_ticks: int = 0  # ticks of a commanded safe action not confirmed by the drive
+    safe_confirmed: bool = False  # the current safe action was confirmed by the drive
+    confirm_ticks_max: int = 0  # [ticks] the longest a safe action took to be confirmed
+    sdo_escalations: int = 0
+    nmt_escalations: int = 0
+    failed: int = 0  # safe actions not confirmed within guard.ESC_FAIL ticks
+    we_stopped: bool = False  # we sent this drive NMT stop
+    drift: str | None = None  # configuration read back differs from the boot's
+    drifts: int = 0
+    unknown_sw: int = 0  # statuswords matching no CiA 402 state
+    bad_state: bool = False  # the latest statusword matched no state
+    disabled_by_other: str | None = None  # left OPERATION ENABLED without our command
+    foreign: dict[str, int] = field(default_factory=dict)  # foreign frames by service
+    foreign_cmd_tick: int = -10**9  # profile tick of the latest foreign command / NMT
+    verify_all: bool = False  # a full read-back of the configuration is queued
+    reboot_step: str | None = None  # "preop" | "config" (a re-boot in progress)
+    reboot_start: int = 0
+    reboot_ok: bool = True
+    reboots: int = 0
+    reboot_failures: int = 0
+    down_ticks: int = 0
+    lane: SdoLane | None = None
+    max_pm: int = 32767  # 0x6072 as the boot wrote it [per mille of rated]
 
 
 class Cia402Profile:
@@ -150,6 +183,19 @@ class Cia402Profile:
         default = default_torque_scale(drives)
         self.drives = {n: _Drive(n, default) for n in self.nodes}
         self._hb_every = max(1, round(drives.heartbeat_ms * 1e-3 / period))
+        self.foreign_ids: Mapping[int, str] = {0x000: "nmt"} | {
+            base + n: svc for n in self.nodes
+            for base, svc in ((0x600, "sdo"), (0x300, "rpdo"), (0x400, "rpdo"),
+                              (0x500, "rpdo"))}
+        self.passive_ids = frozenset(passive | {0x580 + n for n in self.nodes})
+        self._sdo_node = {0x580 + n: n for n in self.nodes}
+        self.hold_all = False
+        for n, d in self.drives.items():
+            d.lane = SdoLane(n)
+        self._expected: dict[int, list[tuple[int, int, int, int, str]]] = {}
+        self._verify_at = 0  # round robin over (node, object) of the periodic read-back
+        self.problems: list[str] = []
+        self._config_ops: dict[int, list[tuple[int, int, int, int]]] = {}
         self._syncs = 0
         self._sync_t = 0.0  # [s] tick time of the latest SYNC
         self._sync_us = 0
@@ -176,8 +222,43 @@ class Cia402Profile:
         except CodecError as exc:
             raise FrameError(str(exc), "malformed") from exc
         d = self.drives[node]
-        st = state_of(int(sw))
+        d.tpdo_tick = self._syncs
+        sw = int(sw)
+        try:
+            st = state_of(sw)
+        except ValueError:
+            # a counted, named fault: the drive is down until a statusword makes sense
+            d.unknown_sw += 1
+            d.bad_state = True
+            raise FrameError(f"statusword 0x{sw:04X} matches no CiA 402 state",
+                             "bad_statusword") from None
+        d.bad_state = False
+        prev = d.state
         d.state = st
+        booted = node in self._expected  # (checks against what the boot configured)
+        if (booted and prev is State.OPERATION_ENABLED and d.commanded_mode == MODE_TORQUE
+                and st in (State.SWITCH_ON_DISABLED, State.READY_TO_SWITCH_ON,
+                           State.SWITCHED_ON) and d.reboot_step is None
+                and d.disabled_by_other is None):
+            # not our command (we command enable), no fault: another node disabled it.
+            # Not re-enabled behind its back: down for the rest of the run, reported.
+            d.disabled_by_other = f"left OPERATION ENABLED for {st.name} without our command"
+            self._problem(f"drive {node}: {d.disabled_by_other}; not re-enabled")
+        if d.emcy:
+            # an EMCY is the drive's when its statusword shows the fault or a warning
+            if st in _FAULTY or sw & SW_WARNING:
+                d.emcy_tpdos = 0
+            else:
+                d.emcy_tpdos += 1
+                if d.emcy_tpdos >= guard.EMCY_CONFIRM_TPDOS:
+                    log.warning("drive %d: EMCY %s not confirmed by %d TPDOs (no fault, no "
+                                "warning): ignored", node, error_text(d.emcy), d.emcy_tpdos)
+                    d.emcy, d.emcy_tpdos = 0, 0
+                    d.emcy_unconfirmed += 1
+        if (booted and st is State.OPERATION_ENABLED and d.commanded_mode == MODE_TORQUE
+                and not sw & SW_DRIVE_FOLLOWS and d.drift is None and d.reboot_step is None):
+            self._drift(d, "statusword bit 12 clear in OPERATION ENABLED: not following "
+                        "the target torque (0x6060 changed?)")
         status = 0
         if st in _ENABLED:
             status |= STATUS_ENABLED
@@ -185,7 +266,7 @@ class Cia402Profile:
             status |= STATUS_FAULT
         if st is State.QUICK_STOP_ACTIVE and d.commanded_mode != MODE_HOLD:
             status |= STATUS_TIMEOUT  # the drive holds on its own (abort connection)
-        if int(sw) & SW_INTERNAL_LIMIT:
+        if sw & SW_INTERNAL_LIMIT:
             status |= STATUS_TORQUE_LIMITED
         return Feedback(node, int(pos), self._sync_us, status, self._counter)
 
@@ -196,6 +277,8 @@ class Cia402Profile:
             return CW_DISABLE_VOLTAGE  # a fault is reset only on request
         if not enable:
             return CW_DISABLE_VOLTAGE if st is State.QUICK_STOP_ACTIVE else CW_SHUTDOWN
+        if self.drives[node].disabled_by_other:  # never re-enabled behind the other's back
+            return CW_SHUTDOWN if st is State.READY_TO_SWITCH_ON else CW_DISABLE_VOLTAGE
         if mode == MODE_HOLD and st in _ENABLED:
             return CW_QUICK_STOP
         if st is State.QUICK_STOP_ACTIVE:
@@ -210,6 +293,8 @@ class Cia402Profile:
         pm = 0
         if enable and mode == MODE_TORQUE and d.state is State.OPERATION_ENABLED:
             pm = d.scale.to_per_mille(torque if math.isfinite(torque) else 0.0)
+            mx = d.max_pm
+            pm = max(-mx, min(mx, pm))  # never more than the configured limit [Nm]
         return can.Message(timestamp=timestamp, arbitration_id=self._rpdo[node].frame_id,
                            is_extended_id=False, check=False, data=self._rpdo[node].pack(cw, pm))
 
@@ -221,6 +306,13 @@ class Cia402Profile:
                 d = self.drives[n]
                 d.nmt = msg.data[0] & 0x7F
                 d.heartbeat_t = self._sync_t
+                d.nmt_pending = None
+            return None
+        n = self._sdo_node.get(fid)
+        if n is not None:
+            lane = self.drives[n].lane
+            if lane is not None:
+                lane.answer(bytes(msg.data))  # an answer to another node's request: ignored
             return None
         n = self._emcy_node.get(fid)
         if n is None:
@@ -234,32 +326,319 @@ class Cia402Profile:
         if code == 0:
             d.emcy = 0
             return f"drive {n}: EMCY error reset (register 0x{int(reg):02X})"
-        d.emcy, d.emcy_register = int(code), int(reg)
+        d.emcy, d.emcy_register, d.emcy_tpdos = int(code), int(reg), 0
         return f"drive {n}: EMCY {error_text(int(code))}, error register 0x{int(reg):02X}"
 
+    def foreign_frame(self, msg: can.Message, service: str) -> None:
+        """Another node addressed the drives: note it per drive; check what it may have done."""
+        fid = msg.arbitration_id
+        data = bytes(msg.data)
+        if service == "nmt":
+            if len(data) != 2:
+                return
+            targets = self.nodes if data[1] == 0 else (
+                (data[1],) if data[1] in self.drives else ())
+            for n in targets:
+                d = self.drives[n]
+                d.foreign["nmt"] = d.foreign.get("nmt", 0) + 1
+                d.foreign_cmd_tick = self._syncs
+                # down until the drive's own heartbeat tells its NMT state
+                d.nmt_pending = f"foreign NMT command 0x{data[0]:02X}"
+            return
+        n = (fid & 0x7F) if service != "command" else next(
+            (k for k, fc in self._rpdo.items() if fc.frame_id == fid), 0)
+        if n not in self.drives:
+            return
+        d = self.drives[n]
+        d.foreign[service] = d.foreign.get(service, 0) + 1
+        if service in ("command", "rpdo"):
+            d.foreign_cmd_tick = self._syncs
+        if (service == "sdo" and len(data) == 8 and data[0] & 0xE0 == 0x20
+                and data[1:4] == b"\x40\x60\x00" and data[4] & 0x0F != 0x0F
+                and d.disabled_by_other is None):
+            # another node commands this drive's state machine (not enable operation): it
+            # is not re-enabled behind its back
+            d.disabled_by_other = (f"controlword 0x{data[4] | data[5] << 8:04X} written by "
+                                   "another node over SDO")
+            self._problem(f"drive {n}: {d.disabled_by_other}; not re-enabled")
+        if service in ("sdo", "rpdo"):
+            self._queue_verify(d)  # what did it change? read the configuration back now
+
+    def _problem(self, line: str) -> None:
+        if line not in self.problems:
+            self.problems.append(line)
+            log.error("%s", line)
+
+    def _drift(self, d: _Drive, what: str) -> None:
+        if d.drift is None:
+            d.drift = what
+            d.drifts += 1
+            self._problem(f"drive {d.node}: configuration drift: {what}")
+
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
-        if tick % self._hb_every:
+        out: list[can.Message] = []
+        if tick % self._hb_every == 0:
+            out.append(can.Message(timestamp=timestamp, arbitration_id=self._ctrl_hb.frame_id,
+                                   is_extended_id=False, check=False,
+                                   data=self._ctrl_hb.pack(nmt.OPERATIONAL)))
+        if not self._expected:
+            return out  # not booted (a loop without a boot: nothing to verify against)
+        t = self._syncs
+        for d in self.drives.values():
+            out.extend(self._confirm(d, t))
+            out.extend(self._reboot(d, t))
+        self._periodic_verify()
+        budget = guard.SDO_BUDGET
+        for d in sorted(self.drives.values(), key=lambda d: d.lane.idle if d.lane else True):
+            if budget <= 0:
+                break
+            lane = d.lane
+            if lane is None:
+                continue
+            m = lane.pump(t)
+            if m is not None:
+                m.timestamp = timestamp
+                out.append(m)
+                budget -= 1
+        return out
+
+    def _safe_now(self, d: _Drive, t: int) -> bool:
+        """Do the drive's own answers of this tick (TPDO, SDO read, heartbeat) show it is not
+        applying torque (not OPERATION ENABLED, or STOPPED after our NMT stop)?"""
+        if d.tpdo_tick == t and not d.bad_state and d.state is not State.OPERATION_ENABLED:
+            return True
+        if (d.sdo_state is not None and t - d.sdo_state_tick <= 1
+                and d.sdo_state is not State.OPERATION_ENABLED):
+            return True
+        return d.we_stopped and d.nmt == nmt.STOPPED
+
+    def _read_state(self, d: _Drive, t: int) -> None:
+        def done(ok: bool, value: int | None, abort: int | None) -> None:
+            if ok and value is not None:
+                try:
+                    d.sdo_state = state_of(value & 0xFFFF)
+                except ValueError:
+                    d.sdo_state = None
+                d.sdo_state_tick = self._syncs
+        if d.lane is not None:
+            d.lane.push(SdoOp(False, 0x6041, 0, done=done), first=True)
+
+    def _confirm(self, d: _Drive, t: int) -> list[can.Message]:
+        """The safe action confirmed from the drive's answers; escalate where it is not."""
+        if d.commanded_mode != MODE_HOLD:
+            d.hold_ticks, d.safe_confirmed = 0, False
             return []
-        return [can.Message(timestamp=timestamp, arbitration_id=self._ctrl_hb.frame_id,
-                            is_extended_id=False, check=False,
-                            data=self._ctrl_hb.pack(nmt.OPERATIONAL))]
+        if self._safe_now(d, t):
+            if d.hold_ticks:
+                d.confirm_ticks_max = max(d.confirm_ticks_max, d.hold_ticks)
+            d.hold_ticks, d.safe_confirmed = 0, True
+            return []
+        if d.tpdo_tick == t and d.state is State.OPERATION_ENABLED:
+            d.safe_confirmed = False  # the drive says it is enabled again
+        if d.safe_confirmed:
+            return []  # confirmed in this episode, and nothing says otherwise since
+        d.hold_ticks += 1
+        h = d.hold_ticks
+        out: list[can.Message] = []
+        lane = d.lane
+        if h == guard.ESC_SDO and lane is not None:
+            d.sdo_escalations += 1
+            self._problem(f"drive {d.node}: safe action not confirmed by the drive after "
+                          f"{h} ticks (PDO path): quick stop by SDO")
+            lane.push(SdoOp(True, 0x6040, 0, CW_QUICK_STOP, 2), first=True)
+        if h > guard.ESC_SDO and lane is not None and lane.idle:
+            self._read_state(d, t)
+        if h == guard.ESC_NMT or (h > guard.ESC_NMT and (h - guard.ESC_NMT) % 20 == 0):
+            d.nmt_escalations += 1
+            d.we_stopped = True
+            self._problem(f"drive {d.node}: safe action not confirmed after {h} ticks: "
+                          "NMT stop (the drive applies 0x6007)")
+            out.append(nmt_message(nmt.STOP, d.node))
+        if h == guard.ESC_FAIL:
+            d.failed += 1
+            self._problem(f"drive {d.node}: safe action NOT confirmed by the drive within "
+                          f"{h} ticks")
+        return out
+
+    # -- configuration read-back and re-boot ------------------------------------
+    def _queue_verify(self, d: _Drive, nodes_all: bool = True) -> None:
+        if d.verify_all or d.lane is None or d.node not in self._expected:
+            return
+        d.verify_all = True
+        items = self._expected[d.node]
+        for k, item in enumerate(items):
+            d.lane.push(SdoOp(False, item[0], item[1],
+                              done=self._check_value(d, item, last=k == len(items) - 1)))
+
+    def _check_value(self, d: _Drive, item: tuple[int, int, int, int, str],
+                     last: bool = False) -> Callable[[bool, int | None, int | None], None]:
+        idx, sub, want, _, what = item
+
+        def done(ok: bool, value: int | None, abort: int | None) -> None:
+            if last:
+                d.verify_all = False
+            if d.reboot_step is not None:
+                if not ok or value is None or _masked(idx, sub, value) != want:
+                    d.reboot_ok = False
+                    log.warning("drive %d: re-boot read-back 0x%04X:%d = %s (abort %s), "
+                                "want %#x", d.node, idx, sub, value, abort, want)
+                return
+            if not ok or value is None:
+                return  # no answer (a drive that is down); the next round reads it again
+            got = _masked(idx, sub, value)
+            if got != want:
+                self._drift(d, f"{what} 0x{idx:04X}:{sub} reads {got:#x}, the boot wrote "
+                               f"{want:#x}")
+        return done
+
+    def _periodic_verify(self) -> None:
+        """One read of the boot's configuration per tick, round robin over the drives."""
+        flat = [(n, item) for n in self.nodes if n in self._expected
+                for item in self._expected[n]]
+        if not flat:
+            return
+        n, item = flat[self._verify_at % len(flat)]
+        d = self.drives[n]
+        if d.lane is None or not d.lane.idle or d.reboot_step is not None:
+            return
+        self._verify_at += 1
+        d.lane.push(SdoOp(False, item[0], item[1], done=self._check_value(d, item)))
+
+    def _reboot(self, d: _Drive, t: int) -> list[can.Message]:
+        """A bounded re-boot of a lost drive once its answers say it is healthy."""
+        lane = d.lane
+        if lane is None:
+            return []
+        if d.reboot_step is None:
+            lost = d.nmt is not None and d.nmt != nmt.OPERATIONAL
+            if not (d.drift or lost or d.bad_state) or self.hold_all:
+                return []
+            if (d.disabled_by_other or d.state in _FAULTY or d.emcy or d.nmt_pending
+                    or d.hold_ticks or d.reboots >= guard.REBOOTS_MAX
+                    or t - d.foreign_cmd_tick < guard.FOREIGN_HOLD_TICKS
+                    or d.heartbeat_t is None or self._sync_t - d.heartbeat_t >
+                    self.cfg.consumer_ms * 1e-3):
+                return []
+            d.reboot_step, d.reboot_start, d.reboot_ok = "preop", t, True
+            d.reboots += 1
+            log.warning("drive %d: re-boot %d (%s)", d.node, d.reboots,
+                        d.drift or f"NMT state {d.nmt}")
+            lane.clear()
+            d.verify_all = False
+        if t - d.reboot_start > guard.REBOOT_TICKS:
+            d.reboot_step = None
+            d.reboot_failures += 1
+            self._problem(f"drive {d.node}: re-boot did not complete within "
+                          f"{guard.REBOOT_TICKS} ticks")
+            return []
+        out: list[can.Message] = []
+        if d.reboot_step == "preop":
+            if d.nmt == nmt.STOPPED:
+                if (t - d.reboot_start) % 20 == 0:
+                    out.append(nmt_message(nmt.ENTER_PRE_OPERATIONAL, d.node))
+                return out
+            d.reboot_step = "config"
+            for idx, sub, value, size in self._config_ops[d.node]:
+                lane.push(SdoOp(True, idx, sub, value, size, done=self._reboot_write(d, idx, sub)))
+            self._queue_verify(d)
+            return out
+        if d.reboot_step == "config" and lane.idle:
+            if not d.reboot_ok:
+                d.reboot_step = None
+                d.reboot_failures += 1
+                self._problem(f"drive {d.node}: re-boot {d.reboots}: configuration not "
+                              "accepted or not read back")
+                return out
+            d.reboot_step = None
+            d.drift = None
+            d.we_stopped = False
+            d.nmt_pending = "re-boot: NMT start"
+            d.tpdo_tick = t
+            out.append(nmt_message(nmt.START, d.node))
+            log.warning("drive %d: re-booted (configuration written and read back); NMT start",
+                        d.node)
+        return out
+
+    def _reboot_write(self, d: _Drive, idx: int, sub: int
+                      ) -> Callable[[bool, int | None, int | None], None]:
+        def done(ok: bool, value: int | None, abort: int | None) -> None:
+            if not ok:
+                d.reboot_ok = False
+                log.warning("drive %d: re-boot write 0x%04X:%d failed (abort %s)", d.node,
+                            idx, sub, None if abort is None else f"0x{abort:08X}")
+        return done
+
+    def set_expected(self, n: int, scale: TorqueScale, rated_raw: int) -> None:
+        """What the boot wrote to drive ``n`` (verified in the loop, rewritten by a re-boot)."""
+        writes = config_writes(self.cfg, self.period, n, scale)
+        pdo = pdo_config(n)
+        self._config_ops[n] = [(i, s, v, sz) for i, s, v, sz, _ in writes] + pdo
+        self._expected[n] = [w for w in writes if (w[0], w[1]) != (0x6071, 0)] + [
+            (0x6076, 0, rated_raw, 4, "motor rated torque")] + pdo_expected(n)
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
         out = []
         lost = self.cfg.consumer_ms * 1e-3 + 1e-9  # (tick times are float sums)
+        t = self._syncs
         for n, d in self.drives.items():
             if d.heartbeat_t is None:
                 d.heartbeat_t = timestamp  # the consumer time runs from the first tick
+            why = None
             if timestamp - d.heartbeat_t > lost:
-                out.append(DriveDown(n, f"no heartbeat for {timestamp - d.heartbeat_t:.2f} s"))
+                why = f"no heartbeat for {timestamp - d.heartbeat_t:.2f} s"
+            elif d.disabled_by_other:
+                why = d.disabled_by_other
+            elif d.bad_state:
+                why = "statusword matches no CiA 402 state"
             elif d.state in _FAULTY or d.emcy:
-                out.append(DriveDown(n, f"fault {error_text(d.emcy)}" if d.emcy else
-                                     f"{d.state.name}"))
+                why = f"fault {error_text(d.emcy)}" if d.emcy else f"{d.state.name}"
+            elif d.nmt_pending:
+                why = d.nmt_pending
+            elif d.reboot_step is not None:
+                why = "re-booting"
+            elif d.drift:
+                why = f"configuration drift: {d.drift}"
             elif d.nmt is not None and d.nmt != nmt.OPERATIONAL:
-                out.append(DriveDown(n, f"NMT state {d.nmt}, not OPERATIONAL"))
+                why = f"NMT state {d.nmt}, not OPERATIONAL"
+            elif self._expected and t - d.tpdo_tick > 3:
+                why = f"no TPDO for {t - d.tpdo_tick} ticks"
             elif d.state not in _ENABLED:
-                out.append(DriveDown(n, f"{d.state.name}, enabling"))
+                why = f"{d.state.name}, enabling"
+            if why is not None:
+                d.down_ticks += 1
+                out.append(DriveDown(n, why))
         return out
+
+    def report(self) -> dict[str, object]:
+        """Per drive: foreign frames by service, escalations, confirmations, drift, re-boots,
+        down ticks, unknown statuswords, forged-EMCY suspicions; and the problems."""
+        per = {}
+        for n, d in self.drives.items():
+            per[str(n)] = {
+                "foreign": dict(d.foreign), "sdo_escalations": d.sdo_escalations,
+                "nmt_escalations": d.nmt_escalations, "safe_action_failed": d.failed,
+                "confirm_ticks_max": d.confirm_ticks_max, "drifts": d.drifts,
+                "drift": d.drift, "reboots": d.reboots, "reboot_failures": d.reboot_failures,
+                "down_ticks": d.down_ticks, "unknown_statuswords": d.unknown_sw,
+                "emcy_unconfirmed": d.emcy_unconfirmed,
+                "disabled_by_other": d.disabled_by_other,
+                "sdo_timeouts": d.lane.timeouts if d.lane else 0,
+                "sdo_aborts": d.lane.aborts if d.lane else 0,
+            }
+        return {"drives": per, "problems": list(self.problems)}
+
+    def release_messages(self) -> list[can.Message]:
+        """Shutdown, after the disable: stop the drives' heartbeat consumers (0x1016:1 = 0),
+        so our last heartbeat latches no 0x8130 in them."""
+        return [guard.sdo_download(n, 0x1016, 1, 0, 4) for n in self.nodes]
+
+    def released(self, msg: can.Message) -> int | None:
+        """The drive whose SDO answer confirms :meth:`release_messages`' write, else None."""
+        n = self._sdo_node.get(msg.arbitration_id)
+        d = bytes(msg.data)
+        if n is not None and len(d) == 8 and d[0] == 0x60 and d[1:4] == b"\x16\x10\x01":
+            return n
+        return None
 
     # -- boot ---------------------------------------------------------------------
     def boot(self, bus: can.BusABC, nodes: tuple[int, ...], *,
@@ -285,6 +664,78 @@ def default_torque_scale(drives: DrivesConfig) -> TorqueScale:
     reads the drive's own 0x6076; the emulated drives' (they are that EDS)."""
     return TorqueScale(eds_rated_torque() * drives.rated_torque_unit, drives.gear_ratio,
                        drives.efficiency)
+
+
+#: plausible motor rated torque 0x6076 in Nm (EPOS4 motors: tens of mNm to a few Nm)
+RATED_TORQUE_NM = (0.005, 20.0)
+MODE_MIN, MODE_MAX = -128, 127  # 0x6060 is int8 (and CiA 402 modes are -128..10)
+
+
+def max_per_mille(cfg: DrivesConfig, scale: TorqueScale) -> int:
+    """0x6072 for ``cfg.max_torque`` [Nm at the wheel]; ValueError if not plausible."""
+    pm = abs(scale.to_per_mille(cfg.max_torque))
+    if not 1 <= pm <= 10_000:  # at most 10x the rated torque, and never 0
+        raise ValueError(f"max_torque {cfg.max_torque:g} Nm at the wheel is {pm} per mille of "
+                         f"the rated torque {scale.rated_torque:g} Nm: not plausible "
+                         "(check 0x6076 and [drives] rated_torque_unit, gear_ratio)")
+    return pm
+
+
+def config_writes(cfg: DrivesConfig, period: float, n: int,
+                  scale: TorqueScale) -> list[tuple[int, int, int, int, str]]:
+    """What the boot writes to drive ``n`` besides the PDOs: (index, sub, value, bytes, what)."""
+    return [
+        (0x6060, 0, MODE_CST, 1, "modes of operation"),
+        (0x6071, 0, 0, 2, "target torque"),
+        (0x6072, 0, max_per_mille(cfg, scale), 2, "max torque"),
+        (0x1019, 0, SYNC_OVERFLOW, 1, "SYNC counter overflow"),
+        (0x1006, 0, round(period * 1e6), 4, "communication cycle period"),
+        (0x1017, 0, cfg.heartbeat_ms, 2, "producer heartbeat time"),
+        (0x1016, 1, (cfg.controller_id << 16) | cfg.consumer_ms, 4, "consumer heartbeat time"),
+        (0x605A, 0, QUICK_STOP_STAY, 2, "quick stop option code"),
+        (0x6007, 0, ABORT_QUICK_STOP, 2, "abort connection option code"),
+    ]
+
+
+_PDOS = ((0x1800, 0x180, (0x60410010, 0x60640020)), (0x1801, 0x280, ()),
+         (0x1400, 0x200, (0x60400010, 0x60710010)))
+
+
+def pdo_config(n: int) -> list[tuple[int, int, int, int]]:
+    """The SDO writes that map drive ``n``'s PDOs as the boot does (CiA 301 order: disable,
+    clear the map, entries, count, transmission type 1, enable): (index, sub, value, bytes)."""
+    out = []
+    for comm, base, entries in _PDOS:
+        cob = base + n
+        out += [(comm, 1, cob | 0x80000000, 4), (comm + 0x200, 0, 0, 1)]
+        out += [(comm + 0x200, k + 1, e, 4) for k, e in enumerate(entries)]
+        if entries:
+            out += [(comm + 0x200, 0, len(entries), 1), (comm, 2, 1, 1), (comm, 1, cob, 4)]
+    return out
+
+
+def pdo_expected(n: int) -> list[tuple[int, int, int, int, str]]:
+    """What reading drive ``n``'s PDO configuration back must give."""
+    out: list[tuple[int, int, int, int, str]] = []
+    for comm, base, entries in _PDOS:
+        kind = "TPDO" if comm >= 0x1800 else "RPDO"
+        num = (comm & 0xFF) + 1
+        if not entries:
+            out.append((comm, 1, 0x80000000 + base + n, 4, f"{kind}{num} COB-ID (disabled)"))
+            continue
+        out += [(comm, 1, base + n, 4, f"{kind}{num} COB-ID"),
+                (comm, 2, 1, 1, f"{kind}{num} transmission type"),
+                (comm + 0x200, 0, len(entries), 1, f"{kind}{num} entries")]
+        out += [(comm + 0x200, k + 1, e, 4, f"{kind}{num} entry {k + 1}")
+                for k, e in enumerate(entries)]
+    return out
+
+
+def _masked(idx: int, sub: int, value: int) -> int:
+    """A read-back value as compared (bit 30 of a PDO COB-ID, RTR allowed, is the drive's)."""
+    if sub == 1 and (0x1400 <= idx <= 0x15FF or 0x1800 <= idx <= 0x19FF):
+        return value & 0xBFFFFFFF
+    return value
 
 
 class Cia402Boot:
@@ -388,24 +839,21 @@ class Cia402Boot:
         info["identity"] = {k: int(ident[i].raw) for i, k in
                             ((1, "vendor"), (2, "product"), (3, "revision"), (4, "serial"))}
         rated_raw = int(rn.sdo[0x6076].raw)
-        if rated_raw <= 0:
-            raise BootError(f"drive node {n}: motor rated torque 0x6076 is {rated_raw}")
-        scale = TorqueScale(rated_raw * c.rated_torque_unit, c.gear_ratio, c.efficiency)
+        rated_nm = rated_raw * c.rated_torque_unit
+        lo, hi = RATED_TORQUE_NM
+        if not lo <= rated_nm <= hi:
+            raise BootError(f"drive node {n}: motor rated torque 0x6076 = {rated_raw} "
+                            f"({rated_nm:.3g} Nm with rated_torque_unit "
+                            f"{c.rated_torque_unit:g}) is not plausible ({lo:g}..{hi:g} Nm); "
+                            "no drive was enabled")
+        scale = TorqueScale(rated_nm, c.gear_ratio, c.efficiency)
+        try:
+            writes = config_writes(c, self.p.period, n, scale)
+        except ValueError as exc:
+            raise BootError(f"drive node {n}: {exc}; no drive was enabled") from None
         self.p.drives[n].scale = scale
         info["rated_torque_nm"] = scale.rated_torque
-        max_pm = min(abs(scale.to_per_mille(c.max_torque)), 0xFFFF)
-        writes = [
-            (0x6060, 0, MODE_CST, "modes of operation"),
-            (0x6071, 0, 0, "target torque"),
-            (0x6072, 0, max_pm, "max torque"),
-            (0x1019, 0, SYNC_OVERFLOW, "SYNC counter overflow"),
-            (0x1006, 0, round(self.p.period * 1e6), "communication cycle period"),
-            (0x1017, 0, c.heartbeat_ms, "producer heartbeat time"),
-            (0x1016, 1, (c.controller_id << 16) | c.consumer_ms, "consumer heartbeat time"),
-            (0x605A, 0, QUICK_STOP_STAY, "quick stop option code"),
-            (0x6007, 0, ABORT_QUICK_STOP, "abort connection option code"),
-        ]
-        for idx, sub, value, _ in writes:
+        for idx, sub, value, _, _ in writes:
             self._sdo(rn, idx, sub).raw = value
         # PDOs with canopen's maps (disable, map, transmission type 1, enable): TPDO1
         # statusword + position, TPDO2 off, RPDO1 controlword + target torque
@@ -417,24 +865,15 @@ class Cia402Boot:
                 pdo_map.add_variable(obj)
             pdo_map.cob_id, pdo_map.trans_type, pdo_map.enabled = cob + n, 1, bool(objects)
             pdo_map.save()
-        writes += [
-            (0x1800, 1, 0x180 + n, "TPDO1 COB-ID"), (0x1800, 2, 1, "TPDO1 transmission type"),
-            (0x1A00, 0, 2, "TPDO1 entries"), (0x1A00, 1, 0x60410010, "TPDO1 statusword"),
-            (0x1A00, 2, 0x60640020, "TPDO1 position actual value"),
-            (0x1801, 1, 0x80000280 + n, "TPDO2 COB-ID (disabled)"),
-            (0x1400, 1, 0x200 + n, "RPDO1 COB-ID"), (0x1400, 2, 1, "RPDO1 transmission type"),
-            (0x1600, 0, 2, "RPDO1 entries"), (0x1600, 1, 0x60400010, "RPDO1 controlword"),
-            (0x1600, 2, 0x60710010, "RPDO1 target torque"),
-        ]
         checked = {}
-        for idx, sub, value, what in writes:
-            got = int(self._sdo(rn, idx, sub).raw)
-            if idx in (0x1800, 0x1801, 0x1400) and sub == 1:
-                got &= 0xBFFFFFFF  # bit 30 (RTR not allowed) is the drive's business
+        for idx, sub, value, _, what in writes + pdo_expected(n):
+            got = _masked(idx, sub, int(self._sdo(rn, idx, sub).raw))
             if got != value:
                 raise BootError(f"drive node {n}: {what} 0x{idx:04X}:{sub} read back "
                                 f"{got:#x}, wrote {value:#x}; no drive was enabled")
             checked[f"0x{idx:04X}:{sub}"] = got
+        self.p.set_expected(n, scale, rated_raw)
+        self.p.drives[n].max_pm = writes[2][2]
         info["read_back"] = checked
 
     @staticmethod

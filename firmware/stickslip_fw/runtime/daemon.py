@@ -149,6 +149,9 @@ class Daemon(Stoppable):
         self.stale_ticks = dict.fromkeys(self.node.wheels, 0)
         self.safe_ticks = dict.fromkeys(self.node.wheels, 0)
         self.shutdown_info: dict[str, Any] = {}
+        #: what makes the run fail (non-zero exit) though it ran: a drive not confirmed
+        #: disabled at shutdown, the profile's supervision problems (see summary)
+        self.problems: list[str] = []
         self._trace: AtomicFile | None = None
         self._trace_file: AtomicFile | None = None
         self.trace_errors = 0
@@ -453,14 +456,51 @@ class Daemon(Stoppable):
             syncs += 1
             statuses = self._await_feedback(node.counter)
         confirmed = sorted(n for n, st in statuses.items() if not st & STATUS_ENABLED)
+        released = self._release()
         self.shutdown_info = {
             "commands_sent": sent,
             "drives": len(self.profile.nodes),
             "syncs_sent": syncs,
             "disabled_confirmed": confirmed,
         }
+        if released is not None:
+            self.shutdown_info["consumer_stopped_confirmed"] = released
+        missing = sorted(set(node.wheels) - set(confirmed))
+        if missing and released is not None:  # (a profile that confirms its drives: cia402)
+            self.problems.append(f"shutdown: drive{'s' if len(missing) > 1 else ''} "
+                                 f"{', '.join(map(str, missing))} not confirmed disabled")
+            log.error("%s", self.problems[-1])
         log.info("shutdown: zero torque + disable sent (%d frames), drives %s confirmed disabled",
                  sent, confirmed)
+
+    def _release(self) -> list[int] | None:
+        """After the disable, the profile's release frames (CiA 402: heartbeat consumers
+        off, 0x1016:1 = 0) before our last heartbeat; the drives that confirmed it."""
+        msgs = getattr(self.profile, "release_messages", None)
+        released = getattr(self.profile, "released", None)
+        if msgs is None or released is None:
+            return None
+        got: set[int] = set()
+        for m in msgs():
+            self._send(m)
+        end = self.clock() + self._shutdown_wait_ns
+        while len(got) < len(self.profile.nodes):
+            now = self.clock()
+            if now >= end:
+                break
+            msg, ok = self._recv((end - now) * 1e-9)
+            if not ok:
+                break
+            if msg is not None:
+                n = released(msg)
+                if n is not None:
+                    got.add(n)
+        missing = sorted(set(self.node.wheels) - got)
+        if missing:
+            self.problems.append(f"shutdown: heartbeat consumer of drive(s) "
+                                 f"{', '.join(map(str, missing))} not confirmed stopped "
+                                 "(they may latch EMCY 0x8130)")
+        return sorted(got)
 
     def _await_feedback(self, counter: int) -> dict[int, int]:
         """Status bits of the drives answering SYNC ``counter``, until all or a deadline."""
@@ -533,9 +573,17 @@ class Daemon(Stoppable):
                 "seconds": self.boot_report.seconds, "nodes": list(self.boot_report.nodes),
                 "info": {str(n): dict(v) for n, v in self.boot_report.info.items()}},
             "drive_events": node.drive_events,
+            "drive_supervision": {k: v for k, v in self.profile.report().items()
+                                  if k != "problems"},
+            "problems": self.problems + [str(p) for p in _list(self.profile.report())],
             "trace": str(self.trace_path) if self.trace_path is not None else None,
             "trace_rows": self.trace_rows,
             "trace_errors": self.trace_errors,
             "trace_complete": self.trace_complete,
             "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
         }
+
+
+def _list(report: dict[str, Any]) -> list[Any]:
+    p = report.get("problems", [])
+    return list(p) if isinstance(p, list) else []

@@ -189,7 +189,8 @@ class LockstepRunner:
         for m in node.finish_tick(t):
             cb.send(m)
         for m in db.drain():
-            emu.handle(m, t)
+            for r in emu.handle(m, t):  # (SDO answers: the node takes them next tick)
+                db.send(r)
         rows = self.rows
         plant = self.plant
         body = plant.body() if self.has_body else None

@@ -273,3 +273,14 @@ def test_shutdown_leaves_no_latched_error() -> None:
     for n in (1, 2):
         assert emu.value(n, 0x1001) == 0
         assert emu.state(n) in (State.SWITCH_ON_DISABLED, State.READY_TO_SWITCH_ON)
+
+
+def test_modes_of_operation_range_checked() -> None:
+    """0x6060 = 77 is refused with an SDO abort (range); 9 (CSV) is an EPOS4 mode."""
+    g = booted()
+    g.send(0x602, sdo_download(2, 0x6060, 0, 77, 1).data)
+    g.r.tick()
+    answers = [m for m in g.rogue.drain() if m.arbitration_id == 0x582]
+    assert answers and answers[0].data[0] == 0x80
+    assert struct.unpack_from("<L", answers[0].data, 4)[0] == 0x06090030
+    assert g.emu.value(2, 0x6060) == 10

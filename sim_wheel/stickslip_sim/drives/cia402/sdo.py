@@ -33,6 +33,10 @@ if TYPE_CHECKING:
     from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
 
 
+#: 0x6060 values an EPOS4 takes (PPM, PVM, HMM, CSP, CSV, CST); others abort (range)
+EPOS4_MODES = frozenset({0, 1, 3, 6, 8, 9, 10})  # (0: no mode)
+
+
 class SdoServer:
     """Serves SDO requests through canopen; checks and acts on every write."""
 
@@ -60,6 +64,8 @@ class SdoServer:
             return
         value: int = obj.decode_raw(data)
         if index == 0x6007 and not 0 <= value <= 3:
+            raise SdoAbortedError(ABORT_RANGE)
+        if index == 0x6060 and value not in EPOS4_MODES:
             raise SdoAbortedError(ABORT_RANGE)
         if index == 0x605A and not 0 <= value <= 8:
             raise SdoAbortedError(ABORT_RANGE)

@@ -61,12 +61,12 @@ def test_cycle_times_are_what_the_bus_carries(profile: Literal["native", "cia402
     measured = _measured(profile)
     checked = 0
     for m in db.messages:
-        if m.frame_id in measured:
+        if m.name.startswith(EVENT_FRAMES):  # on demand (the config read-back's SDO too)
+            assert m.cycle_time is None, m.name
+        elif m.frame_id in measured:
             assert m.cycle_time == measured[m.frame_id], (m.name, m.cycle_time,
                                                           measured[m.frame_id])
             checked += 1
-        elif m.name.startswith(EVENT_FRAMES):
-            assert m.cycle_time is None, m.name
     # SYNC, 6 x (feedback, command, telemetry, heartbeat), status, rejects (+ the controller's
     # heartbeat on cia402)
     assert checked >= 1 + 6 * 4 + 2

@@ -117,7 +117,8 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     Per tick: SYNC, one feedback frame (native DRIVE_FEEDBACK / cia402 TPDO1) and one command
     (DRIVE_COMMAND / RPDO1) per drive, six CTRL_TELEMETRY and CTRL_STATUS; every 10th tick
     CTRL_REJECTS; heartbeats of the drives (and, cia402, of the controller) every
-    ``heartbeat_period``. Boot traffic (NMT, SDO) happens before the loop and is not counted.
+    ``heartbeat_period``; cia402: the periodic SDO read-back of the boot's configuration.
+    Boot traffic (NMT, SDO) happens before the loop and is not counted.
     """
     from stickslip_fw.config import default_config
     from stickslip_fw.node import REJECTS_EVERY
@@ -137,6 +138,9 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     rates += [("CTRL_STATUS", 1.0), ("CTRL_REJECTS", 1.0 / REJECTS_EVERY)]
     if frames_of.controller_heartbeat is not None:
         rates.append((frames_of.controller_heartbeat, hb))
+    if frames_of.readback is not None:  # one drive's request and answer at a time
+        req, ans, rate = frames_of.readback
+        rates += [(f"{req}_{nodes[0]}", rate), (f"{ans}_{nodes[0]}", rate)]
     per_tick = [(name, c.message(name).length, rate) for name, rate in rates]
     frames = []
     bits_worst = bits_none = 0.0

@@ -387,7 +387,8 @@ class Cia402Profile:
         for d in self.drives.values():
             out.extend(self._confirm(d, t))
             out.extend(self._reboot(d, t))
-        self._periodic_verify()
+        if t % guard.VERIFY_EVERY == 0:
+            self._periodic_verify()
         budget = guard.SDO_BUDGET
         for d in sorted(self.drives.values(), key=lambda d: d.lane.idle if d.lane else True):
             if budget <= 0:
@@ -492,7 +493,7 @@ class Cia402Profile:
         return done
 
     def _periodic_verify(self) -> None:
-        """One read of the boot's configuration per tick, round robin over the drives."""
+        """One read of the boot's configuration, round robin over the drives."""
         flat = [(n, item) for n in self.nodes if n in self._expected
                 for item in self._expected[n]]
         if not flat:

@@ -10,7 +10,8 @@ Used by :class:`~stickslip_fw.profiles.cia402.Cia402Profile` every tick:
   after :data:`ESC_SDO` ticks gets a quick stop by SDO (0x6040, works in PRE-OPERATIONAL too),
   after :data:`ESC_NMT` ticks an NMT stop (the drive applies 0x6007 and ignores RPDOs); a
   safe action not confirmed after :data:`ESC_FAIL` ticks is a counted fault;
-* the configuration the boot wrote read back periodically (one read per tick on the bus)
+* the configuration the boot wrote read back periodically (one read every
+  :data:`VERIFY_EVERY` ticks on the bus)
   and at once for a drive that got a foreign SDO request; drift takes the drive down;
 * a bounded re-boot of a lost drive (NMT state, drift) once its answers say it is healthy:
   SDO configuration, read-back, NMT start; the loop's controlword then enables it.
@@ -30,6 +31,7 @@ __all__ = [
     "ESC_NMT",
     "ESC_SDO",
     "SDO_BUDGET",
+    "VERIFY_EVERY",
     "SdoLane",
     "SdoOp",
     "nmt_message",
@@ -38,6 +40,9 @@ __all__ = [
 ]
 
 SDO_BUDGET = 2  # SDO requests per tick, all drives together
+#: ticks between two reads of the periodic read-back (a request and its answer: 2 frames, so
+#: about 0.5 % of a 1 Mbit/s bus at 20 reads/s; a round over 6 drives x 20 objects in 6 s)
+VERIFY_EVERY = 5
 SDO_TIMEOUT_TICKS = 5  # [ticks] an SDO request without an answer fails
 ESC_SDO = 3  # [ticks] of an unconfirmed safe action before the quick stop by SDO
 ESC_NMT = 8  # [ticks] ... before the NMT stop

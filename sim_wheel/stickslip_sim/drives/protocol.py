@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 from stickslip_fw.profiles.base import DriveProfile
+from stickslip_fw.profiles.cia402_guard import VERIFY_EVERY
 from stickslip_fw.profiles.registry import PROFILES, profile_of
 from stickslip_fw.wire.frames import CanAdapter, Feedback
 
@@ -126,6 +127,9 @@ class BusFrames:
     command: str  # per drive per tick
     heartbeat: str  # per drive per heartbeat period
     controller_heartbeat: str | None = None  # the controller's own, if the protocol has one
+    #: the master's periodic read-back of the drives' configuration, if any: (request,
+    #: answer) families and reads per tick on the whole bus
+    readback: tuple[str, str, float] | None = None
 
 
 class DriveProtocol:
@@ -183,7 +187,8 @@ class Cia402Protocol(DriveProtocol):
     """CANopen CiA 301 + 402 CST: :class:`~stickslip_sim.drives.cia402.Cia402DriveEmulatorNode`."""
 
     name = "cia402"
-    bus_frames = BusFrames("TPDO1", "RPDO1", "HEARTBEAT", "CTRL_HEARTBEAT")
+    bus_frames = BusFrames("TPDO1", "RPDO1", "HEARTBEAT", "CTRL_HEARTBEAT",
+                           ("SDO_RX", "SDO_TX", 1.0 / VERIFY_EVERY))
 
     def drive_node(self, plant: Plant, drives: Mapping[int, DriveModel], *,
                    drives_cfg: DrivesConfig, adapter: CanAdapter | None = None,

@@ -22,8 +22,9 @@ demo: $(STAMP)
 
 # the lint and type policy of pyproject.toml ([tool.ruff.lint] select, [tool.mypy]), first:
 # it takes seconds, the suite minutes
+# -n auto: one pytest worker per core (pytest-xdist); every test is independent of the others
 test: lint
-	$(BIN)/python -m pytest -q -m "not hil"
+	$(BIN)/python -m pytest -q -m "not hil" -n auto
 
 # the long cross-process runs (daemon, emulator and logger as processes for 30-60 s, stairs
 # climbs over the bus, the fault matrix's process rows, a short soak)

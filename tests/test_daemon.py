@@ -519,3 +519,20 @@ def test_bad_duration_is_refused() -> None:
     rig = Rig()
     with pytest.raises(ValueError, match="duration"):
         rig.run(0)
+
+
+def test_the_node_refuses_a_period_it_was_not_given() -> None:
+    """One loop period: a wheel's controller or the drive profile built for another period
+    is refused where the node is assembled, naming both."""
+    from stickslip_fw.config import DrivesConfig
+    from stickslip_fw.core.params import TractionParams
+    from stickslip_fw.node import ControllerNode, WheelSetup
+    from stickslip_fw.profiles.registry import profile_of
+
+    with pytest.raises(ValueError, match="period 0.02 s is not the loop period 0.01 s"):
+        ControllerNode([WheelSetup(2, traction=TractionParams(period=0.02))], period=0.01)
+    adapter, prof = profile_of("cia402", DrivesConfig(profile="cia402"), 0.02)
+    with pytest.raises(ValueError, match="built for a 0.02 s period, not the loop period 0.01"):
+        ControllerNode([WheelSetup(2)], adapter, 0.01, profile=prof)
+    setups = [WheelSetup(2, traction=TractionParams(period=0.02))]
+    assert ControllerNode(setups, adapter, 0.02, profile=prof).period == 0.02  # agreeing

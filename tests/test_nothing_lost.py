@@ -362,6 +362,18 @@ def test_a_simulation_that_goes_unstable_fails_in_one_line(tmp_path: Path) -> No
     assert "slip distance" not in r.output and not out.exists()
 
 
+def test_an_unstable_simulation_prints_one_line_only(tmp_path: Path) -> None:
+    """The whole output of the process (MuJoCo's own warning text and python-can's "bus was
+    not properly shut down" included) is the one error line."""
+    out = tmp_path / "trace.csv"
+    r = subprocess.run([sys.executable, "-m", "stickslip_cli", "sim", "stairs", "--geometry",
+                        str(_geometry(tmp_path, "J", "1e-4")), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    lines = (r.stdout + r.stderr).splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: the simulation went unstable"), lines
+
+
 def test_the_plant_raises_when_mujoco_reports_divergence() -> None:
     from dataclasses import replace
 

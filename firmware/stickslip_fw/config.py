@@ -315,8 +315,9 @@ def _interface(v: Any) -> str:
 
 def _bitrate(v: Any) -> int:
     b = _int(v)
-    if not 1 <= b <= 10_000_000:
-        raise _BadValueError(f"must be in 1..10000000 bit/s, got {v!r}")
+    lo, hi = limits.BITRATE_RANGE
+    if not lo <= b <= hi:
+        raise _BadValueError(f"must be in {lo}..{hi} bit/s, got {v!r}")
     return b
 
 

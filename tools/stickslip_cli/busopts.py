@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, TypeVar, overload
 
 import click
+from stickslip_fw.core.limits import BITRATE_RANGE
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -131,14 +132,14 @@ def bus_options(fn: F | None = None, *, config: bool = True) -> Any:
              "frames with id & MASK == ID & MASK, ID~MASK those without; e.g. --filter "
              "180:7F8 (0x180-0x187: the drives' feedback).")(fn)
     fn = click.option(
-        "--data-bitrate", type=click.IntRange(min=1, max=10_000_000), default=None,
+        "--data-bitrate", type=click.IntRange(*BITRATE_RANGE), default=None,
         expose_value=False, callback=_store("data_bitrate"),
         help="CAN FD data-phase bit rate [bit/s]; needs --fd (or [bus] fd = true).")(fn)
     fn = click.option(
         "--fd/--no-fd", default=None, expose_value=False, callback=_store("fd"),
         help="CAN FD on the interfaces that support it. Default: [bus] fd, else off.")(fn)
     fn = click.option(
-        "-b", "--bitrate", type=click.IntRange(min=1), default=None,
+        "-b", "--bitrate", type=click.IntRange(*BITRATE_RANGE), default=None,
         help="Bit rate [bit/s] for interfaces that set it (pcan, kvaser, slcan, gs_usb, ...); "
              "socketcan takes it from `ip link`.")(fn)
     fn = click.option(

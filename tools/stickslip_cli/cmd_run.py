@@ -28,7 +28,7 @@ def config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option("--duration", type=run_seconds(), default=None,
                         help="Stop after this many seconds [s]; default: run until "
-                             "SIGTERM/SIGINT.")(fn)
+                             "SIGTERM/SIGINT/SIGHUP.")(fn)
 
 
 def load(config_path: Path | None) -> Any:
@@ -39,7 +39,7 @@ def load(config_path: Path | None) -> Any:
 
 
 class EarlySignals:
-    """Record SIGTERM/SIGINT that arrive while starting up (before the loop's own handlers).
+    """Record SIGTERM/SIGINT/SIGHUP that arrive while starting up (before the loop's own handlers).
 
     Through :func:`stickslip_fw.runtime.stop.install_stop_handlers` (nothing is installed off
     the main thread).
@@ -174,7 +174,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
 
     Each tick: SYNC, collect the six drives' feedback until [loop] collect_deadline, compute
     (traction or PID per wheel), send six torque commands, six telemetry frames and a status
-    frame. Stops on SIGTERM/SIGINT (or --duration): zero torque and disable to every drive,
+    frame. Stops on SIGTERM/SIGINT/SIGHUP (or --duration): zero torque and disable to every drive,
     trace flushed, the summary printed as JSON, exit 0.
     """
     from stickslip_fw.profiles.registry import make_profile

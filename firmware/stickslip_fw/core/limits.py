@@ -20,6 +20,7 @@ from types import MappingProxyType
 from typing import Any
 
 __all__ = [
+    "BITRATE_RANGE",
     "LOOP",
     "PID",
     "TORQUE_ENCODABLE",
@@ -146,3 +147,7 @@ _BY_SECTION = {"traction": TRACTION, "velocity": PID, "loop": LOOP, "tuning": TU
 def bound_for(section: str, name: str) -> Bound | None:
     """The bound of ``[section] name`` (None if that key has none)."""
     return _BY_SECTION.get(section, {}).get(name)
+
+#: [bit/s] the bit rates a CAN bus may be given (config ``[bus]`` and the CLI's -b /
+#: --data-bitrate)
+BITRATE_RANGE = (1, 10_000_000)

@@ -66,6 +66,10 @@ class ControllerNode:
         #: the drive protocol (SYNC, feedback, commands, drive faults); native by default
         self.profile: DriveProfile = profile if profile is not None else NativeProfile(
             self.adapter)
+        if self.profile.period is not None and not math.isclose(self.profile.period, period,
+                                                                 rel_tol=1e-9):
+            raise ValueError(f"profile: built for a {self.profile.period} s period, not the loop "
+                             f"period {period} s")
         self.period = period
         nodes = [w.node for w in wheels]
         if len(set(nodes)) != len(nodes):

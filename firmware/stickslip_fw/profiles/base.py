@@ -69,6 +69,12 @@ class DriveProfile(Protocol):
     #: the last one's statuses confirm the drives are disabled
     shutdown_steps: tuple[tuple[bool, int], ...]
 
+    @property
+    def period(self) -> float | None:
+        """[s] the loop period the profile was built for (its drives' cycle and heartbeat
+        timing), or None if it keeps no timing of its own; it must be the node's."""
+        ...
+
     def sync_message(self, counter: int, timestamp: float) -> can.Message:
         """The SYNC of tick ``counter`` (0..255) sent at ``timestamp`` [s, tick time]."""
         ...
@@ -121,6 +127,7 @@ class NativeProfile:
     """
 
     name: str = "native"
+    period: float | None = None  # no timing of its own: the drives follow the SYNC
     shutdown_steps: tuple[tuple[bool, int], ...] = ((False, MODE_HOLD), (False, MODE_HOLD))
 
     def __init__(self, adapter: CanAdapter) -> None:

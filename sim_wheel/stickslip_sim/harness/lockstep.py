@@ -226,14 +226,23 @@ class LockstepRunner:
             raise ValueError(f"duration: must be >= 0 s, got {duration!r}")
         total = round(duration / self.period)
         reason = "duration"
-        for k in range(total):
-            self.tick()
-            if progress is not None and (k % 100 == 99 or k == total - 1):
-                progress(k + 1, total)
-            if until is not None and until(self):
-                reason = "until"
-                break
+        try:
+            for k in range(total):
+                self.tick()
+                if progress is not None and (k % 100 == 99 or k == total - 1):
+                    progress(k + 1, total)
+                if until is not None and until(self):
+                    reason = "until"
+                    break
+        except BaseException:
+            self.close()  # the run ends here (an unstable plant, Ctrl-C): release the buses
+            raise
         return self.result(reason)
+
+    def close(self) -> None:
+        """Shut the in-process buses down (idempotent; :meth:`result` does it too)."""
+        self.ctrl_bus.shutdown()
+        self.drive_bus.shutdown()
 
     def result(self, stop_reason: str = "duration") -> LockstepResult:
         ticks = self.clock.tick
@@ -248,8 +257,7 @@ class LockstepRunner:
                 band_fraction=band / dur, mean_traction=self._sum_t[n] / max(ticks, 1),
                 mean_mu_s_n=self._sum_mus[n] / max(ticks, 1),
             )
-        self.ctrl_bus.shutdown()
-        self.drive_bus.shutdown()
+        self.close()
         return LockstepResult(self.rows, self.columns, metrics, ticks, self.channel.frames,
                               self.node.dropped, stop_reason)
 

@@ -14,6 +14,7 @@ the step's own geometry, so the bookkeeping matches the implicit update).
 from __future__ import annotations
 
 import ctypes
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,6 +33,11 @@ __all__ = ["EnergyTerms", "MultibodyWheels"]
 class SimulationUnstableError(ValueError):
     """MuJoCo reported the simulation diverging (or the state is not finite); one line."""
 
+
+_log = logging.getLogger(__name__)
+# MuJoCo prints its warnings to stdout/stderr; they are counted in ``mjData.warning`` and
+# judged there (SimulationUnstableError, one line), so its own text goes to the log instead.
+mujoco.set_mju_user_warning(lambda msg: _log.debug("MuJoCo: %s", msg))
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)

@@ -30,6 +30,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from stickslip_fw.core import limits
+from stickslip_fw.core.encoder import counts_per_rev
 from stickslip_fw.core.numbers import (
     NumberError,
     finite_float,
@@ -179,6 +180,8 @@ class DrivesConfig:
     #: CiA 402 itself says mNm (1e-3)
     rated_torque_unit: float = 1e-6
     gear_ratio: float = 80.0  # wheel turns 1 : motor turns gear_ratio
+    encoder_lines: int = 500  # [lines/motor rev] the motor encoder (EPOS4: its 0x3000 data)
+    quadrature: int = 4  # [counts/line] 4: quadrature decoding (x4); 1: counts given directly
     efficiency: float = 0.9  # gearhead efficiency: wheel torque = motor torque x ratio x eff
     max_torque: float = 10.0  # [Nm] at the wheel: the drive-side limit written to 0x6072
     heartbeat_ms: int = 100  # producer heartbeat of the drives (0x1017) and the controller
@@ -186,6 +189,11 @@ class DrivesConfig:
     controller_id: int = 127  # the controller's node id (its heartbeat is 0x700 + id)
     boot_timeout: float = 3.0  # [s] for the boot-up of every node after reset communication
     step_timeout: float = 0.5  # [s] per SDO transfer and per CiA 402 state transition
+
+    @property
+    def counts_per_rev(self) -> int:
+        """[counts/wheel rev] encoder_lines x quadrature x gear_ratio (default 160,000)."""
+        return counts_per_rev(self.encoder_lines, self.quadrature, self.gear_ratio)
 
 
 @dataclass(frozen=True)
@@ -358,7 +366,10 @@ _DRIVES: dict[str, Callable[[Any], Any]] = {
     "gear_ratio": _positive, "efficiency": _positive, "max_torque": _positive,
     "heartbeat_ms": _ms, "consumer_ms": _ms, "controller_id": _node_id,
     "boot_timeout": _positive, "step_timeout": _positive,
+    "encoder_lines": _int, "quadrature": _int,
 }
+#: the largest counts per wheel revolution: a wheel at 20 rev/s moves < 2**31 counts per second
+MAX_COUNTS_PER_REV = 100_000_000
 _RT: dict[str, Callable[[Any], Any]] = {
     "priority": _priority, "cpus": _cpus, "mlockall": _bool, "gc_freeze": _bool,
 }
@@ -504,6 +515,19 @@ class _Loader:
             if not lo <= v <= hi:
                 raise self.err("drives", key, f"must be in {lo:g}..{hi:g}{unit} (a plausible "
                                f"value), got {v!r}")
+        if not 1 <= drives.encoder_lines <= 1_000_000:
+            raise self.err("drives", "encoder_lines", "must be in 1..1000000 lines per motor "
+                           f"revolution, got {drives.encoder_lines!r}")
+        if drives.quadrature not in (1, 2, 4):
+            raise self.err("drives", "quadrature", "must be 1, 2 or 4 counts per line, got "
+                           f"{drives.quadrature!r}")
+        try:
+            cpr = drives.counts_per_rev
+        except ValueError as exc:
+            raise self.err("drives", "gear_ratio", str(exc)) from None
+        if cpr > MAX_COUNTS_PER_REV:
+            raise self.err("drives", "encoder_lines", f"counts per revolution {cpr} (lines x "
+                           f"quadrature x gear_ratio) must be <= {MAX_COUNTS_PER_REV}")
         if drives.efficiency > 1.0:
             raise self.err("drives", "efficiency", f"must be <= 1, got {drives.efficiency!r}")
         if drives.max_torque > limits.TORQUE_ENCODABLE:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any, Literal
 
@@ -204,7 +204,9 @@ _GROUP_TYPES: dict[str, type] = {
 def emulator_config_of(cfg: RobotConfig) -> EmulatorConfig:
     """The validated ``[emulator]`` of a loaded robot configuration (errors name its file)."""
     name = str(cfg.source) if cfg.source is not None else "<config>"
-    return emulator_config(cfg.emulator, name, cfg.loop.period)
+    e = emulator_config(cfg.emulator, name, cfg.loop.period)
+    # the drives' encoders: the one counts per revolution of [drives] (lines, quadrature, gear)
+    return replace(e, drive=replace(e.drive, counts_per_rev=cfg.drives.counts_per_rev))
 
 
 # --------------------------------------------------------------------------- plants

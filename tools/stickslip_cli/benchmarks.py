@@ -53,9 +53,9 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     proto = drive_protocol(profile)
     adapter, prof = proto.master(cfg.drives, cfg.loop.period)
     setups = [WheelSetup(n, "velocity" if n in (1, 4) else "traction") for n in range(1, 7)]
-    node = ControllerNode(setups, adapter, profile=prof)
+    cpr = cfg.drives.counts_per_rev  # [counts/rev]
+    node = ControllerNode(setups, adapter, counts_per_rev=cpr, profile=prof)
     total = ticks + warmup
-    cpr = 160_000
     fb = []
     for k in range(total):
         t = k * 0.01

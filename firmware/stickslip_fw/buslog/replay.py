@@ -132,7 +132,7 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
     """Replay ``messages`` (a recorded bus log, in order) through a fresh ControllerNode."""
     ad = adapter if adapter is not None else CanAdapter()
     node = ControllerNode(wheel_setups(cfg, controller), ad, cfg.loop.period,
-                          tuning=None, integrity=None)
+                          cfg.drives.counts_per_rev, tuning=None, integrity=None)
     period = cfg.loop.period
     sync_id = ad.sync.frame_id
     fb_ids = {fc.frame_id for fc in ad.feedback.values()}

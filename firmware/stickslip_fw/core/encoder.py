@@ -1,6 +1,8 @@
 """Encoder maths: counts to angle and velocity, with wraparound. Pure.
 
-160,000 counts per wheel revolution: 500-pulse encoder, x4 quadrature, 80:1
+Counts per wheel revolution = encoder lines x quadrature x gear ratio
+(:func:`counts_per_rev`; ``[drives]`` of the robot config). The default,
+:data:`COUNTS_PER_REV` = 160,000: 500-line encoder, x4 quadrature, 80:1
 harmonic drive. Counts are int32 and wrap; drive sample timestamps are
 unsigned microseconds of ``time_bits`` bits (20 in the DBC) and wrap too.
 """
@@ -10,7 +12,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-COUNTS_PER_REV = 160_000
+ENCODER_LINES = 500  # [lines/motor rev] default encoder
+QUADRATURE = 4  # [counts/line] x4 quadrature decoding
+GEAR_RATIO = 80  # [motor rev/wheel rev] default gearhead
+
+
+def counts_per_rev(lines: int, quadrature: int, gear_ratio: float) -> int:
+    """Encoder counts per wheel revolution [counts/rev] = lines x quadrature x gear ratio.
+
+    ValueError unless the product is a positive integer (a fractional count per revolution
+    would drift).
+    """
+    c = lines * quadrature * gear_ratio
+    n = round(c)
+    if n <= 0 or abs(c - n) > 1e-9 * max(1.0, abs(c)):
+        raise ValueError(f"counts per revolution {lines} x {quadrature} x {gear_ratio!r} = "
+                         f"{c!r}: must be a positive integer")
+    return n
+
+
+COUNTS_PER_REV = counts_per_rev(ENCODER_LINES, QUADRATURE, GEAR_RATIO)  # 160,000
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
 TIME_BITS = 20

@@ -111,6 +111,7 @@ class Daemon(Stoppable):
         if profile is None:
             adapter, profile = make_profile(cfg, adapter)
         self.node = ControllerNode(wheel_setups(cfg, controller), adapter, cfg.loop.period,
+                                   cfg.drives.counts_per_rev,
                                    rate_limit_ticks=rate_limit_ticks,
                                    tuning=cfg.tuning.policy(),
                                    integrity=cfg.integrity_policy(), profile=profile)

@@ -42,6 +42,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from stickslip_fw.core.encoder import COUNTS_PER_REV
 from stickslip_fw.core.numbers import NumberError, positive_float
 from stickslip_fw.wire.drive_status import (
     STATUS_ENABLED,
@@ -98,7 +99,9 @@ class DriveParams:
     The plant step itself is the plant's (:attr:`stickslip_sim.plants.base.Plant.dt`).
     """
 
-    counts_per_rev: int = 160_000  # [counts/rev] 500 pulses x4 quadrature x 80:1
+    #: [counts/rev] default 500 lines x4 quadrature x 80:1; the robot config's
+    #: ``[drives]`` counts_per_rev through :func:`stickslip_sim.config.emulator_config_of`
+    counts_per_rev: int = COUNTS_PER_REV
     time_bits: int = 20  # [bits] width of the sample timestamp
     count_offset: int = 0  # [counts] encoder count at theta = 0 (wrapped to int32)
     time_offset_us: int = 0  # [us] drive clock at plant time 0

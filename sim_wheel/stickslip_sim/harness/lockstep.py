@@ -132,18 +132,26 @@ class LockstepRunner:
         profile: Literal["native", "cia402"] = "native",
         drives_cfg: DrivesConfig | None = None,
     ) -> None:
-        if drives is None or isinstance(drives, DriveParams):
-            params = drives if drives is not None else DriveParams()
+        cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
+        cpr = cfg.counts_per_rev  # [counts/rev] the one definition, for both ends
+        if drives is None:
+            drives = DriveParams(counts_per_rev=cpr)
+        if isinstance(drives, DriveParams):
+            params = drives
             drives = {s.node: DriveModel(params, plant.t) for s in setups}
+        for n, d in drives.items():
+            if d.params.counts_per_rev != cpr:
+                raise ValueError(f"drive {n}: counts_per_rev {d.params.counts_per_rev} differs "
+                                 f"from the config's {cpr} (encoder_lines x quadrature x "
+                                 "gear_ratio)")
         self.clock = SimClock(period)
         self.channel = LockstepChannel(self.clock)
         self.ctrl_bus = self.channel.bus()
         self.drive_bus = self.channel.bus()
         self.profile = profile
         proto = drive_protocol(profile)
-        cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
         self.adapter, prof = proto.master(cfg, period, adapter)
-        self.node = ControllerNode(setups, self.adapter, period, profile=prof)
+        self.node = ControllerNode(setups, self.adapter, period, cpr, profile=prof)
         self.emu: DriveNode = proto.drive_node(plant, drives, drives_cfg=cfg,
                                                adapter=self.adapter)
         self.boot_report: BootReport | None = None

@@ -92,11 +92,13 @@ def _wheel_travel(ev: dict[str, Any], t0: float, t1: float) -> float:
     """Largest |count change| of a drive between t0 and t1 [rad]."""
     import math
 
+    from stickslip_fw.core.encoder import COUNTS_PER_REV  # the scenarios' default config
+
     worst = 0.0
     for n in range(1, 7):
         c = [cnt for ts, nd, _st, cnt in ev["fb"] if nd == n and t0 <= ts <= t1]
         if len(c) >= 2:
-            worst = max(worst, abs(c[-1] - c[0]) * 2 * math.pi / 160_000)
+            worst = max(worst, abs(c[-1] - c[0]) * 2 * math.pi / COUNTS_PER_REV)
     return round(worst, 4)
 
 

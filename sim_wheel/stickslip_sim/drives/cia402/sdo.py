@@ -35,6 +35,9 @@ if TYPE_CHECKING:
 
 #: 0x6060 values an EPOS4 takes (PPM, PVM, HMM, CSP, CSV, CST); others abort (range)
 EPOS4_MODES = frozenset({0, 1, 3, 6, 8, 9, 10})  # (0: no mode)
+#: 0x1010 store parameters: the signature "save" (CiA 301), any other value aborts
+STORE_SIGNATURE = 0x65766173
+ABORT_STORE = 0x08000020  # data cannot be transferred or stored
 
 
 class SdoServer:
@@ -75,6 +78,8 @@ class SdoServer:
             raise SdoAbortedError(ABORT_RANGE)  # no SYNC producer, no 29-bit ids
         if index == 0x1014 and value & (1 << 29):
             raise SdoAbortedError(ABORT_RANGE)
+        if index == 0x1010 and value != STORE_SIGNATURE:
+            raise SdoAbortedError(ABORT_STORE)  # only the "save" signature stores
         if 0x1400 <= index <= 0x15FF or 0x1800 <= index <= 0x19FF:
             self._validate_comm(slave, index, sub, value)
         elif 0x1600 <= index <= 0x17FF or 0x1A00 <= index <= 0x1BFF:
@@ -139,6 +144,8 @@ class SdoServer:
             node.states.on_controlword(slave, slave.value(0x6040))
         elif index == 0x6060:
             node.states.react(slave)  # leaving CST in OPERATION ENABLED holds at once
+        elif index == 0x1010:
+            slave.store(0x1010, sub, 1)  # stored; reads back 1 (saves on command)
         elif index == 0x1017:
             node.heartbeat.restart_producer(slave)
         elif index == 0x1016:

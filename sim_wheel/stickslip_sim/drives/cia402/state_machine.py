@@ -10,6 +10,7 @@ the rising edge of bit 7. A change to a braking setpoint between SYNCs acts at o
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -132,6 +133,8 @@ class StateMachines:
                 return node.drives[n].count(plant.theta(n) + plant.omega(n) * node.sample_lead)
             if index == 0x6077:
                 return node.scale.to_per_mille(node.drives[n].last_torque)
+            if index == 0x606C:  # [rpm] of the motor shaft: the wheel's speed x gear ratio
+                return round(node.plant.omega(n) * node.scale.gear_ratio * 60.0 / (2 * math.pi))
             if index == 0x6061:
                 return slave.value(0x6060)
             if index == 0x1001:

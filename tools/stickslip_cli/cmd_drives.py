@@ -248,4 +248,42 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
             f"{_hex(r.error_code, 4)} {r.error_text}): its cause persists" for r in stuck))
 
 
+def _object_cmd(node: int, obj: str, value: str | None, timeout: float, as_json: bool,
+                bus_opts: dict[str, Any]) -> None:
+    from stickslip_cli.drives_object import ObjectError, get_object, parse_index, set_object
+
+    try:
+        index, sub = parse_index(obj)
+        with _link(bus_opts, timeout) as link:
+            res = (get_object(link, node, index, sub) if value is None
+                   else set_object(link, node, index, sub, value))
+    except ObjectError as exc:
+        raise click.ClickException(str(exc)) from None
+    if as_json:
+        echo_json(res.to_json())
+    else:
+        click.echo(res.text() + ("" if value is None else " (written, read back)"))
+
+
+@drives.command("get", short_help="Read one object of a drive by SDO (typed by the EDS).")
+@click.argument("node", type=_NODE)
+@click.argument("obj", metavar="INDEX[:SUB]")
+@_common
+def get(node: int, obj: str, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """SDO upload of INDEX[:SUB] (e.g. 0x6041, 0x1016:1) from NODE, decoded by the EDS."""
+    _object_cmd(node, obj, None, timeout, as_json, bus_opts)
+
+
+@drives.command("set", short_help="Write one object of a drive by SDO, read back.")
+@click.argument("node", type=_NODE)
+@click.argument("obj", metavar="INDEX[:SUB]")
+@click.argument("value")
+@_common
+def set_(node: int, obj: str, value: str, timeout: float, as_json: bool,
+         **bus_opts: Any) -> None:
+    """SDO download of VALUE to INDEX[:SUB] of NODE (range-checked against the EDS), then
+    read back: exit 1 unless it reads back what was written."""
+    _object_cmd(node, obj, value, timeout, as_json, bus_opts)
+
+
 COMMANDS: list[click.Command] = [drives]

@@ -164,7 +164,10 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_import_loops_between_the_projects_modules() -> None:
+    """No loop at run time, nor counting ``if TYPE_CHECKING:`` imports (the CiA 402
+    emulator's services see the node through ``drives/cia402/context.py``)."""
     assert _cycles(import_graph()) == []
+    assert _cycles(import_graph(include_type_checking=True)) == []
 
 
 def test_the_loop_check_finds_a_loop() -> None:

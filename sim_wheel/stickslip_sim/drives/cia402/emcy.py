@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import struct
-from typing import TYPE_CHECKING
 
 from stickslip_fw.wire import nmt
 
+from stickslip_sim.drives.cia402.context import DriveContext
 from stickslip_sim.drives.cia402.slave import PDO_INVALID, Slave, nmt_state
-
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
 
 EMCY_HEARTBEAT = 0x8130  # CiA 301: life guard error or heartbeat error
 EMCY_COMMUNICATION = 0x8100  # CiA 301: communication, generic (NMT stop / reset while enabled)
@@ -30,7 +27,7 @@ def error_class_bit(code: int) -> int:
 class Emcy:
     """Errors of the drives: 0x603F / 0x1001 and the EMCY frames that report them."""
 
-    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+    def __init__(self, node: DriveContext) -> None:
         self.node = node
         self.sent = 0  # EMCY frames sent
 

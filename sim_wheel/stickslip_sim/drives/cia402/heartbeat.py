@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import TYPE_CHECKING
 
 from stickslip_fw.wire.ds402 import State
 
+from stickslip_sim.drives.cia402.context import DriveContext
 from stickslip_sim.drives.cia402.emcy import EMCY_HEARTBEAT
 from stickslip_sim.drives.cia402.slave import EPS_T, Slave, nmt_state
-
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
 
 log = logging.getLogger(__name__)
 
@@ -26,7 +23,7 @@ log = logging.getLogger(__name__)
 class Heartbeats:
     """The drives' heartbeat producers and consumers."""
 
-    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+    def __init__(self, node: DriveContext) -> None:
         self.node = node
 
     def restart_producer(self, slave: Slave) -> None:

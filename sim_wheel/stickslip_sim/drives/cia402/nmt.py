@@ -9,21 +9,17 @@ communication while the drive is enabled trigger the abort connection option (0x
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from stickslip_fw.wire import nmt
 from stickslip_fw.wire.ds402 import State
 
+from stickslip_sim.drives.cia402.context import DriveContext
 from stickslip_sim.drives.cia402.slave import Slave, nmt_state, set_nmt_state
-
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
 
 
 class Nmt:
     """The drives' NMT state machine and their resets."""
 
-    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+    def __init__(self, node: DriveContext) -> None:
         self.node = node
 
     def command(self, cmd: int, target: int) -> None:

@@ -11,39 +11,14 @@ not modelled). PDOs are sent and received only in OPERATIONAL.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire import nmt
 
-from stickslip_sim.drives.cia402.slave import PDO_INVALID, Slave, nmt_state
-
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
+from stickslip_sim.drives.cia402.context import DriveContext
+from stickslip_sim.drives.cia402.slave import PDO_INVALID, Pdo, Slave, nmt_state
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Pdo:
-    """One PDO as configured in the object dictionary."""
-
-    number: int  # 1-based
-    cob_id: int  # 11-bit
-    valid: bool
-    trans_type: int
-    entries: list[tuple[int, int, int]]  # (index, subindex, bytes)
-    last_data: bytes | None = None  # TPDO: last sent (for event-driven types)
-    syncs: int = 0  # TPDO: SYNCs since it was configured or NMT start (every n-th)
-
-    def same_config(self, other: Pdo) -> bool:
-        return (self.cob_id, self.valid, self.trans_type, self.entries) == (
-            other.cob_id, other.valid, other.trans_type, other.entries)
-
-    @property
-    def length(self) -> int:
-        return sum(e[2] for e in self.entries)
 
 
 def _read_pdos(slave: Slave, comm_base: int) -> list[Pdo]:
@@ -67,7 +42,7 @@ def _read_pdos(slave: Slave, comm_base: int) -> list[Pdo]:
 class Pdos:
     """The PDOs of every drive and the COB-ID routing of SYNC and RPDOs."""
 
-    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+    def __init__(self, node: DriveContext) -> None:
         self.node = node
         self.sync_ids: set[int] = set()
         self.rpdo_ids: dict[int, list[tuple[Slave, Pdo]]] = {}

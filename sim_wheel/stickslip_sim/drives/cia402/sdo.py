@@ -10,12 +10,13 @@ is changed only while its PDO is disabled (COB-ID bit 31) and with sub 0 = 0 (el
 from __future__ import annotations
 
 import struct
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from canopen import objectdictionary
 from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire import nmt
 
+from stickslip_sim.drives.cia402.context import DriveContext
 from stickslip_sim.drives.cia402.slave import (
     ABORT_COMMAND,
     ABORT_NOT_IN_OD,
@@ -29,10 +30,6 @@ from stickslip_sim.drives.cia402.slave import (
     nmt_state,
 )
 
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
-
-
 #: 0x6060 values an EPOS4 takes (PPM, PVM, HMM, CSP, CSV, CST); others abort (range)
 EPOS4_MODES = frozenset({0, 1, 3, 6, 8, 9, 10})  # (0: no mode)
 
@@ -40,7 +37,7 @@ EPOS4_MODES = frozenset({0, 1, 3, 6, 8, 9, 10})  # (0: no mode)
 class SdoServer:
     """Serves SDO requests through canopen; checks and acts on every write."""
 
-    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+    def __init__(self, node: DriveContext) -> None:
         self.node = node
 
     def request(self, slave: Slave, fid: int, data: bytes, plain: bool) -> None:

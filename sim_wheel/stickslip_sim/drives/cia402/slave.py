@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import can
 import canopen
@@ -18,9 +18,6 @@ from canopen import objectdictionary
 from canopen.nmt import NMT_STATES
 from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire.ds402 import State
-
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.pdo import Pdo
 
 PDO_INVALID = 1 << 31  # COB-ID bit 31: the PDO (or EMCY) is not valid
 EPS_T = 1e-9  # [s] time comparisons
@@ -56,6 +53,27 @@ class OutboxBus:
 
     def shutdown(self) -> None:
         pass
+
+
+@dataclass
+class Pdo:
+    """One PDO as configured in the object dictionary."""
+
+    number: int  # 1-based
+    cob_id: int  # 11-bit
+    valid: bool
+    trans_type: int
+    entries: list[tuple[int, int, int]]  # (index, subindex, bytes)
+    last_data: bytes | None = None  # TPDO: last sent (for event-driven types)
+    syncs: int = 0  # TPDO: SYNCs since it was configured or NMT start (every n-th)
+
+    def same_config(self, other: Pdo) -> bool:
+        return (self.cob_id, self.valid, self.trans_type, self.entries) == (
+            other.cob_id, other.valid, other.trans_type, other.entries)
+
+    @property
+    def length(self) -> int:
+        return sum(e[2] for e in self.entries)
 
 
 @dataclass

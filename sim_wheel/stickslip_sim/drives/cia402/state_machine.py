@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from stickslip_fw.wire import ds402
 from stickslip_fw.wire.ds402 import State
 
+from stickslip_sim.drives.cia402.context import DriveContext
 from stickslip_sim.drives.cia402.emcy import EMCY_COMMUNICATION
 from stickslip_sim.drives.cia402.slave import Slave
 from stickslip_sim.drives.model import DriveMode
-
-if TYPE_CHECKING:
-    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +29,7 @@ _ENABLED = (State.SWITCHED_ON, State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
 class StateMachines:
     """The CiA 402 state machine of every drive and what it commands its DriveModel."""
 
-    def __init__(self, node: Cia402DriveEmulatorNode) -> None:
+    def __init__(self, node: DriveContext) -> None:
         self.node = node
 
     def set_state(self, slave: Slave, new: State) -> None:

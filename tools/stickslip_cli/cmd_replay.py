@@ -32,12 +32,15 @@ PLOT_SUFFIXES = (".png", ".svg", ".pdf")
                    "at the DBC's resolution, 0.001 Nm).")
 @out_path_option("Plot recorded and replayed torque per wheel and their difference "
                  "(.png, .svg or .pdf).", name="--plot")
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+              help="Drive profile of LOG (default: told from the log).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--check", is_flag=True, help="Exit 1 if the replay diverges.")
 @click.pass_context
 @domain_errors
 def replay(ctx: click.Context, log: Path, config_path: Path | None, params_path: Path | None,
-           controller: str | None, tolerance: float, plot: Path | None, as_json: bool,
+           controller: str | None, tolerance: float, plot: Path | None, profile: str | None,
+           as_json: bool,
            check: bool) -> None:
     """Feed LOG's drive feedback through the controller node and compare its commands.
 
@@ -62,7 +65,8 @@ def replay(ctx: click.Context, log: Path, config_path: Path | None, params_path:
     cfg = rp.load_replay_config(config_path, params_path)
     adapter = adapter_from(ctx)
     tol = max(tolerance, 1e-9)
-    res = rp.replay_log(log, cfg, controller=controller, adapter=adapter, tolerance=tol)
+    res = rp.replay_log(log, cfg, controller=controller, adapter=adapter, tolerance=tol,
+                        profile=profile)
     if res.ticks == 0:
         raise click.ClickException(f"{log.name}: no SYNC frames: not a log of a controller run")
     if res.compared == 0:

@@ -18,7 +18,7 @@ decoded through the same codec as the recorded one), together with the command m
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +27,8 @@ import can
 
 from stickslip_fw.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.node import ControllerNode
-from stickslip_fw.wire.frames import CanAdapter, Command, Sync
+from stickslip_fw.wire.ds402 import CW_DISABLE_VOLTAGE, CW_QUICK_STOP, CW_SHUTDOWN, TorqueScale
+from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Command, Sync
 from stickslip_fw.wire.screen import screen_frame
 
 __all__ = ["Divergence", "ReplayResult", "load_replay_config", "plot_replay", "replay",
@@ -126,17 +127,62 @@ def load_replay_config(config: Path | None, params: Path | None) -> RobotConfig:
     return config_from_dict(data, name, config.resolve() if config is not None else None)
 
 
+def _command_reader(name: str, ad: CanAdapter, scale: TorqueScale | None
+                    ) -> Callable[[can.Message], Command]:
+    """Recorded or replayed command frame -> Command [Nm at the wheel]. cia402: RPDO1's
+    per mille through ``scale``; enable unless the controlword disables (shutdown, disable
+    voltage), mode hold for a quick stop; no counter (-1: the tick is the latest SYNC's)."""
+    if name == "native":
+        def native(msg: can.Message) -> Command:
+            f = ad.from_message(msg)
+            assert isinstance(f, Command)
+            return f
+        return native
+    assert scale is not None
+    codec = ad.codec
+
+    def cia402(msg: can.Message) -> Command:
+        fc = codec.by_id(msg.arbitration_id)
+        assert fc is not None
+        cw, pm = (int(v) for v in fc.unpack(bytes(msg.data)))
+        mode = MODE_HOLD if cw == CW_QUICK_STOP else MODE_TORQUE
+        return Command(int(fc.name.split("_")[1]), pm * scale.wheel_per_mille,
+                       cw not in (CW_SHUTDOWN, CW_DISABLE_VOLTAGE), mode, -1)
+    return cia402
+
+
 def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
            controller: str | None = None, adapter: CanAdapter | None = None,
-           tolerance: float = 1e-9) -> ReplayResult:
-    """Replay ``messages`` (a recorded bus log, in order) through a fresh ControllerNode."""
-    ad = adapter if adapter is not None else CanAdapter()
+           tolerance: float = 1e-9, profile: str | None = None) -> ReplayResult:
+    """Replay ``messages`` (a recorded bus log, in order) through a fresh ControllerNode.
+
+    ``profile``: the drive profile of the log (default: told from the log,
+    :func:`~stickslip_fw.buslog.profile.detect_profile`); ``adapter`` is used when its DBC
+    carries that profile. cia402: TPDO1s are the feedback, heartbeats, EMCYs and SDO answers
+    go to the profile too, RPDO1s are the commands (per mille compared in Nm at the wheel
+    through ``[drives]``' torque scale)."""
+    from stickslip_fw.buslog.profile import detect_profile, log_profile
+    from stickslip_fw.profiles.cia402 import Cia402Profile, max_per_mille
+    from stickslip_fw.profiles.registry import profile_of
+
+    if profile is None:
+        messages = list(messages)
+        profile = detect_profile(messages)
+    lp = log_profile(profile, cfg.drives, adapter)
+    ad, prof = profile_of(lp.name, cfg.drives, cfg.loop.period, lp.adapter)
+    if isinstance(prof, Cia402Profile) and lp.scale is not None:
+        max_pm = max_per_mille(cfg.drives, lp.scale)
+        for drv in prof.drives.values():  # 0x6072 as the boot writes it
+            drv.max_pm = max_pm
     node = ControllerNode(wheel_setups(cfg, controller), ad, cfg.loop.period,
-                          tuning=None, integrity=None)
+                          tuning=None, integrity=None, profile=prof)
+    read_command = _command_reader(lp.name, ad, lp.scale)
     period = cfg.loop.period
-    sync_id = ad.sync.frame_id
-    fb_ids = {fc.frame_id for fc in ad.feedback.values()}
-    cmd_ids = {fc.frame_id for fc in ad.command.values()}
+    sync_id = prof.sync_id
+    fb_ids = set(prof.feedback_ids)
+    cmd_ids = set(prof.command_ids)
+    passive_ids = set(prof.passive_ids) if lp.name == "cia402" else set()
+    native = lp.name == "native"
     res = ReplayResult(tolerance=tolerance)
     res.series = {n: [] for n in node.wheels}
 
@@ -154,8 +200,7 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
         replayed.clear()
         for m in node.finish_tick(t_sync):
             if m.arbitration_id in cmd_ids:
-                f = ad.from_message(m)  # through the codec: the DBC's resolution
-                assert isinstance(f, Command)
+                f = read_command(m)  # through the codec: the DBC's resolution
                 replayed[f.node] = f
 
     for msg in messages:
@@ -163,19 +208,23 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
         if screen_frame(msg) is not None:
             continue
         if fid == sync_id:
-            try:
-                s = ad.from_message(msg)
-            except Exception:
+            if native:
+                try:
+                    s = ad.from_message(msg)
+                except Exception:
+                    continue
+                assert isinstance(s, Sync)
+                counter = s.counter
+            elif len(msg.data) != 1:
                 continue
-            assert isinstance(s, Sync)
             if not finished:
                 finish()
             tick += 1
             res.ticks += 1
-            counter = s.counter
             if t_first is None:
                 t_first = msg.timestamp
-                node.tick = counter - 1  # a log that starts mid-run: take the counter
+                if native:
+                    node.tick = counter - 1  # a log that starts mid-run: take the counter
             t_sync = msg.timestamp - t_first
             node.start_tick(t_sync)
             if last_sync_ts is not None and msg.timestamp - last_sync_ts > 1.5 * period:
@@ -186,19 +235,21 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
         elif fid in fb_ids:
             if tick >= 0 and not finished:
                 node.handle(msg)
+        elif fid in passive_ids:
+            if tick >= 0:
+                node.handle(msg)
         elif fid in cmd_ids:
             try:
-                rec = ad.from_message(msg)
+                rec = read_command(msg)
             except Exception:
                 continue
-            assert isinstance(rec, Command)
             if not rec.enable:
                 # the recorded controller stopped (the daemon's shutdown: zero torque and
                 # disable to every drive); nothing after it is the control loop
                 res.shutdown_tick = tick + 1 if finished else tick
                 res.ticks = res.shutdown_tick
                 break
-            if tick < 0 or (rec.counter & 0xFF) != counter:
+            if tick < 0 or (native and (rec.counter & 0xFF) != counter):
                 continue  # a command of a tick before the log's first SYNC, or stale
             if not finished:
                 finish()

@@ -1,0 +1,98 @@
+"""decode / plot / replay / monitor on real logs of both drive profiles (issue 17 item 6).
+
+Each log is made here: a short lockstep run of the built-in config (six wheels on the
+single-wheel plant) with every frame on the channel written through python-can's BLF / ASC
+writers, then the controller's shutdown (disable to every drive)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import can
+import pytest
+from click.testing import CliRunner
+from stickslip_cli.main import cli
+from stickslip_fw.buslog.profile import detect_log_profile
+from stickslip_fw.config import default_config, wheel_setups
+from stickslip_sim.drives.model import DriveParams
+from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario
+
+TICKS = 60
+
+
+def _record(path: Path, profile: str) -> int:
+    """A TICKS-tick lockstep run of ``profile`` recorded to ``path``; returns the frames."""
+    cfg = default_config()
+    scn = WheelScenario()
+    setups = wheel_setups(cfg)
+    r = LockstepRunner(setups, scn.wheels(tuple(s.node for s in setups)), DriveParams(),
+                       cfg.loop.period, profile=profile,  # type: ignore[arg-type]
+                       drives_cfg=dataclasses.replace(cfg.drives, profile=profile))
+    tap = r.channel.bus()
+    writer = can.Logger(str(path))
+    n = 0
+
+    def drain() -> None:
+        nonlocal n
+        while (m := tap.recv(0)) is not None:
+            writer.on_message_received(m)
+            n += 1
+
+    for _ in range(TICKS):
+        r.tick()
+        drain()
+    for m in r.node.shutdown_messages(r.clock()):
+        r.ctrl_bus.send(m)
+    drain()
+    writer.stop()
+    return n
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("logs")
+    out = {"native": d / "native.blf", "cia402": d / "cia402.blf",
+           "cia402_asc": d / "cia402.asc"}
+    for key, p in out.items():
+        assert _record(p, key.split("_")[0]) > TICKS * 6
+    return out
+
+
+def _run(*args: object) -> object:
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def test_the_profile_is_told_from_the_log(logs: dict[str, Path]) -> None:
+    assert detect_log_profile(logs["native"]) == "native"
+    assert detect_log_profile(logs["cia402"]) == "cia402"
+    assert detect_log_profile(logs["cia402_asc"]) == "cia402"
+
+
+@pytest.mark.parametrize("key", ["native", "cia402", "cia402_asc"])
+def test_replay_of_a_log_of_the_same_config_does_not_diverge(logs: dict[str, Path],
+                                                             key: str) -> None:
+    r = _run("replay", logs[key], "--json", "--check")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["diverged"] is False and d["ticks"] == TICKS
+    assert d["compared"] == 6 * TICKS and d["missing_recorded"] == 0
+    assert d["largest_difference"]["diff"] == 0.0
+
+
+def test_replay_of_a_cia402_log_finds_its_syncs(logs: dict[str, Path]) -> None:
+    """Regression: was 'no SYNC frames' (the native SYNC decode of the CiA counter)."""
+    r = _run("replay", logs["cia402"])
+    assert r.exit_code == 0, r.output
+    assert r.stdout.startswith(f"no divergence: {6 * TICKS} commands over {TICKS} ticks")
+    r = _run("replay", logs["cia402"], "--profile", "cia402", "--params",
+             _params(logs["cia402"].parent), "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["diverged"] is True
+
+
+def _params(d: Path) -> Path:
+    p = d / "params.toml"
+    p.write_text("[traction]\ntau_max = 0.5\n")
+    return p

@@ -96,3 +96,24 @@ def _params(d: Path) -> Path:
     p = d / "params.toml"
     p.write_text("[traction]\ntau_max = 0.5\n")
     return p
+
+
+def test_monitor_with_the_cia402_dbc_shows_the_wheels(logs: dict[str, Path]) -> None:
+    """Regression: ``--dbc cia402.dbc monitor`` raised StopIteration (no DRIVE_HEARTBEAT)."""
+    from stickslip_cli.monitor import MonitorModel
+    from stickslip_fw.buslog.profile import log_profile
+
+    for key in ("native", "cia402"):
+        model = MonitorModel(log_profile(key).adapter)
+        for k, m in enumerate(can.LogReader(logs[key])):
+            model.feed(m, 0.001 * k)
+        rows = model.rows(0.001 * k)
+        assert [r["wheel"] for r in rows] == [1, 2, 3, 4, 5, 6]
+        assert all(r["torque"] is not None and r["omega"] is not None for r in rows)
+        if key == "cia402":
+            assert {r["drive"] for r in rows} == {"OPERATIONAL"}
+        assert model.malformed == 0
+        model.render(0.001 * k)
+    r = _run("--dbc", Path(__import__("stickslip_dbc").cia402_dbc_path()), "monitor",
+             "-i", "virtual", "-c", "profile_tools_test", "--once", "--duration", "0.05")
+    assert r.exit_code == 0, r.output

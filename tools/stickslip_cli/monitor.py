@@ -33,6 +33,10 @@ class _WheelSeen:
     drive_seen: float | None = None
 
 
+#: CiA 301 NMT states in a heartbeat
+CIA_NMT_NAMES = {0: "BOOT", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OP"}
+
+
 class MonitorModel:
     """Per-wheel view of CTRL_TELEMETRY (+ heartbeats) and the loop's CTRL_STATUS.
 
@@ -59,10 +63,16 @@ class MonitorModel:
         tel = next(iter(adapter.telemetry.values())).name
         self._state_names = {v: k for k, v in adapter.choices(tel, "ramp_state").items()}
         self._kind_names = {v: k.lower() for k, v in adapter.choices(tel, "ctrl_kind").items()}
-        hb = next(iter(adapter.heartbeat.values())).name
-        self._drive_names = {v: k for k, v in adapter.choices(hb, "drive_state").items()}
+        hb = next(iter(adapter.heartbeat.values()), None)
+        if hb is not None:  # native: DRIVE_HEARTBEAT
+            self._drive_names = {v: k for k, v in adapter.choices(hb.name, "drive_state").items()}
+            self._hb_ids = {fc.frame_id for fc in adapter.heartbeat.values()}
+            self._cia_hb: dict[int, int] = {}
+        else:  # cia402: the drives' CiA 301 heartbeats (0x700 + n, the NMT state)
+            self._drive_names = dict(CIA_NMT_NAMES)
+            self._cia_hb = {0x700 + n: n for n in (*adapter.nodes, *adapter.telemetry)}
+            self._hb_ids = set(self._cia_hb)
         self._tel_ids = {fc.frame_id for fc in adapter.telemetry.values()}
-        self._hb_ids = {fc.frame_id for fc in adapter.heartbeat.values()}
         self._status_id = adapter.status.frame_id
         self._rejects_id = adapter.rejects.frame_id
 
@@ -91,6 +101,14 @@ class MonitorModel:
         if fid not in self._tel_ids and fid not in self._hb_ids and fid != self._status_id:
             if self.adapter.kind_of(fid) is None:
                 self.unknown += 1
+            return
+        node = self._cia_hb.get(fid)
+        if node is not None:
+            if len(msg.data) != 1:
+                self.malformed += 1
+                return
+            w = self.wheels.setdefault(node, _WheelSeen())
+            w.drive_state, w.drive_seen = msg.data[0] & 0x7F, now
             return
         try:
             f = self.adapter.from_message(msg)

@@ -117,3 +117,14 @@ def test_monitor_with_the_cia402_dbc_shows_the_wheels(logs: dict[str, Path]) -> 
     r = _run("--dbc", Path(__import__("stickslip_dbc").cia402_dbc_path()), "monitor",
              "-i", "virtual", "-c", "profile_tools_test", "--once", "--duration", "0.05")
     assert r.exit_code == 0, r.output
+
+
+def test_decode_of_a_cia402_log_without_dbc_reads_rpdos(logs: dict[str, Path]) -> None:
+    """Regression: RPDO1s were decoded as DRIVE_COMMAND (0.002 Nm)."""
+    r = _run("decode", logs["cia402"], "--format", "json")
+    assert r.exit_code == 0, r.output
+    names = {f["name"] for f in json.loads(r.stdout)["frames"]}
+    assert "RPDO1_1" in names and "TPDO1_1" in names and "DRIVE_COMMAND_1" not in names
+    r = _run("decode", logs["native"], "--format", "json")
+    assert r.exit_code == 0, r.output
+    assert "DRIVE_COMMAND_1" in {f["name"] for f in json.loads(r.stdout)["frames"]}

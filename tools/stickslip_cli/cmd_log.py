@@ -200,7 +200,10 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
             check_target(out, force)
         except OutputFileError as exc:
             raise click.ClickException(str(exc)) from None
-    adapter = adapter_from(ctx)
+    from stickslip_fw.buslog.profile import detect_log_profile, log_profile
+
+    adapter = log_profile(detect_log_profile(file) if file.is_file() else "native",
+                          adapter=adapter_from(ctx)).adapter
     target: Any = out if out is not None else sys.stdout
     stats = decode.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter,
                                 labels=not raw, source_name=name)

@@ -529,10 +529,10 @@ def test_the_node_refuses_a_period_it_was_not_given() -> None:
     from stickslip_fw.node import ControllerNode, WheelSetup
     from stickslip_fw.profiles.registry import profile_of
 
-    with pytest.raises(ValueError, match="period 0.02 s is not the loop period 0.01 s"):
+    with pytest.raises(ValueError, match=r"period 0\.02 s is not the loop period 0\.01 s"):
         ControllerNode([WheelSetup(2, traction=TractionParams(period=0.02))], period=0.01)
     adapter, prof = profile_of("cia402", DrivesConfig(profile="cia402"), 0.02)
-    with pytest.raises(ValueError, match="built for a 0.02 s period, not the loop period 0.01"):
+    with pytest.raises(ValueError, match=r"built for a 0\.02 s period, not the loop period 0\.01"):
         ControllerNode([WheelSetup(2)], adapter, 0.01, profile=prof)
     setups = [WheelSetup(2, traction=TractionParams(period=0.02))]
     assert ControllerNode(setups, adapter, 0.02, profile=prof).period == 0.02  # agreeing

@@ -102,8 +102,9 @@ def drives() -> None:
     """Bring-up of the CiA 402 drives (Maxon EPOS4) over CANopen SDO.
 
     scan: which node ids answer; status: identity, NMT and CiA 402 state, errors;
-    reset: CiA 402 fault reset on request (the daemon never resets a fault by itself).
-    Nothing here enables a drive. Any python-can interface, through -i/-c/-b/--config or
+    reset: CiA 402 fault reset on request (the daemon never resets a fault by itself);
+    get/set: one object by SDO; jog: one wheel, limited, disabled again at the end.
+    Only jog enables a drive. Any python-can interface, through -i/-c/-b/--config or
     python-can's own configuration. See docs/bring-up.md.
 
     \b
@@ -117,17 +118,25 @@ def drives() -> None:
 @drives.command("scan", short_help="List the CANopen node ids that answer on the bus.")
 @click.option("--nodes", "nodes_text", default="1-127", show_default=True,
               help="Node ids to ask, e.g. 1-127, 1-6 or 1,2,5.")
+@click.option("--listen", type=wait_seconds(min_open=False), default=None,
+              help="Seconds to listen for heartbeats (default: 1.5x the EDS's 0x1017, "
+                   "0.15 s; longer if your drives beat slower).")
 @_common
-def scan(nodes_text: str, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+def scan(nodes_text: str, listen: float | None, timeout: float, as_json: bool,
+         **bus_opts: Any) -> None:
     """List the node ids that answer an SDO upload of 0x1000 (device type).
 
-    All requests go out at once and the answers are collected for --timeout seconds.
-    Nodes heard only by their heartbeat (NMT STOPPED: no SDO) are listed too.
-    Exit 1 if no node answers.
+    All requests go out at once and the answers are collected for --timeout seconds; the
+    heartbeats are listened to for --listen seconds, so the heartbeat column shows each
+    node's NMT state. Nodes heard only by their heartbeat (NMT STOPPED: no SDO) are listed
+    too. Exit 1 if no node answers.
     """
+    from stickslip_cli.drives import eds_heartbeat_s, scan_listen
+
     ids = _parse_nodes(nodes_text)
+    wait = 1.5 * eds_heartbeat_s() if listen is None else listen
     with _link(bus_opts, timeout) as link:
-        hits = link.scan(ids)
+        hits = scan_listen(link, ids, wait)
     if not hits:
         raise click.ClickException(f"no node answers (SDO upload of 0x1000 to nodes "
                                    f"{_span(ids)}, {timeout:g} s)")
@@ -284,6 +293,60 @@ def set_(node: int, obj: str, value: str, timeout: float, as_json: bool,
     """SDO download of VALUE to INDEX[:SUB] of NODE (range-checked against the EDS), then
     read back: exit 1 unless it reads back what was written."""
     _object_cmd(node, obj, value, timeout, as_json, bus_opts)
+
+
+@drives.command("jog", short_help="Turn one wheel with a torque for some seconds (limited).")
+@click.argument("node", type=_NODE)
+@click.option("--torque", type=float, required=True,
+              help="[Nm] at the wheel; |torque| <= the config's [drives] max_torque.")
+@click.option("--seconds", type=float, required=True,
+              help="How long to apply it, at most 10 s.")
+@click.option("--listen", type=wait_seconds(min_open=False), default=0.3, show_default=True,
+              help="Seconds to listen for another master's SYNC first (refused if heard).")
+@_common
+def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
+        as_json: bool, **bus_opts: Any) -> None:
+    """Enable NODE in CST, apply --torque for --seconds, print position and torque, disable.
+
+    Refused (nothing written) if the torque or time is beyond the limits, another master's
+    SYNC is heard, or the drive is in FAULT. By SDO: 0x6060 = 10, controlword shutdown,
+    switch on, enable operation (each confirmed by the statusword), 0x6071 = the torque in
+    per mille, while sending SYNC; 0x6064 and 0x6077 are read about every 0.1 s. Then
+    0x6071 = 0 and controlword shutdown, confirmed, also on Ctrl-C / SIGTERM. Exit 1 if a
+    step is not confirmed. The wheel turns: lift the robot first.
+    """
+    from stickslip_fw.config import default_config, load_config
+
+    from stickslip_cli.cmd_log import stop_on_signals
+    from stickslip_cli.drives_jog import JogError, JogSample, check_jog
+    from stickslip_cli.drives_jog import jog as run_jog
+
+    cfg = load_config(bus_opts["bus_config"]) if bus_opts["bus_config"] else default_config()
+    try:
+        check_jog(torque, seconds, cfg.drives)
+    except JogError as exc:
+        raise click.ClickException(str(exc)) from None
+
+    def show(s: JogSample) -> None:
+        if not as_json:
+            click.echo(f"t {s.t:6.2f} s  position {s.position:>10d}  torque "
+                       f"{s.torque_per_mille:>5d} per mille ({s.torque_nm:+.3f} Nm)")
+
+    with _link(bus_opts, timeout) as link, stop_on_signals() as stop:
+        try:
+            res = run_jog(link, node, torque, seconds, cfg.drives, listen=listen,
+                          stop=stop, sync_period=cfg.loop.period, on_sample=show)
+        except JogError as exc:
+            raise click.ClickException(str(exc)) from None
+    if as_json:
+        echo_json(res.to_json())
+    else:
+        click.echo(f"node {node}: {res.torque_nm:g} Nm ({res.per_mille} per mille) for "
+                   f"{res.seconds:g} s{' (stopped early)' if res.stopped_early else ''}: "
+                   f"moved {res.moved} counts; ends {res.final_state}"
+                   f"{'' if res.disabled else ' (NOT confirmed disabled)'}")
+    if not res.ok:
+        raise click.ClickException(res.error or f"node {node}: not confirmed")
 
 
 COMMANDS: list[click.Command] = [drives]

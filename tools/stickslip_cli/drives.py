@@ -474,3 +474,48 @@ class DriveLink:
         code = self._u(n, 0x603F, 0, "error code", "<H", optional=True)
         return ResetResult(n, before, _state_name(sw), sw, sent, code,
                            "-" if code is None else error_code_text(code))
+
+
+# ------------------------------------------------------------------- scan with heartbeats
+
+
+def eds_heartbeat_s() -> float:
+    """[s] the producer heartbeat time 0x1017's default in the shipped EDS (0.1 s if absent)."""
+    import canopen
+    from stickslip_dbc import eds_path
+
+    od = canopen.import_od(str(eds_path()))
+    obj = od[0x1017] if 0x1017 in od else None
+    ms = obj.default if isinstance(obj, canopen.objectdictionary.ODVariable) else None
+    return float(ms) / 1000.0 if isinstance(ms, int) and ms > 0 else 0.1
+
+
+def scan_listen(link: DriveLink, nodes: Iterable[int], listen: float) -> list[ScanHit]:
+    """:meth:`DriveLink.scan`, then listen for heartbeats until ``listen`` [s] from the start
+    have passed, so every node's NMT state is heard (the last heartbeat heard counts).
+    Nodes heard only by heartbeat are listed with ``sdo=False``."""
+    ids = sorted(set(nodes))
+    lock = threading.Lock()
+    beats: dict[int, int] = {}
+
+    def on_beat(can_id: int, data: bytearray, _t: float) -> None:
+        if len(data) >= 1:
+            with lock:
+                beats[can_id - 0x700] = data[0] & 0x7F
+
+    t_end = time.monotonic() + listen
+    for n in ids:
+        link.network.subscribe(0x700 + n, on_beat)
+    try:
+        hits = {h.node: h for h in link.scan(ids)}
+        time.sleep(max(0.0, t_end - time.monotonic()))
+    finally:
+        for n in ids:
+            link.network.unsubscribe(0x700 + n, on_beat)
+    with lock:
+        for n, b in beats.items():
+            nmt = NMT_STATES.get(b, f"0x{b:02X}")
+            h = hits.get(n)
+            hits[n] = (ScanHit(n, WHEELS.get(n, ""), False, None, None, nmt) if h is None
+                       else ScanHit(h.node, h.wheel, h.sdo, h.device_type, h.profile, nmt))
+    return [hits[n] for n in sorted(hits)]

@@ -1,0 +1,239 @@
+"""Jog one wheel of a CiA 402 drive by SDO, limited and confirmed: ``stickslip drives jog``.
+
+The sequence (:func:`jog`): refuse a torque above ``[drives] max_torque`` or a time above
+:data:`MAX_JOG_S`; listen for SYNC (0x080) first and refuse if another master is on the bus;
+refuse a drive in FAULT; write 0x6060 = 10 (CST) and 0x6071 = 0, then controlword shutdown,
+switch on, enable operation (each confirmed by the statusword); write 0x6071 = the torque in
+per mille (0x6076 of the drive x ``rated_torque_unit`` x gear x efficiency) and hold it for
+the time asked while sending SYNC (the drive applies a CST setpoint at SYNC; we are the only
+master) and reading position 0x6064 and torque 0x6077 about every 0.1 s; then, always (also
+on an exception or the stop event: try/finally), 0x6071 = 0 and controlword shutdown,
+confirmed by the statusword (READY TO SWITCH ON or SWITCH ON DISABLED).
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from stickslip_fw.config import DrivesConfig
+from stickslip_fw.wire import ds402
+
+from stickslip_cli.drives import WHEELS, DriveError, DriveLink, _state_name
+
+__all__ = ["MAX_JOG_S", "JogError", "JogResult", "JogSample", "check_jog", "jog",
+           "listen_for_sync"]
+
+#: [s] the longest jog
+MAX_JOG_S = 10.0
+#: [s] between position / torque reads
+SAMPLE_S = 0.1
+SYNC_ID = 0x080
+#: plausible motor rated torque 0x6076 [Nm] (as the daemon's boot checks it)
+_RATED_NM = (0.005, 20.0)
+_DISABLED = ("READY TO SWITCH ON", "SWITCH ON DISABLED")
+
+
+class JogError(ValueError):
+    """A jog refused before anything was written (one line)."""
+
+
+@dataclass(frozen=True, slots=True)
+class JogSample:
+    """One read during the jog: ``t`` [s] from the torque write, position 0x6064 [counts],
+    torque actual 0x6077 [per mille] and in [Nm] at the wheel."""
+
+    t: float
+    position: int
+    torque_per_mille: int
+    torque_nm: float
+
+
+@dataclass
+class JogResult:
+    """What :func:`jog` did; ``ok`` only if every step was confirmed."""
+
+    node: int
+    wheel: str
+    torque_nm: float  # [Nm] asked, at the wheel
+    per_mille: int  # 0x6071 written
+    seconds: float  # [s] asked
+    enabled: bool = False  # OPERATION ENABLED in CST confirmed
+    disabled: bool = False  # shutdown confirmed at the end
+    final_state: str = "-"
+    stopped_early: bool = False  # Ctrl-C / SIGTERM
+    error: str | None = None
+    samples: list[JogSample] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.enabled and self.disabled and self.error is None
+
+    @property
+    def moved(self) -> int:
+        """[counts] position change over the jog (0 without two samples)."""
+        return self.samples[-1].position - self.samples[0].position if len(self.samples) > 1 \
+            else 0
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["ok"], d["moved"] = self.ok, self.moved
+        return d
+
+
+def check_jog(torque: float, seconds: float, drives: DrivesConfig) -> None:
+    """JogError unless |torque| <= ``drives.max_torque`` [Nm] and 0 < seconds <= MAX_JOG_S."""
+    if not abs(torque) <= drives.max_torque:
+        raise JogError(f"--torque {torque:g} Nm: beyond the [drives] max_torque "
+                       f"{drives.max_torque:g} Nm")
+    if not 0 < seconds <= MAX_JOG_S:
+        raise JogError(f"--seconds {seconds:g}: must be > 0 and <= {MAX_JOG_S:g} s")
+
+
+def listen_for_sync(link: DriveLink, seconds: float) -> int:
+    """SYNC frames (0x080) heard on the bus in ``seconds`` [s]."""
+    seen = [0]
+    lock = threading.Lock()
+
+    def on_sync(_id: int, _data: bytearray, _t: float) -> None:
+        with lock:
+            seen[0] += 1
+
+    link.network.subscribe(SYNC_ID, on_sync)
+    try:
+        time.sleep(seconds)
+    finally:
+        link.network.unsubscribe(SYNC_ID, on_sync)
+    with lock:
+        return seen[0]
+
+
+def _write(link: DriveLink, node: int, index: int, fmt: str, value: int, what: str) -> None:
+    link.download(node, index, 0, struct.pack(fmt, value), what)
+
+
+def _read(link: DriveLink, node: int, index: int, fmt: str, what: str) -> int:
+    raw = link.upload(node, index, 0, what)
+    assert raw is not None
+    if len(raw) < struct.calcsize(fmt):
+        raise DriveError(node, f"0x{index:04X} {what}: {len(raw)} bytes")
+    return int(struct.unpack_from(fmt, raw)[0])
+
+
+def _step(link: DriveLink, node: int, cw: int, want: tuple[str, ...], timeout: float,
+          what: str) -> str:
+    """Write controlword ``cw``, poll the statusword until its state is one of ``want``."""
+    _write(link, node, 0x6040, "<H", cw, f"controlword ({what})")
+    t_end = time.monotonic() + timeout
+    while True:
+        st = _state_name(link.statusword(node))
+        if st in want or time.monotonic() >= t_end:
+            break
+        time.sleep(0.01)
+    if st not in want:
+        raise DriveError(node, f"{what}: statusword says {st}, not {' or '.join(want)} "
+                               f"within {timeout:g} s")
+    return st
+
+
+def _scale(link: DriveLink, node: int, drives: DrivesConfig) -> ds402.TorqueScale:
+    rated = _read(link, node, 0x6076, "<I", "motor rated torque") * drives.rated_torque_unit
+    if not _RATED_NM[0] <= rated <= _RATED_NM[1]:
+        raise DriveError(node, f"0x6076 motor rated torque {rated:g} Nm is not plausible "
+                               f"({_RATED_NM[0]:g}..{_RATED_NM[1]:g} Nm; check "
+                               "rated_torque_unit)")
+    return ds402.TorqueScale(rated, drives.gear_ratio, drives.efficiency)
+
+
+def jog(link: DriveLink, node: int, torque: float, seconds: float, drives: DrivesConfig, *,
+        sync_period: float = 0.01, listen: float = 0.3,
+        stop: threading.Event | None = None,
+        on_sample: Callable[[JogSample], None] | None = None) -> JogResult:
+    """Jog ``node`` with ``torque`` [Nm at the wheel] for ``seconds`` [s] (module doc).
+
+    JogError (nothing written) for a limit or a foreign SYNC; otherwise a JogResult whose
+    ``error`` names the first step not confirmed (the drive is still shut down after it).
+    ``sync_period`` [s]: our SYNC while the torque is applied; ``listen`` [s]: for SYNC first.
+    """
+    check_jog(torque, seconds, drives)
+    n_sync = listen_for_sync(link, listen)
+    if n_sync:
+        raise JogError(f"another master's SYNC is on the bus ({n_sync} frames in {listen:g} "
+                       "s): stop the daemon or the other master first")
+    before = _state_name(link.statusword(node))
+    if before == "FAULT":
+        raise JogError(f"node {node}: in FAULT; clear it first (stickslip drives reset "
+                       f"{node})")
+    scale = _scale(link, node, drives)
+    pm = scale.to_per_mille(torque)
+    res = JogResult(node, WHEELS.get(node, ""), torque, pm, seconds)
+    step_t = drives.step_timeout
+    try:
+        _write(link, node, 0x6071, "<h", 0, "target torque")
+        _write(link, node, 0x6060, "<b", ds402.MODE_CST, "modes of operation")
+        _step(link, node, ds402.CW_SHUTDOWN, ("READY TO SWITCH ON",), step_t, "shutdown")
+        _step(link, node, ds402.CW_SWITCH_ON, ("SWITCHED ON",), step_t, "switch on")
+        _step(link, node, ds402.CW_ENABLE_OPERATION, ("OPERATION ENABLED",), step_t,
+              "enable operation")
+        mode = _read(link, node, 0x6061, "<b", "modes of operation display")
+        if mode != ds402.MODE_CST:
+            raise DriveError(node, f"0x6061 reads mode {mode}, not {ds402.MODE_CST} (CST)")
+        res.enabled = True
+        _write(link, node, 0x6071, "<h", pm, "target torque")
+        t0 = time.monotonic()
+        next_sample = t0
+        while (now := time.monotonic()) < t0 + seconds:
+            if stop is not None and stop.is_set():
+                res.stopped_early = True
+                break
+            link.network.send_message(SYNC_ID, b"")
+            if now >= next_sample:
+                next_sample += SAMPLE_S
+                s = _sample(link, node, scale, now - t0)
+                res.samples.append(s)
+                if on_sample is not None:
+                    on_sample(s)
+                st = _state_name(link.statusword(node))
+                if st != "OPERATION ENABLED":
+                    raise DriveError(node, f"left OPERATION ENABLED during the jog ({st})")
+            time.sleep(sync_period)
+        link.network.send_message(SYNC_ID, b"")
+        s = _sample(link, node, scale, time.monotonic() - t0)
+        res.samples.append(s)
+        if on_sample is not None:
+            on_sample(s)
+    except DriveError as exc:
+        res.error = str(exc)
+    except BaseException:
+        res.stopped_early = True
+        _disable(link, node, res, step_t)
+        raise
+    _disable(link, node, res, step_t)
+    return res
+
+
+def _sample(link: DriveLink, node: int, scale: ds402.TorqueScale, t: float) -> JogSample:
+    pos = _read(link, node, 0x6064, "<i", "position actual value")
+    tq = _read(link, node, 0x6077, "<h", "torque actual value")
+    return JogSample(round(t, 3), pos, tq, scale.to_wheel(tq))
+
+
+def _disable(link: DriveLink, node: int, res: JogResult, timeout: float) -> None:
+    """0x6071 = 0, controlword shutdown, confirmed; failures go to ``res.error``."""
+    errors: list[str] = []
+    try:
+        _write(link, node, 0x6071, "<h", 0, "target torque")
+    except DriveError as exc:
+        errors.append(str(exc))
+    try:
+        res.final_state = _step(link, node, ds402.CW_SHUTDOWN, _DISABLED, timeout,
+                                "shutdown at the end")
+        res.disabled = True
+    except DriveError as exc:
+        errors.append(str(exc))
+    if errors and res.error is None:
+        res.error = "; ".join(errors)

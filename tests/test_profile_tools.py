@@ -128,3 +128,53 @@ def test_decode_of_a_cia402_log_without_dbc_reads_rpdos(logs: dict[str, Path]) -
     r = _run("decode", logs["native"], "--format", "json")
     assert r.exit_code == 0, r.output
     assert "DRIVE_COMMAND_1" in {f["name"] for f in json.loads(r.stdout)["frames"]}
+
+
+@pytest.mark.parametrize("key", ["native", "cia402"])
+def test_plot_of_either_profile_writes_a_png(logs: dict[str, Path], key: str,
+                                             tmp_path: Path) -> None:
+    out = tmp_path / f"{key}.png"
+    r = _run("plot", logs[key], "--out", out)
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = _run("plot", logs[key], "--out", tmp_path / "p.png", "--profile", key)
+    assert r.exit_code == 0, r.output
+
+
+def test_decode_cia402_shows_the_torque_in_nm(logs: dict[str, Path]) -> None:
+    from stickslip_fw.profiles.cia402 import default_torque_scale
+
+    per = default_torque_scale(default_config().drives).wheel_per_mille
+    r = _run("decode", logs["cia402"], "--profile", "cia402", "--format", "json")
+    assert r.exit_code == 0, r.output
+    frames = json.loads(r.stdout)["frames"]
+    rpdo = [f["signals"] for f in frames if f["name"].startswith("RPDO1_")]
+    tpdo = [f["signals"] for f in frames if f["name"].startswith("TPDO2_")
+            or "torque_actual" in f["signals"]]
+    moving = [s for s in rpdo if s["target_torque"] != 0]
+    assert moving, "no non-zero torque command in the log"
+    s = moving[0]
+    assert s["target_torque_nm"] == pytest.approx(s["target_torque"] * per, rel=1e-6)
+    assert all("torque_actual_nm" in s for s in tpdo)
+    r = _run("decode", logs["cia402"])  # CSV: the Nm columns beside the per mille ones
+    assert r.exit_code == 0, r.output
+    header = r.stdout.splitlines()[0].split(",")
+    assert header.index("target_torque_nm") == header.index("target_torque") + 1
+
+
+def test_native_profile_of_a_cia402_log_is_one_error_line(logs: dict[str, Path]) -> None:
+    for cmd in ("decode", "plot"):
+        r = _run(cmd, logs["cia402"], "--profile", "native")
+        assert r.exit_code == 1, r.output
+        (line,) = r.output.strip().splitlines()
+        assert line == ("Error: cia402.blf: a cia402 log (CANopen frames); --profile native "
+                        "would misread it (use --profile cia402 or leave it out)")
+
+
+def test_monitor_profile_cia402_once_on_a_virtual_bus() -> None:
+    r = _run("monitor", "--profile", "cia402", "-i", "virtual", "-c", "profile_tools_mon",
+             "--once", "--duration", "0.05")
+    assert r.exit_code == 0, r.output
+    r = _run("monitor", "--profile", "native", "-i", "virtual", "-c", "profile_tools_mon",
+             "--once", "--duration", "0.05")
+    assert r.exit_code == 0, r.output

@@ -46,6 +46,37 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
     return click.ClickException(s.splitlines()[0] if s else type(exc).__name__)
 
 
+def _profile_option(default_text: str) -> Callable[[Any], Any]:
+    return click.option(
+        "--profile", type=click.Choice(["native", "cia402"]), default=None,
+        help=f"Drive profile of the frames: its DBC and adapter (default: {default_text}).")
+
+
+def _drives_config_option(fn: Any) -> Any:
+    return click.option(
+        "--config", "robot_config", default=None,
+        type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        help="Robot config TOML whose [drives] gives the cia402 torque scale "
+             "(default: the built-in config).")(fn)
+
+
+def _drives_cfg(path: Path | None) -> Any:
+    from stickslip_fw.config import default_config, load_config
+
+    return (load_config(path) if path is not None else default_config()).drives
+
+
+def _chosen_profile(ctx: click.Context, file: Path, profile: str | None,
+                    robot_config: Path | None) -> Any:
+    """The LogProfile for FILE (``--profile`` or told from it); a mismatch is one line."""
+    from stickslip_fw.buslog.profile import choose_log_profile
+
+    try:
+        return choose_log_profile(file, profile, _drives_cfg(robot_config), adapter_from(ctx))
+    except ValueError as exc:
+        raise _err_one_line(exc) from None
+
+
 # --------------------------------------------------------------------------------------------
 # log
 
@@ -133,10 +164,14 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
               help="Log format of standard input (FILE -), e.g. .blf, .log, .asc, .log.gz "
                    "(default: recognised from its first bytes).")
 @click.option("--force", is_flag=True, help="Overwrite --out if it exists (never a symlink).")
+@_profile_option("told from the log; a cia402 log also gets target_torque_nm / "
+                 "torque_actual_nm [Nm at the wheel]")
+@_drives_config_option
 @click.pass_context
 @domain_errors
 def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, trace: bool,
-           raw: bool, in_fmt: str | None, force: bool) -> None:
+           raw: bool, in_fmt: str | None, force: bool, profile: str | None = None,
+           robot_config: Path | None = None) -> None:
     """Decode a CAN log (any format python-can reads) through the DBC; FILE - is stdin.
 
     One row per frame (t relative to the first frame, id, message name, then every DBC signal
@@ -169,15 +204,16 @@ def decode(ctx: click.Context, file: Path, out: Path | None, fmt: str | None, tr
             tmp = Path(d) / f"stdin{sfx}"
             logio.check_log_suffix(tmp, mode="read")
             tmp.write_bytes(data)
-            _decode(ctx, tmp, "<stdin>", out, fmt, trace, raw, force)
+            _decode(ctx, tmp, "<stdin>", out, fmt, trace, raw, force, profile, robot_config)
         return
     if in_fmt is not None:
         raise click.BadParameter("only for standard input (FILE -)", param_hint="--input-format")
-    _decode(ctx, file, None, out, fmt, trace, raw, force)
+    _decode(ctx, file, None, out, fmt, trace, raw, force, profile, robot_config)
 
 
 def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
-            fmt: str | None, trace: bool, raw: bool, force: bool) -> None:
+            fmt: str | None, trace: bool, raw: bool, force: bool,
+            profile: str | None = None, robot_config: Path | None = None) -> None:
     from stickslip_fw.buslog import decode, logio
 
     if fmt is None:
@@ -200,13 +236,12 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
             check_target(out, force)
         except OutputFileError as exc:
             raise click.ClickException(str(exc)) from None
-    from stickslip_fw.buslog.profile import detect_log_profile, log_profile
-
-    adapter = log_profile(detect_log_profile(file) if file.is_file() else "native",
-                          adapter=adapter_from(ctx)).adapter
+    lp = _chosen_profile(ctx, file, profile, robot_config)
     target: Any = out if out is not None else sys.stdout
-    stats = decode.decode_log(file, target, fmt=fmt, trace=trace, adapter=adapter,
-                                labels=not raw, source_name=name)
+    stats = decode.decode_log(file, target, fmt=fmt, trace=trace, adapter=lp.adapter,
+                                labels=not raw, source_name=name,
+                                nm_per_mille=None if lp.scale is None
+                                else lp.scale.wheel_per_mille)
     if out is None:
         sys.stdout.flush()  # a closed pipe shows here, before the summary
     dest = f" -> {out}" if out is not None else ""
@@ -229,11 +264,13 @@ def _decode(ctx: click.Context, file: Path, name: str | None, out: Path | None,
               help="Refresh period [s].")
 @click.option("--stale-after", type=wait_seconds(), default=0.1,
               show_default=True, help="Mark a wheel OLD when its telemetry is older [s].")
+@_profile_option("the --config's [drives] profile; without --config, the root's --dbc or "
+                 "native")
 @click.pass_context
 @domain_errors
 def monitor(ctx: click.Context, interface: str | None, channel: str | None,
             bitrate: int | None, bus_config: Path | None, duration: float | None, once: bool,
-            refresh: float, stale_after: float) -> None:
+            refresh: float, stale_after: float, profile: str | None = None) -> None:
     """Live per-wheel table from CTRL_TELEMETRY and CTRL_STATUS, refreshed in place.
 
     Columns: wheel, controller kind, omega [rad/s], alpha_hat [rad/s^2], ramp state, torque
@@ -249,6 +286,11 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
     from stickslip_cli import monitor
 
     adapter = adapter_from(ctx)
+    if profile is not None or bus_config is not None:
+        from stickslip_fw.buslog.profile import log_profile
+
+        drives_cfg = _drives_cfg(bus_config)
+        adapter = log_profile(profile or drives_cfg.profile, drives_cfg, adapter).adapter
     model = monitor.MonitorModel(adapter, stale_after=stale_after)
     if once and duration is None:
         duration = 1.0
@@ -327,13 +369,16 @@ def _parse_wheels(
               help="Another run to draw beside FILE in --fig13 / --fig15 (repeatable).")
 @click.option("--force", is_flag=True,
               help="Overwrite the default output (FILE with the suffix .png) if it exists.")
+@_profile_option("told from the log; torque is drawn in Nm at the wheel for both")
+@_drives_config_option
 @click.pass_context
 @domain_errors
 def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | None,
          t0: float | None, t1: float | None, title: str | None, snapshots: Path | None,
          animate: Path | None, geometry_file: Path | None, stairs_file: Path | None,
          fig13: Path | None, fig15: Path | None, others: tuple[Path, ...],
-         force: bool = False) -> None:
+         force: bool = False, profile: str | None = None,
+         robot_config: Path | None = None) -> None:
     """Draw torque, omega, alpha_hat and ramp state over time from a bus log or a trace CSV.
 
     FILE is any log python-can reads (telemetry is reconstructed as by `decode --trace`) or a
@@ -379,7 +424,8 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
         if v is not None:
             raise click.BadParameter("needs a stairs trace CSV (with the columns body_x, "
                                      "body_z, body_pitch, linkage)", param_hint=name)
-    adapter = adapter_from(ctx)
+    adapter = (adapter_from(ctx) if file.suffix.lower() == ".csv"  # a trace: no frames
+               else _chosen_profile(ctx, file, profile, robot_config).adapter)
     if wheels is not None:
         bad = [w for w in wheels if w not in adapter.nodes]
         if bad:

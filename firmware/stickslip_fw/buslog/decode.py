@@ -147,14 +147,30 @@ def value_labels(codec: Codec) -> dict[str, dict[str, dict[int, str]]]:
     return out
 
 
+#: cia402 signals in per mille of the motor rated torque (0x6071 target, 0x6077 actual)
+PER_MILLE_SIGNALS: tuple[str, ...] = ("target_torque", "torque_actual")
+
+
+def nm_columns(columns: Sequence[str]) -> list[str]:
+    """``columns`` with ``<name>_nm`` after each per-mille torque signal."""
+    out: list[str] = []
+    for c in columns:
+        out.append(c)
+        if c in PER_MILLE_SIGNALS:
+            out.append(f"{c}_nm")
+    return out
+
+
 def decode_frames(
     messages: Iterable[can.Message], codec: Codec, stats: DecodeStats | None = None,
-    *, labels: bool = True,
+    *, labels: bool = True, nm_per_mille: float | None = None,
 ) -> Iterator[DecodedFrame]:
     """Decode messages through the DBC; what cannot be decoded is counted in ``stats``.
 
     With ``labels`` a signal that has a value table in the DBC gets its label
-    (``mode`` = "TORQUE", not 0); a value the table does not name stays a number.
+    (``mode`` = "TORQUE", not 0); a value the table does not name stays a number. With
+    ``nm_per_mille`` [Nm at the wheel per per mille] (cia402) the per-mille torques
+    (:data:`PER_MILLE_SIGNALS`) get a ``<name>_nm`` signal beside them [Nm at the wheel].
     """
     st = stats if stats is not None else DecodeStats()
     tables = value_labels(codec) if labels else {}
@@ -166,6 +182,12 @@ def decode_frames(
         if r is None:
             continue
         name, values = r
+        if nm_per_mille is not None:
+            values = dict(values)
+            for sig in PER_MILLE_SIGNALS:
+                v = values.get(sig)
+                if isinstance(v, int | float):
+                    values[f"{sig}_nm"] = float(v) * nm_per_mille
         tab = tables.get(name)
         if tab:
             values = dict(values)
@@ -304,6 +326,7 @@ def decode_log(
     adapter: CanAdapter | None = None,
     labels: bool = True,
     source_name: str | None = None,
+    nm_per_mille: float | None = None,
 ) -> DecodeStats:
     """Decode the log ``path`` into ``out`` (a path, written atomically, or a text stream).
 
@@ -312,7 +335,8 @@ def decode_log(
     frame has no such signal; JSON: objects with a ``signals`` mapping). With ``trace``: the
     trace columns (:data:`TRACE_COLUMNS`; CSV through ``stickslip_fw.runtime.trace.write_trace``).
     ``labels``: value-table signals as their DBC labels (frame rows). ``source_name``: the name
-    recorded in the JSON (default: the file name).
+    recorded in the JSON (default: the file name). ``nm_per_mille``: cia402 torques also in Nm
+    at the wheel (:func:`decode_frames`; CSV columns ``target_torque_nm``, ``torque_actual_nm``).
     Raises LogReadError / LogFormatError before anything is written; then no output file is
     left behind.
     """
@@ -340,11 +364,13 @@ def decode_log(
         if trace:
             _write_trace_json(trace_rows(msgs, ad, stats), fh, name, stats)
         elif fmt == "csv":
-            _write_frames_csv(decode_frames(msgs, ad.codec, stats, labels=labels), fh,
-                              signal_columns(ad.codec))
+            cols = signal_columns(ad.codec)
+            _write_frames_csv(decode_frames(msgs, ad.codec, stats, labels=labels,
+                                            nm_per_mille=nm_per_mille), fh,
+                              cols if nm_per_mille is None else nm_columns(cols))
         else:
-            _write_frames_json(decode_frames(msgs, ad.codec, stats, labels=labels), fh, name,
-                               stats)
+            _write_frames_json(decode_frames(msgs, ad.codec, stats, labels=labels,
+                                             nm_per_mille=nm_per_mille), fh, name, stats)
 
     if isinstance(out, str | os.PathLike):
         with atomic_output(out) as fh:

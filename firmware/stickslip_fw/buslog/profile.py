@@ -22,8 +22,8 @@ from stickslip_fw.profiles.registry import PROFILES
 from stickslip_fw.wire.ds402 import TorqueScale
 from stickslip_fw.wire.frames import CanAdapter
 
-__all__ = ["DETECT_FRAMES", "LogProfile", "ProfileDetector", "detect_log_profile",
-           "detect_profile", "log_profile"]
+__all__ = ["DETECT_FRAMES", "LogProfile", "ProfileDetector", "choose_log_profile",
+           "detect_log_profile", "detect_profile", "log_profile"]
 
 ProfileName = Literal["native", "cia402"]
 
@@ -121,3 +121,19 @@ def log_profile(name: str, drives: DrivesConfig | None = None,
     cfg = drives if drives is not None else DrivesConfig(profile="cia402")
     return LogProfile("cia402", adapter if ok and adapter is not None else cia402_adapter(),
                       default_torque_scale(cfg))
+
+
+def choose_log_profile(path: str | Path | None, asked: str | None,
+                       drives: DrivesConfig | None = None,
+                       adapter: CanAdapter | None = None) -> LogProfile:
+    """The tools' profile for the log ``path``: ``asked`` (``--profile``) or, if None, the one
+    :func:`detect_log_profile` tells (native for no file). ``native`` asked of a log that is
+    told to be cia402 (its frames say so: 6-byte TPDOs, SDO, EMCY) is a one-line ValueError:
+    the native DBC would misread its RPDOs as DRIVE_COMMAND. (cia402 asked of a log that tells
+    nothing is allowed: the detector's fallback is native.)"""
+    detected = detect_log_profile(path) if path is not None and Path(path).is_file() else None
+    name = asked if asked is not None else (detected or "native")
+    if name == "native" and detected == "cia402":
+        raise ValueError(f"{Path(str(path)).name}: a cia402 log (CANopen frames); --profile "
+                         "native would misread it (use --profile cia402 or leave it out)")
+    return log_profile(name, drives, adapter)

@@ -5,6 +5,7 @@ live on the firmware side."""
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -106,6 +107,7 @@ def _type_checking_lines(tree: ast.AST) -> set[int]:
     return lines
 
 
+@functools.cache
 def import_graph(include_type_checking: bool = False) -> dict[str, set[str]]:
     """module -> the project modules it imports when it runs (module level and inside
     functions; ``if TYPE_CHECKING:`` imports only with ``include_type_checking``)."""

@@ -281,3 +281,51 @@ def test_log_tool_records_any_frame_and_reads_it_back(msgs: list[can.Message], s
         assert n == len(msgs)
         back = list(logio.iter_log(p))
         assert len(back) == n
+
+
+CIA402_IDS = [0x000, 0x080, *range(0x081, 0x087), *range(0x181, 0x187), *range(0x201, 0x207),
+              *range(0x281, 0x287), *range(0x301, 0x307), *range(0x581, 0x587),
+              *range(0x601, 0x607), *range(0x701, 0x707), 0x77F]
+
+
+@st.composite
+def cia402_frames(draw: st.DrawFn) -> can.Message:
+    """Frames a faulty or hostile third node sends on the ids of a CiA 402 bus (NMT, SYNC,
+    EMCY, PDOs, SDO, heartbeats), any payload."""
+    fid = draw(st.one_of(st.sampled_from(CIA402_IDS), st.integers(0, 0x7FF)))
+    return can.Message(arbitration_id=fid, data=draw(st.binary(min_size=0, max_size=8)),
+                       is_extended_id=False, check=False)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.lists(cia402_frames(), max_size=12), min_size=1, max_size=6))
+def test_cia402_hostile_third_node_never_raises_and_no_drive_exceeds_its_limit(
+        bursts: list[list[can.Message]]) -> None:
+    """The hostile-bus check on the cia402 profile: a third node on the lockstep bus sends
+    bursts of frames between ticks; the daemon's node never raises (no ``internal``
+    rejection), and no drive ever applies more than the configured limit (``[drives]
+    max_torque`` at the wheel, the 0x6072 the boot wrote, plus one per-mille step), whatever
+    the commands it took and from whom."""
+    from stickslip_fw.config import DrivesConfig, default_config, wheel_setups
+    from stickslip_fw.profiles.cia402 import default_torque_scale
+    from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario
+
+    cfg = default_config()
+    dc = DrivesConfig(profile="cia402")
+    setups = wheel_setups(cfg)
+    runner = LockstepRunner(setups, WheelScenario().wheels([s.node for s in setups]),
+                            period=cfg.loop.period, profile="cia402", drives_cfg=dc)
+    rogue = runner.channel.bus()
+    limit = dc.max_torque + default_torque_scale(dc).to_wheel(1) + 1e-9
+    try:
+        for burst in [[], *bursts, []]:
+            for m in burst:
+                rogue.send(m)
+            runner.tick()
+            rogue.drain()
+            for n, d in runner.drives.items():
+                assert abs(d.applied.torque) <= limit, (n, d.applied.torque)
+        assert runner.node.rejected["internal"] == 0
+    finally:
+        rogue.shutdown()
+        runner.close()

@@ -34,7 +34,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import can
 from stickslip_dbc import cia402_dbc_path, eds_path
@@ -732,6 +732,13 @@ def pdo_expected(n: int) -> list[tuple[int, int, int, int, str]]:
     return out
 
 
+#: times a boot step is tried again after an SDO answer that did not fit
+BOOT_SDO_RETRIES = 3
+#: SDO aborts another client on the channel can cause (toggle, command specifier, timeout)
+_RETRY_ABORTS = (0x05030000, 0x05040001, 0x05040000)
+_T = TypeVar("_T")
+
+
 def _masked(idx: int, sub: int, value: int) -> int:
     """A read-back value as compared (bit 30 of a PDO COB-ID, RTR allowed, is the drive's)."""
     if sub == 1 and (0x1400 <= idx <= 0x15FF or 0x1800 <= idx <= 0x19FF):
@@ -753,6 +760,27 @@ class Cia402Boot:
         self.info: dict[int, dict[str, Any]] = {n: {} for n in self.nodes}
         self._bootup: dict[int, float] = {}
         self._nmt: dict[int, int] = {}
+        self._filters: dict[int, guard.SdoAnswerFilter] = {}
+
+    def _retry(self, n: int, step: Callable[[], _T]) -> _T:
+        """``step`` (idempotent SDO writes and reads of drive ``n``), again up to
+        :data:`BOOT_SDO_RETRIES` times when an answer does not fit (another SDO client on the
+        drive's channel: a mismatched answer, a toggle or command-specifier abort)."""
+        import canopen
+
+        for attempt in range(BOOT_SDO_RETRIES + 1):
+            try:
+                return step()
+            except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
+                code = getattr(exc, "code", None)
+                silent = "No SDO response" in str(exc)  # a drive gone: not a mismatch
+                if attempt == BOOT_SDO_RETRIES or silent or (code is not None
+                                                             and code not in _RETRY_ABORTS):
+                    raise
+                self.info[n]["sdo_retries"] = self.info[n].get("sdo_retries", 0) + 1
+                log.warning("cia402 boot: drive node %d: %s; again (%d of %d)", n, exc,
+                            attempt + 1, BOOT_SDO_RETRIES)
+        raise AssertionError("unreachable")
 
     def run(self) -> BootReport:
         import canopen
@@ -785,15 +813,17 @@ class Cia402Boot:
                 rn = canopen.RemoteNode(n, canopen.import_od(str(eds_path()), n))
                 rn.sdo.RESPONSE_TIMEOUT = self.cfg.step_timeout
                 rn.sdo.MAX_RETRIES = 1
+                self._filters[n] = guard.SdoAnswerFilter(rn.sdo)  # before it subscribes
                 net.add_node(rn)
                 remote[n] = rn
-                self._configure(n, rn)
+                self._retry(n, functools.partial(self._configure, n, rn))
             # (OPERATIONAL is checked by the loop: a drive whose heartbeat says otherwise,
             # or that sends no TPDO, is down and gets its wheel's safe action)
             net.send_message(0x000, bytes([nmt.START, 0]))
             for n in self.nodes:
                 enabled.append(remote[n])
-                self.info[n]["state"] = self._enable(n, remote[n]).name
+                self.info[n]["state"] = self._retry(
+                    n, functools.partial(self._enable, n, remote[n])).name
             # the drives consume our heartbeat from now on; the loop keeps it going
             net.send_message(0x700 + self.cfg.controller_id, bytes([nmt.OPERATIONAL]))
         except BootError:
@@ -810,6 +840,13 @@ class Cia402Boot:
                 net.notifier.stop(1.0)
             for n in self.nodes:
                 net.unsubscribe(0x700 + n)
+            for n, f in self._filters.items():  # counted as foreign, with their service
+                self.info[n]["foreign_sdo"] = f.foreign
+                if f.foreign:
+                    fd = self.p.drives[n].foreign
+                    fd["sdo"] = fd.get("sdo", 0) + f.foreign
+                    log.warning("cia402 boot: drive node %d: %d foreign SDO frames ignored",
+                                n, f.foreign)
         for n in self.nodes:
             d = self.p.drives[n]
             d.state = State.OPERATION_ENABLED

@@ -14,7 +14,10 @@ Used by :class:`~stickslip_fw.profiles.cia402.Cia402Profile` every tick:
   :data:`VERIFY_EVERY` ticks on the bus)
   and at once for a drive that got a foreign SDO request; drift takes the drive down;
 * a bounded re-boot of a lost drive (NMT state, drift) once its answers say it is healthy:
-  SDO configuration, read-back, NMT start; the loop's controlword then enables it.
+  SDO configuration, read-back, NMT start; the loop's controlword then enables it;
+* for the boot's blocking SDO client (canopen's): :class:`SdoAnswerFilter`, which lets
+  through only the answer to the request in flight (a foreign node's SDO traffic on the
+  drive's ids is counted, not taken for ours).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import struct
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 
@@ -32,6 +36,7 @@ __all__ = [
     "ESC_SDO",
     "SDO_BUDGET",
     "VERIFY_EVERY",
+    "SdoAnswerFilter",
     "SdoLane",
     "SdoOp",
     "nmt_message",
@@ -65,6 +70,57 @@ def sdo_upload(node: int, index: int, sub: int) -> can.Message:
     """An SDO upload (read) request to ``node``."""
     return can.Message(arbitration_id=0x600 + node, data=struct.pack("<BHB4x", 0x40, index, sub),
                        is_extended_id=False, check=False)
+
+
+def sdo_answers(request: bytes, mux: bytes, answer: bytes) -> bool:
+    """Whether ``answer`` (from the drive's SDO tx id) answers ``request`` of the transfer
+    of ``mux`` (index lo, hi, sub): the command specifier, the multiplexer of an initiate
+    answer or an abort, the toggle bit of a segment."""
+    if len(answer) != 8:
+        return False
+    if answer[0] == 0x80:  # abort: of our transfer only
+        return answer[1:4] == mux
+    ccs, scs = request[0] & 0xE0, answer[0] & 0xE0
+    if ccs == 0x40:  # initiate upload
+        return scs == 0x40 and answer[1:4] == mux
+    if ccs == 0x20:  # initiate download
+        return answer[0] == 0x60 and answer[1:4] == mux
+    if ccs == 0x60:  # upload segment
+        return scs == 0x00 and answer[0] & 0x10 == request[0] & 0x10
+    if ccs == 0x00:  # download segment
+        return scs == 0x20 and answer[0] & 0x10 == request[0] & 0x10
+    return True  # (block transfers: not used by the boot; passed through)
+
+
+class SdoAnswerFilter:
+    """Installed on a canopen ``SdoClient`` before its node joins the network: only the
+    answer to the request in flight reaches the client; every other frame on the drive's
+    SDO tx id (a second master's traffic, a late duplicate) is counted in :attr:`foreign`."""
+
+    def __init__(self, client: Any) -> None:
+        self._send: Callable[[Any], None] = client.send_request
+        self._deliver: Callable[[int, Any, float], None] = client.on_response
+        self._request: bytes | None = None  # in flight, not answered yet
+        self._mux = b""
+        self.foreign = 0
+        client.send_request = self.send_request
+        client.on_response = self.on_response
+
+    def send_request(self, request: Any) -> None:
+        r = bytes(request)
+        if r and r[0] & 0xE0 in (0x20, 0x40):  # an initiate: a new transfer
+            self._mux = r[1:4]
+        self._request = None if not r or r[0] == 0x80 else r  # (our abort: no answer)
+        self._send(request)
+
+    def on_response(self, can_id: int, data: Any, timestamp: float) -> None:
+        req = self._request
+        if req is not None and sdo_answers(req, self._mux, bytes(data)):
+            if req[0] & 0xE0 not in (0xA0, 0xC0):
+                self._request = None  # one answer per request
+            self._deliver(can_id, data, timestamp)
+        else:
+            self.foreign += 1
 
 
 def nmt_message(cmd: int, node: int) -> can.Message:

@@ -66,11 +66,15 @@ def render_list(listed: list[dict[str, str]]) -> str:
 @click.option("--list", "list_only", is_flag=True,
               help="List the rows (fault, path, what must happen) without running them; "
                    "with --only and --no-processes, the rows those would run.")
+@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
+              show_default=True,
+              help="The drive profile whose rows run: native (the 40 rows) or cia402 (issue "
+                   "17's C1-C5, M1-M4 and the shutdown against emulated CiA 402 drives).")
 @click.option("--workdir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for the rows' files (default: a temporary folder).")
 @domain_errors
 def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
-           list_only: bool, workdir: Path | None) -> None:
+           list_only: bool, profile: str, workdir: Path | None) -> None:
     """Run the fault matrix: every fault on the feedback, command and SYNC paths and in
     combination, drive, process, tuning, config and disk faults.
 
@@ -84,7 +88,7 @@ def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
 
     if list_only:
         listed = fm.list_rows(workdir or Path(tempfile.gettempdir()), only,
-                              process_rows=not no_processes)
+                              process_rows=not no_processes, profile=profile)
         if not listed:
             raise click.ClickException(f"no row matches {only!r}")
         click.echo(json.dumps(listed, indent=2) if as_json else render_list(listed))
@@ -97,7 +101,7 @@ def faults(as_json: bool, scale: float, only: str | None, no_processes: bool,
             wd = workdir if workdir is not None else Path(tmp)
             wd.mkdir(parents=True, exist_ok=True)
             results = fm.run_matrix(wd, scale, only=only, process_rows=not no_processes,
-                                    progress=Progress("fault matrix [rows]"))
+                                    progress=Progress("fault matrix [rows]"), profile=profile)
     finally:
         fw_log.setLevel(level)
     if as_json:

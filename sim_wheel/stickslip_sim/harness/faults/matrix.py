@@ -607,32 +607,48 @@ def rows(workdir: Path) -> list[Row]:
 ROWS = rows  # the matrix (a function of the work folder, for the trace row)
 
 
+def _cia402_rows(workdir: Path) -> list[Row]:
+    from stickslip_sim.harness.faults.matrix_cia402 import cia402_rows
+
+    return cia402_rows()
+
+
+#: the simulated rows of each drive profile (``stickslip faults --profile``)
+PROFILE_ROWS: dict[str, Callable[[Path], list[Row]]] = {"native": rows, "cia402": _cia402_rows}
+#: the profiles with the cross-process rows (:mod:`.processes`: native drives)
+PROCESS_ROWS = ("native",)
+
+
 def select_rows(workdir: Path, only: str | None = None,
-                process_rows: bool = True) -> list[Row]:
+                process_rows: bool = True, profile: str = "native") -> list[Row]:
     """The matrix's rows (``only``: those whose name contains it; ``process_rows``: with the
-    rows that start real processes), in the order they run. Builds them; runs nothing."""
-    all_rows = rows(workdir)
-    if process_rows:
+    rows that start real processes; ``profile``: ``native``, the 40 rows, or ``cia402``, the
+    CiA 402 rows of :mod:`.matrix_cia402`), in the order they run. Builds them; runs nothing."""
+    if profile not in PROFILE_ROWS:
+        raise ValueError(f"profile: unknown {profile!r} (known: {', '.join(PROFILE_ROWS)})")
+    all_rows = PROFILE_ROWS[profile](workdir)
+    if process_rows and profile in PROCESS_ROWS:
         all_rows += faults_proc.process_rows(workdir)
     return [r for r in all_rows if not only or only in r.name]
 
 
 def list_rows(workdir: Path, only: str | None = None,
-              process_rows: bool = True) -> list[dict[str, str]]:
+              process_rows: bool = True, profile: str = "native") -> list[dict[str, str]]:
     """``{"fault", "path", "expected"}`` of each row :func:`run_matrix` would run."""
     return [{"fault": r.name, "path": r.path, "expected": r.expected}
-            for r in select_rows(workdir, only, process_rows)]
+            for r in select_rows(workdir, only, process_rows, profile)]
 
 
 def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
                process_rows: bool = True,
-               progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+               progress: Callable[[int, int], None] | None = None,
+               profile: str = "native") -> list[dict[str, Any]]:
     """Run every row (``only``: rows whose name contains it); one result dict per row.
 
     ``progress(done, total)`` after each row (e.g. :class:`stickslip_cli.common.Progress`).
     """
     out = []
-    chosen = select_rows(workdir, only, process_rows)
+    chosen = select_rows(workdir, only, process_rows, profile)
     for i, row in enumerate(chosen):
         if progress is not None:
             progress(i, len(chosen))

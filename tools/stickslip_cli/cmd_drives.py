@@ -228,7 +228,8 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
     if as_json:
         echo_json([{"node": r.node, "before": r.before, "after": r.after,
                     "statusword": r.statusword, "reset_sent": r.reset_sent,
-                    "error_code": r.error_code, "error_text": r.error_text} for r in res])
+                    "error_code": r.error_code, "error_text": r.error_text,
+                    "error_register": r.error_register, "how": r.how} for r in res])
     else:
         from stickslip_cli.drives import WHEELS
 
@@ -238,14 +239,21 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
                 f", error code {_hex(r.error_code, 4)} ({r.error_text})"
             if not r.reset_sent:
                 click.echo(f"{where}: not in FAULT ({r.before}), nothing written")
+            elif r.how != "fault reset":
+                click.echo(f"{where}: {r.before} -> {r.after} by {r.how} (statusword "
+                           f"{_hex(r.statusword, 4)}, error register "
+                           f"{_hex(r.error_register or 0, 2)}){code}")
             else:
                 click.echo(f"{where}: {r.before} -> {r.after} (statusword "
                            f"{_hex(r.statusword, 4)}){code}")
     stuck = [r for r in res if not r.cleared]
     if stuck:
         raise click.ClickException("; ".join(
-            f"node {r.node}: still FAULT after the fault reset (error code "
-            f"{_hex(r.error_code, 4)} {r.error_text}): its cause persists" for r in stuck))
+            f"node {r.node}: still {r.after} after the {r.how} (error code "
+            f"{_hex(r.error_code, 4)} {r.error_text}"
+            + ("" if r.how == "fault reset" else
+               f", error register {_hex(r.error_register or 0, 2)}")
+            + "): its cause persists" for r in stuck))
 
 
 COMMANDS: list[click.Command] = [drives]

@@ -11,7 +11,10 @@ sequence (:meth:`DriveLink.reset`, on explicit request only).
   the NMT state from the heartbeat heard, the CiA 402 state from the statusword 0x6041, the
   mode display 0x6061, the error register 0x1001 and the last error code 0x603F, EMCY seen.
 - :meth:`DriveLink.reset`: CiA 402 fault reset (controlword 0x6040 = 0x0000 then 0x0080, the
-  rising edge of bit 7) of the nodes that are in FAULT, after checking every node answers.
+  rising edge of bit 7) of the nodes that are in FAULT, after checking every node answers;
+  a node in QUICK STOP ACTIVE gets controlword 0x0000 (disable voltage); one with a latched
+  error outside FAULT (0x1001 != 0, e.g. EMCY 0x8130 after a controller crash: its heartbeat
+  consumer fired) an NMT reset node of that node, the CiA 301 way to clear it.
 
 Every failure is a :class:`DriveError` whose ``str()`` is one line naming the node.
 """
@@ -212,13 +215,17 @@ class ResetResult:
     before: str  # CiA 402 state before
     after: str  # CiA 402 state after
     statusword: int  # after
-    reset_sent: bool  # False: the node was not in FAULT, nothing was written
+    reset_sent: bool  # False: nothing to clear (no FAULT, quick stop or latched error)
     error_code: int | None  # 0x603F after
     error_text: str
+    error_register: int | None = None  # 0x1001 after (None: not read)
+    how: str = "fault reset"  # or "disable voltage", "NMT reset node"
 
     @property
     def cleared(self) -> bool:
-        return self.after != "FAULT"
+        if self.how == "fault reset":
+            return self.after != "FAULT"
+        return self.after not in ("FAULT", "QUICK STOP ACTIVE") and not self.error_register
 
 
 def _state_name(statusword: int) -> str:
@@ -458,7 +465,7 @@ class DriveLink:
         for n in nodes:
             b = _state_name(before[n])
             if b != "FAULT":
-                out.append(self._result(n, b, before[n], sent=False))
+                out.append(self._clear(n, b, settle))
                 continue
             self.download(n, 0x6040, 0, b"\x00\x00", "controlword")
             self.download(n, 0x6040, 0, b"\x80\x00", "controlword (fault reset)")
@@ -470,7 +477,35 @@ class DriveLink:
             out.append(self._result(n, b, sw, sent=True))
         return out
 
-    def _result(self, n: int, before: str, sw: int, *, sent: bool) -> ResetResult:
+    def _clear(self, n: int, before: str, settle: float) -> ResetResult:
+        """A node not in FAULT: QUICK STOP ACTIVE -> controlword 0x0000 (disable voltage); a
+        latched error (0x1001 != 0) -> NMT reset node; else nothing is written."""
+        reg = self._u(n, 0x1001, 0, "error register", "<B", optional=True)
+        if reg:
+            self._send(0x000, bytes([0x81, n]))  # NMT reset node: clears a latched error
+            how = "NMT reset node"
+        elif before == "QUICK STOP ACTIVE":
+            self.download(n, 0x6040, 0, b"\x00\x00", "controlword (disable voltage)")
+            how = "disable voltage"
+        else:
+            return self._result(n, before, self.statusword(n), sent=False)
+        t_end = time.monotonic() + settle
+        while True:
+            try:
+                sw = self.statusword(n)
+                reg = self._u(n, 0x1001, 0, "error register", "<B", optional=True)
+            except NoAnswerError:  # (resetting)
+                if time.monotonic() >= t_end:
+                    raise
+                continue
+            if (_state_name(sw) not in ("QUICK STOP ACTIVE", "FAULT") and not reg) \
+                    or time.monotonic() >= t_end:
+                return self._result(n, before, sw, sent=True, how=how)
+            time.sleep(0.02)
+
+    def _result(self, n: int, before: str, sw: int, *, sent: bool,
+                how: str = "fault reset") -> ResetResult:
         code = self._u(n, 0x603F, 0, "error code", "<H", optional=True)
+        reg = self._u(n, 0x1001, 0, "error register", "<B", optional=True)
         return ResetResult(n, before, _state_name(sw), sw, sent, code,
-                           "-" if code is None else error_code_text(code))
+                           "-" if code is None else error_code_text(code), reg, how)

@@ -25,7 +25,7 @@ from stickslip_fw.wire.ds402 import State
 from stickslip_sim.harness.faults.cia402_world import Cia402World, RawFrame, once
 from stickslip_sim.harness.faults.rows import Row
 
-__all__ = ["cia402_rows"]
+__all__ = ["Run", "cia402_rows", "run_daemon"]
 
 T0 = 0.5  # [s] the fault (the drives are booted and taking torque by then)
 DRIVE = 2  # the drive the third node aims at
@@ -134,6 +134,9 @@ def _run(duration: float, setup: Callable[[Cia402World], None] | None = None,
     if idle_after:
         world.run_idle(idle_after)
     return Run(world, d, summary, error, seen, objects)
+
+
+run_daemon = _run  # (for tests: one run of the daemon in a cia402 world)
 
 
 def _common(r: Run, duration: float) -> Check:

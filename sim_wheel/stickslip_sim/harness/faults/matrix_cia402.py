@@ -25,7 +25,7 @@ from stickslip_fw.wire.ds402 import State
 from stickslip_sim.harness.faults.cia402_world import Cia402World, RawFrame, once
 from stickslip_sim.harness.faults.rows import Row
 
-__all__ = ["Run", "cia402_rows", "run_daemon"]
+__all__ = ["Run", "cia402_config", "cia402_rows", "run_daemon"]
 
 T0 = 0.5  # [s] the fault (the drives are booted and taking torque by then)
 DRIVE = 2  # the drive the third node aims at
@@ -137,6 +137,7 @@ def _run(duration: float, setup: Callable[[Cia402World], None] | None = None,
 
 
 run_daemon = _run  # (for tests: one run of the daemon in a cia402 world)
+cia402_config = _cfg  # (for tests: the matrix's robot configuration, profile cia402)
 
 
 def _common(r: Run, duration: float) -> Check:

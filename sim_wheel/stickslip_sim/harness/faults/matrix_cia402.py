@@ -290,7 +290,7 @@ def _c3() -> Row:
                   (all(w.state(n) is not State.OPERATION_ENABLED for n in w.drives),
                    "a drive was enabled")]
         bad = [why for ok, why in checks if not ok]
-        obs = (f"config refused ({cfg_refused.split(':')[-1].strip()}); boot refused: {err}; "
+        obs = (f"config refused ({cfg_refused}); boot refused: {err}; "
                f"0x6072 = {w.cia.value(1, 0x6072)}")
         return {"pass": not bad, "observed": obs + ("; FAILED: " + "; ".join(bad) if bad
                                                      else ""), "figures": {}, "rejected": {}}

@@ -218,9 +218,12 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
     """CiA 402 fault reset of NODE... (controlword 0x6040: 0x0000, then 0x0080).
 
     Only on this explicit request: the running daemon never resets a fault by itself.
-    Every node is asked first; if one does not answer, nothing is written. A node not in
-    FAULT is left alone. Exit 1 if a node stays in FAULT (the cause persists). The drive
-    ends in SWITCH ON DISABLED; it is not enabled (the daemon's boot sequence does that).
+    Every node is asked first; if one does not answer, nothing is written. A node in QUICK
+    STOP ACTIVE gets controlword 0x0000 (disable voltage); one with a latched error outside
+    FAULT (0x1001 != 0, e.g. EMCY 0x8130 after a crash of the daemon) an NMT reset node. Any
+    other node is left alone. Exit 1 if a node stays in FAULT or QUICK STOP ACTIVE or keeps
+    its error (the cause persists). The drive ends in SWITCH ON DISABLED; it is not enabled
+    (the daemon's boot sequence does that).
     """
     ids = list(dict.fromkeys(nodes))
     with _link(bus_opts, timeout) as link:

@@ -227,9 +227,12 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
     """CiA 402 fault reset of NODE... (controlword 0x6040: 0x0000, then 0x0080).
 
     Only on this explicit request: the running daemon never resets a fault by itself.
-    Every node is asked first; if one does not answer, nothing is written. A node not in
-    FAULT is left alone. Exit 1 if a node stays in FAULT (the cause persists). The drive
-    ends in SWITCH ON DISABLED; it is not enabled (the daemon's boot sequence does that).
+    Every node is asked first; if one does not answer, nothing is written. A node in QUICK
+    STOP ACTIVE gets controlword 0x0000 (disable voltage); one with a latched error outside
+    FAULT (0x1001 != 0, e.g. EMCY 0x8130 after a crash of the daemon) an NMT reset node. Any
+    other node is left alone. Exit 1 if a node stays in FAULT or QUICK STOP ACTIVE or keeps
+    its error (the cause persists). The drive ends in SWITCH ON DISABLED; it is not enabled
+    (the daemon's boot sequence does that).
     """
     ids = list(dict.fromkeys(nodes))
     with _link(bus_opts, timeout) as link:
@@ -237,7 +240,8 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
     if as_json:
         echo_json([{"node": r.node, "before": r.before, "after": r.after,
                     "statusword": r.statusword, "reset_sent": r.reset_sent,
-                    "error_code": r.error_code, "error_text": r.error_text} for r in res])
+                    "error_code": r.error_code, "error_text": r.error_text,
+                    "error_register": r.error_register, "how": r.how} for r in res])
     else:
         from stickslip_cli.drives import WHEELS
 
@@ -247,14 +251,21 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
                 f", error code {_hex(r.error_code, 4)} ({r.error_text})"
             if not r.reset_sent:
                 click.echo(f"{where}: not in FAULT ({r.before}), nothing written")
+            elif r.how != "fault reset":
+                click.echo(f"{where}: {r.before} -> {r.after} by {r.how} (statusword "
+                           f"{_hex(r.statusword, 4)}, error register "
+                           f"{_hex(r.error_register or 0, 2)}){code}")
             else:
                 click.echo(f"{where}: {r.before} -> {r.after} (statusword "
                            f"{_hex(r.statusword, 4)}){code}")
     stuck = [r for r in res if not r.cleared]
     if stuck:
         raise click.ClickException("; ".join(
-            f"node {r.node}: still FAULT after the fault reset (error code "
-            f"{_hex(r.error_code, 4)} {r.error_text}): its cause persists" for r in stuck))
+            f"node {r.node}: still {r.after} after the {r.how} (error code "
+            f"{_hex(r.error_code, 4)} {r.error_text}"
+            + ("" if r.how == "fault reset" else
+               f", error register {_hex(r.error_register or 0, 2)}")
+            + "): its cause persists" for r in stuck))
 
 
 def _object_cmd(node: int, obj: str, value: str | None, timeout: float, as_json: bool,

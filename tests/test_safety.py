@@ -277,7 +277,10 @@ def test_signal_disables_every_drive_flushes_the_trace_and_exits_0(sig: str,
         first_off = next(i for i, f in enumerate(mine) if not f["enable"])
         off = mine[first_off:]
         assert off and all(f["torque"] == 0.0 and not f["enable"] for f in off), mine
-    assert s["shutdown"]["commands_sent"] == 12 and s["shutdown"]["syncs_sent"] == 2
+    # two rounds of disable, each before a SYNC (more, bounded, only while a drive on a
+    # starved host has not answered yet)
+    sd = s["shutdown"]
+    assert sd["commands_sent"] == 6 * sd["syncs_sent"] and 2 <= sd["syncs_sent"] <= 6
     # the drives took the disable: their answers to the last SYNC report "not enabled"
     assert s["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]
     last_sync = max(i for i, f in enumerate(after) if f["type"] == "Sync")

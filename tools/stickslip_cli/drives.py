@@ -1,8 +1,10 @@
 """Bring-up of CANopen CiA 402 drives (Maxon EPOS4): scan, status and fault reset over SDO.
 
 The library behind ``stickslip drives``; built on the ``canopen`` package over any python-can
-bus. It never enables a drive and never writes anything but the fault-reset controlword
-sequence (:meth:`DriveLink.reset`, on explicit request only).
+bus. This module never enables a drive and writes nothing but the reset sequence
+(:meth:`DriveLink.reset`, on explicit request only: fault reset, disable voltage out of QUICK
+STOP ACTIVE, an NMT reset for a latched error); ``drives jog``
+(:mod:`stickslip_cli.drives_jog`) is the one command that enables a drive, within limits.
 
 - :meth:`DriveLink.scan`: an SDO upload of 0x1000 (device type) to every node id asked, all at
   once; a node answers with the upload response or an abort for 0x1000. Heartbeats heard in

@@ -59,6 +59,9 @@ log = logging.getLogger(__name__)
 
 _DRAIN_MAX = 16  # frames taken without waiting once every drive has answered
 _PRE_SYNC_MAX = 256  # frames queued before a SYNC, taken (and judged) before sending it
+#: rounds of the last shutdown step (and of the release) repeated while a drive has not
+#: confirmed it, each waiting the shutdown wait (5 periods)
+SHUTDOWN_RETRIES = 4
 _RECV_ERRORS_MAX = 64  # consecutive receive errors that end a collect phase
 
 
@@ -441,10 +444,20 @@ class Daemon(Stoppable):
         t = (self.clock() - self._t0_ns) * 1e-9 if self._t0_ns else 0.0
         sent = 0
         statuses: dict[int, int] = {}
+        confirmed_set: set[int] = set()
         syncs = 0
         last_sync = self._last_sync_ns
-        for step in range(len(self.profile.shutdown_steps)):
-            sent += sum(self._send(m) for m in node.shutdown_messages(t, step))
+        n_steps = len(self.profile.shutdown_steps)
+        # the steps in order; a profile whose shutdown must be confirmed (cia402: a drive
+        # not confirmed is a fault of the run) repeats the last one (bounded) while a drive
+        # has not confirmed: a host that starves the drives for longer than one wait delays
+        # their answers, it does not make a disabled drive enabled
+        must_confirm = getattr(self.profile, "released", None) is not None
+        for step in range(n_steps + (SHUTDOWN_RETRIES if must_confirm else 0)):
+            if step >= n_steps and set(node.wheels) <= confirmed_set:
+                break
+            sent += sum(self._send(m) for m in node.shutdown_messages(t, min(step,
+                                                                               n_steps - 1)))
             # SYNCs at least one period apart, as in the loop (drives ignore a SYNC that comes
             # much sooner than their cycle)
             if last_sync is not None:
@@ -456,7 +469,9 @@ class Daemon(Stoppable):
                 continue
             syncs += 1
             statuses = self._await_feedback(node.counter)
-        confirmed = sorted(n for n, st in statuses.items() if not st & STATUS_ENABLED)
+            if step >= n_steps - 1:
+                confirmed_set |= {n for n, st in statuses.items() if not st & STATUS_ENABLED}
+        confirmed = sorted(confirmed_set)
         released = self._release()
         self.shutdown_info = {
             "commands_sent": sent,
@@ -482,20 +497,23 @@ class Daemon(Stoppable):
         if msgs is None or released is None:
             return None
         got: set[int] = set()
-        for m in msgs():
-            self._send(m)
-        end = self.clock() + self._shutdown_wait_ns
-        while len(got) < len(self.profile.nodes):
-            now = self.clock()
-            if now >= end:
+        for _ in range(1 + SHUTDOWN_RETRIES):  # again (bounded) while a drive has not answered
+            if set(self.node.wheels) <= got:
                 break
-            msg, ok = self._recv((end - now) * 1e-9)
-            if not ok:
-                break
-            if msg is not None:
-                n = released(msg)
-                if n is not None:
-                    got.add(n)
+            for m in msgs():
+                self._send(m)
+            end = self.clock() + self._shutdown_wait_ns
+            while not set(self.node.wheels) <= got:
+                now = self.clock()
+                if now >= end:
+                    break
+                msg, ok = self._recv((end - now) * 1e-9)
+                if not ok:
+                    break
+                if msg is not None:
+                    n = released(msg)
+                    if n is not None:
+                        got.add(n)
         missing = sorted(set(self.node.wheels) - got)
         if missing:
             self.problems.append(f"shutdown: heartbeat consumer of drive(s) "

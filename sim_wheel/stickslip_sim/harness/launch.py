@@ -151,6 +151,12 @@ def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
         p.wait()
 
 
+#: The emulated drives run SCHED_FIFO (below the daemon's default 80) where permitted: they
+#: stand in for drives that are hardware of their own on a robot, which no other job on the
+#: computer can starve (not permitted: a warning, and they run as before)
+EMULATOR_RT = ("--rt-priority", "70")
+
+
 def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
                config: Path | None = None, daemon_args: Sequence[str] = (),
                emu_prefix: list[str] | None = None,
@@ -173,7 +179,7 @@ def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
     try:
         logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir)
         emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json), "--force",
-                                *emu_args], workdir, prefix=emu_prefix)
+                                *EMULATOR_RT, *emu_args], workdir, prefix=emu_prefix)
         children += [logger, emu]
         time.sleep(1.0)  # let both bind before the daemon's first SYNC
         for c in children:
@@ -301,7 +307,7 @@ def run_climb(t: Transport, workdir: Path, log_path: Path, config: Path | None =
         children.append(logger)
         wait_until_listening(t, logger)  # before anyone sends: no frame missing in the log
         emu = Child("emulate", ["emulate", *cfg, *bus, "--plant", "stairs", "--until-finish",
-                                "--stats-json", str(emu_json), *emu_args], workdir)
+                                "--stats-json", str(emu_json), *EMULATOR_RT, *emu_args], workdir)
         children.append(emu)
         wait_for_heartbeat(t, emu)
         daemon = Child("run", ["run", *cfg, *bus, "--duration", str(max_wall),

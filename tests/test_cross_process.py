@@ -164,7 +164,8 @@ def _not_stepped(run: dict[str, Any]) -> list[set[int]]:
 def test_the_controller_keeps_its_rules_over_the_bus(run: dict[str, Any]) -> None:
     """Eq. 15 on the telemetry (st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min,
     else st_k) and each torque step +k_i T or -k_d T (to the per-mille step of the cia402
-    frames), on every tick the controller stepped; a tick it did not step holds the torque."""
+    frames), on every tick the controller stepped; a tick it did not step holds the torque,
+    and one clamped at a torque limit (flag_limit) steps at most that much."""
     p = TractionParams()
     tol = 1.5e-3 if run["profile"] == "native" else SCALE.to_wheel(1) + 1e-9
     res = 0.01  # [rad/s^2] the telemetry's alpha_hat resolution
@@ -179,6 +180,10 @@ def test_the_controller_keeps_its_rules_over_the_bus(run: dict[str, Any]) -> Non
             if ca is None or cb is None or not (_enabled(run, ca) and _enabled(run, cb)):
                 continue
             dq = _torque(run, cb) - _torque(run, ca)
+            if b[0x690 + w]["flag_limit"]:  # clamped at a torque limit: at most one step
+                assert abs(dq) <= max(p.k_i, p.k_d) * p.period + tol, (k, w, dq)
+                steps += 1
+                continue
             if w in held[k]:
                 allowed = [0.0, p.k_i * p.period, -p.k_d * p.period]
                 assert min(abs(dq - x) for x in allowed) <= tol or cb is not None, (k, w)

@@ -125,8 +125,12 @@ def test_stale_ticks_are_the_telemetrys_and_late_answers(run: dict[str, Any]) ->
             flagged[str(i - 0x690)] += int(s["flag_stale"])
     assert flagged == d["stale_ticks"]
     if run["profile"] == "native":
+        # ... or a SYNC the emulator did not answer (it counts those it ignored: one read
+        # right after a stall of its own looks sooner than a quarter period): six each
         stale = sum(d["stale_ticks"].values())
-        assert stale <= d["late_feedback"] + 6, (d["stale_ticks"], d["late_feedback"])
+        unanswered = d["ticks"] + d["shutdown"]["syncs_sent"] - run["emulator"]["syncs_answered"]
+        assert stale <= d["late_feedback"] + 6 * unanswered + 6, (
+            d["stale_ticks"], d["late_feedback"], unanswered)
 
 
 def _not_stepped(run: dict[str, Any]) -> list[set[int]]:

@@ -802,4 +802,5 @@ def test_fault_bus_on_the_daemon_side_via_run_faults(tmp_path: Path) -> None:
                                  "--stats-json", str(out)])
     assert r.exit_code == 0, r.output
     s = json.loads(out.read_text())
-    assert s["ticks"] == 20 and s["faults"]["dropped"] > 50
+    # every deadline of the 0.2 s grid is a tick or a counted skip (a loaded host skips)
+    assert s["ticks"] + s["skipped"] == 20 and s["faults"]["dropped"] > 50

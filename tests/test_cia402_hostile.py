@@ -93,7 +93,8 @@ def test_c1_foreign_pre_operational_escalates_to_sdo_then_reboots() -> None:
     rep = g.report()
     assert rep["sdo_escalations"] == 1 and rep["safe_action_failed"] == 0
     assert rep["foreign"] == {"nmt": 1}
-    assert any("quick stop by SDO" in p for p in g.prof.problems)  # said so: non-zero exit
+    assert any("quick stop by SDO" in w for w in g.prof.warnings)  # said so (a precaution)
+    assert any("foreign NMT command 0x80" in p for p in g.prof.problems)  # non-zero exit
     # then re-booted (bounded) and back in OPERATION ENABLED, taking torque again
     assert rep["reboots"] == 1 and rep["reboot_failures"] == 0
     assert g.emu.nmt_state(2) == 5 and g.emu.state(2) is State.OPERATION_ENABLED

@@ -116,8 +116,9 @@ def test_each_command_answers_the_sync_of_its_tick(run: dict[str, Any]) -> None:
 def test_stale_ticks_are_the_telemetrys_and_late_answers(run: dict[str, Any]) -> None:
     """The stale ticks the daemon reports are the ticks its telemetry flagged stale, wheel by
     wheel. Native feedback names the SYNC it answers, so there a stale tick is an answer that
-    reached the daemon after its collect phase, which the daemon counts as late feedback (the
-    last tick's may land after the loop ended: at most one per drive)."""
+    reached the daemon after its collect phase, which the daemon counts as late feedback, in
+    the loop or in the shutdown (the last tick's may land after the shutdown ended: at most
+    one per drive)."""
     d = run["daemon"]
     flagged = {str(w): 0 for w in range(1, 7)}
     for _, i, s in run["decoded"]:
@@ -129,8 +130,9 @@ def test_stale_ticks_are_the_telemetrys_and_late_answers(run: dict[str, Any]) ->
         # right after a stall of its own looks sooner than a quarter period): six each
         stale = sum(d["stale_ticks"].values())
         unanswered = d["ticks"] + d["shutdown"]["syncs_sent"] - run["emulator"]["syncs_answered"]
-        assert stale <= d["late_feedback"] + 6 * unanswered + 6, (
-            d["stale_ticks"], d["late_feedback"], unanswered)
+        late = d["late_feedback"] + d["shutdown"]["late_loop_answers"]
+        assert stale <= late + 6 * unanswered + 6, (
+            d["stale_ticks"], d["late_feedback"], d["shutdown"], unanswered)
 
 
 def _not_stepped(run: dict[str, Any]) -> list[set[int]]:

@@ -322,7 +322,9 @@ def test_closed_loop_in_real_time_with_the_daemon() -> None:
     # threads share the GIL, so an answer can miss its collect phase: every stale tick must
     # be such a late answer, which the daemon counts (the last tick's may land after the loop)
     stale = sum(s["stale_ticks"].values())
-    assert stale <= s["late_feedback"] + 6, (s["stale_ticks"], s["late_feedback"])
+    # (or only during the shutdown, which counts the loop answers it reads)
+    late = s["late_feedback"] + s["shutdown"]["late_loop_answers"]
+    assert stale <= late + 6, (s["stale_ticks"], s["late_feedback"], s["shutdown"])
     assert out["syncs_answered"] == s["ticks"] + 2  # + the two shutdown SYNCs
     assert out["commands_taken"] == 6 * s["ticks"] + 12
     assert s["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]

@@ -67,9 +67,11 @@ def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> N
     assert d["ticks"] + d["skipped"] == pytest.approx(DURATION * 100, abs=2), info
     assert d["skipped"] <= d["overruns"], info
     # the emulator answered every SYNC; a stale tick is an answer that came after the collect
-    # phase, which the daemon counts (the last tick's may land after the loop ended)
+    # phase, which the daemon counts, in the loop or in the shutdown (the last tick's may
+    # land after the shutdown ended)
     assert hil["emulator"]["syncs_answered"] == d["ticks"] + d["shutdown"]["syncs_sent"], info
-    assert sum(d["stale_ticks"].values()) <= d["late_feedback"] + 6, info
+    late = d["late_feedback"] + d["shutdown"]["late_loop_answers"]
+    assert sum(d["stale_ticks"].values()) <= late + 6, info
     assert d["send_errors"] == 0, info
 
 

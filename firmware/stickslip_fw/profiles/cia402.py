@@ -195,6 +195,8 @@ class Cia402Profile:
         self._expected: dict[int, list[tuple[int, int, int, int, str]]] = {}
         self._verify_at = 0  # round robin over (node, object) of the periodic read-back
         self.problems: list[str] = []
+        #: precautions taken (escalations), for the summary; they do not fail the run
+        self.warnings: list[str] = []
         self._config_ops: dict[int, list[tuple[int, int, int, int]]] = {}
         self._syncs = 0
         self._sync_t = 0.0  # [s] tick time of the latest SYNC
@@ -344,6 +346,8 @@ class Cia402Profile:
                 d.foreign_cmd_tick = self._syncs
                 # down until the drive's own heartbeat tells its NMT state
                 d.nmt_pending = f"foreign NMT command 0x{data[0]:02X}"
+                # another master changed a drive's state under us: the run fails on it
+                self._problem(f"drive {n}: {d.nmt_pending} from another node")
             return
         n = (fid & 0x7F) if service != "command" else next(
             (k for k, fc in self._rpdo.items() if fc.frame_id == fid), 0)
@@ -363,6 +367,13 @@ class Cia402Profile:
             self._problem(f"drive {n}: {d.disabled_by_other}; not re-enabled")
         if service in ("sdo", "rpdo"):
             self._queue_verify(d)  # what did it change? read the configuration back now
+
+    def _warn(self, line: str) -> None:
+        """A precaution taken (an escalation): logged once per text and kept in
+        :attr:`warnings`; it does not fail the run."""
+        if line not in self.warnings:
+            self.warnings.append(line)
+            log.warning("%s", line)
 
     def _problem(self, line: str) -> None:
         if line not in self.problems:
@@ -442,18 +453,20 @@ class Cia402Profile:
         h = d.hold_ticks
         out: list[can.Message] = []
         lane = d.lane
+        # the escalations are precautions, said and counted (a starved host or a late TPDO
+        # reaches them too); what fails the run is a safe action not confirmed at ESC_FAIL
         if h == guard.ESC_SDO and lane is not None:
             d.sdo_escalations += 1
-            self._problem(f"drive {d.node}: safe action not confirmed by the drive after "
-                          f"{h} ticks (PDO path): quick stop by SDO")
+            self._warn(f"drive {d.node}: safe action not confirmed by the drive after "
+                       f"{h} ticks (PDO path): quick stop by SDO")
             lane.push(SdoOp(True, 0x6040, 0, CW_QUICK_STOP, 2), first=True)
         if h > guard.ESC_SDO and lane is not None and lane.idle:
             self._read_state(d, t)
         if h == guard.ESC_NMT or (h > guard.ESC_NMT and (h - guard.ESC_NMT) % 20 == 0):
             d.nmt_escalations += 1
             d.we_stopped = True
-            self._problem(f"drive {d.node}: safe action not confirmed after {h} ticks: "
-                          "NMT stop (the drive applies 0x6007)")
+            self._warn(f"drive {d.node}: safe action not confirmed after {h} ticks: "
+                       "NMT stop (the drive applies 0x6007)")
             out.append(nmt_message(nmt.STOP, d.node))
         if h == guard.ESC_FAIL:
             d.failed += 1
@@ -626,7 +639,7 @@ class Cia402Profile:
                 "sdo_timeouts": d.lane.timeouts if d.lane else 0,
                 "sdo_aborts": d.lane.aborts if d.lane else 0,
             }
-        return {"drives": per, "problems": list(self.problems)}
+        return {"drives": per, "problems": list(self.problems), "warnings": list(self.warnings)}
 
     def release_messages(self) -> list[can.Message]:
         """Shutdown, after the disable: stop the drives' heartbeat consumers (0x1016:1 = 0),

@@ -153,6 +153,8 @@ class Daemon(Stoppable):
         self.stale_ticks = dict.fromkeys(self.node.wheels, 0)
         self.safe_ticks = dict.fromkeys(self.node.wheels, 0)
         self.shutdown_info: dict[str, Any] = {}
+        self._shutdown_syncs: set[int] = set()  # SYNC counters the shutdown sent
+        self._late_loop_answers = 0
         #: what makes the run fail (non-zero exit) though it ran: a drive not confirmed
         #: disabled at shutdown, the profile's supervision problems (see summary)
         self.problems: list[str] = []
@@ -468,6 +470,7 @@ class Daemon(Stoppable):
             if not self._send(node.start_tick(t)):
                 continue
             syncs += 1
+            self._shutdown_syncs.add(node.counter)
             statuses = self._await_feedback(node.counter)
             if step >= n_steps - 1:
                 confirmed_set |= {n for n, st in statuses.items() if not st & STATUS_ENABLED}
@@ -478,6 +481,9 @@ class Daemon(Stoppable):
             "drives": len(self.profile.nodes),
             "syncs_sent": syncs,
             "disabled_confirmed": confirmed,
+            # answers to loop SYNCs that arrived only during the shutdown (a starved host):
+            # late feedback the loop never saw (its ticks were stale)
+            "late_loop_answers": self._late_loop_answers,
         }
         if released is not None:
             self.shutdown_info["consumer_stopped_confirmed"] = released
@@ -542,6 +548,8 @@ class Daemon(Stoppable):
                 continue
             if fb.sync == counter:
                 out[fb.node] = fb.status
+            elif fb.sync not in self._shutdown_syncs:
+                self._late_loop_answers += 1
         return out
 
     # -- results -------------------------------------------------------------
@@ -593,8 +601,9 @@ class Daemon(Stoppable):
                 "info": {str(n): dict(v) for n, v in self.boot_report.info.items()}},
             "drive_events": node.drive_events,
             "drive_supervision": {k: v for k, v in self.profile.report().items()
-                                  if k != "problems"},
+                                  if k not in ("problems", "warnings")},
             "problems": self.problems + [str(p) for p in _list(self.profile.report())],
+            "warnings": [str(w) for w in _list(self.profile.report(), "warnings")],
             "trace": str(self.trace_path) if self.trace_path is not None else None,
             "trace_rows": self.trace_rows,
             "trace_errors": self.trace_errors,
@@ -603,6 +612,6 @@ class Daemon(Stoppable):
         }
 
 
-def _list(report: dict[str, Any]) -> list[Any]:
-    p = report.get("problems", [])
+def _list(report: dict[str, Any], key: str = "problems") -> list[Any]:
+    p = report.get(key, [])
     return list(p) if isinstance(p, list) else []

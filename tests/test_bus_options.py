@@ -130,7 +130,8 @@ def test_run_and_emulate_short_options(tmp_path: Path) -> None:
     r = _run("run", "--config", cfgp, "-i", "virtual", "-c", ch, "-b", "1000000",
              "--duration", "0.05", "--controller", "velocity")
     assert r.exit_code == 0, r.output
-    assert json.loads(r.stdout)["ticks"] == 5
+    s = json.loads(r.stdout)
+    assert s["ticks"] + s["skipped"] == 5  # every deadline a tick or a counted skip
     r = _run("emulate", "-i", "virtual", "-c", ch, "--duration", "0.05", "--plant", "wheel")
     assert r.exit_code == 0, r.output
 

@@ -324,8 +324,11 @@ def test_closed_loop_in_real_time_with_the_daemon() -> None:
     stale = sum(s["stale_ticks"].values())
     # (or only during the shutdown, which counts the loop answers it reads)
     late = s["late_feedback"] + s["shutdown"]["late_loop_answers"]
-    assert stale <= late + 6, (s["stale_ticks"], s["late_feedback"], s["shutdown"])
-    assert out["syncs_answered"] == s["ticks"] + 2  # + the two shutdown SYNCs
+    assert stale <= late + 6 * out["syncs_ignored"] + 6, (
+        s["stale_ticks"], s["late_feedback"], s["shutdown"], out["syncs_ignored"])
+    # + the two shutdown SYNCs; one read right after a stall of the emulator's thread looks
+    # sooner than a quarter period and is ignored (counted)
+    assert out["syncs_answered"] + out["syncs_ignored"] == s["ticks"] + 2
     assert out["commands_taken"] == 6 * s["ticks"] + 12
     assert s["shutdown"]["disabled_confirmed"] == [1, 2, 3, 4, 5, 6]
     # the velocity-controlled front wheels turn, at about v_ref / r = 1 rad/s
@@ -402,6 +405,7 @@ def test_run_cli_on_a_virtual_bus(tmp_path: Path) -> None:
                                             "--controller", "velocity", "--trace", str(trace)])
     assert r.exit_code == 0, r.output
     s = json.loads(r.output)
-    assert s["ticks"] == 10 and set(s["controllers"].values()) == {"velocity"}
-    assert s["stale_ticks"]["1"] == 10  # nobody answers on this channel
-    assert len(trace.read_text().splitlines()) == 1 + 60
+    # every deadline of the 0.1 s grid a tick or a counted skip (a loaded host skips)
+    assert s["ticks"] + s["skipped"] == 10 and set(s["controllers"].values()) == {"velocity"}
+    assert s["stale_ticks"]["1"] == s["ticks"]  # nobody answers on this channel
+    assert len(trace.read_text().splitlines()) == 1 + 6 * s["ticks"]

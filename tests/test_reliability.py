@@ -421,15 +421,23 @@ class _FlakyBus(can.BusABC):
         return None, False
 
 
-def test_8_emulator_does_not_sleep_per_bad_datagram() -> None:
+def test_8_emulator_does_not_sleep_per_bad_datagram(monkeypatch: pytest.MonkeyPatch) -> None:
     junk = [b"\xc1junk"] * 1000  # 1000 undecodable datagrams, then one SYNC
     bus = _udp_bus([*junk, _dgram(arbitration_id=0x080, data=b"\x00", dlc=1)])
     emu = RealtimeEmulator(config_from_dict({}), bus)
-    t = time.monotonic()
+    sleeps: list[float] = []
+    real_sleep = time.sleep
+
+    def counted(dt: float) -> None:
+        if bus._multicast.d:  # type: ignore[attr-defined]  # (not the fake's idle waits)
+            sleeps.append(dt)
+        real_sleep(dt)
+
+    monkeypatch.setattr(time, "sleep", counted)  # counted, not timed: the host's load
     s = emu.run(0.3)
     assert bus.bad_datagrams == 1000 and s["recv_errors"] == 0
     assert s["syncs_answered"] == 1 and len(bus._multicast.sent) >= 6  # type: ignore[attr-defined]
-    assert time.monotonic() - t < 1.0  # 1000 x 1 ms of sleeping would be > 1 s
+    assert sleeps == []  # while bad datagrams wait: not one sleep per datagram (1000)
     can.BusABC.shutdown(bus)
 
 
@@ -460,21 +468,26 @@ def test_9_second_sync_source_is_detected_and_drives_do_not_amplify() -> None:
 def test_9_rt_emulator_ignores_syncs_sooner_than_a_quarter_period() -> None:
     msgs = [A.to_message(Sync(k & 0xFF)) for k in range(40)]
 
+    now = [0]  # [ns] the emulator's clock, moved by the bus: no host timing in the test
+
     class Paced(_FlakyBus):
         def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
             if self.then:
-                time.sleep(0.001)  # a 1 kHz SYNC flood
+                now[0] += 1_000_000  # a 1 kHz SYNC flood
                 return self.then.pop(0), False
-            time.sleep(min(timeout or 0.0, 0.01))
+            now[0] += round(min(timeout or 0.0, 0.01) * 1e9) + 1
             return None, False
 
     bus = Paced(0, msgs)
     sent: list[can.Message] = []
     bus.send = lambda m, timeout=None: sent.append(m)  # type: ignore[method-assign]
-    emu = RealtimeEmulator(config_from_dict({}), bus)
+    emu = RealtimeEmulator(config_from_dict({}), bus, clock=lambda: now[0])
     s = emu.run(0.3)
     fbk = [m for m in sent if 0x181 <= m.arbitration_id <= 0x186]
-    assert s["syncs_ignored"] >= 15 and len(fbk) <= 6 * 25  # not 6 x 40
+    # a SYNC 1 ms after the one answered is ignored (sooner than 2.5 ms), then answered:
+    # one in three (SYNCs 0, 3, 6, ...)
+    assert s["syncs_answered"] + s["syncs_ignored"] == 40
+    assert s["syncs_ignored"] >= 25 and len(fbk) == 6 * s["syncs_answered"]  # not 6 x 40
 
 
 # ----------------------------------------------------------------------------------- 10

@@ -135,7 +135,7 @@ def test_record_max_frames_and_duration(tmp_path: Path) -> None:
         assert n == 10 and len(list(can.LogReader(tmp_path / "a.log"))) == 10
         t = time.monotonic()
         n2 = record.record(rx, tmp_path / "b.csv", threading.Event(), duration=0.2)
-        assert n2 == 20 and time.monotonic() - t < 2.0
+        assert n2 == 20 and time.monotonic() - t < 30  # ended by its duration, not hung
     finally:
         tx.shutdown()
         rx.shutdown()

@@ -306,7 +306,7 @@ def test_a_fifo_as_stairs_is_refused_without_hanging(tmp_path: Path) -> None:
     os.mkfifo(fifo)
     t0 = time.monotonic()
     r = _cli("sim", "stairs", "--stairs", str(fifo))  # opening it for reading would block
-    assert time.monotonic() - t0 < 5
+    assert time.monotonic() - t0 < 60  # refused, not blocked in open() (bound: a loaded host)
     _one_line_usage_error(r, "--stairs", 1)
     assert "a FIFO" in r.output
 

@@ -203,7 +203,13 @@ def test_m1_rogue_sdo_writes_are_read_back_and_repaired(index: int, value: int) 
     before = max(abs(t) for t in g.torque[start - 20:start])
     zero = start + g.first_zero(start)
     after = max(abs(t) for t in g.torque[zero:])
-    assert after <= 1.5 * before, (before, after)  # no wind-up step on restore (was 4.4 Nm)
+    # no wind-up step on restore (it stepped to 4.4 Nm): the PID resumes bumpless from zero
+    # torque, so the first command and every rise after it is about one integrator step
+    # ki e T at rest (e = omega_ref), not the error integrated over the ticks it was down
+    pid = PIDParams(period=0.01, radius=WheelScenario().wheel.r)
+    step = pid.ki * pid.omega_ref * pid.period  # [Nm] 0.3
+    rise = [b - a for a, b in zip(g.torque[zero:], g.torque[zero + 1:], strict=False)]
+    assert max(rise) <= 3 * step, (max(rise), step)
     print(f"M1 0x{index:04X}={value}: torque {before:.2f} Nm, 0 after {zero - start} ticks, "
           f"largest after restore {after:.2f} Nm")
 

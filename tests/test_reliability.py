@@ -757,22 +757,30 @@ def test_fault_bus_across_processes_via_emulate_faults(tmp_path: Path) -> None:
     ch = f"rel-emu-{os.getpid()}"
     tx = can.Bus(interface="virtual", channel=ch)
 
-    def syncs() -> None:
-        time.sleep(0.3)
-        for k in range(20):
-            tx.send(A.to_message(Sync(k)))
+    done = threading.Event()
+
+    def syncs() -> None:  # a SYNC every 10 ms for as long as the emulator runs
+        k = 0
+        while not done.is_set():
+            tx.send(A.to_message(Sync(k & 0xFF)))
+            k += 1
             time.sleep(0.01)
 
     th = threading.Thread(target=syncs)
     th.start()
-    r = CliRunner().invoke(cli, ["emulate", "--interface", "virtual", "--channel", ch,
-                                 "--duration", "0.8", "--faults", spec, "--stats-json",
-                                 str(out)])
-    th.join()
-    tx.shutdown()
+    try:
+        r = CliRunner().invoke(cli, ["emulate", "--interface", "virtual", "--channel", ch,
+                                     "--duration", "0.8", "--faults", spec, "--stats-json",
+                                     str(out)])
+    finally:
+        done.set()
+        th.join()
+        tx.shutdown()
     assert r.exit_code == 0, r.output
     s = json.loads(out.read_text())
-    assert s["faults"]["dropped"] == 20 and s["syncs_answered"] == 0
+    # every SYNC the emulator received was dropped by its fault bus (how many it received
+    # while it ran is the host's): none answered
+    assert s["faults"]["dropped"] >= 5 and s["syncs_answered"] == 0
 
 
 def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() -> None:

@@ -422,10 +422,10 @@ class Daemon(Stoppable):
                                    f"{self.cfg.loop.period * 1e3:g} ms")
                 notifier.tick(t_sent)
             for r in node.records():
-                if r.stale:
-                    stale[r.node] += 1
-                    if r.safe:
-                        safe[r.node] += 1
+                stale[r.node] += r.stale
+                # in its safe action: stale past the limit, or its drive down (fault, lost
+                # heartbeat or NMT state, drift)
+                safe[r.node] += r.safe
             if self._trace is not None:
                 self._trace_tick(t)
             if self.ticks == freeze_at:

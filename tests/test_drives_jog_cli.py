@@ -63,25 +63,59 @@ def test_jog_limits_are_refused_in_one_line(slaves: Slaves, args: list[str],
     assert slaves.cw_writes[2] == []
 
 
-def test_jog_refuses_a_foreign_sync(slaves: Slaves) -> None:
+def test_jog_refuses_a_foreign_sync_and_sends_nothing(slaves: Slaves) -> None:
+    """A SYNC producer on the bus (as a running daemon): one line, exit 1, and not one frame
+    from the jog (no SYNC, SDO, RPDO or NMT). Deterministic: the listen ends at the first SYNC
+    heard, so the long --listen only bounds a hang."""
     stop = threading.Event()
+    recorder = can.Bus(interface="virtual", channel=slaves.channel)  # queues every frame
 
     def master() -> None:
         with can.Bus(interface="virtual", channel=slaves.channel) as bus:
-            while not stop.is_set():
-                bus.send(can.Message(arbitration_id=0x080, data=[], is_extended_id=False))
+            k = 0
+            while not stop.is_set():  # CiA 301 SYNC with its counter: 1 byte, as the daemon's
+                bus.send(can.Message(arbitration_id=0x080, data=[k % 240 + 1],
+                                     is_extended_id=False))
+                k += 1
                 time.sleep(0.01)
 
     th = threading.Thread(target=master, daemon=True)
     th.start()
     try:
-        code, out = run(slaves, "jog", "2", "--torque", "1", "--seconds", "1", *FAST)
+        code, out = run(slaves, "jog", "2", "--torque", "1", "--seconds", "1", "--listen", "30",
+                        *FAST)
     finally:
         stop.set()
         th.join(2)
-    assert code == 1 and "another master's SYNC" in error_line(out), out
+    frames = []
+    while (m := recorder.recv(0)) is not None:
+        frames.append(m)
+    recorder.shutdown()
+    assert code == 1, out
+    assert error_line(out).startswith("Error: another master's SYNC is on the bus (heard "), out
+    assert len([ln for ln in out.splitlines() if ln.strip()]) == 1, out
+    ours = [m for m in frames if not (m.arbitration_id == 0x080 and len(m.data) == 1)
+            and not 0x700 < m.arbitration_id <= 0x77F]  # but the master's and heartbeats
+    assert ours == [], ours
+    assert any(m.arbitration_id == 0x080 for m in frames)  # the recorder heard the master
     assert slaves.cw_writes[2] == []
     assert slaves.state(2) is ds402.State.SWITCH_ON_DISABLED
+    assert slaves.emu.slaves[2].value(0x6071) == 0
+
+
+def test_listen_for_sync_ends_at_the_first_sync_or_after_the_window(slaves: Slaves) -> None:
+    from stickslip_cli.drives import DriveLink
+    from stickslip_cli.drives_jog import listen_for_sync
+
+    with DriveLink(can.Bus(interface="virtual", channel=slaves.channel)) as link:
+        assert listen_for_sync(link, 0.05) is None  # the drives send no SYNC
+        with can.Bus(interface="virtual", channel=slaves.channel) as other:
+            timer = threading.Timer(0.05, other.send, [can.Message(
+                arbitration_id=0x080, data=[], is_extended_id=False)])
+            timer.start()
+            heard = listen_for_sync(link, 30.0)
+            timer.join()
+        assert heard is not None and heard < 30.0
 
 
 def test_jog_refuses_a_drive_in_fault(slaves: Slaves) -> None:

@@ -313,14 +313,17 @@ def set_(node: int, obj: str, value: str, timeout: float, as_json: bool,
 @click.option("--seconds", type=float, required=True,
               help="How long to apply it, at most 10 s.")
 @click.option("--listen", type=wait_seconds(min_open=False), default=0.3, show_default=True,
-              help="Seconds to listen for another master's SYNC first (refused if heard).")
+              help="Seconds to listen for another master's SYNC first, sending nothing "
+                   "(refused at the first SYNC heard).")
 @_common
 def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
         as_json: bool, **bus_opts: Any) -> None:
     """Enable NODE in CST, apply --torque for --seconds, print position and torque, disable.
 
-    Refused (nothing written) if the torque or time is beyond the limits, another master's
-    SYNC is heard, or the drive is in FAULT. By SDO: 0x6060 = 10, controlword shutdown,
+    Refused in one line (exit 1) if the torque or time is beyond the limits or a SYNC of
+    another producer (a running `stickslip run`) is heard in --listen (nothing sent: jog
+    sends its own SYNC, so it must be the only master), or the drive is in FAULT (nothing
+    written). By SDO: 0x6060 = 10, controlword shutdown,
     switch on, enable operation (each confirmed by the statusword), 0x6071 = the torque in
     per mille, while sending SYNC; 0x6064 and 0x6077 are read about every 0.1 s. Then
     0x6071 = 0 and controlword shutdown, confirmed, also on Ctrl-C / SIGTERM. Exit 1 if a

@@ -1,7 +1,9 @@
 """Jog one wheel of a CiA 402 drive by SDO, limited and confirmed: ``stickslip drives jog``.
 
 The sequence (:func:`jog`): refuse a torque above ``[drives] max_torque`` or a time above
-:data:`MAX_JOG_S`; listen for SYNC (0x080) first and refuse if another master is on the bus;
+:data:`MAX_JOG_S`; listen for SYNC (0x080) first, sending nothing, and refuse at the first
+SYNC heard (another producer, e.g. a running daemon: the jog's own SYNC would interleave with
+its SYNC and its RPDOs would fight the jog's setpoint);
 refuse a drive in FAULT; write 0x6060 = 10 (CST) and 0x6071 = 0, then controlword shutdown,
 switch on, enable operation (each confirmed by the statusword); write 0x6071 = the torque in
 per mille (0x6076 of the drive x ``rated_torque_unit`` x gear x efficiency) and hold it for
@@ -94,22 +96,20 @@ def check_jog(torque: float, seconds: float, drives: DrivesConfig) -> None:
         raise JogError(f"--seconds {seconds:g}: must be > 0 and <= {MAX_JOG_S:g} s")
 
 
-def listen_for_sync(link: DriveLink, seconds: float) -> int:
-    """SYNC frames (0x080) heard on the bus in ``seconds`` [s]."""
-    seen = [0]
-    lock = threading.Lock()
+def listen_for_sync(link: DriveLink, seconds: float) -> float | None:
+    """Listen for a SYNC (0x080) of another producer for at most ``seconds`` [s]: the time
+    [s] until the first one was heard (the listen ends there), None if none was."""
+    heard = threading.Event()
 
     def on_sync(_id: int, _data: bytearray, _t: float) -> None:
-        with lock:
-            seen[0] += 1
+        heard.set()
 
+    t0 = time.monotonic()
     link.network.subscribe(SYNC_ID, on_sync)
     try:
-        time.sleep(seconds)
+        return time.monotonic() - t0 if heard.wait(seconds) else None
     finally:
         link.network.unsubscribe(SYNC_ID, on_sync)
-    with lock:
-        return seen[0]
 
 
 def _write(link: DriveLink, node: int, index: int, fmt: str, value: int, what: str) -> None:
@@ -155,15 +155,16 @@ def jog(link: DriveLink, node: int, torque: float, seconds: float, drives: Drive
         on_sample: Callable[[JogSample], None] | None = None) -> JogResult:
     """Jog ``node`` with ``torque`` [Nm at the wheel] for ``seconds`` [s] (module doc).
 
-    JogError (nothing written) for a limit or a foreign SYNC; otherwise a JogResult whose
+    JogError (nothing sent on the bus) for a limit or a foreign SYNC; otherwise a JogResult whose
     ``error`` names the first step not confirmed (the drive is still shut down after it).
     ``sync_period`` [s]: our SYNC while the torque is applied; ``listen`` [s]: for SYNC first.
     """
     check_jog(torque, seconds, drives)
-    n_sync = listen_for_sync(link, listen)
-    if n_sync:
-        raise JogError(f"another master's SYNC is on the bus ({n_sync} frames in {listen:g} "
-                       "s): stop the daemon or the other master first")
+    heard = listen_for_sync(link, listen)  # before anything is sent
+    if heard is not None:
+        raise JogError(f"another master's SYNC is on the bus (heard {heard:.2f} s into the "
+                       f"{listen:g} s listen; is `stickslip run` running?): stop the daemon "
+                       "or the other master first; nothing was sent")
     before = _state_name(link.statusword(node))
     if before == "FAULT":
         raise JogError(f"node {node}: in FAULT; clear it first (stickslip drives reset "

@@ -27,6 +27,11 @@ from stickslip_sim.harness.launch import EMULATOR_RT, Child, kill_remaining, sti
 NODES = range(1, 7)
 LIMIT_PER_MILLE = 30  # 0x6072 written to drive 2 before the jog (the jog asks 39 per mille)
 HANG_S = 60.0  # a command that takes longer hangs
+#: the drives commands' waits are hang bounds only, not the host's speed: 5 s per SDO answer
+#: (--timeout) and per state transition of the jog ([drives] step_timeout); the jog's SYNC
+#: listen ends at the first SYNC, so 5 s only outlasts a stalled daemon
+SLOW = ("--timeout", "5")
+TOOLS_TOML = '[drives]\nprofile = "cia402"\nstep_timeout = 5.0\n'
 
 
 def wait_for(iface: str, channel: str, ids: set[int], child: Child,
@@ -55,9 +60,13 @@ def main() -> None:
     bus = ["--interface", iface, "--channel", channel]
     steps: list[dict[str, Any]] = []
 
+    tools = out / "tools.toml"
+    tools.write_text(TOOLS_TOML)
+
     def cli(*args: str) -> dict[str, Any]:
         argv = ["stickslip", *args]
-        r = subprocess.run(stickslip_cmd(*args, *bus), capture_output=True, text=True,
+        extra = (*SLOW, "--config", str(tools)) if args[0] == "drives" else ()
+        r = subprocess.run(stickslip_cmd(*args, *bus, *extra), capture_output=True, text=True,
                            timeout=HANG_S)
         step = {"argv": argv, "rc": r.returncode, "out": r.stdout, "err": r.stderr}
         steps.append(step)
@@ -93,7 +102,7 @@ def main() -> None:
                                  "--stats-json", str(out / "run_b.json"), "--force"], out)
         children.append(daemon)
         wait_for(iface, channel, {0x080}, daemon)
-        cli("drives", "jog", "2", "--torque", "0.5", "--seconds", "0.5")
+        cli("drives", "jog", "2", "--torque", "0.5", "--seconds", "0.5", "--listen", "5")
         time.sleep(0.5)  # a frame the jog might have sent reaches the daemon
         res["run_b_rc"] = daemon.stop(HANG_S)
         res["run_b"] = json.loads((out / "run_b.json").read_text())

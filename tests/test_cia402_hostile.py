@@ -93,8 +93,9 @@ def test_c1_foreign_pre_operational_escalates_to_sdo_then_reboots() -> None:
     rep = g.report()
     assert rep["sdo_escalations"] == 1 and rep["safe_action_failed"] == 0
     assert rep["foreign"] == {"nmt": 1}
-    assert any("quick stop by SDO" in w for w in g.prof.warnings)  # said so (a precaution)
-    assert any("foreign NMT command 0x80" in p for p in g.prof.problems)  # non-zero exit
+    assert any("quick stop by SDO" in p for p in g.prof.problems)  # said so: non-zero exit
+    assert any("foreign NMT command 0x80" in p for p in g.prof.problems)
+    assert g.prof.warnings == []  # (the drive's NMT state showed it: no guess)
     # then re-booted (bounded) and back in OPERATION ENABLED, taking torque again
     assert rep["reboots"] == 1 and rep["reboot_failures"] == 0
     assert g.emu.nmt_state(2) == 5 and g.emu.state(2) is State.OPERATION_ENABLED
@@ -291,3 +292,40 @@ def test_modes_of_operation_range_checked() -> None:
     assert answers and answers[0].data[0] == 0x80
     assert struct.unpack_from("<L", answers[0].data, 4)[0] == 0x06090030
     assert g.emu.value(2, 0x6060) == 10
+
+
+@pytest.mark.parametrize("late", [5, 12])
+def test_late_answers_of_a_starved_host_are_not_taken_for_a_drive_ignoring_its_safe_action(
+        late: int) -> None:
+    """Drive 2's answers reach the loop ``late`` ticks late from some tick on (a host that
+    starves the drives: CI failed on it). The loop goes safe on the silence; the answers then
+    owed still show OPERATION ENABLED, and they are not taken for a drive that ignores its
+    quick stop: no escalation, no problem, and the first answer after the quick stop took
+    effect confirms it. (An escalation on the late answers made the run fail.)"""
+    g = booted()
+    cb = g.r.ctrl_bus
+    drain = cb.drain
+    held: list[tuple[int, can.Message]] = []
+    calls = [0]
+
+    def starved() -> list[can.Message]:
+        calls[0] += 1
+        out = []
+        for m in drain():
+            if m.arbitration_id == 0x182:  # drive 2's TPDO1
+                held.append((calls[0], m))
+            else:
+                out.append(m)
+        while held and held[0][0] <= calls[0] - late:
+            out.append(held.pop(0)[1])
+        return out
+
+    cb.drain = starved  # type: ignore[method-assign]
+    start = len(g.torque)
+    g.ticks(120)
+    rep = g.report()
+    assert g.rec(2).stale is False  # the late answers are taken again
+    assert g.r.node.supervisor.safe_stop_reason is None
+    assert rep["sdo_escalations"] == 0 and rep["nmt_escalations"] == 0, rep
+    assert rep["safe_action_failed"] == 0 and g.prof.problems == [], g.prof.problems
+    assert rep["down_ticks"] >= 1 and g.first_zero(start) <= 10  # the drive did stop

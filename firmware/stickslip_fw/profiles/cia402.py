@@ -117,7 +117,11 @@ class _Drive:
     sdo_state: State | None = None  # state read by SDO (0x6041) in the loop
     sdo_state_tick: int = -10
     nmt_pending: str | None = None  # a foreign NMT command, until the drive's next heartbeat
-    hold_ticks: int = 0  # ticks of a commanded safe action not confirmed by the drive
+    hold_ticks: int = 0  # ticks the drive's answers showed the safe action not taken
+    silent_ticks: int = 0  # ticks of a safe action without an answer that could tell
+    tpdos: int = 0  # TPDOs received since the loop's first SYNC
+    hold_owed: int = 0  # TPDOs still owed for SYNCs before the safe action took effect
+    evidence: bool = False  # the latest TPDO answers a SYNC after the safe action took effect
     safe_confirmed: bool = False  # the current safe action was confirmed by the drive
     confirm_ticks_max: int = 0  # [ticks] the longest a safe action took to be confirmed
     sdo_escalations: int = 0
@@ -225,6 +229,12 @@ class Cia402Profile:
             raise FrameError(str(exc), "malformed") from exc
         d = self.drives[node]
         d.tpdo_tick = self._syncs
+        if self._syncs:
+            d.tpdos += 1
+        # one TPDO per SYNC, in order: those owed answer SYNCs before the safe action took
+        # effect (a host that starved the drives delivers them late), the rest show it
+        d.evidence = d.hold_owed == 0
+        d.hold_owed = max(0, d.hold_owed - 1)
         sw = int(sw)
         try:
             st = state_of(sw)
@@ -290,7 +300,13 @@ class Cia402Profile:
     def command_message(self, node: int, torque: float, enable: bool, mode: int, counter: int,
                         timestamp: float = 0.0) -> can.Message:
         d = self.drives[node]
-        d.commanded_mode = mode if enable else MODE_HOLD
+        held = mode if enable else MODE_HOLD
+        if held == MODE_HOLD and d.commanded_mode != MODE_HOLD:
+            # sent after this tick's SYNC, applied at the next: the TPDOs of the SYNCs so far
+            # not yet received and the next one's cannot show it (bounded: lost TPDOs)
+            d.hold_owed = min(max(0, self._syncs - d.tpdos), guard.OWED_MAX) + 1
+            d.tpdos = max(d.tpdos, self._syncs - guard.OWED_MAX)
+        d.commanded_mode = held
         cw = self.controlword(node, enable, mode)
         pm = 0
         if enable and mode == MODE_TORQUE and d.state is State.OPERATION_ENABLED:
@@ -438,35 +454,52 @@ class Cia402Profile:
     def _confirm(self, d: _Drive, t: int) -> list[can.Message]:
         """The safe action confirmed from the drive's answers; escalate where it is not."""
         if d.commanded_mode != MODE_HOLD:
-            d.hold_ticks, d.safe_confirmed = 0, False
+            d.hold_ticks, d.silent_ticks, d.safe_confirmed = 0, 0, False
+            d.hold_owed = 0
             return []
         if self._safe_now(d, t):
             if d.hold_ticks:
                 d.confirm_ticks_max = max(d.confirm_ticks_max, d.hold_ticks)
-            d.hold_ticks, d.safe_confirmed = 0, True
+            d.hold_ticks, d.silent_ticks, d.safe_confirmed = 0, 0, True
             return []
-        if d.tpdo_tick == t and d.state is State.OPERATION_ENABLED:
+        fresh = d.tpdo_tick == t and d.evidence
+        if fresh and d.state is State.OPERATION_ENABLED:
             d.safe_confirmed = False  # the drive says it is enabled again
         if d.safe_confirmed:
             return []  # confirmed in this episode, and nothing says otherwise since
+        lane = d.lane
+        # What the drive's answers show: a TPDO that answers a SYNC after the safe action took
+        # effect still OPERATION ENABLED, or an NMT state in which it ignores PDOs (a foreign
+        # NMT command seen, a heartbeat not OPERATIONAL). Without such an answer (stale: a
+        # lost drive or a starved host) nothing is shown either way: a precaution, said.
+        shown = (fresh and d.state is State.OPERATION_ENABLED) or d.nmt_pending is not None or (
+            d.nmt is not None and d.nmt != nmt.OPERATIONAL and not d.we_stopped
+            and d.reboot_step is None)  # (not our own re-boot's PRE-OPERATIONAL)
+        if not shown:
+            d.silent_ticks += 1
+            if d.silent_ticks == guard.ESC_SILENT and lane is not None:
+                d.sdo_escalations += 1
+                self._warn(f"drive {d.node}: no answer shows the safe action for "
+                           f"{d.silent_ticks} ticks: quick stop by SDO (a precaution)")
+                lane.push(SdoOp(True, 0x6040, 0, CW_QUICK_STOP, 2), first=True)
+            if d.silent_ticks > guard.ESC_SILENT and lane is not None and lane.idle:
+                self._read_state(d, t)
+            return []
         d.hold_ticks += 1
         h = d.hold_ticks
         out: list[can.Message] = []
-        lane = d.lane
-        # the escalations are precautions, said and counted (a starved host or a late TPDO
-        # reaches them too); what fails the run is a safe action not confirmed at ESC_FAIL
         if h == guard.ESC_SDO and lane is not None:
             d.sdo_escalations += 1
-            self._warn(f"drive {d.node}: safe action not confirmed by the drive after "
-                       f"{h} ticks (PDO path): quick stop by SDO")
+            self._problem(f"drive {d.node}: safe action not taken by the drive after {h} "
+                          "ticks (PDO path): quick stop by SDO")
             lane.push(SdoOp(True, 0x6040, 0, CW_QUICK_STOP, 2), first=True)
         if h > guard.ESC_SDO and lane is not None and lane.idle:
             self._read_state(d, t)
         if h == guard.ESC_NMT or (h > guard.ESC_NMT and (h - guard.ESC_NMT) % 20 == 0):
             d.nmt_escalations += 1
             d.we_stopped = True
-            self._warn(f"drive {d.node}: safe action not confirmed after {h} ticks: "
-                       "NMT stop (the drive applies 0x6007)")
+            self._problem(f"drive {d.node}: safe action not taken after {h} ticks: "
+                          "NMT stop (the drive applies 0x6007)")
             out.append(nmt_message(nmt.STOP, d.node))
         if h == guard.ESC_FAIL:
             d.failed += 1

@@ -6,10 +6,13 @@ Used by :class:`~stickslip_fw.profiles.cia402.Cia402Profile` every tick:
 * an in-loop SDO client (expedited transfers only, one request in flight per drive, a budget
   of :data:`SDO_BUDGET` requests per tick on the whole bus, a timeout in ticks);
 * the safe action confirmed from the drive's own answers: a wheel commanded its safe action
-  (HOLD) whose drive still reports OPERATION ENABLED (TPDO statusword, or no TPDO at all)
-  after :data:`ESC_SDO` ticks gets a quick stop by SDO (0x6040, works in PRE-OPERATIONAL too),
-  after :data:`ESC_NMT` ticks an NMT stop (the drive applies 0x6007 and ignores RPDOs); a
-  safe action not confirmed after :data:`ESC_FAIL` ticks is a counted fault;
+  (HOLD) whose drive still shows OPERATION ENABLED (a TPDO answering a SYNC after the action
+  took effect: counted, so late answers of a starved host are not taken for it) or an NMT
+  state that ignores PDOs, for :data:`ESC_SDO` such ticks gets a quick stop by SDO (0x6040,
+  works in PRE-OPERATIONAL too), for :data:`ESC_NMT` an NMT stop (the drive applies 0x6007
+  and ignores RPDOs): problems, a non-zero exit; :data:`ESC_FAIL` such ticks is a failed safe
+  action; :data:`ESC_SILENT` ticks with no answer at all get the quick stop by SDO as a
+  precaution (a warning: the drive may be lost, or the host starved);
 * the configuration the boot wrote read back periodically (one read every
   :data:`VERIFY_EVERY` ticks on the bus)
   and at once for a drive that got a foreign SDO request; drift takes the drive down;
@@ -34,6 +37,8 @@ __all__ = [
     "ESC_FAIL",
     "ESC_NMT",
     "ESC_SDO",
+    "ESC_SILENT",
+    "OWED_MAX",
     "SDO_BUDGET",
     "VERIFY_EVERY",
     "SdoAnswerFilter",
@@ -52,6 +57,12 @@ SDO_TIMEOUT_TICKS = 5  # [ticks] an SDO request without an answer fails
 ESC_SDO = 3  # [ticks] of an unconfirmed safe action before the quick stop by SDO
 ESC_NMT = 8  # [ticks] ... before the NMT stop
 ESC_FAIL = 40  # [ticks] ... before the safe action counts as failed
+#: [ticks] of a safe action with no answer that shows the drive's state (no fresh TPDO: a
+#: lost drive or a starved host) before a quick stop by SDO as a precaution (a warning)
+ESC_SILENT = 20
+#: [TPDOs] at most this many are taken as still owed for SYNCs before a safe action (a TPDO
+#: lost for good would otherwise make every later answer look old)
+OWED_MAX = 25
 REBOOTS_MAX = 3  # re-boots per drive per run
 REBOOT_TICKS = 300  # [ticks] a re-boot that takes longer fails
 EMCY_CONFIRM_TPDOS = 3  # TPDOs without fault or warning after an EMCY: it was not the drive's

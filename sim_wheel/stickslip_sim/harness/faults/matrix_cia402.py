@@ -205,9 +205,9 @@ def _c1() -> Row:
                                               f"({tz} ticks)"),
                  (rep["sdo_escalations"] >= 1, "no escalation to the SDO quick stop"),
                  (rep["safe_action_failed"] == 0, "safe action failed"),
-                 (any("quick stop by SDO" in w for w in r.warnings()),
-                  "escalation not said (no warning)"),
-                 (any("foreign NMT" in p for p in r.problems()), "not said (no problem)"),
+                 (any("quick stop by SDO" in p for p in r.problems()),
+                  "escalation not said (no problem)"),
+                 (any("foreign NMT" in p for p in r.problems()), "foreign NMT not said"),
                  (rep["reboots"] >= 1, "not re-booted"), *_back(r, dur)],
                 f"{r.rejected('foreign_nmt')} foreign NMT; drive {DRIVE} at 0 Nm after {tz} "
                 f"ticks ({rep['sdo_escalations']} SDO escalation); {rep['reboots']} re-boot, "
@@ -216,8 +216,8 @@ def _c1() -> Row:
     return _row("C1 NMT enter pre-operational (000#8002) from a third node while the loop runs",
                 "nmt", "counted as a foreign NMT frame; the quick stop by PDO is not confirmed "
                 "(a PRE-OPERATIONAL drive ignores PDOs), so it escalates to a quick stop by SDO: "
-                "drive 2 at 0 Nm within 6 ticks; said so (the foreign NMT a problem: non-zero "
-                "exit; the escalation a warning); then the "
+                "drive 2 at 0 Nm within 6 ticks; said so (the foreign NMT and the escalation: "
+                "problems, non-zero exit); then the "
                 "drive is re-booted (bounded) and back in OPERATION ENABLED, taking torque", dur,
                 lambda w: w.foreign.append(once(T0, 0x000, bytes([0x80, DRIVE]))), judge)
 

@@ -31,6 +31,20 @@ class ContactLaw:
     n: float = 2.1  # [-] exponent
     c: float = 2.0 * 1000.0  # [N s/m] 2 N s/mm: a tenth of eq. 17's 20 (see the module doc)
     d_max: float = 1e-4  # [m] penetration over which the damping ramps in (0.1 mm)
+    #: the step's friction iteration (see the module doc): at most this many solves per step
+    #: (1: the friction linearised at the step's start slip speed only, never redone)
+    max_iter: int = 8
+    #: [-] a step is redone while a contact's friction is off mu(v_end) N by more than tol N
+    tol: float = 0.005
+
+    def __post_init__(self) -> None:
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) \
+                or self.max_iter < 1:
+            raise ValueError(f"max_iter: must be an integer >= 1, got {self.max_iter!r}")
+        if not (isinstance(self.tol, float | int) and self.tol > 0.0):
+            raise ValueError(f"tol: must be > 0, got {self.tol!r}")
+        if not (isinstance(self.c, float | int) and self.c >= 0.0):
+            raise ValueError(f"c: must be >= 0, got {self.c!r}")
 
     def elastic_energy(self, g: float) -> float:
         """[J] stored in a penetration ``g`` [m]: k_c g^(n+1) / (n+1)."""

@@ -51,6 +51,7 @@ class Ctx(ctypes.Structure):
         ("stop_lo", _D), ("stop_hi", _D), ("stop_k", _D), ("stop_c", _D),
         ("stop_b", _D * 3), ("acc", _D * 5), ("w", (_D * 10) * MAXW),
         ("nused", _I), ("used", _I * (4 * MAXW * SLOTS)),
+        ("max_iter", _I), ("tol", _D), ("redo", _D * 2),
     ]
 
 

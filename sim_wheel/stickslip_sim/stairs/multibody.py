@@ -65,6 +65,20 @@ class EnergyTerms:
                                   + self.constraint + self.elastic)
 
 
+def _linearise(bflat: Any, cflat: Any, ta: int, vl: float, n0: float,
+               fp: FrictionParams, stiff: bool = True) -> tuple[float, float]:
+    """Set tangential actuator ``ta`` to the friction linearised at slip speed ``vl`` [m/s]:
+    ``-mu(vl) N`` plus, where the law's slope is positive (the stick region) and ``stiff``,
+    that slope times ``N`` as velocity bias (``stiff`` False: ``-mu(vl) N`` alone, never
+    above mu_s N). Returns (ft0 [N], b2 [N s/m]): ``ft = ft0 + b2 (v - vl)``."""
+    b2 = dmu_dv(vl, fp) if stiff else 0.0
+    b2 = -b2 * n0 if b2 > 0.0 else 0.0
+    ft0 = -mu(vl, fp) * n0
+    bflat[ta * 10 + 2] = b2
+    cflat[ta] = ft0 - b2 * vl
+    return ft0, b2
+
+
 class _Wheel:
     body: int
     dof: int
@@ -143,6 +157,8 @@ class MultibodyWheels:
         self._used: set[int] = set()
         self._root = m.body(root).id
         self._law = (law.k_c, law.n, law.c, law.d_max)
+        self._iter = (int(law.max_iter), float(law.tol))
+        self._redo = [0.0, 0.0]  # steps redone; steps left off the law after max_iter solves
         # flat views for scalar writes in the hot loop (fancy indexing costs ~5-10 us a call)
         self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
                       d.actuator_velocity, d.site_xpos.reshape(-1))
@@ -191,6 +207,7 @@ class MultibodyWheels:
         fp = self.friction
         c.mu_s, c.mu_k, c.v_s, c.v_k = fp.mu_s, fp.mu_k, fp.v_s, fp.v_k
         c.k_c, c.n_exp, c.c_max, c.d_max = self._law
+        c.max_iter, c.tol = self._iter
         stop = self._stop_config()
         if stop is None:
             c.stop_act = -1
@@ -204,6 +221,13 @@ class MultibodyWheels:
         self._dptr = ctypes.c_void_p(self.data._address)
         self._cref = ctypes.byref(c)
         self._tref = self._taus
+
+    @property
+    def redone(self) -> tuple[int, int]:
+        """Since :meth:`reset_accounts`: (steps redone because a contact's friction ended off
+        the law at its end slip speed by more than ``law.tol`` N, steps still off it after
+        ``law.max_iter`` solves)."""
+        return int(self._redo[0]), int(self._redo[1])
 
     @property
     def compiled(self) -> bool:
@@ -224,6 +248,7 @@ class MultibodyWheels:
             w.in_contact = row[9] != 0.0
         e = self._e
         e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = c.acc[0:5]
+        self._redo[0], self._redo[1] = c.redo[0], c.redo[1]
 
     def _step_n(self, taus: Sequence[float], n: int) -> None:
         """``n`` steps with the same wheel torques [Nm]; SimulationUnstableError if MuJoCo found the
@@ -256,8 +281,10 @@ class MultibodyWheels:
             w.__init__()  # type: ignore[misc]
         for k in self._e:
             self._e[k] = 0.0
+        self._redo[0] = self._redo[1] = 0.0
         if self._fast is not None:
             c = self._ctx
+            c.redo[0] = c.redo[1] = 0.0
             for i in range(5):
                 c.acc[i] = 0.0
             for i in range(c.nw):
@@ -309,7 +336,7 @@ class MultibodyWheels:
         k_c, n_exp, c_max, d_max = self._law
         contacts = self.features.contacts
         bflat, cflat, gflat, vflat, sflat = self._flat
-        recs = []
+        recs: list[list[Any]] = []  # per contact, see the layout where it is appended
         used: set[int] = set()
         for wi, w in enumerate(self._wheels):
             b = w.body
@@ -337,15 +364,11 @@ class MultibodyWheels:
                 n0 = k_c * gn - coeff * vn
                 if n0 <= 0.0:
                     n0, coeff = 0.0, 0.0
-                b2 = dmu_dv(vt, fp)
-                b2 = -b2 * n0 if b2 > 0.0 else 0.0
-                ft0 = -mu(vt, fp) * n0
                 ta, na = w.slots[k]
                 used.add(ta)
                 used.add(na)
-                # tangential actuator: force ft0 + b2 (v - vt) along t
-                bflat[ta * 10 + 2] = b2
-                cflat[ta] = ft0 - b2 * vt
+                # tangential actuator: force ft0 + b2 (v - vl) along t, linearised at vl = vt
+                ft0, b2 = _linearise(bflat, cflat, ta, vt, n0, fp)
                 vflat[ta] = vt
                 o = ta * 6  # gear in the site (= wheel body) frame: R^T t
                 gflat[o] = R[0] * tx + R[6] * tz
@@ -363,7 +386,8 @@ class MultibodyWheels:
                 sflat[o] = px
                 sflat[o + 1] = 0.0
                 sflat[o + 2] = pz
-                recs.append((wi, tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff))
+                recs.append([wi, tx, tz, nx, nz, ex, ez, vt, vn, n0, coeff, ta, na,
+                             vt, ft0, b2, 0.0, 0.0])
         for a in self._used - used:
             bflat[a * 10 + 2] = 0.0
             cflat[a] = 0.0
@@ -373,12 +397,61 @@ class MultibodyWheels:
             cflat[a] = tau_list[wi]
         self._pre_step(qv)
         mujoco.mj_transmission(m, d)
-        mujoco.mj_step2(m, d)
+        max_iter, tol = self._iter
+        if max_iter > 1:
+            t0 = d.time
+            qp0 = d.qpos.copy()
+            ws0 = d.qacc_warmstart.copy()
+            act0 = d.act.copy()
+        it = 1
+        while True:
+            mujoco.mj_step2(m, d)
+            # velocities after the step on the step's own geometry: what the implicit update
+            # used for every linear velocity term (contacts, passive damping)
+            mujoco.mj_fwdVelocity(m, d)
+            cvel1 = d.cvel.tolist()
+            worst = 0.0
+            for rec in recs:  # slip and normal speeds at the end; friction against the law
+                wi, tx, tz, nx, nz, ex, ez = rec[0:7]
+                cx, _, cz = xposl[self._wheels[wi].body]
+                cv = cvel1[self._wheels[wi].body]
+                om = cv[1]
+                vpx = cv[3] + om * (cz - oz) + om * ex
+                vpz = cv[5] - om * (cx - ox) + om * ez
+                vt1 = tx * vpx + tz * vpz
+                rec[16] = vt1
+                rec[17] = nx * vpx + nz * vpz
+                n0 = rec[9]
+                if n0 > 0.0:
+                    ft = rec[14] + rec[15] * (vt1 - rec[13])
+                    e = ft + mu(vt1, fp) * n0
+                    e = (-e if e < 0.0 else e) / n0
+                    if e > worst:
+                        worst = e
+            if worst <= tol:
+                break
+            if it >= max_iter:
+                self._redo[1] += 1.0
+                break
+            if it == 1:
+                self._redo[0] += 1.0
+            it += 1
+            # redo the step from its start, each contact linearised at its end slip speed; the
+            # last solve allowed with the friction at that speed alone (bounded by mu_s N)
+            stiff = it < max_iter
+            d.qpos[:] = qp0
+            d.qvel[:] = qv
+            d.qacc_warmstart[:] = ws0
+            d.act[:] = act0
+            d.time = t0
+            mujoco.mj_fwdVelocity(m, d)
+            for rec in recs:
+                ta = rec[11]
+                rec[13] = rec[16]
+                rec[14], rec[15] = _linearise(bflat, cflat, ta, rec[16], rec[9], fp, stiff)
+                vflat[ta] = rec[7]
+                vflat[rec[12]] = rec[8]
         # ---------------------------------------------------------- bookkeeping
-        # velocities after the step on the step's own geometry: what the implicit update used
-        # for every linear velocity term (contacts, passive damping)
-        mujoco.mj_fwdVelocity(m, d)
-        cvel1 = d.cvel.tolist()
         qv1 = d.qvel.tolist()
         hdt = 0.5 * dt
         motor = 0.0
@@ -397,28 +470,23 @@ class MultibodyWheels:
             w.main_n = 0.0
             w.in_contact = False
         tang = normal = 0.0
-        for wi, tx, tz, nx, nz, ex, ez, vt0, vn0, ft0, b2, n0, coeff in recs:
+        for rec in recs:
+            wi = rec[0]
+            vt0, vn0, n0, coeff = rec[7:11]
+            vl, ft0, b2, vt1, vn1 = rec[13:18]
             w = self._wheels[wi]
-            b = w.body
-            cx, _, cz = xposl[b]
-            cv = cvel1[b]
-            om = cv[1]
-            vpx = cv[3] + om * (cz - oz) + om * ex
-            vpz = cv[5] - om * (cx - ox) + om * ez
-            vt1 = tx * vpx + tz * vpz
-            vn1 = nx * vpx + nz * vpz
-            ft = ft0 + b2 * (vt1 - vt0)
+            ft = ft0 + b2 * (vt1 - vl)
             fn = n0 - coeff * (vn1 - vn0)
             dt_ = -ft * (vt0 + vt1) * hdt
             dn_ = -fn * (vn0 + vn1) * hdt
             tang += dt_
             normal += dn_
             w.contact_work += dt_ + dn_
-            w.n_sum += fn
+            w.n_sum += n0  # the N the friction law used
             w.t_sum += ft
             w.in_contact = True
-            if fn > w.main_n:
-                w.main_n = fn
+            if n0 > w.main_n:
+                w.main_n = n0
                 w.main_v = -vt1
         vs = fp.v_s
         for w in self._wheels:

@@ -41,6 +41,13 @@ typedef struct {
   /* actuators used last step (flags by actuator id) */
   int nused;
   int used[4 * MAXW * SLOTS];
+  /* the step's friction iteration: at most max_iter solves per step; a step is redone,
+     linearised at its end slip speeds, while any contact's friction is off the law at the
+     end slip speed by more than tol * N */
+  int max_iter;
+  double tol;
+  /* counters: steps redone at least once, steps left off the law after max_iter solves */
+  double redo[2];
 } Ctx;
 
 static double mu_of(const Ctx* c, double v) {
@@ -101,12 +108,57 @@ static int contacts(const Ctx* c, double cx, double cz, Con* out, int cap) {
   return n;
 }
 
-typedef struct { int wi; double tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff; } Rec;
+typedef struct {
+  int wi, ta, na;
+  double tx, tz, nx, nz, ex, ez, vt, vn, n0, coeff;
+  double vl, ft0, b2; /* linearised at slip speed vl: ft = ft0 + b2 (v - vl) */
+  double vt1, vn1;
+} Rec;
+
+/* The tangential actuator linearised at slip speed vl: the friction -mu(vl) N plus, where
+   the law's slope is positive (the stick region) and stiff is set, that slope as velocity
+   bias (stiff 0: the friction -mu(vl) N alone, never above mu_s N). */
+static void linearise(const mjModel* m, mjData* d, const Ctx* c, Rec* q, double vl,
+                      int stiff) {
+  double b2 = stiff ? dmu_of(c, vl) : 0.0;
+  b2 = b2 > 0.0 ? -b2 * q->n0 : 0.0;
+  const double ft0 = -mu_of(c, vl) * q->n0;
+  q->vl = vl;
+  q->ft0 = ft0;
+  q->b2 = b2;
+  m->actuator_biasprm[q->ta * mjNBIAS + 2] = b2;
+  d->ctrl[q->ta] = ft0 - b2 * vl;
+}
+
+/* The slip and normal speeds at the contacts after the step; the largest |friction - law|
+   relative to N. */
+static double end_speeds(const mjData* d, const Ctx* c, Rec* recs, int nrec, double ox,
+                         double oz) {
+  double worst = 0.0;
+  for (int i = 0; i < nrec; i++) {
+    Rec* q = recs + i;
+    const int b = c->body[q->wi];
+    const double cx = d->xpos[3 * b], cz = d->xpos[3 * b + 2];
+    const double* cv = d->cvel + 6 * b;
+    const double om = cv[1];
+    const double vpx = cv[3] + om * (cz - oz) + om * q->ex;
+    const double vpz = cv[5] - om * (cx - ox) + om * q->ez;
+    q->vt1 = q->tx * vpx + q->tz * vpz;
+    q->vn1 = q->nx * vpx + q->nz * vpz;
+    if (q->n0 > 0.0) {
+      const double ft = q->ft0 + q->b2 * (q->vt1 - q->vl);
+      double e = ft + mu_of(c, q->vt1) * q->n0;
+      e = (e < 0.0 ? -e : e) / q->n0;
+      if (e > worst) worst = e;
+    }
+  }
+  return worst;
+}
 
 int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nsteps) {
   const int nv = m->nv;
-  double qv[64], qv1[64];
-  if (nv > 64) return -1;
+  double qv[64], qv1[64], ws0[64], qp0[64], act0[64];
+  if (nv > 64 || m->nq > 64 || m->na > 64) return -1;
   for (int s = 0; s < nsteps; s++) {
     const double dt = m->opt.timestep;
     mj_step1(m, d);
@@ -156,14 +208,14 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         const double gn = pow(g, c->n_exp);
         double n0 = c->k_c * gn - coeff * vn;
         if (n0 <= 0.0) { n0 = 0.0; coeff = 0.0; }
-        double b2 = dmu_of(c, vt);
-        b2 = b2 > 0.0 ? -b2 * n0 : 0.0;
-        const double ft0 = -mu_of(c, vt) * n0;
         const int ta = c->tact[wi][k], na = c->nact[wi][k];
         used[nused++] = ta;
         used[nused++] = na;
-        m->actuator_biasprm[ta * mjNBIAS + 2] = b2;
-        d->ctrl[ta] = ft0 - b2 * vt;
+        Rec* q = recs + nrec++;
+        q->wi = wi; q->ta = ta; q->na = na;
+        q->tx = tx; q->tz = tz; q->nx = nx; q->nz = nz; q->ex = ex; q->ez = ez;
+        q->vt = vt; q->vn = vn; q->n0 = n0; q->coeff = coeff;
+        linearise(m, d, c, q, vt, 1);
         d->actuator_velocity[ta] = vt;
         mjtNum* gt = m->actuator_gear + 6 * ta;
         gt[0] = R[0] * tx + R[6] * tz;
@@ -180,8 +232,6 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         d->site_xpos[3 * st] = px;
         d->site_xpos[3 * st + 1] = 0.0;
         d->site_xpos[3 * st + 2] = pz;
-        Rec rc = {wi, tx, tz, nx, nz, ex, ez, vt, vn, ft0, b2, n0, coeff};
-        recs[nrec++] = rc;
       }
     }
     for (int i = 0; i < c->nused; i++) {
@@ -206,8 +256,37 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       }
     }
     mj_transmission(m, d);
-    mj_step2(m, d);
-    mj_fwdVelocity(m, d);
+    const double t0 = d->time;
+    if (c->max_iter > 1) {
+      memcpy(qp0, d->qpos, sizeof(double) * m->nq);
+      memcpy(ws0, d->qacc_warmstart, sizeof(double) * nv);
+      if (m->na) memcpy(act0, d->act, sizeof(double) * m->na);
+    }
+    for (int it = 1;; it++) {
+      mj_step2(m, d);
+      mj_fwdVelocity(m, d);
+      const double worst = end_speeds(d, c, recs, nrec, ox, oz);
+      if (worst <= c->tol) break;
+      if (it >= c->max_iter) {
+        c->redo[1] += 1.0;
+        break;
+      }
+      if (it == 1) c->redo[0] += 1.0;
+      /* redo the step from its start, each contact linearised at its end slip speed; the
+         last solve allowed with the friction at that speed alone (bounded by mu_s N) */
+      memcpy(d->qpos, qp0, sizeof(double) * m->nq);
+      memcpy(d->qvel, qv, sizeof(double) * nv);
+      memcpy(d->qacc_warmstart, ws0, sizeof(double) * nv);
+      if (m->na) memcpy(d->act, act0, sizeof(double) * m->na);
+      d->time = t0;
+      mj_fwdVelocity(m, d);
+      for (int i = 0; i < nrec; i++) {
+        Rec* q = recs + i;
+        linearise(m, d, c, q, q->vt1, it + 1 < c->max_iter);
+        d->actuator_velocity[q->ta] = q->vt;
+        d->actuator_velocity[q->na] = q->vn;
+      }
+    }
     memcpy(qv1, d->qvel, sizeof(double) * nv);
     const double hdt = 0.5 * dt;
     double motor = 0.0, passive = 0.0;
@@ -226,25 +305,18 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     for (int i = 0; i < nrec; i++) {
       const Rec* q = recs + i;
       double* W = c->w[q->wi];
-      const int b = c->body[q->wi];
-      const double cx = d->xpos[3 * b], cz = d->xpos[3 * b + 2];
-      const double* cv = d->cvel + 6 * b;
-      const double om = cv[1];
-      const double vpx = cv[3] + om * (cz - oz) + om * q->ex;
-      const double vpz = cv[5] - om * (cx - ox) + om * q->ez;
-      const double vt1 = q->tx * vpx + q->tz * vpz;
-      const double vn1 = q->nx * vpx + q->nz * vpz;
-      const double ft = q->ft0 + q->b2 * (vt1 - q->vt);
+      const double vt1 = q->vt1, vn1 = q->vn1;
+      const double ft = q->ft0 + q->b2 * (vt1 - q->vl);
       const double fn = q->n0 - q->coeff * (vn1 - q->vn);
       const double dtt = -ft * (q->vt + vt1) * hdt;
       const double dnn = -fn * (q->vn + vn1) * hdt;
       tang += dtt;
       normal += dnn;
       W[2] += dtt + dnn;
-      W[7] += fn;
+      W[7] += q->n0; /* the N the friction law used */
       W[8] += ft;
       W[9] = 1.0;
-      if (fn > W[6]) { W[6] = fn; W[5] = -vt1; }
+      if (q->n0 > W[6]) { W[6] = q->n0; W[5] = -vt1; }
     }
     for (int wi = 0; wi < c->nw; wi++) {
       double* W = c->w[wi];

@@ -94,4 +94,44 @@ def bench_loop(duration: float, load: int, rt_mode: str, prefer: str, config_pat
     echo_json(res)
 
 
+def _floats(text: str, what: str, lo: float, hi: float) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{what}: comma-separated numbers, got {text!r}") from None
+    if not vals or any(not lo <= v <= hi for v in vals):
+        raise click.BadParameter(f"{what}: each in [{lo:g}, {hi:g}], got {text!r}")
+    return vals
+
+
+@bench.command("contact", short_help="Convergence of the reference climbs in step and damping.")
+@click.option("--dt", "dt_ms", default="1,0.5,0.25", show_default=True,
+              help="Plant steps [ms], comma-separated.")
+@click.option("--c", "c_list", default="1,2,5,10,20", show_default=True,
+              help="Eq. 17 damping coefficients [N s/mm], comma-separated.")
+@click.option("--controller", "controllers", type=click.Choice(["traction", "velocity"]),
+              multiple=True, help="Controllers (repeatable; default both).")
+@click.option("--max-iter", type=click.IntRange(1, 100), default=None,
+              help="Contact solves per step (default the shipped 8; 1: never redone).")
+@click.option("--markdown", is_flag=True, help="Print the table of docs/robot.md, not JSON.")
+@domain_errors
+def bench_contact(dt_ms: str, c_list: str, controllers: tuple[str, ...], max_iter: int | None,
+                  markdown: bool) -> None:
+    """The reference climbs (shipped controllers, reference stairs) for every plant step and
+    eq. 17 damping, one after the other: slip, contact work, arrival, normal damping's share
+    of the contact dissipation, the energy residual and the trace's contact-law check."""
+    from stickslip_sim.stairs.convergence import convergence
+    from stickslip_sim.stairs.convergence import markdown as table
+
+    dts = [v * 1e-3 for v in _floats(dt_ms, "--dt", 0.05, 5.0)]
+    cs = _floats(c_list, "--c", 0.0, 1000.0)
+    bar = Progress("bench contact [climbs]")
+    rows = convergence(dts, cs, controllers or ("traction", "velocity"), progress=bar,
+                       max_iter=max_iter)
+    if markdown:
+        click.echo(table(rows), nl=False)
+    else:
+        echo_json({"bench": "contact", "rows": rows})
+
+
 COMMANDS = [bench]

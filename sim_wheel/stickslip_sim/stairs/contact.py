@@ -16,11 +16,14 @@ never pulling (N >= 0). Tangential force: ``mu(v) N`` with ``mu`` the Fig. 6 law
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.geometry import Stairs
 
-__all__ = ["Contact", "ContactLaw", "StairFeatures", "normal_force"]
+__all__ = ["Contact", "ContactLaw", "StairFeatures", "law_check", "normal_force"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,3 +116,49 @@ class StairFeatures:
     def min_clearance(self, cx: float, cz: float, r: float) -> float:
         """Largest penetration [m] of the wheel (0 when clear)."""
         return max((c[0] for c in self.contacts(cx, cz, r)), default=0.0)
+
+
+def law_check(columns: Sequence[str], rows: Iterable[Sequence[object]],
+              friction: FrictionParams, tol_k: float = 0.02,
+              tol_s: float = 0.02) -> dict[str, Any]:
+    """Check the friction law on trace rows (the lockstep trace's columns).
+
+    A row is sliding when ``|slip_velocity| >= v_k`` and, with a ``slip_min`` column (the
+    robot's trace), every contact of the wheel slides (``slip_min >= v_k``): a wheel on a tread
+    and a nosing may slide on one and stick on the other, and the row's traction and N are
+    sums over both.
+
+    Returns counts and worst cases: ``contact_rows`` (N > 0), ``sliding_rows``,
+    ``sliding_off`` (sliding rows off mu_k N by more than ``tol_k``), ``worst_sliding``
+    (largest ``| |T| / (mu_k N) - 1 |``), ``over_mu_s`` (rows with ``|T| > (1 + tol_s) mu_s
+    N``), ``max_mu_s_ratio`` (largest ``|T| / (mu_s N)``) and ``passed``.
+    """
+    ix = {k: i for i, k in enumerate(columns)}
+    iv, it, i_n = ix["slip_velocity"], ix["traction"], ix["normal_force"]
+    i_min = ix.get("slip_min")
+    fp = friction
+    contact = sliding = off = over = 0
+    worst = ratio = 0.0
+    for row in rows:
+        n = row[i_n]
+        if not isinstance(n, float | int) or n <= 0.0:
+            continue
+        v, t = row[iv], row[it]
+        assert isinstance(v, float | int) and isinstance(t, float | int)
+        contact += 1
+        a = abs(t)
+        if fp.mu_s > 0.0:
+            ratio = max(ratio, a / (fp.mu_s * n))
+        if a > (1.0 + tol_s) * fp.mu_s * n:
+            over += 1
+        vm = row[i_min] if i_min is not None else v
+        assert isinstance(vm, float | int)
+        if abs(v) >= fp.v_k and abs(vm) >= fp.v_k and fp.mu_k > 0.0:
+            sliding += 1
+            dev = abs(a / (fp.mu_k * n) - 1.0)
+            worst = max(worst, dev)
+            if dev > tol_k:
+                off += 1
+    return {"contact_rows": contact, "sliding_rows": sliding, "sliding_off": off,
+            "worst_sliding": worst, "over_mu_s": over, "max_mu_s_ratio": ratio,
+            "tol_k": tol_k, "tol_s": tol_s, "passed": off == 0 and over == 0}

@@ -104,6 +104,7 @@ class _Wheel:
         "qadr",
         "sites",
         "slip",
+        "slip_min",
         "slip_sliding",
         "slots",
         "spin",
@@ -123,6 +124,7 @@ class _Wheel:
         self.n_sum = 0.0
         self.t_sum = 0.0
         self.in_contact = False
+        self.slip_min = 0.0  # [m/s] smallest |slip speed| over the pushing contacts, last step
 
 
 
@@ -246,6 +248,7 @@ class MultibodyWheels:
             (w.slip, w.slip_sliding, w.contact_work, w.work_in, w.motor_energy, w.main_v,
              w.main_n, w.n_sum, w.t_sum) = row[0:9]
             w.in_contact = row[9] != 0.0
+            w.slip_min = row[10]
         e = self._e
         e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = c.acc[0:5]
         self._redo[0], self._redo[1] = c.redo[0], c.redo[1]
@@ -288,7 +291,7 @@ class MultibodyWheels:
             for i in range(5):
                 c.acc[i] = 0.0
             for i in range(c.nw):
-                for j in range(10):
+                for j in range(11):
                     c.w[i][j] = 0.0
         d.time = 0.0
         mujoco.mj_forward(m, d)
@@ -469,6 +472,7 @@ class MultibodyWheels:
             w.t_sum = 0.0
             w.main_n = 0.0
             w.in_contact = False
+            w.slip_min = -1.0
         tang = normal = 0.0
         for rec in recs:
             wi = rec[0]
@@ -484,12 +488,18 @@ class MultibodyWheels:
             w.contact_work += dt_ + dn_
             w.n_sum += n0  # the N the friction law used
             w.t_sum += ft
+            if n0 > 0.0:  # the smallest slip speed over the wheel's pushing contacts
+                a = vt1 if vt1 >= 0.0 else -vt1
+                if w.slip_min < 0.0 or a < w.slip_min:
+                    w.slip_min = a
             w.in_contact = True
             if n0 > w.main_n:
                 w.main_n = n0
                 w.main_v = -vt1
         vs = fp.v_s
         for w in self._wheels:
+            if w.slip_min < 0.0:
+                w.slip_min = 0.0
             if w.in_contact:
                 speed = w.main_v if w.main_v >= 0.0 else -w.main_v
                 w.slip += speed * dt

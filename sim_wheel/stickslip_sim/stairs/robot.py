@@ -46,6 +46,9 @@ class RobotWheelTruth(WheelTruth):
     motor_energy: float = 0.0  # [J] integral |tau omega| dt
     z: float = 0.0  # [m] axle z
     in_contact: bool = False
+    #: [m/s] the smallest |slip speed| over the wheel's contacts in the last step (>= v_k:
+    #: every contact slides; with one contact |slip_velocity|)
+    slip_min: float = 0.0
 
 
 class RobotPlant(MultibodyWheels):
@@ -87,6 +90,9 @@ class RobotPlant(MultibodyWheels):
         lo, hi = geometry.stops
         self._qlim = (-hi, -lo)  # MuJoCo's hinge sign is opposite to the x-z angle
         self._stop = (0.0, 0.0, 0.0)  # (b0, b1, b2) in force this step
+        #: when a list: (node, slip_min [m/s]) of every :meth:`truth` call is appended (the
+        #: lockstep climb's extra trace column, sampled with the row's truth)
+        self.sampled: list[tuple[int, float]] | None = None
         self._setup_fast(compiled)
         self._settle(settle)
         self.reset_accounts()
@@ -193,6 +199,8 @@ class RobotPlant(MultibodyWheels):
     def truth(self, node: int) -> RobotWheelTruth:
         """Plant truth of the wheel driven by ``node``."""
         w = self._wheels[self._node_wheel[node]]
+        if self.sampled is not None:
+            self.sampled.append((node, w.slip_min))
         d = self.data
         fp = self.friction
         c = d.xpos[w.body]
@@ -202,7 +210,7 @@ class RobotPlant(MultibodyWheels):
             slip_distance=w.slip, slip_distance_sliding=w.slip_sliding,
             contact_work=self._dissipated(w), work_in=w.work_in, motor_energy=w.motor_energy,
             x=float(c[0]), arc=w.arc_r * float(d.qpos[w.qadr]), z=float(c[2]),
-            in_contact=w.in_contact,
+            in_contact=w.in_contact, slip_min=w.slip_min,
         )
 
     # ------------------------------------------------------------------ extras

@@ -22,15 +22,17 @@ from stickslip_sim.drives.model import DriveParams
 from stickslip_sim.harness.lockstep import LockstepResult, LockstepRunner
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
-from stickslip_sim.stairs.contact import ContactLaw
+from stickslip_sim.stairs.contact import ContactLaw, law_check
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
 from stickslip_sim.stairs.robot import RobotPlant
 
 __all__ = ["ROBOT_TRACE_EXTRA", "StairsResult", "StairsScenario", "run_stairs", "setups_for"]
 
 Controller = Literal["traction", "velocity"]
-ROBOT_TRACE_EXTRA = ("linkage",)  # [rad] rocker a from its start angle: with body x, z, pitch
-#                                  it fixes the robot's pose (snapshots, animation)
+#: slip_min [m/s]: the wheel's smallest |slip speed| over its contacts (the contact-law
+#: check's "sliding": every contact of the wheel slides); linkage [rad]: rocker a from its
+#: start angle (with body x, z, pitch it fixes the robot's pose: snapshots, animation)
+ROBOT_TRACE_EXTRA = ("slip_min", "linkage")
 FRONT = (1, 4)
 
 
@@ -75,6 +77,9 @@ class StairsResult:
     lockstep: LockstepResult
     columns: tuple[str, ...]
     rows: list[tuple[object, ...]]
+    #: the contact's step iteration: ``redone`` steps, ``off_law`` steps left off the law
+    contact: dict[str, int] = field(default_factory=dict)
+    friction: FrictionParams = field(default_factory=FrictionParams)
 
     @property
     def top(self) -> bool:
@@ -85,11 +90,16 @@ class StairsResult:
         keys = ("slip_distance", "slip_sliding", "contact_work", "motor_energy")
         return {k: sum(w[k] for w in self.wheels.values()) for k in keys}
 
+    def law_check(self) -> dict[str, Any]:
+        """:func:`.contact.law_check` of the trace (the N the friction law used)."""
+        return law_check(self.columns, self.rows, self.friction)
+
     def summary(self) -> dict[str, Any]:
         return {"controller": self.controller, "outcome": self.outcome, "top": self.top,
                 "time": self.time, "wheels": self.wheels, "totals": self.totals(),
                 "energy": self.energy, "ticks": self.lockstep.ticks,
-                "frames": self.lockstep.frames}
+                "frames": self.lockstep.frames,
+                "contact": {**self.contact, "law_check": self.law_check()}}
 
 
 def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
@@ -135,6 +145,7 @@ def run_stairs(
     fin = scn.finish_x
     watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
     linkage: list[float] = []
+    plant.sampled = []  # (node, slip_min) of every truth sample, in the rows' order
     ticks = 0
 
     def until(r: LockstepRunner) -> bool:
@@ -148,7 +159,10 @@ def run_stairs(
 
     res = runner.run(scn.max_time, until=until)
     nper = len(plant.nodes)
-    rows = [(*row, linkage[i // nper]) for i, row in enumerate(res.rows)]
+    sampled, plant.sampled = plant.sampled, None
+    if [n for n, _ in sampled[:len(res.rows)]] != [row[1] for row in res.rows]:
+        raise RuntimeError("trace rows and the plant's truth samples are out of step")
+    rows = [(*row, sampled[i][1], linkage[i // nper]) for i, row in enumerate(res.rows)]
     wheels = {}
     for n in (1, 2, 3):
         tr = plant.truth(n)
@@ -162,5 +176,7 @@ def run_stairs(
               "elastic": e.elastic, "residual": e.residual}
     if progress is not None:
         progress(min(plant.body()[0], fin), fin)
+    redone, off_law = plant.redone
     return StairsResult(controller, watch.outcome or "timeout", plant.t, wheels, energy, res,
-                        res.columns + ROBOT_TRACE_EXTRA, rows)
+                        res.columns + ROBOT_TRACE_EXTRA, rows,
+                        {"redone": redone, "off_law": off_law}, scn.friction)

@@ -36,8 +36,8 @@ typedef struct {
   /* accumulators: motor, damping, tang, normal, constraint */
   double acc[5];
   /* per wheel: slip, slip_sliding, contact_work, work_in, motor_energy, main_v, main_n,
-     n_sum, t_sum, in_contact */
-  double w[MAXW][10];
+     n_sum, t_sum, in_contact, slip_min */
+  double w[MAXW][11];
   /* actuators used last step (flags by actuator id) */
   int nused;
   int used[4 * MAXW * SLOTS];
@@ -299,7 +299,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       W[3] += pw;
       W[4] += fabs(pw);
       motor += pw;
-      W[7] = 0.0; W[8] = 0.0; W[6] = 0.0; W[9] = 0.0;
+      W[7] = 0.0; W[8] = 0.0; W[6] = 0.0; W[9] = 0.0; W[10] = -1.0;
     }
     double tang = 0.0, normal = 0.0;
     for (int i = 0; i < nrec; i++) {
@@ -315,11 +315,16 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       W[2] += dtt + dnn;
       W[7] += q->n0; /* the N the friction law used */
       W[8] += ft;
+      if (q->n0 > 0.0) { /* the smallest slip speed over the wheel's pushing contacts */
+        const double a = vt1 < 0.0 ? -vt1 : vt1;
+        if (W[10] < 0.0 || a < W[10]) W[10] = a;
+      }
       W[9] = 1.0;
       if (q->n0 > W[6]) { W[6] = q->n0; W[5] = -vt1; }
     }
     for (int wi = 0; wi < c->nw; wi++) {
       double* W = c->w[wi];
+      if (W[10] < 0.0) W[10] = 0.0;
       if (W[9] != 0.0) {
         const double a = W[5] >= 0.0 ? W[5] : -W[5];
         W[0] += a * dt;

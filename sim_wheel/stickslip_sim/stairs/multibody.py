@@ -439,8 +439,9 @@ class MultibodyWheels:
             if it == 1:
                 self._redo[0] += 1.0
             it += 1
-            # redo the step from its start, each contact linearised at its end slip speed; the
-            # last solve allowed with the friction at that speed alone (bounded by mu_s N)
+            # redo the step from its start, each contact linearised at its end slip speed (at 0
+            # if the slip reversed, half-way from the last point from the fourth solve on); the
+            # last solve allowed with the friction at that point alone (bounded by mu_s N)
             stiff = it < max_iter
             d.qpos[:] = qp0
             d.qvel[:] = qv
@@ -450,8 +451,13 @@ class MultibodyWheels:
             mujoco.mj_fwdVelocity(m, d)
             for rec in recs:
                 ta = rec[11]
-                rec[13] = rec[16]
-                rec[14], rec[15] = _linearise(bflat, cflat, ta, rec[16], rec[9], fp, stiff)
+                vl = rec[16]
+                if rec[13] * rec[16] < 0.0:  # the slip reversed: try sticking
+                    vl = 0.0
+                elif it >= 4:  # slow or circling: relax
+                    vl = 0.5 * (rec[13] + rec[16])
+                rec[13] = vl
+                rec[14], rec[15] = _linearise(bflat, cflat, ta, vl, rec[9], fp, stiff)
                 vflat[ta] = rec[7]
                 vflat[rec[12]] = rec[8]
         # ---------------------------------------------------------- bookkeeping

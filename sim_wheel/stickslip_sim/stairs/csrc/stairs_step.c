@@ -272,8 +272,9 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         break;
       }
       if (it == 1) c->redo[0] += 1.0;
-      /* redo the step from its start, each contact linearised at its end slip speed; the
-         last solve allowed with the friction at that speed alone (bounded by mu_s N) */
+      /* redo the step from its start, each contact linearised at its end slip speed (at 0
+         if the slip reversed, half-way from the last point from the fourth solve on); the
+         last solve allowed with the friction at that point alone (bounded by mu_s N) */
       memcpy(d->qpos, qp0, sizeof(double) * m->nq);
       memcpy(d->qvel, qv, sizeof(double) * nv);
       memcpy(d->qacc_warmstart, ws0, sizeof(double) * nv);
@@ -282,7 +283,10 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       mj_fwdVelocity(m, d);
       for (int i = 0; i < nrec; i++) {
         Rec* q = recs + i;
-        linearise(m, d, c, q, q->vt1, it + 1 < c->max_iter);
+        double vl = q->vt1;
+        if (q->vl * q->vt1 < 0.0) vl = 0.0; /* the slip reversed: try sticking */
+        else if (it >= 3) vl = 0.5 * (q->vl + q->vt1); /* slow or circling: relax */
+        linearise(m, d, c, q, vl, it + 1 < c->max_iter);
         d->actuator_velocity[q->ta] = q->vt;
         d->actuator_velocity[q->na] = q->vn;
       }

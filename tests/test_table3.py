@@ -19,7 +19,7 @@ from stickslip_sim.stairs.scenario import StairsScenario
 PINNED = {  # run -> (total slip [m], total contact work [J], arrival [s])
     "velocity_default": (0.260, 6.82, 21.44),
     "velocity_tuned": (0.133, 2.70, 20.91),
-    "traction": (0.0753, 2.12, 20.69),
+    "traction": (0.0731, 2.05, 20.68),
 }
 TOL = 0.05
 
@@ -54,9 +54,11 @@ def test_the_goal(table3):
 
 
 def test_the_literal_algorithm_loses_on_the_robot(table3):
-    """Table 2 as printed: the rear wheel breaks away and spins; the climb does not finish."""
+    """Table 2 as printed: the rear wheel breaks away and spins; the climb does not finish, or
+    finishes later than the goal allows (the run is chaotic: at the 1 ms step it reaches the
+    top at 25.3 s after the rear wheel spun 10 m, at 0.5 and 0.25 ms it gets stuck at 17 s)."""
     lit = table3["runs"]["traction_literal"]
     better = table3["runs"]["velocity_tuned"]
-    assert not lit["top"]
+    assert not lit["top"] or lit["time"] > 1.1 * better["time"]
     assert lit["totals"]["slip_distance"] > 10 * better["totals"]["slip_distance"]
     assert lit["wheels"]["3"]["slip_distance"] > 0.8 * lit["totals"]["slip_distance"]

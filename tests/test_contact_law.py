@@ -129,3 +129,28 @@ def test_reference_climb_with_one_solve_fails_the_check() -> None:
     assert r.contact["off_law"] > 0
     assert not chk["passed"]
     assert chk["sliding_off"] > 0
+
+
+def test_bench_contact_cli() -> None:
+    """``stickslip bench contact`` (the convergence table of docs/robot.md) on one point."""
+    import json
+
+    from click.testing import CliRunner
+    from stickslip_cli.main import cli
+
+    r = CliRunner().invoke(cli, ["bench", "contact", "--dt", "1", "--c", "2",
+                                 "--controller", "traction"])
+    assert r.exit_code == 0, r.output
+    (row,) = json.loads(r.stdout)["rows"]
+    assert (row["controller"], row["dt"], row["c"], row["outcome"]) == ("traction", 1e-3, 2.0,
+                                                                          "top")
+    assert row["law"]["passed"] and row["off_law"] == 0
+    assert 0.05 < row["normal_share"] < 0.5
+    assert abs(row["residual"]) < 1e-5 * row["motor_work"]
+    from stickslip_sim.stairs.convergence import markdown
+
+    md = markdown([row])
+    assert md.splitlines()[2].startswith(f"| traction | 2 | {row['slip']:.4f} / ")
+    for bad in (["--dt", "x"], ["--c", "-1"], ["--dt", "0"]):
+        r = CliRunner().invoke(cli, ["bench", "contact", *bad])
+        assert r.exit_code == 2 and "Invalid value" in r.output, r.output

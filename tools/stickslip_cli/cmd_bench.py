@@ -109,8 +109,11 @@ def _floats(text: str, what: str, lo: float, hi: float) -> list[float]:
               help="Plant steps [ms], comma-separated.")
 @click.option("--c", "c_list", default="1,2,5,10,20", show_default=True,
               help="Eq. 17 damping coefficients [N s/mm], comma-separated.")
-@click.option("--controller", "controllers", type=click.Choice(["traction", "velocity"]),
-              multiple=True, help="Controllers (repeatable; default both).")
+@click.option("--controller", "controllers",
+              type=click.Choice(["traction", "velocity_tuned", "velocity_default", "velocity"]),
+              multiple=True,
+              help="Climbs (repeatable; default Table 3's: traction, velocity_tuned, "
+                   "velocity_default; velocity: every wheel the shipped front PID).")
 @click.option("--max-iter", type=click.IntRange(1, 100), default=None,
               help="Contact solves per step (default the shipped 8; 1: never redone).")
 @click.option("--markdown", is_flag=True, help="Print the table of docs/robot.md, not JSON.")
@@ -120,14 +123,13 @@ def bench_contact(dt_ms: str, c_list: str, controllers: tuple[str, ...], max_ite
     """The reference climbs (shipped controllers, reference stairs) for every plant step and
     eq. 17 damping, one after the other: slip, contact work, arrival, normal damping's share
     of the contact dissipation, the energy residual and the trace's contact-law check."""
-    from stickslip_sim.stairs.convergence import convergence
+    from stickslip_sim.stairs.convergence import CLIMBS, convergence
     from stickslip_sim.stairs.convergence import markdown as table
 
     dts = [v * 1e-3 for v in _floats(dt_ms, "--dt", 0.05, 5.0)]
     cs = _floats(c_list, "--c", 0.0, 1000.0)
     bar = Progress("bench contact [climbs]")
-    rows = convergence(dts, cs, controllers or ("traction", "velocity"), progress=bar,
-                       max_iter=max_iter)
+    rows = convergence(dts, cs, controllers or CLIMBS[:3], progress=bar, max_iter=max_iter)
     if markdown:
         click.echo(table(rows), nl=False)
     else:

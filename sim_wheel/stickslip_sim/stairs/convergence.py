@@ -9,25 +9,30 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, Literal
 
 from stickslip_sim.stairs.contact import law_check
 
-__all__ = ["CS", "DTS", "convergence", "law_check", "markdown"]
+__all__ = ["CLIMBS", "CS", "DTS", "convergence", "law_check", "markdown"]
 
 
 #: [s] plant steps of the convergence table
 DTS = (1e-3, 5e-4, 2.5e-4)
 #: [N s/mm] eq. 17 damping coefficients of the convergence table
 CS = (1.0, 2.0, 5.0, 10.0, 20.0)
+#: the climbs: Table 3's (``compare stairs``) shipped traction control and its two velocity
+#: baselines, and ``velocity`` (every wheel the shipped front-wheel PID: ``sim stairs
+#: --controller velocity``)
+CLIMBS = ("traction", "velocity_tuned", "velocity_default", "velocity")
 
 
 def convergence(dts: Sequence[float] = DTS, cs: Sequence[float] = CS,
-                controllers: Sequence[str] = ("traction", "velocity"),
+                controllers: Sequence[str] = CLIMBS[:3],
                 progress: Callable[[int, int], None] | None = None,
                 max_iter: int | None = None) -> list[dict[str, Any]]:
     """The reference climbs (shipped controllers, reference stairs) for every plant step
-    ``dts`` [s] and damping ``cs`` [N s/mm], one after the other in this process;
+    ``dts`` [s] and damping ``cs`` [N s/mm], one after the other in this process
+    (``controllers``: names of :data:`CLIMBS`);
     ``max_iter``: the contact's solves per step (default the shipped ``ContactLaw``'s).
 
     One dict per climb: ``controller``, ``dt`` [s], ``c`` [N s/mm], ``outcome``, ``time``
@@ -35,9 +40,18 @@ def convergence(dts: Sequence[float] = DTS, cs: Sequence[float] = CS,
     17 damping's part of the contact dissipation), ``residual`` [J] (energy balance),
     ``redone``/``off_law`` (steps), ``law`` (:func:`.contact.law_check` of the trace).
     """
+    from stickslip_fw.config import default_config
+
+    from stickslip_sim.stairs.compare import default_pid, load_baseline
     from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     base = StairsScenario()
+    cfg = default_config()
+    pids = {"traction": cfg.velocity, "velocity": cfg.velocity,
+            "velocity_tuned": load_baseline(), "velocity_default": default_pid(base)}
+    for ctrl in controllers:
+        if ctrl not in pids:
+            raise ValueError(f"controller: one of {', '.join(CLIMBS)}, got {ctrl!r}")
     if max_iter is not None:
         base = replace(base, law=replace(base.law, max_iter=max_iter))
     out: list[dict[str, Any]] = []
@@ -46,7 +60,9 @@ def convergence(dts: Sequence[float] = DTS, cs: Sequence[float] = CS,
         progress(0, len(grid))
     for k, (ctrl, dt, c) in enumerate(grid, 1):
         scn = replace(base, plant_dt=dt, law=replace(base.law, c=c * 1000.0))
-        r = run_stairs(ctrl, scn)  # type: ignore[arg-type]
+        kind: Literal["traction", "velocity"] = (
+            "traction" if ctrl == "traction" else "velocity")
+        r = run_stairs(kind, scn, cfg.traction, pids[ctrl], pids[ctrl])
         e = r.energy
         diss = e["contact_tangential"] + e["contact_normal"]
         out.append({"controller": ctrl, "dt": dt, "c": c, "outcome": r.outcome,

@@ -10,7 +10,11 @@ riser gives two face contacts (tread and riser), which is physical.
 Normal force, eq. 17 (ADAMS IMPACT): ``N = k_c g^n + c STEP(g, 0, d_max) dg/dt`` for
 penetration ``g > 0``, with k_c = 150 N/mm^2.1, n = 2.1, c = 20 N s/mm, d_max = 0.1 mm;
 never pulling (N >= 0). Tangential force: ``mu(v) N`` with ``mu`` the Fig. 6 law of
-:mod:`stickslip_sim.plants.friction`, ``v`` the slip velocity of the wheel's surface point.
+:mod:`stickslip_sim.plants.friction`, ``v`` the slip velocity of the wheel's surface point,
+``N`` eq. 17 at the step's start (the N the plant reports). The plant linearises the friction
+at the step's start slip speed and redoes a step whose friction ends off ``mu(v_end) N`` by more
+than ``ContactLaw.tol`` N (at most ``max_iter`` solves; :mod:`.multibody`). :func:`law_check`
+checks a climb's trace against the law.
 """
 
 from __future__ import annotations

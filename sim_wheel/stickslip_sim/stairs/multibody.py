@@ -6,9 +6,14 @@ first body with the free planar joints). Per step (``_step_planar``): ``mj_step1
 wheel circle against the stair features (:mod:`.contact`); eq. 17's normal force and the
 Fig. 6 friction at the slip velocity of the wheel's surface point, written to the contact
 actuators (the friction slope where positive and the normal damping as the actuators'
-velocity bias, which ``implicitfast`` integrates implicitly); ``mj_step2``; bookkeeping of
-energy with trapezoidal velocities (``mj_comVel`` after the step gives the end velocities on
-the step's own geometry, so the bookkeeping matches the implicit update).
+velocity bias, which ``implicitfast`` integrates implicitly); ``mj_step2``; if a contact's
+friction ended off the law at its end slip speed by more than ``law.tol`` N (the linearised
+stick slope overshoots when the slip speed crosses v_s within the step), the step is redone
+from its start linearised at the end slip speeds (at most ``law.max_iter`` solves, the last
+one with the friction alone: never above mu_s N); bookkeeping of energy with trapezoidal
+velocities (``mj_fwdVelocity`` after the step gives the end velocities on the step's own
+geometry, so the bookkeeping matches the implicit update). The wheels report the N the
+friction law used (eq. 17 at the step's start), not the implicitly damped normal force.
 """
 
 from __future__ import annotations

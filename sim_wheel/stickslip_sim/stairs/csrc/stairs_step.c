@@ -5,7 +5,8 @@
  * and the Fig. 6 friction at the slip velocity of the wheel's surface point written to the
  * contact site actuators (velocity terms as the actuators' bias, integrated implicitly by
  * implicitfast); the optional joint stop; mj_transmission; mj_step2; mj_fwdVelocity; the
- * energy bookkeeping with trapezoidal velocities. Compiled at first use against the
+ * step redone from its start while a contact's friction is off the law at its end slip speed
+ * (at most max_iter solves); the energy bookkeeping with trapezoidal velocities. Compiled at first use against the
  * installed MuJoCo's headers (stickslip_sim.stairs.fast).
  */
 #include <math.h>

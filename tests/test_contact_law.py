@@ -51,6 +51,24 @@ def test_one_linearised_solve_overshoots_mu_s_n() -> None:
     assert dev > 0.05
 
 
+def test_reported_n_is_the_n_the_law_used() -> None:
+    """A wheel sliding (30 Nm, blocked) as its cart drops onto the floor: at every step the
+    traction is mu_k N with the N the plant reports (the end-of-step, implicitly damped normal
+    force, reported before, was up to 49 % off it during the impact)."""
+    rig = WheelRig(load_mass=8.0, blocked=True, settle=0.0)
+    dev, steps, peak = 0.0, 0, 0.0
+    for _ in range(300):
+        rig.step(30.0)
+        w = rig.wheel
+        if w.n_sum > 0.0 and abs(w.main_v) >= FP.v_k:
+            steps += 1
+            peak = max(peak, w.n_sum)
+            dev = max(dev, abs(abs(w.t_sum) / (FP.mu_k * w.n_sum) - 1.0))
+    assert steps > 290
+    assert peak > 1.2 * rig.weight  # the impact overshoots the weight
+    assert dev < 1e-9
+
+
 def test_energy_balance_with_redone_steps() -> None:
     """The bookkeeping follows the solve that was kept: motor work = the sinks, to rounding."""
     for tau in (8.0, 30.0):

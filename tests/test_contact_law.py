@@ -116,6 +116,10 @@ def test_law_check_counts() -> None:
     assert r["max_mu_s_ratio"] == pytest.approx(72.0 / 70.0)
     assert not r["passed"]
     assert law_check(cols, rows[:2], FP)["passed"]
+    # the text of a trace CSV gives the same
+    assert law_check(cols, [tuple(str(x) if x else "" for x in row) for row in rows], FP) == r
+    with pytest.raises(ValueError, match="no slip_velocity"):
+        law_check(cols, [(0, "", "1", "100")], FP)
 
 
 # ------------------------------------------------------------------ the reference climb

@@ -13,8 +13,8 @@ wheels 1-3). Goal:
 * every climb reaches the top, and traction control arrives no more than 10 % later than
   either baseline.
 
-Lockstep margins (this machine): slip 0.075 vs 0.260 / 0.133 m (-71 % / -44 %), work 2.12
-vs 6.82 / 2.70 J (-69 % / -21 %), arrival 20.69 vs 20.91 / 21.44 s; a clean HIL climb is
+Lockstep margins (this machine): slip 0.073 vs 0.260 / 0.133 m (-72 % / -45 %), work 2.05
+vs 6.82 / 2.70 J (-70 % / -24 %), arrival 20.68 vs 20.91 / 21.44 s; a clean HIL climb is
 the lockstep climb, a jittered one within a few per cent of it (``test_hil_stairs.py``).
 A climb disturbed by host stalls (another job holding the CPUs) is run once more; if the
 retry is disturbed too, the goal is not judged on it (skipped with the numbers).

@@ -122,10 +122,24 @@ class StairFeatures:
         return max((c[0] for c in self.contacts(cx, cz, r)), default=0.0)
 
 
+def _number(x: object) -> float | None:
+    """A trace cell as a float (numbers, or text as read from a CSV); None when empty."""
+    if isinstance(x, bool):
+        raise ValueError(f"law_check: not a number: {x!r}")
+    if isinstance(x, int | float):
+        return float(x)
+    if isinstance(x, str):
+        return float(x) if x.strip() else None
+    if x is None:
+        return None
+    raise ValueError(f"law_check: not a number: {x!r}")
+
+
 def law_check(columns: Sequence[str], rows: Iterable[Sequence[object]],
               friction: FrictionParams, tol_k: float = 0.02,
               tol_s: float = 0.02) -> dict[str, Any]:
-    """Check the friction law on trace rows (the lockstep trace's columns).
+    """Check the friction law on trace rows (the lockstep trace's columns; numbers, or the text
+    of a trace CSV).
 
     A row is sliding when ``|slip_velocity| >= v_k`` and, with a ``slip_min`` column (the
     robot's trace), every contact of the wheel slides (``slip_min >= v_k``): a wheel on a tread
@@ -144,19 +158,21 @@ def law_check(columns: Sequence[str], rows: Iterable[Sequence[object]],
     contact = sliding = off = over = 0
     worst = ratio = 0.0
     for row in rows:
-        n = row[i_n]
-        if not isinstance(n, float | int) or n <= 0.0:
+        n = _number(row[i_n])
+        if n is None or n <= 0.0:
             continue
-        v, t = row[iv], row[it]
-        assert isinstance(v, float | int) and isinstance(t, float | int)
+        v, t = _number(row[iv]), _number(row[it])
+        if v is None or t is None:
+            raise ValueError(f"law_check: a row with N = {n} has no slip_velocity/traction")
         contact += 1
         a = abs(t)
         if fp.mu_s > 0.0:
             ratio = max(ratio, a / (fp.mu_s * n))
         if a > (1.0 + tol_s) * fp.mu_s * n:
             over += 1
-        vm = row[i_min] if i_min is not None else v
-        assert isinstance(vm, float | int)
+        vm = _number(row[i_min]) if i_min is not None else v
+        if vm is None:
+            raise ValueError(f"law_check: a row with N = {n} has no slip_min")
         if abs(v) >= fp.v_k and abs(vm) >= fp.v_k and fp.mu_k > 0.0:
             sliding += 1
             dev = abs(a / (fp.mu_k * n) - 1.0)

@@ -10,17 +10,24 @@ riser gives two face contacts (tread and riser), which is physical.
 Normal force, eq. 17 (ADAMS IMPACT): ``N = k_c g^n + c STEP(g, 0, d_max) dg/dt`` for
 penetration ``g > 0``, with k_c = 150 N/mm^2.1, n = 2.1, c = 20 N s/mm, d_max = 0.1 mm;
 never pulling (N >= 0). Tangential force: ``mu(v) N`` with ``mu`` the Fig. 6 law of
-:mod:`stickslip_sim.plants.friction`, ``v`` the slip velocity of the wheel's surface point.
+:mod:`stickslip_sim.plants.friction`, ``v`` the slip velocity of the wheel's surface point,
+``N`` eq. 17 at the step's start (the N the plant reports). The plant linearises the friction
+at the step's start slip speed and redoes a step whose friction ends off ``mu(v_end) N`` by more
+than ``ContactLaw.tol`` N (at most ``max_iter`` solves; :mod:`.multibody`). :func:`law_check`
+checks a climb's trace against the law.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.geometry import Stairs
 
-__all__ = ["Contact", "ContactLaw", "StairFeatures", "normal_force"]
+__all__ = ["Contact", "ContactLaw", "StairFeatures", "law_check", "normal_force"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,6 +38,20 @@ class ContactLaw:
     n: float = 2.1  # [-] exponent
     c: float = 2.0 * 1000.0  # [N s/m] 2 N s/mm: a tenth of eq. 17's 20 (see the module doc)
     d_max: float = 1e-4  # [m] penetration over which the damping ramps in (0.1 mm)
+    #: the step's friction iteration (see the module doc): at most this many solves per step
+    #: (1: the friction linearised at the step's start slip speed only, never redone)
+    max_iter: int = 8
+    #: [-] a step is redone while a contact's friction is off mu(v_end) N by more than tol N
+    tol: float = 0.005
+
+    def __post_init__(self) -> None:
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) \
+                or self.max_iter < 1:
+            raise ValueError(f"max_iter: must be an integer >= 1, got {self.max_iter!r}")
+        if not (isinstance(self.tol, float | int) and self.tol > 0.0):
+            raise ValueError(f"tol: must be > 0, got {self.tol!r}")
+        if not (isinstance(self.c, float | int) and self.c >= 0.0):
+            raise ValueError(f"c: must be >= 0, got {self.c!r}")
 
     def elastic_energy(self, g: float) -> float:
         """[J] stored in a penetration ``g`` [m]: k_c g^(n+1) / (n+1)."""
@@ -99,3 +120,65 @@ class StairFeatures:
     def min_clearance(self, cx: float, cz: float, r: float) -> float:
         """Largest penetration [m] of the wheel (0 when clear)."""
         return max((c[0] for c in self.contacts(cx, cz, r)), default=0.0)
+
+
+def _number(x: object) -> float | None:
+    """A trace cell as a float (numbers, or text as read from a CSV); None when empty."""
+    if isinstance(x, bool):
+        raise ValueError(f"law_check: not a number: {x!r}")
+    if isinstance(x, int | float):
+        return float(x)
+    if isinstance(x, str):
+        return float(x) if x.strip() else None
+    if x is None:
+        return None
+    raise ValueError(f"law_check: not a number: {x!r}")
+
+
+def law_check(columns: Sequence[str], rows: Iterable[Sequence[object]],
+              friction: FrictionParams, tol_k: float = 0.02,
+              tol_s: float = 0.02) -> dict[str, Any]:
+    """Check the friction law on trace rows (the lockstep trace's columns; numbers, or the text
+    of a trace CSV).
+
+    A row is sliding when ``|slip_velocity| >= v_k`` and, with a ``slip_min`` column (the
+    robot's trace), every contact of the wheel slides (``slip_min >= v_k``): a wheel on a tread
+    and a nosing may slide on one and stick on the other, and the row's traction and N are
+    sums over both.
+
+    Returns counts and worst cases: ``contact_rows`` (N > 0), ``sliding_rows``,
+    ``sliding_off`` (sliding rows off mu_k N by more than ``tol_k``), ``worst_sliding``
+    (largest ``| |T| / (mu_k N) - 1 |``), ``over_mu_s`` (rows with ``|T| > (1 + tol_s) mu_s
+    N``), ``max_mu_s_ratio`` (largest ``|T| / (mu_s N)``) and ``passed``.
+    """
+    ix = {k: i for i, k in enumerate(columns)}
+    iv, it, i_n = ix["slip_velocity"], ix["traction"], ix["normal_force"]
+    i_min = ix.get("slip_min")
+    fp = friction
+    contact = sliding = off = over = 0
+    worst = ratio = 0.0
+    for row in rows:
+        n = _number(row[i_n])
+        if n is None or n <= 0.0:
+            continue
+        v, t = _number(row[iv]), _number(row[it])
+        if v is None or t is None:
+            raise ValueError(f"law_check: a row with N = {n} has no slip_velocity/traction")
+        contact += 1
+        a = abs(t)
+        if fp.mu_s > 0.0:
+            ratio = max(ratio, a / (fp.mu_s * n))
+        if a > (1.0 + tol_s) * fp.mu_s * n:
+            over += 1
+        vm = _number(row[i_min]) if i_min is not None else v
+        if vm is None:
+            raise ValueError(f"law_check: a row with N = {n} has no slip_min")
+        if abs(v) >= fp.v_k and abs(vm) >= fp.v_k and fp.mu_k > 0.0:
+            sliding += 1
+            dev = abs(a / (fp.mu_k * n) - 1.0)
+            worst = max(worst, dev)
+            if dev > tol_k:
+                off += 1
+    return {"contact_rows": contact, "sliding_rows": sliding, "sliding_off": off,
+            "worst_sliding": worst, "over_mu_s": over, "max_mu_s_ratio": ratio,
+            "tol_k": tol_k, "tol_s": tol_s, "passed": off == 0 and over == 0}

@@ -399,6 +399,10 @@ def _m2(what: str, can_id: int, data: bytes) -> Row:
         checks = _back(r, dur)
         if can_id != 0x700 + DRIVE:  # (a forged heartbeat may be overtaken by the drive's own)
             checks.append((rep["down_ticks"] > 0, "drive-down ticks not counted"))
+        # a wheel whose drive is down is in its safe action: its ticks are safe ticks
+        safe = int((r.summary or {}).get("safe_ticks", {}).get(str(DRIVE), 0))
+        checks.append((safe >= rep["down_ticks"],
+                       f"{rep['down_ticks']} drive-down ticks, {safe} safe ticks"))
         if can_id == 0x080 + DRIVE:
             checks.append((rep["emcy_unconfirmed"] >= 1, "EMCY not cross-checked"))
         return (checks, f"{rep['down_ticks']} drive-down ticks, {rep['reboots']} re-boots, "
@@ -406,7 +410,8 @@ def _m2(what: str, can_id: int, data: bytes) -> Row:
                         f"{r.final()[0].name}, NMT {r.final()[1]}")
 
     return _row(f"M2 {what}", "nmt" if can_id in (0x000, 0x700 + DRIVE) else "emcy",
-                "the wheel goes down (drive-down ticks counted) but not for good: a forged "
+                "the wheel goes down (drive-down ticks counted, in safe_ticks too) but not for "
+                "good: a forged "
                 "EMCY or heartbeat is cross-checked with the TPDO, a drive really stopped or "
                 "reset is re-booted (bounded); at the end drive 2 OPERATION ENABLED, NMT "
                 "OPERATIONAL, taking torque", dur,

@@ -13,19 +13,53 @@ from stickslip_cli.cmd_sim import CONTROLLERS, _load_params, sim
 from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
 from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 
+STAIRS_CONTROLLERS = ("traction", "velocity", "traction-all")  # scenario.STAIRS_CONTROLLERS
+
+
+class StairsInput(click.ParamType[Any]):
+    """A shipped stairs name (``reference``, ``building``) or a stairs TOML file."""
+
+    name = "name|file"
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> Any:
+        from stickslip_sim.stairs.catalog import STAIRS_FILES
+
+        if isinstance(value, str) and value in STAIRS_FILES:
+            return value
+        return TOML_FILE.convert(value, param, ctx)
+
+
+def _stairs_help() -> str:
+    """The shipped stairs with rise and run, for --help (read from the stairs files)."""
+    try:
+        from stickslip_sim.stairs.catalog import named_stairs
+
+        items = [f"{n} (rise {ns.stairs.rise * 1e3:.0f} mm, run {ns.stairs.run * 1e3:.0f} mm, "
+                 f"{ns.stairs.steps} steps, mu_s {ns.mu_s:g} / mu_k {ns.mu_k:g}, robot "
+                 f"{ns.robot_path.stem})" for n, ns in named_stairs().items()]
+    except Exception as exc:  # a broken data file must not break --help
+        return f"(shipped stairs unreadable: {exc})"
+    return "; ".join(items)
+
 
 def _robot_options(fn: Any) -> Any:
     opts = [
         click.option("--geometry", type=TOML_FILE,
-                     default=None, help="Robot geometry TOML ([robot]; default: the shipped "
+                     default=None, help="Robot geometry TOML ([robot]; default: the stairs' "
+                                        "robot, for the reference stairs the shipped "
                                         "parameter set)."),
-        click.option("--stairs", "stairs_file", type=TOML_FILE,
-                     default=None, help="Stairs TOML ([stairs]; default: the shipped stairs)."),
+        click.option("--stairs", "stairs_file", type=StairsInput(),
+                     default=None, help="Stairs: a shipped name or a stairs TOML ([stairs], "
+                                        "optional [climb]; default: reference). Shipped: "
+                                        + _stairs_help() + ". A name also sets the robot and "
+                                        "the friction unless --geometry / --mu-s / --mu-k do."),
         click.option("--mu-s", type=float, default=None,
-                     callback=plant_value("mu_s"), help="Static friction coefficient (0.7)."),
+                     callback=plant_value("mu_s"),
+                     help="Static friction coefficient (default: the stairs'; reference 0.7)."),
         click.option("--mu-k", type=float, default=None,
                      callback=plant_value("mu_k"),
-                     help="Kinetic friction coefficient (0.5)."),
+                     help="Kinetic friction coefficient (default: the stairs'; reference 0.5)."),
         click.option("--max-time", type=sim_seconds(0.1), default=None,
                      help="Give up after this much simulated time [s] (default 120)."),
     ]
@@ -34,23 +68,37 @@ def _robot_options(fn: Any) -> Any:
     return fn
 
 
-def build_scenario(geometry: Path | None, stairs_file: Path | None, mu_s: float | None,
+def build_scenario(geometry: Path | None, stairs_file: Path | str | None, mu_s: float | None,
                    mu_k: float | None, max_time: float | None) -> Any:
-    """A StairsScenario from the CLI options, validated (GeometryError names the field)."""
+    """A StairsScenario from the CLI options, validated (GeometryError names the field).
+
+    A stairs name or a file with a ``[climb]`` table brings its robot and friction, which
+    ``--geometry`` and ``--mu-s``/``--mu-k`` override; without ``--stairs``, today's robot on
+    the reference stairs at the paper's friction.
+    """
     from dataclasses import replace
 
     from stickslip_sim.plants.friction import FrictionParams
-    from stickslip_sim.stairs.geometry import load_robot, load_stairs
+    from stickslip_sim.stairs.catalog import resolve_stairs
+    from stickslip_sim.stairs.geometry import load_robot
     from stickslip_sim.stairs.scenario import StairsScenario
 
     scn = StairsScenario()
+    base = FrictionParams()
+    if stairs_file is not None:
+        ns = resolve_stairs(stairs_file)
+        scn = replace(scn, stairs=ns.stairs, geometry=ns.robot())
+        base = replace(base, mu_s=ns.mu_s, mu_k=ns.mu_k)
+        scn = replace(scn, friction=base)
     if geometry is not None:
         scn = replace(scn, geometry=load_robot(geometry))
-    if stairs_file is not None:
-        scn = replace(scn, stairs=load_stairs(stairs_file))
     fr = {k: v for k, v in (("mu_s", mu_s), ("mu_k", mu_k)) if v is not None}
     if fr:
-        scn = replace(scn, friction=replace(FrictionParams(), **fr))
+        if not fr.get("mu_k", base.mu_k) < fr.get("mu_s", base.mu_s):
+            raise click.BadParameter(f"mu_k ({fr.get('mu_k', base.mu_k):g}) must be below "
+                                     f"mu_s ({fr.get('mu_s', base.mu_s):g})",
+                                     param_hint="--mu-k")
+        scn = replace(scn, friction=replace(base, **fr))
     if max_time is not None:
         scn = replace(scn, max_time=max_time)
     return scn
@@ -85,10 +133,33 @@ def _table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if not value or ctx.resilient_parsing:
+        return
+    from stickslip_sim.stairs.catalog import family, named_stairs
+
+    for n, ns in named_stairs().items():
+        st = ns.stairs
+        click.echo(f"{n:<10} rise {st.rise * 1e3:4.0f} mm  run {st.run * 1e3:4.0f} mm  "
+                   f"{st.steps} steps (top {st.top * 1e3:.0f} mm)  mu_s {ns.mu_s:g} / mu_k "
+                   f"{ns.mu_k:g}  robot {ns.robot_path.name}  [{ns.path.name}]")
+    fam = family("building")
+    rises = sorted({round(f.rise * 1e3) for f in fam})
+    runs = sorted({round(f.run * 1e3) for f in fam})
+    click.echo(f"building family (sweeps, stickslip design linkage): {len(fam)} stairs of "
+               f"{fam[0].steps} steps, rise {', '.join(map(str, rises))} mm x run "
+               f"{', '.join(map(str, runs))} mm")
+    ctx.exit(0)
+
+
 @sim.command("stairs", short_help="One climb of the robot in lockstep (MuJoCo).")
-@click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True,
+@click.option("--controller", type=click.Choice(STAIRS_CONTROLLERS), default="traction",
+              show_default=True,
               help="traction: front wheels PID, middle and rear wheels the traction controller "
-                   "(Table 3); velocity: every wheel PID at 60 mm/s.")
+                   "(Table 3); velocity: every wheel PID at 60 mm/s; traction-all: the "
+                   "traction controller on every wheel.")
+@click.option("--list", "list_stairs", is_flag=True, expose_value=False, is_eager=True,
+              callback=_list_stairs, help="List the shipped stairs (rise, run) and exit.")
 @_robot_options
 @click.option("--params", "params_file", type=TOML_FILE, default=None,
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
@@ -121,7 +192,8 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
     if out is not None:
         write_trace(out, res.columns, res.rows)
     _pictures(res, scn, plot, snapshots, animate, controller)
-    summary = {**res.summary(), "wall_s": round(wall, 3),
+    summary = {**res.summary(), "scenario": _scenario_info(scn, kw.get("stairs_file")),
+               "wall_s": round(wall, 3),
                "x_real_time": round(res.time / wall, 1) if wall > 0 else None}
     if as_json:
         echo_json(summary)
@@ -129,6 +201,15 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
         click.echo(_table(summary))
         click.echo(f"{res.lockstep.ticks} ticks in {wall:.1f} s wall "
                    f"({res.time / wall:.1f}x real time)" + (f"; trace {out}" if out else ""))
+
+
+def _scenario_info(scn: Any, stairs: Any) -> dict[str, Any]:
+    """What was climbed: stairs, robot front axle, friction (for the JSON)."""
+    st, g = scn.stairs, scn.geometry
+    return {"stairs": str(stairs) if stairs is not None else "reference",
+            "rise": st.rise, "run": st.run, "steps": st.steps, "top": st.top,
+            "mu_s": scn.friction.mu_s, "mu_k": scn.friction.mu_k,
+            "wheel_x": {k: v[0] for k, v in g.wheels().items()}}
 
 
 def _pictures(res: Any, scn: Any, plot: Path | None, snapshots: Path | None,
@@ -334,3 +415,85 @@ def _sweep_throughput(controller: str, n: int) -> dict[str, Any]:
 
 
 COMMANDS = [design]
+
+
+@design.command("linkage", short_help="Search a linkage for building stairs (CMA-ES, seeded).")
+@click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=0, show_default=True,
+              help="CMA-ES seed: the same seed and budget give the same designs and scores.")
+@click.option("--budget", type=click.IntRange(1, 100000), default=None,
+              help="Climbs to spend (a design costs one per search stairs; default: the "
+                   "shipped design's budget).")
+@click.option("--popsize", type=click.IntRange(2, 1000), default=None,
+              help="CMA-ES population (default: the shipped design's).")
+@click.option("--mu-s", type=float, default=None, callback=plant_value("mu_s"),
+              help="Static friction of the search climbs (default: the building stairs').")
+@click.option("--mu-k", type=float, default=None, callback=plant_value("mu_k"),
+              help="Kinetic friction of the search climbs (default: the building stairs').")
+@out_path_option("Write every evaluated design (JSON lines: point, climbs, score).")
+@out_path_option("Write the best design as a robot TOML ([robot]).", name="--write")
+@click.option("--json", "as_json", is_flag=True, help="Print the best design as JSON.")
+@domain_errors
+def design_linkage(seed: int, budget: int | None, popsize: int | None, mu_s: float | None,
+                   mu_k: float | None, out: Path | None, write: Path | None,
+                   as_json: bool) -> None:
+    """The four-bar designed for building stairs: CMA-ES (the cma package) over link lengths,
+    pin positions, wheel spacing, centre of mass and rocker a's stop range (Table 1 masses,
+    r = 60 mm), each design scored by screening climbs under velocity control on three-step
+    flights of the building family (rises and runs in `sim stairs --list`).
+
+    `--seed N` with the default budget reproduces the shipped design's score
+    (data/robot_building.toml's header says the seed, budget and score).
+    """
+    import json
+
+    from stickslip_sim.stairs import linkage as lk
+
+    cfg = lk.SHIPPED_SEARCH
+    fr = lk.search_friction(mu_s, mu_k)
+    stairs = lk.search_stairs()
+    spent = [0]
+    prog = Progress("design linkage [climbs]")
+    fh = out.open("w", encoding="utf-8") if out is not None else None
+    n_budget = budget if budget is not None else cfg["budget"]
+
+    def on_eval(ev: Any) -> None:
+        spent[0] += len(ev.climbs)
+        prog(spent[0], n_budget)
+        if fh is not None:
+            fh.write(json.dumps(ev.as_dict()) + "\n")
+            fh.flush()
+
+    t0 = time.perf_counter()
+    try:
+        evs = lk.search(stairs, fr, seed, n_budget,
+                        popsize=popsize if popsize is not None else cfg["popsize"],
+                        on_eval=on_eval)
+    finally:
+        if fh is not None:
+            fh.close()
+    wall = time.perf_counter() - t0
+    best = max(evs, key=lambda e: e.score)
+    g = lk.build(best.point)
+    if write is not None:
+        write.write_text(lk.robot_toml(g, lk.robot_header(best, seed, n_budget, fr, wall)),
+                         encoding="utf-8")
+    wheel_x = {k: v[0] for k, v in g.wheels().items()}
+    res: dict[str, Any] = {"seed": seed, "budget": n_budget, "designs": len(evs), "climbs": spent[0],
+           "wall_s": round(wall, 1), "mu_s": fr.mu_s, "mu_k": fr.mu_k,
+           "stairs": [{"rise": s.rise, "run": s.run, "steps": s.steps} for s in stairs],
+           "best": best.as_dict(), "design": lk.design_point(best.point),
+           "wheel_x": wheel_x,
+           "out": str(out) if out else None, "written": str(write) if write else None}
+    if as_json:
+        echo_json(res)
+        return
+    click.echo(f"{len(evs)} designs, {spent[0]} climbs in {wall:.1f} s wall (seed {seed}); "
+               f"best #{best.index}: score {best.score:.6f}")
+    for c in best.climbs:
+        click.echo(f"  rise {c.rise * 1e3:.0f} mm run {c.run * 1e3:.0f} mm: {c.outcome} after "
+                   f"{c.time:.1f} s, treads reached w1 {c.heights[0] * 1e3:.0f} w2 "
+                   f"{c.heights[1] * 1e3:.0f} w3 {c.heights[2] * 1e3:.0f} mm")
+    w = wheel_x
+    click.echo(f"  axles at x = {w['w3']:.3f}, {w['w2']:.3f}, {w['w1']:.3f} m"
+               + (f"; every design in {out}" if out else "")
+               + (f"; robot file {write}" if write else ""))

@@ -36,8 +36,14 @@ STRUT_K = 2.0e6  # [N/m] axial stiffness of rocker b, the four-bar's strut
 STRUT_C = 3.0e3  # [N s/m] its damping (about critical for the bogie's mass)
 STOP_K = 2.0e3  # [Nm/rad] stiffness of rocker a's limit stops
 STOP_C = 20.0  # [Nm s/rad] their damping
-ROBOT_COLLIDE = 'contype="2" conaffinity="1"'
-STAIR_COLLIDE = 'contype="1" conaffinity="2"'
+#: Chassis/link-stair contacts: MuJoCo's soft contact, stiffened from its default
+#: (timeconst 0.02 s let a chassis sink 8 mm into a nosing on 140 mm risers) to a 4 ms
+#: timeconst (>= 2 steps at the 1 ms step) and a harder impedance; see docs/robot.md.
+BODY_SOLREF = "0.004 1"
+BODY_SOLIMP = "0.95 0.99 0.001"
+_SOL = f'solref="{BODY_SOLREF}" solimp="{BODY_SOLIMP}"'
+ROBOT_COLLIDE = f'contype="2" conaffinity="1" {_SOL}'
+STAIR_COLLIDE = f'contype="1" conaffinity="2" {_SOL}'
 
 
 def _f(*v: float) -> str:

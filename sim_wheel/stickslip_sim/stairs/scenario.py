@@ -2,7 +2,9 @@
 
 Table 3's layout: ``velocity`` runs every wheel under PID at ``v_ref`` (the baseline);
 ``traction`` runs the front wheels (nodes 1, 4) under PID and the middle and rear wheels
-(2, 3, 5, 6) under the traction controller. A run ends at the finish line (the rear axle past
+(2, 3, 5, 6) under the traction controller; ``traction-all`` runs the traction controller on
+every wheel, the front ones too (the paper's front-wheel PID is itself a limit on tall
+risers: issue 15). A run ends at the finish line (the rear axle past
 the last riser by one wheel radius: the rear wheel on the landing), or when the body made no
 forward progress for ``stuck_time`` (``stuck``), or at ``max_time`` (``timeout``); never at a
 fixed time, so two controllers are compared over the same task.
@@ -26,9 +28,11 @@ from stickslip_sim.stairs.contact import ContactLaw
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
 from stickslip_sim.stairs.robot import RobotPlant
 
-__all__ = ["ROBOT_TRACE_EXTRA", "StairsResult", "StairsScenario", "run_stairs", "setups_for"]
+__all__ = ["ROBOT_TRACE_EXTRA", "STAIRS_CONTROLLERS", "StairsResult", "StairsScenario",
+           "run_stairs", "setups_for"]
 
-Controller = Literal["traction", "velocity"]
+Controller = Literal["traction", "velocity", "traction-all"]
+STAIRS_CONTROLLERS = ("traction", "velocity", "traction-all")
 ROBOT_TRACE_EXTRA = ("linkage",)  # [rad] rocker a from its start angle: with body x, z, pitch
 #                                  it fixes the robot's pose (snapshots, animation)
 FRONT = (1, 4)
@@ -94,12 +98,18 @@ class StairsResult:
 
 def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
                pid: PIDParams, front_pid: PIDParams | None = None) -> list[WheelSetup]:
-    """Table 3's controller layout over the drive ``nodes``."""
+    """Table 3's controller layout over the drive ``nodes`` (``traction-all``: every wheel
+    the traction controller)."""
+    if controller not in STAIRS_CONTROLLERS:
+        raise ValueError(f"controller: must be one of {', '.join(STAIRS_CONTROLLERS)}, "
+                         f"got {controller!r}")
     fp = front_pid if front_pid is not None else pid
     out = []
     for n in nodes:
         if controller == "velocity":
             out.append(WheelSetup(n, "velocity", traction, pid))
+        elif controller == "traction-all":
+            out.append(WheelSetup(n, "traction", traction, pid))
         elif n in FRONT:
             out.append(WheelSetup(n, "velocity", traction, fp))
         else:

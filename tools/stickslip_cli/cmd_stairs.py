@@ -418,8 +418,9 @@ COMMANDS = [design]
 
 
 @design.command("linkage", short_help="Search a linkage for building stairs (CMA-ES, seeded).")
-@click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=0, show_default=True,
-              help="CMA-ES seed: the same seed and budget give the same designs and scores.")
+@click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=None,
+              help="CMA-ES seed: the same seed and budget give the same designs and scores "
+                   "(default: the shipped design's, 1).")
 @click.option("--budget", type=click.IntRange(1, 100000), default=None,
               help="Climbs to spend (a design costs one per search stairs; default: the "
                    "shipped design's budget).")
@@ -433,7 +434,7 @@ COMMANDS = [design]
 @out_path_option("Write the best design as a robot TOML ([robot]).", name="--write")
 @click.option("--json", "as_json", is_flag=True, help="Print the best design as JSON.")
 @domain_errors
-def design_linkage(seed: int, budget: int | None, popsize: int | None, mu_s: float | None,
+def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu_s: float | None,
                    mu_k: float | None, out: Path | None, write: Path | None,
                    as_json: bool) -> None:
     """The four-bar designed for building stairs: CMA-ES (the cma package) over link lengths,
@@ -449,6 +450,7 @@ def design_linkage(seed: int, budget: int | None, popsize: int | None, mu_s: flo
     from stickslip_sim.stairs import linkage as lk
 
     cfg = lk.SHIPPED_SEARCH
+    seed = seed if seed is not None else cfg["seed"]
     fr = lk.search_friction(mu_s, mu_k)
     stairs = lk.search_stairs()
     spent = [0]
@@ -478,7 +480,8 @@ def design_linkage(seed: int, budget: int | None, popsize: int | None, mu_s: flo
         write.write_text(lk.robot_toml(g, lk.robot_header(best, seed, n_budget, fr, wall)),
                          encoding="utf-8")
     wheel_x = {k: v[0] for k, v in g.wheels().items()}
-    res: dict[str, Any] = {"seed": seed, "budget": n_budget, "designs": len(evs), "climbs": spent[0],
+    res: dict[str, Any] = {
+           "seed": seed, "budget": n_budget, "designs": len(evs), "climbs": spent[0],
            "wall_s": round(wall, 1), "mu_s": fr.mu_s, "mu_k": fr.mu_k,
            "stairs": [{"rise": s.rise, "run": s.run, "steps": s.steps} for s in stairs],
            "best": best.as_dict(), "design": lk.design_point(best.point),

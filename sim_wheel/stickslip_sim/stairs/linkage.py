@@ -198,7 +198,7 @@ class Evaluation:
 
 
 #: The shipped design's search (data/robot_building.toml): `stickslip design linkage --seed 0`.
-SHIPPED_SEARCH: dict[str, int] = {"seed": 0, "budget": 240, "popsize": 8}
+SHIPPED_SEARCH: dict[str, int] = {"seed": 1, "budget": 330, "popsize": 10}
 
 
 def search_friction(mu_s: float | None = None, mu_k: float | None = None) -> FrictionParams:

@@ -500,3 +500,60 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
     click.echo(f"  axles at x = {w['w3']:.3f}, {w['w2']:.3f}, {w['w1']:.3f} m"
                + (f"; every design in {out}" if out else "")
                + (f"; robot file {write}" if write else ""))
+
+
+@design.command("reach", short_help="Tallest riser climbed, or lowest friction climbed.")
+@_robot_options
+@click.option("--controller", "controllers", type=click.Choice(STAIRS_CONTROLLERS),
+              multiple=True, help="Controller layout(s) to scan (repeatable; default: all).")
+@click.option("--scan", type=click.Choice(("riser", "friction")), default="riser",
+              show_default=True,
+              help="riser: the stairs' flight at every rise 40-200 mm (10 mm apart) at the "
+                   "friction; friction: the stairs at mu_s 0.5-1.0 (mu_k = mu_s - 0.2).")
+@out_path_option("Write every climb as JSON.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@domain_errors
+def design_reach(controllers: tuple[str, ...], scan: str, out: Path | None, as_json: bool,
+                 **kw: Any) -> None:
+    """What a robot climbs, by full lockstep climbs (the shipped controllers), one at a time:
+    the tallest riser of a flight like the stairs' at the friction, or the lowest friction
+    pair at which it climbs the stairs."""
+    import json
+
+    from stickslip_sim.stairs import reach
+
+    scn = build_scenario(**kw)
+    ctrls = controllers or STAIRS_CONTROLLERS
+    prog = Progress(f"design reach {scan} [climbs]")
+    n_each = len(reach.RISES) if scan == "riser" else len(reach.FRICTION_PAIRS)
+    done = [0]
+
+    def tick(_c: dict[str, Any]) -> None:
+        done[0] += 1
+        prog(done[0], n_each * len(ctrls))
+
+    result: dict[str, Any] = {"scan": scan, "scenario": _scenario_info(scn, kw.get("stairs_file")),
+                              "controllers": {}}
+    for c in ctrls:
+        if scan == "riser":
+            r = reach.tallest_riser(scn.geometry, scn.stairs, scn.friction, c,
+                                    max_time=scn.max_time, on_climb=tick)
+        else:
+            r = reach.lowest_friction(scn.geometry, scn.stairs, c, max_time=scn.max_time,
+                                      on_climb=tick)
+        result["controllers"][c] = {"best": r.best, "climbs": r.climbs}
+    if out is not None:
+        out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    if as_json:
+        echo_json(result)
+        return
+    for c, r in result["controllers"].items():
+        if scan == "riser":
+            best = f"{r['best'] * 1e3:.0f} mm" if r["best"] is not None else "none"
+            tops = [f"{x['rise'] * 1e3:.0f}" for x in r["climbs"] if x["outcome"] == "top"]
+            click.echo(f"{c:<13} tallest riser climbed: {best} (top at: "
+                       f"{', '.join(tops) or '-'} mm)")
+        else:
+            best = (f"mu_s {r['best'][0]:g} / mu_k {r['best'][1]:g}" if r["best"] is not None
+                    else "none")
+            click.echo(f"{c:<13} lowest friction climbed: {best}")

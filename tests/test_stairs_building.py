@@ -1,0 +1,145 @@
+"""Building stairs (issue 15): the named stairs files and their family, the linkage search
+(seeded, reproducible, every design in its file), the shipped design's score, the climbs of
+the building flight, and the chassis/link collisions with the stairs."""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+from stickslip_cli.main import cli
+from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs import linkage as lk
+from stickslip_sim.stairs.catalog import family, named_stairs, resolve_stairs
+from stickslip_sim.stairs.geometry import DATA, GeometryError, default_robot, load_robot
+from stickslip_sim.stairs.mjcf import build_mjcf
+from stickslip_sim.stairs.scenario import setups_for
+
+
+def _run(*args: object) -> Any:
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def test_the_named_stairs_load_with_rise_run_robot_and_friction() -> None:
+    ns = named_stairs()
+    assert set(ns) >= {"reference", "building"}
+    ref, b = ns["reference"], ns["building"]
+    assert (ref.stairs.rise, ref.stairs.run, ref.stairs.steps) == (0.05, 0.30, 2)
+    assert ref.robot() == default_robot() and (ref.mu_s, ref.mu_k) == (0.7, 0.5)
+    assert 0.15 <= b.stairs.rise <= 0.17 and 0.25 <= b.stairs.run <= 0.30
+    assert b.stairs.steps >= 3 and b.stairs.landing >= 0.5
+    assert 0.9 <= b.mu_s <= 1.0 and 0.7 <= b.mu_k <= 0.8
+    assert b.robot_path.name == "robot_building.toml"
+    assert b.robot().r == 0.06 and b.robot().total_mass == default_robot().total_mass
+
+
+def test_the_family_spans_risers_100_to_180_and_runs_240_to_320() -> None:
+    fam = family("building")
+    rises = {round(s.rise, 3) for s in fam}
+    runs = {round(s.run, 3) for s in fam}
+    assert min(rises) == 0.10 and max(rises) == 0.18 and min(runs) == 0.24 and max(runs) == 0.32
+    assert len(fam) == len(rises) * len(runs)
+
+
+def test_an_unknown_stairs_is_one_line() -> None:
+    with pytest.raises(GeometryError, match="neither a shipped stairs"):
+        resolve_stairs("nowhere")
+    r = _run("sim", "stairs", "--stairs", "nowhere")
+    assert r.exit_code != 0 and "nowhere" in r.output.strip().splitlines()[-1]
+
+
+def test_sim_stairs_lists_the_stairs_with_rise_and_run() -> None:
+    r = _run("sim", "stairs", "--list")
+    assert r.exit_code == 0, r.output
+    line = next(x for x in r.output.splitlines() if x.startswith("building"))
+    assert "rise  160 mm" in line and "run  280 mm" in line
+    assert "reference" in r.output and "family" in r.output
+    h = _run("sim", "stairs", "--help")
+    assert "building (rise 160 mm" in " ".join(h.output.split())
+
+
+def test_the_traction_all_layout_puts_every_wheel_on_traction() -> None:
+    from stickslip_fw.config import ROBOT_TRACTION, ROBOT_VELOCITY
+
+    s = setups_for("traction-all", (1, 2, 3), ROBOT_TRACTION, ROBOT_VELOCITY)
+    assert {w.kind for w in s} == {"traction"}
+    with pytest.raises(ValueError, match="controller"):
+        setups_for("bogus", (1,), ROBOT_TRACTION, ROBOT_VELOCITY)  # type: ignore[arg-type]
+
+
+def test_the_search_is_reproducible_and_writes_every_design(tmp_path: Path) -> None:
+    s = [replace(resolve_stairs("building").stairs, rise=0.08, steps=1, landing=0.6)]
+    fr = FrictionParams(mu_s=1.0, mu_k=0.8)
+    seen: list[lk.Evaluation] = []
+    a = lk.search(s, fr, seed=3, budget=2, popsize=2, on_eval=seen.append)
+    b = lk.search(s, fr, seed=3, budget=2, popsize=2)
+    assert [e.point for e in a] == [e.point for e in b]
+    assert [e.score for e in a] == [e.score for e in b] and len(seen) == len(a) >= 2
+    with pytest.raises(ValueError, match="seed"):
+        lk.search(s, fr, seed=-1, budget=2)
+
+
+def test_design_linkage_cli_writes_each_design_and_a_loadable_robot(tmp_path: Path) -> None:
+    out, robot = tmp_path / "designs.jsonl", tmp_path / "robot.toml"
+    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--out", out,
+             "--write", robot, "--json")
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    assert len(lines) == res["designs"] >= 1
+    assert max(x["score"] for x in lines) == res["best"]["score"]
+    g, want = load_robot(robot), lk.build(res["best"]["point"])
+    # angles go through degrees in the file: equal to the last bits
+    assert replace(g, rocker_a_angle=want.rocker_a_angle, stops=want.stops) == want
+    assert g.rocker_a_angle == pytest.approx(want.rocker_a_angle, rel=1e-12)
+    assert "--seed 2 --budget 3" in robot.read_text()
+
+
+def test_the_shipped_design_reproduces_its_score() -> None:
+    path = DATA / "robot_building.toml"
+    head = path.read_text()
+    m = re.search(r"score (\d+\.\d+)", head)
+    assert m is not None
+    g = load_robot(path)
+    stairs = lk.search_stairs()
+    fr = lk.search_friction()
+    score = sum(lk.climb(g, s, fr).score for s in stairs) / len(stairs)
+    assert score == pytest.approx(float(m.group(1)), abs=1e-6)
+
+
+def test_the_building_flight_is_climbed_under_velocity_control_with_the_links_on_top() -> None:
+    ns = resolve_stairs("building")
+    c = lk.climb(ns.robot(), ns.stairs, FrictionParams(mu_s=ns.mu_s, mu_k=ns.mu_k))
+    assert c.outcome == "top" and c.heights == (ns.stairs.top,) * 3
+    # the chassis and links touch the stairs (MuJoCo contacts) but do not sink into them
+    assert c.link_contact > 0.02 and c.max_penetration < 2e-3
+
+
+@pytest.mark.parametrize("controller", ["velocity", "traction"])
+def test_sim_stairs_building_reaches_the_top(controller: str) -> None:
+    r = _run("sim", "stairs", "--stairs", "building", "--controller", controller, "--json")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output[r.output.index("{"):])
+    assert d["outcome"] == "top", d["outcome"]
+    assert d["scenario"]["rise"] >= 0.15 and d["scenario"]["mu_s"] >= 0.9
+
+
+def test_the_chassis_and_links_collide_with_the_stairs_stiffly() -> None:
+    import mujoco
+
+    xml = build_mjcf(default_robot(), resolve_stairs("building").stairs)
+    m = mujoco.MjModel.from_xml_string(xml)
+    chassis = [m.geom(i) for i in range(m.ngeom) if m.geom(i).name.startswith("chassis")]
+    steps = [m.geom(i) for i in range(m.ngeom) if m.geom(i).name.startswith("step")]
+    assert chassis and steps
+    for g in (*chassis, *steps):
+        assert g.solref[0] == pytest.approx(0.004)
+    # robot geoms collide with stair geoms, not with each other
+    cg, sg = chassis[0], steps[0]
+    assert int(cg.contype[0]) & int(sg.conaffinity[0])
+    assert not int(cg.contype[0]) & int(cg.conaffinity[0])

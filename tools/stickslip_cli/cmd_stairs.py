@@ -432,10 +432,12 @@ COMMANDS = [design]
               help="Kinetic friction of the search climbs (default: the building stairs').")
 @out_path_option("Write every evaluated design (JSON lines: point, climbs, score).")
 @out_path_option("Write the best design as a robot TOML ([robot]).", name="--write")
+@out_path_option("Draw the best design on the building stairs (png, svg, pdf).", name="--plot",
+                 callback_format=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the best design as JSON.")
 @domain_errors
 def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu_s: float | None,
-                   mu_k: float | None, out: Path | None, write: Path | None,
+                   mu_k: float | None, out: Path | None, write: Path | None, plot: Path | None,
                    as_json: bool) -> None:
     """The four-bar designed for building stairs: CMA-ES (the cma package) over link lengths,
     pin positions, wheel spacing, centre of mass and rocker a's stop range (Table 1 masses,
@@ -479,6 +481,12 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
     if write is not None:
         write.write_text(lk.robot_toml(g, lk.robot_header(best, seed, n_budget, fr, wall)),
                          encoding="utf-8")
+    if plot is not None:
+        from stickslip_sim.stairs.catalog import resolve_stairs
+
+        from stickslip_cli.figures import robot as rf
+
+        rf.draw_geometry(g, resolve_stairs("building").stairs, plot)
     wheel_x = {k: v[0] for k, v in g.wheels().items()}
     res: dict[str, Any] = {
            "seed": seed, "budget": n_budget, "designs": len(evs), "climbs": spent[0],

@@ -143,3 +143,17 @@ def test_the_chassis_and_links_collide_with_the_stairs_stiffly() -> None:
     cg, sg = chassis[0], steps[0]
     assert int(cg.contype[0]) & int(sg.conaffinity[0])
     assert not int(cg.contype[0]) & int(cg.conaffinity[0])
+
+
+def test_a_stairs_file_without_climb_is_todays_robot_at_the_papers_friction(
+        tmp_path: Path) -> None:
+    st = tmp_path / "mine.toml"
+    st.write_text("[stairs]\nrise = 0.04\n")
+    ns = resolve_stairs(st)
+    assert ns.robot() == default_robot() and (ns.mu_s, ns.mu_k) == (0.7, 0.5)
+    st.write_text("[stairs]\nrise = 0.04\n[climb]\nmu_s = 0.5\nmu_k = 0.6\n")
+    with pytest.raises(GeometryError, match="mu_k"):
+        resolve_stairs(st)
+    st.write_text("[stairs]\nrise = 0.04\n[climb]\nfriction = 1\n")
+    with pytest.raises(GeometryError, match="friction: unknown key"):
+        resolve_stairs(st)

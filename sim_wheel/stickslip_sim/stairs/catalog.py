@@ -64,7 +64,8 @@ def _named(name: str, path: Path) -> NamedStairs:
     unknown = set(climb) - {"robot", "mu_s", "mu_k", "description"}
     if unknown:
         raise GeometryError(f"{where} {sorted(unknown)[0]}: unknown key")
-    robot = path.parent / str(climb.get("robot", "robot.toml"))
+    # a robot named relative to the stairs file; none: today's robot
+    robot = path.parent / str(climb["robot"]) if "robot" in climb else DATA / "robot.toml"
     mu_s = _num(f"{where} mu_s", climb.get("mu_s", 0.7))
     mu_k = _num(f"{where} mu_k", climb.get("mu_k", 0.5))
     if not 0.0 < mu_k < mu_s:

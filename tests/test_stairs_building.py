@@ -157,3 +157,12 @@ def test_a_stairs_file_without_climb_is_todays_robot_at_the_papers_friction(
     st.write_text("[stairs]\nrise = 0.04\n[climb]\nfriction = 1\n")
     with pytest.raises(GeometryError, match="friction: unknown key"):
         resolve_stairs(st)
+
+
+def test_reach_reports_the_tallest_riser_climbed() -> None:
+    from stickslip_sim.stairs.reach import tallest_riser
+
+    base = replace(resolve_stairs("building").stairs, steps=1, landing=0.6)
+    r = tallest_riser(default_robot(), base, FrictionParams(), "velocity", rises=(0.04, 0.25))
+    assert r.best == 0.04
+    assert [c["outcome"] for c in r.climbs] == ["top", "stuck"]

@@ -510,14 +510,27 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
                + (f"; robot file {write}" if write else ""))
 
 
+def _family_table(controller: str, climbs: list[dict[str, Any]]) -> str:
+    """Outcomes of a family scan as a rise x run table."""
+    rises = sorted({c["rise"] for c in climbs})
+    runs = sorted({c["run"] for c in climbs})
+    got = {(c["rise"], c["run"]): c["outcome"] for c in climbs}
+    lines = [f"{controller}: rise [mm] \\ run [mm]" + "".join(f"{w * 1e3:>8.0f}" for w in runs)]
+    for h in rises:
+        lines.append(f"{h * 1e3:>{len(lines[0]) - 8 * len(runs)}.0f}"
+                     + "".join(f"{got.get((h, w), '-'):>8}" for w in runs))
+    return "\n".join(lines)
+
+
 @design.command("reach", short_help="Tallest riser climbed, or lowest friction climbed.")
 @_robot_options
 @click.option("--controller", "controllers", type=click.Choice(STAIRS_CONTROLLERS),
               multiple=True, help="Controller layout(s) to scan (repeatable; default: all).")
-@click.option("--scan", type=click.Choice(("riser", "friction")), default="riser",
+@click.option("--scan", type=click.Choice(("riser", "friction", "family")), default="riser",
               show_default=True,
               help="riser: the stairs' flight at every rise 40-200 mm (10 mm apart) at the "
-                   "friction; friction: the stairs at mu_s 0.5-1.0 (mu_k = mu_s - 0.2).")
+                   "friction; friction: the stairs at mu_s 0.5-1.0 (mu_k = mu_s - 0.2); "
+                   "family: every stairs of the building family (rise x run) at the friction.")
 @out_path_option("Write every climb as JSON.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @domain_errors
@@ -529,11 +542,14 @@ def design_reach(controllers: tuple[str, ...], scan: str, out: Path | None, as_j
     import json
 
     from stickslip_sim.stairs import reach
+    from stickslip_sim.stairs.catalog import family
 
     scn = build_scenario(**kw)
     ctrls = controllers or STAIRS_CONTROLLERS
     prog = Progress(f"design reach {scan} [climbs]")
-    n_each = len(reach.RISES) if scan == "riser" else len(reach.FRICTION_PAIRS)
+    fam = family("building") if scan == "family" else []
+    n_each = {"riser": len(reach.RISES), "friction": len(reach.FRICTION_PAIRS),
+              "family": len(fam)}[scan]
     done = [0]
 
     def tick(_c: dict[str, Any]) -> None:
@@ -546,6 +562,9 @@ def design_reach(controllers: tuple[str, ...], scan: str, out: Path | None, as_j
         if scan == "riser":
             r = reach.tallest_riser(scn.geometry, scn.stairs, scn.friction, c,
                                     max_time=scn.max_time, on_climb=tick)
+        elif scan == "family":
+            r = reach.family_grid(scn.geometry, fam, scn.friction, c, max_time=scn.max_time,
+                                  on_climb=tick)
         else:
             r = reach.lowest_friction(scn.geometry, scn.stairs, c, max_time=scn.max_time,
                                       on_climb=tick)
@@ -561,6 +580,8 @@ def design_reach(controllers: tuple[str, ...], scan: str, out: Path | None, as_j
             tops = [f"{x['rise'] * 1e3:.0f}" for x in r["climbs"] if x["outcome"] == "top"]
             click.echo(f"{c:<13} tallest riser climbed: {best} (top at: "
                        f"{', '.join(tops) or '-'} mm)")
+        elif scan == "family":
+            click.echo(_family_table(c, r["climbs"]))
         else:
             best = (f"mu_s {r['best'][0]:g} / mu_k {r['best'][1]:g}" if r["best"] is not None
                     else "none")

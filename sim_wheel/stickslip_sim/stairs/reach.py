@@ -4,7 +4,9 @@ Full lockstep climbs (:func:`.scenario.run_stairs`: firmware node, emulated driv
 robot) with the robot's shipped controllers, one at a time. ``tallest_riser`` climbs a
 flight of ``base``'s shape at every rise of ``rises`` and reports the tallest that reached
 the top (and every outcome); ``lowest_friction`` climbs one stairs at each friction pair
-(lowest first) and reports the lowest pair that reached the top.
+(lowest first) and reports the lowest pair that reached the top; ``family_grid`` climbs every
+stairs of a family (:func:`.catalog.family`) and reports the (rise, run) pairs that reached
+the top.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from typing import Any
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs
 
-__all__ = ["FRICTION_PAIRS", "RISES", "Reach", "lowest_friction", "tallest_riser"]
+__all__ = ["FRICTION_PAIRS", "RISES", "Reach", "family_grid", "lowest_friction",
+           "tallest_riser"]
 
 #: (mu_s, mu_k) pairs, lowest first: mu_k = mu_s - 0.2 (the paper's 0.7/0.5, the real
 #: stairs' 1.0/0.8).
@@ -75,3 +78,17 @@ def lowest_friction(g: RobotGeometry, s: Stairs, controller: str,
             on_climb(c)
     tops = [(c["mu_s"], c["mu_k"]) for c in climbs if c["outcome"] == "top"]
     return Reach(tops[0] if tops else None, climbs)
+
+
+def family_grid(g: RobotGeometry, stairs: Sequence[Stairs], friction: FrictionParams,
+                controller: str, max_time: float = 120.0,
+                on_climb: Callable[[dict[str, Any]], None] | None = None) -> Reach:
+    """Every stairs of ``stairs`` (a family) at ``friction``; ``best``: the (rise, run) [m]
+    pairs that reached the top."""
+    climbs = []
+    for s in stairs:
+        c = _climb(controller, g, s, friction, max_time)
+        climbs.append(c)
+        if on_climb is not None:
+            on_climb(c)
+    return Reach([(c["rise"], c["run"]) for c in climbs if c["outcome"] == "top"], climbs)

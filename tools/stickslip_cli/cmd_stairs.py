@@ -434,11 +434,13 @@ COMMANDS = [design]
 @out_path_option("Write the best design as a robot TOML ([robot]).", name="--write")
 @out_path_option("Draw the best design on the building stairs (png, svg, pdf).", name="--plot",
                  callback_format=True)
+@out_path_option("Plot the search's history: every design's score (png, svg, pdf).",
+                 name="--history", callback_format=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the best design as JSON.")
 @domain_errors
 def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu_s: float | None,
                    mu_k: float | None, out: Path | None, write: Path | None, plot: Path | None,
-                   as_json: bool) -> None:
+                   history: Path | None, as_json: bool) -> None:
     """The four-bar designed for building stairs: CMA-ES (the cma package) over link lengths,
     pin positions, wheel spacing, centre of mass and rocker a's stop range (Table 1 masses,
     r = 60 mm), each design scored by screening climbs under velocity control on three-step
@@ -487,6 +489,12 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
         from stickslip_cli.figures import robot as rf
 
         rf.draw_geometry(g, resolve_stairs("building").stairs, plot)
+    if history is not None:
+        from stickslip_cli.figures import robot as rf
+
+        rf.plot_search([e.score for e in evs], [[c.outcome for c in e.climbs] for e in evs],
+                       history, title=f"design linkage --seed {seed} --budget {n_budget}: "
+                       f"best #{best.index}, score {best.score:.4f}")
     wheel_x = {k: v[0] for k, v in g.wheels().items()}
     res: dict[str, Any] = {
            "seed": seed, "budget": n_budget, "designs": len(evs), "climbs": spent[0],

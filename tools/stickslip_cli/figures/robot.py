@@ -605,3 +605,30 @@ def draw_geometry(g: Any, s: Any, path: str | Path) -> None:
     ax2.grid(alpha=0.3)
     fig.tight_layout()
     _save(fig, path)
+
+
+def plot_search(scores: Sequence[float], climbs: Sequence[Sequence[str]],
+                path: str | Path, title: str = "") -> None:
+    """A linkage search's history: each design's score by evaluation order, the best so far,
+    and how many of its climbs reached the top (png, svg, pdf)."""
+    path = Path(path)
+    _check_suffix(path, STATIC_SUFFIXES)
+    if not scores:
+        raise FigureError("the search evaluated no design")
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    idx = np.arange(len(scores))
+    s = np.array(scores, dtype=float)
+    tops = np.array([sum(o == "top" for o in c) for c in climbs])
+    for k, colour in zip(range(int(tops.max(initial=0)) + 1),
+                         ("0.6", "C1", "C2", "C0", "C4"), strict=False):
+        sel = tops == k
+        if sel.any():
+            ax.plot(idx[sel], s[sel], "o", ms=4, color=colour, label=f"{k} climbs at the top")
+    ax.plot(idx, np.maximum.accumulate(s), "-", color="k", lw=1.2, label="best so far")
+    ax.set_xlabel("design (evaluation order)")
+    ax.set_ylabel("score")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(title or "linkage search")
+    _save(fig, path)

@@ -166,3 +166,13 @@ def test_reach_reports_the_tallest_riser_climbed() -> None:
     r = tallest_riser(default_robot(), base, FrictionParams(), "velocity", rises=(0.04, 0.25))
     assert r.best == 0.04
     assert [c["outcome"] for c in r.climbs] == ["top", "stuck"]
+
+
+def test_the_search_history_figure(tmp_path: Path) -> None:
+    from stickslip_cli.figures import robot as rf
+
+    p = tmp_path / "h.png"
+    rf.plot_search([0.1, 0.5, 1.1], [["stuck"], ["stuck"], ["top"]], p)
+    assert p.stat().st_size > 1000
+    with pytest.raises(rf.FigureError, match="no design"):
+        rf.plot_search([], [], tmp_path / "e.png")

@@ -629,6 +629,6 @@ def plot_search(scores: Sequence[float], climbs: Sequence[Sequence[str]],
     ax.set_xlabel("design (evaluation order)")
     ax.set_ylabel("score")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.set_title(title or "linkage search")
     _save(fig, path)

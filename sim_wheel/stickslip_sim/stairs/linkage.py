@@ -86,7 +86,8 @@ def encode(p: dict[str, float]) -> list[float]:
     return [(p[q.name] - q.lo) / (q.hi - q.lo) for q in SPACE]
 
 
-#: The shipped reference robot's design point (data/robot.toml's comment), CMA-ES's start.
+#: CMA-ES's start: the reference robot's design point (data/robot.toml's comment), except pin
+#: C's place, mid-span here (0.64 in robot.toml).
 START: dict[str, float] = {"x2": 0.464, "arm": 0.203, "pin": 0.5, "lc": 0.05, "hc": 0.029,
                            "la": 0.095, "lb": 0.059, "lean_a": 0.044, "lean_b": -0.753,
                            "com_x": 0.259, "com_z": 0.037, "stop_lo": 0.669, "stop_hi": 0.057}

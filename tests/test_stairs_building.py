@@ -176,3 +176,13 @@ def test_the_search_history_figure(tmp_path: Path) -> None:
     assert p.stat().st_size > 1000
     with pytest.raises(rf.FigureError, match="no design"):
         rf.plot_search([], [], tmp_path / "e.png")
+
+
+@pytest.mark.parametrize(("args", "msg"), [
+    (["design", "linkage", "--budget", "1"], "budget: must be >= 3 climbs"),
+    (["design", "linkage", "--mu-s", "0.5", "--mu-k", "0.6"], "mu_k: must be in (0, mu_s"),
+    (["sim", "stairs", "--stairs", "building", "--mu-k", "1.2"], "must be below mu_s"),
+])
+def test_bad_search_and_friction_input_is_one_line(args: list[str], msg: str) -> None:
+    r = _run(*args)
+    assert r.exit_code != 0 and msg in r.output.strip().splitlines()[-1], r.output

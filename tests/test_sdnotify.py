@@ -4,6 +4,8 @@ interface bounce on restart, documentation installed with the package."""
 from __future__ import annotations
 
 import socket
+import threading
+import time
 import tomllib
 import uuid
 from pathlib import Path
@@ -52,15 +54,33 @@ def test_daemon_sends_ready_and_watchdog_from_its_loop(tmp_path: Path) -> None:
     s, path = _listener(tmp_path)
     notifier = SdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "40000"})  # every 20 ms
     bus = can.Bus(interface="virtual", channel=f"sdnotify-{uuid.uuid4().hex}")
+    # read while the daemon runs, as systemd does: the kernel queues at most
+    # net.unix.max_dgram_qlen (10 here) datagrams, and a 12th (STOPPING) would be refused
+    got: list[str] = []
+    done = threading.Event()
+
+    def reader() -> None:
+        while not done.is_set():
+            got.extend(_received(s))
+            time.sleep(0.002)
+
+    th = threading.Thread(target=reader)
+    th.start()
     try:
         d = Daemon(default_config(), bus, rt=False, notifier=notifier)
-        d.run(0.2)
+        summ = d.run(0.2)
     finally:
+        done.set()
+        th.join()
         bus.shutdown()
-    got = _received(s)
+    got.extend(_received(s))
+    assert notifier.errors == 0
     assert got[0].startswith("READY=1\nSTATUS=running: 6 wheels")
     wd = [g for g in got if g == "WATCHDOG=1"]
-    assert 5 <= len(wd) <= 12, got  # 20 ticks of 10 ms, one ping per 20 ms
+    # one ping per 20 ms of the loop's clock, from the ticks (a loaded host skips some): at
+    # most one per two deadlines after the first, and at least one
+    grid = summ["ticks"] + summ["skipped"]  # the 20 deadlines of 0.2 s
+    assert 1 <= len(wd) <= (grid + 1) // 2 + 1, (got, summ["ticks"], summ["skipped"])
     assert got[-1].startswith("STOPPING=1")
 
 

@@ -120,3 +120,35 @@ def undisturbed_ticks(res: dict[str, Any], profile: str = "native") -> int:
                 if (st - t0) % (1 << 20) != (k * period_us) % (1 << 20):
                     return k
     return len(ticks)
+
+
+def not_stepped(run: dict[str, Any]) -> list[set[int]]:
+    """Per tick of the log, the wheels whose controller did not step (the node holds the last
+    command): a stale tick; the first tick after a loop gap (the SYNCs more than 1.5 periods
+    apart: the encoder is re-primed); a drive that reports its watchdog hold (native status
+    bit 2) or is not in OPERATION ENABLED (cia402 statusword), and the tick after it (the
+    controller resumes bumplessly from the held command)."""
+    period = run["daemon"]["period_s"]
+    out: list[set[int]] = []
+    t_prev = None
+    held_before: set[int] = set()
+    tick: set[int] = set()
+    for t, i, sig in run["decoded"]:
+        if i == 0x080:
+            gap = t_prev is not None and t - t_prev > 1.5 * period
+            t_prev = t
+            tick = set(range(1, 7)) if gap else set(held_before)
+            held_before = set()
+            out.append(tick)
+        elif not out:
+            continue
+        elif 0x690 < i <= 0x696 and sig["flag_stale"]:
+            tick.add(i - 0x690)
+        elif 0x180 < i <= 0x186:
+            st = int(sig["status"]) if "status" in sig else None
+            held = (st is not None and bool(st & 0b100)) or (
+                "statusword" in sig and int(sig["statusword"]) & 0x6F != 0x27)
+            if held:
+                tick.add(i - 0x180)
+                held_before.add(i - 0x180)
+    return out

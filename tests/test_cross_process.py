@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import run_hil
+from hil_env import not_stepped, run_hil
 from stickslip_dbc import cia402_dbc_path, dbc_path
 from stickslip_fw.core.params import TractionParams
 from stickslip_fw.profiles.cia402 import SYNC_OVERFLOW
@@ -135,38 +135,6 @@ def test_stale_ticks_are_the_telemetrys_and_late_answers(run: dict[str, Any]) ->
             d["stale_ticks"], d["late_feedback"], d["shutdown"], unanswered)
 
 
-def _not_stepped(run: dict[str, Any]) -> list[set[int]]:
-    """Per tick of the log, the wheels whose controller did not step (the node holds the last
-    command): a stale tick; the first tick after a loop gap (the SYNCs more than 1.5 periods
-    apart: the encoder is re-primed); a drive that reports its watchdog hold (native status
-    bit 2) or is not in OPERATION ENABLED (cia402 statusword), and the tick after it (the
-    controller resumes bumplessly from the held command)."""
-    period = run["daemon"]["period_s"]
-    out: list[set[int]] = []
-    t_prev = None
-    held_before: set[int] = set()
-    tick: set[int] = set()
-    for t, i, sig in run["decoded"]:
-        if i == SYNC_ID:
-            gap = t_prev is not None and t - t_prev > 1.5 * period
-            t_prev = t
-            tick = set(range(1, 7)) if gap else set(held_before)
-            held_before = set()
-            out.append(tick)
-        elif not out:
-            continue
-        elif 0x690 < i <= 0x696 and sig["flag_stale"]:
-            tick.add(i - 0x690)
-        elif 0x180 < i <= 0x186:
-            st = int(sig["status"]) if "status" in sig else None
-            held = (st is not None and bool(st & 0b100)) or (
-                "statusword" in sig and int(sig["statusword"]) & 0x6F != 0x27)
-            if held:
-                tick.add(i - 0x180)
-                held_before.add(i - 0x180)
-    return out
-
-
 def test_the_controller_keeps_its_rules_over_the_bus(run: dict[str, Any]) -> None:
     """Eq. 15 on the telemetry (st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min,
     else st_k) and each torque step +k_i T or -k_d T (to the per-mille step of the cia402
@@ -175,7 +143,7 @@ def test_the_controller_keeps_its_rules_over_the_bus(run: dict[str, Any]) -> Non
     p = TractionParams()
     tol = 1.5e-3 if run["profile"] == "native" else SCALE.to_wheel(1) + 1e-9
     res = 0.01  # [rad/s^2] the telemetry's alpha_hat resolution
-    held = _not_stepped(run)
+    held = not_stepped(run)
     ticks = _ticks(run)[: run["daemon"]["ticks"]]
     steps = switches = 0
     for k in range(1, len(ticks)):

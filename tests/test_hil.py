@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import by_tick, run_hil, threshold_switches, undisturbed_ticks
+from hil_env import by_tick, not_stepped, run_hil, threshold_switches, undisturbed_ticks
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.params import TractionParams
 
@@ -69,9 +69,13 @@ def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> N
     # the emulator answered every SYNC; a stale tick is an answer that came after the collect
     # phase, which the daemon counts, in the loop or in the shutdown (the last tick's may
     # land after the shutdown ended)
-    assert hil["emulator"]["syncs_answered"] == d["ticks"] + d["shutdown"]["syncs_sent"], info
+    # (one read right after a stall of the emulator looks sooner than a quarter period: it is
+    # ignored and counted)
+    emu = hil["emulator"]
+    assert emu["syncs_answered"] + emu["syncs_ignored"] == (
+        d["ticks"] + d["shutdown"]["syncs_sent"]), info
     late = d["late_feedback"] + d["shutdown"]["late_loop_answers"]
-    assert sum(d["stale_ticks"].values()) <= late + 6, info
+    assert sum(d["stale_ticks"].values()) <= late + 6 * emu["syncs_ignored"] + 6, info
     assert d["send_errors"] == 0, info
 
 
@@ -80,15 +84,17 @@ def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
     (the last command is held), at the DBC's resolution."""
     p = TractionParams()
     step_up, step_down = p.k_i * p.period, -p.k_d * p.period
+    held = not_stepped(hil)  # stale, first after a loop gap, drive watchdog hold (+1 tick)
     n = 0
-    for a, b in itertools.pairwise(by_tick(hil)[: hil["daemon"]["ticks"]]):
+    for k, (a, b) in enumerate(itertools.pairwise(by_tick(hil)[: hil["daemon"]["ticks"]]),
+                               start=1):
         for w in TRACTION_WHEELS:
             ca = next(s for i, s in a if i == 0x200 + w)
             cb = next(s for i, s in b if i == 0x200 + w)
-            stale = next(s for i, s in b if i == 0x690 + w)["flag_stale"]
-            allowed = (step_up, step_down, 0.0) if stale else (step_up, step_down)
+            hold = w in held[k]
+            allowed = (step_up, step_down, 0.0) if hold else (step_up, step_down)
             dq = cb["torque"] - ca["torque"]
-            assert min(abs(dq - x) for x in allowed) < 1.5e-3, (w, dq, stale)
+            assert min(abs(dq - x) for x in allowed) < 1.5e-3, (k, w, dq, hold)
             n += 1
     assert n >= len(TRACTION_WHEELS) * (hil["daemon"]["ticks"] - 1)
 

@@ -138,4 +138,7 @@ def test_cli_write_missing_needs_force(tmp_path: Path, cached: None,
 
 def test_cli_refuses_bad_friction() -> None:
     r = _run("design", "traction", "--mu-s", "0.5", "--mu-k", "0.5")
-    assert r.exit_code == 1 and "no stick-slip" in r.output
+    # a usage error, one line, naming the option (mu_k below mu_s: else no stick-slip)
+    lines = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
+    assert r.exit_code == 2 and lines == [
+        "Error: Invalid value for --mu-k: mu_k (0.5) must be below mu_s (0.5)"], r.output

@@ -564,6 +564,7 @@ class Daemon(Stoppable):
         rt["gc_freeze"] = {"applied": self.gc_frozen,
                            "detail": f"after {self.warmup_ticks} ticks" if self.gc_frozen
                            else "not applied"}
+        report = self.profile.report()  # (one pass over the drives' supervision)
         return {
             "ticks": self.ticks,
             "period_s": self.cfg.loop.period,
@@ -600,10 +601,10 @@ class Daemon(Stoppable):
                 "seconds": self.boot_report.seconds, "nodes": list(self.boot_report.nodes),
                 "info": {str(n): dict(v) for n, v in self.boot_report.info.items()}},
             "drive_events": node.drive_events,
-            "drive_supervision": {k: v for k, v in self.profile.report().items()
+            "drive_supervision": {k: v for k, v in report.items()
                                   if k not in ("problems", "warnings")},
-            "problems": self.problems + [str(p) for p in _list(self.profile.report())],
-            "warnings": [str(w) for w in _list(self.profile.report(), "warnings")],
+            "problems": self.problems + [str(p) for p in _list(report)],
+            "warnings": [str(w) for w in _list(report, "warnings")],
             "trace": str(self.trace_path) if self.trace_path is not None else None,
             "trace_rows": self.trace_rows,
             "trace_errors": self.trace_errors,

@@ -102,7 +102,7 @@ class FrameIntake:
                 self._reject(kind, tick, f"drive {node}: {exc}")
                 self._wheels[node].bad_frame = True
                 return []
-            self._feedback(node, fb, msg.timestamp)
+            self.take_feedback(node, fb, msg.timestamp)
             return []
         if fid in self._passive_ids:
             note = self.profile.drive_frame(msg)
@@ -144,7 +144,10 @@ class FrameIntake:
             return [] if resp is None else [self.adapter.to_message(resp)]
         return []
 
-    def _feedback(self, node: int, fb: Feedback, timestamp: float) -> None:
+    def take_feedback(self, node: int, fb: Feedback, timestamp: float) -> None:
+        """Judge drive ``node``'s decoded feedback received at ``timestamp`` [s]: into its
+        wheel's slot if it answers the current SYNC in the collect phase (a frame's content,
+        after decoding; also the core-only lockstep path's way in)."""
         w = self._wheels[node]
         tick = self.tick
         d = (fb.sync - self.counter) & 0xFF

@@ -30,7 +30,14 @@ from stickslip_fw.node.supervision import Supervisor
 from stickslip_fw.node.telemetry import TickTiming, rejects_frame, status_message, telemetry_message
 from stickslip_fw.node.tuning import TuningService
 from stickslip_fw.profiles.base import DriveProfile, NativeProfile
-from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, CtrlRejects, TuneRequest, TuneResponse
+from stickslip_fw.wire.frames import (
+    MODE_HOLD,
+    CanAdapter,
+    CtrlRejects,
+    Feedback,
+    TuneRequest,
+    TuneResponse,
+)
 
 __all__ = ["ControllerNode"]
 
@@ -170,13 +177,21 @@ class ControllerNode:
         ``not_before``: the wall-clock time [s] of the SYNC's sending (the daemon's; None in
         lockstep): feedback received before it answers nothing.
         """
+        return self.profile.sync_message(self.begin_tick(not_before), timestamp)
+
+    def begin_tick(self, not_before: float | None = None) -> int:
+        """:meth:`start_tick` without the SYNC message: the tick's state; its SYNC counter.
+
+        For the core-only lockstep path (no frames), which hands the drives' answers in with
+        :meth:`take_feedback`.
+        """
         self.tick += 1
         self.counter = self.tick & 0xFF
         self.intake.open(self.tick, self.counter, not_before)
         self.tuning.refill()
         for w in self._wheel_list:
             w.begin()
-        return self.profile.sync_message(self.counter, timestamp)
+        return self.counter
 
     def missing_feedback(self) -> int:
         """Drives whose feedback for the current tick has not arrived (yet)."""
@@ -185,6 +200,12 @@ class ControllerNode:
     def handle(self, msg: can.Message) -> list[can.Message]:
         """Take one received message; returns any replies (tuning responses). Never raises."""
         return self.intake.handle(msg)
+
+    def take_feedback(self, fb: Feedback, timestamp: float = 0.0) -> None:
+        """A drive's decoded answer to this tick's SYNC, without its frame (the core-only
+        lockstep path): judged as the content of a feedback frame received at ``timestamp``
+        [s] is (counter, collect phase, duplicates). ``fb.node`` must be one of the wheels."""
+        self.intake.take_feedback(fb.node, fb, timestamp)
 
     def finish_tick(self, timestamp: float = 0.0, timing: TickTiming | None = None
                     ) -> list[can.Message]:
@@ -195,11 +216,30 @@ class ControllerNode:
         its safe action for this tick, counted as ``internal``.
         """
         tm = timing if timing is not None else _NO_TIMING
-        self._bus_errors = tm.bus_errors
-        self.intake.close()
+        commands = self.compute_tick(timestamp, tm)
         a = self.adapter
         out = []
         tick = self.counter
+        pr = self.profile
+        for w, torque, mode in commands:
+            out.append(pr.command_message(w.setup.node, torque, True, mode, tick, timestamp))
+            out.append(telemetry_message(a, w, tick, timestamp))
+        out.append(status_message(a, tm, self.dropped, tick, timestamp))
+        if self.tick % REJECTS_EVERY == 0:
+            out.append(a.to_message(self.rejects_frame(), timestamp))
+        out.extend(pr.tick_messages(self.tick, timestamp))
+        return out
+
+    def compute_tick(self, timestamp: float = 0.0, timing: TickTiming | None = None
+                     ) -> list[tuple[WheelChannel, float, int]]:
+        """:meth:`finish_tick` without the frames: every wheel's (channel, torque [Nm],
+        mode) of this tick, in wheel order, each commanded enabled (the core-only lockstep
+        path hands them to the drive models itself). Never raises (see :meth:`finish_tick`).
+        """
+        tm = timing if timing is not None else _NO_TIMING
+        self._bus_errors = tm.bus_errors
+        self.intake.close()
+        out = []
         sup = self.supervisor
         stopped = sup.stopped
         pr = self.profile
@@ -234,12 +274,7 @@ class ControllerNode:
             w.last_torque = torque
             rec.torque = torque
             w.cmd_ticks += 1
-            out.append(pr.command_message(s.node, torque, True, mode, tick, timestamp))
-            out.append(telemetry_message(a, w, tick, timestamp))
-        out.append(status_message(a, tm, self.dropped, tick, timestamp))
-        if self.tick % REJECTS_EVERY == 0:
-            out.append(a.to_message(self.rejects_frame(), timestamp))
-        out.extend(pr.tick_messages(self.tick, timestamp))
+            out.append((w, torque, mode))
         return out
 
     def records(self) -> list[WheelRecord]:

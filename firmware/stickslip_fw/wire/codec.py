@@ -47,7 +47,8 @@ class FrameCodec:
     and ``unpack(data) -> tuple`` returns them in that order.
     """
 
-    __slots__ = ("_sigs", "comment", "frame_id", "length", "name", "pack", "signal_names", "unpack")
+    __slots__ = ("_ns", "_sigs", "comment", "frame_id", "length", "name", "pack", "signal_names",
+                 "unpack")
 
     def __init__(self, message: cantools.database.can.Message) -> None:
         self.name: str = message.name
@@ -96,6 +97,31 @@ class FrameCodec:
         s = self._sigs[i]
         return CodecError(f"{self.name}.{s.name}: {v!r} outside [{s.minimum}, {s.maximum}]")
 
+    def _encode_expr(self, i: int) -> str:
+        """Python expression of signal ``i``'s raw (unmasked) integer from the value ``v{i}``."""
+        sg = self._sigs[i]
+        if sg.is_float:
+            return f"int.from_bytes(_pf(v{i}), 'little')"
+        if sg.integer:
+            return f"round(v{i})"  # as cantools: round, not truncate
+        if sg.offset == 0.0:
+            return f"round(v{i} / {sg.scale!r})"  # as cantools: divide by scale
+        return f"round((v{i} - {sg.offset!r}) / {sg.scale!r})"
+
+    def _decode_lines(self, i: int) -> list[str]:
+        """Python lines turning signal ``i``'s masked raw integer ``r{i}`` into its value."""
+        sg = self._sigs[i]
+        out = []
+        if sg.is_float:
+            out.append(f"    r{i} = _uf(r{i}.to_bytes(4, 'little'))[0]")
+            out.append(f"    if not _isfinite(r{i}): raise _CodecError('{self.name}.{sg.name}: "
+                       "non-finite value')")
+        elif sg.signed:
+            out.append(f"    if r{i} >> {sg.length - 1}: r{i} -= {1 << sg.length}")
+        if not sg.is_float and not sg.integer:
+            out.append(f"    r{i} = r{i} * {sg.scale!r} + {sg.offset!r}")
+        return out
+
     def _generate(self) -> None:
         """Build ``pack``/``unpack`` as straight-line Python from the signal table."""
         args = [f"v{i}" for i in range(len(self._sigs))]
@@ -107,15 +133,7 @@ class FrameCodec:
         for i, sg in enumerate(self._sigs):
             ns[f"lo{i}"], ns[f"hi{i}"] = sg.minimum, sg.maximum
             enc.append(f"    if not (lo{i} <= v{i} <= hi{i}): raise _err({i}, v{i})")
-            if sg.is_float:
-                r = f"int.from_bytes(_pf(v{i}), 'little')"
-            elif sg.integer:
-                r = f"round(v{i})"  # as cantools: round, not truncate
-            elif sg.offset == 0.0:
-                r = f"round(v{i} / {sg.scale!r})"  # as cantools: divide by scale
-            else:
-                r = f"round((v{i} - {sg.offset!r}) / {sg.scale!r})"
-            parts.append(f"(({r}) & {sg.mask}) << {sg.start}")
+            parts.append(f"(({self._encode_expr(i)}) & {sg.mask}) << {sg.start}")
         enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({self.length}, 'little')")
         dec = ["def unpack(data):",
                f"    if len(data) != {self.length}:",
@@ -125,19 +143,32 @@ class FrameCodec:
         outs = []
         for i, sg in enumerate(self._sigs):
             dec.append(f"    r{i} = (raw >> {sg.start}) & {sg.mask}")
-            if sg.is_float:
-                dec.append(f"    r{i} = _uf(r{i}.to_bytes(4, 'little'))[0]")
-                dec.append(f"    if not _isfinite(r{i}): raise _CodecError('{self.name}.{sg.name}: "
-                           "non-finite value')")
-            elif sg.signed:
-                dec.append(f"    if r{i} >> {sg.length - 1}: r{i} -= {1 << sg.length}")
-            if not sg.is_float and not sg.integer:
-                dec.append(f"    r{i} = r{i} * {sg.scale!r} + {sg.offset!r}")
+            dec.extend(self._decode_lines(i))
             outs.append(f"r{i}")
         dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
         exec("\n".join(enc) + "\n\n" + "\n".join(dec), ns)
+        self._ns = ns
         self.pack: Callable[..., bytes] = ns["pack"]  # type: ignore[assignment]
         self.unpack: Callable[[bytes | bytearray], tuple[Any, ...]] = ns["unpack"]  # type: ignore[assignment]
+
+    def quantiser(self, signal: str) -> Callable[[float], Any]:
+        """The value signal ``signal`` arrives with when sent as ``v``: ``unpack(pack(...))``
+        of that one signal, without bytes (the same range check and expressions, generated
+        from the same table), e.g. a torque command's 1 mNm steps. For a lockstep path that
+        models the frames without building them."""
+        try:
+            i = self.signal_names.index(signal)
+        except ValueError:
+            raise KeyError(f"{self.name} has no signal {signal!r}") from None
+        sg = self._sigs[i]
+        lines = [f"def quantise(v{i}):",
+                 f"    if not (lo{i} <= v{i} <= hi{i}): raise _err({i}, v{i})",
+                 f"    r{i} = ({self._encode_expr(i)}) & {sg.mask}",
+                 *self._decode_lines(i), f"    return r{i}"]
+        ns = dict(self._ns)
+        exec("\n".join(lines), ns)
+        q: Callable[[float], Any] = ns["quantise"]  # type: ignore[assignment]
+        return q
 
 
 class Codec:

@@ -24,7 +24,7 @@ from stickslip_fw.wire.drive_status import STATUS_TIMEOUT
 from stickslip_fw.wire.frames import CanAdapter, Heartbeat
 from stickslip_fw.wire.screen import screen_frame
 
-from stickslip_sim.drives.model import DriveBank, DriveModel
+from stickslip_sim.drives.model import DriveBank, DriveFeedback, DriveModel
 from stickslip_sim.plants.base import Plant
 
 log = logging.getLogger(__name__)
@@ -141,21 +141,36 @@ class DriveEmulatorNode:
             self.dropped += 1
             log.debug("drive %d: dropped command: %s", node, exc)
             return []
-        if not math.isfinite(torque) or not self.bank.command(node, torque, bool(enable), mode):
-            self.dropped += 1
-            return []
-        self.commands += 1
+        self.take_command(node, torque, bool(enable), mode)
         return []
+
+    def take_command(self, node: int, torque: float, enable: bool, mode: int) -> bool:
+        """A decoded command for drive ``node``, received now: pending (applied at the next
+        SYNC) if valid, else counted as dropped. The frame's content, without the frame (the
+        core-only lockstep path's way in, with the torque quantised as the frame carries it)."""
+        if not math.isfinite(torque) or not self.bank.command(node, torque, enable, mode):
+            self.dropped += 1
+            return False
+        self.commands += 1
+        return True
+
+    def sync_values(self, t: float) -> dict[int, DriveFeedback]:
+        """Sample every drive at SYNC (applying its pending command): what each answers.
+
+        The plant is first brought to the step boundary nearest ``t`` [s]. :meth:`on_sync`
+        without the frames (the core-only lockstep path's way out).
+        """
+        self.syncs += 1
+        return self.bank.sync(t)
 
     def on_sync(self, counter: int, t: float) -> list[can.Message]:
         """Sample every drive at SYNC (applying its pending command); feedback frames.
 
         The plant is first brought to the step boundary nearest ``t`` [s].
         """
-        self.syncs += 1
         out = []
         fb = self.adapter.feedback
-        for n, (count, ts, status) in self.bank.sync(t).items():
+        for n, (count, ts, status) in self.sync_values(t).items():
             fc = fb[n]
             out.append(can.Message(
                 timestamp=t, arbitration_id=fc.frame_id, is_extended_id=False, check=False,

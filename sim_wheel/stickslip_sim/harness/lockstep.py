@@ -13,6 +13,20 @@ python-can bus (:mod:`stickslip_sim.harness.lockstep_bus`):
    (period / dt plant steps; per step every drive gives its torque, then the one
    plant steps all wheels together).
 
+**The core-only path** (``LockstepRunner(..., frames=False)``, native drives only) runs the
+same tick without building a frame: the same node (:meth:`ControllerNode.begin_tick`,
+:meth:`~ControllerNode.take_feedback`, :meth:`~ControllerNode.compute_tick`: the code
+``start_tick`` / ``handle`` / ``finish_tick`` run, less the encoding) and the same drive
+models (:meth:`DriveEmulatorNode.sync_values`, :meth:`~DriveEmulatorNode.take_command`),
+the torque command quantised as its DRIVE_COMMAND frame carries it (the codec's
+:meth:`~stickslip_fw.wire.codec.FrameCodec.quantiser`: 1 mNm) and the feedback as its
+frame carries it (every field an integer that fits its signal: unchanged). What it leaves
+out changes nothing the node or the plant computes: the drives' heartbeats (the native
+profile ignores them), the telemetry, status and rejects frames (reports only). So its
+trace rows and figures are those of the frames path to the last bit (``tests/
+test_lockstep_core.py``); it is the batch climbs' path (:mod:`stickslip_sim.stairs.compare`),
+the frames path stays the default for single runs and the reference.
+
 The trace row of tick k pairs the controller's view with the plant truth at
 the SYNC sample t_k (``plant.truth(node)``), plus the body pose
 (``body_x, body_z, body_pitch``) when the plant has a body. A run ends after a
@@ -24,6 +38,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Literal
 
 from stickslip_fw.config import DrivesConfig
@@ -31,10 +46,11 @@ from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.profiles.base import BootReport
 from stickslip_fw.runtime.trace import BODY_COLUMNS, SIM_COLUMNS
-from stickslip_fw.wire.frames import CanAdapter
+from stickslip_fw.wire.frames import CanAdapter, Feedback
 
 from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
 from stickslip_sim.drives.model import DriveModel, DriveParams
+from stickslip_sim.drives.native import DriveEmulatorNode
 from stickslip_sim.drives.protocol import DriveNode, drive_protocol
 from stickslip_sim.harness.lockstep_bus import LockstepChannel
 from stickslip_sim.plants.base import PLANT_DT, IndependentWheels, Plant
@@ -49,6 +65,18 @@ from stickslip_sim.plants.wheel import (
 
 BodyKind = Literal["blocked", "vehicle"]
 DEFAULT_MAX_DURATION = 600.0  # [s] longest run when it ends on a condition (``until``)
+#: how a lockstep run connects controller and drives: "frames" (every frame encoded and
+#: decoded through the DBC on an in-process bus: the reference) or "core" (no frames: the
+#: same node and drive models, the same quantisation; identical results, faster)
+LockstepPath = Literal["frames", "core"]
+LOCKSTEP_PATHS: tuple[LockstepPath, ...] = ("frames", "core")
+
+
+@cache
+def _native_adapter() -> CanAdapter:
+    """The shipped DBC's adapter, loaded once per process (read-only: every runner that is
+    given none shares it; loading the DBC costs ~30 ms, a tenth of a climb)."""
+    return CanAdapter()
 
 
 class SimClock:
@@ -131,8 +159,14 @@ class LockstepRunner:
         adapter: CanAdapter | None = None,
         profile: Literal["native", "cia402"] = "native",
         drives_cfg: DrivesConfig | None = None,
+        frames: bool = True,
     ) -> None:
+        if not frames and profile != "native":
+            raise ValueError(f"frames=False (the core-only path) models the native drives' "
+                             f"frames; the {profile} profile runs with frames")
         cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
+        if adapter is None and profile == "native":
+            adapter = _native_adapter()
         cpr = cfg.counts_per_rev  # [counts/rev] the one definition, for both ends
         if drives is None:
             drives = DriveParams(counts_per_rev=cpr)
@@ -154,6 +188,15 @@ class LockstepRunner:
         self.node = ControllerNode(setups, self.adapter, period, cpr, profile=prof)
         self.emu: DriveNode = proto.drive_node(plant, drives, drives_cfg=cfg,
                                                adapter=self.adapter)
+        #: True: frames through the DBC on the in-process bus; False: the core-only path
+        self.frames = frames
+        self._quantise: dict[int, Callable[[float], float]] = {}
+        if not frames:
+            if not isinstance(self.emu, DriveEmulatorNode):  # pragma: no cover - native only
+                raise TypeError("the core-only path needs the native drive emulator")
+            self._core_emu = self.emu
+            self._quantise = {n: self.adapter.command[n].quantiser("torque")
+                              for n in self.node.wheels}
         self.boot_report: BootReport | None = None
         self._boot()
         self.plant = plant
@@ -182,7 +225,13 @@ class LockstepRunner:
         self.boot_frames = len(bus.seen)
 
     def tick(self) -> None:
-        """One controller period."""
+        """One controller period (through frames, or the core-only path: ``frames``)."""
+        if self.frames:
+            self._tick_frames()
+        else:
+            self._tick_core()
+
+    def _tick_frames(self) -> None:
         t = self.clock()
         node, emu, cb, db = self.node, self.emu, self.ctrl_bus, self.drive_bus
         cb.send(node.start_tick(t))
@@ -199,10 +248,35 @@ class LockstepRunner:
         for m in db.drain():
             for r in emu.handle(m, t):  # (SDO answers: the node takes them next tick)
                 db.send(r)
+        self._record(t)
+        self.clock.tick += 1
+        emu.advance_to(self.clock())
+
+    def _tick_core(self) -> None:
+        """:meth:`_tick_frames` without the frames: SYNC, every drive's answer, the node's
+        commands (quantised as their frames carry them), the plant's period."""
+        t = self.clock()
+        node, emu = self.node, self._core_emu
+        counter = node.begin_tick()
+        wheels = node.wheels
+        take = node.take_feedback
+        for n, (count, ts, status) in emu.sync_values(t).items():
+            if n in wheels:
+                take(Feedback(n, count, ts, status, counter), t)
+        q = self._quantise
+        for w, torque, mode in node.compute_tick(t):
+            n = w.setup.node
+            emu.take_command(n, q[n](torque), True, mode)
+        self._record(t)
+        self.clock.tick += 1
+        emu.advance_to(self.clock())
+
+    def _record(self, t: float) -> None:
+        """This tick's trace rows (the node's records with the plant truth at SYNC)."""
         rows = self.rows
         plant = self.plant
         body = plant.body() if self.has_body else None
-        for rec in node.records():
+        for rec in self.node.records():
             s = plant.truth(rec.node)
             row = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
                    s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n,
@@ -212,8 +286,6 @@ class LockstepRunner:
                 self._band[rec.node] += 1
             self._sum_t[rec.node] += s.traction
             self._sum_mus[rec.node] += s.mu_s_n
-        self.clock.tick += 1
-        emu.advance_to(self.clock())
 
     def run(
         self,
@@ -278,8 +350,12 @@ def run_wheel(
     node: int = 2,
     progress: Callable[[int, int], None] | None = None,
     profile: Literal["native", "cia402"] = "native",
+    path: LockstepPath = "frames",
 ) -> LockstepResult:
-    """Lockstep run of one wheel (drive ``node``) on the single-wheel plant."""
+    """Lockstep run of one wheel (drive ``node``) on the single-wheel plant; ``path`` as
+    :func:`stickslip_sim.stairs.scenario.run_stairs`'s (``"core"``: no frames, same result)."""
+    if path not in LOCKSTEP_PATHS:
+        raise ValueError(f"path: must be one of {', '.join(LOCKSTEP_PATHS)}, got {path!r}")
     scn = scenario if scenario is not None else WheelScenario()
     setup = WheelSetup(
         node, controller,
@@ -287,5 +363,5 @@ def run_wheel(
         pid if pid is not None else PIDParams(period=scn.period, radius=scn.wheel.r),
     )
     runner = LockstepRunner([setup], scn.wheels((node,)), DriveParams(), scn.period,
-                            profile=profile)
+                            profile=profile, frames=path == "frames")
     return runner.run(scn.duration, progress=progress)

@@ -21,7 +21,12 @@ from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.node import WheelSetup
 
 from stickslip_sim.drives.model import DriveParams
-from stickslip_sim.harness.lockstep import LockstepResult, LockstepRunner
+from stickslip_sim.harness.lockstep import (
+    LOCKSTEP_PATHS,
+    LockstepPath,
+    LockstepResult,
+    LockstepRunner,
+)
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
 from stickslip_sim.stairs.contact import ContactLaw, law_check
@@ -135,11 +140,15 @@ def run_stairs(
     front_pid: PIDParams | None = None,
     progress: Callable[[float, float], None] | None = None,
     profile: Literal["native", "cia402"] = "native",
+    path: LockstepPath = "frames",
 ) -> StairsResult:
     """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks.
 
     ``profile``: the drive protocol between controller and drives (``cia402``: CANopen
     CiA 402 PDOs after a boot by SDO; torque quantised to per mille of the rated torque).
+    ``path``: ``"frames"`` (every frame through the DBC on the in-process bus; the default)
+    or ``"core"`` (the same node and drives without frames, native profile only: the same
+    result to the last bit, faster; what batch climbs use).
 
     ``traction`` / ``pid`` default to the robot's shipped controllers (the config defaults:
     the governed variant and the front-wheel PID); ``front_pid`` defaults to ``pid``.
@@ -149,9 +158,12 @@ def run_stairs(
     tp = traction if traction is not None else replace(robot.traction, period=scn.period)
     pp = pid if pid is not None else replace(robot.velocity, period=scn.period,
                                              radius=scn.geometry.r)
+    if path not in LOCKSTEP_PATHS:
+        raise ValueError(f"path: must be one of {', '.join(LOCKSTEP_PATHS)}, got {path!r}")
     plant = scn.plant()
     runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
-                            DriveParams(), scn.period, profile=profile)
+                            DriveParams(), scn.period, profile=profile,
+                            frames=path == "frames")
     fin = scn.finish_x
     watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
     linkage: list[float] = []

@@ -374,6 +374,10 @@ class DriveModel:
         # step start times accumulate as the plant's clock does: t, t + dt, t + dt + dt, ...
         last = self._last_valid_t
         limit = self.params.command_timeout - _EPS_T
+        if t + n * dt - last < limit - _EPS_T:
+            # far from the deadline: every step start (a sum of n - 1 steps onto t, below
+            # t + n dt by about dt, far more than its rounding) is before it (the loop's m)
+            return tau, n
         m = 1
         tj = t
         while m < n:

@@ -208,6 +208,9 @@ class LockstepRunner:
         self._band = dict.fromkeys(self.drives, 0)
         self._sum_t = dict.fromkeys(self.drives, 0.0)
         self._sum_mus = dict.fromkeys(self.drives, 0.0)
+        #: the trace's truth columns of a node (the plant's own tuple if it has one)
+        self._truth: Callable[[int], tuple[float, ...]] = getattr(
+            plant, "trace_truth", self._plant_truth)
 
     def _boot(self) -> None:
         """Power the drives on and boot them (the profile's boot: CiA 402 NMT and SDO; none
@@ -276,16 +279,25 @@ class LockstepRunner:
         rows = self.rows
         plant = self.plant
         body = plant.body() if self.has_body else None
+        truth = self._truth
+        band, sum_t, sum_mus = self._band, self._sum_t, self._sum_mus
         for rec in self.node.records():
-            s = plant.truth(rec.node)
-            row = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
-                   s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n,
-                   s.slip_distance, s.contact_work)
+            n = rec.node
+            tr = truth(n)
+            row = (t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr)
             rows.append(row + body if body is not None else row)
-            if s.mu_k_n <= s.traction <= s.mu_s_n:
-                self._band[rec.node] += 1
-            self._sum_t[rec.node] += s.traction
-            self._sum_mus[rec.node] += s.mu_s_n
+            traction, mu_s_n = tr[1], tr[3]
+            if tr[4] <= traction <= mu_s_n:
+                band[n] += 1
+            sum_t[n] += traction
+            sum_mus[n] += mu_s_n
+
+    def _plant_truth(self, node: int) -> tuple[float, float, float, float, float, float, float]:
+        """The trace's truth columns from :meth:`Plant.truth` (plants without
+        ``trace_truth``)."""
+        s = self.plant.truth(node)
+        return (s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n,
+                s.slip_distance, s.contact_work)
 
     def run(
         self,

@@ -241,11 +241,13 @@ class MultibodyWheels:
         """True when the compiled step loop runs."""
         return self._fast is not None
 
-    def _run_fast(self, taus: Sequence[float], n: int) -> None:
+    def _run_fast(self, taus: Sequence[float], n: int) -> bool:
+        """``n`` compiled steps; True if the state went unstable (see :meth:`_step_n`)."""
         t = self._taus
         for i, x in enumerate(taus):
             t[i] = x
-        if self._fast(self._mptr, self._dptr, self._cref, t, n) != 0:
+        rc = self._fast(self._mptr, self._dptr, self._cref, t, n)
+        if rc < 0:
             raise RuntimeError("compiled step failed (model too large)")
         c = self._ctx
         for i, w in enumerate(self._wheels):
@@ -257,15 +259,18 @@ class MultibodyWheels:
         e = self._e
         e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = c.acc[0:5]
         self._redo[0], self._redo[1] = c.redo[0], c.redo[1]
+        return bool(rc != 0)
 
     def _step_n(self, taus: Sequence[float], n: int) -> None:
         """``n`` steps with the same wheel torques [Nm]; SimulationUnstableError if MuJoCo found the
         state diverging (its bad qacc/qpos/qvel warnings) or the state is not finite."""
         if self._fast is not None:
-            self._run_fast(taus, n)
-        else:
-            for _ in range(n):
-                self._step_python(taus)
+            # the compiled loop judges the state itself, as below (its return value)
+            if self._run_fast(taus, n):
+                self._unstable()
+            return
+        for _ in range(n):
+            self._step_python(taus)
         d = self.data
         w = d.warning
         if (w[_BADQACC].number or w[_BADQPOS].number or w[_BADQVEL].number

@@ -198,20 +198,28 @@ class RobotPlant(MultibodyWheels):
 
     def truth(self, node: int) -> RobotWheelTruth:
         """Plant truth of the wheel driven by ``node``."""
+        sv, traction, n, mu_s_n, mu_k_n, slip, work = self.trace_truth(node)
         w = self._wheels[self._node_wheel[node]]
-        if self.sampled is not None:
-            self.sampled.append((node, w.slip_min))
         d = self.data
-        fp = self.friction
         c = d.xpos[w.body]
         return RobotWheelTruth(
-            slip_velocity=w.main_v, traction=w.t_sum, normal_force=w.n_sum,
-            mu_s_n=fp.mu_s * w.n_sum, mu_k_n=fp.mu_k * w.n_sum,
-            slip_distance=w.slip, slip_distance_sliding=w.slip_sliding,
-            contact_work=self._dissipated(w), work_in=w.work_in, motor_energy=w.motor_energy,
+            slip_velocity=sv, traction=traction, normal_force=n, mu_s_n=mu_s_n,
+            mu_k_n=mu_k_n, slip_distance=slip, slip_distance_sliding=w.slip_sliding,
+            contact_work=work, work_in=w.work_in, motor_energy=w.motor_energy,
             x=float(c[0]), arc=w.arc_r * float(d.qpos[w.qadr]), z=float(c[2]),
             in_contact=w.in_contact, slip_min=w.slip_min,
         )
+
+    def trace_truth(self, node: int) -> tuple[float, float, float, float, float, float, float]:
+        """The lockstep trace's truth columns of :meth:`truth` (its one definition), as a
+        tuple: (slip_velocity, traction, normal_force, mu_s_n, mu_k_n, slip_distance,
+        contact_work); appends to :attr:`sampled` as :meth:`truth` does."""
+        w = self._wheels[self._node_wheel[node]]
+        if self.sampled is not None:
+            self.sampled.append((node, w.slip_min))
+        fp = self.friction
+        n = w.n_sum
+        return (w.main_v, w.t_sum, n, fp.mu_s * n, fp.mu_k * n, w.slip, self._dissipated(w))
 
     # ------------------------------------------------------------------ extras
 

@@ -353,6 +353,11 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     c->acc[3] += normal;
     c->acc[4] -= hdt * cons;
   }
+  /* what MultibodyWheels._step_n judges after the steps: MuJoCo's divergence warnings or a
+   * non-finite state (1: unstable; the caller raises) */
+  if (d->warning[mjWARN_BADQACC].number || d->warning[mjWARN_BADQPOS].number
+      || d->warning[mjWARN_BADQVEL].number || !isfinite(d->qpos[0] + d->qvel[0] + d->time))
+    return 1;
   return 0;
 }
 

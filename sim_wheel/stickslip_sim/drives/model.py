@@ -151,13 +151,16 @@ _OFF = DriveCommand(0.0, False, DriveMode.FREEWHEEL)
 
 
 _MODES = frozenset(DriveMode)
+#: a valid mode (an int or a DriveMode) -> its DriveMode (``DriveMode(mode)``, without the
+#: enum's call: the commands' hot path)
+_MODE_OF: dict[int, DriveMode] = {int(m): m for m in DriveMode}
 
 
 def _valid_command(torque: float, enable: bool, mode: int) -> bool:
     """A finite torque, a boolean enable and a known mode (see :meth:`DriveModel.set_command`)."""
     return not (
         isinstance(torque, bool)
-        or not isinstance(torque, float | int)
+        or not isinstance(torque, (float, int))
         or not math.isfinite(torque)
         or enable not in (True, False)
         or isinstance(mode, bool)
@@ -272,7 +275,7 @@ class DriveModel:
             self.rejected_commands += 1
             return False
         now = self._now(t)
-        self._pending = DriveCommand(float(torque), bool(enable), DriveMode(mode))
+        self._pending = DriveCommand(float(torque), bool(enable), _MODE_OF[mode])
         self._last_valid_t = now
         return True
 
@@ -290,7 +293,7 @@ class DriveModel:
             self.rejected_commands += 1
             return False
         now = self._now(t)
-        self._applied = DriveCommand(float(torque), bool(enable), DriveMode(mode))
+        self._applied = DriveCommand(float(torque), bool(enable), _MODE_OF[mode])
         self._pending = None
         self._last_valid_t = now
         self._timed_out = False

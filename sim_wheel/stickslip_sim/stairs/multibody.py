@@ -228,6 +228,10 @@ class MultibodyWheels:
         self._dptr = ctypes.c_void_p(self.data._address)
         self._cref = ctypes.byref(c)
         self._tref = self._taus
+        # views of the context's results (ctypes arrays sharing its memory; made once)
+        self._rows = [(w, c.w[i]) for i, w in enumerate(self._wheels)]
+        self._acc = c.acc
+        self._credo = c.redo
 
     @property
     def redone(self) -> tuple[int, int]:
@@ -249,16 +253,13 @@ class MultibodyWheels:
         rc = self._fast(self._mptr, self._dptr, self._cref, t, n)
         if rc < 0:
             raise RuntimeError("compiled step failed (model too large)")
-        c = self._ctx
-        for i, w in enumerate(self._wheels):
-            row = c.w[i]
+        for w, row in self._rows:
             (w.slip, w.slip_sliding, w.contact_work, w.work_in, w.motor_energy, w.main_v,
-             w.main_n, w.n_sum, w.t_sum) = row[0:9]
-            w.in_contact = row[9] != 0.0
-            w.slip_min = row[10]
+             w.main_n, w.n_sum, w.t_sum, in_contact, w.slip_min) = row
+            w.in_contact = in_contact != 0.0
         e = self._e
-        e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = c.acc[0:5]
-        self._redo[0], self._redo[1] = c.redo[0], c.redo[1]
+        e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = self._acc
+        self._redo[0], self._redo[1] = self._credo
         return bool(rc != 0)
 
     def _step_n(self, taus: Sequence[float], n: int) -> None:

@@ -94,9 +94,31 @@ def test_compare_json_has_both_controllers() -> None:
     r = CliRunner().invoke(cli, ["compare", "wheel", "--duration", "1", "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
-    assert set(d) == {"velocity", "traction"}
-    for m in d.values():
-        assert {"slip_distance", "contact_work", "distance", "time_in_band"} <= set(m)
+    assert set(d) == {"velocity", "traction", "note"}
+    for c in ("velocity", "traction"):
+        assert {"slip_distance", "contact_work", "distance", "time_in_band"} <= set(d[c])
+
+
+@pytest.mark.parametrize("cmd", [["compare", "wheel"], ["sim", "wheel"]])
+def test_wheel_case_says_what_it_runs(cmd: list[str]) -> None:
+    """A new user reading "+1198 % slip" learns it is the literal algorithm on a blocked
+    wheel, and where that is explained (text and JSON)."""
+    for extra in ([], ["--json"]):
+        r = CliRunner().invoke(cli, [*cmd, "--duration", "0.2", *extra])
+        assert r.exit_code == 0, r.output
+        if extra:
+            note = json.loads(r.output)["note"]
+        else:
+            notes = [ln for ln in r.output.splitlines() if ln.startswith("note: ")]
+            assert len(notes) == 1, r.output
+            note = notes[0]
+        assert "literal algorithm" in note and "blocked wheel" in note, note
+        assert "docs/paper-results.md" in note
+    assert (Path(__file__).resolve().parents[1] / "docs" / "paper-results.md").is_file()
+    r = CliRunner().invoke(cli, [*cmd, "--duration", "0.2", "--body", "vehicle", "--switch",
+                                 "immediate", "--json"])
+    note = json.loads(r.output)["note"]
+    assert "quarter-vehicle" in note and "no-delay" in note and "blocked" not in note
 
 
 def test_bench_bus_json() -> None:

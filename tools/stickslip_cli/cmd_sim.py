@@ -157,6 +157,35 @@ def _metrics_table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: where the wheel case's figures are explained (and the stairs results pointed to)
+PAPER_RESULTS_DOC = "docs/paper-results.md"
+
+
+def wheel_note(scn: Any, tp: Any, controller: str | None = None) -> str:
+    """What the single-wheel case runs, in one sentence for its output (text and JSON): the
+    traction algorithm (the paper's literal one unless --params / --switch say otherwise),
+    on a blocked wheel or a quarter vehicle, and where the figures are explained."""
+    from stickslip_fw.core.params import SwitchTiming, Variant
+
+    if tp.variant is Variant.LITERAL:
+        algo = "the paper's literal algorithm (Table 2, eqs. 14-16"
+        algo += (", no-delay switch)" if tp.switch is SwitchTiming.IMMEDIATE else ")")
+    else:
+        algo = f"the {tp.variant.value} variant of the traction controller"
+    if scn.body == "blocked":
+        plant = ("a blocked wheel (eq. 1 alone, no body: the slip speed is r*omega, so every "
+                 "turn of the wheel is slip)")
+    else:
+        plant = "one wheel under a quarter-vehicle body"
+    if controller == "velocity":
+        what = (f"velocity control (PID at v_ref) on {plant} (its traction runs: {algo})")
+    else:
+        what = f"{algo} on {plant}"
+    return (f"the wheel case runs {what}, not the robot's controllers on the stairs: these "
+            f"slip and work figures are not the stairs results. What they mean: "
+            f"{PAPER_RESULTS_DOC}.")
+
+
 @click.group(short_help="Lockstep simulations (simulated clock, in-process bus).")
 def sim() -> None:
     """Lockstep simulations (simulated clock, frames through the DBC on an in-process bus)."""
@@ -190,14 +219,17 @@ def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: boo
 
         plot_wheel_trace(res.rows, res.columns, plot,
                          title=f"{controller} control, J={scn.wheel.J}")
+    note = wheel_note(scn, tp, controller)
     summary = {"controller": controller, "duration_s": scn.duration, "ticks": res.ticks,
-               "wall_s": round(wall, 3), "x_real_time": round(scn.duration / wall, 1), **m}
+               "wall_s": round(wall, 3), "x_real_time": round(scn.duration / wall, 1), **m,
+               "note": note}
     if as_json:
         echo_json(summary)
     else:
         click.echo(_metrics_table({controller: m}))
         click.echo(f"{res.ticks} ticks in {wall:.2f} s wall ({scn.duration / wall:.0f}x real time)"
                    + (f"; trace {out}" if out else "") + (f"; plot {plot}" if plot else ""))
+        click.echo(f"note: {note}")
 
 
 def run_compare(**kw: Any) -> dict[str, dict[str, float]]:
@@ -219,12 +251,18 @@ def compare() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def compare_wheel(as_json: bool, **kw: Any) -> None:
-    """Slip distance, contact work, distance and time within [mu_k N, mu_s N]."""
+    """Slip distance, contact work, distance and time within [mu_k N, mu_s N].
+
+    The wheel case: the paper's literal algorithm on a blocked wheel by default (see the
+    output's note and docs/paper-results.md), not the robot's controllers on the stairs."""
     res = run_compare(**kw)
+    scn, tp, _ = _build(**kw)
+    note = wheel_note(scn, tp)
     if as_json:
-        click.echo(json.dumps(res, indent=2))
+        click.echo(json.dumps({**res, "note": note}, indent=2))
     else:
         click.echo(_metrics_table(res))
+        click.echo(f"note: {note}")
 
 
 @sim.command("fig7", short_help="Paper Fig. 7: traction against the friction band.")

@@ -334,8 +334,15 @@ def test_bench_sim_sweep(short_finish: None) -> None:
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert {"x_real_time_median", "wall_s", "sim_time_s", "runs"} <= set(d)  # kept keys
+    # both lockstep paths, per core, and their equality
+    assert d["identical"] is True
+    assert d["frames_x_realtime"] > 0 and d["core_x_realtime"] > 0
+    assert set(d["paths"]) == {"frames", "core"}
+    assert d["paths"]["frames"]["x_real_time_cpu_median"] == d["frames_x_realtime"]
+    assert d["paths"]["core"]["sim_time_s"] == d["sim_time_s"]
+    assert d["target_core_x_realtime"] == 80.0 and isinstance(d["core_meets_target"], bool)
     s = d["sweep"]
-    assert s["climbs"] == 2 and s["one_process"]["workers"] == 1
+    assert s["climbs"] == 2 and s["one_process"]["workers"] == 1 and s["path"] == "core"
     assert s["pool"]["climbs_per_minute"] > 0 and s["speedup"] > 0
     assert s["one_process"]["outcomes"] == ["top"]
 

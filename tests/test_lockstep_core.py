@@ -123,3 +123,25 @@ def test_quantiser_is_the_frames_round_trip() -> None:
         c = a.codec.message(name)
         for s in c.signal_names:
             c.quantiser(s)
+
+
+def test_batch_climbs_run_the_core_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A ClimbSpec runs the core path unless it asks for frames; the figures are the same."""
+    from stickslip_fw.config import default_config
+    from stickslip_sim.stairs import compare as cmp
+
+    cfg = default_config()
+    spec = cmp.ClimbSpec("traction", replace(REF, max_time=2.0), cfg.traction, cfg.velocity, "t")
+    assert spec.path == "core"
+    seen: list[str] = []
+    real = cmp.run_stairs
+
+    def spy(*a: Any, **kw: Any) -> StairsResult:
+        seen.append(kw["path"])
+        return real(*a, **kw)
+
+    monkeypatch.setattr(cmp, "run_stairs", spy)
+    core = cmp.run_climb(spec)
+    frames = cmp.run_climb(replace(spec, path="frames"))
+    assert seen == ["core", "frames"]
+    assert repr(core) == repr(frames)

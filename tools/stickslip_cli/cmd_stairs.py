@@ -352,37 +352,77 @@ def _write_traction(path: Path, values: dict[str, Any]) -> None:
         raise
 
 
-@bench.command("sim", short_help="Lockstep speed of one climb; --sweep N: sweep throughput.")
+@bench.command("sim", short_help="Lockstep speed of one climb on both paths (frames, core); "
+               "--sweep N: sweep throughput.")
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True)
 @click.option("--runs", type=click.IntRange(1, 1000), default=3, show_default=True,
-              help="Climbs timed (median quoted).")
+              help="Climbs timed on each path (median quoted).")
 @click.option("--sweep", "sweep_n", type=click.IntRange(1, 1024), default=None,
-              help="Also time N independent climbs (the shipped parameters) through a "
-                   "1-process pool and through the all-core process pool: climbs per minute "
-                   "of each and the speed-up (key 'sweep').")
+              help="Also time N independent climbs (the shipped parameters, the batch's core "
+                   "path) through a 1-process pool and through the all-core process pool: "
+                   "climbs per minute of each and the speed-up (key 'sweep').")
 @domain_errors
 def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
-    """Lockstep speed of one climb (firmware + drives + robot at the 1 ms step), x real time;
-    with --sweep N, the sweep's throughput on this machine."""
+    """Lockstep speed of one climb (firmware + drives + robot at the 1 ms step), x real time,
+    on both lockstep paths: ``frames`` (every frame through the DBC on the in-process bus;
+    single runs' default) and ``core`` (the same node and drives without frames; batch
+    climbs'), and whether they gave the same climb to the last bit (``identical``).
+
+    Per core: simulated time over the process's CPU time (``frames_x_realtime``,
+    ``core_x_realtime``, medians over the runs; other work on the machine does not count);
+    the wall-clock figures under ``paths``. With --sweep N, the sweep's throughput."""
+    import os
     import statistics
 
+    from stickslip_sim.harness.lockstep import LOCKSTEP_PATHS
     from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     scn = StairsScenario()
-    walls, cpus, sims = [], [], []
-    for _ in range(runs):
-        t0, c0 = time.perf_counter(), time.process_time()
-        r = run_stairs(controller, scn)  # type: ignore[arg-type]
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-        sims.append(r.time)
-    xs = [s / w for s, w in zip(sims, walls, strict=True)]
+    timed: dict[str, dict[str, list[float]]] = {
+        p: {"sim_time_s": [], "wall_s": [], "cpu_s": []} for p in LOCKSTEP_PATHS}
+    identical = True
+    from dataclasses import replace
+
+    run_stairs(controller, replace(scn, max_time=0.05), path="core")  # type: ignore[arg-type]  # warm-up: imports, the compiled step
+    for _ in range(runs):  # the paths alternate, so both see the same load on the machine
+        seen = []
+        for path in LOCKSTEP_PATHS:
+            t0, c0 = time.perf_counter(), time.process_time()
+            r = run_stairs(controller, scn, path=path)  # type: ignore[arg-type]
+            timed[path]["wall_s"].append(time.perf_counter() - t0)
+            timed[path]["cpu_s"].append(time.process_time() - c0)
+            timed[path]["sim_time_s"].append(r.time)
+            fig = r.summary()
+            fig.pop("frames")  # frames put on the bus: none on the core path
+            seen.append((repr(r.rows), repr(fig)))
+        identical = identical and seen[0] == seen[1]
+    paths: dict[str, dict[str, Any]] = {}
+    for name, d in timed.items():
+        sims = d["sim_time_s"]
+        paths[name] = {
+            **d,
+            "x_real_time_median": statistics.median(
+                s / w for s, w in zip(sims, d["wall_s"], strict=True)),
+            "x_real_time_cpu_median": statistics.median(
+                s / c for s, c in zip(sims, d["cpu_s"], strict=True))}
+    fr, co = paths["frames"], paths["core"]
+    target = 80.0  # [x real time per core] the scenario suite's (issue 16)
     echo_json({"bench": "sim", "controller": controller, "runs": runs,
-               "plant_dt_s": scn.plant_dt, "sim_time_s": sims, "wall_s": walls, "cpu_s": cpus,
-               "x_real_time_median": statistics.median(xs),
-               "x_real_time_cpu_median": statistics.median(
-                   s / c for s, c in zip(sims, cpus, strict=True)),
+               "plant_dt_s": scn.plant_dt,
+               # the frames path (single runs' default), keys as before
+               "sim_time_s": fr["sim_time_s"], "wall_s": fr["wall_s"], "cpu_s": fr["cpu_s"],
+               "x_real_time_median": fr["x_real_time_median"],
+               "x_real_time_cpu_median": fr["x_real_time_cpu_median"],
                "target_x_real_time": 20.0,
+               # both paths, per core (CPU time), and their equality
+               "frames_x_realtime": fr["x_real_time_cpu_median"],
+               "core_x_realtime": co["x_real_time_cpu_median"],
+               "core_speedup": co["x_real_time_cpu_median"] / fr["x_real_time_cpu_median"],
+               "identical": identical,
+               "target_core_x_realtime": target,
+               "core_meets_target": co["x_real_time_cpu_median"] >= target,
+               "paths": paths,
+               "load_average_1min": os.getloadavg()[0],
                **({"sweep": _sweep_throughput(controller, sweep_n)} if sweep_n else {})})
 
 
@@ -400,7 +440,7 @@ def _sweep_throughput(controller: str, n: int) -> dict[str, Any]:
              for i in range(n)]
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
-    out: dict[str, Any] = {"climbs": n, "cores": cores}
+    out: dict[str, Any] = {"climbs": n, "cores": cores, "path": specs[0].path}
     for name, workers in (("one_process", 1), ("pool", cores)):
         t0, c0 = time.perf_counter(), os.times()
         with make_executor("process", workers) as ex:

@@ -31,6 +31,7 @@ from typing import Any, Literal
 
 from stickslip_fw.core.params import PIDParams, TractionParams, replace_validated
 
+from stickslip_sim.harness.lockstep import LockstepPath
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
 __all__ = [
@@ -75,7 +76,9 @@ class ClimbSpec:
     """Everything one climb depends on (picklable; no open resources).
 
     ``pid``: every wheel's PID for ``velocity``; for ``traction`` the front wheel's PID
-    (middle and rear wheels run ``traction``).
+    (middle and rear wheels run ``traction``). ``path``: the lockstep path (``"core"``, the
+    default for batch climbs: no frames, the frames path's result to the last bit and
+    faster; ``"frames"``: every frame through the DBC, as a single ``sim stairs`` run).
     """
 
     controller: Controller
@@ -83,6 +86,7 @@ class ClimbSpec:
     traction: TractionParams = field(default_factory=TractionParams)
     pid: PIDParams = field(default_factory=PIDParams)
     label: str = ""
+    path: LockstepPath = "core"
 
 
 def run_climb(spec: ClimbSpec) -> dict[str, Any]:
@@ -92,7 +96,8 @@ def run_climb(spec: ClimbSpec) -> dict[str, Any]:
     ``time`` [s] (arrival when top), ``wheels`` {"1","2","3": {metric: value}} (front,
     middle, rear planar wheel), ``totals`` {metric: sum}, ``ticks``.
     """
-    r = run_stairs(spec.controller, spec.scenario, spec.traction, spec.pid, spec.pid)
+    r = run_stairs(spec.controller, spec.scenario, spec.traction, spec.pid, spec.pid,
+                   path=spec.path)
     return {"label": spec.label, "controller": spec.controller, "outcome": r.outcome,
             "top": r.top, "time": r.time,
             "wheels": {str(n): {k: w[k] for k in METRICS} for n, w in r.wheels.items()},

@@ -35,6 +35,7 @@ duration or on a condition (``run(until=...)``, e.g. a finish line).
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -318,6 +319,11 @@ class LockstepRunner:
             raise ValueError(f"duration: must be >= 0 s, got {duration!r}")
         total = round(duration / self.period)
         reason = "duration"
+        # no cyclic garbage collection during the run (restored after): the trace's rows and
+        # the tick's short-lived tuples made it scan ~5 % of a climb's time; a tick makes no
+        # reference cycles worth collecting before the run ends
+        collect = gc.isenabled()
+        gc.disable()
         try:
             for k in range(total):
                 self.tick()
@@ -329,6 +335,9 @@ class LockstepRunner:
         except BaseException:
             self.close()  # the run ends here (an unstable plant, Ctrl-C): release the buses
             raise
+        finally:
+            if collect:
+                gc.enable()
         return self.result(reason)
 
     def close(self) -> None:

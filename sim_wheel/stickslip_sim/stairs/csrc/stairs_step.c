@@ -160,6 +160,11 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
   const int nv = m->nv;
   double qv[64], qv1[64], ws0[64], qp0[64], act0[64];
   if (nv > 64 || m->nq > 64 || m->na > 64) return -1;
+  /* MuJoCo's profiling timers off while we step (the Python bindings install a clock as
+   * mjcb_time: two clock reads per timed stage, ~4 % of a climb); they only fill
+   * mjData.timer, never the dynamics. Restored before returning. */
+  mjfTime saved_time = mjcb_time;
+  mjcb_time = 0;
   for (int s = 0; s < nsteps; s++) {
     const double dt = m->opt.timestep;
     mj_step1(m, d);
@@ -353,6 +358,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     c->acc[3] += normal;
     c->acc[4] -= hdt * cons;
   }
+  mjcb_time = saved_time;
   /* what MultibodyWheels._step_n judges after the steps: MuJoCo's divergence warnings or a
    * non-finite state (1: unstable; the caller raises) */
   if (d->warning[mjWARN_BADQACC].number || d->warning[mjWARN_BADQPOS].number

@@ -49,7 +49,7 @@ class Ctx(ctypes.Structure):
         ("k_c", _D), ("n_exp", _D), ("c_max", _D), ("d_max", _D),
         ("stop_act", _I), ("stop_qadr", _I), ("stop_dof", _I),
         ("stop_lo", _D), ("stop_hi", _D), ("stop_k", _D), ("stop_c", _D),
-        ("stop_b", _D * 3), ("acc", _D * 5), ("w", (_D * 11) * MAXW),
+        ("stop_b", _D * 3), ("acc", _D * 5), ("w", (_D * 14) * MAXW),
         ("nused", _I), ("used", _I * (4 * MAXW * SLOTS)),
         ("max_iter", _I), ("tol", _D), ("redo", _D * 2),
     ]

@@ -106,6 +106,9 @@ class _Wheel:
         "motor_energy",
         "n_sum",
         "pen0",
+        "pen_c",
+        "pen_cx",
+        "pen_cz",
         "qadr",
         "sites",
         "slip",
@@ -130,6 +133,11 @@ class _Wheel:
         self.t_sum = 0.0
         self.in_contact = False
         self.slip_min = 0.0  # [m/s] smallest |slip speed| over the pushing contacts, last step
+        # the compiled step's penetration energy [J] of the axle at (pen_cx, pen_cz) [m]
+        # (-1: none; see MultibodyWheels._penetration_now)
+        self.pen_c = -1.0
+        self.pen_cx = 0.0
+        self.pen_cz = 0.0
 
 
 
@@ -169,6 +177,7 @@ class MultibodyWheels:
         # flat views for scalar writes in the hot loop (fancy indexing costs ~5-10 us a call)
         self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
                       d.actuator_velocity, d.site_xpos.reshape(-1))
+        self._xflat = d.xpos.reshape(-1)  # the bodies' positions, flat (a view)
         self._stored0 = (0.0, 0.0, 0.0)
         self._fast: Any = None  # the compiled loop, set up by _setup_fast() once the model is final
         self._e = dict(motor=0.0, damping=0.0, tang=0.0, normal=0.0, constraint=0.0)
@@ -255,7 +264,8 @@ class MultibodyWheels:
             raise RuntimeError("compiled step failed (model too large)")
         for w, row in self._rows:
             (w.slip, w.slip_sliding, w.contact_work, w.work_in, w.motor_energy, w.main_v,
-             w.main_n, w.n_sum, w.t_sum, in_contact, w.slip_min) = row
+             w.main_n, w.n_sum, w.t_sum, in_contact, w.slip_min, w.pen_cx, w.pen_cz,
+             w.pen_c) = row
             w.in_contact = in_contact != 0.0
         e = self._e
         e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = self._acc
@@ -302,8 +312,9 @@ class MultibodyWheels:
             for i in range(5):
                 c.acc[i] = 0.0
             for i in range(c.nw):
-                for j in range(11):
+                for j in range(14):
                     c.w[i][j] = 0.0
+                c.w[i][13] = -1.0
         d.time = 0.0
         mujoco.mj_forward(m, d)
         self._e0 = (float(d.energy[1]), float(d.energy[0]))
@@ -561,7 +572,18 @@ class MultibodyWheels:
         eq. 17's damping): the contact forces' work less the change of the energy stored in
         its penetrations, so it never decreases; the wheels' sum is the energy balance's
         contact_tangential + contact_normal."""
-        return w.contact_work - (self._wheel_penetration_energy(w) - w.pen0)
+        return w.contact_work - (self._penetration_now(w) - w.pen0)
+
+    def _penetration_now(self, w: _Wheel) -> float:
+        """:meth:`_wheel_penetration_energy`, taken from the compiled step when the axle is
+        where that step found the wheel's contacts (the same sum, bit for bit: the trace
+        samples it every period), else computed."""
+        if w.pen_c >= 0.0:
+            x = self._xflat
+            b = 3 * w.body
+            if x[b] == w.pen_cx and x[b + 2] == w.pen_cz:
+                return w.pen_c
+        return self._wheel_penetration_energy(w)
 
     def _strut_energy(self) -> float:
         """Energy [J] in tendon springs (part of MuJoCo's potential energy)."""

@@ -37,8 +37,9 @@ typedef struct {
   /* accumulators: motor, damping, tang, normal, constraint */
   double acc[5];
   /* per wheel: slip, slip_sliding, contact_work, work_in, motor_energy, main_v, main_n,
-     n_sum, t_sum, in_contact, slip_min */
-  double w[MAXW][11];
+     n_sum, t_sum, in_contact, slip_min; then, of the last step, the axle (x, z) its contacts
+     were found at and the energy stored in their penetrations (-1: not known) */
+  double w[MAXW][14];
   /* actuators used last step (flags by actuator id) */
   int nused;
   int used[4 * MAXW * SLOTS];
@@ -182,6 +183,17 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       const double vcz = cv[5] - om * (cx - ox);
       Con cons[8];
       int nc = contacts(c, cx, cz, cons, 8);
+      if (s == nsteps - 1) {
+        /* MultibodyWheels._wheel_penetration_energy at this axle position (mjData.xpos keeps
+         * it after the step): every contact, in order, before the slots are chosen */
+        double* W = c->w[wi];
+        double pen = 0.0;
+        for (int k = 0; k < nc; k++)
+          pen += c->k_c * pow(cons[k].g, c->n_exp + 1.0) / (c->n_exp + 1.0);
+        W[11] = cx;
+        W[12] = cz;
+        W[13] = nc < 8 ? pen : -1.0; /* (a full list may have been cut short) */
+      }
       if (nc > SLOTS) { /* keep the deepest SLOTS, stable (as Python's sorted) */
         Con sel[SLOTS];
         int taken[8] = {0};

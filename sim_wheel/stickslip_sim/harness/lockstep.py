@@ -285,8 +285,10 @@ class LockstepRunner:
         for rec in self.node.records():
             n = rec.node
             tr = truth(n)
-            row = (t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr)
-            rows.append(row + body if body is not None else row)
+            if body is not None:
+                rows.append((t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr, *body))
+            else:
+                rows.append((t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr))
             traction, mu_s_n = tr[1], tr[3]
             if tr[4] <= traction <= mu_s_n:
                 band[n] += 1

@@ -182,9 +182,13 @@ def run_stairs(
     res = runner.run(scn.max_time, until=until)
     nper = len(plant.nodes)
     sampled, plant.sampled = plant.sampled, None
-    if [n for n, _ in sampled[:len(res.rows)]] != [row[1] for row in res.rows]:
+    if len(sampled) < len(res.rows) or any(
+            s[0] != row[1] for s, row in zip(sampled, res.rows, strict=False)):
         raise RuntimeError("trace rows and the plant's truth samples are out of step")
-    rows = [(*row, sampled[i][1], linkage[i // nper]) for i, row in enumerate(res.rows)]
+    per_row = (lk for lk in linkage for _ in range(nper))  # linkage[i // nper], row by row
+    rows = [(*row, s[1], lk) for row, s, lk in zip(res.rows, sampled, per_row, strict=False)]
+    if len(rows) != len(res.rows):
+        raise RuntimeError("trace rows and the linkage samples are out of step")
     wheels = {}
     for n in (1, 2, 3):
         tr = plant.truth(n)

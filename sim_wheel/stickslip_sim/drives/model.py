@@ -258,7 +258,8 @@ class DriveModel:
             raise ValueError(f"t: must be finite, got {t!r}")
         if t < self._t - _EPS_T:
             raise ValueError(f"t: {t!r} is before the drive's time {self._t!r}")
-        self._t = max(self._t, float(t))
+        if t > self._t:  # max(self._t, float(t)), the drive's time on a tie
+            self._t = float(t)
         return self._t
 
     def set_command(
@@ -500,18 +501,25 @@ class DriveBank:
         ``t`` more than half a step before the plant time is an error.
         """
         plant = self.plant
+        now = plant.t
         if t is not None:
             if not math.isfinite(t):
                 raise ValueError(f"t: must be finite, got {t!r}")
-            if t < plant.t - 0.5 * plant.dt:
-                raise ValueError(f"t: {t!r} is before the plant time {plant.t!r}")
-            self.advance_to(t)
-        now = plant.t
-        return {k: d.on_sync(now, plant.theta(k)) for k, d in self.drives.items()}
+            if t < now - 0.5 * plant.dt:
+                raise ValueError(f"t: {t!r} is before the plant time {now!r}")
+            k = round((t - now) / plant.dt)  # advance_to(t)
+            if k > 0:
+                self.step(k)
+                now = plant.t
+        theta = plant.theta
+        return {k: d.on_sync(now, theta(k)) for k, d in self.drives.items()}
 
-    def command(self, node: int, torque: float, enable: bool, mode: int) -> bool:
-        """Pending command for drive ``node``, received now (plant time); False if invalid."""
-        return self.drives[node].set_command(torque, enable, mode, self.plant.t)
+    def command(self, node: int, torque: float, enable: bool, mode: int,
+                t: float | None = None) -> bool:
+        """Pending command for drive ``node``, received now (plant time; ``t``: the plant
+        time as the caller read it this instant); False if invalid."""
+        return self.drives[node].set_command(torque, enable, mode,
+                                             self.plant.t if t is None else t)
 
 
 class SyncGate:

@@ -144,11 +144,13 @@ class DriveEmulatorNode:
         self.take_command(node, torque, bool(enable), mode)
         return []
 
-    def take_command(self, node: int, torque: float, enable: bool, mode: int) -> bool:
-        """A decoded command for drive ``node``, received now: pending (applied at the next
-        SYNC) if valid, else counted as dropped. The frame's content, without the frame (the
-        core-only lockstep path's way in, with the torque quantised as the frame carries it)."""
-        if not math.isfinite(torque) or not self.bank.command(node, torque, enable, mode):
+    def take_command(self, node: int, torque: float, enable: bool, mode: int,
+                     t: float | None = None) -> bool:
+        """A decoded command for drive ``node``, received now (``t``: the plant time now, if
+        the caller has it): pending (applied at the next SYNC) if valid, else counted as
+        dropped. The frame's content, without the frame (the core-only lockstep path's way
+        in, with the torque quantised as the frame carries it)."""
+        if not math.isfinite(torque) or not self.bank.command(node, torque, enable, mode, t):
             self.dropped += 1
             return False
         self.commands += 1

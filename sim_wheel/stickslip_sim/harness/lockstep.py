@@ -268,9 +268,10 @@ class LockstepRunner:
             if n in wheels:
                 take(Feedback(n, count, ts, status, counter), t)
         q = self._quantise
+        now = self.plant.t  # the commands are received now, as their frames are
         for w, torque, mode in node.compute_tick(t):
             n = w.setup.node
-            emu.take_command(n, q[n](torque), True, mode)
+            emu.take_command(n, q[n](torque), True, mode, now)
         self._record(t)
         self.clock.tick += 1
         emu.advance_to(self.clock())

@@ -79,6 +79,9 @@ class RobotPlant(MultibodyWheels):
                          friction if friction is not None else FrictionParams(),
                          law if law is not None else ContactLaw())
         m = self.model
+        # the state's arrays (views MuJoCo keeps for the data's lifetime), read by item()
+        self._qpos = self.data.qpos
+        self._qvel = self.data.qvel
         self._check_start()
         self._node_wheel = {1: 0, 2: 1, 3: 2, 4: 0, 5: 1, 6: 2}
         self._chassis = m.body("chassis").id
@@ -164,11 +167,11 @@ class RobotPlant(MultibodyWheels):
 
     def theta(self, node: int) -> float:
         """[rad] wheel angle relative to its mount (hub encoder)."""
-        return float(self.data.qpos[self._wheels[self._node_wheel[node]].qadr])
+        return self._qpos.item(self._wheels[self._node_wheel[node]].qadr)
 
     def omega(self, node: int) -> float:
         """[rad/s] wheel rate relative to its mount."""
-        return float(self.data.qvel[self._wheels[self._node_wheel[node]].dof])
+        return self._qvel.item(self._wheels[self._node_wheel[node]].dof)
 
     def step(self, torques: Mapping[int, float]) -> None:
         """Advance one ``dt`` with wheel torques [Nm] per drive node (missing nodes: 0)."""
@@ -189,12 +192,12 @@ class RobotPlant(MultibodyWheels):
 
     def body(self) -> tuple[float, float, float]:
         """(x [m], z [m], pitch [rad], nose up positive) of the chassis at the rear axle."""
-        c = self.data.xpos[self._chassis]
-        return (float(c[0]), float(c[2]), -float(self.data.qpos[self._p_q]))
+        x, b = self._xflat, 3 * self._chassis
+        return (x.item(b), x.item(b + 2), -self._qpos.item(self._p_q))
 
     def linkage_angle(self) -> float:
         """[rad] rocker a relative to its start angle, in the x-z plane (counter-clockwise +)."""
-        return -float(self.data.qpos[self._ra_q])
+        return -self._qpos.item(self._ra_q)
 
     def truth(self, node: int) -> RobotWheelTruth:
         """Plant truth of the wheel driven by ``node``."""

@@ -167,11 +167,13 @@ class RobotPlant(MultibodyWheels):
 
     def theta(self, node: int) -> float:
         """[rad] wheel angle relative to its mount (hub encoder)."""
-        return self._qpos.item(self._wheels[self._node_wheel[node]].qadr)
+        v: float = self._qpos.item(self._wheels[self._node_wheel[node]].qadr)
+        return v
 
     def omega(self, node: int) -> float:
         """[rad/s] wheel rate relative to its mount."""
-        return self._qvel.item(self._wheels[self._node_wheel[node]].dof)
+        v: float = self._qvel.item(self._wheels[self._node_wheel[node]].dof)
+        return v
 
     def step(self, torques: Mapping[int, float]) -> None:
         """Advance one ``dt`` with wheel torques [Nm] per drive node (missing nodes: 0)."""
@@ -197,7 +199,8 @@ class RobotPlant(MultibodyWheels):
 
     def linkage_angle(self) -> float:
         """[rad] rocker a relative to its start angle, in the x-z plane (counter-clockwise +)."""
-        return -self._qpos.item(self._ra_q)
+        v: float = -self._qpos.item(self._ra_q)
+        return v
 
     def truth(self, node: int) -> RobotWheelTruth:
         """Plant truth of the wheel driven by ``node``."""

@@ -107,6 +107,9 @@ def load() -> ctypes.CDLL | None:
         lib.stairs_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(Ctx),
                                     ctypes.POINTER(_D), _I]
         lib.stairs_step.restype = _I
+        lib.stairs_settle.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(Ctx), _D,
+                                      _I]
+        lib.stairs_settle.restype = _I
         _lib = lib
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         why_not = str(exc)

@@ -233,6 +233,7 @@ class MultibodyWheels:
         self._ctx = c
         self._taus = (ctypes.c_double * c.nw)()
         self._fast = lib.stairs_step
+        self._fast_settle = lib.stairs_settle
         self._mptr = ctypes.c_void_p(self.model._address)
         self._dptr = ctypes.c_void_p(self.data._address)
         self._cref = ctypes.byref(c)
@@ -259,7 +260,23 @@ class MultibodyWheels:
         t = self._taus
         for i, x in enumerate(taus):
             t[i] = x
-        rc = self._fast(self._mptr, self._dptr, self._cref, t, n)
+        return self._fast_done(self._fast(self._mptr, self._dptr, self._cref, t, n))
+
+    def _step_braked(self, gain: float, n: int) -> None:
+        """``n`` steps, each with every wheel's torque ``gain`` [Nm s/rad] times its joint
+        velocity at the step's start (``_step_planar([gain * qvel[dof], ...])`` each step;
+        compiled in one call when available)."""
+        if self._fast is not None:
+            self._fast_done(self._fast_settle(self._mptr, self._dptr, self._cref, gain, n))
+            return
+        qv = self.data.qvel
+        dofs = [w.dof for w in self._wheels]
+        for _ in range(n):
+            self._step_planar([gain * float(qv[k]) for k in dofs])
+
+    def _fast_done(self, rc: int) -> bool:
+        """After compiled steps: their results into the wheels and accounts; True if the
+        state went unstable."""
         if rc < 0:
             raise RuntimeError("compiled step failed (model too large)")
         for w, row in self._rows:

@@ -119,10 +119,7 @@ class RobotPlant(MultibodyWheels):
 
     def _settle(self, duration: float) -> None:
         """Let the robot come to rest on its wheels, wheels braked (before the clock starts)."""
-        qv = self.data.qvel
-        dofs = [w.dof for w in self._wheels]
-        for _ in range(round(duration / self.dt)):
-            self._step_planar([-5.0 * float(qv[k]) for k in dofs])
+        self._step_braked(-5.0, round(duration / self.dt))
 
     # ------------------------------------------------------------------ the stops
 

@@ -379,4 +379,17 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
   return 0;
 }
 
+/* RobotPlant._settle: nsteps steps, each with every wheel's torque gain * its joint velocity
+ * at the step's start (the wheels braked); stairs_step's return value of the last step. */
+int stairs_settle(const mjModel* m, mjData* d, Ctx* c, double gain, int nsteps) {
+  double taus[MAXW];
+  int rc = 0;
+  for (int s = 0; s < nsteps; s++) {
+    for (int i = 0; i < c->nw; i++) taus[i] = gain * d->qvel[c->dof[i]];
+    rc = stairs_step(m, d, c, taus, 1);
+    if (rc < 0) return rc;
+  }
+  return rc;
+}
+
 int ctx_size(void) { return (int)sizeof(Ctx); }

@@ -16,6 +16,10 @@ __all__ = ["Supervisor", "status_problems"]
 log = logging.getLogger("stickslip_fw.node")
 
 
+#: the status bits status_problems judges
+_JUDGED = STATUS_ENABLED | STATUS_FAULT | STATUS_TIMEOUT
+
+
 def status_problems(status: int) -> list[str]:
     """What a drive's status bits say is not as commanded (empty: enabled, no fault, no hold)."""
     bad = []
@@ -84,7 +88,9 @@ class Supervisor:
         """
         # A command acts at the next SYNC and the status describes the period before the
         # SYNC it answers: only after two ticks of commands must the status show them.
-        if w.cmd_ticks < 2:
+        if w.cmd_ticks < 2 or (status & _JUDGED) == STATUS_ENABLED:
+            # too early to judge, or the common case (enabled, no fault, no watchdog hold:
+            # status_problems(status) is empty) without building its list
             w.mismatch = False
             return False
         bad = status_problems(status)

@@ -369,8 +369,9 @@ def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
     climbs'), and whether they gave the same climb to the last bit (``identical``).
 
     Per core: simulated time over the process's CPU time (``frames_x_realtime``,
-    ``core_x_realtime``, medians over the runs; other work on the machine does not count);
-    the wall-clock figures under ``paths``. With --sweep N, the sweep's throughput."""
+    ``core_x_realtime``: medians over the runs, other work on the machine does not count;
+    ``*_best``: the fastest run; ``core_speedup``: the median of the paired runs' CPU-time
+    ratios); the wall-clock figures under ``paths``. With --sweep N, the sweep's throughput."""
     import os
     import statistics
 
@@ -404,6 +405,9 @@ def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
             "x_real_time_median": statistics.median(
                 s / w for s, w in zip(sims, d["wall_s"], strict=True)),
             "x_real_time_cpu_median": statistics.median(
+                s / c for s, c in zip(sims, d["cpu_s"], strict=True)),
+            # the least CPU time of the runs: what the code costs on an uncontended core
+            "x_real_time_cpu_best": max(
                 s / c for s, c in zip(sims, d["cpu_s"], strict=True))}
     fr, co = paths["frames"], paths["core"]
     target = 80.0  # [x real time per core] the scenario suite's (issue 16)
@@ -417,7 +421,11 @@ def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
                # both paths, per core (CPU time), and their equality
                "frames_x_realtime": fr["x_real_time_cpu_median"],
                "core_x_realtime": co["x_real_time_cpu_median"],
-               "core_speedup": co["x_real_time_cpu_median"] / fr["x_real_time_cpu_median"],
+               "frames_x_realtime_best": fr["x_real_time_cpu_best"],
+               "core_x_realtime_best": co["x_real_time_cpu_best"],
+               # per pair of runs (the paths alternate: each pair saw the same load), median
+               "core_speedup": statistics.median(
+                   f / c for f, c in zip(fr["cpu_s"], co["cpu_s"], strict=True)),
                "identical": identical,
                "target_core_x_realtime": target,
                "core_meets_target": co["x_real_time_cpu_median"] >= target,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import ctypes
 import logging
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -238,10 +239,13 @@ class MultibodyWheels:
         self._dptr = ctypes.c_void_p(self.data._address)
         self._cref = ctypes.byref(c)
         self._tref = self._taus
-        # views of the context's results (ctypes arrays sharing its memory; made once)
-        self._rows = [(w, c.w[i]) for i, w in enumerate(self._wheels)]
-        self._acc = c.acc
-        self._credo = c.redo
+        # the context's results read in one go from its memory (struct, native doubles: the
+        # same values as reading the ctypes fields one by one, at a fraction of the cost)
+        self._cbuf = (ctypes.c_char * ctypes.sizeof(c)).from_buffer(c)
+        nrow = len(c.w[0])
+        self._w_read = (struct.Struct(f"{c.nw * nrow}d").unpack_from, fast.Ctx.w.offset, nrow)
+        self._acc_read = (struct.Struct(f"{len(c.acc)}d").unpack_from, fast.Ctx.acc.offset)
+        self._redo_read = (struct.Struct(f"{len(c.redo)}d").unpack_from, fast.Ctx.redo.offset)
 
     @property
     def redone(self) -> tuple[int, int]:
@@ -279,14 +283,19 @@ class MultibodyWheels:
         state went unstable."""
         if rc < 0:
             raise RuntimeError("compiled step failed (model too large)")
-        for w, row in self._rows:
+        buf = self._cbuf
+        read, off, nrow = self._w_read
+        vals = read(buf, off)
+        for i, w in enumerate(self._wheels):
             (w.slip, w.slip_sliding, w.contact_work, w.work_in, w.motor_energy, w.main_v,
              w.main_n, w.n_sum, w.t_sum, in_contact, w.slip_min, w.pen_cx, w.pen_cz,
-             w.pen_c) = row
+             w.pen_c) = vals[i * nrow:(i + 1) * nrow]
             w.in_contact = in_contact != 0.0
         e = self._e
-        e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = self._acc
-        self._redo[0], self._redo[1] = self._credo
+        read, off = self._acc_read
+        e["motor"], e["damping"], e["tang"], e["normal"], e["constraint"] = read(buf, off)
+        read, off = self._redo_read
+        self._redo[0], self._redo[1] = read(buf, off)
         return bool(rc != 0)
 
     def _step_n(self, taus: Sequence[float], n: int) -> None:

@@ -68,6 +68,8 @@ INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
 
 _EPS_T = 1e-9  # [s] time comparisons (plant time is a float sum of steps)
+_TWO_PI = 2.0 * math.pi  # [rad] one revolution (the encoder's)
+_tuple_new = tuple.__new__
 
 
 def wrap_int32(x: int) -> int:
@@ -224,7 +226,7 @@ class DriveModel:
     def count(self, theta: float) -> int:
         """Encoder count [counts, int32] at wheel angle ``theta`` [rad]."""
         p = self.params
-        raw = math.floor(theta * p.counts_per_rev / (2.0 * math.pi))
+        raw = math.floor(theta * p.counts_per_rev / _TWO_PI)
         return wrap_int32(p.count_offset + raw)
 
     def sample_time_us(self, t: float) -> int:
@@ -314,7 +316,9 @@ class DriveModel:
         ``t`` before the latest time the drive was told is an error.
         """
         self._check_watchdog(self._now(t))
-        fb = DriveFeedback(self.count(theta), self.sample_time_us(self._t), self.status())
+        # (DriveFeedback(count, time, status), built as the tuple it is: the per-SYNC path)
+        fb = _tuple_new(DriveFeedback, (self.count(theta), self.sample_time_us(self._t),
+                                        self.status()))
         self._limited = False
         self.syncs += 1
         if self._pending is not None:

@@ -14,8 +14,9 @@ end only through :class:`DriveNode`, never asking which protocol it runs.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import cache
 from typing import TYPE_CHECKING, Any, Protocol
 
 import can
@@ -24,15 +25,15 @@ from stickslip_fw.profiles.cia402_guard import VERIFY_EVERY
 from stickslip_fw.profiles.registry import PROFILES, profile_of
 from stickslip_fw.wire.frames import CanAdapter, Feedback
 
-from stickslip_sim.drives.model import DriveModel
+from stickslip_sim.drives.model import DriveFeedback, DriveModel
 from stickslip_sim.plants.base import Plant
 
 if TYPE_CHECKING:
     from stickslip_fw.config import DrivesConfig
     from stickslip_fw.wire.ds402 import TorqueScale
 
-__all__ = ["PROTOCOLS", "BusFrames", "Cia402Protocol", "DriveNode", "DriveProtocol",
-           "NativeProtocol", "drive_protocol"]
+__all__ = ["PROTOCOLS", "BusFrames", "Cia402Protocol", "CoreDriveNode", "DriveNode",
+           "DriveProtocol", "NativeProtocol", "drive_protocol"]
 
 
 class DriveNode(Protocol):
@@ -118,6 +119,22 @@ class DriveNode(Protocol):
         ...
 
 
+class CoreDriveNode(DriveNode, Protocol):
+    """A drive end that the core-only lockstep path runs without frames (``LockstepRunner(...,
+    frames=False)``): the content of its frames in and out, judged as the frames' is."""
+
+    def sync_values(self, t: float) -> Mapping[int, DriveFeedback]:
+        """Sample every drive at a SYNC at ``t`` (applying its pending command): each one's
+        answer (encoder count, sample time, status)."""
+        ...
+
+    def take_command(self, node: int, torque: float, enable: bool, mode: int,
+                     t: float | None = None) -> bool:
+        """A decoded command for drive ``node`` received now (plant time ``t``); False if
+        refused."""
+        ...
+
+
 @dataclass(frozen=True)
 class BusFrames:
     """The frame families of a protocol's control loop on the bus (names in its DBC, ``_n``
@@ -161,12 +178,50 @@ class DriveProtocol:
         (enabled, taking torque), as the master end decodes it."""
         raise NotImplementedError
 
+    def core_drive_node(self, plant: Plant, drives: Mapping[int, DriveModel], *,
+                        drives_cfg: DrivesConfig,
+                        adapter: CanAdapter | None = None) -> CoreDriveNode:
+        """The drive end for the core-only lockstep path (:meth:`drive_node`'s, whose frames'
+        content it takes and gives without the frames); ValueError for a protocol whose
+        frames carry more than that (it runs with frames)."""
+        raise ValueError(f"frames=False (the core-only lockstep path) models the native "
+                         f"drives' frames; the {self.name} profile runs with frames")
+
+    def command_quantiser(self, adapter: CanAdapter, node: int) -> Callable[[float], float]:
+        """The torque [Nm] drive ``node``'s command frame delivers for a commanded torque
+        (the frame's round trip, without the frame; the core-only path's)."""
+        raise ValueError(f"the {self.name} profile runs with frames")
+
+
+@cache
+def _shared_native_adapter() -> CanAdapter:
+    """The shipped DBC's adapter, loaded once per process and shared by the native masters
+    given none (read-only; loading the DBC costs ~30 ms, a tenth of a lockstep climb)."""
+    return CanAdapter()
+
 
 class NativeProtocol(DriveProtocol):
     """The DBC's own DRIVE_* frames: :class:`~stickslip_sim.drives.native.DriveEmulatorNode`."""
 
     name = "native"
     bus_frames = BusFrames("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT")
+
+    def master(self, drives: DrivesConfig, period: float,
+               adapter: CanAdapter | None = None) -> tuple[CanAdapter, DriveProfile]:
+        return super().master(drives, period,
+                              adapter if adapter is not None else _shared_native_adapter())
+
+    def core_drive_node(self, plant: Plant, drives: Mapping[int, DriveModel], *,
+                        drives_cfg: DrivesConfig,
+                        adapter: CanAdapter | None = None) -> CoreDriveNode:
+        from stickslip_sim.drives.native import DriveEmulatorNode
+
+        return DriveEmulatorNode(plant, drives, adapter, 0.1)
+
+    def command_quantiser(self, adapter: CanAdapter, node: int) -> Callable[[float], float]:
+        # DRIVE_COMMAND's torque signal (1 mNm); feedback fields are integers that fit
+        q: Callable[[float], float] = adapter.command[node].quantiser("torque")
+        return q
 
     def drive_node(self, plant: Plant, drives: Mapping[int, DriveModel], *,
                    drives_cfg: DrivesConfig, adapter: CanAdapter | None = None,

@@ -39,7 +39,6 @@ import gc
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cache
 from typing import Literal
 
 from stickslip_fw.config import DrivesConfig
@@ -51,8 +50,7 @@ from stickslip_fw.wire.frames import CanAdapter, Feedback
 
 from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
 from stickslip_sim.drives.model import DriveModel, DriveParams
-from stickslip_sim.drives.native import DriveEmulatorNode
-from stickslip_sim.drives.protocol import DriveNode, drive_protocol
+from stickslip_sim.drives.protocol import CoreDriveNode, DriveNode, drive_protocol
 from stickslip_sim.harness.lockstep_bus import LockstepChannel
 from stickslip_sim.plants.base import PLANT_DT, IndependentWheels, Plant
 from stickslip_sim.plants.friction import FrictionParams
@@ -71,13 +69,6 @@ DEFAULT_MAX_DURATION = 600.0  # [s] longest run when it ends on a condition (``u
 #: same node and drive models, the same quantisation; identical results, faster)
 LockstepPath = Literal["frames", "core"]
 LOCKSTEP_PATHS: tuple[LockstepPath, ...] = ("frames", "core")
-
-
-@cache
-def _native_adapter() -> CanAdapter:
-    """The shipped DBC's adapter, loaded once per process (read-only: every runner that is
-    given none shares it; loading the DBC costs ~30 ms, a tenth of a climb)."""
-    return CanAdapter()
 
 
 class SimClock:
@@ -162,12 +153,7 @@ class LockstepRunner:
         drives_cfg: DrivesConfig | None = None,
         frames: bool = True,
     ) -> None:
-        if not frames and profile != "native":
-            raise ValueError(f"frames=False (the core-only path) models the native drives' "
-                             f"frames; the {profile} profile runs with frames")
         cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
-        if adapter is None and profile == "native":
-            adapter = _native_adapter()
         cpr = cfg.counts_per_rev  # [counts/rev] the one definition, for both ends
         if drives is None:
             drives = DriveParams(counts_per_rev=cpr)
@@ -187,16 +173,17 @@ class LockstepRunner:
         proto = drive_protocol(profile)
         self.adapter, prof = proto.master(cfg, period, adapter)
         self.node = ControllerNode(setups, self.adapter, period, cpr, profile=prof)
-        self.emu: DriveNode = proto.drive_node(plant, drives, drives_cfg=cfg,
-                                               adapter=self.adapter)
         #: True: frames through the DBC on the in-process bus; False: the core-only path
         self.frames = frames
         self._quantise: dict[int, Callable[[float], float]] = {}
-        if not frames:
-            if not isinstance(self.emu, DriveEmulatorNode):  # pragma: no cover - native only
-                raise TypeError("the core-only path needs the native drive emulator")
-            self._core_emu = self.emu
-            self._quantise = {n: self.adapter.command[n].quantiser("torque")
+        self.emu: DriveNode
+        if frames:
+            self.emu = proto.drive_node(plant, drives, drives_cfg=cfg, adapter=self.adapter)
+        else:  # the same drive end, driven without frames (ValueError if it cannot be)
+            self._core_emu = proto.core_drive_node(plant, drives, drives_cfg=cfg,
+                                                   adapter=self.adapter)
+            self.emu = self._core_emu
+            self._quantise = {n: proto.command_quantiser(self.adapter, n)
                               for n in self.node.wheels}
         self.boot_report: BootReport | None = None
         self._boot()
@@ -255,6 +242,8 @@ class LockstepRunner:
         self._record(t)
         self.clock.tick += 1
         emu.advance_to(self.clock())
+
+    _core_emu: CoreDriveNode
 
     def _tick_core(self) -> None:
         """:meth:`_tick_frames` without the frames: SYNC, every drive's answer, the node's

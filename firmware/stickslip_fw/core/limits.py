@@ -113,6 +113,10 @@ TRACTION = _table({
     "radius": Bound(0.01, 1.0, "m"),
     "gov_kp": Bound(0.0, 1000.0, "Nm/(rad/s)"),
     "gov_ki": Bound(0.0, 10_000.0, "Nm/rad"),
+    # the selfcal variant's own parameters
+    "wheel_j": Bound(0.0, 100.0, "kg m^2", lo_open=True),
+    "wheel_b": Bound(0.0, 100.0, "N m s"),
+    "slide_speed": Bound(0.0, 1.0, "m/s", lo_open=True),
 })
 
 #: PID velocity controller (PIDParams).

@@ -60,10 +60,17 @@ class Variant(StrEnum):
     a torque ceiling (released to ``release`` x the breakaway torque on breakaway, held until
     the wheel has re-stuck, ramped up again) under a velocity governor toward the commanded
     wheel speed; the applied torque is the smaller of the two, never below ``tau_min``.
+    ``SELFCAL``: the governed structure plus online per-wheel self-calibration: every
+    stick-slip cycle measures the wheel's breakaway torque (~ mu_s N r) and kinetic level
+    (~ mu_k N r) from its own torque and encoder (the inertia ``wheel_j`` and damping
+    ``wheel_b`` corrected), publishes them, and places the ceiling from them: released to
+    ``release`` x the kinetic estimate, slow (``k_slow``) above ``slow_band`` x the breakaway
+    estimate.
     """
 
     LITERAL = "literal"
     GOVERNED = "governed"
+    SELFCAL = "selfcal"
 
 
 def _bounded(obj: Any, table: Any) -> None:
@@ -102,13 +109,19 @@ class TractionParams:
     radius: float = 0.06  # [m] wheel radius for v_ref
     gov_kp: float = 1.0  # [Nm s/rad] governor proportional gain
     gov_ki: float = 3.0  # [Nm/rad] governor integral gain
+    # selfcal variant only (it also uses the governed keys; there ``release`` is a fraction of
+    # the kinetic estimate and ``slow_band`` a fraction of the breakaway estimate):
+    wheel_j: float = 0.06  # [kg m^2] wheel inertia about its axle (rotor reflected), for J alpha
+    wheel_b: float = 0.01  # [N m s] wheel module viscous damping, for B omega
+    slide_speed: float = 0.02  # [m/s] surface speed above the stuck speed that counts as sliding
 
     def __post_init__(self) -> None:
-        for name in ("k_i", "k_d", "sigma", "period", "hold_time", "k_slow", "radius"):
+        for name in ("k_i", "k_d", "sigma", "period", "hold_time", "k_slow", "radius", "wheel_j",
+                     "slide_speed"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         for name in ("restick_alpha", "v_ref"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
-        for name in ("gov_kp", "gov_ki"):
+        for name in ("gov_kp", "gov_ki", "wheel_b"):
             v = _finite(name, getattr(self, name))
             if v < 0.0:
                 raise ParameterError(name, f"must be >= 0, got {v}")

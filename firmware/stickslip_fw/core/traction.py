@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from enum import IntEnum
 
 from stickslip_fw.core.params import SwitchTiming, TractionParams, Variant
+from stickslip_fw.core.selfcal import SelfcalState, selfcal_step
 
 
 class RampState(IntEnum):
@@ -44,6 +45,9 @@ class TractionOutput:
     alpha_hat: float  # [rad/s^2] filtered acceleration after the step
     state: RampState  # ramp state after the step
     limited: bool  # the ramp or the output hit a torque limit
+    #: [Nm] the selfcal variant's friction estimates (0: none yet, or another variant):
+    friction_s: float = 0.0  # breakaway torque ~ mu_s N r
+    friction_k: float = 0.0  # kinetic level ~ mu_k N r
 
 
 def _switch(p: TractionParams, a: float, st: RampState) -> RampState:
@@ -167,6 +171,17 @@ def governed_output(p: TractionParams, x: GovernedState) -> TractionOutput:
     return TractionOutput(d * x.tau, d * x.omega, d * x.alpha_hat, x.state, x.limited)
 
 
+def selfcal_output(p: TractionParams, x: SelfcalState) -> TractionOutput:
+    """The command of the selfcal variant for state ``x``, with its friction estimates [Nm]
+    (magnitudes: the same in either direction)."""
+    d = p.direction
+    return TractionOutput(d * x.tau, d * x.omega, d * x.alpha_hat, RampState(x.state),
+                          x.limited, x.tau_s_hat, x.tau_k_hat)
+
+
+_State = TractionState | GovernedState | SelfcalState
+
+
 class TractionController:
     """Stateful wrapper: ``step(omega)`` once per period returns the command.
 
@@ -177,10 +192,15 @@ class TractionController:
 
     def __init__(self, params: TractionParams | None = None) -> None:
         self.params = params if params is not None else TractionParams()
-        self.x: TractionState | GovernedState = self._initial()
+        self.x: _State = self._initial()
 
-    def _initial(self) -> TractionState | GovernedState:
-        return GovernedState() if self.params.variant is Variant.GOVERNED else TractionState()
+    def _initial(self) -> _State:
+        v = self.params.variant
+        if v is Variant.GOVERNED:
+            return GovernedState()
+        if v is Variant.SELFCAL:
+            return SelfcalState()
+        return TractionState()
 
     def reset(self) -> None:
         """Back to the initial state (X_0 = [0, 0, 0, 3, 0] for the literal algorithm)."""
@@ -198,6 +218,12 @@ class TractionController:
         if isinstance(x, GovernedState):
             # the governed variant keeps its ceiling, breakaway memory and governor integral
             self.x = replace(x, omega=w, alpha_hat=0.0)
+        elif isinstance(x, SelfcalState):
+            # ... and the selfcal one its estimates too; the friction filter restarts at the
+            # last command, the peak history and this cycle's samples are dropped
+            self.x = replace(x, omega=w, alpha_hat=0.0, tau_1=x.tau, tau_2=x.tau, tau_lp=x.tau,
+                             f_hat=x.tau, f_hist=(), slide_run=0, k_sum=0.0, k_n=0,
+                             peak_left=0, omega_stuck=w)
         else:
             self.x = TractionState(w, w, 0.0, x.state, x.tau)
 
@@ -218,6 +244,9 @@ class TractionController:
         if isinstance(x, GovernedState):
             self.x = x = governed_step(self.params, x, omega_meas, periods)
             return governed_output(self.params, x)
+        if isinstance(x, SelfcalState):
+            self.x = x = selfcal_step(self.params, x, omega_meas, periods)
+            return selfcal_output(self.params, x)
         self.x = x = traction_step(self.params, x, omega_meas, periods)
         return traction_output(self.params, x)
 
@@ -226,4 +255,6 @@ class TractionController:
         x = self.x
         if isinstance(x, GovernedState):
             return governed_output(self.params, x)
+        if isinstance(x, SelfcalState):
+            return selfcal_output(self.params, x)
         return traction_output(self.params, x)

@@ -124,6 +124,8 @@ class WheelChannel:
                 rec.alpha_hat = r.alpha_hat
                 rec.state = int(r.state)
                 rec.slip = s.traction.direction * r.alpha_hat > s.traction.alpha_max
+                rec.friction_s = r.friction_s
+                rec.friction_k = r.friction_k
             return r.torque, mode
         self.stale_ticks += 1
         self.mismatch = False

@@ -65,3 +65,5 @@ class WheelRecord:
     safe: bool = False
     limited: bool = False
     slip: bool = False
+    friction_s: float = 0.0  # [Nm] selfcal breakaway estimate ~ mu_s N r (0: none / not selfcal)
+    friction_k: float = 0.0  # [Nm] selfcal kinetic estimate ~ mu_k N r

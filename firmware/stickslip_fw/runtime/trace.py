@@ -7,6 +7,9 @@ wheels), ``torque`` [Nm commanded that tick]. Simulated traces add plant truth:
 ``mu_k_n`` [N], and the plant's own running integrals at its step, ``slip_distance`` [m]
 and ``contact_work`` [J dissipated at the contact] (what the run's summary totals); robot
 plants (with a body) add ``body_x``, ``body_z`` [m] and ``body_pitch`` [rad] on every row.
+Simulated traces of a run with a selfcal traction wheel add, after the plant truth and before
+the body, ``friction_s`` and ``friction_k`` [Nm]: the wheel's friction estimates (~ mu_s N r,
+mu_k N r; 0 for a wheel without them), to compare with ``mu_s_n``, ``mu_k_n`` x r.
 Floats are written with 9 significant digits, so the same run gives byte-identical files.
 """
 
@@ -21,6 +24,7 @@ CONTROLLER_COLUMNS = ("t", "wheel", "omega", "alpha_hat", "state", "torque")
 PLANT_COLUMNS = ("slip_velocity", "traction", "normal_force", "mu_s_n", "mu_k_n", "slip_distance",
                  "contact_work")
 SIM_COLUMNS = CONTROLLER_COLUMNS + PLANT_COLUMNS
+ESTIMATE_COLUMNS = ("friction_s", "friction_k")
 BODY_COLUMNS = ("body_x", "body_z", "body_pitch")
 ROBOT_COLUMNS = SIM_COLUMNS + BODY_COLUMNS
 

@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from stickslip_fw.config import DrivesConfig
-from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.core.params import PIDParams, TractionParams, Variant
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.profiles.base import BootReport
-from stickslip_fw.runtime.trace import BODY_COLUMNS, SIM_COLUMNS
+from stickslip_fw.runtime.trace import BODY_COLUMNS, ESTIMATE_COLUMNS, SIM_COLUMNS
 from stickslip_fw.wire.frames import CanAdapter
 
 from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
@@ -160,7 +160,11 @@ class LockstepRunner:
         self.drives = self.emu.drives
         self.period = period
         self.has_body = plant.body() is not None
-        self.columns = SIM_COLUMNS + BODY_COLUMNS if self.has_body else SIM_COLUMNS
+        #: a selfcal traction wheel: its friction estimates in the trace (else unchanged)
+        self.estimates = any(s.kind == "traction" and s.traction.variant is Variant.SELFCAL
+                             for s in setups)
+        cols = SIM_COLUMNS + ESTIMATE_COLUMNS if self.estimates else SIM_COLUMNS
+        self.columns = cols + BODY_COLUMNS if self.has_body else cols
         self.rows: list[tuple[object, ...]] = []
         self._band = dict.fromkeys(self.drives, 0)
         self._sum_t = dict.fromkeys(self.drives, 0.0)
@@ -204,9 +208,11 @@ class LockstepRunner:
         body = plant.body() if self.has_body else None
         for rec in node.records():
             s = plant.truth(rec.node)
-            row = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
+            row: tuple[object, ...] = (t, rec.node, rec.omega, rec.alpha_hat, rec.state, rec.torque,
                    s.slip_velocity, s.traction, s.normal_force, s.mu_s_n, s.mu_k_n,
                    s.slip_distance, s.contact_work)
+            if self.estimates:
+                row = (*row, rec.friction_s, rec.friction_k)
             rows.append(row + body if body is not None else row)
             if s.mu_k_n <= s.traction <= s.mu_s_n:
                 self._band[rec.node] += 1

@@ -29,9 +29,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.core.params import PIDParams, TractionParams, Variant
 
-__all__ = ["DesignValue", "TractionDesign", "design_traction", "wheel_loads"]
+__all__ = ["FREE_PARAMS", "DesignValue", "FreeParam", "SelfcalDesign", "TractionDesign",
+           "derive_selfcal", "design_traction", "wheel_loads"]
 
 TRACTION_WHEELS = (2, 3)  # planar wheels under traction control (Table 3: front wheel PID)
 WHEEL_NAMES = {1: "w1 front", 2: "w2 middle", 3: "w3 rear"}
@@ -264,3 +265,185 @@ def design_traction(scenario: Any = None, shipped: TractionParams | None = None,
               "sigma": sigma, "j_eff": j_eff, "loads": loads,
               "velocity_climb": {"outcome": res.outcome, "time": res.time}}
     return TractionDesign(values, inputs, eq7, eq8, ok, notes)
+
+
+# --------------------------------------------------------------------------- selfcal variant
+
+#: [m/s^2]
+GRAVITY = 9.81
+#: the light end of a wheel's load, as a fraction of its static share (m g / 3): eq. 8 is
+#: checked there (on the stairs the load moves between the wheels)
+LIGHT_LOAD = 0.5
+#: the friction range the derived parameters must work over without knowing it (the
+#: scenario suite's pairs 0.6/0.4 ... 1.0/0.8): the self-calibration measures the rest
+MU_S_MAX = 1.0
+MU_K_MIN = 0.4
+DMU_MIN = 0.2
+#: [m] the ceiling's fast ramp climbs to MU_S_MAX x the static load within the time the robot
+#: needs to move this fraction of a wheel radius at v_ref
+RAMP_TRAVEL = 0.25
+#: [m/s] sliding: the surface speed above the stuck speed where the friction is kinetic (the
+#: tyre's kinetic transition speed, Fig. 6: v_k = 20 mm/s)
+SLIDE_SPEED = 0.02
+
+
+@dataclass(frozen=True)
+class FreeParam:
+    """A parameter the design rules leave open: tuned on the training set, within ``bounds``."""
+
+    name: str
+    default: float
+    bounds: tuple[float, float]
+    unit: str
+    meaning: str
+
+
+#: The selfcal variant's free parameters (at most 4): everything else follows from the robot
+#: file by :func:`derive_selfcal`.
+FREE_PARAMS: tuple[FreeParam, ...] = (
+    FreeParam("alpha_margin", 1.0, (0.2, 6.0), "rad/s^2",
+              "eq. 7's epsilon: alpha_max = kinematic incompatibility + this (capped by eq. 8)"),
+    FreeParam("release", 0.85, (0.5, 0.98), "-",
+              "ceiling after a breakaway, fraction of the wheel's kinetic estimate"),
+    FreeParam("slow_band", 0.95, (0.6, 1.0), "-",
+              "the ceiling ramps slowly above this fraction of the wheel's breakaway estimate"),
+    FreeParam("k_slow", 0.9, (0.05, 5.0), "Nm/s", "the ceiling's slow slope"),
+)
+FREE_DEFAULTS: dict[str, float] = {f.name: f.default for f in FREE_PARAMS}
+
+
+@dataclass
+class SelfcalDesign:
+    """The result of :func:`derive_selfcal`: the parameters and why."""
+
+    params: TractionParams
+    values: list[DesignValue]
+    free: dict[str, float]
+    inputs: dict[str, Any]
+    notes: list[str] = field(default_factory=list)
+
+    def table(self) -> dict[str, Any]:
+        """The ``[traction]`` keys of a config file (or ``stickslip sim stairs --params``)."""
+        out: dict[str, Any] = {"variant": "selfcal"}
+        out.update({v.name: v.value for v in self.values})
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"params": {v.name: {"value": v.value, "unit": v.unit, "reason": v.reason}
+                           for v in self.values},
+                "free": self.free, "inputs": self.inputs, "notes": self.notes}
+
+
+def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
+                   stairs: Any = None, v_ref: float = 0.06, period: float = 0.01,
+                   sigma: float = 100.0, tau_max: float = 10.0,
+                   incompatibility: tuple[float, float] | None = None) -> SelfcalDesign:
+    """The selfcal variant's full :class:`TractionParams` from a robot geometry.
+
+    ``robot``: a :class:`~.geometry.RobotGeometry` or the path of a robot geometry TOML
+    (default the shipped robot). ``free``: values of :data:`FREE_PARAMS` (names, defaults
+    and bounds there; missing ones take their default, out-of-bounds ones raise ValueError).
+    ``stairs``: for eq. 7's kinematic-incompatibility climb (default the reference stairs);
+    ``incompatibility``: its ``(max, p99)`` [rad/s^2] if already known (then no climb is run:
+    about 1 s). ``v_ref`` [m/s], ``period`` [s], ``sigma`` [rad/s], ``tau_max`` [Nm]: the
+    robot's speed, loop, filter and drive limit.
+
+    No friction value is an input: the wheel measures its own; the rules only assume the
+    friction lies within :data:`MU_S_MAX`, :data:`MU_K_MIN`, :data:`DMU_MIN`.
+    """
+    from stickslip_sim.stairs.design import kinematic_incompatibility
+    from stickslip_sim.stairs.geometry import (
+        RobotGeometry,
+        default_robot,
+        default_stairs,
+        load_robot,
+    )
+
+    g = (robot if isinstance(robot, RobotGeometry)
+         else default_robot() if robot is None else load_robot(robot))
+    fv = dict(FREE_DEFAULTS)
+    for k, val in (free or {}).items():
+        spec = next((f for f in FREE_PARAMS if f.name == k), None)
+        if spec is None:
+            raise ValueError(f"free: unknown parameter {k!r} (free: "
+                             f"{', '.join(f.name for f in FREE_PARAMS)})")
+        lo, hi = spec.bounds
+        if not lo <= float(val) <= hi:
+            raise ValueError(f"free: {k} must be within [{lo:g}, {hi:g}], got {val!r}")
+        fv[k] = float(val)
+    j_w, r, b_w = g.J, g.r, g.B
+    notes: list[str] = []
+
+    # -- eq. 7: kinematic incompatibility (a no-slip climb)
+    if incompatibility is None:
+        inc = kinematic_incompatibility(g, s=stairs if stairs is not None else default_stairs(),
+                                        v_ref=v_ref, sigma=sigma, period=period)
+        a_inc, body = inc.max_alpha, inc.p99_alpha
+    else:
+        a_inc, body = incompatibility
+
+    # -- loads: the wheel's static share, and its light end
+    n_static = g.total_mass * GRAVITY / 3.0
+    n_low = LIGHT_LOAD * n_static
+
+    # -- slopes from the speed
+    t_ramp = RAMP_TRAVEL * r / v_ref
+    k_i = round(MU_S_MAX * n_static * r / t_ramp, 2)
+
+    # -- eq. 8: the acceleration a breakaway reaches within t_r at the light load
+    t_r = 2.0 * period + 1.0 / sigma
+    a_reach = (DMU_MIN * n_low * r + k_i * t_r) / j_w
+    alpha_eq7 = a_inc + fv["alpha_margin"]
+    alpha_max = round(min(alpha_eq7, 0.9 * a_reach), 2)
+    if alpha_eq7 > 0.9 * a_reach:
+        notes.append(f"eq. 7 asks alpha_max >= {alpha_eq7:.2f} rad/s^2 but eq. 8 reaches only "
+                     f"{a_reach:.2f} at N = {n_low:.1f} N: capped at 0.9 x eq. 8 (body motion "
+                     "may trigger false breakaways; the self-calibration rejects those cycles)")
+
+    # -- re-stick: the deceleration after the release at the light load, lowest friction
+    decel = (1.0 - fv["release"]) * MU_K_MIN * n_low * r / j_w
+    restick = -round(max(0.5 * decel, min(body, 0.9 * decel)), 2)
+    slip_speed = (DMU_MIN * n_low * r * t_r + k_i * t_r ** 2 / 2.0) / j_w
+    hold = max(round(3.0 * (slip_speed / max(decel, 1e-6) + t_r), 2), 10 * period)
+    hold = min(hold, 2.0)
+
+    # -- governor (as design_traction): PI on the wheel speed, pushing 1/3 of the side
+    j_eff = j_w + g.total_mass / 3.0 * r * r
+    t_d = 2.5 * period
+    lag = math.radians(30.0) - math.atan(0.1)
+    wc = lag / t_d
+    gov_kp = round(j_eff * wc, 2)
+    gov_ki = round(gov_kp * wc / 10.0, 2)
+
+    def dv(name: str, value: float, unit: str, reason: str) -> DesignValue:
+        return DesignValue(name, value, unit, reason)
+
+    values = [
+        dv("alpha_max", alpha_max, "rad/s^2",
+           f"eq. 7: incompatibility {a_inc:.2f} + alpha_margin {fv['alpha_margin']:g}; "
+           f"eq. 8 reaches {a_reach:.2f} at N = {n_low:.1f} N (dmu {DMU_MIN:g})"),
+        dv("k_i", k_i, "Nm/s", f"mu_s {MU_S_MAX:g} x N {n_static:.1f} N x r within the time of "
+           f"{RAMP_TRAVEL:g} r at v_ref ({t_ramp:.2f} s)"),
+        dv("k_slow", fv["k_slow"], "Nm/s", "free"),
+        dv("release", fv["release"], "-", "free: fraction of the kinetic estimate"),
+        dv("slow_band", fv["slow_band"], "-", "free: fraction of the breakaway estimate"),
+        dv("restick_alpha", restick, "rad/s^2",
+           f"half the deceleration after the release ({decel:.2f} at N = {n_low:.1f} N, "
+           f"mu_k {MU_K_MIN:g}), beyond the body motion (p99 {body:.2f}) where it can"),
+        dv("hold_time", hold, "s", f"3 x (re-stick from {slip_speed:.3f} rad/s + t_r), <= 2 s"),
+        dv("sigma", sigma, "rad/s", "eq. 15's filter, Table 2"),
+        dv("gov_kp", gov_kp, "Nm s/rad", f"J_eff {j_eff:.3f} x crossover {wc:.1f} rad/s"),
+        dv("gov_ki", gov_ki, "Nm/rad", "gov_kp x crossover / 10"),
+        dv("v_ref", v_ref, "m/s", "the climbing speed"),
+        dv("radius", r, "m", "the robot file's wheel radius"),
+        dv("wheel_j", j_w, "kg m^2", "the robot file's wheel inertia (J alpha correction)"),
+        dv("wheel_b", b_w, "N m s", "the robot file's wheel damping (B omega correction)"),
+        dv("slide_speed", SLIDE_SPEED, "m/s", "the tyre's kinetic transition speed (Fig. 6)"),
+        dv("tau_max", tau_max, "Nm", "the drive limit"),
+    ]
+    kw: dict[str, Any] = {v.name: v.value for v in values}
+    params = TractionParams(variant=Variant.SELFCAL, period=period, **kw)
+    inputs = {"J": j_w, "r": r, "B": b_w, "mass": g.total_mass, "n_static": n_static,
+              "n_low": n_low, "incompatibility_max": a_inc, "incompatibility_p99": body,
+              "t_r": t_r, "a_reach": a_reach, "decel": decel}
+    return SelfcalDesign(params, values, fv, inputs, notes)

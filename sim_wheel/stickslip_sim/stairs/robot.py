@@ -215,6 +215,11 @@ class RobotPlant(MultibodyWheels):
 
     # ------------------------------------------------------------------ extras
 
+    def main_normal(self, node: int) -> float:
+        """[N] the normal force of the wheel's largest contact (``truth(node).normal_force``
+        sums them): equal to it when the wheel is on one contact."""
+        return float(self._wheels[self._node_wheel[node]].main_n)
+
     def wheel_positions(self) -> list[tuple[float, float]]:
         """Axle (x, z) [m] of w1, w2, w3."""
         return [(float(self.data.xpos[w.body][0]), float(self.data.xpos[w.body][2]))

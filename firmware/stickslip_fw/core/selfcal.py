@@ -1,0 +1,170 @@
+"""The self-calibrating traction variant (``variant = "selfcal"``). Pure: no can, no clock.
+
+The governed variant's structure (the stick-slip ramp as a torque ceiling under a velocity
+governor, :func:`stickslip_fw.core.traction.governed_step`), plus a per-wheel estimate of the
+friction the wheel has, from its own commanded torque and encoder only:
+
+* **Friction torque** at every tick, from eq. 1 (``J dw/dt = tau - B w - r T``) with every term
+  through the same first-order filter as eq. 15's acceleration (cut-off ``sigma``)::
+
+      f_hat = LP(tau_applied) - J * a_hat - B * w         [Nm]  (~ r T, the contact's torque)
+
+  ``tau_applied`` is the mean of the two commands the drive applied while the velocity
+  difference of ``a_hat`` was measured (a command acts one tick after it is computed, the
+  encoder's velocity is a mean over a tick): so ``LP(tau_applied)`` and ``a_hat`` see the
+  same interval through the same filter, and ``f_hat`` is the filtered contact torque.
+* **Breakaway estimate** (``mu_s N r``): at a detected breakaway (``a_hat > alpha_max`` while
+  the ceiling rises) the largest ``f_hat`` of the last :data:`PEAK_BEFORE` ticks and of the
+  :data:`PEAK_AFTER` ticks after the detection: the friction peaks when the slip passes the
+  static transition, just before the wheel spins up (later the friction falls to kinetic).
+  While the wheel is stuck (no breakaway, not sliding) a friction torque above the estimate
+  raises it: the contact carried that much without breaking away.
+* **Kinetic estimate** (``mu_k N r``): the mean ``f_hat`` over the ticks of the cycle where the
+  wheel slides: its surface speed ``r w`` exceeds the speed it had while stuck (a filtered
+  ``w`` of the stuck phase) by more than ``slide_speed``, for :data:`SLIDE_TICKS` ticks or more.
+* A cycle (breakaway to re-stick) updates both estimates when it held at least
+  :data:`MIN_SLIDE_SAMPLES` sliding ticks and its kinetic mean is within
+  (:data:`MIN_RATIO`, 1) of its breakaway peak (otherwise it was no stick-slip cycle: a false
+  trigger from body motion, or the wheel leaving the ground); ``cycles`` counts the accepted ones.
+
+Adaptation of the ceiling from the estimates:
+
+* on a breakaway the ceiling drops to ``release`` x the kinetic estimate (below the kinetic
+  level, so the wheel decelerates and re-sticks without giving up more traction than needed);
+  as soon as this cycle has its own sliding samples, to ``release`` x their mean. Before any
+  estimate exists the first release is :data:`FIRST_RELEASE` x the breakaway torque;
+* re-stick as in the governed variant (the deceleration ended, ``restick_alpha``, or
+  ``hold_time``); the ceiling then ramps at ``k_i`` up to ``slow_band`` x the breakaway
+  estimate and at ``k_slow`` above it, so it spends its time near the breakaway level,
+  where the traction is the largest the contact gives.
+
+State in the controller's (direction-mirrored) frame, like the other variants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from stickslip_fw.core.params import TractionParams
+
+__all__ = ["FIRST_RELEASE", "MIN_RATIO", "MIN_SLIDE_SAMPLES", "PEAK_AFTER", "PEAK_BEFORE",
+           "SLIDE_TICKS", "SelfcalState", "selfcal_step"]
+
+PEAK_BEFORE = 4  # [ticks] f_hat history searched for the breakaway peak at the detection
+PEAK_AFTER = 3  # [ticks] ... and after it
+SLIDE_TICKS = 2  # [ticks] consecutive sliding ticks before f_hat is a kinetic sample
+MIN_SLIDE_SAMPLES = 1  # kinetic samples a cycle needs to count
+MIN_RATIO = 0.3  # [-] smallest kinetic / breakaway ratio of a cycle that counts
+FIRST_RELEASE = 0.5  # [-] the first release, of the breakaway torque (no kinetic estimate yet)
+STUCK_TAU = 0.05  # [s] time constant of the stuck-speed filter
+
+
+@dataclass(frozen=True, slots=True)
+class SelfcalState:
+    """State of the selfcal variant (direction-mirrored frame)."""
+
+    omega: float = 0.0  # [rad/s] w_k
+    alpha_hat: float = 0.0  # [rad/s^2] a_k, eq. 15's filter
+    state: int = 3  # RampState of the ceiling (3 increasing, 2 decreasing)
+    ceiling: float = 0.0  # [Nm] the stick-slip ramp: upper bound of the torque
+    tau_b: float = 0.0  # [Nm] applied torque at the last detected breakaway (0: none yet)
+    held: float = 0.0  # [s] time in DECREASING since the breakaway
+    integral: float = 0.0  # [rad] governor integral of the speed error
+    tau: float = 0.0  # [Nm] the applied torque (command of this step)
+    limited: bool = False
+    tau_1: float = 0.0  # [Nm] the command of the step before
+    tau_2: float = 0.0  # [Nm] ... and the one before that
+    tau_lp: float = 0.0  # [Nm] LP(tau_applied), eq. 15's filter on the applied torque
+    f_hat: float = 0.0  # [Nm] friction torque estimate r T of this tick
+    f_hist: tuple[float, ...] = ()  # [Nm] f_hat of the last PEAK_BEFORE ticks, newest last
+    omega_stuck: float = 0.0  # [rad/s] filtered w while stuck (the speed of rolling)
+    peak: float = 0.0  # [Nm] breakaway peak of the current cycle
+    peak_left: int = 0  # [ticks] of the peak window after the detection still to come
+    slide_run: int = 0  # [ticks] consecutive sliding ticks
+    k_sum: float = 0.0  # [Nm] sum of this cycle's kinetic samples
+    k_n: int = 0  # number of this cycle's kinetic samples
+    tau_s_hat: float = 0.0  # [Nm] breakaway estimate ~ mu_s N r (0: none yet)
+    tau_k_hat: float = 0.0  # [Nm] kinetic estimate ~ mu_k N r (0: none yet)
+    cycles: int = 0  # accepted stick-slip cycles
+
+
+_INC = 3
+_DEC = 2
+
+
+def selfcal_step(p: TractionParams, x: SelfcalState, omega_meas: float,
+                 periods: float = 1.0) -> SelfcalState:
+    """One period of the selfcal variant from the measured w_{k+1} [rad/s] (see the module).
+
+    ``periods`` > 1: samples were missed (as :func:`~stickslip_fw.core.traction.traction_step`).
+    """
+    dt = p.period
+    h = dt * periods
+    w1 = p.direction * float(omega_meas)
+    g = 1.0 + p.sigma * h
+    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / g
+    # -- the friction torque estimate, every term through eq. 15's filter
+    applied = 0.5 * (x.tau_1 + x.tau_2)
+    tau_lp = (x.tau_lp + p.sigma * h * applied) / g
+    f_hat = applied - p.wheel_j * (w1 - x.omega) / h - p.wheel_b * 0.5 * (w1 + x.omega)
+    hist = (*x.f_hist, x.f_hat)[-PEAK_BEFORE:]
+
+    st, ceiling, tau_b, held = x.state, x.ceiling, x.tau_b, x.held
+    tau_s, tau_k, cycles = x.tau_s_hat, x.tau_k_hat, x.cycles
+    peak, peak_left, k_sum, k_n = x.peak, x.peak_left, x.k_sum, x.k_n
+    omega_stuck, slide_run = x.omega_stuck, x.slide_run
+    sliding = p.radius * (w1 - omega_stuck) > p.slide_speed
+    slide_run = slide_run + 1 if sliding else 0
+
+    if st == _INC:
+        if a1 > p.alpha_max:
+            # breakaway: the peak of the friction torque around it is this cycle's mu_s N r
+            tau_b = x.tau
+            peak = max(max(hist, default=f_hat), f_hat)
+            peak_left = PEAK_AFTER
+            k_sum, k_n = 0.0, 0
+            ceiling = p.release * tau_k if tau_k > 0.0 else FIRST_RELEASE * tau_b
+            st, held = _DEC, 0.0
+        else:
+            if not sliding:
+                a_s = h / (STUCK_TAU + h)
+                omega_stuck += a_s * (w1 - omega_stuck)
+                if tau_s > 0.0 and f_hat > tau_s:
+                    tau_s = f_hat  # carried without breaking away: the capacity is at least this
+            slope = p.k_slow if tau_s > 0.0 and ceiling >= p.slow_band * tau_s else p.k_i
+            ceiling = ceiling + slope * h
+    else:
+        held += h
+        if peak_left > 0:
+            peak = max(peak, f_hat)
+            peak_left -= 1
+        if slide_run >= SLIDE_TICKS:
+            k_sum += f_hat
+            k_n += 1
+            if k_n >= MIN_SLIDE_SAMPLES:
+                ceiling = p.release * (k_sum / k_n)
+        if (a1 > p.restick_alpha and x.alpha_hat <= p.restick_alpha) or held >= p.hold_time:
+            st = _INC
+            if k_n >= MIN_SLIDE_SAMPLES:
+                k_mean = k_sum / k_n
+                if MIN_RATIO * peak < k_mean < peak:
+                    tau_s, tau_k, cycles = peak, k_mean, cycles + 1
+            k_sum, k_n = 0.0, 0
+            slide_run = 0
+    ceiling = min(max(ceiling, p.tau_min), p.tau_max)
+
+    # -- the governor under the ceiling (as the governed variant)
+    err = p.v_ref / p.radius - w1
+    integral = x.integral + err * h
+    u = p.gov_kp * err + p.gov_ki * integral
+    tau = u
+    limited = False
+    if tau > ceiling:
+        tau, limited = ceiling, True
+    if tau < p.tau_min:
+        tau, limited = p.tau_min, True
+    if limited and ((u > tau and err > 0.0) or (u < tau and err < 0.0)):
+        integral = x.integral
+    return SelfcalState(w1, a1, st, ceiling, tau_b, held, integral, tau, limited, x.tau, x.tau_1,
+                        tau_lp, f_hat, hist, omega_stuck, peak, peak_left, slide_run, k_sum, k_n,
+                        tau_s, tau_k, cycles)

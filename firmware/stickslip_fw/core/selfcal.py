@@ -4,15 +4,16 @@ The governed variant's structure (the stick-slip ramp as a torque ceiling under 
 governor, :func:`stickslip_fw.core.traction.governed_step`), plus a per-wheel estimate of the
 friction the wheel has, from its own commanded torque and encoder only:
 
-* **Friction torque** at every tick, from eq. 1 (``J dw/dt = tau - B w - r T``) with every term
-  through the same first-order filter as eq. 15's acceleration (cut-off ``sigma``)::
+* **Friction torque** at every tick, from eq. 1 (``J dw/dt = tau - B w - r T``) over the
+  last velocity difference (unfiltered: eq. 15's filter would smear the friction's drop at a
+  breakaway over 10 ms; the encoder's 160,000 counts per revolution keep the difference's
+  quantisation at J x 0.39 rad/s^2 ~ 0.02 Nm)::
 
-      f_hat = LP(tau_applied) - J * a_hat - B * w         [Nm]  (~ r T, the contact's torque)
+      f_hat = tau_applied - J (w_{k+1} - w_k) / dt - B (w_{k+1} + w_k) / 2   [Nm]  (~ r T)
 
-  ``tau_applied`` is the mean of the two commands the drive applied while the velocity
-  difference of ``a_hat`` was measured (a command acts one tick after it is computed, the
-  encoder's velocity is a mean over a tick): so ``LP(tau_applied)`` and ``a_hat`` see the
-  same interval through the same filter, and ``f_hat`` is the filtered contact torque.
+  ``tau_applied`` is the mean of the two commands the drive applied while that difference
+  was measured (a command acts from the tick after it is computed; the encoder's velocity
+  is a mean over a tick).
 * **Breakaway estimate** (``mu_s N r``): at a detected breakaway (``a_hat > alpha_max`` while
   the ceiling rises) the largest ``f_hat`` of the last :data:`PEAK_BEFORE` ticks and of the
   :data:`PEAK_AFTER` ticks after the detection: the friction peaks when the slip passes the
@@ -20,19 +21,23 @@ friction the wheel has, from its own commanded torque and encoder only:
   While the wheel is stuck (no breakaway, not sliding) a friction torque above the estimate
   raises it: the contact carried that much without breaking away.
 * **Kinetic estimate** (``mu_k N r``): the mean ``f_hat`` over the ticks of the cycle where the
-  wheel slides: its surface speed ``r w`` exceeds the speed it had while stuck (a filtered
-  ``w`` of the stuck phase) by more than ``slide_speed``, for :data:`SLIDE_TICKS` ticks or more.
+  wheel slides: its surface speed ``r w`` exceeds the speed it had before the breakaway (the
+  lowest ``w`` of the :data:`PEAK_BEFORE` ticks before the detection) by more than
+  ``slide_speed``, for :data:`SLIDE_TICKS` ticks or more.
 * A cycle (breakaway to re-stick) updates both estimates when it held at least
   :data:`MIN_SLIDE_SAMPLES` sliding ticks and its kinetic mean is within
-  (:data:`MIN_RATIO`, 1) of its breakaway peak (otherwise it was no stick-slip cycle: a false
-  trigger from body motion, or the wheel leaving the ground); ``cycles`` counts the accepted ones.
+  (:data:`MIN_RATIO`, :data:`MAX_RATIO`) of its breakaway peak, and the peak reached
+  :data:`PEAK_SHARE` of the torque applied at the detection (otherwise it was no stick-slip
+  cycle: a false trigger from body motion, or the wheel leaving the ground); ``cycles``
+  counts the accepted ones.
 
 Adaptation of the ceiling from the estimates:
 
 * on a breakaway the ceiling drops to ``release`` x the kinetic estimate (below the kinetic
   level, so the wheel decelerates and re-sticks without giving up more traction than needed);
-  as soon as this cycle has its own sliding samples, to ``release`` x their mean. Before any
-  estimate exists the first release is :data:`FIRST_RELEASE` x the breakaway torque;
+  as soon as this cycle has its own plausible sliding samples, to ``release`` x their mean.
+  Before any estimate exists the first release is :data:`FIRST_RELEASE` x the breakaway
+  torque;
 * re-stick as in the governed variant (the deceleration ended, ``restick_alpha``, or
   ``hold_time``); the ceiling then ramps at ``k_i`` up to ``slow_band`` x the breakaway
   estimate and at ``k_slow`` above it, so it spends its time near the breakaway level,
@@ -47,16 +52,20 @@ from dataclasses import dataclass
 
 from stickslip_fw.core.params import TractionParams
 
-__all__ = ["FIRST_RELEASE", "MIN_RATIO", "MIN_SLIDE_SAMPLES", "PEAK_AFTER", "PEAK_BEFORE",
+__all__ = ["FIRST_RELEASE", "MAX_RATIO", "MIN_RATIO", "MIN_SLIDE_SAMPLES", "PEAK_AFTER",
+           "PEAK_BEFORE", "PEAK_SHARE",
            "SLIDE_TICKS", "SelfcalState", "selfcal_step"]
 
 PEAK_BEFORE = 4  # [ticks] f_hat history searched for the breakaway peak at the detection
 PEAK_AFTER = 3  # [ticks] ... and after it
 SLIDE_TICKS = 2  # [ticks] consecutive sliding ticks before f_hat is a kinetic sample
 MIN_SLIDE_SAMPLES = 1  # kinetic samples a cycle needs to count
-MIN_RATIO = 0.3  # [-] smallest kinetic / breakaway ratio of a cycle that counts
+MIN_RATIO = 0.5  # [-] smallest kinetic / breakaway ratio of a cycle that counts
+MAX_RATIO = 0.9  # [-] ... and the largest (a real breakaway drops the friction: tyres with
+#                   mu_k / mu_s above it never calibrate, and keep the first release)
+PEAK_SHARE = 0.7  # [-] a cycle's peak must reach this fraction of the torque at its detection
+#                   (the contact carried that torque: else the wheel moved with the body)
 FIRST_RELEASE = 0.5  # [-] the first release, of the breakaway torque (no kinetic estimate yet)
-STUCK_TAU = 0.05  # [s] time constant of the stuck-speed filter
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,10 +83,11 @@ class SelfcalState:
     limited: bool = False
     tau_1: float = 0.0  # [Nm] the command of the step before
     tau_2: float = 0.0  # [Nm] ... and the one before that
-    tau_lp: float = 0.0  # [Nm] LP(tau_applied), eq. 15's filter on the applied torque
     f_hat: float = 0.0  # [Nm] friction torque estimate r T of this tick
     f_hist: tuple[float, ...] = ()  # [Nm] f_hat of the last PEAK_BEFORE ticks, newest last
-    omega_stuck: float = 0.0  # [rad/s] filtered w while stuck (the speed of rolling)
+    w_hist: tuple[float, ...] = ()  # [rad/s] w of the last PEAK_BEFORE ticks, newest last
+    omega_stuck: float = 0.0  # [rad/s] the speed before the last breakaway (the lowest w of
+    #                           the PEAK_BEFORE ticks before its detection)
     peak: float = 0.0  # [Nm] breakaway peak of the current cycle
     peak_left: int = 0  # [ticks] of the peak window after the detection still to come
     slide_run: int = 0  # [ticks] consecutive sliding ticks
@@ -101,53 +111,52 @@ def selfcal_step(p: TractionParams, x: SelfcalState, omega_meas: float,
     dt = p.period
     h = dt * periods
     w1 = p.direction * float(omega_meas)
-    g = 1.0 + p.sigma * h
-    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / g
-    # -- the friction torque estimate, every term through eq. 15's filter
+    a1 = (x.alpha_hat + p.sigma * (w1 - x.omega)) / (1.0 + p.sigma * h)
+    # -- the friction torque estimate of this tick: eq. 1 over the velocity difference
     applied = 0.5 * (x.tau_1 + x.tau_2)
-    tau_lp = (x.tau_lp + p.sigma * h * applied) / g
     f_hat = applied - p.wheel_j * (w1 - x.omega) / h - p.wheel_b * 0.5 * (w1 + x.omega)
     hist = (*x.f_hist, x.f_hat)[-PEAK_BEFORE:]
+    w_hist = (*x.w_hist, x.omega)[-PEAK_BEFORE:]
 
     st, ceiling, tau_b, held = x.state, x.ceiling, x.tau_b, x.held
     tau_s, tau_k, cycles = x.tau_s_hat, x.tau_k_hat, x.cycles
     peak, peak_left, k_sum, k_n = x.peak, x.peak_left, x.k_sum, x.k_n
     omega_stuck, slide_run = x.omega_stuck, x.slide_run
-    sliding = p.radius * (w1 - omega_stuck) > p.slide_speed
-    slide_run = slide_run + 1 if sliding else 0
 
     if st == _INC:
         if a1 > p.alpha_max:
             # breakaway: the peak of the friction torque around it is this cycle's mu_s N r
             tau_b = x.tau
             peak = max(max(hist, default=f_hat), f_hat)
+            omega_stuck = min(min(w_hist, default=w1), w1)
             peak_left = PEAK_AFTER
-            k_sum, k_n = 0.0, 0
+            k_sum, k_n, slide_run = 0.0, 0, 0
             ceiling = p.release * tau_k if tau_k > 0.0 else FIRST_RELEASE * tau_b
             st, held = _DEC, 0.0
         else:
-            if not sliding:
-                a_s = h / (STUCK_TAU + h)
-                omega_stuck += a_s * (w1 - omega_stuck)
-                if tau_s > 0.0 and f_hat > tau_s:
-                    tau_s = f_hat  # carried without breaking away: the capacity is at least this
+            if tau_s > 0.0 and f_hat > tau_s:
+                tau_s = f_hat  # carried without breaking away: the capacity is at least this
             slope = p.k_slow if tau_s > 0.0 and ceiling >= p.slow_band * tau_s else p.k_i
             ceiling = ceiling + slope * h
     else:
         held += h
+        sliding = p.radius * (w1 - omega_stuck) > p.slide_speed
+        slide_run = slide_run + 1 if sliding else 0
         if peak_left > 0:
             peak = max(peak, f_hat)
             peak_left -= 1
         if slide_run >= SLIDE_TICKS:
             k_sum += f_hat
             k_n += 1
-            if k_n >= MIN_SLIDE_SAMPLES:
+            if (k_n >= MIN_SLIDE_SAMPLES and MIN_RATIO * peak < k_sum / k_n < MAX_RATIO * peak
+                    and peak >= PEAK_SHARE * tau_b):
                 ceiling = p.release * (k_sum / k_n)
         if (a1 > p.restick_alpha and x.alpha_hat <= p.restick_alpha) or held >= p.hold_time:
             st = _INC
             if k_n >= MIN_SLIDE_SAMPLES:
                 k_mean = k_sum / k_n
-                if MIN_RATIO * peak < k_mean < peak:
+                if (MIN_RATIO * peak < k_mean < MAX_RATIO * peak
+                        and peak >= PEAK_SHARE * tau_b):
                     tau_s, tau_k, cycles = peak, k_mean, cycles + 1
             k_sum, k_n = 0.0, 0
             slide_run = 0
@@ -166,5 +175,5 @@ def selfcal_step(p: TractionParams, x: SelfcalState, omega_meas: float,
     if limited and ((u > tau and err > 0.0) or (u < tau and err < 0.0)):
         integral = x.integral
     return SelfcalState(w1, a1, st, ceiling, tau_b, held, integral, tau, limited, x.tau, x.tau_1,
-                        tau_lp, f_hat, hist, omega_stuck, peak, peak_left, slide_run, k_sum, k_n,
-                        tau_s, tau_k, cycles)
+                        f_hat, hist, w_hist, omega_stuck, peak, peak_left, slide_run, k_sum,
+                        k_n, tau_s, tau_k, cycles)

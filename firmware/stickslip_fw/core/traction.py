@@ -221,9 +221,9 @@ class TractionController:
         elif isinstance(x, SelfcalState):
             # ... and the selfcal one its estimates too; the friction filter restarts at the
             # last command, the peak history and this cycle's samples are dropped
-            self.x = replace(x, omega=w, alpha_hat=0.0, tau_1=x.tau, tau_2=x.tau, tau_lp=x.tau,
-                             f_hat=x.tau, f_hist=(), slide_run=0, k_sum=0.0, k_n=0,
-                             peak_left=0, omega_stuck=w)
+            self.x = replace(x, omega=w, alpha_hat=0.0, tau_1=x.tau, tau_2=x.tau,
+                             f_hat=x.tau, f_hist=(), w_hist=(), slide_run=0, k_sum=0.0,
+                             k_n=0, peak_left=0, omega_stuck=w)
         else:
             self.x = TractionState(w, w, 0.0, x.state, x.tau)
 

@@ -61,11 +61,11 @@ class Variant(StrEnum):
     the wheel has re-stuck, ramped up again) under a velocity governor toward the commanded
     wheel speed; the applied torque is the smaller of the two, never below ``tau_min``.
     ``SELFCAL``: the governed structure plus online per-wheel self-calibration: every
-    stick-slip cycle measures the wheel's breakaway torque (~ mu_s N r) and kinetic level
-    (~ mu_k N r) from its own torque and encoder (the inertia ``wheel_j`` and damping
-    ``wheel_b`` corrected), publishes them, and places the ceiling from them: released to
-    ``release`` x the kinetic estimate, slow (``k_slow``) above ``slow_band`` x the breakaway
-    estimate.
+    stick-slip cycle measures the wheel's breakaway torque (~ static friction x N x r) and
+    kinetic level (~ kinetic friction x N x r) from its own torque and encoder (the inertia
+    ``wheel_j`` and damping ``wheel_b`` corrected), publishes them, and places the ceiling
+    from them: released to ``release`` x the kinetic estimate, slow (``k_slow``) above
+    ``slow_band`` x the breakaway estimate.
     """
 
     LITERAL = "literal"

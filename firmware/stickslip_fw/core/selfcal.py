@@ -14,15 +14,15 @@ friction the wheel has, from its own commanded torque and encoder only:
   ``tau_applied`` is the mean of the two commands the drive applied while that difference
   was measured (a command acts from the tick after it is computed; the encoder's velocity
   is a mean over a tick).
-* **Breakaway estimate** (``mu_s N r``): at a detected breakaway (``a_hat > alpha_max`` while
-  the ceiling rises) the largest ``f_hat`` of the last :data:`PEAK_BEFORE` ticks and of the
-  :data:`PEAK_AFTER` ticks after the detection: the friction peaks when the slip passes the
+* **Breakaway estimate** (static friction x N x r): at a detected breakaway
+  (``a_hat > alpha_max`` while the ceiling rises) the largest ``f_hat`` of the last
+  :data:`PEAK_BEFORE` ticks and of the :data:`PEAK_AFTER` ticks after the detection: the friction peaks when the slip passes the
   static transition, just before the wheel spins up (later the friction falls to kinetic).
   While the wheel is stuck (no breakaway, not sliding) a friction torque above the estimate
   raises it: the contact carried that much without breaking away.
-* **Kinetic estimate** (``mu_k N r``): the mean ``f_hat`` over the ticks of the cycle where the
-  wheel slides: its surface speed ``r w`` exceeds the speed it had before the breakaway (the
-  lowest ``w`` of the :data:`PEAK_BEFORE` ticks before the detection) by more than
+* **Kinetic estimate** (kinetic friction x N x r): the mean ``f_hat`` over the ticks of the
+  cycle where the wheel slides: its surface speed ``r w`` exceeds the speed it had before the
+  breakaway (the lowest ``w`` of the :data:`PEAK_BEFORE` ticks before the detection) by more than
   ``slide_speed``, for :data:`SLIDE_TICKS` ticks or more.
 * A cycle (breakaway to re-stick) updates both estimates when it held at least
   :data:`MIN_SLIDE_SAMPLES` sliding ticks and its kinetic mean is within
@@ -62,7 +62,7 @@ SLIDE_TICKS = 2  # [ticks] consecutive sliding ticks before f_hat is a kinetic s
 MIN_SLIDE_SAMPLES = 1  # kinetic samples a cycle needs to count
 MIN_RATIO = 0.5  # [-] smallest kinetic / breakaway ratio of a cycle that counts
 MAX_RATIO = 0.9  # [-] ... and the largest (a real breakaway drops the friction: tyres with
-#                   mu_k / mu_s above it never calibrate, and keep the first release)
+#                   a kinetic / static ratio above it never calibrate, and keep the first release)
 PEAK_SHARE = 0.7  # [-] a cycle's peak must reach this fraction of the torque at its detection
 #                   (the contact carried that torque: else the wheel moved with the body)
 FIRST_RELEASE = 0.5  # [-] the first release, of the breakaway torque (no kinetic estimate yet)
@@ -93,8 +93,8 @@ class SelfcalState:
     slide_run: int = 0  # [ticks] consecutive sliding ticks
     k_sum: float = 0.0  # [Nm] sum of this cycle's kinetic samples
     k_n: int = 0  # number of this cycle's kinetic samples
-    tau_s_hat: float = 0.0  # [Nm] breakaway estimate ~ mu_s N r (0: none yet)
-    tau_k_hat: float = 0.0  # [Nm] kinetic estimate ~ mu_k N r (0: none yet)
+    tau_s_hat: float = 0.0  # [Nm] breakaway estimate ~ static friction x N x r (0: none yet)
+    tau_k_hat: float = 0.0  # [Nm] kinetic estimate ~ kinetic friction x N x r (0: none yet)
     cycles: int = 0  # accepted stick-slip cycles
 
 
@@ -125,7 +125,7 @@ def selfcal_step(p: TractionParams, x: SelfcalState, omega_meas: float,
 
     if st == _INC:
         if a1 > p.alpha_max:
-            # breakaway: the peak of the friction torque around it is this cycle's mu_s N r
+            # breakaway: the peak of the friction torque around it is this cycle's breakaway torque
             tau_b = x.tau
             peak = max(max(hist, default=f_hat), f_hat)
             omega_stuck = min(min(w_hist, default=w1), w1)

@@ -46,8 +46,8 @@ class TractionOutput:
     state: RampState  # ramp state after the step
     limited: bool  # the ramp or the output hit a torque limit
     #: [Nm] the selfcal variant's friction estimates (0: none yet, or another variant):
-    friction_s: float = 0.0  # breakaway torque ~ mu_s N r
-    friction_k: float = 0.0  # kinetic level ~ mu_k N r
+    friction_s: float = 0.0  # breakaway torque ~ static friction x N x r
+    friction_k: float = 0.0  # kinetic level ~ kinetic friction x N x r
 
 
 def _switch(p: TractionParams, a: float, st: RampState) -> RampState:

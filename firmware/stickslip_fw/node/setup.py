@@ -65,5 +65,6 @@ class WheelRecord:
     safe: bool = False
     limited: bool = False
     slip: bool = False
-    friction_s: float = 0.0  # [Nm] selfcal breakaway estimate ~ mu_s N r (0: none / not selfcal)
-    friction_k: float = 0.0  # [Nm] selfcal kinetic estimate ~ mu_k N r
+    #: [Nm] the selfcal variant's friction estimates (0: none yet, or not selfcal)
+    friction_s: float = 0.0  # breakaway torque ~ static friction x N x r
+    friction_k: float = 0.0  # kinetic level ~ kinetic friction x N x r

@@ -8,8 +8,9 @@ wheels), ``torque`` [Nm commanded that tick]. Simulated traces add plant truth:
 and ``contact_work`` [J dissipated at the contact] (what the run's summary totals); robot
 plants (with a body) add ``body_x``, ``body_z`` [m] and ``body_pitch`` [rad] on every row.
 Simulated traces of a run with a selfcal traction wheel add, after the plant truth and before
-the body, ``friction_s`` and ``friction_k`` [Nm]: the wheel's friction estimates (~ mu_s N r,
-mu_k N r; 0 for a wheel without them), to compare with ``mu_s_n``, ``mu_k_n`` x r.
+the body, ``friction_s`` and ``friction_k`` [Nm]: the wheel's friction estimates (~ static
+and kinetic friction x N x r; 0 for a wheel without them), to compare with ``mu_s_n`` and
+``mu_k_n`` x r.
 Floats are written with 9 significant digits, so the same run gives byte-identical files.
 """
 

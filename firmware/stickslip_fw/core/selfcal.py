@@ -16,8 +16,9 @@ friction the wheel has, from its own commanded torque and encoder only:
   is a mean over a tick).
 * **Breakaway estimate** (static friction x N x r): at a detected breakaway
   (``a_hat > alpha_max`` while the ceiling rises) the largest ``f_hat`` of the last
-  :data:`PEAK_BEFORE` ticks and of the :data:`PEAK_AFTER` ticks after the detection: the friction peaks when the slip passes the
-  static transition, just before the wheel spins up (later the friction falls to kinetic).
+  :data:`PEAK_BEFORE` ticks and of the :data:`PEAK_AFTER` ticks after the detection: the
+  friction peaks when the slip passes the static transition, just before the wheel spins
+  up (later the friction falls to kinetic).
   While the wheel is stuck (no breakaway, not sliding) a friction torque above the estimate
   raises it: the contact carried that much without breaking away.
 * **Kinetic estimate** (kinetic friction x N x r): the mean ``f_hat`` over the ticks of the

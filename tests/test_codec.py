@@ -36,7 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "stickslip_dbc" / "stickslip.dbc"
 CANTOOLS = ROOT / ".venv" / "bin" / "cantools"
 NODES = range(1, 7)
-FAMILIES = ("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT", "CTRL_TELEMETRY", "PLANT_TRUTH")
+FAMILIES = ("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT", "CTRL_TELEMETRY", "PLANT_TRUTH",
+            "CTRL_FRICTION")
 
 
 @pytest.fixture(scope="module")
@@ -78,11 +79,12 @@ def test_frame_ids(db: cantools.database.can.Database) -> None:
         assert ids[f"CTRL_TELEMETRY_{n}"] == 0x690 + n
         assert ids[f"DRIVE_HEARTBEAT_{n}"] == 0x700 + n
         assert ids[f"PLANT_TRUTH_{n}"] == 0x6E0 + n  # simulation only (the emulator)
+        assert ids[f"CTRL_FRICTION_{n}"] == 0x6B0 + n  # selfcal wheels only
     for name in ("CTRL_STATUS", "TUNE_REQUEST", "TUNE_RESPONSE"):
         assert name in ids
     assert len(set(ids.values())) == len(ids)
     assert all(not m.is_extended_frame and m.frame_id < 0x800 for m in db.messages)
-    assert len(db.messages) == 1 + 5 * 6 + 4
+    assert len(db.messages) == 1 + 6 * 6 + 4
 
 
 def test_dbc_round_trip(db: cantools.database.can.Database) -> None:

@@ -536,3 +536,21 @@ def test_the_node_refuses_a_period_it_was_not_given() -> None:
         ControllerNode([WheelSetup(2)], adapter, 0.01, profile=prof)
     setups = [WheelSetup(2, traction=TractionParams(period=0.02))]
     assert ControllerNode(setups, adapter, 0.02, profile=prof).period == 0.02  # agreeing
+
+
+def test_selfcal_wheels_report_their_friction_estimates() -> None:
+    """variant = "selfcal": CTRL_FRICTION every 10th tick for each traction wheel, and the
+    estimates per wheel in the summary (none of either for the other variants)."""
+    from stickslip_fw.wire.frames import CtrlFriction
+
+    rig = Rig({"traction": {"variant": "selfcal"}})
+    s = rig.run(25)
+    assert set(s["friction_estimates"]) == {"2", "3", "5", "6"}  # the traction wheels
+    assert all(set(v) == {"friction_s", "friction_k", "cycles"}
+               for v in s["friction_estimates"].values())
+    got = [f for _, f in rig.peer.frames() if isinstance(f, CtrlFriction)]
+    assert sorted({f.node for f in got}) == [2, 3, 5, 6]
+    assert sorted({f.tick for f in got}) == [0, 10, 20]
+    plain = Rig()
+    assert "friction_estimates" not in plain.run(12)
+    assert not any(isinstance(f, CtrlFriction) for _, f in plain.peer.frames())

@@ -7,17 +7,24 @@ The must-show figures are the same cases ``python -m stickslip_sim.stairs.estima
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import fields, replace
 from pathlib import Path
+from typing import Any
 
+import cantools
 import pytest
+from stickslip_dbc import dbc_path
 from stickslip_fw.config import load_config, wheel_setups
 from stickslip_fw.core.params import ParameterError, TractionParams, Variant, replace_validated
 from stickslip_fw.core.selfcal import SelfcalState, selfcal_step
 from stickslip_fw.core.traction import GovernedState, TractionController, TractionState
+from stickslip_fw.node import REJECTS_EVERY, WheelSetup
 from stickslip_fw.runtime.trace import ESTIMATE_COLUMNS, SIM_COLUMNS
-from stickslip_sim.harness.lockstep import WheelScenario, run_wheel
+from stickslip_fw.wire.frames import CtrlFriction
+from stickslip_sim.drives.model import DriveParams
+from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario, run_wheel
 from stickslip_sim.stairs.estimates import flat_case, stairs_case, summary
 from stickslip_sim.stairs.param_design import FREE_PARAMS, derive_selfcal
 
@@ -219,3 +226,52 @@ def test_derive_selfcal_runs_eq7s_climb_when_not_given() -> None:
     d = derive_selfcal()
     assert math.isfinite(d.inputs["incompatibility_max"])
     assert d.inputs["incompatibility_max"] == pytest.approx(INCOMPAT[0], abs=0.01)
+
+
+# --------------------------------------------------------------------------- telemetry
+
+
+def _friction_frames(tp: TractionParams, duration: float
+                     ) -> tuple[list[tuple[int, float, CtrlFriction]], list[tuple[object, ...]],
+                                tuple[str, ...]]:
+    scn = WheelScenario(duration=duration)
+    runner = LockstepRunner([WheelSetup(2, "traction", tp)], scn.wheels((2,)), DriveParams(),
+                            scn.period)
+    seen: list[tuple[int, float, CtrlFriction]] = []
+    send = runner.ctrl_bus.send
+    adapter = runner.adapter
+
+    def recording(msg: Any, timeout: float | None = None) -> None:
+        if adapter.kind_of(msg.arbitration_id) == ("CTRL_FRICTION", 2):
+            f = adapter.from_message(msg)
+            assert isinstance(f, CtrlFriction)
+            seen.append((runner.clock.tick, runner.clock(), f))
+        send(msg, timeout)
+
+    runner.ctrl_bus.send = recording  # type: ignore[method-assign]
+    res = runner.run(duration)
+    return seen, res.rows, res.columns
+
+
+def test_selfcal_wheels_send_their_estimates_in_ctrl_friction() -> None:
+    tp = replace(derive_selfcal(incompatibility=INCOMPAT).params, period=0.01)
+    seen, rows, cols = _friction_frames(tp, 3.0)
+    db = cantools.database.load_file(str(dbc_path()), strict=True)
+    assert isinstance(db, cantools.database.can.Database)
+    cycle_ms = db.get_message_by_name("CTRL_FRICTION_2").cycle_time
+    ticks = [k for k, _, _ in seen]
+    assert len(ticks) >= 25 and {b - a for a, b in itertools.pairwise(ticks)} == {REJECTS_EVERY}
+    assert cycle_ms == REJECTS_EVERY * 10
+    # the frame carries the trace's estimates (0.001 Nm resolution)
+    i_s, i_k = cols.index("friction_s"), cols.index("friction_k")
+    for k, _, f in seen:
+        row = rows[k]
+        assert f.friction_s == pytest.approx(float(row[i_s]), abs=6e-4)  # type: ignore[arg-type]
+        assert f.friction_k == pytest.approx(float(row[i_k]), abs=6e-4)  # type: ignore[arg-type]
+        assert f.tick == k & 0xFF
+    assert seen[-1][2].cycles >= 3 and seen[-1][2].friction_s > seen[-1][2].friction_k > 0.0
+
+
+def test_other_variants_send_no_ctrl_friction() -> None:
+    seen, _, _ = _friction_frames(TractionParams(variant=Variant.GOVERNED), 0.5)
+    assert seen == []

@@ -48,6 +48,7 @@ class TractionOutput:
     #: [Nm] the selfcal variant's friction estimates (0: none yet, or another variant):
     friction_s: float = 0.0  # breakaway torque ~ static friction x N x r
     friction_k: float = 0.0  # kinetic level ~ kinetic friction x N x r
+    cycles: int = 0  # accepted stick-slip cycles of the selfcal variant
 
 
 def _switch(p: TractionParams, a: float, st: RampState) -> RampState:
@@ -176,7 +177,7 @@ def selfcal_output(p: TractionParams, x: SelfcalState) -> TractionOutput:
     (magnitudes: the same in either direction)."""
     d = p.direction
     return TractionOutput(d * x.tau, d * x.omega, d * x.alpha_hat, RampState(x.state),
-                          x.limited, x.tau_s_hat, x.tau_k_hat)
+                          x.limited, x.tau_s_hat, x.tau_k_hat, x.cycles)
 
 
 _State = TractionState | GovernedState | SelfcalState

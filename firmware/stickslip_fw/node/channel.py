@@ -126,6 +126,7 @@ class WheelChannel:
                 rec.slip = s.traction.direction * r.alpha_hat > s.traction.alpha_max
                 rec.friction_s = r.friction_s
                 rec.friction_k = r.friction_k
+                rec.cal_cycles = r.cycles
             return r.torque, mode
         self.stale_ticks += 1
         self.mismatch = False

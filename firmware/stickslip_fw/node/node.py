@@ -27,7 +27,14 @@ from stickslip_fw.node.intake import FrameIntake
 from stickslip_fw.node.rejects import REJECTS_EVERY, RateLimitedLog, Rejects
 from stickslip_fw.node.setup import IntegrityPolicy, TuningPolicy, WheelRecord, WheelSetup
 from stickslip_fw.node.supervision import Supervisor
-from stickslip_fw.node.telemetry import TickTiming, rejects_frame, status_message, telemetry_message
+from stickslip_fw.node.telemetry import (
+    TickTiming,
+    friction_message,
+    rejects_frame,
+    sends_friction,
+    status_message,
+    telemetry_message,
+)
 from stickslip_fw.node.tuning import TuningService
 from stickslip_fw.profiles.base import DriveProfile, NativeProfile
 from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, CtrlRejects, TuneRequest, TuneResponse
@@ -238,6 +245,9 @@ class ControllerNode:
             out.append(telemetry_message(a, w, tick, timestamp))
         out.append(status_message(a, tm, self.dropped, tick, timestamp))
         if self.tick % REJECTS_EVERY == 0:
+            # the selfcal wheels' friction estimates, at the CTRL_REJECTS rate
+            out.extend(friction_message(a, w, tick, timestamp) for w in self._wheel_list
+                       if sends_friction(a, w))
             out.append(a.to_message(self.rejects_frame(), timestamp))
         out.extend(pr.tick_messages(self.tick, timestamp))
         return out

@@ -68,3 +68,4 @@ class WheelRecord:
     #: [Nm] the selfcal variant's friction estimates (0: none yet, or not selfcal)
     friction_s: float = 0.0  # breakaway torque ~ static friction x N x r
     friction_k: float = 0.0  # kinetic level ~ kinetic friction x N x r
+    cal_cycles: int = 0  # accepted stick-slip cycles

@@ -7,11 +7,13 @@ from dataclasses import dataclass
 
 import can
 
+from stickslip_fw.core.params import Variant
 from stickslip_fw.node.channel import WheelChannel
 from stickslip_fw.node.rejects import Rejects
 from stickslip_fw.wire.frames import CanAdapter, CtrlRejects
 
-__all__ = ["TickTiming", "rejects_frame", "status_message", "telemetry_message"]
+__all__ = ["TickTiming", "friction_message", "rejects_frame", "sends_friction", "status_message",
+           "telemetry_message"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,6 +35,21 @@ def telemetry_message(adapter: CanAdapter, w: WheelChannel, tick: int, timestamp
         w.setup.node, rec.omega, rec.alpha_hat, rec.torque, rec.state,
         0 if w.setup.kind == "traction" else 1,
         (rec.stale, rec.safe, rec.slip, rec.limited, w.bad_frame), tick, timestamp)
+
+
+def sends_friction(adapter: CanAdapter, w: WheelChannel) -> bool:
+    """The wheel runs the selfcal variant and the DBC has its CTRL_FRICTION frame."""
+    s = w.setup
+    return (s.kind == "traction" and s.traction.variant is Variant.SELFCAL
+            and s.node in adapter.friction)
+
+
+def friction_message(adapter: CanAdapter, w: WheelChannel, tick: int, timestamp: float
+                     ) -> can.Message:
+    """CTRL_FRICTION of one selfcal wheel: its friction estimates [Nm] and cycle count."""
+    rec = w.rec
+    return adapter.friction_message(w.setup.node, rec.friction_s, rec.friction_k,
+                                    rec.cal_cycles, tick, timestamp)
 
 
 def status_message(adapter: CanAdapter, timing: TickTiming, dropped: int, tick: int,

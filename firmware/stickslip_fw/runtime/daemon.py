@@ -41,6 +41,7 @@ from typing import Any
 import can
 
 from stickslip_fw.config import RobotConfig, wheel_setups
+from stickslip_fw.core.params import Variant
 from stickslip_fw.node import ControllerNode, RateLimitedLog, TickTiming
 from stickslip_fw.profiles.base import BootReport, DriveProfile
 from stickslip_fw.profiles.registry import make_profile
@@ -565,6 +566,12 @@ class Daemon(Stoppable):
                            "detail": f"after {self.warmup_ticks} ticks" if self.gc_frozen
                            else "not applied"}
         report = self.profile.report()  # (one pass over the drives' supervision)
+        # the selfcal wheels' friction estimates [Nm] at the end (only with such wheels)
+        friction = {str(n): {"friction_s": w.rec.friction_s, "friction_k": w.rec.friction_k,
+                             "cycles": w.rec.cal_cycles}
+                    for n, w in node.wheels.items()
+                    if w.setup.kind == "traction" and w.setup.traction.variant is Variant.SELFCAL}
+        extra: dict[str, Any] = {"friction_estimates": friction} if friction else {}
         return {
             "ticks": self.ticks,
             "period_s": self.cfg.loop.period,
@@ -610,6 +617,7 @@ class Daemon(Stoppable):
             "trace_errors": self.trace_errors,
             "trace_complete": self.trace_complete,
             "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
+            **extra,
         }
 
 

@@ -128,8 +128,19 @@ class PlantTruth:
     contact_work: float  # [J] dissipated at the wheel's contacts so far
 
 
+@dataclass(frozen=True, slots=True)
+class CtrlFriction:
+    """A selfcal traction wheel's friction estimates (CTRL_FRICTION_n, every 10th tick)."""
+
+    node: int
+    friction_s: float  # [Nm] breakaway torque estimate (0: none yet)
+    friction_k: float  # [Nm] kinetic level estimate (0: none yet)
+    cycles: int  # accepted stick-slip cycles (wraps at 65536)
+    tick: int
+
+
 Frame = (Sync | Feedback | Command | Heartbeat | Telemetry | CtrlStatus | CtrlRejects | TuneRequest
-         | TuneResponse | PlantTruth)
+         | TuneResponse | PlantTruth | CtrlFriction)
 
 
 
@@ -146,7 +157,8 @@ MODE_TORQUE, MODE_HOLD, MODE_FREEWHEEL = (
     int(DriveMode.TORQUE), int(DriveMode.HOLD), int(DriveMode.FREEWHEEL))
 
 _NODE_RE = re.compile(
-    r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY|PLANT_TRUTH)_(\d+)$")
+    r"^(DRIVE_FEEDBACK|DRIVE_COMMAND|DRIVE_HEARTBEAT|CTRL_TELEMETRY|CTRL_FRICTION|PLANT_TRUTH)"
+    r"_(\d+)$")
 
 
 # The positional order the adapter packs in; checked against the DBC at start-up.
@@ -156,6 +168,7 @@ _SIGNAL_ORDER = {
     "DRIVE_COMMAND": ("torque", "enable", "mode", "cmd_counter"),
     "DRIVE_HEARTBEAT": ("drive_state",),
     "PLANT_TRUTH": ("slip_velocity", "slip_distance", "contact_work"),
+    "CTRL_FRICTION": ("friction_s", "friction_k", "cal_cycles", "friction_counter"),
     "CTRL_TELEMETRY": ("omega", "alpha_hat", "torque_cmd", "ramp_state", "ctrl_kind", "flag_stale",
                        "flag_safe", "flag_slip", "flag_limit", "flag_bad_frame", "tick_counter"),
     "CTRL_STATUS": ("lateness", "compute_time", "overruns", "dropped_frames", "status_counter"),
@@ -191,7 +204,7 @@ class CanAdapter:
         self.tune_resp = c.message("TUNE_RESPONSE")
         per_node: dict[str, dict[int, FrameCodec]] = {
             "DRIVE_FEEDBACK": {}, "DRIVE_COMMAND": {}, "DRIVE_HEARTBEAT": {}, "CTRL_TELEMETRY": {},
-            "PLANT_TRUTH": {},
+            "PLANT_TRUTH": {}, "CTRL_FRICTION": {},
         }
         self._kind_by_id: dict[int, tuple[str, int]] = {}
         for name in c.names():
@@ -206,6 +219,8 @@ class CanAdapter:
         self.command = per_node["DRIVE_COMMAND"]
         self.heartbeat = per_node["DRIVE_HEARTBEAT"]
         self.telemetry = per_node["CTRL_TELEMETRY"]
+        #: the selfcal wheels' friction estimates (a DBC without them has none)
+        self.friction = per_node["CTRL_FRICTION"]
         # simulation only (the emulator's plant truth); a DBC without it (cia402.dbc) has none
         self.truth = per_node["PLANT_TRUTH"]
         self.nodes: tuple[int, ...] = tuple(sorted(self.feedback))
@@ -220,6 +235,10 @@ class CanAdapter:
         self._alpha_lim = _limits(sig["alpha_hat"])
         self._tq_lim = _limits(sig["torque_cmd"])
         self._truth_lim: tuple[tuple[float, float], ...] = ()
+        self._friction_lim = (0.0, 0.0)
+        for fr in list(self.friction.values())[:1]:
+            fsig = {s.name: s for s in c.db.get_message_by_frame_id(fr.frame_id).signals}
+            self._friction_lim = _limits(fsig["friction_s"])
         for tr in list(self.truth.values())[:1]:
             tsig = {s.name: s for s in c.db.get_message_by_frame_id(tr.frame_id).signals}
             self._truth_lim = tuple(_limits(tsig[k]) for k in _SIGNAL_ORDER["PLANT_TRUTH"])
@@ -237,7 +256,7 @@ class CanAdapter:
     def _family(self, fam: str) -> list[FrameCodec]:
         table = {"DRIVE_FEEDBACK": self.feedback, "DRIVE_COMMAND": self.command,
                  "DRIVE_HEARTBEAT": self.heartbeat, "CTRL_TELEMETRY": self.telemetry,
-                 "PLANT_TRUTH": self.truth}
+                 "PLANT_TRUTH": self.truth, "CTRL_FRICTION": self.friction}
         if fam in table:
             return list(table[fam].values())
         return [self.codec.message(fam)]
@@ -285,6 +304,9 @@ class CanAdapter:
             )
         if isinstance(f, PlantTruth):
             m = self.truth_message(f.node, f.slip_velocity, f.slip_distance, f.contact_work)
+            return m.arbitration_id, bytes(m.data)
+        if isinstance(f, CtrlFriction):
+            m = self.friction_message(f.node, f.friction_s, f.friction_k, f.cycles, f.tick)
             return m.arbitration_id, bytes(m.data)
         raise TypeError(f"not a frame: {f!r}")
 
@@ -338,6 +360,16 @@ class CanAdapter:
             data=fc.pack(_clip(slip_velocity, v_lo, v_hi), _clip(slip_distance, s_lo, s_hi),
                          _clip(contact_work, w_lo, w_hi)))
 
+    def friction_message(self, node: int, friction_s: float, friction_k: float, cycles: int,
+                         tick: int, timestamp: float = 0.0) -> can.Message:
+        """CTRL_FRICTION of one selfcal wheel; the estimates [Nm] saturate at the DBC range."""
+        fc = self.friction[node]
+        lo, hi = self._friction_lim
+        return can.Message(
+            timestamp=timestamp, arbitration_id=fc.frame_id, is_extended_id=False, check=False,
+            data=fc.pack(_clip(friction_s, lo, hi), _clip(friction_k, lo, hi), cycles & 0xFFFF,
+                         tick & 0xFF))
+
     # -- decode ------------------------------------------------------------
     def from_message(self, msg: can.Message) -> Frame:
         """Typed frame of a received message; FrameError if unknown or malformed."""
@@ -371,6 +403,8 @@ class CanAdapter:
                 return Heartbeat(node, self.heartbeat[node].unpack(msg.data)[0])
             if fam == "PLANT_TRUTH":
                 return PlantTruth(node, *self.truth[node].unpack(msg.data))
+            if fam == "CTRL_FRICTION":
+                return CtrlFriction(node, *self.friction[node].unpack(msg.data))
             if fam == "CTRL_STATUS":
                 return CtrlStatus(*self.status.unpack(msg.data))
             if fam == "CTRL_REJECTS":

@@ -275,3 +275,16 @@ def test_selfcal_wheels_send_their_estimates_in_ctrl_friction() -> None:
 def test_other_variants_send_no_ctrl_friction() -> None:
     seen, _, _ = _friction_frames(TractionParams(variant=Variant.GOVERNED), 0.5)
     assert seen == []
+
+
+def test_a_ctrl_friction_from_another_sender_is_a_foreign_controller_frame() -> None:
+    from stickslip_fw.node import ControllerNode
+
+    node = ControllerNode([WheelSetup(2, "traction", TractionParams(variant=Variant.SELFCAL))])
+    node.start_tick()
+    msg = node.adapter.friction_message(5, 1.0, 0.8, 3, 0)
+    assert node.handle(msg) == []
+    assert node.rejected["foreign_other"] == 1
+    f = node.adapter.from_message(msg)
+    assert f == CtrlFriction(5, 1.0, 0.8, 3, 0)
+    assert node.adapter.to_message(f).data == msg.data

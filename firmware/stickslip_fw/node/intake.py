@@ -42,6 +42,7 @@ class FrameIntake:
         self._foreign_ids = dict(pr.foreign_ids)
         # Frames only a controller sends: from anyone else they mean a second controller.
         self._ctrl_ids = {fc.frame_id for fc in a.telemetry.values()} | {
+            fc.frame_id for fc in a.friction.values()} | {
             a.status.frame_id, a.rejects.frame_id, a.tune_resp.frame_id}
         # Drive frames the profile reads besides feedback (heartbeats, emergencies).
         self._passive_ids = set(pr.passive_ids)

@@ -288,3 +288,21 @@ def test_a_ctrl_friction_from_another_sender_is_a_foreign_controller_frame() -> 
     f = node.adapter.from_message(msg)
     assert f == CtrlFriction(5, 1.0, 0.8, 3, 0)
     assert node.adapter.to_message(f).data == msg.data
+
+
+def test_design_selfcal_command(tmp_path: Path) -> None:
+    import json
+
+    from click.testing import CliRunner
+    from stickslip_cli.main import cli
+
+    out = tmp_path / "robot.toml"
+    r = CliRunner().invoke(cli, ["design", "selfcal", "--free", "release=0.8", "--json",
+                                 "--write", str(out), "--force"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["free"]["release"] == 0.8 and d["params"]["release"]["value"] == 0.8
+    c = load_config(out)
+    assert c.traction.variant is Variant.SELFCAL and c.traction.release == 0.8
+    bad = CliRunner().invoke(cli, ["design", "selfcal", "--free", "release=3"])
+    assert bad.exit_code == 2 and "release must be within" in bad.output

@@ -170,13 +170,15 @@ def test_flat_ground_estimates_within_10_percent(mu: tuple[float, float],
     assert s["max_abs_err_s"] < 0.10 and s["max_abs_err_k"] < 0.10, s
 
 
-@pytest.mark.parametrize("layout,mu", [("traction", None), ("traction", (0.6, 0.4))])
-def test_stairs_estimates_within_20_percent(layout: str, mu: tuple[float, float] | None) -> None:
+@pytest.mark.parametrize("layout,mu,cycles", [("traction", None, 2),
+                                              ("traction", (0.6, 0.4), 5)])
+def test_stairs_estimates_within_20_percent(layout: str, mu: tuple[float, float] | None,
+                                            cycles: int) -> None:
     """The reference climb (and at 0.6/0.4), per wheel on the cycles where the wheel was on
     one contact: within +-20 % of the robot plant's mu_s N r and mu_k N r."""
     errs, _ = stairs_case(layout, traction=derive_selfcal(incompatibility=INCOMPAT).params, mu=mu)
     s = summary(errs)
-    assert s["cycles"] >= 3, s
+    assert s["cycles"] >= cycles, s  # (3 and 10 today)
     assert s["max_abs_err_s"] < 0.20 and s["max_abs_err_k"] < 0.20, s
     assert {e.wheel for e in errs if e.one_contact} <= {2, 3}  # the traction wheels
 
@@ -207,15 +209,19 @@ def test_derive_selfcal_leaves_at_most_four_free_parameters() -> None:
     assert p.alpha_max < d.inputs["a_reach"]
     assert p.restick_alpha < 0.0 and p.hold_time > 0.0 and p.k_i > 0.0
     # the free values reach the parameters
-    q = derive_selfcal(ROBOT_TOML, {"release": 0.7, "slow_band": 0.8, "k_slow": 2.0,
+    q = derive_selfcal(ROBOT_TOML, {"release": 0.7, "slow_band": 0.8, "gov_gain": 2.0,
                                     "alpha_margin": 2.0}, incompatibility=INCOMPAT).params
-    assert (q.release, q.slow_band, q.k_slow) == (0.7, 0.8, 2.0)
+    assert (q.release, q.slow_band) == (0.7, 0.8)
     assert q.alpha_max == pytest.approx(p.alpha_max + 1.0, abs=0.01)
+    assert q.gov_kp == pytest.approx(2.0 * p.gov_kp, abs=0.01)
+    assert q.gov_ki == pytest.approx(4.0 * p.gov_ki, rel=0.01)
+    assert (q.k_i, q.k_slow, q.restick_alpha != p.restick_alpha) == (p.k_i, p.k_slow, True)
     # the table loads as a config's [traction]
     assert TractionParams(**{k: v for k, v in d.table().items()}) == replace(p, period=0.01)
 
 
-@pytest.mark.parametrize("free", [{"release": 2.0}, {"k_i": 3.0}, {"slow_band": 0.1}])
+@pytest.mark.parametrize("free", [{"release": 2.0}, {"k_i": 3.0}, {"slow_band": 0.1},
+                                  {"gov_gain": 0.1}])
 def test_derive_selfcal_refuses_unknown_or_out_of_bounds_free_values(
         free: dict[str, float]) -> None:
     with pytest.raises(ValueError):

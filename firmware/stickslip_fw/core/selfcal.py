@@ -23,8 +23,8 @@ friction the wheel has, from its own commanded torque and encoder only:
   raises it: the contact carried that much without breaking away.
 * **Kinetic estimate** (kinetic friction x N x r): the mean ``f_hat`` over the ticks of the
   cycle where the wheel slides: its surface speed ``r w`` exceeds the speed it had before the
-  breakaway (the lowest ``w`` of the :data:`PEAK_BEFORE` ticks before the detection) by more than
-  ``slide_speed``, for :data:`SLIDE_TICKS` ticks or more.
+  breakaway (the lowest ``w`` of the :data:`PEAK_BEFORE` ticks before the detection, at least
+  0) by more than ``slide_speed``, for :data:`SLIDE_TICKS` ticks or more.
 * A cycle (breakaway to re-stick) updates both estimates when it held at least
   :data:`MIN_SLIDE_SAMPLES` sliding ticks and its kinetic mean is within
   (:data:`MIN_RATIO`, :data:`MAX_RATIO`) of its breakaway peak, and the peak reached
@@ -129,7 +129,9 @@ def selfcal_step(p: TractionParams, x: SelfcalState, omega_meas: float,
             # breakaway: the peak of the friction torque around it is this cycle's breakaway torque
             tau_b = x.tau
             peak = max(max(hist, default=f_hat), f_hat)
-            omega_stuck = min(min(w_hist, default=w1), w1)
+            # never below standing still: a wheel that was turning backwards (the robot
+            # rocking) and turns forward again is not sliding
+            omega_stuck = max(min(min(w_hist, default=w1), w1), 0.0)
             peak_left = PEAK_AFTER
             k_sum, k_n, slide_run = 0.0, 0, 0
             ceiling = p.release * tau_k if tau_k > 0.0 else FIRST_RELEASE * tau_b

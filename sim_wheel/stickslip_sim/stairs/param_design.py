@@ -307,7 +307,9 @@ FREE_PARAMS: tuple[FreeParam, ...] = (
               "ceiling after a breakaway, fraction of the wheel's kinetic estimate"),
     FreeParam("slow_band", 0.95, (0.6, 1.0), "-",
               "the ceiling ramps slowly above this fraction of the wheel's breakaway estimate"),
-    FreeParam("k_slow", 0.9, (0.05, 5.0), "Nm/s", "the ceiling's slow slope"),
+    FreeParam("gov_gain", 1.0, (0.4, 3.0), "-",
+              "the governor's crossover, x the derived one (gov_kp x gov_gain, gov_ki x "
+              "gov_gain^2)"),
 )
 FREE_DEFAULTS: dict[str, float] = {f.name: f.default for f in FREE_PARAMS}
 
@@ -389,6 +391,9 @@ def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
     # -- slopes from the speed
     t_ramp = RAMP_TRAVEL * r / v_ref
     k_i = round(MU_S_MAX * n_static * r / t_ramp, 2)
+    # the capacity moves as the load moves between the wheels: by (n_static - n_low) while the
+    # robot travels one wheel radius
+    k_slow = round(MU_S_MAX * (n_static - n_low) * r * v_ref / r, 2)
 
     # -- eq. 8: the acceleration a breakaway reaches within t_r at the light load
     t_r = 2.0 * period + 1.0 / sigma
@@ -411,7 +416,7 @@ def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
     j_eff = j_w + g.total_mass / 3.0 * r * r
     t_d = 2.5 * period
     lag = math.radians(30.0) - math.atan(0.1)
-    wc = lag / t_d
+    wc = fv["gov_gain"] * lag / t_d
     gov_kp = round(j_eff * wc, 2)
     gov_ki = round(gov_kp * wc / 10.0, 2)
 
@@ -424,7 +429,8 @@ def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
            f"eq. 8 reaches {a_reach:.2f} at N = {n_low:.1f} N (dmu {DMU_MIN:g})"),
         dv("k_i", k_i, "Nm/s", f"mu_s {MU_S_MAX:g} x N {n_static:.1f} N x r within the time of "
            f"{RAMP_TRAVEL:g} r at v_ref ({t_ramp:.2f} s)"),
-        dv("k_slow", fv["k_slow"], "Nm/s", "free"),
+        dv("k_slow", k_slow, "Nm/s", f"mu_s {MU_S_MAX:g} x the load's move "
+           f"{n_static - n_low:.1f} N x r per wheel radius of travel at v_ref"),
         dv("release", fv["release"], "-", "free: fraction of the kinetic estimate"),
         dv("slow_band", fv["slow_band"], "-", "free: fraction of the breakaway estimate"),
         dv("restick_alpha", restick, "rad/s^2",
@@ -432,7 +438,8 @@ def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
            f"mu_k {MU_K_MIN:g}), beyond the body motion (p99 {body:.2f}) where it can"),
         dv("hold_time", hold, "s", f"3 x (re-stick from {slip_speed:.3f} rad/s + t_r), <= 2 s"),
         dv("sigma", sigma, "rad/s", "eq. 15's filter, Table 2"),
-        dv("gov_kp", gov_kp, "Nm s/rad", f"J_eff {j_eff:.3f} x crossover {wc:.1f} rad/s"),
+        dv("gov_kp", gov_kp, "Nm s/rad", f"J_eff {j_eff:.3f} x crossover {wc:.1f} rad/s "
+           f"(60 deg margin at 2.5 periods of delay, x gov_gain {fv['gov_gain']:g})"),
         dv("gov_ki", gov_ki, "Nm/rad", "gov_kp x crossover / 10"),
         dv("v_ref", v_ref, "m/s", "the climbing speed"),
         dv("radius", r, "m", "the robot file's wheel radius"),

@@ -29,7 +29,7 @@ def _free_values(items: tuple[str, ...]) -> dict[str, float]:
 @_robot_options
 @click.option("--free", "free", multiple=True, metavar="NAME=VALUE",
               help="A free parameter's value (repeatable): alpha_margin, release, slow_band, "
-                   "k_slow (defaults and bounds in docs/controller.md).")
+                   "gov_gain (defaults and bounds in docs/controller.md).")
 @click.option("--json", "as_json", is_flag=True, help="Print the design as JSON.")
 @click.option("--write", "write", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the derived [traction] values (variant = \"selfcal\") into this robot "

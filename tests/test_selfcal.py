@@ -312,3 +312,17 @@ def test_design_selfcal_command(tmp_path: Path) -> None:
     assert c.traction.variant is Variant.SELFCAL and c.traction.release == 0.8
     bad = CliRunner().invoke(cli, ["design", "selfcal", "--free", "release=3"])
     assert bad.exit_code == 2 and "release must be within" in bad.output
+
+
+def test_selfcal_params_is_a_suite_deriver() -> None:
+    from stickslip_sim.stairs.geometry import default_robot, default_stairs
+    from stickslip_sim.stairs.param_design import _INCOMPAT_CACHE, selfcal_params
+
+    _INCOMPAT_CACHE.clear()
+    p = selfcal_params(default_robot(), default_stairs(), 0.06, 0.01, {"release": 0.8})
+    assert p.variant is Variant.SELFCAL and p.release == 0.8
+    assert p == derive_selfcal(free={"release": 0.8}, incompatibility=next(
+        iter(_INCOMPAT_CACHE.values()))).params
+    assert len(_INCOMPAT_CACHE) == 1
+    selfcal_params(default_robot(), default_stairs(), 0.06, 0.01, {})
+    assert len(_INCOMPAT_CACHE) == 1  # eq. 7's climb remembered

@@ -32,7 +32,7 @@ from typing import Any
 from stickslip_fw.core.params import PIDParams, TractionParams, Variant
 
 __all__ = ["FREE_PARAMS", "DesignValue", "FreeParam", "SelfcalDesign", "TractionDesign",
-           "derive_selfcal", "design_traction", "wheel_loads"]
+           "derive_selfcal", "design_traction", "selfcal_params", "wheel_loads"]
 
 TRACTION_WHEELS = (2, 3)  # planar wheels under traction control (Table 3: front wheel PID)
 WHEEL_NAMES = {1: "w1 front", 2: "w2 middle", 3: "w3 rear"}
@@ -454,3 +454,34 @@ def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
               "n_low": n_low, "incompatibility_max": a_inc, "incompatibility_p99": body,
               "t_r": t_r, "a_reach": a_reach, "decel": decel}
     return SelfcalDesign(params, values, fv, inputs, notes)
+
+
+_INCOMPAT_CACHE: dict[tuple[str, str, float, float, float], tuple[float, float]] = {}
+
+
+def selfcal_params(robot: Any, stairs: Any, v_ref: float, period: float,
+                   free: dict[str, float]) -> TractionParams:
+    """:func:`derive_selfcal`'s parameters as a scenario suite's deriver
+    (``"stickslip_sim.stairs.param_design:selfcal_params"``, the signature of
+    :class:`~.generalize.Contender`'s ``derive``): ``robot`` a geometry (or its file),
+    ``stairs`` eq. 7's target stairs, ``v_ref`` [m/s], ``period`` [s], ``free`` values of
+    :data:`FREE_PARAMS`. Eq. 7's climb is run once per (robot, stairs, v_ref, period) in a
+    process and remembered."""
+    from stickslip_sim.stairs.design import kinematic_incompatibility
+    from stickslip_sim.stairs.geometry import (
+        RobotGeometry,
+        default_robot,
+        default_stairs,
+        load_robot,
+    )
+
+    g = (robot if isinstance(robot, RobotGeometry)
+         else default_robot() if robot is None else load_robot(robot))
+    s = stairs if stairs is not None else default_stairs()
+    key = (repr(g), repr(s), float(v_ref), float(period), 100.0)
+    inc = _INCOMPAT_CACHE.get(key)
+    if inc is None:
+        res = kinematic_incompatibility(g, s=s, v_ref=v_ref, sigma=100.0, period=period)
+        inc = _INCOMPAT_CACHE[key] = (res.max_alpha, res.p99_alpha)
+    return derive_selfcal(g, dict(free), stairs=s, v_ref=v_ref, period=period,
+                          incompatibility=inc).params

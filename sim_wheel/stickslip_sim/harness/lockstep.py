@@ -131,7 +131,11 @@ class LockstepRunner:
         adapter: CanAdapter | None = None,
         profile: Literal["native", "cia402"] = "native",
         drives_cfg: DrivesConfig | None = None,
+        sample_offset: Callable[[int], float] | None = None,
     ) -> None:
+        """``sample_offset(k)`` [s] >= 0: how late the drives sample the plant at tick
+        ``k``'s SYNC (SYNC jitter; on the plant's step grid; None: on time)."""
+        self._offset = sample_offset
         cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
         cpr = cfg.counts_per_rev  # [counts/rev] the one definition, for both ends
         if drives is None:
@@ -184,12 +188,14 @@ class LockstepRunner:
     def tick(self) -> None:
         """One controller period."""
         t = self.clock()
+        off = self._offset
+        te = t if off is None else t + off(self.clock.tick)  # when the drives sample
         node, emu, cb, db = self.node, self.emu, self.ctrl_bus, self.drive_bus
         cb.send(node.start_tick(t))
         for m in db.drain():
-            for r in emu.handle(m, t):
+            for r in emu.handle(m, te):
                 db.send(r)
-        for r in emu.heartbeats(t):
+        for r in emu.heartbeats(te):
             db.send(r)
         for m in cb.drain():
             for r in node.handle(m):
@@ -197,7 +203,7 @@ class LockstepRunner:
         for m in node.finish_tick(t):
             cb.send(m)
         for m in db.drain():
-            for r in emu.handle(m, t):  # (SDO answers: the node takes them next tick)
+            for r in emu.handle(m, te):  # (SDO answers: the node takes them next tick)
                 db.send(r)
         rows = self.rows
         plant = self.plant
@@ -213,7 +219,7 @@ class LockstepRunner:
             self._sum_t[rec.node] += s.traction
             self._sum_mus[rec.node] += s.mu_s_n
         self.clock.tick += 1
-        emu.advance_to(self.clock())
+        emu.advance_to(self.clock() if off is None else self.clock() + off(self.clock.tick))
 
     def run(
         self,

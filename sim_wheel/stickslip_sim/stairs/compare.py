@@ -63,7 +63,7 @@ SLIP_WORK_WEIGHT = 0.02
 #: [s] how long ``dask://HOST:PORT`` waits for the scheduler before giving up
 DASK_CONNECT_TIMEOUT = 10.0
 
-Controller = Literal["velocity", "traction"]
+Controller = Literal["velocity", "traction", "traction-all"]
 Progress = Callable[[int, int], None]
 
 
@@ -75,7 +75,8 @@ class ClimbSpec:
     """Everything one climb depends on (picklable; no open resources).
 
     ``pid``: every wheel's PID for ``velocity``; for ``traction`` the front wheel's PID
-    (middle and rear wheels run ``traction``).
+    (middle and rear wheels run ``traction``). ``wheel_pids`` (front, middle, rear), when
+    given, replace ``pid`` per wheel.
     """
 
     controller: Controller
@@ -83,6 +84,7 @@ class ClimbSpec:
     traction: TractionParams = field(default_factory=TractionParams)
     pid: PIDParams = field(default_factory=PIDParams)
     label: str = ""
+    wheel_pids: tuple[PIDParams, ...] = ()
 
 
 def run_climb(spec: ClimbSpec) -> dict[str, Any]:
@@ -92,7 +94,8 @@ def run_climb(spec: ClimbSpec) -> dict[str, Any]:
     ``time`` [s] (arrival when top), ``wheels`` {"1","2","3": {metric: value}} (front,
     middle, rear planar wheel), ``totals`` {metric: sum}, ``ticks``.
     """
-    r = run_stairs(spec.controller, spec.scenario, spec.traction, spec.pid, spec.pid)
+    r = run_stairs(spec.controller, spec.scenario, spec.traction, spec.pid, spec.pid,
+                   wheel_pids=spec.wheel_pids or None)
     return {"label": spec.label, "controller": spec.controller, "outcome": r.outcome,
             "top": r.top, "time": r.time,
             "wheels": {str(n): {k: w[k] for k in METRICS} for n, w in r.wheels.items()},

@@ -12,7 +12,8 @@ fixed time, so two controllers are compared over the same task.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -54,6 +55,30 @@ class StairsScenario:
     stuck_time: float = 6.0  # [s] no forward progress this long -> stuck
     progress_step: float = 0.005  # [m] what counts as forward progress
     max_time: float = 120.0  # [s]
+    #: [s] SYNC sample jitter: at each tick the drives sample the plant up to this late
+    #: (uniform on the plant's step grid, drawn from ``seed``; 0: on time)
+    jitter: float = 0.0
+    seed: int = 0  # the jitter's random sequence
+
+    def __post_init__(self) -> None:
+        j = self.jitter
+        if isinstance(j, bool) or not isinstance(j, float | int) or not 0.0 <= j < self.period:
+            raise ValueError(f"jitter: must be in [0, period = {self.period:g}) s, got {j!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
+
+    def sample_offsets(self) -> Callable[[int], float] | None:
+        """The jitter as ``offset(tick)`` [s] (deterministic in ``seed``), None without."""
+        steps = round(self.jitter / self.plant_dt)
+        if steps <= 0:
+            return None
+        import numpy as np
+
+        n = math.ceil(self.max_time / self.period) + 2
+        draws = np.random.default_rng(self.seed).integers(0, steps + 1, size=n)
+        offs = [float(k) * self.plant_dt for k in draws]
+        offs[0] = 0.0
+        return lambda k: offs[k] if k < n else 0.0
 
     @property
     def finish_x(self) -> float:
@@ -107,15 +132,21 @@ class StairsResult:
 
 
 def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
-               pid: PIDParams, front_pid: PIDParams | None = None) -> list[WheelSetup]:
+               pid: PIDParams, front_pid: PIDParams | None = None,
+               wheel_pids: Sequence[PIDParams] | None = None) -> list[WheelSetup]:
     """Table 3's controller layout over the drive ``nodes`` (``traction-all``: every wheel
-    the traction controller)."""
+    the traction controller). ``wheel_pids``: per-wheel PIDs of the front, middle and rear
+    wheel (nodes 1-3, and 4-6 alike), in place of ``pid`` / ``front_pid``."""
     if controller not in STAIRS_CONTROLLERS:
         raise ValueError(f"controller: must be one of {', '.join(STAIRS_CONTROLLERS)}, "
                          f"got {controller!r}")
     fp = front_pid if front_pid is not None else pid
+    if wheel_pids is not None and len(wheel_pids) != 3:
+        raise ValueError(f"wheel_pids: must be 3 (front, middle, rear), got {len(wheel_pids)}")
     out = []
     for n in nodes:
+        if wheel_pids is not None:
+            pid = fp = wheel_pids[(n - 1) % 3]
         if controller == "velocity":
             out.append(WheelSetup(n, "velocity", traction, pid))
         elif controller == "traction-all":
@@ -135,6 +166,7 @@ def run_stairs(
     front_pid: PIDParams | None = None,
     progress: Callable[[float, float], None] | None = None,
     profile: Literal["native", "cia402"] = "native",
+    wheel_pids: Sequence[PIDParams] | None = None,
 ) -> StairsResult:
     """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks.
 
@@ -142,7 +174,8 @@ def run_stairs(
     CiA 402 PDOs after a boot by SDO; torque quantised to per mille of the rated torque).
 
     ``traction`` / ``pid`` default to the robot's shipped controllers (the config defaults:
-    the governed variant and the front-wheel PID); ``front_pid`` defaults to ``pid``.
+    the governed variant and the front-wheel PID); ``front_pid`` defaults to ``pid``;
+    ``wheel_pids`` (front, middle, rear) replace both per wheel.
     """
     scn = scenario if scenario is not None else StairsScenario()
     robot = default_config()  # the robot's shipped controllers unless given
@@ -150,8 +183,9 @@ def run_stairs(
     pp = pid if pid is not None else replace(robot.velocity, period=scn.period,
                                              radius=scn.geometry.r)
     plant = scn.plant()
-    runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid), plant,
-                            DriveParams(), scn.period, profile=profile)
+    runner = LockstepRunner(setups_for(controller, plant.nodes, tp, pp, front_pid, wheel_pids),
+                            plant, DriveParams(), scn.period, profile=profile,
+                            sample_offset=scn.sample_offsets())
     fin = scn.finish_x
     watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
     linkage: list[float] = []

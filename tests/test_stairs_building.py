@@ -116,8 +116,12 @@ def test_the_building_flight_is_climbed_under_velocity_control_with_the_links_on
     ns = resolve_stairs("building")
     c = lk.climb(ns.robot(), ns.stairs, FrictionParams(mu_s=ns.mu_s, mu_k=ns.mu_k))
     assert c.outcome == "top" and c.heights == (ns.stairs.top,) * 3
-    # the chassis and links touch the stairs (MuJoCo contacts) but do not sink into them
-    assert c.link_contact > 0.02 and c.max_penetration < 2e-3
+    # the shipped design's links clear this flight; where links touch a flight they do not
+    # sink into it (below, and the collision test)
+    assert c.max_penetration < 2e-3
+    tall = replace(ns.stairs, rise=0.18, run=0.26)
+    c2 = lk.climb(ns.robot(), tall, FrictionParams(mu_s=ns.mu_s, mu_k=ns.mu_k))
+    assert c2.max_penetration < 2e-3
 
 
 @pytest.mark.parametrize("controller", ["velocity", "traction"])
@@ -186,3 +190,18 @@ def test_the_search_history_figure(tmp_path: Path) -> None:
 def test_bad_search_and_friction_input_is_one_line(args: list[str], msg: str) -> None:
     r = _run(*args)
     assert r.exit_code != 0 and msg in r.output.strip().splitlines()[-1], r.output
+
+
+@pytest.mark.hil  # the whole search: 330 climbs, 1-3 min (make hil)
+def test_design_linkage_seed_reproduces_the_shipped_design_and_score(tmp_path: Path) -> None:
+    head = (DATA / "robot_building.toml").read_text()
+    m = re.search(r"--seed (\d+) --budget (\d+).*?design #(\d+),\s*# score (\d+\.\d+)", head,
+                  re.S)
+    assert m is not None, head[:300]
+    seed, budget, index, score = int(m[1]), int(m[2]), int(m[3]), float(m[4])
+    r = _run("design", "linkage", "--seed", seed, "--budget", budget, "--json",
+             "--write", tmp_path / "robot.toml")
+    assert r.exit_code == 0, r.output
+    best = json.loads(r.output[r.output.index("{"):])["best"]
+    assert best["index"] == index and best["score"] == pytest.approx(score, abs=1e-6)
+    assert load_robot(tmp_path / "robot.toml") == load_robot(DATA / "robot_building.toml")

@@ -120,9 +120,27 @@ def table3(res: dict[str, Any]) -> str:
               help="Sensitivity sweep over mu_s, mu_k, rise, speed, J and payload instead.")
 @click.option("--grid", type=click.Choice(["small", "full"]), default="small", show_default=True,
               help="Sweep grid (with --sweep).")
+@click.option("--suite", type=click.Choice(["training", "held-out", "all"]), default=None,
+              help="Run a split of the scenario suite instead: the tuned traction contender "
+                   "against the tuned per-wheel PID (--tuned) over every scenario's seeds.")
+@click.option("--suite-file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              default=None, help="Suite file for --suite (default: the shipped data/suite.toml).")
+@click.option("--scenario", "scenario_path", type=TOML_FILE, default=None,
+              help="Run one scenario file ([scenario]: stairs, friction, payload, ...; see "
+                   "docs/stairs-results.md) like --suite.")
+@click.option("--tuned", "tuned_path", type=TOML_FILE, default=None,
+              help="Tuned contenders for --suite/--scenario (default: the shipped "
+                   "data/tuned.toml, from design suite-tune).")
+@click.option("--traction", "traction_name", default=None,
+              help="Which traction contender of --tuned (default: its first).")
+@click.option("--seeds", type=click.IntRange(1, 1000), default=None,
+              help="Perturbation seeds per scenario (default: each scenario's).")
+@click.option("--pid-upper", type=click.IntRange(0, 10**5), default=0, show_default=True,
+              help="Also PID's upper bound: per scenario the per-wheel PID re-tuned on it "
+                   "with this many climbs (reported, not the pass mark).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Sweep output folder: sweep.csv, sweep.json, heatmap PNGs (with --sweep; "
-                   "created).")
+              help="Output folder (created): with --sweep sweep.csv, sweep.json, heatmap PNGs; "
+                   "with --suite/--scenario report.json, report.md, heatmap.png.")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Write Fig. 13 and Fig. 15 (better baseline vs traction) and "
                                  "the traces into this folder (created; not with --sweep).")
@@ -130,7 +148,10 @@ def table3(res: dict[str, Any]) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_literal: bool,
-                   do_sweep: bool, grid: str, out_dir: Path | None, plot_dir: Path | None,
+                   do_sweep: bool, grid: str, suite: str | None, suite_file: Path | None,
+                   scenario_path: Path | None, tuned_path: Path | None,
+                   traction_name: str | None, seeds: int | None, pid_upper: int,
+                   out_dir: Path | None, plot_dir: Path | None,
                    executor_spec: str, workers: int | None, as_json: bool, **kw: Any) -> None:
     """Table 3 on the stairs: velocity control with the paper's gains and with the tuned
     gains, traction control with the shipped parameters, and the literal Table 2 algorithm;
@@ -138,11 +159,37 @@ def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_lite
 
     With --sweep: the same comparison (tuned velocity baseline vs shipped traction) over a
     grid of mu_s, mu_k, stair rise, speed, J and payload.
+
+    With --suite / --scenario: the contenders tuned on the suite's training set (design
+    suite-tune) on held-out scenarios over their perturbation seeds: medians, the fraction
+    won, Wilcoxon tests (docs/stairs-results.md).
     """
     from stickslip_sim.stairs.compare import compare_stairs as run
     from stickslip_sim.stairs.compare import make_executor
 
     _check_executor(executor_spec)
+    suite_opts = {"--suite-file": suite_file, "--tuned": tuned_path, "--traction": traction_name,
+                  "--seeds": seeds, "--pid-upper": pid_upper or None}
+    if suite is not None or scenario_path is not None:
+        if suite is not None and scenario_path is not None:
+            raise click.UsageError("--suite and --scenario exclude each other")
+        clash = [n for n, v in (("--sweep", do_sweep), ("--plot", plot_dir),
+                                ("--config", config_path), ("--baseline", baseline_path),
+                                ("--no-literal", no_literal))
+                 if v] + [f"--{k.replace('_', '-')}" for k, v in kw.items() if v is not None]
+        if scenario_path is not None and suite_file is not None:
+            clash.append("--suite-file")
+        if clash:
+            raise click.UsageError(f"{clash[0]} is not for --suite/--scenario (a scenario "
+                                   "file says the stairs, robot and friction)")
+        from stickslip_cli.cmd_suite import run_suite_cli
+
+        run_suite_cli(suite, suite_file, scenario_path, tuned_path, traction_name, seeds,
+                      pid_upper, out_dir, executor_spec, workers, as_json)
+        return
+    given = [n for n, v in suite_opts.items() if v is not None]
+    if given:
+        raise click.UsageError(f"{given[0]} is for --suite/--scenario")
     if not do_sweep and out_dir is not None:
         raise click.UsageError("--out is for --sweep (Table 3 figures: --json, --plot)")
     if do_sweep and plot_dir is not None:

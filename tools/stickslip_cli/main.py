@@ -35,6 +35,7 @@ def cli(ctx: click.Context, dbc: Path | None, verbose: int, progress: bool | Non
 
 # Command modules, each exposing COMMANDS (list of click commands/groups).
 _COMMAND_MODULES = ("cmd_sim", "cmd_bench", "cmd_run", "cmd_emulate", "cmd_log", "cmd_tune",
+                    "cmd_suite",
                     "cmd_demo", "cmd_stairs", "cmd_compare_stairs", "cmd_faults", "cmd_soak",
                     "cmd_replay", "cmd_drives")
 

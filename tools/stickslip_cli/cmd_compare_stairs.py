@@ -176,7 +176,7 @@ def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_lite
         clash = [n for n, v in (("--sweep", do_sweep), ("--plot", plot_dir),
                                 ("--config", config_path), ("--baseline", baseline_path),
                                 ("--no-literal", no_literal))
-                 if v] + [f"--{k.replace('_', '-')}" for k, v in kw.items() if v is not None]
+                 if v] + [_flag(k) for k, v in kw.items() if v is not None]
         if scenario_path is not None and suite_file is not None:
             clash.append("--suite-file")
         if clash:
@@ -216,6 +216,14 @@ def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_lite
         click.echo(table3(res))
         click.echo(f"{len(res['runs'])} climbs in {res['wall_s']:.1f} s wall"
                    + (f"; figures in {plot_dir}" if plot_dir else ""))
+
+
+def _flag(name: str) -> str:
+    """The command line flag of the current command's parameter ``name``."""
+    for p in click.get_current_context().command.params:
+        if p.name == name and p.opts:
+            return max(p.opts, key=len)
+    return name
 
 
 def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,

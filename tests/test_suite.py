@@ -1,0 +1,237 @@
+"""The scenario suite (issue 16): scenario and suite files, the generator and its fixed split,
+the perturbation seeds (start offset, SYNC jitter), per-wheel PIDs, the tuning's budget and
+the held-out report's figures; ``compare stairs --scenario`` on a hand-written file."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+from stickslip_cli.main import cli
+from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_sim.stairs import generalize as gz
+from stickslip_sim.stairs.geometry import GeometryError
+from stickslip_sim.stairs.scenario import StairsScenario, run_stairs, setups_for
+from stickslip_sim.stairs.suite import (
+    SUITE_FILE,
+    Scenario,
+    generate,
+    load_scenario,
+    load_suite,
+    suite_toml,
+)
+
+
+def _write(tmp: Path, name: str, text: str) -> Path:
+    p = tmp / name
+    p.write_text(text)
+    return p
+
+
+def test_a_hand_written_scenario_file_loads_with_its_defaults(tmp_path: Path) -> None:
+    p = _write(tmp_path, "mine.toml", '[scenario]\nstairs = "building"\nrise = 0.12\n'
+               "mu_s = 0.9\nmu_k = 0.7\npayload = 4.0\nseeds = 2\n")
+    sc = load_scenario(p)
+    assert sc.name == "mine" and sc.seeds == 2 and sc.friction() == (0.9, 0.7)
+    scn = sc.stairs_scenario(0)
+    assert scn.stairs.rise == 0.12 and scn.stairs.run == 0.28  # the building stairs' run
+    base = Scenario("b", "building").stairs_scenario(0)
+    assert scn.geometry.chassis_mass == pytest.approx(base.geometry.chassis_mass + 2.0)
+
+
+def test_a_stairs_file_is_read_relative_to_the_scenario(tmp_path: Path) -> None:
+    _write(tmp_path, "s.toml", "[stairs]\nfirst_riser = 0.8\nrise = 0.04\nrun = 0.3\n"
+           "steps = 2\nlanding = 1.0\napproach = 1.0\n")
+    sc = load_scenario(_write(tmp_path, "x.toml", '[scenario]\nstairs = "s.toml"\n'))
+    assert sc.stairs_scenario(0).stairs.rise == 0.04
+
+
+@pytest.mark.parametrize("body, msg", [
+    ('[scenario]\nstairs = "reference"\nrize = 0.1\n', "rize: unknown key"),
+    ('[scenario]\nrise = 0.1\n', "stairs: missing"),
+    ('[scenario]\nstairs = "reference"\nmu_s = 0.5\nmu_k = 0.6\n', "mu_k: must be <"),
+    ('[scenario]\nstairs = "reference"\njitter = 0.5\n', "jitter: must be in"),
+    ('[scenario]\nstairs = "nowhere"\n', "neither a shipped stairs"),
+    ('[other]\n', "needs a [scenario] table"),
+    ('[scenario\n', "not valid TOML"),
+])
+def test_bad_scenario_files_are_one_line(tmp_path: Path, body: str, msg: str) -> None:
+    p = _write(tmp_path, "bad.toml", body)
+    with pytest.raises(GeometryError, match=msg.replace("[", r"\[")):
+        load_scenario(p)
+    r = CliRunner().invoke(cli, ["compare", "stairs", "--scenario", str(p), "--json"])
+    assert r.exit_code != 0
+    assert msg in r.output.strip().splitlines()[-1]
+
+
+def test_the_shipped_suite_is_the_generators_and_its_split_is_fixed() -> None:
+    text = SUITE_FILE.read_text()
+    assert "generator_seed = 2026" in text
+    train, held = load_suite(split="training"), load_suite(split="held-out")
+    assert {s.name for s in train}.isdisjoint({s.name for s in held})
+    assert {"reference", "building"} <= {s.name for s in train}
+    assert len(held) >= 12 and all(s.seeds >= 5 for s in train + held)
+    # the file is the list: regenerating from its seed gives the same scenarios
+    again = generate(2026, len(train), len(held), 5)
+    assert [s.as_dict() for s in again] == [s.as_dict() for s in train + held]
+    # the suite spans the issue's ranges
+    rises = [s.rise for s in train + held if s.rise is not None]
+    assert min(rises) <= 0.05 and max(rises) >= 0.15
+    assert {(s.mu_s, s.mu_k) for s in held if s.mu_s} >= {(1.0, 0.8)}
+
+
+def test_suite_toml_round_trips(tmp_path: Path) -> None:
+    sc = generate(7, 3, 2, 5)
+    p = _write(tmp_path, "suite.toml", suite_toml(sc, "t", generator_seed=7))
+    assert [s.as_dict() for s in load_suite(p)] == [s.as_dict() for s in sc]
+    assert [s.name for s in load_suite(p, "held-out")] == [s.name for s in sc[-2:]]
+
+
+def test_seeds_draw_different_offsets_and_jitter_and_repeat() -> None:
+    sc = Scenario("x", "reference", offset=0.02, jitter=0.002)
+    a, b, a2 = sc.stairs_scenario(0), sc.stairs_scenario(1), sc.stairs_scenario(0)
+    assert a == a2 and a.stairs.first_riser != b.stairs.first_riser and a.seed != b.seed
+    assert abs(a.stairs.first_riser - 0.80) <= 0.02
+    offs = a.sample_offsets()
+    assert offs is not None
+    seq = [offs(k) for k in range(2000)]
+    assert seq[0] == 0.0 and set(seq) == {0.0, 0.001, 0.002}
+    again = a.sample_offsets()
+    assert again is not None and [again(k) for k in range(2000)] == seq
+    assert StairsScenario().sample_offsets() is None
+
+
+def test_jitter_moves_the_sample_times_and_the_climb() -> None:
+    base = StairsScenario(max_time=1.5)
+    plain = run_stairs("velocity", base)
+    jit = run_stairs("velocity", StairsScenario(max_time=1.5, jitter=0.003, seed=4))
+    assert len(plain.rows) == len(jit.rows)
+    # the controller's clock stays on the grid; the plant truth is sampled late
+    assert [r[0] for r in plain.rows] == [r[0] for r in jit.rows]
+    diff = sum(1 for p, j in zip(plain.rows, jit.rows, strict=True) if p[6] != j[6])
+    assert diff > len(plain.rows) // 2
+
+
+def test_per_wheel_pids_reach_their_wheels() -> None:
+    pids = [PIDParams(kp=k) for k in (1.0, 2.0, 3.0)]
+    s = setups_for("velocity", (1, 2, 3, 4, 5, 6), TractionParams(), PIDParams(),
+                   wheel_pids=pids)
+    assert [w.pid.kp for w in s] == [1.0, 2.0, 3.0, 1.0, 2.0, 3.0]
+    t = setups_for("traction", (1, 2, 3), TractionParams(), PIDParams(), wheel_pids=pids)
+    assert [w.kind for w in t] == ["velocity", "traction", "traction"]
+    assert t[0].pid.kp == 1.0
+
+
+def _fake_result(top: bool, slip: float, work: float) -> dict[str, Any]:
+    w = {k: 0.0 for k in ("slip_distance", "slip_sliding", "contact_work", "motor_energy")}
+    return {"outcome": "top" if top else "stuck", "top": top, "time": 30.0,
+            "totals": {"slip_distance": slip, "slip_sliding": slip, "contact_work": work,
+                       "motor_energy": 1.0},
+            "wheels": {n: dict(w) for n in ("1", "2", "3")}}
+
+
+def test_tune_spends_the_budget_and_finds_the_families_minimum(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """CMA-ES over the PID family on a synthetic cost (no climbs): the budget in climbs is
+    kept and the best found is near the cost's minimum."""
+    spent: list[int] = []
+
+    def fake_many(specs: list[Any], executor: Any, progress: Any = None) -> list[Any]:
+        spent.append(len(specs))
+        out = []
+        for s in specs:
+            g = [math.log(p.kp / 2.0) ** 2 + math.log(p.ki / 5.0) ** 2 for p in s.wheel_pids]
+            out.append(_fake_result(True, 0.1 * (1 + sum(g)), 1.0 * (1 + sum(g))))
+        return out
+
+    monkeypatch.setattr(gz, "run_many", fake_many)
+    scs = [Scenario("a", "reference"), Scenario("b", "reference", rise=0.04)]
+    refs = [_fake_result(True, 0.1, 1.0)] * 2
+    res = gz.tune(gz.PID_FAMILY, scs, refs, 400, 3, executor=None)  # type: ignore[arg-type]
+    assert sum(spent) == res.climbs <= 400 and res.climbs >= 400 - 2 * 10
+    assert len(res.history) == res.climbs // 2
+    assert res.cost == min(e["cost"] for e in res.history)
+    assert res.cost < min(e["cost"] for e in res.history[:10])  # it improved
+    for i in (1, 2, 3):
+        assert abs(math.log(res.values[f"kp{i}"] / 2.0)) < 0.7
+    # the same seed gives the same search
+    res2 = gz.tune(gz.PID_FAMILY, scs, refs, 400, 3, executor=None)  # type: ignore[arg-type]
+    assert res2.values == res.values
+
+
+def test_the_report_pairs_seeds_and_counts_what_the_issue_asks() -> None:
+    scs = [Scenario("a", "reference", seeds=3), Scenario("b", "reference", seeds=3),
+           Scenario("c", "reference", seeds=3)]
+    base = {"a": [_fake_result(True, 1.0, 10.0)] * 3,
+            "b": [_fake_result(True, 1.0, 10.0)] * 3,
+            "c": [_fake_result(False, 1.0, 10.0)] * 3}
+    trac = {"a": [_fake_result(True, 0.5, 8.0), _fake_result(True, 0.6, 9.0),
+                  _fake_result(True, 0.4, 7.0)],
+            "b": [_fake_result(True, 0.5, 12.0), _fake_result(False, 0.5, 5.0),
+                  _fake_result(True, 0.5, 11.0)],
+            "c": [_fake_result(True, 0.1, 1.0)] * 3}
+    rep = gz.report(scs, {"t": trac, "p": base}, "t", "p")
+    assert rep["scenarios"] == 3 and rep["seeds"] == 3 and rep["judged_scenarios"] == 2
+    a, b, _c = rep["per_scenario"]
+    assert a["won_both"] and a["won_seeds_fraction"] == 1.0
+    assert a["slip_reduction_pct"] == pytest.approx(50.0)
+    assert a["work_reduction_pct"] == pytest.approx(20.0)
+    assert not b["won_both"] and b["stuck_where_baseline_climbs"] == 1
+    assert b["work_reduction_pct"] == pytest.approx(-15.0)  # median of 12, 11 vs 10
+    assert rep["won_both_fraction"] == 0.5 and rep["stuck_where_baseline_climbs"] == 1
+    assert rep["only_traction_climbs"] == ["c"] and rep["pairs"] == 5
+    from scipy.stats import wilcoxon
+
+    logs = [math.log(x / 1.0) for x in (0.5, 0.6, 0.4, 0.5, 0.5)]
+    assert rep["p_value_slip"] == pytest.approx(wilcoxon(logs, alternative="less").pvalue)
+    assert [x["name"] for x in rep["losses"]] == ["b"]
+
+
+TUNED = """[contender.velocity_pid]
+family = "velocity_pid"
+layout = "velocity"
+values = {kp1 = 0.74, ki1 = 3.0, kp2 = 0.74, ki2 = 3.0, kp3 = 0.74, ki3 = 3.0}
+
+[contender.traction]
+family = "traction_governed"
+layout = "traction-all"
+values = {gov_kp = 1.0, gov_ki = 3.0, k_slow = 1.0, release = 0.7}
+"""
+
+
+def test_compare_stairs_runs_a_hand_written_scenario(tmp_path: Path) -> None:
+    sc = _write(tmp_path, "short.toml", '[scenario]\nstairs = "reference"\nseeds = 2\n'
+                "jitter = 0.001\noffset = 0.01\nmax_time = 4.0\n")
+    tuned = _write(tmp_path, "tuned.toml", TUNED)
+    r = CliRunner().invoke(cli, ["compare", "stairs", "--scenario", str(sc), "--tuned",
+                                 str(tuned), "--executor", "serial", "--json",
+                                 "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output[r.output.index("{"):])
+    for k in ("scenarios", "seeds", "won_both_fraction", "median_slip_reduction_pct",
+              "median_work_reduction_pct", "stuck_where_baseline_climbs", "p_value_slip",
+              "p_value_work"):
+        assert k in d
+    assert d["scenarios"] == 1 and d["seeds"] == 2
+    row = d["per_scenario"][0]
+    assert row["baseline"]["outcomes"] == ["timeout", "timeout"]  # 4 s: not at the top
+    assert {p.name for p in (tmp_path / "rep").iterdir()} == {"report.json", "report.md",
+                                                             "heatmap.png"}
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--suite", "held-out", "--scenario", "x.toml"], "exclude each other"),
+    (["--suite", "held-out", "--sweep"], "--sweep is not for --suite"),
+    (["--suite", "held-out", "--stairs", "building"], "--stairs is not for --suite"),
+    (["--seeds", "3"], "--seeds is for --suite/--scenario"),
+])
+def test_suite_option_clashes_are_usage_errors(tmp_path: Path, args: list[str],
+                                               msg: str) -> None:
+    x = _write(tmp_path, "x.toml", '[scenario]\nstairs = "reference"\n')
+    r = CliRunner().invoke(cli, ["compare", "stairs",
+                                 *[str(x) if a == "x.toml" else a for a in args]])
+    assert r.exit_code == 2 and msg in r.output

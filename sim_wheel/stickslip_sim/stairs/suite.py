@@ -228,40 +228,64 @@ def load_suite(path: str | Path | None = None, split: str | None = None) -> list
 
 #: (mu_s, mu_k) pairs: from wet or dusty floors to rubber on concrete or wood
 FRICTION_PAIRS = ((0.6, 0.4), (0.7, 0.5), (0.8, 0.6), (0.9, 0.7), (1.0, 0.8))
-#: the generator's ranges (the issue's): riser [m], run [m], steps, payload [kg],
-#: speed [m/s], wheel J [kg m^2], contact damping [N s/mm], jitter [s], offset [m]
-RANGES: dict[str, tuple[float, float]] = {
-    "rise": (0.03, 0.18), "run": (0.24, 0.32), "steps": (2, 4), "payload": (0.0, 8.0),
-    "v_ref": (0.03, 0.10), "J": (0.02, 0.12), "damping": (1.0, 20.0), "jitter": (0.0, 0.002),
-    "offset": (0.0, 0.02),
+#: the factors every stratum draws (the issue's ranges): payload [kg], speed [m/s], wheel J
+#: [kg m^2], contact damping [N s/mm], SYNC jitter [s], start offset [m]
+COMMON: dict[str, tuple[float, float]] = {
+    "payload": (0.0, 8.0), "v_ref": (0.03, 0.10), "J": (0.02, 0.12), "damping": (1.0, 20.0),
+    "jitter": (0.0, 0.002), "offset": (0.0, 0.02),
 }
+
+
+@dataclass(frozen=True)
+class Stratum:
+    """A part of the suite: a stairs file (and its robot), the riser [m], run [m] and steps
+    ranges and the friction pairs drawn there."""
+
+    tag: str
+    stairs: str
+    rise: tuple[float, float]
+    run: tuple[float, float]
+    steps: tuple[int, int]
+    friction: tuple[tuple[float, float], ...]
+
+
+#: Where each robot is meant to climb (docs/robot.md, ``design reach``): today's robot on low
+#: steps (its wheel spacing fits runs near 0.30 m) at every friction pair; the building robot
+#: on building stairs at the real-stairs friction (it climbs 150-190 mm from 0.9 / 0.7 up;
+#: runs of 240-260 mm stall it, so its runs start at 270 mm).
+STRATA = (
+    Stratum("l", "reference", (0.03, 0.07), (0.28, 0.32), (2, 3), FRICTION_PAIRS),
+    Stratum("b", "building", (0.10, 0.18), (0.27, 0.32), (2, 4), FRICTION_PAIRS[3:]),
+)
 
 
 def generate(seed: int = 2026, training: int = 8, held_out: int = 16,
              seeds: int = 5) -> list[Scenario]:
     """The suite: the reference and building cases (training) plus ``training - 2`` and
-    ``held_out`` points drawn from :data:`RANGES` and :data:`FRICTION_PAIRS` (a Latin
-    hypercube per factor, so each factor's range is covered evenly in each set), all on the
-    building robot. Deterministic in ``seed``.
+    ``held_out`` points, split evenly over :data:`STRATA`, each drawn from its stratum's
+    ranges and :data:`COMMON` (a Latin hypercube per factor within each stratum and set, so
+    each range is covered evenly). Deterministic in ``seed``.
     """
     import numpy as np
 
     if training < 2 or held_out < 1:
         raise ValueError("generate: needs training >= 2 and held_out >= 1")
     rng = np.random.default_rng(seed)
-    fixed = [Scenario("reference", "reference", "training", seeds=seeds),
-             Scenario("building", "building", "training", seeds=seeds)]
+    fixed = [Scenario(n, n, "training", jitter=0.001, offset=0.01, seeds=seeds)
+             for n in ("reference", "building")]
 
-    def draw(n: int, split: str, tag: str) -> list[Scenario]:
-        u = {k: (rng.permutation(n) + rng.uniform(size=n)) / n for k in [*RANGES, "mu"]}
+    def draw(st: Stratum, n: int, split: str, tag: str, first: int) -> list[Scenario]:
+        ranges = {**COMMON, "rise": st.rise, "run": st.run,
+                  "steps": (st.steps[0] - 0.5, st.steps[1] + 0.499)}
+        u = {k: (rng.permutation(n) + rng.uniform(size=n)) / n for k in [*ranges, "mu"]}
         out = []
         for i in range(n):
-            v = {k: lo + (hi - lo) * float(u[k][i]) for k, (lo, hi) in RANGES.items()}
-            mu_s, mu_k = FRICTION_PAIRS[min(int(u["mu"][i] * len(FRICTION_PAIRS)),
-                                            len(FRICTION_PAIRS) - 1)]
+            v = {k: lo + (hi - lo) * float(u[k][i]) for k, (lo, hi) in ranges.items()}
+            mu_s, mu_k = st.friction[min(int(u["mu"][i] * len(st.friction)),
+                                         len(st.friction) - 1)]
             rise = round(v["rise"], 3)
             out.append(Scenario(
-                f"{tag}{i + 1:02d}-r{rise * 1e3:.0f}", "building", split, rise=rise,
+                f"{tag}{first + i:02d}-{st.tag}{rise * 1e3:.0f}", st.stairs, split, rise=rise,
                 run=round(v["run"], 3), steps=round(v["steps"]), mu_s=mu_s, mu_k=mu_k,
                 payload=round(v["payload"], 2), v_ref=round(v["v_ref"], 3),
                 J=round(v["J"], 3), damping=round(v["damping"], 1),
@@ -269,7 +293,14 @@ def generate(seed: int = 2026, training: int = 8, held_out: int = 16,
                 seeds=seeds))
         return out
 
-    return fixed + draw(training - 2, "training", "t") + draw(held_out, "held-out", "h")
+    out = list(fixed)
+    for split, n, tag in (("training", training - 2, "t"), ("held-out", held_out, "h")):
+        k = 1
+        for j, st in enumerate(STRATA):
+            m = n // len(STRATA) + (1 if j < n % len(STRATA) else 0)
+            out += draw(st, m, split, tag, k)
+            k += m
+    return out
 
 
 def _toml_value(v: Any) -> str:

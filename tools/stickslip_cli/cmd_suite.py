@@ -85,7 +85,13 @@ def suite_tune(suite_file: Path | None, families: tuple[str, ...], budget: int, 
     scenarios of (slip / slip_ref + work / work_ref) / 2 against the shipped tuned PID's
     climb, 4 for a climb that does not reach the top."""
     from stickslip_sim.stairs.compare import make_executor, run_many
-    from stickslip_sim.stairs.generalize import FAMILIES, pid_contender, tune, tuned_toml
+    from stickslip_sim.stairs.generalize import (
+        FAMILIES,
+        pid_contender,
+        tune,
+        tuned_toml,
+        with_front,
+    )
     from stickslip_sim.stairs.suite import load_suite
 
     from stickslip_cli.cmd_compare_stairs import _check_executor
@@ -102,8 +108,13 @@ def suite_tune(suite_file: Path | None, families: tuple[str, ...], budget: int, 
         ref_c = pid_contender("reference_pid", [(0.74, 3.0)] * 3)
         refs = run_many([ref_c.spec(sc, 0) for sc in train], ex,
                         Progress("suite-tune: reference climbs"))
-        results = []
+        results: list[Any] = []
         for fam in fams:
+            pid = next((r for r in results if r.family == "velocity_pid"), None)
+            if pid is not None and fam.kind != "velocity_pid":
+                fp = pid.best.wheel_pids[0]
+                fam = with_front(fam, (fp.kp, fp.ki))  # the tuned PID's front wheel
+
             def on_eval(ev: dict[str, Any], kind: str = fam.kind) -> None:
                 lines.append(json.dumps({"family": kind, **ev}))
 

@@ -428,6 +428,9 @@ def tuned_toml(results: Sequence[TuneResult], header: str) -> str:
                   f"climbs = {r.climbs}"]
         lines.append("values = {" + ", ".join(f"{k} = {v!r}" for k, v in r.values.items())
                      + "}")
+        if c.layout == "traction" and c.wheel_pids:
+            lines.append(f"front = [{c.wheel_pids[0].kp!r}, {c.wheel_pids[0].ki!r}]"
+                         "  # the front wheel's PID (kp, ki): the tuned PID's")
     return "\n".join(lines) + "\n"
 
 
@@ -456,8 +459,24 @@ def load_tuned(path: Any) -> dict[str, Contender]:
         vals = t.get("values")
         if not isinstance(vals, dict) or set(vals) != set(fam.names):
             raise ValueError(f"{p}: [contender.{name}] values: must set {', '.join(fam.names)}")
+        if "front" in t:
+            fr = t["front"]
+            if (not isinstance(fr, list) or len(fr) != 2
+                    or not all(isinstance(x, float | int) and x > 0 for x in fr)):
+                raise ValueError(f"{p}: [contender.{name}] front: must be [kp, ki] > 0")
+            fam = with_front(fam, (float(fr[0]), float(fr[1])))
         out[name] = replace_name(fam.contender({k: float(v) for k, v in vals.items()}), name)
     return out
+
+
+def with_front(fam: Family, front: tuple[float, float]) -> Family:
+    """A traction family whose front wheel (``traction`` layout) runs the PID ``front``
+    (kp [Nm s/rad], ki [Nm/rad])."""
+    from dataclasses import replace
+
+    if not isinstance(fam.make, _TractionMaker):
+        raise ValueError(f"{fam.kind}: not a traction family")
+    return replace(fam, make=replace(fam.make, front=front))
 
 
 def replace_name(c: Contender, name: str) -> Contender:

@@ -1,6 +1,7 @@
 """Robot and stairs geometry: one parameter set, validated, with the four-bar's kinematics.
 
-Planar (x forward, z up), one side of a ROBHAZ-6WHEEL-like robot; the other side is alike.
+Planar (x forward, z up), one side of a ROBHAZ-6WHEEL-like robot; the other side is alike
+(the 3-D model, :func:`.mjcf.build_mjcf3d`, mirrors it at y = +-track/2, y to the left).
 Chassis frame: origin at the rear wheel (w3) axle, x forward, z up, in the flat start pose.
 
 The bogie carrying the middle (w2) and front (w1) wheels hangs from the chassis on a passive
@@ -85,6 +86,8 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
     "rocker_mass": (0.001, 1000.0),  # [kg]
     "bogie_mass": (0.001, 1000.0),  # [kg]
     "link_radius": (0.001, 0.5),  # [m]
+    "track": (0.05, 5.0),  # [m]
+    "chassis_roll_inertia": (1e-4, 1000.0),  # [kg m^2]
     "first_riser": (0.001, 1e4),  # [m] (far away: no stairs)
     "rise": (0.001, 1.0),  # [m]
     "run": (0.01, 1e4),  # [m]
@@ -140,10 +143,17 @@ class RobotGeometry:
     chassis_outline: tuple[Vec, ...] = ((-0.08, 0.03), (0.12, 0.16), (0.52, 0.16), (0.62, 0.10))
     # ^ [m] polyline of the chassis's underside/front, for chassis-stair collisions
     link_radius: float = 0.015  # [m] collision radius of chassis outline, rockers and bogie
+    #: [m] lateral distance between the two sides' wheel planes (3-D model only: the planar
+    #: model is one side)
+    track: float = 0.40
+    #: [kg m^2] the whole chassis (both halves, 2 chassis_mass) about its roll axis (3-D model
+    #: only): a 13 kg plate 0.40 m wide and 0.15 m tall, m (w^2 + h^2) / 12
+    chassis_roll_inertia: float = 0.20
 
     def __post_init__(self) -> None:
         for name in ("r", "J", "wheel_mass", "chassis_mass", "chassis_inertia", "rocker_a",
-                     "rocker_b", "coupler", "rocker_mass", "bogie_mass", "link_radius"):
+                     "rocker_b", "coupler", "rocker_mass", "bogie_mass", "link_radius", "track",
+                     "chassis_roll_inertia"):
             object.__setattr__(self, name, _plausible(name, _pos(name, getattr(self, name))))
         object.__setattr__(self, "B", _plausible("B", _nonneg("B", self.B)))
         object.__setattr__(self, "rocker_a_angle", _num("rocker_a_angle", self.rocker_a_angle))

@@ -8,6 +8,11 @@ risers: issue 15). A run ends at the finish line (the rear axle past
 the last riser by one wheel radius: the rear wheel on the landing), or when the body made no
 forward progress for ``stuck_time`` (``stuck``), or at ``max_time`` (``timeout``); never at a
 fixed time, so two controllers are compared over the same task.
+
+``model``: ``planar`` (the reference: one side, :class:`.robot.RobotPlant`) or ``3d`` (both
+sides, :class:`.robot3d.Robot3DPlant`: each side on its own stairs and friction, drive nodes 1..6
+each on its own wheel; ``stairs``/``friction`` are the left side's, ``right_stairs``/
+``right_friction`` the right side's, None: as the left).
 """
 
 from __future__ import annotations
@@ -28,16 +33,21 @@ from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
 from stickslip_sim.stairs.contact import ContactLaw, law_check
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
 from stickslip_sim.stairs.robot import RobotPlant
+from stickslip_sim.stairs.robot3d import Robot3DPlant
 
-__all__ = ["ROBOT_TRACE_EXTRA", "STAIRS_CONTROLLERS", "StairsResult", "StairsScenario",
-           "run_stairs", "setups_for"]
+__all__ = ["ROBOT3D_TRACE_EXTRA", "ROBOT_TRACE_EXTRA", "STAIRS_CONTROLLERS", "STAIRS_MODELS",
+           "StairsResult", "StairsScenario", "run_stairs", "setups_for"]
 
 Controller = Literal["traction", "velocity", "traction-all"]
 STAIRS_CONTROLLERS = ("traction", "velocity", "traction-all")
+Model = Literal["planar", "3d"]
+STAIRS_MODELS = ("planar", "3d")
 #: slip_min [m/s]: the wheel's smallest |slip speed| over its contacts (the contact-law
 #: check's "sliding": every contact of the wheel slides); linkage [rad]: rocker a from its
 #: start angle (with body x, z, pitch it fixes the robot's pose: snapshots, animation)
 ROBOT_TRACE_EXTRA = ("slip_min", "linkage")
+#: 3d only, after those: roll [rad] of the chassis (left side up +); linkage is the left side's
+ROBOT3D_TRACE_EXTRA = ("roll",)
 FRONT = (1, 4)
 
 
@@ -59,6 +69,11 @@ class StairsScenario:
     #: (uniform on the plant's step grid, drawn from ``seed``; 0: on time)
     jitter: float = 0.0
     seed: int = 0  # the jitter's random sequence
+    #: planar: one side (the reference); 3d: both sides, each on its own stairs and friction
+    #: (``sides`` is then ignored: nodes 1..6 each drive their own wheel)
+    model: Model = "planar"
+    right_stairs: Stairs | None = None  # 3d: the right side's stairs (None: ``stairs``)
+    right_friction: FrictionParams | None = None  # 3d: the right side's (None: ``friction``)
 
     def __post_init__(self) -> None:
         j = self.jitter
@@ -66,6 +81,12 @@ class StairsScenario:
             raise ValueError(f"jitter: must be in [0, period = {self.period:g}) s, got {j!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
+        if self.model not in STAIRS_MODELS:
+            raise ValueError(f"model: must be one of {', '.join(STAIRS_MODELS)}, "
+                             f"got {self.model!r}")
+        if self.model == "planar" and (self.right_stairs is not None
+                                       or self.right_friction is not None):
+            raise ValueError("right_stairs, right_friction: need model = '3d'")
 
     def sample_offsets(self) -> Callable[[int], float] | None:
         """The jitter as ``offset(tick)`` [s] (deterministic in ``seed``), None without."""
@@ -81,8 +102,16 @@ class StairsScenario:
         return lambda k: offs[k] if k < n else 0.0
 
     @property
+    def right(self) -> tuple[Stairs, FrictionParams]:
+        """The right side's stairs and friction (3d; the left's unless given)."""
+        return (self.right_stairs if self.right_stairs is not None else self.stairs,
+                self.right_friction if self.right_friction is not None else self.friction)
+
+    @property
     def finish_x(self) -> float:
-        """[m] rear-axle x of the finish line."""
+        """[m] rear-axle x of the finish line (3d: past both sides' last risers)."""
+        if self.model == "3d":
+            return max(self.stairs.last_riser, self.right[0].last_riser) + self.geometry.r
         return self.stairs.last_riser + self.geometry.r
 
     def finish_rule(self) -> FinishRule:
@@ -90,6 +119,10 @@ class StairsScenario:
         return FinishRule(self.finish_x, self.stuck_time, self.progress_step, self.max_time)
 
     def plant(self) -> RobotPlant:
+        if self.model == "3d":
+            rs, rf = self.right
+            return Robot3DPlant(self.geometry, self.stairs, rs, self.friction, rf, self.law,
+                                self.plant_dt)
         return RobotPlant(self.geometry, self.stairs, self.friction, self.law, self.plant_dt,
                           self.sides)
 
@@ -109,26 +142,48 @@ class StairsResult:
     #: the contact's step iteration: ``redone`` steps, ``off_law`` steps left off the law
     contact: dict[str, int] = field(default_factory=dict)
     friction: FrictionParams = field(default_factory=FrictionParams)
+    #: 3d only: the right side's friction (the trace's rows of nodes 4..6 are checked with it)
+    right_friction: FrictionParams | None = None
+    #: 3d only: per side totals, roll and the held yaw moment (see :func:`run_stairs`)
+    three_d: dict[str, Any] | None = None
 
     @property
     def top(self) -> bool:
         return self.outcome == "top"
 
     def totals(self) -> dict[str, float]:
-        """Sums over the planar wheels (one side: multiply by 2 for the whole robot)."""
+        """Sums over the wheels: planar, one side (multiply by 2 for the whole robot); 3d, all
+        six (the whole robot)."""
         keys = ("slip_distance", "slip_sliding", "contact_work", "motor_energy")
         return {k: sum(w[k] for w in self.wheels.values()) for k in keys}
 
     def law_check(self) -> dict[str, Any]:
-        """:func:`.contact.law_check` of the trace (the N the friction law used)."""
-        return law_check(self.columns, self.rows, self.friction)
+        """:func:`.contact.law_check` of the trace (the N the friction law used); 3d: each
+        side's rows with its friction, the counts summed, the worst cases the larger."""
+        if self.right_friction is None:
+            return law_check(self.columns, self.rows, self.friction)
+        iw = self.columns.index("wheel")
+        parts = [law_check(self.columns, [r for r in self.rows if (int(str(r[iw])) > 3) == right],
+                           fp)
+                 for right, fp in ((False, self.friction), (True, self.right_friction))]
+        out: dict[str, Any] = dict(parts[0])
+        for k in ("contact_rows", "sliding_rows", "sliding_off", "over_mu_s"):
+            out[k] = parts[0][k] + parts[1][k]
+        for k in ("worst_sliding", "max_mu_s_ratio"):
+            out[k] = max(parts[0][k], parts[1][k])
+        out["passed"] = parts[0]["passed"] and parts[1]["passed"]
+        return out
 
     def summary(self) -> dict[str, Any]:
-        return {"controller": self.controller, "outcome": self.outcome, "top": self.top,
-                "time": self.time, "wheels": self.wheels, "totals": self.totals(),
-                "energy": self.energy, "ticks": self.lockstep.ticks,
-                "frames": self.lockstep.frames,
-                "contact": {**self.contact, "law_check": self.law_check()}}
+        out = {"controller": self.controller, "outcome": self.outcome, "top": self.top,
+               "time": self.time, "wheels": self.wheels, "totals": self.totals(),
+               "energy": self.energy, "ticks": self.lockstep.ticks,
+               "frames": self.lockstep.frames,
+               "contact": {**self.contact, "law_check": self.law_check()}}
+        if self.three_d is not None:
+            out["model"] = "3d"
+            out["three_d"] = self.three_d
+        return out
 
 
 def setups_for(controller: Controller, nodes: tuple[int, ...], traction: TractionParams,
@@ -189,12 +244,18 @@ def run_stairs(
     fin = scn.finish_x
     watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
     linkage: list[float] = []
+    p3 = plant if isinstance(plant, Robot3DPlant) else None
+    roll: list[float] = []
+    roll_peak = 0.0
     plant.sampled = []  # (node, slip_min) of every truth sample, in the rows' order
     ticks = 0
 
     def until(r: LockstepRunner) -> bool:
-        nonlocal ticks
+        nonlocal ticks, roll_peak
         linkage.append(plant.linkage_angle())
+        if p3 is not None:
+            roll.append(p3.roll())
+            roll_peak = max(roll_peak, abs(roll[-1]))
         x = plant.body()[0]
         ticks += 1
         if progress is not None and ticks % 100 == 0:
@@ -206,9 +267,13 @@ def run_stairs(
     sampled, plant.sampled = plant.sampled, None
     if [n for n, _ in sampled[:len(res.rows)]] != [row[1] for row in res.rows]:
         raise RuntimeError("trace rows and the plant's truth samples are out of step")
-    rows = [(*row, sampled[i][1], linkage[i // nper]) for i, row in enumerate(res.rows)]
+    if p3 is None:
+        rows = [(*row, sampled[i][1], linkage[i // nper]) for i, row in enumerate(res.rows)]
+    else:
+        rows = [(*row, sampled[i][1], linkage[i // nper], roll[i // nper])
+                for i, row in enumerate(res.rows)]
     wheels = {}
-    for n in (1, 2, 3):
+    for n in (1, 2, 3) if p3 is None else plant.nodes:
         tr = plant.truth(n)
         wheels[n] = {"slip_distance": tr.slip_distance, "slip_sliding": tr.slip_distance_sliding,
                      "contact_work": tr.contact_work, "motor_energy": tr.motor_energy,
@@ -221,6 +286,25 @@ def run_stairs(
     if progress is not None:
         progress(min(plant.body()[0], fin), fin)
     redone, off_law = plant.redone
+    extra: tuple[str, ...] = ROBOT_TRACE_EXTRA
+    three_d = None
+    if p3 is not None:
+        extra += ROBOT3D_TRACE_EXTRA
+        keys = ("slip_distance", "slip_sliding", "contact_work", "motor_energy", "work_in")
+        rs, rf = scn.right
+        three_d = {
+            "track": scn.geometry.track,
+            "left": {"rise": scn.stairs.rise, "run": scn.stairs.run, "steps": scn.stairs.steps,
+                     "mu_s": scn.friction.mu_s, "mu_k": scn.friction.mu_k,
+                     **{k: sum(wheels[n][k] for n in (1, 2, 3)) for k in keys}},
+            "right": {"rise": rs.rise, "run": rs.run, "steps": rs.steps,
+                      "mu_s": rf.mu_s, "mu_k": rf.mu_k,
+                      **{k: sum(wheels[n][k] for n in (4, 5, 6)) for k in keys}},
+            "roll_final": p3.roll(), "roll_peak": roll_peak,
+            "linkage_final": list(p3.linkage_angles()),
+            "yaw_moment": p3.yaw_moment,
+        }
     return StairsResult(controller, watch.outcome or "timeout", plant.t, wheels, energy, res,
-                        res.columns + ROBOT_TRACE_EXTRA, rows,
-                        {"redone": redone, "off_law": off_law}, scn.friction)
+                        res.columns + extra, rows,
+                        {"redone": redone, "off_law": off_law}, scn.friction,
+                        scn.right[1] if p3 is not None else None, three_d)

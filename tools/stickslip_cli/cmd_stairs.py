@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -104,6 +105,54 @@ def build_scenario(geometry: Path | None, stairs_file: Path | str | None, mu_s: 
     return scn
 
 
+def _three_d_options(fn: Any) -> Any:
+    opts = [
+        click.option("--model", type=click.Choice(("planar", "3d")), default="planar",
+                     show_default=True,
+                     help="planar: one side of the robot (the reference); 3d: both sides, "
+                          "nodes 1-3 left and 4-6 right, each side on its own stairs and "
+                          "friction, the chassis free to pitch and roll (yaw held)."),
+        click.option("--right-stairs", type=StairsInput(), default=None,
+                     help="3d: the right side's stairs, a shipped name or a stairs TOML "
+                          "(its [stairs] only; default: as --stairs)."),
+        click.option("--right-mu-s", type=float, default=None, callback=plant_value("mu_s"),
+                     help="3d: the right side's static friction (default: the left's)."),
+        click.option("--right-mu-k", type=float, default=None, callback=plant_value("mu_k"),
+                     help="3d: the right side's kinetic friction (default: the left's)."),
+    ]
+    for o in reversed(opts):
+        fn = o(fn)
+    return fn
+
+
+def build_3d(scn: Any, model: str, right_stairs: Path | str | None, right_mu_s: float | None,
+             right_mu_k: float | None) -> Any:
+    """The scenario with the 3-D options applied (a usage error if one is given without
+    ``--model 3d``, or the right side's mu_k is not below its mu_s)."""
+    from dataclasses import replace
+
+    from stickslip_sim.stairs.catalog import resolve_stairs
+
+    given = [n for n, v in (("--right-stairs", right_stairs), ("--right-mu-s", right_mu_s),
+                            ("--right-mu-k", right_mu_k)) if v is not None]
+    if model != "3d":
+        if given:
+            raise click.UsageError(f"{', '.join(given)}: need --model 3d")
+        return scn
+    scn = replace(scn, model="3d")
+    if right_stairs is not None:
+        scn = replace(scn, right_stairs=resolve_stairs(right_stairs).stairs)
+    fr = {k: v for k, v in (("mu_s", right_mu_s), ("mu_k", right_mu_k)) if v is not None}
+    if fr:
+        base = scn.friction
+        if not fr.get("mu_k", base.mu_k) < fr.get("mu_s", base.mu_s):
+            raise click.BadParameter(f"right mu_k ({fr.get('mu_k', base.mu_k):g}) must be below "
+                                     f"right mu_s ({fr.get('mu_s', base.mu_s):g})",
+                                     param_hint="--right-mu-k")
+        scn = replace(scn, right_friction=replace(base, **fr))
+    return scn
+
+
 class _ClimbProgress:
     """Progress of a climb: rear-axle x against the finish line [m]."""
 
@@ -114,7 +163,34 @@ class _ClimbProgress:
         self._p(max(0, round(1000 * x)), max(1, round(1000 * finish)))
 
 
+def _table3d(summary: dict[str, Any]) -> str:
+    w = summary["wheels"]
+    t = summary["three_d"]
+    nodes = sorted(w, key=int)
+    lines = [f"{summary['controller']} control (3-D): {summary['outcome']} after "
+             f"{summary['time']:.2f} s (w1-w3 left, w4-w6 right: front, middle, rear)",
+             f"{'':28}" + "".join(f"{'w' + str(n):>9}" for n in nodes) + f"{'total':>9}"]
+    for label, key, fmt in (("slip distance [m]", "slip_distance", "{:.3f}"),
+                            ("  of it above v_s [m]", "slip_sliding", "{:.3f}"),
+                            ("contact dissipation [J]", "contact_work", "{:.2f}"),
+                            ("motor energy |P| [J]", "motor_energy", "{:.2f}")):
+        vals = [w[n][key] for n in nodes]
+        lines.append(f"{label:28}" + "".join(f"{fmt.format(v):>9}" for v in vals)
+                     + f"{fmt.format(sum(vals)):>9}")
+    ym = t["yaw_moment"]
+    lines.append(f"roll: peak {math.degrees(t['roll_peak']):.3f} deg, final "
+                 f"{math.degrees(t['roll_final']):.3f} deg; held yaw moment: mean "
+                 f"{ym['mean']:.2f} N m, peak {ym['peak']:.2f} N m")
+    e = summary["energy"]
+    lines.append(f"energy balance: motor work {e['motor_work']:.3f} J, residual "
+                 f"{e['residual']:.2e} J ({e['residual'] / e['motor_work']:.1e} of it)"
+                 if e["motor_work"] else "energy balance: no motor work")
+    return "\n".join(lines)
+
+
 def _table(summary: dict[str, Any]) -> str:
+    if "three_d" in summary:
+        return _table3d(summary)
     w = summary["wheels"]
     lines = [f"{summary['controller']} control: {summary['outcome']} after {summary['time']:.2f} s"
              f" (planar wheels: w1 front, w2 middle, w3 rear; one side of the robot)",
@@ -161,6 +237,7 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 @click.option("--list", "list_stairs", is_flag=True, expose_value=False, is_eager=True,
               callback=_list_stairs, help="List the shipped stairs (rise, run) and exit.")
 @_robot_options
+@_three_d_options
 @click.option("--params", "params_file", type=TOML_FILE, default=None,
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
                    "default: the robot's shipped controllers; config/paper.toml: the paper's).")
@@ -171,16 +248,20 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot: Path | None,
-               snapshots: Path | None, animate: Path | None, as_json: bool, **kw: Any) -> None:
+               snapshots: Path | None, animate: Path | None, as_json: bool, model: str,
+               right_stairs: Path | str | None, right_mu_s: float | None,
+               right_mu_k: float | None, **kw: Any) -> None:
     """One climb of the robot in lockstep: firmware node, six emulated drives, MuJoCo robot.
 
     Ends at the finish line (rear wheel on the landing), or when stuck; never at a fixed time.
+    With --model 3d both sides are simulated, each on its own stairs and friction (the
+    pictures show the left side).
     """
     from stickslip_fw.config import default_config
     from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
-    scn = build_scenario(**kw)
+    scn = build_3d(build_scenario(**kw), model, right_stairs, right_mu_s, right_mu_k)
     robot = default_config()  # the robot's shipped controllers; --params overrides
     tp, pp = robot.traction, robot.velocity
     if params_file is not None:
@@ -206,10 +287,16 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
 def _scenario_info(scn: Any, stairs: Any) -> dict[str, Any]:
     """What was climbed: stairs, robot front axle, friction (for the JSON)."""
     st, g = scn.stairs, scn.geometry
-    return {"stairs": str(stairs) if stairs is not None else "reference",
-            "rise": st.rise, "run": st.run, "steps": st.steps, "top": st.top,
-            "mu_s": scn.friction.mu_s, "mu_k": scn.friction.mu_k,
-            "wheel_x": {k: v[0] for k, v in g.wheels().items()}}
+    out = {"stairs": str(stairs) if stairs is not None else "reference",
+           "rise": st.rise, "run": st.run, "steps": st.steps, "top": st.top,
+           "mu_s": scn.friction.mu_s, "mu_k": scn.friction.mu_k,
+           "wheel_x": {k: v[0] for k, v in g.wheels().items()}}
+    if getattr(scn, "model", "planar") == "3d":
+        rs, rf = scn.right
+        out.update(model="3d", track=g.track,
+                   right={"rise": rs.rise, "run": rs.run, "steps": rs.steps, "top": rs.top,
+                          "first_riser": rs.first_riser, "mu_s": rf.mu_s, "mu_k": rf.mu_k})
+    return out
 
 
 def _pictures(res: Any, scn: Any, plot: Path | None, snapshots: Path | None,

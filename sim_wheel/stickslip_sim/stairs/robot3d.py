@@ -18,7 +18,7 @@ stays zero and the model is two copies of the planar one.
 The compiled step loop (``csrc/stairs_step.c``) is planar only (one stairs, one friction law,
 no lateral lever arms): the 3-D plant always runs the Python loop, :meth:`_step_python` here
 (the reference loop of :mod:`.multibody` with per-wheel features and friction and 3-D
-velocities), about 5x real time for six wheels.
+velocities): a whole lockstep climb runs 6-11x real time (planar, compiled: 27-41x).
 """
 
 from __future__ import annotations
@@ -193,10 +193,6 @@ class Robot3DPlant(RobotPlant):
         """[rad] left and right rocker a from their start angle (counter-clockwise +)."""
         q = self.data.qpos
         return (-float(q[self._stops3[0][1]]), -float(q[self._stops3[1][1]]))
-
-    def wheel_positions(self) -> list[tuple[float, float]]:
-        """Axle (x, z) [m] of w1..w6."""
-        return super().wheel_positions()
 
     @property
     def yaw_moment(self) -> dict[str, float]:

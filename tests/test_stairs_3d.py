@@ -37,9 +37,9 @@ def test_identical_sides_reproduce_the_planar_climb(planar_and_3d):
     """Both sides alike, the 3-D robot is two copies of the planar one: same outcome, the same
     arrival time, each side's wheel figures those of the planar wheels, twice the energy.
 
-    Tolerance 1 %: the two runs differ only by rounding (the Python loop against the compiled
-    one, MuJoCo's solver on a twice heavier system with a roll joint), which stick-slip
-    transitions could amplify; measured here they agree to about 1e-5.
+    Tolerance 1 %: the two runs differ only by rounding (MuJoCo's solver on a twice heavier
+    system with a roll joint, the 3-D loop's lateral lever arms at a roll of ~1e-17 rad), which
+    stick-slip transitions could amplify; measured here they agree to about 1e-5.
     """
     planar, three = planar_and_3d
     assert planar.outcome == three.outcome == "top"
@@ -142,3 +142,27 @@ def test_sim_stairs_3d_cli_json_and_bad_input(tmp_path):
     assert r.exit_code == 1
     assert "[right stairs] first_riser: wheel w5 starts inside a step" in r.output
     assert "Traceback" not in r.output
+
+
+def test_3d_compiled_loop_matches_the_python_reference():
+    """The C loop's 3-D mode (each side's features, friction and stop, the lateral lever arms,
+    the yaw moment) does the Python reference's arithmetic: bit for bit."""
+    from stickslip_sim.stairs import fast
+
+    if fast.load() is None:
+        pytest.skip(f"compiled loop unavailable: {fast.why_not}")
+    scn = StairsScenario()
+    right = replace(scn.stairs, rise=0.03)
+    grippy = replace(FrictionParams(), mu_s=1.0, mu_k=0.8)
+    out = []
+    for compiled in (False, True):
+        p = Robot3DPlant(scn.geometry, scn.stairs, right, scn.friction, grippy,
+                         compiled=compiled)
+        assert p.compiled is compiled
+        for k in range(300):  # 3 s: into the first risers, then back off; the sides unequal
+            tau = 4.0 if k < 200 else -2.0
+            p.step_held({n: tau * (1.0 if n < 4 else 1.2) for n in p.nodes}, 10)
+        out.append((p.body(), p.roll(), [p.truth(n) for n in p.nodes], p.energy(),
+                    p.yaw_moment, p.redone, p.linkage_angles()))
+    assert out[0] == out[1]
+    assert abs(out[0][1]) > 1e-3 and out[0][4]["peak"] > 1.0  # it rolled and pushed unequally

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import mujoco
 
-__all__ = ["MAXF", "MAXW", "SLOTS", "Ctx", "load", "why_not"]
+__all__ = ["MAXF", "MAXW", "SLOTS", "Ctx", "Feat", "Law", "load", "why_not"]
 
 SLOTS = 2
 MAXW = 8
@@ -36,8 +36,24 @@ _I = ctypes.c_int
 _D = ctypes.c_double
 
 
+class Feat(ctypes.Structure):
+    """Mirror of the C ``Feat``: one side's stair features (the 3-D model's right side)."""
+
+    _fields_ = [
+        ("ntread", _I), ("nriser", _I), ("nnose", _I),
+        ("tread", (_D * 3) * MAXF), ("riser", (_D * 3) * MAXF), ("nose", (_D * 2) * MAXF),
+    ]
+
+
+class Law(ctypes.Structure):
+    """Mirror of the C ``Law``: a friction law (the 3-D model's right side)."""
+
+    _fields_ = [("mu_s", _D), ("mu_k", _D), ("v_s", _D), ("v_k", _D)]
+
+
 class Ctx(ctypes.Structure):
-    """Mirror of the C ``Ctx`` (same order and types: ctypes lays it out as the C compiler)."""
+    """Mirror of the C ``Ctx`` (same order and types: ctypes lays it out as the C compiler;
+    the planar fields' flat layout is that of the C ``Feat feat; Law law;``)."""
 
     _fields_ = [
         ("nw", _I), ("body", _I * MAXW), ("dof", _I * MAXW), ("motor", _I * MAXW),
@@ -52,6 +68,10 @@ class Ctx(ctypes.Structure):
         ("stop_b", _D * 3), ("acc", _D * 5), ("w", (_D * 11) * MAXW),
         ("nused", _I), ("used", _I * (4 * MAXW * SLOTS)),
         ("max_iter", _I), ("tol", _D), ("redo", _D * 2),
+        # 3-D (Robot3DPlant): wheels with side 1 meet feat2 with law2; a second stop; yaw
+        ("three_d", _I), ("side", _I * MAXW), ("feat2", Feat), ("law2", Law),
+        ("stop2_act", _I), ("stop2_qadr", _I), ("stop2_dof", _I), ("stop2_b", _D * 3),
+        ("yaw", _D * 3),
     ]
 
 

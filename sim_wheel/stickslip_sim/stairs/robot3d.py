@@ -15,10 +15,11 @@ footprint), its forces lie in that plane, and the slip speed is the full 3-D vel
 contact point along the contact tangent. With identical sides and a symmetric robot the roll
 stays zero and the model is two copies of the planar one.
 
-The compiled step loop (``csrc/stairs_step.c``) is planar only (one stairs, one friction law,
-no lateral lever arms): the 3-D plant always runs the Python loop, :meth:`_step_python` here
-(the reference loop of :mod:`.multibody` with per-wheel features and friction and 3-D
-velocities): a whole lockstep climb runs 6-11x real time (planar, compiled: 27-41x).
+The reference step loop is :meth:`Robot3DPlant._step_python` (that of :mod:`.multibody`
+with per-wheel features and friction and 3-D velocities); the compiled loop
+(``csrc/stairs_step.c``) does the same arithmetic in its 3-D mode (``three_d``: the right
+side's features, friction and stop, the lateral lever arms, the yaw moment), bit for bit, and
+runs unless ``compiled=False`` or it does not build.
 """
 
 from __future__ import annotations
@@ -52,9 +53,11 @@ class Robot3DPlant(RobotPlant):
         law: ContactLaw | None = None,
         dt: float = 1e-3,
         settle: float = 0.5,
+        compiled: bool | None = None,
     ) -> None:
         """``left``/``right``: each side's stairs; ``friction``/``right_friction``: each side's
-        friction law (right ones default to the left's)."""
+        friction law (right ones default to the left's); ``compiled``: None uses the compiled
+        step loop if it builds, False never."""
         if isinstance(dt, bool) or not isinstance(dt, float | int) or not 0.0 < dt <= 0.005:
             raise GeometryError(f"dt: must be in (0, 0.005] s, got {dt!r}")
         right = right if right is not None else left
@@ -93,7 +96,7 @@ class Robot3DPlant(RobotPlant):
         self._yaw = [0.0, 0.0, 0.0]  # (last step [N m], integral [N m s], peak |.| [N m])
         self.sampled = None
         self._check_start()
-        self._fast = None  # the compiled loop is planar only (module doc)
+        self._setup_fast(compiled)
         self._settle(settle)
         self.reset_accounts()
 
@@ -118,7 +121,45 @@ class Robot3DPlant(RobotPlant):
     def reset_accounts(self) -> None:
         """Zero every accumulator and the clock (the yaw moment's too)."""
         self._yaw = [0.0, 0.0, 0.0]
+        if self._fast is not None:
+            for i in range(3):
+                self._ctx.yaw[i] = 0.0
         super().reset_accounts()
+
+    # ------------------------------------------------------------------ compiled loop
+
+    def _setup_fast(self, use: bool | None = None) -> None:
+        """The compiled loop in its 3-D mode (the right side's features, friction and stop;
+        the lateral lever arms; the yaw moment), or the Python loop if it does not build."""
+        from stickslip_sim.stairs import fast
+
+        super()._setup_fast(use)  # the planar fields: the left side's features, law, stop
+        if self._fast is None:
+            return
+        f = self._feat[3]
+        if max(len(f.treads), len(f.risers), len(f.nosings)) > fast.MAXF:
+            self._fast = None
+            return
+        c = self._ctx
+        c.three_d = 1
+        for i in range(6):
+            c.side[i] = 1 if i >= 3 else 0
+        g = c.feat2
+        g.ntread, g.nriser, g.nnose = len(f.treads), len(f.risers), len(f.nosings)
+        for i, (a0, a1, a2) in enumerate(f.treads):
+            g.tread[i][0], g.tread[i][1], g.tread[i][2] = a0, a1, a2
+        for i, (a0, a1, a2) in enumerate(f.risers):
+            g.riser[i][0], g.riser[i][1], g.riser[i][2] = a0, a1, a2
+        for i, (b0, b1) in enumerate(f.nosings):
+            g.nose[i][0], g.nose[i][1] = b0, b1
+        fr = self._fric[3]
+        c.law2.mu_s, c.law2.mu_k, c.law2.v_s, c.law2.v_k = fr.mu_s, fr.mu_k, fr.v_s, fr.v_k
+        c.stop2_act, c.stop2_qadr, c.stop2_dof = self._stops3[1]
+
+    def _run_fast(self, taus: Sequence[float], n: int) -> None:
+        super()._run_fast(taus, n)
+        y = self._ctx.yaw
+        self._yaw = [y[0], y[1], y[2]]
 
     # ------------------------------------------------------------------ the stops (two)
 

@@ -17,6 +17,14 @@
 #define MAXW 8
 #define MAXF 64
 
+/* The stairs as features (one side's, in 3-D), and a friction law (Fig. 6). */
+typedef struct {
+  int ntread, nriser, nnose;
+  double tread[MAXF][3], riser[MAXF][3], nose[MAXF][2];
+} Feat;
+
+typedef struct { double mu_s, mu_k, v_s, v_k; } Law;
+
 typedef struct {
   /* wheels */
   int nw;
@@ -24,11 +32,10 @@ typedef struct {
   int site[MAXW][SLOTS], tact[MAXW][SLOTS], nact[MAXW][SLOTS];
   int root;
   double r;
-  /* stairs features */
-  int ntread, nriser, nnose;
-  double tread[MAXF][3], riser[MAXF][3], nose[MAXF][2];
-  /* laws */
-  double mu_s, mu_k, v_s, v_k;
+  /* stairs features (3-D: the left side's) */
+  Feat feat;
+  /* laws (3-D: the left side's friction) */
+  Law law;
   double k_c, n_exp, c_max, d_max;
   /* stop on one joint (stop_act < 0: none) */
   int stop_act, stop_qadr, stop_dof;
@@ -49,9 +56,19 @@ typedef struct {
   double tol;
   /* counters: steps redone at least once, steps left off the law after max_iter solves */
   double redo[2];
+  /* 3-D (Robot3DPlant): wheels with side[wi] = 1 meet feat2 with law2; contact-point
+     velocities with the lateral lever arms; a second stop; the wheels' yaw moment
+     (last step, integral, peak |.|). three_d = 0: the planar arithmetic, untouched. */
+  int three_d;
+  int side[MAXW];
+  Feat feat2;
+  Law law2;
+  int stop2_act, stop2_qadr, stop2_dof;
+  double stop2_b[3];
+  double yaw[3];
 } Ctx;
 
-static double mu_of(const Ctx* c, double v) {
+static double mu_of(const Law* c, double v) {
   double a = v < 0.0 ? -v : v, m;
   if (a >= c->v_k) {
     m = c->mu_k;
@@ -65,7 +82,7 @@ static double mu_of(const Ctx* c, double v) {
   return v < 0.0 ? -m : m;
 }
 
-static double dmu_of(const Ctx* c, double v) {
+static double dmu_of(const Law* c, double v) {
   double a = v < 0.0 ? -v : v;
   if (a >= c->v_k) return 0.0;
   if (a > c->v_s) {
@@ -78,8 +95,8 @@ static double dmu_of(const Ctx* c, double v) {
 
 typedef struct { double g, nx, nz, px, pz; } Con;
 
-static int contacts(const Ctx* c, double cx, double cz, Con* out, int cap) {
-  double r = c->r, hi = cx + r;
+static int contacts(const Feat* c, double r, double cx, double cz, Con* out, int cap) {
+  double hi = cx + r;
   int n = 0;
   for (int i = 0; i < c->ntread && n < cap; i++) {
     double x0 = c->tread[i][0], x1 = c->tread[i][1], z = c->tread[i][2];
@@ -119,7 +136,7 @@ typedef struct {
 /* The tangential actuator linearised at slip speed vl: the friction -mu(vl) N plus, where
    the law's slope is positive (the stick region) and stiff is set, that slope as velocity
    bias (stiff 0: the friction -mu(vl) N alone, never above mu_s N). */
-static void linearise(const mjModel* m, mjData* d, const Ctx* c, Rec* q, double vl,
+static void linearise(const mjModel* m, mjData* d, const Law* c, Rec* q, double vl,
                       int stiff) {
   double b2 = stiff ? dmu_of(c, vl) : 0.0;
   b2 = b2 > 0.0 ? -b2 * q->n0 : 0.0;
@@ -133,8 +150,12 @@ static void linearise(const mjModel* m, mjData* d, const Ctx* c, Rec* q, double 
 
 /* The slip and normal speeds at the contacts after the step; the largest |friction - law|
    relative to N. */
+static const Law* law_of(const Ctx* c, int wi) {
+  return (c->three_d && c->side[wi]) ? &c->law2 : &c->law;
+}
+
 static double end_speeds(const mjData* d, const Ctx* c, Rec* recs, int nrec, double ox,
-                         double oz) {
+                         double oy, double oz) {
   double worst = 0.0;
   for (int i = 0; i < nrec; i++) {
     Rec* q = recs + i;
@@ -142,18 +163,41 @@ static double end_speeds(const mjData* d, const Ctx* c, Rec* recs, int nrec, dou
     const double cx = d->xpos[3 * b], cz = d->xpos[3 * b + 2];
     const double* cv = d->cvel + 6 * b;
     const double om = cv[1];
-    const double vpx = cv[3] + om * (cz - oz) + om * q->ex;
-    const double vpz = cv[5] - om * (cx - ox) + om * q->ez;
+    double vpx, vpz;
+    if (c->three_d) { /* as Robot3DPlant._step_python */
+      const double cy = d->xpos[3 * b + 1], wx = cv[0], wz = cv[2];
+      vpx = cv[3] + om * (cz - oz) - wz * (cy - oy) + om * q->ex;
+      vpz = cv[5] + wx * (cy - oy) - om * (cx - ox) + om * q->ez;
+    } else {
+      vpx = cv[3] + om * (cz - oz) + om * q->ex;
+      vpz = cv[5] - om * (cx - ox) + om * q->ez;
+    }
     q->vt1 = q->tx * vpx + q->tz * vpz;
     q->vn1 = q->nx * vpx + q->nz * vpz;
     if (q->n0 > 0.0) {
       const double ft = q->ft0 + q->b2 * (q->vt1 - q->vl);
-      double e = ft + mu_of(c, q->vt1) * q->n0;
+      double e = ft + mu_of(law_of(c, q->wi), q->vt1) * q->n0;
       e = (e < 0.0 ? -e : e) / q->n0;
       if (e > worst) worst = e;
     }
   }
   return worst;
+}
+
+/* A joint stop's penalty (K, C beyond [lo, hi]) as its actuator's affine bias; returns q. */
+static double set_stop(const mjModel* m, mjData* d, const Ctx* c, int act, int qadr,
+                       double* sb) {
+  const double q = d->qpos[qadr];
+  double b0 = 0.0, b1 = 0.0, bb = 0.0;
+  if (q > c->stop_hi) { b0 = c->stop_k * c->stop_hi; b1 = -c->stop_k; bb = -c->stop_c; }
+  else if (q < c->stop_lo) { b0 = c->stop_k * c->stop_lo; b1 = -c->stop_k; bb = -c->stop_c; }
+  if (b0 != sb[0] || b1 != sb[1] || bb != sb[2]) {
+    sb[0] = b0; sb[1] = b1; sb[2] = bb;
+    m->actuator_biasprm[act * mjNBIAS] = b0;
+    m->actuator_biasprm[act * mjNBIAS + 1] = b1;
+    m->actuator_biasprm[act * mjNBIAS + 2] = bb;
+  }
+  return q;
 }
 
 int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nsteps) {
@@ -165,6 +209,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     mj_step1(m, d);
     memcpy(qv, d->qvel, sizeof(double) * nv);
     const double ox = d->subtree_com[3 * c->root], oz = d->subtree_com[3 * c->root + 2];
+    const double oy = d->subtree_com[3 * c->root + 1];
     Rec recs[MAXW * SLOTS];
     int nrec = 0;
     int used[4 * MAXW * SLOTS], nused = 0;
@@ -173,10 +218,20 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       const double cx = d->xpos[3 * b], cz = d->xpos[3 * b + 2];
       const double* cv = d->cvel + 6 * b;
       const double om = cv[1];
-      const double vcx = cv[3] + om * (cz - oz);
-      const double vcz = cv[5] - om * (cx - ox);
+      const Law* L = law_of(c, wi);
+      const Feat* F = (c->three_d && c->side[wi]) ? &c->feat2 : &c->feat;
+      double vcx, vcz, cy = 0.0;
+      if (c->three_d) { /* the lateral lever arms, as Robot3DPlant._step_python */
+        const double wx = cv[0], wz = cv[2];
+        cy = d->xpos[3 * b + 1];
+        vcx = cv[3] + om * (cz - oz) - wz * (cy - oy);
+        vcz = cv[5] + wx * (cy - oy) - om * (cx - ox);
+      } else {
+        vcx = cv[3] + om * (cz - oz);
+        vcz = cv[5] - om * (cx - ox);
+      }
       Con cons[8];
-      int nc = contacts(c, cx, cz, cons, 8);
+      int nc = contacts(F, c->r, cx, cz, cons, 8);
       if (nc > SLOTS) { /* keep the deepest SLOTS, stable (as Python's sorted) */
         Con sel[SLOTS];
         int taken[8] = {0};
@@ -216,7 +271,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         q->wi = wi; q->ta = ta; q->na = na;
         q->tx = tx; q->tz = tz; q->nx = nx; q->nz = nz; q->ex = ex; q->ez = ez;
         q->vt = vt; q->vn = vn; q->n0 = n0; q->coeff = coeff;
-        linearise(m, d, c, q, vt, 1);
+        linearise(m, d, L, q, vt, 1);
         d->actuator_velocity[ta] = vt;
         mjtNum* gt = m->actuator_gear + 6 * ta;
         gt[0] = R[0] * tx + R[6] * tz;
@@ -231,7 +286,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         gnn[2] = R[2] * nx + R[8] * nz;
         const int st = c->site[wi][k];
         d->site_xpos[3 * st] = px;
-        d->site_xpos[3 * st + 1] = 0.0;
+        d->site_xpos[3 * st + 1] = cy;
         d->site_xpos[3 * st + 2] = pz;
       }
     }
@@ -243,19 +298,10 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     memcpy(c->used, used, sizeof(int) * nused);
     c->nused = nused;
     for (int wi = 0; wi < c->nw; wi++) d->ctrl[c->motor[wi]] = taus[wi];
-    double stop_q = 0.0;
-    if (c->stop_act >= 0) {
-      stop_q = d->qpos[c->stop_qadr];
-      double b0 = 0.0, b1 = 0.0, bb = 0.0;
-      if (stop_q > c->stop_hi) { b0 = c->stop_k * c->stop_hi; b1 = -c->stop_k; bb = -c->stop_c; }
-      else if (stop_q < c->stop_lo) { b0 = c->stop_k * c->stop_lo; b1 = -c->stop_k; bb = -c->stop_c; }
-      if (b0 != c->stop_b[0] || b1 != c->stop_b[1] || bb != c->stop_b[2]) {
-        c->stop_b[0] = b0; c->stop_b[1] = b1; c->stop_b[2] = bb;
-        m->actuator_biasprm[c->stop_act * mjNBIAS] = b0;
-        m->actuator_biasprm[c->stop_act * mjNBIAS + 1] = b1;
-        m->actuator_biasprm[c->stop_act * mjNBIAS + 2] = bb;
-      }
-    }
+    double stop_q = 0.0, stop2_q = 0.0;
+    if (c->stop_act >= 0) stop_q = set_stop(m, d, c, c->stop_act, c->stop_qadr, c->stop_b);
+    if (c->three_d && c->stop2_act >= 0)
+      stop2_q = set_stop(m, d, c, c->stop2_act, c->stop2_qadr, c->stop2_b);
     mj_transmission(m, d);
     const double t0 = d->time;
     if (c->max_iter > 1) {
@@ -266,7 +312,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     for (int it = 1;; it++) {
       mj_step2(m, d);
       mj_fwdVelocity(m, d);
-      const double worst = end_speeds(d, c, recs, nrec, ox, oz);
+      const double worst = end_speeds(d, c, recs, nrec, ox, oy, oz);
       if (worst <= c->tol) break;
       if (it >= c->max_iter) {
         c->redo[1] += 1.0;
@@ -287,7 +333,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         double vl = q->vt1;
         if (q->vl * q->vt1 < 0.0) vl = 0.0; /* the slip reversed: try sticking */
         else if (it >= 3) vl = 0.5 * (q->vl + q->vt1); /* slow or circling: relax */
-        linearise(m, d, c, q, vl, it + 1 < c->max_iter);
+        linearise(m, d, law_of(c, q->wi), q, vl, it + 1 < c->max_iter);
         d->actuator_velocity[q->ta] = q->vt;
         d->actuator_velocity[q->na] = q->vn;
       }
@@ -306,7 +352,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       motor += pw;
       W[7] = 0.0; W[8] = 0.0; W[6] = 0.0; W[9] = 0.0; W[10] = -1.0;
     }
-    double tang = 0.0, normal = 0.0;
+    double tang = 0.0, normal = 0.0, yaw = 0.0;
     for (int i = 0; i < nrec; i++) {
       const Rec* q = recs + i;
       double* W = c->w[q->wi];
@@ -317,6 +363,8 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       const double dnn = -fn * (q->vn + vn1) * hdt;
       tang += dtt;
       normal += dnn;
+      if (c->three_d)
+        yaw -= (d->xpos[3 * c->body[q->wi] + 1] - oy) * (ft * q->tx + fn * q->nx);
       W[2] += dtt + dnn;
       W[7] += q->n0; /* the N the friction law used */
       W[8] += ft;
@@ -333,13 +381,26 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       if (W[9] != 0.0) {
         const double a = W[5] >= 0.0 ? W[5] : -W[5];
         W[0] += a * dt;
-        if (a > c->v_s) W[1] += a * dt;
+        if (a > law_of(c, wi)->v_s) W[1] += a * dt;
       } else {
         W[5] = 0.0;
       }
     }
     double post = 0.0;
-    if (c->stop_act >= 0 && c->stop_b[1] != 0.0) {
+    if (c->three_d) { /* as Robot3DPlant._post_step, both stops */
+      const int acts[2] = {c->stop_act, c->stop2_act}, dofs[2] = {c->stop_dof, c->stop2_dof};
+      const double* bs[2] = {c->stop_b, c->stop2_b};
+      const double qs[2] = {stop_q, stop2_q};
+      for (int k = 0; k < 2; k++) {
+        if (acts[k] < 0 || bs[k][1] == 0.0) continue;
+        const int i = dofs[k];
+        const double f = bs[k][0] + bs[k][1] * qs[k] + bs[k][2] * qv1[i];
+        post -= f * (qv[i] + qv1[i]) * hdt;
+      }
+      c->yaw[0] = yaw;
+      c->yaw[1] += yaw * dt;
+      if (fabs(yaw) > c->yaw[2]) c->yaw[2] = fabs(yaw);
+    } else if (c->stop_act >= 0 && c->stop_b[1] != 0.0) {
       const int i = c->stop_dof;
       const double f = c->stop_b[0] + c->stop_b[1] * stop_q + c->stop_b[2] * qv1[i];
       post = -f * (qv[i] + qv1[i]) * hdt;

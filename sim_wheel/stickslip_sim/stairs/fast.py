@@ -1,7 +1,9 @@
 """The compiled step loop: ``csrc/stairs_step.c`` built at first use against MuJoCo's headers.
 
 The C loop does the arithmetic of :meth:`.multibody.MultibodyWheels._step_planar` (the
-reference, and the fallback): it runs ~3x faster, which the lockstep speed target needs.
+reference, and the fallback), and in its 3-D mode that of
+:meth:`.robot3d.Robot3DPlant._step_python`: it runs ~3x faster, which the lockstep speed
+target needs.
 Built with the system C compiler (``cc``/``gcc``) into a cache folder
 (``$STICKSLIP_CACHE``, else ``$XDG_CACHE_HOME/stickslip``, else ``~/.cache/stickslip``), keyed by
 the source, MuJoCo's version and the compiler; loaded with ctypes. If there is no compiler or

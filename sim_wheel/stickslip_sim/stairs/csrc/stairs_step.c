@@ -8,6 +8,11 @@
  * step redone from its start while a contact's friction is off the law at its end slip speed
  * (at most max_iter solves); the energy bookkeeping with trapezoidal velocities. Compiled at first use against the
  * installed MuJoCo's headers (stickslip_sim.stairs.fast).
+ *
+ * three_d (Robot3DPlant, stairs/robot3d.py, whose _step_python is the reference there): the
+ * wheels of side 1 meet the second features with the second friction law, the contact-point
+ * velocities take the lateral lever arms (roll and yaw rates times the wheel's y), a second
+ * stop, and the wheels' yaw moment. With three_d = 0 the planar arithmetic is unchanged.
  */
 #include <math.h>
 #include <string.h>

@@ -127,6 +127,18 @@ def test_sim_stairs_3d_cli_json_and_bad_input(tmp_path):
     r = runner.invoke(cli, ["sim", "stairs", "--model", "3d", "--max-time", "0.3"])
     assert r.exit_code == 0, r.output
     assert "w6" in r.output and "roll:" in r.output
+    traces = []
+    for i in range(2):  # deterministic, with the roll column and rows of all six wheels
+        p = tmp_path / f"t{i}.csv"
+        r = runner.invoke(cli, ["sim", "stairs", "--model", "3d", "--right-mu-s", "1.0",
+                                "--right-mu-k", "0.8", "--max-time", "0.5", "--out", str(p)])
+        assert r.exit_code == 0, r.output
+        traces.append(p.read_bytes())
+    assert traces[0] == traces[1]
+    lines = traces[0].decode().splitlines()
+    head = lines[0].split(",")
+    assert head[-1] == "roll" and "linkage" in head
+    assert {ln.split(",")[head.index("wheel")] for ln in lines[1:]} == set("123456")
     for args, msg in (
             (["--right-mu-s", "1.0"], "--right-mu-s: need --model 3d"),
             (["--model", "3d", "--right-mu-s", "0.6", "--right-mu-k", "0.8"],

@@ -39,9 +39,10 @@ class Contender:
 
     ``wheel_pids``: front, middle, rear wheel PIDs (velocity: all three; traction: the
     front's; traction-all: none used). ``traction``: the traction wheels' parameters, or
-    with ``derive`` (``"module:function"``, imported where the climb runs) a function
-    ``f(StairsScenario, free: dict) -> TractionParams`` that makes them from the scenario's
-    robot and the ``free`` (name, value) pairs.
+    with ``derive`` (``"module:function"``) a function ``f(robot, stairs, v_ref, period,
+    free) -> TractionParams`` that makes them from what the design phase knows
+    (:meth:`.suite.Scenario.design`: the robot file and its target stairs; the speed) and
+    the ``free`` (name, value) pairs.
     """
 
     name: str
@@ -56,7 +57,8 @@ class Contender:
         scn = sc.stairs_scenario(seed)
         r = scn.geometry.r
         if self.derive:
-            tp = _deriver(self.derive)(scn, dict(self.free))
+            robot, stairs = sc.design()
+            tp = _deriver(self.derive)(robot, stairs, sc.v_ref, scn.period, dict(self.free))
         else:
             tp = self.traction
         tp = replace_validated(tp, v_ref=sc.v_ref, radius=r, period=scn.period)
@@ -79,13 +81,15 @@ class Contender:
         return out
 
 
-def _deriver(path: str) -> Callable[[Any, dict[str, float]], TractionParams]:
+Deriver = Callable[[Any, Any, float, float, dict[str, float]], TractionParams]
+
+
+def _deriver(path: str) -> Deriver:
     import importlib
 
     mod, _, name = path.partition(":")
     try:
-        fn: Callable[[Any, dict[str, float]], TractionParams] = getattr(
-            importlib.import_module(mod), name)
+        fn: Deriver = getattr(importlib.import_module(mod), name)
     except (ImportError, AttributeError):
         raise ValueError(f"derive: no function {path!r}") from None
     return fn
@@ -377,8 +381,10 @@ def report(scenarios: Sequence[Scenario], runs: dict[str, dict[str, list[dict[st
 # --------------------------------------------------------------------------- traction families
 
 
-def governed_params(scenario: Any, free: dict[str, float]) -> TractionParams:
-    """The shipped governed traction parameters (the robot config's) with ``free`` set."""
+def governed_params(robot: Any, stairs: Any, v_ref: float, period: float,
+                    free: dict[str, float]) -> TractionParams:
+    """The shipped governed traction parameters (the robot config's) with ``free`` set (the
+    robot and stairs are not used: they were designed for today's robot)."""
     from stickslip_fw.config import default_config
 
     tp: TractionParams = replace_validated(default_config().traction, **free)

@@ -44,7 +44,7 @@ from typing import Any
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.catalog import resolve_stairs
 from stickslip_sim.stairs.contact import ContactLaw
-from stickslip_sim.stairs.geometry import DATA, GeometryError, load_robot
+from stickslip_sim.stairs.geometry import DATA, GeometryError, RobotGeometry, Stairs, load_robot
 from stickslip_sim.stairs.scenario import StairsScenario
 
 __all__ = ["SPLITS", "SUITE_FILE", "Scenario", "generate", "load_scenario", "load_suite",
@@ -146,6 +146,14 @@ class Scenario:
                               law=replace(ContactLaw(), c=self.damping * 1000.0),
                               max_time=self.max_time, jitter=self.jitter,
                               seed=int(rng.integers(0, 2**31 - 1)))
+
+    def design(self) -> tuple[RobotGeometry, Stairs]:
+        """What a controller's design phase knows of this scenario: the robot file (with the
+        scenario's wheel J, without its payload) and the stairs file as written (the robot's
+        target stairs, before this scenario's rise, run and steps)."""
+        ns = resolve_stairs(self._path(self.stairs))
+        geo = load_robot(self._path(self.robot)) if self.robot is not None else ns.robot()
+        return (replace(geo, J=self.J) if self.J is not None else geo), ns.stairs
 
     def as_dict(self) -> dict[str, Any]:
         """The scenario's keys (None and ``base`` left out)."""

@@ -235,3 +235,28 @@ def test_suite_option_clashes_are_usage_errors(tmp_path: Path, args: list[str],
     r = CliRunner().invoke(cli, ["compare", "stairs",
                                  *[str(x) if a == "x.toml" else a for a in args]])
     assert r.exit_code == 2 and msg in r.output
+
+
+def test_a_suite_run_is_the_same_serially_on_the_process_pool_and_on_dask(
+        tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    from stickslip_sim.stairs.compare import make_executor
+
+    tuned = gz.load_tuned(_write(tmp_path, "tuned.toml", TUNED))
+    scs = [Scenario("a", "reference", jitter=0.002, offset=0.01, seeds=2, max_time=2.0),
+           Scenario("b", "reference", rise=0.04, mu_s=0.9, mu_k=0.7, seeds=2, max_time=2.0)]
+
+    def run(spec: str) -> dict[str, Any]:
+        with make_executor(spec, 2 if spec == "process" else None) as ex:
+            return gz.run_suite(scs, tuned["velocity_pid"], tuned["traction"], ex)
+
+    serial = run("serial")
+    assert serial == run("process")
+    with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=1,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        assert serial == run(f"dask://{cluster.scheduler_address.removeprefix('tcp://')}")
+    # the seeds differ: two climbs of a scenario are not the same climb
+    with make_executor("serial") as ex:
+        runs = gz.judge([tuned["velocity_pid"]], scs[:1], ex)["velocity_pid"]["a"]
+    assert len(runs) == 2 and runs[0]["totals"] != runs[1]["totals"]

@@ -15,27 +15,8 @@ import click
 from stickslip_cli.cmd_sim import compare
 from stickslip_cli.cmd_stairs import _robot_options, build_scenario, design
 from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.execopts import check_executor, executor_option
 from stickslip_cli.inputs import TOML_FILE, InputFile
-
-EXECUTOR_HELP = ("Where the climbs run: process (a process pool, all cores or --workers), "
-                 "serial (this process), or dask://HOST:PORT (a Dask distributed scheduler; "
-                 "needs the 'distributed' package: pip install 'stickslip[dask]', and "
-                 "stickslip on the workers; --workers does not apply).")
-
-
-def _executor_option(fn: Any) -> Any:
-    fn = click.option("--workers", type=click.IntRange(1, 1024), default=None,
-                      help="Processes of the process pool (default: all cores).")(fn)
-    return click.option("--executor", "executor_spec", default="process", show_default=True,
-                        help=EXECUTOR_HELP)(fn)
-
-
-def _check_executor(spec: str) -> None:
-    if spec in ("process", "serial"):
-        return
-    if not spec.startswith("dask://") or ":" not in spec[len("dask://"):]:
-        raise click.BadParameter(f"must be process, serial or dask://HOST:PORT, got {spec!r}",
-                                 param_hint="'--executor'")
 
 
 def _shipped(config: Path | None) -> tuple[Any, Any]:
@@ -144,7 +125,7 @@ def table3(res: dict[str, Any]) -> str:
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Write Fig. 13 and Fig. 15 (better baseline vs traction) and "
                                  "the traces into this folder (created; not with --sweep).")
-@_executor_option
+@executor_option
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_literal: bool,
@@ -167,7 +148,7 @@ def compare_stairs(config_path: Path | None, baseline_path: Path | None, no_lite
     from stickslip_sim.stairs.compare import compare_stairs as run
     from stickslip_sim.stairs.compare import make_executor
 
-    _check_executor(executor_spec)
+    check_executor(executor_spec)
     suite_opts = {"--suite-file": suite_file, "--tuned": tuned_path, "--traction": traction_name,
                   "--seeds": seeds, "--pid-upper": pid_upper or None}
     if suite is not None or scenario_path is not None:
@@ -345,7 +326,7 @@ def sweep_table(rows: list[dict[str, Any]]) -> str:
               help="Coarse grid of kp [Nm s/rad], comma separated.")
 @click.option("--ki", "ki_list", default="1,3,10,30", show_default=True,
               help="Coarse grid of ki [Nm/rad], comma separated.")
-@_executor_option
+@executor_option
 @click.option("--json", "as_json", is_flag=True, help="Print the search as JSON.")
 @domain_errors
 def design_baseline(write_path: Path | None, refine: int, kp_list: str, ki_list: str,
@@ -354,7 +335,7 @@ def design_baseline(write_path: Path | None, refine: int, kp_list: str, ki_list:
     0.02 m/J x contact work, over runs that reach the top (coarse grid, then refinement)."""
     from stickslip_sim.stairs.compare import make_executor, search_baseline, write_baseline
 
-    _check_executor(executor_spec)
+    check_executor(executor_spec)
     if write_path is not None and not write_path.parent.exists():
         raise click.BadParameter(f"folder {write_path.parent} does not exist",
                                  param_hint="'--write'")

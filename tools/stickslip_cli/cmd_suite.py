@@ -13,6 +13,7 @@ import click
 
 from stickslip_cli.cmd_stairs import design
 from stickslip_cli.common import Progress, domain_errors, echo_json
+from stickslip_cli.execopts import check_executor, executor_option
 
 #: the shipped tuned contenders (design suite-tune --write)
 TUNED_FILE = "tuned.toml"
@@ -22,12 +23,6 @@ def _tuned_path(path: Path | None) -> Path:
     from stickslip_sim.stairs.geometry import DATA
 
     return path if path is not None else DATA / TUNED_FILE
-
-
-def _exec_option(fn: Any) -> Any:
-    from stickslip_cli.cmd_compare_stairs import _executor_option
-
-    return _executor_option(fn)
 
 
 @design.command("suite-generate", short_help="Write a scenario suite (training / held-out).")
@@ -63,8 +58,10 @@ def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Pat
 @click.option("--suite-file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="Suite file (default: the shipped data/suite.toml).")
 @click.option("--family", "families", multiple=True,
-              type=click.Choice(["velocity_pid", "traction_governed"]),
-              help="Contender families to tune (repeatable; default: all).")
+              type=click.Choice(["velocity_pid", "traction_selfcal", "traction_governed"]),
+              help="Contender families to tune, in this order (repeatable; default: "
+                   "velocity_pid and traction_selfcal). A traction family tuned after "
+                   "velocity_pid runs the front wheel on its tuned front gains.")
 @click.option("--budget", type=click.IntRange(1, 10**6), default=320, show_default=True,
               help="Climbs per family (the same for each: an evaluation costs one climb per "
                    "training scenario).")
@@ -74,7 +71,7 @@ def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Pat
               default=None, help="Write the tuned contenders (TOML; compare stairs --tuned).")
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write every evaluation (JSON lines).")
-@_exec_option
+@executor_option
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @domain_errors
 def suite_tune(suite_file: Path | None, families: tuple[str, ...], budget: int, seed: int,
@@ -86,6 +83,7 @@ def suite_tune(suite_file: Path | None, families: tuple[str, ...], budget: int, 
     climb, 4 for a climb that does not reach the top."""
     from stickslip_sim.stairs.compare import make_executor, run_many
     from stickslip_sim.stairs.generalize import (
+        DEFAULT_FAMILIES,
         FAMILIES,
         pid_contender,
         tune,
@@ -94,14 +92,12 @@ def suite_tune(suite_file: Path | None, families: tuple[str, ...], budget: int, 
     )
     from stickslip_sim.stairs.suite import load_suite
 
-    from stickslip_cli.cmd_compare_stairs import _check_executor
-
-    _check_executor(executor_spec)
+    check_executor(executor_spec)
     for p, hint in ((write_path, "--write"), (out, "--out")):
         if p is not None and not p.parent.exists():
             raise click.BadParameter(f"folder {p.parent} does not exist", param_hint=f"'{hint}'")
     train = load_suite(suite_file, "training")
-    fams = [FAMILIES[f] for f in (families or tuple(FAMILIES))]
+    fams = [FAMILIES[f] for f in (families or DEFAULT_FAMILIES)]
     t0 = time.perf_counter()
     lines: list[str] = []
     with make_executor(executor_spec, workers) as ex:

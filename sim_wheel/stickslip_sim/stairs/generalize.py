@@ -417,7 +417,27 @@ GOVERNED_FAMILY = Family(
     _TractionMaker("traction_governed", "traction-all",
                    "stickslip_sim.stairs.generalize:governed_params", None))
 
-FAMILIES: dict[str, Family] = {f.kind: f for f in (PID_FAMILY, GOVERNED_FAMILY)}
+def _selfcal_family() -> Family:
+    from stickslip_sim.stairs.param_design import FREE_PARAMS
+
+    return Family("traction_selfcal", tuple(f.name for f in FREE_PARAMS),
+                  tuple(f.default for f in FREE_PARAMS),
+                  tuple(f.bounds[0] for f in FREE_PARAMS),
+                  tuple(f.bounds[1] for f in FREE_PARAMS), True,
+                  _TractionMaker("traction_selfcal", "traction",
+                                 "stickslip_sim.stairs.param_design:selfcal_params", None))
+
+
+#: The self-calibrating variant (``variant = "selfcal"``): every parameter derived from the
+#: robot file (``param_design.derive_selfcal``) but its four free ones, in Table 3's layout
+#: (the front wheel on the tuned PID's front gains, so the two contenders differ only on the
+#: middle and rear wheels)
+SELFCAL_FAMILY = _selfcal_family()
+
+#: the contender families ``design suite-tune`` knows; the default: the PID and selfcal
+FAMILIES: dict[str, Family] = {f.kind: f for f in (PID_FAMILY, SELFCAL_FAMILY,
+                                                   GOVERNED_FAMILY)}
+DEFAULT_FAMILIES = ("velocity_pid", "traction_selfcal")
 
 
 # --------------------------------------------------------------------------- tuned file

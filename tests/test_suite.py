@@ -260,3 +260,24 @@ def test_a_suite_run_is_the_same_serially_on_the_process_pool_and_on_dask(
     with make_executor("serial") as ex:
         runs = gz.judge([tuned["velocity_pid"]], scs[:1], ex)["velocity_pid"]["a"]
     assert len(runs) == 2 and runs[0]["totals"] != runs[1]["totals"]
+
+
+def test_suite_tune_tunes_on_the_training_set_only_and_writes_a_loadable_file(
+        tmp_path: Path) -> None:
+    sc = [Scenario("tr", "reference", "training", max_time=2.0, seeds=1),
+          Scenario("ho", "reference", "held-out", rise=0.04, max_time=2.0, seeds=1)]
+    suite = _write(tmp_path, "suite.toml", suite_toml(sc))
+    out, hist = tmp_path / "tuned.toml", tmp_path / "hist.jsonl"
+    r = CliRunner().invoke(cli, ["design", "suite-tune", "--suite-file", str(suite),
+                                 "--budget", "2", "--executor", "serial", "--write", str(out),
+                                 "--out", str(hist), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output[r.output.index("{"):])
+    assert d["training"] == ["tr"] and [x["climbs"] for x in d["results"]] == [2, 2]
+    assert "ho" not in out.read_text()
+    got = gz.load_tuned(out)
+    assert set(got) == {"velocity_pid", "traction_selfcal"}
+    assert got["traction_selfcal"].layout == "traction"
+    # the traction layout's front wheel runs the tuned PID's front gains
+    assert got["traction_selfcal"].wheel_pids[0].kp == got["velocity_pid"].wheel_pids[0].kp
+    assert len(hist.read_text().splitlines()) == 4  # two evaluations per family

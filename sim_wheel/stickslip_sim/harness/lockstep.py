@@ -42,10 +42,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from stickslip_fw.config import DrivesConfig
-from stickslip_fw.core.params import PIDParams, TractionParams
+from stickslip_fw.core.params import PIDParams, TractionParams, Variant
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.profiles.base import BootReport
-from stickslip_fw.runtime.trace import BODY_COLUMNS, SIM_COLUMNS
+from stickslip_fw.runtime.trace import BODY_COLUMNS, ESTIMATE_COLUMNS, SIM_COLUMNS
 from stickslip_fw.wire.frames import CanAdapter, Feedback
 
 from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
@@ -151,8 +151,12 @@ class LockstepRunner:
         adapter: CanAdapter | None = None,
         profile: Literal["native", "cia402"] = "native",
         drives_cfg: DrivesConfig | None = None,
+        sample_offset: Callable[[int], float] | None = None,
         frames: bool = True,
     ) -> None:
+        """``sample_offset(k)`` [s] >= 0: how late the drives sample the plant at tick
+        ``k``'s SYNC (SYNC jitter; on the plant's step grid; None: on time)."""
+        self._offset = sample_offset
         cfg = drives_cfg if drives_cfg is not None else DrivesConfig(profile=profile)
         cpr = cfg.counts_per_rev  # [counts/rev] the one definition, for both ends
         if drives is None:
@@ -191,7 +195,11 @@ class LockstepRunner:
         self.drives = self.emu.drives
         self.period = period
         self.has_body = plant.body() is not None
-        self.columns = SIM_COLUMNS + BODY_COLUMNS if self.has_body else SIM_COLUMNS
+        #: a selfcal traction wheel: its friction estimates in the trace (else unchanged)
+        self.estimates = any(s.kind == "traction" and s.traction.variant is Variant.SELFCAL
+                             for s in setups)
+        cols = SIM_COLUMNS + ESTIMATE_COLUMNS if self.estimates else SIM_COLUMNS
+        self.columns = cols + BODY_COLUMNS if self.has_body else cols
         self.rows: list[tuple[object, ...]] = []
         self._band = dict.fromkeys(self.drives, 0)
         self._sum_t = dict.fromkeys(self.drives, 0.0)
@@ -224,12 +232,14 @@ class LockstepRunner:
 
     def _tick_frames(self) -> None:
         t = self.clock()
+        off = self._offset
+        te = t if off is None else t + off(self.clock.tick)  # when the drives sample
         node, emu, cb, db = self.node, self.emu, self.ctrl_bus, self.drive_bus
         cb.send(node.start_tick(t))
         for m in db.drain():
-            for r in emu.handle(m, t):
+            for r in emu.handle(m, te):
                 db.send(r)
-        for r in emu.heartbeats(t):
+        for r in emu.heartbeats(te):
             db.send(r)
         for m in cb.drain():
             for r in node.handle(m):
@@ -237,11 +247,11 @@ class LockstepRunner:
         for m in node.finish_tick(t):
             cb.send(m)
         for m in db.drain():
-            for r in emu.handle(m, t):  # (SDO answers: the node takes them next tick)
+            for r in emu.handle(m, te):  # (SDO answers: the node takes them next tick)
                 db.send(r)
         self._record(t)
         self.clock.tick += 1
-        emu.advance_to(self.clock())
+        emu.advance_to(self.clock() if off is None else self.clock() + off(self.clock.tick))
 
     _core_emu: CoreDriveNode
 
@@ -249,13 +259,15 @@ class LockstepRunner:
         """:meth:`_tick_frames` without the frames: SYNC, every drive's answer, the node's
         commands (quantised as their frames carry them), the plant's period."""
         t = self.clock()
+        off = self._offset
+        te = t if off is None else t + off(self.clock.tick)  # when the drives sample
         node, emu = self.node, self._core_emu
         counter = node.begin_tick()
         wheels = node.wheels
         take = node.take_feedback
-        for n, (count, ts, status) in emu.sync_values(t).items():
+        for n, (count, ts, status) in emu.sync_values(te).items():
             if n in wheels:
-                take(Feedback(n, count, ts, status, counter), t)
+                take(Feedback(n, count, ts, status, counter), t)  # (its frame's stamp: t)
         q = self._quantise
         now = self.plant.t  # the commands are received now, as their frames are
         for w, torque, mode in node.compute_tick(t):
@@ -263,22 +275,23 @@ class LockstepRunner:
             emu.take_command(n, q[n](torque), True, mode, now)
         self._record(t)
         self.clock.tick += 1
-        emu.advance_to(self.clock())
+        emu.advance_to(self.clock() if off is None else self.clock() + off(self.clock.tick))
 
     def _record(self, t: float) -> None:
         """This tick's trace rows (the node's records with the plant truth at SYNC)."""
         rows = self.rows
         plant = self.plant
-        body = plant.body() if self.has_body else None
+        pose = plant.body() if self.has_body else None
+        body: tuple[float, ...] = () if pose is None else pose
         truth = self._truth
+        est = self.estimates
         band, sum_t, sum_mus = self._band, self._sum_t, self._sum_mus
         for rec in self.node.records():
             n = rec.node
             tr = truth(n)
-            if body is not None:
-                rows.append((t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr, *body))
-            else:
-                rows.append((t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr))
+            extra = (rec.friction_s, rec.friction_k) if est else ()
+            rows.append((t, n, rec.omega, rec.alpha_hat, rec.state, rec.torque, *tr, *extra,
+                         *body))
             traction, mu_s_n = tr[1], tr[3]
             if tr[4] <= traction <= mu_s_n:
                 band[n] += 1

@@ -64,7 +64,7 @@ SLIP_WORK_WEIGHT = 0.02
 #: [s] how long ``dask://HOST:PORT`` waits for the scheduler before giving up
 DASK_CONNECT_TIMEOUT = 10.0
 
-Controller = Literal["velocity", "traction"]
+Controller = Literal["velocity", "traction", "traction-all"]
 Progress = Callable[[int, int], None]
 
 
@@ -76,9 +76,10 @@ class ClimbSpec:
     """Everything one climb depends on (picklable; no open resources).
 
     ``pid``: every wheel's PID for ``velocity``; for ``traction`` the front wheel's PID
-    (middle and rear wheels run ``traction``). ``path``: the lockstep path (``"core"``, the
-    default for batch climbs: no frames, the frames path's result to the last bit and
-    faster; ``"frames"``: every frame through the DBC, as a single ``sim stairs`` run).
+    (middle and rear wheels run ``traction``). ``wheel_pids`` (front, middle, rear), when
+    given, replace ``pid`` per wheel. ``path``: the lockstep path (``"core"``, the default for
+    batch climbs: no frames, the frames path's result to the last bit and faster;
+    ``"frames"``: every frame through the DBC, as a single ``sim stairs`` run).
     """
 
     controller: Controller
@@ -86,6 +87,7 @@ class ClimbSpec:
     traction: TractionParams = field(default_factory=TractionParams)
     pid: PIDParams = field(default_factory=PIDParams)
     label: str = ""
+    wheel_pids: tuple[PIDParams, ...] = ()
     path: LockstepPath = "core"
 
 
@@ -97,7 +99,7 @@ def run_climb(spec: ClimbSpec) -> dict[str, Any]:
     middle, rear planar wheel), ``totals`` {metric: sum}, ``ticks``.
     """
     r = run_stairs(spec.controller, spec.scenario, spec.traction, spec.pid, spec.pid,
-                   path=spec.path)
+                   wheel_pids=spec.wheel_pids or None, path=spec.path)
     return {"label": spec.label, "controller": spec.controller, "outcome": r.outcome,
             "top": r.top, "time": r.time,
             "wheels": {str(n): {k: w[k] for k in METRICS} for n, w in r.wheels.items()},

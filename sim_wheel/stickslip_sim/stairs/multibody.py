@@ -179,6 +179,9 @@ class MultibodyWheels:
         self._flat = (m.actuator_biasprm.reshape(-1), d.ctrl, m.actuator_gear.reshape(-1),
                       d.actuator_velocity, d.site_xpos.reshape(-1))
         self._xflat = d.xpos.reshape(-1)  # the bodies' positions, flat (a view)
+        # the state's arrays (views MuJoCo keeps for the data's lifetime), read by item()
+        self._qpos = d.qpos
+        self._qvel = d.qvel
         self._stored0 = (0.0, 0.0, 0.0)
         self._fast: Any = None  # the compiled loop, set up by _setup_fast() once the model is final
         self._e = dict(motor=0.0, damping=0.0, tang=0.0, normal=0.0, constraint=0.0)

@@ -79,9 +79,6 @@ class RobotPlant(MultibodyWheels):
                          friction if friction is not None else FrictionParams(),
                          law if law is not None else ContactLaw())
         m = self.model
-        # the state's arrays (views MuJoCo keeps for the data's lifetime), read by item()
-        self._qpos = self.data.qpos
-        self._qvel = self.data.qvel
         self._check_start()
         self._node_wheel = {1: 0, 2: 1, 3: 2, 4: 0, 5: 1, 6: 2}
         self._chassis = m.body("chassis").id
@@ -225,6 +222,11 @@ class RobotPlant(MultibodyWheels):
         return (w.main_v, w.t_sum, n, fp.mu_s * n, fp.mu_k * n, w.slip, self._dissipated(w))
 
     # ------------------------------------------------------------------ extras
+
+    def main_normal(self, node: int) -> float:
+        """[N] the normal force of the wheel's largest contact (``truth(node).normal_force``
+        sums them): equal to it when the wheel is on one contact."""
+        return float(self._wheels[self._node_wheel[node]].main_n)
 
     def wheel_positions(self) -> list[tuple[float, float]]:
         """Axle (x, z) [m] of w1, w2, w3."""

@@ -9,7 +9,8 @@ from dataclasses import replace
 from typing import Any
 
 import pytest
-from stickslip_fw.core.params import TractionParams
+from stickslip_fw.config import default_config
+from stickslip_fw.core.params import TractionParams, Variant
 from stickslip_fw.node import WheelSetup
 from stickslip_fw.wire.frames import CanAdapter
 from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario, run_wheel
@@ -54,6 +55,14 @@ CLIMBS = {
     # a riser too tall: the climb ends stuck
     "stuck": ("velocity", replace(REF, stairs=replace(REF.stairs, rise=0.10), stuck_time=2.0,
                                   max_time=30.0), None),
+    # SYNC sample jitter (the drives sample up to 4 ms late, seeded)
+    "jitter": ("traction", replace(REF, jitter=0.004, seed=3, max_time=6.0), None),
+    # both sides in 3-D, the right one slipperier
+    "3d": ("traction", replace(REF, model="3d", max_time=4.0,
+                               right_friction=replace(REF.friction, mu_s=0.6, mu_k=0.45)), None),
+    # the self-calibrating variant (its friction estimates are trace columns)
+    "selfcal": ("traction", replace(REF, max_time=5.0),
+                replace(default_config().traction, variant=Variant.SELFCAL)),
 }
 
 
@@ -68,6 +77,8 @@ def test_core_path_equals_frames_path(name: str) -> None:
         assert a.outcome == "top"
     if name == "stuck":
         assert a.outcome == "stuck"
+    if name == "selfcal":
+        assert {"friction_s", "friction_k"} <= set(a.columns)
 
 
 @pytest.mark.parametrize("controller", ["traction", "velocity"])
@@ -127,7 +138,6 @@ def test_quantiser_is_the_frames_round_trip() -> None:
 
 def test_batch_climbs_run_the_core_path(monkeypatch: pytest.MonkeyPatch) -> None:
     """A ClimbSpec runs the core path unless it asks for frames; the figures are the same."""
-    from stickslip_fw.config import default_config
     from stickslip_sim.stairs import compare as cmp
 
     cfg = default_config()

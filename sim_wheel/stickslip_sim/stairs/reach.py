@@ -42,7 +42,7 @@ def _climb(controller: str, g: RobotGeometry, s: Stairs, fr: FrictionParams,
     from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     scn = StairsScenario(geometry=g, stairs=s, friction=fr, max_time=max_time)
-    r = run_stairs(controller, scn)  # type: ignore[arg-type]
+    r = run_stairs(controller, scn, path="core")  # type: ignore[arg-type]  # a scan: batch
     return {"controller": controller, "rise": s.rise, "run": s.run, "steps": s.steps,
             "mu_s": fr.mu_s, "mu_k": fr.mu_k, "outcome": r.outcome, "time": r.time,
             "slip_distance": r.totals()["slip_distance"]}

@@ -281,3 +281,19 @@ def test_suite_tune_tunes_on_the_training_set_only_and_writes_a_loadable_file(
     # the traction layout's front wheel runs the tuned PID's front gains
     assert got["traction_selfcal"].wheel_pids[0].kp == got["velocity_pid"].wheel_pids[0].kp
     assert len(hist.read_text().splitlines()) == 4  # two evaluations per family
+
+
+def test_the_shipped_tuned_file_was_tuned_on_the_training_set_with_equal_budgets() -> None:
+    from stickslip_sim.stairs.geometry import DATA
+
+    text = (DATA / "tuned.toml").read_text()
+    got = gz.load_tuned(DATA / "tuned.toml")
+    assert set(got) == {"velocity_pid", "traction_selfcal"}
+    names = text.split("suite (", 1)[1].split(")", 1)[0].split(", ")
+    assert names == [s.name for s in load_suite(split="training")]
+    assert not {s.name for s in load_suite(split="held-out")} & set(names)
+    import tomllib
+
+    climbs = {n: t["climbs"] for n, t in tomllib.loads(text)["contender"].items()}
+    assert len(set(climbs.values())) == 1  # the same number of climbs each
+    assert got["traction_selfcal"].wheel_pids[0] == got["velocity_pid"].wheel_pids[0]

@@ -297,3 +297,17 @@ def test_the_shipped_tuned_file_was_tuned_on_the_training_set_with_equal_budgets
     climbs = {n: t["climbs"] for n, t in tomllib.loads(text)["contender"].items()}
     assert len(set(climbs.values())) == 1  # the same number of climbs each
     assert got["traction_selfcal"].wheel_pids[0] == got["velocity_pid"].wheel_pids[0]
+
+
+def test_the_upper_bound_is_summarised_where_both_climb() -> None:
+    def row(name: str, slip: float | None, work: float | None, up: float,
+            tr: float) -> dict[str, Any]:
+        return {"name": name, "traction": {"top_fraction": tr},
+                "vs_pid_upper": {"top_fraction": up, "slip_reduction_pct": slip,
+                                 "work_reduction_pct": work}}
+
+    u = gz.upper_summary([row("a", 10.0, 5.0, 1.0, 1.0), row("b", -20.0, 3.0, 1.0, 1.0),
+                          row("c", None, None, 1.0, 0.0), row("d", 30.0, -1.0, 0.2, 1.0)])
+    assert u["scenarios"] == 3 and u["won_both"] == 1
+    assert u["median_slip_reduction_pct"] == 10.0 and u["median_work_reduction_pct"] == 3.0
+    assert u["upper_climbs_where_traction_does_not"] == ["c"]

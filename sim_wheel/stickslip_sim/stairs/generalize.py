@@ -369,13 +369,23 @@ def report(scenarios: Sequence[Scenario], runs: dict[str, dict[str, list[dict[st
         "per_scenario": rows,
     }
     if upper is not None:
-        vu = [r["vs_pid_upper"] for r in judged]
-        out["vs_pid_upper"] = {
-            "median_slip_reduction_pct": _median([v["slip_reduction_pct"] for v in vu
-                                                  if v["slip_reduction_pct"] is not None]),
-            "median_work_reduction_pct": _median([v["work_reduction_pct"] for v in vu
-                                                  if v["work_reduction_pct"] is not None])}
+        out["vs_pid_upper"] = upper_summary(rows)
     return out
+
+
+def upper_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Traction control against PID's upper bound over the scenarios where both reached the
+    top on a seed: the medians of the reductions [%] and the counts."""
+    vu = [r["vs_pid_upper"] for r in rows if r["vs_pid_upper"]["slip_reduction_pct"] is not None]
+    return {"scenarios": len(vu),
+            "median_slip_reduction_pct": _median([v["slip_reduction_pct"] for v in vu]),
+            "median_work_reduction_pct": _median([v["work_reduction_pct"] for v in vu
+                                                  if v["work_reduction_pct"] is not None]),
+            "won_both": sum(1 for v in vu if v["slip_reduction_pct"] > 0
+                            and (v["work_reduction_pct"] or 0.0) > 0),
+            "upper_climbs_where_traction_does_not": [
+                r["name"] for r in rows if r["vs_pid_upper"]["top_fraction"] > 0
+                and r["traction"]["top_fraction"] == 0]}
 
 
 # --------------------------------------------------------------------------- traction families

@@ -189,6 +189,12 @@ def test_the_report_pairs_seeds_and_counts_what_the_issue_asks() -> None:
     logs = [math.log(x / 1.0) for x in (0.5, 0.6, 0.4, 0.5, 0.5)]
     assert rep["p_value_slip"] == pytest.approx(wilcoxon(logs, alternative="less").pvalue)
     assert [x["name"] for x in rep["losses"]] == ["b"]
+    # spreads: per scenario over the seeds, and over the scenarios and the pairs
+    assert a["seeds_reduction_range_pct"]["slip"] == pytest.approx([40.0, 60.0])
+    assert a["traction"]["totals_range"]["contact_work"] == [7.0, 9.0]
+    assert rep["slip_reduction_iqr_pct"] == pytest.approx([50.0, 50.0])
+    assert rep["pair_slip_reduction_iqr_pct"] == pytest.approx([50.0, 50.0])
+    assert "(+40 .. +60)" in gz.suite_markdown({**rep, "suite": "t"})
 
 
 TUNED = """[contender.velocity_pid]

@@ -262,12 +262,26 @@ def _red(t: float | None, b: float | None) -> float | None:
     return 100.0 * (1.0 - t / b)
 
 
+def _quartiles(v: Sequence[float]) -> list[float] | None:
+    """[25th, 75th] percentile (linear interpolation), None without values."""
+    if not v:
+        return None
+    import numpy as np
+
+    q = np.percentile(np.asarray(v, dtype=float), [25.0, 75.0])
+    return [float(q[0]), float(q[1])]
+
+
 def _side(runs: Sequence[dict[str, Any]], idx: Sequence[int]) -> dict[str, Any]:
-    """Medians over the seeds ``idx`` (totals, per wheel, arrival) and the outcomes."""
+    """Medians over the seeds ``idx`` (totals, per wheel, arrival), the totals' spread over
+    them (``totals_range``: [min, max]) and the outcomes."""
     pick = [runs[i] for i in idx]
     out: dict[str, Any] = {"outcomes": [r["outcome"] for r in runs],
                            "top_fraction": sum(r["top"] for r in runs) / len(runs)}
     out["totals"] = {k: _median([r["totals"][k] for r in pick]) for k in METRICS}
+    out["totals_range"] = {k: ([min(r["totals"][k] for r in pick),
+                                max(r["totals"][k] for r in pick)] if pick else None)
+                           for k in METRICS}
     out["wheels"] = {w: {k: _median([r["wheels"][w][k] for r in pick]) for k in METRICS}
                      for w in ("1", "2", "3")}
     out["arrival"] = _median([r["time"] for r in pick])
@@ -284,7 +298,10 @@ def report(scenarios: Sequence[Scenario], runs: dict[str, dict[str, list[dict[st
     scenarios of the reductions of the medians over seeds), ``stuck_where_baseline_climbs``
     (scenario x seed pairs), ``p_value_slip``, ``p_value_work`` (one-sided Wilcoxon
     signed-rank over the scenario x seed pairs where both reached the top, of
-    log(traction / baseline): is traction's figure lower), ``per_scenario``, ``losses``.
+    log(traction / baseline): is traction's figure lower), spreads (``*_iqr_pct``: the 25th
+    and 75th percentile over the judged scenarios and over the pairs; per scenario
+    ``seeds_reduction_range_pct`` and each side's ``totals_range``), ``per_scenario``,
+    ``losses``.
     """
     from scipy.stats import wilcoxon
 
@@ -304,16 +321,23 @@ def report(scenarios: Sequence[Scenario], runs: dict[str, dict[str, list[dict[st
                         < b_runs[i]["totals"]["slip_distance"]
                         and t_runs[i]["totals"]["contact_work"]
                         < b_runs[i]["totals"]["contact_work"])
+        seed_red: dict[str, list[float]] = {"slip": [], "work": []}
         for i in both:
             t, b = t_runs[i]["totals"], b_runs[i]["totals"]
             pairs_slip.append(math.log(t["slip_distance"] / b["slip_distance"]))
             pairs_work.append(math.log(t["contact_work"] / b["contact_work"]))
+            seed_red["slip"].append(100.0 * (1.0 - t["slip_distance"] / b["slip_distance"]))
+            seed_red["work"].append(100.0 * (1.0 - t["contact_work"] / b["contact_work"]))
         ts, bs = _side(t_runs, both), _side(b_runs, both)
         row: dict[str, Any] = {"name": sc.name, "factors": sc.as_dict(), "traction": ts,
                                "baseline": bs, "both_top_seeds": len(both),
                                "baseline_top_seeds": sum(r["top"] for r in b_runs),
                                "stuck_where_baseline_climbs": stuck_here,
-                               "won_seeds_fraction": won_seeds / len(both) if both else None}
+                               "won_seeds_fraction": won_seeds / len(both) if both else None,
+                               #: [min, max] over the seeds of the per-seed reductions [%]
+                               "seeds_reduction_range_pct": {
+                                   k: [min(v), max(v)] if v else None
+                                   for k, v in seed_red.items()}}
         row["slip_reduction_pct"] = _red(ts["totals"]["slip_distance"],
                                          bs["totals"]["slip_distance"])
         row["work_reduction_pct"] = _red(ts["totals"]["contact_work"],
@@ -356,6 +380,14 @@ def report(scenarios: Sequence[Scenario], runs: dict[str, dict[str, list[dict[st
         "stuck_where_baseline_climbs": stuck,
         "p_value_slip": p(pairs_slip), "p_value_work": p(pairs_work),
         "pairs": len(pairs_slip),
+        #: spreads: [25th, 75th] percentile over the judged scenarios of their reductions,
+        #: and over the scenario x seed pairs of the per-pair reductions [%]
+        "slip_reduction_iqr_pct": _quartiles(slip_red),
+        "work_reduction_iqr_pct": _quartiles(work_red),
+        "pair_slip_reduction_iqr_pct": _quartiles([100.0 * (1.0 - math.exp(x))
+                                                   for x in pairs_slip]),
+        "pair_work_reduction_iqr_pct": _quartiles([100.0 * (1.0 - math.exp(x))
+                                                   for x in pairs_work]),
         "neither_climbs": [r["name"] for r in rows if r["baseline_top_seeds"] == 0
                            and r["traction"]["top_fraction"] == 0],
         "only_traction_climbs": [r["name"] for r in rows if r["baseline_top_seeds"] == 0
@@ -563,10 +595,19 @@ def _f(v: float | None, fmt: str = "{:+.0f}%") -> str:
     return "n/a" if v is None else fmt.format(v)
 
 
+def _iqr(v: list[float] | None) -> str:
+    return "n/a" if not v else f"{v[0]:+.0f} .. {v[1]:+.0f} %"
+
+
+def _span(row: dict[str, Any], key: str) -> str:
+    v = row.get("seeds_reduction_range_pct", {}).get(key)
+    return "" if not v else f" ({v[0]:+.0f} .. {v[1]:+.0f})"
+
+
 def suite_markdown(rep: dict[str, Any]) -> str:
     """The report as a Markdown table (one row per scenario) and its headline."""
     lines = ["| scenario | rise/run/steps | mu_s/mu_k | payload | v | J | c | PID top | "
-             "traction top | slip | work | seeds won | won both |",
+             "traction top | slip (seeds) | work (seeds) | seeds won | won both |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rep["per_scenario"]:
         f = r["factors"]
@@ -577,13 +618,17 @@ def suite_markdown(rep: dict[str, Any]) -> str:
         lines.append(
             f"| {r['name']} | {geo} | {mu} | {f.get('payload', 0):g} | {f.get('v_ref', 0):g} "
             f"| {f.get('J', '')} | {f.get('damping', '')} | {r['baseline_top_seeds']}/{n} | "
-            f"{round(r['traction']['top_fraction'] * n)}/{n} | {_f(r['slip_reduction_pct'])} | "
-            f"{_f(r['work_reduction_pct'])} | {_f(r['won_seeds_fraction'], '{:.0%}')} | "
+            f"{round(r['traction']['top_fraction'] * n)}/{n} | "
+            f"{_f(r['slip_reduction_pct'])}{_span(r, 'slip')} | "
+            f"{_f(r['work_reduction_pct'])}{_span(r, 'work')} | "
+            f"{_f(r['won_seeds_fraction'], '{:.0%}')} | "
             f"{'yes' if r['won_both'] else 'no'} |")
     lines += ["", f"won both (of {rep['judged_scenarios']} scenarios the PID climbs): "
               f"{_f(rep['won_both_fraction'], '{:.0%}')}; median reductions: slip "
               f"{_f(rep['median_slip_reduction_pct'])}, work "
-              f"{_f(rep['median_work_reduction_pct'])}; stuck where the PID climbs: "
+              f"{_f(rep['median_work_reduction_pct'])} (interquartile over the scenarios: "
+              f"slip {_iqr(rep.get('slip_reduction_iqr_pct'))}, work "
+              f"{_iqr(rep.get('work_reduction_iqr_pct'))}); stuck where the PID climbs: "
               f"{rep['stuck_where_baseline_climbs']}; Wilcoxon p (slip, work): "
               f"{_f(rep['p_value_slip'], '{:.2g}')}, {_f(rep['p_value_work'], '{:.2g}')} "
               f"over {rep['pairs']} scenario x seed pairs"]

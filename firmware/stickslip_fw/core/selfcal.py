@@ -51,6 +51,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from stickslip_fw.core.governor import governor
 from stickslip_fw.core.params import TractionParams
 
 __all__ = ["FIRST_RELEASE", "MAX_RATIO", "MIN_RATIO", "MIN_SLIDE_SAMPLES", "PEAK_AFTER",
@@ -165,18 +166,8 @@ def selfcal_step(p: TractionParams, x: SelfcalState, omega_meas: float,
             slide_run = 0
     ceiling = min(max(ceiling, p.tau_min), p.tau_max)
 
-    # -- the governor under the ceiling (as the governed variant)
-    err = p.v_ref / p.radius - w1
-    integral = x.integral + err * h
-    u = p.gov_kp * err + p.gov_ki * integral
-    tau = u
-    limited = False
-    if tau > ceiling:
-        tau, limited = ceiling, True
-    if tau < p.tau_min:
-        tau, limited = p.tau_min, True
-    if limited and ((u > tau and err > 0.0) or (u < tau and err < 0.0)):
-        integral = x.integral
+    # -- the governor under the ceiling (the governed variant's)
+    tau, integral, limited = governor(p, w1, x.integral, h, 1.0, ceiling)
     return SelfcalState(w1, a1, st, ceiling, tau_b, held, integral, tau, limited, x.tau, x.tau_1,
                         f_hat, hist, w_hist, omega_stuck, peak, peak_left, slide_run, k_sum,
                         k_n, tau_s, tau_k, cycles)

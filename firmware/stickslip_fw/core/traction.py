@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from enum import IntEnum
 
+from stickslip_fw.core.governor import governor
 from stickslip_fw.core.params import SwitchTiming, TractionParams, Variant
 from stickslip_fw.core.selfcal import SelfcalState, selfcal_step
 
@@ -152,17 +153,7 @@ def governed_step(
         if (a1 > p.restick_alpha and x.alpha_hat <= p.restick_alpha) or held >= p.hold_time:
             st = RampState.INCREASING
     ceiling = min(max(ceiling, p.tau_min), p.tau_max)
-    err = p.v_ref / p.radius - w1
-    integral = x.integral + err * dt * periods
-    u = p.gov_kp * err + p.gov_ki * integral
-    tau = u
-    limited = False
-    if tau > ceiling:
-        tau, limited = ceiling, True
-    if tau < p.tau_min:
-        tau, limited = p.tau_min, True
-    if limited and ((u > tau and err > 0.0) or (u < tau and err < 0.0)):
-        integral = x.integral  # conditional integration: no windup against the ceiling
+    tau, integral, limited = governor(p, w1, x.integral, dt, periods, ceiling)
     return GovernedState(w1, a1, st, ceiling, tau_b, held, integral, tau, limited)
 
 

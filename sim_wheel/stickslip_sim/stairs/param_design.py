@@ -336,6 +336,15 @@ class SelfcalDesign:
                 "free": self.free, "inputs": self.inputs, "notes": self.notes}
 
 
+def _robot(robot: Any) -> Any:
+    """A robot geometry from a geometry, a geometry TOML path, or None (the shipped robot)."""
+    from stickslip_sim.stairs.geometry import RobotGeometry, default_robot, load_robot
+
+    if isinstance(robot, RobotGeometry):
+        return robot
+    return default_robot() if robot is None else load_robot(robot)
+
+
 def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
                    stairs: Any = None, v_ref: float = 0.06, period: float = 0.01,
                    sigma: float = 100.0, tau_max: float = 10.0,
@@ -354,15 +363,9 @@ def derive_selfcal(robot: Any = None, free: dict[str, float] | None = None, *,
     friction lies within :data:`MU_S_MAX`, :data:`MU_K_MIN`, :data:`DMU_MIN`.
     """
     from stickslip_sim.stairs.design import kinematic_incompatibility
-    from stickslip_sim.stairs.geometry import (
-        RobotGeometry,
-        default_robot,
-        default_stairs,
-        load_robot,
-    )
+    from stickslip_sim.stairs.geometry import default_stairs
 
-    g = (robot if isinstance(robot, RobotGeometry)
-         else default_robot() if robot is None else load_robot(robot))
+    g = _robot(robot)
     fv = dict(FREE_DEFAULTS)
     for k, val in (free or {}).items():
         spec = next((f for f in FREE_PARAMS if f.name == k), None)
@@ -468,15 +471,9 @@ def selfcal_params(robot: Any, stairs: Any, v_ref: float, period: float,
     :data:`FREE_PARAMS`. Eq. 7's climb is run once per (robot, stairs, v_ref, period) in a
     process and remembered."""
     from stickslip_sim.stairs.design import kinematic_incompatibility
-    from stickslip_sim.stairs.geometry import (
-        RobotGeometry,
-        default_robot,
-        default_stairs,
-        load_robot,
-    )
+    from stickslip_sim.stairs.geometry import default_stairs
 
-    g = (robot if isinstance(robot, RobotGeometry)
-         else default_robot() if robot is None else load_robot(robot))
+    g = _robot(robot)
     s = stairs if stairs is not None else default_stairs()
     key = (repr(g), repr(s), float(v_ref), float(period), 100.0)
     inc = _INCOMPAT_CACHE.get(key)

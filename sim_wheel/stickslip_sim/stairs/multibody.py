@@ -375,31 +375,53 @@ class MultibodyWheels:
         else:
             self._step_python(taus)
 
+    #: a model whose wheels sit at y != 0 and whose body rolls and yaws (the 3-D model):
+    #: contact-point velocities with the lateral lever arms, the sites at the wheel's y
+    _lateral = False
+
+    def _wheel_contacts(self) -> list[Any]:
+        """Per wheel, its features' ``contacts(cx, cz, r)`` (one stairs for every wheel)."""
+        return [self.features.contacts] * len(self._wheels)
+
+    def _wheel_friction(self) -> list[FrictionParams]:
+        """Per wheel, its friction law (one for every wheel)."""
+        return [self.friction] * len(self._wheels)
+
+    def _yaw_step(self, yaw: float) -> None:
+        """The step's yaw moment of the wheel forces [N m] (lateral models keep it)."""
+
     def _step_python(self, taus: Sequence[float]) -> None:
         """The reference step loop (the compiled one does the same arithmetic)."""
         m, d = self.model, self.data
         dt = self.dt
+        lat = self._lateral
         mujoco.mj_step1(m, d)
         qv = d.qvel.tolist()
         xposl = d.xpos.tolist()
         xmats = d.xmat.tolist()
         cvel = d.cvel.tolist()
-        ox, _, oz = d.subtree_com[self._root].tolist()
+        ox, oy, oz = d.subtree_com[self._root].tolist()
         r = self.r
-        fp = self.friction
+        fps = self._wheel_friction()
         k_c, n_exp, c_max, d_max = self._law
-        contacts = self.features.contacts
+        feats = self._wheel_contacts()
         bflat, cflat, gflat, vflat, sflat = self._flat
         recs: list[list[Any]] = []  # per contact, see the layout where it is appended
         used: set[int] = set()
         for wi, w in enumerate(self._wheels):
             b = w.body
-            cx, _, cz = xposl[b]
+            fp = fps[wi]
+            cx, cy, cz = xposl[b]
             cv = cvel[b]
             om = cv[1]
-            vcx = cv[3] + om * (cz - oz)
-            vcz = cv[5] - om * (cx - ox)
-            cons = contacts(cx, cz, r)
+            if lat:  # the roll and yaw rates times the wheel's lateral arm
+                wx, wz = cv[0], cv[2]
+                vcx = cv[3] + om * (cz - oz) - wz * (cy - oy)
+                vcz = cv[5] + wx * (cy - oy) - om * (cx - ox)
+            else:
+                vcx = cv[3] + om * (cz - oz)
+                vcz = cv[5] - om * (cx - ox)
+            cons = feats[wi](cx, cz, r)
             if len(cons) > SLOTS:
                 cons = sorted(cons, key=lambda k: -k[0])[:SLOTS]
             R = xmats[b]
@@ -438,10 +460,10 @@ class MultibodyWheels:
                 gflat[o + 2] = R[2] * nx + R[8] * nz
                 o = w.sites[k] * 3
                 sflat[o] = px
-                sflat[o + 1] = 0.0
+                sflat[o + 1] = cy if lat else 0.0
                 sflat[o + 2] = pz
                 recs.append([wi, tx, tz, nx, nz, ex, ez, vt, vn, n0, coeff, ta, na,
-                             vt, ft0, b2, 0.0, 0.0])
+                             vt, ft0, b2, 0.0, 0.0, fp])
         for a in self._used - used:
             bflat[a * 10 + 2] = 0.0
             cflat[a] = 0.0
@@ -467,18 +489,23 @@ class MultibodyWheels:
             worst = 0.0
             for rec in recs:  # slip and normal speeds at the end; friction against the law
                 wi, tx, tz, nx, nz, ex, ez = rec[0:7]
-                cx, _, cz = xposl[self._wheels[wi].body]
+                cx, cy, cz = xposl[self._wheels[wi].body]
                 cv = cvel1[self._wheels[wi].body]
                 om = cv[1]
-                vpx = cv[3] + om * (cz - oz) + om * ex
-                vpz = cv[5] - om * (cx - ox) + om * ez
+                if lat:
+                    wx, wz = cv[0], cv[2]
+                    vpx = cv[3] + om * (cz - oz) - wz * (cy - oy) + om * ex
+                    vpz = cv[5] + wx * (cy - oy) - om * (cx - ox) + om * ez
+                else:
+                    vpx = cv[3] + om * (cz - oz) + om * ex
+                    vpz = cv[5] - om * (cx - ox) + om * ez
                 vt1 = tx * vpx + tz * vpz
                 rec[16] = vt1
                 rec[17] = nx * vpx + nz * vpz
                 n0 = rec[9]
                 if n0 > 0.0:
                     ft = rec[14] + rec[15] * (vt1 - rec[13])
-                    e = ft + mu(vt1, fp) * n0
+                    e = ft + mu(vt1, rec[18]) * n0
                     e = (-e if e < 0.0 else e) / n0
                     if e > worst:
                         worst = e
@@ -508,7 +535,7 @@ class MultibodyWheels:
                 elif it >= 4:  # slow or circling: relax
                     vl = 0.5 * (rec[13] + rec[16])
                 rec[13] = vl
-                rec[14], rec[15] = _linearise(bflat, cflat, ta, vl, rec[9], fp, stiff)
+                rec[14], rec[15] = _linearise(bflat, cflat, ta, vl, rec[9], rec[18], stiff)
                 vflat[ta] = rec[7]
                 vflat[rec[12]] = rec[8]
         # ---------------------------------------------------------- bookkeeping
@@ -530,7 +557,7 @@ class MultibodyWheels:
             w.main_n = 0.0
             w.in_contact = False
             w.slip_min = -1.0
-        tang = normal = 0.0
+        tang = normal = yaw = 0.0
         for rec in recs:
             wi = rec[0]
             vt0, vn0, n0, coeff = rec[7:11]
@@ -542,6 +569,8 @@ class MultibodyWheels:
             dn_ = -fn * (vn0 + vn1) * hdt
             tang += dt_
             normal += dn_
+            if lat:  # about the vertical through the centre of mass
+                yaw -= (xposl[w.body][1] - oy) * (ft * rec[1] + fn * rec[3])
             w.contact_work += dt_ + dn_
             w.n_sum += n0  # the N the friction law used
             w.t_sum += ft
@@ -553,14 +582,13 @@ class MultibodyWheels:
             if n0 > w.main_n:
                 w.main_n = n0
                 w.main_v = -vt1
-        vs = fp.v_s
-        for w in self._wheels:
+        for wi, w in enumerate(self._wheels):
             if w.slip_min < 0.0:
                 w.slip_min = 0.0
             if w.in_contact:
                 speed = w.main_v if w.main_v >= 0.0 else -w.main_v
                 w.slip += speed * dt
-                if speed > vs:
+                if speed > fps[wi].v_s:
                     w.slip_sliding += speed * dt
             else:
                 w.main_v = 0.0
@@ -572,6 +600,8 @@ class MultibodyWheels:
         e["tang"] += tang
         e["normal"] += normal
         e["constraint"] -= hdt * sum(f * (a + b) for f, a, b in zip(qc, qv, qv1, strict=True))
+        if lat:
+            self._yaw_step(yaw)
 
     # hooks for plants with extra penalty actuators
     def _pre_step(self, qv: list[float]) -> None:

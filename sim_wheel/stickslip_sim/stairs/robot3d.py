@@ -25,16 +25,16 @@ runs unless ``compiled=False`` or it does not build.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import mujoco
 
-from stickslip_sim.plants.friction import FrictionParams, mu
+from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
-from stickslip_sim.stairs.mjcf import SIDES3D, SLOTS, STOP_C, STOP_K, WHEELS3D, build_mjcf3d
-from stickslip_sim.stairs.multibody import MultibodyWheels, _linearise, _Wheel
+from stickslip_sim.stairs.mjcf import SIDES3D, STOP_C, STOP_K, WHEELS3D, build_mjcf3d
+from stickslip_sim.stairs.multibody import MultibodyWheels, _Wheel
 from stickslip_sim.stairs.robot import RobotPlant
 
 __all__ = ["Robot3DPlant"]
@@ -247,199 +247,22 @@ class Robot3DPlant(RobotPlant):
         return sum(law.elastic_energy(con[0])
                    for con in f.contacts(float(c[0]), float(c[2]), self.r))
 
-    def _step_python(self, taus: Sequence[float]) -> None:
-        """The reference loop of :class:`.multibody.MultibodyWheels` for the 3-D model: each
-        wheel against its own side's features with its own friction; contact-point velocities
-        with the lateral lever arms (roll and yaw rates times the wheel's y)."""
-        m, d = self.model, self.data
-        dt = self.dt
-        mujoco.mj_step1(m, d)
-        qv = d.qvel.tolist()
-        xposl = d.xpos.tolist()
-        xmats = d.xmat.tolist()
-        cvel = d.cvel.tolist()
-        ox, oy, oz = d.subtree_com[self._root].tolist()
-        r = self.r
-        k_c, n_exp, c_max, d_max = self._law
-        bflat, cflat, gflat, vflat, sflat = self._flat
-        recs: list[list[Any]] = []  # per contact, the planar loop's layout + [fp]
-        used: set[int] = set()
-        for wi, w in enumerate(self._wheels):
-            fp = self._fric[wi]
-            b = w.body
-            cx, cy, cz = xposl[b]
-            cv = cvel[b]
-            wx, om, wz = cv[0], cv[1], cv[2]
-            vcx = cv[3] + om * (cz - oz) - wz * (cy - oy)
-            vcz = cv[5] + wx * (cy - oy) - om * (cx - ox)
-            cons = self._feat[wi].contacts(cx, cz, r)
-            if len(cons) > SLOTS:
-                cons = sorted(cons, key=lambda k: -k[0])[:SLOTS]
-            R = xmats[b]
-            for k, (g, nx, nz, px, pz) in enumerate(cons):
-                tx, tz = nz, -nx
-                ex, ez = pz - cz, cx - px  # spin lever: v_p = v_c + om * (ex, ez)
-                vpx, vpz = vcx + om * ex, vcz + om * ez
-                vt = tx * vpx + tz * vpz
-                vn = nx * vpx + nz * vpz
-                if g >= d_max:
-                    coeff = c_max
-                else:
-                    u = g / d_max
-                    coeff = c_max * u * u * (3.0 - 2.0 * u)
-                n0 = k_c * g**n_exp - coeff * vn
-                if n0 <= 0.0:
-                    n0, coeff = 0.0, 0.0
-                ta, na = w.slots[k]
-                used.add(ta)
-                used.add(na)
-                ft0, b2 = _linearise(bflat, cflat, ta, vt, n0, fp)
-                vflat[ta] = vt
-                o = ta * 6  # gear in the site (= wheel body) frame: R^T t
-                gflat[o] = R[0] * tx + R[6] * tz
-                gflat[o + 1] = R[1] * tx + R[7] * tz
-                gflat[o + 2] = R[2] * tx + R[8] * tz
-                bflat[na * 10 + 2] = -coeff
-                cflat[na] = n0 + coeff * vn
-                vflat[na] = vn
-                o = na * 6
-                gflat[o] = R[0] * nx + R[6] * nz
-                gflat[o + 1] = R[1] * nx + R[7] * nz
-                gflat[o + 2] = R[2] * nx + R[8] * nz
-                o = w.sites[k] * 3
-                sflat[o] = px
-                sflat[o + 1] = cy
-                sflat[o + 2] = pz
-                recs.append([wi, tx, tz, nx, nz, ex, ez, vt, vn, n0, coeff, ta, na,
-                             vt, ft0, b2, 0.0, 0.0, fp])
-        for a in self._used - used:
-            bflat[a * 10 + 2] = 0.0
-            cflat[a] = 0.0
-        self._used = used
-        tau_list = [float(x) for x in taus]
-        for wi, a in enumerate(self._motor_act):
-            cflat[a] = tau_list[wi]
-        self._pre_step(qv)
-        mujoco.mj_transmission(m, d)
-        max_iter, tol = self._iter
-        if max_iter > 1:
-            t0 = d.time
-            qp0 = d.qpos.copy()
-            ws0 = d.qacc_warmstart.copy()
-            act0 = d.act.copy()
-        it = 1
-        while True:
-            mujoco.mj_step2(m, d)
-            mujoco.mj_fwdVelocity(m, d)
-            cvel1 = d.cvel.tolist()
-            worst = 0.0
-            for rec in recs:
-                wi, tx, tz, nx, nz, ex, ez = rec[0:7]
-                cx, cy, cz = xposl[self._wheels[wi].body]
-                cv = cvel1[self._wheels[wi].body]
-                wx, om, wz = cv[0], cv[1], cv[2]
-                vpx = cv[3] + om * (cz - oz) - wz * (cy - oy) + om * ex
-                vpz = cv[5] + wx * (cy - oy) - om * (cx - ox) + om * ez
-                vt1 = tx * vpx + tz * vpz
-                rec[16] = vt1
-                rec[17] = nx * vpx + nz * vpz
-                n0 = rec[9]
-                if n0 > 0.0:
-                    ft = rec[14] + rec[15] * (vt1 - rec[13])
-                    e = ft + mu(vt1, rec[18]) * n0
-                    e = (-e if e < 0.0 else e) / n0
-                    if e > worst:
-                        worst = e
-            if worst <= tol:
-                break
-            if it >= max_iter:
-                self._redo[1] += 1.0
-                break
-            if it == 1:
-                self._redo[0] += 1.0
-            it += 1
-            stiff = it < max_iter
-            d.qpos[:] = qp0
-            d.qvel[:] = qv
-            d.qacc_warmstart[:] = ws0
-            d.act[:] = act0
-            d.time = t0
-            mujoco.mj_fwdVelocity(m, d)
-            for rec in recs:
-                ta = rec[11]
-                vl = rec[16]
-                if rec[13] * rec[16] < 0.0:
-                    vl = 0.0
-                elif it >= 4:
-                    vl = 0.5 * (rec[13] + rec[16])
-                rec[13] = vl
-                rec[14], rec[15] = _linearise(bflat, cflat, ta, vl, rec[9], rec[18], stiff)
-                vflat[ta] = rec[7]
-                vflat[rec[12]] = rec[8]
-        # ---------------------------------------------------------- bookkeeping
-        qv1 = d.qvel.tolist()
-        hdt = 0.5 * dt
-        motor = 0.0
-        qp = d.qfrc_passive.tolist()
-        passive = hdt * sum(f * (a + b) for f, a, b in zip(qp, qv, qv1, strict=True))
-        for wi, w in enumerate(self._wheels):
-            tau = tau_list[wi]
-            w0, w1 = qv[w.dof], qv1[w.dof]
-            pw = tau * (w0 + w1) * hdt
-            w.work_in += pw
-            w.motor_energy += abs(pw)
-            motor += pw
-            w.n_sum = 0.0
-            w.t_sum = 0.0
-            w.main_n = 0.0
-            w.in_contact = False
-            w.slip_min = -1.0
-        tang = normal = yaw = 0.0
-        for rec in recs:
-            wi = rec[0]
-            vt0, vn0, n0, coeff = rec[7:11]
-            vl, ft0, b2, vt1, vn1 = rec[13:18]
-            w = self._wheels[wi]
-            ft = ft0 + b2 * (vt1 - vl)
-            fn = n0 - coeff * (vn1 - vn0)
-            dt_ = -ft * (vt0 + vt1) * hdt
-            dn_ = -fn * (vn0 + vn1) * hdt
-            tang += dt_
-            normal += dn_
-            yaw -= (xposl[w.body][1] - oy) * (ft * rec[1] + fn * rec[3])
-            w.contact_work += dt_ + dn_
-            w.n_sum += n0
-            w.t_sum += ft
-            if n0 > 0.0:
-                a = vt1 if vt1 >= 0.0 else -vt1
-                if w.slip_min < 0.0 or a < w.slip_min:
-                    w.slip_min = a
-            w.in_contact = True
-            if n0 > w.main_n:
-                w.main_n = n0
-                w.main_v = -vt1
-        for wi, w in enumerate(self._wheels):
-            if w.slip_min < 0.0:
-                w.slip_min = 0.0
-            if w.in_contact:
-                speed = w.main_v if w.main_v >= 0.0 else -w.main_v
-                w.slip += speed * dt
-                if speed > self._fric[wi].v_s:
-                    w.slip_sliding += speed * dt
-            else:
-                w.main_v = 0.0
+    # the shared reference loop (multibody.MultibodyWheels._step_python) with the lateral
+    # terms: each wheel against its own side's features with its own friction, contact-point
+    # velocities with the lateral lever arms, the yaw moment kept
+    _lateral = True
+
+    def _wheel_contacts(self) -> list[Any]:
+        return [f.contacts for f in self._feat]
+
+    def _wheel_friction(self) -> list[FrictionParams]:
+        return list(self._fric)
+
+    def _yaw_step(self, yaw: float) -> None:
         y = self._yaw
         y[0] = yaw
-        y[1] += yaw * dt
+        y[1] += yaw * self.dt
         if abs(yaw) > y[2]:
             y[2] = abs(yaw)
-        qc = d.qfrc_constraint.tolist()
-        e = self._e
-        e["motor"] += motor
-        e["damping"] -= passive
-        e["constraint"] += self._post_step(qv, qv1, hdt)
-        e["tang"] += tang
-        e["normal"] += normal
-        e["constraint"] -= hdt * sum(f * (a + b) for f, a, b in zip(qc, qv, qv1, strict=True))
         if not math.isfinite(yaw):
             self._unstable()

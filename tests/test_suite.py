@@ -317,3 +317,45 @@ def test_the_upper_bound_is_summarised_where_both_climb() -> None:
     assert u["scenarios"] == 3 and u["won_both"] == 1
     assert u["median_slip_reduction_pct"] == 10.0 and u["median_work_reduction_pct"] == 3.0
     assert u["upper_climbs_where_traction_does_not"] == ["c"]
+
+
+@pytest.mark.parametrize("body, msg", [
+    ("[contender.x\n", "not valid TOML"),
+    ("[other]\n", "needs [contender.NAME] tables"),
+    ('[contender.p]\nfamily = "nope"\nvalues = {}\n', "family: must be one of"),
+    ('[contender.p]\nfamily = "velocity_pid"\nvalues = {kp1 = 1.0}\n', "values: must set"),
+    ('[contender.t]\nfamily = "traction_selfcal"\nvalues = {alpha_margin = 1.0, '
+     'release = 0.85, slow_band = 0.95, gov_gain = 1.0}\nfront = [1.0]\n',
+     "front: must be [kp, ki] > 0"),
+])
+def test_bad_tuned_files_are_one_line(tmp_path: Path, body: str, msg: str) -> None:
+    p = _write(tmp_path, "tuned.toml", body)
+    with pytest.raises(ValueError, match=msg.replace("[", r"\[")):
+        gz.load_tuned(p)
+    sc = _write(tmp_path, "s.toml", '[scenario]\nstairs = "reference"\nseeds = 1\n')
+    r = CliRunner().invoke(cli, ["compare", "stairs", "--scenario", str(sc), "--tuned", str(p)])
+    assert r.exit_code == 1 and msg in r.output.strip().splitlines()[-1]
+
+
+def test_an_unknown_traction_contender_is_a_usage_error(tmp_path: Path) -> None:
+    sc = _write(tmp_path, "s.toml", '[scenario]\nstairs = "reference"\nseeds = 1\n')
+    tuned = _write(tmp_path, "tuned.toml", TUNED)
+    r = CliRunner().invoke(cli, ["compare", "stairs", "--scenario", str(sc), "--tuned",
+                                 str(tuned), "--traction", "nope"])
+    assert r.exit_code == 2 and "must be one of traction" in r.output
+
+
+@pytest.mark.parametrize("body, msg", [
+    ('[suite]\nname = "x"\n', "needs [[scenario]] tables"),
+    ('[[scenario]]\nname = "a"\nstairs = "reference"\n', "split: missing"),
+    ('[[scenario]]\nname = "a"\nstairs = "reference"\nsplit = "training"\n'
+     '[[scenario]]\nname = "a"\nstairs = "reference"\nsplit = "held-out"\n', "used twice"),
+    ('[[scenario]]\nname = "a"\nstairs = "reference"\nsplit = "test"\n', "split: must be one"),
+])
+def test_bad_suite_files_are_one_line(tmp_path: Path, body: str, msg: str) -> None:
+    p = _write(tmp_path, "suite.toml", body)
+    with pytest.raises(GeometryError, match=msg.replace("[", r"\[")):
+        load_suite(p)
+    r = CliRunner().invoke(cli, ["compare", "stairs", "--suite", "held-out", "--suite-file",
+                                 str(p)])
+    assert r.exit_code == 1 and msg in r.output.strip().splitlines()[-1]

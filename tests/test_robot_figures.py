@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import click
+import mujoco
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from PIL import Image
@@ -16,6 +18,7 @@ from stickslip_cli.common import Ctx
 from stickslip_cli.figures import robot as rf
 from stickslip_fw.runtime.trace import write_trace
 from stickslip_sim.stairs.design import kinematic_incompatibility
+from stickslip_sim.stairs.drawing import outline
 from stickslip_sim.stairs.geometry import default_robot, default_stairs
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
@@ -47,7 +50,7 @@ def test_pose_matches_plant() -> None:
     scn = StairsScenario()
     plant = scn.plant()
     g = scn.geometry
-    worst = 0.0
+    worst = worst_part = 0.0
     seen_pitch = seen_link = 0.0
     for k in range(1500):  # 1.5 s at 1.2 Nm: the front wheel on the first riser
         plant.step({n: 1.2 for n in plant.nodes})
@@ -57,9 +60,16 @@ def test_pose_matches_plant() -> None:
             pose = rf.robot_pose(g, x, z, pitch, lk)
             for name, q in zip(("w1", "w2", "w3"), plant.wheel_positions(), strict=True):
                 worst = max(worst, math.dist(pose["wheels"][name], q))
+            # the drawn colliders are the plant's own, where the plant has them
+            m, d = plant.model, plant.data
+            mujoco.mj_kinematics(m, d)
+            for _body, name, poly in pose["colliders"]:
+                gid = m.geom(name).id
+                ref = outline(m, d, gid)
+                worst_part = max(worst_part, float(np.abs(poly - ref).max()))
             seen_pitch = max(seen_pitch, abs(pitch))
             seen_link = max(seen_link, abs(lk))
-    assert worst < 1e-3
+    assert worst < 1e-3 and worst_part < 1e-3
     assert seen_pitch > 0.05 and seen_link > 0.02  # the test exercised pitch and linkage
     # rear axle = chassis origin; rocker/bogie polylines share their pins
     pose = rf.robot_pose(g, 1.0, 0.5, 0.3, 0.1)
@@ -67,7 +77,15 @@ def test_pose_matches_plant() -> None:
     assert pose["rocker_a"][1] == pose["bogie"][0] and pose["rocker_b"][1] == pose["bogie"][1]
     assert math.dist(*pose["rocker_a"]) == pytest.approx(g.rocker_a)
     assert math.dist(*pose["bogie"]) == pytest.approx(g.coupler)
-    assert len(pose["chassis"]) == len(g.chassis_outline) and pose["r"] == g.r
+    assert pose["r"] == g.r
+    names = [name for _b, name, _p in pose["colliders"]]
+    assert {"chassis", "rocker_a", "bogie_arm2", "bogie", "bogie_arm1"} <= set(names)
+    box = next(poly for _b, name, poly in pose["colliders"] if name == "chassis")
+    x0, x1, z0, z1 = g.chassis_box  # the box, pitched about the rear axle
+    c, s_ = math.cos(0.3), math.sin(0.3)
+    corners = {(round(1.0 + c * x - s_ * z, 9), round(0.5 + s_ * x + c * z, 9))
+               for x in (x0, x1) for z in (z0, z1)}
+    assert {(round(float(a), 9), round(float(b), 9)) for a, b in box} == corners
 
 
 # ------------------------------------------------------------------------------ files

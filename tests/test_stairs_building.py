@@ -101,9 +101,11 @@ def test_design_linkage_cli_writes_each_design_and_a_loadable_robot(tmp_path: Pa
 
 
 def test_the_shipped_design_reproduces_its_score() -> None:
+    # issue 22: the score of the shipped design on the solid model (its file says so; the
+    # search's score, 1.000774, was without the solid parts)
     path = DATA / "robot_building.toml"
     head = path.read_text()
-    m = re.search(r"score (\d+\.\d+)", head)
+    m = re.search(r"solid score (\d+\.\d+)", head)
     assert m is not None
     g = load_robot(path)
     stairs = lk.search_stairs()
@@ -112,10 +114,13 @@ def test_the_shipped_design_reproduces_its_score() -> None:
     assert score == pytest.approx(float(m.group(1)), abs=1e-6)
 
 
-def test_the_building_flight_is_climbed_under_velocity_control_with_the_links_on_top() -> None:
+def test_the_building_flight_under_velocity_control_with_the_links_on_top() -> None:
+    # issue 22: once solid the shipped design no longer climbs its flight (it did without the
+    # bogie arms and the chassis body): the measured outcome, front wheel up one step, until
+    # the re-design (item 5)
     ns = resolve_stairs("building")
     c = lk.climb(ns.robot(), ns.stairs, FrictionParams(mu_s=ns.mu_s, mu_k=ns.mu_k))
-    assert c.outcome == "top" and c.heights == (ns.stairs.top,) * 3
+    assert c.outcome == "stuck" and c.heights == (ns.stairs.rise, 0.0, 0.0)
     # the shipped design's links clear this flight; where links touch a flight they do not
     # sink into it (below, and the collision test)
     assert c.max_penetration < 2e-3
@@ -125,11 +130,13 @@ def test_the_building_flight_is_climbed_under_velocity_control_with_the_links_on
 
 
 @pytest.mark.parametrize("controller", ["velocity", "traction"])
-def test_sim_stairs_building_reaches_the_top(controller: str) -> None:
+def test_sim_stairs_building_solid_outcome(controller: str) -> None:
+    # issue 22: was "reaches the top"; the solid robot is stuck on the building flight under
+    # either controller (measured), until the re-design (item 5)
     r = _run("sim", "stairs", "--stairs", "building", "--controller", controller, "--json")
     assert r.exit_code == 0, r.output
     d = json.loads(r.output[r.output.index("{"):])
-    assert d["outcome"] == "top", d["outcome"]
+    assert d["outcome"] == "stuck", d["outcome"]
     assert d["scenario"]["rise"] >= 0.15 and d["scenario"]["mu_s"] >= 0.9
 
 
@@ -193,6 +200,9 @@ def test_bad_search_and_friction_input_is_one_line(args: list[str], msg: str) ->
 
 
 @pytest.mark.hil  # the whole search: 330 climbs, 1-3 min (make hil)
+@pytest.mark.xfail(strict=True, reason="issue 22: the shipped building design was searched "
+                   "without the solid parts; on the solid model the search finds another "
+                   "(the re-design, item 5, ships a new file)")
 def test_design_linkage_seed_reproduces_the_shipped_design_and_score(tmp_path: Path) -> None:
     head = (DATA / "robot_building.toml").read_text()
     m = re.search(r"--seed (\d+) --budget (\d+).*?design #(\d+),\s*# score (\d+\.\d+)", head,

@@ -42,14 +42,17 @@ def fourbar(
     w2 = ((x2 - C[0]) * u[0], -hc)
     w1 = ((x1 - C[0]) * u[0], -hc)
     top = max(A[1], B[1]) + 0.03
-    outline = ((-0.07, 0.02), (0.02, top), (max(A[0], B[0]) + 0.02, top))
+    body_x = (-0.07, max(A[0], B[0]) + 0.02)  # the chassis box: rear end to past the pivots
     g = base if base is not None else RobotGeometry()
     for branch in (1, -1):
         try:
             cand = replace(g, A=A, B_pivot=B, rocker_a=la, rocker_b=lb, coupler=lc,
                            rocker_a_angle=ang, branch=branch, w2_uv=w2, w1_uv=w1,
-                           chassis_com=com, stops=stops, chassis_outline=outline)
-        except GeometryError:
+                           chassis_com=com, stops=stops, chassis_x=body_x,
+                           chassis_top=top)
+        except GeometryError as exc:
+            if str(exc).startswith("chassis_com"):  # not the closure: the body's own check
+                raise
             continue
         _Cc, Dc = cand.start_pose()
         if math.dist(Dc, D) < 1e-6:

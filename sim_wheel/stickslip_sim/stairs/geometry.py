@@ -86,6 +86,8 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
     "rocker_mass": (0.001, 1000.0),  # [kg]
     "bogie_mass": (0.001, 1000.0),  # [kg]
     "link_radius": (0.001, 0.5),  # [m]
+    "ground_clearance": (0.001, 1.0),  # [m]
+    "body_mu": (0.0, 5.0),  # [-]
     "track": (0.05, 5.0),  # [m]
     "chassis_roll_inertia": (1e-4, 1000.0),  # [kg m^2]
     "first_riser": (0.001, 1e4),  # [m] (far away: no stairs)
@@ -140,9 +142,19 @@ class RobotGeometry:
     rocker_mass: float = 0.75  # [kg] each rocker (linkage 4 kg per side with the bogie)
     bogie_mass: float = 2.5  # [kg] coupler/bogie frame
     stops: Vec = (-0.6, 0.6)  # [rad] rocker a hinge range about its start angle
-    chassis_outline: tuple[Vec, ...] = ((-0.08, 0.03), (0.12, 0.16), (0.52, 0.16), (0.62, 0.10))
-    # ^ [m] polyline of the chassis's underside/front, for chassis-stair collisions
-    link_radius: float = 0.015  # [m] collision radius of chassis outline, rockers and bogie
+    #: [m] rear and front ends (x) of the chassis body, a box: the body's material, holding
+    #: the rear axle, pivots A and B and the chassis centre of mass (battery and boards)
+    chassis_x: Vec = (-0.08, 0.62)
+    chassis_top: float = 0.16  # [m] z of the chassis body's top deck (chassis frame)
+    #: [m] height of the chassis body's underside above the floor in the flat start pose
+    #: (wheels on the floor): the box spans z = ground_clearance - r .. chassis_top
+    ground_clearance: float = 0.05
+    #: [m] collision radius of the links (rockers, bogie arms) and of the brackets that join a
+    #: pivot or an axle outside the chassis box to it
+    link_radius: float = 0.015
+    #: [-] friction coefficient of the links' and the body's material on the stairs (MuJoCo's
+    #: contact of those colliders; the wheels' friction is the Fig. 6 law)
+    body_mu: float = 0.5
     #: [m] lateral distance between the two sides' wheel planes (3-D model only: the planar
     #: model is one side)
     track: float = 0.40
@@ -153,25 +165,41 @@ class RobotGeometry:
     def __post_init__(self) -> None:
         for name in ("r", "J", "wheel_mass", "chassis_mass", "chassis_inertia", "rocker_a",
                      "rocker_b", "coupler", "rocker_mass", "bogie_mass", "link_radius", "track",
-                     "chassis_roll_inertia"):
+                     "chassis_roll_inertia", "ground_clearance"):
             object.__setattr__(self, name, _plausible(name, _pos(name, getattr(self, name))))
         object.__setattr__(self, "B", _plausible("B", _nonneg("B", self.B)))
+        object.__setattr__(self, "body_mu", _plausible("body_mu", _nonneg("body_mu",
+                                                                          self.body_mu)))
+        object.__setattr__(self, "chassis_top", _num("chassis_top", self.chassis_top))
         object.__setattr__(self, "rocker_a_angle", _num("rocker_a_angle", self.rocker_a_angle))
         if abs(self.rocker_a_angle) > 4.0 * math.pi:
             raise GeometryError(f"rocker_a_angle: {self.rocker_a_angle!r} rad is implausible; "
                                 "must be within +-720 deg")
-        for name in ("chassis_com", "w3", "A", "B_pivot", "w2_uv", "w1_uv", "stops"):
+        for name in ("chassis_com", "w3", "A", "B_pivot", "w2_uv", "w1_uv", "stops", "chassis_x"):
             object.__setattr__(self, name, _vec(name, getattr(self, name)))
         if self.branch not in (1, -1):
             raise GeometryError(f"branch: must be 1 or -1, got {self.branch!r}")
         lo, hi = self.stops
         if not lo < 0.0 < hi:
             raise GeometryError(f"stops: must be [lower < 0, upper > 0] rad, got {self.stops!r}")
-        outline = tuple(_vec(f"chassis_outline[{i}]", p)
-                        for i, p in enumerate(self.chassis_outline))
-        if len(outline) < 2:
-            raise GeometryError("chassis_outline: needs at least two points")
-        object.__setattr__(self, "chassis_outline", outline)
+        x0, x1 = self.chassis_x
+        if not x0 < x1:
+            raise GeometryError(f"chassis_x: must be [rear < front] m, got {list(self.chassis_x)}")
+        z0 = self.ground_clearance - self.r
+        if not self.chassis_top > z0:
+            raise GeometryError(
+                f"chassis_top: {self.chassis_top!r} m must be above the chassis underside "
+                f"(ground_clearance - r = {z0:.4f} m)")
+        if abs(self.chassis_top) > PLAUSIBLE_EXTENT:
+            raise GeometryError(f"chassis_top: {self.chassis_top!r} is implausible for this "
+                                f"robot; must be within +-{PLAUSIBLE_EXTENT:g}")
+        cx, cz = self.chassis_com
+        if not (x0 <= cx <= x1 and z0 <= cz <= self.chassis_top):
+            raise GeometryError(
+                f"chassis_com: {list(self.chassis_com)} m is outside the chassis body (x "
+                f"{x0:.4f}..{x1:.4f}, z {z0:.4f}..{self.chassis_top:.4f} m from chassis_x, "
+                "ground_clearance - r and chassis_top): the battery and board masses must be "
+                "inside it")
         self.start_pose()  # raises if the linkage does not close
         w = self.wheels()
         if w["w1"][0] <= w["w2"][0] or w["w2"][0] <= w["w3"][0]:
@@ -222,6 +250,12 @@ class RobotGeometry:
         for name, (a, b) in (("w2", self.w2_uv), ("w1", self.w1_uv)):
             out[name] = (C[0] + a * u[0] + b * v[0], C[1] + a * u[1] + b * v[1])
         return out
+
+    @property
+    def chassis_box(self) -> tuple[float, float, float, float]:
+        """The chassis body (x rear, x front, z underside, z top) [m, chassis frame]."""
+        return (self.chassis_x[0], self.chassis_x[1], self.ground_clearance - self.r,
+                self.chassis_top)
 
     def instant_centre(self) -> Vec | None:
         """Where the rocker lines meet [m] (None if parallel): the bogie's pivot for small
@@ -295,12 +329,14 @@ def _from_table(cls: type, t: Mapping[str, Any], where: str) -> Any:
     known = {f.name: f for f in fields(cls)}
     kw: dict[str, Any] = {}
     for k, v in t.items():
+        if k == "chassis_outline":
+            raise GeometryError(f"{where} chassis_outline: no longer read; the chassis is a "
+                                "solid box now: give chassis_x = [rear, front], chassis_top "
+                                "and ground_clearance [m] (docs/robot.md)")
         if k not in known:
             raise GeometryError(f"{where} {k}: unknown key {k!r}")
         if k.endswith("angle") or k == "stops":
             v = [math.radians(_num(k, x)) for x in v] if k == "stops" else math.radians(_num(k, v))
-        if k == "chassis_outline" and isinstance(v, list):
-            v = tuple(tuple(p) if isinstance(p, list) else p for p in v)
         kw[k] = v
     try:
         return cls(**kw)

@@ -329,7 +329,9 @@ def robot_toml(g: RobotGeometry, header: str) -> str:
     lines.append(f"bogie_mass = {_fmt(g.bogie_mass)}")
     lines.append(f"stops = [{_fmt(math.degrees(g.stops[0]))}, {_fmt(math.degrees(g.stops[1]))}]"
                  "  # [deg]")
-    pts = ", ".join(f"[{_fmt(p[0])}, {_fmt(p[1])}]" for p in g.chassis_outline)
-    lines.append(f"chassis_outline = [{pts}]")
+    lines.append(f"chassis_x = [{_fmt(g.chassis_x[0])}, {_fmt(g.chassis_x[1])}]")
+    lines.append(f"chassis_top = {_fmt(g.chassis_top)}")
+    lines.append(f"ground_clearance = {_fmt(g.ground_clearance)}")
     lines.append(f"link_radius = {_fmt(g.link_radius)}")
+    lines.append(f"body_mu = {_fmt(g.body_mu)}")
     return "\n".join(lines) + "\n"

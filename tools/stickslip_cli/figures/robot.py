@@ -105,50 +105,28 @@ def _save(fig: Any, path: Path, dpi: int = 110) -> None:
         _plt().close(fig)
 
 
-def _rot(pitch: float, p: Vec, origin: Vec) -> Vec:
-    c, s = math.cos(pitch), math.sin(pitch)
-    return (origin[0] + c * p[0] - s * p[1], origin[1] + s * p[0] + c * p[1])
-
-
 # --------------------------------------------------------------------------------------------
 # pose
 
 
 def robot_pose(g: Any, body_x: float, body_z: float, pitch: float,
                linkage: float) -> dict[str, Any]:
-    """World-frame parts [m] of the robot ``g`` (a RobotGeometry) in one pose.
+    """World-frame parts [m] of the robot ``g`` (a RobotGeometry) in one pose, read from the
+    compiled MuJoCo model (:mod:`stickslip_sim.stairs.drawing`: the colliders as simulated).
 
     ``body_x, body_z`` [m]: world position of the chassis origin (rear axle); ``pitch`` [rad]:
     chassis rotation, nose up (counter-clockwise) +; ``linkage`` [rad]: rocker a from
-    ``g.rocker_a_angle``. Keys: ``chassis`` (outline polyline), ``chassis_mount`` (outline
-    point nearest A, A, B: the pivots' bracket on the chassis), ``rocker_a`` [A, C],
-    ``rocker_b`` [B, D], ``bogie`` [C, D], ``bogie_frame`` [w2, C, D, w1] (the bogie with its
-    axle arms), ``A, B, C, D`` (points), ``wheels`` {"w1", "w2", "w3": centre}, ``r`` [m].
+    ``g.rocker_a_angle``. Keys: ``colliders`` [(body, geom, outline k x 2)], ``rocker_a``
+    [A, C], ``rocker_b`` [B, D] (a tendon, no collider), ``bogie`` [C, D], ``A, B, C, D``
+    (pins), ``wheels`` {"w1", "w2", "w3": centre}, ``r`` [m].
     """
-    C, D = g.closure(g.rocker_a_angle + linkage)
-    u, v = g.bogie_frame(C, D)
-    local: dict[str, Vec] = {"w3": tuple(g.w3)}
-    for name, (a, b) in (("w2", g.w2_uv), ("w1", g.w1_uv)):
-        local[name] = (C[0] + a * u[0] + b * v[0], C[1] + a * u[1] + b * v[1])
-    o = (float(body_x), float(body_z))
+    from stickslip_sim.stairs.drawing import model_pose
 
-    def w(p: Vec) -> Vec:
-        return _rot(float(pitch), p, o)
-
-    A, B, Cw, Dw = w(g.A), w(g.B_pivot), w(C), w(D)
-    wheels = {k: w(local[k]) for k in ("w1", "w2", "w3")}
-    near = min(g.chassis_outline, key=lambda q: math.dist(q, g.A))
-    return {
-        "chassis": [w(p) for p in g.chassis_outline],
-        "chassis_mount": [w(near), A, B],
-        "rocker_a": [A, Cw],
-        "rocker_b": [B, Dw],
-        "bogie": [Cw, Dw],
-        "bogie_frame": [wheels["w2"], Cw, Dw, wheels["w1"]],
-        "A": A, "B": B, "C": Cw, "D": Dw,
-        "wheels": wheels,
-        "r": float(g.r),
-    }
+    mp = model_pose(g)
+    p = mp.parts(mp.qpos(float(body_x), float(body_z), float(pitch), float(linkage)))
+    p["rocker_a"] = [p["A"], p["C"]]
+    p["bogie"] = [p["C"], p["D"]]
+    return p
 
 
 def has_robot_columns(columns: Sequence[str]) -> bool:
@@ -174,9 +152,12 @@ def _bounds(poses: Sequence[dict[str, Any]], s: Any, margin: float = 0.08
     xs: list[float] = []
     zs: list[float] = []
     for p in poses:
-        for part in ("chassis", "bogie_frame", "rocker_a", "rocker_b"):
-            xs += [q[0] for q in p[part]]
-            zs += [q[1] for q in p[part]]
+        for _b, _g, poly in p["colliders"]:
+            xs += list(poly[:, 0])
+            zs += list(poly[:, 1])
+        for c in p["wheels"].values():
+            xs.append(c[0])
+            zs.append(c[1])
     r = poses[0]["r"] if poses else 0.06
     pts = s.polyline()
     zs += [min(q[1] for q in pts)]
@@ -186,19 +167,18 @@ def _bounds(poses: Sequence[dict[str, Any]], s: Any, margin: float = 0.08
 
 def _draw_pose(ax: Any, p: dict[str, Any], color: Any, alpha: float = 1.0, lw: float = 1.5,
                label: str | None = None) -> list[Any]:
-    from matplotlib.patches import Circle
+    """The colliders (filled outlines), rocker b (a line), the pins and the wheels; returns
+    the artists in that order (polygons, the rocker b line, the pins, the circles)."""
+    from matplotlib.patches import Circle, Polygon
 
     arts: list[Any] = []
-    ch = np.array(p["chassis"])
-    arts += ax.plot(ch[:, 0], ch[:, 1], color=color, alpha=alpha, lw=lw + 0.5, label=label,
-                    zorder=3)
-    mt = np.array(p["chassis_mount"])
-    arts += ax.plot(mt[:, 0], mt[:, 1], color=color, alpha=alpha, lw=lw * 0.6, zorder=3)
-    for part in ("rocker_a", "rocker_b"):
-        q = np.array(p[part])
-        arts += ax.plot(q[:, 0], q[:, 1], color=color, alpha=alpha, lw=lw, zorder=3)
-    bf = np.array(p["bogie_frame"])
-    arts += ax.plot(bf[:, 0], bf[:, 1], color=color, alpha=alpha, lw=lw, zorder=3)
+    for k, (_b, _g, poly) in enumerate(p["colliders"]):
+        pg = Polygon(poly, closed=True, fc=color, ec=color, alpha=0.25 * alpha, lw=lw * 0.6,
+                     zorder=3, label=label if k == 0 else None)
+        ax.add_patch(pg)
+        arts.append(pg)
+    q = np.array(p["rocker_b"])
+    arts += ax.plot(q[:, 0], q[:, 1], color=color, alpha=alpha, lw=lw, zorder=3)
     pins = np.array([p["A"], p["B"], p["C"], p["D"]])
     arts += ax.plot(pins[:, 0], pins[:, 1], "o", ms=3, color=color, alpha=alpha, zorder=4)
     for c in p["wheels"].values():
@@ -326,10 +306,11 @@ def animate(columns: Sequence[str], rows: Sequence[Sequence[Any]], g: Any, s: An
     ax.set_xlabel("x [m]")
     ax.set_ylabel("z [m]")
     arts = _draw_pose(ax, poses[0], "k")
-    parts = ("chassis", "chassis_mount", "rocker_a", "rocker_b", "bogie_frame")
-    lines = arts[:5]  # as _draw_pose draws them
-    pins = arts[5]
-    circles = arts[6:]
+    ncol = len(poses[0]["colliders"])
+    polys = arts[:ncol]  # as _draw_pose draws them
+    rocker_b = arts[ncol]
+    pins = arts[ncol + 1]
+    circles = arts[ncol + 2:]
     spokes = [ax.plot([], [], color="k", lw=0.8, zorder=3)[0] for _ in range(3)]
     tlabel = ax.text(0.01, 0.97, "", transform=ax.transAxes, va="top", family="monospace",
                      fontsize=9)
@@ -351,9 +332,10 @@ def animate(columns: Sequence[str], rows: Sequence[Sequence[Any]], g: Any, s: An
     def update(k: int) -> list[Any]:
         p = poses[k]
         i = int(frames[k])
-        for ln, part in zip(lines, parts, strict=True):
-            q = np.array(p[part])
-            ln.set_data(q[:, 0], q[:, 1])
+        for pg, (_b, _g, poly) in zip(polys, p["colliders"], strict=True):
+            pg.set_xy(poly)
+        q = np.array(p["rocker_b"])
+        rocker_b.set_data(q[:, 0], q[:, 1])
         pq = np.array([p["A"], p["B"], p["C"], p["D"]])
         pins.set_data(pq[:, 0], pq[:, 1])
         for j, (circ, nm) in enumerate(zip(circles, names, strict=True)):
@@ -366,7 +348,7 @@ def animate(columns: Sequence[str], rows: Sequence[Sequence[Any]], g: Any, s: An
                                [cz - p["r"] * math.sin(a), cz + p["r"] * math.sin(a)])
         tlabel.set_text(f"t = {t[i]:6.2f} s   x = {tick['body_x'][i]:.3f} m")
         wlabel.set_text("\n".join(status(w, i) for w in PLANAR))
-        return [*lines, pins, *circles, *spokes, tlabel, wlabel]
+        return [*polys, rocker_b, pins, *circles, *spokes, tlabel, wlabel]
 
     anim = animation.FuncAnimation(fig, update, frames=len(frames), blit=False)
     writer: Any = (animation.PillowWriter(fps=fps) if sfx == ".gif"

@@ -245,22 +245,35 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 @out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
 @out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
 @out_path_option("Write an animation of the climb (gif or mp4).", name="--animate")
+@out_path_option("Write the MuJoCo model exactly as simulated (MJCF; opens in MuJoCo's viewer, "
+                 "see docs/robot.md).", name="--mjcf")
+@out_path_option("Write the trajectory: one qpos row per controller tick, in the model's qpos "
+                 "order (.npy).", name="--qpos")
+@click.option("--force", is_flag=True,
+              help="Overwrite --mjcf / --qpos if they exist (never through a symlink).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot: Path | None,
-               snapshots: Path | None, animate: Path | None, as_json: bool, model: str,
+               snapshots: Path | None, animate: Path | None, mjcf: Path | None,
+               qpos: Path | None, force: bool, as_json: bool, model: str,
                right_stairs: Path | str | None, right_mu_s: float | None,
                right_mu_k: float | None, **kw: Any) -> None:
     """One climb of the robot in lockstep: firmware node, six emulated drives, MuJoCo robot.
 
     Ends at the finish line (rear wheel on the landing), or when stuck; never at a fixed time.
     With --model 3d both sides are simulated, each on its own stairs and friction (the
-    pictures show the left side).
+    pictures show the left side). --mjcf and --qpos write the model as run and its
+    trajectory (python -m stickslip_sim.stairs.mjcheck checks them with MuJoCo alone).
     """
     from stickslip_fw.config import default_config
     from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
+    from stickslip_cli.cmd_run import check_outputs
+
+    if mjcf is not None and qpos is not None and mjcf.resolve() == qpos.resolve():
+        raise click.BadParameter("--mjcf and --qpos name the same file", param_hint="--qpos")
+    check_outputs(force, mjcf, qpos)
     scn = build_3d(build_scenario(**kw), model, right_stairs, right_mu_s, right_mu_k)
     robot = default_config()  # the robot's shipped controllers; --params overrides
     tp, pp = robot.traction, robot.velocity
@@ -268,10 +281,12 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
         tp, pp = _load_params(Path(params_file), tp, pp)
     t0 = time.perf_counter()
     res = run_stairs(controller, scn, tp, pp,  # type: ignore[arg-type]
-                     progress=_ClimbProgress(f"sim stairs {controller} [mm]"))
+                     progress=_ClimbProgress(f"sim stairs {controller} [mm]"),
+                     record=mjcf is not None or qpos is not None)
     wall = time.perf_counter() - t0
     if out is not None:
         write_trace(out, res.columns, res.rows)
+    _write_model(res, mjcf, qpos, force)
     _pictures(res, scn, plot, snapshots, animate, controller)
     summary = {**res.summary(), "scenario": _scenario_info(scn, kw.get("stairs_file")),
                "wall_s": round(wall, 3),
@@ -282,6 +297,25 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
         click.echo(_table(summary))
         click.echo(f"{res.lockstep.ticks} ticks in {wall:.1f} s wall "
                    f"({res.time / wall:.1f}x real time)" + (f"; trace {out}" if out else ""))
+
+
+def _write_model(res: Any, mjcf: Path | None, qpos: Path | None, force: bool) -> None:
+    """The model as run (MJCF) and its trajectory (.npy), each written atomically."""
+    from stickslip_fw.runtime.files import OutputFileError, write_atomic, write_via
+
+    try:
+        if mjcf is not None:
+            write_atomic(mjcf, res.mjcf, force=force)
+        if qpos is not None:
+            import numpy as np
+
+            def save(tmp: Path) -> None:
+                with open(tmp, "wb") as f:  # a file object: np.save adds no suffix
+                    np.save(f, res.qpos, allow_pickle=False)
+
+            write_via(qpos, save, force=force, suffix=".npy")
+    except OutputFileError as exc:
+        raise click.ClickException(str(exc)) from None
 
 
 def _scenario_info(scn: Any, stairs: Any) -> dict[str, Any]:

@@ -151,6 +151,11 @@ class StairsResult:
     right_friction: FrictionParams | None = None
     #: 3d only: per side totals, roll and the held yaw moment (see :func:`run_stairs`)
     three_d: dict[str, Any] | None = None
+    #: with ``run_stairs(record=True)``: the MJCF the plant ran (its text, as compiled) and
+    #: the trajectory, one ``qpos`` row per controller tick, in the model's qpos order
+    #: (ticks x nq; row k: the state at the end of tick k, t = (k + 1) period after the start)
+    mjcf: str | None = None
+    qpos: Any = None
 
     @property
     def top(self) -> bool:
@@ -228,8 +233,10 @@ def run_stairs(
     profile: Literal["native", "cia402"] = "native",
     wheel_pids: Sequence[PIDParams] | None = None,
     path: LockstepPath = "frames",
+    record: bool = False,
 ) -> StairsResult:
-    """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks.
+    """One lockstep climb; ``progress(rear_x, finish_x)`` [m] every 100 ticks; ``record``:
+    keep the model (MJCF text) and the trajectory (one qpos row per tick) in the result.
 
     ``profile``: the drive protocol between controller and drives (``cia402``: CANopen
     CiA 402 PDOs after a boot by SDO; torque quantised to per mille of the rated torque).
@@ -260,10 +267,14 @@ def run_stairs(
     roll_peak = 0.0
     plant.sampled = []  # (node, slip_min) of every truth sample, in the rows' order
     ticks = 0
+    qs: list[Any] = []
+    qpos = plant.data.qpos
 
     def until(r: LockstepRunner) -> bool:
         nonlocal ticks, roll_peak
         linkage.append(plant.linkage_angle())
+        if record:
+            qs.append(qpos.copy())
         if p3 is not None:
             roll.append(p3.roll())
             roll_peak = max(roll_peak, abs(roll[-1]))
@@ -318,7 +329,13 @@ def run_stairs(
             "linkage_final": list(p3.linkage_angles()),
             "yaw_moment": p3.yaw_moment,
         }
+    traj = None
+    if record:
+        import numpy as np
+
+        traj = np.array(qs, dtype=float).reshape(len(qs), plant.model.nq)
     return StairsResult(controller, watch.outcome or "timeout", plant.t, wheels, energy, res,
                         res.columns + extra, rows,
                         {"redone": redone, "off_law": off_law}, scn.friction,
-                        scn.right[1] if p3 is not None else None, three_d)
+                        scn.right[1] if p3 is not None else None, three_d,
+                        plant.xml if record else None, traj)

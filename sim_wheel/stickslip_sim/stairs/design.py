@@ -32,7 +32,8 @@ def fourbar(
 ) -> RobotGeometry:
     """A four-bar bogie: pins C = (xc, hc), D = (xc + lc, hc) above the axles (z = 0), rockers
     of length la, lb rising to the chassis pivots, leaning lean_a, lean_b [rad] from vertical
-    (positive = pivot forward of its pin). All lengths [m], chassis frame, flat pose."""
+    (positive = pivot forward of its pin); the chassis body a box round the pivots and the
+    centre of mass (``base``'s ground clearance). All lengths [m], chassis frame, flat pose."""
     C = (xc, hc)
     D = (xc + lc, hc)
     A = (C[0] + la * math.sin(lean_a), C[1] + la * math.cos(lean_a))
@@ -41,8 +42,10 @@ def fourbar(
     u = (1.0, 0.0)  # C->D along +x, v up
     w2 = ((x2 - C[0]) * u[0], -hc)
     w1 = ((x1 - C[0]) * u[0], -hc)
-    top = max(A[1], B[1]) + 0.03
-    body_x = (-0.07, max(A[0], B[0]) + 0.02)  # the chassis box: rear end to past the pivots
+    # the chassis box: from behind the rear axle to past the pivots and the centre of mass
+    # (the battery and boards inside it), its top deck 30 mm above the highest of them
+    top = max(A[1], B[1], com[1]) + 0.03
+    body_x = (min(-0.07, com[0] - 0.02), max(A[0], B[0], com[0]) + 0.02)
     g = base if base is not None else RobotGeometry()
     for branch in (1, -1):
         try:

@@ -63,14 +63,16 @@ class WheelChannel:
     def drive_down(self, reason: str, tick: int, log: RateLimitedLog) -> tuple[float, int]:
         """A drive that cannot take commands (fault, lost heartbeat): its wheel's safe action.
 
-        Torque 0 and HOLD; the controller resumes bumplessly from zero once the drive is back.
+        Torque 0 and HOLD; the controller is not stepped meanwhile (no wind-up against a
+        held wheel): once the drive is back its encoder is primed again and the controller
+        resumes bumplessly, as after a gap.
         """
         self.rec.safe = True
+        self.rec.stale = self.feedback is None
         self.mismatch = True
         self.mismatch_ticks += 1
         self.last_torque = 0.0
-        if self.resync is Resync.NONE:
-            self.resync = Resync.RESUME
+        self.resync = Resync.PRIME
         log.warn(f"down{self.setup.node}", tick, f"drive {self.setup.node} down ({reason}): "
                  "safe action")
         return 0.0, MODE_HOLD

@@ -263,9 +263,10 @@ class ControllerNode:
             s = w.setup
             rec = w.rec
             try:
-                torque, mode = w.tick(self.tick, self._log, check)
-                if s.node in down:
+                if s.node in down:  # (its controller not stepped: no wind-up while down)
                     torque, mode = w.drive_down(down[s.node], self.tick, self._log)
+                else:
+                    torque, mode = w.tick(self.tick, self._log, check)
             except Exception as exc:  # defence in depth: never an exception, never NaN
                 self.reject("internal", f"drive {s.node}: tick failed: {type(exc).__name__}: "
                             f"{exc}")

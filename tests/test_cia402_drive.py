@@ -1018,3 +1018,49 @@ def test_realtime_boot_with_a_canopen_master_on_a_virtual_bus() -> None:
     s = emu.summary()
     assert s["dropped"] == 0 and s["emcys_sent"] == 6
     assert s["missed_syncs"] == s["syncs_ignored"]  # only those the RT filter dropped
+
+
+# ---------------------------------------------------------------- the attacks are real (issue 24)
+
+def test_rpdo2_enabled_by_sdo_commands_the_drive_after_rpdo1() -> None:
+    """As on an EPOS4: RPDO2 (0x1401/0x1601) can be mapped and enabled by SDO on any COB-ID;
+    with sync type 1 it is written at the next SYNC after RPDO1, so its 0x6071 wins."""
+    rig = booted()
+    rig.enable(2)
+    for index, sub, value in ((0x1401, 1, 0x80000302), (0x1601, 0, 0), (0x1601, 1, 0x60710010),
+                              (0x1601, 0, 1), (0x1401, 2, 1), (0x1401, 1, 0x240)):
+        rig.sdo_write(2, index, sub, value)
+    rig.sync()
+    rig.rpdo(2, ds402.CW_ENABLE_OPERATION, 0)  # the master: 0 per mille
+    rig.frame(0x240, struct.pack("<h", 700))  # the rogue, after it in the same period
+    rig.wait(TICK)
+    rig.sync()
+    rig.wait(TICK)  # (applied over the plant's steps from that SYNC)
+    assert rig.sdo_read(2, 0x6071) == 700 and rig.sdo_read(2, 0x6077) == 700
+    assert rig.emu.state(2) is State.OPERATION_ENABLED
+
+
+def test_sync_cob_id_moves_what_the_drive_listens_to() -> None:
+    """0x1005 = 0x81: the drive no longer answers SYNC 0x080 (its TPDO1 stops), it answers
+    0x081; 0x1005 = 0x80 again restores it."""
+    rig = booted()
+    assert rig.tpdos(rig.sync(), 0x182)
+    rig.sdo_write(2, 0x1005, 0, 0x81)
+    rig.wait(TICK)
+    out = rig.sync()
+    assert not rig.tpdos(out, 0x182) and rig.tpdos(out, 0x181)  # deaf; the others answer
+    rig.wait(TICK)
+    assert rig.tpdos(rig.frame(0x81), 0x182)
+    rig.sdo_write(2, 0x1005, 0, 0x80)
+    rig.wait(TICK)
+    assert rig.tpdos(rig.sync(), 0x182)
+
+
+def test_every_pdo_of_an_epos4_exists() -> None:
+    """4 RPDOs and 4 TPDOs, the unused ones disabled by default; 0x605C is there."""
+    od = canopen.import_od(str(eds_path()), 2)
+    for comm, base in ((0x1400, 0x200), (0x1401, 0x300), (0x1402, 0x400), (0x1403, 0x500),
+                       (0x1800, 0x180), (0x1801, 0x280), (0x1802, 0x380), (0x1803, 0x480)):
+        assert comm in od and comm + 0x200 in od, hex(comm)
+        assert od[comm][1].default & 0x7FF == base + 2
+    assert od[0x605C].data_type == 3 and od[0x605C].access_type == "rw"

@@ -95,7 +95,8 @@ def test_c1_foreign_pre_operational_escalates_to_sdo_then_reboots() -> None:
     assert rep["foreign"] == {"nmt": 1}
     assert any("quick stop by SDO" in p for p in g.prof.problems)  # said so: non-zero exit
     assert any("foreign NMT command 0x80" in p for p in g.prof.problems)
-    assert g.prof.warnings == []  # (the drive's NMT state showed it: no guess)
+    # (the drive's NMT state showed it: no guess, no precaution; the re-boot is said)
+    assert g.prof.warnings == ["drive 2: re-boot 1 (NMT state 127)"], g.prof.warnings
     # then re-booted (bounded) and back in OPERATION ENABLED, taking torque again
     assert rep["reboots"] == 1 and rep["reboot_failures"] == 0
     assert g.emu.nmt_state(2) == 5 and g.emu.state(2) is State.OPERATION_ENABLED

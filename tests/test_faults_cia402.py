@@ -30,12 +30,23 @@ def test_rows_named_for_every_scenario_of_the_issue() -> None:
     assert all(r.expected for r in ROWS.values())
 
 
-def test_list_profile_cia402_lists_the_new_rows_and_native_keeps_its_40(tmp_path: Path) -> None:
+def test_list_profile_cia402_lists_the_new_rows_and_native_keeps_its_41(tmp_path: Path) -> None:
     r = CliRunner().invoke(cli, ["faults", "--list", "--json", "--profile", "cia402"])
     assert r.exit_code == 0, r.output
     assert [x["fault"] for x in json.loads(r.stdout)] == list(ROWS)
     native = fm.select_rows(tmp_path, process_rows=True)
-    assert len(native) == 40 and not any(x.name in ROWS for x in native)
+    assert len(native) == 41 and not any(x.name in ROWS for x in native)
+    assert any(x.name.startswith("second native controller") for x in native)
+
+
+def test_rows_named_for_issue_24() -> None:
+    """The daemon side's rows: the rogue RPDO2 (on its own COB-ID and on 0x240), the RPDO1
+    flood under the default policy, the SYNC COB-ID drift, the forged heartbeat, a stall."""
+    names = list(ROWS)
+    for tag in ("RPDO2 rogue", "RPDO1 flood default policy", "SYNC COB-ID drift",
+                "forged heartbeat", "daemon stall 0.5 s"):
+        assert any(n.startswith(tag) for n in names), tag
+    assert any(n.startswith("RPDO2 rogue") and "0x240" in n for n in names)
 
 
 @pytest.mark.parametrize("name", list(ROWS))

@@ -165,9 +165,13 @@ class TuningConfig:
 
 @dataclass(frozen=True, slots=True)
 class IntegrityConfig:
-    """``[integrity]``: reactions to a second controller and to drives in the wrong state."""
+    """``[integrity]``: reactions to a second controller and to drives in the wrong state.
 
-    foreign_controller: Literal["warn", "safe_stop"] = "warn"
+    ``foreign_controller``: ``safe_stop`` (the default: every wheel in its safe action,
+    confirmed from the drives, and the run fails) or ``warn`` (an explicit opt-in: counted,
+    the run fails all the same, the summary says it was not acted on)."""
+
+    foreign_controller: Literal["warn", "safe_stop"] = "safe_stop"
     drive_state: Literal["warn", "safe_stop"] = "warn"
 
 

@@ -39,7 +39,8 @@ class FrameIntake:
         self.feedback_ids = {fid: n for fid, n in pr.feedback_ids.items() if n in wheels}
         self._cmd_ids = set(pr.command_ids)
         #: drive ids only this controller addresses (NMT, SDO requests, RPDOs): id -> service
-        self._foreign_ids = dict(pr.foreign_ids)
+        #: (the profile's own mapping, read live: it grows with what the drives obey)
+        self._foreign_ids = pr.foreign_ids
         # Frames only a controller sends: from anyone else they mean a second controller.
         self._ctrl_ids = {fc.frame_id for fc in a.telemetry.values()} | {
             fc.frame_id for fc in a.friction.values()} | {
@@ -123,12 +124,16 @@ class FrameIntake:
             return []
         service = self._foreign_ids.get(fid)
         if service is not None:
-            # NMT, SDO requests, other RPDOs: only we address the drives there. Counted and
-            # told to the profile, which checks the drive (no safe stop of every wheel)
-            self._sup.foreign_drive(f"foreign_{service}", tick,
-                                    f"{service.upper()} 0x{fid:03X} "
-                                    f"{bytes(msg.data).hex()} from another node")
-            self.profile.foreign_frame(msg, service)
+            # NMT, SDO requests, other RPDOs, a SYNC a drive was moved to: only we address
+            # the drives there. Told to the profile, which checks the drive; on an id a drive
+            # obeys it is foreign control (the policy acts on it), else counted
+            text = (f"{service.upper()} 0x{fid:03X} {bytes(msg.data).hex()} from another "
+                    "node")
+            reason = f"foreign_{service}"
+            if self.profile.foreign_frame(msg, service):
+                self._sup.foreign(reason, tick, text + ", on an id a drive obeys")
+            else:
+                self._sup.foreign_drive(reason, tick, text)
             return []
         if fid in self._ctrl_ids:
             self._reject("foreign_other", tick,

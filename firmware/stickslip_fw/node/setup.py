@@ -29,9 +29,10 @@ class TuningPolicy:
 
 @dataclass(frozen=True, slots=True)
 class IntegrityPolicy:
-    """Reactions to a second controller on the bus and to drives not in the commanded state."""
+    """Reactions to a second controller on the bus and to drives not in the commanded state
+    (a second controller: the safe stop by default; ``warn`` is an explicit opt-in)."""
 
-    foreign_controller: Reaction = "warn"
+    foreign_controller: Reaction = "safe_stop"
     drive_state: Reaction = "warn"
 
 

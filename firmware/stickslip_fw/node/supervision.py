@@ -41,6 +41,8 @@ class Supervisor:
         self._reject = rejects
         self._log = rejects.log
         self.foreign_seen = 0  # foreign SYNC/DRIVE_COMMAND frames
+        #: frames of another controller (SYNC, drive commands, ids a drive obeys): by reason
+        self.foreign_control: dict[str, int] = {}
         self.safe_stop_reason: str | None = None
 
     @property
@@ -54,8 +56,11 @@ class Supervisor:
             log.error("safe stop: %s; every wheel commanded its safe action", reason)
 
     def foreign(self, reason: str, tick: int, msg: str) -> None:
-        """A frame only our controller sends (SYNC, DRIVE_COMMAND) came from another sender."""
+        """A frame only our controller sends (SYNC, DRIVE_COMMAND, an id a drive obeys) came
+        from another sender: counted (a problem of the run); under ``safe_stop`` (the
+        default) the safe stop is latched."""
         self.foreign_seen += 1
+        self.foreign_control[reason] = self.foreign_control.get(reason, 0) + 1
         self._reject(reason, tick, msg + " (a second controller on the bus?)")
         if self.policy.foreign_controller == "safe_stop":
             self.safe_stop(f"{reason}: {msg}")

@@ -60,9 +60,13 @@ class DriveProfile(Protocol):
     feedback_ids: Mapping[int, int]  # arbitration id -> node
     command_ids: frozenset[int]  # ids only the controller sends to drives
     passive_ids: frozenset[int]  # other drive frames the profile reads (heartbeat, EMCY)
-    #: drive ids only this controller sends on besides the commands (NMT, SDO requests,
-    #: other RPDOs): id -> service name; a frame there is foreign
-    foreign_ids: Mapping[int, str]
+    @property
+    def foreign_ids(self) -> Mapping[int, str]:
+        """Drive ids only this controller sends on besides the commands (NMT, SDO requests,
+        other RPDOs, a SYNC a drive was moved to): id -> service name; a frame there is
+        foreign. Read live (a profile may add the ids its read-back shows the drives obey)."""
+        ...
+
     #: set by the node every tick: the latched safe stop holds every wheel
     hold_all: bool
     #: (enable, mode) commanded to every drive in turn at shutdown, each followed by a SYNC;
@@ -100,8 +104,9 @@ class DriveProfile(Protocol):
         """Frames of the controller's own due this tick (e.g. its heartbeat)."""
         ...
 
-    def foreign_frame(self, msg: can.Message, service: str) -> None:
-        """A frame on a drive's command / NMT / SDO / RPDO id from another node."""
+    def foreign_frame(self, msg: can.Message, service: str) -> bool:
+        """A frame on a drive's command / NMT / SDO / RPDO / SYNC id from another node; True
+        if a drive obeys that id (foreign control, which the integrity policy acts on)."""
         ...
 
     def report(self) -> dict[str, object]:
@@ -171,8 +176,8 @@ class NativeProfile:
     def drives_down(self, timestamp: float) -> list[DriveDown]:
         return []
 
-    def foreign_frame(self, msg: can.Message, service: str) -> None:
-        pass
+    def foreign_frame(self, msg: can.Message, service: str) -> bool:
+        return service == "command"
 
     def report(self) -> dict[str, object]:
         return {"problems": []}

@@ -76,6 +76,10 @@ ABORT_QUICK_STOP = 3  # 0x6007 abort connection option: quick stop
 QUICK_STOP_STAY = 6  # 0x605A: quick stop ramp, stay in QUICK STOP ACTIVE (holds)
 TIME_BITS = 20  # the node's encoder tracker wants a 20-bit microsecond sample clock
 _ENABLED = (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
+_NO_PDOS = (nmt.STOPPED, nmt.PRE_OPERATIONAL, nmt.INITIALISING)  # NMT states without PDOs
+#: [ticks] a drive down this long for a lost heartbeat, an NMT state or a fault is reported
+#: lost (a problem); shorter: its down ticks are in the warnings
+LOST_TICKS = 3
 _FAULTY = (State.FAULT, State.FAULT_REACTION_ACTIVE)
 
 #: short names of common EMCY / 0x603F error codes (CiA 301 / 402, EPOS4)
@@ -144,6 +148,15 @@ class _Drive:
     down_ticks: int = 0
     lane: SdoLane | None = None
     max_pm: int = 32767  # 0x6072 as the boot wrote it [per mille of rated]
+    #: COB-IDs the drive obeys as last read back: 0x14xx (RPDO) / 0x1005 (SYNC) -> COB-ID
+    obeyed: dict[int, int] = field(default_factory=dict)
+    hb_claim: int | None = None  # SYNC count when a heartbeat said "no PDOs" (to cross-check)
+    hb_forged: int = 0  # heartbeats its TPDOs contradicted
+    hb_untrusted: bool = False  # a forged heartbeat seen: its TPDOs tell its NMT state
+    reboot_budget: float = float(guard.REBOOTS_MAX)  # re-boots left (refills when healthy)
+    healthy_ticks: int = 0  # ticks up in a row (not down)
+    down_since: int | None = None  # profile tick the drive went down (None: up)
+    said: set[str] = field(default_factory=set)  # one-off report lines already made
 
 
 class Cia402Profile:
@@ -187,10 +200,14 @@ class Cia402Profile:
         default = default_torque_scale(drives)
         self.drives = {n: _Drive(n, default) for n in self.nodes}
         self._hb_every = max(1, round(drives.heartbeat_ms * 1e-3 / period))
-        self.foreign_ids: Mapping[int, str] = {0x000: "nmt"} | {
+        #: drive ids only we send on: id -> service. Grows with what the read-back shows
+        #: the drives obey (an RPDO or SYNC moved to another COB-ID): a frame there is foreign
+        self.foreign_ids: dict[int, str] = {0x000: "nmt"} | {
             base + n: svc for n in self.nodes
             for base, svc in ((0x600, "sdo"), (0x300, "rpdo"), (0x400, "rpdo"),
                               (0x500, "rpdo"))}
+        self._static_foreign = dict(self.foreign_ids)
+        self._obeyed: dict[int, set[int]] = {}  # COB-ID -> drives that obey it (not ours)
         self.passive_ids = frozenset(passive | {0x580 + n for n in self.nodes})
         self._sdo_node = {0x580 + n: n for n in self.nodes}
         self.hold_all = False
@@ -235,6 +252,15 @@ class Cia402Profile:
         # effect (a host that starved the drives delivers them late), the rest show it
         d.evidence = d.hold_owed == 0
         d.hold_owed = max(0, d.hold_owed - 1)
+        if d.hb_claim is not None and self._syncs >= d.hb_claim + 2:
+            # it answered the second SYNC after a heartbeat that said it sends no PDOs
+            self._problem(f"drive {node}: heartbeat said NMT state {d.nmt} but its TPDOs keep "
+                          "coming: a forged heartbeat (another node); its heartbeats are "
+                          "cross-checked with its TPDOs, no re-boot")
+            d.hb_forged += 1
+            d.hb_untrusted = True
+            d.hb_claim = None
+            d.nmt = nmt.OPERATIONAL
         sw = int(sw)
         try:
             st = state_of(sw)
@@ -260,11 +286,21 @@ class Cia402Profile:
             # an EMCY is the drive's when its statusword shows the fault or a warning
             if st in _FAULTY or sw & SW_WARNING:
                 d.emcy_tpdos = 0
+                key = f"emcy{d.emcy}"
+                if key not in d.said:
+                    d.said.add(key)
+                    hint = (" (our heartbeat did not reach it within its consumer time "
+                            "0x1016: it took its abort connection action, 0x6007)"
+                            if d.emcy == 0x8130 else "")
+                    self._problem(f"drive {node}: EMCY {error_text(d.emcy)} confirmed by its "
+                                  f"statusword{hint}")
             else:
                 d.emcy_tpdos += 1
                 if d.emcy_tpdos >= guard.EMCY_CONFIRM_TPDOS:
                     log.warning("drive %d: EMCY %s not confirmed by %d TPDOs (no fault, no "
                                 "warning): ignored", node, error_text(d.emcy), d.emcy_tpdos)
+                    self._warn(f"drive {node}: EMCY {error_text(d.emcy)} not confirmed by its "
+                               "TPDOs (no fault, no warning): ignored (forged?)")
                     d.emcy, d.emcy_tpdos = 0, 0
                     d.emcy_unconfirmed += 1
         if (booted and st is State.OPERATION_ENABLED and d.commanded_mode == MODE_TORQUE
@@ -322,8 +358,19 @@ class Cia402Profile:
         if n is not None:
             if len(msg.data) >= 1:
                 d = self.drives[n]
-                d.nmt = msg.data[0] & 0x7F
+                st = msg.data[0] & 0x7F
                 d.heartbeat_t = self._sync_t
+                if (st in _NO_PDOS and self._expected and not d.we_stopped
+                        and d.reboot_step is None and d.nmt_pending is None):
+                    # a state that sends no TPDO: cross-checked with the TPDOs that follow
+                    if d.hb_untrusted and self._syncs - d.tpdo_tick <= 1:
+                        d.hb_forged += 1  # its TPDOs keep coming: not in that state
+                        return None
+                    if d.hb_claim is None and d.nmt == nmt.OPERATIONAL:
+                        d.hb_claim = self._syncs  # (a change from OPERATIONAL only)
+                else:
+                    d.hb_claim = None
+                d.nmt = st
                 d.nmt_pending = None
             return None
         n = self._sdo_node.get(fid)
@@ -347,13 +394,27 @@ class Cia402Profile:
         d.emcy, d.emcy_register, d.emcy_tpdos = int(code), int(reg), 0
         return f"drive {n}: EMCY {error_text(int(code))}, error register 0x{int(reg):02X}"
 
-    def foreign_frame(self, msg: can.Message, service: str) -> None:
-        """Another node addressed the drives: note it per drive; check what it may have done."""
+    def foreign_frame(self, msg: can.Message, service: str) -> bool:
+        """Another node addressed the drives: note it per drive; check what it may have done.
+
+        True if the frame is on a COB-ID a drive obeys (its RPDO1, an RPDO or SYNC the
+        read-back shows enabled on that id): foreign *control*, which the node's policy acts
+        on; False for NMT, SDO and ids no drive obeys now."""
         fid = msg.arbitration_id
         data = bytes(msg.data)
+        obeyed = self._obeyed.get(fid)
+        if service in ("rpdo", "sync") and obeyed:
+            for n in sorted(obeyed):
+                d = self.drives[n]
+                d.foreign[service] = d.foreign.get(service, 0) + 1
+                d.foreign_cmd_tick = self._syncs
+                self._queue_verify(d)
+            return True
+        if service == "sync":
+            return False
         if service == "nmt":
             if len(data) != 2:
-                return
+                return False
             targets = self.nodes if data[1] == 0 else (
                 (data[1],) if data[1] in self.drives else ())
             for n in targets:
@@ -364,11 +425,11 @@ class Cia402Profile:
                 d.nmt_pending = f"foreign NMT command 0x{data[0]:02X}"
                 # another master changed a drive's state under us: the run fails on it
                 self._problem(f"drive {n}: {d.nmt_pending} from another node")
-            return
+            return False
         n = (fid & 0x7F) if service != "command" else next(
             (k for k, fc in self._rpdo.items() if fc.frame_id == fid), 0)
         if n not in self.drives:
-            return
+            return False
         d = self.drives[n]
         d.foreign[service] = d.foreign.get(service, 0) + 1
         if service in ("command", "rpdo"):
@@ -381,8 +442,18 @@ class Cia402Profile:
             d.disabled_by_other = (f"controlword 0x{data[4] | data[5] << 8:04X} written by "
                                    "another node over SDO")
             self._problem(f"drive {n}: {d.disabled_by_other}; not re-enabled")
+        if (service == "sdo" and len(data) == 8 and data[0] & 0xE0 == 0x20
+                and n in self._expected):
+            # a write: read that object back first (then the whole configuration)
+            idx, sub = data[1] | data[2] << 8, data[3]
+            item = next((it for it in self._expected[n] if (it[0], it[1]) == (idx, sub)),
+                        None)
+            if item is not None and d.lane is not None and d.reboot_step is None:
+                d.lane.push(SdoOp(False, idx, sub, done=self._check_value(d, item)),
+                            first=True)
         if service in ("sdo", "rpdo"):
             self._queue_verify(d)  # what did it change? read the configuration back now
+        return service == "command"
 
     def _warn(self, line: str) -> None:
         """A precaution taken (an escalation): logged once per text and kept in
@@ -397,10 +468,41 @@ class Cia402Profile:
             log.error("%s", line)
 
     def _drift(self, d: _Drive, what: str) -> None:
+        """The drive's configuration is not what the boot wrote: down (its wheel's safe
+        action) and, at once, a quick stop by SDO and a read of 0x6041 to confirm it (the
+        PDO path may be what changed: a SYNC or RPDO moved, a foreign RPDO enabled)."""
         if d.drift is None:
             d.drift = what
             d.drifts += 1
-            self._problem(f"drive {d.node}: configuration drift: {what}")
+            self._problem(f"drive {d.node}: configuration drift: {what}; quick stop by SDO")
+            if d.lane is not None and d.reboot_step is None:
+                self._read_state(d, self._syncs)
+                d.lane.push(SdoOp(True, 0x6040, 0, CW_QUICK_STOP, 2), first=True)
+                d.sdo_escalations += 1
+
+    def _learn(self, d: _Drive, idx: int, sub: int, value: int) -> None:
+        """A read-back of an RPDO COB-ID (0x14xx:1) or of 0x1005: the ids drive ``d`` obeys
+        now; one that is not ours is watched (a frame there is foreign control)."""
+        if not ((0x1400 <= idx <= 0x15FF and sub == 1) or (idx, sub) == (0x1005, 0)):
+            return
+        old = d.obeyed.pop(idx, None)
+        if old is not None and old in self._obeyed:
+            self._obeyed[old].discard(d.node)
+            if not self._obeyed[old]:
+                del self._obeyed[old]
+                if old in self._static_foreign:
+                    self.foreign_ids[old] = self._static_foreign[old]
+                else:
+                    self.foreign_ids.pop(old, None)
+        if idx != 0x1005 and value & 0x80000000:
+            return  # a disabled RPDO obeys nothing
+        cob = value & 0x7FF
+        ours = cob == self.sync_id if idx == 0x1005 else cob == self._rpdo[d.node].frame_id
+        d.obeyed[idx] = cob
+        if ours or cob in self.feedback_ids or cob in self.passive_ids:
+            return  # (ours, or a drive's own frames: the drift says it)
+        self._obeyed.setdefault(cob, set()).add(d.node)
+        self.foreign_ids[cob] = "sync" if idx == 0x1005 else "rpdo"
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
         out: list[can.Message] = []
@@ -532,6 +634,7 @@ class Cia402Profile:
                 return
             if not ok or value is None:
                 return  # no answer (a drive that is down); the next round reads it again
+            self._learn(d, idx, sub, value)
             got = _masked(idx, sub, value)
             if got != want:
                 self._drift(d, f"{what} 0x{idx:04X}:{sub} reads {got:#x}, the boot wrote "
@@ -560,16 +663,24 @@ class Cia402Profile:
             lost = d.nmt is not None and d.nmt != nmt.OPERATIONAL
             if not (d.drift or lost or d.bad_state) or self.hold_all:
                 return []
+            if d.reboot_budget < 1:
+                if "budget" not in d.said:
+                    d.said.add("budget")
+                    self._problem(f"drive {d.node}: re-boot budget spent ({d.reboots} re-boots; "
+                                  f"one back per {guard.REBOOT_REFILL_TICKS} ticks up): left "
+                                  f"down ({d.drift or f'NMT state {d.nmt}'})")
+                return []
             if (d.disabled_by_other or d.state in _FAULTY or d.emcy or d.nmt_pending
-                    or d.hold_ticks or d.reboots >= guard.REBOOTS_MAX
+                    or d.hold_ticks or d.hb_claim is not None
                     or t - d.foreign_cmd_tick < guard.FOREIGN_HOLD_TICKS
                     or d.heartbeat_t is None or self._sync_t - d.heartbeat_t >
                     self.cfg.consumer_ms * 1e-3):
                 return []
             d.reboot_step, d.reboot_start, d.reboot_ok = "preop", t, True
             d.reboots += 1
-            log.warning("drive %d: re-boot %d (%s)", d.node, d.reboots,
-                        d.drift or f"NMT state {d.nmt}")
+            d.reboot_budget -= 1
+            cause = d.drift or (f"NMT state {d.nmt}" if lost else "no CiA 402 statusword")
+            self._warn(f"drive {d.node}: re-boot {d.reboots} ({cause})")
             lane.clear()
             d.verify_all = False
         if t - d.reboot_start > guard.REBOOT_TICKS:
@@ -615,13 +726,19 @@ class Cia402Profile:
                             idx, sub, None if abort is None else f"0x{abort:08X}")
         return done
 
-    def set_expected(self, n: int, scale: TorqueScale, rated_raw: int) -> None:
-        """What the boot wrote to drive ``n`` (verified in the loop, rewritten by a re-boot)."""
+    def set_expected(self, n: int, scale: TorqueScale, rated_raw: int,
+                     disable_option: int | None = None) -> None:
+        """What the boot wrote to drive ``n`` (verified in the loop, rewritten by a re-boot),
+        with what it read and left as found: 0x6076 and 0x605C (None: not read)."""
         writes = config_writes(self.cfg, self.period, n, scale)
         pdo = pdo_config(n)
         self._config_ops[n] = [(i, s, v, sz) for i, s, v, sz, _ in writes] + pdo
-        self._expected[n] = [w for w in writes if (w[0], w[1]) != (0x6071, 0)] + [
-            (0x6076, 0, rated_raw, 4, "motor rated torque")] + pdo_expected(n)
+        found = [(0x6076, 0, rated_raw, 4, "motor rated torque")]
+        if disable_option is not None:
+            found.append((0x605C, 0, disable_option & 0xFFFF, 2,
+                          "disable operation option code"))
+        self._expected[n] = [w for w in writes if (w[0], w[1]) != (0x6071, 0)] + found + (
+            pdo_expected(n))
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
         out = []
@@ -630,15 +747,20 @@ class Cia402Profile:
         for n, d in self.drives.items():
             if d.heartbeat_t is None:
                 d.heartbeat_t = timestamp  # the consumer time runs from the first tick
+            if (d.hb_claim is not None and t - d.hb_claim > 2
+                    and d.tpdo_tick <= d.hb_claim + 1):
+                d.hb_claim = None  # no TPDO since: the heartbeat told the truth
             why = None
+            kind = ""  # "lost": a problem once it lasts LOST_TICKS
             if timestamp - d.heartbeat_t > lost:
-                why = f"no heartbeat for {timestamp - d.heartbeat_t:.2f} s"
+                why, kind = f"no heartbeat for {timestamp - d.heartbeat_t:.2f} s", "lost"
             elif d.disabled_by_other:
                 why = d.disabled_by_other
             elif d.bad_state:
                 why = "statusword matches no CiA 402 state"
             elif d.state in _FAULTY or d.emcy:
                 why = f"fault {error_text(d.emcy)}" if d.emcy else f"{d.state.name}"
+                kind = "lost"
             elif d.nmt_pending:
                 why = d.nmt_pending
             elif d.reboot_step is not None:
@@ -647,13 +769,29 @@ class Cia402Profile:
                 why = f"configuration drift: {d.drift}"
             elif d.nmt is not None and d.nmt != nmt.OPERATIONAL:
                 why = f"NMT state {d.nmt}, not OPERATIONAL"
+                kind = "lost" if d.hb_claim is None or t - d.hb_claim > 2 else ""
             elif self._expected and t - d.tpdo_tick > 3:
                 why = f"no TPDO for {t - d.tpdo_tick} ticks"
             elif d.state not in _ENABLED:
                 why = f"{d.state.name}, enabling"
-            if why is not None:
-                d.down_ticks += 1
-                out.append(DriveDown(n, why))
+            if why is None:
+                d.down_since = None
+                d.healthy_ticks += 1
+                if (d.healthy_ticks >= guard.REBOOT_REFILL_TICKS
+                        and d.reboot_budget < guard.REBOOTS_MAX):
+                    d.reboot_budget += 1  # a healthy period gives a re-boot back
+                    d.healthy_ticks = 0
+                continue
+            d.healthy_ticks = 0
+            d.down_ticks += 1
+            if d.down_since is None:
+                d.down_since = t
+            if kind == "lost" and t - d.down_since + 1 >= LOST_TICKS and n in self._expected:
+                key = "lost:" + why.split(" for ")[0]
+                if key not in d.said:
+                    d.said.add(key)
+                    self._problem(f"drive {n} lost: {why}; its wheel in its safe action")
+            out.append(DriveDown(n, why))
         return out
 
     def report(self) -> dict[str, object]:
@@ -668,11 +806,16 @@ class Cia402Profile:
                 "drift": d.drift, "reboots": d.reboots, "reboot_failures": d.reboot_failures,
                 "down_ticks": d.down_ticks, "unknown_statuswords": d.unknown_sw,
                 "emcy_unconfirmed": d.emcy_unconfirmed,
+                "forged_heartbeats": d.hb_forged, "reboot_budget": d.reboot_budget,
+                "obeys": {f"0x{i:04X}": f"0x{c:03X}" for i, c in sorted(d.obeyed.items())},
                 "disabled_by_other": d.disabled_by_other,
                 "sdo_timeouts": d.lane.timeouts if d.lane else 0,
                 "sdo_aborts": d.lane.aborts if d.lane else 0,
             }
-        return {"drives": per, "problems": list(self.problems), "warnings": list(self.warnings)}
+        downs = [f"drive {n}: down for {d.down_ticks} ticks (its wheel in its safe action)"
+                 for n, d in self.drives.items() if d.down_ticks]
+        return {"drives": per, "problems": list(self.problems),
+                "warnings": list(self.warnings) + downs}
 
     def release_messages(self) -> list[can.Message]:
         """Shutdown, after the disable: stop the drives' heartbeat consumers (0x1016:1 = 0),
@@ -741,37 +884,53 @@ def config_writes(cfg: DrivesConfig, period: float, n: int,
         (0x1016, 1, (cfg.controller_id << 16) | cfg.consumer_ms, 4, "consumer heartbeat time"),
         (0x605A, 0, QUICK_STOP_STAY, 2, "quick stop option code"),
         (0x6007, 0, ABORT_QUICK_STOP, 2, "abort connection option code"),
+        (0x1005, 0, SYNC_COB_ID, 4, "COB-ID SYNC"),
+        (0x1014, 0, 0x080 + n, 4, "COB-ID EMCY"),
     ]
 
 
+#: every PDO of an EPOS4 (4 TPDOs, 4 RPDOs): (communication object, predefined COB-ID base,
+#: mapping); the unused ones (TPDO2-4, RPDO2-4) disabled and their maps cleared at boot, so
+#: nothing but RPDO1 (ours) can command the drive, and all of them read back in the loop
 _PDOS = ((0x1800, 0x180, (0x60410010, 0x60640020)), (0x1801, 0x280, ()),
-         (0x1400, 0x200, (0x60400010, 0x60710010)))
+         (0x1802, 0x380, ()), (0x1803, 0x480, ()),
+         (0x1400, 0x200, (0x60400010, 0x60710010)), (0x1401, 0x300, ()),
+         (0x1402, 0x400, ()), (0x1403, 0x500, ()))
+#: the (PDO map, number) pairs of :data:`_PDOS` for canopen's ``RemoteNode.tpdo``/``rpdo``
+PDO_NUMBERS = tuple(("tpdo" if comm >= 0x1800 else "rpdo", (comm & 0xFF) + 1)
+                    for comm, _, _ in _PDOS)
+SYNC_COB_ID = 0x080  # 0x1005: the SYNC the drives listen to (ours)
 
 
 def pdo_config(n: int) -> list[tuple[int, int, int, int]]:
     """The SDO writes that map drive ``n``'s PDOs as the boot does (CiA 301 order: disable,
-    clear the map, entries, count, transmission type 1, enable): (index, sub, value, bytes)."""
+    clear the map, entries, count, transmission type 1, enable the used ones):
+    (index, sub, value, bytes)."""
     out = []
     for comm, base, entries in _PDOS:
         cob = base + n
         out += [(comm, 1, cob | 0x80000000, 4), (comm + 0x200, 0, 0, 1)]
         out += [(comm + 0x200, k + 1, e, 4) for k, e in enumerate(entries)]
         if entries:
-            out += [(comm + 0x200, 0, len(entries), 1), (comm, 2, 1, 1), (comm, 1, cob, 4)]
+            out.append((comm + 0x200, 0, len(entries), 1))
+        out.append((comm, 2, 1, 1))
+        if entries:
+            out.append((comm, 1, cob, 4))
     return out
 
 
 def pdo_expected(n: int) -> list[tuple[int, int, int, int, str]]:
-    """What reading drive ``n``'s PDO configuration back must give."""
+    """What reading drive ``n``'s PDO configuration back must give: every PDO's COB-ID
+    (valid or not), transmission type, number of entries and the used entries."""
     out: list[tuple[int, int, int, int, str]] = []
     for comm, base, entries in _PDOS:
         kind = "TPDO" if comm >= 0x1800 else "RPDO"
         num = (comm & 0xFF) + 1
-        if not entries:
+        if entries:
+            out.append((comm, 1, base + n, 4, f"{kind}{num} COB-ID"))
+        else:
             out.append((comm, 1, 0x80000000 + base + n, 4, f"{kind}{num} COB-ID (disabled)"))
-            continue
-        out += [(comm, 1, base + n, 4, f"{kind}{num} COB-ID"),
-                (comm, 2, 1, 1, f"{kind}{num} transmission type"),
+        out += [(comm, 2, 1, 1, f"{kind}{num} transmission type"),
                 (comm + 0x200, 0, len(entries), 1, f"{kind}{num} entries")]
         out += [(comm + 0x200, k + 1, e, 4, f"{kind}{num} entry {k + 1}")
                 for k, e in enumerate(entries)]
@@ -941,14 +1100,17 @@ class Cia402Boot:
             self._sdo(rn, idx, sub).raw = value
         # PDOs with canopen's maps (disable, map, transmission type 1, enable): TPDO1
         # statusword + position, TPDO2 off, RPDO1 controlword + target torque
-        for pdo_map, cob, objects in ((rn.tpdo[1], 0x180, (0x6041, 0x6064)),
-                                      (rn.tpdo[2], 0x280, ()),
-                                      (rn.rpdo[1], 0x200, (0x6040, 0x6071))):
+        # every PDO with canopen's maps (disable, map, transmission type 1, enable the used
+        # ones): TPDO1 statusword + position, RPDO1 controlword + target torque, the others
+        # disabled with empty maps
+        for (kind, num), (_, cob, entries) in zip(PDO_NUMBERS, _PDOS, strict=True):
+            pdo_map = getattr(rn, kind)[num]
             pdo_map.clear()
-            for obj in objects:
-                pdo_map.add_variable(obj)
-            pdo_map.cob_id, pdo_map.trans_type, pdo_map.enabled = cob + n, 1, bool(objects)
+            for e in entries:
+                pdo_map.add_variable(e >> 16, (e >> 8) & 0xFF)
+            pdo_map.cob_id, pdo_map.trans_type, pdo_map.enabled = cob + n, 1, bool(entries)
             pdo_map.save()
+        disable_option = int(rn.sdo[0x605C].raw)  # (not written: read back as found)
         checked = {}
         for idx, sub, value, _, what in writes + pdo_expected(n):
             got = _masked(idx, sub, int(self._sdo(rn, idx, sub).raw))
@@ -956,7 +1118,7 @@ class Cia402Boot:
                 raise BootError(f"drive node {n}: {what} 0x{idx:04X}:{sub} read back "
                                 f"{got:#x}, wrote {value:#x}; no drive was enabled")
             checked[f"0x{idx:04X}:{sub}"] = got
-        self.p.set_expected(n, scale, rated_raw)
+        self.p.set_expected(n, scale, rated_raw, disable_option)
         self.p.drives[n].max_pm = writes[2][2]
         info["read_back"] = checked
 

@@ -39,6 +39,8 @@ __all__ = [
     "ESC_SDO",
     "ESC_SILENT",
     "OWED_MAX",
+    "REBOOTS_MAX",
+    "REBOOT_REFILL_TICKS",
     "SDO_BUDGET",
     "VERIFY_EVERY",
     "SdoAnswerFilter",
@@ -49,10 +51,10 @@ __all__ = [
     "sdo_upload",
 ]
 
-SDO_BUDGET = 2  # SDO requests per tick, all drives together
+SDO_BUDGET = 4  # SDO requests per tick, all drives together (a re-boot of all six: ~1.5 s)
 #: ticks between two reads of the periodic read-back (a request and its answer: 2 frames, so
-#: about 0.5 % of a 1 Mbit/s bus at 20 reads/s; a round over 6 drives x 20 objects in 6 s)
-VERIFY_EVERY = 5
+#: about 1.1 % of a 1 Mbit/s bus at 50 reads/s; a round over 6 drives x 44 objects in 5.3 s)
+VERIFY_EVERY = 2
 SDO_TIMEOUT_TICKS = 5  # [ticks] an SDO request without an answer fails
 ESC_SDO = 3  # [ticks] of an unconfirmed safe action before the quick stop by SDO
 ESC_NMT = 8  # [ticks] ... before the NMT stop
@@ -63,7 +65,9 @@ ESC_SILENT = 20
 #: [TPDOs] at most this many are taken as still owed for SYNCs before a safe action (a TPDO
 #: lost for good would otherwise make every later answer look old)
 OWED_MAX = 25
-REBOOTS_MAX = 3  # re-boots per drive per run
+REBOOTS_MAX = 3  # re-boots per drive in a row (the budget)
+#: [ticks] a drive up (not down) this long in a row gets one re-boot of its budget back
+REBOOT_REFILL_TICKS = 3000
 REBOOT_TICKS = 300  # [ticks] a re-boot that takes longer fails
 EMCY_CONFIRM_TPDOS = 3  # TPDOs without fault or warning after an EMCY: it was not the drive's
 FOREIGN_HOLD_TICKS = 100  # [ticks] after a foreign command to a drive: no re-boot of it

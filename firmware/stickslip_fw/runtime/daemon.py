@@ -164,6 +164,7 @@ class Daemon(Stoppable):
         self.trace_errors = 0
         self.trace_complete = True
         self.gaps = 0
+        self.gap_max_s = 0.0  # [s] the longest gap between two SYNCs beyond stale_limit
         self._last_sync_ns: int | None = None
         self._t0_ns = 0
 
@@ -405,6 +406,7 @@ class Daemon(Stoppable):
             last = self._last_sync_ns
             if last is not None and t_sync - last > gap_ns:
                 self.gaps += 1
+                self.gap_max_s = max(self.gap_max_s, (t_sync - last) * 1e-9)
                 node.note_gap((t_sync - last) * 1e-9)
             self._last_sync_ns = t_sync
             t_read = self._collect(t_sync)
@@ -610,8 +612,8 @@ class Daemon(Stoppable):
             "drive_events": node.drive_events,
             "drive_supervision": {k: v for k, v in report.items()
                                   if k not in ("problems", "warnings")},
-            "problems": self.problems + [str(p) for p in _list(report)],
-            "warnings": [str(w) for w in _list(report, "warnings")],
+            "problems": self.problems + self._run_problems() + [str(p) for p in _list(report)],
+            "warnings": self._run_warnings() + [str(w) for w in _list(report, "warnings")],
             "trace": str(self.trace_path) if self.trace_path is not None else None,
             "trace_rows": self.trace_rows,
             "trace_errors": self.trace_errors,
@@ -619,6 +621,42 @@ class Daemon(Stoppable):
             "bus": getattr(self.bus, "channel_info", type(self.bus).__name__),
             **extra,
         }
+
+
+    def _run_problems(self) -> list[str]:
+        """The loop's own problems (docs/daemon.md "Exit code"): another controller's frames,
+        the latched safe stop, a stall the drives' heartbeat consumers saw."""
+        out = []
+        sup = self.node.supervisor
+        if sup.foreign_control:
+            what = ", ".join(f"{n} {k}" for k, n in sorted(sup.foreign_control.items()))
+            act = ("safe stop latched" if sup.policy.foreign_controller == "safe_stop" else
+                   "NOT acted on: [integrity] foreign_controller = \"warn\"")
+            out.append(f"another controller on the bus: {what} ({act})")
+        if self.node.safe_stop_reason is not None:
+            out.append(f"safe stop: {self.node.safe_stop_reason}; every wheel held")
+        consumer = self.cfg.drives.consumer_ms * 1e-3
+        if self.profile.name == "cia402" and self.gap_max_s > consumer:
+            out.append(f"loop stalled: {self.gap_max_s * 1e3:.0f} ms between two SYNCs, longer "
+                       f"than the drives' heartbeat consumer time ({consumer * 1e3:.0f} ms): "
+                       "they lost our heartbeat and took their abort connection action "
+                       "(0x6007, quick stop)")
+        return out
+
+    def _run_warnings(self) -> list[str]:
+        """What the loop did that does not fail the run, said: the ``warn`` opt-in, gaps,
+        wheels in their safe action."""
+        out = []
+        if self.node.supervisor.policy.foreign_controller == "warn":
+            out.append("[integrity] foreign_controller = \"warn\" (an explicit opt-in): "
+                       "another controller's frames are counted, not acted on")
+        if self.gaps:
+            out.append(f"{self.gaps} loop gap(s), the longest {self.gap_max_s * 1e3:.0f} ms: "
+                       "encoders re-primed, the drives may have held")
+        for n, v in self.safe_ticks.items():
+            if v:
+                out.append(f"wheel {n}: {v} ticks in its safe action")
+        return out
 
 
 def _list(report: dict[str, Any], key: str = "problems") -> list[Any]:

@@ -33,7 +33,7 @@ from stickslip_sim.drives.model import DriveMode
 from stickslip_sim.drives.protocol import drive_protocol
 from stickslip_sim.harness.faults.world import Foreign, SimWorld, WorldBus
 
-__all__ = ["Cia402World", "RawFrame"]
+__all__ = ["Cia402World", "RawFrame", "SyncReply", "once"]
 
 _GRID_NS = 1_000_000  # [ns] the drives' time step between frames (heartbeats, timeouts)
 
@@ -41,6 +41,16 @@ _GRID_NS = 1_000_000  # [ns] the drives' time step between frames (heartbeats, t
 @dataclass(frozen=True)
 class RawFrame(Foreign):
     """A third node sending ``data`` on ``can_id`` at ``hz`` from ``start`` to ``end`` [s]."""
+
+    can_id: int = 0
+    data: bytes = b""
+
+
+@dataclass(frozen=True)
+class SyncReply(Foreign):
+    """A third node answering every SYNC of the daemon from ``start`` to ``end`` [s] with
+    ``data`` on ``can_id`` (a rogue RPDO of sync type 1: applied at the next SYNC, after
+    the master's own RPDO1 of that period)."""
 
     can_id: int = 0
     data: bytes = b""
@@ -117,6 +127,11 @@ class Cia402World(SimWorld):
             if any(node == n and a <= t < b for node, a, b in self.silence):
                 continue
             self._to_daemon(r, "drives", self._latency_ns + 20_000 * k)
+        if sync and sender == "daemon":
+            for f in self.foreign:
+                if isinstance(f, SyncReply) and f.start <= t < f.end:
+                    self._medium(can.Message(arbitration_id=f.can_id, data=f.data,
+                                             is_extended_id=False, check=False), "foreign")
 
     def _snapshot_cia(self) -> None:
         for n, d in self.drives.items():

@@ -366,6 +366,30 @@ def _foreign_row(kind: str, hz: float, reaction: str) -> Row:
                       setup, check, cfg={"integrity": {"foreign_controller": reaction}})
 
 
+def _second_controller_rows() -> list[Row]:
+    """Issue 24: a second native controller (another ``stickslip run``: its SYNC and drive
+    commands at the loop rate) under the shipped ``[integrity]`` (safe_stop)."""
+    def setup(w: SimWorld, t0: float, t1: float) -> None:
+        w.foreign.append(Foreign("sync", 100.0, t0, t1 + 1.0))
+        w.foreign.append(Foreign("command", 100.0, t0, t1 + 1.0))
+
+    def check(r: SimResult, f: dict[str, Any]) -> tuple[list[tuple[bool, str]], str]:
+        s = r.summary
+        named = [p for p in s["problems"] if "another controller" in p]
+        return ([(s["safe_stop"] is not None, "no safe stop under the default policy"),
+                 (bool(named), "not a problem (exit 0)"),
+                 (f["ticks_to_detect"] is not None and f["ticks_to_detect"] <= 2,
+                  "detected late")],
+                f"detected after {f['ticks_to_detect']} ticks; safe stop: {s['safe_stop']}; "
+                f"problems: {named}")
+
+    return [_world_row("second native controller: another controller's SYNC and DRIVE_COMMAND "
+                       "at 100 Hz, [integrity] as shipped", "sync",
+                       "detected within 2 ticks; the default policy latches the safe stop "
+                       "(every wheel HOLD); named in the problems (non-zero exit)", setup,
+                       check)]
+
+
 def _tuning_row(kind: str) -> Row:
     def setup(w: SimWorld, t0: float, t1: float) -> None:
         if kind == "tune_set":
@@ -600,6 +624,7 @@ def rows(workdir: Path) -> list[Row]:
         _tuning_row("tune_tau_max"),
         _config_row(),
         _disk_row(workdir),
+        *_second_controller_rows(),
     ]
     return table
 
@@ -622,7 +647,7 @@ PROCESS_ROWS = ("native",)
 def select_rows(workdir: Path, only: str | None = None,
                 process_rows: bool = True, profile: str = "native") -> list[Row]:
     """The matrix's rows (``only``: those whose name contains it; ``process_rows``: with the
-    rows that start real processes; ``profile``: ``native``, the 40 rows, or ``cia402``, the
+    rows that start real processes; ``profile``: ``native``, the 41 rows, or ``cia402``, the
     CiA 402 rows of :mod:`.matrix_cia402`), in the order they run. Builds them; runs nothing."""
     if profile not in PROFILE_ROWS:
         raise ValueError(f"profile: unknown {profile!r} (known: {', '.join(PROFILE_ROWS)})")

@@ -22,7 +22,7 @@ from stickslip_fw.profiles.cia402_guard import sdo_download
 from stickslip_fw.runtime.daemon import Daemon
 from stickslip_fw.wire.ds402 import State
 
-from stickslip_sim.harness.faults.cia402_world import Cia402World, RawFrame, once
+from stickslip_sim.harness.faults.cia402_world import Cia402World, RawFrame, SyncReply, once
 from stickslip_sim.harness.faults.rows import Row
 
 __all__ = ["Run", "cia402_config", "cia402_rows", "run_daemon"]
@@ -119,7 +119,8 @@ def _run(duration: float, setup: Callable[[Cia402World], None] | None = None,
         seen.update({n: (world.state(n), world.cia.nmt_state(n)) for n in world.drives})
         objects.update({(i, s): int(world.cia.value(DRIVE, i, s))
                         for i, s in ((0x6060, 0), (0x6072, 0), (0x1016, 1), (0x6007, 0),
-                                     (0x1400, 1))})
+                                     (0x1400, 1), (0x1401, 1), (0x1005, 0), (0x6077, 0),
+                                     (0x6041, 0))})
         if at_stop is not None:
             at_stop(world)
         if not kill:  # SIGKILL: no shutdown at all
@@ -539,4 +540,159 @@ def cia402_rows() -> list[Row]:
         _m2("foreign NMT reset communication of drive 2 (000#8202)", 0x000,
             bytes([0x82, DRIVE])),
         _m3_reset_all(), _m3_boot(), _m4(), _shutdown_clean(), _shutdown_silent(),
+        *_foreign_control_rows(),
     ]
+
+
+# ------------------------------------------------------- issue 24: foreign control, drift
+# (each with the issue's original input; the default policy unless the row says otherwise)
+
+def _rpdo2_sdo(cob: int) -> list[tuple[int, int, int, int]]:
+    """The rogue's SDO writes to drive 2: RPDO2 disabled, mapped to 0x6071, sync type 1,
+    enabled on ``cob`` (CiA 301 order)."""
+    return [(0x1401, 1, 0x80000300 + DRIVE, 4), (0x1601, 0, 0, 1), (0x1601, 1, 0x60710010, 4),
+            (0x1601, 0, 1, 1), (0x1401, 2, 1, 1), (0x1401, 1, cob, 4)]
+
+
+def _said(r: Run, *words: str) -> bool:
+    return any(all(w in p for w in words) for p in r.problems())
+
+
+def _rpdo2_rogue(cob: int) -> Row:
+    dur = T0 + 3.0
+    rogue = T0 + 0.01  # its first answer to a SYNC
+
+    def setup(w: Cia402World) -> None:
+        for k, (i, sub, v, size) in enumerate(_rpdo2_sdo(cob)):
+            w.foreign.append(once(T0 + 0.0005 * k, 0x600 + DRIVE, _sdo(i, sub, v, size)))
+        w.foreign.append(SyncReply("raw", 1.0, rogue, dur + 1.0, can_id=cob,
+                                   data=struct.pack("<h", 700)))
+
+    def judge(r: Run) -> tuple[Check, str]:
+        rep = r.rep()
+        tz = r.ticks_to_zero(rogue)
+        held = r.torque(rogue + 0.1, dur)
+        mx = max(map(abs, held), default=0.0)
+        q = r.objects.get((0x6077, 0), -1)
+        return ([(rep["drifts"] >= 1, "drift not detected"),
+                 (_said(r, "drift", "0x1601") or _said(r, "drift", "0x1401"),
+                  "RPDO2 (0x1401/0x1601) not named"),
+                 (tz is not None and tz <= 5, f"drive {DRIVE} still applied torque ({tz} ticks)"),
+                 (bool(held) and mx < 1e-9, f"the rogue drove drive {DRIVE} ({mx:.2f} Nm)"),
+                 (q == 0, f"0x6077 (torque actual) reads {q} at the stop"),
+                 (r.rejected("foreign_rpdo") >= 1, "the rogue's RPDOs not counted foreign"),
+                 (_said(r, "another controller"), "foreign control not a problem"),
+                 (r.summary is not None and r.summary["safe_stop"] is not None,
+                  "no safe stop (default policy)")],
+                f"drift named, drive {DRIVE} at 0 Nm {tz} ticks after the rogue's first RPDO, "
+                f"largest torque while it sends {mx:.3g} Nm, 0x6077 = {q}; "
+                f"{r.rejected('foreign_rpdo')} foreign RPDOs; obeys {rep['obeys']}; "
+                f"{len(r.problems())} problems")
+
+    return _row(f"RPDO2 rogue: a third node enables drive 2's RPDO2 by SDO on COB-ID 0x{cob:03X} "
+                "(0x1401/0x1601, mapped to 0x6071, sync type 1) and answers every SYNC with "
+                "700 per mille", "pdo", "the foreign SDO writes are read back at once: drift "
+                "(RPDO2 named), quick stop by SDO; the COB-ID the drive now obeys is watched, "
+                "the rogue's frames there are foreign control: the safe stop latched (default "
+                "policy); drive 2 at 0 Nm within 5 ticks of the rogue's first RPDO and while it "
+                "sends (0x6077 = 0 at the stop); problems (non-zero exit)", dur, setup, judge)
+
+
+def _rpdo1_flood_default() -> Row:
+    end = T0 + 3.0
+    dur = end
+
+    def judge(r: Run) -> tuple[Check, str]:
+        rep = r.rep()
+        tz = r.ticks_to_zero(T0)
+        late = r.torque(T0 + 0.3, end)
+        mx = max(map(abs, late), default=0.0)
+        return ([(r.summary is not None and r.summary["safe_stop"] is not None,
+                  "no safe stop under the default policy"),
+                 (tz is not None and tz <= 15, f"drive {DRIVE} still applied torque ({tz} ticks)"),
+                 (bool(late) and mx < 1e-9, f"drive {DRIVE} applies {mx:.2f} Nm in the flood"),
+                 (rep["safe_action_failed"] == 0, "safe action failed"),
+                 (_said(r, "another controller", "foreign_command"),
+                  "the flood not named in the problems")],
+                f"safe stop latched; drive {DRIVE} at 0 Nm after {tz} ticks, largest torque "
+                f"from 0.3 s on {mx:.3g} Nm ({rep['nmt_escalations']} NMT stop); "
+                f"{r.rejected('foreign_command')} foreign commands; problems: "
+                f"{len(r.problems())}")
+
+    return _row("RPDO1 flood default policy: drive 2's RPDO1 at 5 kHz (0x000F, 785 per mille = "
+                "10 Nm) for 3 s, [integrity] as shipped", "pdo", "the default policy "
+                "(safe_stop) latches the safe stop, confirmed from the drive (NMT stop: it "
+                "applies 0x6007), drive 2 at 0 Nm within 15 ticks and from 0.3 s on; the flood "
+                "named in the problems (non-zero exit)", dur,
+                lambda w: w.foreign.append(RawFrame("raw", 5000.0, T0, end,
+                                                    can_id=0x200 + DRIVE,
+                                                    data=struct.pack("<Hh", 0x0F, 785))), judge)
+
+
+def _sync_cob_drift() -> Row:
+    dur = T0 + 3.0
+
+    def judge(r: Run) -> tuple[Check, str]:
+        rep = r.rep()
+        tz = r.ticks_to_zero(T0)
+        restored = r.objects.get((0x1005, 0)) == 0x80
+        return ([(_said(r, "drift", "0x1005"), "0x1005 not named"),
+                 (tz is not None and tz <= 5, f"drive {DRIVE} still applied torque ({tz} ticks)"),
+                 (rep["reboots"] >= 1, "not re-booted"),
+                 (restored, f"0x1005 = {r.objects.get((0x1005, 0))} at the stop"), *_back(r, dur)],
+                f"drift on 0x1005 named; drive {DRIVE} at 0 Nm after {tz} ticks; "
+                f"{rep['reboots']} re-boot, 0x1005 = 0x{r.objects.get((0x1005, 0), 0):X}, ends "
+                f"{r.final()[0].name}")
+
+    return _row("SYNC COB-ID drift: 0x1005 of drive 2 written to 0x81 by a third node (the drive "
+                "deaf to our SYNC)", "sdo", "read back at once: drift on 0x1005 named (a "
+                "problem), quick stop by SDO (its PDOs are deaf), drive 2 at 0 Nm within 5 "
+                "ticks; re-booted with 0x1005 = 0x80, back in OPERATION ENABLED taking torque",
+                dur, lambda w: w.foreign.append(once(T0, 0x600 + DRIVE,
+                                                     _sdo(0x1005, 0, 0x81, 4))), judge)
+
+
+def _forged_heartbeat() -> Row:
+    dur = T0 + 3.0
+
+    def judge(r: Run) -> tuple[Check, str]:
+        rep = r.rep()
+        return ([(_said(r, "forged heartbeat"), "the forged heartbeat not named"),
+                 (rep["reboots"] == 0, f"{rep['reboots']} re-boots used by the forger"),
+                 (rep["reboot_budget"] == 3, f"re-boot budget {rep['reboot_budget']}"),
+                 (rep["forged_heartbeats"] >= 50, f"{rep['forged_heartbeats']} seen"),
+                 *_back(r, dur)],
+                f"forged heartbeat named; {rep['forged_heartbeats']} forged heartbeats "
+                f"contradicted by the TPDOs, {rep['reboots']} re-boots (budget "
+                f"{rep['reboot_budget']:g}), {rep['down_ticks']} down ticks; ends "
+                f"{r.final()[0].name}")
+
+    return _row("forged heartbeat: drive 2's heartbeat STOPPED (0x702 = 04) from a third node at "
+                "100 Hz for 1 s", "nmt", "cross-checked with the TPDOs (a drive whose TPDOs keep "
+                "coming is not STOPPED): a named problem (forged heartbeat, non-zero exit), no "
+                "re-boot used, budget intact; drive 2 in OPERATION ENABLED taking torque at the "
+                "end", dur, lambda w: w.foreign.append(RawFrame("raw", 100.0, T0, T0 + 1.0,
+                                                                can_id=0x700 + DRIVE,
+                                                                data=bytes([0x04]))), judge)
+
+
+def _stall_consumer() -> Row:
+    dur = T0 + 2.0
+
+    def judge(r: Run) -> tuple[Check, str]:
+        return ([(_said(r, "loop stalled"), "the stall not a problem"),
+                 (_said(r, "0x8130"), "EMCY 0x8130 not reported"), *_back(r, dur)],
+                f"problems: {[p for p in r.problems() if 'stall' in p or '0x8130' in p][:2]}")
+
+    return _row("daemon stall 0.5 s (SIGSTOP/SIGCONT, simulated) on cia402 drives", "process",
+                "the drives lose our heartbeat (consumer 300 ms): EMCY 0x8130 and quick stop; "
+                "reported: the stall (longer than the consumer time) and the EMCY confirmed by "
+                "the statusword are problems (non-zero exit); the drives back in OPERATION "
+                "ENABLED", dur, lambda w: w.stalls.append((T0, 0.5)), judge)
+
+
+def _foreign_control_rows() -> list[Row]:
+    """Issue 24's rows (the daemon side): RPDO2 rogue, RPDO1 flood under the default policy,
+    SYNC COB-ID drift, forged heartbeat, a stall the drives see."""
+    return [_rpdo2_rogue(0x300 + DRIVE), _rpdo2_rogue(0x240), _rpdo1_flood_default(),
+            _sync_cob_drift(), _forged_heartbeat(), _stall_consumer()]

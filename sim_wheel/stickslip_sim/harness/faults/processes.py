@@ -135,7 +135,7 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
             d2 = Child("run2", ["run", *bus, "--duration", "1.0", "--stats-json",
                                 str(out / "run2.json"), "--force", "--no-rt"], out)
             kids.append(d2)
-            d2.wait(30)
+            res["rc2"] = d2.wait(30)
             t_back = time.time()
             res["rc"] = d1.wait(30)
         elif scenario == "emulator":
@@ -243,17 +243,22 @@ def judge(scenario: str, r: dict[str, Any]) -> dict[str, Any]:
         rej = run1.get("rejected", {})
         n = rej.get("foreign_sync", 0) + rej.get("foreign_command", 0)
         figs["ticks_to_detect"] = 1 if n else None
-        if r.get("rc") != 0:
-            bad.append(f"daemon exit {r.get('rc')}")
+        # the shipped [integrity] (safe_stop): both runs fail, the cause named
+        if r.get("rc") != 1 or r.get("rc2") != 1:
+            bad.append(f"daemon exits {r.get('rc')} and {r.get('rc2')}, not 1 and 1")
+        if not any("another controller" in p for p in run1.get("problems", [])):
+            bad.append("the second controller not named in the first daemon's problems")
+        if not run1.get("safe_stop"):
+            bad.append("no safe stop (default policy)")
         if n < 50:
             bad.append(f"only {n} foreign SYNC/DRIVE_COMMAND frames detected")
         ans = r.get("answers_per_sync")
         if ans is not None and ans > 6.5:
             bad.append(f"drives answered {ans} frames per SYNC")
         obs = (f"first daemon detected {rej.get('foreign_sync', 0)} foreign SYNCs and "
-               f"{rej.get('foreign_command', 0)} foreign commands, ran on "
-               f"({run1.get('ticks')} ticks); feedback frames per SYNC during the overlap: "
-               f"{ans}")
+               f"{rej.get('foreign_command', 0)} foreign commands, safe stop latched, ran "
+               f"{run1.get('ticks')} ticks; exits {r.get('rc')} and {r.get('rc2')}; feedback "
+               f"frames per SYNC during the overlap: {ans}")
     else:
         run1 = r.get("run1", {})
         safe = sum(run1.get("safe_ticks", {}).values())
@@ -277,9 +282,10 @@ def process_rows(workdir: Path) -> list[Row]:
              "roll; the new "
              "daemon takes over (start-up step <= PID first output 3.3 Nm)"),
         _row("second", "a second daemon on the bus for 1 s (processes)",
-             "the first daemon detects the foreign SYNCs and commands (counted, reaction "
-             "warn); the drives answer at most one SYNC per quarter period (6 frames per SYNC, "
-             "no amplification)"),
+             "the first daemon detects the foreign SYNCs and commands and latches the safe "
+             "stop (the shipped policy); both runs fail (exit 1, the second controller "
+             "named); the drives answer at most one SYNC per quarter period (6 frames per "
+             "SYNC, no amplification)"),
         _row("emulator", "emulator restarted (processes)",
              "every wheel stale, safe action after stale_limit; the daemon runs on and "
              "recovers without a torque jump when the drives answer again"),

@@ -1,0 +1,117 @@
+"""Issue 24's red-team attacks against a real daemon and emulator, as OS processes on one bus
+(udp_multicast in a private network namespace, or vcan0), driven by tests/hil/redteam_driver.py.
+
+Each attack runs against a fresh ``stickslip run --profile cia402`` with the shipped
+``[integrity]`` (the default policy); asserted from the drive itself (0x6077 torque actual
+value and 0x6041 read by SDO while the attack goes on, or its NMT state from its own
+heartbeat where SDO is off: NMT STOPPED) and from the daemon's exit code and ``problems``.
+What host timing can change (ticks to the stop) is not asserted here; the simulated rows of
+``stickslip faults --profile cia402`` assert it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hil_env import NO_HIL, hil_env
+from stickslip_fw.runtime.netns import enter_private_netns_cmd
+from stickslip_fw.wire import ds402
+
+DRIVER = Path(__file__).parent / "hil" / "redteam_driver.py"
+STOPPED = 4
+
+pytestmark = pytest.mark.hil
+
+
+@pytest.fixture(scope="module")
+def res(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    env = hil_env()
+    if env is None:
+        pytest.skip(NO_HIL)
+    prefix, iface, channel = env
+    out = tmp_path_factory.mktemp("redteam")
+    argv = [sys.executable, str(DRIVER), str(out), iface, channel]
+    r = subprocess.run(enter_private_netns_cmd(argv) if prefix else argv,
+                       capture_output=True, text=True, timeout=900)
+    result = out / "result.json"
+    assert result.exists(), r.stderr[-2000:]
+    data: dict[str, Any] = json.loads(result.read_text())
+    assert r.returncode == 0, (r.stderr[-2000:], list(data))
+    return data
+
+
+def _failed_naming(a: dict[str, Any], *words: str) -> list[str]:
+    """The run failed (exit 1) and a problem names all of ``words``."""
+    assert a["rc"] == 1, (a["rc"], a["stderr"])
+    s = a["summary"]
+    assert s is not None
+    named = [p for p in s["problems"] if all(w in p for w in words)]
+    assert named, s["problems"]
+    return named
+
+
+def _stopped(read: dict[str, Any]) -> None:
+    """Drive 2 applies no torque, as the drive says: 0x6077 = 0 and not OPERATION ENABLED,
+    or NMT STOPPED (no SDO there; the drive has applied its 0x6007 quick stop)."""
+    if read["torque_pm"] is None:
+        assert read["nmt"] == STOPPED, read
+        return
+    assert read["torque_pm"] == 0, read
+    assert ds402.state_of(read["statusword"]) is not ds402.State.OPERATION_ENABLED, read
+
+
+def test_rpdo2_rogue_is_stopped_and_fails_the_run(res: dict[str, Any]) -> None:
+    a = res["rpdo2_rogue"]
+    # the attack reached the drive: it obeyed 0x240 (read back below); (an SDO answer can be
+    # missed by this node's receive on a busy host: sdo_acks is informative)
+    assert a["syncs_answered"] > 50, a
+    for read in a["reads"]:
+        _stopped(read)
+    _failed_naming(a, "drift")
+    _failed_naming(a, "another controller")
+    obeys = a["summary"]["drive_supervision"]["drives"]["2"]["obeys"]
+    assert obeys.get("0x1401") == "0x240", obeys  # the rogue's COB-ID, watched
+    assert a["summary"]["safe_stop"] is not None
+
+
+def test_rpdo1_flood_under_the_default_policy(res: dict[str, Any]) -> None:
+    a = res["rpdo1_flood"]
+    assert a["sent"] > 3000, a  # (the rate reached: rate_hz in the result)
+    for read in a["reads"]:
+        _stopped(read)
+    _failed_naming(a, "another controller", "foreign_command")
+    assert a["summary"]["safe_stop"] is not None
+
+
+def test_sync_cob_id_drift_named_and_stopped(res: dict[str, Any]) -> None:
+    a = res["sync_drift"]
+    _stopped(a["reads"][0])
+    _failed_naming(a, "drift", "0x1005", "reads 0x81")  # the write reached the drive
+    assert a["summary"]["drive_supervision"]["drives"]["2"]["reboots"] >= 1
+
+
+def test_forged_heartbeat_named_and_uses_no_reboot(res: dict[str, Any]) -> None:
+    a = res["forged_hb"]
+    _failed_naming(a, "forged heartbeat")
+    rep = a["summary"]["drive_supervision"]["drives"]["2"]
+    assert rep["reboots"] == 0 and rep["reboot_budget"] == 3, rep
+    assert a["reads"][0]["nmt"] == 5, a["reads"]  # still OPERATIONAL
+
+
+def test_a_stall_the_drives_saw_is_reported(res: dict[str, Any]) -> None:
+    a = res["stall"]
+    _failed_naming(a, "loop stalled")
+
+
+def test_a_second_native_controller_fails_both_runs(res: dict[str, Any]) -> None:
+    sec = res["second_native"]
+    for key in ("a", "b"):
+        s = sec[f"summary_{key}"]
+        assert sec[f"rc_{key}"] == 1 and s is not None, sec
+        assert any("another controller" in p for p in s["problems"]), s["problems"]
+        assert s["safe_stop"] is not None

@@ -584,9 +584,10 @@ def _rpdo2_rogue(cob: int) -> Row:
                  (_said(r, "another controller"), "foreign control not a problem"),
                  (r.summary is not None and r.summary["safe_stop"] is not None,
                   "no safe stop (default policy)")],
-                f"drift named, drive {DRIVE} at 0 Nm {tz} ticks after the rogue's first RPDO, "
+                f"drift {'named' if rep['drifts'] else 'NOT found'}, drive {DRIVE} at 0 Nm {tz} "
+                "ticks after the rogue's first RPDO, "
                 f"largest torque while it sends {mx:.3g} Nm, 0x6077 = {q}; "
-                f"{r.rejected('foreign_rpdo')} foreign RPDOs; obeys {rep['obeys']}; "
+                f"{r.rejected('foreign_rpdo')} foreign RPDOs; obeys {rep.get('obeys')}; "
                 f"{len(r.problems())} problems")
 
     return _row(f"RPDO2 rogue: a third node enables drive 2's RPDO2 by SDO on COB-ID 0x{cob:03X} "
@@ -614,7 +615,8 @@ def _rpdo1_flood_default() -> Row:
                  (rep["safe_action_failed"] == 0, "safe action failed"),
                  (_said(r, "another controller", "foreign_command"),
                   "the flood not named in the problems")],
-                f"safe stop latched; drive {DRIVE} at 0 Nm after {tz} ticks, largest torque "
+                f"safe stop {'latched' if (r.summary or {}).get('safe_stop') else 'NOT latched'}; "
+                f"drive {DRIVE} at 0 Nm after {tz} ticks, largest torque "
                 f"from 0.3 s on {mx:.3g} Nm ({rep['nmt_escalations']} NMT stop); "
                 f"{r.rejected('foreign_command')} foreign commands; problems: "
                 f"{len(r.problems())}")
@@ -640,7 +642,8 @@ def _sync_cob_drift() -> Row:
                  (tz is not None and tz <= 5, f"drive {DRIVE} still applied torque ({tz} ticks)"),
                  (rep["reboots"] >= 1, "not re-booted"),
                  (restored, f"0x1005 = {r.objects.get((0x1005, 0))} at the stop"), *_back(r, dur)],
-                f"drift on 0x1005 named; drive {DRIVE} at 0 Nm after {tz} ticks; "
+                f"drift on 0x1005 {'named' if _said(r, 'drift', '0x1005') else 'NOT named'}; "
+                f"drive {DRIVE} at 0 Nm after {tz} ticks; "
                 f"{rep['reboots']} re-boot, 0x1005 = 0x{r.objects.get((0x1005, 0), 0):X}, ends "
                 f"{r.final()[0].name}")
 
@@ -659,12 +662,13 @@ def _forged_heartbeat() -> Row:
         rep = r.rep()
         return ([(_said(r, "forged heartbeat"), "the forged heartbeat not named"),
                  (rep["reboots"] == 0, f"{rep['reboots']} re-boots used by the forger"),
-                 (rep["reboot_budget"] == 3, f"re-boot budget {rep['reboot_budget']}"),
-                 (rep["forged_heartbeats"] >= 50, f"{rep['forged_heartbeats']} seen"),
+                 (rep.get("reboot_budget") == 3, f"re-boot budget {rep.get('reboot_budget')}"),
+                 (rep.get("forged_heartbeats", 0) >= 50, f"{rep.get('forged_heartbeats')} seen"),
                  *_back(r, dur)],
-                f"forged heartbeat named; {rep['forged_heartbeats']} forged heartbeats "
-                f"contradicted by the TPDOs, {rep['reboots']} re-boots (budget "
-                f"{rep['reboot_budget']:g}), {rep['down_ticks']} down ticks; ends "
+                f"forged heartbeat {'named' if _said(r, 'forged heartbeat') else 'NOT named'}; "
+                f"{rep.get('forged_heartbeats')} forged heartbeats contradicted by the TPDOs, "
+                f"{rep['reboots']} re-boots (budget {rep.get('reboot_budget')}), "
+                f"{rep['down_ticks']} down ticks; ends "
                 f"{r.final()[0].name}")
 
     return _row("forged heartbeat: drive 2's heartbeat STOPPED (0x702 = 04) from a third node at "

@@ -15,13 +15,21 @@ Loop side (:class:`Cia402Profile`, frames in and out, time passed in, like the n
 * heartbeats (0x700 + n) and EMCY (0x080 + n): a drive in FAULT, with an EMCY error pending
   (until its EMCY "error reset", code 0x0000, as CiA 301 has it), not OPERATIONAL, not
   enabled, or silent for longer than the consumer time is *down*: its wheel gets its safe
-  action. A fault is reset only on request (``stickslip drives reset``), never here;
+  action. A fault is reset only on request (``stickslip drives reset``), never here. A
+  heartbeat saying the drive sends no PDOs (STOPPED, PRE-OPERATIONAL) while its TPDOs keep
+  coming is forged (a problem, no re-boot; its heartbeats are judged by its TPDOs from then);
 * the controller's own heartbeat (0x700 + ``controller_id``) every ``heartbeat_ms``; the
-  drives consume it (0x1016) and quick-stop (0x6007 = 3) when it stops.
+  drives consume it (0x1016) and quick-stop (0x6007 = 3) when it stops;
+* the configuration read back in the loop (:mod:`.cia402_guard`): every PDO (4 RPDOs, 4
+  TPDOs), 0x1005, 0x1006, 0x1014, 0x1016/0x1017, 0x6007, 0x605A/0x605C, 0x6060, 0x6072,
+  0x6076; drift is a problem, the drive down and a quick stop by SDO at once, confirmed by
+  0x6041. The RPDO and SYNC COB-IDs a drive is seen to obey are watched: a frame there from
+  another node is foreign control (:meth:`Cia402Profile.foreign_frame` returns True).
 
 Boot (:meth:`Cia402Profile.boot`, on the ``canopen`` package: network, NMT, SDO client, PDO
 maps): NMT reset communication, wait for every node's boot-up, configure each node by SDO in
-PRE-OPERATIONAL and read every written value back, NMT start, then walk the CiA 402 state
+PRE-OPERATIONAL (every PDO but TPDO1 and RPDO1 disabled, maps cleared) and read every written
+value back, NMT start, then walk the CiA 402 state
 machine to OPERATION ENABLED by controlword, checked by statusword, within a timeout per step.
 A node that does not answer ends the boot with one error naming it; nothing is enabled.
 """
@@ -1098,8 +1106,6 @@ class Cia402Boot:
         info["rated_torque_nm"] = scale.rated_torque
         for idx, sub, value, _, _ in writes:
             self._sdo(rn, idx, sub).raw = value
-        # PDOs with canopen's maps (disable, map, transmission type 1, enable): TPDO1
-        # statusword + position, TPDO2 off, RPDO1 controlword + target torque
         # every PDO with canopen's maps (disable, map, transmission type 1, enable the used
         # ones): TPDO1 statusword + position, RPDO1 controlword + target torque, the others
         # disabled with empty maps

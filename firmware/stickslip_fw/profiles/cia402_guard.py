@@ -17,7 +17,9 @@ Used by :class:`~stickslip_fw.profiles.cia402.Cia402Profile` every tick:
   :data:`VERIFY_EVERY` ticks on the bus)
   and at once for a drive that got a foreign SDO request; drift takes the drive down;
 * a bounded re-boot of a lost drive (NMT state, drift) once its answers say it is healthy:
-  SDO configuration, read-back, NMT start; the loop's controlword then enables it;
+  SDO configuration, read-back, NMT start; the loop's controlword then enables it. A budget
+  of :data:`REBOOTS_MAX` per drive, one given back per :data:`REBOOT_REFILL_TICKS` ticks up;
+  a spent budget is a problem and the drive stays down;
 * for the boot's blocking SDO client (canopen's): :class:`SdoAnswerFilter`, which lets
   through only the answer to the request in flight (a foreign node's SDO traffic on the
   drive's ids is counted, not taken for ours).

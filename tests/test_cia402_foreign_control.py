@@ -112,3 +112,26 @@ def test_forged_heartbeat_alone_is_contradicted_not_rebooted() -> None:
     assert rep["reboots"] == 0 and rep["forged_heartbeats"] >= 1
     assert any("forged heartbeat" in p for p in r.problems())
     assert rep["down_ticks"] <= 3  # the cross-check takes two SYNCs, once
+
+
+def test_a_rogue_cob_id_is_forgotten_once_a_reboot_disabled_it() -> None:
+    """Under ``warn`` (no latch) the drift re-boots drive 2, which disables RPDO2 again: 0x240
+    is no longer an id the drive obeys (its frames after that are not foreign control)."""
+    r = run_daemon(T0 + 4.0, lambda w: _rogue_once(w, 0x240),
+                   {"integrity": {"foreign_controller": "warn"}})
+    rep = r.rep()
+    assert rep["reboots"] >= 1 and "0x1401" not in rep["obeys"], rep
+    assert 0x240 not in r.prof.foreign_ids
+    assert r.final()[0] is State.OPERATION_ENABLED
+
+
+def _rogue_once(w: object, cob: int) -> None:
+    """The rogue's SDO writes and 0.2 s of answers to every SYNC, then silence."""
+    from stickslip_fw.profiles.cia402_guard import sdo_download
+    writes = [(0x1401, 1, 0x80000302, 4), (0x1601, 0, 0, 1), (0x1601, 1, 0x60710010, 4),
+              (0x1601, 0, 1, 1), (0x1401, 2, 1, 1), (0x1401, 1, cob, 4)]
+    for k, (i, s, v, size) in enumerate(writes):
+        w.foreign.append(once(T0 + 0.0005 * k, 0x600 + DRIVE,  # type: ignore[attr-defined]
+                              bytes(sdo_download(DRIVE, i, s, v, size).data)))
+    w.foreign.append(SyncReply("raw", 1.0, T0 + 0.01, T0 + 0.2,  # type: ignore[attr-defined]
+                               can_id=cob, data=struct.pack("<h", 700)))

@@ -635,6 +635,8 @@ class Cia402Profile:
             if last:
                 d.verify_all = False
             if d.reboot_step is not None:
+                if ok and value is not None:
+                    self._learn(d, idx, sub, value)  # (what it obeys after the re-boot)
                 if not ok or value is None or _masked(idx, sub, value) != want:
                     d.reboot_ok = False
                     log.warning("drive %d: re-boot read-back 0x%04X:%d = %s (abort %s), "

@@ -77,7 +77,12 @@ def _clean_or_starved(rc: int, summary: dict[str, Any]) -> list[int]:
     if rc != 0:
         stale = sum(summary["stale_ticks"].values())
         assert rc == 1 and summary["problems"] and stale > 0, (rc, summary["problems"])
-        assert all("not confirmed" in p for p in summary["problems"]), summary["problems"]
+        # (a loop that skipped deadlines may also have starved past the drives' consumer
+        # time: they then lost its heartbeat, honestly reported)
+        starved = ("lost: no heartbeat", "loop stalled", "EMCY 0x8130") if summary[
+            "skipped"] else ()
+        assert all("not confirmed" in p or any(s in p for s in starved)
+                   for p in summary["problems"]), summary["problems"]
     else:
         assert summary["problems"] == []
         assert sd["disabled_confirmed"] == list(NODES)

@@ -51,9 +51,14 @@ def test_the_daemon_boots_six_drives_runs_and_disables_them(tmp_path: Path) -> N
         if code != 0:
             # the drives here are threads of this process: a starved host can keep them from
             # answering, and a safe action (or a disable) the drives did not confirm is then
-            # a fault of the run, exit 1, as it must be; only that, and only after staleness
+            # a fault of the run, exit 1, as it must be; so is a drive whose heartbeat did not
+            # come within the consumer time while the loop skipped deadlines (its thread
+            # starved too); only that, and only after staleness
             assert summary["problems"] and stale > 0, out
-            assert all("not confirmed" in p for p in summary["problems"]), out
+            starved = summary["skipped"] > 0
+            said = ("lost: no heartbeat", "loop stalled", "EMCY 0x8130") if starved else ()
+            assert all("not confirmed" in p or any(s in p for s in said)
+                       for p in summary["problems"]), out
         assert summary["profile"] == "cia402"
         assert summary["boot"]["nodes"] == [1, 2, 3, 4, 5, 6]
         assert 0.0 < summary["boot"]["seconds"] < 10.0

@@ -216,6 +216,7 @@ class Cia402Profile:
                               (0x500, "rpdo"))}
         self._static_foreign = dict(self.foreign_ids)
         self._obeyed: dict[int, set[int]] = {}  # COB-ID -> drives that obey it (not ours)
+        self._hb_heard: set[int] = set()  # drives heard since the latest SYNC
         self.passive_ids = frozenset(passive | {0x580 + n for n in self.nodes})
         self._sdo_node = {0x580 + n: n for n in self.nodes}
         self.hold_all = False
@@ -243,9 +244,15 @@ class Cia402Profile:
                            data=self._sync.pack((self._syncs - 1) % SYNC_OVERFLOW + 1))
 
     def sync_sent(self, timestamp: float) -> None:
-        """The time [s, tick time] the SYNC actually went out: the drives' sample time."""
+        """The time [s, tick time] the SYNC actually went out: the drives' sample time.
+
+        A heartbeat taken since the previous SYNC counts as heard at this one (it may have
+        waited in the receive queue while the loop stalled: not a drive's silence)."""
         self._sync_t = timestamp
         self._sync_us = round(timestamp * 1e6) & ((1 << TIME_BITS) - 1)
+        for n in self._hb_heard:
+            self.drives[n].heartbeat_t = timestamp
+        self._hb_heard.clear()
 
     def decode_feedback(self, node: int, msg: can.Message) -> Feedback:
         try:
@@ -368,6 +375,7 @@ class Cia402Profile:
                 d = self.drives[n]
                 st = msg.data[0] & 0x7F
                 d.heartbeat_t = self._sync_t
+                self._hb_heard.add(n)
                 if (st in _NO_PDOS and self._expected and not d.we_stopped
                         and d.reboot_step is None and d.nmt_pending is None):
                     # a state that sends no TPDO: cross-checked with the TPDOs that follow

@@ -685,14 +685,18 @@ def _stall_consumer() -> Row:
 
     def judge(r: Run) -> tuple[Check, str]:
         return ([(_said(r, "loop stalled"), "the stall not a problem"),
-                 (_said(r, "0x8130"), "EMCY 0x8130 not reported"), *_back(r, dur)],
+                 (_said(r, "0x8130"), "EMCY 0x8130 not reported"),
+                 (not _said(r, "lost: no heartbeat"),  # (they waited in our receive queue)
+                  "the drives' heartbeats, queued while we stalled, taken for their silence"),
+                 *_back(r, dur)],
                 f"problems: {[p for p in r.problems() if 'stall' in p or '0x8130' in p][:2]}")
 
     return _row("daemon stall 0.5 s (SIGSTOP/SIGCONT, simulated) on cia402 drives", "process",
                 "the drives lose our heartbeat (consumer 300 ms): EMCY 0x8130 and quick stop; "
                 "reported: the stall (longer than the consumer time) and the EMCY confirmed by "
-                "the statusword are problems (non-zero exit); the drives back in OPERATION "
-                "ENABLED", dur, lambda w: w.stalls.append((T0, 0.5)), judge)
+                "the statusword are problems (non-zero exit), the drives' heartbeats queued "
+                "meanwhile not taken for their silence; the drives back in OPERATION ENABLED",
+                dur, lambda w: w.stalls.append((T0, 0.5)), judge)
 
 
 def _foreign_control_rows() -> list[Row]:

@@ -135,7 +135,7 @@ def test_jog_refuses_while_a_daemon_runs_and_sends_nothing(res: dict[str, Any]) 
     refused = _steps(res, "drives", "jog", "2")[2]
     assert refused["rc"] == 1 and refused["out"] == ""
     (line,) = refused["err"].strip().splitlines()
-    assert line.startswith("Error: another master's SYNC is on the bus"), line
+    assert line.startswith("Error: another master is on the bus ("), line
     b = res["run_b"]
     assert b["stop_reason"] == "SIGTERM"
     # the daemon heard no frame from anyone but itself and the drives: the jog sent nothing

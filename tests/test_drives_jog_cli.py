@@ -25,7 +25,7 @@ def slaves() -> Iterator[Slaves]:
 def test_jog_turns_the_wheel_with_the_torque_and_ends_disabled(slaves: Slaves,
                                                                torque: float) -> None:
     code, out = run(slaves, "jog", "2", "--torque", str(torque), "--seconds", "0.5",
-                    "--listen", "0.05", "--json", *FAST)
+                    "--listen", "0.2", "--json", *FAST)
     assert code == 0, out
     res = json.loads(out)
     assert res["ok"] and res["enabled"] and res["disabled"]
@@ -37,14 +37,15 @@ def test_jog_turns_the_wheel_with_the_torque_and_ends_disabled(slaves: Slaves,
                                ds402.State.SWITCH_ON_DISABLED)
     assert slaves.cw_writes[2][:3] == [ds402.CW_SHUTDOWN, ds402.CW_SWITCH_ON,
                                        ds402.CW_ENABLE_OPERATION]
-    assert slaves.cw_writes[2][-1] == ds402.CW_SHUTDOWN
+    # shutdown (the torque off), then back to SWITCH ON DISABLED, where it was found
+    assert slaves.cw_writes[2][-2:] == [ds402.CW_SHUTDOWN, ds402.CW_DISABLE_VOLTAGE]
     assert slaves.cw_writes[4] == []
     assert slaves.emu.slaves[2].value(0x6071) == 0
 
 
 def test_jog_prints_position_and_torque(slaves: Slaves) -> None:
     code, out = run(slaves, "jog", "4", "--torque", "1", "--seconds", "0.3", "--listen",
-                    "0.05", *FAST)
+                    "0.2", *FAST)
     assert code == 0, out
     lines = out.splitlines()
     assert any(ln.startswith("t ") and "position" in ln and "Nm)" in ln for ln in lines)
@@ -92,7 +93,8 @@ def test_jog_refuses_a_foreign_sync_and_sends_nothing(slaves: Slaves) -> None:
         frames.append(m)
     recorder.shutdown()
     assert code == 1, out
-    assert error_line(out).startswith("Error: another master's SYNC is on the bus (heard "), out
+    assert error_line(out).startswith("Error: another master is on the bus (a SYNC (0x080), "
+                                      "heard "), out
     assert len([ln for ln in out.splitlines() if ln.strip()]) == 1, out
     ours = [m for m in frames if not (m.arbitration_id == 0x080 and len(m.data) == 1)
             and not 0x700 < m.arbitration_id <= 0x77F]  # but the master's and heartbeats
@@ -121,7 +123,7 @@ def test_listen_for_sync_ends_at_the_first_sync_or_after_the_window(slaves: Slav
 def test_jog_refuses_a_drive_in_fault(slaves: Slaves) -> None:
     slaves.fault(2)
     code, out = run(slaves, "jog", "2", "--torque", "1", "--seconds", "1", "--listen",
-                    "0.05", *FAST)
+                    "0.2", *FAST)
     assert code == 1 and "in FAULT" in error_line(out)
     assert slaves.cw_writes[2] == []
 

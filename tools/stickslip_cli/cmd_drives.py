@@ -52,14 +52,34 @@ def _span(ids: Sequence[int]) -> str:
     return ",".join(map(str, ids))
 
 
+def _drives_cfg(bus_opts: dict[str, Any]) -> Any:
+    """``[drives]`` of the --config (else the defaults); a bad file is one line."""
+    from stickslip_fw.config import default_config, load_config
+
+    try:
+        cfg = load_config(bus_opts["bus_config"]) if bus_opts["bus_config"] \
+            else default_config()
+    except ValueError as exc:
+        raise click.ClickException(_line(exc)) from None
+    return cfg
+
+
 @contextmanager
-def _link(bus_opts: dict[str, Any], timeout: float) -> Iterator[Any]:
-    """Open the bus and a DriveLink on it; bus and drive errors become one-line errors."""
+def _link(bus_opts: dict[str, Any], timeout: float, *,
+          only_master: bool = True) -> Iterator[Any]:
+    """Open the bus and a DriveLink on it; bus and drive errors become one-line errors.
+
+    ``only_master``: first listen, sending nothing, for another master (a running daemon, a
+    booting one, another tool) for two of the daemon's heartbeat periods, and refuse in one
+    line if one is heard: its SDO traffic shares the drives' SDO servers with ours, and the
+    answers of one would be taken for the other's.
+    """
     import logging
 
     import can
 
     from stickslip_cli.drives import DriveError, DriveLink
+    from stickslip_cli.drives_guard import MasterError, check_only_master
 
     obj = click.get_current_context().find_object(Ctx)
     if obj is None or obj.verbose == 0:  # canopen logs each SDO timeout; the error says it
@@ -72,7 +92,11 @@ def _link(bus_opts: dict[str, Any], timeout: float) -> Iterator[Any]:
         bus.shutdown()
         raise click.ClickException(f"cannot use the bus: {_line(exc)}") from None
     try:
+        if only_master:
+            check_only_master(link, 0.0, _drives_cfg(bus_opts).drives)
         yield link
+    except MasterError as exc:
+        raise click.ClickException(str(exc)) from None
     except DriveError as exc:
         raise click.ClickException(str(exc)) from None
     except (can.CanError, OSError) as exc:
@@ -103,9 +127,11 @@ def drives() -> None:
 
     scan: which node ids answer; status: identity, NMT and CiA 402 state, errors;
     reset: CiA 402 fault reset on request (the daemon never resets a fault by itself);
-    get/set: one object by SDO; jog: one wheel, limited, disabled again at the end.
-    Only jog enables a drive. Any python-can interface, through -i/-c/-b/--config or
-    python-can's own configuration. See docs/bring-up.md.
+    get/set: one object by SDO; jog: one wheel, limited, guarded by the drive, disabled
+    again at the end. Only jog enables a drive (set refuses the objects that enable or
+    command one without --force). Every command first listens for another master (a
+    running daemon) and refuses in one line if one is heard. Any python-can interface,
+    through -i/-c/-b/--config or python-can's own configuration. See docs/bring-up.md.
 
     \b
     Examples:
@@ -269,18 +295,21 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
 
 
 def _object_cmd(node: int, obj: str, value: str | None, timeout: float, as_json: bool,
-                bus_opts: dict[str, Any]) -> None:
+                bus_opts: dict[str, Any], force: bool = False) -> None:
     from stickslip_cli.drives_object import ObjectError, get_object, parse_index, set_object
 
     try:
         index, sub = parse_index(obj)
         with _link(bus_opts, timeout) as link:
             res = (get_object(link, node, index, sub) if value is None
-                   else set_object(link, node, index, sub, value))
+                   else set_object(link, node, index, sub, value, force=force))
     except ObjectError as exc:
         raise click.ClickException(str(exc)) from None
     if as_json:
-        echo_json(res.to_json())
+        d = res.to_json()
+        if value is not None:
+            d["forced"] = force
+        echo_json(d)
     else:
         click.echo(res.text() + ("" if value is None else " (written, read back)"))
 
@@ -298,12 +327,25 @@ def get(node: int, obj: str, timeout: float, as_json: bool, **bus_opts: Any) -> 
 @click.argument("node", type=_NODE)
 @click.argument("obj", metavar="INDEX[:SUB]")
 @click.argument("value")
+@click.option("--force", is_flag=True,
+              help="Write an object that enables or commands the drive, or weakens its guard "
+                   "(0x6040, 0x6071, 0x6060 while enabled, 0x1005, 0x1016, 0x6007, the PDO "
+                   "objects 0x1400-0x1BFF): no tool then guards the drive.")
 @_common
-def set_(node: int, obj: str, value: str, timeout: float, as_json: bool,
+def set_(node: int, obj: str, value: str, force: bool, timeout: float, as_json: bool,
          **bus_opts: Any) -> None:
     """SDO download of VALUE to INDEX[:SUB] of NODE (range-checked against the EDS), then
-    read back: exit 1 unless it reads back what was written."""
-    _object_cmd(node, obj, value, timeout, as_json, bus_opts)
+    read back: exit 1 unless it reads back what was written.
+
+    Refused in one line without --force (nothing written): the controlword 0x6040, the
+    target torque 0x6071, the modes of operation 0x6060 of an enabled drive, the COB-ID SYNC
+    0x1005, the heartbeat consumer 0x1016, the abort connection option 0x6007 and the PDO
+    objects 0x1400-0x1BFF (only `drives jog` enables a drive, with its guard armed).
+    """
+    _object_cmd(node, obj, value, timeout, as_json, bus_opts, force)
+    if force:
+        click.echo(f"warning: node {node}: {obj} written with --force; no tool guards the "
+                   "drive now (stickslip drives status shows its state)", err=True)
 
 
 @drives.command("jog", short_help="Turn one wheel with a torque for some seconds (limited).")
@@ -313,31 +355,35 @@ def set_(node: int, obj: str, value: str, timeout: float, as_json: bool,
 @click.option("--seconds", type=float, required=True,
               help="How long to apply it, at most 10 s.")
 @click.option("--listen", type=wait_seconds(min_open=False), default=0.3, show_default=True,
-              help="Seconds to listen for another master's SYNC first, sending nothing "
-                   "(refused at the first SYNC heard).")
+              help="Seconds to listen for another master first, sending nothing (SYNC, NMT, "
+                   "SDO, RPDO, the daemon's heartbeat; refused at the first heard); at least "
+                   "two of the daemon's heartbeat periods ([drives] heartbeat_ms, 0.2 s).")
 @_common
 def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
         as_json: bool, **bus_opts: Any) -> None:
     """Enable NODE in CST, apply --torque for --seconds, print position and torque, disable.
 
-    Refused in one line (exit 1) if the torque or time is beyond the limits or a SYNC of
-    another producer (a running `stickslip run`) is heard in --listen (nothing sent: jog
-    sends its own SYNC, so it must be the only master), or the drive is in FAULT (nothing
-    written). By SDO: 0x6060 = 10, controlword shutdown,
-    switch on, enable operation (each confirmed by the statusword), 0x6071 = the torque in
-    per mille, while sending SYNC; 0x6064 and 0x6077 are read about every 0.1 s. Then
-    0x6071 = 0 and controlword shutdown, confirmed, also on Ctrl-C / SIGTERM. Exit 1 if a
-    step is not confirmed. The wheel turns: lift the robot first.
+    Refused in one line (exit 1) if the torque or time is beyond the limits, --listen is
+    below its floor, another master (a running or booting `stickslip run`, another tool) is
+    heard in --listen (nothing sent: jog sends its own SYNC, so it must be the only master),
+    or the drive is in FAULT or another drive is enabled (nothing written). The drive's own
+    guard is armed first: its heartbeat consumer 0x1016:1 watches the jog's heartbeat (node
+    126, every 25 ms, 150 ms) with 0x6007 = 2 (disable voltage), so a killed jog leaves the
+    drive disabled. By SDO: 0x6060 = 10, controlword shutdown, switch on, enable operation
+    (each confirmed by the statusword), 0x6071 = the torque in per mille, while sending SYNC;
+    0x6064 and 0x6077 are read about every 0.1 s. Then 0x6071 = 0 and controlword shutdown,
+    confirmed, also on Ctrl-C / SIGTERM, and 0x6060, 0x6071, 0x1016:1 and 0x6007 restored as
+    found, read back. Exit 1 if a step is not confirmed. The wheel turns: lift the robot
+    first.
     """
-    from stickslip_fw.config import default_config, load_config
-
     from stickslip_cli.cmd_log import stop_on_signals
-    from stickslip_cli.drives_jog import JogError, JogSample, check_jog
+    from stickslip_cli.drives_jog import JogError, JogSample, check_jog, check_listen
     from stickslip_cli.drives_jog import jog as run_jog
 
-    cfg = load_config(bus_opts["bus_config"]) if bus_opts["bus_config"] else default_config()
+    cfg = _drives_cfg(bus_opts)
     try:
         check_jog(torque, seconds, cfg.drives)
+        check_listen(listen, cfg.drives)
     except JogError as exc:
         raise click.ClickException(str(exc)) from None
 
@@ -346,7 +392,7 @@ def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
             click.echo(f"t {s.t:6.2f} s  position {s.position:>10d}  torque "
                        f"{s.torque_per_mille:>5d} per mille ({s.torque_nm:+.3f} Nm)")
 
-    with _link(bus_opts, timeout) as link, stop_on_signals() as stop:
+    with _link(bus_opts, timeout, only_master=False) as link, stop_on_signals() as stop:
         try:
             res = run_jog(link, node, torque, seconds, cfg.drives, listen=listen,
                           stop=stop, sync_period=cfg.loop.period, on_sample=show)
@@ -358,9 +404,13 @@ def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
         click.echo(f"node {node}: {res.torque_nm:g} Nm ({res.per_mille} per mille) for "
                    f"{res.seconds:g} s{' (stopped early)' if res.stopped_early else ''}: "
                    f"moved {res.moved} counts; ends {res.final_state}"
-                   f"{'' if res.disabled else ' (NOT confirmed disabled)'}")
+                   f"{'' if res.disabled else ' (NOT confirmed disabled)'}"
+                   f"{', restored as found' if res.restored else ' (NOT restored)'}")
+        for note in res.notes:
+            click.echo(f"node {node}: {note}")
     if not res.ok:
-        raise click.ClickException(res.error or f"node {node}: not confirmed")
+        raise click.ClickException(res.error or "; ".join(res.restore_errors)
+                                   or f"node {node}: not confirmed")
 
 
 COMMANDS: list[click.Command] = [drives]

@@ -480,13 +480,14 @@ class DriveLink:
         return out
 
     def _clear(self, n: int, before: str, settle: float) -> ResetResult:
-        """A node not in FAULT: QUICK STOP ACTIVE -> controlword 0x0000 (disable voltage); a
+        """A node not in FAULT: QUICK STOP ACTIVE or enabled (SWITCHED ON, OPERATION ENABLED:
+        e.g. left so by a forced ``drives set``) -> controlword 0x0000 (disable voltage); a
         latched error (0x1001 != 0) -> NMT reset node; else nothing is written."""
         reg = self._u(n, 0x1001, 0, "error register", "<B", optional=True)
         if reg:
             self._send(0x000, bytes([0x81, n]))  # NMT reset node: clears a latched error
             how = "NMT reset node"
-        elif before == "QUICK STOP ACTIVE":
+        elif before in ("QUICK STOP ACTIVE", "SWITCHED ON", "OPERATION ENABLED"):
             self.download(n, 0x6040, 0, b"\x00\x00", "controlword (disable voltage)")
             how = "disable voltage"
         else:

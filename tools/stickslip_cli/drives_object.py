@@ -11,7 +11,19 @@ from typing import Any
 
 from stickslip_cli.drives import DriveError, DriveLink
 
-__all__ = ["ObjectValue", "get_object", "parse_index", "parse_value", "set_object"]
+__all__ = ["ObjectValue", "get_object", "guarded_reason", "parse_index", "parse_value",
+           "set_object"]
+
+#: objects ``drives set`` refuses without ``--force``: index -> why (one phrase)
+_COMMANDING: dict[int, str] = {
+    0x6040: "the controlword enables and commands the drive",
+    0x6071: "the target torque commands the drive",
+    0x1005: "the COB-ID SYNC decides which SYNC the drive obeys",
+    0x1016: "the heartbeat consumer is the drive's guard against a lost controller",
+    0x6007: "the abort connection option is what the drive does when its guard fires",
+}
+_PDO_OBJECTS = range(0x1400, 0x1C00)  # RPDO/TPDO communication and mapping parameters
+_ENABLED = ("SWITCHED ON", "OPERATION ENABLED", "QUICK STOP ACTIVE")
 
 #: value range per CiA 301 integer data type code: (low, high)
 _INT_RANGE = {0x1: (0, 1), 0x2: (-(2**7), 2**7 - 1), 0x3: (-(2**15), 2**15 - 1),
@@ -122,12 +134,40 @@ def get_object(link: DriveLink, node: int, index: int, sub: int) -> ObjectValue:
     return ObjectValue(node, index, sub, _name(var), var.decode_raw(raw), raw)
 
 
-def set_object(link: DriveLink, node: int, index: int, sub: int, text: str) -> ObjectValue:
-    """SDO download of VALUE (range-checked against the EDS), read back and confirmed."""
+def guarded_reason(link: DriveLink, node: int, index: int) -> str | None:
+    """Why ``drives set`` refuses ``index`` without ``--force`` (None: it does not): an object
+    that enables or commands the drive, decides which frames it obeys, or weakens its guard;
+    0x6060 (modes of operation) while the drive is enabled (its statusword is read)."""
+    if index in _COMMANDING:
+        return _COMMANDING[index]
+    if index in _PDO_OBJECTS:
+        return "a PDO communication or mapping object decides which frames the drive obeys"
+    if index == 0x6060:
+        from stickslip_cli.drives import _state_name
+
+        st = _state_name(link.statusword(node))
+        if st in _ENABLED:
+            return f"the modes of operation of an enabled drive ({st}) change what it does"
+    return None
+
+
+def set_object(link: DriveLink, node: int, index: int, sub: int, text: str, *,
+               force: bool = False) -> ObjectValue:
+    """SDO download of VALUE (range-checked against the EDS), read back and confirmed.
+
+    Without ``force`` an object :func:`guarded_reason` names is refused (ObjectError, one
+    line, nothing written): only ``drives jog`` enables a drive, with the drive's guard armed.
+    """
     var = _variable(node, index, sub)
     if not var.writable:
         raise ObjectError(f"0x{index:04X}:{sub:02X} {_name(var)}: read-only")
     value = parse_value(var, text)
+    if not force:
+        why = guarded_reason(link, node, index)
+        if why is not None:
+            raise ObjectError(f"node {node}: 0x{index:04X}:{sub:02X} {_name(var)}: refused "
+                              f"without --force ({why}; only `drives jog` enables a drive, "
+                              "guarded); nothing was written")
     link.download(node, index, sub, var.encode_raw(value), _name(var))
     back = get_object(link, node, index, sub)
     if back.value != value:

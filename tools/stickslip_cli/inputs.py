@@ -23,6 +23,7 @@ __all__ = [
     "MAX_SIM_S",
     "MAX_WAIT_S",
     "TOML_FILE",
+    "FiniteRange",
     "InputFile",
     "input_file",
     "run_seconds",
@@ -40,19 +41,33 @@ MAX_SIM_S = 3600.0
 MAX_WAIT_S = 3600.0
 
 
+class FiniteRange(click.FloatRange):
+    """``click.FloatRange`` that also refuses NaN (which compares false with both bounds, so
+    a plain FloatRange lets it through) and the infinities."""
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> Any:
+        import math
+
+        rv = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return super().convert(rv, param, ctx)
+
+
 def run_seconds(lo: float = 0.0, *, min_open: bool = True) -> click.FloatRange:
-    """A wall-clock duration [s] in (lo, MAX_RUN_S]."""
-    return click.FloatRange(lo, MAX_RUN_S, min_open=min_open)
+    """A wall-clock duration [s] in (lo, MAX_RUN_S], finite."""
+    return FiniteRange(lo, MAX_RUN_S, min_open=min_open)
 
 
 def sim_seconds(lo: float = 0.0, *, min_open: bool = False) -> click.FloatRange:
-    """A simulated duration [s] in [lo, MAX_SIM_S]."""
-    return click.FloatRange(lo, MAX_SIM_S, min_open=min_open)
+    """A simulated duration [s] in [lo, MAX_SIM_S], finite."""
+    return FiniteRange(lo, MAX_SIM_S, min_open=min_open)
 
 
 def wait_seconds(lo: float = 0.0, *, min_open: bool = True) -> click.FloatRange:
-    """A timeout or settle time [s] in (lo, MAX_WAIT_S]."""
-    return click.FloatRange(lo, MAX_WAIT_S, min_open=min_open)
+    """A timeout or settle time [s] in (lo, MAX_WAIT_S], finite."""
+    return FiniteRange(lo, MAX_WAIT_S, min_open=min_open)
 
 
 def plant_value(key: str) -> Any:

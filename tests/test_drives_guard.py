@@ -362,3 +362,12 @@ def test_reset_settle_must_be_a_finite_number(slaves: Slaves, value: str) -> Non
     code, out = run(slaves, "reset", "2", "--settle", value, *FAST)
     assert code == 2
     assert "Invalid value for '--settle'" in error_line(out)
+
+
+def test_the_cia402_fault_matrix_has_the_tool_rows() -> None:
+    """Their pass is judged with every other row's (tests/test_faults_cia402.py)."""
+    from stickslip_sim.harness.faults.matrix_cia402 import cia402_rows
+
+    names = [r.name for r in cia402_rows()]
+    assert any(n.startswith("jog killed") for n in names)
+    assert any(n.startswith("set that enables") for n in names)

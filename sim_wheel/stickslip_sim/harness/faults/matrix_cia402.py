@@ -539,4 +539,13 @@ def cia402_rows() -> list[Row]:
         _m2("foreign NMT reset communication of drive 2 (000#8202)", 0x000,
             bytes([0x82, DRIVE])),
         _m3_reset_all(), _m3_boot(), _m4(), _shutdown_clean(), _shutdown_silent(),
+        *_tool_rows(),
     ]
+
+
+def _tool_rows() -> list[Row]:
+    """Issue 24's bring-up tool rows ("jog killed", "set that enables"): the tools' library
+    against the emulated drives (:mod:`.tools_cia402`), no daemon."""
+    from stickslip_sim.harness.faults.tools_cia402 import tool_rows
+
+    return tool_rows()

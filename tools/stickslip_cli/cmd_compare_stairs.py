@@ -14,7 +14,13 @@ import click
 
 from stickslip_cli.cmd_sim import compare
 from stickslip_cli.cmd_stairs import _robot_options, build_scenario, design
-from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.common import (
+    Progress,
+    domain_errors,
+    echo_json,
+    force_option,
+    out_path_option,
+)
 from stickslip_cli.execopts import check_executor, executor_option
 from stickslip_cli.inputs import TOML_FILE, InputFile
 
@@ -316,10 +322,10 @@ def sweep_table(rows: list[dict[str, Any]]) -> str:
 
 @design.command("baseline", short_help="Tune the velocity baseline's gains for this robot.")
 @_robot_options
-@click.option("--write", "write_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Write the best gains as a [velocity] table (with the figures "
-                                 "as comments) to this file, e.g. "
-                                 "sim_wheel/stickslip_sim/stairs/data/baseline.toml.")
+@out_path_option("Write the best gains as a [velocity] table (with the figures as comments) "
+                 "to this file, e.g. sim_wheel/stickslip_sim/stairs/data/baseline.toml.",
+                 name="--write", dest="write_path")
+@force_option
 @click.option("--refine", type=click.IntRange(0, 4), default=2, show_default=True,
               help="Refinement rounds around the best coarse-grid point.")
 @click.option("--kp", "kp_list", default="0.1,0.3,1,3", show_default=True,
@@ -336,9 +342,6 @@ def design_baseline(write_path: Path | None, refine: int, kp_list: str, ki_list:
     from stickslip_sim.stairs.compare import make_executor, search_baseline, write_baseline
 
     check_executor(executor_spec)
-    if write_path is not None and not write_path.parent.exists():
-        raise click.BadParameter(f"folder {write_path.parent} does not exist",
-                                 param_hint="'--write'")
     kps, kis = _floats(kp_list, "--kp"), _floats(ki_list, "--ki")
     scn = build_scenario(**kw)
     t0 = time.perf_counter()
@@ -380,6 +383,7 @@ def _floats(text: str, name: str) -> list[float]:
                 type=InputFile(None))
 @click.option("--label", "labels", multiple=True,
               help="Legend label of each FILE, in order (default: the file name).")
+@force_option
 @out_path_option("Fig. 13 (slip speed, slip distance, dissipated power and work per wheel); "
                  "format by suffix (png, svg, pdf). Needs lockstep trace CSVs.", name="--fig13")
 @out_path_option("Fig. 15 (applied torque per wheel); trace CSVs or bus logs.", name="--fig15")

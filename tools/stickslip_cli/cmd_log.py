@@ -18,7 +18,7 @@ from typing import Any
 import click
 
 from stickslip_cli.busopts import bus_options, open_cli_bus
-from stickslip_cli.common import adapter_from, domain_errors, out_path_option
+from stickslip_cli.common import adapter_from, domain_errors, force_option, out_path_option
 from stickslip_cli.inputs import MAX_RUN_S, InputFile, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
@@ -88,7 +88,7 @@ def _chosen_profile(ctx: click.Context, file: Path, profile: str | None,
               help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
 @click.option("--max-frames", type=click.IntRange(1, 10**12), default=None,
               help="Stop after this many frames.")
-@click.option("--force", is_flag=True, help="Overwrite FILE if it exists (never a symlink).")
+@force_option(expose=True, help_text="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
 def log(file: Path, interface: str | None, channel: str | None, bitrate: int | None,
         bus_config: Path | None, duration: float | None, max_frames: int | None,
@@ -163,7 +163,7 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
 @click.option("--input-format", "in_fmt", default=None, metavar="SUFFIX",
               help="Log format of standard input (FILE -), e.g. .blf, .log, .asc, .log.gz "
                    "(default: recognised from its first bytes).")
-@click.option("--force", is_flag=True, help="Overwrite --out if it exists (never a symlink).")
+@force_option(expose=True, help_text="Overwrite --out if it exists (never a symlink).")
 @_profile_option("told from the log; a cia402 log also gets target_torque_nm / "
                  "torque_actual_nm [Nm at the wheel]")
 @_drives_config_option
@@ -367,8 +367,8 @@ def _parse_wheels(
 @click.option("--with", "others", multiple=True,
               type=InputFile(None),
               help="Another run to draw beside FILE in --fig13 / --fig15 (repeatable).")
-@click.option("--force", is_flag=True,
-              help="Overwrite the default output (FILE with the suffix .png) if it exists.")
+@force_option(expose=True, help_text="Overwrite an existing output (--out, --snapshots, "
+             "--animate, --fig13, --fig15, or the default FILE.png; never a symlink).")
 @_profile_option("told from the log; torque is drawn in Nm at the wheel for both")
 @_drives_config_option
 @click.pass_context

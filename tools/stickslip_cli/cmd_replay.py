@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from stickslip_cli.common import adapter_from, domain_errors, out_path_option
+from stickslip_cli.common import adapter_from, domain_errors, force_option, out_path_option
 from stickslip_cli.inputs import TOML_FILE, InputFile
 
 __all__ = ["COMMANDS", "replay"]
@@ -30,6 +30,7 @@ PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 @click.option("--tolerance", type=click.FloatRange(0.0, 100.0), default=0.0, show_default=True,
               help="Torque difference [Nm] that counts as a divergence (commands are compared "
                    "at the DBC's resolution, 0.001 Nm).")
+@force_option
 @out_path_option("Plot recorded and replayed torque per wheel and their difference "
                  "(.png, .svg or .pdf).", name="--plot")
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,

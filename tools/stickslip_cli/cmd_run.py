@@ -110,8 +110,11 @@ def trace_failed(summary: dict[str, Any], trace: Path | None) -> None:
 
 
 def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return click.option("--force", is_flag=True,
-                        help="Overwrite existing output files (never through a symlink).")(fn)
+    """``--force`` for run and emulate: :func:`stickslip_cli.common.force_option`, exposed."""
+    from stickslip_cli.common import force_option as shared
+
+    return shared(expose=True, help_text="Overwrite existing output files (never through a "
+                                         "symlink).")(fn)
 
 
 def faults_option(fn: Callable[..., Any]) -> Callable[..., Any]:

@@ -10,7 +10,7 @@ from typing import Any, TypeVar, overload
 
 import click
 
-from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.common import Progress, domain_errors, echo_json, force_option, out_path_option
 from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 
 CONTROLLERS = ("traction", "velocity")
@@ -195,6 +195,7 @@ def sim() -> None:
 @click.option("--controller", type=click.Choice(CONTROLLERS), default="traction", show_default=True,
               help="traction: the stick-slip controller; velocity: PID at 60 mm/s.")
 @_scenario_options
+@force_option
 @out_path_option("Write the per-tick trace CSV (design contract columns + plant truth).")
 @out_path_option("Write a figure (.png, .svg or .pdf) of traction vs mu_s N / mu_k N, slip "
                  "speed, torque, state.", callback_format=True,
@@ -267,6 +268,7 @@ def compare_wheel(as_json: bool, **kw: Any) -> None:
 
 @sim.command("fig7", short_help="Paper Fig. 7: traction against the friction band.")
 @_scenario_options
+@force_option
 @out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
                  callback_format=True)
 @domain_errors
@@ -290,6 +292,7 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
 @_scenario_options(duration=10.0)
 @click.option("--grid", type=click.IntRange(2, 30), default=8, show_default=True,
               help="Grid points per friction axis (mu from 0.2 to 0.9).")
+@force_option
 @out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
                  callback_format=True)
 @out_path_option("Also write the grid as JSON.", name="--json-out")
@@ -313,6 +316,7 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
 @_scenario_options
 @click.option("--values", default="0.01,0.02,0.06,0.1,0.2", show_default=True,
               help="Comma-separated J values [kg m^2].")
+@force_option
 @out_path_option("Figure to write: .png, .svg or .pdf (format by suffix).", name="--plot",
                  callback_format=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")

@@ -11,7 +11,7 @@ import click
 
 from stickslip_cli.cmd_bench import bench
 from stickslip_cli.cmd_sim import CONTROLLERS, _load_params, sim
-from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.common import Progress, domain_errors, echo_json, force_option, out_path_option
 from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 
 STAIRS_CONTROLLERS = ("traction", "velocity", "traction-all")  # scenario.STAIRS_CONTROLLERS
@@ -241,6 +241,7 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 @click.option("--params", "params_file", type=TOML_FILE, default=None,
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
                    "default: the robot's shipped controllers; config/paper.toml: the paper's).")
+@force_option
 @out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
 @out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
 @out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
@@ -322,6 +323,7 @@ def design() -> None:
 
 @design.command("stairs", short_help="Kinematic incompatibility of the climb (Fig. 11).")
 @_robot_options
+@force_option
 @out_path_option("Write Fig. 11 (wheel accelerations from kinematic incompatibility).",
                  name="--plot")
 @click.option("--guard", type=click.FloatRange(0.0, 10.0), default=0.15, show_default=True,
@@ -565,6 +567,7 @@ COMMANDS = [design]
               help="Static friction of the search climbs (default: the building stairs').")
 @click.option("--mu-k", type=float, default=None, callback=plant_value("mu_k"),
               help="Kinetic friction of the search climbs (default: the building stairs').")
+@force_option
 @out_path_option("Write every evaluated design (JSON lines: point, climbs, score).")
 @out_path_option("Write the best design as a robot TOML ([robot]).", name="--write")
 @out_path_option("Draw the best design on the building stairs (png, svg, pdf).", name="--plot",
@@ -674,6 +677,7 @@ def _family_table(controller: str, climbs: list[dict[str, Any]]) -> str:
               help="riser: the stairs' flight at every rise 40-200 mm (10 mm apart) at the "
                    "friction; friction: the stairs at mu_s 0.5-1.0 (mu_k = mu_s - 0.2); "
                    "family: every stairs of the building family (rise x run) at the friction.")
+@force_option
 @out_path_option("Write every climb as JSON.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @domain_errors

@@ -12,7 +12,7 @@ from typing import Any
 import click
 
 from stickslip_cli.cmd_stairs import design
-from stickslip_cli.common import Progress, domain_errors, echo_json
+from stickslip_cli.common import Progress, domain_errors, echo_json, force_option, out_path_option
 from stickslip_cli.execopts import check_executor, executor_option
 
 #: the shipped tuned contenders (design suite-tune --write)
@@ -34,8 +34,8 @@ def _tuned_path(path: Path | None) -> Path:
               show_default=True, help="Held-out scenarios.")
 @click.option("--seeds", type=click.IntRange(1, 1000), default=5, show_default=True,
               help="Perturbation seeds per scenario.")
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="The suite file to write (TOML).")
+@out_path_option("The suite file to write (TOML).", required=True)
+@force_option
 @domain_errors
 def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Path) -> None:
     """Draw a suite of stairs scenarios (risers 30-180 mm, runs 240-320 mm, 2-4 steps,
@@ -44,8 +44,7 @@ def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Pat
     fixed split into training and held-out. The shipped suite is seed 2026's."""
     from stickslip_sim.stairs.suite import generate, write_suite
 
-    if not out.parent.exists():
-        raise click.BadParameter(f"folder {out.parent} does not exist", param_hint="'--out'")
+    out = Path(out)
     sc = generate(seed, training, held_out, seeds)
     write_suite(out, sc, name=f"generated-{seed}", generator_seed=seed,
                 description=f"stickslip design suite-generate --seed {seed} --training "
@@ -67,10 +66,10 @@ def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Pat
                    "training scenario).")
 @click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=1, show_default=True,
               help="CMA-ES seed.")
-@click.option("--write", "write_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Write the tuned contenders (TOML; compare stairs --tuned).")
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write every evaluation (JSON lines).")
+@out_path_option("Write the tuned contenders (TOML; compare stairs --tuned).", name="--write",
+                 dest="write_path")
+@out_path_option("Write every evaluation (JSON lines).")
+@force_option
 @executor_option
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @domain_errors

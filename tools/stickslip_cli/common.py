@@ -97,10 +97,56 @@ def echo_json(obj: Any) -> None:
 FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
+#: ``ctx.meta`` key of the command's ``--force`` (set by :func:`force_option`, eager)
+FORCE_KEY = "stickslip.force"
+
+
+def force_option(fn: F | None = None, *, expose: bool = False,
+                 help_text: str = "Replace an existing output file (never through a "
+                                  "symlink).") -> Any:
+    """The shared ``--force`` of every command with an output (:func:`out_path_option`).
+
+    Eager, so it is known before any output option is checked, whatever the order on the
+    command line; its value goes to ``ctx.meta[FORCE_KEY]`` and, with ``expose``, to the
+    command's ``force`` argument too. ``@force_option`` or ``@force_option(expose=True)``.
+    """
+
+    def remember(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
+        ctx.meta[FORCE_KEY] = bool(value)
+        return bool(value)
+
+    def deco(f: F) -> F:
+        return click.option("--force", is_flag=True, is_eager=True, expose_value=expose,
+                            callback=remember, help=help_text)(f)
+
+    return deco(fn) if fn is not None else deco
+
+
+def check_output(ctx: click.Context, name: str, p: Path) -> None:
+    """Refuse (usage error naming the option) an output that is a symlink, a folder, or an
+    existing file without the command's ``--force``. Before any work is done."""
+    import os
+
+    if p.is_symlink():
+        raise click.BadParameter(f"{p} is a symlink; refusing to follow it (name the real "
+                                 "file)", ctx=ctx, param_hint=name)
+    if p.is_dir():
+        raise click.BadParameter(f"{p} is a folder", ctx=ctx, param_hint=name)
+    if os.path.lexists(p) and not ctx.meta.get(FORCE_KEY, False):
+        has_force = any(q.name == "force" or "--force" in getattr(q, "opts", ())
+                        for q in ctx.command.params)
+        raise click.BadParameter(f"{p} exists; refusing to overwrite it "
+                                 + ("(use --force)" if has_force else "(remove it first)"),
+                                 ctx=ctx, param_hint=name)
+
+
 def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
-    """An output-file option whose parent folder must exist (checked before any work).
+    """An output-file option whose parent folder must exist and which refuses an existing
+    file unless the command's ``--force`` (:func:`force_option`) is given, a symlink always
+    (checked before any work).
 
     ``callback_format=True``: a figure; its suffix must be one of :data:`FIGURE_SUFFIXES`.
+    ``dest``: the command's argument name, if not the option's.
     """
     figure = kw.pop("callback_format", False)
 
@@ -110,14 +156,16 @@ def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:
         p = Path(value)
         if not p.parent.exists():
             raise click.BadParameter(f"folder {p.parent} does not exist")
-        if p.is_dir():
-            raise click.BadParameter(f"{p} is a folder")
         if figure and p.suffix.lower() not in FIGURE_SUFFIXES:
             raise click.BadParameter(f"{p.name}: name it {', '.join(FIGURE_SUFFIXES)} "
                                      "(the format comes from the suffix)")
+        check_output(ctx, param.get_error_hint(ctx), p)
         return p
 
-    return click.option(kw.pop("name", "--out"), type=click.Path(dir_okay=False), callback=check,
+    decls = [kw.pop("name", "--out")]
+    if "dest" in kw:  # the argument's name, if not the option's
+        decls.append(kw.pop("dest"))
+    return click.option(*decls, type=click.Path(dir_okay=False), callback=check,
                         default=None, help=help_text, **kw)
 
 

@@ -326,7 +326,7 @@ def test_the_upper_bound_is_summarised_where_both_climb() -> None:
     ('[contender.p]\nfamily = "velocity_pid"\nvalues = {kp1 = 1.0}\n', "values: must set"),
     ('[contender.t]\nfamily = "traction_selfcal"\nvalues = {alpha_margin = 1.0, '
      'release = 0.85, slow_band = 0.95, gov_gain = 1.0}\nfront = [1.0]\n',
-     "front: must be [kp, ki] > 0"),
+     "front: must be a list of 2 numbers"),
 ])
 def test_bad_tuned_files_are_one_line(tmp_path: Path, body: str, msg: str) -> None:
     p = _write(tmp_path, "tuned.toml", body)

@@ -31,6 +31,8 @@ from typing import Any, TypeVar, overload
 import click
 from stickslip_fw.core.limits import BITRATE_RANGE
 
+from stickslip_cli.inputs import TOML_FILE
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = ["BusExtras", "BusSpec", "bus_options", "open_cli_bus", "python_can_config",
@@ -116,7 +118,7 @@ def bus_options(fn: F | None = None, *, config: bool = True) -> Any:
     if config:
         fn = click.option(
             "--config", "bus_config", default=None,
-            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            type=TOML_FILE,
             help="Robot config TOML whose [bus] table says which bus to open "
                  "(e.g. config/robot.toml).")(fn)
     fn = click.option(
@@ -269,9 +271,12 @@ def open_cli_bus(interface: str | None, channel: str | None, bitrate: int | None
     from stickslip_fw.runtime.bus import open_bus
 
     if cfg is None and config_path is not None:
-        from stickslip_fw.config import load_config
+        from stickslip_fw.config import ConfigError, load_config
 
-        cfg = load_config(config_path)
+        try:
+            cfg = load_config(config_path)
+        except ConfigError as exc:  # one line naming the file and key
+            raise click.ClickException(str(exc)) from None
     spec = resolve_bus(interface, channel, bitrate, cfg, fallback_to_cfg=fallback_to_cfg,
                        extras=extras if extras is not None else BusExtras.from_context())
     kw = dict(spec.extra)

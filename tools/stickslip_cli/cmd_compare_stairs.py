@@ -110,7 +110,7 @@ def table3(res: dict[str, Any]) -> str:
 @click.option("--suite", type=click.Choice(["training", "held-out", "all"]), default=None,
               help="Run a split of the scenario suite instead: the tuned traction contender "
                    "against the tuned per-wheel PID (--tuned) over every scenario's seeds.")
-@click.option("--suite-file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--suite-file", type=TOML_FILE,
               default=None, help="Suite file for --suite (default: the shipped data/suite.toml).")
 @click.option("--scenario", "scenario_path", type=TOML_FILE, default=None,
               help="Run one scenario file ([scenario]: stairs, friction, payload, ...; see "

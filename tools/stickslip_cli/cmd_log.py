@@ -19,7 +19,7 @@ import click
 
 from stickslip_cli.busopts import bus_options, open_cli_bus
 from stickslip_cli.common import adapter_from, domain_errors, force_option, out_path_option
-from stickslip_cli.inputs import MAX_RUN_S, InputFile, run_seconds, wait_seconds
+from stickslip_cli.inputs import MAX_RUN_S, TOML_FILE, InputFile, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
@@ -55,7 +55,7 @@ def _profile_option(default_text: str) -> Callable[[Any], Any]:
 def _drives_config_option(fn: Any) -> Any:
     return click.option(
         "--config", "robot_config", default=None,
-        type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        type=TOML_FILE,
         help="Robot config TOML whose [drives] gives the cia402 torque scale "
              "(default: the built-in config).")(fn)
 

@@ -98,14 +98,14 @@ def _load_params(path: Path, tp: Any, pp: Any) -> tuple[Any, Any]:
 
     Validated by the daemon's config loader, so the keys and messages are the same.
     """
-    import tomllib
 
     from stickslip_fw.config import config_from_dict
+    from stickslip_fw.tomlfile import read_toml
 
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise click.ClickException(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(path)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
     unknown = set(data) - {"traction", "velocity"}
     if unknown:
         raise click.ClickException(f"{path}: unknown table(s) {sorted(unknown)}; "

@@ -14,6 +14,7 @@ import click
 from stickslip_cli.cmd_stairs import design
 from stickslip_cli.common import Progress, domain_errors, echo_json, force_option, out_path_option
 from stickslip_cli.execopts import check_executor, executor_option
+from stickslip_cli.inputs import TOML_FILE
 
 #: the shipped tuned contenders (design suite-tune --write)
 TUNED_FILE = "tuned.toml"
@@ -54,7 +55,7 @@ def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Pat
 
 
 @design.command("suite-tune", short_help="Tune the PID and traction control on the training set.")
-@click.option("--suite-file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--suite-file", type=TOML_FILE,
               default=None, help="Suite file (default: the shipped data/suite.toml).")
 @click.option("--family", "families", multiple=True,
               type=click.Choice(["velocity_pid", "traction_selfcal", "traction_governed"]),

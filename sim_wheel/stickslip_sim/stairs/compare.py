@@ -21,7 +21,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import tomllib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -189,12 +188,10 @@ def load_baseline(path: str | Path | None = None) -> PIDParams:
     """The tuned velocity-control gains from ``[velocity]`` of a TOML file (default the
     shipped :data:`BASELINE_FILE`), validated by the daemon's config loader."""
     from stickslip_fw.config import config_from_dict
+    from stickslip_fw.tomlfile import read_toml
 
     p = Path(path) if path is not None else BASELINE_FILE
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML: {exc}") from None
+    data = read_toml(p)
     if "velocity" not in data:
         raise ValueError(f"{p}: no [velocity] table")
     return config_from_dict({"velocity": data["velocity"]}, str(p)).velocity

@@ -505,35 +505,41 @@ def tuned_toml(results: Sequence[TuneResult], header: str) -> str:
 def load_tuned(path: Any) -> dict[str, Contender]:
     """The contenders of a tuned file (see :func:`tuned_toml`), rebuilt from their family and
     values. ValueError (one line) if bad."""
-    import tomllib
     from pathlib import Path
 
+    from stickslip_fw.tomlfile import number, numbers, read_toml, table
+
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML: {exc}") from None
-    table = data.get("contender")
-    if not isinstance(table, dict) or not table:
+    data = read_toml(p)
+    if "contender" not in data:
+        raise ValueError(f"{p}: needs [contender.NAME] tables")
+    tables = table(data["contender"], f"{p}: contender")
+    if not tables:
         raise ValueError(f"{p}: needs [contender.NAME] tables")
     out = {}
-    for name, t in table.items():
-        fam = FAMILIES.get(str(t.get("family")))
+    for name, t in tables.items():
+        where = f"{p}: [contender.{name}]"
+        t = table(t, where)
+        unknown = sorted(set(t) - {"family", "values", "front", "cost", "climbs", "layout"})
+        if unknown:
+            raise ValueError(f"{where} {unknown[0]}: unknown key (known: family, values, "
+                             "front, and the figures cost, climbs, layout)")
+        fam = FAMILIES.get(t["family"]) if isinstance(t.get("family"), str) else None
         if fam is None:
-            raise ValueError(f"{p}: [contender.{name}] family: must be one of "
+            raise ValueError(f"{where} family: must be one of "
                              f"{', '.join(FAMILIES)}, got {t.get('family')!r}")
-        vals = t.get("values")
-        if not isinstance(vals, dict) or set(vals) != set(fam.names):
-            raise ValueError(f"{p}: [contender.{name}] values: must set {', '.join(fam.names)}")
+        vals = table(t.get("values"), f"{where} values")
+        if set(vals) != set(fam.names):
+            raise ValueError(f"{where} values: must set {', '.join(fam.names)}")
+        nums = {k: number(v, f"{where} values.{k}") for k, v in vals.items()}
         if "front" in t:
-            fr = t["front"]
-            if (not isinstance(fr, list) or len(fr) != 2
-                    or not all(isinstance(x, float | int) and x > 0 for x in fr)):
-                raise ValueError(f"{p}: [contender.{name}] front: must be [kp, ki] > 0")
-            fam = with_front(fam, (float(fr[0]), float(fr[1])))
-        out[name] = replace_name(fam.contender({k: float(v) for k, v in vals.items()}), name)
+            kp, ki = numbers(t["front"], 2, f"{where} front", positive=True)
+            fam = with_front(fam, (kp, ki))
+        try:
+            c = fam.contender(nums)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{where} values: {str(exc).splitlines()[0]}") from None
+        out[name] = replace_name(c, name)
     return out
 
 

@@ -18,7 +18,6 @@ Every check names the field it refuses, in one line (:class:`GeometryError`).
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -311,14 +310,9 @@ def _from_table(cls: type, t: Mapping[str, Any], where: str) -> Any:
 
 
 def _read(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        with p.open("rb") as f:
-            return tomllib.load(f)
-    except OSError as exc:
-        raise GeometryError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise GeometryError(f"{p}: not valid TOML: {exc}") from None
+    from stickslip_fw.tomlfile import read_toml
+
+    return read_toml(path, GeometryError)
 
 
 def _load(path: str | Path, table: str, cls: type) -> Any:

@@ -35,7 +35,6 @@ No MuJoCo import here.
 from __future__ import annotations
 
 import math
-import tomllib
 import zlib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -174,6 +173,9 @@ def _scenario(table: Any, where: str, base: Path, default_name: str) -> Scenario
                             f"{', '.join(sorted(_KEYS))})")
     if "stairs" not in table:
         raise GeometryError(f"{where}: stairs: missing (a shipped name or a stairs TOML)")
+    for k in ("stairs", "robot", "split"):  # names and paths (a number there is no file)
+        if k in table and not isinstance(table[k], str):
+            raise GeometryError(f"{where}: {k}: must be a string, got {table[k]!r}")
     kw = dict(table)
     kw.setdefault("name", default_name)
     for k in ("steps", "seeds"):
@@ -188,13 +190,9 @@ def _scenario(table: Any, where: str, base: Path, default_name: str) -> Scenario
 
 
 def _read(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise GeometryError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise GeometryError(f"{p}: not valid TOML: {exc}") from None
+    from stickslip_fw.tomlfile import read_toml
+
+    return read_toml(path, GeometryError)
 
 
 def load_scenario(path: str | Path) -> Scenario:

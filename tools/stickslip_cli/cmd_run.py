@@ -113,8 +113,9 @@ def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     """``--force`` for run and emulate: :func:`stickslip_cli.common.force_option`, exposed."""
     from stickslip_cli.common import force_option as shared
 
-    return shared(expose=True, help_text="Overwrite existing output files (never through a "
-                                         "symlink).")(fn)
+    deco: Callable[[Callable[..., Any]], Callable[..., Any]] = shared(
+        expose=True, help_text="Overwrite existing output files (never through a symlink).")
+    return deco(fn)
 
 
 def faults_option(fn: Callable[..., Any]) -> Callable[..., Any]:

@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 import click
 
@@ -101,9 +101,19 @@ FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 FORCE_KEY = "stickslip.force"
 
 
+_FORCE_HELP = "Replace an existing output file (never through a symlink)."
+
+
+@overload
+def force_option(fn: F) -> F: ...
+
+
+@overload
+def force_option(*, expose: bool = False, help_text: str = _FORCE_HELP) -> Callable[[F], F]: ...
+
+
 def force_option(fn: F | None = None, *, expose: bool = False,
-                 help_text: str = "Replace an existing output file (never through a "
-                                  "symlink).") -> Any:
+                 help_text: str = _FORCE_HELP) -> Any:
     """The shared ``--force`` of every command with an output (:func:`out_path_option`).
 
     Eager, so it is known before any output option is checked, whatever the order on the

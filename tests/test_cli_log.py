@@ -246,6 +246,8 @@ def test_decode_cli_errors(tmp_path: Path) -> None:
     pycsv = tmp_path / "ok.csv"
     small_log(pycsv, ticks=2)
     r = _run("decode", pycsv, "--out", pycsv)
+    assert r.exit_code == 1 and "exists; refusing to overwrite it (use --force)" in r.output
+    r = _run("decode", pycsv, "--out", pycsv, "--force")
     assert r.exit_code == 2 and "would overwrite the input log" in r.output
     pycsv.unlink()
     r = _run("decode", log, "--out", tmp_path / "nodir" / "o.csv")

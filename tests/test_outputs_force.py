@@ -68,7 +68,7 @@ def test_an_existing_output_is_refused_without_force(tmp_path: Path, k: int) -> 
     argv, out = _argv(argv, tmp_path / "existing")
     out.write_text(SENTINEL)
     r = CliRunner().invoke(cli, argv)
-    assert r.exit_code == 2, (argv, r.output)
+    assert r.exit_code == 1, (argv, r.output)
     lines = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
     assert lines == [f"Error: Invalid value for '{opt}': {out} exists; refusing to overwrite "
                      "it (use --force)"], r.output
@@ -79,7 +79,7 @@ def test_an_existing_output_is_refused_without_force(tmp_path: Path, k: int) -> 
     link.symlink_to(out)
     argv2 = [a if a != str(out) else str(link) for a in argv] + ["--force"]
     r = CliRunner().invoke(cli, argv2)
-    assert r.exit_code == 2, r.output
+    assert r.exit_code == 1, r.output
     assert "is a symlink; refusing to follow it" in r.output
     assert out.read_text() == SENTINEL
 

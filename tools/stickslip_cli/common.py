@@ -133,21 +133,22 @@ def force_option(fn: F | None = None, *, expose: bool = False,
 
 
 def check_output(ctx: click.Context, name: str, p: Path) -> None:
-    """Refuse (usage error naming the option) an output that is a symlink, a folder, or an
-    existing file without the command's ``--force``. Before any work is done."""
+    """Refuse an output that is a symlink or an existing file without the command's
+    ``--force`` (one line naming the option, exit 1, as :func:`stickslip_fw.runtime.files.
+    check_target` says it), or a folder (a usage error). Before any work is done."""
     import os
 
     if p.is_symlink():
-        raise click.BadParameter(f"{p} is a symlink; refusing to follow it (name the real "
-                                 "file)", ctx=ctx, param_hint=name)
+        raise click.ClickException(f"Invalid value for {name}: {p} is a symlink; refusing to "
+                                   "follow it (name the real file)")
     if p.is_dir():
         raise click.BadParameter(f"{p} is a folder", ctx=ctx, param_hint=name)
     if os.path.lexists(p) and not ctx.meta.get(FORCE_KEY, False):
         has_force = any(q.name == "force" or "--force" in getattr(q, "opts", ())
                         for q in ctx.command.params)
-        raise click.BadParameter(f"{p} exists; refusing to overwrite it "
-                                 + ("(use --force)" if has_force else "(remove it first)"),
-                                 ctx=ctx, param_hint=name)
+        raise click.ClickException(f"Invalid value for {name}: {p} exists; refusing to "
+                                   "overwrite it "
+                                   + ("(use --force)" if has_force else "(remove it first)"))
 
 
 def out_path_option(help_text: str, **kw: Any) -> Callable[[F], F]:

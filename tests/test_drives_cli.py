@@ -14,8 +14,9 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import cmd_drives, drives
+from stickslip_cli import cmd_drives
 from stickslip_cli.common import Ctx
+from stickslip_fw.bringup import drives
 from stickslip_fw.wire import ds402
 from stickslip_sim.config import build_drives, build_plant, emulator_config
 from stickslip_sim.drives.cia402 import Cia402DriveEmulatorNode

@@ -16,8 +16,8 @@ from collections.abc import Callable, Iterator
 
 import can
 import pytest
-from stickslip_cli.drives import DriveLink
-from stickslip_cli.drives_guard import (
+from stickslip_fw.bringup.drives import DriveLink
+from stickslip_fw.bringup.guard import (
     GUARD_ABORT_OPTION,
     GUARD_BEAT_S,
     GUARD_CONSUMER_MS,
@@ -25,7 +25,7 @@ from stickslip_cli.drives_guard import (
     DriveGuard,
     master_frame,
 )
-from stickslip_cli.drives_jog import _step
+from stickslip_fw.bringup.jog import _step
 from stickslip_fw.wire import ds402
 from stickslip_sim.config import build_drives, build_plant, emulator_config
 from stickslip_sim.drives.cia402 import Cia402DriveEmulatorNode

@@ -106,8 +106,8 @@ def test_jog_refuses_a_foreign_sync_and_sends_nothing(slaves: Slaves) -> None:
 
 
 def test_listen_for_sync_ends_at_the_first_sync_or_after_the_window(slaves: Slaves) -> None:
-    from stickslip_cli.drives import DriveLink
-    from stickslip_cli.drives_jog import listen_for_sync
+    from stickslip_fw.bringup.drives import DriveLink
+    from stickslip_fw.bringup.jog import listen_for_sync
 
     with DriveLink(can.Bus(interface="virtual", channel=slaves.channel)) as link:
         assert listen_for_sync(link, 0.05) is None  # the drives send no SYNC

@@ -1,6 +1,6 @@
 """``stickslip drives scan|status|reset``: bring-up of the CiA 402 drives over SDO.
 
-A thin shell over :mod:`stickslip_cli.drives`; the bus comes from the common bus options
+A thin shell over :mod:`stickslip_fw.bringup.drives`; the bus comes from the common bus options
 (:mod:`stickslip_cli.busopts`). See docs/bring-up.md.
 """
 
@@ -77,9 +77,8 @@ def _link(bus_opts: dict[str, Any], timeout: float, *,
     import logging
 
     import can
-
-    from stickslip_cli.drives import DriveError, DriveLink
-    from stickslip_cli.drives_guard import MasterError, check_only_master
+    from stickslip_fw.bringup.drives import DriveError, DriveLink
+    from stickslip_fw.bringup.guard import MasterError, check_only_master
 
     obj = click.get_current_context().find_object(Ctx)
     if obj is None or obj.verbose == 0:  # canopen logs each SDO timeout; the error says it
@@ -157,7 +156,7 @@ def scan(nodes_text: str, listen: float | None, timeout: float, as_json: bool,
     node's NMT state. Nodes heard only by their heartbeat (NMT STOPPED: no SDO) are listed
     too. Exit 1 if no node answers.
     """
-    from stickslip_cli.drives import eds_heartbeat_s, scan_listen
+    from stickslip_fw.bringup.drives import eds_heartbeat_s, scan_listen
 
     ids = _parse_nodes(nodes_text)
     wait = 1.5 * eds_heartbeat_s() if listen is None else listen
@@ -202,7 +201,7 @@ def status(nodes: tuple[int, ...], listen: float, timeout: float, as_json: bool,
     listens for heartbeats and EMCY. Exit 1 if a node does not answer (the others are
     still printed).
     """
-    from stickslip_cli.drives import DriveStatus
+    from stickslip_fw.bringup.drives import DriveStatus
 
     with _link(bus_opts, timeout) as link:
         ids = list(dict.fromkeys(nodes)) or _default_nodes(link, timeout)
@@ -269,7 +268,7 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
                     "error_code": r.error_code, "error_text": r.error_text,
                     "error_register": r.error_register, "how": r.how} for r in res])
     else:
-        from stickslip_cli.drives import WHEELS
+        from stickslip_fw.bringup.drives import WHEELS
 
         for r in res:
             where = f"node {r.node}" + (f" ({WHEELS[r.node]})" if r.node in WHEELS else "")
@@ -296,7 +295,7 @@ def reset(nodes: tuple[int, ...], settle: float, timeout: float, as_json: bool,
 
 def _object_cmd(node: int, obj: str, value: str | None, timeout: float, as_json: bool,
                 bus_opts: dict[str, Any], force: bool = False) -> None:
-    from stickslip_cli.drives_object import ObjectError, get_object, parse_index, set_object
+    from stickslip_fw.bringup.objects import ObjectError, get_object, parse_index, set_object
 
     try:
         index, sub = parse_index(obj)
@@ -376,9 +375,10 @@ def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
     found, read back. Exit 1 if a step is not confirmed. The wheel turns: lift the robot
     first.
     """
+    from stickslip_fw.bringup.jog import JogError, JogSample, check_jog, check_listen
+    from stickslip_fw.bringup.jog import jog as run_jog
+
     from stickslip_cli.cmd_log import stop_on_signals
-    from stickslip_cli.drives_jog import JogError, JogSample, check_jog, check_listen
-    from stickslip_cli.drives_jog import jog as run_jog
 
     cfg = _drives_cfg(bus_opts)
     try:

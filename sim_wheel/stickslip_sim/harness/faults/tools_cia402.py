@@ -1,7 +1,7 @@
 """Fault-matrix rows for the bring-up tools (``stickslip drives``) against emulated EPOS4 drives.
 
 Issue 24's "jog killed" and "set that enables": the tools' own library
-(:mod:`stickslip_cli.drives_jog`, :mod:`stickslip_cli.drives_object`, imported when a row runs)
+(:mod:`stickslip_fw.bringup.jog`, :mod:`stickslip_fw.bringup.objects`, imported when a row runs)
 on a python-can virtual bus, in front of the CiA 402 drive emulator fed by a thread on the wall
 clock (:class:`ToolBench`), as the tools run against a real drive.
 
@@ -136,7 +136,7 @@ class ToolBench:
 
     def link(self, timeout: float = 0.5, dying: bool = False) -> Any:
         """A tool's DriveLink on the channel (``dying``: over a :class:`_DyingBus`)."""
-        from stickslip_cli.drives import DriveLink
+        from stickslip_fw.bringup.drives import DriveLink
 
         bus: can.BusABC = _DyingBus(self.channel) if dying else can.Bus(
             interface="virtual", channel=self.channel)
@@ -153,8 +153,8 @@ class ToolBench:
 
 
 def _jog_killed(scale: float) -> dict[str, Any]:
-    from stickslip_cli.drives_guard import GUARD_ID
-    from stickslip_cli.drives_jog import jog
+    from stickslip_fw.bringup.guard import GUARD_ID
+    from stickslip_fw.bringup.jog import jog
 
     drives = DrivesConfig(step_timeout=1.0)
     b = ToolBench()
@@ -222,8 +222,8 @@ def _jog_killed(scale: float) -> dict[str, Any]:
 
 
 def _set_enables(scale: float) -> dict[str, Any]:
-    from stickslip_cli.drives_jog import jog
-    from stickslip_cli.drives_object import ObjectError, set_object
+    from stickslip_fw.bringup.jog import jog
+    from stickslip_fw.bringup.objects import ObjectError, set_object
 
     drives = DrivesConfig(step_timeout=1.0)
     b = ToolBench()

@@ -4,7 +4,7 @@ The library behind ``stickslip drives``; built on the ``canopen`` package over a
 bus. This module never enables a drive and writes nothing but the reset sequence
 (:meth:`DriveLink.reset`, on explicit request only: fault reset, disable voltage out of QUICK
 STOP ACTIVE, an NMT reset for a latched error); ``drives jog``
-(:mod:`stickslip_cli.drives_jog`) is the one command that enables a drive, within limits.
+(:mod:`stickslip_fw.bringup.jog`) is the one command that enables a drive, within limits.
 
 - :meth:`DriveLink.scan`: an SDO upload of 0x1000 (device type) to every node id asked, all at
   once; a node answers with the upload response or an abort for 0x1000. Heartbeats heard in
@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
+
 from stickslip_fw.wire.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [

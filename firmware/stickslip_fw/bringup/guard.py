@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
-from stickslip_fw.config import DrivesConfig
 
-from stickslip_cli.drives import DriveError, DriveLink
+from stickslip_fw.bringup.drives import DriveError, DriveLink
+from stickslip_fw.config import DrivesConfig
 
 __all__ = ["GUARD_ABORT_OPTION", "GUARD_BEAT_S", "GUARD_CONSUMER_MS", "GUARD_ID",
            "DriveGuard", "MasterError", "check_only_master", "listen_floor", "master_frame"]

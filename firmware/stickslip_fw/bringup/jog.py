@@ -2,12 +2,12 @@
 
 The sequence (:func:`jog`): refuse a torque above ``[drives] max_torque`` or a time above
 :data:`MAX_JOG_S`; listen first, sending nothing, for another master (a SYNC, NMT, SDO or RPDO
-frame, the daemon's heartbeat: :func:`~stickslip_cli.drives_guard.check_only_master`, at least
+frame, the daemon's heartbeat: :func:`~stickslip_fw.bringup.guard.check_only_master`, at least
 two of its heartbeat periods) and refuse at the first one heard (our SYNC would interleave with
 its SYNC and its RPDOs would fight the jog's setpoint; a booting daemon would enable the
 drives under us); refuse a drive in FAULT, and refuse if another drive of 1..6 is enabled (our
 SYNC would make it apply its target torque). Then arm the drive's own guard
-(:class:`~stickslip_cli.drives_guard.DriveGuard`: heartbeat consumer 0x1016:1 of our heartbeat,
+(:class:`~stickslip_fw.bringup.guard.DriveGuard`: heartbeat consumer 0x1016:1 of our heartbeat,
 0x6007 = disable voltage), so a jog killed with SIGKILL leaves no drive enabled; write 0x6060 =
 10 (CST) and 0x6071 = 0, then controlword shutdown, switch on, enable operation (each
 confirmed by the statusword); write 0x6071 = the torque in per mille (0x6076 of the drive x
@@ -29,11 +29,10 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from stickslip_fw.bringup.drives import WHEELS, DriveError, DriveLink, _state_name
+from stickslip_fw.bringup.guard import DriveGuard, MasterError, check_only_master, listen_floor
 from stickslip_fw.config import DrivesConfig
 from stickslip_fw.wire import ds402
-
-from stickslip_cli.drives import WHEELS, DriveError, DriveLink, _state_name
-from stickslip_cli.drives_guard import DriveGuard, MasterError, check_only_master, listen_floor
 
 __all__ = ["MAX_JOG_S", "JogError", "JogResult", "JogSample", "check_jog", "check_listen", "jog",
            "listen_for_sync"]
@@ -184,7 +183,7 @@ def jog(link: DriveLink, node: int, torque: float, seconds: float, drives: Drive
     drive in FAULT or another drive enabled; otherwise a JogResult whose ``error`` names the
     first step not confirmed (the drive is still shut down and restored after it).
     ``sync_period`` [s]: our SYNC while the torque is applied; ``listen`` [s]: for another
-    master first (at least :func:`~stickslip_cli.drives_guard.listen_floor`).
+    master first (at least :func:`~stickslip_fw.bringup.guard.listen_floor`).
     """
     check_jog(torque, seconds, drives)
     check_listen(listen, drives)
@@ -267,7 +266,7 @@ def jog(link: DriveLink, node: int, torque: float, seconds: float, drives: Drive
 
 
 def check_listen(listen: float, drives: DrivesConfig) -> None:
-    """JogError if ``listen`` [s] is below :func:`~stickslip_cli.drives_guard.listen_floor`."""
+    """JogError if ``listen`` [s] is below :func:`~stickslip_fw.bringup.guard.listen_floor`."""
     floor = listen_floor(drives)
     if not listen >= floor:
         raise JogError(f"--listen {listen:g}: below the floor of {floor:g} s (two heartbeat "

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from stickslip_cli.drives import DriveError, DriveLink
+from stickslip_fw.bringup.drives import DriveError, DriveLink
 
 __all__ = ["ObjectValue", "get_object", "guarded_reason", "parse_index", "parse_value",
            "set_object"]
@@ -143,7 +143,7 @@ def guarded_reason(link: DriveLink, node: int, index: int) -> str | None:
     if index in _PDO_OBJECTS:
         return "a PDO communication or mapping object decides which frames the drive obeys"
     if index == 0x6060:
-        from stickslip_cli.drives import _state_name
+        from stickslip_fw.bringup.drives import _state_name
 
         st = _state_name(link.statusword(node))
         if st in _ENABLED:

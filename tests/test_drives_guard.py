@@ -371,3 +371,12 @@ def test_the_cia402_fault_matrix_has_the_tool_rows() -> None:
     names = [r.name for r in cia402_rows()]
     assert any(n.startswith("jog killed") for n in names)
     assert any(n.startswith("set that enables") for n in names)
+
+
+@pytest.mark.parametrize("args", [["--torque", "nan", "--seconds", "1"],
+                                  ["--torque", "1", "--seconds", "nan"],
+                                  ["--torque", "-inf", "--seconds", "1"]])
+def test_jog_torque_and_seconds_must_be_finite(slaves: Slaves, args: list[str]) -> None:
+    code, out = run(slaves, "jog", "2", *args, *FAST)
+    assert code == 2 and "is not a finite number" in error_line(out)
+    assert slaves.cw_writes[2] == []

@@ -14,7 +14,7 @@ import click
 
 from stickslip_cli.busopts import bus_options, open_cli_bus
 from stickslip_cli.common import Ctx, echo_json
-from stickslip_cli.inputs import wait_seconds
+from stickslip_cli.inputs import FiniteRange, wait_seconds
 
 __all__ = ["COMMANDS", "drives"]
 
@@ -349,9 +349,9 @@ def set_(node: int, obj: str, value: str, force: bool, timeout: float, as_json: 
 
 @drives.command("jog", short_help="Turn one wheel with a torque for some seconds (limited).")
 @click.argument("node", type=_NODE)
-@click.option("--torque", type=float, required=True,
+@click.option("--torque", type=FiniteRange(-1e6, 1e6), required=True,
               help="[Nm] at the wheel; |torque| <= the config's [drives] max_torque.")
-@click.option("--seconds", type=float, required=True,
+@click.option("--seconds", type=FiniteRange(-1e6, 1e6), required=True,
               help="How long to apply it, at most 10 s.")
 @click.option("--listen", type=wait_seconds(min_open=False), default=0.3, show_default=True,
               help="Seconds to listen for another master first, sending nothing (SYNC, NMT, "

@@ -269,7 +269,8 @@ def _set_enables(scale: float) -> dict[str, Any]:
 def tool_rows() -> list[Row]:
     """Issue 24's bring-up tool rows: "jog killed" and "set that enables"."""
     return [
-        Row("jog killed: `drives jog 2 --torque 2` killed (SIGKILL) while drive 2 takes torque",
+        Row("jog killed: `drives jog 2 --torque 2` dies while drive 2 takes torque (as by "
+            "SIGKILL: not one frame more; the real SIGKILL: tests/test_redteam_tools.py)",
             "tools", "the drive disables itself by its own guard (heartbeat consumer of the "
             "jog's heartbeat, 0x6007 disable voltage) within 200 ms of the jog's last "
             "heartbeat (EMCY 0x8130; 0x6041 read back: SWITCH ON DISABLED); a later jog of "

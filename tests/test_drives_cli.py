@@ -39,7 +39,8 @@ class Slaves:
     """The CiA 402 drive emulator (six EPOS4 slaves at most) on a python-can virtual channel.
 
     A thread receives every frame on the channel, hands it to the emulator's ``handle()`` at
-    wall-clock time since start, sends the replies, and lets due heartbeats out. ``hooks``
+    the wall-clock time it was sent (since start), every queued frame before the timeouts
+    are checked, sends the replies, and lets due heartbeats out. ``hooks``
     run after each frame (with the emulator lock held) to fault a drive at a chosen moment.
     """
 
@@ -54,7 +55,8 @@ class Slaves:
         self.lock = threading.Lock()
         self.hooks: list[Callable[[can.Message], None]] = []
         self.cw_writes: dict[int, list[int]] = {n: [] for n in nodes}  # SDO writes of 0x6040
-        self._t0 = time.monotonic()
+        self._wall0 = time.time()  # the clock the virtual bus stamps frames with
+        self._t_emu = 0.0
         self._stop = threading.Event()
         with self.lock:
             self._send(self.emu.power_on(0.0))
@@ -62,22 +64,28 @@ class Slaves:
         self._thread.start()
 
     def _now(self) -> float:
-        return time.monotonic() - self._t0
+        return time.time() - self._wall0
 
     def _send(self, msgs: list[can.Message]) -> None:
         for m in msgs:
             self.bus.send(m)
 
     def _loop(self) -> None:
+        # every queued frame, each at the time it was sent, before the drives' timeouts are
+        # checked: a feeder that falls behind must not make a drive see a heartbeat late
         while not self._stop.is_set():
             msg = self.bus.recv(0.002)
             with self.lock:
-                if msg is not None:
+                while msg is not None:
+                    self._t_emu = min(max(self._t_emu, msg.timestamp - self._wall0),
+                                      self._now())
                     self._note(msg)
-                    self._send(self.emu.handle(msg, self._now()))
+                    self._send(self.emu.handle(msg, self._t_emu))
                     for hook in self.hooks:
                         hook(msg)
-                self._send(self.emu.heartbeats(self._now()))
+                    msg = self.bus.recv(0)
+                self._t_emu = max(self._t_emu, self._now())
+                self._send(self.emu.heartbeats(self._t_emu))
 
     def _note(self, msg: can.Message) -> None:
         n = msg.arbitration_id - 0x600

@@ -14,6 +14,7 @@ drive's clock as much), so the row does not depend on the host's speed.
 
 from __future__ import annotations
 
+import itertools
 import struct
 import threading
 import time
@@ -71,7 +72,10 @@ class _Quiet:
 class ToolBench:
     """The CiA 402 emulator on a virtual channel, fed by a thread (wall-clock time since
     start); it records every frame it hears or sends ``(t, id, data)``, drive states per
-    iteration, and the largest gap between its iterations."""
+    iteration, and the largest gap between its iterations. Each frame is handed to the
+    emulator at the time it was sent (its virtual-bus timestamp), every queued frame before
+    the drives' timeouts are checked, so a feeder that falls behind does not make a drive see
+    a heartbeat late."""
 
     nodes: tuple[int, ...] = (2, 3)
     channel: str = field(default_factory=lambda: f"faults-tools-{uuid.uuid4().hex[:8]}")
@@ -92,7 +96,8 @@ class ToolBench:
             scale=ds402.TorqueScale(rated_torque=0.177), heartbeat_period=0.1)
         self.bus = can.Bus(interface="virtual", channel=self.channel)
         self.lock = threading.Lock()
-        self._t0 = time.monotonic()
+        self._wall0 = time.time()
+        self._t_emu = 0.0  # the emulator's time (monotonic)
         self._stop = threading.Event()
         self._state = {n: self.emu.state(n) for n in self.nodes}
         with self.lock:
@@ -101,7 +106,8 @@ class ToolBench:
         self._thread.start()
 
     def now(self) -> float:
-        return time.monotonic() - self._t0
+        """[s] since the start, on the clock python-can's virtual bus stamps frames with."""
+        return time.time() - self._wall0
 
     def _send(self, msgs: list[can.Message]) -> None:
         for m in msgs:
@@ -116,19 +122,27 @@ class ToolBench:
                 t = self.now()
                 self.gaps.append((t, t - last))
                 last = t
-                if msg is not None:
-                    self.frames.append((t, msg.arbitration_id, bytes(msg.data)))
-                    self._send(self.emu.handle(msg, t))
+                while msg is not None:  # every frame queued, each at the time it was sent
+                    tm = min(max(self._t_emu, msg.timestamp - self._wall0), self.now())
+                    self._t_emu = tm
+                    self.frames.append((tm, msg.arbitration_id, bytes(msg.data)))
+                    self._send(self.emu.handle(msg, tm))
                     if msg.arbitration_id == 0x080:
                         for n in self.nodes:
-                            self.at_sync.append((t, n, self.emu.state(n),
+                            self.at_sync.append((tm, n, self.emu.state(n),
                                                  int(self.emu.value(n, 0x6077))))
-                self._send(self.emu.heartbeats(t))
-                for n in self.nodes:
-                    st = self.emu.state(n)
-                    if st is not self._state[n]:
-                        self._state[n] = st
-                        self.changes.append((t, n, st))
+                    self._changes(tm)
+                    msg = self.bus.recv(0)
+                self._t_emu = max(self._t_emu, self.now())
+                self._send(self.emu.heartbeats(self._t_emu))
+                self._changes(self._t_emu)
+
+    def _changes(self, t: float) -> None:
+        for n in self.nodes:
+            st = self.emu.state(n)
+            if st is not self._state[n]:
+                self._state[n] = st
+                self.changes.append((t, n, st))
 
     def state(self, n: int) -> ds402.State:
         with self.lock:
@@ -150,6 +164,21 @@ class ToolBench:
         self._stop.set()
         self._thread.join(2)
         self.bus.shutdown()
+
+
+def _jog_ok(b: ToolBench, res: Any, t0: float) -> tuple[bool, str]:
+    """A later jog ended ok, or its own drive stopped it because the host starved the jog's
+    heartbeat beyond the consumer time (measured from the beats' send times: the guard
+    doing its job, not a failure of the tools)."""
+    from stickslip_fw.bringup.guard import GUARD_CONSUMER_MS, GUARD_ID
+
+    if res.ok:
+        return True, "ok"
+    beats = [t for t, i, _ in b.frames if i == 0x700 + GUARD_ID and t >= t0]
+    gap = max((y - x for x, y in itertools.pairwise(beats)), default=0.0)
+    if "left OPERATION ENABLED" in (res.error or "") and gap > GUARD_CONSUMER_MS / 1000:
+        return True, f"stopped by its drive's guard: the host starved its heartbeat {gap:.3f} s"
+    return False, f"not ok: {res.error or res.restore_errors}"
 
 
 def _jog_killed(scale: float) -> dict[str, Any]:
@@ -201,8 +230,9 @@ def _jog_killed(scale: float) -> dict[str, Any]:
             res3 = jog(link3, 3, 1.0, 0.5, drives, listen=0.2)
         d2 = [(st, tq) for t, n, st, tq in b.at_sync if n == 2 and t >= t3]
         moved = [tq for st, tq in d2 if tq != 0 or st is ds402.State.OPERATION_ENABLED]
+        ok3, how3 = _jog_ok(b, res3, t3)
         bad += [m for ok, m in (
-            (res3.ok, f"jog 3 not ok: {res3.error or res3.restore_errors}"),
+            (ok3, f"jog 3 {how3}"),
             (bool(d2), "no SYNC of jog 3 heard"),
             (not moved, f"drive 2 took torque on jog 3's SYNC: {moved[:3]}")) if not ok]
         how = ("NOT disabled" if took is None else
@@ -210,7 +240,8 @@ def _jog_killed(scale: float) -> dict[str, Any]:
         obs = (f"jog of drive 2 (2 Nm, {res.per_mille} per mille) killed "
                f"{killed_at[0] if killed_at else float('nan'):.2f} s in; drive 2 {how}"
                f" (EMCY 0x8130: {'yes' if emcy else 'no'}), 0x6041 = {sw:#06x} "
-               f"({state.name}); a later jog of drive 3 ({len(d2)} SYNCs): drive 2 applied "
+               f"({state.name}); a later jog of drive 3 ({how3}, {len(d2)} SYNCs): drive 2 "
+               "applied "
                f"{'nothing' if not moved else 'torque'}")
         figs = {"guard_s": None if took is None else round(took, 4),
                 "feeder_gap_s": round(gap, 4), "statusword": sw}
@@ -249,16 +280,18 @@ def _set_enables(scale: float) -> dict[str, Any]:
         t3 = b.now()
         with b.link(0.5) as link3:
             res3 = jog(link3, 3, 1.0, 0.5, drives, listen=0.2)
+        ok3, how3 = _jog_ok(b, res3, t3)
         d2 = [(s, tq) for t, n, s, tq in b.at_sync if n == 2 and t >= t3]
         moved = [tq for s, tq in d2 if tq != 0 or s is ds402.State.OPERATION_ENABLED]
         bad += [m for ok, m in (
             (writes == [], f"{len(writes)} SDO downloads reached drive 2"),
             (st is ds402.State.SWITCH_ON_DISABLED, f"drive 2 {st.name}"),
-            (res3.ok, f"jog 3 not ok: {res3.error}"), (bool(d2), "no SYNC of jog 3 heard"),
+            (ok3, f"jog 3 {how3}"), (bool(d2), "no SYNC of jog 3 heard"),
             (not moved, f"drive 2 took torque on jog 3's SYNC: {moved[:3]}")) if not ok]
         obs = (f"refused without --force, nothing written: {', '.join(refused)}; 0x6060 = "
                f"{mode.value} on the disabled drive written (it enables nothing); drive 2 "
-               f"stays {st.name}; a later jog of drive 3 ({len(d2)} SYNCs): drive 2 applied "
+               f"stays {st.name}; a later jog of drive 3 ({how3}, {len(d2)} SYNCs): drive 2 "
+               "applied "
                f"{'nothing' if not moved else 'torque'}")
     finally:
         b.close()

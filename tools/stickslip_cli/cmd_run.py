@@ -110,8 +110,12 @@ def trace_failed(summary: dict[str, Any], trace: Path | None) -> None:
 
 
 def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return click.option("--force", is_flag=True,
-                        help="Overwrite existing output files (never through a symlink).")(fn)
+    """``--force`` for run and emulate: :func:`stickslip_cli.common.force_option`, exposed."""
+    from stickslip_cli.common import force_option as shared
+
+    deco: Callable[[Callable[..., Any]], Callable[..., Any]] = shared(
+        expose=True, help_text="Overwrite existing output files (never through a symlink).")
+    return deco(fn)
 
 
 def faults_option(fn: Callable[..., Any]) -> Callable[..., Any]:

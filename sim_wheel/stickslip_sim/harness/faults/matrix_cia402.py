@@ -541,6 +541,7 @@ def cia402_rows() -> list[Row]:
             bytes([0x82, DRIVE])),
         _m3_reset_all(), _m3_boot(), _m4(), _shutdown_clean(), _shutdown_silent(),
         *_foreign_control_rows(),
+        *_tool_rows(),
     ]
 
 
@@ -704,3 +705,11 @@ def _foreign_control_rows() -> list[Row]:
     SYNC COB-ID drift, forged heartbeat, a stall the drives see."""
     return [_rpdo2_rogue(0x300 + DRIVE), _rpdo2_rogue(0x240), _rpdo1_flood_default(),
             _sync_cob_drift(), _forged_heartbeat(), _stall_consumer()]
+
+
+def _tool_rows() -> list[Row]:
+    """Issue 24's bring-up tool rows ("jog killed", "set that enables"): the tools' library
+    against the emulated drives (:mod:`.tools_cia402`), no daemon."""
+    from stickslip_sim.harness.faults.tools_cia402 import tool_rows
+
+    return tool_rows()

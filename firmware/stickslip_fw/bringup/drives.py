@@ -4,7 +4,7 @@ The library behind ``stickslip drives``; built on the ``canopen`` package over a
 bus. This module never enables a drive and writes nothing but the reset sequence
 (:meth:`DriveLink.reset`, on explicit request only: fault reset, disable voltage out of QUICK
 STOP ACTIVE, an NMT reset for a latched error); ``drives jog``
-(:mod:`stickslip_cli.drives_jog`) is the one command that enables a drive, within limits.
+(:mod:`stickslip_fw.bringup.jog`) is the one command that enables a drive, within limits.
 
 - :meth:`DriveLink.scan`: an SDO upload of 0x1000 (device type) to every node id asked, all at
   once; a node answers with the upload response or an abort for 0x1000. Heartbeats heard in
@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
+
 from stickslip_fw.wire.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [
@@ -480,13 +481,14 @@ class DriveLink:
         return out
 
     def _clear(self, n: int, before: str, settle: float) -> ResetResult:
-        """A node not in FAULT: QUICK STOP ACTIVE -> controlword 0x0000 (disable voltage); a
+        """A node not in FAULT: QUICK STOP ACTIVE or enabled (SWITCHED ON, OPERATION ENABLED:
+        e.g. left so by a forced ``drives set``) -> controlword 0x0000 (disable voltage); a
         latched error (0x1001 != 0) -> NMT reset node; else nothing is written."""
         reg = self._u(n, 0x1001, 0, "error register", "<B", optional=True)
         if reg:
             self._send(0x000, bytes([0x81, n]))  # NMT reset node: clears a latched error
             how = "NMT reset node"
-        elif before == "QUICK STOP ACTIVE":
+        elif before in ("QUICK STOP ACTIVE", "SWITCHED ON", "OPERATION ENABLED"):
             self.download(n, 0x6040, 0, b"\x00\x00", "controlword (disable voltage)")
             how = "disable voltage"
         else:

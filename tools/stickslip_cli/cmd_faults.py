@@ -68,8 +68,8 @@ def render_list(listed: list[dict[str, str]]) -> str:
                    "with --only and --no-processes, the rows those would run.")
 @click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
               show_default=True,
-              help="The drive profile whose rows run: native (the 41 rows) or cia402 (issue "
-                   "17's C1-C5, M1-M4 and the shutdown against emulated CiA 402 drives).")
+              help="The drive profile whose rows run: native (the 41 rows) or cia402 (the 27 "
+                   "rows of issues 17 and 24 against emulated CiA 402 drives).")
 @click.option("--workdir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for the rows' files (default: a temporary folder).")
 @domain_errors

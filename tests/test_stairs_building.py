@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
+from repro import GEOMETRY_REL, across_machines, printed, same_machine
 from stickslip_cli.main import cli
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs import linkage as lk
@@ -78,8 +79,9 @@ def test_the_search_is_reproducible_and_writes_every_design(tmp_path: Path) -> N
     seen: list[lk.Evaluation] = []
     a = lk.search(s, fr, seed=3, budget=2, popsize=2, on_eval=seen.append)
     b = lk.search(s, fr, seed=3, budget=2, popsize=2)
-    assert [e.point for e in a] == [e.point for e in b]
-    assert [e.score for e in a] == [e.score for e in b] and len(seen) == len(a) >= 2
+    # same machine (tests/repro.py): the seeded search again, bit for bit
+    same_machine([e.as_dict() for e in a], [e.as_dict() for e in b], "the search repeated")
+    assert len(seen) == len(a) >= 2
     with pytest.raises(ValueError, match="seed"):
         lk.search(s, fr, seed=-1, budget=2)
 
@@ -100,16 +102,29 @@ def test_design_linkage_cli_writes_each_design_and_a_loadable_robot(tmp_path: Pa
     assert "--seed 2 --budget 3" in robot.read_text()
 
 
+def _shipped_header() -> dict[str, str]:
+    """What the shipped robot file's header says (``linkage.robot_header``): the command that
+    found it, the design's index, its score, its climbs' outcomes and design point as printed."""
+    head = " ".join(ln.lstrip("# ") for ln in (DATA / "robot_building.toml").read_text()
+                    .splitlines() if ln.startswith("#"))
+    m = re.search(r"Found by `stickslip (design linkage[^`]*)`.*?design #(\d+),\s*score "
+                  r"(\d+\.\d+).*?rise/run: ([^)]*)\)\.\s*Design point: (\S.*?)\s*"
+                  r"(?:Searched|See|$)", head)
+    assert m is not None, head[:400]
+    return {"command": m[1], "index": m[2], "score": m[3], "climbs": m[4], "point": m[5]}
+
+
 def test_the_shipped_design_reproduces_its_score() -> None:
-    path = DATA / "robot_building.toml"
-    head = path.read_text()
-    m = re.search(r"score (\d+\.\d+)", head)
-    assert m is not None
-    g = load_robot(path)
+    """Across machines (tests/repro.py): the shipped geometry's score prints as its header's."""
+    g = load_robot(DATA / "robot_building.toml")
     stairs = lk.search_stairs()
     fr = lk.search_friction()
-    score = sum(lk.climb(g, s, fr).score for s in stairs) / len(stairs)
-    assert score == pytest.approx(float(m.group(1)), abs=1e-6)
+    climbs = [lk.climb(g, s, fr) for s in stairs]
+    score = sum(c.score for c in climbs) / len(stairs)
+    head = _shipped_header()
+    printed(score, head["score"], "the shipped design's score")
+    outcomes = [c.split()[-1] for c in head["climbs"].split("; ")]
+    assert [c.outcome for c in climbs] == outcomes  # discrete: top / stuck
 
 
 def test_the_building_flight_is_climbed_under_velocity_control_with_the_links_on_top() -> None:
@@ -194,14 +209,21 @@ def test_bad_search_and_friction_input_is_one_line(args: list[str], msg: str) ->
 
 @pytest.mark.hil  # the whole search: 330 climbs, 1-3 min (make hil)
 def test_design_linkage_seed_reproduces_the_shipped_design_and_score(tmp_path: Path) -> None:
-    head = (DATA / "robot_building.toml").read_text()
-    m = re.search(r"--seed (\d+) --budget (\d+).*?design #(\d+),\s*# score (\d+\.\d+)", head,
-                  re.S)
-    assert m is not None, head[:300]
-    seed, budget, index, score = int(m[1]), int(m[2]), int(m[3]), float(m[4])
-    r = _run("design", "linkage", "--seed", seed, "--budget", budget, "--json",
-             "--write", tmp_path / "robot.toml")
+    """Across machines (tests/repro.py): the command of the shipped robot file's header, run
+    again with ``--write``, finds the same design (index, climbs' outcomes: equal), its score
+    and design point print as the header's, and the written geometry is the shipped one
+    within a relative 1e-9 (every searched number; the last bits differ across CPUs)."""
+    head = _shipped_header()
+    written = tmp_path / "robot.toml"
+    r = _run(*head["command"].split(), "--json", "--write", written)
     assert r.exit_code == 0, r.output
     best = json.loads(r.output[r.output.index("{"):])["best"]
-    assert best["index"] == index and best["score"] == pytest.approx(score, abs=1e-6)
-    assert load_robot(tmp_path / "robot.toml") == load_robot(DATA / "robot_building.toml")
+    assert best["index"] == int(head["index"])  # discrete: the design found
+    printed(best["score"], head["score"], "the score")
+    assert "; ".join(f"{c['rise'] * 1e3:.0f}/{c['run'] * 1e3:.0f} mm {c['outcome']}"
+                     for c in best["climbs"]) == head["climbs"]
+    for item in head["point"].split(", "):
+        name, text = item.split("=")
+        printed(best["point"][name], text, f"design point {name}")
+    across_machines(load_robot(written), load_robot(DATA / "robot_building.toml"),
+                    "the written robot against robot_building.toml", rel=GEOMETRY_REL)

@@ -8,6 +8,7 @@ import random
 import re
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import cantools
@@ -34,7 +35,8 @@ from stickslip_fw.wire.frames import (
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "stickslip_dbc" / "stickslip.dbc"
-CANTOOLS = ROOT / ".venv" / "bin" / "cantools"
+#: the cantools command line of the interpreter that runs the suite (any venv)
+CANTOOLS = [sys.executable, "-m", "cantools"]
 NODES = range(1, 7)
 FAMILIES = ("DRIVE_FEEDBACK", "DRIVE_COMMAND", "DRIVE_HEARTBEAT", "CTRL_TELEMETRY", "PLANT_TRUTH",
             "CTRL_FRICTION")
@@ -64,7 +66,7 @@ def test_shipped_dbc_is_the_repo_file() -> None:
 
 
 def test_cantools_dump_reads_the_file() -> None:
-    r = subprocess.run([str(CANTOOLS), "dump", str(DBC)], capture_output=True, text=True,
+    r = subprocess.run([*CANTOOLS, "dump", str(DBC)], capture_output=True, text=True,
                        timeout=60, check=False)
     assert r.returncode == 0, r.stderr
     assert "DRIVE_COMMAND_2" in r.stdout and "0x202" in r.stdout

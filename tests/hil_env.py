@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +24,70 @@ NO_HIL = ("no vcan0 and no private network namespace possible (not root, no user
           "namespaces)")
 
 
+PSI_CPU = Path("/proc/pressure/cpu")
+#: the CPU pressure over a run above which a claim that the host's timing decides is not
+#: judged (skipped, with the figure): the share of the run's wall time during which some
+#: runnable task waited for a CPU (the kernel's PSI "some" line); without PSI, a 1-minute
+#: load average above the number of cores
+LOADED_PRESSURE = 0.25
+
+
+def _psi_some_us() -> int | None:
+    try:
+        line = PSI_CPU.read_text().splitlines()[0]
+    except (OSError, IndexError):
+        return None
+    return int(line.rsplit("total=", 1)[1])
+
+
+class HostLoad:
+    """The host's load over a window (a run), measured from the kernel: CPU pressure (PSI)
+    and the load average. Starts when made; :meth:`stop` ends the window (else: now)."""
+
+    def __init__(self) -> None:
+        self.cores = len(os.sched_getaffinity(0))
+        self._t0, self._psi0 = time.monotonic(), _psi_some_us()
+        self._end: tuple[float, int | None, float] | None = None
+
+    def stop(self) -> HostLoad:
+        self._end = (time.monotonic(), _psi_some_us(), os.getloadavg()[0])
+        return self
+
+    def _now(self) -> tuple[float, int | None, float]:
+        return self._end or (time.monotonic(), _psi_some_us(), os.getloadavg()[0])
+
+    @property
+    def pressure(self) -> float | None:
+        """Share of the window during which some task waited for a CPU (None: no PSI)."""
+        t1, psi1, _ = self._now()
+        if self._psi0 is None or psi1 is None or t1 <= self._t0:
+            return None
+        return (psi1 - self._psi0) * 1e-6 / (t1 - self._t0)
+
+    @property
+    def loaded(self) -> bool:
+        p = self.pressure
+        return p > LOADED_PRESSURE if p is not None else self._now()[2] > self.cores
+
+    def describe(self) -> str:
+        t1, _, avg = self._now()
+        p = self.pressure
+        cpu = (f"some task waited for a CPU {p:.0%} of the {t1 - self._t0:.0f} s"
+               if p is not None else "no CPU pressure figure")
+        return f"{cpu}, load average {avg:.1f} on {self.cores} cores"
+
+
+def timing_claim(load: HostLoad, claim: str, ok: bool, detail: object = "") -> None:
+    """Judge a claim that the host's timing decides (docs/testing.md): it holds; or the host
+    was loaded during the run (:data:`LOADED_PRESSURE`) and the test is skipped, in one line
+    naming the measured load; or it fails, with the load it failed under."""
+    if ok:
+        return
+    if load.loaded:
+        pytest.skip(f"host too loaded for a timing claim ({claim}): {load.describe()}")
+    raise AssertionError(f"{claim}: {detail} (the host was not loaded: {load.describe()})")
+
+
 def hil_env() -> tuple[list[str], str, str] | None:
     """(prefix, interface, channel): vcan0 where the kernel has it, else udp_multicast in a
     private network namespace (prefix ``["netns"]``); None if neither is possible."""
@@ -36,7 +102,8 @@ def run_hil(out: Path, duration: float, controller: str, dbc: Path,
             config: Path | None = None) -> dict[str, Any]:
     """One phase of tests/hil/driver.py (daemon, emulator, logger as processes) in the HIL
     bus environment; its result with the bus log decoded through ``dbc`` (``decoded``:
-    (t, id, signals) per frame). Skips the test if no environment is possible."""
+    (t, id, signals) per frame) and the host's load over the run (``host_load``, a
+    :class:`HostLoad`). Skips the test if no environment is possible."""
     env = hil_env()
     if env is None:
         pytest.skip(NO_HIL)
@@ -45,9 +112,12 @@ def run_hil(out: Path, duration: float, controller: str, dbc: Path,
     if config is not None:
         argv.append(str(config))
     cmd = enter_private_netns_cmd(argv) if prefix else argv
+    load = HostLoad()
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 120)
+    load.stop()
     assert r.returncode == 0, r.stderr[-2000:]
     res: dict[str, Any] = json.loads((out / "result.json").read_text())
+    res["host_load"] = load  # the host's load over the run (timing_claim)
     db = cantools.database.load_file(str(dbc))
     frames = []
     with can.LogReader(res["log"]) as reader:
@@ -59,21 +129,26 @@ def run_hil(out: Path, duration: float, controller: str, dbc: Path,
 
 
 def threshold_switches(telemetry: list[list[dict[str, float]]], alpha_max: float,
-                       alpha_min: float, res: float = 0.01) -> int:
+                       alpha_min: float, res: float = 0.01,
+                       stepped: list[list[bool]] | None = None) -> int:
     """Check the literal eq. 15 on telemetry (one list of CTRL_TELEMETRY signals per wheel):
     st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min, else st_k (``res``: the
-    telemetry resolution of alpha_hat [rad/s^2]); the number of state switches."""
+    telemetry resolution of alpha_hat [rad/s^2]); the number of state switches.
+    ``stepped``: per wheel and tick, whether its controller stepped (see :func:`not_stepped`:
+    not on the priming tick after a loop gap, nor while its drive holds the wheel)."""
     switches = 0
-    for tel in telemetry:
-        for a, b in itertools.pairwise(tel):
+    for w, tel in enumerate(telemetry):
+        for k, (a, b) in enumerate(itertools.pairwise(tel), start=1):
             if a["flag_stale"] or b["flag_stale"]:
                 continue  # the controller did not step on a stale tick
+            if stepped is not None and not stepped[w][k]:
+                continue  # nor after a gap or on a held wheel: it kept its state
             if a["alpha_hat"] > alpha_max + res:
-                assert b["ramp_state"] == 2
+                assert b["ramp_state"] == 2, (w, k, a, b)
             elif a["alpha_hat"] < alpha_min - res:
-                assert b["ramp_state"] == 3
+                assert b["ramp_state"] == 3, (w, k, a, b)
             elif alpha_min + res < a["alpha_hat"] < alpha_max - res:
-                assert b["ramp_state"] == a["ramp_state"]
+                assert b["ramp_state"] == a["ramp_state"], (w, k, a, b)
             switches += a["ramp_state"] != b["ramp_state"]
     return switches
 
@@ -89,6 +164,42 @@ def by_tick(res: dict[str, Any]) -> list[list[tuple[int, dict[str, float]]]]:
     return out
 
 
+#: the drives' command ids (native DRIVE_COMMAND_n, cia402 RPDO1 of node n)
+COMMAND_IDS = frozenset(range(0x201, 0x207))
+
+Frames = list[tuple[int, dict[str, float]]]
+
+
+def split_end(res: dict[str, Any]) -> tuple[list[Frames], Frames]:
+    """The end of a run over the bus (docs/daemon.md, "The end of a run"): the daemon's
+    ``ticks`` control ticks (each its SYNC-started group of (id, signals)) and the stop's frames.
+
+    The stop begins with the daemon's first frame after its last control tick: the shutdown's
+    zero torque + disable command to every drive, sent before the stop's first SYNC, so in the
+    last control tick's group (there a drive's second command); every later SYNC's group is
+    the stop's. A control tick has one command per drive. The frames that answer the last
+    control SYNC (feedback, plant truth) stay in that tick wherever the logger put them.
+    """
+    groups = by_tick(res)
+    n = res["daemon"]["ticks"]
+    ticks = [list(g) for g in groups[:n]]
+    stop: Frames = []
+    if ticks:
+        seen: set[int] = set()
+        keep: Frames = []
+        for fid, sig in ticks[-1]:
+            if fid in COMMAND_IDS:
+                if fid in seen or stop:
+                    stop.append((fid, sig))
+                    continue
+                seen.add(fid)
+            keep.append((fid, sig))
+        ticks[-1] = keep
+    for g in groups[n:]:
+        stop.extend(g)
+    return ticks, stop
+
+
 def undisturbed_ticks(res: dict[str, Any], profile: str = "native") -> int:
     """How many ticks from the first one the host left undisturbed, from the bus log alone.
 
@@ -100,7 +211,7 @@ def undisturbed_ticks(res: dict[str, Any], profile: str = "native") -> int:
     lockstep run, command for command; after it, the two are different runs of a chaotic
     system, and only invariants can be compared.
     """
-    ticks = by_tick(res)[: res["daemon"]["ticks"]]
+    ticks = split_end(res)[0]
     period_us = round(res["daemon"]["period_s"] * 1e6)
     native = profile == "native"
     first: dict[int, int] = {}

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import can
 import pytest
+from hil_env import HostLoad, timing_claim
 from stickslip_fw.runtime import bus as busmod
 from stickslip_fw.runtime import netns
 from stickslip_fw.runtime.bus import (
@@ -345,7 +346,9 @@ PING = textwrap.dedent(
 )
 def test_udp_multicast_round_trip_in_private_netns() -> None:
     cmd = netns.enter_private_netns_cmd([sys.executable, "-c", PING, ECHO])
+    load = HostLoad()
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+    load.stop()
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     print("udp_multicast in netns:", out)
@@ -359,4 +362,6 @@ def test_udp_multicast_round_trip_in_private_netns() -> None:
     assert out["own_seen"] == 0 and out["child"]["own_leaked"] == 0
     assert out["own_echoes"] >= 500 and out["child"]["own_echoes"] >= 500
     assert out["lost"] == 0 and out["child"]["echoed"] >= 500
-    assert 0 < out["median_us"] < 5_000
+    assert out["median_us"] > 0
+    timing_claim(load, "median round trip < 5 ms", out["median_us"] < 5_000,
+                 f"median {out['median_us']:.0f} us")

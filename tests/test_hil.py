@@ -19,7 +19,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import by_tick, not_stepped, run_hil, threshold_switches, undisturbed_ticks
+from hil_env import (
+    COMMAND_IDS,
+    not_stepped,
+    run_hil,
+    split_end,
+    threshold_switches,
+    undisturbed_ticks,
+)
 from stickslip_dbc import dbc_path
 from stickslip_fw.core.params import TractionParams
 
@@ -86,8 +93,7 @@ def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
     step_up, step_down = p.k_i * p.period, -p.k_d * p.period
     held = not_stepped(hil)  # stale, first after a loop gap, drive watchdog hold (+1 tick)
     n = 0
-    for k, (a, b) in enumerate(itertools.pairwise(by_tick(hil)[: hil["daemon"]["ticks"]]),
-                               start=1):
+    for k, (a, b) in enumerate(itertools.pairwise(split_end(hil)[0]), start=1):
         for w in TRACTION_WHEELS:
             ca = next(s for i, s in a if i == 0x200 + w)
             cb = next(s for i, s in b if i == 0x200 + w)
@@ -100,18 +106,25 @@ def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
 
 
 def test_state_switches_at_the_thresholds(hil: dict[str, Any]) -> None:
-    """Literal eq. 15: st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min, else st_k."""
+    """Literal eq. 15: st_{k+1} = 2 iff a_k > alpha_max, 3 iff a_k < alpha_min, else st_k, on
+    the ticks the controller stepped (not the priming tick after a loop gap, nor while the
+    drive's watchdog held the wheel: a loaded host makes those)."""
     p = TractionParams()
     tel = [_telemetry(hil, w) for w in TRACTION_WHEELS]
-    assert threshold_switches(tel, p.alpha_max, p.alpha_min) > 8  # breaks away, re-ramps
-
+    held = not_stepped(hil)
+    stepped = [[w not in held[k] for k in range(len(t))] for w, t in zip(TRACTION_WHEELS, tel,
+                                                                          strict=True)]
+    # it breaks away and re-ramps
+    assert threshold_switches(tel, p.alpha_max, p.alpha_min, stepped=stepped) > 8
 
 
 def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
     """Same config, same plant: up to the first tick the host disturbed, every torque command
     over the bus is the lockstep run's (at the DBC's 0.001 Nm) and the plant's slip (its
     PLANT_TRUTH frames) is lockstep's (at their 1e-5 m). An idle host leaves all 6000 ticks
-    undisturbed; a loaded one fewer, which the run itself measures."""
+    undisturbed; a loaded one fewer, which the run itself measures. The comparison covers
+    every control tick and none of the stop (``split_end``: the stop's zero torque goes out
+    after the last control tick's commands, in its SYNC's group)."""
     from stickslip_fw.config import load_config, wheel_setups
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.harness.lockstep import LockstepRunner
@@ -123,12 +136,64 @@ def test_real_time_agrees_with_lockstep(hil: dict[str, Any]) -> None:
     n = undisturbed_ticks(hil)
     print(f"undisturbed ticks: {n} of {hil['daemon']['ticks']}")
     assert n >= 1
-    ticks = by_tick(hil)
+    ticks = split_end(hil)[0]
     rows = {w: [r for r in ls.rows if r[1] == w] for w in range(1, 7)}
+    from stickslip_fw.runtime.scheduler import control_ticks
+
+    # lockstep runs every deadline before the end: the daemon's control ticks and its skips
+    assert n <= len(ticks) <= ls.ticks == len(rows[1]) == control_ticks(
+        DURATION, round(cfg.loop.period * 1e9))
     for k in range(n):
-        got = {i - 0x200: s["torque"] for i, s in ticks[k] if 0x200 < i <= 0x206}
+        got = {i - 0x200: s["torque"] for i, s in ticks[k] if i in COMMAND_IDS}
         want = {w: rows[w][k][5] for w in range(1, 7)}
         assert got == pytest.approx(want, abs=0.0006), (k, got, want)
     last = n - 1
     slip = {i - 0x6E0: s["slip_distance"] for i, s in ticks[last] if 0x6E0 < i <= 0x6E6}
     assert slip == pytest.approx({w: rows[w][last][11] for w in range(1, 7)}, abs=2e-5)
+
+
+def test_the_run_ends_at_its_last_control_tick(hil: dict[str, Any]) -> None:
+    """The end of a run (docs/daemon.md), the same in the daemon's trace, over the bus and in
+    lockstep: the daemon's ``ticks`` control ticks are its trace's ticks and the bus log's
+    control ticks, one command per drive each, the trace's torques those commands; the last
+    control tick is the last deadline before the end (lockstep runs exactly those deadlines);
+    the stop is what follows: zero torque + disable to every drive once per stop SYNC, in no
+    trace row. Fails if the stop's frame is counted as a control tick, or a control tick is
+    lost (on either side), whatever the host's load: nothing here is timing."""
+    from stickslip_fw.runtime.scheduler import control_ticks
+    from stickslip_fw.runtime.trace import read_trace
+
+    d = hil["daemon"]
+    n = d["ticks"]
+    period_ns = round(d["period_s"] * 1e9)
+    grid = control_ticks(DURATION, period_ns)
+    ticks, stop = split_end(hil)
+    # the daemon's trace: n ticks of 6 rows, on the deadline grid before the end
+    tr = read_trace(hil["trace"])
+    ts = sorted({float(t) for t in tr["t"]})
+    assert len(tr["t"]) == 6 * n and len(ts) == n, (len(tr["t"]), len(ts), n)
+    idx = [round(t / d["period_s"]) for t in ts]
+    assert idx[-1] <= grid - 1 and idx[-1] >= grid - 1 - d["skipped"], (idx[-1], grid)
+    # over the bus: n control ticks, each one SYNC and one enabled command per drive, the
+    # trace's torque for that tick (the DBC's 0.001 Nm)
+    assert len(ticks) == n
+    by_t: dict[float, dict[int, float]] = {}
+    for t, w, q in zip(tr["t"], tr["wheel"], tr["torque"], strict=True):
+        by_t.setdefault(float(t), {})[int(w)] = float(q)
+    for k, (tick, t) in enumerate(zip(ticks, ts, strict=True)):
+        assert tick[0][0] == 0x080 and sum(i == 0x080 for i, _ in tick) == 1, k
+        cmds = {i - 0x200: s for i, s in tick if i in COMMAND_IDS}
+        assert len(cmds) == sum(i in COMMAND_IDS for i, _ in tick) == 6, k
+        assert all(s["enable"] for s in cmds.values()), k
+        got = {w: s["torque"] for w, s in cmds.items()}
+        assert got == pytest.approx(by_t[t], abs=0.0006), (k, got, by_t[t])
+    # the stop: a zero torque, disabled command to every drive before each of its SYNCs
+    sh = d["shutdown"]
+    stop_cmds = [s for i, s in stop if i in COMMAND_IDS]
+    assert sum(i == 0x080 for i, _ in stop) == sh["syncs_sent"] >= 1
+    assert len(stop_cmds) == sh["commands_sent"] == 6 * sh["syncs_sent"]
+    assert stop[0][0] in COMMAND_IDS  # the stop's first frame: a command, before its SYNC
+    assert all(s["torque"] == 0.0 and not s["enable"] for s in stop_cmds)
+    # lockstep runs the same deadlines (test_real_time_agrees_with_lockstep, and without
+    # processes tests/test_run_end.py)
+    assert grid == round(DURATION / d["period_s"]) >= n

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import by_tick, run_hil, threshold_switches, undisturbed_ticks
+from hil_env import run_hil, split_end, threshold_switches, undisturbed_ticks
 from stickslip_dbc import cia402_dbc_path
 from stickslip_fw.config import load_config, wheel_setups
 from stickslip_fw.core.params import TractionParams
@@ -90,7 +90,7 @@ def test_torque_ramps_at_k_i_and_k_d_in_per_mille(hil: dict[str, Any]) -> None:
     p = TractionParams()
     q = SCALE.to_wheel(1)
     n = 0
-    for a, b in itertools.pairwise(by_tick(hil)[: hil["daemon"]["ticks"]]):
+    for a, b in itertools.pairwise(split_end(hil)[0]):
         for w in TRACTION_WHEELS:
             ca = next(s for i, s in a if i == 0x200 + w)
             cb = next(s for i, s in b if i == 0x200 + w)
@@ -137,7 +137,7 @@ def test_agrees_with_the_native_profile_and_cia402_lockstep(hil: dict[str, Any])
     rows = {w: [r for r in ls["cia402"].rows if r[1] == w] for w in TRACTION_WHEELS}
     k_first = min(next(i for i, r in enumerate(rows[w]) if r[4] == 2) for w in TRACTION_WHEELS)
     n = min(k_first, undisturbed_ticks(hil, "cia402"))
-    ticks = by_tick(hil)
+    ticks = split_end(hil)[0]  # the control ticks, none of the stop
     for k in range(n):
         for w in TRACTION_WHEELS:
             tel = next(s for i, s in ticks[k] if i == 0x690 + w)

@@ -282,7 +282,7 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
     # command, whatever the grade; this is the comparison a disturbed climb still has.
     import can
     import cantools
-    from hil_env import by_tick, undisturbed_ticks
+    from hil_env import split_end, undisturbed_ticks
     from stickslip_dbc import dbc_path
 
     db = cantools.database.load_file(str(dbc_path()))
@@ -292,7 +292,7 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
                    for m in reader]
     res = {"decoded": decoded, "daemon": h["daemon"]}
     n = undisturbed_ticks(res)
-    ticks = by_tick(res)
+    ticks = split_end(res)[0]  # the control ticks, none of the stop
     rows = {w: [r for r in ls.rows if r[1] == w] for w in (1, 2, 3)}
     n = min(n, *(len(r) for r in rows.values()))
     print(f"{controller}: undisturbed ticks {n} of {h['daemon']['ticks']} ({h['grade']})")

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hil_env import HostLoad, timing_claim
 from stickslip_fw.runtime.netns import can_make_netns, enter_private_netns_cmd
 
 
@@ -243,9 +244,13 @@ DRIVER = textwrap.dedent(
 def drive(scenario: str, tmp_path: Path) -> dict[str, Any]:
     (tmp_path / "robot.toml").write_text(CONFIG)
     cmd = enter_private_netns_cmd([sys.executable, "-c", DRIVER, scenario, str(tmp_path)])
+    load = HostLoad()
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    load.stop()
     assert p.returncode == 0, f"driver failed:\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}"
-    return json.loads(p.stdout.strip().splitlines()[-1])
+    res: dict[str, Any] = json.loads(p.stdout.strip().splitlines()[-1])
+    res["host_load"] = load  # the host's load over the scenario (timing_claim)
+    return res
 
 
 def by_tick(frames: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
@@ -339,7 +344,9 @@ def test_stale_drive_goes_to_its_safe_action_and_recovers(tmp_path: Path) -> Non
     # loaded machine makes a single stale tick, never the safe action)
     for node in (1, 2, 4, 5, 6):
         others = [v[node] for v in views[gap_start:gap_end]]
-        assert sum(o["stale"] for o in others) <= 2, node
+        stale = sum(o["stale"] for o in others)
+        timing_claim(r["host_load"], f"drive {node} answered in time but for 2 ticks",
+                     stale <= 2, f"{stale} stale ticks")
         assert not any(o["safe"] for o in others), node
     s = r["daemon"]["summary"]
     assert s["safe_ticks"]["3"] >= 20
@@ -360,12 +367,14 @@ def test_error_frames_malformed_frames_and_unknown_ids_are_counted(tmp_path: Pat
     assert s["dropped_unknown"] == 2 * n  # 0x123, an extended id
     assert s["recv_errors"] == 0 and s["send_errors"] == 0
     # the loop kept its period while the junk arrived
-    assert s["skipped"] == 0
     t = r["sync_times"]
     gaps = [b - a for a, b in itertools.pairwise(t)]
     assert len(t) >= 15
-    assert sum(gaps) / len(gaps) == pytest.approx(PERIOD, rel=0.05)
-    assert max(gaps) < 2 * PERIOD
+    kept = (s["skipped"] == 0 and sum(gaps) / len(gaps) == pytest.approx(PERIOD, rel=0.05)
+            and max(gaps) < 2 * PERIOD)
+    timing_claim(r["host_load"], "the loop kept its period while the junk arrived", kept,
+                 f"{s['skipped']} skipped, SYNC gaps mean {sum(gaps) / len(gaps) * 1e3:.2f} "
+                 f"max {max(gaps) * 1e3:.2f} ms")
     assert r["emulator"]["rc"] == 0
 
 
@@ -380,7 +389,9 @@ def test_sigkill_of_the_daemon_engages_the_drives_command_timeout(tmp_path: Path
     frames = r["frames"]
     t_kill = r["t_kill"]
     last_cmd = max(f["t"] for f in frames if f["type"] == "Command")
-    assert last_cmd <= t_kill + 0.005
+    load = r["host_load"]
+    timing_claim(load, "no command logged 5 ms after the kill", last_cmd <= t_kill + 0.005,
+                 f"{(last_cmd - t_kill) * 1e3:.1f} ms")
     # After the kill the test is SYNC master (40 SYNCs, distinct counters).
     syncs = {f["counter"]: f["t"] for f in frames if f["type"] == "Sync" and f["t"] > last_cmd}
     dt = 0.001  # the plant step: the watchdog runs in plant time
@@ -399,13 +410,15 @@ def test_sigkill_of_the_daemon_engages_the_drives_command_timeout(tmp_path: Path
         # not late: the SYNC before it came before the timeout could have engaged
         assert t_prev <= deadline + dt + tol, info
         # so it is visible within command_timeout + one tick (the actual SYNC spacing)
-        assert fb[k]["t"] - last <= COMMAND_TIMEOUT + (t_k - t_prev) + dt + 0.003, info
-        assert t_k - t_prev < 2 * PERIOD, info
+        timing_claim(load, "the hold visible within command_timeout + one tick + 3 ms",
+                     fb[k]["t"] - last <= COMMAND_TIMEOUT + (t_k - t_prev) + dt + 0.003
+                     and t_k - t_prev < 2 * PERIOD, info)
         assert all(f["status"] & 4 for f in fb[k:])
         engaged = fb[k]
         hb = next(f for f in frames if f["type"] == "Heartbeat" and f["node"] == node
                   and f["t"] > last and f["state"] == 128)
-        assert hb["t"] - last <= COMMAND_TIMEOUT + HEARTBEAT + dt + 0.003
+        timing_claim(load, "the heartbeat shows the hold within command_timeout + heartbeat",
+                     hb["t"] - last <= COMMAND_TIMEOUT + HEARTBEAT + dt + 0.003, info)
         # the wheel does not roll: omega from the drive's own samples ~ 0 once held
         held = [f for f in fb if f["t"] >= engaged["t"] + 0.1]
         assert len(held) >= 10

@@ -21,7 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DurationStats", "PeriodicScheduler", "TickInfo", "TickTimingStats"]
+__all__ = ["DurationStats", "PeriodicScheduler", "TickInfo", "TickTimingStats", "control_ticks"]
+
+
+def control_ticks(duration: float, period_ns: int) -> int:
+    """The control ticks of a run of ``duration`` [s] (docs/daemon.md, "The end of a run"):
+    the deadlines ``k * period`` (k = 0, 1, ...) before its end, ``ceil(duration / period)``
+    in integer nanoseconds. The daemon runs each of them (or counts it skipped) and then
+    stops; lockstep runs them all. The last is the last control tick; the stop comes after."""
+    if period_ns <= 0:
+        raise ValueError(f"period_ns: must be > 0, got {period_ns}")
+    return -(-round(duration * 1e9) // period_ns)
 
 
 @dataclass(frozen=True, slots=True)

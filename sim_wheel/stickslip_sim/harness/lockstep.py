@@ -45,6 +45,7 @@ from stickslip_fw.config import DrivesConfig
 from stickslip_fw.core.params import PIDParams, TractionParams, Variant
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.profiles.base import BootReport
+from stickslip_fw.runtime.scheduler import control_ticks
 from stickslip_fw.runtime.trace import BODY_COLUMNS, ESTIMATE_COLUMNS, SIM_COLUMNS
 from stickslip_fw.wire.frames import CanAdapter, Feedback
 
@@ -322,7 +323,8 @@ class LockstepRunner:
             duration = DEFAULT_MAX_DURATION
         if not duration >= 0.0:
             raise ValueError(f"duration: must be >= 0 s, got {duration!r}")
-        total = round(duration / self.period)
+        # the daemon's control ticks of this duration (the deadlines before its end)
+        total = control_ticks(duration, round(self.period * 1e9))
         reason = "duration"
         # no cyclic garbage collection during the run (restored after): the trace's rows and
         # the tick's short-lived tuples made it scan ~5 % of a climb's time; a tick makes no

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import can
 from click.testing import CliRunner
+from repro import across_machines
 from stickslip_cli.main import cli
 from stickslip_fw.buslog import logio, record
 from stickslip_fw.wire.frames import CanAdapter, Command, Sync
@@ -154,7 +155,8 @@ def test_readme_encode_count_matches_benchmark() -> None:
     line = next(ln for ln in readme.splitlines() if ln.startswith("- Controller tick"))
     n = int(re.search(r"(\d+) encodes", line).group(1))  # type: ignore[union-attr]
     bench = json.loads((ROOT / "docs" / "bench" / "controller.json").read_text())
-    assert n == _find(bench, "frames_per_tick")["encoded"]
+    # across machines (tests/repro.py): a count, equal
+    across_machines(n, _find(bench, "frames_per_tick")["encoded"], "README encodes per tick")
 
 
 def _find(obj: object, key: str) -> dict:  # type: ignore[type-arg]

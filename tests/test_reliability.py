@@ -32,6 +32,7 @@ import can
 import msgpack
 import pytest
 from click.testing import CliRunner
+from repro import same_machine
 from stickslip_cli import monitor, tuneclient
 from stickslip_cli.main import cli
 from stickslip_fw.buslog import record
@@ -646,8 +647,8 @@ def test_fault_bus_is_reproducible() -> None:
                      bitflip=0.02)
     a = faults._sim(0.5, spec=spec).summary
     b = faults._sim(0.5, spec=spec).summary
-    for k in ("rejected", "stale_ticks", "frames_sent"):
-        assert a[k] == b[k]
+    keys = ("rejected", "stale_ticks", "frames_sent")
+    same_machine({k: a[k] for k in keys}, {k: b[k] for k in keys}, "the fault bus repeated")
     assert struct is not None and errno is not None
 
 
@@ -676,10 +677,14 @@ def test_13_soak_short_no_loss_no_controller_watchdog_trip(tmp_path: Path) -> No
     """The soak, short: no frame lost, no kernel drop, no drive watchdog trip that the bare
     reference loop does not explain (the issue's HOLD episodes came from the emulator running
     its plants ahead over queued commands after a stall; it now takes them at arrival time)."""
+    from hil_env import HostLoad, timing_claim
+
     out = tmp_path / "soak.json"
+    load = HostLoad()
     r = subprocess.run([sys.executable, "-m", "stickslip_cli", "soak", "--duration", "12",
                         "--warmup", "4", "--out", str(out)], capture_output=True, text=True,
                        timeout=180, cwd=ROOT)
+    load.stop()
     rep = json.loads(out.read_text()) if out.exists() else None
     assert rep is not None, r.stderr[-2000:]
     assert rep["frames"]["lost"] == 0 and rep["kernel_receive_drops"] == 0
@@ -688,7 +693,8 @@ def test_13_soak_short_no_loss_no_controller_watchdog_trip(tmp_path: Path) -> No
     # (a loaded shared machine skips a few; that is the machine, the lateness figures say so)
     d = rep["daemon"]
     assert rep["reference_loop"]["ticks"] > 1000
-    assert d["ticks"] + d["skipped"] >= 1190 and d["ticks"] >= 1150, d
+    assert d["ticks"] + d["skipped"] >= 1190, d
+    timing_claim(load, "the daemon ran >= 1150 of the 1200 deadlines", d["ticks"] >= 1150, d)
     assert set(rep["rss"]) == {"daemon", "emulator", "logger", "reference"}
     # the rig keeps the emulator and the logger off the daemon's CPU (default --isolate)
     loop_cpus = set(rep["soak"]["daemon_cpus"])

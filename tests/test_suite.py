@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
+from repro import across_machines
 from stickslip_cli.main import cli
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_sim.stairs import generalize as gz
@@ -77,7 +78,8 @@ def test_the_shipped_suite_is_the_generators_and_its_split_is_fixed() -> None:
     assert len(held) >= 12 and all(s.seeds >= 5 for s in train + held)
     # the file is the list: regenerating from its seed gives the same scenarios
     again = generate(2026, len(train), len(held), 5)
-    assert [s.as_dict() for s in again] == [s.as_dict() for s in train + held]
+    across_machines([s.as_dict() for s in again], [s.as_dict() for s in train + held],
+                    "the suite generated again against suite.toml")
     # the suite spans the ranges
     rises = [s.rise for s in train + held if s.rise is not None]
     assert min(rises) <= 0.05 and max(rises) >= 0.15

@@ -72,7 +72,7 @@ class HostLoad:
     def describe(self) -> str:
         t1, _, avg = self._now()
         p = self.pressure
-        cpu = (f"some task waited for a CPU {p:.0%} of the {t1 - self._t0:.0f} s"
+        cpu = (f"some task waited for a CPU {p * 100:.0f} % of the {t1 - self._t0:.0f} s"
                if p is not None else "no CPU pressure figure")
         return f"{cpu}, load average {avg:.1f} on {self.cores} cores"
 

@@ -28,8 +28,9 @@ test: lint
 
 # the long cross-process runs (daemon, emulator and logger as processes for 30-60 s, stairs
 # climbs over the bus, the fault matrix's process rows, a short soak)
+# -rs: a timing claim skipped on a loaded host prints its one line (the claim, the load)
 hil: $(STAMP)
-	$(BIN)/python -m pytest -q -m hil
+	$(BIN)/python -m pytest -q -rs -m hil
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

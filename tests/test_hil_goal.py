@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hil_env import timing_claim
 
 NAMES = ("velocity_default", "velocity_tuned", "traction")
 DRIVER = Path(__file__).parent / "hil" / "goal_driver.py"
@@ -55,10 +56,10 @@ def climbs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]
 
 def _judged(climbs: dict[str, dict[str, Any]], *names: str) -> dict[str, dict[str, Any]]:
     bad = [n for n in names if climbs[n]["grade"] == "disturbed"]
-    if bad:
-        pytest.skip(f"host stalls in both tries of {', '.join(bad)} "
-                    f"({[climbs[n]['daemon']['skipped'] for n in bad]} skipped ticks): "
-                    "not the experiment")
+    if bad:  # skipped with the measured load on a loaded host, a failure on an idle one
+        timing_claim(climbs[bad[0]]["host_load"], f"climbs the host did not stall (both tries "
+                     f"of {', '.join(bad)} disturbed)", False,
+                     f"{[climbs[n]['daemon']['skipped'] for n in bad]} skipped ticks")
     return {n: climbs[n]["run"] for n in names}
 
 

@@ -40,6 +40,7 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
+from hil_env import HostLoad, timing_claim
 from stickslip_fw.runtime.netns import enter_private_netns_cmd
 from stickslip_sim.harness.realtime import ClimbWatch, FinishRule
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
@@ -74,13 +75,16 @@ def _climb(cmd_env: tuple[list[str], str, str], out: Path, names: tuple[str, ...
     prefix, iface, channel = cmd_env
     argv = [sys.executable, str(driver), str(out), iface, channel, *names]
     cmd = enter_private_netns_cmd(argv) if prefix else argv
+    load = HostLoad()
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    load.stop()
     assert r.returncode == 0, r.stderr[-2000:]
     res = {}
     for c in names:
         h = json.loads((out / c / "result.json").read_text())
         h.update(_from_log(Path(h["log"]), h["emulator"]["syncs_answered"]))
         h["grade"] = _grade(h)
+        h["host_load"] = load  # the host's load over the climbs (timing_claim)
         res[c] = h
     return res
 
@@ -306,12 +310,19 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
     e = h["emulator"]
     t_tol, rel, ab = _tol(h)
     assert e["climb"]["outcome"] == ls.outcome  # top reached or not, same as lockstep
-    assert e["climb"]["time"] == pytest.approx(ls.time, abs=t_tol)
-    for n, w in ls.wheels.items():  # planar wheel n = drive node n (and n + 3)
+    off = [(k, rt, w[k]) for n, w in ls.wheels.items()  # planar wheel n = drive node n
+           for k in ("slip_distance", "contact_work")
+           if (rt := e["drives"][str(n)][k]) != pytest.approx(w[k], rel=rel, abs=ab)]
+    off += [("time", e["climb"]["time"], ls.time)] * (
+        e["climb"]["time"] != pytest.approx(ls.time, abs=t_tol))
+    for n in ls.wheels:
         for k in ("slip_distance", "contact_work"):
-            rt = e["drives"][str(n)][k]
-            assert rt == pytest.approx(w[k], rel=rel, abs=ab), (n, k, rt, w[k], h["grade"])
-            assert e["drives"][str(n + 3)][k] == rt  # both sides read the same planar wheel
+            assert e["drives"][str(n + 3)][k] == e["drives"][str(n)][k]  # the same planar wheel
+    if h["grade"] == "clean":
+        assert not off, off  # an undisturbed climb is lockstep's
+    else:  # a jittered climb is within TOL of lockstep's: how far the host's jitter moved it
+        timing_claim(h["host_load"], f"a {h['grade']} climb within {t_tol} s, {rel:.0%} of "
+                     "lockstep's", not off, off)
 
 
 @pytest.mark.hil

@@ -88,7 +88,8 @@ def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> N
 
 def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
     """Every step of a traction wheel's command is +k_i T or -k_d T, or 0 on a stale tick
-    (the last command is held), at the DBC's resolution."""
+    (the last command is held) or at a torque limit (the ramp clamped: telemetry's
+    flag_limit; a run the host disturbed can ramp down to zero), at the DBC's resolution."""
     p = TractionParams()
     step_up, step_down = p.k_i * p.period, -p.k_d * p.period
     held = not_stepped(hil)  # stale, first after a loop gap, drive watchdog hold (+1 tick)
@@ -97,7 +98,8 @@ def test_torque_ramps_at_k_i_and_k_d(hil: dict[str, Any]) -> None:
         for w in TRACTION_WHEELS:
             ca = next(s for i, s in a if i == 0x200 + w)
             cb = next(s for i, s in b if i == 0x200 + w)
-            hold = w in held[k]
+            limit = next(s for i, s in b if i == 0x690 + w)["flag_limit"]
+            hold = w in held[k] or bool(limit)
             allowed = (step_up, step_down, 0.0) if hold else (step_up, step_down)
             dq = cb["torque"] - ca["torque"]
             assert min(abs(dq - x) for x in allowed) < 1.5e-3, (k, w, dq, hold)

@@ -99,8 +99,8 @@ def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> N
 def test_torque_ramps_at_k_i_and_k_d_in_per_mille(hil: dict[str, Any]) -> None:
     """RPDO target torque (per mille of the rated torque) steps by k_i T or -k_d T at the
     wheel, or holds on a stale tick (and on the ticks its controller did not step: after a
-    loop gap, while the drive held), to within one per-mille step (0.0127 Nm) of
-    quantisation."""
+    loop gap, while the drive held; or at a torque limit, flag_limit), to within one per-mille
+    step (0.0127 Nm) of quantisation."""
     p = TractionParams()
     q = SCALE.to_wheel(1)
     n = 0
@@ -111,9 +111,10 @@ def test_torque_ramps_at_k_i_and_k_d_in_per_mille(hil: dict[str, Any]) -> None:
             cb = next(s for i, s in b if i == 0x200 + w)
             if ca["controlword"] != 0x000F or cb["controlword"] != 0x000F:
                 continue
-            stale = next(s for i, s in b if i == 0x690 + w)["flag_stale"]
+            tel = next(s for i, s in b if i == 0x690 + w)
+            stale = tel["flag_stale"]
             allowed = [p.k_i * p.period, -p.k_d * p.period] + (
-                [0.0] if stale or w in held[k] else [])
+                [0.0] if stale or tel["flag_limit"] or w in held[k] else [])
             dq = SCALE.to_wheel(int(cb["target_torque"])) - SCALE.to_wheel(int(ca["target_torque"]))
             assert min(abs(dq - x) for x in allowed) <= q + 1e-9, (w, dq, stale)
             n += 1

@@ -241,7 +241,7 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 @click.option("--params", "params_file", type=TOML_FILE, default=None,
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
                    "default: the robot's shipped controllers; config/paper.toml: the paper's).")
-@force_option
+@force_option(expose=True)
 @out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
 @out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
 @out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
@@ -250,8 +250,6 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
                  "see docs/robot.md).", name="--mjcf")
 @out_path_option("Write the trajectory: one qpos row per controller tick, in the model's qpos "
                  "order (.npy).", name="--qpos")
-@click.option("--force", is_flag=True,
-              help="Overwrite --mjcf / --qpos if they exist (never through a symlink).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot: Path | None,
@@ -270,11 +268,8 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
     from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
-    from stickslip_cli.cmd_run import check_outputs
-
     if mjcf is not None and qpos is not None and mjcf.resolve() == qpos.resolve():
         raise click.BadParameter("--mjcf and --qpos name the same file", param_hint="--qpos")
-    check_outputs(force, mjcf, qpos)
     scn = build_3d(build_scenario(**kw), model, right_stairs, right_mu_s, right_mu_k)
     robot = default_config()  # the robot's shipped controllers; --params overrides
     tp, pp = robot.traction, robot.velocity

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from stickslip_cli.common import Progress, domain_errors
+from stickslip_cli.common import Progress, domain_errors, require_extra
 from stickslip_cli.inputs import TOML_FILE, sim_seconds
 
 
@@ -60,6 +60,7 @@ def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer:
     """
     from stickslip_sim.harness.launch import choose_transport, ensure_transport
 
+    require_extra("matplotlib", *(["mujoco"] if plant == "stairs" else []))  # plots, robot
     src = ctx.get_parameter_source("duration")
     if plant == "stairs" and src is not None and src.name == "COMMANDLINE":
         raise click.BadParameter("is for --plant wheel (a stairs climb ends at the finish "

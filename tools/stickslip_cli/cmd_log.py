@@ -18,7 +18,13 @@ from typing import Any
 import click
 
 from stickslip_cli.busopts import bus_options, open_cli_bus
-from stickslip_cli.common import adapter_from, domain_errors, force_option, out_path_option
+from stickslip_cli.common import (
+    adapter_from,
+    domain_errors,
+    force_option,
+    out_path_option,
+    require_extra,
+)
 from stickslip_cli.inputs import MAX_RUN_S, TOML_FILE, InputFile, run_seconds, wait_seconds
 
 __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
@@ -397,6 +403,7 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
     """
     from stickslip_cli.figures import log as plotlog
 
+    require_extra("matplotlib")
     for f in (file, *others):
         _check_finite_trace(f)
     if fig13 is not None or fig15 is not None:

@@ -27,6 +27,37 @@ class Ctx:
     progress: bool | None = None
 
 
+# The top-level modules of the `sim` extra (pyproject.toml) and of python-can's optional
+# interfaces: a command that needs one the install lacks says in one line what to install.
+SIM_EXTRA = "pip install 'stickslip[sim]'"
+EXTRA_HINTS = {
+    "mujoco": SIM_EXTRA,
+    "matplotlib": SIM_EXTRA,
+    "scipy": SIM_EXTRA,
+    "cma": SIM_EXTRA,
+    "serial": "pip install pyserial",  # python-can's slcan and serial interfaces
+}
+
+
+def missing_extra(exc: BaseException) -> str | None:
+    """The one-line install hint for an ImportError of an optional module, else None."""
+    top = (getattr(exc, "name", None) or "").partition(".")[0]
+    if not isinstance(exc, ImportError) or top not in EXTRA_HINTS:
+        return None
+    what = "the simulation extra" if EXTRA_HINTS[top] == SIM_EXTRA else "an optional package"
+    return f"this command needs {top} ({what}), not installed: {EXTRA_HINTS[top]}"
+
+
+def require_extra(*modules: str) -> None:
+    """Refuse (one line, exit 1) before any work when an optional module is not installed."""
+    import importlib.util
+
+    for name in modules:
+        if importlib.util.find_spec(name) is None:
+            exc = ModuleNotFoundError(f"No module named {name!r}", name=name)
+            raise click.ClickException(missing_extra(exc) or str(exc))
+
+
 def progress_wanted() -> bool:
     """Progress bars on stderr: as the root ``--progress/--no-progress`` says, else when
     stderr is a terminal."""

@@ -7,14 +7,28 @@ command so ``stickslip --help`` stays fast.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
-from stickslip_cli.common import Ctx, setup_logging
+from stickslip_cli.common import Ctx, missing_extra, setup_logging
 from stickslip_cli.inputs import InputFile
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Cli(click.Group):
+    """The root group: an optional dependency a command lacks is one line, exit 1."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except ImportError as exc:
+            hint = missing_extra(exc)
+            if hint is None:
+                raise
+            raise click.ClickException(hint) from None
+
+
+@click.group(cls=_Cli, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--dbc", type=InputFile(), default=None,
               help="DBC file to use instead of the shipped dbc/stickslip_dbc/stickslip.dbc.")
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")

@@ -186,6 +186,13 @@ BAD = [
     ("[drives]\nheartbeat_ms = 5\n", "[drives] heartbeat_ms: must be 10..60000 ms"),
     ("[drives]\nboot_timeout = 0\n", "[drives] boot_timeout: must be > 0"),
     ("[drives]\nrated_torque = 0.2\n", "[drives] rated_torque: unknown key"),
+    # one torque limit (issue 25): no command above the drive's, the emulator's is the drive's
+    ("[traction]\ntau_max = 15\n[drives]\nmax_torque = 5\n",
+     "[traction] tau_max: must be <= [drives] max_torque (5 Nm, the drive's limit), got 15"),
+    ("[velocity]\ntau_max = 6\n[traction]\ntau_max = 5\n[drives]\nmax_torque = 5\n",
+     "[velocity] tau_max: must be <= [drives] max_torque (5 Nm"),
+    ("[emulator]\ntorque_limit = 8\n",
+     "[emulator] torque_limit: must equal [drives] max_torque (10 Nm"),
     ("emulator = 3\n", "emulator must be a table [emulator]"),
     ("loop = 3\n", "loop must be a table [loop]"),
     ("[loop\nperiod = 0.01\n", "not valid TOML"),
@@ -202,6 +209,16 @@ def test_every_bad_value_is_one_clear_error(tmp_path: Path, text: str, expected:
     assert "\n" not in msg
     assert msg.startswith(f"{p}: "), msg
     assert expected in msg, msg
+
+
+def test_the_emulated_drives_limit_is_the_drives_max_torque() -> None:
+    from stickslip_fw.config import config_from_dict
+
+    lim = {"drives": {"max_torque": 6.0}, "traction": {"tau_max": 6.0},
+           "velocity": {"tau_max": 5.0}}
+    assert emulator_config_of(config_from_dict(lim)).drive.torque_limit == 6.0  # derived
+    both = {**lim, "emulator": {"torque_limit": 6.0}}
+    assert emulator_config_of(config_from_dict(both)).drive.torque_limit == 6.0
 
 
 def test_missing_file_is_one_clear_error(tmp_path: Path) -> None:

@@ -788,7 +788,10 @@ def test_drive_enforces_its_own_torque_limit_whatever_the_controller_commands() 
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.drives.native import DriveEmulatorNode
 
-    e = emulator_config_of(config_from_dict({"emulator": {"torque_limit": 5.0}}))
+    # the drives set to 5 Nm (and the controllers' limits with them: refused otherwise)
+    e = emulator_config_of(config_from_dict({
+        "drives": {"max_torque": 5.0}, "traction": {"tau_max": 5.0},
+        "velocity": {"tau_max": 5.0}}))
 
     def rig() -> tuple[Any, Any, Any]:
         plant = build_plant(e, [1])

@@ -538,6 +538,12 @@ class _Loader:
         if drives.max_torque > limits.TORQUE_ENCODABLE:
             raise self.err("drives", "max_torque", f"must be <= {limits.TORQUE_ENCODABLE} Nm, "
                            f"got {drives.max_torque!r}")
+        # one torque limit: a command can never exceed what the drive is set to apply
+        for section, p in (("traction", traction), ("velocity", velocity)):
+            if p.tau_max > drives.max_torque:
+                raise self.err(section, "tau_max", "must be <= [drives] max_torque "
+                               f"({drives.max_torque:g} Nm, the drive's limit), got "
+                               f"{p.tau_max!r}")
         if drives.consumer_ms <= drives.heartbeat_ms:
             raise self.err("drives", "consumer_ms", "must be longer than heartbeat_ms "
                            f"({drives.heartbeat_ms}), got {drives.consumer_ms!r}")

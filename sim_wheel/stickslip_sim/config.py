@@ -205,8 +205,16 @@ def emulator_config_of(cfg: RobotConfig) -> EmulatorConfig:
     """The validated ``[emulator]`` of a loaded robot configuration (errors name its file)."""
     name = str(cfg.source) if cfg.source is not None else "<config>"
     e = emulator_config(cfg.emulator, name, cfg.loop.period)
+    # the emulated drives' torque limit is [drives] max_torque (one owner): derived when the
+    # table omits it, refused when it says otherwise
+    limit = cfg.drives.max_torque
+    if "torque_limit" in cfg.emulator and e.drive.torque_limit != limit:
+        raise ConfigError(name, "[emulator] torque_limit: must equal [drives] max_torque "
+                          f"({limit:g} Nm: the emulated drives are those drives), got "
+                          f"{e.drive.torque_limit!r}", "torque_limit")
     # the drives' encoders: the one counts per revolution of [drives] (lines, quadrature, gear)
-    return replace(e, drive=replace(e.drive, counts_per_rev=cfg.drives.counts_per_rev))
+    return replace(e, drive=replace(e.drive, counts_per_rev=cfg.drives.counts_per_rev,
+                                    torque_limit=limit))
 
 
 # --------------------------------------------------------------------------- plants

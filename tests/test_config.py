@@ -45,7 +45,9 @@ def test_defaults() -> None:
     assert dict(c.wheels) == {1: "velocity", 2: "traction", 3: "traction", 4: "velocity",
                               5: "traction", 6: "traction"}
     assert dict(c.emulator) == {}  # the simulator's table, kept as read (tests/test_plant_seam.py)
-    rt = c.rt.rt_config()
+    from stickslip_fw.runtime.rt import rt_config_of
+
+    rt = rt_config_of(c.rt)
     assert (rt.priority, rt.cpus, rt.mlockall, rt.gc_freeze) == (80, (1,), True, False)
 
 

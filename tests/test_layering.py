@@ -184,3 +184,41 @@ def test_no_package_imports_a_package_above_it() -> None:
     up = [(m, t) for m, ts in import_graph(include_type_checking=True).items() for t in ts
           if floor[t.split(".")[0]] > floor[m.split(".")[0]]]
     assert up == []
+
+
+# The one folder loop left: stickslip_sim.harness.realtime uses stairs/climb.py (ClimbWatch, a
+# module without MuJoCo) while the stairs climbs use harness/lockstep.py. Moving climb.py into
+# harness/ ends it; the stairs code is being rewritten elsewhere, so it is named here instead
+# (the test fails if the loop grows or if it is gone and still listed).
+KNOWN_FOLDER_LOOPS = {
+    ("stickslip_sim.harness", "stickslip_sim.stairs"):
+        {("stickslip_sim.harness.realtime", "stickslip_sim.stairs.climb")},
+}
+
+
+def _folder(module: str) -> str:
+    """The folder of a module: its package's first-level sub-package or module
+    (``stickslip_fw.runtime``, ``stickslip_fw.config``, ``stickslip_sim.harness``)."""
+    return ".".join(module.split(".")[:2])
+
+
+def folder_loops(graph: dict[str, set[str]]) -> dict[tuple[str, str], set[tuple[str, str]]]:
+    """(folder a, folder b), a < b, that import each other: the imports from a into b."""
+    edges: dict[tuple[str, str], set[tuple[str, str]]] = {}
+    for m, ts in graph.items():
+        for t in ts:
+            a, b = _folder(m), _folder(t)
+            if a != b:
+                edges.setdefault((a, b), set()).add((m, t))
+    return {(a, b): e for (a, b), e in edges.items() if a < b and (b, a) in edges}
+
+
+def test_no_import_loops_between_folders() -> None:
+    """config <-> runtime is gone (the config imports stickslip_fw.busnames and
+    stickslip_fw.files, below both); no other loop between folders."""
+    assert folder_loops(import_graph(include_type_checking=True)) == KNOWN_FOLDER_LOOPS
+
+
+def test_the_folder_loop_check_finds_a_loop() -> None:
+    g = {"p.a.x": {"p.b.y"}, "p.b.y": set(), "p.b.z": {"p.a.w"}, "p.a.w": set()}
+    assert folder_loops(g) == {("p.a", "p.b"): {("p.a.x", "p.b.y")}}

@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 from click.testing import CliRunner
 from stickslip_cli.main import cli
-from stickslip_fw.runtime.files import AtomicFile, OutputFileError
+from stickslip_fw.files import AtomicFile, OutputFileError
 
 ROOT = Path(__file__).resolve().parents[1]
 STICKSLIP = [sys.executable, "-c", "from stickslip_cli.main import cli; cli()"]

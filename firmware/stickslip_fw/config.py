@@ -15,7 +15,7 @@ mapping (:attr:`RobotConfig.emulator`) that the simulator's own config module va
 with errors in the same one-line form.
 
 :func:`save_tuning` writes accepted tuning values back into the file atomically (temporary file
-in the same folder, then ``os.replace``: :func:`stickslip_fw.runtime.files.replace_atomic`),
+in the same folder, then ``os.replace``: :func:`stickslip_fw.files.replace_atomic`),
 keeping comments and layout (tomlkit).
 """
 
@@ -29,6 +29,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Literal
 
+from stickslip_fw.busnames import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
 from stickslip_fw.core import limits
 from stickslip_fw.core.encoder import counts_per_rev
 from stickslip_fw.core.numbers import (
@@ -45,8 +46,6 @@ from stickslip_fw.core.params import (
     replace_validated,
 )
 from stickslip_fw.node.setup import ControllerKind, IntegrityPolicy, TuningPolicy, WheelSetup
-from stickslip_fw.runtime.bus import DEFAULT_UDP_CHANNEL, DEFAULT_VIRTUAL_CHANNEL
-from stickslip_fw.runtime.rt import RtConfig
 
 __all__ = [
     "DEFAULT_CHANNELS",
@@ -140,11 +139,6 @@ class RtSettings:
     cpus: tuple[int, ...] = (1,)  # CPU affinity of the loop thread, [] = leave alone
     mlockall: bool = True  # lock current and future memory
     gc_freeze: bool = True  # gc.freeze() + gc.disable() after warm-up
-
-    def rt_config(self) -> RtConfig:
-        """The :class:`RtConfig` to apply at start-up (gc freezing comes after warm-up)."""
-        return RtConfig(priority=self.priority, cpus=self.cpus, mlockall=self.mlockall,
-                        gc_freeze=False)
 
     @property
     def requested(self) -> bool:
@@ -446,7 +440,7 @@ class _Loader:
 
     def bus(self, t: Mapping[str, Any], explicit: bool) -> BusConfig:
         """``[bus]``: the known keys checked (a typo is an error), ``[bus.kwargs]`` passed on."""
-        from stickslip_fw.runtime.bus import check_bus_kwargs
+        from stickslip_fw.busnames import check_bus_kwargs
 
         t = dict(t)
         kw = t.pop("kwargs", {})
@@ -658,9 +652,10 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
 
     A symlink is kept: the file it points to is rewritten. The new text goes to a temporary
     file in the target's folder, is fsynced, gets the original's permission bits, owner and
-    group, and replaces the file (``files.replace_atomic``). Concurrent saves are serialised by an
-    exclusive ``flock`` on the target (re-taken if a concurrent save replaced it), and each
-    reads the file under the lock, so no update is lost. Returns the new configuration.
+    group, and replaces the file (``stickslip_fw.files.replace_atomic``). Concurrent saves are
+    serialised by an exclusive ``flock`` on the target (re-taken if a concurrent save replaced
+    it), and each reads the file under the lock, so no update is lost. Returns the new
+    configuration.
     """
     import fcntl
 
@@ -713,7 +708,7 @@ def save_tuning(path: str | Path, section: str, values: Mapping[str, Any]) -> Ro
         except tomllib.TOMLDecodeError as exc:  # pragma: no cover - tomlkit writes valid TOML
             raise ConfigError(name, f"rewritten file would not be valid TOML: {exc}") from None
         st = os.stat(real)
-        from stickslip_fw.runtime.files import replace_atomic
+        from stickslip_fw.files import replace_atomic
 
         try:
             replace_atomic(real, new_text, mode=st.st_mode & 0o7777,

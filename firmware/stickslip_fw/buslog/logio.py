@@ -114,12 +114,12 @@ def check_log_suffix(path: str | Path, *, mode: str = "write") -> str:
 
 @contextlib.contextmanager
 def atomic_output(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Write ``path`` through :class:`stickslip_fw.runtime.files.AtomicFile` (replacing it).
+    """Write ``path`` through :class:`stickslip_fw.files.AtomicFile` (replacing it).
 
     On any exception (a full disk: OutputFileError, one line) nothing is left behind and
     ``path`` is as it was.
     """
-    from stickslip_fw.runtime.files import AtomicFile
+    from stickslip_fw.files import AtomicFile
 
     f = AtomicFile(path, mode, force=True)
     try:

@@ -142,7 +142,7 @@ def record(
     ``kernel_drops`` (datagrams the kernel dropped because the receive buffer was full, for
     socket buses where /proc tells; None otherwise).
     """
-    from stickslip_fw.runtime.files import AtomicFile
+    from stickslip_fw.files import AtomicFile
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"max_frames: must be >= 1, got {max_frames}")
     if duration is not None and not duration > 0:
@@ -218,7 +218,7 @@ def record(
 def _commit_partial(out: Any, failure: OSError, frames: int) -> None:
     """After a write failure: keep the frames that reached the disk (a text log cut back to
     its last whole line) and raise OutputFileError (one line); never a temporary file."""
-    from stickslip_fw.runtime.files import OutputFileError
+    from stickslip_fw.files import OutputFileError
 
     if out.path.suffix.lower() in (".log", ".asc", ".csv"):
         out.keep_lines()

@@ -310,7 +310,7 @@ def plot_replay(res: ReplayResult, out: Path, *, title: str = "",
             a.axvline(res.first.t, color="tab:orange", lw=0.8)
     fig.suptitle(title or "replay: recorded vs replayed torque commands")
     fig.tight_layout()
-    from stickslip_fw.runtime.files import write_via
+    from stickslip_fw.files import write_via
 
     out = Path(out)
     try:

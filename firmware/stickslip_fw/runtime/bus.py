@@ -36,6 +36,12 @@ from typing import Any
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
+from stickslip_fw.busnames import (
+    DEFAULT_UDP_CHANNEL,
+    DEFAULT_VIRTUAL_CHANNEL,
+    check_bus_kwargs,
+)
+
 __all__ = [
     "DEFAULT_UDP_CHANNEL",
     "DEFAULT_VIRTUAL_CHANNEL",
@@ -53,10 +59,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: IPv4 group inside 224.0.0.0/4 (the route the private namespace adds): "239.74.163.2".
-DEFAULT_UDP_CHANNEL: str = UdpMulticastBus.DEFAULT_GROUP_IPv4
-#: Channel name shared by in-process virtual buses.
-DEFAULT_VIRTUAL_CHANNEL = "stickslip"
 #: set by stickslip_fw.runtime.netns when it starts a process in a new namespace: the inode of the
 #: namespace it was started from
 HOST_NETNS_ENV = "STICKSLIP_HOST_NETNS"
@@ -72,9 +74,6 @@ class BusUnavailable(can.CanInitializationError):
 #: SocketCAN's inverse-filter bit in a filter's can_id (linux/can.h CAN_INV_FILTER)
 CAN_INV_FILTER = 0x20000000
 _ID_BITS = 0x1FFFFFFF
-#: options of their own (command line, [bus]); not through --bus-kwargs / [bus.kwargs]
-RESERVED_BUS_KWARGS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "can_filters",
-                       "receive_own_messages")
 _KWARG = re.compile(r"^(?P<name>[_a-zA-Z][_a-zA-Z0-9-]*)=(?P<value>\S*)$")
 
 
@@ -141,19 +140,6 @@ def parse_bus_kwargs(items: Iterable[str]) -> dict[str, Any]:
             key = m["name"].replace("-", "_")
             out[key] = cast_from_string(m["value"])
     return check_bus_kwargs(out, "bus keyword argument")
-
-
-def check_bus_kwargs(kwargs: Mapping[str, Any], what: str = "bus keyword argument"
-                     ) -> dict[str, Any]:
-    """``kwargs`` for ``can.Bus`` without the keys that have options of their own."""
-    for key in kwargs:
-        if key in RESERVED_BUS_KWARGS:
-            raise ValueError(f"{what} {key!r}: has an option of its own (-i, -c, -b, --fd, "
-                             "--data-bitrate, --filter; [bus] interface, channel, bitrate, "
-                             "fd, data_bitrate)")
-        if not re.match(r"^[_a-zA-Z][_a-zA-Z0-9]*$", key):
-            raise ValueError(f"{what} {key!r}: not a keyword argument name")
-    return dict(kwargs)
 
 
 # ---------------------------------------------------------------------------------------------

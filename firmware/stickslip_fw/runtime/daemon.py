@@ -42,11 +42,11 @@ import can
 
 from stickslip_fw.config import RobotConfig, wheel_setups
 from stickslip_fw.core.params import Variant
+from stickslip_fw.files import AtomicFile, check_target
 from stickslip_fw.node import ControllerNode, RateLimitedLog, TickTiming
 from stickslip_fw.profiles.base import BootReport, DriveProfile
 from stickslip_fw.profiles.registry import make_profile
-from stickslip_fw.runtime.files import AtomicFile, check_target
-from stickslip_fw.runtime.rt import RtReport, freeze_gc, restore_gc, rt_process
+from stickslip_fw.runtime.rt import RtReport, freeze_gc, restore_gc, rt_config_of, rt_process
 from stickslip_fw.runtime.scheduler import DurationStats, PeriodicScheduler, TickTimingStats
 from stickslip_fw.runtime.sdnotify import SdNotifier
 from stickslip_fw.runtime.stop import Stoppable
@@ -329,7 +329,7 @@ class Daemon(Stoppable):
         self.boot_report = self.profile.boot(
             self.bus, tuple(self.node.wheels), clock=lambda: self.clock() * 1e-9,
             sleep=self.sleep)
-        rt_cfg = self.cfg.rt.rt_config() if self.rt else None
+        rt_cfg = rt_config_of(self.cfg.rt) if self.rt else None
         with rt_process(rt_cfg, require=self.require_rt,
                         on_stop=self.request_stop) as self.rt_report:
             gc_was_enabled = True

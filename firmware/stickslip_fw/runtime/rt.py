@@ -22,8 +22,12 @@ import os
 import platform
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from stickslip_fw.runtime.stop import install_stop_handlers, restore_handlers
+
+if TYPE_CHECKING:
+    from stickslip_fw.config import RtSettings
 
 __all__ = [
     "RtConfig",
@@ -82,6 +86,13 @@ class RtConfig:
     def requested(self) -> bool:
         """True if any step is requested."""
         return bool(self.priority or self.cpus or self.mlockall or self.gc_freeze)
+
+
+def rt_config_of(settings: RtSettings) -> RtConfig:
+    """The :class:`RtConfig` of ``[rt]`` to apply at start-up (gc freezing comes after
+    warm-up)."""
+    return RtConfig(priority=settings.priority, cpus=settings.cpus, mlockall=settings.mlockall,
+                    gc_freeze=False)
 
 
 @dataclass(frozen=True)

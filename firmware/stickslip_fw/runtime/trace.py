@@ -41,13 +41,13 @@ def fmt_value(v: object) -> str:
 
 def write_trace(path: str | Path, columns: Sequence[str], rows: Iterable[Sequence[object]],
                 *, force: bool = True) -> int:
-    """Write a trace CSV atomically (:class:`~stickslip_fw.runtime.files.AtomicFile`); returns
+    """Write a trace CSV atomically (:class:`~stickslip_fw.files.AtomicFile`); returns
     the row count. ``force`` (default, as before): replace an existing file.
 
     A ``state`` of 0 or None is written empty (a PID wheel has no ramp state). A write that
     fails (ENOSPC) raises OutputFileError (one line) and leaves nothing behind.
     """
-    from stickslip_fw.runtime.files import AtomicFile
+    from stickslip_fw.files import AtomicFile
 
     si = columns.index("state") if "state" in columns else -1
     buf = io.StringIO()

@@ -39,7 +39,7 @@ def _boot(every: int) -> tuple[Cia402Profile, Cia402DriveEmulatorNode, SecondMas
     scn = WheelScenario()
     emu = Cia402DriveEmulatorNode(scn.wheels((1, 2)), {n: DriveModel(DriveParams())
                                                        for n in (1, 2)},
-                                  scale=TorqueScale(0.177))
+                                  scale=TorqueScale(0.177, 80.0, 0.9))
     emu.power_on(0.0)
     rogue = SecondMaster(emu, every)
     prof = Cia402Profile(cia402_adapter().codec, DrivesConfig(profile="cia402"), 0.01)

@@ -26,7 +26,7 @@ from stickslip_sim.drives.model import DriveMode, DriveModel, DriveParams
 from stickslip_sim.plants.base import WheelTruth
 
 NODES = (1, 2, 3, 4, 5, 6)
-SCALE = TorqueScale(rated_torque=0.177)  # 1 per mille = 0.012744 Nm at the wheel
+SCALE = TorqueScale(0.177, 80.0, 0.9)  # 1 per mille = 0.012744 Nm at the wheel
 J = 0.05  # [kg m^2]
 DT = 1e-3  # [s] plant step
 TICK = 0.01  # [s] SYNC period

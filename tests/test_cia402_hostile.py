@@ -138,7 +138,7 @@ def test_c3_implausible_rated_torque_refused() -> None:
         config_from_dict({"drives": {"rated_torque_unit": 1e-9}}, "x.toml")
     scn = WheelScenario()
     emu = Cia402DriveEmulatorNode(scn.wheels((1,)), {1: DriveModel(DriveParams())},
-                                  scale=TorqueScale(0.177))
+                                  scale=TorqueScale(0.177, 80.0, 0.9))
     emu.power_on(0.0)
     emu.slaves[1].store(0x6076, 0, 1)  # the pre-boot SDO write 0x6076 = 1
     prof = Cia402Profile(cia402_adapter().codec, DrivesConfig(profile="cia402"), 0.01)

@@ -71,7 +71,7 @@ def test_boot_with_a_drive_that_does_not_answer_names_it_and_enables_nothing() -
     scn = WheelScenario()
     plant = scn.wheels((1, 2))
     emu = Cia402DriveEmulatorNode(plant, {n: DriveModel(DriveParams()) for n in (1, 2)},
-                                  scale=TorqueScale(0.177))
+                                  scale=TorqueScale(0.177, 80.0, 0.9))
     emu.power_on(0.0)
     prof = Cia402Profile(cia402_adapter().codec,
                          DrivesConfig(profile="cia402", boot_timeout=0.3), 0.01)

@@ -11,6 +11,7 @@ import pytest
 from stickslip_fw.config import (
     DEFAULT_CHANNELS,
     ConfigError,
+    DrivesConfig,
     RobotConfig,
     default_config,
     load_config,
@@ -309,3 +310,31 @@ def test_save_tuning_failure_mid_write_leaves_the_file_intact(
         save_tuning(p, "traction", {"k_i": 3.0})
     assert p.read_bytes() == before
     assert sorted(x.name for x in tmp_path.iterdir()) == ["robot.toml"]
+
+
+def test_one_owner_of_the_period_and_the_drive_constants() -> None:
+    """[loop] period's default is the one DEFAULT_PERIOD (no 0.01 period literal in the
+    firmware or the harness), and the gear ratio, efficiency and heartbeat defaults are
+    DrivesConfig's (TorqueScale has none of its own; the emulated CiA 402 drives' power-on
+    heartbeat and controller id are [drives]'s)."""
+    import inspect
+    import re
+
+    from stickslip_fw.core.params import DEFAULT_PERIOD
+    from stickslip_fw.wire.ds402 import TorqueScale
+    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
+
+    root = Path(__file__).resolve().parents[1]
+    pat = re.compile(r"period\w*\s*(:\s*float)?\s*=\s*0\.01\b|^PERIOD\s*=\s*0\.01\b")
+    bad = [f"{p.relative_to(root)}:{i}"
+           for d in ("firmware", "sim_wheel/stickslip_sim/harness")
+           for p in (root / d).rglob("*.py")
+           for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert bad == []
+    assert default_config().loop.period == DEFAULT_PERIOD == TractionParams().period
+    with pytest.raises(TypeError):
+        TorqueScale(0.177)  # type: ignore[call-arg]
+    d = DrivesConfig()
+    sig = inspect.signature(Cia402DriveEmulatorNode.__init__).parameters
+    assert sig["heartbeat_period"].default == d.heartbeat_ms * 1e-3
+    assert sig["controller_id"].default == d.controller_id

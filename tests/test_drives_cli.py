@@ -50,7 +50,7 @@ class Slaves:
         cfg = emulator_config({})
         self.emu = Cia402DriveEmulatorNode(
             build_plant(cfg, nodes), build_drives(cfg, nodes),
-            scale=ds402.TorqueScale(rated_torque=0.177), heartbeat_period=heartbeat_ms / 1000)
+            scale=ds402.TorqueScale(0.177, 80.0, 0.9), heartbeat_period=heartbeat_ms / 1000)
         self.bus = can.Bus(interface="virtual", channel=self.channel)
         self.lock = threading.Lock()
         self.hooks: list[Callable[[can.Message], None]] = []

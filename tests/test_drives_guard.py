@@ -130,7 +130,7 @@ def test_the_emulated_drive_disables_itself_within_the_consumer_time() -> None:
     consumer time after the last heartbeat has passed, and 0x6007 = 2 disables it."""
     cfg = emulator_config({})
     emu = Cia402DriveEmulatorNode(build_plant(cfg, (2,)), build_drives(cfg, (2,)),
-                                  scale=ds402.TorqueScale(rated_torque=0.177))
+                                  scale=ds402.TorqueScale(0.177, 80.0, 0.9))
     emu.power_on(0.0)
 
     def sdo(t: float, index: int, sub: int, fmt: str, value: int) -> None:

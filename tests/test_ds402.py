@@ -225,7 +225,7 @@ def test_controlword_towards_bad_target() -> None:
 
 # ---------------------------------------------------------------- torque units
 
-SCALE = TorqueScale(rated_torque=0.177)  # gear 80, efficiency 0.9
+SCALE = TorqueScale(0.177, 80.0, 0.9)  # gear 80, efficiency 0.9
 
 
 def test_scale_known_values() -> None:
@@ -266,7 +266,7 @@ def test_scale_clamps_to_int16() -> None:
 ])
 def test_scale_validated(kw: dict[str, float]) -> None:
     with pytest.raises(ValueError):
-        TorqueScale(**kw)
+        TorqueScale(**{"gear_ratio": 80.0, "efficiency": 0.9, **kw})
 
 
 def test_pure_module() -> None:

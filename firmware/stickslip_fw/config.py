@@ -39,6 +39,7 @@ from stickslip_fw.core.numbers import (
     positive_float,
 )
 from stickslip_fw.core.params import (
+    DEFAULT_PERIOD,
     ParameterError,
     PIDParams,
     TractionParams,
@@ -119,7 +120,7 @@ class BusConfig:
 class LoopConfig:
     """``[loop]``: the controller tick."""
 
-    period: float = 0.01  # [s] tick period (SYNC rate)
+    period: float = DEFAULT_PERIOD  # [s] tick period (SYNC rate)
     collect_deadline: float = 0.006  # [s] after SYNC, stop waiting for feedback
     stale_limit: float = 0.05  # [s] feedback missing longer -> the wheel's safe action
     safe_action: Literal["hold", "zero"] = "hold"  # HOLD (brake) command, or zero torque

@@ -32,6 +32,7 @@ from typing import Any
 from stickslip_fw.bringup.drives import WHEELS, DriveError, DriveLink, _state_name
 from stickslip_fw.bringup.guard import DriveGuard, MasterError, check_only_master, listen_floor
 from stickslip_fw.config import DrivesConfig
+from stickslip_fw.core.params import DEFAULT_PERIOD
 from stickslip_fw.wire import ds402
 
 __all__ = ["MAX_JOG_S", "JogError", "JogResult", "JogSample", "check_jog", "check_listen", "jog",
@@ -174,7 +175,7 @@ def _others_enabled(link: DriveLink, node: int) -> list[tuple[int, str]]:
 
 
 def jog(link: DriveLink, node: int, torque: float, seconds: float, drives: DrivesConfig, *,
-        sync_period: float = 0.01, listen: float = 0.3,
+        sync_period: float = DEFAULT_PERIOD, listen: float = 0.3,
         stop: threading.Event | None = None,
         on_sample: Callable[[JogSample], None] | None = None) -> JogResult:
     """Jog ``node`` with ``torque`` [Nm at the wheel] for ``seconds`` [s] (module doc).

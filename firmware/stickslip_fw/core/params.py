@@ -15,6 +15,11 @@ from typing import Any
 from stickslip_fw.core import limits
 from stickslip_fw.core.numbers import NumberError, finite_float, positive_float
 
+#: [s] the paper's 10 ms tick: the default of ``[loop] period`` (stickslip_fw.config), the one
+#: owner of the loop period; code that runs a loop takes it from the config, and every other
+#: default period is this name, never a literal.
+DEFAULT_PERIOD: float = 0.01
+
 
 class ParameterError(ValueError):
     """A controller parameter is invalid; the message names the field."""
@@ -92,7 +97,7 @@ class TractionParams:
     alpha_max: float = 1.0  # [rad/s^2] breakaway threshold (st -> 2)
     alpha_min: float = -0.7  # [rad/s^2] re-stick threshold (st -> 3), reconstructed sign
     sigma: float = 100.0  # [rad/s] cut-off of the filtered derivative
-    period: float = 0.01  # [s] controller sampling time dt
+    period: float = DEFAULT_PERIOD  # [s] controller sampling time dt
     tau_v: float = 0.0  # [Nm] velocity adjust torque, added to tau_k (reconstructed)
     tau_max: float = 10.0  # [Nm] upper limit of ramp state and applied torque
     tau_min: float = 0.0  # [Nm] lower limit of the ramp state (in the driving direction)
@@ -171,7 +176,7 @@ class PIDParams:
     kd: float = 0.0  # [Nm s]
     v_ref: float = 0.06  # [m/s] wheel surface speed setpoint
     radius: float = 0.06  # [m] wheel radius for v_ref -> omega_ref
-    period: float = 0.01  # [s]
+    period: float = DEFAULT_PERIOD  # [s]
     tau_max: float = 10.0  # [Nm] symmetric torque limit |tau| <= tau_max
 
     def __post_init__(self) -> None:

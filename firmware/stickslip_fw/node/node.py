@@ -22,6 +22,7 @@ import can
 
 from stickslip_fw.core.encoder import COUNTS_PER_REV
 from stickslip_fw.core.limits import TORQUE_ENCODABLE
+from stickslip_fw.core.params import DEFAULT_PERIOD
 from stickslip_fw.node.channel import WheelChannel
 from stickslip_fw.node.intake import FrameIntake
 from stickslip_fw.node.rejects import REJECTS_EVERY, RateLimitedLog, Rejects
@@ -60,7 +61,7 @@ class ControllerNode:
         self,
         wheels: Sequence[WheelSetup],
         adapter: CanAdapter | None = None,
-        period: float = 0.01,
+        period: float = DEFAULT_PERIOD,
         counts_per_rev: int = COUNTS_PER_REV,
         rate_limit_ticks: int = 100,
         *,

@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import can
 from stickslip_dbc import cia402_dbc_path, eds_path
 
+from stickslip_fw.core.params import DEFAULT_PERIOD
 from stickslip_fw.profiles import cia402_guard as guard
 from stickslip_fw.profiles.base import BootError, BootReport, DriveDown
 from stickslip_fw.profiles.cia402_guard import SdoLane, SdoOp, nmt_message
@@ -176,7 +177,8 @@ class Cia402Profile:
     shutdown_steps: tuple[tuple[bool, int], ...] = (
         (True, MODE_HOLD), (False, MODE_HOLD), (False, MODE_HOLD))
 
-    def __init__(self, codec: Codec, drives: DrivesConfig, period: float = 0.01) -> None:
+    def __init__(self, codec: Codec, drives: DrivesConfig,
+                 period: float = DEFAULT_PERIOD) -> None:
         self.codec = codec
         self.cfg = drives
         self.period = period

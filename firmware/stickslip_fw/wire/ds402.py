@@ -284,12 +284,14 @@ class TorqueScale:
     """Wheel torque [Nm] <-> CiA 402 torque [per mille of the motor's rated torque].
 
     ``rated_torque`` [Nm] is the motor's (0x6076, converted from the drive's unit: an EPOS4
-    gives uNm); wheel torque = motor torque x ``gear_ratio`` x ``efficiency``.
+    gives uNm); wheel torque = motor torque x ``gear_ratio`` x ``efficiency``. No defaults:
+    the gear ratio and efficiency are ``[drives]``'s (stickslip_fw.config.DrivesConfig, their
+    one owner; ``stickslip_fw.profiles.cia402.default_torque_scale`` builds the scale from it).
     """
 
     rated_torque: float  # [Nm] motor rated torque
-    gear_ratio: float = 80.0  # [-] motor turns per wheel turn
-    efficiency: float = 0.9  # [-] gearbox efficiency, (0, 1]
+    gear_ratio: float  # [-] motor turns per wheel turn
+    efficiency: float  # [-] gearbox efficiency, (0, 1]
 
     def __post_init__(self) -> None:
         for name in ("rated_torque", "gear_ratio", "efficiency"):

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from stickslip_fw.config import DrivesConfig
-from stickslip_fw.core.params import PIDParams, TractionParams, Variant
+from stickslip_fw.core.params import DEFAULT_PERIOD, PIDParams, TractionParams, Variant
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.profiles.base import BootReport
 from stickslip_fw.runtime.trace import BODY_COLUMNS, ESTIMATE_COLUMNS, SIM_COLUMNS
@@ -92,7 +92,7 @@ class WheelScenario:
     body: BodyKind = "blocked"  # "blocked": eq. 1 alone (slip speed = r w); "vehicle": quarter car
     vehicle: QuarterVehicle = field(default_factory=QuarterVehicle)
     duration: float = 20.0  # [s]
-    period: float = 0.01  # [s] controller tick
+    period: float = DEFAULT_PERIOD  # [s] controller tick
     plant_dt: float = PLANT_DT  # [s] dynamics step (Table 2)
 
     def plant(self) -> WheelPlant:
@@ -147,7 +147,7 @@ class LockstepRunner:
         setups: Sequence[WheelSetup],
         plant: Plant,
         drives: Mapping[int, DriveModel] | DriveParams | None = None,
-        period: float = 0.01,
+        period: float = DEFAULT_PERIOD,
         adapter: CanAdapter | None = None,
         profile: Literal["native", "cia402"] = "native",
         drives_cfg: DrivesConfig | None = None,

@@ -11,6 +11,7 @@ from typing import Any
 import can
 import canopen
 from stickslip_dbc import eds_path
+from stickslip_fw.config import DrivesConfig
 from stickslip_fw.wire import nmt
 from stickslip_fw.wire.drive_status import STATUS_TORQUE_LIMITED
 from stickslip_fw.wire.ds402 import State, TorqueScale
@@ -27,7 +28,7 @@ from stickslip_sim.drives.model import DriveBank, DriveModel
 from stickslip_sim.plants.base import Plant
 
 log = logging.getLogger(__name__)
-
+_DRIVES = DrivesConfig()  # [drives] defaults: heartbeat and controller id at power-on
 
 class Cia402DriveEmulatorNode:
     """Drive side of CiA 301 + CiA 402 (CST) for a set of DriveModels in front of one plant.
@@ -52,8 +53,8 @@ class Cia402DriveEmulatorNode:
         drives: Mapping[int, DriveModel],
         *,
         scale: TorqueScale,
-        heartbeat_period: float = 0.1,
-        controller_id: int = 127,
+        heartbeat_period: float = _DRIVES.heartbeat_ms * 1e-3,
+        controller_id: int = _DRIVES.controller_id,
         eds: str | Path | None = None,
     ) -> None:
         for n in drives:

@@ -21,11 +21,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from stickslip_fw.core.params import DEFAULT_PERIOD
 from stickslip_fw.wire.frames import MODE_TORQUE
 
 from stickslip_sim.harness.faults.rows import RECOVERY_TICKS, SLEW_STEP, Row
 
-PERIOD = 0.01
+PERIOD = DEFAULT_PERIOD  # the process rows run the daemon with the default [loop] period
 
 
 def _events(log: Path) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from typing import Any
 
 import can
 from stickslip_fw.config import DrivesConfig
+from stickslip_fw.profiles.cia402 import default_torque_scale
 from stickslip_fw.wire import ds402
 
 from stickslip_sim.harness.faults.rows import Row
@@ -93,7 +94,7 @@ class ToolBench:
         cfg = emulator_config({})
         self.emu = Cia402DriveEmulatorNode(
             build_plant(cfg, self.nodes), build_drives(cfg, self.nodes),
-            scale=ds402.TorqueScale(rated_torque=0.177), heartbeat_period=0.1)
+            scale=default_torque_scale(DrivesConfig()))
         self.bus = can.Bus(interface="virtual", channel=self.channel)
         self.lock = threading.Lock()
         self._wall0 = time.time()

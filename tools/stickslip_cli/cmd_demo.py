@@ -26,11 +26,14 @@ from stickslip_cli.inputs import TOML_FILE, sim_seconds
 @click.option("--duration", type=sim_seconds(1.0), default=10.0, show_default=True,
               help="Seconds per phase (velocity control, then traction control; --plant "
                    "wheel only: a stairs climb ends at the finish line).")
-@click.option("--interface", "prefer",
-              type=click.Choice(["auto", "socketcan", "udp_multicast", "lockstep"]),
-              default="auto", show_default=True,
-              help="auto: vcan0 if present, else udp_multicast in a private network namespace "
-                   "(created here), else in-process lockstep.")
+@click.option("-i", "--interface", "prefer", default="auto", show_default=True,
+              help="python-can interface of the demo's own bus: socketcan (a vcan* channel), "
+                   "udp_multicast (in a private network namespace, created here), or lockstep "
+                   "(in-process); auto: vcan0 if present, else udp_multicast, else lockstep. "
+                   "Never a real bus (the emulator plays the drives).")
+@click.option("-c", "--channel", default=None,
+              help="Bus channel: socketcan's vcan* (default vcan0) or udp_multicast's group "
+                   "(default 239.74.163.2).")
 @click.option("--config", "config_path",
               type=TOML_FILE,
               default=None, help="Robot config (default: built-in, as config/robot.toml).")
@@ -44,7 +47,7 @@ from stickslip_cli.inputs import TOML_FILE, sim_seconds
 @click.pass_context
 @domain_errors
 def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer: str,
-         config_path: Path | None, log_format: str, max_time: float | None,
+         channel: str | None, config_path: Path | None, log_format: str, max_time: float | None,
          no_animation: bool) -> None:
     """Emulator + daemon on a virtual bus: velocity control against traction control.
 
@@ -68,7 +71,10 @@ def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer:
     if plant == "wheel" and (max_time is not None or no_animation):
         raise click.UsageError("--max-time and --no-animation are for --plant stairs")
     try:
-        t = choose_transport(prefer)
+        t = choose_transport(prefer, channel)
+    except ValueError as exc:
+        hint = "'--channel'" if str(exc).startswith("channel") else "'--interface'"
+        raise click.BadParameter(str(exc), param_hint=hint) from None
     except RuntimeError as exc:
         raise click.ClickException(str(exc)) from None
     if plant == "stairs" and max_time is not None and t.interface != "lockstep":

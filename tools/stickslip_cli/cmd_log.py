@@ -94,29 +94,50 @@ def _chosen_profile(ctx: click.Context, file: Path, profile: str | None,
               help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
 @click.option("--max-frames", type=click.IntRange(1, 10**12), default=None,
               help="Stop after this many frames.")
+@click.option("-a", "--append", is_flag=True,
+              help="Append to FILE if it exists (as python-can's logger -a; .log, .csv, .blf, "
+                   ".db), written in place.")
+@click.option("-s", "--file-size", "file_size", type=click.IntRange(1, 2**62), default=None,
+              metavar="BYTES",
+              help="Rotate FILE at this size (python-can's SizedRotatingLogger, as its logger "
+                   "-s; .log, .csv, .blf, .asc): a full file is renamed "
+                   "STEM_<time>_#NNN.SUFFIX and a new FILE begun; written in place.")
 @force_option(expose=True, help_text="Overwrite FILE if it exists (never a symlink).")
 @domain_errors
 def log(file: Path, interface: str | None, channel: str | None, bitrate: int | None,
         bus_config: Path | None, duration: float | None, max_frames: int | None,
-        force: bool) -> None:
+        append: bool, file_size: int | None, force: bool) -> None:
     """Record the bus to FILE with python-can's writers, chosen by suffix.
 
     .log (candump), .asc (Vector), .blf (Vector binary), .csv, .trc, .db (sqlite); text
     formats may be gzipped (.log.gz). Stops on Ctrl-C or SIGTERM with the file flushed and
-    closed, then prints the number of frames written.
+    closed, then prints the number of frames written. Without -a/-s the log is written
+    beside FILE and moved into place when done (atomic).
 
     \b
-    Example:
+    Examples:
       stickslip log run.blf --interface socketcan --channel vcan0 --duration 60
+      stickslip log run.log -a -i socketcan -c can0          # add to run.log
+      stickslip log run.blf -s 50000000 -i socketcan -c can0 # 50 MB files
     """
     from stickslip_fw.buslog import logio, record
     from stickslip_fw.runtime.files import OutputFileError, check_target
 
     logio.check_log_suffix(file, mode="write")  # before anything is opened or created
+    if append and force:
+        raise click.UsageError("--append adds to FILE, --force replaces it: give one")
+    try:
+        record.check_log_mode(file, append=append, max_bytes=file_size or 0)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="FILE") from None
     if not file.parent.exists():
         raise click.BadParameter(f"folder {file.parent} does not exist", param_hint="FILE")
     try:
-        check_target(file, force)
+        if append:
+            if file.is_symlink() or (file.exists() and not file.is_file()):
+                raise OutputFileError(17, f"{file}: not a regular file; refused")
+        else:
+            check_target(file, force)
     except OutputFileError as exc:
         raise click.ClickException(str(exc)) from None
     rstats: dict[str, Any] = {}
@@ -136,13 +157,16 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
         record.enlarge_rx_buffer(bus)
         with stop_on_signals() as stop:
             n = record.record(bus, file, stop, duration=duration, max_frames=max_frames,
-                                on_frame=progress if tty else None, force=force,
-                                stats=rstats)
+                              on_frame=progress if tty else None, force=force,
+                              stats=rstats, append=append, max_bytes=file_size or 0)
     finally:
         bus.shutdown()
     if tty:
         click.echo("\r", err=True, nl=False)
-    click.echo(f"{n} frames recorded to {file}")
+    rotated = rstats.get("rotations", 0)
+    click.echo(f"{n} frames recorded to {file}"
+               + (" (appended)" if append else "")
+               + (f"; {rotated} full file(s) rotated beside it" if rotated else ""))
     drops = rstats.get("kernel_drops")
     click.echo(f"kernel receive drops: {'unknown' if drops is None else drops}; receive "
                f"errors: {rstats.get('recv_errors', 0)}", err=True)

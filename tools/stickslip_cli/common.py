@@ -117,6 +117,32 @@ def setup_logging(verbose: int) -> None:
     level = logging.WARNING - 10 * min(verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    logging.getLogger().setLevel(level)  # a later call (a command's own -v) raises it
+
+
+def _more_verbose(ctx: click.Context, param: click.Parameter, value: int) -> None:
+    """A command's own -v: adds to the root's (``stickslip -v drives scan -v`` = -vv)."""
+    if not value or ctx.resilient_parsing:
+        return
+    root = ctx.find_root()
+    obj = root.obj if isinstance(root.obj, Ctx) else None
+    total = value + (obj.verbose if obj is not None else 0)
+    if obj is not None:
+        obj.verbose = total
+    setup_logging(total)
+
+
+def add_verbose_option(cmd: click.Command) -> None:
+    """Give ``cmd`` (and every command under a group) python-can's ``-v`` after the
+    subcommand too, as ``stickslip drives scan -v`` (the root's ``-v`` still works)."""
+    if not any("-v" in p.opts or "--verbose" in p.opts for p in cmd.params):
+        cmd.params.append(click.Option(
+            ["-v", "--verbose"], count=True, expose_value=False, is_eager=True,
+            callback=_more_verbose, help="More logging on stderr (-v info, -vv debug); "
+            "as the root's -v."))
+    if isinstance(cmd, click.Group):
+        for sub in cmd.commands.values():
+            add_verbose_option(sub)
 
 
 def echo_json(obj: Any) -> None:

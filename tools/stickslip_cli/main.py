@@ -11,7 +11,7 @@ from typing import Any
 
 import click
 
-from stickslip_cli.common import Ctx, missing_extra, setup_logging
+from stickslip_cli.common import Ctx, add_verbose_option, missing_extra, setup_logging
 from stickslip_cli.inputs import InputFile
 
 
@@ -66,6 +66,8 @@ def _register() -> None:
             continue  # tests/test_cli.py requires every contract command to be present
         for cmd in mod.COMMANDS:
             cli.add_command(cmd)
+    for cmd in cli.commands.values():
+        add_verbose_option(cmd)
 
 
 _register()

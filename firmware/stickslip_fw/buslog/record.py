@@ -21,7 +21,30 @@ import can
 
 from stickslip_fw.buslog.logio import check_log_suffix
 
-__all__ = ["Recorder", "enlarge_rx_buffer", "record", "socket_drops", "udp_drops"]
+__all__ = ["APPEND_SUFFIXES", "ROTATE_SUFFIXES", "Recorder", "check_log_mode",
+           "enlarge_rx_buffer", "record", "socket_drops", "udp_drops"]
+
+#: formats whose python-can writer appends (``can.Logger(..., append=True)``): candump, CSV,
+#: BLF, and SQLite (which always adds to its table); ASC, TRC and MF4 would be rewritten
+APPEND_SUFFIXES = (".log", ".csv", ".blf", ".db")
+#: formats python-can's ``can.io.SizedRotatingLogger`` rotates (not gzipped)
+ROTATE_SUFFIXES = (".log", ".csv", ".blf", ".asc")
+
+
+def check_log_mode(path: str | Path, *, append: bool = False, max_bytes: int = 0) -> None:
+    """Refuse (ValueError, one line) --append / --file-size for a format that cannot do it;
+    opens nothing."""
+    p = Path(path)
+    sfx = check_log_suffix(p, mode="write")
+    gz = p.suffix.lower() == ".gz"
+    if append and sfx not in APPEND_SUFFIXES:
+        raise ValueError(f"{p.name}: python-can cannot append to {sfx} (append works for "
+                         f"{', '.join(APPEND_SUFFIXES)})")
+    if max_bytes and (gz or sfx not in ROTATE_SUFFIXES):
+        raise ValueError(f"{p.name}: python-can rotates only {', '.join(ROTATE_SUFFIXES)} "
+                         "files (not gzipped)")
+    if max_bytes < 0:
+        raise ValueError(f"file size: must be >= 0 bytes, got {max_bytes}")
 
 
 def enlarge_rx_buffer(bus: can.BusABC, size: int = 4 << 20) -> int | None:
@@ -57,24 +80,38 @@ class Recorder(can.Listener):
     idempotent (python-can's BLF writer's own ``stop()`` is not); it is safe to call from another
     thread than the one delivering messages (a lock serialises them). A context manager.
 
-    The suffix is checked before the file is created (LogFormatError).
+    The suffix is checked before the file is created (LogFormatError). ``max_bytes`` > 0:
+    python-can's ``can.io.SizedRotatingLogger`` (the full file is renamed
+    ``<stem>_<time>_#NNN<suffix>`` and a new ``path`` begun); ``append``: add to ``path``.
     """
 
-    def __init__(self, path: str | Path, **writer_kwargs: Any) -> None:
+    def __init__(self, path: str | Path, *, max_bytes: int = 0, **writer_kwargs: Any) -> None:
         self.path = Path(path)
         check_log_suffix(self.path, mode="write")
         self._lock = threading.Lock()
-        self._writer: can.io.generic.MessageWriter | None = can.Logger(self.path, **writer_kwargs)
+        self._rotating: can.io.SizedRotatingLogger | None = None
+        self._writer: Any
+        if max_bytes:
+            self._rotating = can.io.SizedRotatingLogger(self.path, max_bytes=max_bytes,
+                                                        **writer_kwargs)
+            self._writer = self._rotating
+        else:
+            self._writer = can.Logger(self.path, **writer_kwargs)
         # BLF stores the channel as a uint16 parsed from the channel name's digits
         # (can.util.channel2int): "vcan0" -> 0, but a virtual channel "run-20250101" would not
         # fit and make the writer raise. Such frames are written with the default channel.
-        self._blf = isinstance(self._writer, can.BLFWriter)
+        self._blf = self.path.suffix.lower() == ".blf"
         self.count = 0
         self.error_frames = 0
 
     @property
     def stopped(self) -> bool:
         return self._writer is None
+
+    @property
+    def rotations(self) -> int:
+        """How many full files the rotation renamed (0 without ``max_bytes``)."""
+        return self._rotating.rollover_count if self._rotating is not None else 0
 
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
@@ -125,6 +162,8 @@ def record(
     clock: Callable[[], float] = time.monotonic,
     force: bool = True,
     stats: dict[str, Any] | None = None,
+    append: bool = False,
+    max_bytes: int = 0,
 ) -> int:
     """Record ``bus`` to ``path`` until ``stop_event`` is set, ``duration`` [s] has passed or
     ``max_frames`` frames were written; returns the number of frames written.
@@ -141,18 +180,34 @@ def record(
     error is counted and the recording goes on. ``stats`` (if given) gets ``recv_errors`` and
     ``kernel_drops`` (datagrams the kernel dropped because the receive buffer was full, for
     socket buses where /proc tells; None otherwise).
+
+    ``append`` (python-can logger's ``-a``: add to an existing ``path``) and ``max_bytes`` > 0
+    (its ``-s``: rotate at that size, :class:`Recorder`) write ``path`` in place, not
+    atomically; ``stats["rotations"]`` counts the full files rotated away.
     """
-    from stickslip_fw.files import AtomicFile
+    from stickslip_fw.files import AtomicFile, OutputFileError, check_target
+
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"max_frames: must be >= 1, got {max_frames}")
     if duration is not None and not duration > 0:
         raise ValueError(f"duration: must be > 0, got {duration}")
-    out = AtomicFile(path, force=force, open_file=False, partial=True,
-                     suffix="".join(Path(path).suffixes))
+    check_log_mode(path, append=append, max_bytes=max_bytes)
+    out: AtomicFile | None = None
     try:
-        rec = Recorder(out.tmp)
+        if append or max_bytes:
+            p = Path(path)
+            if p.is_symlink() or (p.exists() and not p.is_file()):
+                raise OutputFileError(17, f"{p}: not a regular file; refused")
+            if not append:
+                check_target(p, force)
+            rec = Recorder(p, max_bytes=max_bytes, append=append)
+        else:
+            out = AtomicFile(path, force=force, open_file=False, partial=True,
+                             suffix="".join(Path(path).suffixes))
+            rec = Recorder(out.tmp)
     except BaseException:
-        out.abort()
+        if out is not None:
+            out.abort()
         raise
     st = stats if stats is not None else {}
     st.update(recv_errors=0, kernel_drops=None)
@@ -209,7 +264,13 @@ def record(
         drops1 = socket_drops(bus)
         if drops0 is not None and drops1 is not None:
             st["kernel_drops"] = drops1 - drops0
-        if failure is None:
+        st["rotations"] = rec.rotations
+        if out is None:  # in place (append, rotation): what reached the disk stays
+            if failure is not None:
+                why = failure.strerror or str(failure)
+                raise OutputFileError(failure.errno or 5, f"{path}: write failed ({why}) "
+                                      f"after {rec.count} frames") from None
+        elif failure is None:
             out.commit()
         else:
             _commit_partial(out, failure, rec.count)

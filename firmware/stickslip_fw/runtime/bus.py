@@ -25,6 +25,7 @@ socketcan does).
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import os
 import re
@@ -58,6 +59,10 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: python-can interfaces over a serial port: (module, package) they need and we check first
+SERIAL_INTERFACES = {name: ("serial", "pyserial")
+                     for name in ("slcan", "serial", "robotell", "seeedstudio")}
 
 #: set by stickslip_fw.runtime.netns when it starts a process in a new namespace: the inode of the
 #: namespace it was started from
@@ -365,6 +370,11 @@ def open_bus(
     iface = str(cfg.pop("interface")).lower()
     chan = cfg.pop("channel", None)
     cfg.pop("receive_own_messages", None)
+    need = SERIAL_INTERFACES.get(iface)
+    if need is not None and importlib.util.find_spec(need[0]) is None:
+        # checked before python-can imports the interface (it would only log a warning)
+        raise BusUnavailable(f"{iface} needs the {need[1]} package, not installed: "
+                             f"pip install {need[1]}")
     if cfg.get("data_bitrate") is not None and not cfg.get("fd"):
         raise BusUnavailable(f"{iface}: a data bit rate needs CAN FD (--fd, [bus] fd = true)")
     if cfg.get("can_filters") and iface != "socketcan":  # software filtering: no inverse

@@ -36,16 +36,39 @@ def _have_vcan0() -> bool:
     return kernel_has_can() and Path("/sys/class/net/vcan0").exists()
 
 
-def choose_transport(prefer: str = "auto") -> Transport:
+#: the buses a demo or a bench may play drives and torque commands on: never a real bus
+TRANSPORTS = ("auto", "socketcan", "udp_multicast", "lockstep")
+
+
+def choose_transport(prefer: str = "auto", channel: str | None = None) -> Transport:
     """vcan0 if the kernel has it, else udp_multicast in a private namespace, else lockstep.
 
-    ``prefer`` = auto | socketcan | udp_multicast | lockstep. The project's one transport
-    chooser (demo, bench loop, soak); the namespace probe is
-    :func:`stickslip_fw.runtime.netns.can_make_netns`.
+    ``prefer`` = auto | socketcan | udp_multicast | lockstep (python-can's interface names
+    and the in-process lockstep); ``channel``: socketcan's (a virtual ``vcan*`` only: the
+    demo's emulator and daemon would command a real bus's drives) or udp_multicast's group.
+    Any other interface is a ValueError. The project's one transport chooser (demo, bench
+    loop, soak); the namespace probe is :func:`stickslip_fw.runtime.netns.can_make_netns`.
     """
     from stickslip_fw.runtime.bus import in_private_netns
     from stickslip_fw.runtime.netns import REEXEC_ENV, can_make_netns
 
+    if prefer not in TRANSPORTS:
+        raise ValueError(f"interface {prefer!r}: the demo plays six drives and their torque "
+                         f"commands, so only a bus of its own: {', '.join(TRANSPORTS)} "
+                         "(socketcan on a vcan* channel)")
+    if channel is not None and prefer not in ("socketcan", "udp_multicast"):
+        raise ValueError(f"channel {channel!r}: needs -i socketcan or -i udp_multicast")
+    if prefer == "socketcan" and channel is not None:
+        from stickslip_fw.runtime.bus import kernel_has_can
+
+        if not channel.startswith("vcan"):
+            raise ValueError(f"channel {channel!r}: not a virtual CAN (vcan*); the demo never "
+                             "plays drives on a real bus")
+        if not (kernel_has_can() and Path(f"/sys/class/net/{channel}").exists()):
+            raise RuntimeError(f"socketcan {channel} requested but it does not exist "
+                               f"(sudo modprobe vcan; sudo ip link add dev {channel} type "
+                               "vcan)")
+        return Transport("socketcan", channel, f"SocketCAN {channel}, as asked")
     have_vcan = _have_vcan0()
     if prefer in ("auto", "socketcan") and have_vcan:
         return Transport("socketcan", "vcan0", "SocketCAN vcan0 is present")
@@ -53,12 +76,13 @@ def choose_transport(prefer: str = "auto") -> Transport:
         raise RuntimeError("socketcan requested but the kernel has no CAN / no vcan0 "
                            "(sudo modprobe vcan; sudo ip link add dev vcan0 type vcan)")
     if prefer in ("auto", "udp_multicast"):
+        group = channel or UDP_CHANNEL
         if in_private_netns():
             made = "that stickslip created" if os.environ.get(REEXEC_ENV) else "it runs in"
-            return Transport("udp_multicast", UDP_CHANNEL,
+            return Transport("udp_multicast", group,
                              f"no vcan0; udp_multicast inside the private network namespace {made}")
         if can_make_netns():
-            return Transport("udp_multicast", UDP_CHANNEL,
+            return Transport("udp_multicast", group,
                              "no vcan0; udp_multicast inside a private network namespace "
                              "(re-executing there)")
         if prefer == "udp_multicast":

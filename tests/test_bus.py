@@ -264,6 +264,7 @@ ECHO = textwrap.dedent(
 PING = textwrap.dedent(
     """
     import json, statistics, subprocess, sys, time
+    import numpy as np
     import can
     from can.interfaces.udp_multicast import UdpMulticastBus
     from stickslip_fw.runtime.bus import (DEFAULT_UDP_CHANNEL, EchoFilteringUdpMulticastBus,
@@ -330,7 +331,7 @@ PING = textwrap.dedent(
     child_out = json.loads(child.communicate(timeout=10)[0].strip().splitlines()[-1])
     ok = [r for r in rtts if r is not None]
     out.update(lost=len(rtts) - len(ok), median_us=statistics.median(ok) / 1e3,
-               p99_us=sorted(ok)[int(0.99 * len(ok))] / 1e3, own_seen=own_seen,
+               p99_us=float(np.percentile(ok, 99)) / 1e3, own_seen=own_seen,
                own_echoes=bus.own_echoes, child=child_out)
     bus.shutdown()
     print(json.dumps(out))

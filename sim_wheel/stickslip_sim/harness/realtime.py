@@ -43,6 +43,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import can
+import numpy as np
 from stickslip_fw.config import NODES, RobotConfig
 from stickslip_fw.node import RateLimitedLog
 from stickslip_fw.runtime.rt import RtConfig, RtReport, rt_process
@@ -369,7 +370,7 @@ class RealtimeEmulator(Stoppable):
                     # is often late or early by a few hundred us): from now on arrivals sit
                     # mid-step, and each sample is at the same whole step as in lockstep,
                     # with room for +-0.5 ms of jitter.
-                    shift = sorted(phases)[_ANCHOR_SYNCS // 2] - dt_ns // 2
+                    shift = int(np.median(phases)) - dt_ns // 2  # _ANCHOR_SYNCS odd: exact
                     p0 += shift
                     node.start_plant((p0 - t0) * 1e-9)
                     self.anchor_shift_us = shift / 1e3

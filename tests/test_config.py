@@ -11,6 +11,7 @@ import pytest
 from stickslip_fw.config import (
     DEFAULT_CHANNELS,
     ConfigError,
+    DrivesConfig,
     RobotConfig,
     default_config,
     load_config,
@@ -45,7 +46,9 @@ def test_defaults() -> None:
     assert dict(c.wheels) == {1: "velocity", 2: "traction", 3: "traction", 4: "velocity",
                               5: "traction", 6: "traction"}
     assert dict(c.emulator) == {}  # the simulator's table, kept as read (tests/test_plant_seam.py)
-    rt = c.rt.rt_config()
+    from stickslip_fw.runtime.rt import rt_config_of
+
+    rt = rt_config_of(c.rt)
     assert (rt.priority, rt.cpus, rt.mlockall, rt.gc_freeze) == (80, (1,), True, False)
 
 
@@ -186,6 +189,13 @@ BAD = [
     ("[drives]\nheartbeat_ms = 5\n", "[drives] heartbeat_ms: must be 10..60000 ms"),
     ("[drives]\nboot_timeout = 0\n", "[drives] boot_timeout: must be > 0"),
     ("[drives]\nrated_torque = 0.2\n", "[drives] rated_torque: unknown key"),
+    # one torque limit (issue 25): no command above the drive's, the emulator's is the drive's
+    ("[traction]\ntau_max = 15\n[drives]\nmax_torque = 5\n",
+     "[traction] tau_max: must be <= [drives] max_torque (5 Nm, the drive's limit), got 15"),
+    ("[velocity]\ntau_max = 6\n[traction]\ntau_max = 5\n[drives]\nmax_torque = 5\n",
+     "[velocity] tau_max: must be <= [drives] max_torque (5 Nm"),
+    ("[emulator]\ntorque_limit = 8\n",
+     "[emulator] torque_limit: must equal [drives] max_torque (10 Nm"),
     ("emulator = 3\n", "emulator must be a table [emulator]"),
     ("loop = 3\n", "loop must be a table [loop]"),
     ("[loop\nperiod = 0.01\n", "not valid TOML"),
@@ -202,6 +212,16 @@ def test_every_bad_value_is_one_clear_error(tmp_path: Path, text: str, expected:
     assert "\n" not in msg
     assert msg.startswith(f"{p}: "), msg
     assert expected in msg, msg
+
+
+def test_the_emulated_drives_limit_is_the_drives_max_torque() -> None:
+    from stickslip_fw.config import config_from_dict
+
+    lim = {"drives": {"max_torque": 6.0}, "traction": {"tau_max": 6.0},
+           "velocity": {"tau_max": 5.0}}
+    assert emulator_config_of(config_from_dict(lim)).drive.torque_limit == 6.0  # derived
+    both = {**lim, "emulator": {"torque_limit": 6.0}}
+    assert emulator_config_of(config_from_dict(both)).drive.torque_limit == 6.0
 
 
 def test_missing_file_is_one_clear_error(tmp_path: Path) -> None:
@@ -290,3 +310,31 @@ def test_save_tuning_failure_mid_write_leaves_the_file_intact(
         save_tuning(p, "traction", {"k_i": 3.0})
     assert p.read_bytes() == before
     assert sorted(x.name for x in tmp_path.iterdir()) == ["robot.toml"]
+
+
+def test_one_owner_of_the_period_and_the_drive_constants() -> None:
+    """[loop] period's default is the one DEFAULT_PERIOD (no 0.01 period literal in the
+    firmware or the harness), and the gear ratio, efficiency and heartbeat defaults are
+    DrivesConfig's (TorqueScale has none of its own; the emulated CiA 402 drives' power-on
+    heartbeat and controller id are [drives]'s)."""
+    import inspect
+    import re
+
+    from stickslip_fw.core.params import DEFAULT_PERIOD
+    from stickslip_fw.wire.ds402 import TorqueScale
+    from stickslip_sim.drives.cia402.node import Cia402DriveEmulatorNode
+
+    root = Path(__file__).resolve().parents[1]
+    pat = re.compile(r"period\w*\s*(:\s*float)?\s*=\s*0\.01\b|^PERIOD\s*=\s*0\.01\b")
+    bad = [f"{p.relative_to(root)}:{i}"
+           for d in ("firmware", "sim_wheel/stickslip_sim/harness")
+           for p in (root / d).rglob("*.py")
+           for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert bad == []
+    assert default_config().loop.period == DEFAULT_PERIOD == TractionParams().period
+    with pytest.raises(TypeError):
+        TorqueScale(0.177)  # type: ignore[call-arg]
+    d = DrivesConfig()
+    sig = inspect.signature(Cia402DriveEmulatorNode.__init__).parameters
+    assert sig["heartbeat_period"].default == d.heartbeat_ms * 1e-3
+    assert sig["controller_id"].default == d.controller_id

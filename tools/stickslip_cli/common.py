@@ -27,6 +27,37 @@ class Ctx:
     progress: bool | None = None
 
 
+# The top-level modules of the `sim` extra (pyproject.toml) and of python-can's optional
+# interfaces: a command that needs one the install lacks says in one line what to install.
+SIM_EXTRA = "pip install 'stickslip[sim]'"
+EXTRA_HINTS = {
+    "mujoco": SIM_EXTRA,
+    "matplotlib": SIM_EXTRA,
+    "scipy": SIM_EXTRA,
+    "cma": SIM_EXTRA,
+    "serial": "pip install pyserial",  # python-can's slcan and serial interfaces
+}
+
+
+def missing_extra(exc: BaseException) -> str | None:
+    """The one-line install hint for an ImportError of an optional module, else None."""
+    top = (getattr(exc, "name", None) or "").partition(".")[0]
+    if not isinstance(exc, ImportError) or top not in EXTRA_HINTS:
+        return None
+    what = "the simulation extra" if EXTRA_HINTS[top] == SIM_EXTRA else "an optional package"
+    return f"this command needs {top} ({what}), not installed: {EXTRA_HINTS[top]}"
+
+
+def require_extra(*modules: str) -> None:
+    """Refuse (one line, exit 1) before any work when an optional module is not installed."""
+    import importlib.util
+
+    for name in modules:
+        if importlib.util.find_spec(name) is None:
+            exc = ModuleNotFoundError(f"No module named {name!r}", name=name)
+            raise click.ClickException(missing_extra(exc) or str(exc))
+
+
 def progress_wanted() -> bool:
     """Progress bars on stderr: as the root ``--progress/--no-progress`` says, else when
     stderr is a terminal."""
@@ -86,6 +117,32 @@ def setup_logging(verbose: int) -> None:
     level = logging.WARNING - 10 * min(verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    logging.getLogger().setLevel(level)  # a later call (a command's own -v) raises it
+
+
+def _more_verbose(ctx: click.Context, param: click.Parameter, value: int) -> None:
+    """A command's own -v: adds to the root's (``stickslip -v drives scan -v`` = -vv)."""
+    if not value or ctx.resilient_parsing:
+        return
+    root = ctx.find_root()
+    obj = root.obj if isinstance(root.obj, Ctx) else None
+    total = value + (obj.verbose if obj is not None else 0)
+    if obj is not None:
+        obj.verbose = total
+    setup_logging(total)
+
+
+def add_verbose_option(cmd: click.Command) -> None:
+    """Give ``cmd`` (and every command under a group) python-can's ``-v`` after the
+    subcommand too, as ``stickslip drives scan -v`` (the root's ``-v`` still works)."""
+    if not any("-v" in p.opts or "--verbose" in p.opts for p in cmd.params):
+        cmd.params.append(click.Option(
+            ["-v", "--verbose"], count=True, expose_value=False, is_eager=True,
+            callback=_more_verbose, help="More logging on stderr (-v info, -vv debug); "
+            "as the root's -v."))
+    if isinstance(cmd, click.Group):
+        for sub in cmd.commands.values():
+            add_verbose_option(sub)
 
 
 def echo_json(obj: Any) -> None:

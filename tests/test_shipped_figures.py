@@ -131,13 +131,15 @@ def test_the_readme_held_out_figures_are_the_reports() -> None:
     text = " ".join((ROOT / "README.md").read_text().split())
     m = re.search(r"The test: (\d+) held-out scenarios x (\d+) seeds", text)
     assert m is not None and (int(m[1]), int(m[2])) == (rep["scenarios"], rep["seeds"])
-    m = re.search(r"It slips (\d+) % less \(median; Wilcoxon p = ([\d.]+)\) but does not "
-                  r"dissipate less \(([-+]?\d+) %, p = ([\d.]+)\)", text)
+    m = re.search(r"It slips (\d+) % less \(median slip reduction ([-+]?\d+) %, Wilcoxon p = "
+                  r"([\d.]+)\) but does not dissipate significantly less \(median work reduction "
+                  r"([-+]?\d+) %, p = ([\d.]+)\)", text)
     assert m is not None
     printed(rep["median_slip_reduction_pct"], m[1], "README median slip")
-    printed(rep["p_value_slip"], m[2], "README p slip")
-    printed(-rep["median_work_reduction_pct"], m[3], "README median work")  # -x %: x % less
-    printed(rep["p_value_work"], m[4], "README p work")
+    printed(rep["median_slip_reduction_pct"], m[2], "README median slip reduction")
+    printed(rep["p_value_slip"], m[3], "README p slip")
+    printed(rep["median_work_reduction_pct"], m[4], "README median work")  # the report's sign
+    printed(rep["p_value_work"], m[5], "README p work")
     m = re.search(r"wins both figures at (\d+) of the (\d+) scenarios the PID climbs, is stuck "
                   r"on (\d+) seeds? where the PID climbs, and climbs (\d+) building flights",
                   text)
@@ -151,12 +153,13 @@ def test_the_readme_held_out_figures_are_the_reports() -> None:
     assert m is not None
     printed(rep["vs_pid_upper"]["median_slip_reduction_pct"], m[1], "README upper slip")
     printed(-rep["vs_pid_upper"]["median_work_reduction_pct"], m[2], "README upper work")
-    m = re.search(r"At 0\.25 ms the same contenders give ([\d.]+) won, ([-+]?\d+) % slip, "
-                  r"([-+]?\d+) % work \(p = ([\d.]+) / ([\d.]+)\) and (\d+) stuck", text)
+    m = re.search(r"At 0\.25 ms the same contenders give ([\d.]+) won, slip and work reductions "
+                  r"of ([-+]?\d+) % and ([-+]?\d+) % \(p = ([\d.]+) / ([\d.]+)\) and (\d+) stuck",
+                  text)
     assert m is not None
     printed(fine["won_both_fraction"], m[1], "README 0.25 ms won")
-    printed(-fine["median_slip_reduction_pct"], m[2], "README 0.25 ms slip")
-    printed(-fine["median_work_reduction_pct"], m[3], "README 0.25 ms work")
+    printed(fine["median_slip_reduction_pct"], m[2], "README 0.25 ms slip")
+    printed(fine["median_work_reduction_pct"], m[3], "README 0.25 ms work")
     printed(fine["p_value_slip"], m[4], "README 0.25 ms p slip")
     printed(fine["p_value_work"], m[5], "README 0.25 ms p work")
     assert int(m[6]) == fine["stuck_where_baseline_climbs"]

@@ -310,7 +310,15 @@ def _object_cmd(node: int, obj: str, value: str | None, timeout: float, as_json:
             d["forced"] = force
         echo_json(d)
     else:
-        click.echo(res.text() + ("" if value is None else " (written, read back)"))
+        from stickslip_fw.bringup.objects import STORE_OBJECTS
+        from stickslip_fw.bringup.params import storage_text
+
+        if value is not None and index in STORE_OBJECTS:
+            click.echo(f"node {node}: 0x{index:04X}:{sub:02X} {res.name}: written; it reads "
+                       f"the storage capability 0x{int(res.value):08X} "
+                       f"({storage_text(int(res.value))}), not the signature")
+        else:
+            click.echo(res.text() + ("" if value is None else " (written, read back)"))
 
 
 @drives.command("get", short_help="Read one object of a drive by SDO (typed by the EDS).")
@@ -411,6 +419,185 @@ def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
     if not res.ok:
         raise click.ClickException(res.error or "; ".join(res.restore_errors)
                                    or f"node {node}: not confirmed")
+
+
+def _params_cmd(fn: Any) -> Any:
+    """Run ``fn()`` with ObjectError as one line."""
+    from stickslip_fw.bringup.objects import ObjectError
+
+    try:
+        return fn()
+    except ObjectError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+@drives.command("info", short_help="Device type, name, versions and identity of a node.")
+@click.argument("node", type=_NODE)
+@_common
+def info(node: int, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """Read 0x1000 (device type), 0x1008 (device name), 0x1009 (hardware version), 0x100A
+    (software version) and 0x1018 (vendor, product, revision, serial) of NODE."""
+    from stickslip_fw.bringup.params import device_info
+
+    with _link(bus_opts, timeout) as link:
+        d = device_info(link, node)
+    if as_json:
+        echo_json(d.to_json())
+        return
+    i = d.identity
+    rows = [["node", f"{node}" + (f" ({d.wheel})" if d.wheel else "")],
+            ["device type", f"{_hex(d.device_type)} (CiA {d.profile})"],
+            ["device name", d.device_name or "-"],
+            ["hardware version", d.hardware_version or "-"],
+            ["software version", d.software_version or "-"],
+            ["vendor id", _hex(i.vendor_id)], ["product code", _hex(i.product_code)],
+            ["revision", _hex(i.revision)], ["serial number", _hex(i.serial)]]
+    _table(rows)
+
+
+@drives.command("dump", short_help="Print the boot's writable objects of a node as TOML.")
+@click.argument("node", type=_NODE)
+@_common
+def dump(node: int, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """Read every writable object the cia402 boot touches (its table and all eight PDOs)
+    from NODE and print them as TOML (``drives dump 2 > node2.toml``); `drives restore`
+    writes such a file back. Nothing is written to the drive."""
+    from stickslip_fw.bringup.params import device_info, dump_toml
+    from stickslip_fw.bringup.params import dump as read_all
+
+    with _link(bus_opts, timeout) as link:
+        d = device_info(link, node)
+        values = _params_cmd(lambda: read_all(link, node))
+    if as_json:
+        echo_json([v.to_json() for v in values])
+    else:
+        click.echo(dump_toml(d, values), nl=False)
+
+
+@drives.command("restore", short_help="Write a dump back to a node (those that differ).")
+@click.argument("node", type=_NODE)
+@click.argument("file", type=click.Path(exists=True, dir_okay=False))
+@click.option("--force", is_flag=True,
+              help="Also write the objects `drives set` refuses without --force (COB-ID "
+                   "SYNC, heartbeat consumer, abort connection option, PDOs).")
+@_common
+def restore(node: int, file: str, force: bool, timeout: float, as_json: bool,
+            **bus_opts: Any) -> None:
+    """Write back the objects of FILE (a `drives dump` of NODE) that differ from NODE's, and
+    read every object of FILE back: exit 1 unless all read back as in FILE.
+
+    Refused in one line, nothing written: a file that is not a dump of NODE, an object the
+    boot does not write, a value out of the EDS's range, an enabled drive, or (without
+    --force) a differing object `drives set` refuses. Not stored: `drives store` makes it
+    survive a reset.
+    """
+    from pathlib import Path
+
+    from stickslip_fw.bringup.params import parse_dump
+    from stickslip_fw.bringup.params import restore as write_back
+
+    try:
+        text = Path(file).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise click.ClickException(f"{file}: {_line(exc)}") from None
+    wanted = _params_cmd(lambda: parse_dump(text, node, file))
+    with _link(bus_opts, timeout) as link:
+        res = _params_cmd(lambda: write_back(link, node, wanted, force=force))
+    if as_json:
+        echo_json({"node": node, "unchanged": res.unchanged, "forced": force,
+                   "written": [{"index": i, "sub": s, "old": o, "new": n}
+                               for i, s, o, n in res.written]})
+        return
+    for i, s, o, n in res.written:
+        click.echo(f"node {node}: 0x{i:04X}:{s:02X} {o:#x} -> {n:#x}")
+    click.echo(f"node {node}: {len(res.written)} object(s) written, {res.unchanged} "
+               f"unchanged, all {len(wanted)} read back as in {Path(file).name}")
+
+
+@drives.command("store", short_help="Store all parameters of a node (0x1010:1 = save).")
+@click.argument("node", type=_NODE)
+@_common
+def store(node: int, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """Write 0x65766173 ("save") to 0x1010:1 of NODE: the drive stores all its parameters,
+    which it then has again after every reset and power cycle. Reading 0x1010:1 gives the
+    storage capability bits (CiA 301: 1 = saves on command), not the signature."""
+    from stickslip_fw.bringup.params import storage_text
+    from stickslip_fw.bringup.params import store as save
+
+    with _link(bus_opts, timeout) as link:
+        bits = save(link, node)
+    if as_json:
+        echo_json({"node": node, "stored": True, "capability": bits})
+    else:
+        click.echo(f"node {node}: parameters stored (0x1010:1 reads 0x{bits:08X}: "
+                   f"{storage_text(bits)})")
+
+
+@drives.command("nmt", short_help="NMT start, stop, pre-operational or reset of a node.")
+@click.argument("command", type=click.Choice(["start", "stop", "preop", "reset",
+                                              "reset-comm"]))
+@click.argument("node", type=_NODE)
+@click.option("--listen", type=wait_seconds(min_open=False), default=1.0, show_default=True,
+              help="Seconds to wait for the heartbeat (or boot-up) that confirms it.")
+@click.option("--force", is_flag=True,
+              help="Allow `start` (in OPERATIONAL the drive obeys its RPDOs).")
+@_common
+def nmt_cmd(command: str, node: int, listen: float, force: bool, timeout: float,
+            as_json: bool, **bus_opts: Any) -> None:
+    """Send the NMT COMMAND to NODE and confirm it by the node's heartbeat: start
+    (OPERATIONAL, only with --force), stop (STOPPED: no SDO, no PDO), preop
+    (PRE-OPERATIONAL), reset (reset node: every parameter back to what was last stored,
+    SWITCH ON DISABLED), reset-comm (reset communication: 0x1000-0x1FFF only). Exit 1 if the
+    heartbeat does not say the new state within --listen s."""
+    from stickslip_fw.bringup.params import nmt
+
+    with _link(bus_opts, timeout) as link:
+        res = _params_cmd(lambda: nmt(link, node, command, listen, force=force))
+    if as_json:
+        echo_json({"node": node, "command": command, "before": res.before,
+                   "after": res.after})
+    else:
+        click.echo(f"node {node}: NMT {command}: {res.before or 'not heard'} -> {res.after}")
+
+
+@drives.command("node-id", short_help="Change a node's id (EPOS4 0x2000), stored.")
+@click.argument("node", type=_NODE)
+@click.argument("new", type=_NODE)
+@_common
+def node_id(node: int, new: int, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """Write NEW to the EPOS4's node id 0x2000 of NODE, read back, store (0x1010:1). The drive
+    answers as NEW after its next reset (`drives nmt reset NODE`) or power cycle (and only
+    if its DIP switches leave the id to 0x2000). Refused if NEW answers already."""
+    from stickslip_fw.bringup.params import set_node_id
+
+    with _link(bus_opts, timeout) as link:
+        _params_cmd(lambda: set_node_id(link, node, new))
+    if as_json:
+        echo_json({"node": node, "node_id": new, "stored": True})
+    else:
+        click.echo(f"node {node}: node id 0x2000 = {new}, stored; active after `stickslip "
+                   f"drives nmt reset {node}` or a power cycle")
+
+
+@drives.command("bitrate", short_help="Change a node's CAN bit rate (EPOS4 0x2001), stored.")
+@click.argument("node", type=_NODE)
+@click.argument("kbit", type=click.Choice(["1000", "800", "500", "250", "125", "50", "20",
+                                           "auto"]))
+@_common
+def bitrate(node: int, kbit: str, timeout: float, as_json: bool, **bus_opts: Any) -> None:
+    """Write the EPOS4's code for KBIT (kbit/s, or auto: automatic detection) to 0x2001 of
+    NODE, read back, store (0x1010:1). Active after its next reset or power cycle: then set
+    the adapter (and every other node) to the same bit rate."""
+    from stickslip_fw.bringup.params import BITRATES, set_bitrate
+
+    with _link(bus_opts, timeout) as link:
+        _params_cmd(lambda: set_bitrate(link, node, kbit))
+    if as_json:
+        echo_json({"node": node, "bitrate": kbit, "code": BITRATES[kbit], "stored": True})
+    else:
+        click.echo(f"node {node}: CAN bit rate 0x2001 = {BITRATES[kbit]} ({kbit}"
+                   f"{'' if kbit == 'auto' else ' kbit/s'}), stored; active after `stickslip "
+                   f"drives nmt reset {node}` or a power cycle")
 
 
 COMMANDS: list[click.Command] = [drives]

@@ -11,9 +11,12 @@ from typing import Any
 
 from stickslip_fw.bringup.drives import DriveError, DriveLink
 
-__all__ = ["ObjectValue", "get_object", "guarded_reason", "parse_index", "parse_value",
-           "set_object"]
+__all__ = ["STORE_OBJECTS", "ObjectValue", "get_object", "guarded_reason", "parse_index",
+           "parse_value", "set_object"]
 
+#: store 0x1010 / restore default 0x1011 parameters: written with a signature, read back as
+#: the storage capability bits (CiA 301), so a write is not confirmed by reading it back
+STORE_OBJECTS = (0x1010, 0x1011)
 #: objects ``drives set`` refuses without ``--force``: index -> why (one phrase)
 _COMMANDING: dict[int, str] = {
     0x6040: "the controlword enables and commands the drive",
@@ -170,6 +173,8 @@ def set_object(link: DriveLink, node: int, index: int, sub: int, text: str, *,
                               "guarded); nothing was written")
     link.download(node, index, sub, var.encode_raw(value), _name(var))
     back = get_object(link, node, index, sub)
+    if index in STORE_OBJECTS:  # CiA 301: it reads the capability bits, not the signature
+        return back
     if back.value != value:
         raise DriveError(node, f"0x{index:04X}:{sub:02X} {_name(var)}: wrote {value}, reads "
                                f"back {back.value}")

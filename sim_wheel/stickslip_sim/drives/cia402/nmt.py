@@ -5,6 +5,9 @@ SWITCH ON DISABLED, faults cleared; reset communication (0x82): objects 0x1000-0
 both send the boot-up frame (0x700 + n, data 0x00) and enter PRE-OPERATIONAL. Start (0x01)
 enters OPERATIONAL and (re)reads the PDO configuration; stop (0x02) STOPPED. Stop and reset
 communication while the drive is enabled trigger the abort connection option (0x6007).
+A reset restores the parameters last stored by 0x1010:1 = "save" (``Slave.saved``), as an
+EPOS4 does; the emulated drive keeps its node id and bit rate (0x2000/0x2001 are stored and
+read back, but the emulator does not renumber or change speed).
 """
 
 from __future__ import annotations
@@ -73,7 +76,15 @@ class Nmt:
             (0x1017, 0): round(node.heartbeat_period * 1000),
             (0x1016, 1): node.controller_id << 16,
             (0x1018, 4): slave.nid,  # serial number: the node id, so a scan tells them apart
+            (0x2000, 0): slave.nid,  # node id (the emulator does not renumber on a reset)
         }
+
+    @staticmethod
+    def _restore_saved(slave: Slave, indices: range) -> None:
+        """The parameters stored by 0x1010 (``slave.saved``) within ``indices`` back."""
+        for (index, sub), raw in slave.saved.items():
+            if index in indices:
+                slave.data_store.setdefault(index, {})[sub] = raw
 
     def reset_communication(self, slave: Slave) -> None:
         """Objects 0x1000-0x1FFF back to their power-on values; PDOs and consumer re-read."""
@@ -82,6 +93,7 @@ class Nmt:
         for (index, sub), v in self._stored(slave).items():
             if 0x1000 <= index <= 0x1FFF:
                 slave.store(index, sub, v)
+        self._restore_saved(slave, range(0x1000, 0x2000))
         self.node.pdo.load(slave)
         slave.drive_state.rx_pending.clear()
         self.node.heartbeat.configure_consumer(slave)
@@ -90,6 +102,10 @@ class Nmt:
         """Objects from 0x2000 back to their defaults; SWITCH ON DISABLED, no error."""
         for index in [i for i in slave.data_store if i >= 0x2000]:
             del slave.data_store[index]
+        for (index, sub), v in self._stored(slave).items():
+            if index >= 0x2000:
+                slave.store(index, sub, v)
+        self._restore_saved(slave, range(0x2000, 0x10000))
         ds = slave.drive_state
         ds.state = State.SWITCH_ON_DISABLED  # NOT READY TO SWITCH ON -> 1, automatic
         ds.last_cw = 0

@@ -28,12 +28,18 @@ from stickslip_sim.drives.cia402.slave import (
     PDO_INVALID,
     Slave,
     nmt_state,
+    od_entry,
 )
 
 #: 0x6060 values an EPOS4 takes (PPM, PVM, HMM, CSP, CSV, CST); others abort (range)
 EPOS4_MODES = frozenset({0, 1, 3, 6, 8, 9, 10})  # (0: no mode)
 #: 0x1010 store parameters: the signature "save" (CiA 301), any other value aborts
 STORE_SIGNATURE = 0x65766173
+#: 0x2001 CAN bit rate codes an EPOS4 takes (0 1M, 1 800k, 2 500k, 3 250k, 4 125k, 6 50k,
+#: 7 20k, 9 automatic detection)
+BITRATE_CODES = frozenset({0, 1, 2, 3, 4, 6, 7, 9})
+#: objects a store does not save: commands, and the store object itself
+_NOT_SAVED = frozenset({0x6040, 0x6071, 0x1010})
 ABORT_STORE = 0x08000020  # data cannot be transferred or stored
 
 
@@ -77,6 +83,8 @@ class SdoServer:
             raise SdoAbortedError(ABORT_RANGE)
         if index == 0x1010 and value != STORE_SIGNATURE:
             raise SdoAbortedError(ABORT_STORE)  # only the "save" signature stores
+        if index == 0x2001 and value not in BITRATE_CODES:
+            raise SdoAbortedError(ABORT_RANGE)
         if 0x1400 <= index <= 0x15FF or 0x1800 <= index <= 0x19FF:
             self._validate_comm(slave, index, sub, value)
         elif 0x1600 <= index <= 0x17FF or 0x1A00 <= index <= 0x1BFF:
@@ -132,6 +140,18 @@ class SdoServer:
             raise SdoAbortedError(ABORT_NOT_MAPPABLE)
         return bits
 
+    @staticmethod
+    def save(slave: Slave) -> None:
+        """Store parameters (0x1010:1 = "save"): every writable parameter set now, restored
+        by every later reset (the node id 0x2000 and bit rate 0x2001 included)."""
+        saved = {}
+        for index, subs in slave.data_store.items():
+            for sub, raw in subs.items():
+                if index not in _NOT_SAVED and od_entry(slave.object_dictionary, index,
+                                                        sub).writable:
+                    saved[index, sub] = raw
+        slave.saved = saved
+
     # ------------------------------------------------------------------ hooks
 
     def written(self, slave: Slave, index: int, sub: int) -> None:
@@ -142,7 +162,8 @@ class SdoServer:
         elif index == 0x6060:
             node.states.react(slave)  # leaving CST in OPERATION ENABLED holds at once
         elif index == 0x1010:
-            slave.store(0x1010, sub, 1)  # stored; reads back 1 (saves on command)
+            self.save(slave)
+            slave.store(0x1010, sub, 1)  # reads the capability: 1 = saves on command
         elif index == 0x1017:
             node.heartbeat.restart_producer(slave)
         elif index == 0x1016:

@@ -142,6 +142,8 @@ class Slave(canopen.LocalNode):
         self._validate = validate
         self._written = written
         self.drive_state = DriveState()
+        #: parameters stored by 0x1010:1 = "save": (index, sub) -> raw; what a reset restores
+        self.saved: dict[tuple[int, int], bytes] = {}
 
     def set_data(self, index: int, subindex: int, data: bytes,
                  check_writable: bool = False) -> None:

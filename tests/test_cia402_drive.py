@@ -345,7 +345,7 @@ def test_sdo_refusals(index: int, sub: int, value: int, code: int) -> None:
 def test_sdo_unknown_object_and_bad_size() -> None:
     rig = Rig()
     with pytest.raises(SdoAbortedError) as exc:
-        rig.nodes[1].sdo.upload(0x2000, 0)
+        rig.nodes[1].sdo.upload(0x2100, 0)  # not in the EDS
     assert exc.value.code == 0x06020000
     with pytest.raises(SdoAbortedError) as exc:
         rig.nodes[1].sdo.download(0x6040, 0, b"\x06\x00\x00\x00")  # 4 bytes into a u16

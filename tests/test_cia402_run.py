@@ -75,3 +75,24 @@ def test_the_daemon_boots_six_drives_runs_and_disables_them(tmp_path: Path) -> N
                        for n in range(1, 7))
     finally:
         s.close()
+
+
+def test_the_native_profile_against_cia402_drives_fails_naming_the_profile(
+        tmp_path: Path) -> None:
+    s = Slaves((1, 2, 3, 4, 5, 6), heartbeat_ms=100)
+    try:
+        cfg = tmp_path / "robot.toml"
+        cfg.write_text('[drives]\nprofile = "native"\n')
+        code, out = _run(s, cfg, "--duration", "1", "--controller", "velocity")
+        assert code == 1, out
+        err = [ln for ln in out.splitlines() if ln.startswith("Error:")]
+        assert err == ["Error: drive profile native: drive(s) 1, 2, 3, 4, 5, 6 answered no "
+                       "SYNC with DRIVE_FEEDBACK and beat NMT PRE-OPERATIONAL (CANopen "
+                       "drives waiting for their boot): wrong drive profile for these drives "
+                       "(CiA 402 drives: --profile cia402)"], out
+        summary = json.loads(out[out.index("{"): out.rindex("}") + 1])
+        assert summary["profile"] == "native"
+        assert all(v > 0 for v in summary["safe_ticks"].values())  # held, not commanded
+        assert all(w == [] for w in s.cw_writes.values())  # nothing enabled them
+    finally:
+        s.close()

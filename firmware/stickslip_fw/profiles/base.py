@@ -23,7 +23,7 @@ from typing import Protocol
 
 import can
 
-from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Feedback, FrameError
+from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Feedback, FrameError, Heartbeat
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,11 +124,21 @@ class DriveProfile(Protocol):
         ...
 
 
+#: SYNCs after which a native drive must have left PRE-OPERATIONAL (it does at the first)
+WRONG_PROFILE_SYNCS = 10
+HB_PRE_OPERATIONAL = 127  # the DBC's drive_state before the first SYNC (NMT's number)
+
+
 class NativeProfile:
     """The DBC's own drive frames: DRIVE_FEEDBACK / DRIVE_COMMAND / DRIVE_HEARTBEAT, SYNC echo.
 
     The drives need no boot (they take commands from the first SYNC) and their heartbeats
     are informational; a drive reports disabled, fault and watchdog hold in its status bits.
+
+    A drive that has answered none of :data:`WRONG_PROFILE_SYNCS` SYNCs with its feedback and
+    still beats NMT PRE-OPERATIONAL (127; a native drive leaves it at its first SYNC) is a
+    CANopen drive waiting for its boot: it is down, and :meth:`report` names the profile as
+    the problem (the run fails in one line).
     """
 
     name: str = "native"
@@ -149,8 +159,12 @@ class NativeProfile:
         self._feedback = adapter.feedback
         self.foreign_ids: Mapping[int, str] = {}
         self.hold_all = False
+        self._syncs = 0  # SYNCs made
+        self._fed: set[int] = set()  # nodes that sent feedback
+        self._waiting: set[int] = set()  # nodes beating PRE-OPERATIONAL without feedback
 
     def sync_message(self, counter: int, timestamp: float) -> can.Message:
+        self._syncs += 1
         return can.Message(timestamp=timestamp, arbitration_id=self.sync_id,
                            is_extended_id=False, check=False, data=self._sync.pack(counter))
 
@@ -161,6 +175,8 @@ class NativeProfile:
         f = self.adapter.from_message(msg)
         if not isinstance(f, Feedback):  # pragma: no cover - ids are the adapter's own
             raise FrameError(f"0x{msg.arbitration_id:03X} is not feedback", "unknown")
+        self._fed.add(node)
+        self._waiting.discard(node)
         return f
 
     def command_message(self, node: int, torque: float, enable: bool, mode: int, counter: int,
@@ -168,19 +184,38 @@ class NativeProfile:
         return self.adapter.command_message(node, torque, enable, mode, counter, timestamp)
 
     def drive_frame(self, msg: can.Message) -> str | None:
-        return None  # heartbeats: the status bits in the feedback carry what matters
+        # heartbeats: the status bits in the feedback carry what matters, but one that still
+        # says PRE-OPERATIONAL long after the first SYNC is not a native drive's
+        try:
+            hb = self.adapter.from_message(msg)
+        except FrameError:
+            return None
+        if (isinstance(hb, Heartbeat) and hb.state == HB_PRE_OPERATIONAL
+                and self._syncs >= WRONG_PROFILE_SYNCS and hb.node not in self._fed
+                and hb.node not in self._waiting):
+            self._waiting.add(hb.node)
+            return (f"drive {hb.node}: no feedback to {self._syncs} SYNCs and its heartbeat "
+                    "says NMT PRE-OPERATIONAL: not a native drive")
+        return None
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
         return []
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
-        return []
+        return [DriveDown(n, "not a native drive (no feedback, heartbeat PRE-OPERATIONAL)")
+                for n in sorted(self._waiting)]
 
     def foreign_frame(self, msg: can.Message, service: str) -> bool:
         return service == "command"
 
     def report(self) -> dict[str, object]:
-        return {"problems": []}
+        if not self._waiting:
+            return {"problems": []}
+        nodes = ", ".join(map(str, sorted(self._waiting)))
+        return {"problems": [
+            f"drive profile native: drive(s) {nodes} answered no SYNC with DRIVE_FEEDBACK and "
+            "beat NMT PRE-OPERATIONAL (CANopen drives waiting for their boot): wrong drive "
+            "profile for these drives (CiA 402 drives: --profile cia402)"]}
 
     def boot(self, bus: can.BusABC, nodes: tuple[int, ...], *, clock: Clock,
              sleep: Sleep) -> BootReport:

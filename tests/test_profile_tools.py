@@ -171,6 +171,22 @@ def test_native_profile_of_a_cia402_log_is_one_error_line(logs: dict[str, Path])
                         "would misread it (use --profile cia402 or leave it out)")
 
 
+def test_a_wrong_profile_of_a_log_is_one_error_line_in_either_direction(
+        logs: dict[str, Path]) -> None:
+    r = _run("replay", logs["cia402"], "--profile", "native")
+    assert r.exit_code == 1, r.output
+    (line,) = r.output.strip().splitlines()
+    assert line == ("Error: cia402.blf: a cia402 log (CANopen frames); --profile native "
+                    "would misread it (use --profile cia402 or leave it out)")
+    for cmd in ("replay", "decode", "plot"):
+        r = _run(cmd, logs["native"], "--profile", "cia402")
+        assert r.exit_code == 1, (cmd, r.output)
+        (line,) = r.output.strip().splitlines()
+        assert line == ("Error: native.blf: a native log (8-byte DRIVE_FEEDBACK frames); "
+                        "--profile cia402 would misread it (use --profile native or leave it "
+                        "out)"), cmd
+
+
 def test_monitor_profile_cia402_once_on_a_virtual_bus() -> None:
     r = _run("monitor", "--profile", "cia402", "-i", "virtual", "-c", "profile_tools_mon",
              "--once", "--duration", "0.05")

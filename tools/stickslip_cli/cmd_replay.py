@@ -66,8 +66,11 @@ def replay(ctx: click.Context, log: Path, config_path: Path | None, params_path:
     cfg = rp.load_replay_config(config_path, params_path)
     adapter = adapter_from(ctx)
     tol = max(tolerance, 1e-9)
-    res = rp.replay_log(log, cfg, controller=controller, adapter=adapter, tolerance=tol,
-                        profile=profile)
+    try:
+        res = rp.replay_log(log, cfg, controller=controller, adapter=adapter, tolerance=tol,
+                            profile=profile)
+    except ValueError as exc:  # a --profile the log's frames contradict, one line
+        raise click.ClickException(str(exc)) from None
     if res.ticks == 0:
         raise click.ClickException(f"{log.name}: no SYNC frames: not a log of a controller run")
     if res.compared == 0:

@@ -22,8 +22,9 @@ from stickslip_fw.profiles.registry import PROFILES
 from stickslip_fw.wire.ds402 import TorqueScale
 from stickslip_fw.wire.frames import CanAdapter
 
-__all__ = ["DETECT_FRAMES", "LogProfile", "ProfileDetector", "choose_log_profile",
-           "detect_log_profile", "detect_profile", "log_profile"]
+__all__ = ["DETECT_FRAMES", "LogProfile", "ProfileDetector", "check_log_profile",
+           "choose_log_profile", "detect_log_profile", "detect_profile", "log_profile",
+           "told_log_profile", "told_profile"]
 
 ProfileName = Literal["native", "cia402"]
 
@@ -61,19 +62,25 @@ class ProfileDetector:
         return self.profile
 
 
-def detect_profile(messages: Iterable[can.Message], limit: int = DETECT_FRAMES
-                   ) -> ProfileName:
-    """The profile of ``messages`` (the first ``limit`` are looked at); native if they do not
-    tell (a log of controller frames only)."""
+def told_profile(messages: Iterable[can.Message], limit: int = DETECT_FRAMES
+                 ) -> ProfileName | None:
+    """The profile ``messages`` tell (the first ``limit`` are looked at), None if they do not
+    (a log of controller frames only)."""
     det = ProfileDetector()
     for k, msg in enumerate(messages):
         if det.feed(msg) is not None or k + 1 >= limit:
             break
-    return det.profile or "native"
+    return det.profile
 
 
-def detect_log_profile(path: str | Path, limit: int = DETECT_FRAMES) -> ProfileName:
-    """:func:`detect_profile` of a log file; a truncated log is judged on what it holds."""
+def detect_profile(messages: Iterable[can.Message], limit: int = DETECT_FRAMES
+                   ) -> ProfileName:
+    """:func:`told_profile`, native if the frames do not tell."""
+    return told_profile(messages, limit) or "native"
+
+
+def told_log_profile(path: str | Path, limit: int = DETECT_FRAMES) -> ProfileName | None:
+    """:func:`told_profile` of a log file; a truncated log is judged on what it holds."""
     from stickslip_fw.buslog.logio import LogTruncatedError, iter_log
 
     seen: list[can.Message] = []
@@ -84,7 +91,25 @@ def detect_log_profile(path: str | Path, limit: int = DETECT_FRAMES) -> ProfileN
                 break
     except LogTruncatedError:
         pass
-    return detect_profile(seen, limit)
+    return told_profile(seen, limit)
+
+
+def detect_log_profile(path: str | Path, limit: int = DETECT_FRAMES) -> ProfileName:
+    """:func:`detect_profile` of a log file; a truncated log is judged on what it holds."""
+    return told_log_profile(path, limit) or "native"
+
+
+#: what tells each profile in a log (for the one-line error of a wrong --profile)
+_EVIDENCE = {"cia402": "CANopen frames", "native": "8-byte DRIVE_FEEDBACK frames"}
+
+
+def check_log_profile(asked: str, told: str | None, where: str) -> None:
+    """ValueError (one line naming ``where`` and both profiles) if the frames tell a profile
+    other than ``asked``: its DBC would misread them (native reads RPDOs as DRIVE_COMMAND;
+    cia402 finds no TPDO1 in 8-byte feedback)."""
+    if told is not None and asked != told:
+        raise ValueError(f"{where}: a {told} log ({_EVIDENCE[told]}); --profile {asked} "
+                         f"would misread it (use --profile {told} or leave it out)")
 
 
 @dataclass(frozen=True)
@@ -130,10 +155,9 @@ def choose_log_profile(path: str | Path | None, asked: str | None,
     :func:`detect_log_profile` tells (native for no file). ``native`` asked of a log that is
     told to be cia402 (its frames say so: 6-byte TPDOs, SDO, EMCY) is a one-line ValueError:
     the native DBC would misread its RPDOs as DRIVE_COMMAND. (cia402 asked of a log that tells
-    nothing is allowed: the detector's fallback is native.)"""
-    detected = detect_log_profile(path) if path is not None and Path(path).is_file() else None
+    nothing is allowed: the detector's fallback is native.) Likewise ``cia402`` asked of a log
+    told to be native."""
+    detected = told_log_profile(path) if path is not None and Path(path).is_file() else None
     name = asked if asked is not None else (detected or "native")
-    if name == "native" and detected == "cia402":
-        raise ValueError(f"{Path(str(path)).name}: a cia402 log (CANopen frames); --profile "
-                         "native would misread it (use --profile cia402 or leave it out)")
+    check_log_profile(name, detected, Path(str(path)).name)
     return log_profile(name, drives, adapter)

@@ -153,21 +153,26 @@ def _command_reader(name: str, ad: CanAdapter, scale: TorqueScale | None
 
 def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
            controller: str | None = None, adapter: CanAdapter | None = None,
-           tolerance: float = 1e-9, profile: str | None = None) -> ReplayResult:
+           tolerance: float = 1e-9, profile: str | None = None,
+           where: str = "the log") -> ReplayResult:
     """Replay ``messages`` (a recorded bus log, in order) through a fresh ControllerNode.
 
     ``profile``: the drive profile of the log (default: told from the log,
     :func:`~stickslip_fw.buslog.profile.detect_profile`); ``adapter`` is used when its DBC
     carries that profile. cia402: TPDO1s are the feedback, heartbeats, EMCYs and SDO answers
     go to the profile too, RPDO1s are the commands (per mille compared in Nm at the wheel
-    through ``[drives]``' torque scale)."""
-    from stickslip_fw.buslog.profile import detect_profile, log_profile
+    through ``[drives]``' torque scale). A ``profile`` the log's frames contradict is a
+    one-line ValueError naming ``where``
+    (:func:`~stickslip_fw.buslog.profile.check_log_profile`)."""
+    from stickslip_fw.buslog.profile import check_log_profile, log_profile, told_profile
     from stickslip_fw.profiles.cia402 import Cia402Profile, max_per_mille
     from stickslip_fw.profiles.registry import profile_of
 
+    messages = list(messages)
+    told = told_profile(messages)
     if profile is None:
-        messages = list(messages)
-        profile = detect_profile(messages)
+        profile = told or "native"
+    check_log_profile(profile, told, where)
     lp = log_profile(profile, cfg.drives, adapter)
     ad, prof = profile_of(lp.name, cfg.drives, cfg.loop.period, lp.adapter)
     if isinstance(prof, Cia402Profile) and lp.scale is not None:
@@ -274,7 +279,7 @@ def replay_log(path: str | Path, cfg: RobotConfig, **kw: Any) -> ReplayResult:
     reads)."""
     from stickslip_fw.buslog.logio import iter_log
 
-    return replay(iter_log(path), cfg, **kw)
+    return replay(iter_log(path), cfg, where=Path(path).name, **kw)
 
 
 def plot_replay(res: ReplayResult, out: Path, *, title: str = "",

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+from stickslip_fw.profiles.registry import PROFILES
 
 from stickslip_cli.common import Progress, domain_errors, echo_json
 from stickslip_cli.inputs import TOML_FILE, run_seconds
@@ -21,7 +22,7 @@ def bench() -> None:
 @click.option("--lockstep-runs", type=click.IntRange(1, 1000), default=3, show_default=True,
               help="20 s lockstep runs timed for the real-time multiple.")
 @click.option("--no-gc-freeze", is_flag=True, help="Leave the garbage collector on while timing.")
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
+@click.option("--profile", type=click.Choice(PROFILES), default="native",
               show_default=True, help="Drive profile of the frames decoded and encoded.")
 @domain_errors
 def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile: str) -> None:
@@ -38,7 +39,7 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile
               help="CAN bit rate [bit/s].")
 @click.option("--period", type=click.FloatRange(0.0005, 1.0), default=0.01, show_default=True,
               help="Controller period [s].")
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default="native",
+@click.option("--profile", type=click.Choice(PROFILES), default="native",
               show_default=True, help="Drive profile whose frames are counted.")
 @domain_errors
 def bench_bus(bitrate: int, period: float, profile: str) -> None:
@@ -62,7 +63,7 @@ def bench_bus(bitrate: int, period: float, profile: str) -> None:
 @click.option("--config", "config_path",
               type=TOML_FILE,
               default=None, help="Robot config for daemon and emulator (default: built-in).")
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+@click.option("--profile", type=click.Choice(PROFILES), default=None,
               help="Drive profile of daemon and emulator (default: the config's).")
 @click.option("--keep", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Keep logs and summaries in this folder.")

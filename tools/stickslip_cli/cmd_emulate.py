@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+from stickslip_fw.profiles.registry import PROFILES
 
 from stickslip_cli.busopts import bus_options
 from stickslip_cli.cmd_run import (
@@ -76,7 +77,7 @@ def _silence(ctx: click.Context, param: click.Parameter,
                    "when this process reads it, so a briefly descheduled emulator still "
                    "samples at the SYNC's plant step, and commands that queued up while it was "
                    "stalled feed the drives' watchdogs at their arrival times.")
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+@click.option("--profile", type=click.Choice(PROFILES), default=None,
               help="Drive protocol (default: the config's [drives] profile, native): "
                    "native (the DBC's DRIVE_* frames) or cia402 (CANopen "
                    "CiA 301 + CiA 402 cyclic synchronous torque, Maxon EPOS4 objects "

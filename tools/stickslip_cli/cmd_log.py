@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+from stickslip_fw.profiles.registry import PROFILES
 
 from stickslip_cli.busopts import bus_options, open_cli_bus
 from stickslip_cli.common import adapter_from, domain_errors, force_option, out_path_option
@@ -48,7 +49,7 @@ def _err_one_line(exc: BaseException) -> click.ClickException:
 
 def _profile_option(default_text: str) -> Callable[[Any], Any]:
     return click.option(
-        "--profile", type=click.Choice(["native", "cia402"]), default=None,
+        "--profile", type=click.Choice(PROFILES), default=None,
         help=f"Drive profile of the frames: its DBC and adapter (default: {default_text}).")
 
 

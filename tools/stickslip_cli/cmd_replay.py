@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import click
+from stickslip_fw.profiles.registry import PROFILES
 
 from stickslip_cli.common import adapter_from, domain_errors, force_option, out_path_option
 from stickslip_cli.inputs import TOML_FILE, InputFile
@@ -33,7 +34,7 @@ PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 @force_option
 @out_path_option("Plot recorded and replayed torque per wheel and their difference "
                  "(.png, .svg or .pdf).", name="--plot")
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+@click.option("--profile", type=click.Choice(PROFILES), default=None,
               help="Drive profile of LOG (default: told from the log).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--check", is_flag=True, help="Exit 1 if the replay diverges.")

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+from stickslip_fw.profiles.registry import PROFILES
 
 from stickslip_cli.busopts import bus_options, open_cli_bus
 from stickslip_cli.common import adapter_from, domain_errors, echo_json, out_path_option
@@ -154,7 +155,7 @@ def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
                    "PID velocity control (the conventional baseline).")
 @bus_options(config=False)
 @duration_option
-@click.option("--profile", type=click.Choice(["native", "cia402"]), default=None,
+@click.option("--profile", type=click.Choice(PROFILES), default=None,
               help="Drive protocol (default: the config's [drives] profile, native): native "
                    "(the DBC's DRIVE_* frames) or cia402 (CANopen CiA 402 cyclic synchronous "
                    "torque: the drives are booted by NMT and SDO first; see docs/bring-up.md).")

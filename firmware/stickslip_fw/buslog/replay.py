@@ -187,7 +187,7 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
     sync_id = prof.sync_id
     fb_ids = set(prof.feedback_ids)
     cmd_ids = set(prof.command_ids)
-    passive_ids = set(prof.passive_ids) if lp.name == "cia402" else set()
+    passive_ids = set(prof.passive_ids)  # heartbeats, EMCY: the profile judges them
     native = lp.name == "native"
     res = ReplayResult(tolerance=tolerance)
     res.series = {n: [] for n in node.wheels}

@@ -73,6 +73,25 @@ class DriveProfile(Protocol):
     #: the last one's statuses confirm the drives are disabled
     shutdown_steps: tuple[tuple[bool, int], ...]
 
+    #: a drive not confirmed disabled at shutdown is a fault of the run (the last step is
+    #: repeated, bounded, until every drive confirms), and :meth:`release_messages` follow
+    confirms_shutdown: bool
+
+    @property
+    def consumer_timeout(self) -> float | None:
+        """[s] the drives' heartbeat consumer time: a SYNC gap longer than it makes them take
+        their abort connection action (a problem of the run); None if they watch nothing."""
+        ...
+
+    def release_messages(self) -> list[can.Message]:
+        """Shutdown, after the disable: frames that release the drives' guard on the
+        controller (CiA 402: heartbeat consumers off), before its last heartbeat."""
+        ...
+
+    def released(self, msg: can.Message) -> int | None:
+        """The drive whose answer ``msg`` confirms :meth:`release_messages`, else None."""
+        ...
+
     @property
     def period(self) -> float | None:
         """[s] the loop period the profile was built for (its drives' cycle and heartbeat
@@ -143,6 +162,8 @@ class NativeProfile:
 
     name: str = "native"
     period: float | None = None  # no timing of its own: the drives follow the SYNC
+    confirms_shutdown: bool = False  # the status bits say it; nothing to release
+    consumer_timeout: float | None = None  # the drives hold on their own SYNC watchdog
     shutdown_steps: tuple[tuple[bool, int], ...] = ((False, MODE_HOLD), (False, MODE_HOLD))
 
     def __init__(self, adapter: CanAdapter) -> None:
@@ -200,6 +221,12 @@ class NativeProfile:
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
         return []
+
+    def release_messages(self) -> list[can.Message]:
+        return []
+
+    def released(self, msg: can.Message) -> int | None:
+        return None
 
     def drives_down(self, timestamp: float) -> list[DriveDown]:
         return [DriveDown(n, "not a native drive (no feedback, heartbeat PRE-OPERATIONAL)")

@@ -175,6 +175,8 @@ class Cia402Profile:
     #: let the last statusword confirm it
     shutdown_steps: tuple[tuple[bool, int], ...] = (
         (True, MODE_HOLD), (False, MODE_HOLD), (False, MODE_HOLD))
+    #: a drive not confirmed disabled by its statusword is a fault of the run
+    confirms_shutdown: bool = True
 
     def __init__(self, codec: Codec, drives: DrivesConfig, period: float = 0.01) -> None:
         self.codec = codec
@@ -834,6 +836,11 @@ class Cia402Profile:
                  for n, d in self.drives.items() if d.down_ticks]
         return {"drives": per, "problems": list(self.problems),
                 "warnings": list(self.warnings) + downs}
+
+    @property
+    def consumer_timeout(self) -> float | None:
+        """[s] the drives' heartbeat consumer time 0x1016 (``[drives] consumer_ms``)."""
+        return self.cfg.consumer_ms * 1e-3
 
     def release_messages(self) -> list[can.Message]:
         """Shutdown, after the disable: stop the drives' heartbeat consumers (0x1016:1 = 0),

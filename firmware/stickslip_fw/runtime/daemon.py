@@ -457,7 +457,7 @@ class Daemon(Stoppable):
         # not confirmed is a fault of the run) repeats the last one (bounded) while a drive
         # has not confirmed: a host that starves the drives for longer than one wait delays
         # their answers, it does not make a disabled drive enabled
-        must_confirm = getattr(self.profile, "released", None) is not None
+        must_confirm = self.profile.confirms_shutdown
         for step in range(n_steps + (SHUTDOWN_RETRIES if must_confirm else 0)):
             if step >= n_steps and set(node.wheels) <= confirmed_set:
                 break
@@ -501,10 +501,9 @@ class Daemon(Stoppable):
     def _release(self) -> list[int] | None:
         """After the disable, the profile's release frames (CiA 402: heartbeat consumers
         off, 0x1016:1 = 0) before our last heartbeat; the drives that confirmed it."""
-        msgs = getattr(self.profile, "release_messages", None)
-        released = getattr(self.profile, "released", None)
-        if msgs is None or released is None:
+        if not self.profile.confirms_shutdown:
             return None
+        msgs, released = self.profile.release_messages, self.profile.released
         got: set[int] = set()
         for _ in range(1 + SHUTDOWN_RETRIES):  # again (bounded) while a drive has not answered
             if set(self.node.wheels) <= got:
@@ -635,8 +634,8 @@ class Daemon(Stoppable):
             out.append(f"another controller on the bus: {what} ({act})")
         if self.node.safe_stop_reason is not None:
             out.append(f"safe stop: {self.node.safe_stop_reason}; every wheel held")
-        consumer = self.cfg.drives.consumer_ms * 1e-3
-        if self.profile.name == "cia402" and self.gap_max_s > consumer:
+        consumer = self.profile.consumer_timeout
+        if consumer is not None and self.gap_max_s > consumer:
             out.append(f"loop stalled: {self.gap_max_s * 1e3:.0f} ms between two SYNCs, longer "
                        f"than the drives' heartbeat consumer time ({consumer * 1e3:.0f} ms): "
                        "they lost our heartbeat and took their abort connection action "

@@ -169,3 +169,14 @@ def test_node_id_and_bitrate_are_written_and_stored(slaves: Slaves) -> None:
     assert '"value": 2' in run(slaves, "get", "2", "0x2001", "--json", *FAST)[1]
     code, out = run(slaves, "set", "2", "0x2001", "5", *FAST)  # reserved code
     assert code == 1 and "0x06090030" in error_line(out), out
+
+
+def test_the_daemon_and_the_tools_name_an_error_code_alike() -> None:
+    from stickslip_fw.bringup.drives import error_code_text
+    from stickslip_fw.profiles.cia402 import error_text
+
+    for code in (0x4210, 0x8130, 0x2310, 0x8199, 0x2399, 0xFF12):
+        assert error_text(code) == f"0x{code:04X} {error_code_text(code)}"
+    assert error_text(0x4210) == "0x4210 thermal overload"  # (the daemon said overtemperature)
+    assert error_code_text(0x8199) == "communication error"  # CAN class, not "monitoring"
+    assert error_code_text(0x5001) == "device hardware error"  # canopen's EmcyError class

@@ -32,6 +32,7 @@ from typing import Any
 
 import can
 
+from stickslip_fw.wire.emcy import error_code_text  # the shared table
 from stickslip_fw.wire.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [
@@ -67,66 +68,10 @@ ERROR_REGISTER_BITS: dict[int, str] = {0: "generic", 1: "current", 2: "voltage",
                                        3: "temperature", 4: "communication",
                                        5: "device profile", 7: "manufacturer"}
 
-#: Error codes 0x603F / EMCY (CiA 301/402 and the EPOS4 firmware specification).
-ERROR_CODES: dict[int, str] = {
-    0x0000: "no error",
-    0x1000: "generic error",
-    0x1090: "firmware incompatibility",
-    0x2310: "overcurrent",
-    0x2320: "power stage protection",
-    0x3210: "overvoltage",
-    0x3220: "undervoltage",
-    0x4210: "thermal overload",
-    0x4380: "thermal motor overload",
-    0x5113: "logic supply voltage too low",
-    0x5114: "logic supply voltage too high",
-    0x6100: "internal software error",
-    0x6320: "software parameter error",
-    0x7320: "position sensor error",
-    0x8110: "CAN overrun (objects lost)",
-    0x8111: "CAN overrun",
-    0x8120: "CAN passive mode",
-    0x8130: "CAN heartbeat / life guard error",
-    0x8150: "CAN PDO COB-ID collision",
-    0x81FD: "CAN bus off",
-    0x81FE: "CAN Rx queue overflow",
-    0x81FF: "CAN Tx queue overflow",
-    0x8210: "PDO not processed (length error)",
-    0x8220: "PDO length exceeded",
-    0x8250: "RPDO timeout",
-    0x8611: "following error",
-}
-
-#: Error code classes (high byte / high nibble, CiA 301), for codes not listed above.
-_ERROR_CLASSES: tuple[tuple[int, int, str], ...] = (
-    (0xFF00, 0xFF00, "device specific"),
-    (0xFF00, 0x8100, "communication"),
-    (0xFF00, 0x8200, "protocol error"),
-    (0xF000, 0x1000, "generic"),
-    (0xF000, 0x2000, "current"),
-    (0xF000, 0x3000, "voltage"),
-    (0xF000, 0x4000, "temperature"),
-    (0xF000, 0x5000, "device hardware"),
-    (0xF000, 0x6000, "device software"),
-    (0xF000, 0x7000, "additional modules"),
-    (0xF000, 0x8000, "monitoring"),
-    (0xF000, 0x9000, "external error"),
-)
-
 #: Aborts that mean "this object is not in this device" (an optional object is then omitted).
 _ABSENT = (0x06020000, 0x06090011, 0x060A0023, 0x08000024)
 
 _SCAN_REQUEST = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])  # upload 0x1000:00
-
-
-def error_code_text(code: int) -> str:
-    """A short text for an error code of 0x603F or an EMCY."""
-    if code in ERROR_CODES:
-        return ERROR_CODES[code]
-    for mask, value, text in _ERROR_CLASSES:
-        if code & mask == value:
-            return f"{text} error"
-    return "unknown error code"
 
 
 def error_register_text(reg: int) -> str:

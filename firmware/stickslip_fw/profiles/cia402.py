@@ -72,6 +72,7 @@ from stickslip_fw.wire.ds402 import (
     controlword_towards,
     state_of,
 )
+from stickslip_fw.wire.emcy import error_text  # shared with the bring-up tools
 from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Feedback, FrameError
 
 if TYPE_CHECKING:
@@ -89,22 +90,6 @@ _NO_PDOS = (nmt.STOPPED, nmt.PRE_OPERATIONAL, nmt.INITIALISING)  # NMT states wi
 #: lost (a problem); shorter: its down ticks are in the warnings
 LOST_TICKS = 3
 _FAULTY = (State.FAULT, State.FAULT_REACTION_ACTIVE)
-
-#: short names of common EMCY / 0x603F error codes (CiA 301 / 402, EPOS4)
-ERROR_CODES = {
-    0x0000: "no error", 0x1000: "generic error", 0x2310: "overcurrent",
-    0x3210: "overvoltage", 0x3220: "undervoltage", 0x4210: "overtemperature",
-    0x5113: "supply voltage low", 0x7320: "position sensor", 0x8110: "CAN overrun",
-    0x8120: "CAN error passive", 0x8130: "heartbeat / life guard error",
-    0x8140: "CAN bus-off recovered", 0x8611: "following error",
-}
-
-
-def error_text(code: int) -> str:
-    """``0x8130 heartbeat / life guard error``: an error code with its name where known."""
-    name = ERROR_CODES.get(code, ERROR_CODES.get(code & 0xFF00, "device specific"))
-    return f"0x{code:04X} {name}"
-
 
 def cia402_adapter() -> CanAdapter:
     """The adapter for the controller's own frames over ``cia402.dbc``."""

@@ -73,6 +73,7 @@ from stickslip_fw.wire.ds402 import (
     controlword_towards,
     state_of,
 )
+from stickslip_fw.wire.emcy import error_text  # shared with the bring-up tools
 from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Feedback, FrameError
 
 if TYPE_CHECKING:
@@ -90,22 +91,6 @@ _NO_PDOS = (nmt.STOPPED, nmt.PRE_OPERATIONAL, nmt.INITIALISING)  # NMT states wi
 #: lost (a problem); shorter: its down ticks are in the warnings
 LOST_TICKS = 3
 _FAULTY = (State.FAULT, State.FAULT_REACTION_ACTIVE)
-
-#: short names of common EMCY / 0x603F error codes (CiA 301 / 402, EPOS4)
-ERROR_CODES = {
-    0x0000: "no error", 0x1000: "generic error", 0x2310: "overcurrent",
-    0x3210: "overvoltage", 0x3220: "undervoltage", 0x4210: "overtemperature",
-    0x5113: "supply voltage low", 0x7320: "position sensor", 0x8110: "CAN overrun",
-    0x8120: "CAN error passive", 0x8130: "heartbeat / life guard error",
-    0x8140: "CAN bus-off recovered", 0x8611: "following error",
-}
-
-
-def error_text(code: int) -> str:
-    """``0x8130 heartbeat / life guard error``: an error code with its name where known."""
-    name = ERROR_CODES.get(code, ERROR_CODES.get(code & 0xFF00, "device specific"))
-    return f"0x{code:04X} {name}"
-
 
 def cia402_adapter() -> CanAdapter:
     """The adapter for the controller's own frames over ``cia402.dbc``."""
@@ -176,6 +161,8 @@ class Cia402Profile:
     #: let the last statusword confirm it
     shutdown_steps: tuple[tuple[bool, int], ...] = (
         (True, MODE_HOLD), (False, MODE_HOLD), (False, MODE_HOLD))
+    #: a drive not confirmed disabled by its statusword is a fault of the run
+    confirms_shutdown: bool = True
 
     def __init__(self, codec: Codec, drives: DrivesConfig,
                  period: float = DEFAULT_PERIOD) -> None:
@@ -836,6 +823,11 @@ class Cia402Profile:
                  for n, d in self.drives.items() if d.down_ticks]
         return {"drives": per, "problems": list(self.problems),
                 "warnings": list(self.warnings) + downs}
+
+    @property
+    def consumer_timeout(self) -> float | None:
+        """[s] the drives' heartbeat consumer time 0x1016 (``[drives] consumer_ms``)."""
+        return self.cfg.consumer_ms * 1e-3
 
     def release_messages(self) -> list[can.Message]:
         """Shutdown, after the disable: stop the drives' heartbeat consumers (0x1016:1 = 0),

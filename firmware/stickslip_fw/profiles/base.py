@@ -23,7 +23,7 @@ from typing import Protocol
 
 import can
 
-from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Feedback, FrameError
+from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Feedback, FrameError, Heartbeat
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +72,25 @@ class DriveProfile(Protocol):
     #: (enable, mode) commanded to every drive in turn at shutdown, each followed by a SYNC;
     #: the last one's statuses confirm the drives are disabled
     shutdown_steps: tuple[tuple[bool, int], ...]
+
+    #: a drive not confirmed disabled at shutdown is a fault of the run (the last step is
+    #: repeated, bounded, until every drive confirms), and :meth:`release_messages` follow
+    confirms_shutdown: bool
+
+    @property
+    def consumer_timeout(self) -> float | None:
+        """[s] the drives' heartbeat consumer time: a SYNC gap longer than it makes them take
+        their abort connection action (a problem of the run); None if they watch nothing."""
+        ...
+
+    def release_messages(self) -> list[can.Message]:
+        """Shutdown, after the disable: frames that release the drives' guard on the
+        controller (CiA 402: heartbeat consumers off), before its last heartbeat."""
+        ...
+
+    def released(self, msg: can.Message) -> int | None:
+        """The drive whose answer ``msg`` confirms :meth:`release_messages`, else None."""
+        ...
 
     @property
     def period(self) -> float | None:
@@ -124,15 +143,27 @@ class DriveProfile(Protocol):
         ...
 
 
+#: SYNCs after which a native drive must have left PRE-OPERATIONAL (it does at the first)
+WRONG_PROFILE_SYNCS = 10
+HB_PRE_OPERATIONAL = 127  # the DBC's drive_state before the first SYNC (NMT's number)
+
+
 class NativeProfile:
     """The DBC's own drive frames: DRIVE_FEEDBACK / DRIVE_COMMAND / DRIVE_HEARTBEAT, SYNC echo.
 
     The drives need no boot (they take commands from the first SYNC) and their heartbeats
     are informational; a drive reports disabled, fault and watchdog hold in its status bits.
+
+    A drive that has answered none of :data:`WRONG_PROFILE_SYNCS` SYNCs with its feedback and
+    still beats NMT PRE-OPERATIONAL (127; a native drive leaves it at its first SYNC) is a
+    CANopen drive waiting for its boot: it is down, and :meth:`report` names the profile as
+    the problem (the run fails in one line).
     """
 
     name: str = "native"
     period: float | None = None  # no timing of its own: the drives follow the SYNC
+    confirms_shutdown: bool = False  # the status bits say it; nothing to release
+    consumer_timeout: float | None = None  # the drives hold on their own SYNC watchdog
     shutdown_steps: tuple[tuple[bool, int], ...] = ((False, MODE_HOLD), (False, MODE_HOLD))
 
     def __init__(self, adapter: CanAdapter) -> None:
@@ -149,8 +180,12 @@ class NativeProfile:
         self._feedback = adapter.feedback
         self.foreign_ids: Mapping[int, str] = {}
         self.hold_all = False
+        self._syncs = 0  # SYNCs made
+        self._fed: set[int] = set()  # nodes that sent feedback
+        self._waiting: set[int] = set()  # nodes beating PRE-OPERATIONAL without feedback
 
     def sync_message(self, counter: int, timestamp: float) -> can.Message:
+        self._syncs += 1
         return can.Message(timestamp=timestamp, arbitration_id=self.sync_id,
                            is_extended_id=False, check=False, data=self._sync.pack(counter))
 
@@ -161,6 +196,8 @@ class NativeProfile:
         f = self.adapter.from_message(msg)
         if not isinstance(f, Feedback):  # pragma: no cover - ids are the adapter's own
             raise FrameError(f"0x{msg.arbitration_id:03X} is not feedback", "unknown")
+        self._fed.add(node)
+        self._waiting.discard(node)
         return f
 
     def command_message(self, node: int, torque: float, enable: bool, mode: int, counter: int,
@@ -168,19 +205,44 @@ class NativeProfile:
         return self.adapter.command_message(node, torque, enable, mode, counter, timestamp)
 
     def drive_frame(self, msg: can.Message) -> str | None:
-        return None  # heartbeats: the status bits in the feedback carry what matters
+        # heartbeats: the status bits in the feedback carry what matters, but one that still
+        # says PRE-OPERATIONAL long after the first SYNC is not a native drive's
+        try:
+            hb = self.adapter.from_message(msg)
+        except FrameError:
+            return None
+        if (isinstance(hb, Heartbeat) and hb.state == HB_PRE_OPERATIONAL
+                and self._syncs >= WRONG_PROFILE_SYNCS and hb.node not in self._fed
+                and hb.node not in self._waiting):
+            self._waiting.add(hb.node)
+            return (f"drive {hb.node}: no feedback to {self._syncs} SYNCs and its heartbeat "
+                    "says NMT PRE-OPERATIONAL: not a native drive")
+        return None
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
         return []
 
-    def drives_down(self, timestamp: float) -> list[DriveDown]:
+    def release_messages(self) -> list[can.Message]:
         return []
+
+    def released(self, msg: can.Message) -> int | None:
+        return None
+
+    def drives_down(self, timestamp: float) -> list[DriveDown]:
+        return [DriveDown(n, "not a native drive (no feedback, heartbeat PRE-OPERATIONAL)")
+                for n in sorted(self._waiting)]
 
     def foreign_frame(self, msg: can.Message, service: str) -> bool:
         return service == "command"
 
     def report(self) -> dict[str, object]:
-        return {"problems": []}
+        if not self._waiting:
+            return {"problems": []}
+        nodes = ", ".join(map(str, sorted(self._waiting)))
+        return {"problems": [
+            f"drive profile native: drive(s) {nodes} answered no SYNC with DRIVE_FEEDBACK and "
+            "beat NMT PRE-OPERATIONAL (CANopen drives waiting for their boot): wrong drive "
+            "profile for these drives (CiA 402 drives: --profile cia402)"]}
 
     def boot(self, bus: can.BusABC, nodes: tuple[int, ...], *, clock: Clock,
              sleep: Sleep) -> BootReport:

@@ -18,6 +18,7 @@ from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
 from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
 __all__ = ["ClimbResult", "Incompatibility", "finish_x", "fourbar", "kinematic_incompatibility",
@@ -86,12 +87,11 @@ def quick_climb(
     pending = {n: 0.0 for n in (1, 2, 3)}
     applied = dict(pending)
     steps = round(pp.period / plant.dt)
-    fin = finish_x(g, s)
-    best, best_t = plant.body()[0], 0.0
+    watch = ClimbWatch(FinishRule(finish_x(g, s), stuck_time, 0.005, max_time),
+                       plant.body()[0], plant.t)
     max_tau = [0.0, 0.0, 0.0]
-    t = 0.0
-    top = stuck = False
-    while t < max_time:
+    t = plant.t
+    while watch.outcome is None:
         applied = pending
         pending = {n: ctl[n].step(plant.omega(n)).torque for n in (1, 2, 3)}
         for n in (1, 2, 3):
@@ -99,15 +99,8 @@ def quick_climb(
         for _ in range(steps):
             plant.step(applied)
         t = plant.t
-        x = plant.body()[0]
-        if x >= fin:
-            top = True
-            break
-        if x > best + 0.005:
-            best, best_t = x, t
-        elif t - best_t > stuck_time:
-            stuck = True
-            break
+        watch.update(t, plant.body()[0])
+    top, stuck = watch.outcome == "top", watch.outcome == "stuck"
     tr = [plant.truth(n) for n in (1, 2, 3)]
     e = plant.energy()
     return ClimbResult(top, stuck, t, plant.body()[0],

@@ -23,6 +23,7 @@ from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
 from stickslip_sim.plants.friction import FrictionParams
+from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
 from stickslip_sim.stairs.design import fourbar
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
@@ -135,7 +136,7 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
     steps = round(pp.period / plant.dt)
     fin = s.last_riser + g.r
     x0 = plant.body()[0]
-    best, best_t = x0, 0.0
+    watch = ClimbWatch(FinishRule(fin, stuck_time, 0.005, max_time), x0, plant.t)
     heights = [0.0, 0.0, 0.0]
     touching = ticks = 0
     pen = 0.0
@@ -158,14 +159,9 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
                 outcome = "unstable"
         if outcome == "unstable":
             break
-        x = plant.body()[0]
-        if x >= fin:
-            outcome = "top"
-            break
-        if x > best + 0.005:
-            best, best_t = x, plant.t
-        elif plant.t - best_t > stuck_time:
-            outcome = "stuck"
+        done = watch.update(plant.t, plant.body()[0])
+        if done is not None:
+            outcome = done
             break
     if outcome == "top":
         ideal = (fin - x0) / pp.v_ref

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from stickslip_cli.common import Progress, domain_errors, echo_json
+from stickslip_cli.execopts import check_executor, executor_option
 from stickslip_cli.inputs import TOML_FILE, run_seconds
 
 
@@ -104,36 +105,128 @@ def _floats(text: str, what: str, lo: float, hi: float) -> list[float]:
     return vals
 
 
-@bench.command("contact", short_help="Convergence of the reference climbs in step and damping.")
-@click.option("--dt", "dt_ms", default="1,0.5,0.25", show_default=True,
-              help="Plant steps [ms], comma-separated.")
-@click.option("--c", "c_list", default="1,2,5,10,20", show_default=True,
-              help="Eq. 17 damping coefficients [N s/mm], comma-separated.")
+@bench.command("contact", short_help="Convergence of the climbs in step and damping.")
+@click.option("--dt", "dt_ms", default=None,
+              help="Plant steps [ms], comma-separated (default 1,0.5,0.25; with --stairs "
+                   "1,0.5,0.25,0.125).")
+@click.option("--c", "c_list", default=None,
+              help="Eq. 17 damping coefficients [N s/mm], comma-separated (default "
+                   "1,2,5,10,20; with --stairs 20, eq. 17's).")
 @click.option("--controller", "controllers",
               type=click.Choice(["traction", "velocity_tuned", "velocity_default", "velocity"]),
               multiple=True,
               help="Climbs (repeatable; default Table 3's: traction, velocity_tuned, "
-                   "velocity_default; velocity: every wheel the shipped front PID).")
+                   "velocity_default; velocity: every wheel the shipped front PID; with "
+                   "--stairs: traction and velocity).")
 @click.option("--max-iter", type=click.IntRange(1, 100), default=None,
               help="Contact solves per step (default the shipped 8; 1: never redone).")
+@click.option("--stairs", "stairs_list", default=None,
+              help="The seed study: these shipped stairs (comma-separated, e.g. "
+                   "reference,building), each with its robot and friction, over --seeds "
+                   "jitter seeds per step and damping, on --executor.")
+@click.option("--seeds", type=click.IntRange(1, 100), default=5, show_default=True,
+              help="With --stairs: jitter seeds per cell.")
+@click.option("--jitter", "jitter_ms", type=click.FloatRange(0.0, 9.0), default=1.0,
+              show_default=True, help="With --stairs: SYNC sample jitter bound [ms].")
+@executor_option
 @click.option("--markdown", is_flag=True, help="Print the table of docs/robot.md, not JSON.")
 @domain_errors
-def bench_contact(dt_ms: str, c_list: str, controllers: tuple[str, ...], max_iter: int | None,
-                  markdown: bool) -> None:
+def bench_contact(dt_ms: str | None, c_list: str | None, controllers: tuple[str, ...],
+                  max_iter: int | None, stairs_list: str | None, seeds: int, jitter_ms: float,
+                  executor_spec: str, workers: int | None, markdown: bool) -> None:
     """The reference climbs (shipped controllers, reference stairs) for every plant step and
     eq. 17 damping, one after the other: slip, contact work, arrival, normal damping's share
-    of the contact dissipation, the energy residual and the trace's contact-law check."""
+    of the contact dissipation, the energy residual and the trace's contact-law check.
+
+    With --stairs: the seed study (the shipped traction and velocity control on each stairs,
+    over jitter seeds): per cell the top fraction and the median and range of slip, work and
+    arrival, the deviation from the half and the quarter step and whether it is within 2 %."""
     from stickslip_sim.stairs.convergence import CLIMBS, convergence
     from stickslip_sim.stairs.convergence import markdown as table
 
-    dts = [v * 1e-3 for v in _floats(dt_ms, "--dt", 0.05, 5.0)]
-    cs = _floats(c_list, "--c", 0.0, 1000.0)
+    if stairs_list is not None:
+        _contact_study(stairs_list, dt_ms, c_list, controllers, seeds, jitter_ms,
+                       executor_spec, workers, markdown)
+        return
+    dts = [v * 1e-3 for v in _floats(dt_ms or "1,0.5,0.25", "--dt", 0.05, 5.0)]
+    cs = _floats(c_list or "1,2,5,10,20", "--c", 0.0, 1000.0)
     bar = Progress("bench contact [climbs]")
     rows = convergence(dts, cs, controllers or CLIMBS[:3], progress=bar, max_iter=max_iter)
     if markdown:
         click.echo(table(rows), nl=False)
     else:
         echo_json({"bench": "contact", "rows": rows})
+
+
+def _contact_study(stairs_list: str, dt_ms: str | None, c_list: str | None,
+                   controllers: tuple[str, ...], seeds: int, jitter_ms: float,
+                   executor_spec: str, workers: int | None, markdown: bool) -> None:
+    from stickslip_sim.stairs.catalog import STAIRS_FILES
+    from stickslip_sim.stairs.compare import make_executor
+    from stickslip_sim.stairs.convergence import study, study_markdown, study_summary
+
+    check_executor(executor_spec)
+    names = [n.strip() for n in stairs_list.split(",") if n.strip()]
+    bad = [n for n in names if n not in STAIRS_FILES]
+    if not names or bad:
+        raise click.BadParameter(f"shipped stairs names ({', '.join(STAIRS_FILES)}), got "
+                                 f"{stairs_list!r}", param_hint="'--stairs'")
+    ctrls = controllers or ("traction", "velocity")
+    if any(c not in ("traction", "velocity") for c in ctrls):
+        raise click.BadParameter("with --stairs: traction or velocity",
+                                 param_hint="'--controller'")
+    dts = [v * 1e-3 for v in _floats(dt_ms or "1,0.5,0.25,0.125", "--dt", 0.01, 5.0)]
+    for dt in dts:
+        k = round(0.01 / dt)
+        if k < 1 or abs(k * dt - 0.01) > 1e-12:
+            raise click.BadParameter(f"each must divide the 10 ms controller period, got "
+                                     f"{dt * 1e3:g}", param_hint="'--dt'")
+    cs = _floats(c_list or "20", "--c", 0.0, 1000.0)
+    if not jitter_ms * 1e-3 < 0.01:
+        raise click.BadParameter("must be below 10 ms", param_hint="'--jitter'")
+    with make_executor(executor_spec, workers) as ex:
+        rows = study(names, ctrls, dts, cs, seeds, jitter_ms * 1e-3, ex,
+                     Progress("bench contact --stairs [climbs]"))
+    summary = study_summary(rows)
+    if markdown:
+        click.echo(study_markdown(summary), nl=False)
+    else:
+        echo_json({"bench": "contact", "study": True, "summary": summary, "rows": rows})
+
+@bench.command("window", short_help="The stuck rule's window: the suite's outcomes at W and 2W.")
+@click.option("--window", type=click.FloatRange(0.1, 600.0), default=None,
+              help="The stuck window W [s] (default: the shipped one).")
+@click.option("--suite", type=click.Choice(("all", "training", "held-out")), default="all",
+              show_default=True, help="Which scenarios of the shipped suite.")
+@click.option("--seeds", type=click.IntRange(1, 100), default=None,
+              help="Perturbation seeds per scenario (default: each scenario's).")
+@click.option("--tuned", type=TOML_FILE, default=None,
+              help="Contenders TOML (default: the shipped tuned.toml: every contender in it).")
+@executor_option
+@click.option("--markdown", is_flag=True, help="Print the table of docs/robot.md, not JSON.")
+@domain_errors
+def bench_window(window: float | None, suite: str, seeds: int | None, tuned: Path | None,
+                 executor_spec: str, workers: int | None, markdown: bool) -> None:
+    """Every contender of the tuned file on every scenario of the suite, over its seeds, with
+    the stuck window at W and at 2W: the outcomes and the climbs whose outcome moved."""
+    from stickslip_sim.stairs.climb import STUCK_TIME
+    from stickslip_sim.stairs.compare import make_executor
+    from stickslip_sim.stairs.generalize import load_tuned
+    from stickslip_sim.stairs.geometry import DATA
+    from stickslip_sim.stairs.suite import load_suite
+    from stickslip_sim.stairs.window import markdown as table
+    from stickslip_sim.stairs.window import window_study
+
+    check_executor(executor_spec)
+    scs = load_suite(None, None if suite == "all" else suite)
+    contenders = list(load_tuned(tuned if tuned is not None else DATA / "tuned.toml").values())
+    w = window if window is not None else STUCK_TIME
+    with make_executor(executor_spec, workers) as ex:
+        study = window_study(scs, contenders, w, ex, seeds, Progress("bench window [climbs]"))
+    if markdown:
+        click.echo(table(study), nl=False)
+    else:
+        echo_json({"bench": "window", **study})
 
 
 COMMANDS = [bench]

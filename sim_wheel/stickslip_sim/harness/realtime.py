@@ -166,7 +166,7 @@ class RealtimeEmulator(Stoppable):
             raise ValueError(f"until-finish: plant {e.plant!r} has no body to reach a finish line "
                              f"(use the stairs plant)")
         self.finish_x = until.finish_x if until is not None else finish_line(self.plant)
-        self.watch = ClimbWatch(until, body[0], self.plant.t) if (
+        self.watch = ClimbWatch(until, body[0], self.plant.t, self._heights()) if (
             until is not None and body is not None) else None
         self.kernel_rx_time = bool(kernel_rx_time) and clock is time.monotonic_ns
         self.kernel_rx_used = 0  # SYNCs placed by their kernel receive time
@@ -191,6 +191,11 @@ class RealtimeEmulator(Stoppable):
         self._sync_gate = SyncGate(cfg.loop.period_ns)
         self._recv_error_run = 0
         self._last_arrival = 0
+
+    def _heights(self) -> list[float]:
+        """The wheels' axle z [m] for the stuck rule (none if the plant has no wheels)."""
+        fn = getattr(self.plant, "wheel_heights", None)
+        return list(fn()) if fn is not None else []
 
     @property
     def syncs_ignored(self) -> int:
@@ -377,7 +382,8 @@ class RealtimeEmulator(Stoppable):
                 answer_time.record(t_done - t_rx)
                 sample_lag.record(phase)
             if watch is not None:
-                outcome = watch.update(plant.t, plant.body()[0])  # type: ignore[index]
+                outcome = watch.update(plant.t, plant.body()[0],  # type: ignore[index]
+                                       self._heights())
                 if outcome is not None:
                     self.request_stop(outcome)
                     break

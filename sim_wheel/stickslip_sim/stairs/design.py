@@ -18,7 +18,7 @@ from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
+from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
 __all__ = ["ClimbResult", "Incompatibility", "finish_x", "fourbar", "kinematic_incompatibility",
@@ -76,7 +76,7 @@ def finish_x(g: RobotGeometry, s: Stairs) -> float:
 
 def quick_climb(
     g: RobotGeometry, s: Stairs, friction: FrictionParams | None = None,
-    pid: PIDParams | None = None, max_time: float = 60.0, stuck_time: float = 4.0,
+    pid: PIDParams | None = None, max_time: float = 60.0, stuck_time: float = STUCK_TIME,
 ) -> ClimbResult:
     """Screen a geometry: every wheel PID at v_ref on the true wheel speed, 10 ms, 1 tick delay."""
     from stickslip_sim.stairs.robot import RobotPlant
@@ -88,7 +88,7 @@ def quick_climb(
     applied = dict(pending)
     steps = round(pp.period / plant.dt)
     watch = ClimbWatch(FinishRule(finish_x(g, s), stuck_time, 0.005, max_time),
-                       plant.body()[0], plant.t)
+                       plant.body()[0], plant.t, plant.wheel_heights())
     max_tau = [0.0, 0.0, 0.0]
     t = plant.t
     while watch.outcome is None:
@@ -99,7 +99,7 @@ def quick_climb(
         for _ in range(steps):
             plant.step(applied)
         t = plant.t
-        watch.update(t, plant.body()[0])
+        watch.update(t, plant.body()[0], plant.wheel_heights())
     top, stuck = watch.outcome == "top", watch.outcome == "stuck"
     tr = [plant.truth(n) for n in (1, 2, 3)]
     e = plant.energy()

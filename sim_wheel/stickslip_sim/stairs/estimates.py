@@ -149,14 +149,14 @@ def stairs_case(layout: str = "traction", traction: TractionParams | None = None
     pp = replace(ROBOT_VELOCITY, period=scn.period, radius=scn.geometry.r)
     runner = LockstepRunner(setups_for(layout, plant.nodes, tp, pp),  # type: ignore[arg-type]
                             plant, DriveParams(), scn.period)
-    watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
+    watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t, plant.wheel_heights())
     after: list[bool] = []  # per row, the plant state after its tick (= the next row's)
 
     def until(_: LockstepRunner) -> bool:
         for n in plant.nodes:
             tot = plant.truth(n).normal_force
             after.append(tot > 0.0 and plant.main_normal(n) >= share * tot)
-        return watch.update(plant.t, plant.body()[0]) is not None
+        return watch.update(plant.t, plant.body()[0], plant.wheel_heights()) is not None
 
     res = runner.run(scn.max_time, until=until)
     nper = len(plant.nodes)

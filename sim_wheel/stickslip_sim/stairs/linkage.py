@@ -23,7 +23,7 @@ from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
+from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.design import fourbar
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
@@ -118,7 +118,7 @@ def _tread_height(s: Stairs, x: float, z_axle: float, r: float) -> float:
 
 
 def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams | None = None,
-          stuck_time: float = 4.0, max_time: float = 60.0) -> ClimbOutcome:
+          stuck_time: float = STUCK_TIME, max_time: float = 60.0) -> ClimbOutcome:
     """A screening climb: every wheel PID at v_ref on the true wheel speed (10 ms, one tick of
     command delay), as :func:`.design.quick_climb`; ends at the finish line (rear axle past the
     last riser by r), when stuck, or unstable (MuJoCo's warnings, or a wheel above the
@@ -136,7 +136,8 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
     steps = round(pp.period / plant.dt)
     fin = s.last_riser + g.r
     x0 = plant.body()[0]
-    watch = ClimbWatch(FinishRule(fin, stuck_time, 0.005, max_time), x0, plant.t)
+    watch = ClimbWatch(FinishRule(fin, stuck_time, 0.005, max_time), x0, plant.t,
+                       plant.wheel_heights())
     heights = [0.0, 0.0, 0.0]
     touching = ticks = 0
     pen = 0.0
@@ -159,7 +160,7 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
                 outcome = "unstable"
         if outcome == "unstable":
             break
-        done = watch.update(plant.t, plant.body()[0])
+        done = watch.update(plant.t, plant.body()[0], plant.wheel_heights())
         if done is not None:
             outcome = done
             break

@@ -228,6 +228,11 @@ class RobotPlant(MultibodyWheels):
         sums them): equal to it when the wheel is on one contact."""
         return float(self._wheels[self._node_wheel[node]].main_n)
 
+    def wheel_heights(self) -> list[float]:
+        """Axle z [m] of every simulated wheel (the stuck rule's "no wheel gaining height")."""
+        xp = self.data.xpos
+        return [float(xp[w.body][2]) for w in self._wheels]
+
     def wheel_positions(self) -> list[tuple[float, float]]:
         """Axle (x, z) [m] of w1, w2, w3."""
         return [(float(self.data.xpos[w.body][0]), float(self.data.xpos[w.body][2]))

@@ -5,9 +5,10 @@ Table 3's layout: ``velocity`` runs every wheel under PID at ``v_ref`` (the base
 (2, 3, 5, 6) under the traction controller; ``traction-all`` runs the traction controller on
 every wheel, the front ones too (the paper's front-wheel PID is itself a limit on tall
 risers: issue 15). A run ends at the finish line (the rear axle past
-the last riser by one wheel radius: the rear wheel on the landing), or when the body made no
-forward progress for ``stuck_time`` (``stuck``), or at ``max_time`` (``timeout``); never at a
-fixed time, so two controllers are compared over the same task.
+the last riser by one wheel radius: the rear wheel on the landing), or when for ``stuck_time``
+the body made no forward progress and no wheel gained height (``stuck``: :mod:`.climb`), or at
+``max_time`` (``timeout``); never at a fixed time, so two controllers are compared over the
+same task.
 
 ``model``: ``planar`` (the reference: one side, :class:`.robot.RobotPlant`) or ``3d`` (both
 sides, :class:`.robot3d.Robot3DPlant`: each side on its own stairs and friction, drive nodes 1..6
@@ -34,7 +35,7 @@ from stickslip_sim.harness.lockstep import (
     LockstepRunner,
 )
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
+from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.contact import ContactLaw, law_check
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
 from stickslip_sim.stairs.robot import RobotPlant
@@ -67,8 +68,9 @@ class StairsScenario:
     plant_dt: float = 1e-3  # [s]
     period: float = 0.01  # [s] controller tick
     sides: int = 1  # 1: drive nodes 1..3 (one side; the other is alike); 2: nodes 1..6
-    stuck_time: float = 6.0  # [s] no forward progress this long -> stuck
-    progress_step: float = 0.005  # [m] what counts as forward progress
+    #: [s] no progress of the chassis and no wheel gaining height this long -> stuck
+    stuck_time: float = STUCK_TIME
+    progress_step: float = 0.005  # [m] what counts as progress (forward, or up)
     max_time: float = 120.0  # [s]
     #: [s] SYNC sample jitter: at each tick the drives sample the plant up to this late
     #: (uniform on the plant's step grid, drawn from ``seed``; 0: on time)
@@ -253,7 +255,7 @@ def run_stairs(
                             plant, DriveParams(), scn.period, profile=profile,
                             sample_offset=scn.sample_offsets(), frames=path == "frames")
     fin = scn.finish_x
-    watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t)
+    watch = ClimbWatch(scn.finish_rule(), plant.body()[0], plant.t, plant.wheel_heights())
     linkage: list[float] = []
     p3 = plant if isinstance(plant, Robot3DPlant) else None
     roll: list[float] = []
@@ -271,7 +273,7 @@ def run_stairs(
         ticks += 1
         if progress is not None and ticks % 100 == 0:
             progress(x, fin)
-        return watch.update(plant.t, x) is not None
+        return watch.update(plant.t, x, plant.wheel_heights()) is not None
 
     res = runner.run(scn.max_time, until=until)
     nper = len(plant.nodes)

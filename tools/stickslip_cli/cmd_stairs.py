@@ -105,6 +105,51 @@ def build_scenario(geometry: Path | None, stairs_file: Path | str | None, mu_s: 
     return scn
 
 
+def _plant_options(fn: Any) -> Any:
+    opts = [
+        click.option("--dt", "dt_ms", type=click.FloatRange(0.01, 5.0), default=None,
+                     help="Plant step [ms] (default: the shipped one, docs/robot.md's "
+                          "convergence table; must divide the 10 ms controller period)."),
+        click.option("--damping", type=click.FloatRange(0.0, 1000.0), default=None,
+                     help="Eq. 17's contact damping c [N s/mm] (default: the shipped one)."),
+        click.option("--jitter", "jitter_ms", type=click.FloatRange(0.0, 9.0), default=None,
+                     help="SYNC sample jitter bound [ms]: each tick the drives sample up to "
+                          "this late, drawn from --seed (default 0: on time)."),
+        click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=None,
+                     help="The jitter's random sequence (default 0)."),
+    ]
+    for o in reversed(opts):
+        fn = o(fn)
+    return fn
+
+
+def with_plant(scn: Any, dt_ms: float | None = None, damping: float | None = None,
+               jitter_ms: float | None = None, seed: int | None = None) -> Any:
+    """The scenario with the plant options applied (a usage error naming the option if the
+    step does not divide the controller period or the jitter is not below it)."""
+    from dataclasses import replace
+
+    if dt_ms is not None:
+        dt = dt_ms * 1e-3
+        k = round(scn.period / dt)
+        if k < 1 or abs(k * dt - scn.period) > 1e-9 * scn.period:
+            raise click.BadParameter(f"must divide the controller period "
+                                     f"({scn.period * 1e3:g} ms), got {dt_ms:g}",
+                                     param_hint="'--dt'")
+        scn = replace(scn, plant_dt=scn.period / k)
+    if damping is not None:
+        scn = replace(scn, law=replace(scn.law, c=damping * 1000.0))
+    if jitter_ms is not None:
+        if not jitter_ms * 1e-3 < scn.period:
+            raise click.BadParameter(f"must be below the controller period "
+                                     f"({scn.period * 1e3:g} ms), got {jitter_ms:g}",
+                                     param_hint="'--jitter'")
+        scn = replace(scn, jitter=jitter_ms * 1e-3)
+    if seed is not None:
+        scn = replace(scn, seed=seed)
+    return scn
+
+
 def _three_d_options(fn: Any) -> Any:
     opts = [
         click.option("--model", type=click.Choice(("planar", "3d")), default="planar",
@@ -241,6 +286,7 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 @click.option("--params", "params_file", type=TOML_FILE, default=None,
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
                    "default: the robot's shipped controllers; config/paper.toml: the paper's).")
+@_plant_options
 @out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
 @out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
 @out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
@@ -261,7 +307,9 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
     from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
+    plant_kw = {k: kw.pop(k) for k in ("dt_ms", "damping", "jitter_ms", "seed")}
     scn = build_3d(build_scenario(**kw), model, right_stairs, right_mu_s, right_mu_k)
+    scn = with_plant(scn, **plant_kw)
     robot = default_config()  # the robot's shipped controllers; --params overrides
     tp, pp = robot.traction, robot.velocity
     if params_file is not None:
@@ -290,7 +338,9 @@ def _scenario_info(scn: Any, stairs: Any) -> dict[str, Any]:
     out = {"stairs": str(stairs) if stairs is not None else "reference",
            "rise": st.rise, "run": st.run, "steps": st.steps, "top": st.top,
            "mu_s": scn.friction.mu_s, "mu_k": scn.friction.mu_k,
-           "wheel_x": {k: v[0] for k, v in g.wheels().items()}}
+           "wheel_x": {k: v[0] for k, v in g.wheels().items()},
+           "plant_dt": scn.plant_dt, "damping": scn.law.c / 1000.0, "jitter": scn.jitter,
+           "seed": scn.seed}
     if getattr(scn, "model", "planar") == "3d":
         rs, rf = scn.right
         out.update(model="3d", track=g.track,

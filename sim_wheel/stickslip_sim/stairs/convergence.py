@@ -2,7 +2,10 @@
 
 :func:`convergence` runs the reference climbs over a grid of plant steps and eq. 17 damping
 coefficients (``stickslip bench contact``); :func:`markdown` prints the table of
-``docs/robot.md``.
+``docs/robot.md``. :func:`study` (``stickslip bench contact --stairs reference,building``)
+runs the shipped controllers on shipped stairs over jitter seeds, per step and damping, on an
+executor; :func:`study_summary` gives each cell's top fraction, medians and ranges over the
+seeds and each step's deviation from its half and quarter; :func:`study_markdown` the table.
 """
 
 from __future__ import annotations
@@ -13,7 +16,8 @@ from typing import Any, Literal
 
 from stickslip_sim.stairs.contact import law_check
 
-__all__ = ["CLIMBS", "CS", "DTS", "convergence", "law_check", "markdown"]
+__all__ = ["CLIMBS", "CS", "DTS", "STUDY_TOL", "convergence", "law_check", "markdown", "study",
+           "study_markdown", "study_summary"]
 
 
 #: [s] plant steps of the convergence table
@@ -98,4 +102,137 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
             cells.append(f"{r['slip']:.4f} / {r['work']:.3f} / {t} / "
                          f"{100.0 * r['normal_share']:.0f} %{flag}")
         lines.append(f"| {ctrl} | {c:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+#: [-] the convergence criterion: slip, work and arrival within 2 % of the half and the
+#: quarter step (and the same top fraction)
+STUDY_TOL = 0.02
+
+
+def _study_climb(job: tuple[str, str, float, float, int, float]) -> dict[str, Any]:
+    """One climb of :func:`study` (top level: runs in a worker process)."""
+    from stickslip_sim.stairs.catalog import resolve_stairs
+    from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
+
+    stairs, ctrl, dt, c, seed, jitter = job
+    ns = resolve_stairs(stairs)
+    scn = StairsScenario(geometry=ns.robot(), stairs=ns.stairs,
+                         friction=replace(StairsScenario().friction, mu_s=ns.mu_s,
+                                          mu_k=ns.mu_k),
+                         plant_dt=dt, law=replace(StairsScenario().law, c=c * 1000.0),
+                         jitter=jitter, seed=seed)
+    kind: Literal["traction", "velocity"] = "traction" if ctrl == "traction" else "velocity"
+    r = run_stairs(kind, scn, path="core")
+    tot = r.totals()
+    return {"stairs": stairs, "controller": ctrl, "dt": dt, "c": c, "seed": seed,
+            "jitter": jitter, "outcome": r.outcome, "time": r.time,
+            "slip": tot["slip_distance"], "work": tot["contact_work"],
+            "residual": r.energy["residual"], "motor_work": r.energy["motor_work"],
+            "law_passed": r.law_check()["passed"]}
+
+
+def study(stairs: Sequence[str] = ("reference", "building"),
+          controllers: Sequence[str] = ("traction", "velocity"),
+          dts: Sequence[float] = (1e-3, 5e-4, 2.5e-4, 1.25e-4), cs: Sequence[float] = (20.0,),
+          seeds: int = 5, jitter: float = 1e-3, executor: Any = None,
+          progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """The shipped controllers (``traction``: Table 3's layout; ``velocity``: every wheel
+    the shipped PID) on the shipped ``stairs`` with their robot and friction, for every
+    plant step ``dts`` [s] and damping ``cs`` [N s/mm], each over jitter seeds 0..seeds-1
+    (SYNC sample jitter up to ``jitter`` [s]); on ``executor`` (None: this process).
+
+    One dict per climb: ``stairs``, ``controller``, ``dt``, ``c``, ``seed``, ``outcome``,
+    ``time`` [s], ``slip`` [m], ``work`` [J] (planar sums), ``residual``, ``motor_work``
+    [J], ``law_passed``."""
+    from stickslip_sim.stairs.compare import SerialExecutor
+
+    for ctrl in controllers:
+        if ctrl not in ("traction", "velocity"):
+            raise ValueError(f"controller: traction or velocity, got {ctrl!r}")
+    if seeds < 1:
+        raise ValueError(f"seeds: must be >= 1, got {seeds!r}")
+    jobs = [(st, ctrl, dt, c, s, jitter) for st in stairs for ctrl in controllers
+            for c in cs for dt in dts for s in range(seeds)]
+    ex = executor if executor is not None else SerialExecutor()
+    futs = [ex.submit(_study_climb, j) for j in jobs]
+    out = []
+    if progress is not None:
+        progress(0, len(jobs))
+    for k, f in enumerate(futs, 1):
+        out.append(f.result())
+        if progress is not None:
+            progress(k, len(jobs))
+    return out
+
+
+def _spread(v: Sequence[float]) -> dict[str, float] | None:
+    import statistics
+
+    return None if not v else {"median": statistics.median(v), "min": min(v), "max": max(v)}
+
+
+def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> list[dict[str, Any]]:
+    """Per (stairs, controller, c, dt): the top fraction over the seeds, the median and range
+    of slip [m], work [J] (every climb) and arrival [s] (the climbs that topped), and against
+    the half and the quarter step (where run): the medians' relative deviations and
+    ``converged`` (top fraction equal and every deviation within ``tol``)."""
+    cells: dict[tuple[str, str, float, float], list[dict[str, Any]]] = {}
+    for r in rows:
+        cells.setdefault((r["stairs"], r["controller"], r["c"], r["dt"]), []).append(r)
+    out = []
+    for (st, ctrl, c, dt), rs in cells.items():
+        tops = [r for r in rs if r["outcome"] == "top"]
+        out.append({"stairs": st, "controller": ctrl, "c": c, "dt": dt, "seeds": len(rs),
+                    "top_fraction": len(tops) / len(rs),
+                    "outcomes": sorted(r["outcome"] for r in rs),
+                    "slip": _spread([r["slip"] for r in rs]),
+                    "work": _spread([r["work"] for r in rs]),
+                    "arrival": _spread([r["time"] for r in tops]),
+                    "law_passed": all(r["law_passed"] for r in rs),
+                    "max_residual": max(abs(r["residual"]) for r in rs)})
+    by = {(o["stairs"], o["controller"], o["c"], o["dt"]): o for o in out}
+    for o in out:
+        dev: dict[str, float] = {}
+        ok = True
+        compared = False
+        for f in (2, 4):
+            ref = by.get((o["stairs"], o["controller"], o["c"], o["dt"] / f))
+            if ref is None:
+                continue
+            compared = True
+            ok = ok and ref["top_fraction"] == o["top_fraction"]
+            for k in ("slip", "work", "arrival"):
+                a, b = o[k], ref[k]
+                if a is None or b is None:
+                    ok = ok and a is None and b is None
+                    continue
+                d = abs(a["median"] - b["median"]) / max(abs(b["median"]), 1e-12)
+                dev[f"{k}_vs_1/{f}"] = d
+                ok = ok and d <= tol
+        o["deviation"] = dev
+        o["converged"] = ok if compared else None
+    return out
+
+
+def study_markdown(summary: Sequence[dict[str, Any]]) -> str:
+    """The study's table: one line per stairs, controller, c and step."""
+    lines = ["| stairs | controller | c [N s/mm] | dt [ms] | top | slip [m] median (range) | "
+             "work [J] median (range) | arrival [s] median (range) | worst deviation from "
+             "dt/2, dt/4 | converged |", "|" + "---|" * 10]
+
+    def cell(s: dict[str, float] | None, fmt: str) -> str:
+        if s is None:
+            return "-"
+        return (f"{fmt.format(s['median'])} ({fmt.format(s['min'])}-"
+                f"{fmt.format(s['max'])})")
+
+    for o in sorted(summary, key=lambda o: (o["stairs"], o["controller"], o["c"], -o["dt"])):
+        ntop = round(o["top_fraction"] * o["seeds"])
+        dev = max(o["deviation"].values(), default=None)
+        conv = {None: "-", True: "yes", False: "no"}[o["converged"]]
+        lines.append(f"| {o['stairs']} | {o['controller']} | {o['c']:g} | {o['dt'] * 1e3:g} | "
+                     f"{ntop}/{o['seeds']} | {cell(o['slip'], '{:.4f}')} | "
+                     f"{cell(o['work'], '{:.3f}')} | {cell(o['arrival'], '{:.2f}')} | "
+                     f"{'-' if dev is None else f'{100.0 * dev:.1f} %'} | {conv} |")
     return "\n".join(lines) + "\n"

@@ -28,6 +28,7 @@ __all__ = ["MAXF", "MAXW", "SLOTS", "Ctx", "Feat", "Law", "load", "why_not"]
 SLOTS = 2
 MAXW = 8
 MAXF = 64
+MAXP = 256  # (moving, fixed) geom pairs of the collision skip
 SRC = Path(__file__).with_name("csrc") / "stairs_step.c"
 
 why_not: str | None = None
@@ -74,6 +75,8 @@ class Ctx(ctypes.Structure):
         ("three_d", _I), ("side", _I * MAXW), ("feat2", Feat), ("law2", Law),
         ("stop2_act", _I), ("stop2_qadr", _I), ("stop2_dof", _I), ("stop2_b", _D * 3),
         ("yaw", _D * 3),
+        # the collision skip: (moving geom, fixed geom) pairs, pad [m], primed
+        ("npair", _I), ("pair", (_I * 2) * MAXP), ("pad", _D), ("primed", _I),
     ]
 
 

@@ -142,6 +142,32 @@ class _Wheel:
 
 
 
+#: [m] the compiled loop's collision skip: added to each moving geom's bounding sphere (it
+#: covers the motion in one step since the positions it tests were computed)
+COLLISION_PAD = 0.01
+
+
+def _collision_pairs(m: Any) -> list[tuple[int, int]] | None:
+    """The (moving geom, fixed geom) pairs MuJoCo's collision could test (their contype and
+    conaffinity match), or None when it could also test others (two moving geoms that
+    match, explicit pairs, flexes): then the compiled loop never skips the collision."""
+    if m.npair or m.nflex:
+        return None
+    ct, ca, body = m.geom_contype, m.geom_conaffinity, m.geom_bodyid
+    n = m.ngeom
+
+    def match(a: int, b: int) -> bool:
+        return bool((ct[a] & ca[b]) or (ct[b] & ca[a]))
+
+    moving = [g for g in range(n) if body[g] != 0]
+    fixed = [g for g in range(n) if body[g] == 0]
+    for i, a in enumerate(moving):
+        for b in moving[i + 1:]:
+            if body[a] != body[b] and match(a, b):
+                return None
+    return [(a, b) for a in moving for b in fixed if match(a, b)]
+
+
 class MultibodyWheels:
     """A MuJoCo model plus the wheel-stair contact of its wheels; steps all wheels together."""
 
@@ -234,6 +260,12 @@ class MultibodyWheels:
         else:
             (c.stop_act, c.stop_qadr, c.stop_dof, c.stop_lo, c.stop_hi, c.stop_k,
              c.stop_c) = stop
+        pairs = _collision_pairs(self.model)
+        c.npair = -1 if pairs is None or len(pairs) > fast.MAXP else len(pairs)
+        for i, (g, f) in enumerate(pairs if c.npair > 0 else ()):
+            c.pair[i][0], c.pair[i][1] = g, f
+        c.pad = COLLISION_PAD
+        c.primed = 0
         self._ctx = c
         self._taus = (ctypes.c_double * c.nw)()
         self._fast = lib.stairs_step
@@ -390,12 +422,29 @@ class MultibodyWheels:
     def _yaw_step(self, yaw: float) -> None:
         """The step's yaw moment of the wheel forces [N m] (lateral models keep it)."""
 
+    def _cheap_trn(self, on: bool) -> None:
+        """The contact actuators' transmission while ``mj_step1`` runs (as the compiled
+        loop's ``cheap_trn``): on, a joint transmission on the wheel's hinge; off, back to the
+        contact site. ``mj_step1``'s site Jacobians with the last step's gears would be
+        replaced before the step's own ``mj_transmission``: the same step, cheaper."""
+        m = self.model
+        tt, ti = m.actuator_trntype, m.actuator_trnid
+        joint, site = int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_SITE)
+        for w in self._wheels:
+            j = int(m.dof_jntid[w.dof])
+            for k, (ta, na) in enumerate(w.slots):
+                for a in (ta, na):
+                    tt[a] = joint if on else site
+                    ti[a, 0] = j if on else w.sites[k]
+
     def _step_python(self, taus: Sequence[float]) -> None:
         """The reference step loop (the compiled one does the same arithmetic)."""
         m, d = self.model, self.data
         dt = self.dt
         lat = self._lateral
+        self._cheap_trn(True)
         mujoco.mj_step1(m, d)
+        self._cheap_trn(False)
         qv = d.qvel.tolist()
         xposl = d.xpos.tolist()
         xmats = d.xmat.tolist()

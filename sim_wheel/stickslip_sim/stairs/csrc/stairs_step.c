@@ -21,6 +21,7 @@
 #define SLOTS 2
 #define MAXW 8
 #define MAXF 64
+#define MAXP 256
 
 /* The stairs as features (one side's, in 3-D), and a friction law (Fig. 6). */
 typedef struct {
@@ -72,6 +73,12 @@ typedef struct {
   int stop2_act, stop2_qadr, stop2_dof;
   double stop2_b[3];
   double yaw[3];
+  /* the collision skip: the (moving geom, fixed geom) pairs MuJoCo's collision could test
+     (npair < 0: never skip); pad [m] on the moving geoms' boxes; primed once a step ran */
+  int npair;
+  int pair[MAXP][2];
+  double pad;
+  int primed;
 } Ctx;
 
 static double mu_of(const Law* c, double v) {
@@ -206,6 +213,58 @@ static double set_stop(const mjModel* m, mjData* d, const Ctx* c, int act, int q
   return q;
 }
 
+/* The contact actuators' transmission while mj_step1 runs: on (1), each a joint transmission
+ * on its wheel's hinge (one scalar moment); off (0), back to its contact site. mj_step1's own
+ * mj_transmission would compute their site Jacobians with the last step's gears, which the
+ * step then replaces before its explicit mj_transmission (and the actuators' velocities,
+ * which mj_step1 derives from those moments: the used ones are set from the contact, the
+ * others act with zero force and zero bias): the same step, without a wasted Jacobian per
+ * contact actuator. The model is as built between steps. */
+static void cheap_trn(const mjModel* m, const Ctx* c, int on) {
+  for (int wi = 0; wi < c->nw; wi++) {
+    const int j = m->dof_jntid[c->dof[wi]];
+    for (int k = 0; k < SLOTS; k++) {
+      const int acts[2] = {c->tact[wi][k], c->nact[wi][k]};
+      for (int a = 0; a < 2; a++) {
+        m->actuator_trntype[acts[a]] = on ? mjTRN_JOINT : mjTRN_SITE;
+        m->actuator_trnid[2 * acts[a]] = on ? j : c->site[wi][k];
+      }
+    }
+  }
+}
+
+/* Could MuJoCo's collision find a contact this step? Each moving geom's world box (its
+ * geom_aabb turned by its frame, at its last computed pose) grown by the margins and pad,
+ * against each fixed geom's world box. When no pair can touch, mj_step1 runs with contacts
+ * disabled: MuJoCo's collision would have found none (ncon = 0 either way), so the step is
+ * the same, without the broad and narrow phases. pad covers the motion in one step since
+ * those poses were computed. */
+static void world_box(const mjModel* m, const mjData* d, int g, double* cen, double* half) {
+  const double* p = d->geom_xpos + 3 * g;
+  const double* R = d->geom_xmat + 9 * g;
+  const double* bb = m->geom_aabb + 6 * g;
+  for (int a = 0; a < 3; a++) {
+    cen[a] = p[a] + R[3 * a] * bb[0] + R[3 * a + 1] * bb[1] + R[3 * a + 2] * bb[2];
+    half[a] = fabs(R[3 * a]) * bb[3] + fabs(R[3 * a + 1]) * bb[4] + fabs(R[3 * a + 2]) * bb[5];
+  }
+}
+
+static int may_touch(const mjModel* m, const mjData* d, const Ctx* c) {
+  if (c->npair < 0 || !c->primed) return 1;
+  for (int i = 0; i < c->npair; i++) {
+    const int g = c->pair[i][0], f = c->pair[i][1];
+    double cg[3], hg[3], cf[3], hf[3];
+    world_box(m, d, g, cg, hg);
+    world_box(m, d, f, cf, hf);
+    const double grow = m->geom_margin[g] + m->geom_margin[f] + c->pad;
+    int apart = 0;
+    for (int a = 0; a < 3; a++)
+      if (fabs(cg[a] - cf[a]) > hg[a] + hf[a] + grow) { apart = 1; break; }
+    if (!apart) return 1;
+  }
+  return 0;
+}
+
 int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nsteps) {
   const int nv = m->nv;
   double qv[64], qv1[64], ws0[64], qp0[64], act0[64];
@@ -217,7 +276,18 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
   mjcb_time = 0;
   for (int s = 0; s < nsteps; s++) {
     const double dt = m->opt.timestep;
-    mj_step1(m, d);
+    cheap_trn(m, c, 1);
+    if (may_touch(m, d, c)) {
+      mj_step1(m, d);
+    } else {
+      mjModel* mm = (mjModel*)m;
+      const int flags = mm->opt.disableflags;
+      mm->opt.disableflags = flags | mjDSBL_CONTACT;
+      mj_step1(m, d);
+      mm->opt.disableflags = flags;
+    }
+    c->primed = 1;
+    cheap_trn(m, c, 0);
     memcpy(qv, d->qvel, sizeof(double) * nv);
     const double ox = d->subtree_com[3 * c->root], oz = d->subtree_com[3 * c->root + 2];
     const double oy = d->subtree_com[3 * c->root + 1];

@@ -33,7 +33,8 @@ def fourbar(
 ) -> RobotGeometry:
     """A four-bar bogie: pins C = (xc, hc), D = (xc + lc, hc) above the axles (z = 0), rockers
     of length la, lb rising to the chassis pivots, leaning lean_a, lean_b [rad] from vertical
-    (positive = pivot forward of its pin). All lengths [m], chassis frame, flat pose."""
+    (positive = pivot forward of its pin); the chassis body a box round the pivots and the
+    centre of mass (``base``'s ground clearance). All lengths [m], chassis frame, flat pose."""
     C = (xc, hc)
     D = (xc + lc, hc)
     A = (C[0] + la * math.sin(lean_a), C[1] + la * math.cos(lean_a))
@@ -42,15 +43,20 @@ def fourbar(
     u = (1.0, 0.0)  # C->D along +x, v up
     w2 = ((x2 - C[0]) * u[0], -hc)
     w1 = ((x1 - C[0]) * u[0], -hc)
-    top = max(A[1], B[1]) + 0.03
-    outline = ((-0.07, 0.02), (0.02, top), (max(A[0], B[0]) + 0.02, top))
+    # the chassis box: from behind the rear axle to past the pivots and the centre of mass
+    # (the battery and boards inside it), its top deck 30 mm above the highest of them
+    top = max(A[1], B[1], com[1]) + 0.03
+    body_x = (min(-0.07, com[0] - 0.02), max(A[0], B[0], com[0]) + 0.02)
     g = base if base is not None else RobotGeometry()
     for branch in (1, -1):
         try:
             cand = replace(g, A=A, B_pivot=B, rocker_a=la, rocker_b=lb, coupler=lc,
                            rocker_a_angle=ang, branch=branch, w2_uv=w2, w1_uv=w1,
-                           chassis_com=com, stops=stops, chassis_outline=outline)
-        except GeometryError:
+                           chassis_com=com, stops=stops, chassis_x=body_x,
+                           chassis_top=top)
+        except GeometryError as exc:
+            if str(exc).startswith("chassis_com"):  # not the closure: the body's own check
+                raise
             continue
         _Cc, Dc = cand.start_pose()
         if math.dist(Dc, D) < 1e-6:

@@ -70,13 +70,30 @@ def test_reported_n_is_the_n_the_law_used() -> None:
 
 
 def test_energy_balance_with_redone_steps() -> None:
-    """The bookkeeping follows the solve that was kept: motor work = the sinks, to rounding."""
+    """The bookkeeping follows the solve that was kept: motor work = the sinks, to rounding
+    (at c = 2 N s/mm, where eq. 17's damping ramp adds nothing measurable: below)."""
     for tau in (8.0, 30.0):
-        rig, _, _, _ = _torque_step(tau, ContactLaw())
+        rig, _, _, _ = _torque_step(tau, ContactLaw(c=2000.0))
         e = rig.energy()
         assert rig.redone[0] > 0
         assert e.contact_tangential > 0.1 * e.motor_work
         assert abs(e.residual) < 1e-9 * e.motor_work
+
+
+def test_energy_residual_of_the_damping_ramp_is_first_order_in_the_step() -> None:
+    """At eq. 17's 20 N s/mm the balance leaves a residual of the damping's STEP ramp (the
+    coefficient changes within a step as the wheel presses in): 2e-5 J of 13 J at 1 ms,
+    halving with the step (first order), so at the default step below 1e-6 of the work."""
+    res = []
+    for dt in (1e-3, 5e-4):
+        rig = WheelRig(load_mass=8.0, blocked=True, law=ContactLaw(), dt=dt)
+        for k in range(round(0.3 / dt)):
+            rig.step(8.0 if k < round(0.2 / dt) else 0.0)
+        e = rig.energy()
+        res.append((abs(e.residual), e.motor_work))
+    (r1, _w1), (r2, w2) = res
+    assert 0.4 * r1 < r2 < 0.6 * r1
+    assert r2 < 1e-6 * w2
 
 
 def test_compiled_and_python_redo_alike() -> None:
@@ -128,7 +145,7 @@ def test_law_check_counts() -> None:
 def test_reference_traction_trace_passes_the_contact_law_check() -> None:
     """``stickslip sim stairs --controller traction`` on the reference stairs: every sliding
     row of the trace at mu_k N to 2 %, no row above 1.02 mu_s N, N the law's."""
-    from stickslip_sim.stairs.scenario import run_stairs
+    from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     r = run_stairs("traction")
     assert r.top
@@ -136,17 +153,20 @@ def test_reference_traction_trace_passes_the_contact_law_check() -> None:
     assert chk["sliding_rows"] >= 20  # the check has rows to judge
     assert chk["contact_rows"] > 0.9 * len(r.rows)
     assert chk["passed"], chk
-    assert r.contact["off_law"] == 0
+    # at eq. 17's 20 N s/mm a few steps end off the law after the 8 solves (2 of 41,400)
+    assert r.contact["off_law"] <= 1e-4 * r.time / StairsScenario().plant_dt
     assert r.summary()["contact"]["law_check"] == chk
 
 
 def test_reference_climb_with_one_solve_fails_the_check() -> None:
-    """The same climb with the step's friction linearised once (the old step): the check
-    finds sliding rows off mu_k N, so it can fail."""
+    """The same climb with the step's friction linearised once (the old step), on the old
+    plant (1 ms, 2 N s/mm; at the default 0.5 ms and 20 N s/mm one solve stays on the law):
+    the check finds sliding rows off mu_k N, so it can fail."""
     from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     base = StairsScenario()
-    r = run_stairs("traction", replace(base, law=replace(base.law, max_iter=1)))
+    r = run_stairs("traction", replace(base, plant_dt=1e-3,
+                                       law=replace(base.law, c=2000.0, max_iter=1)))
     chk = r.law_check()
     assert r.contact["off_law"] > 0
     assert not chk["passed"]

@@ -20,6 +20,7 @@ from click.testing import CliRunner
 from stickslip_cli.main import cli
 from stickslip_sim.stairs import mjcheck
 from stickslip_sim.stairs.catalog import resolve_stairs
+from stickslip_sim.stairs.contact import PLANT_DT
 from stickslip_sim.stairs.mjcf import build_mjcf, build_mjcf3d
 
 
@@ -41,8 +42,8 @@ def test_sim_stairs_writes_the_model_as_run_and_its_trajectory(
     d = _summary(_run("sim", "stairs", "--stairs", stairs, "--controller", "velocity",
                       "--model", model, "--mjcf", xml, "--qpos", q, "--out", trace, "--json"))
     ns = resolve_stairs(stairs)
-    want = (build_mjcf(ns.robot(), ns.stairs) if model == "planar"
-            else build_mjcf3d(ns.robot(), ns.stairs, ns.stairs))
+    want = (build_mjcf(ns.robot(), ns.stairs, PLANT_DT) if model == "planar"
+            else build_mjcf3d(ns.robot(), ns.stairs, ns.stairs, PLANT_DT))
     assert xml.read_text() == want  # exactly the model simulated
     m = mujoco.MjModel.from_xml_path(str(xml))
     traj = np.load(q, allow_pickle=False)

@@ -174,8 +174,10 @@ def test_reach_reports_the_tallest_riser_climbed() -> None:
     from stickslip_sim.stairs.reach import tallest_riser
 
     base = replace(resolve_stairs("building").stairs, steps=1, landing=0.6)
-    r = tallest_riser(default_robot(), base, FrictionParams(), "velocity", rises=(0.04, 0.25))
-    assert r.best == 0.04
+    # (at eq. 17's 20 N s/mm today's robot does not climb this flight's single 40 mm riser at
+    # 0.7/0.5 under velocity control: stuck at 0.5 and 0.25 ms; it did at 2 N s/mm)
+    r = tallest_riser(default_robot(), base, FrictionParams(), "velocity", rises=(0.03, 0.25))
+    assert r.best == 0.03
     assert [c["outcome"] for c in r.climbs] == ["top", "stuck"]
 
 

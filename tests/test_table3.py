@@ -16,10 +16,11 @@ from stickslip_fw.config import default_config
 from stickslip_sim.stairs.compare import SerialExecutor, compare_stairs, load_baseline
 from stickslip_sim.stairs.scenario import StairsScenario
 
-PINNED = {  # run -> (total slip [m], total contact work [J], arrival [s])
-    "velocity_default": (0.260, 6.82, 21.44),
-    "velocity_tuned": (0.133, 2.70, 20.91),
-    "traction": (0.0731, 2.05, 20.68),
+PINNED = {  # run -> (total slip [m], total contact work [J], arrival [s]); the default
+    # plant (0.5 ms, eq. 17's 20 N s/mm: docs/robot.md's seed study)
+    "velocity_default": (0.260, 6.89, 21.43),
+    "velocity_tuned": (0.137, 2.78, 20.92),
+    "traction": (0.0770, 2.20, 20.69),
 }
 TOL = 0.05
 
@@ -55,10 +56,13 @@ def test_the_goal(table3):
 
 def test_the_literal_algorithm_loses_on_the_robot(table3):
     """Table 2 as printed: the rear wheel breaks away and spins; the climb does not finish, or
-    finishes later than the goal allows (the run is chaotic: at the 1 ms step it reaches the
-    top at 25.3 s after the rear wheel spun 10 m, at 0.5 and 0.25 ms it gets stuck at 17 s)."""
+    finishes later than the goal allows (the run is chaotic: at the old 1 ms step it reached
+    the top at 25.3 s after the rear wheel spun 10 m; at the default 0.5 ms step and 20 N s/mm
+    it is stuck at 15.5 s after 8.2 m)."""
     lit = table3["runs"]["traction_literal"]
     better = table3["runs"]["velocity_tuned"]
     assert not lit["top"] or lit["time"] > 1.1 * better["time"]
     assert lit["totals"]["slip_distance"] > 10 * better["totals"]["slip_distance"]
-    assert lit["wheels"]["3"]["slip_distance"] > 0.8 * lit["totals"]["slip_distance"]
+    # the traction wheels (2, 3) spin: at 0.5 ms and 20 N s/mm 3.8 m and 4.1 m of 8.2 m
+    tw = lit["wheels"]["2"]["slip_distance"] + lit["wheels"]["3"]["slip_distance"]
+    assert tw > 0.9 * lit["totals"]["slip_distance"]

@@ -27,7 +27,13 @@ from typing import Any
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.geometry import Stairs
 
-__all__ = ["Contact", "ContactLaw", "StairFeatures", "law_check", "normal_force"]
+__all__ = ["PLANT_DT", "Contact", "ContactLaw", "StairFeatures", "law_check", "normal_force"]
+
+#: [s] the robot plant's default step: with eq. 17's damping (20 N s/mm) the reference and the
+#: building climbs at this step agree with its half and quarter within 2 % (the outcome, the
+#: slip, the work and the arrival over 5 jitter seeds: ``stickslip bench contact --stairs
+#: reference,building``, ``docs/robot.md``); 1 ms does not
+PLANT_DT = 5e-4
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,7 +42,7 @@ class ContactLaw:
 
     k_c: float = 150.0 * 1000.0**2.1  # [N/m^n] 150 N/mm^2.1
     n: float = 2.1  # [-] exponent
-    c: float = 2.0 * 1000.0  # [N s/m] 2 N s/mm: a tenth of eq. 17's 20 (see the module doc)
+    c: float = 20.0 * 1000.0  # [N s/m] eq. 17's 20 N s/mm (docs/robot.md: the convergence)
     d_max: float = 1e-4  # [m] penetration over which the damping ramps in (0.1 mm)
     #: the step's friction iteration (see the module doc): at most this many solves per step
     #: (1: the friction linearised at the step's start slip speed only, never redone)

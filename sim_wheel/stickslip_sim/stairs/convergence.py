@@ -125,8 +125,10 @@ def _study_climb(job: tuple[str, str, float, float, int, float]) -> dict[str, An
     kind: Literal["traction", "velocity"] = "traction" if ctrl == "traction" else "velocity"
     r = run_stairs(kind, scn, path="core")
     tot = r.totals()
+    ix = r.columns.index("body_x")
     return {"stairs": stairs, "controller": ctrl, "dt": dt, "c": c, "seed": seed,
             "jitter": jitter, "outcome": r.outcome, "time": r.time,
+            "x_end": float(r.rows[-1][ix]) if r.rows else float("nan"),  # type: ignore[arg-type]
             "slip": tot["slip_distance"], "work": tot["contact_work"],
             "residual": r.energy["residual"], "motor_work": r.energy["motor_work"],
             "law_passed": r.law_check()["passed"]}
@@ -143,8 +145,9 @@ def study(stairs: Sequence[str] = ("reference", "building"),
     (SYNC sample jitter up to ``jitter`` [s]); on ``executor`` (None: this process).
 
     One dict per climb: ``stairs``, ``controller``, ``dt``, ``c``, ``seed``, ``outcome``,
-    ``time`` [s], ``slip`` [m], ``work`` [J] (planar sums), ``residual``, ``motor_work``
-    [J], ``law_passed``."""
+    ``time`` [s], ``x_end`` [m] (the rear axle's last x: where a stuck climb stuck),
+    ``slip`` [m], ``work`` [J] (planar sums), ``residual``, ``motor_work`` [J],
+    ``law_passed``."""
     from stickslip_sim.stairs.compare import SerialExecutor
 
     for ctrl in controllers:
@@ -174,7 +177,8 @@ def _spread(v: Sequence[float]) -> dict[str, float] | None:
 
 def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> list[dict[str, Any]]:
     """Per (stairs, controller, c, dt): the top fraction over the seeds, the median and range
-    of slip [m], work [J] (every climb) and arrival [s] (the climbs that topped), and against
+    of slip [m], work [J], end x [m] (every climb) and arrival [s] (the climbs that topped),
+    and against
     the half and the quarter step (where run): the medians' relative deviations and
     ``converged`` (top fraction equal and every deviation within ``tol``)."""
     cells: dict[tuple[str, str, float, float], list[dict[str, Any]]] = {}
@@ -189,6 +193,8 @@ def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> lis
                     "slip": _spread([r["slip"] for r in rs]),
                     "work": _spread([r["work"] for r in rs]),
                     "arrival": _spread([r["time"] for r in tops]),
+                    # [m] where the rear axle ended (a stuck climb: where it stuck)
+                    "x_end": _spread([r["x_end"] for r in rs if "x_end" in r]),
                     "law_passed": all(r["law_passed"] for r in rs),
                     "max_residual": max(abs(r["residual"]) for r in rs)})
     by = {(o["stairs"], o["controller"], o["c"], o["dt"]): o for o in out}
@@ -202,8 +208,8 @@ def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> lis
                 continue
             compared = True
             ok = ok and ref["top_fraction"] == o["top_fraction"]
-            for k in ("slip", "work", "arrival"):
-                a, b = o[k], ref[k]
+            for k in ("slip", "work", "arrival", "x_end"):
+                a, b = o.get(k), ref.get(k)
                 if a is None or b is None:
                     ok = ok and a is None and b is None
                     continue
@@ -218,8 +224,8 @@ def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> lis
 def study_markdown(summary: Sequence[dict[str, Any]]) -> str:
     """The study's table: one line per stairs, controller, c and step."""
     lines = ["| stairs | controller | c [N s/mm] | dt [ms] | top | slip [m] median (range) | "
-             "work [J] median (range) | arrival [s] median (range) | worst deviation from "
-             "dt/2, dt/4 | converged |", "|" + "---|" * 10]
+             "work [J] median (range) | arrival [s] median (range) | end x [m] median (range) | "
+             "worst deviation from dt/2, dt/4 | converged |", "|" + "---|" * 11]
 
     def cell(s: dict[str, float] | None, fmt: str) -> str:
         if s is None:
@@ -234,5 +240,6 @@ def study_markdown(summary: Sequence[dict[str, Any]]) -> str:
         lines.append(f"| {o['stairs']} | {o['controller']} | {o['c']:g} | {o['dt'] * 1e3:g} | "
                      f"{ntop}/{o['seeds']} | {cell(o['slip'], '{:.4f}')} | "
                      f"{cell(o['work'], '{:.3f}')} | {cell(o['arrival'], '{:.2f}')} | "
+                     f"{cell(o.get('x_end'), '{:.3f}')} | "
                      f"{'-' if dev is None else f'{100.0 * dev:.1f} %'} | {conv} |")
     return "\n".join(lines) + "\n"

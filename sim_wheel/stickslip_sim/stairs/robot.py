@@ -1,7 +1,8 @@
 """The robot on the stairs as a coupled plant: MuJoCo multibody + our stick-slip wheel contact.
 
-``RobotPlant.step(torques)`` advances every wheel together by one ``dt`` (default 1 ms, the
-paper's dynamics step). Per step: MuJoCo's position/velocity stage (``mj_step1``); the wheel
+``RobotPlant.step(torques)`` advances every wheel together by one ``dt`` (default
+:data:`.contact.PLANT_DT`, 0.5 ms: the converged step at eq. 17's damping; the paper's is
+1 ms). Per step: MuJoCo's position/velocity stage (``mj_step1``); the wheel
 circles against the stair polyline (:mod:`.contact`); per contact, eq. 17's normal force and
 the Fig. 6 friction at the slip velocity of the wheel's surface point, applied by two site
 actuators at the contact point whose velocity-dependent parts (the friction slope where it is
@@ -29,7 +30,7 @@ import mujoco
 
 from stickslip_sim.plants.base import WheelTruth
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
+from stickslip_sim.stairs.contact import PLANT_DT, ContactLaw, StairFeatures
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 from stickslip_sim.stairs.mjcf import STOP_C, STOP_K, WHEELS, build_mjcf
 from stickslip_sim.stairs.multibody import EnergyTerms, MultibodyWheels
@@ -60,7 +61,7 @@ class RobotPlant(MultibodyWheels):
         stairs: Stairs,
         friction: FrictionParams | None = None,
         law: ContactLaw | None = None,
-        dt: float = 1e-3,
+        dt: float = PLANT_DT,
         sides: int = 2,
         settle: float = 0.5,
         compiled: bool | None = None,

@@ -31,7 +31,7 @@ from typing import Any
 import mujoco
 
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.contact import ContactLaw, StairFeatures
+from stickslip_sim.stairs.contact import PLANT_DT, ContactLaw, StairFeatures
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 from stickslip_sim.stairs.mjcf import SIDES3D, STOP_C, STOP_K, WHEELS3D, build_mjcf3d
 from stickslip_sim.stairs.multibody import MultibodyWheels, _Wheel
@@ -51,7 +51,7 @@ class Robot3DPlant(RobotPlant):
         friction: FrictionParams | None = None,
         right_friction: FrictionParams | None = None,
         law: ContactLaw | None = None,
-        dt: float = 1e-3,
+        dt: float = PLANT_DT,
         settle: float = 0.5,
         compiled: bool | None = None,
     ) -> None:

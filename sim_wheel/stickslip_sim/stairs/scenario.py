@@ -36,7 +36,7 @@ from stickslip_sim.harness.lockstep import (
 )
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
-from stickslip_sim.stairs.contact import ContactLaw, law_check
+from stickslip_sim.stairs.contact import PLANT_DT, ContactLaw, law_check
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
 from stickslip_sim.stairs.robot import RobotPlant
 from stickslip_sim.stairs.robot3d import Robot3DPlant
@@ -65,7 +65,7 @@ class StairsScenario:
     stairs: Stairs = field(default_factory=default_stairs)
     friction: FrictionParams = field(default_factory=FrictionParams)
     law: ContactLaw = field(default_factory=ContactLaw)
-    plant_dt: float = 1e-3  # [s]
+    plant_dt: float = PLANT_DT  # [s] the converged default (docs/robot.md)
     period: float = 0.01  # [s] controller tick
     sides: int = 1  # 1: drive nodes 1..3 (one side; the other is alike); 2: nodes 1..6
     #: [s] no progress of the chassis and no wheel gaining height this long -> stuck

@@ -277,14 +277,17 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
   for (int s = 0; s < nsteps; s++) {
     const double dt = m->opt.timestep;
     cheap_trn(m, c, 1);
-    if (may_touch(m, d, c)) {
-      mj_step1(m, d);
-    } else {
+    {
+      /* MuJoCo's energy (mjData.energy, read only after a call: the plant's energy terms)
+       * computed in the last step's mj_step1 alone, where it is read from; contacts off when
+       * none can touch (may_touch). The model's flags are restored at once. */
       mjModel* mm = (mjModel*)m;
-      const int flags = mm->opt.disableflags;
-      mm->opt.disableflags = flags | mjDSBL_CONTACT;
+      const int dflags = mm->opt.disableflags, eflags = mm->opt.enableflags;
+      if (s < nsteps - 1) mm->opt.enableflags = eflags & ~mjENBL_ENERGY;
+      if (!may_touch(m, d, c)) mm->opt.disableflags = dflags | mjDSBL_CONTACT;
       mj_step1(m, d);
-      mm->opt.disableflags = flags;
+      mm->opt.disableflags = dflags;
+      mm->opt.enableflags = eflags;
     }
     c->primed = 1;
     cheap_trn(m, c, 0);

@@ -262,8 +262,8 @@ class MultibodyWheels:
              c.stop_c) = stop
         pairs = _collision_pairs(self.model)
         c.npair = -1 if pairs is None or len(pairs) > fast.MAXP else len(pairs)
-        for i, (g, f) in enumerate(pairs if c.npair > 0 else ()):
-            c.pair[i][0], c.pair[i][1] = g, f
+        for i, (ga, gb) in enumerate(pairs if pairs is not None and c.npair > 0 else []):
+            c.pair[i][0], c.pair[i][1] = ga, gb
         c.pad = COLLISION_PAD
         c.primed = 0
         self._ctx = c

@@ -52,9 +52,10 @@ def test_pose_matches_plant() -> None:
     g = scn.geometry
     worst = worst_part = 0.0
     seen_pitch = seen_link = 0.0
-    for k in range(1500):  # 1.5 s at 1.2 Nm: the front wheel on the first riser
+    every = round(0.05 / plant.dt)
+    for k in range(round(1.5 / plant.dt)):  # 1.5 s at 1.2 Nm: the front wheel on the first riser
         plant.step({n: 1.2 for n in plant.nodes})
-        if k % 50 == 0:
+        if k % every == 0:
             x, z, pitch = plant.body()
             lk = plant.linkage_angle()
             pose = rf.robot_pose(g, x, z, pitch, lk)

@@ -16,7 +16,7 @@ R = 0.06
 
 def test_rest_normal_force_carries_the_weight():
     rig = WheelRig(load_mass=8.0, blocked=True)
-    for _ in range(200):
+    for _ in range(1000):  # 1 s: at eq. 17's 20 N s/mm the settling is overdamped (0.2 s: 1e-4)
         rig.step(0.0)
     assert rig.wheel.n_sum == pytest.approx(rig.weight, rel=1e-6)
 

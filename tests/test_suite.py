@@ -99,7 +99,9 @@ def test_seeds_draw_different_offsets_and_jitter_and_repeat() -> None:
     offs = a.sample_offsets()
     assert offs is not None
     seq = [offs(k) for k in range(2000)]
-    assert seq[0] == 0.0 and set(seq) == {0.0, 0.001, 0.002}
+    # on the plant's step grid, up to the jitter
+    grid = {k * a.plant_dt for k in range(round(0.002 / a.plant_dt) + 1)}
+    assert seq[0] == 0.0 and set(seq) == grid
     again = a.sample_offsets()
     assert again is not None and [again(k) for k in range(2000)] == seq
     assert StairsScenario().sample_offsets() is None

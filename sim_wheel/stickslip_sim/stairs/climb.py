@@ -18,7 +18,7 @@ from dataclasses import dataclass
 __all__ = ["STUCK_TIME", "ClimbWatch", "FinishRule"]
 
 #: [s] the stuck rule's window (docs/robot.md: doubling it changes no outcome of the suite)
-STUCK_TIME = 6.0
+STUCK_TIME = 12.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -354,10 +354,11 @@ def test_the_climb_rule_is_the_lockstep_rule() -> None:
     assert (rule.finish_x, rule.stuck_time, rule.progress_step, rule.max_time) == (
         scn.finish_x, scn.stuck_time, scn.progress_step, scn.max_time)
     w = ClimbWatch(rule, 0.0)
-    assert w.update(1.0, 0.004) is None  # under 5 mm: no progress, still within 6 s
+    win = rule.stuck_time
+    assert w.update(1.0, 0.004) is None  # under 5 mm: no progress, still within the window
     assert w.update(5.0, 0.006) is None and w.best_t == 5.0  # progress resets the clock
-    assert w.update(11.0, 0.010) is None  # 4 mm since the best: not progress
-    assert w.update(11.02, 0.010) == "stuck" and w.time == 11.02
+    assert w.update(5.0 + win, 0.010) is None  # 4 mm since the best: not progress
+    assert w.update(5.02 + win, 0.010) == "stuck" and w.time == 5.02 + win
     assert ClimbWatch(rule, 0.0).update(0.5, scn.finish_x) == "top"
     assert ClimbWatch(FinishRule(1.0, max_time=2.0), 0.0).update(2.0, 0.9) == "timeout"
     with pytest.raises(ValueError, match="stuck_time"):

@@ -11,7 +11,7 @@ import click
 
 from stickslip_cli.cmd_bench import bench
 from stickslip_cli.cmd_sim import CONTROLLERS, _load_params, sim
-from stickslip_cli.common import Progress, domain_errors, echo_json, out_path_option
+from stickslip_cli.common import Progress, domain_errors, echo_json, force_option, out_path_option
 from stickslip_cli.inputs import TOML_FILE, plant_value, sim_seconds
 
 STAIRS_CONTROLLERS = ("traction", "velocity", "traction-all")  # scenario.STAIRS_CONTROLLERS
@@ -287,6 +287,7 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
               help="TOML with [traction] and/or [velocity] tables (the daemon config's keys; "
                    "default: the robot's shipped controllers; config/paper.toml: the paper's).")
 @_plant_options
+@force_option(expose=True)
 @out_path_option("Write the per-tick trace CSV (design columns, plant truth, body pose).")
 @out_path_option("Write a time-series figure of the climb (png, svg, pdf).", name="--plot")
 @out_path_option("Write snapshots of the robot on the stairs (Fig. 12).", name="--snapshots")
@@ -295,8 +296,6 @@ def _list_stairs(ctx: click.Context, param: click.Parameter, value: bool) -> Non
                  "see docs/robot.md).", name="--mjcf")
 @out_path_option("Write the trajectory: one qpos row per controller tick, in the model's qpos "
                  "order (.npy).", name="--qpos")
-@click.option("--force", is_flag=True,
-              help="Overwrite --mjcf / --qpos if they exist (never through a symlink).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @domain_errors
 def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot: Path | None,
@@ -315,11 +314,8 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
     from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
 
-    from stickslip_cli.cmd_run import check_outputs
-
     if mjcf is not None and qpos is not None and mjcf.resolve() == qpos.resolve():
         raise click.BadParameter("--mjcf and --qpos name the same file", param_hint="--qpos")
-    check_outputs(force, mjcf, qpos)
     plant_kw = {k: kw.pop(k) for k in ("dt_ms", "damping", "jitter_ms", "seed")}
     scn = build_3d(build_scenario(**kw), model, right_stairs, right_mu_s, right_mu_k)
     scn = with_plant(scn, **plant_kw)
@@ -406,6 +402,7 @@ def design() -> None:
 
 @design.command("stairs", short_help="Kinematic incompatibility of the climb (Fig. 11).")
 @_robot_options
+@force_option
 @out_path_option("Write Fig. 11 (wheel accelerations from kinematic incompatibility).",
                  name="--plot")
 @click.option("--guard", type=click.FloatRange(0.0, 10.0), default=0.15, show_default=True,
@@ -649,6 +646,7 @@ COMMANDS = [design]
               help="Static friction of the search climbs (default: the building stairs').")
 @click.option("--mu-k", type=float, default=None, callback=plant_value("mu_k"),
               help="Kinetic friction of the search climbs (default: the building stairs').")
+@force_option
 @out_path_option("Write every evaluated design (JSON lines: point, climbs, score).")
 @out_path_option("Write the best design as a robot TOML ([robot]).", name="--write")
 @out_path_option("Draw the best design on the building stairs (png, svg, pdf).", name="--plot",
@@ -758,6 +756,7 @@ def _family_table(controller: str, climbs: list[dict[str, Any]]) -> str:
               help="riser: the stairs' flight at every rise 40-200 mm (10 mm apart) at the "
                    "friction; friction: the stairs at mu_s 0.5-1.0 (mu_k = mu_s - 0.2); "
                    "family: every stairs of the building family (rise x run) at the friction.")
+@force_option
 @out_path_option("Write every climb as JSON.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @domain_errors

@@ -98,6 +98,37 @@ def hil_env() -> tuple[list[str], str, str] | None:
     return None
 
 
+
+def run_driver(driver: Path, out: Path, timeout: float) -> dict[str, Any]:
+    """Run a cross-process driver script (tests/hil/*_driver.py) as ``driver OUT IFACE
+    CHANNEL`` in a private network namespace where one is needed, and return its
+    ``OUT/result.json`` (skip when this host has no bus for it). The driver's stderr tail is
+    in the message of a failed run."""
+    env = hil_env()
+    if env is None:
+        pytest.skip(NO_HIL)
+    prefix, iface, channel = env
+    argv = [sys.executable, str(driver), str(out), iface, channel]
+    r = subprocess.run(enter_private_netns_cmd(argv) if prefix else argv,
+                       capture_output=True, text=True, timeout=timeout)
+    result = out / "result.json"
+    assert result.exists(), r.stderr[-3000:]
+    data: dict[str, Any] = json.loads(result.read_text())
+    assert r.returncode == 0, (r.stderr[-3000:], data.get("steps", [])[-1:])
+    return data
+
+
+def driver_steps(res: dict[str, Any], *argv: str) -> list[dict[str, Any]]:
+    """A driver's steps whose command line starts with ``stickslip ARGV``."""
+    n = len(argv) + 1
+    return [s for s in res["steps"] if s["argv"][:n] == ["stickslip", *argv]]
+
+
+def step_value(step: dict[str, Any]) -> int:
+    """The ``value`` of a step's JSON output (a ``drives get --json``), which must be rc 0."""
+    assert step["rc"] == 0, step
+    return int(json.loads(step["out"])["value"])
+
 def run_hil(out: Path, duration: float, controller: str, dbc: Path,
             config: Path | None = None) -> dict[str, Any]:
     """One phase of tests/hil/driver.py (daemon, emulator, logger as processes) in the HIL

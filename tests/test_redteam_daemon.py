@@ -11,15 +11,11 @@ What host timing can change (ticks to the stop) is not asserted here; the simula
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import NO_HIL, hil_env
-from stickslip_fw.runtime.netns import enter_private_netns_cmd
+from hil_env import run_driver
 from stickslip_fw.wire import ds402
 
 DRIVER = Path(__file__).parent / "hil" / "redteam_driver.py"
@@ -30,19 +26,7 @@ pytestmark = pytest.mark.hil
 
 @pytest.fixture(scope="module")
 def res(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    env = hil_env()
-    if env is None:
-        pytest.skip(NO_HIL)
-    prefix, iface, channel = env
-    out = tmp_path_factory.mktemp("redteam")
-    argv = [sys.executable, str(DRIVER), str(out), iface, channel]
-    r = subprocess.run(enter_private_netns_cmd(argv) if prefix else argv,
-                       capture_output=True, text=True, timeout=900)
-    result = out / "result.json"
-    assert result.exists(), r.stderr[-2000:]
-    data: dict[str, Any] = json.loads(result.read_text())
-    assert r.returncode == 0, (r.stderr[-2000:], list(data))
-    return data
+    return run_driver(DRIVER, tmp_path_factory.mktemp("redteam"), timeout=900)
 
 
 def _failed_naming(a: dict[str, Any], *words: str) -> list[str]:

@@ -21,14 +21,11 @@ from __future__ import annotations
 
 import json
 import struct
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from hil_env import NO_HIL, hil_env
-from stickslip_fw.runtime.netns import enter_private_netns_cmd
+from hil_env import driver_steps, run_driver, step_value
 from stickslip_fw.wire import ds402
 
 DRIVER = Path(__file__).parent / "hil" / "redteam_tools_driver.py"
@@ -39,29 +36,13 @@ pytestmark = pytest.mark.hil
 
 @pytest.fixture(scope="module")
 def res(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    env = hil_env()
-    if env is None:
-        pytest.skip(NO_HIL)
-    prefix, iface, channel = env
-    out = tmp_path_factory.mktemp("redteam-tools")
-    argv = [sys.executable, str(DRIVER), str(out), iface, channel]
-    r = subprocess.run(enter_private_netns_cmd(argv) if prefix else argv,
-                       capture_output=True, text=True, timeout=900)
-    result = out / "result.json"
-    assert result.exists(), r.stderr[-3000:]
-    data: dict[str, Any] = json.loads(result.read_text())
-    assert r.returncode == 0, (r.stderr[-3000:], data.get("steps", [])[-1:])
-    return data
+    return run_driver(DRIVER, tmp_path_factory.mktemp("redteam-tools"), timeout=900)
 
 
-def _steps(res: dict[str, Any], *argv: str) -> list[dict[str, Any]]:
-    n = len(argv) + 1
-    return [s for s in res["steps"] if s["argv"][:n] == ["stickslip", *argv]]
+_steps = driver_steps
 
 
-def _value(step: dict[str, Any]) -> int:
-    assert step["rc"] == 0, step
-    return int(json.loads(step["out"])["value"])
+_value = step_value
 
 
 def _one_error(step: dict[str, Any]) -> str:

@@ -15,8 +15,7 @@ from repro import TIE, printed, printed_text
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "docs" / "bench"
 #: the held-out reports of docs/bench and the plant step each was run at [s]
-HELD_OUT = {"suite-heldout.json": None, "suite-heldout-dt0.5ms.json": 0.0005,
-            "suite-heldout-dt0.25ms.json": 0.00025}
+HELD_OUT: dict[str, float | None] = {"suite-heldout.json": None}
 #: the scenarios re-run from the reports at a shorter plant step (slower: a sample of them,
 #: a stuck flight, one the traction climbs alone and a low step)
 SAMPLE = ("h02-l57", "h12-b139", "h04-l34")
@@ -127,7 +126,6 @@ def test_the_readme_held_out_figures_are_the_reports() -> None:
     """Across machines: the README's held-out figures as printed, from the shipped reports
     (which test_a_held_out_report_reproduces runs again)."""
     rep = json.loads((BENCH / "suite-heldout.json").read_text())
-    fine = json.loads((BENCH / "suite-heldout-dt0.25ms.json").read_text())
     text = " ".join((ROOT / "README.md").read_text().split())
     m = re.search(r"The test: (\d+) held-out scenarios x (\d+) seeds", text)
     assert m is not None and (int(m[1]), int(m[2])) == (rep["scenarios"], rep["seeds"])
@@ -148,18 +146,14 @@ def test_the_readme_held_out_figures_are_the_reports() -> None:
     assert [int(x) for x in m.groups()] == [won, rep["judged_scenarios"],
                                             rep["stuck_where_baseline_climbs"],
                                             len(rep["only_traction_climbs"])]
-    m = re.search(r"its upper bound\), it still slips (\d+) % less at the median but "
-                  r"dissipates (\d+) % more", text)
+    m = re.search(r"its upper bound\), it slips (\d+) % more at the median and dissipates "
+                  r"(\d+) % more", text)
     assert m is not None
-    printed(rep["vs_pid_upper"]["median_slip_reduction_pct"], m[1], "README upper slip")
+    printed(-rep["vs_pid_upper"]["median_slip_reduction_pct"], m[1], "README upper slip")
     printed(-rep["vs_pid_upper"]["median_work_reduction_pct"], m[2], "README upper work")
-    m = re.search(r"At 0\.25 ms the same contenders give ([\d.]+) won, slip and work reductions "
-                  r"of ([-+]?\d+) % and ([-+]?\d+) % \(p = ([\d.]+) / ([\d.]+)\) and (\d+) stuck",
-                  text)
+    m = re.search(r"Neither climbs any of the (\d+) building flights: .*? so (\d+) scenarios on "
+                  r"today's robot are judged", text)
     assert m is not None
-    printed(fine["won_both_fraction"], m[1], "README 0.25 ms won")
-    printed(fine["median_slip_reduction_pct"], m[2], "README 0.25 ms slip")
-    printed(fine["median_work_reduction_pct"], m[3], "README 0.25 ms work")
-    printed(fine["p_value_slip"], m[4], "README 0.25 ms p slip")
-    printed(fine["p_value_work"], m[5], "README 0.25 ms p work")
-    assert int(m[6]) == fine["stuck_where_baseline_climbs"]
+    building = [r["name"] for r in rep["per_scenario"] if "-b" in r["name"]]
+    assert set(building) <= set(rep["neither_climbs"])  # discrete: no building flight climbed
+    assert (int(m[1]), int(m[2])) == (len(building), rep["judged_scenarios"])

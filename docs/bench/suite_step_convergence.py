@@ -1,8 +1,9 @@
 """The held-out suite at another plant step (docs/stairs-results.md, "Is it converged").
 
 ``python docs/bench/suite_step_convergence.py DT OUT.json``: the shipped tuned contenders
-(data/tuned.toml) on the held-out scenarios with the plant step DT [s] instead of the default (0.5 ms); the
-report (as ``compare stairs --suite held-out --json``) to OUT.json, its headline on stdout.
+(data/tuned.toml) on the held-out scenarios with the plant step DT [s] instead of the
+default (0.5 ms); the report (as ``compare stairs --suite held-out --json``) to OUT.json,
+its headline on stdout.
 """
 
 from __future__ import annotations

@@ -15,7 +15,8 @@ from repro import TIE, printed, printed_text
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "docs" / "bench"
 #: the held-out reports of docs/bench and the plant step each was run at [s]
-HELD_OUT: dict[str, float | None] = {"suite-heldout.json": None}
+HELD_OUT: dict[str, float | None] = {"suite-heldout.json": None,
+                                     "suite-heldout-dt0.25ms.json": 0.00025}
 #: the scenarios re-run from the reports at a shorter plant step (slower: a sample of them,
 #: a stuck flight, one the traction climbs alone and a low step)
 SAMPLE = ("h02-l57", "h12-b139", "h04-l34")
@@ -94,13 +95,13 @@ def _held_out(dt: float | None, names: tuple[str, ...] | None,
         return run_suite(scenarios, tuned["velocity_pid"], tuned["traction_selfcal"], ex)
 
 
-@pytest.mark.hil  # the held-out suite again: 16 + 2 x 3 scenarios x 5 seeds x 2 contenders
+@pytest.mark.hil  # the held-out suite again: 16 + 3 scenarios x 5 seeds x 2 contenders
 @pytest.mark.parametrize("report", sorted(HELD_OUT))
 def test_a_held_out_report_reproduces(report: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Across machines: the shipped held-out report, run again with the shipped contenders,
     gives the same outcome of every seed and the same report table (`compare stairs --suite
     held-out` Markdown: counts, won, reductions, p-values) as printed (the code rounds: one
-    unit). The 1 ms report is run whole (its headline too), the 0.5 and 0.25 ms ones on
+    unit). The default-step report is run whole (its headline too), the 0.25 ms one on
     the scenarios of ``SAMPLE``; the PID upper bound (60 tuning climbs a scenario) is not
     re-run."""
     ship = json.loads((BENCH / report).read_text())

@@ -86,10 +86,82 @@ def test_the_search_is_reproducible_and_writes_every_design(tmp_path: Path) -> N
         lk.search(s, fr, seed=-1, budget=2)
 
 
+def test_a_jittered_screening_climb_is_seeded_and_moves_with_the_seed() -> None:
+    s = replace(resolve_stairs("building").stairs, rise=0.08, steps=1, landing=0.6)
+    g, fr = resolve_stairs("building").robot(), FrictionParams(mu_s=1.0, mu_k=0.8)
+    plain = lk.climb(g, s, fr, max_time=6.0)
+    assert lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=0) != plain  # it samples late
+    a = lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=1)
+    same_machine(a, lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=1), "seed 1 again")
+    assert a.seed == 1 and plain.seed == 0
+    assert a != lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=2)
+    # below the plant step: no jitter at all (the plain climb, bit for bit)
+    assert lk.climb(g, s, fr, max_time=6.0, jitter=1e-5, seed=3) == plain
+    with pytest.raises(ValueError, match="jitter"):
+        lk.climb(g, s, fr, jitter=0.01)
+
+
+def test_a_design_is_scored_over_every_stairs_and_jitter_seed() -> None:
+    s = [replace(resolve_stairs("building").stairs, rise=h, steps=1, landing=0.6)
+         for h in (0.06, 0.08)]
+    fr = FrictionParams(mu_s=1.0, mu_k=0.8)
+    ev = lk.evaluate(lk.START, s, fr, seeds=3, jitter=1e-3)
+    assert [(c.rise, c.seed) for c in ev.climbs] == [(h, k) for h in (0.06, 0.08)
+                                                     for k in range(3)]
+    assert ev.score == sum(c.score for c in ev.climbs) / 6
+    assert len(lk.evaluate(lk.START, s, fr, seeds=3).climbs) == 2  # no jitter: one per stairs
+    with pytest.raises(ValueError, match="seeds"):
+        lk.evaluate(lk.START, s, fr, seeds=0, jitter=1e-3)
+
+
+def test_the_builders_dimensions_join_the_space_only_when_asked() -> None:
+    assert lk.space() == lk.SPACE
+    wide = lk.space(radius=True, clearance=True, spacing=True)
+    names = [q.name for q in wide]
+    assert names == [q.name for q in lk.SPACE] + ["r", "ground_clearance"]
+    bounds = {q.name: (q.lo, q.hi) for q in wide}
+    assert bounds["r"] == (0.06, 0.10) and bounds["x2"][1] > 0.55 and bounds["arm"][1] > 0.40
+    assert [q.name for q in lk.space(clearance=True)][-1] == "ground_clearance"
+    p = dict(lk.START, r=0.08, ground_clearance=0.09)
+    assert lk.decode(lk.encode(p, wide), wide) == pytest.approx(p)
+    g, g0 = lk.build(p), lk.build(lk.START)
+    assert (g.r, g.ground_clearance) == (0.08, 0.09)
+    assert (g.total_mass, g.J, g.wheel_mass) == (g0.total_mass, g0.J, g0.wheel_mass)
+    assert g0.r == 0.06
+
+
+def test_the_search_on_a_process_pool_finds_what_it_finds_in_this_process() -> None:
+    from stickslip_sim.stairs.compare import make_executor
+
+    s = [replace(resolve_stairs("building").stairs, rise=0.08, steps=1, landing=0.6)]
+    fr = FrictionParams(mu_s=1.0, mu_k=0.8)
+    params = lk.space(radius=True)
+    kw: dict[str, Any] = dict(seed=4, budget=8, popsize=2, seeds=2, jitter=1e-3,
+                              params=params)
+    a = lk.search(s, fr, **kw)
+    with make_executor("process", 2) as ex:
+        b = lk.search(s, fr, executor=ex, **kw)
+    same_machine([e.as_dict() for e in a], [e.as_dict() for e in b], "pool against serial")
+    assert len(a) >= 4 and all("r" in e.point for e in a)
+    assert [e.index for e in a] == list(range(len(a)))
+    assert sum(len(e.climbs) for e in a) <= 8
+    with pytest.raises(ValueError, match="budget: must be >= 2"):
+        lk.search(s, fr, **{**kw, "budget": 1})
+
+
+def test_the_search_command_names_every_option_that_is_not_the_default() -> None:
+    assert lk.search_command(1, 330, 10, 3, 1e-3) == "design linkage --seed 1 --budget 330"
+    assert lk.search_command(2, 90, 6, 1, 0.002, radius=True, clearance=True,
+                             spacing=True) == ("design linkage --seed 2 --budget 90 "
+                                               "--popsize 6 --seeds 1 --jitter 2 "
+                                               "--vary-radius --vary-clearance "
+                                               "--wide-spacing")
+
+
 def test_design_linkage_cli_writes_each_design_and_a_loadable_robot(tmp_path: Path) -> None:
     out, robot = tmp_path / "designs.jsonl", tmp_path / "robot.toml"
-    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--out", out,
-             "--write", robot, "--json")
+    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--seeds", 1,
+             "--out", out, "--write", robot, "--json")
     assert r.exit_code == 0, r.output
     res = json.loads(r.output)
     lines = [json.loads(x) for x in out.read_text().splitlines()]
@@ -207,7 +279,9 @@ def test_the_search_history_figure(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("args", "msg"), [
-    (["design", "linkage", "--budget", "1"], "budget: must be >= 3 climbs"),
+    (["design", "linkage", "--budget", "1"], "budget: must be >= 9 climbs"),
+    (["design", "linkage", "--seeds", "2", "--budget", "5"], "budget: must be >= 6 climbs"),
+    (["design", "linkage", "--jitter", "0", "--budget", "2"], "budget: must be >= 3 climbs"),
     (["design", "linkage", "--mu-s", "0.5", "--mu-k", "0.6"], "mu_k: must be in (0, mu_s"),
     (["sim", "stairs", "--stairs", "building", "--mu-k", "1.2"], "must be below mu_s"),
 ])

@@ -642,6 +642,20 @@ COMMANDS = [design]
                    "shipped design's budget).")
 @click.option("--popsize", type=click.IntRange(2, 1000), default=None,
               help="CMA-ES population (default: the shipped design's).")
+@click.option("--seeds", type=click.IntRange(1, 100), default=None,
+              help="Jitter seeds each search stairs is climbed over (default 3).")
+@click.option("--jitter", "jitter_ms", type=click.FloatRange(0.0, 9.0), default=None,
+              help="SYNC sample jitter bound of the search climbs [ms] (default 1; 0: one "
+                   "climb per stairs, no jitter).")
+@click.option("--vary-radius", is_flag=True,
+              help="Search the wheel radius too (60-100 mm; Table 1's masses kept).")
+@click.option("--vary-clearance", is_flag=True,
+              help="Search the chassis body's ground clearance too (20-150 mm).")
+@click.option("--wide-spacing", is_flag=True,
+              help="Widen the axle spacing's bounds (middle axle 0.30-0.70 m, front arm "
+                   "0.15-0.50 m).")
+@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="Processes scoring a population's designs (the same designs and scores).")
 @click.option("--mu-s", type=float, default=None, callback=plant_value("mu_s"),
               help="Static friction of the search climbs (default: the building stairs').")
 @click.option("--mu-k", type=float, default=None, callback=plant_value("mu_k"),
@@ -655,13 +669,17 @@ COMMANDS = [design]
                  name="--history", callback_format=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the best design as JSON.")
 @domain_errors
-def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu_s: float | None,
+def design_linkage(seed: int | None, budget: int | None, popsize: int | None,
+                   seeds: int | None, jitter_ms: float | None, vary_radius: bool,
+                   vary_clearance: bool, wide_spacing: bool, workers: int, mu_s: float | None,
                    mu_k: float | None, out: Path | None, write: Path | None, plot: Path | None,
                    history: Path | None, as_json: bool) -> None:
     """The four-bar designed for building stairs: CMA-ES (the cma package) over link lengths,
     pin positions, wheel spacing, centre of mass and rocker a's stop range (Table 1 masses,
     r = 60 mm), each design scored by screening climbs under velocity control on three-step
-    flights of the building family (rises and runs in `sim stairs --list`).
+    flights of the building family (rises and runs in `sim stairs --list`), each over
+    `--seeds` jitter seeds. What a builder would change joins only when asked:
+    `--vary-radius`, `--vary-clearance`, `--wide-spacing`.
 
     `--seed N` with the default budget reproduces the shipped design's score
     (data/robot_building.toml's header says the seed, budget and score).
@@ -669,9 +687,14 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
     import json
 
     from stickslip_sim.stairs import linkage as lk
+    from stickslip_sim.stairs.compare import make_executor
 
     cfg = lk.SHIPPED_SEARCH
     seed = seed if seed is not None else cfg["seed"]
+    n_seeds = seeds if seeds is not None else lk.SEARCH_SEEDS
+    jitter = jitter_ms * 1e-3 if jitter_ms is not None else lk.JITTER
+    params = lk.space(vary_radius, vary_clearance, wide_spacing)
+    n_pop = popsize if popsize is not None else cfg["popsize"]
     fr = lk.search_friction(mu_s, mu_k)
     stairs = lk.search_stairs()
     spent = [0]
@@ -688,18 +711,20 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
 
     t0 = time.perf_counter()
     try:
-        evs = lk.search(stairs, fr, seed, n_budget,
-                        popsize=popsize if popsize is not None else cfg["popsize"],
-                        on_eval=on_eval)
+        with make_executor("process" if workers > 1 else "serial", workers) as ex:
+            evs = lk.search(stairs, fr, seed, n_budget, popsize=n_pop, on_eval=on_eval,
+                            seeds=n_seeds, jitter=jitter, params=params, executor=ex)
     finally:
         if fh is not None:
             fh.close()
     wall = time.perf_counter() - t0
     best = max(evs, key=lambda e: e.score)
     g = lk.build(best.point)
+    command = lk.search_command(seed, n_budget, n_pop, n_seeds, jitter, vary_radius,
+                                vary_clearance, wide_spacing)
     if write is not None:
-        write.write_text(lk.robot_toml(g, lk.robot_header(best, seed, n_budget, fr, wall)),
-                         encoding="utf-8")
+        write.write_text(lk.robot_toml(g, lk.robot_header(best, command, n_budget, fr, wall,
+                                                          g.r)), encoding="utf-8")
     if plot is not None:
         from stickslip_sim.stairs.catalog import resolve_stairs
 
@@ -715,6 +740,8 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None, mu
     wheel_x = {k: v[0] for k, v in g.wheels().items()}
     res: dict[str, Any] = {
            "seed": seed, "budget": n_budget, "designs": len(evs), "climbs": spent[0],
+           "command": f"stickslip {command}", "seeds": n_seeds, "jitter": jitter,
+           "space": [q.name for q in params], "workers": workers,
            "wall_s": round(wall, 1), "mu_s": fr.mu_s, "mu_k": fr.mu_k,
            "stairs": [{"rise": s.rise, "run": s.run, "steps": s.steps} for s in stairs],
            "best": best.as_dict(), "design": lk.design_point(best.point),

@@ -9,13 +9,19 @@ the robot's shipped velocity gains; :func:`climb`) over a set of stairs of the s
 otherwise 0.8 x how far up its wheels got. :func:`search` runs the ``cma`` package's CMA-ES in
 the unit cube of :data:`SPACE`, seeded (same seed and budget: same designs, same scores), and
 hands every evaluated design to a callback (the CLI writes them to a JSON-lines file).
+
+Issue 22: each stairs is climbed over ``seeds`` jitter seeds (the drives sample the plant up
+to ``jitter`` late each tick, as ``sim stairs --jitter``), the design's score the mean over
+stairs and seeds; what a builder would change (wheel radius up to 100 mm, ground clearance,
+wider axle spacing) joins the design space only when asked (:func:`space`); the designs of a
+population can be scored on an executor (same scores as in this process).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from stickslip_fw.config import ROBOT_VELOCITY
@@ -27,9 +33,10 @@ from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.design import fourbar
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
-__all__ = ["SEARCH_STAIRS", "SHIPPED_SEARCH", "SPACE", "START", "ClimbOutcome", "Evaluation",
-           "Param", "build", "climb", "decode", "design_point", "encode", "evaluate",
-           "robot_header", "robot_toml", "search", "search_friction", "search_stairs"]
+__all__ = ["BUILDER", "JITTER", "SEARCH_SEEDS", "SEARCH_STAIRS", "SHIPPED_SEARCH", "SPACE",
+           "START", "ClimbOutcome", "Evaluation", "Param", "build", "climb", "decode",
+           "design_point", "encode", "evaluate", "robot_header", "robot_toml", "search",
+           "search_command", "search_friction", "search_stairs", "space"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +67,33 @@ SPACE: tuple[Param, ...] = (
     Param("stop_hi", 0.03, 1.0, "rad", "rocker a's stop above its start angle"),
 )
 
+#: What a builder would change (issue 22), each only behind its option of :func:`space`:
+#: the wheel radius (Table 1's 60 mm up to 100 mm; masses and J kept) and the chassis body's
+#: ground clearance; ``spacing`` widens the axle positions' bounds (x2, arm) to these.
+BUILDER: dict[str, Param] = {
+    "r": Param("r", 0.06, 0.10, "m", "wheel radius"),
+    "ground_clearance": Param("ground_clearance", 0.02, 0.15, "m",
+                              "chassis underside above the floor (flat start pose)"),
+    "x2": Param("x2", 0.30, 0.70, "m", "middle axle x"),
+    "arm": Param("arm", 0.15, 0.50, "m", "front arm: front axle x - middle axle x"),
+}
+
+
+def space(radius: bool = False, clearance: bool = False,
+          spacing: bool = False) -> tuple[Param, ...]:
+    """The design space: :data:`SPACE` (r = 60 mm), with the wheel radius, the ground
+    clearance as dimensions and the axle spacing's wider bounds (:data:`BUILDER`) if asked."""
+    base = tuple(BUILDER[q.name] if spacing and q.name in ("x2", "arm") else q for q in SPACE)
+    extra = tuple(BUILDER[n] for n, on in (("r", radius), ("ground_clearance", clearance))
+                  if on)
+    return base + extra
+
+
+#: [s] the search climbs' SYNC sample jitter bound (the convergence study's) and the jitter
+#: seeds each stairs is climbed over (issue 22: >= 3)
+JITTER = 1e-3
+SEARCH_SEEDS = 3
+
 #: (rise, run) [m] of the search's stairs, three steps each (a flight: with two, the rear
 #: wheel climbs only once the others stand level on the landing), from the building family.
 SEARCH_STAIRS: tuple[tuple[float, float], ...] = ((0.14, 0.30), (0.16, 0.28), (0.18, 0.26))
@@ -74,17 +108,18 @@ def design_point(p: dict[str, float]) -> dict[str, Any]:
                 com=(p["com_x"], p["com_z"]), stops=(-p["stop_lo"], p["stop_hi"]))
 
 
-def decode(u: Sequence[float]) -> dict[str, float]:
-    """A point of :data:`SPACE` from unit-cube coordinates (clipped to [0, 1])."""
-    if len(u) != len(SPACE):
-        raise ValueError(f"design: needs {len(SPACE)} coordinates, got {len(u)}")
+def decode(u: Sequence[float], params: Sequence[Param] = SPACE) -> dict[str, float]:
+    """A point of ``params`` (default :data:`SPACE`) from unit-cube coordinates (clipped to
+    [0, 1])."""
+    if len(u) != len(params):
+        raise ValueError(f"design: needs {len(params)} coordinates, got {len(u)}")
     return {q.name: q.lo + min(1.0, max(0.0, float(x))) * (q.hi - q.lo)
-            for q, x in zip(SPACE, u, strict=True)}
+            for q, x in zip(params, u, strict=True)}
 
 
-def encode(p: dict[str, float]) -> list[float]:
-    """Unit-cube coordinates of a point of :data:`SPACE` (KeyError names a missing one)."""
-    return [(p[q.name] - q.lo) / (q.hi - q.lo) for q in SPACE]
+def encode(p: dict[str, float], params: Sequence[Param] = SPACE) -> list[float]:
+    """Unit-cube coordinates of a point of ``params`` (KeyError names a missing one)."""
+    return [(p[q.name] - q.lo) / (q.hi - q.lo) for q in params]
 
 
 #: CMA-ES's start: the reference robot's design point (data/robot.toml's comment), except pin
@@ -106,6 +141,8 @@ class ClimbOutcome:
     link_contact: float  # [-] fraction of ticks the chassis or a link touched the stairs
     max_penetration: float  # [m] deepest chassis/link contact with the stairs
     score: float
+    seed: int = 0  # the jitter's random sequence (no jitter: 0)
+    x_end: float = 0.0  # [m] the rear axle's last x (where a stuck climb stuck)
 
 
 def _tread_height(s: Stairs, x: float, z_axle: float, r: float) -> float:
@@ -118,12 +155,16 @@ def _tread_height(s: Stairs, x: float, z_axle: float, r: float) -> float:
 
 
 def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams | None = None,
-          stuck_time: float = STUCK_TIME, max_time: float = 60.0) -> ClimbOutcome:
+          stuck_time: float = STUCK_TIME, max_time: float = 60.0, jitter: float = 0.0,
+          seed: int = 0) -> ClimbOutcome:
     """A screening climb: every wheel PID at v_ref on the true wheel speed (10 ms, one tick of
     command delay), as :func:`.design.quick_climb`; ends at the finish line (rear axle past the
     last riser by r), when stuck, or unstable (MuJoCo's warnings, or a wheel above the
-    landing by a metre). The score: 1 + 0.2 x (ideal time / time) at the top, else 0.8 x the
-    mean over wheels of the height reached / the top."""
+    landing by a metre). ``jitter`` [s] > 0: each tick the wheel speeds are sampled up to that
+    late (uniform on the plant's step grid, drawn from ``seed`` as ``sim stairs --jitter``
+    draws them; the command still applies at the next tick). The score: 1 + 0.2 x (ideal
+    time / time) at the top, else 0.8 x the mean over wheels of the height reached / the
+    top."""
     from stickslip_sim.stairs.multibody import SimulationUnstableError
     from stickslip_sim.stairs.robot import RobotPlant
 
@@ -134,6 +175,17 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
     ctl = {n: PIDVelocityController(pp) for n in (1, 2, 3)}
     pending = {n: 0.0 for n in (1, 2, 3)}
     steps = round(pp.period / plant.dt)
+    jsteps = round(jitter / plant.dt)
+    if not 0 <= jsteps < steps:
+        raise ValueError(f"jitter: must be in [0, period = {pp.period:g}) s, got {jitter!r}")
+    offs = None
+    if jsteps > 0:
+        import numpy as np
+
+        n_off = math.ceil(max_time / pp.period) + 2
+        offs = [int(k) for k in np.random.default_rng(seed).integers(0, jsteps + 1,
+                                                                     size=n_off)]
+        offs[0] = 0
     fin = s.last_riser + g.r
     x0 = plant.body()[0]
     watch = ClimbWatch(FinishRule(fin, stuck_time, 0.005, max_time), x0, plant.t,
@@ -144,9 +196,12 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
     outcome = "timeout"
     while plant.t < max_time:
         applied = pending
-        pending = {n: ctl[n].step(plant.omega(n)).torque for n in (1, 2, 3)}
+        late = offs[ticks] if offs is not None and ticks < len(offs) else 0
         try:
-            plant.step_held(applied, steps)
+            if late:
+                plant.step_held(applied, late)
+            pending = {n: ctl[n].step(plant.omega(n)).torque for n in (1, 2, 3)}
+            plant.step_held(applied, steps - late)
         except SimulationUnstableError:
             outcome = "unstable"
             break
@@ -172,7 +227,8 @@ def climb(g: RobotGeometry, s: Stairs, friction: FrictionParams, pid: PIDParams 
     else:
         score = 0.8 * sum(heights) / (3.0 * s.top)
     return ClimbOutcome(s.rise, s.run, outcome, plant.t, (heights[0], heights[1], heights[2]),
-                        touching / max(ticks, 1), pen, score)
+                        touching / max(ticks, 1), pen, score, seed if jsteps else 0,
+                        plant.body()[0])
 
 
 @dataclass
@@ -191,11 +247,13 @@ class Evaluation:
                 "climbs": [{"rise": c.rise, "run": c.run, "outcome": c.outcome,
                             "time": c.time, "heights": list(c.heights),
                             "link_contact": c.link_contact,
-                            "max_penetration": c.max_penetration, "score": c.score}
+                            "max_penetration": c.max_penetration, "score": c.score,
+                            "seed": c.seed, "x_end": c.x_end}
                            for c in self.climbs]}
 
 
-#: The shipped design's search (data/robot_building.toml): `stickslip design linkage --seed 0`.
+#: The search's defaults (`stickslip design linkage`): the shipped design's seed, budget and
+#: population (data/robot_building.toml's header names its exact command).
 SHIPPED_SEARCH: dict[str, int] = {"seed": 1, "budget": 330, "popsize": 10}
 
 
@@ -226,29 +284,56 @@ def search_stairs(base: Stairs | None = None,
     return [replace(b, rise=h, run=w, steps=steps, landing=landing) for h, w in pairs]
 
 
-def robot_header(best: Evaluation, seed: int, budget: int, friction: FrictionParams,
-                 wall: float) -> str:
-    """The comment block of a searched robot file: how to reproduce it, its score."""
+def search_command(seed: int, budget: int, popsize: int | None = None, seeds: int = 1,
+                   jitter: float = 0.0, radius: bool = False, clearance: bool = False,
+                   spacing: bool = False) -> str:
+    """The ``stickslip`` command of a search (what a robot file's header names): every
+    option that differs from the CLI's defaults."""
+    cmd = f"design linkage --seed {seed} --budget {budget}"
+    if popsize is not None and popsize != SHIPPED_SEARCH["popsize"]:
+        cmd += f" --popsize {popsize}"
+    if seeds != SEARCH_SEEDS:
+        cmd += f" --seeds {seeds}"
+    if jitter != JITTER:
+        cmd += f" --jitter {jitter * 1e3:g}"
+    for flag, on in (("--vary-radius", radius), ("--vary-clearance", clearance),
+                     ("--wide-spacing", spacing)):
+        if on:
+            cmd += f" {flag}"
+    return cmd
+
+
+def robot_header(best: Evaluation, seed: int | str, budget: int, friction: FrictionParams,
+                 wall: float, r: float = 0.06) -> str:
+    """The comment block of a searched robot file: how to reproduce it, its score. ``seed``:
+    the CMA-ES seed, or the whole command after ``stickslip`` (:func:`search_command`)."""
     climbs = "; ".join(f"{c.rise * 1e3:.0f}/{c.run * 1e3:.0f} mm {c.outcome}"
                        for c in best.climbs)
     pt = ", ".join(f"{k}={v:.4f}" for k, v in best.point.items())
+    cmd = seed if isinstance(seed, str) else f"design linkage --seed {seed} --budget {budget}"
     return (f"The linkage designed for building stairs (issue 15): one side, Table 1's masses, "
-            f"r = 60 mm.\nFound by `stickslip design linkage --seed {seed} --budget {budget}` "
+            f"r = {r * 1e3:.0f} mm.\nFound by `stickslip {cmd}` "
             f"(CMA-ES, {wall:.0f} s wall): design #{best.index},\nscore {best.score:.6f} at "
             f"mu_s {friction.mu_s:g} / mu_k {friction.mu_k:g} (three-step flights, rise/run: "
             f"{climbs}).\nDesign point: {pt}\nSee docs/robot.md (Building stairs).")
 
 
 def build(point: dict[str, float], base: RobotGeometry | None = None) -> RobotGeometry:
-    """The geometry of a design point (GeometryError if it does not close or overlaps)."""
-    return fourbar(base=base, **design_point(point))
+    """The geometry of a design point (GeometryError if it does not close or overlaps); a
+    point with ``r`` or ``ground_clearance`` (:func:`space`'s builder dimensions) sets them on
+    ``base`` (Table 1's masses and J kept)."""
+    b = base if base is not None else RobotGeometry()
+    b = replace(b, r=point.get("r", b.r),
+                ground_clearance=point.get("ground_clearance", b.ground_clearance))
+    return fourbar(base=b, **design_point(point))
 
 
 def evaluate(point: dict[str, float], stairs: Sequence[Stairs], friction: FrictionParams,
              index: int = 0, base: RobotGeometry | None = None,
-             pid: PIDParams | None = None) -> Evaluation:
-    """Score a design on every stairs (a design that cannot be built, or whose front wheel
-    starts past a first riser, scores -1)."""
+             pid: PIDParams | None = None, seeds: int = 1, jitter: float = 0.0) -> Evaluation:
+    """Score a design on every stairs, each over jitter seeds 0..seeds-1 (``jitter`` [s]; 0:
+    one climb per stairs), the mean of the climbs' scores (a design that cannot be built, or
+    whose front wheel starts past a first riser, scores -1)."""
     try:
         g = build(point, base)
         front = g.wheels()["w1"][0] + g.r
@@ -258,42 +343,78 @@ def evaluate(point: dict[str, float], stairs: Sequence[Stairs], friction: Fricti
                                     f"2 cm of the first riser at {s.first_riser:.3f} m")
     except GeometryError as exc:
         return Evaluation(index, point, -1.0, error=str(exc))
-    climbs = [climb(g, s, friction, pid) for s in stairs]
+    if seeds < 1:
+        raise ValueError(f"seeds: must be >= 1, got {seeds!r}")
+    n = seeds if jitter > 0.0 else 1
+    climbs = [climb(g, s, friction, pid, jitter=jitter, seed=k) for s in stairs
+              for k in range(n)]
     return Evaluation(index, point, sum(c.score for c in climbs) / len(climbs), climbs)
+
+
+def _submit(ex: Any, x: Sequence[float], params: Sequence[Param], stairs: Sequence[Stairs],
+            friction: FrictionParams, pid: PIDParams | None, seeds: int, jitter: float) -> Any:
+    return ex.submit(evaluate, decode(list(x), params), stairs, friction, 0, None, pid, seeds,
+                     jitter)
 
 
 def search(stairs: Sequence[Stairs], friction: FrictionParams, seed: int, budget: int,
            popsize: int = 8, sigma0: float = 0.25, start: dict[str, float] | None = None,
            on_eval: Callable[[Evaluation], None] | None = None,
-           pid: PIDParams | None = None) -> list[Evaluation]:
-    """CMA-ES (the ``cma`` package) in the unit cube of :data:`SPACE`, maximising
-    :func:`evaluate`'s score; stops once ``budget`` climbs are spent (a design costs one climb
-    per stairs). ``seed`` >= 0 seeds CMA-ES (as seed + 1: cma takes 0 as "random")."""
+           pid: PIDParams | None = None, seeds: int = 1, jitter: float = 0.0,
+           params: Sequence[Param] = SPACE, executor: Any = None) -> list[Evaluation]:
+    """CMA-ES (the ``cma`` package) in the unit cube of ``params`` (default :data:`SPACE`;
+    :func:`space`), maximising :func:`evaluate`'s score (over ``seeds`` jitter seeds of
+    ``jitter`` [s]); stops once ``budget`` climbs are spent (a design costs one climb per
+    stairs and seed). ``seed`` >= 0 seeds CMA-ES (as seed + 1: cma takes 0 as "random").
+    ``executor``: scores a population's designs in parallel (None: this process); the same
+    designs and scores either way. The start: :data:`START`, r = 60 mm and the default ground
+    clearance for the builder's dimensions."""
     import cma
 
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
-    if budget < len(stairs):
-        raise ValueError(f"budget: must be >= {len(stairs)} climbs (one design), got {budget}")
-    x0 = encode(start if start is not None else START)
+    if seeds < 1:
+        raise ValueError(f"seeds: must be >= 1, got {seeds!r}")
+    cost = len(stairs) * (seeds if jitter > 0.0 else 1)
+    if budget < cost:
+        raise ValueError(f"budget: must be >= {cost} climbs (one design), got {budget}")
+    p0 = dict(START)
+    p0.update({"r": RobotGeometry().r, "ground_clearance": RobotGeometry().ground_clearance})
+    if start is not None:
+        p0.update(start)
+    x0 = encode(p0, params)
     x0 = [min(0.99, max(0.01, v)) for v in x0]
     es = cma.CMAEvolutionStrategy(x0, sigma0, {
         "seed": seed + 1, "popsize": popsize, "bounds": [0.0, 1.0], "verbose": -9,
         "tolfun": 0.0, "tolx": 0.0, "tolflatfitness": 1000, "tolstagnation": 10**6})
+    from stickslip_sim.stairs.compare import SerialExecutor
+
+    ex = executor if executor is not None else SerialExecutor()
     out: list[Evaluation] = []
     spent = 0
-    while spent + len(stairs) <= budget:
+    while spent + cost <= budget:
         xs = es.ask()
+        # scored ahead: as many designs as the budget pays for if every one is built (one
+        # that cannot be built costs nothing: then its successors are scored on demand)
+        futs: dict[int, Any] = {}
+        for j in range(min(len(xs), (budget - spent) // cost)):
+            futs[j] = _submit(ex, xs[j], params, stairs, friction, pid, seeds, jitter)
         fit = []
-        for x in xs:
-            if spent + len(stairs) > budget:
+        for i in range(len(xs)):
+            if spent + cost > budget:
                 break
-            ev = evaluate(decode(list(x)), stairs, friction, len(out), pid=pid)
+            if i not in futs:
+                futs[i] = _submit(ex, xs[i], params, stairs, friction, pid, seeds, jitter)
+            ev = futs[i].result()
+            ev.index = len(out)
             spent += len(ev.climbs) if ev.error is None else 0
             out.append(ev)
             if on_eval is not None:
                 on_eval(ev)
             fit.append(-ev.score)
+        for j, f in futs.items():
+            if j >= len(fit):
+                f.cancel()
         if len(fit) < len(xs):
             break
         es.tell(xs, fit)

@@ -63,12 +63,10 @@ def test_sim_stairs_writes_the_model_as_run_and_its_trajectory(
     rep = mjcheck.check(m, traj)
     assert rep.passed, rep.problems[:5]
     assert rep.rows == d["ticks"]
+    assert d["outcome"] == "top"  # the building flight: the solid re-design (issue 22)
     if stairs == "building":
-        # the solid robot leans on the stairs (it is stuck there, issue 22) without sinking in
-        assert d["outcome"] == "stuck"
+        # its bogie touches the nosings on the way up without sinking in
         assert 0.0 < rep.worst_penetration < mjcheck.PENETRATION
-    else:
-        assert d["outcome"] == "top"
 
 
 def test_outputs_are_not_overwritten_without_force(tmp_path: Path) -> None:

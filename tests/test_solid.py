@@ -91,7 +91,9 @@ def test_the_checker_finds_a_joint_outside_its_bodys_colliders(geom: str, what: 
 
 def test_the_checker_finds_a_centre_of_mass_outside_and_a_part_in_the_stairs() -> None:
     ns = resolve_stairs("building")
-    g = ns.robot()
+    # the building robot with its chassis underside 5 mm above the bogie arms' lowest point
+    g0 = ns.robot()
+    g = replace(g0, ground_clearance=g0.r - g0.link_radius + 0.005)
     xml = build_mjcf(g, ns.stairs)
     cx, cz = g.chassis_com
     moved = xml.replace(f'<inertial pos="{cx:.9g} 0 {cz:.9g}"',
@@ -101,8 +103,8 @@ def test_the_checker_finds_a_centre_of_mass_outside_and_a_part_in_the_stairs() -
     rep = mjcheck.check(m, m.qpos0[None, :])
     assert any("chassis: centre of mass" in p for p in rep.problems), rep.problems
     # the robot sunk into the floor: the lowest parts are the bogie arms' ends round the
-    # axles (r - link_radius = 45 mm above the floor), then the chassis's underside
-    # (ground_clearance, 50 mm); 7 mm into the floor the arms, 2 mm the chassis
+    # axles (r - link_radius above the floor), then the chassis's underside (ground_clearance,
+    # 5 mm higher); 7 mm into the floor the arms, 2 mm the chassis
     m = mujoco.MjModel.from_xml_string(xml)
     assert g.r - g.link_radius + 0.005 == pytest.approx(g.ground_clearance)
     q = m.qpos0.copy()

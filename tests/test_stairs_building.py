@@ -36,7 +36,9 @@ def test_the_named_stairs_load_with_rise_run_robot_and_friction() -> None:
     assert b.stairs.steps >= 3 and b.stairs.landing >= 0.5
     assert 0.9 <= b.mu_s <= 1.0 and 0.7 <= b.mu_k <= 0.8
     assert b.robot_path.name == "robot_building.toml"
-    assert b.robot().r == 0.06 and b.robot().total_mass == default_robot().total_mass
+    # issue 22: no solid 60 mm design climbs the flight; the builder's change, a 75 mm wheel
+    # (and a higher chassis underside), Table 1's masses kept
+    assert 0.06 < b.robot().r <= 0.10 and b.robot().total_mass == default_robot().total_mass
 
 
 def test_the_family_spans_risers_100_to_180_and_runs_240_to_320() -> None:
@@ -187,27 +189,26 @@ def _shipped_header() -> dict[str, str]:
 
 
 def test_the_shipped_design_reproduces_its_score() -> None:
-    """Across machines (tests/repro.py): the shipped geometry's score on the solid model
-    prints as its file says (issue 22: the search's score in the header, 1.000774, was without
-    the solid parts; the re-design, item 5, ships a new file)."""
-    path = DATA / "robot_building.toml"
-    m = re.search(r"solid score (\d+\.\d+)", path.read_text())
-    assert m is not None
-    g = load_robot(path)
-    stairs = lk.search_stairs()
+    """Across machines (tests/repro.py): the shipped geometry's score (the search's: every
+    search stairs over its jitter seeds, the solid model at the default plant) prints as its
+    file's header says, and so do its climbs' outcomes."""
+    head = _shipped_header()
+    assert "--seeds" not in head["command"] and "--jitter" not in head["command"]
+    g = load_robot(DATA / "robot_building.toml")
     fr = lk.search_friction()
-    climbs = [lk.climb(g, s, fr) for s in stairs]
-    score = sum(c.score for c in climbs) / len(stairs)
-    printed(score, m.group(1), "the shipped design's solid score")
+    climbs = [lk.climb(g, s, fr, jitter=lk.JITTER, seed=k) for s in lk.search_stairs()
+              for k in range(lk.SEARCH_SEEDS)]
+    printed(sum(c.score for c in climbs) / len(climbs), head["score"],
+            "the shipped design's score")
+    assert "; ".join(f"{c.rise * 1e3:.0f}/{c.run * 1e3:.0f} mm {c.outcome}"
+                     for c in climbs) == head["climbs"]
 
 
 def test_the_building_flight_under_velocity_control_with_the_links_on_top() -> None:
-    # issue 22: once solid the shipped design no longer climbs its flight (it did without the
-    # bogie arms and the chassis body): the measured outcome, front wheel up one step, until
-    # the re-design (item 5)
+    # issue 22: the solid re-design (75 mm wheels) climbs its flight, every wheel to the top
     ns = resolve_stairs("building")
     c = lk.climb(ns.robot(), ns.stairs, FrictionParams(mu_s=ns.mu_s, mu_k=ns.mu_k))
-    assert c.outcome == "stuck" and c.heights == (ns.stairs.rise, 0.0, 0.0)
+    assert c.outcome == "top" and c.heights == (ns.stairs.top,) * 3
     # the shipped design's links clear this flight; where links touch a flight they do not
     # sink into it (below, and the collision test)
     assert c.max_penetration < 2e-3
@@ -218,12 +219,11 @@ def test_the_building_flight_under_velocity_control_with_the_links_on_top() -> N
 
 @pytest.mark.parametrize("controller", ["velocity", "traction"])
 def test_sim_stairs_building_solid_outcome(controller: str) -> None:
-    # issue 22: was "reaches the top"; the solid robot is stuck on the building flight under
-    # either controller (measured), until the re-design (item 5)
+    # issue 22: the solid re-design reaches the top under either controller
     r = _run("sim", "stairs", "--stairs", "building", "--controller", controller, "--json")
     assert r.exit_code == 0, r.output
     d = json.loads(r.output[r.output.index("{"):])
-    assert d["outcome"] == "stuck", d["outcome"]
+    assert d["outcome"] == "top", d["outcome"]
     assert d["scenario"]["rise"] >= 0.15 and d["scenario"]["mu_s"] >= 0.9
 
 
@@ -290,10 +290,7 @@ def test_bad_search_and_friction_input_is_one_line(args: list[str], msg: str) ->
     assert r.exit_code != 0 and msg in r.output.strip().splitlines()[-1], r.output
 
 
-@pytest.mark.hil  # the whole search: 330 climbs, 1-3 min (make hil)
-@pytest.mark.xfail(strict=True, reason="issue 22: the shipped building design was searched "
-                   "without the solid parts; on the solid model the search finds another "
-                   "(the re-design, item 5, ships a new file)")
+@pytest.mark.hil  # the whole search: 432 climbs, about 5-10 min in one process (make hil)
 def test_design_linkage_seed_reproduces_the_shipped_design_and_score(tmp_path: Path) -> None:
     """Across machines (tests/repro.py): the command of the shipped robot file's header, run
     again with ``--write``, finds the same design (index, climbs' outcomes: equal), its score

@@ -160,6 +160,23 @@ def test_the_search_command_names_every_option_that_is_not_the_default() -> None
                                                "--wide-spacing")
 
 
+def test_design_linkage_cli_searches_the_builders_dimensions_when_asked(tmp_path: Path) -> None:
+    robot = tmp_path / "robot.toml"
+    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--seeds", 1,
+             "--vary-radius", "--vary-clearance", "--workers", 2, "--write", robot, "--json")
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    assert res["space"][-2:] == ["r", "ground_clearance"] and res["workers"] == 2
+    assert res["command"] == ("stickslip design linkage --seed 2 --budget 3 --popsize 2 "
+                              "--seeds 1 --vary-radius --vary-clearance")
+    g = load_robot(robot)
+    assert g.r == pytest.approx(res["best"]["point"]["r"], rel=1e-12)
+    assert g.ground_clearance == pytest.approx(res["best"]["point"]["ground_clearance"],
+                                               rel=1e-12)
+    head = " ".join(robot.read_text().split())
+    assert f"`{res['command']}`" in head and f"r = {g.r * 1e3:.0f} mm" in head
+
+
 def test_design_linkage_cli_writes_each_design_and_a_loadable_robot(tmp_path: Path) -> None:
     out, robot = tmp_path / "designs.jsonl", tmp_path / "robot.toml"
     r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--seeds", 1,

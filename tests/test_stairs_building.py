@@ -36,7 +36,9 @@ def test_the_named_stairs_load_with_rise_run_robot_and_friction() -> None:
     assert b.stairs.steps >= 3 and b.stairs.landing >= 0.5
     assert 0.9 <= b.mu_s <= 1.0 and 0.7 <= b.mu_k <= 0.8
     assert b.robot_path.name == "robot_building.toml"
-    assert b.robot().r == 0.06 and b.robot().total_mass == default_robot().total_mass
+    # issue 22: no solid 60 mm design climbs the flight; the builder's change, a 75 mm wheel
+    # (and a higher chassis underside), Table 1's masses kept
+    assert 0.06 < b.robot().r <= 0.10 and b.robot().total_mass == default_robot().total_mass
 
 
 def test_the_family_spans_risers_100_to_180_and_runs_240_to_320() -> None:
@@ -86,10 +88,99 @@ def test_the_search_is_reproducible_and_writes_every_design(tmp_path: Path) -> N
         lk.search(s, fr, seed=-1, budget=2)
 
 
+def test_a_jittered_screening_climb_is_seeded_and_moves_with_the_seed() -> None:
+    s = replace(resolve_stairs("building").stairs, rise=0.08, steps=1, landing=0.6)
+    g, fr = resolve_stairs("building").robot(), FrictionParams(mu_s=1.0, mu_k=0.8)
+    plain = lk.climb(g, s, fr, max_time=6.0)
+    assert lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=0) != plain  # it samples late
+    a = lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=1)
+    same_machine(a, lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=1), "seed 1 again")
+    assert a.seed == 1 and plain.seed == 0
+    assert a != lk.climb(g, s, fr, max_time=6.0, jitter=1e-3, seed=2)
+    # below the plant step: no jitter at all (the plain climb, bit for bit)
+    assert lk.climb(g, s, fr, max_time=6.0, jitter=1e-5, seed=3) == plain
+    with pytest.raises(ValueError, match="jitter"):
+        lk.climb(g, s, fr, jitter=0.01)
+
+
+def test_a_design_is_scored_over_every_stairs_and_jitter_seed() -> None:
+    s = [replace(resolve_stairs("building").stairs, rise=h, steps=1, landing=0.6)
+         for h in (0.06, 0.08)]
+    fr = FrictionParams(mu_s=1.0, mu_k=0.8)
+    ev = lk.evaluate(lk.START, s, fr, seeds=3, jitter=1e-3)
+    assert [(c.rise, c.seed) for c in ev.climbs] == [(h, k) for h in (0.06, 0.08)
+                                                     for k in range(3)]
+    assert ev.score == sum(c.score for c in ev.climbs) / 6
+    assert len(lk.evaluate(lk.START, s, fr, seeds=3).climbs) == 2  # no jitter: one per stairs
+    with pytest.raises(ValueError, match="seeds"):
+        lk.evaluate(lk.START, s, fr, seeds=0, jitter=1e-3)
+
+
+def test_the_builders_dimensions_join_the_space_only_when_asked() -> None:
+    assert lk.space() == lk.SPACE
+    wide = lk.space(radius=True, clearance=True, spacing=True)
+    names = [q.name for q in wide]
+    assert names == [q.name for q in lk.SPACE] + ["r", "ground_clearance"]
+    bounds = {q.name: (q.lo, q.hi) for q in wide}
+    assert bounds["r"] == (0.06, 0.10) and bounds["x2"][1] > 0.55 and bounds["arm"][1] > 0.40
+    assert [q.name for q in lk.space(clearance=True)][-1] == "ground_clearance"
+    p = dict(lk.START, r=0.08, ground_clearance=0.09)
+    assert lk.decode(lk.encode(p, wide), wide) == pytest.approx(p)
+    g, g0 = lk.build(p), lk.build(lk.START)
+    assert (g.r, g.ground_clearance) == (0.08, 0.09)
+    assert (g.total_mass, g.J, g.wheel_mass) == (g0.total_mass, g0.J, g0.wheel_mass)
+    assert g0.r == 0.06
+
+
+def test_the_search_on_a_process_pool_finds_what_it_finds_in_this_process() -> None:
+    from stickslip_sim.stairs.compare import make_executor
+
+    s = [replace(resolve_stairs("building").stairs, rise=0.08, steps=1, landing=0.6)]
+    fr = FrictionParams(mu_s=1.0, mu_k=0.8)
+    params = lk.space(radius=True)
+    kw: dict[str, Any] = dict(seed=4, budget=8, popsize=2, seeds=2, jitter=1e-3,
+                              params=params)
+    a = lk.search(s, fr, **kw)
+    with make_executor("process", 2) as ex:
+        b = lk.search(s, fr, executor=ex, **kw)
+    same_machine([e.as_dict() for e in a], [e.as_dict() for e in b], "pool against serial")
+    assert len(a) >= 4 and all("r" in e.point for e in a)
+    assert [e.index for e in a] == list(range(len(a)))
+    assert sum(len(e.climbs) for e in a) <= 8
+    with pytest.raises(ValueError, match="budget: must be >= 2"):
+        lk.search(s, fr, **{**kw, "budget": 1})
+
+
+def test_the_search_command_names_every_option_that_is_not_the_default() -> None:
+    assert lk.search_command(1, 330, 10, 3, 1e-3) == "design linkage --seed 1 --budget 330"
+    assert lk.search_command(2, 90, 6, 1, 0.002, radius=True, clearance=True,
+                             spacing=True) == ("design linkage --seed 2 --budget 90 "
+                                               "--popsize 6 --seeds 1 --jitter 2 "
+                                               "--vary-radius --vary-clearance "
+                                               "--wide-spacing")
+
+
+def test_design_linkage_cli_searches_the_builders_dimensions_when_asked(tmp_path: Path) -> None:
+    robot = tmp_path / "robot.toml"
+    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--seeds", 1,
+             "--vary-radius", "--vary-clearance", "--workers", 2, "--write", robot, "--json")
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    assert res["space"][-2:] == ["r", "ground_clearance"] and res["workers"] == 2
+    assert res["command"] == ("stickslip design linkage --seed 2 --budget 3 --popsize 2 "
+                              "--seeds 1 --vary-radius --vary-clearance")
+    g = load_robot(robot)
+    assert g.r == pytest.approx(res["best"]["point"]["r"], rel=1e-12)
+    assert g.ground_clearance == pytest.approx(res["best"]["point"]["ground_clearance"],
+                                               rel=1e-12)
+    head = " ".join(robot.read_text().split())
+    assert f"`{res['command']}`" in head and f"r = {g.r * 1e3:.0f} mm" in head
+
+
 def test_design_linkage_cli_writes_each_design_and_a_loadable_robot(tmp_path: Path) -> None:
     out, robot = tmp_path / "designs.jsonl", tmp_path / "robot.toml"
-    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--out", out,
-             "--write", robot, "--json")
+    r = _run("design", "linkage", "--seed", 2, "--budget", 3, "--popsize", 2, "--seeds", 1,
+             "--out", out, "--write", robot, "--json")
     assert r.exit_code == 0, r.output
     res = json.loads(r.output)
     lines = [json.loads(x) for x in out.read_text().splitlines()]
@@ -115,27 +206,26 @@ def _shipped_header() -> dict[str, str]:
 
 
 def test_the_shipped_design_reproduces_its_score() -> None:
-    """Across machines (tests/repro.py): the shipped geometry's score on the solid model
-    prints as its file says (issue 22: the search's score in the header, 1.000774, was without
-    the solid parts; the re-design, item 5, ships a new file)."""
-    path = DATA / "robot_building.toml"
-    m = re.search(r"solid score (\d+\.\d+)", path.read_text())
-    assert m is not None
-    g = load_robot(path)
-    stairs = lk.search_stairs()
+    """Across machines (tests/repro.py): the shipped geometry's score (the search's: every
+    search stairs over its jitter seeds, the solid model at the default plant) prints as its
+    file's header says, and so do its climbs' outcomes."""
+    head = _shipped_header()
+    assert "--seeds" not in head["command"] and "--jitter" not in head["command"]
+    g = load_robot(DATA / "robot_building.toml")
     fr = lk.search_friction()
-    climbs = [lk.climb(g, s, fr) for s in stairs]
-    score = sum(c.score for c in climbs) / len(stairs)
-    printed(score, m.group(1), "the shipped design's solid score")
+    climbs = [lk.climb(g, s, fr, jitter=lk.JITTER, seed=k) for s in lk.search_stairs()
+              for k in range(lk.SEARCH_SEEDS)]
+    printed(sum(c.score for c in climbs) / len(climbs), head["score"],
+            "the shipped design's score")
+    assert "; ".join(f"{c.rise * 1e3:.0f}/{c.run * 1e3:.0f} mm {c.outcome}"
+                     for c in climbs) == head["climbs"]
 
 
 def test_the_building_flight_under_velocity_control_with_the_links_on_top() -> None:
-    # issue 22: once solid the shipped design no longer climbs its flight (it did without the
-    # bogie arms and the chassis body): the measured outcome, front wheel up one step, until
-    # the re-design (item 5)
+    # issue 22: the solid re-design (75 mm wheels) climbs its flight, every wheel to the top
     ns = resolve_stairs("building")
     c = lk.climb(ns.robot(), ns.stairs, FrictionParams(mu_s=ns.mu_s, mu_k=ns.mu_k))
-    assert c.outcome == "stuck" and c.heights == (ns.stairs.rise, 0.0, 0.0)
+    assert c.outcome == "top" and c.heights == (ns.stairs.top,) * 3
     # the shipped design's links clear this flight; where links touch a flight they do not
     # sink into it (below, and the collision test)
     assert c.max_penetration < 2e-3
@@ -146,12 +236,11 @@ def test_the_building_flight_under_velocity_control_with_the_links_on_top() -> N
 
 @pytest.mark.parametrize("controller", ["velocity", "traction"])
 def test_sim_stairs_building_solid_outcome(controller: str) -> None:
-    # issue 22: was "reaches the top"; the solid robot is stuck on the building flight under
-    # either controller (measured), until the re-design (item 5)
+    # issue 22: the solid re-design reaches the top under either controller
     r = _run("sim", "stairs", "--stairs", "building", "--controller", controller, "--json")
     assert r.exit_code == 0, r.output
     d = json.loads(r.output[r.output.index("{"):])
-    assert d["outcome"] == "stuck", d["outcome"]
+    assert d["outcome"] == "top", d["outcome"]
     assert d["scenario"]["rise"] >= 0.15 and d["scenario"]["mu_s"] >= 0.9
 
 
@@ -207,7 +296,9 @@ def test_the_search_history_figure(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("args", "msg"), [
-    (["design", "linkage", "--budget", "1"], "budget: must be >= 3 climbs"),
+    (["design", "linkage", "--budget", "1"], "budget: must be >= 9 climbs"),
+    (["design", "linkage", "--seeds", "2", "--budget", "5"], "budget: must be >= 6 climbs"),
+    (["design", "linkage", "--jitter", "0", "--budget", "2"], "budget: must be >= 3 climbs"),
     (["design", "linkage", "--mu-s", "0.5", "--mu-k", "0.6"], "mu_k: must be in (0, mu_s"),
     (["sim", "stairs", "--stairs", "building", "--mu-k", "1.2"], "must be below mu_s"),
 ])
@@ -216,10 +307,7 @@ def test_bad_search_and_friction_input_is_one_line(args: list[str], msg: str) ->
     assert r.exit_code != 0 and msg in r.output.strip().splitlines()[-1], r.output
 
 
-@pytest.mark.hil  # the whole search: 330 climbs, 1-3 min (make hil)
-@pytest.mark.xfail(strict=True, reason="issue 22: the shipped building design was searched "
-                   "without the solid parts; on the solid model the search finds another "
-                   "(the re-design, item 5, ships a new file)")
+@pytest.mark.hil  # the whole search: 432 climbs, about 5-10 min in one process (make hil)
 def test_design_linkage_seed_reproduces_the_shipped_design_and_score(tmp_path: Path) -> None:
     """Across machines (tests/repro.py): the command of the shipped robot file's header, run
     again with ``--write``, finds the same design (index, climbs' outcomes: equal), its score

@@ -147,14 +147,11 @@ def test_the_readme_held_out_figures_are_the_reports() -> None:
     assert [int(x) for x in m.groups()] == [won, rep["judged_scenarios"],
                                             rep["stuck_where_baseline_climbs"],
                                             len(rep["only_traction_climbs"])]
-    m = re.search(r"its upper bound\), it slips (\d+) % more at the median and dissipates "
-                  r"(\d+) % more", text)
+    m = re.search(r"Of the (\d+) building flights the re-designed building robot tops (\d+) "
+                  r"under the PID and (\d+) under traction control, so (\d+) scenarios are judged",
+                  text)
     assert m is not None
-    printed(-rep["vs_pid_upper"]["median_slip_reduction_pct"], m[1], "README upper slip")
-    printed(-rep["vs_pid_upper"]["median_work_reduction_pct"], m[2], "README upper work")
-    m = re.search(r"Neither climbs any of the (\d+) building flights: .*? so (\d+) scenarios on "
-                  r"today's robot are judged", text)
-    assert m is not None
-    building = [r["name"] for r in rep["per_scenario"] if "-b" in r["name"]]
-    assert set(building) <= set(rep["neither_climbs"])  # discrete: no building flight climbed
-    assert (int(m[1]), int(m[2])) == (len(building), rep["judged_scenarios"])
+    rows = [r for r in rep["per_scenario"] if "-b" in r["name"]]
+    assert [int(x) for x in m.groups()] == [  # discrete: which flights each side tops
+        len(rows), sum(r["baseline"]["top_fraction"] > 0 for r in rows),
+        sum(r["traction"]["top_fraction"] > 0 for r in rows), rep["judged_scenarios"]]

@@ -105,7 +105,9 @@ def climbs_of(cfg: RobotConfig, scn: Any, tuned: PIDParams) -> list[Climb]:
 
 def write_climb_config(path: Path, base: Path | None, pid: PIDParams) -> Path:
     """Write the robot config ``base`` (None: the built-in defaults) with ``[velocity]`` kp,
-    ki, kd [Nm s/rad, Nm/rad, Nm s] set from ``pid`` to ``path``; validated by loading it."""
+    ki, kd [Nm s/rad, Nm/rad, Nm s] set from ``pid`` to ``path``, and ``[emulator] plant_dt``
+    the stairs contact's converged step (0.5 ms, docs/robot.md) unless ``base`` sets it;
+    validated by loading it."""
     import tomlkit
 
     doc = tomlkit.parse(base.read_text(encoding="utf-8")) if base is not None else \
@@ -118,6 +120,13 @@ def write_climb_config(path: Path, base: Path | None, pid: PIDParams) -> Path:
     vel = doc["velocity"]
     for k in ("kp", "ki", "kd"):
         vel[k] = float(getattr(pid, k))
+    emu = doc.get("emulator")
+    if emu is None or "plant_dt" not in emu:  # the stairs plant's converged step, not Table 2's
+        from stickslip_sim.stairs.contact import PLANT_DT
+
+        if emu is None:
+            doc.add("emulator", tomlkit.table())
+        doc["emulator"]["plant_dt"] = PLANT_DT
     if base is not None and "loop" in doc and "trace" in doc["loop"]:
         doc["loop"]["trace"] = ""  # the demo passes --trace itself
     path.write_text(tomlkit.dumps(doc), encoding="utf-8")

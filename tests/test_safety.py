@@ -308,7 +308,10 @@ def test_signal_disables_every_drive_flushes_the_trace_and_exits_0(sig: str,
 def test_stale_drive_goes_to_its_safe_action_and_recovers(tmp_path: Path) -> None:
     r = drive("stale", tmp_path)
     assert r["daemon"]["rc"] == 0 and r["emulator"]["rc"] == 0, r["daemon"]["stderr"]
-    assert r["emulator"]["summary"]["silenced"] >= 30
+    # the emulator went silent for drive 3 (its 0.4 s window; how many SYNCs fall in it is the
+    # host's timing, judged at the end)
+    silenced = r["emulator"]["summary"]["silenced"]
+    assert silenced > 0
     ticks = by_tick(r["frames"])
 
     def view(tick: list[dict[str, Any]], node: int) -> dict[str, Any] | None:
@@ -329,11 +332,12 @@ def test_stale_drive_goes_to_its_safe_action_and_recovers(tmp_path: Path) -> Non
     first = answered.index(True)
     gap_start = answered.index(False, first)
     gap_end = answered.index(True, gap_start)
-    assert 30 <= gap_end - gap_start <= 50
     gap = rows[gap_start:gap_end]
     assert all(v["stale"] for v in gap)
     # after stale_limit: the safe action, HOLD, flagged in telemetry
     n_ok = round(STALE_LIMIT / PERIOD)
+    timing_claim(r["host_load"], "the silence outlasted stale_limit by 10 ticks",
+                 len(gap) >= n_ok + 10, f"{len(gap)} silent ticks")
     assert not any(v["safe"] for v in gap[:n_ok])
     assert all(v["mode"] == 0 for v in gap[:n_ok])  # briefly stale: torque mode, last command
     assert all(v["safe"] and v["mode"] == 1 and v["torque"] == 0.0 for v in gap[n_ok + 1:])
@@ -352,7 +356,11 @@ def test_stale_drive_goes_to_its_safe_action_and_recovers(tmp_path: Path) -> Non
                      stale <= 2, f"{stale} stale ticks")
         assert not any(o["safe"] for o in others), node
     s = r["daemon"]["summary"]
-    assert s["safe_ticks"]["3"] >= 20
+    assert s["safe_ticks"]["3"] >= len(gap) - n_ok - 1
+    # the 0.4 s window at the 10 ms period: 40 SYNCs, 30-50 on a host that keeps its timing
+    timing_claim(r["host_load"], "the 0.4 s silence spanned 30-50 SYNCs",
+                 silenced >= 30 and 30 <= len(gap) <= 50,
+                 f"{silenced} SYNCs silenced, {len(gap)} silent ticks")
 
 
 # --------------------------------------------------------------------------- junk frames

@@ -103,6 +103,33 @@ def _wheel_travel(ev: dict[str, Any], t0: float, t1: float) -> float:
     return round(worst, 4)
 
 
+def _wait_ticking(channel: str, daemon: Any, ticks: int = 100,
+                  timeout: float = 60.0) -> float | None:
+    """Block until ``ticks`` SYNC periods of the daemon's commands (6 drives each) are seen on
+    the udp_multicast ``channel``; the wait [s], or None if the daemon exited or ``timeout``
+    passed first."""
+    import can
+    from stickslip_fw.wire.frames import CanAdapter, Command
+
+    a = CanAdapter()
+    t0 = time.monotonic()
+    seen = 0
+    with can.Bus(interface="udp_multicast", channel=channel, receive_own_messages=False) as bus:
+        while seen < 6 * ticks:
+            if time.monotonic() - t0 > timeout or not daemon.alive():
+                return None
+            m = bus.recv(0.1)
+            if m is None:
+                continue
+            try:
+                f = a.from_message(m)
+            except Exception:
+                continue
+            if isinstance(f, Command):
+                seen += 1
+    return round(time.monotonic() - t0, 3)
+
+
 def drive(scenario: str, out: Path) -> dict[str, Any]:
     """Run one scenario (inside a private namespace); the row result."""
     from stickslip_fw.runtime.bus import DEFAULT_UDP_CHANNEL as UDP_CHANNEL
@@ -120,7 +147,9 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
         d1 = Child("run1", ["run", *bus, "--duration", "5", "--stats-json",
                             str(out / "run1.json"), "--force"], out)
         kids.append(d1)
-        time.sleep(2.5)  # start-up (imports, mlockall) then 1 s of ticks
+        # the fault lands on a ticking daemon: 1 s of its commands seen on the bus (start-up,
+        # imports and mlockall take 1-2 s idle and far longer on a loaded host)
+        res["ticking_after_s"] = _wait_ticking(UDP_CHANNEL, d1)
         t_fault = time.time()
         if scenario == "kill":
             d1.signal(signal.SIGKILL)
@@ -215,6 +244,8 @@ def judge(scenario: str, r: dict[str, Any]) -> dict[str, Any]:
             "max_torque_step_recovery": r["max_step"], "slip_during_fault_m": None,
             "watchdog_trips": None, "frames_lost": None, "wheel_travel_rad": r["travel_rad"]}
     hold = r["hold_after_s"]
+    if "ticking_after_s" in r and r["ticking_after_s"] is None:
+        bad.append("the daemon was not ticking before the fault (no 1 s of commands in 60 s)")
     if scenario in ("kill", "stop"):
         figs["ticks_to_safe"] = None if hold is None else round(hold / PERIOD)
         # the hold is seen in the next TIMEOUT_HOLD heartbeat (every 0.1 s) at the latest

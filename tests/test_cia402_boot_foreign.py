@@ -7,7 +7,7 @@ from __future__ import annotations
 import can
 from stickslip_fw.config import DrivesConfig
 from stickslip_fw.profiles.cia402 import Cia402Profile, cia402_adapter
-from stickslip_fw.profiles.cia402_guard import sdo_answers
+from stickslip_fw.profiles.cia402.guard import sdo_answers
 from stickslip_fw.wire.ds402 import State, TorqueScale
 from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus
 from stickslip_sim.drives.cia402 import Cia402DriveEmulatorNode

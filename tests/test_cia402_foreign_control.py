@@ -8,7 +8,7 @@ import logging
 import struct
 
 import pytest
-from stickslip_fw.profiles import cia402_guard as guard
+from stickslip_fw.profiles.cia402 import guard
 from stickslip_fw.profiles.cia402 import pdo_expected
 from stickslip_fw.wire.ds402 import State
 from stickslip_sim.harness.faults.cia402_world import RawFrame, SyncReply, once
@@ -46,7 +46,7 @@ def _rogue(world: object, cob: int, warn: bool = False) -> None:
     w = world
     writes = [(0x1401, 1, 0x80000302, 4), (0x1601, 0, 0, 1), (0x1601, 1, 0x60710010, 4),
               (0x1601, 0, 1, 1), (0x1401, 2, 1, 1), (0x1401, 1, cob, 4)]
-    from stickslip_fw.profiles.cia402_guard import sdo_download
+    from stickslip_fw.profiles.cia402.guard import sdo_download
     for k, (i, s, v, size) in enumerate(writes):
         w.foreign.append(once(T0 + 0.0005 * k, 0x600 + DRIVE,  # type: ignore[attr-defined]
                               bytes(sdo_download(DRIVE, i, s, v, size).data)))
@@ -127,7 +127,7 @@ def test_a_rogue_cob_id_is_forgotten_once_a_reboot_disabled_it() -> None:
 
 def _rogue_once(w: object, cob: int) -> None:
     """The rogue's SDO writes and 0.2 s of answers to every SYNC, then silence."""
-    from stickslip_fw.profiles.cia402_guard import sdo_download
+    from stickslip_fw.profiles.cia402.guard import sdo_download
     writes = [(0x1401, 1, 0x80000302, 4), (0x1601, 0, 0, 1), (0x1601, 1, 0x60710010, 4),
               (0x1601, 0, 1, 1), (0x1401, 2, 1, 1), (0x1401, 1, cob, 4)]
     for k, (i, s, v, size) in enumerate(writes):

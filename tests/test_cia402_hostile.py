@@ -18,7 +18,7 @@ from stickslip_fw.node import WheelSetup
 from stickslip_fw.node.setup import IntegrityPolicy
 from stickslip_fw.profiles.base import BootError
 from stickslip_fw.profiles.cia402 import Cia402Profile, cia402_adapter
-from stickslip_fw.profiles.cia402_guard import sdo_download
+from stickslip_fw.profiles.cia402.guard import sdo_download
 from stickslip_fw.wire.ds402 import State, TorqueScale
 from stickslip_fw.wire.frames import FrameError
 from stickslip_sim.drives.canopen_loopback import SyncLoopbackBus

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 from stickslip_fw.profiles.base import DriveProfile
-from stickslip_fw.profiles.cia402_guard import VERIFY_EVERY
+from stickslip_fw.profiles.cia402.guard import VERIFY_EVERY
 from stickslip_fw.profiles.registry import PROFILES, profile_of
 from stickslip_fw.wire.frames import CanAdapter, Feedback
 

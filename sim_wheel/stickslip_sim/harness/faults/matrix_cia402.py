@@ -18,7 +18,7 @@ from typing import Any
 from stickslip_fw.config import ConfigError, config_from_dict
 from stickslip_fw.profiles.base import BootError
 from stickslip_fw.profiles.cia402 import Cia402Profile
-from stickslip_fw.profiles.cia402_guard import sdo_download
+from stickslip_fw.profiles.cia402.guard import sdo_download
 from stickslip_fw.runtime.daemon import Daemon
 from stickslip_fw.wire.ds402 import State
 

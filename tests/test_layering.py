@@ -51,7 +51,7 @@ def test_drive_status_bits_are_the_dbc_comment() -> None:
 
 
 def test_nmt_numbers_are_canopens() -> None:
-    """Our one table of NMT numbers (kept free of a canopen import) is canopen's."""
+    """Our NMT names are canopen's numbers."""
     from canopen.nmt import NMT_COMMANDS, NMT_STATES
     from stickslip_fw.wire import nmt
 

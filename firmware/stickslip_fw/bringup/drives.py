@@ -33,6 +33,7 @@ from typing import Any
 import can
 
 from stickslip_fw.wire.emcy import error_code_text  # the shared table
+from stickslip_fw.wire.epos4 import abort_text  # (re-exported: the bring-up's API)
 from stickslip_fw.wire.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [
@@ -78,14 +79,6 @@ def error_register_text(reg: int) -> str:
     """The set bits of error register 0x1001, e.g. "generic, current", or "none"."""
     bits = [ERROR_REGISTER_BITS.get(b, f"bit {b}") for b in range(8) if reg >> b & 1]
     return ", ".join(bits) if bits else "none"
-
-
-def abort_text(code: int) -> str:
-    """``0xCCCCCCCC (meaning)`` for an SDO abort code (CiA 301)."""
-    from canopen.sdo.exceptions import SdoAbortedError
-
-    meaning = SdoAbortedError.CODES.get(code, "unknown abort code")
-    return f"0x{code:08X} ({meaning[0].lower() + meaning[1:]})"
 
 
 class DriveError(Exception):

@@ -10,7 +10,8 @@ SYNC would make it apply its target torque). Then arm the drive's own guard
 (:class:`~stickslip_fw.bringup.guard.DriveGuard`: heartbeat consumer 0x1016:1 of our heartbeat,
 0x6007 = disable voltage), so a jog killed with SIGKILL leaves no drive enabled; write 0x6060 =
 10 (CST) and 0x6071 = 0, then controlword shutdown, switch on, enable operation (each
-confirmed by the statusword); write 0x6071 = the torque in per mille (0x6076 of the drive x
+confirmed by the statusword: :func:`stickslip_fw.wire.epos4.enable_operation`, the daemon's
+boot's sequence); write 0x6071 = the torque in per mille (0x6076 of the drive x
 ``rated_torque_unit`` x gear x efficiency) and hold it for the time asked while sending SYNC
 (the drive applies a CST setpoint at SYNC; we are the only master) and reading position 0x6064
 and torque 0x6077 about every 0.1 s; a master frame of anyone else meanwhile ends the jog.
@@ -33,7 +34,7 @@ from stickslip_fw.bringup.drives import WHEELS, DriveError, DriveLink, _state_na
 from stickslip_fw.bringup.guard import DriveGuard, MasterError, check_only_master, listen_floor
 from stickslip_fw.config import DrivesConfig
 from stickslip_fw.core.params import DEFAULT_PERIOD
-from stickslip_fw.wire import ds402
+from stickslip_fw.wire import ds402, epos4
 
 __all__ = ["MAX_JOG_S", "JogError", "JogResult", "JogSample", "check_jog", "check_listen", "jog",
            "listen_for_sync"]
@@ -153,6 +154,19 @@ def _step(link: DriveLink, node: int, cw: int, want: tuple[str, ...], timeout: f
     return st
 
 
+def _enable(link: DriveLink, node: int, timeout: float) -> None:
+    """Shutdown, switch on, enable operation, each confirmed by the statusword within
+    ``timeout`` [s]: :func:`~stickslip_fw.wire.epos4.enable_operation`, the daemon's boot's
+    sequence."""
+    try:
+        epos4.enable_operation(
+            lambda: link.statusword(node),
+            lambda cw: _write(link, node, 0x6040, "<H", cw, "controlword (enable)"),
+            timeout=timeout, poll=0.01)
+    except epos4.EnableError as exc:
+        raise DriveError(node, f"enable: {exc}") from None
+
+
 def _scale(link: DriveLink, node: int, drives: DrivesConfig) -> ds402.TorqueScale:
     rated = _read(link, node, 0x6076, "<I", "motor rated torque") * drives.rated_torque_unit
     if not _RATED_NM[0] <= rated <= _RATED_NM[1]:
@@ -217,10 +231,7 @@ def jog(link: DriveLink, node: int, torque: float, seconds: float, drives: Drive
             res.guarded = True
             _write(link, node, 0x6071, "<h", 0, "target torque")
             _write(link, node, 0x6060, "<b", ds402.MODE_CST, "modes of operation")
-            _step(link, node, ds402.CW_SHUTDOWN, ("READY TO SWITCH ON",), step_t, "shutdown")
-            _step(link, node, ds402.CW_SWITCH_ON, ("SWITCHED ON",), step_t, "switch on")
-            _step(link, node, ds402.CW_ENABLE_OPERATION, ("OPERATION ENABLED",), step_t,
-                  "enable operation")
+            _enable(link, node, step_t)
             mode = _read(link, node, 0x6061, "<b", "modes of operation display")
             if mode != ds402.MODE_CST:
                 raise DriveError(node, f"0x6061 reads mode {mode}, not {ds402.MODE_CST} (CST)")

@@ -1,12 +1,13 @@
 """CiA 301 NMT: the state byte of heartbeats and boot-up, and the command specifiers.
 
-The one definition of these numbers on our side, used by the cia402 master
-(:mod:`stickslip_fw.profiles.cia402`), the CiA 402 drive emulator and ``stickslip drives``.
-They are canopen's (``canopen.nmt.NMT_STATES`` / ``NMT_COMMANDS``; a test checks), kept
-here as plain constants so that importing the firmware does not import canopen.
+canopen's tables (``canopen.nmt.NMT_STATES`` / ``NMT_COMMANDS``) under the names the cia402
+master (:mod:`stickslip_fw.profiles.cia402`), the CiA 402 drive emulator and
+``stickslip drives`` use.
 """
 
 from __future__ import annotations
+
+from canopen.nmt import NMT_COMMANDS, NMT_STATES
 
 __all__ = [
     "ENTER_PRE_OPERATIONAL",
@@ -21,19 +22,22 @@ __all__ = [
     "STOPPED",
 ]
 
+_STATE = {name: code for code, name in NMT_STATES.items()}
+
 # state byte (heartbeat 0x700 + node, toggle bit masked)
-INITIALISING = 0  # also the boot-up frame's byte
-STOPPED = 4
-OPERATIONAL = 5
-PRE_OPERATIONAL = 127
+INITIALISING: int = _STATE["INITIALISING"]  # also the boot-up frame's byte
+STOPPED: int = _STATE["STOPPED"]
+OPERATIONAL: int = _STATE["OPERATIONAL"]
+PRE_OPERATIONAL: int = _STATE["PRE-OPERATIONAL"]
 
 # command specifier (NMT frame, COB-ID 0: [command, node or 0 for all])
-START = 0x01
-STOP = 0x02
-ENTER_PRE_OPERATIONAL = 0x80
-RESET_NODE = 0x81
-RESET_COMMUNICATION = 0x82
+START: int = NMT_COMMANDS["OPERATIONAL"]
+STOP: int = NMT_COMMANDS["STOPPED"]
+ENTER_PRE_OPERATIONAL: int = NMT_COMMANDS["PRE-OPERATIONAL"]
+RESET_NODE: int = NMT_COMMANDS["RESET"]
+RESET_COMMUNICATION: int = NMT_COMMANDS["RESET COMMUNICATION"]
 
-#: heartbeat state byte -> name, as a scan reports it (0 is the boot-up frame)
-STATE_NAMES: dict[int, str] = {INITIALISING: "BOOT-UP", STOPPED: "STOPPED",
-                               OPERATIONAL: "OPERATIONAL", PRE_OPERATIONAL: "PRE-OPERATIONAL"}
+#: heartbeat state byte -> name, as a scan reports it (canopen's; 0 is the boot-up frame)
+STATE_NAMES: dict[int, str] = {code: name for code, name in NMT_STATES.items()
+                               if code in (STOPPED, OPERATIONAL, PRE_OPERATIONAL)} | {
+    INITIALISING: "BOOT-UP"}

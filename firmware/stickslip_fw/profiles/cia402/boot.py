@@ -21,15 +21,12 @@ from stickslip_fw.profiles.cia402.objects import (
     config_writes,
     pdo_expected,
 )
-from stickslip_fw.profiles.cia402.state import _FAULTY
 from stickslip_fw.profiles.cia402.verify import Verify
-from stickslip_fw.wire import nmt
+from stickslip_fw.wire import epos4, nmt
 from stickslip_fw.wire.ds402 import (
     CW_SHUTDOWN,
     State,
     TorqueScale,
-    controlword_towards,
-    state_of,
 )
 from stickslip_fw.wire.emcy import error_text  # shared with the bring-up tools
 
@@ -216,29 +213,26 @@ class Cia402Boot:
         return obj[sub] if sub or not hasattr(obj, "raw") else obj
 
     def _enable(self, n: int, rn: Any) -> State:
-        """Walk the CiA 402 state machine to OPERATION ENABLED by controlword (SDO)."""
-        st: State = state_of(int(rn.sdo[0x6041].raw))
-        for _ in range(6):
-            if st is State.OPERATION_ENABLED:
-                return st
-            if st in _FAULTY:
-                code = int(rn.sdo[0x603F].raw)
-                raise BootError(f"drive node {n}: in {st.name} (error {error_text(code)}); "
-                                f"reset it with `stickslip drives reset {n}`")
-            cw = controlword_towards(st, State.OPERATION_ENABLED)
+        """Walk the CiA 402 state machine to OPERATION ENABLED by controlword (SDO):
+        :func:`~stickslip_fw.wire.epos4.enable_operation`, the sequence ``drives jog`` uses."""
+        def write(cw: int) -> None:
             rn.sdo[0x6040].raw = cw
-            end = self.clock() + self.cfg.step_timeout
-            new: State = st
-            while True:
-                new = state_of(int(rn.sdo[0x6041].raw))
-                if new is not st or self.clock() >= end:
-                    break
-                self.sleep(0.002)
-            if new is st:
-                raise BootError(f"drive node {n}: still {st.name} {self.cfg.step_timeout:g} s "
-                                f"after controlword 0x{cw:04X}; no drive left enabled")
-            st = new
-        raise BootError(f"drive node {n}: did not reach OPERATION_ENABLED (now {st.name})")
+
+        try:
+            return epos4.enable_operation(lambda: int(rn.sdo[0x6041].raw), write,
+                                          timeout=self.cfg.step_timeout, clock=self.clock,
+                                          sleep=self.sleep)
+        except epos4.EnableFaultError as exc:
+            code = int(rn.sdo[0x603F].raw)
+            raise BootError(f"drive node {n}: in {exc.state.name} (error {error_text(code)}); "
+                            f"reset it with `stickslip drives reset {n}`") from None
+        except epos4.EnableTimeoutError as exc:
+            raise BootError(f"drive node {n}: still {exc.state.name} "
+                            f"{self.cfg.step_timeout:g} s after controlword "
+                            f"0x{exc.controlword:04X}; no drive left enabled") from None
+        except epos4.EnableError as exc:
+            raise BootError(f"drive node {n}: did not reach OPERATION_ENABLED (now "
+                            f"{exc.state.name})") from None
 
     def _disable(self, nodes: list[Any]) -> None:
         for rn in nodes:

@@ -8,8 +8,7 @@ import logging
 import struct
 
 import pytest
-from stickslip_fw.profiles.cia402 import guard
-from stickslip_fw.profiles.cia402 import pdo_expected
+from stickslip_fw.profiles.cia402 import guard, pdo_expected
 from stickslip_fw.wire.ds402 import State
 from stickslip_sim.harness.faults.cia402_world import RawFrame, SyncReply, once
 from stickslip_sim.harness.faults.matrix_cia402 import T0, run_daemon

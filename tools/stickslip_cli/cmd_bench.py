@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from stickslip_fw.profiles.registry import PROFILES
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE, PROFILES
 
 from stickslip_cli.common import Progress, domain_errors, echo_json
 from stickslip_cli.execopts import check_executor, executor_option
@@ -23,7 +23,7 @@ def bench() -> None:
 @click.option("--lockstep-runs", type=click.IntRange(1, 1000), default=3, show_default=True,
               help="20 s lockstep runs timed for the real-time multiple.")
 @click.option("--no-gc-freeze", is_flag=True, help="Leave the garbage collector on while timing.")
-@click.option("--profile", type=click.Choice(PROFILES), default="native",
+@click.option("--profile", type=click.Choice(PROFILES), default=DEFAULT_PROFILE,
               show_default=True, help="Drive profile of the frames decoded and encoded.")
 @domain_errors
 def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile: str) -> None:
@@ -40,7 +40,7 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile
               help="CAN bit rate [bit/s].")
 @click.option("--period", type=click.FloatRange(0.0005, 1.0), default=0.01, show_default=True,
               help="Controller period [s].")
-@click.option("--profile", type=click.Choice(PROFILES), default="native",
+@click.option("--profile", type=click.Choice(PROFILES), default=DEFAULT_PROFILE,
               show_default=True, help="Drive profile whose frames are counted.")
 @domain_errors
 def bench_bus(bitrate: int, period: float, profile: str) -> None:

@@ -143,12 +143,13 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         until = StairsScenario().finish_rule()
     dc = cfg.drives  # the units the master uses: one source for both ends of the bus
     profile = profile if profile is not None else dc.profile
-    from stickslip_fw.profiles.cia402 import default_torque_scale
+    from stickslip_fw.profiles.registry import plugin
 
-    scale = default_torque_scale(dc)
-    scale = TorqueScale(rated_torque if rated_torque is not None else scale.rated_torque,
-                        gear_ratio if gear_ratio is not None else scale.gear_ratio,
-                        efficiency if efficiency is not None else scale.efficiency)
+    scale = plugin(profile).torque_scale(dc)  # None: the profile's commands carry Nm
+    if scale is not None:
+        scale = TorqueScale(rated_torque if rated_torque is not None else scale.rated_torque,
+                            gear_ratio if gear_ratio is not None else scale.gear_ratio,
+                            efficiency if efficiency is not None else scale.efficiency)
     check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:

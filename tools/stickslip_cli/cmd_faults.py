@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import click
-from stickslip_fw.profiles.registry import PROFILES
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE, PROFILES
 
 from stickslip_cli.common import Progress, domain_errors
 
@@ -67,7 +67,7 @@ def render_list(listed: list[dict[str, str]]) -> str:
 @click.option("--list", "list_only", is_flag=True,
               help="List the rows (fault, path, what must happen) without running them; "
                    "with --only and --no-processes, the rows those would run.")
-@click.option("--profile", type=click.Choice(PROFILES), default="native",
+@click.option("--profile", type=click.Choice(PROFILES), default=DEFAULT_PROFILE,
               show_default=True,
               help="The drive profile whose rows run: native (the 41 rows) or cia402 (the 27 "
                    "rows of issues 17 and 24 against emulated CiA 402 drives).")

@@ -314,14 +314,17 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
       stickslip monitor -i socketcan -c vcan0
       stickslip monitor -i socketcan -c can0 --once --duration 2
     """
+    from stickslip_fw.buslog.profile import ProfileCheck, log_profile, profile_of_adapter
+
     from stickslip_cli import monitor
 
     adapter = adapter_from(ctx)
+    asked = profile_of_adapter(adapter)
     if profile is not None or bus_config is not None:
-        from stickslip_fw.buslog.profile import log_profile
-
         drives_cfg = _drives_cfg(bus_config)
-        adapter = log_profile(profile or drives_cfg.profile, drives_cfg, adapter).adapter
+        asked = profile or drives_cfg.profile
+        adapter = log_profile(asked, drives_cfg, adapter).adapter
+    check = ProfileCheck(asked)  # frames of another profile end the monitor, one line
     model = monitor.MonitorModel(adapter, stale_after=stale_after)
     if once and duration is None:
         duration = 1.0
@@ -346,9 +349,11 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
     try:
         with stop_on_signals() as stop:
             monitor.run_monitor(bus, model, final, refresh=refresh, duration=duration,
-                                 stop_event=stop, once=once)
+                                 stop_event=stop, once=once, on_frame=check.feed)
     finally:
         bus.shutdown()
+    if check.problem is not None:
+        raise click.ClickException(check.problem)
 
 
 # --------------------------------------------------------------------------------------------

@@ -217,9 +217,11 @@ def run_monitor(
     stop_event: threading.Event | None = None,
     once: bool = False,
     clock: Callable[[], float] = time.monotonic,
+    on_frame: Callable[[can.Message], bool] | None = None,
 ) -> None:
     """Feed ``model`` from ``bus`` and call ``draw(model.render(now))`` every ``refresh`` [s]
-    until ``duration`` [s] passed or ``stop_event`` is set. ``once``: draw only at the end.
+    until ``duration`` [s] passed, ``stop_event`` is set or ``on_frame`` (each frame received)
+    returns True. ``once``: draw only at the end.
     """
     stop = stop_event if stop_event is not None else threading.Event()
     start = clock()
@@ -243,4 +245,6 @@ def run_monitor(
             continue
         if msg is not None:
             model.feed(msg, clock())
+            if on_frame is not None and on_frame(msg):
+                break
     draw(model.render(clock()))

@@ -18,7 +18,7 @@ decoded through the same codec as the recorded one), together with the command m
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,8 +27,7 @@ import can
 
 from stickslip_fw.config import RobotConfig, config_from_dict, default_config, wheel_setups
 from stickslip_fw.node import ControllerNode
-from stickslip_fw.wire.ds402 import CW_DISABLE_VOLTAGE, CW_QUICK_STOP, CW_SHUTDOWN, TorqueScale
-from stickslip_fw.wire.frames import MODE_HOLD, MODE_TORQUE, CanAdapter, Command, Sync
+from stickslip_fw.wire.frames import CanAdapter, Command
 from stickslip_fw.wire.screen import screen_frame
 
 __all__ = ["Divergence", "ReplayResult", "load_replay_config", "plot_replay", "replay",
@@ -127,30 +126,6 @@ def load_replay_config(config: Path | None, params: Path | None) -> RobotConfig:
     return config_from_dict(data, name, config.resolve() if config is not None else None)
 
 
-def _command_reader(name: str, ad: CanAdapter, scale: TorqueScale | None
-                    ) -> Callable[[can.Message], Command]:
-    """Recorded or replayed command frame -> Command [Nm at the wheel]. cia402: RPDO1's
-    per mille through ``scale``; enable unless the controlword disables (shutdown, disable
-    voltage), mode hold for a quick stop; no counter (-1: the tick is the latest SYNC's)."""
-    if name == "native":
-        def native(msg: can.Message) -> Command:
-            f = ad.from_message(msg)
-            assert isinstance(f, Command)
-            return f
-        return native
-    assert scale is not None
-    codec = ad.codec
-
-    def cia402(msg: can.Message) -> Command:
-        fc = codec.by_id(msg.arbitration_id)
-        assert fc is not None
-        cw, pm = (int(v) for v in fc.unpack(bytes(msg.data)))
-        mode = MODE_HOLD if cw == CW_QUICK_STOP else MODE_TORQUE
-        return Command(int(fc.name.split("_")[1]), pm * scale.wheel_per_mille,
-                       cw not in (CW_SHUTDOWN, CW_DISABLE_VOLTAGE), mode, -1)
-    return cia402
-
-
 def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
            controller: str | None = None, adapter: CanAdapter | None = None,
            tolerance: float = 1e-9, profile: str | None = None,
@@ -165,30 +140,26 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
     one-line ValueError naming ``where``
     (:func:`~stickslip_fw.buslog.profile.check_log_profile`)."""
     from stickslip_fw.buslog.profile import check_log_profile, log_profile, told_profile
-    from stickslip_fw.profiles.cia402 import Cia402Profile, max_per_mille
-    from stickslip_fw.profiles.registry import profile_of
+    from stickslip_fw.profiles.registry import DEFAULT_PROFILE
 
     messages = list(messages)
     told = told_profile(messages)
     if profile is None:
-        profile = told or "native"
+        profile = told or DEFAULT_PROFILE
     check_log_profile(profile, told, where)
     lp = log_profile(profile, cfg.drives, adapter)
-    ad, prof = profile_of(lp.name, cfg.drives, cfg.loop.period, lp.adapter)
-    if isinstance(prof, Cia402Profile) and lp.scale is not None:
-        max_pm = max_per_mille(cfg.drives, lp.scale)
-        for drv in prof.drives.values():  # 0x6072 as the boot writes it
-            drv.max_pm = max_pm
+    pl = lp.plugin
+    ad, prof = pl.make(cfg.drives, cfg.loop.period, lp.adapter)
+    pl.prepare_replay(prof, cfg.drives, lp.scale)  # as the boot leaves it (cia402: 0x6072)
     node = ControllerNode(wheel_setups(cfg, controller), ad, cfg.loop.period,
                           cfg.drives.counts_per_rev, tuning=None, integrity=None,
                           profile=prof)
-    read_command = _command_reader(lp.name, ad, lp.scale)
+    read_command = pl.command_reader(ad, lp.scale)
     period = cfg.loop.period
     sync_id = prof.sync_id
     fb_ids = set(prof.feedback_ids)
     cmd_ids = set(prof.command_ids)
     passive_ids = set(prof.passive_ids)  # heartbeats, EMCY: the profile judges them
-    native = lp.name == "native"
     res = ReplayResult(tolerance=tolerance)
     res.series = {n: [] for n in node.wheels}
 
@@ -214,14 +185,9 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
         if screen_frame(msg) is not None:
             continue
         if fid == sync_id:
-            if native:
-                try:
-                    s = ad.from_message(msg)
-                except Exception:
-                    continue
-                assert isinstance(s, Sync)
-                counter = s.counter
-            elif len(msg.data) != 1:
+            try:
+                counter = pl.sync_counter(ad, msg)  # -1: the commands carry no counter
+            except Exception:
                 continue
             if not finished:
                 finish()
@@ -229,7 +195,7 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
             res.ticks += 1
             if t_first is None:
                 t_first = msg.timestamp
-                if native:
+                if counter >= 0:
                     node.tick = counter - 1  # a log that starts mid-run: take the counter
             t_sync = msg.timestamp - t_first
             node.start_tick(t_sync)
@@ -255,7 +221,7 @@ def replay(messages: Iterable[can.Message], cfg: RobotConfig, *,
                 res.shutdown_tick = tick + 1 if finished else tick
                 res.ticks = res.shutdown_tick
                 break
-            if tick < 0 or (native and (rec.counter & 0xFF) != counter):
+            if tick < 0 or (rec.counter >= 0 and (rec.counter & 0xFF) != counter):
                 continue  # a command of a tick before the log's first SYNC, or stale
             if not finished:
                 finish()

@@ -16,16 +16,24 @@ _EXPORTS: dict[str, str] = {
     "make_profile": ".registry",
     "profile_of": ".registry",
     "PROFILES": ".registry",
+    "DEFAULT_PROFILE": ".registry",
+    "plugin": ".registry",
+    "plugins": ".registry",
+    "ProfilePlugin": ".plugin",
     "Cia402Profile": ".cia402",
 }
 
 __all__ = [
+    "DEFAULT_PROFILE",
     "PROFILES",
     "BootError",
     "Cia402Profile",
     "DriveProfile",
     "NativeProfile",
+    "ProfilePlugin",
     "make_profile",
+    "plugin",
+    "plugins",
     "profile_of",
 ]
 

@@ -1,31 +1,56 @@
 """The drive profiles by name: the one place that knows every profile (native, cia402).
 
 Light to import (the profiles' modules load on first use), so the CLI's ``--profile`` choices
-come from :data:`PROFILES` without loading the profiles.
+come from :data:`PROFILES` without loading the profiles. Everything else asks a profile's
+:class:`~stickslip_fw.profiles.plugin.ProfilePlugin` (:func:`plugin`, :func:`plugins`), never
+its name.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from stickslip_fw.config import DrivesConfig, RobotConfig
     from stickslip_fw.profiles.base import DriveProfile
+    from stickslip_fw.profiles.plugin import ProfilePlugin
     from stickslip_fw.wire.frames import CanAdapter
 
-__all__ = ["PROFILES", "make_profile", "profile_of"]
+__all__ = ["DEFAULT_PROFILE", "PROFILES", "make_profile", "plugin", "plugins", "profile_of"]
 
 
-#: every drive profile's name: the registry's entry points
-PROFILES = ("native", "cia402")
+#: every drive profile's name -> the module whose ``PLUGIN`` is its tool end: the registry's
+#: entry points
+_PLUGINS = {"native": "stickslip_fw.profiles.native",
+            "cia402": "stickslip_fw.profiles.cia402.plugin"}
+#: every drive profile's name, the default first
+PROFILES = tuple(_PLUGINS)
+#: the profile of a config without ``[drives] profile``, and of a log that tells none
+DEFAULT_PROFILE = PROFILES[0]
+
+
+def plugin(name: str) -> ProfilePlugin:
+    """The profile ``name``'s plug-in; ValueError (one line) for an unknown name."""
+    module = _PLUGINS.get(name)
+    if module is None:
+        raise ValueError(f"profile: unknown drive profile {name!r} (known: "
+                         f"{', '.join(PROFILES)})")
+    found: ProfilePlugin = importlib.import_module(module).PLUGIN
+    return found
+
+
+def plugins() -> tuple[ProfilePlugin, ...]:
+    """Every profile's plug-in, in :data:`PROFILES` order."""
+    return tuple(plugin(n) for n in PROFILES)
 
 
 def make_profile(cfg: RobotConfig, adapter: CanAdapter | None = None,
                  name: str | None = None) -> tuple[CanAdapter, DriveProfile]:
     """The CAN adapter and the drive profile ``name`` (default ``[drives] profile``).
 
-    ``adapter`` (native only) overrides the shipped DBC; the cia402 profile brings its own
-    DBC (``cia402.dbc``: the CiA 402 PDOs plus the controller's own frames).
+    ``adapter`` overrides the shipped DBC when it carries the profile's frames (a native DBC
+    cannot carry cia402: that profile then brings its own, ``cia402.dbc``).
     """
     return profile_of(name if name is not None else cfg.drives.profile, cfg.drives,
                       cfg.loop.period, adapter)
@@ -34,17 +59,4 @@ def make_profile(cfg: RobotConfig, adapter: CanAdapter | None = None,
 def profile_of(name: str, drives: DrivesConfig, period: float,
                adapter: CanAdapter | None = None) -> tuple[CanAdapter, DriveProfile]:
     """:func:`make_profile` from its parts: ``[drives]`` and the loop period [s]."""
-    if name == PROFILES[0]:
-        from stickslip_fw.profiles.base import NativeProfile
-        from stickslip_fw.wire.frames import CanAdapter
-
-        ad = adapter if adapter is not None else CanAdapter()
-        return ad, NativeProfile(ad)
-    if name == PROFILES[1]:
-        from stickslip_fw.profiles.cia402 import Cia402Profile, cia402_adapter
-
-        # a DBC without the CiA 402 PDOs (the native default) cannot carry this profile
-        ok = adapter is not None and "TPDO1_1" in adapter.codec.names()
-        ad = adapter if ok and adapter is not None else cia402_adapter()
-        return ad, Cia402Profile(ad.codec, drives, period)
-    raise ValueError(f"profile: unknown drive profile {name!r} (known: {', '.join(PROFILES)})")
+    return plugin(name).make(drives, period, adapter)

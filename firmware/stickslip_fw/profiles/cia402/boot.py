@@ -94,6 +94,15 @@ class Cia402Boot:
             self._wait(lambda: all(n in self._bootup for n in self.nodes),
                        self.cfg.boot_timeout)
             missing = [n for n in self.nodes if n not in self._bootup]
+            beating = [n for n in missing if n in self._nmt]
+            if missing and beating == missing:
+                # heartbeats, yet no boot-up after NMT reset communication: no CANopen drive
+                # (a CiA 301 node always answers it with its boot-up)
+                raise BootError(
+                    f"drive profile cia402: drive(s) {', '.join(map(str, missing))} beat "
+                    "heartbeats but sent no boot-up after NMT reset communication (not "
+                    "CANopen drives): wrong drive profile for these drives (native drives: "
+                    "--profile native); no drive was enabled")
             if missing:
                 raise BootError(
                     f"drive node{'s' if len(missing) > 1 else ''} "

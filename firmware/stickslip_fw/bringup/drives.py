@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
+from canopen.profiles.p402 import OperationMode
 
 from stickslip_fw.wire.emcy import error_code_text  # the shared table
 from stickslip_fw.wire.epos4 import abort_text  # (re-exported: the bring-up's API)
@@ -59,10 +60,8 @@ WHEELS: dict[int, str] = {1: "left front", 2: "left middle", 3: "left rear",
                           4: "right front", 5: "right middle", 6: "right rear"}
 
 
-#: Modes of operation display 0x6061 (CiA 402; the ones an EPOS4 has).
-MODES: dict[int, str] = {0: "none", 1: "profile position", 3: "profile velocity",
-                         6: "homing", 8: "cyclic synchronous position",
-                         9: "cyclic synchronous velocity", 10: "cyclic synchronous torque"}
+#: Modes of operation display 0x6061 (CiA 402): canopen's names (``OperationMode``), lower case.
+MODES: dict[int, str] = {code: name.lower() for code, name in OperationMode.CODE2NAME.items()}
 
 #: Error register 0x1001 bits (CiA 301).
 ERROR_REGISTER_BITS: dict[int, str] = {0: "generic", 1: "current", 2: "voltage",

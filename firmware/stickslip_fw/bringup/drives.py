@@ -31,8 +31,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
+from canopen.profiles.p402 import OperationMode
 
 from stickslip_fw.wire.emcy import error_code_text  # the shared table
+from stickslip_fw.wire.epos4 import abort_text  # (re-exported: the bring-up's API)
 from stickslip_fw.wire.nmt import STATE_NAMES as NMT_STATES  # heartbeat byte -> name
 
 __all__ = [
@@ -58,10 +60,8 @@ WHEELS: dict[int, str] = {1: "left front", 2: "left middle", 3: "left rear",
                           4: "right front", 5: "right middle", 6: "right rear"}
 
 
-#: Modes of operation display 0x6061 (CiA 402; the ones an EPOS4 has).
-MODES: dict[int, str] = {0: "none", 1: "profile position", 3: "profile velocity",
-                         6: "homing", 8: "cyclic synchronous position",
-                         9: "cyclic synchronous velocity", 10: "cyclic synchronous torque"}
+#: Modes of operation display 0x6061 (CiA 402): canopen's names (``OperationMode``), lower case.
+MODES: dict[int, str] = {code: name.lower() for code, name in OperationMode.CODE2NAME.items()}
 
 #: Error register 0x1001 bits (CiA 301).
 ERROR_REGISTER_BITS: dict[int, str] = {0: "generic", 1: "current", 2: "voltage",
@@ -78,14 +78,6 @@ def error_register_text(reg: int) -> str:
     """The set bits of error register 0x1001, e.g. "generic, current", or "none"."""
     bits = [ERROR_REGISTER_BITS.get(b, f"bit {b}") for b in range(8) if reg >> b & 1]
     return ", ".join(bits) if bits else "none"
-
-
-def abort_text(code: int) -> str:
-    """``0xCCCCCCCC (meaning)`` for an SDO abort code (CiA 301)."""
-    from canopen.sdo.exceptions import SdoAbortedError
-
-    meaning = SdoAbortedError.CODES.get(code, "unknown abort code")
-    return f"0x{code:08X} ({meaning[0].lower() + meaning[1:]})"
 
 
 class DriveError(Exception):

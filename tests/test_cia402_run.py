@@ -56,7 +56,10 @@ def test_the_daemon_boots_six_drives_runs_and_disables_them(tmp_path: Path) -> N
             # starved too); only that, and only after staleness
             assert summary["problems"] and stale > 0, out
             starved = summary["skipped"] > 0
-            said = ("lost: no heartbeat", "loop stalled", "EMCY 0x8130") if starved else ()
+            # (0x8130: the drive's own heartbeat consumer timed out on the daemon's heartbeat,
+            # seen as its EMCY or as the fault in its statusword when the drive is lost)
+            said = (("lost: no heartbeat", "loop stalled", "EMCY 0x8130", "fault 0x8130")
+                    if starved else ())
             assert all("not confirmed" in p or any(s in p for s in said)
                        for p in summary["problems"]), out
         assert summary["profile"] == "cia402"

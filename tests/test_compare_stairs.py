@@ -522,3 +522,26 @@ def test_compare_stairs_sweep_cli_dask_equals_serial(short_finish: None,
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["rows"] == json.loads(serial.output)["rows"]
     assert json.loads(r.output)["meta"]["executor"] == f"dask://{address}"
+
+
+def test_sweep_heatmap_key_names_the_grey_and_the_hatched_cells(tmp_path: Path) -> None:
+    from stickslip_cli.figures.stairs import grey_key, plot_sweep_heatmaps
+
+    both = grey_key(True, True, "mu_s", "mu_k")
+    assert both[0].startswith("grey: a climb did not reach the top")
+    assert both[1] == "hatched: not run (not in the grid: mu_k >= mu_s, no stick-slip band)"
+    assert grey_key(False, True, "rise", "J") == ["hatched: not run (not in the grid)"]
+    assert grey_key(False, False, "rise", "J") == []
+    # a 2 x 2 friction slice: one point stuck, one left out (mu_k >= mu_s)
+    ref = sw.REFERENCE
+    rows = []
+    for mu_s, mu_k, top in ((0.6, 0.5, True), (0.7, 0.5, True), (0.7, 0.6, False)):
+        rows.append({**dataclasses.asdict(dataclasses.replace(ref, mu_s=mu_s, mu_k=mu_k)),
+                     "reduction_slip_distance": 10.0 if top else None,
+                     "reduction_contact_work": 5.0 if top else None, "both_top": top,
+                     "wins": top, "velocity_outcome": "top",
+                     "traction_outcome": "top" if top else "stuck"})
+    written = plot_sweep_heatmaps(rows, tmp_path, ref)
+    assert [p.name for p in written] == ["heatmap_slip_distance_mu_s_mu_k.png",
+                                         "heatmap_contact_work_mu_s_mu_k.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in written)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FigureError", "Trace", "load_source", "plot_fig13", "plot_fig15",
+__all__ = ["FigureError", "Trace", "grey_key", "load_source", "plot_fig13", "plot_fig15",
            "plot_sweep_heatmaps", "trace_from_rows"]
 
 FORMATS = (".png", ".svg", ".pdf")
@@ -318,11 +318,21 @@ def plot_sweep_heatmaps(rows: Sequence[dict[str, Any]], out_dir: str | Path,
                     notes[(i, j)] = (f"vel {r['velocity_outcome']}\n"
                                      f"trac {r['traction_outcome']}")
             lim = max(10.0, float(np.nanmax(np.abs(grid)))) if np.isfinite(grid).any() else 10.0
-            fig, ax = plt.subplots(figsize=(1.3 * len(xs) + 2.5, 1.0 * len(ys) + 1.8))
+            missing = [(i, j) for i in range(len(ys)) for j in range(len(xs))
+                       if (i, j) not in notes]
+            key_lines = grey_key(len(notes) > int(np.isfinite(grid).sum()), bool(missing), x, y)
+            fig, ax = plt.subplots(figsize=(1.3 * len(xs) + 2.5,
+                                            1.0 * len(ys) + 1.8 + 0.3 * len(key_lines)))
             try:
                 im = ax.imshow(grid, origin="lower", cmap="RdBu", vmin=-lim, vmax=lim,
                                aspect="auto")
-                ax.set_facecolor("0.8")  # cells without a figure (a run not at the top)
+                ax.set_facecolor(_GREY)  # cells without a figure: see the key below
+                for i, j in missing:  # points not in the grid: hatched, not plain grey
+                    ax.add_patch(_patch(plt, (j - 0.5, i - 0.5), 1.0, 1.0))
+                key_handles = _key_handles(plt, key_lines)
+                if key_handles:
+                    ax.legend(handles=key_handles, loc="upper center", fontsize=8,
+                              bbox_to_anchor=(0.5, -0.12), frameon=False)
                 for (i, j), s in notes.items():
                     dark = np.isfinite(grid[i, j]) and abs(grid[i, j]) > 0.6 * lim
                     ax.text(j, i, s, ha="center", va="center", fontsize=8,
@@ -340,6 +350,42 @@ def plot_sweep_heatmaps(rows: Sequence[dict[str, Any]], out_dir: str | Path,
             finally:
                 plt.close(fig)
     return written
+
+
+_GREY = "0.8"
+
+
+def _patch(plt: Any, xy: tuple[float, float], w: float, h: float) -> Any:
+    """A hatched cell (or key swatch): a point the sweep did not run."""
+    return plt.Rectangle(xy, w, h, facecolor="white", edgecolor="0.6", hatch="//",
+                         linewidth=0)
+
+
+def grey_key(unfinished: bool, missing: bool, x: str, y: str) -> list[str]:
+    """The key's lines for the cells without a colour: ``unfinished`` (grey, a climb did not
+    reach the top; the cell names each controller's outcome) and ``missing`` (hatched, the
+    point is not in the grid; for mu_s x mu_k the points with mu_k >= mu_s)."""
+    lines = []
+    if unfinished:
+        lines.append("grey: a climb did not reach the top, no figure "
+                     "(cell: velocity / traction outcome)")
+    if missing:
+        why = ": mu_k >= mu_s, no stick-slip band" if {x, y} == {"mu_s", "mu_k"} else ""
+        lines.append(f"hatched: not run (not in the grid{why})")
+    return lines
+
+
+def _key_handles(plt: Any, labels: list[str]) -> list[Any]:
+    handles = []
+    for label in labels:
+        if label.startswith("grey"):
+            handles.append(plt.Rectangle((0, 0), 1, 1, facecolor=_GREY, label=label))
+        else:
+            h = _patch(plt, (0, 0), 1, 1)
+            h.set_linewidth(0.8)
+            h.set_label(label)
+            handles.append(h)
+    return handles
 
 
 def _axis_label(a: str) -> str:

@@ -158,17 +158,55 @@ def test_nmt_commands_are_confirmed_by_the_heartbeat(slaves: Slaves) -> None:
 def test_node_id_and_bitrate_are_written_and_stored(slaves: Slaves) -> None:
     code, out = run(slaves, "node-id", "2", "1", *FAST)
     assert code == 1 and "node 1 answers already" in error_line(out)
+    code, out = run(slaves, "set", "2", "0x2001", "5", *FAST)  # reserved code
+    assert code == 1 and "0x06090030" in error_line(out), out
     code, out = run(slaves, "node-id", "2", "5", *FAST)
     assert (code, out) == (0, "node 2: node id 0x2000 = 5, stored; active after `stickslip "
                               "drives nmt reset 2` or a power cycle\n")
     code, out = run(slaves, "bitrate", "2", "500", *FAST)
     assert code == 0, out
     assert out.startswith("node 2: CAN bit rate 0x2001 = 2 (500 kbit/s), stored")
-    assert run(slaves, "nmt", "reset", "2", *FAST)[0] == 0
-    assert '"value": 5' in run(slaves, "get", "2", "0x2000", "--json", *FAST)[1]
-    assert '"value": 2' in run(slaves, "get", "2", "0x2001", "--json", *FAST)[1]
-    code, out = run(slaves, "set", "2", "0x2001", "5", *FAST)  # reserved code
-    assert code == 1 and "0x06090030" in error_line(out), out
+    # stored, not yet active: the drive still answers as 2 at the old bit rate
+    assert slaves.emu.drive_report(2)["node_id"] == 2
+    assert slaves.emu.drive_report(2)["bitrate"] == "1000"
+
+
+def test_a_stored_node_id_and_bit_rate_are_active_after_reset_node(slaves: Slaves) -> None:
+    """As an EPOS4: 0x2000 / 0x2001 stored, then NMT reset node: the drive boots as the new
+    node (its default COB-IDs with it) at the new bit rate; the old id is silent."""
+    assert run(slaves, "set", "2", "0x1017", "70", *FAST)[0] == 0  # a stored parameter
+    # a stored COB-ID at its default id (TPDO 1 disabled): it follows the new id
+    assert run(slaves, "set", "2", "0x1800:1", "0x80000182", "--force", *FAST)[0] == 0
+    assert run(slaves, "node-id", "2", "5", *FAST)[0] == 0
+    assert run(slaves, "bitrate", "2", "250", *FAST)[0] == 0
+    code, out = run(slaves, "nmt", "reset", "2", *FAST)
+    assert (code, out) == (0, "node 2: NMT reset: PRE-OPERATIONAL -> PRE-OPERATIONAL, "
+                              "now node 5\n")
+    code, out = run(slaves, "info", "2", *FAST)
+    assert code == 1 and "node 2: does not answer" in error_line(out)
+    code, out = run(slaves, "info", "5", "--json", *FAST)
+    assert code == 0, out
+    assert json.loads(out)["identity"]["serial"] == 2  # the same drive
+    for obj, value in (("0x2000", 5), ("0x2001", 3), ("0x1017", 70),
+                       ("0x1800:1", 0x80000185), ("0x1801:1", 0x285), ("0x1014", 0x85)):
+        code, out = run(slaves, "get", "5", obj, "--json", *FAST)
+        assert code == 0 and json.loads(out)["value"] == value, (obj, out)
+    rep = slaves.emu.drive_report(2)  # the emulator's report: the drive on wheel 2
+    assert (rep["node_id"], rep["bitrate"], rep["bitrate_matches_bus"]) == (5, "250", None)
+    # and back: renumbered to 2 it answers as 2 again, node 1 untouched throughout
+    assert run(slaves, "node-id", "5", "2", *FAST)[0] == 0
+    code, out = run(slaves, "nmt", "reset", "5", "--json", *FAST)
+    assert code == 0 and json.loads(out)["node_id"] == 2, out
+    assert json.loads(run(slaves, "get", "2", "0x1800:1", "--json", *FAST)[1])["value"] == \
+        0x80000182
+    assert run(slaves, "info", "1", *FAST)[0] == 0
+
+
+def test_the_emulator_reports_a_bit_rate_other_than_the_bus() -> None:
+    from stickslip_sim.drives.cia402.nmt import bitrate_matches
+
+    assert bitrate_matches(0, 1_000_000) and bitrate_matches(9, 125_000)
+    assert bitrate_matches(2, 1_000_000) is False and bitrate_matches(2, None) is None
 
 
 def test_the_daemon_and_the_tools_name_an_error_code_alike() -> None:

@@ -555,9 +555,11 @@ def nmt_cmd(command: str, node: int, listen: float, force: bool, timeout: float,
         res = _params_cmd(lambda: nmt(link, node, command, listen, force=force))
     if as_json:
         echo_json({"node": node, "command": command, "before": res.before,
-                   "after": res.after})
+                   "after": res.after, "node_id": res.node_id})
     else:
-        click.echo(f"node {node}: NMT {command}: {res.before or 'not heard'} -> {res.after}")
+        now = f", now node {res.node_id}" if res.node_id != node else ""
+        click.echo(f"node {node}: NMT {command}: {res.before or 'not heard'} -> {res.after}"
+                   f"{now}")
 
 
 @drives.command("node-id", short_help="Change a node's id (EPOS4 0x2000), stored.")

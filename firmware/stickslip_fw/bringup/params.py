@@ -286,6 +286,7 @@ class NmtResult:
     before: str | None
     after: str
     seconds: float
+    node_id: int = 0  # the node's id after the command (a reset makes a stored 0x2000 active)
 
 
 class _Beats:
@@ -315,8 +316,10 @@ def nmt(link: DriveLink, node: int, verb: str, listen: float = 1.0, *,
 
     ``start`` (NMT OPERATIONAL: the drive then obeys its RPDOs) is refused without ``force``
     (ObjectError, nothing sent), as ``drives set`` refuses the PDO objects. A reset is
-    confirmed by the boot-up frame and a heartbeat in PRE-OPERATIONAL. DriveError (one line)
-    if no heartbeat says the expected state within ``listen`` [s].
+    confirmed by the boot-up frame and a heartbeat in PRE-OPERATIONAL; a reset node of a
+    drive whose 0x2000 (read first) holds another id is confirmed on that id, which it has
+    from then on (``node_id``). DriveError (one line) if no heartbeat says the expected state
+    within ``listen`` [s].
     """
     from canopen.nmt import NMT_COMMANDS as CODES
     from canopen.nmt import NMT_STATES
@@ -327,7 +330,9 @@ def nmt(link: DriveLink, node: int, verb: str, listen: float = 1.0, *,
                           "the drive obeys its RPDOs; the daemon's boot starts it); nothing "
                           "was sent")
     rn = link._node(node)
+    new = _stored_node_id(link, node) if verb == "reset" else node
     beats = _Beats(link, node)
+    later = _Beats(link, new) if new != node else beats
     try:
         t0 = time.monotonic()
         while not beats.after(t0) and time.monotonic() < t0 + listen:
@@ -337,20 +342,33 @@ def nmt(link: DriveLink, node: int, verb: str, listen: float = 1.0, *,
         t1 = time.monotonic()
         rn.nmt.send_command(CODES[name])
         while True:
-            got = beats.after(t1)
+            got = later.after(t1)
             if verb.startswith("reset"):
                 got = got[got.index(0) + 1:] if 0 in got else []
             if got and NMT_STATES.get(got[-1]) == want:
-                return NmtResult(node, verb, before, want, time.monotonic() - t1)
+                return NmtResult(node, verb, before, want, time.monotonic() - t1, new)
             if time.monotonic() > t1 + listen:
                 seen = NMT_STATES.get(got[-1], hex(got[-1])) if got else None
                 what = ("no boot-up" if verb.startswith("reset") and not got
                         else f"its heartbeat says {seen}" if seen else "no heartbeat")
-                raise DriveError(node, f"NMT {verb} sent, {what} within {listen:g} s "
+                as_new = f" as node {new} (its stored 0x2000)" if new != node else ""
+                raise DriveError(node, f"NMT {verb} sent, {what}{as_new} within {listen:g} s "
                                        f"(wanted {want})")
             time.sleep(0.005)
     finally:
         beats.close()
+        if later is not beats:
+            later.close()
+
+
+def _stored_node_id(link: DriveLink, node: int) -> int:
+    """The node id ``node`` has after a reset node: its EPOS4 0x2000 (``node`` if it has no
+    0x2000 or does not answer, e.g. STOPPED)."""
+    try:
+        v = link._u(node, 0x2000, 0, "node id", "<B", optional=True)
+    except DriveError:
+        return node
+    return v if v is not None and 1 <= v <= 127 else node
 
 
 # ------------------------------------------------------------------- node id and bit rate

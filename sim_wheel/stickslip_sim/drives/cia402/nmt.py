@@ -6,17 +6,36 @@ both send the boot-up frame (0x700 + n, data 0x00) and enter PRE-OPERATIONAL. St
 enters OPERATIONAL and (re)reads the PDO configuration; stop (0x02) STOPPED. Stop and reset
 communication while the drive is enabled trigger the abort connection option (0x6007).
 A reset restores the parameters last stored by 0x1010:1 = "save" (``Slave.saved``), as an
-EPOS4 does; the emulated drive keeps its node id and bit rate (0x2000/0x2001 are stored and
-read back, but the emulator does not renumber or change speed).
+EPOS4 does. A reset node (and a power cycle) then makes the stored node id 0x2000 the drive's
+CAN node id (boot-up and everything after it on the new id: the node renumbers it) and the
+stored 0x2001 its active bit rate; the emulator's bus has one speed, so a bit rate other than
+the bus's (if it has one) is reported, not applied.
 """
 
 from __future__ import annotations
 
+import logging
+
+from stickslip_fw.bringup.params import BITRATES
 from stickslip_fw.wire import nmt
 from stickslip_fw.wire.ds402 import State
 
 from stickslip_sim.drives.cia402.context import DriveContext
 from stickslip_sim.drives.cia402.slave import Slave, nmt_state, set_nmt_state
+
+log = logging.getLogger(__name__)
+
+#: EPOS4 0x2001 code -> bit rate [kbit/s] ("auto": automatic detection)
+BITRATE_KBIT: dict[int, str] = {code: kbit for kbit, code in BITRATES.items()}
+
+
+def bitrate_matches(code: int, bus_bitrate: int | None) -> bool | None:
+    """Whether a drive at 0x2001 ``code`` talks on a bus of ``bus_bitrate`` [bit/s] (None:
+    the bus has no bit rate, a virtual one). Automatic detection (9) matches any."""
+    if bus_bitrate is None:
+        return None
+    kbit = BITRATE_KBIT.get(code)
+    return kbit == "auto" or (kbit is not None and int(kbit) * 1000 == bus_bitrate)
 
 
 class Nmt:
@@ -51,14 +70,45 @@ class Nmt:
             elif cmd == nmt.ENTER_PRE_OPERATIONAL:
                 set_nmt_state(slave, nmt.PRE_OPERATIONAL)
             elif cmd == nmt.RESET_NODE:
-                self.reset_application(slave)
-                self.boot(slave)
+                self.reset_node(slave)
             elif cmd == nmt.RESET_COMMUNICATION:
                 node.states.abort_connection(slave)
                 self.boot(slave)
             else:
                 node.dropped += 1
         node.pdo.route()
+
+    def reset_node(self, slave: Slave) -> Slave:
+        """Reset node (or power on): application objects back, the stored node id and bit
+        rate made active, boot-up on the (new) id. Returns the drive as now."""
+        self.reset_application(slave)
+        slave = self.apply_stored_ids(slave)
+        self.boot(slave)
+        return slave
+
+    def apply_stored_ids(self, slave: Slave) -> Slave:
+        """0x2000 (as restored) becomes the CAN node id, 0x2001 the active bit rate."""
+        node = self.node
+        new = int(slave.value(0x2000))
+        if new != slave.nid:
+            if new in node.slaves or new == node.controller_id:
+                log.error("drive %d: stored node id %d is taken on this bus: kept %d",
+                          slave.nid, new, slave.nid)
+            else:
+                slave = node.renumber(slave, new)
+                self.reset_application(slave)
+        code = int(slave.value(0x2001))
+        if code != slave.bitrate:
+            slave.bitrate = code
+            ok = bitrate_matches(code, node.bus_bitrate)
+            kbit = BITRATE_KBIT.get(code, str(code))
+            if ok is False:
+                log.warning("drive %d: CAN bit rate %s kbit/s active, the bus runs at %d bit/s "
+                            "(a real drive would be off the bus; the emulator still answers)",
+                            slave.nid, kbit, node.bus_bitrate)
+            else:
+                log.info("drive %d: CAN bit rate %s active", slave.nid, kbit)
+        return slave
 
     def boot(self, slave: Slave) -> None:
         """Initialisation (communication reset) -> boot-up frame -> PRE-OPERATIONAL;
@@ -75,8 +125,10 @@ class Nmt:
         return {
             (0x1017, 0): round(node.heartbeat_period * 1000),
             (0x1016, 1): node.controller_id << 16,
-            (0x1018, 4): slave.nid,  # serial number: the node id, so a scan tells them apart
-            (0x2000, 0): slave.nid,  # node id (the emulator does not renumber on a reset)
+            # serial number: the power-on node id, so a scan tells them apart (kept when the
+            # drive renumbers: the same drive)
+            (0x1018, 4): slave.wheel,
+            (0x2000, 0): slave.wheel,  # node id at delivery (DIP switches); 0x2000 stores one
         }
 
     @staticmethod

@@ -19,10 +19,10 @@ from stickslip_fw.wire.screen import screen_frame
 
 from stickslip_sim.drives.cia402.emcy import Emcy
 from stickslip_sim.drives.cia402.heartbeat import Heartbeats
-from stickslip_sim.drives.cia402.nmt import Nmt
+from stickslip_sim.drives.cia402.nmt import BITRATE_KBIT, Nmt, bitrate_matches
 from stickslip_sim.drives.cia402.pdo import Pdos
 from stickslip_sim.drives.cia402.sdo import SdoServer
-from stickslip_sim.drives.cia402.slave import OutboxBus, Slave, nmt_state
+from stickslip_sim.drives.cia402.slave import OutboxBus, Slave, nmt_state, od_entry
 from stickslip_sim.drives.cia402.state_machine import StateMachines
 from stickslip_sim.drives.model import DriveBank, DriveModel
 from stickslip_sim.plants.base import Plant
@@ -42,6 +42,17 @@ class Cia402DriveEmulatorNode:
         controller_id: node id of the controller, the stored 0x1016 sub 1 node (time 0: the
             consumer is off until the master writes 0x1016).
         eds: the EDS (default: the shipped ``epos4.eds``).
+        bus_bitrate: [bit/s] the bus's bit rate, if it has one (None: a virtual bus); a
+            drive whose active 0x2001 is another is reported (:meth:`drive_report`, a log
+            warning): a real one would be off the bus.
+
+    A drive renumbers as an EPOS4 does: a node id stored in 0x2000 (0x1010:1 "save") becomes
+    its CAN node id at the next reset node or power cycle, and the COB-IDs still at their
+    predefined-connection-set default follow it; likewise the stored 0x2001 becomes its
+    active bit rate. The drive stays on its wheel: the inspection methods (:meth:`state`,
+    :meth:`value`, :meth:`inject_fault`, :meth:`drive_report`, :meth:`feedback_ids`) take
+    the drive's power-on node id (the key of ``drives``); :attr:`slaves` is keyed by the
+    active id.
 
     The services: :attr:`nmt`, :attr:`sdo`, :attr:`pdo`, :attr:`heartbeat`, :attr:`emcy`,
     :attr:`states` (CiA 402); each drive is a canopen ``LocalNode`` in :attr:`slaves`.
@@ -56,6 +67,7 @@ class Cia402DriveEmulatorNode:
         heartbeat_period: float = _DRIVES.heartbeat_ms * 1e-3,
         controller_id: int = _DRIVES.controller_id,
         eds: str | Path | None = None,
+        bus_bitrate: int | None = None,
     ) -> None:
         for n in drives:
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 127:
@@ -73,6 +85,7 @@ class Cia402DriveEmulatorNode:
         self.heartbeat_period = float(heartbeat_period)
         self.controller_id = controller_id
         self.eds = Path(eds) if eds is not None else eds_path()
+        self.bus_bitrate = bus_bitrate
         self.nmt = Nmt(self)
         self.sdo = SdoServer(self)
         self.pdo = Pdos(self)
@@ -81,15 +94,10 @@ class Cia402DriveEmulatorNode:
         self.states = StateMachines(self)
         self._outbox: list[can.Message] = []
         self.network = canopen.Network(OutboxBus(self._outbox))  # type: ignore[arg-type]
-        self.slaves: dict[int, Slave] = {}
+        self.slaves: dict[int, Slave] = {}  # active node id -> drive
+        self._by_wheel: dict[int, Slave] = {}  # power-on node id (wheel) -> drive
         for n in self.drives:
-            od = canopen.import_od(str(self.eds), n)
-            slave = Slave(n, od, self.sdo.validate, self.sdo.written)
-            self.network[n] = slave  # associates the network: SDO server subscribed
-            self.network.unsubscribe(0, slave.nmt.on_command)  # NMT is ours
-            slave.add_read_callback(  # type: ignore[no-untyped-call]  # canopen: unannotated
-                self.states.reader(slave))
-            self.slaves[n] = slave
+            self._attach(n, n)
         self._t = plant.t  # [s] latest time told
         #: [s] node time minus plant time. 0 when they are one clock (lockstep); the real-time
         #: emulator runs the node on the wall clock from start and the plant from the first
@@ -114,20 +122,63 @@ class Cia402DriveEmulatorNode:
             slave.drive_state.state = State.NOT_READY_TO_SWITCH_ON  # off until power_on
         self.pdo.route()
 
+    def _attach(self, nid: int, wheel: int) -> Slave:
+        """A new drive ``nid`` on ``wheel``: its object dictionary (``$NODEID`` = ``nid``),
+        canopen's SDO server on 0x600 + ``nid``, the emulator's read callbacks."""
+        od = canopen.import_od(str(self.eds), nid)
+        slave = Slave(nid, od, self.sdo.validate, self.sdo.written)
+        slave.wheel = wheel
+        self.network[nid] = slave  # associates the network: SDO server subscribed
+        self.network.unsubscribe(0, slave.nmt.on_command)  # NMT is ours
+        slave.add_read_callback(  # type: ignore[no-untyped-call]  # canopen: unannotated
+            self.states.reader(slave))
+        self.slaves[nid] = slave
+        self._by_wheel[wheel] = slave
+        return slave
+
+    def renumber(self, slave: Slave, new: int) -> Slave:
+        """Drive ``slave`` answers as node ``new`` from now (same wheel, state and stored
+        parameters): a new object dictionary for ``new``, and every stored COB-ID still at
+        the old id's default moved to the new id's default (as CiA 301's predefined
+        connection set has it). Returns the drive as now; the caller resets it."""
+        old = slave.nid
+        self.network.subscribe(0, slave.nmt.on_command)  # what canopen's removal unsubscribes
+        del self.network[old]  # canopen: unsubscribes its SDO server
+        del self.slaves[old]
+        fresh = self._attach(new, slave.wheel)
+        fresh.drive_state = slave.drive_state
+        fresh.bitrate = slave.bitrate
+        od_old, od_new = slave.object_dictionary, fresh.object_dictionary
+        saved = {}
+        for (index, sub), raw in slave.saved.items():
+            a, b = od_entry(od_old, index, sub), od_entry(od_new, index, sub)
+            d_old, d_new, v = a.default, b.default, a.decode_raw(raw)
+            if (isinstance(d_old, int) and isinstance(d_new, int) and isinstance(v, int)
+                    and d_old != d_new and v & 0x7FF == d_old & 0x7FF):
+                raw = b.encode_raw((v & ~0x7FF) | (d_new & 0x7FF))  # a COB-ID at the default
+            saved[index, sub] = raw
+        fresh.saved = saved
+        log.info("drive %d: now node %d (stored 0x2000)", old, new)
+        return fresh
+
     # ------------------------------------------------------------------ inspection
 
+    def drive(self, node: int) -> Slave:
+        """The drive of power-on node id (wheel) ``node``, whatever its id now."""
+        return self._by_wheel[node]
+
     def state(self, node: int) -> State:
-        """CiA 402 state of drive ``node``."""
-        return self.slaves[node].drive_state.state
+        """CiA 402 state of drive ``node`` (power-on node id)."""
+        return self.drive(node).drive_state.state
 
     def nmt_state(self, node: int) -> int:
         """NMT state of drive ``node`` (0 off or initialising, 4, 5, 127)."""
-        s = self.slaves[node]
+        s = self.drive(node)
         return nmt_state(s) if s.drive_state.powered else nmt.INITIALISING
 
     def value(self, node: int, index: int, subindex: int = 0) -> Any:
         """The value of an object of drive ``node`` (as an SDO upload would read it)."""
-        return self.slaves[node].value(index, subindex)
+        return self.drive(node).value(index, subindex)
 
     @property
     def t(self) -> float:
@@ -160,8 +211,9 @@ class Cia402DriveEmulatorNode:
                 and screen_frame(msg) is None)
 
     def feedback_ids(self, node: int) -> tuple[int, ...]:
-        """Drive ``node``'s TPDOs 1..4 (predefined connection set)."""
-        return tuple(base + node for base in (0x180, 0x280, 0x380, 0x480))
+        """Drive ``node``'s TPDOs 1..4 (predefined connection set of its active id)."""
+        nid = self.drive(node).nid
+        return tuple(base + nid for base in (0x180, 0x280, 0x380, 0x480))
 
     def plant_truth(self) -> list[can.Message]:
         """None: the CiA 402 DBC has no PLANT_TRUTH frame."""
@@ -172,8 +224,12 @@ class Cia402DriveEmulatorNode:
         return {"missed_syncs": self.missed_syncs, "emcys_sent": self.emcys_sent}
 
     def drive_report(self, node: int) -> dict[str, object]:
-        """The drive's CiA 402 state (name) and NMT state."""
-        return {"cia402_state": self.state(node).name, "nmt_state": self.nmt_state(node)}
+        """The drive's CiA 402 state (name), NMT state, active node id and bit rate [kbit/s,
+        or "auto"], and whether that bit rate is the bus's (None: the bus has none)."""
+        s = self.drive(node)
+        return {"cia402_state": self.state(node).name, "nmt_state": self.nmt_state(node),
+                "node_id": s.nid, "bitrate": BITRATE_KBIT[s.bitrate],
+                "bitrate_matches_bus": bitrate_matches(s.bitrate, self.bus_bitrate)}
 
     # ------------------------------------------------------------------ inputs
 
@@ -183,10 +239,9 @@ class Cia402DriveEmulatorNode:
         Objects at their defaults, NMT PRE-OPERATIONAL, CiA 402 SWITCH ON DISABLED.
         """
         self._tell(t)
-        for slave in self.slaves.values():
+        for slave in list(self.slaves.values()):
             slave.drive_state.powered = True
-            self.nmt.reset_application(slave)
-            self.nmt.boot(slave)
+            self.nmt.reset_node(slave)
         self.pdo.route()
         return self._flush(t)
 
@@ -215,7 +270,7 @@ class Cia402DriveEmulatorNode:
         """Fault in drive ``node`` (EMCY ``code``, default 0x2310 overcurrent): FAULT + EMCY."""
         if not 0x1000 <= code <= 0xFFFF:
             raise ValueError(f"code: an EMCY error code is 0x1000..0xFFFF, got {code!r}")
-        slave = self.slaves[node]
+        slave = self.drive(node)
         if slave.drive_state.powered:
             self.states.fault(slave, code)
             self.pdo.send_events()
@@ -298,13 +353,13 @@ class Cia402DriveEmulatorNode:
             self.states.end_quick_stop(slave)
             if nmt_state(slave) == nmt.OPERATIONAL:
                 self.pdo.write_pending(slave)
-        for n, slave in self.slaves.items():
+        for slave in self.slaves.values():
             # every drive gets its setpoint (feeds its watchdog), applied by the sync below
             torque, enable, mode, limited = self.states.setpoint(slave)
             slave.drive_state.cmd_limited = limited
-            self.drives[n].set_command(torque, enable, int(mode), now)
+            self.drives[slave.wheel].set_command(torque, enable, int(mode), now)
         for n, fb in self.bank.sync().items():
-            self.slaves[n].drive_state.model_limited = bool(fb.status & STATUS_TORQUE_LIMITED)
+            self._by_wheel[n].drive_state.model_limited = bool(fb.status & STATUS_TORQUE_LIMITED)
         for slave in active:
             if nmt_state(slave) == nmt.OPERATIONAL:
                 self.pdo.send_synchronous(slave)

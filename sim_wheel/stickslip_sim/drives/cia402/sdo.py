@@ -17,6 +17,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 from stickslip_fw.wire import nmt
 
 from stickslip_sim.drives.cia402.context import DriveContext
+from stickslip_sim.drives.cia402.nmt import BITRATE_KBIT
 from stickslip_sim.drives.cia402.slave import (
     ABORT_COMMAND,
     ABORT_NOT_IN_OD,
@@ -37,7 +38,7 @@ EPOS4_MODES = frozenset({0, 1, 3, 6, 8, 9, 10})  # (0: no mode)
 STORE_SIGNATURE = 0x65766173
 #: 0x2001 CAN bit rate codes an EPOS4 takes (0 1M, 1 800k, 2 500k, 3 250k, 4 125k, 6 50k,
 #: 7 20k, 9 automatic detection)
-BITRATE_CODES = frozenset({0, 1, 2, 3, 4, 6, 7, 9})
+BITRATE_CODES = frozenset(BITRATE_KBIT)
 #: objects a store does not save: commands, and the store object itself
 _NOT_SAVED = frozenset({0x6040, 0x6071, 0x1010})
 ABORT_STORE = 0x08000020  # data cannot be transferred or stored

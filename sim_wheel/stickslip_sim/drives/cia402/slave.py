@@ -138,7 +138,13 @@ class Slave(canopen.LocalNode):
                  validate: Callable[[Slave, int, int, Any, bytes], None],
                  written: Callable[[Slave, int, int], None]) -> None:
         super().__init__(node_id, od)
+        #: the active node id (CAN ids 0x80/0x180../0x580/0x600/0x700 + nid)
         self.nid = node_id
+        #: the DriveModel and plant wheel behind this drive: its power-on node id, kept when
+        #: a stored 0x2000 renumbers it (the same drive on the same wheel, a new CAN id)
+        self.wheel = node_id
+        #: the active 0x2001 CAN bit rate code (taken from 0x2001 at a reset node / power on)
+        self.bitrate = 0
         self._validate = validate
         self._written = written
         self.drive_state = DriveState()

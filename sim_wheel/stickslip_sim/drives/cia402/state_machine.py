@@ -101,7 +101,7 @@ class StateMachines:
             return
         slave.drive_state.cmd_limited = False
         node = self.node
-        node.drives[slave.nid].apply_now(torque, enable, mode, node.plant.t)
+        node.drives[slave.wheel].apply_now(torque, enable, mode, node.plant.t)
 
     def statusword(self, slave: Slave) -> int:
         """0x6041 of the state now (warning, internal limit, CST drive follows)."""
@@ -121,7 +121,7 @@ class StateMachines:
     def reader(self, slave: Slave) -> Callable[..., Any]:
         """The read callback of ``slave``'s live objects (statusword, position, torque...)."""
         node = self.node
-        n = slave.nid
+        n = slave.wheel
 
         def read(index: int, subindex: int, od: Any) -> Any:
             if index == 0x6041:

@@ -33,7 +33,7 @@ from stickslip_sim.config import build_drives, build_plant, emulator_config_of, 
 from stickslip_sim.drives.model import DriveMode
 from stickslip_sim.drives.native import HB_OPERATIONAL, HB_TIMEOUT_HOLD
 from stickslip_sim.harness.realtime import HB_PRE_OPERATIONAL, RealtimeEmulator
-from stickslip_sim.plants.base import IndependentWheels
+from stickslip_sim.plants.base import PLANT_DT, IndependentWheels
 from stickslip_sim.plants.wheel import BlockedWheel, QuarterVehicle
 
 A = CanAdapter()
@@ -210,7 +210,7 @@ def test_command_timeout_engages_hold_when_valid_commands_stop(junk: bool) -> No
     first_to = next(t for t, f in fb1 if f.status & STATUS_TIMEOUT)
     # engaged in plant time command_timeout after the last valid command (which the plant
     # dates to its last whole 1 ms step), visible at the next SYNC: within one tick
-    dt = emulator_config_of(default_config()).plant_dt * 1e9
+    dt = emulator_config_of(default_config()).step(PLANT_DT) * 1e9
     assert last_cmd + timeout * 1e9 - dt <= first_to <= last_cmd + timeout * 1e9 + 10 * MS
     assert all(not f.status & STATUS_TIMEOUT for t, f in fb1 if t < first_to)
     assert all(f.status & STATUS_TIMEOUT and f.status & STATUS_ENABLED  # hold is powered

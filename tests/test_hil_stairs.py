@@ -143,18 +143,20 @@ def lockstep(controller: str) -> Any:
     """The lockstep climb with the daemon's and the emulator's own configuration.
 
     Both processes run with no ``--config``: the built-in defaults, whose controller
-    parameters and ``[emulator]`` plant (wheel J, B, friction, plant_dt) are used here too.
+    parameters and ``[emulator]`` plant (wheel J, B, friction, the stairs plant's step) are
+    used here too.
     """
     from dataclasses import replace
 
     from stickslip_fw.config import default_config
     from stickslip_sim.config import emulator_config_of
+    from stickslip_sim.stairs import plant_step
     from stickslip_sim.stairs.geometry import default_robot
 
     cfg = default_config()
     e = emulator_config_of(cfg)
     scn = StairsScenario(geometry=replace(default_robot(), J=e.wheel.J, B=e.wheel.B),
-                         friction=e.friction, plant_dt=e.plant_dt, period=cfg.loop.period)
+                         friction=e.friction, plant_dt=plant_step(e), period=cfg.loop.period)
     return run_stairs(controller, scn, traction=cfg.traction, pid=cfg.velocity)  # type: ignore[arg-type]
 
 

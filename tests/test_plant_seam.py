@@ -11,11 +11,13 @@
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import subprocess
 import sys
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -34,6 +36,7 @@ from stickslip_sim.config import (
     build_plant,
     emulator_config,
     emulator_config_of,
+    own_step,
     register_plant,
 )
 from stickslip_sim.drives.model import DriveBank, DriveMode, DriveModel, DriveParams
@@ -42,6 +45,7 @@ from stickslip_sim.harness.lockstep import LockstepRunner, WheelScenario, run_wh
 from stickslip_sim.plants.base import IndependentWheels, Plant, WheelTruth
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.plants.wheel import NormalForce, QuarterVehicle, WheelParams, WheelPlant
+from stickslip_sim.stairs.contact import PLANT_DT as STAIRS_DT
 
 A = CanAdapter()
 ROOT = Path(__file__).resolve().parents[1]
@@ -290,7 +294,8 @@ def test_one_source_of_defaults() -> None:
     assert (e.vehicle.mass, e.vehicle.f_load, e.vehicle.c_load) == (5.5, 20.0, 400.0)
     assert e.wheel == WheelParams() == WheelScenario().wheel
     assert e.friction == FrictionParams() and e.normal == NormalForce()
-    assert e.drive == DriveParams() and e.plant_dt == WheelScenario().plant_dt
+    assert e.drive == DriveParams() and e.plant_dt is None  # unset: each plant's own step
+    assert e.step(1.0) == 1.0 and own_step("wheel") == WheelScenario().plant_dt
     assert (e.plant, e.body, e.heartbeat_period) == ("wheel", "blocked", 0.1)
 
 
@@ -318,12 +323,43 @@ def test_stairs_kind_builds_the_robot_behind_six_drives() -> None:
     e = emulator_config({"plant": "stairs"})
     plant = build_plant(e)
     assert plant.nodes == (1, 2, 3, 4, 5, 6)
-    assert plant.body() is not None and plant.dt == e.plant_dt
+    assert plant.body() is not None and plant.dt == STAIRS_DT  # its own converged step
     drives = build_drives(e)
     for _ in range(20):  # one plant step for all wheels, torques from every drive
         plant.step({n: d.torque(plant.t, plant.theta(n), plant.omega(n))
                     for n, d in drives.items()})
-    assert plant.t == pytest.approx(20 * e.plant_dt)
+    assert plant.t == pytest.approx(20 * STAIRS_DT)
+
+
+def test_the_stairs_plant_owns_its_step_and_an_explicit_plant_dt_wins() -> None:
+    """The shipped config leaves plant_dt unset: the stairs plant runs at the contact's
+    converged step (0.5 ms), the wheel plant at Table 2's 1 ms; a plant_dt set wins."""
+    shipped = emulator_config_of(load_config(ROOT / "config" / "robot.toml"))
+    assert shipped.plant_dt is None
+    assert build_plant(replace(shipped, plant="stairs")).dt == STAIRS_DT == 5e-4
+    assert build_plant(shipped).dt == WheelScenario().plant_dt == 1e-3
+    e = emulator_config({"plant": "stairs", "plant_dt": 0.001})
+    assert build_plant(e).dt == 0.001
+
+
+def test_emulate_reports_its_plant_step(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+    from stickslip_cli.main import cli
+
+    for toml, dt, source, note in (
+            ("", 5e-4, "the stairs plant's own", ""),
+            ("[emulator]\nplant_dt = 0.001\n", 1e-3, "[emulator] plant_dt",
+             "emulate: plant 'stairs' steps at 1 ms, set by [emulator] plant_dt (its own "
+             "step: 0.5 ms)\n")):
+        c = tmp_path / f"c{dt}.toml"
+        c.write_text(toml)
+        r = CliRunner().invoke(cli, ["emulate", "--plant", "stairs", "--config", str(c),
+                                     "-i", "virtual", "-c", f"plant-dt-{dt}",
+                                     "--duration", "0.05"])
+        assert r.exit_code == 0, r.output
+        assert r.stderr == note
+        d = json.loads(r.stdout)
+        assert (d["plant_dt_s"], d["plant_dt_from"]) == (dt, source)
 
 
 def test_cli_emulate_unknown_plant_is_one_clear_line() -> None:

@@ -46,6 +46,7 @@ __all__ = [
     "build_plant",
     "emulator_config",
     "emulator_config_of",
+    "own_step",
     "register_plant",
     "wheel_plant",
 ]
@@ -66,7 +67,13 @@ class EmulatorConfig:
     vehicle: QuarterVehicle = field(default_factory=QuarterVehicle)  # used if body = "vehicle"
     drive: DriveParams = field(default_factory=DriveParams)
     heartbeat_period: float = HEARTBEAT_PERIOD  # [s]
-    plant_dt: float = PLANT_DT  # [s] plant integration step
+    #: [s] plant integration step; None: the plant's own (``wheel``: Table 2's 1 ms,
+    #: ``stairs``: the contact's converged 0.5 ms); a value set here wins for every plant
+    plant_dt: float | None = None
+
+    def step(self, own: float) -> float:
+        """The plant step [s]: ``plant_dt`` if set, else the plant's ``own``."""
+        return self.plant_dt if self.plant_dt is not None else own
 
 
 #: TOML key of ``[emulator]`` -> (group field of EmulatorConfig or None, field in the group).
@@ -186,7 +193,7 @@ def emulator_config(
     if fr.mu_k > fr.mu_s:  # a surface whose sliding friction exceeds its grip: not a real one
         raise err("mu_k", f"must be <= mu_s ({fr.mu_s!r}), got {fr.mu_k!r}")
     if loop_period is not None:
-        if cfg.plant_dt > loop_period:
+        if cfg.plant_dt is not None and cfg.plant_dt > loop_period:
             raise err("plant_dt", f"must be <= the loop period ({loop_period!r}), got "
                                   f"{cfg.plant_dt!r}")
         if cfg.drive.command_timeout < loop_period:
@@ -237,7 +244,7 @@ def wheel_plant(cfg: EmulatorConfig) -> WheelPlant:
 
 
 def _build_wheels(cfg: EmulatorConfig, nodes: tuple[int, ...]) -> Plant:
-    return IndependentWheels(wheel_plant(cfg), nodes, cfg.plant_dt)
+    return IndependentWheels(wheel_plant(cfg), nodes, cfg.step(PLANT_DT))
 
 
 def _build_stairs(cfg: EmulatorConfig, nodes: tuple[int, ...]) -> Plant:
@@ -263,6 +270,18 @@ def _build_stairs(cfg: EmulatorConfig, nodes: tuple[int, ...]) -> Plant:
 
 register_plant("wheel", _build_wheels)
 register_plant("stairs", _build_stairs)
+
+
+def own_step(kind: str) -> float | None:
+    """[s] the step plant kind ``kind`` runs at when ``[emulator] plant_dt`` is unset (None:
+    a registered kind that does not say)."""
+    if kind == "wheel":
+        return PLANT_DT
+    if kind == "stairs":
+        from stickslip_sim.stairs.contact import PLANT_DT as STAIRS_DT
+
+        return STAIRS_DT
+    return None
 
 
 def build_plant(cfg: EmulatorConfig, nodes: Iterable[int] = NODES) -> Plant:

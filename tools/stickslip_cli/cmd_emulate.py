@@ -109,8 +109,10 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
             truth: bool, stats_json: Path | None, force: bool, faults: str | None) -> None:
     """Play the six Maxon drives: answer each SYNC, apply commands, heartbeat, watchdog.
 
-    One plant behind all drives steps at [emulator] plant_dt (1 ms) locked to the wall
-    clock; each drive answers a SYNC at once with its encoder sampled at SYNC time, applies a torque
+    One plant behind all drives steps at its own step (wheel 1 ms, stairs 0.5 ms: the
+    contact's converged one) or at [emulator] plant_dt if the config sets it (reported on
+    stderr when that differs from the plant's own), locked to the wall clock; each drive
+    answers a SYNC at once with its encoder sampled at SYNC time, applies a torque
     command at the next SYNC, and engages its timeout action (default hold) when valid torque
     commands stop for [emulator] command_timeout. Stops on SIGTERM/SIGINT (or --duration,
     or with --until-finish at the end of the climb) and prints a JSON summary (with the stairs
@@ -124,7 +126,7 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     from stickslip_fw.config import NODES
     from stickslip_fw.runtime.rt import RtConfig
     from stickslip_fw.wire.ds402 import TorqueScale
-    from stickslip_sim.config import build_plant, emulator_config_of
+    from stickslip_sim.config import build_plant, emulator_config_of, own_step
     from stickslip_sim.harness.realtime import RealtimeEmulator
 
     cfg = load(config_path)
@@ -133,6 +135,10 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         ecfg = dataclasses.replace(ecfg, plant=plant)
     # a plant that cannot be built fails here, in one line, before the bus opens
     the_plant = build_plant(ecfg, nodes if nodes is not None else NODES)
+    own = own_step(ecfg.plant)
+    if ecfg.plant_dt is not None and own is not None and ecfg.plant_dt != own:
+        click.echo(f"emulate: plant {ecfg.plant!r} steps at {ecfg.plant_dt * 1e3:g} ms, set by "
+                   f"[emulator] plant_dt (its own step: {own * 1e3:g} ms)", err=True)
     until = None
     if until_finish:
         if the_plant.body() is None:
@@ -170,6 +176,9 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
 
         summary["faults"] = bus.counts()
         can.BusABC.shutdown(bus)  # the wrapper; the wrapped bus was shut down above
+    summary["plant_dt_s"] = the_plant.dt
+    summary["plant_dt_from"] = ("[emulator] plant_dt" if ecfg.plant_dt is not None
+                                else f"the {ecfg.plant} plant's own")
     write_stats(stats_json, summary, force)
     echo_json(summary)
 

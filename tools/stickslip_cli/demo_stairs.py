@@ -78,17 +78,18 @@ class Climb:
 def scenario_of(cfg: RobotConfig, max_time: float | None = None) -> Any:
     """The lockstep twin of the emulator's stairs plant for ``cfg`` (a ``StairsScenario``).
 
-    The emulator builds the robot with ``[emulator]`` J, B, friction and plant_dt; the same
-    values go into the scenario, with the daemon's loop period. ``max_time`` [s] of plant
-    time overrides the 120 s limit.
+    The emulator builds the robot with ``[emulator]`` J, B, friction and its step
+    (:func:`stickslip_sim.stairs.plant_step`); the same values go into the scenario, with
+    the daemon's loop period. ``max_time`` [s] of plant time overrides the 120 s limit.
     """
     from stickslip_sim.config import emulator_config_of
+    from stickslip_sim.stairs import plant_step
     from stickslip_sim.stairs.geometry import default_robot
     from stickslip_sim.stairs.scenario import StairsScenario
 
     e = emulator_config_of(cfg)
     scn = StairsScenario(geometry=replace(default_robot(), J=e.wheel.J, B=e.wheel.B),
-                         friction=e.friction, plant_dt=e.plant_dt, period=cfg.loop.period)
+                         friction=e.friction, plant_dt=plant_step(e), period=cfg.loop.period)
     return scn if max_time is None else replace(scn, max_time=max_time)
 
 
@@ -105,9 +106,8 @@ def climbs_of(cfg: RobotConfig, scn: Any, tuned: PIDParams) -> list[Climb]:
 
 def write_climb_config(path: Path, base: Path | None, pid: PIDParams) -> Path:
     """Write the robot config ``base`` (None: the built-in defaults) with ``[velocity]`` kp,
-    ki, kd [Nm s/rad, Nm/rad, Nm s] set from ``pid`` to ``path``, and ``[emulator] plant_dt``
-    the stairs contact's converged step (0.5 ms, docs/robot.md) unless ``base`` sets it;
-    validated by loading it."""
+    ki, kd [Nm s/rad, Nm/rad, Nm s] set from ``pid`` to ``path`` (the stairs plant's step is
+    its own unless ``base`` sets ``[emulator] plant_dt``); validated by loading it."""
     import tomlkit
 
     doc = tomlkit.parse(base.read_text(encoding="utf-8")) if base is not None else \
@@ -120,13 +120,6 @@ def write_climb_config(path: Path, base: Path | None, pid: PIDParams) -> Path:
     vel = doc["velocity"]
     for k in ("kp", "ki", "kd"):
         vel[k] = float(getattr(pid, k))
-    emu = doc.get("emulator")
-    if emu is None or "plant_dt" not in emu:  # the stairs plant's converged step, not Table 2's
-        from stickslip_sim.stairs.contact import PLANT_DT
-
-        if emu is None:
-            doc.add("emulator", tomlkit.table())
-        doc["emulator"]["plant_dt"] = PLANT_DT
     if base is not None and "loop" in doc and "trace" in doc["loop"]:
         doc["loop"]["trace"] = ""  # the demo passes --trace itself
     path.write_text(tomlkit.dumps(doc), encoding="utf-8")

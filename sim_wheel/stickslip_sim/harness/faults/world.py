@@ -60,7 +60,7 @@ class SimWorld:
         self.drives = build_drives(e, played)
         self.emu = DriveEmulatorNode(self.plant, self.drives, self.adapter, e.heartbeat_period)
         self.t_ns = 1_000_000_000  # the daemon's monotonic clock starts somewhere
-        self._dt_ns = round(e.plant_dt * 1e9)
+        self._dt_ns = round(self.plant.dt * 1e9)
         self._p0: int | None = None  # clock at plant time 0 (the first SYNC)
         self.steps = 0
         self._latency_ns = round(latency * 1e9)

@@ -31,7 +31,7 @@ import secrets
 import stat
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NoReturn
 
 __all__ = ["AtomicFile", "OutputFileError", "check_target", "replace_atomic", "write_atomic",
            "write_via"]
@@ -234,16 +234,8 @@ class AtomicFile:
                     raise OutputFileError(errno.EEXIST, f"{self.path} appeared while writing; "
                                           "nothing was written") from None
                 self._unlink_tmp()
-        except OutputFileError:
-            self.abort()
-            raise
-        except OSError as exc:
-            self.abort()
-            raise OutputFileError(exc.errno or errno.EIO,
-                                  f"{self.path}: cannot write: {exc.strerror or exc}") from None
-        except BaseException:
-            self.abort()
-            raise
+        except BaseException as exc:
+            self.fail(exc)
         self.done = True
         with contextlib.suppress(OSError):
             dfd = os.open(self.path.parent, os.O_RDONLY)
@@ -252,6 +244,15 @@ class AtomicFile:
             finally:
                 os.close(dfd)
         return self.path
+
+    def fail(self, exc: BaseException) -> NoReturn:
+        """After ``exc`` while writing: :meth:`abort`, then raise ``exc``, an OSError as an
+        :class:`OutputFileError` (one line naming the file)."""
+        self.abort()
+        if isinstance(exc, OSError) and not isinstance(exc, OutputFileError):
+            raise OutputFileError(exc.errno or errno.EIO,
+                                  f"{self.path}: cannot write: {exc.strerror or exc}") from None
+        raise exc
 
     def abort(self) -> None:
         """Close and remove the temporary file; the target is untouched."""
@@ -294,13 +295,8 @@ def write_via(path: str | Path, writer: Callable[[Path], object], *, force: bool
                    suffix="".join(p.suffixes[-1:]) if suffix is None else suffix)
     try:
         writer(f.tmp)
-    except OSError as exc:
-        f.abort()
-        raise OutputFileError(exc.errno or errno.EIO,
-                              f"{p}: cannot write: {exc.strerror or exc}") from None
-    except BaseException:
-        f.abort()
-        raise
+    except BaseException as exc:
+        f.fail(exc)
     return f.commit()
 
 

@@ -6,7 +6,7 @@ A thin shell over :mod:`stickslip_fw.bringup.drives`; the bus comes from the com
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -431,6 +431,19 @@ def _params_cmd(fn: Any) -> Any:
         raise click.ClickException(str(exc)) from None
 
 
+def _act(bus_opts: dict[str, Any], timeout: float, as_json: bool, act: Callable[[Any], Any],
+         said: Callable[[Any], tuple[dict[str, Any], str]]) -> None:
+    """``act(link)`` on a DriveLink (ObjectError as one line), then ``said(result)``'s JSON
+    (--json) or its line."""
+    with _link(bus_opts, timeout) as link:
+        res = _params_cmd(lambda: act(link))
+    doc, line = said(res)
+    if as_json:
+        echo_json(doc)
+    else:
+        click.echo(line)
+
+
 @drives.command("info", short_help="Device type, name, versions and identity of a node.")
 @click.argument("node", type=_NODE)
 @_common
@@ -524,13 +537,9 @@ def store(node: int, timeout: float, as_json: bool, **bus_opts: Any) -> None:
     from stickslip_fw.bringup.params import storage_text
     from stickslip_fw.bringup.params import store as save
 
-    with _link(bus_opts, timeout) as link:
-        bits = save(link, node)
-    if as_json:
-        echo_json({"node": node, "stored": True, "capability": bits})
-    else:
-        click.echo(f"node {node}: parameters stored (0x1010:1 reads 0x{bits:08X}: "
-                   f"{storage_text(bits)})")
+    _act(bus_opts, timeout, as_json, lambda link: save(link, node), lambda bits: (
+        {"node": node, "stored": True, "capability": bits},
+        f"node {node}: parameters stored (0x1010:1 reads 0x{bits:08X}: {storage_text(bits)})"))
 
 
 @drives.command("nmt", short_help="NMT start, stop, pre-operational or reset of a node.")
@@ -572,13 +581,10 @@ def node_id(node: int, new: int, timeout: float, as_json: bool, **bus_opts: Any)
     if its DIP switches leave the id to 0x2000). Refused if NEW answers already."""
     from stickslip_fw.bringup.params import set_node_id
 
-    with _link(bus_opts, timeout) as link:
-        _params_cmd(lambda: set_node_id(link, node, new))
-    if as_json:
-        echo_json({"node": node, "node_id": new, "stored": True})
-    else:
-        click.echo(f"node {node}: node id 0x2000 = {new}, stored; active after `stickslip "
-                   f"drives nmt reset {node}` or a power cycle")
+    _act(bus_opts, timeout, as_json, lambda link: set_node_id(link, node, new), lambda _: (
+        {"node": node, "node_id": new, "stored": True},
+        f"node {node}: node id 0x2000 = {new}, stored; active after `stickslip drives nmt "
+        f"reset {node}` or a power cycle"))
 
 
 @drives.command("bitrate", short_help="Change a node's CAN bit rate (EPOS4 0x2001), stored.")
@@ -592,14 +598,11 @@ def bitrate(node: int, kbit: str, timeout: float, as_json: bool, **bus_opts: Any
     the adapter (and every other node) to the same bit rate."""
     from stickslip_fw.bringup.params import BITRATES, set_bitrate
 
-    with _link(bus_opts, timeout) as link:
-        _params_cmd(lambda: set_bitrate(link, node, kbit))
-    if as_json:
-        echo_json({"node": node, "bitrate": kbit, "code": BITRATES[kbit], "stored": True})
-    else:
-        click.echo(f"node {node}: CAN bit rate 0x2001 = {BITRATES[kbit]} ({kbit}"
-                   f"{'' if kbit == 'auto' else ' kbit/s'}), stored; active after `stickslip "
-                   f"drives nmt reset {node}` or a power cycle")
+    unit = "" if kbit == "auto" else " kbit/s"
+    _act(bus_opts, timeout, as_json, lambda link: set_bitrate(link, node, kbit), lambda _: (
+        {"node": node, "bitrate": kbit, "code": BITRATES[kbit], "stored": True},
+        f"node {node}: CAN bit rate 0x2001 = {BITRATES[kbit]} ({kbit}{unit}), stored; active "
+        f"after `stickslip drives nmt reset {node}` or a power cycle"))
 
 
 COMMANDS: list[click.Command] = [drives]

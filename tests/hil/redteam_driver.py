@@ -28,6 +28,7 @@ import signal
 import struct
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -100,34 +101,46 @@ def read_drive(bus: can.BusABC, at: float) -> dict[str, Any]:
             "statusword": sdo_read(bus, 0x6041), "nmt": nmt_state(bus)}
 
 
+def attack_for(bus: can.BusABC, act: Callable[[float], None], seconds: float = 3.0,
+               marks: tuple[float, ...] = (1.5, 2.9)) -> list[dict[str, Any]]:
+    """Run ``act(t)`` over and over for ``seconds`` [s] (``t`` since the start); drive 2
+    read (:func:`read_drive`) at each of ``marks`` [s]. Returns the reads."""
+    reads = []
+    left = list(marks)
+    t0 = time.monotonic()
+    while (t := time.monotonic() - t0) < seconds:
+        if left and t >= left[0]:
+            left.pop(0)
+            reads.append(read_drive(bus, t))
+        act(t)
+    return reads
+
+
 def rpdo2_rogue(bus: can.BusABC, daemon: Child) -> dict[str, Any]:
     writes = [(0x1401, 1, 0x80000302, 4), (0x1601, 0, 0, 1), (0x1601, 1, 0x60710010, 4),
               (0x1601, 0, 1, 1), (0x1401, 2, 1, 1), (0x1401, 1, 0x240, 4)]
     acks = [sdo_write(bus, *w) for w in writes]
     rogue = _frame(0x240, struct.pack("<h", 700))
-    reads, answered = [], 0
-    t0 = time.monotonic()
-    marks = [1.5, 2.9]
-    while (t := time.monotonic() - t0) < 3.0:
-        if marks and t >= marks[0]:
-            marks.pop(0)
-            reads.append(read_drive(bus, t))
+    answered = 0
+
+    def answer_sync(_t: float) -> None:
+        nonlocal answered
         m = bus.recv(0.02)
         if m is not None and m.arbitration_id == 0x080:
             bus.send(rogue)
             answered += 1
+
+    reads = attack_for(bus, answer_sync)
     return {"sdo_acks": acks, "syncs_answered": answered, "reads": reads}
 
 
 def rpdo1_flood(bus: can.BusABC, daemon: Child) -> dict[str, Any]:
     flood = _frame(0x200 + DRIVE, struct.pack("<Hh", 0x0F, 785))
-    sent, reads = 0, []
+    sent = 0
     t0 = time.monotonic()
-    marks = [1.5, 2.9]
-    while (t := time.monotonic() - t0) < 3.0:
-        if marks and t >= marks[0]:
-            marks.pop(0)
-            reads.append(read_drive(bus, t))
+
+    def send_due(t: float) -> None:
+        nonlocal sent
         due = int(t * 5000.0)  # 5 kHz, paced by the clock
         while sent < due:
             try:
@@ -135,6 +148,8 @@ def rpdo1_flood(bus: can.BusABC, daemon: Child) -> dict[str, Any]:
             except can.CanError:
                 break
             sent += 1
+
+    reads = attack_for(bus, send_due)
     return {"sent": sent, "rate_hz": round(sent / max(time.monotonic() - t0, 1e-9)),
             "reads": reads}
 

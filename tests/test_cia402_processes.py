@@ -7,6 +7,8 @@ a private network namespace, or vcan0), driven by tests/hil/cia402_tools_driver.
 * ``drives get``, ``drives set`` (read back) and ``drives jog`` (limited by the config and by
   the drive's 0x6072, confirmed, disabled again) work against the emulator; ``jog`` refuses,
   sending nothing to the drive, while a daemon's SYNC is on the bus.
+* ``drives node-id`` / ``drives bitrate`` then ``drives nmt reset``: the emulated drive
+  answers on its new id (the old one silent) at its new bit rate, and renumbers back.
 
 Only what host timing cannot change is asserted. A daemon may exit 1 only because a starved
 host delayed the drives' answers: its summary then says so (only "not confirmed" problems,
@@ -135,3 +137,21 @@ def test_jog_refuses_while_a_daemon_runs_and_sends_nothing(res: dict[str, Any]) 
         if s["node"] in confirmed:
             assert s["error_register"] == 0 and s["state"] in DISABLED, s
     assert res["emulate_rc"] == 0
+
+
+def test_node_id_and_bit_rate_change_take_effect_after_reset_node(res: dict[str, Any]) -> None:
+    node_id = _steps(res, "drives", "node-id")
+    assert [s["rc"] for s in node_id] == [0, 0], node_id
+    (rate,) = _steps(res, "drives", "bitrate")
+    assert rate["rc"] == 0 and json.loads(rate["out"])["code"] == 2, rate
+    resets = _steps(res, "drives", "nmt", "reset")
+    assert [json.loads(s["out"])["node_id"] for s in resets] == [9, 2], resets
+    info9 = _steps(res, "drives", "info", "9")[0]
+    assert info9["rc"] == 0 and json.loads(info9["out"])["identity"]["serial"] == 2, info9
+    assert _value(_steps(res, "drives", "get", "9", "0x2001")[0]) == 2  # 500 kbit/s stored
+    (old,) = _steps(res, "drives", "get", "2", "0x1000")
+    assert old["rc"] == 1 and "node 2: does not answer" in old["err"], old
+    (info2,) = _steps(res, "drives", "info", "2")
+    assert info2["rc"] == 0, info2
+    d2 = res["emulate"]["drives"]["2"]  # the emulator's own report of the drive on wheel 2
+    assert (d2["node_id"], d2["bitrate"]) == (2, "500"), d2

@@ -8,7 +8,10 @@ run --profile cia402 --duration 2`` to its own stop; then ``drives get N 0x1001`
 get N 0x6041`` for N = 1..6, ``drives set 2 0x6072`` (max torque) with read-back, ``drives jog
 2`` beyond that limit and beyond ``[drives] max_torque``, and the limit restored. Phase B: a
 second daemon runs; once its SYNC is on the bus, ``drives jog 2`` (to be refused); then the
-daemon is stopped by SIGTERM and ``drives status`` reads all six. Writes OUT/result.json:
+daemon is stopped by SIGTERM and ``drives status`` reads all six. Phase C: drive 2 renumbered
+as an EPOS4 is (``drives node-id 2 9``, ``drives bitrate 2 500``, ``drives nmt reset 2``),
+read as node 9 (``drives info 9``, ``drives get 9 0x2001``) while node 2 is silent, then
+back to 2 the same way. Writes OUT/result.json:
 every command's argv, exit code, stdout and stderr, and both daemons' summaries.
 """
 
@@ -18,6 +21,7 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +36,30 @@ HANG_S = 60.0  # a command that takes longer hangs
 #: listen ends at the first SYNC, so 5 s only outlasts a stalled daemon
 SLOW = ("--timeout", "5")
 TOOLS_TOML = '[drives]\nprofile = "cia402"\nstep_timeout = 5.0\n'
+
+
+class Steps(list[dict[str, Any]]):
+    """The commands a driver ran: argv, exit code, stdout, stderr and wall times t0, t1
+    [s]; ``drives`` commands run with ``extra`` (the hang bounds, the tools config)."""
+
+    def __init__(self, bus: Sequence[str], extra: Sequence[str]) -> None:
+        super().__init__()
+        self.bus, self.extra = tuple(bus), tuple(extra)
+
+    def record(self, argv: list[str], r: Any, t0: float) -> dict[str, Any]:
+        """Keep a finished command (``r``: a CompletedProcess) started at ``t0``."""
+        step = {"argv": argv, "rc": r.returncode, "out": r.stdout, "err": r.stderr, "t0": t0,
+                "t1": time.time()}
+        self.append(step)
+        return step
+
+    def cli(self, *args: str) -> dict[str, Any]:
+        """Run ``stickslip ARGS`` on the bus to its end (at most HANG_S) and keep it."""
+        t0 = time.time()
+        extra = self.extra if args[0] == "drives" else ()
+        r = subprocess.run(stickslip_cmd(*args, *self.bus, *extra), capture_output=True,
+                           text=True, timeout=HANG_S)
+        return self.record(["stickslip", *args], r, t0)
 
 
 def wait_for(iface: str, channel: str, ids: set[int], child: Child,
@@ -58,19 +86,10 @@ def wait_for(iface: str, channel: str, ids: set[int], child: Child,
 def main() -> None:
     out, iface, channel = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
     bus = ["--interface", iface, "--channel", channel]
-    steps: list[dict[str, Any]] = []
-
     tools = out / "tools.toml"
     tools.write_text(TOOLS_TOML)
-
-    def cli(*args: str) -> dict[str, Any]:
-        argv = ["stickslip", *args]
-        extra = (*SLOW, "--config", str(tools)) if args[0] == "drives" else ()
-        r = subprocess.run(stickslip_cmd(*args, *bus, *extra), capture_output=True, text=True,
-                           timeout=HANG_S)
-        step = {"argv": argv, "rc": r.returncode, "out": r.stdout, "err": r.stderr}
-        steps.append(step)
-        return step
+    steps = Steps(bus, (*SLOW, "--config", str(tools)))
+    cli = steps.cli
 
     res: dict[str, Any] = {"steps": steps}
     children: list[Child] = []
@@ -107,7 +126,19 @@ def main() -> None:
         res["run_b_rc"] = daemon.stop(HANG_S)
         res["run_b"] = json.loads((out / "run_b.json").read_text())
         cli("drives", "status", *map(str, NODES), "--json")
+
+        # phase C: node id and bit rate stored, active after NMT reset node; and back
+        cli("drives", "node-id", "2", "9", "--json")
+        cli("drives", "bitrate", "2", "500", "--json")
+        cli("drives", "nmt", "reset", "2", "--json")
+        cli("drives", "info", "9", "--json")
+        cli("drives", "get", "9", "0x2001", "--json")
+        cli("drives", "get", "2", "0x1000", "--json")  # silent now: exit 1
+        cli("drives", "node-id", "9", "2", "--json")
+        cli("drives", "nmt", "reset", "9", "--json")
+        cli("drives", "info", "2", "--json")
         res["emulate_rc"] = emu.stop(HANG_S)
+        res["emulate"] = json.loads((out / "emulate.json").read_text())
     finally:
         kill_remaining(children)
         (out / "result.json").write_text(json.dumps(res, indent=1))

@@ -37,7 +37,7 @@ from stickslip_fw.runtime.bus import open_bus
 from stickslip_sim.harness.launch import EMULATOR_RT, Child, kill_remaining, stickslip_cmd
 
 sys.path.insert(0, str(Path(__file__).parent))
-from cia402_tools_driver import HANG_S, NODES, SLOW, TOOLS_TOML, wait_for
+from cia402_tools_driver import HANG_S, NODES, SLOW, TOOLS_TOML, Steps, wait_for
 
 KEEP = {0x082, 0x083, 0x000, 0x080, 0x77E, 0x77F}  # EMCY 2/3, NMT, SYNC, guard, daemon
 
@@ -56,22 +56,11 @@ class Recorder(can.Listener):
 def main() -> None:
     out, iface, channel = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
     bus = ["--interface", iface, "--channel", channel]
-    steps: list[dict[str, Any]] = []
     tools = out / "tools.toml"
     tools.write_text(TOOLS_TOML)
     extra = (*SLOW, "--config", str(tools))
-
-    def record(argv: list[str], r: Any, t0: float) -> dict[str, Any]:
-        step = {"argv": argv, "rc": r.returncode, "out": r.stdout, "err": r.stderr, "t0": t0,
-                "t1": time.time()}
-        steps.append(step)
-        return step
-
-    def cli(*args: str) -> dict[str, Any]:
-        t0 = time.time()
-        r = subprocess.run(stickslip_cmd(*args, *bus, *extra), capture_output=True, text=True,
-                           timeout=HANG_S)
-        return record(["stickslip", *args], r, t0)
+    steps = Steps(bus, extra)
+    cli, record = steps.cli, steps.record
 
     res: dict[str, Any] = {"steps": steps}
     children: list[Child] = []

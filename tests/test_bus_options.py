@@ -6,13 +6,10 @@ given."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-import threading
-import time
 import uuid
-from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import click
@@ -21,7 +18,8 @@ from click.testing import CliRunner
 from stickslip_cli.busopts import resolve_bus
 from stickslip_cli.main import cli
 from stickslip_fw.config import load_config
-from stickslip_fw.wire.frames import CanAdapter, Sync
+from stickslip_fw.wire.frames import CanAdapter
+from virtual_sender import sending, sync_frames
 
 ADAPTER = CanAdapter()
 BUS_COMMANDS = [["run"], ["emulate"], ["log", "x.log"], ["monitor"], ["tune", "get", "k_i"],
@@ -39,29 +37,9 @@ def _channel() -> str:
     return f"test-busopts-{uuid.uuid4().hex[:8]}"
 
 
-@contextlib.contextmanager
-def _sending(channel: str) -> Iterator[None]:
+def _sending(channel: str) -> Any:
     """SYNC frames on a virtual channel every 2 ms while inside."""
-    stop = threading.Event()
-
-    def sender() -> None:
-        tx = can.Bus(interface="virtual", channel=channel)
-        k = 0
-        try:
-            while not stop.is_set():
-                tx.send(ADAPTER.to_message(Sync(k & 0xFF)))
-                k += 1
-                time.sleep(0.002)
-        finally:
-            tx.shutdown()
-
-    th = threading.Thread(target=sender, daemon=True)
-    th.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        th.join(2)
+    return sending(channel, sync_frames, 0.002)
 
 
 @pytest.mark.parametrize("cmd", BUS_COMMANDS, ids=lambda c: " ".join(c))

@@ -6,11 +6,7 @@ passed through to ``can.Bus``; bad values are one ``Error`` line and a non-zero 
 
 from __future__ import annotations
 
-import contextlib
-import threading
-import time
 import uuid
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +18,7 @@ from stickslip_cli.busopts import BusExtras, resolve_bus
 from stickslip_cli.main import cli
 from stickslip_fw.config import ConfigError, load_config
 from stickslip_fw.runtime.bus import open_bus, parse_bus_kwargs, parse_filters, software_filters
+from virtual_sender import sending
 
 NO_PYCAN_ENV = {"CAN_INTERFACE": None, "CAN_CHANNEL": None, "CAN_BITRATE": None,
                 "CAN_CONFIG": None}
@@ -60,28 +57,10 @@ def bus_calls(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
     return calls
 
 
-@contextlib.contextmanager
-def _sending(channel: str, ids: tuple[int, ...]) -> Iterator[None]:
+def _sending(channel: str, ids: tuple[int, ...]) -> Any:
     """Frames with each of ``ids`` on a virtual channel, a round every 2 ms, while inside."""
-    stop = threading.Event()
-
-    def sender() -> None:
-        tx = can.Bus(interface="virtual", channel=channel)
-        try:
-            while not stop.is_set():
-                for i in ids:
-                    tx.send(can.Message(arbitration_id=i, data=b"\0" * 8, is_extended_id=False))
-                time.sleep(0.002)
-        finally:
-            tx.shutdown()
-
-    th = threading.Thread(target=sender, daemon=True)
-    th.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        th.join(2)
+    return sending(channel, lambda _k: [can.Message(arbitration_id=i, data=b"\0" * 8,
+                                                    is_extended_id=False) for i in ids], 0.002)
 
 
 # ------------------------------------------------------------------------- parsing

@@ -11,8 +11,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
-import time
 import uuid
 from pathlib import Path
 
@@ -24,6 +22,7 @@ from stickslip_cli import cmd_log, cmd_tune
 from stickslip_cli.common import Ctx
 from stickslip_fw.buslog import record
 from stickslip_fw.wire.frames import CanAdapter, CtrlStatus, Feedback, Sync
+from virtual_sender import sending, sync_frames
 
 ADAPTER = CanAdapter()
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,29 +86,9 @@ def test_help(cmd: list[str]) -> None:
 def test_log_cli_max_frames(tmp_path: Path) -> None:
     ch = _channel()
     out = tmp_path / "bus.log"
-    stop = threading.Event()
     sent: list[can.Message] = []
-
-    def sender() -> None:
-        tx = can.Bus(interface="virtual", channel=ch)
-        k = 0
-        try:
-            while not stop.is_set():
-                m = ADAPTER.to_message(Sync(k & 0xFF))
-                tx.send(m)
-                sent.append(m)
-                k += 1
-                time.sleep(0.002)
-        finally:
-            tx.shutdown()
-
-    th = threading.Thread(target=sender, daemon=True)
-    th.start()
-    try:
+    with sending(ch, sync_frames, 0.002, sent):
         r = _run("log", out, "-i", "virtual", "-c", ch, "--max-frames", "25")
-    finally:
-        stop.set()
-        th.join(2)
     assert r.exit_code == 0, r.output
     assert re.search(r"^25 frames recorded to .*bus\.log$", r.stdout.strip())
     back = list(can.LogReader(out))
@@ -260,27 +239,13 @@ def test_decode_cli_errors(tmp_path: Path) -> None:
 
 def test_monitor_once(tmp_path: Path) -> None:
     ch = _channel()
-    stop = threading.Event()
 
-    def sender() -> None:
-        tx = can.Bus(interface="virtual", channel=ch)
-        k = 0
-        try:
-            while not stop.is_set():
-                tx.send(ADAPTER.telemetry_message(5, 2.5, 0.25, 1.75, 3, 0, (False,) * 5, k & 255))
-                tx.send(ADAPTER.to_message(CtrlStatus(12, 34, 1, 0, k & 255)))
-                k += 1
-                time.sleep(0.01)
-        finally:
-            tx.shutdown()
+    def frames(k: int) -> list[can.Message]:
+        return [ADAPTER.telemetry_message(5, 2.5, 0.25, 1.75, 3, 0, (False,) * 5, k & 255),
+                ADAPTER.to_message(CtrlStatus(12, 34, 1, 0, k & 255))]
 
-    th = threading.Thread(target=sender, daemon=True)
-    th.start()
-    try:
+    with sending(ch, frames, 0.01):
         r = _run("monitor", "-i", "virtual", "-c", ch, "--once", "--duration", "0.3")
-    finally:
-        stop.set()
-        th.join(2)
     assert r.exit_code == 0, r.output
     assert "\x1b" not in r.stdout
     lines = r.stdout.strip().splitlines()

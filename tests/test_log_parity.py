@@ -7,7 +7,6 @@ from __future__ import annotations
 import importlib.util
 import logging
 import threading
-import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +18,7 @@ from stickslip_cli.main import cli
 from stickslip_fw.buslog import record
 from stickslip_fw.runtime.bus import BusUnavailable, open_bus
 from stickslip_fw.wire.frames import CanAdapter, Sync
+from virtual_sender import sending, sync_frames
 
 ADAPTER = CanAdapter()
 
@@ -93,31 +93,13 @@ def _cli(*args: object) -> object:
 
 def test_log_cli_append_and_rotate(tmp_path: Path) -> None:
     ch = f"parity-cli-{uuid.uuid4().hex[:8]}"
-    stop = threading.Event()
-
-    def sender() -> None:
-        tx = can.Bus(interface="virtual", channel=ch)
-        k = 0
-        try:
-            while not stop.is_set():
-                tx.send(ADAPTER.to_message(Sync(k & 0xFF)))
-                k += 1
-                time.sleep(0.001)
-        finally:
-            tx.shutdown()
-
-    th = threading.Thread(target=sender, daemon=True)
-    th.start()
-    try:
+    with sending(ch, sync_frames, 0.001):
         f = tmp_path / "run.log"
         r1 = _cli("log", f, "-i", "virtual", "-c", ch, "--max-frames", "20")
         r2 = _cli("log", f, "-a", "-i", "virtual", "-c", ch, "--max-frames", "15")
         g = tmp_path / "rot" / "big.csv"
         g.parent.mkdir()
         r3 = _cli("log", g, "-s", "1500", "-i", "virtual", "-c", ch, "--max-frames", "200")
-    finally:
-        stop.set()
-        th.join(2)
     assert r1.exit_code == 0 and r2.exit_code == 0, (r1.output, r2.output)
     assert "15 frames recorded to" in r2.stdout and "(appended)" in r2.stdout
     assert len(_counters(f)) == 35

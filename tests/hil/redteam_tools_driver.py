@@ -113,8 +113,10 @@ def main() -> None:
         jp = subprocess.Popen(stickslip_cmd(*argv, *bus, *extra), stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)  # the jog is up and listening (its listen is 10 s)
-        daemon = Child("run", ["run", "--profile", "cia402", *bus, "--duration", "120",
+        daemon = Child("run", ["run", "--profile", "cia402", *bus, "--duration", "900",
                                "--stats-json", str(out / "run.json"), "--force"], out)
+        # (900 s: stopped by SIGTERM after step 5; on a loaded host 20 tool runs took 160 s,
+        # past a 120 s daemon, and the last ones then met no daemon)
         children.append(daemon)
         jout, jerr = jp.communicate(timeout=HANG_S)
         record(["stickslip", *argv], subprocess.CompletedProcess(argv, jp.returncode, jout, jerr),

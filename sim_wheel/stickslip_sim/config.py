@@ -277,10 +277,9 @@ def own_step(kind: str) -> float | None:
     a registered kind that does not say)."""
     if kind == "wheel":
         return PLANT_DT
-    if kind == "stairs":
-        from stickslip_sim.stairs.contact import PLANT_DT as STAIRS_DT
-
-        return STAIRS_DT
+    if kind == "stairs":  # its own module says (imported by name, as _build_stairs does)
+        return float(importlib.import_module(f"{__package__}.stairs").plant_step(
+            EmulatorConfig(plant="stairs")))
     return None
 
 

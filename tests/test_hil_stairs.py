@@ -236,25 +236,28 @@ def test_the_emulator_keeps_up_with_the_robot_plant(
     e = climbs[controller]["emulator"]
     info = {k: e[k] for k in ("catch_ups", "max_steps_behind", "step_us", "plant_steps",
                               "syncs_answered", "kernel_rx_used")}
-    # 1 ms plant steps locked to the wall clock: at the last SYNC answered the plant is at
-    # that SYNC's arrival (its kernel receive time, which the bus log also records) since the
-    # first SYNC, plus the half step and the grid's re-centring, to within one step; and at
+    # plant steps (the stairs plant's own 0.5 ms, as the emulator reports) locked to the wall
+    # clock: at the last SYNC answered the plant is at that SYNC's arrival (its kernel receive
+    # time, which the bus log also records) since the first SYNC, plus the half step and the
+    # grid's re-centring, to within one step; and at
     # least syncs - 1 periods on (more when the daemon skipped ticks or a SYNC came late,
     # which the host's load decides, so only the lower bound is a count)
+    dt = e["plant_dt_s"]
+    assert (dt, e["plant_dt_from"]) == (5e-4, "the stairs plant's own")
     span = climbs[controller]["sync_span_s"]
-    expected = span + 0.5e-3 - e["anchor_shift_us"] * 1e-6
-    assert -1e-3 - 5e-5 <= e["plant_time_s"] - expected <= 5e-5, (e["plant_time_s"], span,
-                                                                 e["anchor_shift_us"], info)
+    expected = span + dt / 2 - e["anchor_shift_us"] * 1e-6
+    assert -dt - 5e-5 <= e["plant_time_s"] - expected <= 5e-5, (e["plant_time_s"], span,
+                                                               e["anchor_shift_us"], info)
     assert round(e["plant_time_s"] / PERIOD) >= e["syncs_answered"] - 1, info
     assert e["plant_time_s"] == pytest.approx(climbs[controller]["samples_us"][-1] * 1e-6,
                                               abs=1e-9)
-    assert e["step_us"]["median"] < 500, info  # a step costs well under its 1 ms
+    assert e["step_us"]["median"] < 0.5 * dt * 1e6, info  # a step costs well under its dt
     assert e["catch_ups"] < 0.3 * e["plant_steps"], info  # counted; host stalls only
     assert e["dropped"] == 0 and e["recv_errors"] == 0, info
-    # every drive sample is at a whole plant step of 1 ms; off the 10 ms grid only by jitter
+    # every drive sample is at a whole plant step; off the 10 ms grid only by jitter
     samples = climbs[controller]["samples_us"]
     assert len(samples) == e["syncs_answered"]
-    assert all(u % 1000 == 0 for u in samples)
+    assert all(u % round(dt * 1e6) == 0 for u in samples)
     assert climbs[controller]["off_grid"] <= 0.05 * len(samples), info
 
 

@@ -762,11 +762,14 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None,
                + (f"; robot file {write}" if write else ""))
 
 
-def _family_table(controller: str, climbs: list[dict[str, Any]]) -> str:
-    """Outcomes of a family scan as a rise x run table."""
-    rises = sorted({c["rise"] for c in climbs})
-    runs = sorted({c["run"] for c in climbs})
-    got = {(c["rise"], c["run"]): c["outcome"] for c in climbs}
+def _family_table(controller: str, values: list[dict[str, Any]]) -> str:
+    """Outcomes of a family scan as a rise x run table ("top" where climbed on enough seeds,
+    else the seeds' tops as k/n, or the outcome of a single seed)."""
+    rises = sorted({c["rise"] for c in values})
+    runs = sorted({c["run"] for c in values})
+    got = {(c["rise"], c["run"]): "top" if c["climbed"] else
+           (f"{c['tops']}/{c['seeds']}" if c["seeds"] > 1 else c["outcomes"][0])
+           for c in values}
     lines = [f"{controller}: rise [mm] \\ run [mm]" + "".join(f"{w * 1e3:>8.0f}" for w in runs)]
     for h in rises:
         lines.append(f"{h * 1e3:>{len(lines[0]) - 8 * len(runs)}.0f}"
@@ -783,45 +786,107 @@ def _family_table(controller: str, climbs: list[dict[str, Any]]) -> str:
               help="riser: the stairs' flight at every rise 40-200 mm (10 mm apart) at the "
                    "friction; friction: the stairs at mu_s 0.5-1.0 (mu_k = mu_s - 0.2); "
                    "family: every stairs of the building family (rise x run) at the friction.")
+@click.option("--seeds", "n_seeds", type=click.IntRange(1, 100), default=1, show_default=True,
+              help="Jitter seeds (0..N-1) per value: a value counts as climbed when it reaches "
+                   "the top on --min-tops of them.")
+@click.option("--jitter", "jitter_ms", type=click.FloatRange(0.0, 9.0), default=None,
+              help="SYNC sample jitter bound [ms] of every climb, as sim stairs --jitter "
+                   "(default: 1 with --seeds > 1, else 0).")
+@click.option("--min-tops", type=click.IntRange(1, 100), default=None,
+              help="Seeds that must reach the top for a value to count (default: ceil(0.8 x "
+                   "seeds): 4 of 5).")
+@click.option("--params", "params_file", type=TOML_FILE, default=None,
+              help="TOML with [velocity] and/or [traction] tables (sim stairs --params), e.g. "
+                   "the tuned gains sim_wheel/stickslip_sim/stairs/data/baseline.toml.")
+@click.option("--tuned", "tuned_path", type=TOML_FILE, default=None,
+              help="A tuned file (design suite-tune, data/tuned.toml): the velocity layout "
+                   "runs its velocity contender's per-wheel PIDs.")
+@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="Processes the climbs run on (the same climbs and results as in one).")
 @force_option
 @out_path_option("Write every climb as JSON.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @domain_errors
-def design_reach(controllers: tuple[str, ...], scan: str, out: Path | None, as_json: bool,
+def design_reach(controllers: tuple[str, ...], scan: str, n_seeds: int,
+                 jitter_ms: float | None, min_tops: int | None, params_file: Path | None,
+                 tuned_path: Path | None, workers: int, out: Path | None, as_json: bool,
                  **kw: Any) -> None:
-    """What a robot climbs, by full lockstep climbs (the shipped controllers), one at a time:
-    the tallest riser of a flight like the stairs' at the friction, or the lowest friction
-    pair at which it climbs the stairs."""
+    """What a robot climbs, by full lockstep climbs (the shipped controllers unless --params
+    or --tuned): the tallest riser of a flight like the stairs' at the friction, or the
+    lowest friction pair at which it climbs the stairs; over --seeds jitter seeds."""
     import json
+    from contextlib import nullcontext
 
     from stickslip_sim.stairs import reach
     from stickslip_sim.stairs.catalog import family
+    from stickslip_sim.stairs.compare import make_executor
 
     scn = build_scenario(**kw)
+    jitter = (jitter_ms if jitter_ms is not None else (1.0 if n_seeds > 1 else 0.0)) * 1e-3
+    if n_seeds > 1 and jitter == 0.0:
+        raise click.BadParameter("must be above 0 with --seeds > 1 (the seeds would climb "
+                                 "alike)", param_hint="'--jitter'")
+    if not jitter < scn.period:
+        raise click.BadParameter(f"must be below the controller period "
+                                 f"({scn.period * 1e3:g} ms), got {jitter * 1e3:g}",
+                                 param_hint="'--jitter'")
+    need = min_tops if min_tops is not None else reach.default_min_tops(n_seeds)
+    if need > n_seeds:
+        raise click.BadParameter(f"must be at most --seeds ({n_seeds}), got {need}",
+                                 param_hint="'--min-tops'")
+    pid = None
+    gains: dict[str, Any] = {"velocity": "shipped"}
+    if params_file is not None:
+        from stickslip_fw.config import default_config
+
+        robot = default_config()
+        _tp, pp = _load_params(Path(params_file), robot.traction, robot.velocity)
+        pid = pp
+        gains["params"] = {"file": str(params_file), "kp": pp.kp, "ki": pp.ki, "kd": pp.kd}
+    wheel_pids: tuple[Any, ...] = ()
+    if tuned_path is not None:
+        from stickslip_sim.stairs.generalize import load_tuned
+
+        try:
+            vel = [c for c in load_tuned(tuned_path).values() if c.layout == "velocity"]
+        except ValueError as exc:
+            raise click.ClickException(str(exc).splitlines()[0]) from None
+        if not vel:
+            raise click.ClickException(f"{tuned_path}: no contender of layout velocity")
+        wheel_pids = vel[0].wheel_pids
+        gains["tuned"] = {"file": str(tuned_path), "contender": vel[0].name,
+                          "wheel_pids": [{"kp": p.kp, "ki": p.ki} for p in wheel_pids]}
     ctrls = controllers or STAIRS_CONTROLLERS
     prog = Progress(f"design reach {scan} [climbs]")
     fam = family("building") if scan == "family" else []
     n_each = {"riser": len(reach.RISES), "friction": len(reach.FRICTION_PAIRS),
-              "family": len(fam)}[scan]
+              "family": len(fam)}[scan] * n_seeds
     done = [0]
 
     def tick(_c: dict[str, Any]) -> None:
         done[0] += 1
         prog(done[0], n_each * len(ctrls))
 
+    seeds = tuple(range(n_seeds))
     result: dict[str, Any] = {"scan": scan, "scenario": _scenario_info(scn, kw.get("stairs_file")),
-                              "controllers": {}}
-    for c in ctrls:
-        if scan == "riser":
-            r = reach.tallest_riser(scn.geometry, scn.stairs, scn.friction, c,
-                                    max_time=scn.max_time, on_climb=tick)
-        elif scan == "family":
-            r = reach.family_grid(scn.geometry, fam, scn.friction, c, max_time=scn.max_time,
-                                  on_climb=tick)
-        else:
-            r = reach.lowest_friction(scn.geometry, scn.stairs, c, max_time=scn.max_time,
-                                      on_climb=tick)
-        result["controllers"][c] = {"best": r.best, "climbs": r.climbs}
+                              "seeds": list(seeds), "jitter": jitter, "min_tops": need,
+                              "gains": gains, "controllers": {}}
+    t0 = time.perf_counter()
+    with (make_executor("process", workers) if workers > 1 else nullcontext()) as ex:
+        for c in ctrls:
+            opt: dict[str, Any] = {"max_time": scn.max_time, "on_climb": tick, "seeds": seeds,
+                                   "jitter": jitter, "min_tops": need, "executor": ex,
+                                   "pid": pid,
+                                   "wheel_pids": wheel_pids if c == "velocity" else ()}
+            if scan == "riser":
+                r = reach.tallest_riser(scn.geometry, scn.stairs, scn.friction, c, **opt)
+            elif scan == "family":
+                r = reach.family_grid(scn.geometry, fam, scn.friction, c, **opt)
+            else:
+                r = reach.lowest_friction(scn.geometry, scn.stairs, c, **opt)
+            result["controllers"][c] = {"best": r.best, "values": r.values, "climbs": r.climbs}
+    result["wall_s"] = round(time.perf_counter() - t0, 1)
+    result["workers"] = workers
     if out is not None:
         out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     if as_json:
@@ -830,12 +895,16 @@ def design_reach(controllers: tuple[str, ...], scan: str, out: Path | None, as_j
     for c, r in result["controllers"].items():
         if scan == "riser":
             best = f"{r['best'] * 1e3:.0f} mm" if r["best"] is not None else "none"
-            tops = [f"{x['rise'] * 1e3:.0f}" for x in r["climbs"] if x["outcome"] == "top"]
+            tops = [f"{x['rise'] * 1e3:.0f}" + (f" ({x['tops']}/{x['seeds']})"
+                                                 if n_seeds > 1 else "")
+                    for x in r["values"] if x["tops"]]
             click.echo(f"{c:<13} tallest riser climbed: {best} (top at: "
                        f"{', '.join(tops) or '-'} mm)")
         elif scan == "family":
-            click.echo(_family_table(c, r["climbs"]))
+            click.echo(_family_table(c, r["values"]))
         else:
             best = (f"mu_s {r['best'][0]:g} / mu_k {r['best'][1]:g}" if r["best"] is not None
                     else "none")
-            click.echo(f"{c:<13} lowest friction climbed: {best}")
+            fr = ", ".join(f"{x['mu_s']:g}/{x['mu_k']:g} {x['tops']}/{x['seeds']}"
+                           for x in r["values"])
+            click.echo(f"{c:<13} lowest friction climbed: {best} (top: {fr})")

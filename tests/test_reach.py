@@ -98,3 +98,38 @@ def test_cli_reports_the_seeds_per_value(tmp_path: Path) -> None:
 def test_bad_seed_input_is_one_line(args: list[str], msg: str) -> None:
     r = _run("design", "reach", "--controller", "velocity", *args)
     assert r.exit_code != 0 and msg in r.output.strip().splitlines()[-1], r.output
+
+
+def _flat_speed(columns: Any, rows: Any) -> float:
+    """The chassis' mean speed [m/s] over the second half of a run on the flat."""
+    import numpy as np
+
+    a = np.asarray(rows, dtype=float)
+    t, x = a[:, columns.index("t")], a[:, columns.index("body_x")]
+    h = len(t) // 2
+    return float((x[-1] - x[h]) / (t[-1] - t[h]))
+
+
+def test_the_set_points_are_60_mm_s_on_the_robot_s_own_wheel(tmp_path: Path) -> None:
+    """The building robot's 75 mm wheels: the shipped controllers (the config's radius is
+    today's 60 mm) run their 60 mm/s set point on the robot's own wheel, on the flat
+    (run_stairs' defaults and sim stairs alike; sim stairs' velocity layout ran 50 mm/s at
+    the config's radius here)."""
+    from stickslip_fw.runtime.trace import read_trace
+    from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
+
+    ns = resolve_stairs("building")
+    g = ns.robot()
+    assert g.r > 0.07
+    scn = StairsScenario(geometry=g, stairs=ns.stairs, max_time=2.0)
+    for c in ("traction-all", "velocity"):
+        res = run_stairs(c, scn, path="core")
+        assert _flat_speed(res.columns, res.rows) == pytest.approx(0.06, rel=0.05), c
+    trace = tmp_path / "t.csv"
+    r = _run("sim", "stairs", "--stairs", "building", "--controller", "velocity",
+             "--max-time", 2, "--out", trace)
+    assert r.exit_code == 0, r.output
+    cols = read_trace(trace)
+    pairs = [(float(t), float(x)) for t, x in zip(cols["t"], cols["body_x"], strict=True)
+             if t and x]
+    assert _flat_speed(("t", "body_x"), pairs) == pytest.approx(0.06, rel=0.05)

@@ -310,6 +310,8 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
     pictures show the left side). --mjcf and --qpos write the model as run and its
     trajectory (python -m stickslip_sim.stairs.mjcheck checks them with MuJoCo alone).
     """
+    from dataclasses import replace
+
     from stickslip_fw.config import default_config
     from stickslip_fw.runtime.trace import write_trace
     from stickslip_sim.stairs.scenario import run_stairs
@@ -320,7 +322,9 @@ def sim_stairs(controller: str, params_file: str | None, out: Path | None, plot:
     scn = build_3d(build_scenario(**kw), model, right_stairs, right_mu_s, right_mu_k)
     scn = with_plant(scn, **plant_kw)
     robot = default_config()  # the robot's shipped controllers; --params overrides
-    tp, pp = robot.traction, robot.velocity
+    r_wheel = scn.geometry.r  # the set points (60 mm/s) on this robot's wheel
+    tp = replace(robot.traction, radius=r_wheel)
+    pp = replace(robot.velocity, radius=r_wheel)
     if params_file is not None:
         tp, pp = _load_params(Path(params_file), tp, pp)
     t0 = time.perf_counter()
@@ -834,14 +838,14 @@ def design_reach(controllers: tuple[str, ...], scan: str, n_seeds: int,
     if need > n_seeds:
         raise click.BadParameter(f"must be at most --seeds ({n_seeds}), got {need}",
                                  param_hint="'--min-tops'")
-    pid = None
+    pid = traction = None
     gains: dict[str, Any] = {"velocity": "shipped"}
     if params_file is not None:
         from stickslip_fw.config import default_config
 
         robot = default_config()
-        _tp, pp = _load_params(Path(params_file), robot.traction, robot.velocity)
-        pid = pp
+        tp, pp = _load_params(Path(params_file), robot.traction, robot.velocity)
+        pid, traction = pp, tp
         gains["params"] = {"file": str(params_file), "kp": pp.kp, "ki": pp.ki, "kd": pp.kd}
     wheel_pids: tuple[Any, ...] = ()
     if tuned_path is not None:
@@ -876,7 +880,7 @@ def design_reach(controllers: tuple[str, ...], scan: str, n_seeds: int,
         for c in ctrls:
             opt: dict[str, Any] = {"max_time": scn.max_time, "on_climb": tick, "seeds": seeds,
                                    "jitter": jitter, "min_tops": need, "executor": ex,
-                                   "pid": pid,
+                                   "pid": pid, "traction": traction,
                                    "wheel_pids": wheel_pids if c == "velocity" else ()}
             if scan == "riser":
                 r = reach.tallest_riser(scn.geometry, scn.stairs, scn.friction, c, **opt)

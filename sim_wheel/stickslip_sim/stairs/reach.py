@@ -24,7 +24,7 @@ from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from stickslip_fw.core.params import PIDParams
+from stickslip_fw.core.params import PIDParams, TractionParams
 
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs
@@ -73,6 +73,7 @@ class _Job:
     seed: int = 0
     pid: PIDParams | None = None
     wheel_pids: tuple[PIDParams, ...] = ()
+    traction: TractionParams | None = None
 
 
 def _climb(job: _Job) -> dict[str, Any]:
@@ -82,12 +83,13 @@ def _climb(job: _Job) -> dict[str, Any]:
                          max_time=job.max_time, jitter=job.jitter, seed=job.seed)
     g = job.geometry
 
-    def own(p: PIDParams) -> PIDParams:  # as run_stairs' default PID: this robot's radius
+    def own(p: Any) -> Any:  # as run_stairs' defaults: this robot's radius
         return replace(p, period=scn.period, radius=g.r)
 
     pid = own(job.pid) if job.pid is not None else None
+    tp = own(job.traction) if job.traction is not None else None
     wheel_pids = [own(p) for p in job.wheel_pids] or None
-    r = run_stairs(job.controller, scn, pid=pid, wheel_pids=wheel_pids,  # type: ignore[arg-type]
+    r = run_stairs(job.controller, scn, tp, pid, wheel_pids=wheel_pids,  # type: ignore[arg-type]
                    path="core")  # a scan: batch
     t = r.totals()
     return {"controller": job.controller, "rise": job.stairs.rise, "run": job.stairs.run,
@@ -157,14 +159,16 @@ def tallest_riser(g: RobotGeometry, base: Stairs, friction: FrictionParams, cont
                   seeds: Sequence[int] = (0,), jitter: float = 0.0,
                   min_tops: int | None = None, executor: Executor | None = None,
                   pid: PIDParams | None = None,
-                  wheel_pids: Sequence[PIDParams] = ()) -> Reach:
+                  wheel_pids: Sequence[PIDParams] = (),
+                  traction: TractionParams | None = None) -> Reach:
     """The tallest rise [m] of ``rises`` whose flight (``base`` with that rise) ``controller``
     climbs at ``friction`` (on ``min_tops`` of ``seeds``); every rise is tried (a taller one
-    may climb where a lower one did not). ``pid`` / ``wheel_pids``: the velocity PID(s) in
-    place of the shipped one (the robot's radius and the scenario's period set)."""
+    may climb where a lower one did not). ``pid`` / ``wheel_pids`` / ``traction``: the
+    velocity PID(s) and the traction parameters in place of the shipped ones (the robot's
+    radius and the scenario's period set: every set point 60 mm/s on this robot's wheel)."""
     def make(h: float, s: int) -> _Job:
         return _Job(controller, g, replace(base, rise=float(h)), friction, max_time, jitter, s,
-                    pid, tuple(wheel_pids))
+                    pid, tuple(wheel_pids), traction)
 
     climbs, values = _scan([float(h) for h in rises], make, seeds, min_tops, executor,
                            on_climb)
@@ -181,12 +185,13 @@ def lowest_friction(g: RobotGeometry, s: Stairs, controller: str,
                     seeds: Sequence[int] = (0,), jitter: float = 0.0,
                     min_tops: int | None = None, executor: Executor | None = None,
                     pid: PIDParams | None = None,
-                    wheel_pids: Sequence[PIDParams] = ()) -> Reach:
+                    wheel_pids: Sequence[PIDParams] = (),
+                    traction: TractionParams | None = None) -> Reach:
     """The lowest (mu_s, mu_k) of ``pairs`` (in the given order, lowest first) at which
     ``controller`` climbs ``s`` (on ``min_tops`` of ``seeds``); every pair is tried."""
     def make(p: tuple[float, float], seed: int) -> _Job:
         fr = replace(FrictionParams(), mu_s=p[0], mu_k=p[1])
-        return _Job(controller, g, s, fr, max_time, jitter, seed, pid, tuple(wheel_pids))
+        return _Job(controller, g, s, fr, max_time, jitter, seed, pid, tuple(wheel_pids), traction)
 
     keys = [(float(a), float(b)) for a, b in pairs]
     climbs, values = _scan(keys, make, seeds, min_tops, executor, on_climb)
@@ -202,12 +207,13 @@ def family_grid(g: RobotGeometry, stairs: Sequence[Stairs], friction: FrictionPa
                 seeds: Sequence[int] = (0,), jitter: float = 0.0,
                 min_tops: int | None = None, executor: Executor | None = None,
                 pid: PIDParams | None = None,
-                wheel_pids: Sequence[PIDParams] = ()) -> Reach:
+                wheel_pids: Sequence[PIDParams] = (),
+                traction: TractionParams | None = None) -> Reach:
     """Every stairs of ``stairs`` (a family) at ``friction``; ``best``: the (rise, run) [m]
     pairs that reached the top (on ``min_tops`` of ``seeds``)."""
     def make(st: Stairs, seed: int) -> _Job:
         return _Job(controller, g, st, friction, max_time, jitter, seed, pid,
-                    tuple(wheel_pids))
+                    tuple(wheel_pids), traction)
 
     climbs, values = _scan(list(stairs), make, seeds, min_tops, executor, on_climb)
     for v in values:

@@ -247,12 +247,14 @@ def run_stairs(
     result to the last bit, faster; what batch climbs use).
 
     ``traction`` / ``pid`` default to the robot's shipped controllers (the config defaults:
-    the governed variant and the front-wheel PID); ``front_pid`` defaults to ``pid``;
+    the governed variant and the front-wheel PID) on this robot's wheel radius (both set
+    points 60 mm/s at the wheel's surface); ``front_pid`` defaults to ``pid``;
     ``wheel_pids`` (front, middle, rear) replace both per wheel.
     """
     scn = scenario if scenario is not None else StairsScenario()
     robot = default_config()  # the robot's shipped controllers unless given
-    tp = traction if traction is not None else replace(robot.traction, period=scn.period)
+    tp = traction if traction is not None else replace(robot.traction, period=scn.period,
+                                                       radius=scn.geometry.r)
     pp = pid if pid is not None else replace(robot.velocity, period=scn.period,
                                              radius=scn.geometry.r)
     if path not in LOCKSTEP_PATHS:

@@ -83,6 +83,7 @@ def test_cli_reports_the_seeds_per_value(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     got = json.loads(out.read_text())
     assert (got["seeds"], got["jitter"], got["min_tops"]) == ([0, 1], 0.001, 2)
+    assert got["gains"]["velocity"] == "tuned"
     assert got["gains"]["tuned"]["contender"] == "velocity_pid"
     vals = got["controllers"]["velocity"]["values"]
     assert [(v["mu_s"], v["mu_k"]) for v in vals] == list(reach.FRICTION_PAIRS)

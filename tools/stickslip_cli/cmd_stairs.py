@@ -846,6 +846,7 @@ def design_reach(controllers: tuple[str, ...], scan: str, n_seeds: int,
         robot = default_config()
         tp, pp = _load_params(Path(params_file), robot.traction, robot.velocity)
         pid, traction = pp, tp
+        gains["velocity"] = "params"
         gains["params"] = {"file": str(params_file), "kp": pp.kp, "ki": pp.ki, "kd": pp.kd}
     wheel_pids: tuple[Any, ...] = ()
     if tuned_path is not None:
@@ -858,6 +859,7 @@ def design_reach(controllers: tuple[str, ...], scan: str, n_seeds: int,
         if not vel:
             raise click.ClickException(f"{tuned_path}: no contender of layout velocity")
         wheel_pids = vel[0].wheel_pids
+        gains["velocity"] = "tuned"
         gains["tuned"] = {"file": str(tuned_path), "contender": vel[0].name,
                           "wheel_pids": [{"kp": p.kp, "ki": p.ki} for p in wheel_pids]}
     ctrls = controllers or STAIRS_CONTROLLERS

@@ -413,6 +413,13 @@ def test_sigkill_of_the_daemon_engages_the_drives_command_timeout(tmp_path: Path
         fb = [f for f in frames if f["type"] == "Feedback" and f["node"] == node
               and f["t"] > last and f["sync"] in syncs]
         k = next(i for i, f in enumerate(fb) if f["status"] & 4)
+        # the test becomes SYNC master after the kill (reap, open a bus, read counters): on a
+        # starved host its first SYNC can come after command_timeout, and the first answer
+        # shows the hold already, so when it engaged is not visible from the bus
+        t_first = syncs[fb[0]["sync"]]
+        timing_claim(load, "the test's first SYNC came before command_timeout ran out",
+                     t_first <= deadline - dt - tol,
+                     (node, round(t_first - last, 4)))
         assert k >= 1, "engaged before the first SYNC after the kill?"
         t_prev, t_k = syncs[fb[k - 1]["sync"]], syncs[fb[k]["sync"]]
         info = (node, round(t_prev - last, 4), round(t_k - last, 4), round(fb[k]["t"] - last, 4))

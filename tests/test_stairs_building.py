@@ -17,7 +17,14 @@ from stickslip_cli.main import cli
 from stickslip_sim.plants.friction import FrictionParams
 from stickslip_sim.stairs import linkage as lk
 from stickslip_sim.stairs.catalog import family, named_stairs, resolve_stairs
-from stickslip_sim.stairs.geometry import DATA, GeometryError, default_robot, load_robot
+from stickslip_sim.stairs.design import fourbar
+from stickslip_sim.stairs.geometry import (
+    DATA,
+    GeometryError,
+    RobotGeometry,
+    default_robot,
+    load_robot,
+)
 from stickslip_sim.stairs.mjcf import build_mjcf
 from stickslip_sim.stairs.scenario import setups_for
 
@@ -130,6 +137,23 @@ def test_the_builders_dimensions_join_the_space_only_when_asked() -> None:
     assert (g.r, g.ground_clearance) == (0.08, 0.09)
     assert (g.total_mass, g.J, g.wheel_mass) == (g0.total_mass, g0.J, g0.wheel_mass)
     assert g0.r == 0.06
+
+
+def test_a_design_is_built_with_its_own_centre_of_mass_inside_its_own_body() -> None:
+    # a clearance 67.7 mm above the axles at r = 60 mm, the design's centre of mass at 77.7 mm:
+    # inside its body, though the default robot's (60 mm above the axles) would not be
+    p = dict(lk.START, com_z=0.0777, ground_clearance=0.1277)
+    g = lk.build(p)
+    assert g.ground_clearance == 0.1277 and g.chassis_com[1] == 0.0777
+    assert g.chassis_com[1] >= g.ground_clearance - g.r
+    # where the base's centre of mass was inside too, the same geometry as the clearance set
+    # on the base before the linkage was built (the searches' histories stay as they were)
+    q = dict(p, ground_clearance=0.11)
+    g0 = RobotGeometry()
+    assert lk.build(q) == fourbar(base=replace(g0, ground_clearance=0.11),
+                                  **lk.design_point(q))
+    with pytest.raises(GeometryError, match="chassis_com"):  # below its underside: rejected
+        lk.build(dict(p, com_z=0.05))
 
 
 def test_the_search_on_a_process_pool_finds_what_it_finds_in_this_process() -> None:

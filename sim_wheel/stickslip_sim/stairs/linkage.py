@@ -318,14 +318,23 @@ def robot_header(best: Evaluation, seed: int | str, budget: int, friction: Frict
             f"{climbs}).\nDesign point: {pt}\nSee docs/robot.md (Building stairs).")
 
 
+#: [m] the ground clearance a design's linkage is built at before its own is set (below any
+#: wheel radius, so the base's centre of mass never decides whether a design can be built)
+LOWEST_CLEARANCE = 0.001
+
+
 def build(point: dict[str, float], base: RobotGeometry | None = None) -> RobotGeometry:
     """The geometry of a design point (GeometryError if it does not close or overlaps); a
     point with ``r`` or ``ground_clearance`` (:func:`space`'s builder dimensions) sets them on
-    ``base`` (Table 1's masses and J kept)."""
+    ``base`` (Table 1's masses and J kept). The clearance is set on the built design, so the
+    chassis body's check (its centre of mass above the underside) sees the design's centre of
+    mass, not ``base``'s."""
     b = base if base is not None else RobotGeometry()
-    b = replace(b, r=point.get("r", b.r),
-                ground_clearance=point.get("ground_clearance", b.ground_clearance))
-    return fourbar(base=b, **design_point(point))
+    gc = point.get("ground_clearance", b.ground_clearance)
+    # the lowest clearance while the linkage is built: the underside below any centre of mass
+    g = fourbar(base=replace(b, r=point.get("r", b.r), ground_clearance=LOWEST_CLEARANCE),
+                **design_point(point))
+    return replace(g, ground_clearance=gc)
 
 
 def evaluate(point: dict[str, float], stairs: Sequence[Stairs], friction: FrictionParams,

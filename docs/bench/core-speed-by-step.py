@@ -31,15 +31,33 @@ def main(argv: list[str]) -> None:
             r = run_stairs("traction", replace(scn, plant_dt=dt), path="core")
             cpu = time.process_time() - c0
             xs[dt].append(r.time / cpu)
-            print(json.dumps({"round": k + 1, "plant_dt_ms": dt * 1e3, "outcome": r.outcome,
-                              "sim_time_s": r.time, "cpu_s": cpu,
-                              "slip": r.totals()["slip_distance"],
-                              "core_x_realtime": r.time / cpu}), flush=True)
+            sys.stdout.write(
+                json.dumps(
+                    {
+                        "round": k + 1,
+                        "plant_dt_ms": dt * 1e3,
+                        "outcome": r.outcome,
+                        "sim_time_s": r.time,
+                        "cpu_s": cpu,
+                        "slip": r.totals()["slip_distance"],
+                        "core_x_realtime": r.time / cpu,
+                    }
+                )
+                + "\n"
+            )
     for dt in dts:
-        print(json.dumps({"plant_dt_ms": dt * 1e3, "runs": runs,
-                          "core_x_realtime_median": statistics.median(xs[dt]),
-                          "core_x_realtime_best": max(xs[dt]),
-                          "target_core_x_realtime": 80.0}))
+        sys.stdout.write(
+            json.dumps(
+                {
+                    "plant_dt_ms": dt * 1e3,
+                    "runs": runs,
+                    "core_x_realtime_median": statistics.median(xs[dt]),
+                    "core_x_realtime_best": max(xs[dt]),
+                    "target_core_x_realtime": 80.0,
+                }
+            )
+            + "\n"
+        )
 
 
 if __name__ == "__main__":

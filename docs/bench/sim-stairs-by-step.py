@@ -24,18 +24,33 @@ def climb(job: tuple[str, float, int]) -> dict[str, Any]:
 
     ctrl, dt, seed = job
     ns = resolve_stairs("building")
-    scn = StairsScenario(geometry=ns.robot(), stairs=ns.stairs,
-                         friction=replace(StairsScenario().friction, mu_s=ns.mu_s, mu_k=ns.mu_k),
-                         plant_dt=dt, jitter=1e-3, seed=seed)
+    scn = StairsScenario(
+        geometry=ns.robot(),
+        stairs=ns.stairs,
+        friction=replace(StairsScenario().friction, mu_s=ns.mu_s, mu_k=ns.mu_k),
+        plant_dt=dt,
+        jitter=1e-3,
+        seed=seed,
+    )
     robot = default_config()
     r = run_stairs(ctrl, scn, robot.traction, robot.velocity, path="core")  # type: ignore[arg-type]
     tot = r.totals()
-    return {"stairs": "building (sim stairs)", "controller": ctrl, "dt": dt,
-            "c": scn.law.c / 1000.0, "seed": seed, "jitter": 1e-3, "outcome": r.outcome,
-            "time": r.time, "x_end": float(r.rows[-1][r.columns.index("body_x")]),
-            "slip": tot["slip_distance"], "work": tot["contact_work"],
-            "residual": r.energy["residual"], "motor_work": r.energy["motor_work"],
-            "law_passed": r.law_check()["passed"]}
+    return {
+        "stairs": "building (sim stairs)",
+        "controller": ctrl,
+        "dt": dt,
+        "c": scn.law.c / 1000.0,
+        "seed": seed,
+        "jitter": 1e-3,
+        "outcome": r.outcome,
+        "time": r.time,
+        "x_end": float(r.rows[-1][r.columns.index("body_x")]),
+        "slip": tot["slip_distance"],
+        "work": tot["contact_work"],
+        "residual": r.energy["residual"],
+        "motor_work": r.energy["motor_work"],
+        "law_passed": r.law_check()["passed"],
+    }
 
 
 def main(argv: list[str]) -> None:
@@ -47,9 +62,14 @@ def main(argv: list[str]) -> None:
     with ProcessPoolExecutor(workers) as ex:
         rows = list(ex.map(climb, jobs))
     summary = study_summary(rows)
-    print(json.dumps({"bench": "sim-stairs-by-step", "argv": argv, "summary": summary,
-                      "rows": rows}, indent=1))
-    print(study_markdown(summary), file=sys.stderr)
+    sys.stdout.write(
+        json.dumps(
+            {"bench": "sim-stairs-by-step", "argv": argv, "summary": summary, "rows": rows},
+            indent=1,
+        )
+        + "\n"
+    )
+    sys.stderr.write(study_markdown(summary))
 
 
 if __name__ == "__main__":

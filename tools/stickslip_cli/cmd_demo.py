@@ -102,7 +102,9 @@ def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None
             if t.interface == "lockstep":
                 phases[c] = d.run_phase_lockstep(c, duration, out_dir, config_path)
             else:
-                phases[c] = d.run_phase_realtime(t, c, duration, out_dir, config_path, log_format)
+                phases[c] = d.run_phase_realtime(
+                    t, c, duration, out_dir, config_path, log_format,
+                    progress=Progress(f"  {c}", unit="s"))
         except RuntimeError as exc:
             raise click.ClickException(f"{c} phase failed: {exc}") from None
     cmp = d.comparison(phases)
@@ -145,7 +147,8 @@ def _demo_stairs(t: Any, out_dir: Path, config_path: Path | None, log_format: st
                        f"{c.controller}, [velocity] kp {c.pid.kp:g} ki {c.pid.ki:g}): "
                        f"emulator + logger + daemon")
             try:
-                ph = ds.run_realtime(t, c, out_dir, config_path, log_format)
+                ph = ds.run_realtime(t, c, out_dir, config_path, log_format, progress=Progress(
+                    f"  {c.name:<18} climbing", unit="s wall"))
             except RuntimeError as exc:
                 raise click.ClickException(f"{c.name} climb failed: {exc}") from None
             r, dm = ph["run"], ph["daemon"]

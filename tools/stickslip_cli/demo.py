@@ -13,26 +13,31 @@ Fallback path (no cross-process bus possible): the same two phases in lockstep.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from stickslip_sim.harness.launch import Transport, run_system
 
-from stickslip_cli.common import Progress
-
 PHASES = ("velocity", "traction")
 
 
 def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
-                       config: Path | None, log_suffix: str = ".blf") -> dict[str, Any]:
-    """One phase with three processes; returns the summaries."""
+                       config: Path | None, log_suffix: str = ".blf",
+                       progress: Callable[[float, float | None], None] | None = None,
+                       ) -> dict[str, Any]:
+    """One phase with three processes; returns the summaries. ``progress(elapsed, duration)``
+    [s] while the daemon runs (e.g. the CLI's progress bar)."""
     from stickslip_fw.buslog.logio import iter_log
 
     d = out / controller
     d.mkdir(parents=True, exist_ok=True)
     log_path = d / f"bus{log_suffix}"
     trace = d / "trace.csv"
-    bar = Progress(f"  {controller}", unit="s")
+    def bar(done: float, total: float | None) -> None:
+        if progress is not None:
+            progress(done, total)
+
     run_s, emu_s = run_system(
         t, d, duration, log_path, config,
         daemon_args=["--controller", controller, "--trace", str(trace)],

@@ -39,8 +39,6 @@ from stickslip_fw.config import RobotConfig, default_config, load_config
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_sim.harness.launch import Transport
 
-from stickslip_cli.common import Progress
-
 __all__ = ["CLIMBS", "EMU_ARGS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
            "lockstep_climb", "reductions", "run_realtime", "scenario_of", "table",
            "write_climb_config"]
@@ -153,17 +151,16 @@ def bus_run(name: str, controller: str, emu: dict[str, Any]) -> dict[str, Any]:
             "totals": totals, "ticks": emu.get("syncs_answered")}
 
 
-def _progress(label: str) -> Progress:
-    """Wall time of a climb (its end is the finish line, not a known time)."""
-    return Progress(f"  {label:<18} climbing", unit="s wall")
-
-
 def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
                  log_suffix: str = ".blf",
-                 emu_args: Sequence[str] = EMU_ARGS) -> dict[str, Any]:
+                 emu_args: Sequence[str] = EMU_ARGS,
+                 progress: Callable[[float, float | None], None] | None = None,
+                 ) -> dict[str, Any]:
     """One climb as logger + emulator + daemon processes on ``t``; into ``out/<name>/``: the
     config, bus log, daemon trace and the process outputs. Returns the phase record (the
-    daemon's and the emulator's summaries, paths, frame counts, wall time [s])."""
+    daemon's and the emulator's summaries, paths, frame counts, wall time [s]).
+    ``progress(wall_s, None)`` while it climbs (its end is the finish line, not a known
+    time), ``progress(wall_s, wall_s)`` at the end."""
     from stickslip_fw.buslog.logio import iter_log
     from stickslip_sim.harness.launch import run_climb
 
@@ -173,13 +170,14 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     log_path = d / f"bus{log_suffix}"
     trace = d / "trace.csv"
     t0 = time.monotonic()
-    bar = _progress(climb.name)
     run_s, emu_s = run_climb(t, d, log_path, cfg_path,
                              daemon_args=["--controller", climb.controller, "--trace", str(trace)],
                              emu_args=emu_args, max_wall=MAX_WALL,
-                             progress=lambda el: bar(el, None))
-    bar.close()
+                             progress=None if progress is None
+                             else lambda el: progress(el, None))
     wall = time.monotonic() - t0
+    if progress is not None:
+        progress(wall, wall)
     return {"name": climb.name, "controller": climb.controller, "config": str(cfg_path),
             "daemon": run_s, "emulator": emu_s, "log": str(log_path), "trace": str(trace),
             "frames_logged": sum(1 for _ in iter_log(log_path)),
@@ -305,7 +303,7 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
     emulator's PLANT_TRUTH frames in them; ``fig13_lockstep.png`` from the lockstep traces
     beside it), or from the lockstep traces when ``phases`` is None (the fallback). Returns
     the run dicts (``compare stairs`` format) and the files drawn. ``progress(done, total)``
-    after each climb and each picture (e.g. :class:`stickslip_cli.common.Progress`).
+    after each climb and each picture (e.g. the CLI's progress bar).
     """
     from stickslip_fw.runtime.trace import write_trace
 

@@ -139,7 +139,7 @@ def test_bench_controller_json() -> None:
 
 
 def test_frame_bits_worst_case() -> None:
-    from stickslip_cli.benchmarks import can_frame_bits
+    from stickslip_sim.harness.benchmarks import can_frame_bits
 
     # 8-byte standard frame: 98 stuffable bits, 24 stuff bits, 13 trailer bits
     assert can_frame_bits(8) == 135

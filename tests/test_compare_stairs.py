@@ -391,7 +391,7 @@ def test_fig13_draws_the_plants_own_integrals(tmp_path: Path) -> None:
     1 ms integrals, carried in the trace), and the dissipated power is never negative; the
     old estimate from the 10 ms samples (traction x slip velocity) is kept as the fallback."""
     import numpy as np
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import stairs as sf
 
     out = tmp_path / "v.csv"
     r = _run("sim", "stairs", "--controller", "velocity", "--max-time", "3", "--out", out,
@@ -451,7 +451,7 @@ def _bus_log(path: Path, ticks: int = 30, truth: bool = False) -> None:
 
 
 def test_plot_stairs_fig15_from_bus_log(tmp_path: Path) -> None:
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import stairs as sf
 
     log = tmp_path / "run.asc"
     _bus_log(log)
@@ -470,7 +470,7 @@ def test_fig13_from_a_bus_log_with_the_emulators_plant_truth(tmp_path: Path) -> 
     """PLANT_TRUTH frames in a bus log: each telemetry row takes its SYNC's truth; Fig. 13
     is drawn from the log (CLI), its work and power from the frames' running integrals."""
     import numpy as np
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import stairs as sf
 
     log = tmp_path / "hil.blf"
     _bus_log(log, ticks=40, truth=True)

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import demo_stairs as ds
 from stickslip_cli.main import cli
 from stickslip_fw.config import default_config, load_config
+from stickslip_sim.demo import stairs as ds
 from stickslip_sim.stairs.compare import load_baseline, run_climb
 
 

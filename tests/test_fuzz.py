@@ -22,8 +22,7 @@ import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from stickslip_cli import monitor
-from stickslip_fw.buslog import decode, logio, record
+from stickslip_fw.buslog import decode, logio, monitor, record
 from stickslip_fw.config import NODES, ConfigError, config_from_dict
 from stickslip_fw.core import limits
 from stickslip_fw.node import ControllerNode, TuningPolicy, WheelSetup

@@ -1,7 +1,7 @@
 """The project's goal over the bus: traction control against velocity control on the stairs.
 
 Three climbs, each the daemon, the drive emulator (the robot on stairs, ``--until-finish``)
-and a bus logger as three OS processes (the demo's climbs, :mod:`stickslip_cli.demo_stairs`;
+and a bus logger as three OS processes (the demo's climbs, :mod:`stickslip_sim.demo.stairs`;
 the transport, skip and retry rules of ``test_hil_stairs.py``): velocity control at the
 paper's gains (kp 3, ki 30), velocity control at the tuned gains (``baseline.toml``) and the
 shipped traction controllers. The figures are the emulator's plant truth (one side, planar

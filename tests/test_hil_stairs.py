@@ -334,7 +334,7 @@ def test_the_bus_log_alone_gives_fig13(climbs: dict[str, dict[str, Any]], contro
     slip and dissipation: the last ones in the log are the emulator's own summary (to the
     last SYNC and the DBC resolution), and Fig. 13 is drawn from the log alone."""
     import numpy as np
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import stairs as sf
 
     h = climbs[controller]
     e = h["emulator"]

@@ -9,9 +9,9 @@ from pathlib import Path
 import matplotlib
 import pytest
 from click.testing import CliRunner
-from stickslip_cli.figures import log as plotlog
-from stickslip_cli.figures import wheel as figures
 from stickslip_cli.main import cli
+from stickslip_sim.figures import log as plotlog
+from stickslip_sim.figures import wheel as figures
 
 
 @pytest.fixture(autouse=True)

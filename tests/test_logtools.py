@@ -13,12 +13,11 @@ from pathlib import Path
 
 import can
 import pytest
-from stickslip_cli import monitor
-from stickslip_cli.figures import log as plotlog
-from stickslip_fw.buslog import decode, logio, record
+from stickslip_fw.buslog import decode, logio, monitor, record
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.runtime.trace import read_trace
 from stickslip_fw.wire.frames import CanAdapter, CtrlStatus, Feedback, Heartbeat, Telemetry
+from stickslip_sim.figures import log as plotlog
 
 ADAPTER = CanAdapter()
 SUFFIXES = (".log", ".asc", ".blf", ".csv")

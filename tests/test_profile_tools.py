@@ -100,7 +100,7 @@ def _params(d: Path) -> Path:
 
 def test_monitor_with_the_cia402_dbc_shows_the_wheels(logs: dict[str, Path]) -> None:
     """Regression: ``--dbc cia402.dbc monitor`` raised StopIteration (no DRIVE_HEARTBEAT)."""
-    from stickslip_cli.monitor import MonitorModel
+    from stickslip_fw.buslog.monitor import MonitorModel
     from stickslip_fw.buslog.profile import log_profile
 
     for key in ("native", "cia402"):

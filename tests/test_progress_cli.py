@@ -111,9 +111,9 @@ def test_demo_figures_report_each_step(monkeypatch: pytest.MonkeyPatch, tmp_path
     """The demo's lockstep climbs and pictures (45 s on main, silent) count their steps."""
     from concurrent.futures import Future
 
-    from stickslip_cli import demo_stairs as ds
-    from stickslip_cli.figures import robot as rf
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.demo import stairs as ds
+    from stickslip_sim.figures import robot as rf
+    from stickslip_sim.figures import stairs as sf
 
     class _Now:
         def __init__(self, *a: Any, **k: Any) -> None:

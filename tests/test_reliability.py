@@ -33,9 +33,8 @@ import msgpack
 import pytest
 from click.testing import CliRunner
 from repro import same_machine
-from stickslip_cli import monitor, tuneclient
 from stickslip_cli.main import cli
-from stickslip_fw.buslog import record
+from stickslip_fw.buslog import monitor, record, tuneclient
 from stickslip_fw.config import (
     ConfigError,
     config_from_dict,

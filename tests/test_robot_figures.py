@@ -15,8 +15,8 @@ from click.testing import CliRunner
 from PIL import Image
 from stickslip_cli import cmd_log
 from stickslip_cli.common import Ctx
-from stickslip_cli.figures import robot as rf
 from stickslip_fw.runtime.trace import write_trace
+from stickslip_sim.figures import robot as rf
 from stickslip_sim.stairs.design import kinematic_incompatibility
 from stickslip_sim.stairs.drawing import outline
 from stickslip_sim.stairs.geometry import default_robot, default_stairs

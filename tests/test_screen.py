@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import can
 import pytest
-from stickslip_cli.monitor import MonitorModel
 from stickslip_fw.buslog.decode import DecodeStats, decode_frames
+from stickslip_fw.buslog.monitor import MonitorModel
 from stickslip_fw.config import NODES, config_from_dict
 from stickslip_fw.wire import screen
 from stickslip_fw.wire.frames import CanAdapter, FrameError

@@ -286,7 +286,7 @@ def test_reach_reports_the_tallest_riser_climbed() -> None:
 
 
 def test_the_search_history_figure(tmp_path: Path) -> None:
-    from stickslip_cli.figures import robot as rf
+    from stickslip_sim.figures import robot as rf
 
     p = tmp_path / "h.png"
     rf.plot_search([0.1, 0.5, 1.1], [["stuck"], ["stuck"], ["top"]], p)

@@ -12,8 +12,9 @@ import can
 import click
 import pytest
 from click.testing import CliRunner
-from stickslip_cli import cmd_tune, tuneclient
+from stickslip_cli import cmd_tune
 from stickslip_cli.common import Ctx
+from stickslip_fw.buslog import tuneclient
 from stickslip_fw.config import load_config
 from stickslip_fw.node import ControllerNode, TuningPolicy, WheelSetup
 from stickslip_fw.wire.frames import CanAdapter, TuneRequest, TuneResponse

@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from stickslip_cli.demo import run_phase_realtime
+from stickslip_sim.demo.wheel import run_phase_realtime
 from stickslip_sim.harness.launch import Transport
 
 

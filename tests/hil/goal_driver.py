@@ -8,7 +8,7 @@ anywhere for vcan0)::
 CLIMB is one of ``velocity_default`` (every wheel PID, kp 3, ki 30), ``velocity_tuned``
 (every wheel PID, the tuned gains of ``sim_wheel/stickslip_sim/stairs/data/baseline.toml``) and
 ``traction`` (the shipped controllers), run one after the other exactly as ``stickslip
-demo`` runs them (:func:`stickslip_cli.demo_stairs.run_realtime`: a config file with the
+demo`` runs them (:func:`stickslip_sim.demo.stairs.run_realtime`: a config file with the
 gains, ``--plant stairs --until-finish``). Writes OUT/CLIMB/result.json: the daemon and
 emulator summaries, the bus log and its frame count, the climb's figures (``run``).
 """
@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from stickslip_cli import demo_stairs as ds
+from stickslip_sim.demo import stairs as ds
 from stickslip_sim.harness.launch import Transport
 from stickslip_sim.stairs.compare import load_baseline
 

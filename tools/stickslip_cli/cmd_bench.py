@@ -28,7 +28,7 @@ def bench() -> None:
 @domain_errors
 def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile: str) -> None:
     """Cost of one full 6-wheel tick (decode, 6 steps, encode) and lockstep speed."""
-    from stickslip_cli.benchmarks import bench_controller as run
+    from stickslip_sim.harness.benchmarks import bench_controller as run
 
     echo_json(run(ticks=ticks, lockstep_runs=lockstep_runs, freeze_gc=not no_gc_freeze,
                   profile=profile))
@@ -45,7 +45,7 @@ def bench_controller(ticks: int, lockstep_runs: int, no_gc_freeze: bool, profile
 @domain_errors
 def bench_bus(bitrate: int, period: float, profile: str) -> None:
     """CAN bus load of six wheels at 100 Hz from the DBC's frames, worst-case stuffing."""
-    from stickslip_cli.benchmarks import bench_bus as run
+    from stickslip_sim.harness.benchmarks import bench_bus as run
 
     echo_json(run(bitrate=bitrate, period=period, profile=profile))
 

@@ -217,10 +217,9 @@ def _plots(res: dict[str, Any], scn: Any, traction: Any, front: Any, tuned: Any,
            plot_dir: Path) -> None:
     """Traces of the better baseline and of traction control, Fig. 13 and Fig. 15."""
     from stickslip_fw.runtime.trace import write_trace
+    from stickslip_sim.figures import stairs as sf
     from stickslip_sim.stairs.compare import default_pid
     from stickslip_sim.stairs.scenario import run_stairs
-
-    from stickslip_cli.figures import stairs as sf
 
     plot_dir.mkdir(parents=True, exist_ok=True)
     pid = default_pid(scn) if res["better_baseline"] == "velocity_default" else tuned
@@ -276,7 +275,7 @@ def _sweep(scn: Any, traction: Any, front: Any, tuned: Any, grid: str, out_dir: 
     meta["reference"] = dataclasses.asdict(ref)
     summary = summarize(rows, ref)
     if out_dir is not None:
-        from stickslip_cli.figures import stairs as sf
+        from stickslip_sim.figures import stairs as sf
 
         write_csv(out_dir / "sweep.csv", rows)
         write_json(out_dir / "sweep.json", rows, meta, ref)
@@ -392,7 +391,7 @@ def plot_stairs(files: tuple[Path, ...], labels: tuple[str, ...], fig13: Path | 
                 fig15: Path | None) -> None:
     """Figs. 13 and 15 from lockstep traces (stickslip sim stairs --out) or, Fig. 15 only,
     from bus logs (CTRL_TELEMETRY decoded through the DBC); one line per FILE and wheel."""
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import stairs as sf
 
     if fig13 is None and fig15 is None:
         raise click.UsageError("nothing to draw: give --fig13 and/or --fig15")

@@ -93,7 +93,7 @@ def demo(ctx: click.Context, plant: str, out_dir: Path, duration: float, prefer:
 def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None,
                 log_format: str) -> None:
     """The single-wheel demo (velocity then traction control, ``duration`` [s] each)."""
-    from stickslip_cli import demo as d
+    from stickslip_sim.demo import wheel as d
 
     phases = {}
     for c in d.PHASES:
@@ -110,7 +110,7 @@ def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None
     cmp = d.comparison(phases)
     click.echo("")
     click.echo(d.table(cmp))
-    from stickslip_cli.figures.log import load_plot_data, plot_trace
+    from stickslip_sim.figures.log import load_plot_data, plot_trace
 
     plots = []
     for c, ph in phases.items():
@@ -130,9 +130,8 @@ def _demo_wheel(t: Any, out_dir: Path, duration: float, config_path: Path | None
 def _demo_stairs(t: Any, out_dir: Path, config_path: Path | None, log_format: str,
                  max_time: float | None, gif: bool) -> None:
     """The stairs demo: three climbs over the bus (or in lockstep), Table 3, pictures."""
+    from stickslip_sim.demo import stairs as ds
     from stickslip_sim.stairs.compare import load_baseline
-
-    from stickslip_cli import demo_stairs as ds
 
     t_start = time.monotonic()
     cfg = ds.load_robot_config(config_path)

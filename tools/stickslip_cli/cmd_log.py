@@ -2,7 +2,7 @@
 
 A thin shell: options and printing here, the work in the libraries
 :mod:`stickslip_fw.buslog.record`, :mod:`stickslip_fw.buslog.decode`,
-:mod:`stickslip_cli.monitor` and :mod:`stickslip_cli.figures.log`.
+:mod:`stickslip_fw.buslog.monitor` and :mod:`stickslip_sim.figures.log`.
 """
 
 from __future__ import annotations
@@ -314,7 +314,7 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
       stickslip monitor -i socketcan -c vcan0
       stickslip monitor -i socketcan -c can0 --once --duration 2
     """
-    from stickslip_cli import monitor
+    from stickslip_fw.buslog import monitor
 
     adapter = adapter_from(ctx)
     if profile is not None or bus_config is not None:
@@ -426,13 +426,13 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
       stickslip plot trace.csv --wheels 2,3 --t0 2 --t1 6
       stickslip plot stairs.csv --out climb.pdf --snapshots fig12.png --animate climb.gif
     """
-    from stickslip_cli.figures import log as plotlog
+    from stickslip_sim.figures import log as plotlog
 
     require_extra("matplotlib")
     for f in (file, *others):
         _check_finite_trace(f)
     if fig13 is not None or fig15 is not None:
-        from stickslip_cli.figures import stairs as sf
+        from stickslip_sim.figures import stairs as sf
 
         files = (file, *others)
         names = [f.stem for f in files]
@@ -524,7 +524,7 @@ def _is_robot_trace(file: Path) -> bool:
     """A trace CSV whose header has the robot pose columns."""
     import csv
 
-    from stickslip_cli.figures.robot import has_robot_columns
+    from stickslip_sim.figures.robot import has_robot_columns
 
     if file.suffix.lower() != ".csv":
         return False
@@ -542,14 +542,13 @@ def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: floa
                 stairs_file: Path | None, force: bool = False) -> None:
     """``plot`` of a stairs trace: climb panels, snapshots, animation."""
     from stickslip_fw.runtime.trace import read_trace
+    from stickslip_sim.figures import robot as rf
     from stickslip_sim.stairs.geometry import (
         default_robot,
         default_stairs,
         load_robot,
         load_stairs,
     )
-
-    from stickslip_cli.figures import robot as rf
 
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")

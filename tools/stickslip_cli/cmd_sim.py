@@ -216,7 +216,7 @@ def sim_wheel(controller: str, out: Path | None, plot: Path | None, as_json: boo
     if out is not None:
         write_trace(out, res.columns, res.rows)
     if plot is not None:
-        from stickslip_cli.figures.wheel import plot_wheel_trace
+        from stickslip_sim.figures.wheel import plot_wheel_trace
 
         plot_wheel_trace(res.rows, res.columns, plot,
                          title=f"{controller} control, J={scn.wheel.J}")
@@ -274,9 +274,8 @@ def compare_wheel(as_json: bool, **kw: Any) -> None:
 @domain_errors
 def sim_fig7(plot: Path | None, **kw: Any) -> None:
     """Paper Figure 7: traction vs mu_s N(t) and mu_k N(t), and slip speed."""
+    from stickslip_sim.figures.wheel import plot_fig7
     from stickslip_sim.harness.lockstep import run_wheel
-
-    from stickslip_cli.figures.wheel import plot_fig7
 
     scn, tp, pp = _build(**kw)
     res = {c: run_wheel(c, scn, tp, pp) for c in ("traction", "velocity")}
@@ -299,7 +298,7 @@ def sim_fig7(plot: Path | None, **kw: Any) -> None:
 @domain_errors
 def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> None:
     """Paper Figure 8: slip distance over a (mu_s, mu_k) grid at constant N = 100 N."""
-    from stickslip_cli.figures.wheel import fig8_grid, plot_fig8
+    from stickslip_sim.figures.wheel import fig8_grid, plot_fig8
 
     kw = {**kw, "n_amp": 0.0 if kw.get("n_amp") is None else kw["n_amp"]}
     scn, tp, _pp = _build(**kw)
@@ -323,7 +322,7 @@ def sim_fig8(plot: Path | None, grid: int, json_out: Path | None, **kw: Any) -> 
 @domain_errors
 def sim_jsweep(values: str, plot: Path | None, as_json: bool, **kw: Any) -> None:
     """How the comparison depends on the wheel inertia J."""
-    from stickslip_cli.figures.wheel import plot_jsweep
+    from stickslip_sim.figures.wheel import plot_jsweep
 
     try:
         js = [float(v) for v in values.split(",") if v.strip()]

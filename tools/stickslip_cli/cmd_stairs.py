@@ -384,7 +384,7 @@ def _pictures(res: Any, scn: Any, plot: Path | None, snapshots: Path | None,
     if plot is None and snapshots is None and animate is None:
         return
     try:
-        from stickslip_cli.figures import robot as rf
+        from stickslip_sim.figures import robot as rf
     except ImportError as exc:  # pragma: no cover - the module ships with the CLI
         raise click.ClickException(f"robot figures unavailable: {exc}") from None
     if plot is not None:
@@ -418,7 +418,7 @@ def design_stairs(plot: Path | None, guard: float, as_json: bool, **kw: Any) -> 
     scn = build_scenario(**kw)
     inc = kinematic_incompatibility(scn.geometry, scn.stairs, guard=guard)
     if plot is not None:
-        from stickslip_cli.figures import robot as rf
+        from stickslip_sim.figures import robot as rf
 
         rf.plot_fig11(inc, plot)
     out = {"max_alpha": inc.max_alpha, "p99_alpha": inc.p99_alpha,
@@ -726,13 +726,12 @@ def design_linkage(seed: int | None, budget: int | None, popsize: int | None,
         write.write_text(lk.robot_toml(g, lk.robot_header(best, command, n_budget, fr, wall,
                                                           g.r)), encoding="utf-8")
     if plot is not None:
+        from stickslip_sim.figures import robot as rf
         from stickslip_sim.stairs.catalog import resolve_stairs
-
-        from stickslip_cli.figures import robot as rf
 
         rf.draw_geometry(g, resolve_stairs("building").stairs, plot)
     if history is not None:
-        from stickslip_cli.figures import robot as rf
+        from stickslip_sim.figures import robot as rf
 
         rf.plot_search([e.score for e in evs], [[c.outcome for c in e.climbs] for e in evs],
                        history, title=f"design linkage --seed {seed} --budget {n_budget}: "

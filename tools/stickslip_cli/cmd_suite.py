@@ -178,8 +178,7 @@ def run_suite_cli(suite: str | None, suite_file: Path | None, scenario: Path | N
     rep = {"suite": label, **rep, "wall_s": round(time.perf_counter() - t0, 1)}
     if out_dir is not None:
         from stickslip_fw.runtime.files import write_atomic
-
-        from stickslip_cli.figures.suite import plot_suite_heatmap
+        from stickslip_sim.figures.suite import plot_suite_heatmap
 
         write_atomic(out_dir / "report.json", json.dumps(rep, indent=2) + "\n", force=True)
         write_atomic(out_dir / "report.md", suite_markdown(rep), force=True)

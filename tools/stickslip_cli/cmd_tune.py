@@ -1,7 +1,7 @@
 """``stickslip tune get|set``: controller parameters of the running daemon, over CAN.
 
-A thin shell over :func:`stickslip_cli.tuneclient.tune_request` (TUNE_REQUEST / TUNE_RESPONSE of
-the DBC; parameter ids, op codes and result codes from its value tables).
+A thin shell over :func:`stickslip_fw.buslog.tuneclient.tune_request` (TUNE_REQUEST /
+TUNE_RESPONSE of the DBC; parameter ids, op codes and result codes from its value tables).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ __all__ = ["COMMANDS", "tune"]
 
 
 def _fmt(v: float) -> str:
-    from stickslip_cli.tuneclient import float32_short
+    from stickslip_fw.buslog.tuneclient import float32_short
 
     return f"{float32_short(v):.9g}"
 
@@ -41,7 +41,7 @@ def _common(fn: Any) -> Any:
 
 def _check_local(adapter: Any, name: str, wheel: int) -> None:
     """Refuse an unknown name or wheel before anything is sent."""
-    from stickslip_cli.tuneclient import tunable_names
+    from stickslip_fw.buslog.tuneclient import tunable_names
 
     names = tunable_names(adapter)
     if name not in names:
@@ -55,7 +55,7 @@ def _check_local(adapter: Any, name: str, wheel: int) -> None:
 
 def _exchange(adapter: Any, bus_opts: dict[str, Any], op: str, name: str,
               value: float, wheel: int, timeout: float) -> Any:
-    from stickslip_cli import tuneclient
+    from stickslip_fw.buslog import tuneclient
 
     bus = open_cli_bus(bus_opts["interface"], bus_opts["channel"], bus_opts["bitrate"],
                        config_path=bus_opts["bus_config"])
@@ -68,7 +68,7 @@ def _exchange(adapter: Any, bus_opts: dict[str, Any], op: str, name: str,
 
 
 def _refused(adapter: Any, name: str, resp: Any) -> click.ClickException:
-    from stickslip_cli.tuneclient import result_name
+    from stickslip_fw.buslog.tuneclient import result_name
 
     code = result_name(adapter, resp.result)
     if code == "DISABLED":
@@ -107,7 +107,7 @@ def tune() -> None:
 @domain_errors
 def get(ctx: click.Context, /, name: str, wheel: int, timeout: float, **bus_opts: Any) -> None:
     """Print the value of parameter NAME in effect on the daemon."""
-    from stickslip_cli.tuneclient import result_name
+    from stickslip_fw.buslog.tuneclient import result_name
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)
@@ -149,7 +149,7 @@ class _NegativeValues(click.Command):
 def set_(ctx: click.Context, /, name: str, value: float, wheel: int, timeout: float,
          save: Path | None, **bus_opts: Any) -> None:
     """Set parameter NAME to VALUE on the daemon (validated there; refused = unchanged)."""
-    from stickslip_cli import tuneclient
+    from stickslip_fw.buslog import tuneclient
 
     adapter = adapter_from(ctx)
     _check_local(adapter, name, wheel)

@@ -138,7 +138,7 @@ def bench_loop(t: Transport, duration: float, load: int, rt_modes: tuple[bool, .
     config's drive profile for daemon and emulator.
 
     ``progress(label)`` before each configuration, ``count(done, total)`` after each one
-    (e.g. :class:`stickslip_cli.common.Progress`).
+    (e.g. the CLI's progress bar).
     """
     loads = (0, load) if load > 0 else (0,)
     work = keep if keep is not None else Path(tempfile.mkdtemp(prefix="stickslip-bench-"))

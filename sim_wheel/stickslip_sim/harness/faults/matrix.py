@@ -670,7 +670,7 @@ def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
                profile: str = "native") -> list[dict[str, Any]]:
     """Run every row (``only``: rows whose name contains it); one result dict per row.
 
-    ``progress(done, total)`` after each row (e.g. :class:`stickslip_cli.common.Progress`).
+    ``progress(done, total)`` after each row (e.g. the CLI's progress bar).
     """
     out = []
     chosen = select_rows(workdir, only, process_rows, profile)

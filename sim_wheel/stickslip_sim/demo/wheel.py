@@ -55,6 +55,7 @@ def run_phase_lockstep(controller: str, duration: float, out: Path,
     """The same phase in one process on the simulated clock (fallback)."""
     from stickslip_fw.config import default_config, load_config, wheel_setups
     from stickslip_fw.runtime.trace import write_trace
+
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.harness.lockstep import LockstepRunner
 

@@ -87,7 +87,7 @@ def load_source(path: str | Path) -> Trace:
                     raise FigureError(f"{p.name}: not a number in the trace: {exc}") from None
     from stickslip_fw.buslog.logio import LogFormatError, LogReadError
 
-    from stickslip_cli.figures.log import PlotError, load_plot_data
+    from stickslip_sim.figures.log import PlotError, load_plot_data
 
     try:
         data = load_plot_data(p)

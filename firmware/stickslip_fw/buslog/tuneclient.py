@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable
 
 import can
+
 from stickslip_fw.buslog.logio import one_line
 from stickslip_fw.core.numbers import NumberError, finite_float
 from stickslip_fw.wire.codec import CodecError

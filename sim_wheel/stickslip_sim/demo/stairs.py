@@ -37,6 +37,7 @@ from typing import Any
 
 from stickslip_fw.config import RobotConfig, default_config, load_config
 from stickslip_fw.core.params import PIDParams, TractionParams
+
 from stickslip_sim.harness.launch import Transport
 
 __all__ = ["CLIMBS", "EMU_ARGS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
@@ -162,6 +163,7 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     ``progress(wall_s, None)`` while it climbs (its end is the finish line, not a known
     time), ``progress(wall_s, wall_s)`` at the end."""
     from stickslip_fw.buslog.logio import iter_log
+
     from stickslip_sim.harness.launch import run_climb
 
     d = out / climb.name
@@ -307,8 +309,8 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
     """
     from stickslip_fw.runtime.trace import write_trace
 
-    from stickslip_cli.figures import robot as rf
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import robot as rf
+    from stickslip_sim.figures import stairs as sf
 
     specs = lockstep_specs(climbs, scn, traction)
     has_traction = any(c.controller == "traction" for c in climbs)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
+
 from stickslip_fw.wire.frames import (
     CanAdapter,
     CtrlRejects,

@@ -46,6 +46,7 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     """
     from stickslip_fw.config import default_config
     from stickslip_fw.node import ControllerNode, WheelSetup
+
     from stickslip_sim.drives.protocol import drive_protocol
     from stickslip_sim.harness.lockstep import WheelScenario, run_wheel
 
@@ -122,6 +123,7 @@ def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: 
     """
     from stickslip_fw.config import default_config
     from stickslip_fw.node import REJECTS_EVERY
+
     from stickslip_sim.drives.protocol import drive_protocol
 
     cfg = default_config()

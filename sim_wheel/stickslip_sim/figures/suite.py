@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from stickslip_cli.figures.stairs import _plt, _save
+from stickslip_sim.figures.stairs import _plt, _save
 
 __all__ = ["plot_suite_heatmap"]
 

@@ -31,6 +31,69 @@ def test_firmware_never_imports_sim_or_tools() -> None:
     assert {k: v for k, v in bad.items() if v} == {}
 
 
+def _py(folder: str) -> list[Path]:
+    return sorted((ROOT / folder).rglob("*.py"))
+
+
+def test_the_simulation_never_starts_or_imports_the_cli() -> None:
+    """Under sim_wheel no ``stickslip_cli`` import and no ``-m stickslip_cli`` (nor the
+    module's name as a string a command line could be built from): the harnesses start the
+    library entry points (issue 25, item 3)."""
+    imports = {str(p.relative_to(ROOT)) for p in _py("sim_wheel")
+               if "stickslip_cli" in _imports(p)}
+    strings = {f"{p.relative_to(ROOT)}:{n.lineno}" for p in _py("sim_wheel")
+               for n in ast.walk(ast.parse(p.read_text(), str(p)))
+               if isinstance(n, ast.Constant) and isinstance(n.value, str)
+               and re.fullmatch(r"\s*(-m\s+)?stickslip_cli(\.__main__|\.main)?\s*", n.value)}
+    grep = {f"{p.relative_to(ROOT)}:{i}" for p in [*_py("sim_wheel"), *_py("firmware")]
+            for i, line in enumerate(p.read_text().splitlines(), 1)
+            if re.search(r"-m\W+stickslip_cli", line)}
+    assert (imports, strings, grep) == (set(), set(), set())
+
+
+def test_the_cli_check_finds_a_cli_start(tmp_path: Path) -> None:
+    """The string rule above catches the command line launch.py used to build."""
+    src = 'import sys\ncmd = [sys.executable, "-m", "stickslip_cli", "run"]\n'
+    tree = ast.parse(src)
+    hits = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+            and isinstance(n.value, str)
+            and re.fullmatch(r"\s*(-m\s+)?stickslip_cli(\.__main__|\.main)?\s*", n.value)]
+    assert hits == ["stickslip_cli"]
+
+
+def test_the_cli_is_click_only() -> None:
+    """Click lives in the CLI alone, and every CLI module is click code (options, a library
+    call, printing): a click-free module there is library code that belongs to the package
+    it serves (issue 25, item 3)."""
+    lib = {str(p.relative_to(ROOT)) for d in ("firmware", "sim_wheel", "dbc") for p in _py(d)
+           if "click" in _imports(p)}
+    assert lib == set()
+    clickless = {p.name for p in _py("tools")
+                 if "click" not in _imports(p) and p.name not in ("__init__.py", "__main__.py")}
+    assert clickless == set()
+
+
+def test_the_harness_children_are_library_entry_points() -> None:
+    """launch.py's daemon, emulator and logger commands run packages' ``-m`` entries that
+    exist (each a ``__main__``), with the options as one JSON object."""
+    import importlib.util
+    import json
+    import sys
+
+    from stickslip_sim.harness import launch
+
+    for cmd, module in ((launch.daemon_cmd(duration=1.0), "stickslip_fw.runtime"),
+                        (launch.emulator_cmd(plant="wheel"), "stickslip_sim.emulate"),
+                        (launch.logger_cmd("x.blf"), "stickslip_fw.buslog")):
+        assert cmd[:3] == [sys.executable, "-m", module]
+        assert isinstance(json.loads(cmd[3]), dict)
+        spec = importlib.util.find_spec(module)
+        assert spec is not None and spec.origin is not None
+        main = Path(spec.origin)
+        main = main.parent / "__main__.py" if main.name == "__init__.py" else main
+        assert "child_main(" in main.read_text(), module
+
+
 def test_core_is_pure() -> None:
     bad = {str(p.relative_to(ROOT)): sorted(_imports(p) & {"can", "time", "threading"})
            for p in (ROOT / "firmware" / "stickslip_fw" / "core").rglob("*.py")}

@@ -6,9 +6,14 @@ import os
 import signal
 import threading
 
-from stickslip_cli.cmd_log import stop_on_signals
-from stickslip_cli.cmd_run import EarlySignals
-from stickslip_fw.runtime.stop import STOP_SIGNALS, Stoppable, install_stop_handlers, stop_signals
+from stickslip_fw.runtime.stop import (
+    STOP_SIGNALS,
+    EarlySignals,
+    Stoppable,
+    install_stop_handlers,
+    stop_on_signals,
+    stop_signals,
+)
 
 
 def _handlers() -> dict[int, object]:

@@ -21,8 +21,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from clicmd import EMULATOR_RT, stickslip_cmd
 from stickslip_fw.runtime.bus import open_bus
-from stickslip_sim.harness.launch import EMULATOR_RT, Child, kill_remaining, stickslip_cmd
+from stickslip_sim.harness.launch import Child, kill_remaining
 
 NODES = range(1, 7)
 LIMIT_PER_MILLE = 30  # 0x6072 written to drive 2 before the jog (the jog asks 39 per mille)
@@ -75,8 +76,8 @@ def main() -> None:
     res: dict[str, Any] = {"steps": steps}
     children: list[Child] = []
     try:
-        emu = Child("emulate", ["emulate", "--profile", "cia402", *bus, "--force",
-                                "--stats-json", str(out / "emulate.json"), *EMULATOR_RT],
+        emu = Child("emulate", stickslip_cmd("emulate", "--profile", "cia402", *bus, "--force",
+                                "--stats-json", str(out / "emulate.json"), *EMULATOR_RT),
                     out)
         children.append(emu)
         wait_for(iface, channel, {0x700 + n for n in NODES}, emu)  # boot-ups / heartbeats
@@ -98,8 +99,9 @@ def main() -> None:
         cli("drives", "get", "2", "0x1001", "--json")
 
         # phase B: a daemon running (its SYNC on the bus): jog must refuse, sending nothing
-        daemon = Child("run_b", ["run", "--profile", "cia402", *bus, "--duration", "120",
-                                 "--stats-json", str(out / "run_b.json"), "--force"], out)
+        daemon = Child("run_b", stickslip_cmd("run", "--profile", "cia402", *bus, "--duration",
+                                              "120", "--stats-json", str(out / "run_b.json"),
+                                              "--force"), out)
         children.append(daemon)
         wait_for(iface, channel, {0x080}, daemon)
         cli("drives", "jog", "2", "--torque", "0.5", "--seconds", "0.5", "--listen", "5")

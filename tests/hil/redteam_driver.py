@@ -32,8 +32,9 @@ from pathlib import Path
 from typing import Any
 
 import can
+from clicmd import EMULATOR_RT, stickslip_cmd
 from stickslip_fw.runtime.bus import open_bus
-from stickslip_sim.harness.launch import EMULATOR_RT, Child, kill_remaining
+from stickslip_sim.harness.launch import Child, kill_remaining
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cia402_tools_driver import HANG_S, wait_for
@@ -176,13 +177,14 @@ def main() -> None:
     children: list[Child] = []
     bus = open_bus(iface, channel)
     try:
-        emu = Child("emulate", ["emulate", "--profile", "cia402", *busargs, "--force",
-                                *EMULATOR_RT], out)
+        emu = Child("emulate", stickslip_cmd("emulate", "--profile", "cia402", *busargs, "--force",
+                                *EMULATOR_RT), out)
         children.append(emu)
         wait_for(iface, channel, {0x700 + n for n in NODES}, emu)
         for name, attack in ATTACKS.items():
-            d = Child(name, ["run", "--profile", "cia402", *busargs, "--duration", str(RUN_S),
-                             "--stats-json", str(out / f"{name}.json"), "--force"], out)
+            d = Child(name, stickslip_cmd("run", "--profile", "cia402", *busargs, "--duration",
+                                          str(RUN_S), "--stats-json", str(out / f"{name}.json"),
+                                          "--force"), out)
             children.append(d)
             wait_for(iface, channel, {0x080}, d)
             time.sleep(0.5)  # the loop runs, the drives take torque
@@ -197,15 +199,16 @@ def main() -> None:
         res["emulate_rc"] = emu.stop(HANG_S)
 
         # a second native controller: two `stickslip run` on one native emulator
-        nat = Child("emulate_native", ["emulate", *busargs, "--force", *EMULATOR_RT], out)
+        nat = Child("emulate_native",
+                    stickslip_cmd("emulate", *busargs, "--force", *EMULATOR_RT), out)
         children.append(nat)
         time.sleep(1.0)
-        a = Child("native_a", ["run", *busargs, "--duration", "6", "--stats-json",
-                               str(out / "native_a.json"), "--force"], out)
+        a = Child("native_a", stickslip_cmd("run", *busargs, "--duration", "6", "--stats-json",
+                               str(out / "native_a.json"), "--force"), out)
         children.append(a)
         wait_for(iface, channel, {0x080}, a)
-        b = Child("native_b", ["run", *busargs, "--duration", "2", "--stats-json",
-                               str(out / "native_b.json"), "--force"], out)
+        b = Child("native_b", stickslip_cmd("run", *busargs, "--duration", "2", "--stats-json",
+                               str(out / "native_b.json"), "--force"), out)
         children.append(b)
         sec: dict[str, Any] = {}
         for key, c in (("b", b), ("a", a)):

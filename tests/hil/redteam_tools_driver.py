@@ -33,8 +33,9 @@ from pathlib import Path
 from typing import Any
 
 import can
+from clicmd import EMULATOR_RT, stickslip_cmd
 from stickslip_fw.runtime.bus import open_bus
-from stickslip_sim.harness.launch import EMULATOR_RT, Child, kill_remaining, stickslip_cmd
+from stickslip_sim.harness.launch import Child, kill_remaining
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cia402_tools_driver import HANG_S, NODES, SLOW, TOOLS_TOML, wait_for
@@ -79,8 +80,8 @@ def main() -> None:
     rec = Recorder()
     notifier = can.Notifier(rec_bus, [rec])
     try:
-        emu = Child("emulate", ["emulate", "--profile", "cia402", *bus, "--force",
-                                "--stats-json", str(out / "emulate.json"), *EMULATOR_RT], out)
+        emu = Child("emulate", stickslip_cmd("emulate", "--profile", "cia402", *bus, "--force",
+                                "--stats-json", str(out / "emulate.json"), *EMULATOR_RT), out)
         children.append(emu)
         wait_for(iface, channel, {0x700 + n for n in NODES}, emu)
 
@@ -124,8 +125,8 @@ def main() -> None:
         jp = subprocess.Popen(stickslip_cmd(*argv, *bus, *extra), stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)  # the jog is up and listening (its listen is 10 s)
-        daemon = Child("run", ["run", "--profile", "cia402", *bus, "--duration", "120",
-                               "--stats-json", str(out / "run.json"), "--force"], out)
+        daemon = Child("run", stickslip_cmd("run", "--profile", "cia402", *bus, "--duration", "120",
+                               "--stats-json", str(out / "run.json"), "--force"), out)
         children.append(daemon)
         jout, jerr = jp.communicate(timeout=HANG_S)
         record(["stickslip", *argv], subprocess.CompletedProcess(argv, jp.returncode, jout, jerr),

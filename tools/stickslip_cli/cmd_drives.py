@@ -385,8 +385,7 @@ def jog(node: int, torque: float, seconds: float, listen: float, timeout: float,
     """
     from stickslip_fw.bringup.jog import JogError, JogSample, check_jog, check_listen
     from stickslip_fw.bringup.jog import jog as run_jog
-
-    from stickslip_cli.cmd_log import stop_on_signals
+    from stickslip_fw.runtime.stop import stop_on_signals
 
     cfg = _drives_cfg(bus_opts)
     try:

@@ -119,52 +119,26 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
     boots by NMT and SDO; target torque in per mille of --rated-torque through
     --gear-ratio and --efficiency.
     """
-    import dataclasses
-
-    from stickslip_fw.config import NODES
-    from stickslip_fw.runtime.rt import RtConfig
-    from stickslip_fw.wire.ds402 import TorqueScale
-    from stickslip_sim.config import build_plant, emulator_config_of
-    from stickslip_sim.harness.realtime import RealtimeEmulator
+    from stickslip_sim.emulate import prepare_emulator, run_emulator
 
     cfg = load(config_path)
-    ecfg = emulator_config_of(cfg)  # ConfigError: one line naming the file and key
-    if plant is not None:
-        ecfg = dataclasses.replace(ecfg, plant=plant)
-    # a plant that cannot be built fails here, in one line, before the bus opens
-    the_plant = build_plant(ecfg, nodes if nodes is not None else NODES)
-    until = None
-    if until_finish:
-        if the_plant.body() is None:
-            raise click.BadParameter(f"needs a plant with a body (--plant stairs), not "
-                                     f"{ecfg.plant!r}", param_hint="--until-finish")
-        from stickslip_sim.stairs.scenario import StairsScenario
-
-        until = StairsScenario().finish_rule()
-    dc = cfg.drives  # the units the master uses: one source for both ends of the bus
-    profile = profile if profile is not None else dc.profile
-    from stickslip_fw.profiles.cia402 import default_torque_scale
-
-    scale = default_torque_scale(dc)
-    scale = TorqueScale(rated_torque if rated_torque is not None else scale.rated_torque,
-                        gear_ratio if gear_ratio is not None else scale.gear_ratio,
-                        efficiency if efficiency is not None else scale.efficiency)
+    try:  # a plant that cannot be built fails here, in one line, before the bus opens
+        setup = prepare_emulator(cfg, plant=plant, nodes=nodes, until_finish=until_finish,
+                                 profile=profile, rated_torque=rated_torque,
+                                 gear_ratio=gear_ratio, efficiency=efficiency)
+    except ValueError as exc:
+        if until_finish and str(exc).startswith("needs a plant with a body"):
+            raise click.BadParameter(str(exc), param_hint="--until-finish") from None
+        raise
     check_outputs(force, stats_json)
     with loop_on_bus(ctx, cfg, interface, channel, bitrate) as (adapter, bus, early):
         if faults:
             from stickslip_sim.harness.faults.bus import FaultBus, FaultSpec
 
             bus = FaultBus(bus, FaultSpec.from_json(faults))
-        emu = RealtimeEmulator(cfg, bus, nodes=nodes, adapter=adapter, silence=silence,
-                               emulator=ecfg, plant=the_plant, until=until,
-                               kernel_rx_time=kernel_rx_time, profile=profile, scale=scale,
-                               truth=truth)
-        early.forward_to(emu)
-        summary = emu.run(duration, rt=RtConfig(priority=rt_priority, mlockall=True)
-                          if rt_priority else None)
-        rep = emu.rt_report
-        if rep is not None:
-            summary["rt"] = {s.name: s.applied for s in rep.steps if s.requested}
+        summary = run_emulator(setup, bus, adapter=adapter, nodes=nodes, silence=silence,
+                               rt_priority=rt_priority, kernel_rx_time=kernel_rx_time,
+                               truth=truth, duration=duration, early=early)
     if faults:
         import can
 
@@ -172,6 +146,5 @@ def emulate(ctx: click.Context, config_path: Path | None, plant: str | None,
         can.BusABC.shutdown(bus)  # the wrapper; the wrapped bus was shut down above
     write_stats(stats_json, summary, force)
     echo_json(summary)
-
 
 COMMANDS: list[click.Command] = [emulate]

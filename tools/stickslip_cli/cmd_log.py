@@ -7,11 +7,9 @@ A thin shell: options and printing here, the work in the libraries
 
 from __future__ import annotations
 
-import contextlib
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,19 +31,6 @@ __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
 # --------------------------------------------------------------------------------------------
 # shared pieces (also used by cmd_tune)
-
-
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """An Event set by SIGINT/SIGTERM while inside (handlers restored on exit;
-    :func:`stickslip_fw.runtime.stop.stop_signals`). Off the main thread the event is only set
-    by the caller.
-    """
-    from stickslip_fw.runtime.stop import stop_signals
-
-    ev = threading.Event()
-    with stop_signals(lambda _name: ev.set()):
-        yield ev
 
 
 def _err_one_line(exc: BaseException) -> click.ClickException:
@@ -141,7 +126,6 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
             check_target(file, force)
     except OutputFileError as exc:
         raise click.ClickException(str(exc)) from None
-    rstats: dict[str, Any] = {}
     bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     tty = sys.stderr.isatty()
     last = [0.0]
@@ -155,11 +139,10 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
     if tty:
         click.echo(f"recording {bus.channel_info} to {file} (Ctrl-C to stop)", err=True)
     try:
-        record.enlarge_rx_buffer(bus)
-        with stop_on_signals() as stop:
-            n = record.record(bus, file, stop, duration=duration, max_frames=max_frames,
-                              on_frame=progress if tty else None, force=force,
-                              stats=rstats, append=append, max_bytes=file_size or 0)
+        n, rstats = record.record_until_stopped(
+            bus, file, duration=duration, max_frames=max_frames,
+            on_frame=progress if tty else None, force=force, append=append,
+            max_bytes=file_size or 0)
     finally:
         bus.shutdown()
     if tty:
@@ -343,6 +326,8 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
 
     final: Callable[[str], None] = draw
     bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
+    from stickslip_fw.runtime.stop import stop_on_signals
+
     try:
         with stop_on_signals() as stop:
             monitor.run_monitor(bus, model, final, refresh=refresh, duration=duration,

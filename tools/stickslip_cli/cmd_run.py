@@ -33,81 +33,38 @@ def duration_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def load(config_path: Path | None) -> Any:
-    """The config from the file, or the defaults."""
-    from stickslip_fw.config import default_config, load_config
+    """The config from the file, or the defaults (:func:`stickslip_fw.runtime.entry.load`)."""
+    from stickslip_fw.runtime.entry import load as load_config
 
-    return load_config(config_path) if config_path is not None else default_config()
-
-
-class EarlySignals:
-    """Record SIGTERM/SIGINT/SIGHUP that arrive while starting up (before the loop's own handlers).
-
-    Through :func:`stickslip_fw.runtime.stop.install_stop_handlers` (nothing is installed off
-    the main thread).
-    """
-
-    def __init__(self) -> None:
-        from stickslip_fw.runtime.stop import install_stop_handlers
-
-        self.received: str | None = None
-        self._target: Any = None
-        self._old = install_stop_handlers(self._on)
-
-    def _on(self, name: str) -> None:
-        self.received = name
-        if self._target is not None:
-            self._target.request_stop(name)
-
-    def forward_to(self, target: Any) -> None:
-        """From now on a signal stops ``target`` (anything with ``request_stop(reason)``)."""
-        self._target = target
-        if self.received:
-            target.request_stop(self.received)
-
-    def restore(self) -> None:
-        from stickslip_fw.runtime.stop import restore_handlers
-
-        restore_handlers(self._old)
+    return load_config(config_path)
 
 
 def check_outputs(force: bool, *paths: Path | None) -> None:
     """Refuse (one line, exit 1) an output that exists (without --force) or is a symlink,
     before any work starts."""
-    from stickslip_fw.runtime.files import OutputFileError, check_target
+    from stickslip_fw.files import OutputFileError
+    from stickslip_fw.runtime import entry
 
-    for p in paths:
-        if p is not None:
-            try:
-                check_target(p, force)
-            except OutputFileError as exc:
-                raise click.ClickException(str(exc)) from None
+    try:
+        entry.check_outputs(force, *paths)
+    except OutputFileError as exc:
+        raise click.ClickException(str(exc)) from None
 
 
 def write_stats(path: Path | None, summary: dict[str, Any], force: bool = False) -> None:
-    """The summary as JSON, written atomically (see stickslip_fw.runtime.files).
+    """The summary as JSON, written atomically (:func:`stickslip_fw.runtime.entry.write_summary`).
 
     If the file cannot be written (a full disk) the summary is not lost: it is printed on
     stdout, then a one-line error (exit 1); no partial file, no temporary file.
     """
-    if path is not None:
-        import json
+    from stickslip_fw.files import OutputFileError
+    from stickslip_fw.runtime.entry import write_summary
 
-        from stickslip_fw.runtime.files import OutputFileError, write_atomic
-
-        try:
-            write_atomic(path, json.dumps(summary, indent=2) + "\n", force=force)
-        except OutputFileError as exc:
-            echo_json(summary)
-            raise click.ClickException(f"{exc} (the summary is on stdout)") from None
-
-
-def trace_failed(summary: dict[str, Any], trace: Path | None) -> None:
-    """A trace that could not be written completely (a full disk): one line, exit 1, after
-    the summary was printed (its ``trace_rows`` are the rows in the file)."""
-    if summary.get("trace_errors"):
-        raise click.ClickException(
-            f"trace {trace or 'file'}: incomplete (a write failed); it keeps the "
-            f"{summary.get('trace_rows', 0)} rows that reached the disk")
+    try:
+        write_summary(path, summary, force)
+    except OutputFileError as exc:
+        echo_json(summary)
+        raise click.ClickException(f"{exc} (the summary is on stdout)") from None
 
 
 def force_option(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -128,12 +85,14 @@ def faults_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 @contextlib.contextmanager
 def loop_on_bus(ctx: click.Context, cfg: Any, interface: str | None,
                 channel: str | None,
-                bitrate: int | None = None) -> Iterator[tuple[Any, Any, EarlySignals]]:
+                bitrate: int | None = None) -> Iterator[tuple[Any, Any, Any]]:
     """(adapter, bus, early signals) for a long-running loop command.
 
     Signals that arrive during start-up are recorded (forward them with
     ``early.forward_to(loop)``); on exit the bus is shut down and the handlers restored.
     """
+    from stickslip_fw.runtime.stop import EarlySignals
+
     early = EarlySignals()
     try:
         adapter = adapter_from(ctx)
@@ -182,8 +141,7 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
     frame. Stops on SIGTERM/SIGINT/SIGHUP (or --duration): zero torque and disable to every drive,
     trace flushed, the summary printed as JSON, exit 0.
     """
-    from stickslip_fw.profiles.registry import make_profile
-    from stickslip_fw.runtime.daemon import Daemon
+    from stickslip_fw.runtime.entry import run_daemon, summary_failures
     from stickslip_fw.runtime.rt import RtError
 
     if require_rt and no_rt:
@@ -195,12 +153,11 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
             from stickslip_sim.harness.faults.bus import FaultBus, FaultSpec
 
             bus = FaultBus(bus, FaultSpec.from_json(faults))
-        adapter, prof = make_profile(cfg, adapter, profile)
-        daemon = Daemon(cfg, bus, controller=controller, adapter=adapter, profile=prof,
-                        trace=trace, rt=not no_rt, require_rt=require_rt, force=force)
-        early.forward_to(daemon)
         try:
-            summary = daemon.run(duration)
+            summary, trace_path = run_daemon(
+                cfg, bus, adapter=adapter, controller=controller, profile=profile,
+                trace=trace, rt=not no_rt, require_rt=require_rt, force=force,
+                duration=duration, early=early)
         except RtError as exc:
             raise click.ClickException(str(exc)) from None
     if faults:
@@ -210,9 +167,8 @@ def run(ctx: click.Context, config_path: Path | None, controller: str | None,
         can.BusABC.shutdown(bus)  # the wrapper; the wrapped bus was shut down above
     write_stats(stats_json, summary, force)
     echo_json(summary)
-    trace_failed(summary, daemon.trace_path)
-    if summary.get("problems"):
-        raise click.ClickException("; ".join(summary["problems"]))
-
+    failures = summary_failures(summary, trace_path)
+    if failures:
+        raise click.ClickException(failures[0])
 
 COMMANDS: list[click.Command] = [run]

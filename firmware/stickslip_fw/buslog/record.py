@@ -335,3 +335,47 @@ def udp_drops(inode: str | None = None, port: int | None = None) -> int | None:
             found = True
             total += int(cols[-1])
     return total if found else None
+
+
+def record_until_stopped(bus: can.BusABC, path: str | Path, *, duration: float | None = None,
+                         max_frames: int | None = None, force: bool = False,
+                         append: bool = False, max_bytes: int = 0,
+                         on_frame: Callable[[int], None] | None = None,
+                         ) -> tuple[int, dict[str, Any]]:
+    """:func:`record` of ``bus`` until SIGINT/SIGTERM/SIGHUP, ``duration`` [s] or
+    ``max_frames``, with the receive buffer enlarged first: the logger of ``stickslip log``
+    and of the harnesses. Returns (frames written, the stats of :func:`record`)."""
+    from stickslip_fw.runtime.stop import stop_on_signals
+
+    stats: dict[str, Any] = {}
+    enlarge_rx_buffer(bus)
+    with stop_on_signals() as stop:
+        n = record(bus, path, stop, duration=duration, max_frames=max_frames,
+                   on_frame=on_frame, force=force, stats=stats, append=append,
+                   max_bytes=max_bytes)
+    return n, stats
+
+
+def logger_main(file: str, interface: str | None = None, channel: str | None = None,
+                bitrate: int | None = None, config: str | None = None,
+                duration: float | None = None, max_frames: int | None = None,
+                force: bool = False) -> dict[str, Any]:
+    """The bus logger as a child process (``python -m stickslip_fw.buslog OPTIONS_JSON``, the
+    harnesses'): ``file`` from the bus until a stop signal; the summary. EntryError when the
+    kernel dropped frames (the log is incomplete)."""
+    from stickslip_fw.buslog.logio import check_log_suffix
+    from stickslip_fw.files import check_target
+    from stickslip_fw.runtime.entry import EntryError, load, open_bus_of
+
+    check_log_suffix(file, mode="write")
+    check_target(file, force)
+    bus = open_bus_of(load(config), interface, channel, bitrate)
+    try:
+        n, stats = record_until_stopped(bus, file, duration=duration, max_frames=max_frames,
+                                        force=force)
+    finally:
+        bus.shutdown()
+    if stats.get("kernel_drops"):
+        raise EntryError(f"{stats['kernel_drops']} frames were dropped by the kernel (receive "
+                         "buffer full): the log is incomplete")
+    return {"file": str(file), "frames": n, **stats}

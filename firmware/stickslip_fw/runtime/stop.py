@@ -16,8 +16,8 @@ from collections.abc import Callable, Iterator
 from types import FrameType
 from typing import Any
 
-__all__ = ["STOP_SIGNALS", "Stoppable", "install_stop_handlers", "restore_handlers",
-           "stop_signals"]
+__all__ = ["STOP_SIGNALS", "EarlySignals", "Stoppable", "install_stop_handlers",
+           "restore_handlers", "stop_on_signals", "stop_signals"]
 
 #: The signals that ask a loop to stop (zero torque, disable, flush, exit 0). SIGHUP (the
 #: terminal or the ssh session went away) is a stop too: its default action would kill the
@@ -54,6 +54,43 @@ def stop_signals(on_stop: Callable[[str], None]) -> Iterator[None]:
         yield
     finally:
         restore_handlers(old)
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An Event set by SIGINT/SIGTERM/SIGHUP while inside (handlers restored on exit;
+    :func:`stop_signals`). Off the main thread the event is only set by the caller.
+    """
+    ev = threading.Event()
+    with stop_signals(lambda _name: ev.set()):
+        yield ev
+
+
+class EarlySignals:
+    """Record SIGTERM/SIGINT/SIGHUP that arrive while starting up (before the loop's own
+    handlers): ``run`` / ``emulate`` and their library entry points.
+
+    Through :func:`install_stop_handlers` (nothing is installed off the main thread).
+    """
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._target: Any = None
+        self._old = install_stop_handlers(self._on)
+
+    def _on(self, name: str) -> None:
+        self.received = name
+        if self._target is not None:
+            self._target.request_stop(name)
+
+    def forward_to(self, target: Any) -> None:
+        """From now on a signal stops ``target`` (anything with ``request_stop(reason)``)."""
+        self._target = target
+        if self.received:
+            target.request_stop(self.received)
+
+    def restore(self) -> None:
+        restore_handlers(self._old)
 
 
 class Stoppable:

@@ -29,7 +29,7 @@ n and n + 3 read the same planar wheel).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -40,7 +40,7 @@ from stickslip_fw.core.params import PIDParams, TractionParams
 
 from stickslip_sim.harness.launch import Transport
 
-__all__ = ["CLIMBS", "EMU_ARGS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
+__all__ = ["CLIMBS", "EMU_OPTS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
            "lockstep_climb", "reductions", "run_realtime", "scenario_of", "table",
            "write_climb_config"]
 
@@ -52,7 +52,7 @@ CLIMBS: dict[str, tuple[str, str]] = {
 }
 #: Emulator options of the real-time climbs (as the HIL stairs tests): frames placed at
 #: their kernel receive time, SCHED_FIFO when permitted (a warning in emulate.err if not).
-EMU_ARGS = ("--kernel-rx-time", "--rt-priority", "70")
+EMU_OPTS: Mapping[str, Any] = {"kernel_rx_time": True, "rt_priority": 70}
 #: Per-wheel figures (the ``compare stairs`` metrics) and the emulator summary's key of each.
 _EMU_KEYS = {"slip_distance": "slip_distance", "slip_sliding": "slip_distance_sliding",
              "contact_work": "contact_work", "motor_energy": "motor_energy"}
@@ -154,7 +154,7 @@ def bus_run(name: str, controller: str, emu: dict[str, Any]) -> dict[str, Any]:
 
 def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
                  log_suffix: str = ".blf",
-                 emu_args: Sequence[str] = EMU_ARGS,
+                 emu_opts: Mapping[str, Any] = EMU_OPTS,
                  progress: Callable[[float, float | None], None] | None = None,
                  ) -> dict[str, Any]:
     """One climb as logger + emulator + daemon processes on ``t``; into ``out/<name>/``: the
@@ -173,8 +173,8 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     trace = d / "trace.csv"
     t0 = time.monotonic()
     run_s, emu_s = run_climb(t, d, log_path, cfg_path,
-                             daemon_args=["--controller", climb.controller, "--trace", str(trace)],
-                             emu_args=emu_args, max_wall=MAX_WALL,
+                             daemon_opts={"controller": climb.controller, "trace": trace},
+                             emu_opts=emu_opts, max_wall=MAX_WALL,
                              progress=None if progress is None
                              else lambda el: progress(el, None))
     wall = time.monotonic() - t0

@@ -40,7 +40,7 @@ def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path
 
     run_s, emu_s = run_system(
         t, d, duration, log_path, config,
-        daemon_args=["--controller", controller, "--trace", str(trace)],
+        daemon_opts={"controller": controller, "trace": trace},
         progress=lambda el: bar(el, duration))
     bar(duration, duration)
     logged = sum(1 for _ in iter_log(log_path))

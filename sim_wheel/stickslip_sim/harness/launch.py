@@ -1,9 +1,16 @@
-"""Starting the cross-process system: transport choice and ``stickslip`` child processes.
+"""Starting the cross-process system: transport choice and the child processes.
 
-Used by ``stickslip demo``, ``stickslip bench loop`` and the hardware-in-the-loop tests.
-Children inherit the network namespace of their parent, so a caller that needs
-``udp_multicast`` enters a private namespace first (``ensure_transport``) and then
-starts the daemon, the emulator and the logger as its children.
+Used by ``stickslip demo``, ``stickslip bench loop``, the soak, the fault matrix and the
+hardware-in-the-loop tests. The children are the library entry points, never the CLI:
+:func:`daemon_cmd` (``python -m stickslip_fw.runtime``), :func:`emulator_cmd`
+(``python -m stickslip_sim.emulate``) and :func:`logger_cmd`
+(``python -m stickslip_fw.buslog``), each with its options as one JSON object (the keyword
+arguments of :func:`stickslip_fw.runtime.entry.daemon_main`,
+:func:`stickslip_sim.emulate.emulator_main`,
+:func:`stickslip_fw.buslog.record.logger_main`). Children inherit the network namespace of
+their parent, so a caller that needs ``udp_multicast`` enters a private namespace first
+(``ensure_transport``) and then starts the daemon, the emulator and the logger as its
+children.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -105,22 +112,46 @@ def ensure_transport(t: Transport) -> None:
         reexec_in_private_netns()
 
 
-def stickslip_cmd(*args: str) -> list[str]:
-    """Command line running ``stickslip ARGS`` with this interpreter."""
-    return [sys.executable, "-m", "stickslip_cli", *args]
+def _entry_cmd(module: str, opts: Mapping[str, Any]) -> list[str]:
+    import json
+
+    return [sys.executable, "-m", module,
+            json.dumps({k: v for k, v in opts.items() if v is not None}, default=str)]
+
+
+def daemon_cmd(**opts: Any) -> list[str]:
+    """The daemon as a child: ``opts`` are the keyword arguments of
+    :func:`stickslip_fw.runtime.entry.daemon_main` (``config``, ``interface``, ``channel``,
+    ``duration``, ``controller``, ``trace``, ``stats_json``, ``force``, ``no_rt``, ...; a
+    None is left out)."""
+    return _entry_cmd("stickslip_fw.runtime", opts)
+
+
+def emulator_cmd(**opts: Any) -> list[str]:
+    """The drive emulator as a child: the keyword arguments of
+    :func:`stickslip_sim.emulate.emulator_main` (``plant``, ``until_finish``,
+    ``rt_priority``, ``kernel_rx_time``, ``profile``, ``stats_json``, ...)."""
+    return _entry_cmd("stickslip_sim.emulate", opts)
+
+
+def logger_cmd(file: str | Path, **opts: Any) -> list[str]:
+    """The bus logger as a child: ``file`` and the keyword arguments of
+    :func:`stickslip_fw.buslog.record.logger_main`."""
+    return _entry_cmd("stickslip_fw.buslog", {"file": str(file), **opts})
 
 
 class Child:
-    """A ``stickslip`` child process with its stdout/stderr captured to files."""
+    """A child process (``cmd``: its command line, e.g. :func:`daemon_cmd`) with its
+    stdout/stderr captured to files; ``prefix`` goes before the command (taskset, chrt)."""
 
-    def __init__(self, name: str, args: list[str], workdir: Path,
-                 prefix: list[str] | None = None) -> None:
+    def __init__(self, name: str, cmd: Sequence[str], workdir: Path,
+                 prefix: Sequence[str] | None = None) -> None:
         self.name = name
         self.stdout_path = workdir / f"{name}.out"
         self.stderr_path = workdir / f"{name}.err"
         self._out = open(self.stdout_path, "wb")
         self._err = open(self.stderr_path, "wb")
-        self.proc = subprocess.Popen([*(prefix or []), *stickslip_cmd(*args)], stdout=self._out,
+        self.proc = subprocess.Popen([*(prefix or []), *cmd], stdout=self._out,
                                      stderr=self._err, start_new_session=True)
 
     def alive(self) -> bool:
@@ -178,39 +209,40 @@ def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
 #: The emulated drives run SCHED_FIFO (below the daemon's default 80) where permitted: they
 #: stand in for drives that are hardware of their own on a robot, which no other job on the
 #: computer can starve (not permitted: a warning, and they run as before)
-EMULATOR_RT = ("--rt-priority", "70")
+EMULATOR_RT: Mapping[str, Any] = {"rt_priority": 70}
 
 
 def run_system(t: Transport, workdir: Path, duration: float, log_path: Path,
-               config: Path | None = None, daemon_args: Sequence[str] = (),
+               config: Path | None = None, daemon_opts: Mapping[str, Any] | None = None,
                emu_prefix: list[str] | None = None,
-               emu_args: Sequence[str] = (),
+               emu_opts: Mapping[str, Any] | None = None,
                progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any],
                                                                         dict[str, Any]]:
     """Logger, emulator and daemon as three processes on ``t``; (daemon, emulator) summaries.
 
     The logger and the emulator start first (1 s to bind), then the daemon runs
-    ``duration`` [s] with ``daemon_args``; then the emulator and the logger are stopped.
+    ``duration`` [s] with ``daemon_opts`` (:func:`daemon_cmd`; ``emu_opts``:
+    :func:`emulator_cmd`); then the emulator and the logger are stopped.
     ``progress(elapsed)`` is called about 4 times a second while the daemon runs.
     RuntimeError (with the child's last stderr lines) if any of them fails.
     """
     import json
 
-    bus = ["--interface", t.interface, "--channel", t.channel]
-    cfg = ["--config", str(config)] if config is not None else []
+    bus = {"interface": t.interface, "channel": t.channel, "config": config}
     emu_json, run_json = workdir / "emulate.json", workdir / "run.json"
     children: list[Child] = []
     try:
-        logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir)
-        emu = Child("emulate", ["emulate", *cfg, *bus, "--stats-json", str(emu_json), "--force",
-                                *EMULATOR_RT, *emu_args], workdir, prefix=emu_prefix)
+        logger = Child("log", logger_cmd(log_path, **bus, force=True), workdir)
+        emu = Child("emulate", emulator_cmd(**bus, stats_json=emu_json, force=True,
+                                            **{**EMULATOR_RT, **(emu_opts or {})}),
+                    workdir, prefix=emu_prefix)
         children += [logger, emu]
         time.sleep(1.0)  # let both bind before the daemon's first SYNC
         for c in children:
             if not c.alive():
                 raise RuntimeError(f"{c.name} exited early: {c.stderr_tail()}")
-        daemon = Child("run", ["run", *cfg, *bus, "--duration", str(duration),
-                               "--stats-json", str(run_json), "--force", *daemon_args], workdir)
+        daemon = Child("run", daemon_cmd(**bus, duration=duration, stats_json=run_json,
+                                         force=True, **(daemon_opts or {})), workdir)
         children.append(daemon)
         t0 = time.monotonic()
         while daemon.alive() and time.monotonic() - t0 < duration + 60:
@@ -307,14 +339,14 @@ def wait_for_heartbeat(t: Transport, child: Child, timeout: float = 30.0) -> Non
 
 
 def run_climb(t: Transport, workdir: Path, log_path: Path, config: Path | None = None,
-              daemon_args: Sequence[str] = (), emu_args: Sequence[str] = (),
-              max_wall: float = 150.0,
+              daemon_opts: Mapping[str, Any] | None = None,
+              emu_opts: Mapping[str, Any] | None = None, max_wall: float = 150.0,
               progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any],
                                                                        dict[str, Any]]:
     """A stairs climb with logger, emulator and daemon as three processes on ``t``.
 
-    The logger and the emulator (``--plant stairs --until-finish`` plus ``emu_args``) start
-    first; the daemon (``daemon_args``) starts once the logger records and the emulator
+    The logger and the emulator (the stairs plant until the finish, plus ``emu_opts``) start
+    first; the daemon (``daemon_opts``) starts once the logger records and the emulator
     heartbeats. The emulator ends the run (finish line, stuck, or 120 s of plant time): then
     the daemon is stopped (SIGTERM: zero torque, disable, summary) and then the logger.
     Returns the (daemon, emulator) summaries. RuntimeError (with the child's last stderr
@@ -322,20 +354,20 @@ def run_climb(t: Transport, workdir: Path, log_path: Path, config: Path | None =
     """
     import json
 
-    bus = ["--interface", t.interface, "--channel", t.channel]
-    cfg = ["--config", str(config)] if config is not None else []
+    bus = {"interface": t.interface, "channel": t.channel, "config": config}
     emu_json, run_json = workdir / "emulate.json", workdir / "run.json"
     children: list[Child] = []
     try:
-        logger = Child("log", ["log", str(log_path), *bus], workdir)
+        logger = Child("log", logger_cmd(log_path, **bus), workdir)
         children.append(logger)
         wait_until_listening(t, logger)  # before anyone sends: no frame missing in the log
-        emu = Child("emulate", ["emulate", *cfg, *bus, "--plant", "stairs", "--until-finish",
-                                "--stats-json", str(emu_json), *EMULATOR_RT, *emu_args], workdir)
+        emu = Child("emulate", emulator_cmd(**bus, plant="stairs", until_finish=True,
+                                            stats_json=emu_json,
+                                            **{**EMULATOR_RT, **(emu_opts or {})}), workdir)
         children.append(emu)
         wait_for_heartbeat(t, emu)
-        daemon = Child("run", ["run", *cfg, *bus, "--duration", str(max_wall),
-                               "--stats-json", str(run_json), *daemon_args], workdir)
+        daemon = Child("run", daemon_cmd(**bus, duration=max_wall, stats_json=run_json,
+                                         **(daemon_opts or {})), workdir)
         children.append(daemon)
         t0 = time.monotonic()
         while emu.alive() and time.monotonic() - t0 < max_wall:

@@ -97,10 +97,9 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
     ref_out = d / "reference.json"
     ref = start_reference(t, cfg, duration, rt, ref_out, warmup=1.0)
     try:
-        prof = ["--profile", profile] if profile is not None else []
         summary, _ = run_system(t, d, duration, log_path, config,
-                                daemon_args=([] if rt else ["--no-rt"]) + prof,
-                                emu_prefix=emu_prefix, emu_args=prof)
+                                daemon_opts={"no_rt": not rt, "profile": profile},
+                                emu_prefix=emu_prefix, emu_opts={"profile": profile})
     finally:
         refd: dict[str, Any] | None
         try:

@@ -28,7 +28,15 @@ from typing import Any
 
 import numpy as np
 
-from stickslip_sim.harness.launch import Child, Transport, cpu_hogs, stop_all
+from stickslip_sim.harness.launch import (
+    Child,
+    Transport,
+    cpu_hogs,
+    daemon_cmd,
+    emulator_cmd,
+    logger_cmd,
+    stop_all,
+)
 
 __all__ = ["reference_loop", "soak"]
 
@@ -245,8 +253,7 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
     taskset = shutil.which("taskset") if others else None
     prefix = ["taskset", "-c", ",".join(map(str, others))] if taskset else None
     workdir.mkdir(parents=True, exist_ok=True)
-    bus = ["--interface", t.interface, "--channel", t.channel]
-    cfg_args = ["--config", str(config)] if config is not None else []
+    bus = {"interface": t.interface, "channel": t.channel, "config": config}
     log_path = workdir / "soak.blf"
     run_json, emu_json, ref_json = (workdir / "run.json", workdir / "emulate.json",
                                     workdir / "reference.json")
@@ -258,18 +265,17 @@ def soak(t: Transport, duration: float, workdir: Path, *, config: Path | None = 
     ref: subprocess.Popen[bytes] | None = None
     rss: dict[str, list[tuple[float, int | None]]] = {}
     try:
-        logger = Child("log", ["log", str(log_path), *bus, "--force"], workdir, prefix=prefix)
-        emu = Child("emulate", ["emulate", *cfg_args, *bus, "--stats-json", str(emu_json),
-                                "--force", "--rt-priority", str(emu_priority if rt else 0)],
+        logger = Child("log", logger_cmd(log_path, **bus, force=True), workdir, prefix=prefix)
+        emu = Child("emulate", emulator_cmd(**bus, stats_json=emu_json, force=True,
+                                            rt_priority=emu_priority if rt else 0),
                     workdir, prefix=prefix)
         children += [logger, emu]
         time.sleep(1.0)
         placed = {c.name: sorted(os.sched_getaffinity(c.proc.pid)) for c in (logger, emu)
                   if c.alive()}
         ref = start_reference(t, cfg, duration, rt, ref_json, warmup)
-        daemon = Child("run", ["run", *cfg_args, *bus, "--duration", str(duration),
-                               "--stats-json", str(run_json), "--force",
-                               *([] if rt else ["--no-rt"])], workdir)
+        daemon = Child("run", daemon_cmd(**bus, duration=duration, stats_json=run_json,
+                                         force=True, no_rt=not rt), workdir)
         children.append(daemon)
         procs = {"daemon": daemon.proc.pid, "emulator": emu.proc.pid,
                  "logger": logger.proc.pid, "reference": ref.pid}

@@ -107,18 +107,18 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
     """Run one scenario (inside a private namespace); the row result."""
     from stickslip_fw.runtime.bus import DEFAULT_UDP_CHANNEL as UDP_CHANNEL
 
-    from stickslip_sim.harness.launch import Child
+    from stickslip_sim.harness.launch import Child, daemon_cmd, emulator_cmd, logger_cmd
 
-    bus = ["--interface", "udp_multicast", "--channel", UDP_CHANNEL]
+    bus = {"interface": "udp_multicast", "channel": UDP_CHANNEL}
     log = out / "bus.blf"
-    logger = Child("log", ["log", str(log), *bus, "--force"], out)
-    emu = Child("emulate", [*(["emulate"]), *bus, "--rt-priority", "70"], out)
+    logger = Child("log", logger_cmd(log, **bus, force=True), out)
+    emu = Child("emulate", emulator_cmd(**bus, rt_priority=70), out)
     kids = [logger, emu]
     time.sleep(1.0)
     res: dict[str, Any] = {}
     try:
-        d1 = Child("run1", ["run", *bus, "--duration", "5", "--stats-json",
-                            str(out / "run1.json"), "--force"], out)
+        d1 = Child("run1", daemon_cmd(**bus, duration=5, stats_json=out / "run1.json",
+                                      force=True), out)
         kids.append(d1)
         time.sleep(2.5)  # start-up (imports, mlockall) then 1 s of ticks
         t_fault = time.time()
@@ -127,14 +127,14 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
             d1.wait()
             time.sleep(0.5)
             t_back = time.time()
-            d2 = Child("run2", ["run", *bus, "--duration", "1.5", "--stats-json",
-                                str(out / "run2.json"), "--force"], out)
+            d2 = Child("run2", daemon_cmd(**bus, duration=1.5, stats_json=out / "run2.json",
+                                          force=True), out)
             kids.append(d2)
             rc = d2.wait(30)
             res["rc"] = rc
         elif scenario == "second":
-            d2 = Child("run2", ["run", *bus, "--duration", "1.0", "--stats-json",
-                                str(out / "run2.json"), "--force", "--no-rt"], out)
+            d2 = Child("run2", daemon_cmd(**bus, duration=1.0, stats_json=out / "run2.json",
+                                          force=True, no_rt=True), out)
             kids.append(d2)
             res["rc2"] = d2.wait(30)
             t_back = time.time()
@@ -144,7 +144,7 @@ def drive(scenario: str, out: Path) -> dict[str, Any]:
             emu.wait()
             time.sleep(0.5)
             t_back = time.time()
-            emu2 = Child("emulate2", ["emulate", *bus, "--rt-priority", "70"], out)
+            emu2 = Child("emulate2", emulator_cmd(**bus, rt_priority=70), out)
             kids.append(emu2)
             res["rc"] = d1.wait(30)
         else:  # stop

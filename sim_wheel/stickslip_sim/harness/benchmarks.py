@@ -9,6 +9,7 @@ import time
 from typing import Any
 
 import numpy as np
+from stickslip_fw.core.params import DEFAULT_PERIOD
 
 # CAN 2.0A frame at the bit level (ISO 11898-1): bits covered by stuffing are
 # SOF 1 + ID 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + data 8n + CRC 15 = 34 + 8n;
@@ -111,7 +112,8 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     }
 
 
-def bench_bus(bitrate: int = 1_000_000, period: float = 0.01, heartbeat_period: float = 0.1,
+def bench_bus(bitrate: int = 1_000_000, period: float = DEFAULT_PERIOD,
+              heartbeat_period: float = 0.1,
               wheels: int = 6, profile: str = "native") -> dict[str, Any]:
     """CAN bus load of the SYNC protocol of a drive ``profile``, from its DBC's frame lengths.
 

@@ -1,7 +1,7 @@
 """Bus log files: which formats python-can reads and writes, reading a log, atomic output.
 
 Shared by recording (:mod:`stickslip_fw.buslog.record`), decoding
-(:mod:`stickslip_fw.buslog.decode`), plotting (:mod:`stickslip_sim.figures.log`),
+(:mod:`stickslip_fw.buslog.decode`), plotting (the simulation package's figures),
 ``replay`` and the demo/fault/soak harnesses. Every error is one line (:class:`LogFormatError`,
 :class:`LogReadError`).
 """

@@ -2,9 +2,9 @@
 over :func:`run_daemon`) and the child-process form the harnesses start.
 
 A child process is ``python -m stickslip_fw.runtime OPTIONS_JSON`` (the daemon),
-``python -m stickslip_fw.buslog OPTIONS_JSON`` (the bus logger) or
-``python -m stickslip_sim.emulate OPTIONS_JSON`` (the drive emulator): one JSON object
-of the entry function's keyword arguments (:func:`child_main`). It prints the summary as JSON
+``python -m stickslip_fw.buslog OPTIONS_JSON`` (the bus logger) or the simulation
+package's ``emulate`` module (the drive emulator): one JSON object of the entry function's
+keyword arguments (:func:`child_main`). It prints the summary as JSON
 on stdout and exits 0; a refusal or a failed run is one line on stderr and exit 1, as the CLI.
 """
 

@@ -2,16 +2,14 @@
 
 A thin shell: options and printing here, the work in the libraries
 :mod:`stickslip_fw.buslog.record`, :mod:`stickslip_fw.buslog.decode`,
-:mod:`stickslip_cli.monitor` and :mod:`stickslip_cli.figures.log`.
+:mod:`stickslip_fw.buslog.monitor` and :mod:`stickslip_sim.figures.log`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,19 +31,6 @@ __all__ = ["COMMANDS", "decode", "log", "monitor", "plot"]
 
 # --------------------------------------------------------------------------------------------
 # shared pieces (also used by cmd_tune)
-
-
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """An Event set by SIGINT/SIGTERM while inside (handlers restored on exit;
-    :func:`stickslip_fw.runtime.stop.stop_signals`). Off the main thread the event is only set
-    by the caller.
-    """
-    from stickslip_fw.runtime.stop import stop_signals
-
-    ev = threading.Event()
-    with stop_signals(lambda _name: ev.set()):
-        yield ev
 
 
 def _err_one_line(exc: BaseException) -> click.ClickException:
@@ -141,7 +126,6 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
             check_target(file, force)
     except OutputFileError as exc:
         raise click.ClickException(str(exc)) from None
-    rstats: dict[str, Any] = {}
     bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
     tty = sys.stderr.isatty()
     last = [0.0]
@@ -155,11 +139,10 @@ def log(file: Path, interface: str | None, channel: str | None, bitrate: int | N
     if tty:
         click.echo(f"recording {bus.channel_info} to {file} (Ctrl-C to stop)", err=True)
     try:
-        record.enlarge_rx_buffer(bus)
-        with stop_on_signals() as stop:
-            n = record.record(bus, file, stop, duration=duration, max_frames=max_frames,
-                              on_frame=progress if tty else None, force=force,
-                              stats=rstats, append=append, max_bytes=file_size or 0)
+        n, rstats = record.record_until_stopped(
+            bus, file, duration=duration, max_frames=max_frames,
+            on_frame=progress if tty else None, force=force, append=append,
+            max_bytes=file_size or 0)
     finally:
         bus.shutdown()
     if tty:
@@ -314,9 +297,8 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
       stickslip monitor -i socketcan -c vcan0
       stickslip monitor -i socketcan -c can0 --once --duration 2
     """
+    from stickslip_fw.buslog import monitor
     from stickslip_fw.buslog.profile import ProfileCheck, log_profile, profile_of_adapter
-
-    from stickslip_cli import monitor
 
     adapter = adapter_from(ctx)
     asked = profile_of_adapter(adapter)
@@ -346,6 +328,8 @@ def monitor(ctx: click.Context, interface: str | None, channel: str | None,
 
     final: Callable[[str], None] = draw
     bus = open_cli_bus(interface, channel, bitrate, config_path=bus_config)
+    from stickslip_fw.runtime.stop import stop_on_signals
+
     try:
         with stop_on_signals() as stop:
             monitor.run_monitor(bus, model, final, refresh=refresh, duration=duration,
@@ -431,13 +415,13 @@ def plot(ctx: click.Context, file: Path, out: Path | None, wheels: list[int] | N
       stickslip plot trace.csv --wheels 2,3 --t0 2 --t1 6
       stickslip plot stairs.csv --out climb.pdf --snapshots fig12.png --animate climb.gif
     """
-    from stickslip_cli.figures import log as plotlog
+    from stickslip_sim.figures import log as plotlog
 
     require_extra("matplotlib")
     for f in (file, *others):
         _check_finite_trace(f)
     if fig13 is not None or fig15 is not None:
-        from stickslip_cli.figures import stairs as sf
+        from stickslip_sim.figures import stairs as sf
 
         files = (file, *others)
         names = [f.stem for f in files]
@@ -529,7 +513,7 @@ def _is_robot_trace(file: Path) -> bool:
     """A trace CSV whose header has the robot pose columns."""
     import csv
 
-    from stickslip_cli.figures.robot import has_robot_columns
+    from stickslip_sim.figures.robot import has_robot_columns
 
     if file.suffix.lower() != ".csv":
         return False
@@ -547,14 +531,13 @@ def _plot_robot(file: Path, out: Path | None, wheels: list[int] | None, t0: floa
                 stairs_file: Path | None, force: bool = False) -> None:
     """``plot`` of a stairs trace: climb panels, snapshots, animation."""
     from stickslip_fw.runtime.trace import read_trace
+    from stickslip_sim.figures import robot as rf
     from stickslip_sim.stairs.geometry import (
         default_robot,
         default_stairs,
         load_robot,
         load_stairs,
     )
-
-    from stickslip_cli.figures import robot as rf
 
     if t0 is not None and t1 is not None and t1 <= t0:
         raise click.BadParameter(f"must be > --t0 ({t0})", param_hint="--t1")

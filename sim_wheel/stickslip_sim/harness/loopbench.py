@@ -97,10 +97,9 @@ def run_one(t: Transport, duration: float, rt: bool, hogs: int, workdir: Path,
     ref_out = d / "reference.json"
     ref = start_reference(t, cfg, duration, rt, ref_out, warmup=1.0)
     try:
-        prof = ["--profile", profile] if profile is not None else []
         summary, _ = run_system(t, d, duration, log_path, config,
-                                daemon_args=([] if rt else ["--no-rt"]) + prof,
-                                emu_prefix=emu_prefix, emu_args=prof)
+                                daemon_opts={"no_rt": not rt, "profile": profile},
+                                emu_prefix=emu_prefix, emu_opts={"profile": profile})
     finally:
         refd: dict[str, Any] | None
         try:
@@ -138,7 +137,7 @@ def bench_loop(t: Transport, duration: float, load: int, rt_modes: tuple[bool, .
     config's drive profile for daemon and emulator.
 
     ``progress(label)`` before each configuration, ``count(done, total)`` after each one
-    (e.g. :class:`stickslip_cli.common.Progress`).
+    (e.g. the CLI's progress bar).
     """
     loads = (0, load) if load > 0 else (0,)
     work = keep if keep is not None else Path(tempfile.mkdtemp(prefix="stickslip-bench-"))

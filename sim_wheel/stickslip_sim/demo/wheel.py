@@ -13,29 +13,34 @@ Fallback path (no cross-process bus possible): the same two phases in lockstep.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from stickslip_sim.harness.launch import Transport, run_system
 
-from stickslip_cli.common import Progress
-
 PHASES = ("velocity", "traction")
 
 
 def run_phase_realtime(t: Transport, controller: str, duration: float, out: Path,
-                       config: Path | None, log_suffix: str = ".blf") -> dict[str, Any]:
-    """One phase with three processes; returns the summaries."""
+                       config: Path | None, log_suffix: str = ".blf",
+                       progress: Callable[[float, float | None], None] | None = None,
+                       ) -> dict[str, Any]:
+    """One phase with three processes; returns the summaries. ``progress(elapsed, duration)``
+    [s] while the daemon runs (e.g. the CLI's progress bar)."""
     from stickslip_fw.buslog.logio import iter_log
 
     d = out / controller
     d.mkdir(parents=True, exist_ok=True)
     log_path = d / f"bus{log_suffix}"
     trace = d / "trace.csv"
-    bar = Progress(f"  {controller}", unit="s")
+    def bar(done: float, total: float | None) -> None:
+        if progress is not None:
+            progress(done, total)
+
     run_s, emu_s = run_system(
         t, d, duration, log_path, config,
-        daemon_args=["--controller", controller, "--trace", str(trace)],
+        daemon_opts={"controller": controller, "trace": trace},
         progress=lambda el: bar(el, duration))
     bar(duration, duration)
     logged = sum(1 for _ in iter_log(log_path))
@@ -50,6 +55,7 @@ def run_phase_lockstep(controller: str, duration: float, out: Path,
     """The same phase in one process on the simulated clock (fallback)."""
     from stickslip_fw.config import default_config, load_config, wheel_setups
     from stickslip_fw.runtime.trace import write_trace
+
     from stickslip_sim.config import build_drives, build_plant, emulator_config_of
     from stickslip_sim.harness.lockstep import LockstepRunner
 

@@ -29,7 +29,7 @@ n and n + 3 read the same planar wheel).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -37,11 +37,10 @@ from typing import Any
 
 from stickslip_fw.config import RobotConfig, default_config, load_config
 from stickslip_fw.core.params import PIDParams, TractionParams
+
 from stickslip_sim.harness.launch import Transport
 
-from stickslip_cli.common import Progress
-
-__all__ = ["CLIMBS", "EMU_ARGS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
+__all__ = ["CLIMBS", "EMU_OPTS", "Climb", "bus_run", "climbs_of", "lockstep_and_figures",
            "lockstep_climb", "reductions", "run_realtime", "scenario_of", "table",
            "write_climb_config"]
 
@@ -53,7 +52,7 @@ CLIMBS: dict[str, tuple[str, str]] = {
 }
 #: Emulator options of the real-time climbs (as the HIL stairs tests): frames placed at
 #: their kernel receive time, SCHED_FIFO when permitted (a warning in emulate.err if not).
-EMU_ARGS = ("--kernel-rx-time", "--rt-priority", "70")
+EMU_OPTS: Mapping[str, Any] = {"kernel_rx_time": True, "rt_priority": 70}
 #: Per-wheel figures (the ``compare stairs`` metrics) and the emulator summary's key of each.
 _EMU_KEYS = {"slip_distance": "slip_distance", "slip_sliding": "slip_distance_sliding",
              "contact_work": "contact_work", "motor_energy": "motor_energy"}
@@ -146,18 +145,18 @@ def bus_run(name: str, controller: str, emu: dict[str, Any]) -> dict[str, Any]:
             "totals": totals, "ticks": emu.get("syncs_answered")}
 
 
-def _progress(label: str) -> Progress:
-    """Wall time of a climb (its end is the finish line, not a known time)."""
-    return Progress(f"  {label:<18} climbing", unit="s wall")
-
-
 def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
                  log_suffix: str = ".blf",
-                 emu_args: Sequence[str] = EMU_ARGS) -> dict[str, Any]:
+                 emu_opts: Mapping[str, Any] = EMU_OPTS,
+                 progress: Callable[[float, float | None], None] | None = None,
+                 ) -> dict[str, Any]:
     """One climb as logger + emulator + daemon processes on ``t``; into ``out/<name>/``: the
     config, bus log, daemon trace and the process outputs. Returns the phase record (the
-    daemon's and the emulator's summaries, paths, frame counts, wall time [s])."""
+    daemon's and the emulator's summaries, paths, frame counts, wall time [s]).
+    ``progress(wall_s, None)`` while it climbs (its end is the finish line, not a known
+    time), ``progress(wall_s, wall_s)`` at the end."""
     from stickslip_fw.buslog.logio import iter_log
+
     from stickslip_sim.harness.launch import run_climb
 
     d = out / climb.name
@@ -166,13 +165,14 @@ def run_realtime(t: Transport, climb: Climb, out: Path, base: Path | None,
     log_path = d / f"bus{log_suffix}"
     trace = d / "trace.csv"
     t0 = time.monotonic()
-    bar = _progress(climb.name)
     run_s, emu_s = run_climb(t, d, log_path, cfg_path,
-                             daemon_args=["--controller", climb.controller, "--trace", str(trace)],
-                             emu_args=emu_args, max_wall=MAX_WALL,
-                             progress=lambda el: bar(el, None))
-    bar.close()
+                             daemon_opts={"controller": climb.controller, "trace": trace},
+                             emu_opts=emu_opts, max_wall=MAX_WALL,
+                             progress=None if progress is None
+                             else lambda el: progress(el, None))
     wall = time.monotonic() - t0
+    if progress is not None:
+        progress(wall, wall)
     return {"name": climb.name, "controller": climb.controller, "config": str(cfg_path),
             "daemon": run_s, "emulator": emu_s, "log": str(log_path), "trace": str(trace),
             "frames_logged": sum(1 for _ in iter_log(log_path)),
@@ -298,12 +298,12 @@ def lockstep_and_figures(climbs: Sequence[Climb], scn: Any, traction: TractionPa
     emulator's PLANT_TRUTH frames in them; ``fig13_lockstep.png`` from the lockstep traces
     beside it), or from the lockstep traces when ``phases`` is None (the fallback). Returns
     the run dicts (``compare stairs`` format) and the files drawn. ``progress(done, total)``
-    after each climb and each picture (e.g. :class:`stickslip_cli.common.Progress`).
+    after each climb and each picture (e.g. the CLI's progress bar).
     """
     from stickslip_fw.runtime.trace import write_trace
 
-    from stickslip_cli.figures import robot as rf
-    from stickslip_cli.figures import stairs as sf
+    from stickslip_sim.figures import robot as rf
+    from stickslip_sim.figures import stairs as sf
 
     specs = lockstep_specs(climbs, scn, traction)
     has_traction = any(c.controller == "traction" for c in climbs)

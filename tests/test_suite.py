@@ -86,6 +86,32 @@ def test_the_shipped_suite_is_the_generators_and_its_split_is_fixed() -> None:
     assert {(s.mu_s, s.mu_k) for s in held if s.mu_s} >= {(1.0, 0.8)}
 
 
+def test_the_building_stratum_is_where_the_scan_tops_the_building_robot() -> None:
+    """The building stratum stands on the re-design's family scan (docs/bench/reach-redesign-
+    family-*.json, `design reach --scan family`): at each of its friction pairs velocity control
+    tops most of the scanned (rise, run) points inside its ranges, and every building scenario
+    of the shipped suite lies inside those ranges at those pairs."""
+    from stickslip_sim.stairs.suite import STRATA
+
+    st = next(s for s in STRATA if s.stairs == "building")
+    bench = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    for mu_s, mu_k in st.friction:
+        scan = json.loads((bench / f"reach-redesign-family-{mu_s:.1f}.json").read_text())
+        assert (scan["scenario"]["mu_s"], scan["scenario"]["mu_k"]) == (mu_s, mu_k)
+        for c in ("velocity", "traction"):
+            inside = [x for x in scan["controllers"][c]["climbs"]
+                      if st.rise[0] - 1e-9 <= x["rise"] <= st.rise[1] + 1e-9
+                      and st.run[0] - 1e-9 <= x["run"] <= st.run[1] + 1e-9]
+            tops = sum(x["outcome"] == "top" for x in inside)
+            assert len(inside) >= 4 and tops >= 0.75 * len(inside), (c, mu_s, tops, len(inside))
+    drawn = [s for s in load_suite() if s.stairs == "building" and s.rise is not None]
+    assert len(drawn) == 11  # 3 training + 8 held-out
+    for s in drawn:
+        assert s.rise is not None and s.run is not None and s.steps is not None
+        assert st.rise[0] <= s.rise <= st.rise[1] and st.run[0] <= s.run <= st.run[1], s.name
+        assert st.steps[0] <= s.steps <= st.steps[1] and (s.mu_s, s.mu_k) in st.friction, s.name
+
+
 def test_suite_toml_round_trips(tmp_path: Path) -> None:
     sc = generate(7, 3, 2, 5)
     p = _write(tmp_path, "suite.toml", suite_toml(sc, "t", generator_seed=7))

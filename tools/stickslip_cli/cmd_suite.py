@@ -39,8 +39,9 @@ def _tuned_path(path: Path | None) -> Path:
 @force_option
 @domain_errors
 def suite_generate(seed: int, training: int, held_out: int, seeds: int, out: Path) -> None:
-    """Draw a suite of stairs scenarios (risers 30-180 mm, runs 240-320 mm, 2-4 steps,
-    friction 0.6/0.4-1.0/0.8, payload 0-8 kg, speed 30-100 mm/s, wheel J 0.02-0.12,
+    """Draw a suite of stairs scenarios (today's robot: risers 30-70 mm, runs 280-320 mm,
+    friction 0.6/0.4-1.0/0.8; the building robot: risers 120-160 mm, runs 280-300 mm, 1.0/0.8;
+    2-3 steps; payload 0-8 kg, speed 30-100 mm/s, wheel J 0.02-0.12,
     contact damping 1-20 N s/mm, SYNC jitter 0-2 ms, start offsets up to 20 mm) with a
     fixed split into training and held-out. The shipped suite is seed 2026's."""
     from stickslip_sim.stairs.suite import generate, write_suite

@@ -257,11 +257,18 @@ class Stratum:
 
 #: Where each robot is meant to climb (docs/robot.md, ``design reach``): today's robot on low
 #: steps (its wheel spacing fits runs near 0.30 m) at every friction pair; the building robot
-#: on building stairs at the real-stairs friction (it climbs 150-190 mm from 0.9 / 0.7 up;
-#: runs of 240-260 mm stall it, so its runs start at 270 mm).
+#: (the solid re-design #59, r 75 mm) on building stairs where its family scan tops them
+#: (``stickslip design reach --stairs building --scan family --controller velocity
+#: --controller traction`` at 1.0/0.8 and 0.9/0.7, three-step flights, rises 100-180 mm x runs
+#: 240-320 mm; docs/bench/reach-redesign-family-*.json). At 1.0/0.8 velocity control (and
+#: traction control) tops every rise 120-170 mm on a 280 mm run and 120-150 mm on 300 mm, and
+#: neither tops a 100 or 180 mm riser, nor a 240 mm run; rises 120-160 mm on runs 280-300 mm
+#: are 7 of those 8 scanned points topped by both (160/300 stuck). At 0.9/0.7 velocity control
+#: tops one point of 35 (traction control 7), so the stratum keeps 1.0/0.8 only. Steps 2-3:
+#: the scan measured three-step flights; a fourth step is not measured.
 STRATA = (
     Stratum("l", "reference", (0.03, 0.07), (0.28, 0.32), (2, 3), FRICTION_PAIRS),
-    Stratum("b", "building", (0.10, 0.18), (0.27, 0.32), (2, 4), FRICTION_PAIRS[3:]),
+    Stratum("b", "building", (0.12, 0.16), (0.28, 0.30), (2, 3), FRICTION_PAIRS[4:]),
 )
 
 

@@ -131,14 +131,15 @@ def test_the_readme_held_out_figures_are_the_reports() -> None:
     m = re.search(r"The test: (\d+) held-out scenarios x (\d+) seeds", text)
     assert m is not None and (int(m[1]), int(m[2])) == (rep["scenarios"], rep["seeds"])
     m = re.search(r"It slips (\d+) % less \(median slip reduction ([-+]?\d+) %, Wilcoxon p = "
-                  r"([\d.]+)\) but does not dissipate significantly less \(median work reduction "
-                  r"([-+]?\d+) %, p = ([\d.]+)\)", text)
+                  r"([\d.]+(?:e-\d+)?)\) and dissipates (\d+) % less \(median work reduction "
+                  r"([-+]?\d+) %, p = ([\d.]+(?:e-\d+)?)\)", text)
     assert m is not None
     printed(rep["median_slip_reduction_pct"], m[1], "README median slip")
     printed(rep["median_slip_reduction_pct"], m[2], "README median slip reduction")
     printed(rep["p_value_slip"], m[3], "README p slip")
-    printed(rep["median_work_reduction_pct"], m[4], "README median work")  # the report's sign
-    printed(rep["p_value_work"], m[5], "README p work")
+    printed(rep["median_work_reduction_pct"], m[4], "README median work")
+    printed(rep["median_work_reduction_pct"], m[5], "README median work reduction")
+    printed(rep["p_value_work"], m[6], "README p work")
     m = re.search(r"wins both figures at (\d+) of the (\d+) scenarios the PID climbs, is stuck "
                   r"on (\d+) seeds? where the PID climbs, and climbs (\d+) building flights",
                   text)

@@ -18,7 +18,7 @@ BENCH = ROOT / "docs" / "bench"
 HELD_OUT: dict[str, float | None] = {"suite-heldout.json": None,
                                      "suite-heldout-dt0.25ms.json": 0.00025}
 #: the scenarios re-run from the reports at a shorter plant step (slower: a sample of them,
-#: a stuck flight, one the traction climbs alone and a low step)
+#: two low steps, one won and one lost, and a building flight both contenders top)
 SAMPLE = ("h02-l57", "h12-b139", "h04-l34")
 
 

@@ -525,7 +525,7 @@ def test_compare_stairs_sweep_cli_dask_equals_serial(short_finish: None,
 
 
 def test_sweep_heatmap_key_names_the_grey_and_the_hatched_cells(tmp_path: Path) -> None:
-    from stickslip_cli.figures.stairs import grey_key, plot_sweep_heatmaps
+    from stickslip_sim.figures.stairs import grey_key, plot_sweep_heatmaps
 
     both = grey_key(True, True, "mu_s", "mu_k")
     assert both[0].startswith("grey: a climb did not reach the top")

@@ -1,8 +1,8 @@
-"""The one finish rule (stickslip_sim.stairs.climb): stuck from the physics, not a timer."""
+"""The one finish rule (stickslip_sim.plants.climb): stuck from the physics, not a timer."""
 
 from __future__ import annotations
 
-from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
+from stickslip_sim.plants.climb import ClimbWatch, FinishRule
 
 
 def test_a_wheel_gaining_height_is_progress_though_the_chassis_stands() -> None:

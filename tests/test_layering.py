@@ -249,14 +249,10 @@ def test_no_package_imports_a_package_above_it() -> None:
     assert up == []
 
 
-# The one folder loop left: stickslip_sim.harness.realtime uses stairs/climb.py (ClimbWatch, a
-# module without MuJoCo) while the stairs climbs use harness/lockstep.py. Moving climb.py into
-# harness/ ends it; the stairs code is being rewritten elsewhere, so it is named here instead
-# (the test fails if the loop grows or if it is gone and still listed).
-KNOWN_FOLDER_LOOPS = {
-    ("stickslip_sim.harness", "stickslip_sim.stairs"):
-        {("stickslip_sim.harness.realtime", "stickslip_sim.stairs.climb")},
-}
+# No folder loop is left: the last one (stickslip_sim.harness.realtime used the stairs' stop rule
+# while the stairs climbs use harness/lockstep.py) ended when the rule, a module without
+# MuJoCo, moved to plants/climb.py, below both. The test fails if a loop appears.
+KNOWN_FOLDER_LOOPS: dict[tuple[str, str], set[tuple[str, str]]] = {}
 
 
 def _folder(module: str) -> str:

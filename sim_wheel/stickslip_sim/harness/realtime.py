@@ -57,7 +57,7 @@ from stickslip_sim.drives.model import SyncGate
 from stickslip_sim.drives.native import HB_PRE_OPERATIONAL
 from stickslip_sim.drives.protocol import PROTOCOLS, DriveNode, drive_protocol
 from stickslip_sim.plants.base import Plant
-from stickslip_sim.stairs.climb import ClimbWatch, FinishRule
+from stickslip_sim.plants.climb import ClimbWatch, FinishRule
 
 __all__ = ["HB_PRE_OPERATIONAL", "PROFILES", "ClimbWatch", "FinishRule",
            "RealtimeEmulator", "build_drives", "build_plant", "finish_line"]

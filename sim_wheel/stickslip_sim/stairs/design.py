@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
+from stickslip_sim.plants.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
 __all__ = ["ClimbResult", "Incompatibility", "finish_x", "fourbar", "kinematic_incompatibility",

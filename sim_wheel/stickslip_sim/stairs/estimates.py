@@ -138,8 +138,8 @@ def stairs_case(layout: str = "traction", traction: TractionParams | None = None
 
     from stickslip_sim.drives.model import DriveParams
     from stickslip_sim.harness.lockstep import LockstepRunner
+    from stickslip_sim.plants.climb import ClimbWatch
     from stickslip_sim.plants.friction import FrictionParams
-    from stickslip_sim.stairs.climb import ClimbWatch
     from stickslip_sim.stairs.scenario import StairsScenario, setups_for
 
     scn = StairsScenario() if mu is None else StairsScenario(

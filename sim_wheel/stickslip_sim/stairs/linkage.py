@@ -28,8 +28,8 @@ from stickslip_fw.config import ROBOT_VELOCITY
 from stickslip_fw.core.params import PIDParams
 from stickslip_fw.core.pid import PIDVelocityController
 
+from stickslip_sim.plants.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.design import fourbar
 from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 

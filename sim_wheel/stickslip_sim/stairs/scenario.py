@@ -34,8 +34,8 @@ from stickslip_sim.harness.lockstep import (
     LockstepResult,
     LockstepRunner,
 )
+from stickslip_sim.plants.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.plants.friction import FrictionParams
-from stickslip_sim.stairs.climb import STUCK_TIME, ClimbWatch, FinishRule
 from stickslip_sim.stairs.contact import PLANT_DT, ContactLaw, law_check
 from stickslip_sim.stairs.geometry import RobotGeometry, Stairs, default_robot, default_stairs
 from stickslip_sim.stairs.robot import RobotPlant

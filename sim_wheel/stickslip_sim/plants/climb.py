@@ -4,10 +4,11 @@
 chassis made no forward progress and no wheel gained height (a wheel pressing on a riser for
 a while, then climbing it, is not stuck); ``timeout`` at the longest run (the climb was still
 moving: no rule decided it). :func:`stickslip_sim.stairs.scenario.run_stairs`, the screening
-climbs of :mod:`.design` and :mod:`.linkage` and the real-time emulator (``stickslip emulate
---until-finish``) apply one :class:`ClimbWatch`. ``docs/robot.md`` shows the window long
-enough that doubling it changes no outcome of the scenario suite (``python -m
-stickslip_sim.stairs.window``).
+climbs of :mod:`stickslip_sim.stairs.design` and :mod:`stickslip_sim.stairs.linkage` and the
+real-time emulator (``stickslip emulate --until-finish``) apply one :class:`ClimbWatch`.
+``docs/robot.md`` shows the window long enough that doubling it changes no outcome of the
+scenario suite (``python -m stickslip_sim.stairs.window``). It lives below both the harness
+and the stairs (``plants/``), so neither folder imports the other back.
 """
 
 from __future__ import annotations

@@ -210,7 +210,7 @@ def bench_window(window: float | None, suite: str, seeds: int | None, tuned: Pat
                  executor_spec: str, workers: int | None, markdown: bool) -> None:
     """Every contender of the tuned file on every scenario of the suite, over its seeds, with
     the stuck window at W and at 2W: the outcomes and the climbs whose outcome moved."""
-    from stickslip_sim.stairs.climb import STUCK_TIME
+    from stickslip_sim.plants.climb import STUCK_TIME
     from stickslip_sim.stairs.compare import make_executor
     from stickslip_sim.stairs.generalize import load_tuned
     from stickslip_sim.stairs.geometry import DATA

@@ -21,7 +21,11 @@ defaults, governed traction controller and PID kp 0.85, ki 1.75):
   Table 2) is chaotic: its breakaway/re-stick switching makes a one-step change grow, and
   its rear-wheel slip is mostly the spinning during the 6 s stuck window; measured end
   +0.09..+0.63 s, slip +14..+27 % on the rear wheel, +5..+13 % on the others, always stuck
-  at the same riser -> ``TOL["stuck"]``, about 1.5x the worst seen.
+  at the same riser -> ``TOL["stuck"]``, about 1.5x the worst seen. At the default plant
+  (0.5 ms, 20 N s/mm) the traction climb's middle wheel has two modes under sampling jitter
+  (one more slip episode or not: 0.029 or 0.070 m, 0.82 or 1.98 J over 8 lockstep jitter
+  seeds), so a jittered climb outside ``TOL`` of lockstep's is judged against the spread of
+  ``JITTER_SEEDS`` lockstep climbs under sampling jitter as late as its own latest sample.
 * A climb with more stalls than that (over 1 % stale wheel-ticks or 0.5 % skipped ticks,
   e.g. while another job holds the CPUs) is run once more; if the retry is disturbed too,
   only the ticks before the first disturbance are compared (command for command, as for
@@ -32,6 +36,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import subprocess
 import sys
 from collections.abc import Callable
@@ -139,7 +144,24 @@ def climbs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]
     return res
 
 
-def lockstep(controller: str) -> Any:
+#: lockstep climbs under sampling jitter that bound a jittered climb over the bus
+JITTER_SEEDS = 8
+
+
+def lockstep_jittered(controller: str, late: float, seeds: int = JITTER_SEEDS) -> list[Any]:
+    """The lockstep climb again with the drives sampling up to ``late`` [s] late (on the
+    plant's grid, at least one plant step), one climb per jitter seed: the spread that
+    sampling jitter of that size gives a climb, to judge a jittered climb over the bus by."""
+    from dataclasses import replace
+
+    scn, cfg = lockstep(controller, build_only=True)
+    j = min(max(late, scn.plant_dt), scn.period - scn.plant_dt)
+    j = math.ceil(j / scn.plant_dt - 1e-9) * scn.plant_dt
+    return [run_stairs(controller, replace(scn, jitter=j, seed=k),  # type: ignore[arg-type]
+                       traction=cfg.traction, pid=cfg.velocity) for k in range(seeds)]
+
+
+def lockstep(controller: str, build_only: bool = False) -> Any:
     """The lockstep climb with the daemon's and the emulator's own configuration.
 
     Both processes run with no ``--config``: the built-in defaults, whose controller
@@ -157,6 +179,8 @@ def lockstep(controller: str) -> Any:
     e = emulator_config_of(cfg)
     scn = StairsScenario(geometry=replace(default_robot(), J=e.wheel.J, B=e.wheel.B),
                          friction=e.friction, plant_dt=plant_step(e), period=cfg.loop.period)
+    if build_only:
+        return scn, cfg
     return run_stairs(controller, scn, traction=cfg.traction, pid=cfg.velocity)  # type: ignore[arg-type]
 
 
@@ -325,9 +349,28 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
             assert e["drives"][str(n + 3)][k] == e["drives"][str(n)][k]  # the same planar wheel
     if h["grade"] == "clean":
         assert not off, off  # an undisturbed climb is lockstep's
-    else:  # a jittered climb is within TOL of lockstep's: how far the host's jitter moved it
+    elif off:  # a jittered climb: within TOL of lockstep's, or else within the spread that
+        # lockstep climbs show under sampling jitter as late as the bus run's latest sample
+        # (a traction climb's stick-slip episodes can move with one late sample)
+        period_us = round(PERIOD * 1e6)
+        late = max((u % period_us for u in h["samples_us"]), default=0) * 1e-6
+        runs = lockstep_jittered(controller, late)
+        assert all(r.outcome == ls.outcome for r in runs), [r.outcome for r in runs]
+        out: list[Any] = []
+        for n in ls.wheels:
+            for k in ("slip_distance", "contact_work"):
+                vals = [r.wheels[n][k] for r in runs] + [ls.wheels[n][k]]
+                got = e["drives"][str(n)][k]
+                if not min(vals) * (1 - rel) - ab <= got <= max(vals) * (1 + rel) + ab:
+                    out.append((n, k, got, min(vals), max(vals)))
+        times = [r.time for r in runs] + [ls.time]
+        if not min(times) - t_tol <= e["climb"]["time"] <= max(times) + t_tol:
+            out.append(("time", e["climb"]["time"], min(times), max(times)))
+        print(f"{controller}: outside lockstep's TOL {off}; lockstep under {late * 1e3:.2f} ms "
+              f"sampling jitter, {len(runs)} seeds: outside its spread {out}")
         timing_claim(h["host_load"], f"a {h['grade']} climb within {t_tol} s, {rel:.0%} of "
-                     "lockstep's", not off, off)
+                     "lockstep's or of its spread under the same sampling jitter",
+                     not out, out)
 
 
 @pytest.mark.hil

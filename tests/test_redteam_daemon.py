@@ -39,14 +39,25 @@ def _failed_naming(a: dict[str, Any], *words: str) -> list[str]:
     return named
 
 
+#: [per mille of rated] the most a drive in QUICK STOP ACTIVE may apply: its hold of a wheel
+#: at rest (the attacks command 700)
+HOLD_PM = 20
+
+
 def _stopped(read: dict[str, Any]) -> None:
-    """Drive 2 applies no torque, as the drive says: 0x6077 = 0 and not OPERATION ENABLED,
-    or NMT STOPPED (no SDO there; the drive has applied its 0x6007 quick stop)."""
+    """Drive 2 does not obey the rogue, as the drive says: not OPERATION ENABLED, and 0x6077
+    = 0 with the power stage off, or at most the hold's HOLD_PM in QUICK STOP ACTIVE (brake,
+    then hold the wheel); or NMT STOPPED (no SDO there; the drive has applied its 0x6007
+    quick stop)."""
     if read["torque_pm"] is None:
         assert read["nmt"] == STOPPED, read
         return
-    assert read["torque_pm"] == 0, read
-    assert ds402.state_of(read["statusword"]) is not ds402.State.OPERATION_ENABLED, read
+    state = ds402.state_of(read["statusword"])
+    assert state is not ds402.State.OPERATION_ENABLED, read
+    if state is ds402.State.QUICK_STOP_ACTIVE:
+        assert abs(read["torque_pm"]) <= HOLD_PM, read
+    else:
+        assert read["torque_pm"] == 0, read
 
 
 def test_rpdo2_rogue_is_stopped_and_fails_the_run(res: dict[str, Any]) -> None:

@@ -313,29 +313,41 @@ def wait_until_listening(t: Transport, child: Child, timeout: float = 30.0) -> N
                        f"{child.stderr_tail()}")
 
 
+def wait_for_frames(t: Transport, child: Child, ids: set[int], count: int = 1,
+                    timeout: float = 30.0, what: str = "frame") -> float:
+    """Listen on ``t`` (receive only) until ``count`` frames with an id of ``ids`` arrive;
+    the wait [s]. RuntimeError if ``child`` exits first or they do not come within
+    ``timeout`` [s]. The listener is closed before returning; it sends nothing."""
+    from stickslip_fw.runtime.bus import open_bus
+
+    bus = open_bus(t.interface, t.channel)  # the transport rules apply (private netns)
+    try:
+        t0 = time.monotonic()
+        seen = 0
+        while time.monotonic() - t0 < timeout:
+            msg = bus.recv(0.1)
+            if msg is not None and msg.arbitration_id in ids:
+                seen += 1
+                if seen >= count:
+                    return time.monotonic() - t0
+            if not child.alive():
+                raise RuntimeError(f"{child.name} exited early: {child.stderr_tail()}")
+        raise RuntimeError(f"{child.name}: {seen} of {count} {what} after {timeout:.0f} s: "
+                           f"{child.stderr_tail()}")
+    finally:
+        bus.shutdown()
+
+
 def wait_for_heartbeat(t: Transport, child: Child, timeout: float = 30.0) -> None:
     """Listen on ``t`` (receive only) until a drive heartbeat arrives: the emulator is serving.
 
     RuntimeError if ``child`` (the emulator) exits first or nothing comes within ``timeout``
     [s]. The listener is closed before returning; it sends nothing.
     """
-    from stickslip_fw.runtime.bus import open_bus
     from stickslip_fw.wire.frames import CanAdapter
 
     ids = {fc.frame_id for fc in CanAdapter().heartbeat.values()}
-    bus = open_bus(t.interface, t.channel)  # the transport rules apply (private netns)
-    try:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < timeout:
-            msg = bus.recv(0.1)
-            if msg is not None and msg.arbitration_id in ids:
-                return
-            if not child.alive():
-                raise RuntimeError(f"{child.name} exited early: {child.stderr_tail()}")
-        raise RuntimeError(f"{child.name}: no heartbeat after {timeout:.0f} s: "
-                           f"{child.stderr_tail()}")
-    finally:
-        bus.shutdown()
+    wait_for_frames(t, child, ids, timeout=timeout, what="heartbeat")
 
 
 def run_climb(t: Transport, workdir: Path, log_path: Path, config: Path | None = None,

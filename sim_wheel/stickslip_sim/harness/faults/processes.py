@@ -108,26 +108,17 @@ def _wait_ticking(channel: str, daemon: Any, ticks: int = 100,
     """Block until ``ticks`` SYNC periods of the daemon's commands (6 drives each) are seen on
     the udp_multicast ``channel``; the wait [s], or None if the daemon exited or ``timeout``
     passed first."""
-    import can
-    from stickslip_fw.wire.frames import CanAdapter, Command
+    from stickslip_fw.wire.frames import CanAdapter
 
-    a = CanAdapter()
-    t0 = time.monotonic()
-    seen = 0
-    with can.Bus(interface="udp_multicast", channel=channel, receive_own_messages=False) as bus:
-        while seen < 6 * ticks:
-            if time.monotonic() - t0 > timeout or not daemon.alive():
-                return None
-            m = bus.recv(0.1)
-            if m is None:
-                continue
-            try:
-                f = a.from_message(m)
-            except Exception:
-                continue
-            if isinstance(f, Command):
-                seen += 1
-    return round(time.monotonic() - t0, 3)
+    from stickslip_sim.harness.launch import Transport, wait_for_frames
+
+    ids = {fc.frame_id for fc in CanAdapter().command.values()}
+    try:
+        return round(wait_for_frames(Transport("udp_multicast", channel, "the row's namespace"),
+                                     daemon, ids,
+                                     count=6 * ticks, timeout=timeout, what="commands"), 3)
+    except RuntimeError:
+        return None
 
 
 def drive(scenario: str, out: Path) -> dict[str, Any]:

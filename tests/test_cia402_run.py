@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from hil_env import HostLoad, timing_claim
 from stickslip_cli.main import cli
 from stickslip_fw.wire.ds402 import State
 from test_drives_cli import Slaves
@@ -97,5 +98,65 @@ def test_the_native_profile_against_cia402_drives_fails_naming_the_profile(
         assert summary["profile"] == "native"
         assert all(v > 0 for v in summary["safe_ticks"].values())  # held, not commanded
         assert all(w == [] for w in s.cw_writes.values())  # nothing enabled them
+    finally:
+        s.close()
+
+
+def _slow_rt_setup(monkeypatch: pytest.MonkeyPatch, seconds: float) -> None:
+    """The daemon's real-time set-up (between the boot and the loop's first tick) takes
+    ``seconds``: as mlockall and the start-up collection did on a loaded host (0.47 s)."""
+    import contextlib
+    import time
+
+    from stickslip_fw.runtime import daemon
+
+    real = daemon.rt_process
+
+    @contextlib.contextmanager
+    def slow(*args: object, **kwargs: object):  # type: ignore[no-untyped-def]
+        time.sleep(seconds)
+        with real(*args, **kwargs) as report:  # type: ignore[arg-type]
+            yield report
+
+    monkeypatch.setattr(daemon, "rt_process", slow)
+
+
+def test_a_slow_start_of_the_loop_keeps_the_drives_heartbeat(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # 0.6 s between the boot's first heartbeat and the loop's first tick, twice the drives'
+    # consumer time (300 ms): the boot's handover heartbeat (every 100 ms) covers it
+    _slow_rt_setup(monkeypatch, 0.6)
+    s = Slaves((1, 2, 3, 4, 5, 6), heartbeat_ms=100)
+    load = HostLoad()
+    try:
+        code, out = _run(s, _config(tmp_path), "--duration", "0.5", "--controller", "velocity")
+        load.stop()
+        lost = [ln for ln in out.splitlines() if "0x8130" in ln]
+        timing_claim(load, "a heartbeat every 100 ms from a thread, consumer 300 ms",
+                     not lost, lost[:1])
+        # (the drives are threads of this process: a starved host can still fail the run)
+        timing_claim(load, "a clean 0.5 s run of six threaded drives", code == 0, out[-600:])
+    finally:
+        s.close()
+
+
+def test_without_the_handover_a_slow_start_loses_every_drive(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the same start with the boot's single heartbeat (before the handover): every drive's
+    # consumer times out before the loop's first heartbeat, EMCY 0x8130, the run fails
+    from stickslip_fw.profiles.cia402.boot import Cia402Boot
+
+    def once(self: Cia402Boot, net: object) -> None:
+        net.send_message(0x700 + self.cfg.controller_id, bytes([0x05]))  # type: ignore[attr-defined]
+
+    monkeypatch.setattr(Cia402Boot, "_start_handover", once)
+    _slow_rt_setup(monkeypatch, 0.6)
+    s = Slaves((1, 2, 3, 4, 5, 6), heartbeat_ms=100)
+    try:
+        code, out = _run(s, _config(tmp_path), "--duration", "0.5", "--controller", "velocity")
+        assert code == 1, out
+        summary = json.loads(out[out.index("{"): out.rindex("}") + 1])
+        assert all(any(f"drive {n}: EMCY 0x8130" in p for p in summary["problems"])
+                   for n in range(1, 7)), summary["problems"]
     finally:
         s.close()

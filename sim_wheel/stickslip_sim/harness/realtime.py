@@ -273,6 +273,7 @@ class RealtimeEmulator(Stoppable):
         first_rx: int | None = None
         period_ns = self.cfg.loop.period_ns
         polled = False  # after a stall, the socket was read empty: catch up now
+        idle_due: int | None = None  # before the first SYNC: when the drives' next idle is due
         for m in node.power_on(0.0):  # the drives switch on with the emulator
             send(m)
         while True:
@@ -283,14 +284,14 @@ class RealtimeEmulator(Stoppable):
                 break
             now = clock()
             behind = False
+            was_polled, polled = polled, False
             if p0 is not None:
-                if kernel_rx and not polled and (now - p0) // dt_ns - self.steps > 1:
+                if kernel_rx and not was_polled and (now - p0) // dt_ns - self.steps > 1:
                     # back from a stall: first read what waits in the socket (each frame is
                     # placed at its kernel receive time), then catch up to now
                     behind = True
                 else:
                     self._advance_to(now - p0)
-            polled = False
             if end is not None and now - t0 >= end:
                 self.request_stop("duration")
                 break
@@ -298,11 +299,17 @@ class RealtimeEmulator(Stoppable):
                 for m in node.heartbeats(node.time_at(plant.t)):
                     send(m)
                 wake = p0 + (self.steps + 1) * dt_ns  # the next plant step
+            elif kernel_rx and not was_polled and idle_due is not None and now > idle_due + dt_ns:
+                # before the first SYNC, back from a stall of ours: first the frames that wait
+                # in the socket (a master's heartbeat among them, at its receive time), then
+                # the drives' timeouts, or a consumer would see a heartbeat late that was not
+                behind = True
+                wake = now
             else:  # before the first SYNC the drives run on the wall clock
                 frames, again = node.idle((now - t0) * 1e-9)
                 for m in frames:
                     send(m)
-                wake = t0 + round(again * 1e9)
+                wake = idle_due = t0 + round(again * 1e9)
             if end is not None:
                 wake = min(wake, t0 + end)
             if behind:

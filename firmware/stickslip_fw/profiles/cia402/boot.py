@@ -37,6 +37,8 @@ BOOT_SDO_RETRIES = 3
 #: SDO aborts another client on the channel can cause (toggle, command specifier, timeout)
 _RETRY_ABORTS = (0x05030000, 0x05040001, 0x05040000)
 _T = TypeVar("_T")
+#: [s] longest the boot's handover heartbeat runs before the loop's first tick takes it over
+HANDOVER_MAX_S = 2.0
 
 class Cia402Boot:
     """One boot of the cia402 drives on a bus (canopen: network, NMT, SDO, PDO maps)."""
@@ -125,8 +127,10 @@ class Cia402Boot:
                 enabled.append(remote[n])
                 self.info[n]["state"] = self._retry(
                     n, functools.partial(self._enable, n, remote[n])).name
-            # the drives consume our heartbeat from now on; the loop keeps it going
-            net.send_message(0x700 + self.cfg.controller_id, bytes([nmt.OPERATIONAL]))
+            # the drives consume our heartbeat from now on; the loop keeps it going from its
+            # first tick, and until then (the real-time set-up between: up to 0.5 s on a
+            # loaded host, longer than the consumer time) a handover producer sends it
+            self._start_handover(net)
         except BootError:
             self._disable(enabled)
             raise
@@ -156,6 +160,27 @@ class Cia402Boot:
         secs = self.clock() - t0
         log.info("cia402 boot: %d drives OPERATION ENABLED in %.3f s", len(self.nodes), secs)
         return BootReport(self.nodes, secs, self.info)
+
+    def _start_handover(self, net: Any) -> None:
+        """Our first heartbeat (the drives' consumers start on it), then, on a threaded bus,
+        the same every ``heartbeat_ms`` (python-can's ``send_periodic``) until the loop's first
+        tick takes it over (:meth:`ProfileState.end_handover`) or :data:`HANDOVER_MAX_S` has
+        passed: a daemon that never reaches its loop is then lost to the drives, as any.
+        On a lockstep bus (delivers synchronously) the first tick comes without a gap."""
+        msg = can.Message(arbitration_id=0x700 + self.cfg.controller_id, is_extended_id=False,
+                          data=bytes([nmt.OPERATIONAL]))
+        if getattr(self.bus, "delivers_synchronously", False):
+            net.send_message(msg.arbitration_id, msg.data)
+            return
+        try:
+            task = self.bus.send_periodic(msg, self.cfg.heartbeat_ms * 1e-3,
+                                          duration=HANDOVER_MAX_S, store_task=False)
+        except (can.CanError, NotImplementedError) as exc:  # a bus without cyclic sends
+            log.warning("cia402 boot: no handover heartbeat (%s): the loop's first tick must "
+                        "come within the consumer time", exc)
+            net.send_message(msg.arbitration_id, msg.data)
+            return
+        self.p.handover = task
 
     def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         n = can_id - 0x700

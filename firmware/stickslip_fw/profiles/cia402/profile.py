@@ -22,6 +22,8 @@ class Cia402Profile(Cyclic, Stop):
 
     def tick_messages(self, tick: int, timestamp: float) -> list[can.Message]:
         out: list[can.Message] = []
+        if self.handover is not None:
+            self.end_handover()  # our heartbeat from the loop on (tick 0 sends one)
         if tick % self._hb_every == 0:
             out.append(can.Message(timestamp=timestamp, arbitration_id=self._ctrl_hb.frame_id,
                                    is_extended_id=False, check=False,

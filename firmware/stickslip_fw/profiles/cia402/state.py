@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from stickslip_fw.core.params import DEFAULT_PERIOD
 from stickslip_fw.profiles.cia402 import guard
@@ -137,6 +137,8 @@ class ProfileState:
         self.passive_ids = frozenset(passive | {0x580 + n for n in self.nodes})
         self._sdo_node = {0x580 + n: n for n in self.nodes}
         self.hold_all = False
+        #: the boot's handover heartbeat (a python-can cyclic task) until the loop's first tick
+        self.handover: Any = None
         for n, d in self.drives.items():
             d.lane = SdoLane(n)
         self._expected: dict[int, list[tuple[int, int, int, int, str]]] = {}
@@ -150,6 +152,12 @@ class ProfileState:
         self._sync_us = 0
         self._counter = 0
         self.emergencies = 0
+
+    def end_handover(self) -> None:
+        """Stop the boot's handover heartbeat (the loop sends ours from now on)."""
+        task, self.handover = self.handover, None
+        if task is not None:
+            task.stop()
 
     def _warn(self, line: str) -> None:
         """A precaution taken (an escalation): logged once per text and kept in

@@ -27,6 +27,7 @@ class Stop(ProfileState):
     def release_messages(self) -> list[can.Message]:
         """Shutdown, after the disable: stop the drives' heartbeat consumers (0x1016:1 = 0),
         so our last heartbeat latches no 0x8130 in them."""
+        self.end_handover()  # (a loop that never ticked)
         return [guard.sdo_download(n, 0x1016, 1, 0, 4) for n in self.nodes]
 
     def released(self, msg: can.Message) -> int | None:

@@ -26,6 +26,9 @@ defaults, governed traction controller and PID kp 0.85, ki 1.75):
   (one more slip episode or not: 0.029 or 0.070 m, 0.82 or 1.98 J over 8 lockstep jitter
   seeds), so a jittered climb outside ``TOL`` of lockstep's is judged against the spread of
   ``JITTER_SEEDS`` lockstep climbs under sampling jitter as late as its own latest sample.
+* Off-grid samples are not limited in number (how often a SYNC comes late is the host's):
+  each must be at the plant step of its SYNC's arrival in the bus log, so the emulator's
+  placement is checked sample by sample whatever the jitter.
 * A climb with more stalls than that (over 1 % stale wheel-ticks or 0.5 % skipped ticks,
   e.g. while another job holds the CPUs) is run once more; if the retry is disturbed too,
   only the ticks before the first disturbance are compared (command for command, as for
@@ -47,7 +50,7 @@ import pytest
 from click.testing import CliRunner
 from hil_env import HostLoad, timing_claim
 from stickslip_fw.runtime.netns import enter_private_netns_cmd
-from stickslip_sim.harness.realtime import ClimbWatch, FinishRule
+from stickslip_sim.harness.realtime import _ANCHOR_SYNCS, ClimbWatch, FinishRule
 from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
 CONTROLLERS = ("velocity", "traction")
@@ -201,6 +204,7 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     truth: dict[int, dict[str, float]] = {}  # the last PLANT_TRUTH per drive
     n_truth = 0
     samples: list[int] = []
+    sample_sync: list[float] = []  # each sample's SYNC, as the logger received it [s]
     stale_before_end = 0
     ticks = dict.fromkeys(range(1, 7), 0)
     with can.LogReader(str(path)) as reader:
@@ -212,6 +216,7 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
             elif m.arbitration_id == fb.frame_id:
                 samples.append(int(fb.decode(m.data)["sample_time"]))
                 answered_sync = last_sync
+                sample_sync.append(m.timestamp if last_sync is None else last_sync)
             elif m.arbitration_id in truth_ids:
                 truth[truth_ids[m.arbitration_id]] = dict(
                     db.decode_message(m.arbitration_id, m.data))  # type: ignore[arg-type]
@@ -228,6 +233,7 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
         acc += (b - a) % WRAP_US
         unwrapped.append(acc)
     return {"samples_us": unwrapped, "stale_before_end": stale_before_end,
+            "sample_sync_s": [t - (first_sync or 0.0) for t in sample_sync],
             "truth_last": truth, "truth_frames": n_truth,
             "sync_span_s": (answered_sync - first_sync
                             if answered_sync is not None and first_sync is not None else None),
@@ -278,11 +284,26 @@ def test_the_emulator_keeps_up_with_the_robot_plant(
     assert e["step_us"]["median"] < 0.5 * dt * 1e6, info  # a step costs well under its dt
     assert e["catch_ups"] < 0.3 * e["plant_steps"], info  # counted; host stalls only
     assert e["dropped"] == 0 and e["recv_errors"] == 0, info
-    # every drive sample is at a whole plant step; off the 10 ms grid only by jitter
+    # every drive sample is at a whole plant step: the step of its SYNC's arrival (the
+    # logger's kernel receive time of that SYNC, since the first), so a sample off the 10 ms
+    # grid is one whose SYNC came off the grid (the daemon's jitter, which the host decides
+    # and this run measured), never the emulator's own error. From the grid's re-centring on:
+    # the step at arrival + half a step - the shift, within the last check's 50 us; a SYNC
+    # the emulator placed by its own clock (its kernel receive time was unusable) may be late
     samples = climbs[controller]["samples_us"]
     assert len(samples) == e["syncs_answered"]
     assert all(u % round(dt * 1e6) == 0 for u in samples)
-    assert climbs[controller]["off_grid"] <= 0.05 * len(samples), info
+    arrival = climbs[controller]["sample_sync_s"]
+    shift = e["anchor_shift_us"] * 1e-6
+    off = [(k, samples[k] * 1e-6 - (arrival[k] + dt / 2 - shift))
+           for k in range(_ANCHOR_SYNCS, len(samples))]
+    early = [(k, d) for k, d in off if d < -dt - 5e-5]
+    late = [(k, d) for k, d in off if d > 5e-5]
+    assert not early, (early[:5], info)
+    assert len(late) <= max(0, e["syncs_answered"] - e["kernel_rx_used"]), (late[:5], info)
+    print(f"\n{controller}: off-grid samples {climbs[controller]['off_grid']} of "
+          f"{len(samples)}, each at its SYNC's logged arrival ({len(late)} placed late by "
+          f"the emulator's clock)")
 
 
 @pytest.mark.hil

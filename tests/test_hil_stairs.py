@@ -374,7 +374,8 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
         # lockstep climbs show under sampling jitter as late as the bus run's latest sample
         # (a traction climb's stick-slip episodes can move with one late sample)
         period_us = round(PERIOD * 1e6)
-        late = max((u % period_us for u in h["samples_us"]), default=0) * 1e-6
+        late = max((min(u % period_us, -u % period_us) for u in h["samples_us"]),
+                   default=0) * 1e-6  # the farthest sample from its 10 ms grid point
         runs = lockstep_jittered(controller, late)
         assert all(r.outcome == ls.outcome for r in runs), [r.outcome for r in runs]
         out: list[Any] = []

@@ -31,7 +31,7 @@ def main() -> None:
                          "slip_m": round(t["slip_distance"], 5),
                          "work_J": round(t["contact_work"], 4)})
         out[sp.label] = rows
-    print(json.dumps(out, indent=1))
+    sys.stdout.write(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

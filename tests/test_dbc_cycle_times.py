@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 import statistics
 from collections import defaultdict
-from typing import Any, Literal
+from typing import Any
 
 import cantools
 import pytest
@@ -26,14 +26,12 @@ PERIOD_MS = round(CFG.loop.period * 1000)
 EVENT_FRAMES = ("TUNE_", "SDO_", "NMT", "EMCY_", "TPDO2_")
 
 
-def _measured(profile: Literal["native", "cia402"]) -> dict[int, int]:
+def _measured(profile: str) -> dict[int, int]:
     """Frame id -> median interval [ms] of what a 1.2 s lockstep run sends."""
     setups = wheel_setups(CFG)
     plant = WheelScenario().wheels([s.node for s in setups])
-    kw: dict[str, Any] = {"period": CFG.loop.period, "profile": profile}
-    if profile == "cia402":
-        kw["drives_cfg"] = DrivesConfig(profile="cia402")
-    runner = LockstepRunner(setups, plant, **kw)
+    # (the runner's [drives] is DrivesConfig(profile=profile))
+    runner = LockstepRunner(setups, plant, period=CFG.loop.period, profile=profile)
     seen: dict[int, list[float]] = defaultdict(list)
     for bus in (runner.ctrl_bus, runner.drive_bus):
         send = bus.send
@@ -55,7 +53,7 @@ def _db(path: Any) -> cantools.database.can.Database:
 
 
 @pytest.mark.parametrize("profile,path", [("native", dbc_path()), ("cia402", cia402_dbc_path())])
-def test_cycle_times_are_what_the_bus_carries(profile: Literal["native", "cia402"],
+def test_cycle_times_are_what_the_bus_carries(profile: str,
                                               path: Any) -> None:
     db = _db(path)
     measured = _measured(profile)

@@ -129,13 +129,19 @@ def test_nmt_numbers_are_canopens() -> None:
 
 def test_harnesses_do_not_ask_which_drive_protocol() -> None:
     """Both ends of a protocol come from stickslip_sim.drives.protocol: no harness compares the
-    profile's name or checks an emulator node's class."""
-    from stickslip_fw.profiles.registry import PROFILES
+    profile's name or checks an emulator node's class; no type or tuple repeats the registry's
+    names (``Literal["native", ...]``, ``("native",)``): the choices are the registry's."""
+    from stickslip_fw.config import DrivesConfig
+    from stickslip_fw.profiles.registry import DEFAULT_PROFILE, PROFILES
     from stickslip_sim.drives.protocol import PROTOCOLS
+    from stickslip_sim.harness.faults.matrix import PROFILE_ROWS
 
-    assert tuple(PROTOCOLS) == PROFILES
-    pat = re.compile(r"profile\s*[!=]=\s*['\"]|isinstance\([^)]*(DriveEmulatorNode|Cia402Drive)")
-    bad = [f"{p.relative_to(ROOT)}:{i}" for d in ("sim_wheel", "tools")
+    assert tuple(PROTOCOLS) == PROFILES == tuple(PROFILE_ROWS)
+    assert DrivesConfig().profile == DEFAULT_PROFILE
+    names = "|".join(map(re.escape, PROFILES))
+    pat = re.compile(r"profile\s*[!=]=\s*['\"]|isinstance\([^)]*(DriveEmulatorNode|Cia402Drive)"
+                     rf"""|Literal\[[^\]]*["']({names})["']|\(\s*["']({names})["'],\s*\)""")
+    bad = [f"{p.relative_to(ROOT)}:{i}" for d in ("sim_wheel", "tools", "firmware")
            for p in (ROOT / d).rglob("*.py")
            for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
     assert bad == []

@@ -47,6 +47,7 @@ from stickslip_fw.core.params import (
     replace_validated,
 )
 from stickslip_fw.node.setup import ControllerKind, IntegrityPolicy, TuningPolicy, WheelSetup
+from stickslip_fw.profilenames import DEFAULT_PROFILE, PROFILES
 
 __all__ = [
     "DEFAULT_CHANNELS",
@@ -174,7 +175,7 @@ class IntegrityConfig:
 class DrivesConfig:
     """``[drives]``: the drive profile and, for ``cia402``, units, heartbeats and timeouts."""
 
-    profile: Literal["native", "cia402"] = "native"
+    profile: str = DEFAULT_PROFILE  # one of stickslip_fw.profilenames.PROFILES
     #: [Nm] per unit of 0x6076 motor rated torque (read at boot): EPOS4 1e-6 (uNm);
     #: CiA 402 itself says mNm (1e-3)
     rated_torque_unit: float = 1e-6
@@ -362,7 +363,7 @@ DRIVES_BOUNDS = (
 )
 
 _DRIVES: dict[str, Callable[[Any], Any]] = {
-    "profile": _choice("native", "cia402"), "rated_torque_unit": _positive,
+    "profile": _choice(*PROFILES), "rated_torque_unit": _positive,
     "gear_ratio": _positive, "efficiency": _positive, "max_torque": _positive,
     "heartbeat_ms": _ms, "consumer_ms": _ms, "controller_id": _node_id,
     "boot_timeout": _positive, "step_timeout": _positive,

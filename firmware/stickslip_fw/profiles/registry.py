@@ -1,4 +1,5 @@
-"""The drive profiles by name: the one place that knows every profile (native, cia402).
+"""The drive profiles by name: the one place that knows every profile (its table of names and
+plug-in modules is :mod:`stickslip_fw.profilenames`, a leaf the config can import).
 
 Light to import (the profiles' modules load on first use), so the CLI's ``--profile`` choices
 come from :data:`PROFILES` without loading the profiles. Everything else asks a profile's
@@ -11,6 +12,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
+from stickslip_fw.profilenames import DEFAULT_PROFILE, PLUGIN_MODULES, PROFILES
+
 if TYPE_CHECKING:
     from stickslip_fw.config import DrivesConfig, RobotConfig
     from stickslip_fw.profiles.base import DriveProfile
@@ -20,14 +23,9 @@ if TYPE_CHECKING:
 __all__ = ["DEFAULT_PROFILE", "PROFILES", "make_profile", "plugin", "plugins", "profile_of"]
 
 
-#: every drive profile's name -> the module whose ``PLUGIN`` is its tool end: the registry's
-#: entry points
-_PLUGINS = {"native": "stickslip_fw.profiles.native",
-            "cia402": "stickslip_fw.profiles.cia402.plugin"}
-#: every drive profile's name, the default first
-PROFILES = tuple(_PLUGINS)
-#: the profile of a config without ``[drives] profile``, and of a log that tells none
-DEFAULT_PROFILE = PROFILES[0]
+#: every drive profile's name -> the module whose ``PLUGIN`` is its tool end (the table lives
+#: in the leaf :mod:`stickslip_fw.profilenames`, whose names the config's check takes too)
+_PLUGINS = PLUGIN_MODULES
 
 
 def plugin(name: str) -> ProfilePlugin:

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 from stickslip_fw.core.params import DEFAULT_PERIOD
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE
 
 # CAN 2.0A frame at the bit level (ISO 11898-1): bits covered by stuffing are
 # SOF 1 + ID 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + data 8n + CRC 15 = 34 + 8n;
@@ -34,7 +35,7 @@ def _percentiles_us(ns: np.ndarray) -> dict[str, float]:
 
 def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int = 3,
                      lockstep_duration: float = 20.0, freeze_gc: bool = True,
-                     profile: str = "native") -> dict[str, Any]:
+                     profile: str = DEFAULT_PROFILE) -> dict[str, Any]:
     """Per-tick cost of one full 6-wheel tick and lockstep speed.
 
     A tick = encode SYNC, decode 6 feedback frames, 6 controller steps (paper
@@ -91,7 +92,7 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
     for _ in range(lockstep_runs):
         w0 = time.perf_counter()
         run_wheel("traction", WheelScenario(duration=lockstep_duration),
-                  profile=profile)  # type: ignore[arg-type]
+                  profile=profile)
         speeds.append(lockstep_duration / (time.perf_counter() - w0))
     return {
         "benchmark": "controller",
@@ -114,7 +115,7 @@ def bench_controller(ticks: int = 20000, warmup: int = 1000, lockstep_runs: int 
 
 def bench_bus(bitrate: int = 1_000_000, period: float = DEFAULT_PERIOD,
               heartbeat_period: float = 0.1,
-              wheels: int = 6, profile: str = "native") -> dict[str, Any]:
+              wheels: int = 6, profile: str = DEFAULT_PROFILE) -> dict[str, Any]:
     """CAN bus load of the SYNC protocol of a drive ``profile``, from its DBC's frame lengths.
 
     Per tick: SYNC, one feedback frame (native DRIVE_FEEDBACK / cia402 TPDO1) and one command

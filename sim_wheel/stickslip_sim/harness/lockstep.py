@@ -45,6 +45,7 @@ from stickslip_fw.config import DrivesConfig
 from stickslip_fw.core.params import DEFAULT_PERIOD, PIDParams, TractionParams, Variant
 from stickslip_fw.node import ControllerNode, WheelSetup
 from stickslip_fw.profiles.base import BootReport
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE
 from stickslip_fw.runtime.scheduler import control_ticks
 from stickslip_fw.runtime.trace import BODY_COLUMNS, ESTIMATE_COLUMNS, SIM_COLUMNS
 from stickslip_fw.wire.frames import CanAdapter, Feedback
@@ -150,7 +151,7 @@ class LockstepRunner:
         drives: Mapping[int, DriveModel] | DriveParams | None = None,
         period: float = DEFAULT_PERIOD,
         adapter: CanAdapter | None = None,
-        profile: Literal["native", "cia402"] = "native",
+        profile: str = DEFAULT_PROFILE,
         drives_cfg: DrivesConfig | None = None,
         sample_offset: Callable[[int], float] | None = None,
         frames: bool = True,
@@ -377,7 +378,7 @@ def run_wheel(
     pid: PIDParams | None = None,
     node: int = 2,
     progress: Callable[[int, int], None] | None = None,
-    profile: Literal["native", "cia402"] = "native",
+    profile: str = DEFAULT_PROFILE,
     path: LockstepPath = "frames",
 ) -> LockstepResult:
     """Lockstep run of one wheel (drive ``node``) on the single-wheel plant; ``path`` as

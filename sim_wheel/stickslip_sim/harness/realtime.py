@@ -46,6 +46,7 @@ import can
 import numpy as np
 from stickslip_fw.config import NODES, RobotConfig
 from stickslip_fw.node import RateLimitedLog
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE
 from stickslip_fw.runtime.rt import RtConfig, RtReport, rt_process
 from stickslip_fw.runtime.scheduler import DurationStats
 from stickslip_fw.runtime.stop import Stoppable
@@ -55,16 +56,15 @@ from stickslip_fw.wire.frames import CanAdapter
 from stickslip_sim.config import EmulatorConfig, build_drives, build_plant, emulator_config_of
 from stickslip_sim.drives.model import SyncGate
 from stickslip_sim.drives.native import HB_PRE_OPERATIONAL
-from stickslip_sim.drives.protocol import PROTOCOLS, DriveNode, drive_protocol
+from stickslip_sim.drives.protocol import DriveNode, drive_protocol
 from stickslip_sim.plants.base import Plant
 from stickslip_sim.plants.climb import ClimbWatch, FinishRule
 
-__all__ = ["HB_PRE_OPERATIONAL", "PROFILES", "ClimbWatch", "FinishRule",
+__all__ = ["HB_PRE_OPERATIONAL", "ClimbWatch", "FinishRule",
            "RealtimeEmulator", "build_drives", "build_plant", "finish_line"]
 
 log = logging.getLogger(__name__)
 
-PROFILES = tuple(PROTOCOLS)  # drive protocols the emulator speaks
 _ANCHOR_SYNCS = 11  # SYNCs whose arrival phase centres the plant step grid
 _KERNEL_RX_MAX = 500_000_000  # [ns] older receive timestamps are not trusted (clock steps);
 #                                   younger ones place frames queued during a stall of up to 0.5 s
@@ -108,8 +108,9 @@ class RealtimeEmulator(Stoppable):
             most ``_KERNEL_RX_MAX`` old (``kernel_rx_used`` counts the SYNCs it placed;
             ``answer_us`` then includes the time the SYNC waited in the socket).
 
-        profile: the drive protocol, ``"native"`` (the DBC's frames, the default) or
-            ``"cia402"`` (CANopen CiA 301 + 402 CST:
+        profile: the drive protocol, a name of the registry's
+            (:data:`stickslip_fw.profiles.registry.PROFILES`; default its first): ``native``
+            (the DBC's frames) or ``cia402`` (CANopen CiA 301 + 402 CST:
             :class:`~stickslip_sim.drives.cia402.Cia402DriveEmulatorNode`; the drives power on
             at start with their boot-up frames, answer SDO and NMT and heartbeat on the wall
             clock before the first SYNC, and the plant starts at the first SYNC as in native;
@@ -133,7 +134,7 @@ class RealtimeEmulator(Stoppable):
         plant: Plant | None = None,
         until: FinishRule | None = None,
         kernel_rx_time: bool = True,
-        profile: str = "native",
+        profile: str = DEFAULT_PROFILE,
         scale: TorqueScale | None = None,
         truth: bool = True,
     ) -> None:
@@ -144,11 +145,10 @@ class RealtimeEmulator(Stoppable):
         played = tuple(NODES if nodes is None else nodes)
         self.plant = plant if plant is not None else build_plant(e, played)
         self.drives = build_drives(e, played)
-        if profile not in PROFILES:
-            raise ValueError(f"profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
+        proto = drive_protocol(profile)  # ValueError naming the known ones
         self.profile = profile
         self.adapter = adapter if adapter is not None else CanAdapter()
-        self.node: DriveNode = drive_protocol(profile).drive_node(
+        self.node: DriveNode = proto.drive_node(
             self.plant, self.drives, drives_cfg=cfg.drives, adapter=self.adapter,
             heartbeat_period=e.heartbeat_period, scale=scale)
         # simulation only: after each SYNC's feedback, the plant truth per drive (PLANT_TRUTH,

@@ -26,6 +26,7 @@ from typing import Any, Literal
 from stickslip_fw.config import default_config
 from stickslip_fw.core.params import PIDParams, TractionParams
 from stickslip_fw.node import WheelSetup
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE
 
 from stickslip_sim.drives.model import DriveParams
 from stickslip_sim.harness.lockstep import (
@@ -232,7 +233,7 @@ def run_stairs(
     pid: PIDParams | None = None,
     front_pid: PIDParams | None = None,
     progress: Callable[[float, float], None] | None = None,
-    profile: Literal["native", "cia402"] = "native",
+    profile: str = DEFAULT_PROFILE,
     wheel_pids: Sequence[PIDParams] | None = None,
     path: LockstepPath = "frames",
     record: bool = False,

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from stickslip_fw.config import ConfigError, RobotConfig, config_from_dict
+from stickslip_fw.profiles.registry import DEFAULT_PROFILE, PROFILES
 from stickslip_fw.runtime.daemon import Daemon
 from stickslip_fw.wire.drive_status import STATUS_TIMEOUT
 from stickslip_fw.wire.frames import MODE_HOLD, CanAdapter, Command, Telemetry
@@ -632,33 +633,39 @@ def rows(workdir: Path) -> list[Row]:
 ROWS = rows  # the matrix (a function of the work folder, for the trace row)
 
 
-def _cia402_rows(workdir: Path) -> list[Row]:
+def _native_rows(workdir: Path, process_rows: bool) -> list[Row]:
+    """:func:`rows`, then (``process_rows``) the cross-process rows (:mod:`.processes`: they
+    start native drives)."""
+    return rows(workdir) + (faults_proc.process_rows(workdir) if process_rows else [])
+
+
+def _cia402_rows(workdir: Path, process_rows: bool) -> list[Row]:
+    """The CiA 402 rows of :mod:`.matrix_cia402` (simulated; its process row too)."""
     from stickslip_sim.harness.faults.matrix_cia402 import cia402_rows
 
     return cia402_rows()
 
 
-#: the simulated rows of each drive profile (``stickslip faults --profile``)
-PROFILE_ROWS: dict[str, Callable[[Path], list[Row]]] = {"native": rows, "cia402": _cia402_rows}
-#: the profiles with the cross-process rows (:mod:`.processes`: native drives)
-PROCESS_ROWS = ("native",)
+#: each drive profile's rows (``stickslip faults --profile``): (work folder, with the rows
+#: that start real processes) -> rows; one entry per name of the registry
+PROFILE_ROWS: dict[str, Callable[[Path, bool], list[Row]]] = {"native": _native_rows,
+                                                              "cia402": _cia402_rows}
+assert tuple(PROFILE_ROWS) == PROFILES, "every drive profile needs its fault rows"
 
 
 def select_rows(workdir: Path, only: str | None = None,
-                process_rows: bool = True, profile: str = "native") -> list[Row]:
+                process_rows: bool = True, profile: str = DEFAULT_PROFILE) -> list[Row]:
     """The matrix's rows (``only``: those whose name contains it; ``process_rows``: with the
     rows that start real processes; ``profile``: ``native``, the 41 rows, or ``cia402``, the
     CiA 402 rows of :mod:`.matrix_cia402`), in the order they run. Builds them; runs nothing."""
-    if profile not in PROFILE_ROWS:
-        raise ValueError(f"profile: unknown {profile!r} (known: {', '.join(PROFILE_ROWS)})")
-    all_rows = PROFILE_ROWS[profile](workdir)
-    if process_rows and profile in PROCESS_ROWS:
-        all_rows += faults_proc.process_rows(workdir)
-    return [r for r in all_rows if not only or only in r.name]
+    build = PROFILE_ROWS.get(profile)
+    if build is None:
+        raise ValueError(f"profile: unknown {profile!r} (known: {', '.join(PROFILES)})")
+    return [r for r in build(workdir, process_rows) if not only or only in r.name]
 
 
 def list_rows(workdir: Path, only: str | None = None,
-              process_rows: bool = True, profile: str = "native") -> list[dict[str, str]]:
+              process_rows: bool = True, profile: str = DEFAULT_PROFILE) -> list[dict[str, str]]:
     """``{"fault", "path", "expected"}`` of each row :func:`run_matrix` would run."""
     return [{"fault": r.name, "path": r.path, "expected": r.expected}
             for r in select_rows(workdir, only, process_rows, profile)]
@@ -667,7 +674,7 @@ def list_rows(workdir: Path, only: str | None = None,
 def run_matrix(workdir: Path, scale: float = 1.0, only: str | None = None,
                process_rows: bool = True,
                progress: Callable[[int, int], None] | None = None,
-               profile: str = "native") -> list[dict[str, Any]]:
+               profile: str = DEFAULT_PROFILE) -> list[dict[str, Any]]:
     """Run every row (``only``: rows whose name contains it); one result dict per row.
 
     ``progress(done, total)`` after each row (e.g. the CLI's progress bar).

@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 import can
 import click
 import pytest
+from can.interfaces.virtual import VirtualBus
 from click.testing import CliRunner
 from stickslip_cli import cmd_drives
 from stickslip_cli.common import Ctx
@@ -166,6 +167,86 @@ def test_scan_of_a_range_without_drives_is_one_error_line(slaves: Slaves) -> Non
     assert code == 1
     assert error_line(out) == ("Error: no node answers (SDO upload of 0x1000 to nodes "
                                "5,6,9, 0.2 s)")
+
+
+class _FullQueueBus(VirtualBus):
+    """A virtual bus whose transmit queue is full on every other send (ENOBUFS on a
+    socketcan link with txqueuelen 10: python-can raises CanOperationError)."""
+
+    def __init__(self, channel: str) -> None:
+        super().__init__(channel=channel)
+        self.sends = self.refused = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sends += 1
+        if self.sends % 2:
+            self.refused += 1
+            raise can.CanOperationError("Failed to transmit: No buffer space available "
+                                        "[Error Code 105]")
+        super().send(msg, timeout)
+
+
+def test_scan_finds_the_nodes_with_canopens_node_scanner(
+        slaves: Slaves, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The discovery is canopen's NodeScanner: its search is the probe of 1..N, and a node
+    it hears by a TPDO alone (node 10 here, answering the probe with a PDO, no SDO) is listed
+    with nothing but its id; a scan of some ids probes those only (search takes a limit)."""
+    import canopen.network
+
+    limits: list[int] = []
+    search = canopen.network.NodeScanner.search
+
+    def counted(self: canopen.network.NodeScanner, limit: int = 127) -> None:
+        limits.append(limit)
+        search(self, limit)
+
+    monkeypatch.setattr(canopen.network.NodeScanner, "search", counted)
+
+    def tpdo_of_10(msg: can.Message) -> None:
+        if msg.arbitration_id == 0x60A:
+            slaves.bus.send(can.Message(arbitration_id=0x18A, data=b"\x01\x02",
+                                        is_extended_id=False))
+
+    slaves.hooks.append(tpdo_of_10)
+    probes: list[int] = []
+    with can.Bus(interface="virtual", channel=slaves.channel) as spy, \
+            drives.DriveLink(can.Bus(interface="virtual", channel=slaves.channel),
+                             timeout=0.2) as link:
+        hits = link.scan(range(1, 128))
+        assert limits == [127]
+        assert [(h.node, h.sdo, h.profile, h.nmt) for h in hits] == [
+            (1, True, 402, "PRE-OPERATIONAL"), (2, True, 402, "PRE-OPERATIONAL"),
+            (4, True, 402, "PRE-OPERATIONAL"), (10, False, None, None)]
+        while (m := spy.recv(0)) is not None:  # (the first scan's requests)
+            pass
+        hits = link.scan([2, 10, 40])
+        while (m := spy.recv(0)) is not None:
+            if m.arbitration_id & 0x780 == 0x600:
+                probes.append(m.arbitration_id - 0x600)
+    assert limits == [127] and probes == [2, 10, 40]
+    assert [(h.node, h.sdo) for h in hits] == [(2, True), (10, False)]
+
+
+def test_scan_waits_for_a_full_transmit_queue_where_canopens_search_fails(
+        slaves: Slaves) -> None:
+    """canopen's NodeScanner.search sends 127 requests back to back; on a link whose
+    transmit queue fills (every other send refused here) it raises at the first refusal
+    (canopen issue #670). Through the DriveLink's network, whose send_message retries for up
+    to 0.1 s, the same search finds every node."""
+    import canopen
+
+    bus = _FullQueueBus(channel=slaves.channel)
+    net = canopen.Network(bus)
+    net.connect()
+    try:
+        with pytest.raises(can.CanOperationError, match="No buffer space"):
+            net.scanner.search()
+    finally:
+        net.disconnect()
+    bus = _FullQueueBus(channel=slaves.channel)
+    with drives.DriveLink(bus, timeout=0.2) as link:
+        hits = link.scan(range(1, 128))
+    assert bus.refused >= 127 and [h.node for h in hits if h.sdo] == [1, 2, 4]
 
 
 # ---------------------------------------------------------------------------------- status

@@ -140,7 +140,7 @@ def drives() -> None:
     """
 
 
-@drives.command("scan", short_help="List the CANopen node ids that answer on the bus.")
+@drives.command("scan", short_help="List the CANopen nodes on the bus (canopen's scanner).")
 @click.option("--nodes", "nodes_text", default="1-127", show_default=True,
               help="Node ids to ask, e.g. 1-127, 1-6 or 1,2,5.")
 @click.option("--listen", type=wait_seconds(min_open=False), default=None,
@@ -149,12 +149,13 @@ def drives() -> None:
 @_common
 def scan(nodes_text: str, listen: float | None, timeout: float, as_json: bool,
          **bus_opts: Any) -> None:
-    """List the node ids that answer an SDO upload of 0x1000 (device type).
+    """List the node ids on the bus: canopen's node scanner, with each node's 0x1000.
 
-    All requests go out at once and the answers are collected for --timeout seconds; the
-    heartbeats are listened to for --listen seconds, so the heartbeat column shows each
-    node's NMT state. Nodes heard only by their heartbeat (NMT STOPPED: no SDO) are listed
-    too. Exit 1 if no node answers.
+    canopen's NodeScanner sends an SDO upload of 0x1000 (device type) to every node id at
+    once and lists every node it hears answer or send a heartbeat, TPDO or EMCY; the table
+    adds each answer's device type and each heartbeat's NMT state. The answers are collected
+    for --timeout seconds, the heartbeats listened to for --listen seconds. Nodes heard
+    only by their heartbeat (NMT STOPPED: no SDO) are listed too. Exit 1 if no node answers.
     """
     from stickslip_fw.bringup.drives import eds_heartbeat_s, scan_listen
 

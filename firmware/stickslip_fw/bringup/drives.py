@@ -6,9 +6,12 @@ bus. This module never enables a drive and writes nothing but the reset sequence
 STOP ACTIVE, an NMT reset for a latched error); ``drives jog``
 (:mod:`stickslip_fw.bringup.jog`) is the one command that enables a drive, within limits.
 
-- :meth:`DriveLink.scan`: an SDO upload of 0x1000 (device type) to every node id asked, all at
-  once; a node answers with the upload response or an abort for 0x1000. Heartbeats heard in
-  the same window are kept (a node in NMT STOPPED has its SDO server off, but still beats).
+- :meth:`DriveLink.scan`: canopen's node scanner (``network.scanner``, a
+  :class:`canopen.network.NodeScanner`) finds the nodes: its SDO upload of 0x1000 (device
+  type) to every node id, all at once, and every node it hears answer or send a heartbeat,
+  TPDO or EMCY in the window. The scanner keeps node ids only; on top of it the scan keeps
+  what the frames said: the device type of each 0x1000 answer (the CiA profile) and the NMT
+  state of each heartbeat (a node in NMT STOPPED has its SDO server off, but still beats).
 - :meth:`DriveLink.status`: identity 0x1018, device name 0x1008, producer heartbeat 0x1017,
   the NMT state from the heartbeat heard, the CiA 402 state from the statusword 0x6041, the
   mode display 0x6061, the error register 0x1001 and the last error code 0x603F, EMCY seen.
@@ -31,6 +34,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import can
+import canopen
 from canopen.profiles.p402 import OperationMode
 
 from stickslip_fw.wire.emcy import error_code_text  # the shared table
@@ -71,7 +75,10 @@ ERROR_REGISTER_BITS: dict[int, str] = {0: "generic", 1: "current", 2: "voltage",
 #: Aborts that mean "this object is not in this device" (an optional object is then omitted).
 _ABSENT = (0x06020000, 0x06090011, 0x060A0023, 0x08000024)
 
-_SCAN_REQUEST = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])  # upload 0x1000:00
+#: upload 0x1000:00, the request of canopen's ``NodeScanner.search`` (for a scan of some ids)
+_SCAN_REQUEST = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])
+#: [s] how long a send is retried on a full transmit queue (50 x 2 ms)
+_SEND_RETRIES, _SEND_RETRY_S = 50, 0.002
 
 
 def error_register_text(reg: int) -> str:
@@ -178,6 +185,24 @@ def _state_name(statusword: int) -> str:
         return "INVALID STATUSWORD"
 
 
+class _Network(canopen.Network):
+    """canopen's network whose ``send_message`` (the hook canopen documents for this) retries
+    for up to 0.1 s on a full transmit queue (``CanOperationError``: ENOBUFS on socketcan
+    with the default ``txqueuelen`` 10). canopen's ``NodeScanner.search`` sends its 127
+    requests back to back and fails on such a link (canopen issue #670, whose answer is
+    ``txqueuelen 1000``); through this network its burst waits for the queue instead."""
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        for attempt in range(_SEND_RETRIES):
+            try:
+                super().send_message(can_id, data, remote)
+                return
+            except can.CanOperationError:
+                if attempt == _SEND_RETRIES - 1:
+                    raise
+                time.sleep(_SEND_RETRY_S)
+
+
 class DriveLink:
     """A canopen network over an open python-can bus, for SDO bring-up work.
 
@@ -186,10 +211,8 @@ class DriveLink:
     """
 
     def __init__(self, bus: can.BusABC, timeout: float = 0.5) -> None:
-        import canopen
-
         self.timeout = timeout
-        self.network = canopen.Network(bus)
+        self.network: canopen.Network = _Network(bus)
         self.network.connect()
         self._nodes: dict[int, Any] = {}
 
@@ -215,17 +238,6 @@ class DriveLink:
             self.network.add_node(rn)
             self._nodes[node] = rn
         return self._nodes[node]
-
-    def _send(self, can_id: int, data: bytes) -> None:
-        """Send, retrying briefly on a full transmit queue (ENOBUFS on socketcan)."""
-        for attempt in range(50):
-            try:
-                self.network.send_message(can_id, data)
-                return
-            except can.CanOperationError:
-                if attempt == 49:
-                    raise
-                time.sleep(0.002)
 
     def upload(self, node: int, index: int, sub: int, what: str, *,
                optional: bool = False) -> bytes | None:
@@ -273,12 +285,21 @@ class DriveLink:
 
     # ------------------------------------------------------------------------------- scan
 
-    def scan(self, nodes: Iterable[int] = range(1, 128)) -> list[ScanHit]:
-        """Which of ``nodes`` answer an SDO upload of 0x1000 within the timeout (sorted).
+    def scan(self, nodes: Iterable[int] = range(1, 128), listen: float = 0.0
+             ) -> list[ScanHit]:
+        """The nodes of ``nodes`` on the bus, sorted: the ones canopen's node scanner
+        (``network.scanner``) hears from the probe until the answers are in (at most the
+        timeout) and, with ``listen``, until ``listen`` [s] from the start have passed.
 
-        Nodes heard only by heartbeat in that window are listed too (``sdo=False``).
+        The probe is the scanner's own (``NodeScanner.search``: an SDO upload of 0x1000 to
+        every id 1..N) when ``nodes`` is 1..N, else the same request to the ids asked only
+        (``search`` takes a limit, not a set). The scanner lists a node that answers or
+        sends a heartbeat, TPDO or EMCY, by id; each hit adds what its frames said: the
+        0x1000 answer (``sdo``, ``device_type``, ``profile``) and the last heartbeat's NMT
+        state (``nmt``). A node heard only by heartbeat (NMT STOPPED) has ``sdo=False``.
         """
         ids = sorted(set(nodes))
+        asked = set(ids)
         lock = threading.Lock()
         answers: dict[int, int | None] = {}
         beats: dict[int, int] = {}
@@ -299,25 +320,31 @@ class DriveLink:
                 with lock:
                     beats[can_id - 0x700] = data[0] & 0x7F
 
+        scanner = self.network.scanner
+        t0 = time.monotonic()
         for n in ids:
             self.network.subscribe(0x580 + n, on_sdo)
             self.network.subscribe(0x700 + n, on_beat)
         try:
-            t_end = time.monotonic() + self.timeout
-            for n in ids:
-                self._send(0x600 + n, _SCAN_REQUEST)
-            t_end = max(t_end, time.monotonic() + min(self.timeout, 0.05))
+            scanner.reset()  # type: ignore[no-untyped-call]  # canopen: unannotated
+            if ids == list(range(1, ids[-1] + 1)):
+                scanner.search(ids[-1])
+            else:
+                for n in ids:
+                    self.network.send_message(0x600 + n, _SCAN_REQUEST)
+            t_end = max(t0 + self.timeout, time.monotonic() + min(self.timeout, 0.05))
             while time.monotonic() < t_end:
                 with lock:
                     if len(answers) == len(ids):
                         break
                 time.sleep(0.005)
+            time.sleep(max(0.0, t0 + listen - time.monotonic()))
         finally:
             for n in ids:
                 self.network.unsubscribe(0x580 + n, on_sdo)
                 self.network.unsubscribe(0x700 + n, on_beat)
         with lock:
-            found = sorted(set(answers) | set(beats))
+            found = sorted(n for n in set(scanner.nodes) if n in asked)
             hits = []
             for n in found:
                 dt = answers.get(n)
@@ -423,7 +450,8 @@ class DriveLink:
         latched error (0x1001 != 0) -> NMT reset node; else nothing is written."""
         reg = self._u(n, 0x1001, 0, "error register", "<B", optional=True)
         if reg:
-            self._send(0x000, bytes([0x81, n]))  # NMT reset node: clears a latched error
+            self.network.send_message(0x000, bytes([0x81, n]))  # NMT reset node: clears a
+            #                                                     latched error
             how = "NMT reset node"
         elif before in ("QUICK STOP ACTIVE", "SWITCHED ON", "OPERATION ENABLED"):
             self.download(n, 0x6040, 0, b"\x00\x00", "controlword (disable voltage)")
@@ -467,31 +495,6 @@ def eds_heartbeat_s() -> float:
 
 
 def scan_listen(link: DriveLink, nodes: Iterable[int], listen: float) -> list[ScanHit]:
-    """:meth:`DriveLink.scan`, then listen for heartbeats until ``listen`` [s] from the start
-    have passed, so every node's NMT state is heard (the last heartbeat heard counts).
-    Nodes heard only by heartbeat are listed with ``sdo=False``."""
-    ids = sorted(set(nodes))
-    lock = threading.Lock()
-    beats: dict[int, int] = {}
-
-    def on_beat(can_id: int, data: bytearray, _t: float) -> None:
-        if len(data) >= 1:
-            with lock:
-                beats[can_id - 0x700] = data[0] & 0x7F
-
-    t_end = time.monotonic() + listen
-    for n in ids:
-        link.network.subscribe(0x700 + n, on_beat)
-    try:
-        hits = {h.node: h for h in link.scan(ids)}
-        time.sleep(max(0.0, t_end - time.monotonic()))
-    finally:
-        for n in ids:
-            link.network.unsubscribe(0x700 + n, on_beat)
-    with lock:
-        for n, b in beats.items():
-            nmt = NMT_STATES.get(b, f"0x{b:02X}")
-            h = hits.get(n)
-            hits[n] = (ScanHit(n, WHEELS.get(n, ""), False, None, None, nmt) if h is None
-                       else ScanHit(h.node, h.wheel, h.sdo, h.device_type, h.profile, nmt))
-    return [hits[n] for n in sorted(hits)]
+    """:meth:`DriveLink.scan` that keeps listening until ``listen`` [s] from the start have
+    passed, so every node's NMT state is heard (the last heartbeat heard counts)."""
+    return link.scan(nodes, listen)

@@ -18,6 +18,7 @@ from click.testing import CliRunner
 from stickslip_cli.main import cli
 
 SENTINEL = "an existing file: must survive\n"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cases(tmp: Path) -> list[tuple[list[str], str]]:
@@ -47,6 +48,11 @@ def _cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["design", "reach", "--out", "{f}"], "--out"),
         (["design", "linkage", "--out", "{f}"], "--out"),
         (["decode", str(log), "--out", "{f}.csv"], "--out"),
+        (["design", "draw", "--plot", "{f}.png"], "--plot"),
+        (["design", "history", str(ROOT / "docs/bench/linkage-search-seed1.jsonl"),
+          "--history", "{f}.png"], "--history"),
+        (["plot-suite", str(ROOT / "docs/bench/presolid/suite-heldout.json"),
+          "--plot", "{f}.png"], "--plot"),
     ]
 
 
@@ -62,7 +68,7 @@ def _argv(argv: list[str], f: Path) -> tuple[list[str], Path]:
     return res, out
 
 
-@pytest.mark.parametrize("k", range(21))
+@pytest.mark.parametrize("k", range(24))
 def test_an_existing_output_is_refused_without_force(tmp_path: Path, k: int) -> None:
     argv, opt = _cases(tmp_path)[k]
     argv, out = _argv(argv, tmp_path / "existing")

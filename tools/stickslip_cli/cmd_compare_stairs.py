@@ -407,4 +407,28 @@ def plot_stairs(files: tuple[Path, ...], labels: tuple[str, ...], fig13: Path | 
     click.echo("wrote " + ", ".join(written))
 
 
-COMMANDS = [plot_stairs]
+@click.command("plot-suite", short_help="The suite report's heat map from its report.json.")
+@click.argument("report", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@force_option
+@out_path_option("Write the heat map (png, svg, pdf).", name="--plot", callback_format=True,
+                 required=True)
+@domain_errors
+def plot_suite(report: Path, plot: Path) -> None:
+    """The heat map of a suite report (`compare stairs --suite ... --out DIR`'s report.json,
+    or its --json) without running the suite again: per scenario and wheel, the slip and
+    contact work reductions by traction control, as the run's heatmap.png."""
+    import json
+
+    from stickslip_sim.figures.suite import plot_suite_heatmap
+
+    try:
+        rep = json.loads(report.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise click.ClickException(f"{report}: not a JSON report ({exc})") from None
+    if not isinstance(rep, dict) or not isinstance(rep.get("per_scenario"), list):
+        raise click.ClickException(f"{report}: not a suite report (no per_scenario list)")
+    plot_suite_heatmap(rep, plot)
+    click.echo(f"heat map {plot} ({len(rep['per_scenario'])} scenarios)")
+
+
+COMMANDS = [plot_stairs, plot_suite]

@@ -445,6 +445,60 @@ def _fmt_value(v: float) -> str:
     return f"{v:.4g}"
 
 
+@design.command("draw", short_help="Draw a robot's linkage and its start on the stairs.")
+@_robot_options
+@force_option
+@out_path_option("Write the drawing (png, svg, pdf; required).", name="--plot",
+                 callback_format=True)
+@domain_errors
+def design_draw(plot: Path | None, **kw: Any) -> None:
+    """The robot's linkage in its flat start pose, dimensioned, and its start on the stairs
+    (--geometry, default the stairs' robot; --stairs, default reference): the pictures of
+    docs/robot.md."""
+    from stickslip_sim.figures import robot as rf
+
+    if plot is None:
+        raise click.UsageError("nothing to draw: give --plot PATH")
+    scn = build_scenario(**kw)
+    rf.draw_geometry(scn.geometry, scn.stairs, plot)
+    click.echo(f"drawing {plot}")
+
+
+@design.command("history", short_help="Redraw a recorded linkage search (design linkage --out).")
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@force_option
+@out_path_option("Draw the best design on the building stairs (png, svg, pdf).", name="--plot",
+                 callback_format=True)
+@out_path_option("Plot the search's history: every design's score (png, svg, pdf).",
+                 name="--history", callback_format=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the best design as JSON.")
+@domain_errors
+def design_history(file: Path, plot: Path | None, history: Path | None, as_json: bool) -> None:
+    """FILE's search (the JSON lines of `design linkage --out`) without running it again: its
+    best design, the drawing of it (--plot) and the history (--history) that `design
+    linkage` draws, from the designs as they were scored then."""
+    from stickslip_sim.figures import robot as rf
+    from stickslip_sim.stairs import linkage as lk
+    from stickslip_sim.stairs.catalog import resolve_stairs
+
+    evs = lk.read_history(file)
+    best = max(evs, key=lambda e: e.score)
+    g = lk.build(best.point)
+    if plot is not None:
+        rf.draw_geometry(g, resolve_stairs("building").stairs, plot)
+    if history is not None:
+        rf.plot_search([e.score for e in evs], [[c.outcome for c in e.climbs] for e in evs],
+                       history, title=f"{file.name}: best #{best.index}, score "
+                       f"{best.score:.4f}")
+    if as_json:
+        echo_json({"file": str(file), "designs": len(evs), "best": best.as_dict(),
+                   "design": lk.design_point(best.point)})
+        return
+    click.echo(f"{file}: {len(evs)} designs; best #{best.index}: score {best.score:.6f}"
+               + (f"; drawing {plot}" if plot else "") + (f"; history {history}" if history
+                                                          else ""))
+
+
 @design.command("traction", short_help="Traction parameters from the robot model, with reasons.")
 @_robot_options
 @click.option("--margin", type=click.FloatRange(0.0, 1000.0), default=1.0, show_default=True,

@@ -602,11 +602,13 @@ def plot_search(scores: Sequence[float], climbs: Sequence[Sequence[str]],
     idx = np.arange(len(scores))
     s = np.array(scores, dtype=float)
     tops = np.array([sum(o == "top" for o in c) for c in climbs])
-    for k, colour in zip(range(int(tops.max(initial=0)) + 1),
-                         ("0.6", "C1", "C2", "C0", "C4"), strict=False):
+    # one colour per count of climbs at the top, every count drawn (a design scores 9 climbs)
+    colours = ("0.6", "C1", "C2", "C0", "C4", "C5", "C6", "C8", "C9", "C3")
+    for k in range(int(tops.max(initial=0)) + 1):
         sel = tops == k
         if sel.any():
-            ax.plot(idx[sel], s[sel], "o", ms=4, color=colour, label=f"{k} climbs at the top")
+            ax.plot(idx[sel], s[sel], "o", ms=4, color=colours[k % len(colours)],
+                    label=f"{k} climbs at the top")
     ax.plot(idx, np.maximum.accumulate(s), "-", color="k", lw=1.2, label="best so far")
     ax.set_xlabel("design (evaluation order)")
     ax.set_ylabel("score")

@@ -19,9 +19,11 @@ population can be scored on an executor (same scores as in this process).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 from stickslip_fw.config import ROBOT_VELOCITY
@@ -35,8 +37,8 @@ from stickslip_sim.stairs.geometry import GeometryError, RobotGeometry, Stairs
 
 __all__ = ["BUILDER", "JITTER", "SEARCH_SEEDS", "SEARCH_STAIRS", "SHIPPED_SEARCH", "SPACE",
            "START", "ClimbOutcome", "Evaluation", "Param", "build", "climb", "decode",
-           "design_point", "encode", "evaluate", "robot_header", "robot_toml", "search",
-           "search_command", "search_friction", "search_stairs", "space"]
+           "design_point", "encode", "evaluate", "read_history", "robot_header", "robot_toml",
+           "search", "search_command", "search_friction", "search_stairs", "space"]
 
 
 @dataclass(frozen=True)
@@ -250,6 +252,29 @@ class Evaluation:
                             "max_penetration": c.max_penetration, "score": c.score,
                             "seed": c.seed, "x_end": c.x_end}
                            for c in self.climbs]}
+
+
+def read_history(path: str | Path) -> list[Evaluation]:
+    """The evaluations a search wrote (``design linkage --out``: one JSON object per line, as
+    :meth:`Evaluation.as_dict`), in their order; ValueError (one line naming the file and
+    line) for a line that is not one, or a file without any."""
+    out: list[Evaluation] = []
+    with Path(path).open(encoding="utf-8") as fh:
+        for k, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                d = json.loads(line)
+                climbs = [ClimbOutcome(**{**c, "heights": tuple(c["heights"])})
+                          for c in d["climbs"]]
+                out.append(Evaluation(int(d["index"]), dict(d["point"]), float(d["score"]),
+                                      climbs, d.get("error")))
+            except (ValueError, KeyError, TypeError) as exc:
+                raise ValueError(f"{path}:{k}: not a design linkage --out line "
+                                 f"({type(exc).__name__}: {exc})") from None
+    if not out:
+        raise ValueError(f"{path}: no evaluated design in it")
+    return out
 
 
 #: The search's defaults (`stickslip design linkage`): the shipped design's seed, budget and

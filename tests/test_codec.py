@@ -61,8 +61,10 @@ def adapter(codec: Codec) -> CanAdapter:
 
 
 def test_shipped_dbc_is_the_repo_file() -> None:
-    assert dbc_path().resolve() == DBC.resolve()
-    assert Codec().path.resolve() == DBC.resolve()
+    """The package's DBC, and the codec's, is the checkout's file: the file itself in an
+    editable install, a copy of it in any other (the suite runs in either)."""
+    assert dbc_path().name == DBC.name and dbc_path().read_bytes() == DBC.read_bytes()
+    assert Codec().path.resolve() == dbc_path().resolve()
 
 
 def test_cantools_dump_reads_the_file() -> None:

@@ -77,6 +77,8 @@ class Ctx(ctypes.Structure):
         ("yaw", _D * 3),
         # the collision skip: (moving geom, fixed geom) pairs, pad [m], primed
         ("npair", _I), ("pair", (_I * 2) * MAXP), ("pad", _D), ("primed", _I),
+        # the step's end velocities: 0 unchecked, 1 mj_fwdVelocity's parts, -1 all of it
+        ("vel_mode", _I),
     ]
 
 

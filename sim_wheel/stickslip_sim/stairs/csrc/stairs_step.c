@@ -79,6 +79,9 @@ typedef struct {
   int pair[MAXP][2];
   double pad;
   int primed;
+  /* the step's end velocities (end_velocity): 0 not yet checked, 1 by the parts of
+     mj_fwdVelocity the step reads, -1 by mj_fwdVelocity (the parts differ from it here) */
+  int vel_mode;
 } Ctx;
 
 static double mu_of(const Law* c, double v) {
@@ -213,13 +216,25 @@ static double set_stop(const mjModel* m, mjData* d, const Ctx* c, int act, int q
   return q;
 }
 
-/* The contact actuators' transmission while mj_step1 runs: on (1), each a joint transmission
- * on its wheel's hinge (one scalar moment); off (0), back to its contact site. mj_step1's own
- * mj_transmission would compute their site Jacobians with the last step's gears, which the
- * step then replaces before its explicit mj_transmission (and the actuators' velocities,
- * which mj_step1 derives from those moments: the used ones are set from the contact, the
- * others act with zero force and zero bias): the same step, without a wasted Jacobian per
- * contact actuator. The model is as built between steps. */
+/* The contact actuators' transmission: on (1), each a joint transmission on its wheel's hinge
+ * (one scalar moment); off (0), back to its contact site. mj_step1's own mj_transmission would
+ * compute their site Jacobians with the last step's gears, which the step then replaces before
+ * its explicit mj_transmission (and the actuators' velocities, which mj_step1 derives from
+ * those moments: the used ones are set from the contact, the others act with zero force and
+ * zero bias); so every step runs mj_step1 with them all on their hinges, and puts back on
+ * its site only each actuator of a contact found (use_site) before the step's own
+ * mj_transmission. The others stay on their hinges through mj_step2: with zero force and
+ * zero bias slope they add nothing to the forces or to the implicit derivative (MuJoCo skips
+ * them), so the step is the same, without a wasted site Jacobian per idle contact actuator.
+ * The model is as built between calls (cheap_trn(0) before returning). */
+static void use_site(const mjModel* m, const Ctx* c, int wi, int k) {
+  const int acts[2] = {c->tact[wi][k], c->nact[wi][k]};
+  for (int a = 0; a < 2; a++) {
+    m->actuator_trntype[acts[a]] = mjTRN_SITE;
+    m->actuator_trnid[2 * acts[a]] = c->site[wi][k];
+  }
+}
+
 static void cheap_trn(const mjModel* m, const Ctx* c, int on) {
   for (int wi = 0; wi < c->nw; wi++) {
     const int j = m->dof_jntid[c->dof[wi]];
@@ -233,36 +248,118 @@ static void cheap_trn(const mjModel* m, const Ctx* c, int on) {
   }
 }
 
-/* Could MuJoCo's collision find a contact this step? Each moving geom's world box (its
- * geom_aabb turned by its frame, at its last computed pose) grown by the margins and pad,
- * against each fixed geom's world box. When no pair can touch, mj_step1 runs with contacts
- * disabled: MuJoCo's collision would have found none (ncon = 0 either way), so the step is
- * the same, without the broad and narrow phases. pad covers the motion in one step since
- * those poses were computed. */
-static void world_box(const mjModel* m, const mjData* d, int g, double* cen, double* half) {
+/* Could MuJoCo's collision find a contact this step? Each geom's oriented box (its geom_aabb
+ * in its own frame, at its last computed pose) against the other's, grown by the margins and
+ * pad, on the separating axes of the world and of the two boxes' faces: a gap on any one of
+ * them means the boxes (and so the geoms inside them) are farther apart than that. When no
+ * pair can touch, mj_step1 runs with contacts disabled: MuJoCo's collision would have found
+ * none (ncon = 0 either way), so the step is the same, without the broad and narrow phases.
+ * pad covers the motion in one step since those poses were computed. (Axes left out, the
+ * edges' cross products, only make the test say "may touch" more often.) */
+typedef struct { double c[3], ax[3][3], h[3], w[3]; } Obb; /* w: half extents in the world */
+
+static void obb_of(const mjModel* m, const mjData* d, int g, Obb* o) {
   const double* p = d->geom_xpos + 3 * g;
   const double* R = d->geom_xmat + 9 * g;
   const double* bb = m->geom_aabb + 6 * g;
   for (int a = 0; a < 3; a++) {
-    cen[a] = p[a] + R[3 * a] * bb[0] + R[3 * a + 1] * bb[1] + R[3 * a + 2] * bb[2];
-    half[a] = fabs(R[3 * a]) * bb[3] + fabs(R[3 * a + 1]) * bb[4] + fabs(R[3 * a + 2]) * bb[5];
+    o->c[a] = p[a] + R[3 * a] * bb[0] + R[3 * a + 1] * bb[1] + R[3 * a + 2] * bb[2];
+    o->w[a] = fabs(R[3 * a]) * bb[3] + fabs(R[3 * a + 1]) * bb[4] + fabs(R[3 * a + 2]) * bb[5];
+    for (int k = 0; k < 3; k++) o->ax[k][a] = R[3 * a + k]; /* the box's axis k in the world */
+    o->h[a] = bb[3 + a];
   }
 }
 
-static int may_touch(const mjModel* m, const mjData* d, const Ctx* c) {
-  if (c->npair < 0 || !c->primed) return 1;
-  for (int i = 0; i < c->npair; i++) {
-    const int g = c->pair[i][0], f = c->pair[i][1];
-    double cg[3], hg[3], cf[3], hf[3];
-    world_box(m, d, g, cg, hg);
-    world_box(m, d, f, cf, hf);
-    const double grow = m->geom_margin[g] + m->geom_margin[f] + c->pad;
-    int apart = 0;
-    for (int a = 0; a < 3; a++)
-      if (fabs(cg[a] - cf[a]) > hg[a] + hf[a] + grow) { apart = 1; break; }
-    if (!apart) return 1;
+/* The box's half extent along unit vector u. */
+static double obb_reach(const Obb* o, const double* u) {
+  double r = 0.0;
+  for (int k = 0; k < 3; k++)
+    r += o->h[k] * fabs(o->ax[k][0] * u[0] + o->ax[k][1] * u[1] + o->ax[k][2] * u[2]);
+  return r;
+}
+
+/* A gap wider than grow between the boxes on the world's axes or on their faces' normals. */
+static int obb_apart(const Obb* A, const Obb* B, double grow) {
+  const double D[3] = {B->c[0] - A->c[0], B->c[1] - A->c[1], B->c[2] - A->c[2]};
+  for (int a = 0; a < 3; a++) /* the world's axes first: the boxes' world extents */
+    if (fabs(D[a]) - A->w[a] - B->w[a] > grow) return 1;
+  for (int i = 0; i < 6; i++) {
+    const double* u = i < 3 ? A->ax[i] : B->ax[i - 3];
+    const double gap = fabs(D[0] * u[0] + D[1] * u[1] + D[2] * u[2])
+                       - obb_reach(A, u) - obb_reach(B, u);
+    if (gap > grow) return 1;
   }
   return 0;
+}
+
+#define MAXG 64 /* geoms whose boxes may_touch keeps for the step (more: computed per pair) */
+
+static int may_touch(const mjModel* m, const mjData* d, const Ctx* c) {
+  if (c->npair < 0 || !c->primed) return 1;
+  Obb box[MAXG], ga, gb;
+  unsigned char have[MAXG];
+  const int keep = m->ngeom <= MAXG;
+  if (keep) memset(have, 0, sizeof(have));
+  for (int i = 0; i < c->npair; i++) {
+    const int g = c->pair[i][0], f = c->pair[i][1];
+    const Obb *A, *B;
+    if (keep) {
+      if (!have[g]) { obb_of(m, d, g, &box[g]); have[g] = 1; }
+      if (!have[f]) { obb_of(m, d, f, &box[f]); have[f] = 1; }
+      A = &box[g];
+      B = &box[f];
+    } else {
+      obb_of(m, d, g, &ga);
+      obb_of(m, d, f, &gb);
+      A = &ga;
+      B = &gb;
+    }
+    const double grow = m->geom_margin[g] + m->geom_margin[f] + c->pad;
+    if (!obb_apart(A, B, grow)) return 1;
+  }
+  return 0;
+}
+
+/* MuJoCo's own sparse product (exported, not in its public header): mj_fwdVelocity computes
+ * the tendons' velocities with it. Weak: without it, end_velocity is never used. */
+extern void mju_mulMatVecSparse(mjtNum* res, const mjtNum* mat, const mjtNum* vec, int nr,
+                                const int* rownnz, const int* rowadr, const int* colind,
+                                const int* rowsuper) __attribute__((weak));
+
+/* The parts of mj_fwdVelocity that the step reads after mj_step2, in its order and by its own
+ * functions: the tendons' velocities (the strut's damping), the bodies' velocities (cvel:
+ * end_speeds) and the passive forces (qfrc_passive: the bookkeeping). The rest of it (the
+ * actuators' velocities, the constraint references, qfrc_bias) is recomputed by the next
+ * mj_step1 before anything reads it; the last step of a call, whose data the plant reads,
+ * and a redone step's start run the whole mj_fwdVelocity. */
+static void end_velocity(const mjModel* m, mjData* d) {
+  mju_mulMatVecSparse(d->ten_velocity, d->ten_J, d->qvel, m->ntendon, m->ten_J_rownnz,
+                      m->ten_J_rowadr, m->ten_J_colind, NULL);
+  mj_comVel(m, d);
+  mj_passive(m, d);
+}
+
+/* Once per context, at the end of a step: end_velocity's results against mj_fwdVelocity's,
+ * bit for bit (1: the same, end_velocity may stand for it; -1: not); the data are left as
+ * mj_fwdVelocity leaves them. */
+#define CHK_BODY 64
+#define CHK_TEN 16
+static int check_end_velocity(const mjModel* m, mjData* d) {
+  if (!mju_mulMatVecSparse || m->nflex || m->nbody > CHK_BODY || m->ntendon > CHK_TEN
+      || m->nv > 64) {
+    mj_fwdVelocity(m, d);
+    return -1;
+  }
+  double cv[6 * CHK_BODY], qp[64], tv[CHK_TEN];
+  end_velocity(m, d);
+  memcpy(cv, d->cvel, sizeof(double) * 6 * m->nbody);
+  memcpy(qp, d->qfrc_passive, sizeof(double) * m->nv);
+  memcpy(tv, d->ten_velocity, sizeof(double) * m->ntendon);
+  mj_fwdVelocity(m, d);
+  const int same = !memcmp(cv, d->cvel, sizeof(double) * 6 * m->nbody)
+                   && !memcmp(qp, d->qfrc_passive, sizeof(double) * m->nv)
+                   && !memcmp(tv, d->ten_velocity, sizeof(double) * m->ntendon);
+  return same ? 1 : -1;
 }
 
 int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nsteps) {
@@ -290,7 +387,6 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       mm->opt.enableflags = eflags;
     }
     c->primed = 1;
-    cheap_trn(m, c, 0);
     memcpy(qv, d->qvel, sizeof(double) * nv);
     const double ox = d->subtree_com[3 * c->root], oz = d->subtree_com[3 * c->root + 2];
     const double oy = d->subtree_com[3 * c->root + 1];
@@ -360,6 +456,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
         double n0 = c->k_c * gn - coeff * vn;
         if (n0 <= 0.0) { n0 = 0.0; coeff = 0.0; }
         const int ta = c->tact[wi][k], na = c->nact[wi][k];
+        use_site(m, c, wi, k);
         used[nused++] = ta;
         used[nused++] = na;
         Rec* q = recs + nrec++;
@@ -406,7 +503,9 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     }
     for (int it = 1;; it++) {
       mj_step2(m, d);
-      mj_fwdVelocity(m, d);
+      if (s == nsteps - 1 || c->vel_mode < 0) mj_fwdVelocity(m, d);
+      else if (c->vel_mode > 0) end_velocity(m, d);
+      else c->vel_mode = check_end_velocity(m, d);
       const double worst = end_speeds(d, c, recs, nrec, ox, oy, oz);
       if (worst <= c->tol) break;
       if (it >= c->max_iter) {
@@ -509,6 +608,7 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
     c->acc[3] += normal;
     c->acc[4] -= hdt * cons;
   }
+  cheap_trn(m, c, 0);
   mjcb_time = saved_time;
   /* what MultibodyWheels._step_n judges after the steps: MuJoCo's divergence warnings or a
    * non-finite state (1: unstable; the caller raises) */

@@ -292,6 +292,17 @@ static int obb_apart(const Obb* A, const Obb* B, double grow) {
   return 0;
 }
 
+/* Contacts are the model's only constraints: no equality, no joint or tendon limit, no
+ * friction loss, no flex. Then a step without contacts has none at all (nefc = 0). */
+static int only_contacts(const mjModel* m) {
+  if (m->neq || m->nflex) return 0;
+  for (int j = 0; j < m->njnt; j++) if (m->jnt_limited[j]) return 0;
+  for (int t = 0; t < m->ntendon; t++)
+    if (m->tendon_limited[t] || m->tendon_frictionloss[t] != 0.0) return 0;
+  for (int i = 0; i < m->nv; i++) if (m->dof_frictionloss[i] != 0.0) return 0;
+  return 1;
+}
+
 #define MAXG 64 /* geoms whose boxes may_touch keeps for the step (more: computed per pair) */
 
 static int may_touch(const mjModel* m, const mjData* d, const Ctx* c) {
@@ -369,6 +380,9 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
   /* MuJoCo's profiling timers off while we step (the Python bindings install a clock as
    * mjcb_time: two clock reads per timed stage, ~4 % of a climb); they only fill
    * mjData.timer, never the dynamics. Restored before returning. */
+  /* a step whose collision is skipped has no constraint at all (only_contacts): mj_step1 then
+   * runs with constraints off too, nefc = 0 either way */
+  const int no_other = only_contacts(m);
   mjfTime saved_time = mjcb_time;
   mjcb_time = 0;
   for (int s = 0; s < nsteps; s++) {
@@ -381,7 +395,8 @@ int stairs_step(const mjModel* m, mjData* d, Ctx* c, const double* taus, int nst
       mjModel* mm = (mjModel*)m;
       const int dflags = mm->opt.disableflags, eflags = mm->opt.enableflags;
       if (s < nsteps - 1) mm->opt.enableflags = eflags & ~mjENBL_ENERGY;
-      if (!may_touch(m, d, c)) mm->opt.disableflags = dflags | mjDSBL_CONTACT;
+      if (!may_touch(m, d, c))
+        mm->opt.disableflags = dflags | mjDSBL_CONTACT | (no_other ? mjDSBL_CONSTRAINT : 0);
       mj_step1(m, d);
       mm->opt.disableflags = dflags;
       mm->opt.enableflags = eflags;

@@ -347,6 +347,19 @@ def test_bench_sim_sweep(short_finish: None) -> None:
     assert s["one_process"]["outcomes"] == ["top"]
 
 
+def test_bench_sim_at_another_plant_step(short_finish: None) -> None:
+    """--dt times the climb at that plant step (both paths, still the same climb)."""
+    from stickslip_sim.stairs.contact import PLANT_DT
+
+    r = _run("bench", "sim", "--runs", "1", "--dt", "0.25")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["plant_dt_s"] == 2.5e-4 != PLANT_DT and d["identical"] is True
+    assert json.loads(_run("bench", "sim", "--runs", "1").output)["plant_dt_s"] == PLANT_DT
+    bad = _run("bench", "sim", "--dt", "0")
+    assert bad.exit_code != 0 and "--dt" in bad.output
+
+
 # ------------------------------------------------------------------------------ figures
 
 

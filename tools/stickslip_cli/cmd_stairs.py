@@ -533,12 +533,16 @@ def _write_traction(path: Path, values: dict[str, Any]) -> None:
               help="Also time N independent climbs (the shipped parameters, the batch's core "
                    "path) through a 1-process pool and through the all-core process pool: "
                    "climbs per minute of each and the speed-up (key 'sweep').")
+@click.option("--dt", "dt_ms", type=click.FloatRange(0.01, 5.0), default=None,
+              help="Plant step of the timed climbs [ms] (default: the shipped step, "
+                   "contact.PLANT_DT; key plant_dt_s).")
 @domain_errors
-def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
-    """Lockstep speed of one climb (firmware + drives + robot at the 1 ms step), x real time,
-    on both lockstep paths: ``frames`` (every frame through the DBC on the in-process bus;
-    single runs' default) and ``core`` (the same node and drives without frames; batch
-    climbs'), and whether they gave the same climb to the last bit (``identical``).
+def bench_sim(controller: str, runs: int, sweep_n: int | None, dt_ms: float | None) -> None:
+    """Lockstep speed of one climb (firmware + drives + robot at the shipped plant step, or
+    --dt), x real time, on both lockstep paths: ``frames`` (every frame through the DBC on
+    the in-process bus; single runs' default) and ``core`` (the same node and drives
+    without frames; batch climbs'), and whether they gave the same climb to the last bit
+    (``identical``).
 
     Per core: simulated time over the process's CPU time (``frames_x_realtime``,
     ``core_x_realtime``: medians over the runs, other work on the machine does not count;
@@ -547,7 +551,8 @@ def bench_sim(controller: str, runs: int, sweep_n: int | None) -> None:
     from stickslip_sim.stairs.bench import bench_sim as run
 
     echo_json(run(controller, runs, sweep_n,
-                  progress=lambda name: Progress(f"bench sweep {name} [climbs]")))
+                  progress=lambda name: Progress(f"bench sweep {name} [climbs]"),
+                  dt=None if dt_ms is None else dt_ms * 1e-3))
 
 COMMANDS = [design]
 

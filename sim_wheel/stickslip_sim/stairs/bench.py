@@ -12,25 +12,29 @@ __all__ = ["bench_sim", "sweep_throughput"]
 
 def bench_sim(controller: str = "traction", runs: int = 3, sweep_n: int | None = None,
               progress: Callable[[str], Callable[[int, int], None]] | None = None,
-              ) -> dict[str, Any]:
-    """Lockstep speed of one climb (firmware + drives + robot at the shipped step), x real
-    time, on both lockstep paths (``frames``: every frame through the DBC; ``core``: the same
-    node and drives without frames) and whether they gave the same climb to the last bit
-    (``identical``); per core: simulated time over CPU time (medians over ``runs``, ``*_best``
-    the fastest); with ``sweep_n``: :func:`sweep_throughput` (``progress`` for its batches).
+              dt: float | None = None) -> dict[str, Any]:
+    """Lockstep speed of one climb (firmware + drives + robot at the shipped step, or at plant
+    step ``dt`` [s]), x real time, on both lockstep paths (``frames``: every frame through the
+    DBC; ``core``: the same node and drives without frames) and whether they gave the same
+    climb to the last bit (``identical``); per core: simulated time over CPU time (medians over
+    ``runs``, ``*_best`` the fastest); with ``sweep_n``: :func:`sweep_throughput` (``progress``
+    for its batches, at the shipped step).
     """
     import os
     import statistics
+    from dataclasses import replace
 
     from stickslip_sim.harness.lockstep import LOCKSTEP_PATHS
     from stickslip_sim.stairs.scenario import StairsScenario, run_stairs
 
     scn = StairsScenario()
+    if dt is not None:
+        if not (isinstance(dt, float | int) and dt > 0.0):
+            raise ValueError(f"dt: must be > 0 s, got {dt!r}")
+        scn = replace(scn, plant_dt=float(dt))
     timed: dict[str, dict[str, list[float]]] = {
         p: {"sim_time_s": [], "wall_s": [], "cpu_s": []} for p in LOCKSTEP_PATHS}
     identical = True
-    from dataclasses import replace
-
     run_stairs(controller, replace(scn, max_time=0.05), path="core")  # type: ignore[arg-type]  # warm-up: imports, the compiled step
     for _ in range(runs):  # the paths alternate, so both see the same load on the machine
         seen = []

@@ -689,7 +689,7 @@ class MultibodyWheels:
         if w.pen_c >= 0.0:
             x = self._xflat
             b = 3 * w.body
-            if x[b] == w.pen_cx and x[b + 2] == w.pen_cz:
+            if x.item(b) == w.pen_cx and x.item(b + 2) == w.pen_cz:
                 return w.pen_c
         return self._wheel_penetration_energy(w)
 

@@ -231,8 +231,8 @@ class RobotPlant(MultibodyWheels):
 
     def wheel_heights(self) -> list[float]:
         """Axle z [m] of every simulated wheel (the stuck rule's "no wheel gaining height")."""
-        xp = self.data.xpos
-        return [float(xp[w.body][2]) for w in self._wheels]
+        x = self._xflat
+        return [x.item(3 * w.body + 2) for w in self._wheels]
 
     def wheel_positions(self) -> list[tuple[float, float]]:
         """Axle (x, z) [m] of w1, w2, w3."""

@@ -29,10 +29,13 @@ from stickslip_sim.stairs.geometry import Stairs
 
 __all__ = ["PLANT_DT", "Contact", "ContactLaw", "StairFeatures", "law_check", "normal_force"]
 
-#: [s] the robot plant's default step: with eq. 17's damping (20 N s/mm) the reference and the
-#: building climbs at this step agree with its half and quarter within 2 % (the outcome, the
-#: slip, the work and the arrival over 5 jitter seeds: ``stickslip bench contact --stairs
-#: reference,building``, ``docs/robot.md``); 1 ms does not
+#: [s] the robot plant's default step: with eq. 17's damping (20 N s/mm) the reference climbs
+#: and the building velocity climb at this step agree with its half and quarter within 2 %
+#: (the outcome, the slip, the work and the arrival over 5 jitter seeds: ``stickslip bench
+#: contact --stairs reference,building``, ``docs/robot.md``); 1 ms does not. The building
+#: traction climb has the same outcome at every step but its slip and work are biased low here
+#: (its seeds' distribution stops moving from 0.25 ms on); 0.25 ms costs the 80x lockstep target
+#: (docs/robot.md)
 PLANT_DT = 5e-4
 
 

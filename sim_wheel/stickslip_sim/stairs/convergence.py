@@ -108,6 +108,10 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
 #: [-] the convergence criterion: slip, work and arrival within 2 % of the half and the
 #: quarter step (and the same top fraction)
 STUDY_TOL = 0.02
+#: [-] the seeds' criterion: a figure whose median is off by more than STUDY_TOL still counts
+#: as converged when its seeds cannot be told from the finer step's (Mann-Whitney U,
+#: two-sided, p >= STUDY_ALPHA): a difference inside the seeds' scatter
+STUDY_ALPHA = 0.05
 
 
 def _study_climb(job: tuple[str, str, float, float, int, float]) -> dict[str, Any]:
@@ -175,12 +179,18 @@ def _spread(v: Sequence[float]) -> dict[str, float] | None:
     return None if not v else {"median": statistics.median(v), "min": min(v), "max": max(v)}
 
 
-def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> list[dict[str, Any]]:
+def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL,
+                  alpha: float = STUDY_ALPHA) -> list[dict[str, Any]]:
     """Per (stairs, controller, c, dt): the top fraction over the seeds, the median and range
     of slip [m], work [J], end x [m] (every climb) and arrival [s] (the climbs that topped),
     and against
     the half and the quarter step (where run): the medians' relative deviations and
-    ``converged`` (top fraction equal and every deviation within ``tol``)."""
+    ``converged`` (top fraction equal and every deviation within ``tol``); the seeds' p-values
+    of slip, work and arrival against those steps (``p_values``: Mann-Whitney U, two-sided)
+    and ``converged_by_seeds`` (top fraction equal, and each of those figures within ``tol``
+    or with p >= ``alpha``: a deviation the seeds' scatter explains)."""
+    from scipy.stats import mannwhitneyu
+
     cells: dict[tuple[str, str, float, float], list[dict[str, Any]]] = {}
     for r in rows:
         cells.setdefault((r["stairs"], r["controller"], r["c"], r["dt"]), []).append(r)
@@ -198,26 +208,45 @@ def study_summary(rows: Sequence[dict[str, Any]], tol: float = STUDY_TOL) -> lis
                     "law_passed": all(r["law_passed"] for r in rs),
                     "max_residual": max(abs(r["residual"]) for r in rs)})
     by = {(o["stairs"], o["controller"], o["c"], o["dt"]): o for o in out}
+    samples = {key: {"slip": [r["slip"] for r in rs], "work": [r["work"] for r in rs],
+                     "arrival": [r["time"] for r in rs if r["outcome"] == "top"]}
+               for key, rs in cells.items()}
     for o in out:
         dev: dict[str, float] = {}
+        pv: dict[str, float] = {}
         ok = True
+        ok_seeds = True
         compared = False
+        key = (o["stairs"], o["controller"], o["c"], o["dt"])
         for f in (2, 4):
-            ref = by.get((o["stairs"], o["controller"], o["c"], o["dt"] / f))
+            rkey = (o["stairs"], o["controller"], o["c"], o["dt"] / f)
+            ref = by.get(rkey)
             if ref is None:
                 continue
             compared = True
-            ok = ok and ref["top_fraction"] == o["top_fraction"]
+            same_top = ref["top_fraction"] == o["top_fraction"]
+            ok = ok and same_top
+            ok_seeds = ok_seeds and same_top
             for k in ("slip", "work", "arrival", "x_end"):
                 a, b = o.get(k), ref.get(k)
                 if a is None or b is None:
                     ok = ok and a is None and b is None
+                    ok_seeds = ok_seeds and a is None and b is None
                     continue
                 d = abs(a["median"] - b["median"]) / max(abs(b["median"]), 1e-12)
                 dev[f"{k}_vs_1/{f}"] = d
                 ok = ok and d <= tol
+                if k == "x_end":
+                    ok_seeds = ok_seeds and d <= tol
+                    continue
+                p = float(mannwhitneyu(samples[key][k], samples[rkey][k],
+                                       alternative="two-sided").pvalue)
+                pv[f"{k}_vs_1/{f}"] = p
+                ok_seeds = ok_seeds and (d <= tol or p >= alpha)
         o["deviation"] = dev
+        o["p_values"] = pv
         o["converged"] = ok if compared else None
+        o["converged_by_seeds"] = ok_seeds if compared else None
     return out
 
 
@@ -225,7 +254,8 @@ def study_markdown(summary: Sequence[dict[str, Any]]) -> str:
     """The study's table: one line per stairs, controller, c and step."""
     lines = ["| stairs | controller | c [N s/mm] | dt [ms] | top | slip [m] median (range) | "
              "work [J] median (range) | arrival [s] median (range) | end x [m] median (range) | "
-             "worst deviation from dt/2, dt/4 | converged |", "|" + "---|" * 11]
+             "worst deviation from dt/2, dt/4 | converged | least p (seeds) | "
+             "converged by seeds |", "|" + "---|" * 13]
 
     def cell(s: dict[str, float] | None, fmt: str) -> str:
         if s is None:
@@ -236,10 +266,14 @@ def study_markdown(summary: Sequence[dict[str, Any]]) -> str:
     for o in sorted(summary, key=lambda o: (o["stairs"], o["controller"], o["c"], -o["dt"])):
         ntop = round(o["top_fraction"] * o["seeds"])
         dev = max(o["deviation"].values(), default=None)
-        conv = {None: "-", True: "yes", False: "no"}[o["converged"]]
+        word = {None: "-", True: "yes", False: "no"}
+        conv = word[o["converged"]]
+        pmin = min(o.get("p_values", {}).values(), default=None)
         lines.append(f"| {o['stairs']} | {o['controller']} | {o['c']:g} | {o['dt'] * 1e3:g} | "
                      f"{ntop}/{o['seeds']} | {cell(o['slip'], '{:.4f}')} | "
                      f"{cell(o['work'], '{:.3f}')} | {cell(o['arrival'], '{:.2f}')} | "
                      f"{cell(o.get('x_end'), '{:.3f}')} | "
-                     f"{'-' if dev is None else f'{100.0 * dev:.1f} %'} | {conv} |")
+                     f"{'-' if dev is None else f'{100.0 * dev:.1f} %'} | {conv} | "
+                     f"{'-' if pmin is None else f'{pmin:.3f}'} | "
+                     f"{word[o.get('converged_by_seeds')]} |")
     return "\n".join(lines) + "\n"

@@ -6,8 +6,14 @@
  * contact site actuators (velocity terms as the actuators' bias, integrated implicitly by
  * implicitfast); the optional joint stop; mj_transmission; mj_step2; mj_fwdVelocity; the
  * step redone from its start while a contact's friction is off the law at its end slip speed
- * (at most max_iter solves); the energy bookkeeping with trapezoidal velocities. Compiled at first use against the
- * installed MuJoCo's headers (stickslip_sim.stairs.fast).
+ * (at most max_iter solves); the energy bookkeeping with trapezoidal velocities. Compiled at
+ * first use against the installed MuJoCo's headers (stickslip_sim.stairs.fast).
+ *
+ * What it leaves out of MuJoCo's pipeline, each the same step bit for bit (the test against
+ * the Python loop checks it): mj_step1's and the idle contact slots' site Jacobians
+ * (cheap_trn, use_site), MuJoCo's collision (and its constraints) when no geom pair can touch
+ * (may_touch), the energy but in a call's last step, and of the mj_fwdVelocity after
+ * mj_step2 what the step does not read (end_velocity, checked once per context).
  *
  * three_d (Robot3DPlant, stairs/robot3d.py, whose _step_python is the reference there): the
  * wheels of side 1 meet the second features with the second friction law, the contact-point

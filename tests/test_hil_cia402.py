@@ -18,7 +18,6 @@ from hil_env import (
     run_hil,
     split_end,
     threshold_switches,
-    timing_claim,
     undisturbed_ticks,
 )
 from stickslip_dbc import cia402_dbc_path
@@ -86,8 +85,17 @@ def test_loop_kept_its_period_and_every_drive_answered(hil: dict[str, Any]) -> N
     # a SYNC missing from a drive's counter sequence is one the emulator's reader ignored (it
     # came within a quarter period of the last, after the reader stalled on a loaded host)
     assert emu["missed_syncs"] <= emu["syncs_ignored"], info
-    timing_claim(hil["host_load"], "the drives answered every SYNC",
-                 emu["syncs_ignored"] == 0, f"{emu['syncs_ignored']} SYNCs read too soon")
+    # and it ignores one only if the SYNC came that soon: the emulator places a frame at its
+    # kernel receive time, so the bus log's SYNCs (the logger's kernel receive times) show
+    # the daemon's late tick followed by an on-time one (measured in this run; a fresh-clone
+    # make hil beside a make test had 1 of 3000, with the CPU pressure at 24 %)
+    sync_t = [t for t, i, _ in hil["decoded"] if i == 0x080]
+    soon = sum(1 for a, b in itertools.pairwise(sync_t) if b - a < 0.25 * 0.01 + 5e-5)
+    # (a SYNC the emulator placed by its own clock, its kernel time older than 0.5 s, may
+    # seem soon to it alone)
+    own_clock = emu["syncs_answered"] + emu["syncs_ignored"] - emu["kernel_rx_used"]
+    assert emu["syncs_ignored"] <= soon + max(0, own_clock), (
+        emu["syncs_ignored"], soon, own_clock, info)
     # a wheel is put in its safe action only after stale feedback; the summary's stale ticks
     # are the ticks the telemetry flagged
     flagged = {str(w): sum(int(s["flag_stale"]) for s in _of(hil, 0x690 + w)) for w in range(1, 7)}

@@ -60,14 +60,34 @@ def _stopped(read: dict[str, Any]) -> None:
         assert read["torque_pm"] == 0, read
 
 
+def _rpdo2_live(read: dict[str, Any]) -> bool:
+    """The drive's RPDO2 as read from it: valid (0x1401:1 bit 31 clear) with objects mapped;
+    True also when it could not be read (NMT STOPPED: judged by _stopped)."""
+    cob, mapped = read.get("rpdo2_cob"), read.get("rpdo2_mapped")
+    if cob is None or mapped is None:
+        return True
+    return not cob & 0x80000000 and mapped > 0
+
+
 def test_rpdo2_rogue_is_stopped_and_fails_the_run(res: dict[str, Any]) -> None:
     a = res["rpdo2_rogue"]
-    # the attack reached the drive: it obeyed 0x240 (read back below); (an SDO answer can be
-    # missed by this node's receive on a busy host: sdo_acks is informative)
+    # (an SDO answer can be missed by this node's receive on a busy host: sdo_acks is
+    # informative)
     assert a["syncs_answered"] > 50, a
+    _failed_naming(a, "drift")
+    if not any(_rpdo2_live(r) for r in a["reads"]):
+        # The daemon's read-back caught the rogue's set-up half way (0x1601:0 = 1 before the
+        # rogue's last write, 0x1401:1 = 0x240) and re-booted the drive, which wrote its
+        # RPDO2 back: the rogue's frames then reach no object, and the drive runs on the
+        # daemon's commands (measured once under load: 245 and 187 per mille, the rogue's
+        # 700 never applied). The drive says so; the drift and the re-boot are reported.
+        assert any("re-boot" in w for w in a["summary"]["warnings"]), a["summary"]["warnings"]
+        for read in a["reads"]:
+            assert read["nmt"] == 5 and read["torque_pm"] != 700, read
+        return
+    # the attack reached the drive: it obeyed 0x240 (as read from it)
     for read in a["reads"]:
         _stopped(read)
-    _failed_naming(a, "drift")
     _failed_naming(a, "another controller")
     obeys = a["summary"]["drive_supervision"]["drives"]["2"]["obeys"]
     assert obeys.get("0x1401") == "0x240", obeys  # the rogue's COB-ID, watched

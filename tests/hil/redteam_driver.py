@@ -71,16 +71,16 @@ def sdo_write(bus: can.BusABC, index: int, sub: int, value: int, size: int) -> b
     return False
 
 
-def sdo_read(bus: can.BusABC, index: int, signed: bool = False) -> int | None:
-    """An SDO upload of drive 2's ``index``:0 (None: no answer, e.g. NMT STOPPED)."""
+def sdo_read(bus: can.BusABC, index: int, signed: bool = False, sub: int = 0) -> int | None:
+    """An SDO upload of drive 2's ``index``:``sub`` (None: no answer, e.g. NMT STOPPED)."""
     drain(bus)
     for _ in range(3):
-        bus.send(_frame(0x600 + DRIVE, struct.pack("<BHB4x", 0x40, index, 0)))
+        bus.send(_frame(0x600 + DRIVE, struct.pack("<BHB4x", 0x40, index, sub)))
         end = time.monotonic() + 0.2
         while time.monotonic() < end:
             m = bus.recv(0.05)
             if (m is not None and m.arbitration_id == 0x580 + DRIVE and len(m.data) == 8
-                    and struct.unpack_from("<HB", m.data, 1) == (index, 0)
+                    and struct.unpack_from("<HB", m.data, 1) == (index, sub)
                     and m.data[0] & 0xE3 == 0x43):
                 size = 4 - ((m.data[0] >> 2) & 3)
                 return int.from_bytes(bytes(m.data[4:4 + size]), "little", signed=signed)
@@ -98,8 +98,11 @@ def nmt_state(bus: can.BusABC, timeout: float = 0.5) -> int | None:
 
 
 def read_drive(bus: can.BusABC, at: float) -> dict[str, Any]:
+    """Drive 2 as it says: torque actual value, statusword, NMT state, and whether its RPDO2
+    is live (0x1401:1 COB-ID without bit 31, 0x1601:0 objects mapped: what the rogue set)."""
     return {"t": round(at, 3), "torque_pm": sdo_read(bus, 0x6077, signed=True),
-            "statusword": sdo_read(bus, 0x6041), "nmt": nmt_state(bus)}
+            "statusword": sdo_read(bus, 0x6041), "nmt": nmt_state(bus),
+            "rpdo2_cob": sdo_read(bus, 0x1401, sub=1), "rpdo2_mapped": sdo_read(bus, 0x1601)}
 
 
 def attack_for(bus: can.BusABC, act: Callable[[float], None], seconds: float = 3.0,

@@ -78,3 +78,18 @@ def test_the_daemon_and_lockstep_end_at_the_same_control_tick(duration: float,
     # (the issue's failure: zero torque at tick n - 1); split_end keeps it out
     naive = {i - 0x200: sig["torque"] for i, sig in by_tick(bus)[n - 1] if i in COMMAND_IDS}
     assert naive != got and set(naive.values()) == {0.0}
+
+
+@pytest.mark.parametrize(("stall_ticks", "at"), [(23.5, 27), (5.5, 10), (40.0, 5)])
+def test_a_stall_across_the_end_counts_only_the_runs_deadlines_skipped(
+        stall_ticks: float, at: int) -> None:
+    """The daemon stalls ``stall_ticks`` periods at the SYNC of tick ``at`` of a 0.3 s run
+    (30 control ticks): ticks + skipped is the run's 30, whether the stall ends inside the
+    run or past its end (a make test run counted 286 + 37 = 323 of 300: the deadlines a stall
+    skipped after the end were counted), and overruns cover the skipped."""
+    rig = Rig()
+    rig.on_tick(at, lambda p, m: setattr(p.clock, "ns",
+                                         p.clock.ns + int(stall_ticks * PERIOD_NS)))
+    s = rig.run(30)
+    assert s["ticks"] + s["skipped"] == control_ticks(0.3, PERIOD_NS) == 30, s
+    assert 0 < s["skipped"] <= s["overruns"] and s["ticks"] >= at + 1

@@ -165,6 +165,7 @@ class Daemon(Stoppable):
         self.trace_complete = True
         self.gaps = 0
         self.gap_max_s = 0.0  # [s] the longest gap between two SYNCs beyond stale_limit
+        self.skipped_past_end = 0  # deadlines a stall skipped from the end of --duration on
         self._last_sync_ns: int | None = None
         self._t0_ns = 0
 
@@ -391,6 +392,10 @@ class Daemon(Stoppable):
             if self._stop:
                 break
             if end_ns is not None and tick.deadline_ns >= end_ns:  # skipped past the end
+                # the deadlines it skipped from the end on are not the run's (docs/daemon.md,
+                # "The end of a run": ticks + skipped = the run's control ticks)
+                self.skipped_past_end = min(tick.skipped, (tick.deadline_ns - end_ns)
+                                            // self.cfg.loop.period_ns)
                 self.request_stop("duration")
                 break
             t = (tick.deadline_ns - t0) * 1e-9
@@ -578,8 +583,8 @@ class Daemon(Stoppable):
             "period_s": self.cfg.loop.period,
             "stop_reason": self.stop_reason,
             "controllers": {str(s.node): s.kind for s in node.setups()},
-            "overruns": sched.overruns,
-            "skipped": sched.skipped,
+            "overruns": sched.overruns - self.skipped_past_end,
+            "skipped": sched.skipped - self.skipped_past_end,
             "lateness_us": self.stats.lateness_us(),
             "compute_us": self.stats.compute_us(),
             "sync_to_command_us": self.sync_to_command.us(),

@@ -197,7 +197,6 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     fb = db.get_message_by_name("DRIVE_FEEDBACK_1")
     sync_id = db.get_message_by_name("SYNC").frame_id
     first_sync: float | None = None  # kernel receive times at the logger [s]
-    last_sync: float | None = None
     answered_sync: float | None = None  # the SYNC before drive 1's last feedback
     tel = {db.get_message_by_name(f"CTRL_TELEMETRY_{n}").frame_id: n for n in range(1, 7)}
     truth_ids = {db.get_message_by_name(f"PLANT_TRUTH_{n}").frame_id: n for n in range(1, 7)}
@@ -205,18 +204,21 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     n_truth = 0
     samples: list[int] = []
     sample_sync: list[float] = []  # each sample's SYNC, as the logger received it [s]
+    sync_at: dict[int, float] = {}  # SYNC counter -> the latest SYNC with it [s]
     stale_before_end = 0
     ticks = dict.fromkeys(range(1, 7), 0)
     with can.LogReader(str(path)) as reader:
         for m in reader:
             if m.arbitration_id == sync_id:
-                last_sync = m.timestamp
+                sync_at[m.data[0]] = m.timestamp
                 if first_sync is None:
                     first_sync = m.timestamp
             elif m.arbitration_id == fb.frame_id:
-                samples.append(int(fb.decode(m.data)["sample_time"]))
-                answered_sync = last_sync
-                sample_sync.append(m.timestamp if last_sync is None else last_sync)
+                sig = fb.decode(m.data)
+                samples.append(int(sig["sample_time"]))
+                # the SYNC it answers by its echo (a late answer is logged after the next)
+                sample_sync.append(sync_at.get(int(sig["sync_echo"]), m.timestamp))
+                answered_sync = sample_sync[-1]
             elif m.arbitration_id in truth_ids:
                 truth[truth_ids[m.arbitration_id]] = dict(
                     db.decode_message(m.arbitration_id, m.data))  # type: ignore[arg-type]

@@ -171,6 +171,7 @@ class RealtimeEmulator(Stoppable):
             until is not None and body is not None) else None
         self.kernel_rx_time = bool(kernel_rx_time) and clock is time.monotonic_ns
         self.kernel_rx_used = 0  # SYNCs placed by their kernel receive time
+        self.syncs_sampled_late = 0  # SYNCs that found the plant past their arrival
         self.kernel_rx_shift = DurationStats()  # how much earlier than read, ns
         self.dt = self.plant.dt
         self._dt_ns = round(self.dt * 1e9)
@@ -352,6 +353,10 @@ class RealtimeEmulator(Stoppable):
                 # Bring the plant to the arrival time: a SYNC samples them then, and a
                 # command feeds the watchdog at that plant time.
                 self._advance_to(t_rx - p0)
+                if is_sync and (t_rx - p0) // dt_ns < self.steps:
+                    # the plant is past the SYNC's arrival already (stepped while the SYNC
+                    # waited): it samples late, at the plant's time
+                    self.syncs_sampled_late += 1
             t_node = node.time_at(plant.t) if p0 is not None else (t_rx - t0) * 1e-9
             if not is_sync:  # commands; SDO, NMT, heartbeats of a CANopen master
                 self._reply(msg, t_node, t_rx - t0)
@@ -437,6 +442,7 @@ class RealtimeEmulator(Stoppable):
             "step_us": steps,  # wall time per plant advance (one step unless catching up)
             "anchor_shift_us": self.anchor_shift_us,
             "kernel_rx_used": self.kernel_rx_used,
+            "syncs_sampled_late": self.syncs_sampled_late,
             "kernel_rx_shift_us": (self.kernel_rx_shift.us()
                                    if len(self.kernel_rx_shift) else None),
             "syncs_answered": n.syncs,

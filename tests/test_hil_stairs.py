@@ -205,21 +205,20 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
     n_truth = 0
     samples: list[int] = []
     sample_sync: list[float] = []  # each sample's SYNC, as the logger received it [s]
-    sync_at: dict[int, float] = {}  # SYNC counter -> the latest SYNC with it [s]
+    sync_at: dict[int, list[float]] = {}  # SYNC counter -> every SYNC with it [s]
+    echoes: list[tuple[int, float]] = []  # each sample's SYNC echo, its log time [s]
     stale_before_end = 0
     ticks = dict.fromkeys(range(1, 7), 0)
     with can.LogReader(str(path)) as reader:
         for m in reader:
             if m.arbitration_id == sync_id:
-                sync_at[m.data[0]] = m.timestamp
+                sync_at.setdefault(m.data[0], []).append(m.timestamp)
                 if first_sync is None:
                     first_sync = m.timestamp
             elif m.arbitration_id == fb.frame_id:
                 sig = fb.decode(m.data)
                 samples.append(int(sig["sample_time"]))
-                # the SYNC it answers by its echo (a late answer is logged after the next)
-                sample_sync.append(sync_at.get(int(sig["sync_echo"]), m.timestamp))
-                answered_sync = sample_sync[-1]
+                echoes.append((int(sig["sync_echo"]), m.timestamp))
             elif m.arbitration_id in truth_ids:
                 truth[truth_ids[m.arbitration_id]] = dict(
                     db.decode_message(m.arbitration_id, m.data))  # type: ignore[arg-type]
@@ -231,6 +230,12 @@ def _from_log(path: Path, syncs: int) -> dict[str, Any]:
                         "flag_stale"]:
                     stale_before_end += 1
                 ticks[n] += 1
+    # the SYNC each sample answers: of those its echo names (the counter wraps every 2.56 s),
+    # the nearest in the log (a late answer is logged after the next SYNC; an answer was seen
+    # logged before its own SYNC)
+    for c, tf in echoes:
+        sample_sync.append(min(sync_at.get(c, [tf]), key=lambda ts, tf=tf: abs(ts - tf)))
+    answered_sync = sample_sync[-1] if sample_sync else None
     acc, unwrapped = 0, [0]
     for a, b in itertools.pairwise(samples):
         acc += (b - a) % WRAP_US

@@ -146,7 +146,7 @@ def test_without_the_handover_a_slow_start_loses_every_drive(
     # consumer times out before the loop's first heartbeat, EMCY 0x8130, the run fails
     from stickslip_fw.profiles.cia402.boot import Cia402Boot
 
-    def once(self: Cia402Boot, net: object) -> None:
+    def once(self: Cia402Boot, net: object, threaded: bool) -> None:
         net.send_message(0x700 + self.cfg.controller_id, bytes([0x05]))  # type: ignore[attr-defined]
 
     monkeypatch.setattr(Cia402Boot, "_start_handover", once)

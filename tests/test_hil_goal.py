@@ -96,21 +96,19 @@ def test_traction_cuts_slip_and_work_against_the_paper_baseline(
 def _lockstep_jittered(name: str, late: float) -> list[dict[str, Any]]:
     """The demo's climb ``name`` in lockstep, once per seed of ``JITTER_SEEDS``, with the
     drives sampling up to ``late`` [s] late (at least one plant step): its totals."""
-    import math
     from dataclasses import replace
 
     from stickslip_sim.demo import stairs as ds
     from stickslip_sim.stairs.compare import load_baseline
     from stickslip_sim.stairs.scenario import run_stairs
-    from test_hil_stairs import JITTER_SEEDS
+    from test_hil_stairs import JITTER_SEEDS, jitter_on_grid
 
     cfg = ds.load_robot_config(None)
     scn = ds.scenario_of(cfg)
     spec = {sp.label: sp for sp in ds.lockstep_specs(
         ds.climbs_of(cfg, scn, load_baseline()), scn, cfg.traction)}[name]
     s = spec.scenario
-    j = min(max(late, s.plant_dt), s.period - s.plant_dt)
-    j = math.ceil(j / s.plant_dt - 1e-9) * s.plant_dt
+    j = jitter_on_grid(s, late)
     return [run_stairs(spec.controller, replace(s, jitter=j, seed=k), spec.traction,
                        spec.pid, spec.pid).totals() for k in range(JITTER_SEEDS)]
 
@@ -128,11 +126,11 @@ def test_traction_slips_and_dissipates_less_than_the_tuned_baseline(
     assert tr["slip_distance"] < base["slip_distance"], (tr, base)
     if tr["contact_work"] < base["contact_work"]:
         return
+    from test_hil_stairs import sampling_jitter
+
     h = climbs["traction"]
     assert h["grade"] != "clean", (tr, base)  # an undisturbed climb is lockstep's
-    period_us = round(0.01 * 1e6)
-    late = max((min(u % period_us, -u % period_us) for u in h["samples_us"]),
-               default=0) * 1e-6  # the farthest sample from its 10 ms grid point
+    late = sampling_jitter(h)
     trs = _lockstep_jittered("traction", late)
     bases = _lockstep_jittered("velocity_tuned", late)
     work = sorted(t["contact_work"] for t in trs)

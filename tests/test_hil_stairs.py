@@ -152,6 +152,19 @@ def climbs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]
 JITTER_SEEDS = 8
 
 
+def sampling_jitter(h: dict[str, Any]) -> float:
+    """[s] a bus run's sampling jitter: its drive sample farthest from its 10 ms grid point."""
+    period_us = round(PERIOD * 1e6)
+    return max((min(u % period_us, -u % period_us) for u in h["samples_us"]),
+               default=0) * 1e-6
+
+
+def jitter_on_grid(scn: StairsScenario, late: float) -> float:
+    """[s] ``late`` as a scenario's sampling jitter: at least one plant step, on its grid."""
+    j = min(max(late, scn.plant_dt), scn.period - scn.plant_dt)
+    return math.ceil(j / scn.plant_dt - 1e-9) * scn.plant_dt
+
+
 def lockstep_jittered(controller: str, late: float, seeds: int = JITTER_SEEDS) -> list[Any]:
     """The lockstep climb again with the drives sampling up to ``late`` [s] late (on the
     plant's grid, at least one plant step), one climb per jitter seed: the spread that
@@ -159,8 +172,7 @@ def lockstep_jittered(controller: str, late: float, seeds: int = JITTER_SEEDS) -
     from dataclasses import replace
 
     scn, cfg = lockstep(controller, build_only=True)
-    j = min(max(late, scn.plant_dt), scn.period - scn.plant_dt)
-    j = math.ceil(j / scn.plant_dt - 1e-9) * scn.plant_dt
+    j = jitter_on_grid(scn, late)
     return [run_stairs(controller, replace(scn, jitter=j, seed=k),  # type: ignore[arg-type]
                        traction=cfg.traction, pid=cfg.velocity) for k in range(seeds)]
 
@@ -385,9 +397,7 @@ def test_hil_climb_agrees_with_the_lockstep_climb(
     elif off:  # a jittered climb: within TOL of lockstep's, or else within the spread that
         # lockstep climbs show under sampling jitter as late as the bus run's latest sample
         # (a traction climb's stick-slip episodes can move with one late sample)
-        period_us = round(PERIOD * 1e6)
-        late = max((min(u % period_us, -u % period_us) for u in h["samples_us"]),
-                   default=0) * 1e-6  # the farthest sample from its 10 ms grid point
+        late = sampling_jitter(h)
         runs = lockstep_jittered(controller, late)
         assert all(r.outcome == ls.outcome for r in runs), [r.outcome for r in runs]
         out: list[Any] = []

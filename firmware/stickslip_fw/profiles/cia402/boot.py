@@ -130,7 +130,7 @@ class Cia402Boot:
             # the drives consume our heartbeat from now on; the loop keeps it going from its
             # first tick, and until then (the real-time set-up between: up to 0.5 s on a
             # loaded host, longer than the consumer time) a handover producer sends it
-            self._start_handover(net)
+            self._start_handover(net, threaded)
         except BootError:
             self._disable(enabled)
             raise
@@ -161,7 +161,7 @@ class Cia402Boot:
         log.info("cia402 boot: %d drives OPERATION ENABLED in %.3f s", len(self.nodes), secs)
         return BootReport(self.nodes, secs, self.info)
 
-    def _start_handover(self, net: Any) -> None:
+    def _start_handover(self, net: Any, threaded: bool) -> None:
         """Our first heartbeat (the drives' consumers start on it), then, on a threaded bus,
         the same every ``heartbeat_ms`` (python-can's ``send_periodic``) until the loop's first
         tick takes it over (:meth:`ProfileState.end_handover`) or :data:`HANDOVER_MAX_S` has
@@ -169,7 +169,7 @@ class Cia402Boot:
         On a lockstep bus (delivers synchronously) the first tick comes without a gap."""
         msg = can.Message(arbitration_id=0x700 + self.cfg.controller_id, is_extended_id=False,
                           data=bytes([nmt.OPERATIONAL]))
-        if getattr(self.bus, "delivers_synchronously", False):
+        if not threaded:
             net.send_message(msg.arbitration_id, msg.data)
             return
         try:
